@@ -1,0 +1,1 @@
+"""kneetune application layer: sessions, plants, storage, export, settings, CLI."""

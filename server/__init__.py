@@ -1,0 +1,1 @@
+"""kneetune HTTP/WebSocket edge (FastAPI). The only layer that imports fastapi."""

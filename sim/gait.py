@@ -1,0 +1,225 @@
+"""Plant-neutral data types shared by every plant: gait cycles, impedance parameters, bounds.
+
+This module imports only numpy, so the device link and the tuner-facing app code can use it
+without loading MuJoCo. Units: K in Nm/deg, theta_e in deg, C in Nm s/deg, time in s,
+angles in deg, angular velocity in deg/s, load in N.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+PHASES: Final[tuple[str, str, str, str]] = ("STF", "STE", "SWF", "SWE")
+"""The four FSM phases in gait order: stance flexion, stance extension, swing flexion,
+swing extension. A phase label in a GaitCycle is the index into this tuple (0..3)."""
+
+PARAM_NAMES: Final[tuple[str, str, str]] = ("k_nm_per_deg", "theta_e_deg", "c_nms_per_deg")
+"""The three impedance parameters of one phase, in the order used by every array."""
+
+SAMPLE_RATE_HZ: Final[float] = 200.0
+"""Rate at which a plant reports knee samples in a GaitCycle."""
+
+
+class PlantError(Exception):
+    """Base class of every error a plant raises."""
+
+
+class OutOfBoundsError(PlantError, ValueError):
+    """A parameter set lies outside the plant's declared bounds; it was not applied."""
+
+
+class UnknownPhaseError(PlantError, KeyError):
+    """A phase name is not one of STF, STE, SWF, SWE."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else "unknown phase"
+
+
+def phase_index(name: str) -> int:
+    """Index (0..3) of a phase name; raises UnknownPhaseError naming the valid names."""
+    try:
+        return PHASES.index(name)
+    except ValueError:
+        raise UnknownPhaseError(
+            f"unknown phase {name!r}: use one of {', '.join(PHASES)}"
+        ) from None
+
+
+@dataclass(frozen=True, slots=True)
+class PhaseParams:
+    """Impedance of one phase: tau = K (theta_e - theta) - C omega."""
+
+    k_nm_per_deg: float
+    theta_e_deg: float
+    c_nms_per_deg: float
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (self.k_nm_per_deg, self.theta_e_deg, self.c_nms_per_deg)
+
+
+@dataclass(frozen=True, slots=True)
+class ImpedanceParams:
+    """The 12 impedance parameters: one PhaseParams per FSM phase."""
+
+    stf: PhaseParams
+    ste: PhaseParams
+    swf: PhaseParams
+    swe: PhaseParams
+
+    def __getitem__(self, phase: str) -> PhaseParams:
+        return getattr(self, PHASES[phase_index(phase)].lower())  # type: ignore[no-any-return]
+
+    def items(self) -> Iterator[tuple[str, PhaseParams]]:
+        for name in PHASES:
+            yield name, self[name]
+
+    def to_array(self) -> NDArray[np.float64]:
+        """(4, 3) array, rows in PHASES order, columns in PARAM_NAMES order."""
+        return np.array([self[p].as_tuple() for p in PHASES], dtype=np.float64)
+
+    @classmethod
+    def from_array(cls, a: NDArray[np.float64] | list[list[float]]) -> ImpedanceParams:
+        arr = np.asarray(a, dtype=np.float64)
+        if arr.shape != (4, 3):
+            raise ValueError(f"impedance array must have shape (4, 3), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise OutOfBoundsError("impedance parameters must be finite numbers (no NaN or inf)")
+        rows = [PhaseParams(float(r[0]), float(r[1]), float(r[2])) for r in arr]
+        return cls(*rows)
+
+    @classmethod
+    def from_mapping(cls, m: Mapping[str, Mapping[str, float]]) -> ImpedanceParams:
+        """From {"STF": {"k_nm_per_deg": .., "theta_e_deg": .., "c_nms_per_deg": ..}, ...}."""
+        for name in m:
+            phase_index(name)
+        missing = [p for p in PHASES if p not in m]
+        if missing:
+            raise UnknownPhaseError(f"missing phases {missing}: give all of {', '.join(PHASES)}")
+        rows = []
+        for p in PHASES:
+            unknown = set(m[p]) - set(PARAM_NAMES)
+            if unknown:
+                raise ValueError(
+                    f"{p}: unknown parameter(s) {sorted(unknown)}; use {', '.join(PARAM_NAMES)}"
+                )
+            try:
+                rows.append([float(m[p][k]) for k in PARAM_NAMES])
+            except KeyError as e:
+                raise ValueError(f"{p}: missing parameter {e.args[0]!r}") from None
+        return cls.from_array(np.array(rows))
+
+    def to_mapping(self) -> dict[str, dict[str, float]]:
+        return {p: dict(zip(PARAM_NAMES, self[p].as_tuple(), strict=True)) for p in PHASES}
+
+    def replace_phase(self, phase: str, params: PhaseParams) -> ImpedanceParams:
+        arr = self.to_array()
+        arr[phase_index(phase)] = params.as_tuple()
+        return ImpedanceParams.from_array(arr)
+
+
+@dataclass(frozen=True, slots=True)
+class ParamBounds:
+    """Inclusive lower and upper bounds, (4, 3) arrays in PHASES x PARAM_NAMES order."""
+
+    lower: tuple[tuple[float, float, float], ...]
+    upper: tuple[tuple[float, float, float], ...]
+
+    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return np.array(self.lower, dtype=np.float64), np.array(self.upper, dtype=np.float64)
+
+    def violations(self, params: ImpedanceParams) -> list[str]:
+        """Human-readable list of every parameter outside the bounds (empty when inside)."""
+        lo, hi = self.arrays()
+        a = params.to_array()
+        out = []
+        for i, p in enumerate(PHASES):
+            for j, n in enumerate(PARAM_NAMES):
+                v = a[i, j]
+                if not (lo[i, j] <= v <= hi[i, j]):
+                    out.append(f"{p}.{n}={v:g} outside [{lo[i, j]:g}, {hi[i, j]:g}]")
+        return out
+
+    def check(self, params: ImpedanceParams) -> None:
+        """Raise OutOfBoundsError naming every offending field and the allowed range."""
+        bad = self.violations(params)
+        if bad:
+            raise OutOfBoundsError(
+                "parameters outside the plant's bounds, not applied: "
+                + "; ".join(bad)
+                + ". Choose values inside the ranges shown."
+            )
+
+    def clamp(self, params: ImpedanceParams) -> ImpedanceParams:
+        lo, hi = self.arrays()
+        return ImpedanceParams.from_array(np.clip(params.to_array(), lo, hi))
+
+    def to_mapping(self) -> dict[str, dict[str, list[float]]]:
+        lo, hi = self.arrays()
+        return {
+            p: {n: [float(lo[i, j]), float(hi[i, j])] for j, n in enumerate(PARAM_NAMES)}
+            for i, p in enumerate(PHASES)
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class PlantDescription:
+    """What a plant declares about itself (Plant.describe())."""
+
+    kind: str  # "sim", "device", "fake"
+    name: str
+    bounds: ParamBounds
+    safe_params: ImpedanceParams
+    sample_rate_hz: float = SAMPLE_RATE_HZ
+    capabilities: tuple[str, ...] = ()
+    units: Mapping[str, str] = field(
+        default_factory=lambda: {
+            "k_nm_per_deg": "Nm/deg",
+            "theta_e_deg": "deg",
+            "c_nms_per_deg": "Nm s/deg",
+            "knee_angle_deg": "deg",
+            "knee_velocity_deg_s": "deg/s",
+            "load_n": "N",
+        }
+    )
+
+
+CYCLE_FLAGS: Final[tuple[str, ...]] = ("incomplete", "fall", "fault", "missing_phase")
+
+
+@dataclass(frozen=True, slots=True)
+class GaitCycle:
+    """One gait cycle of the prosthetic knee, heel strike to next heel strike.
+
+    All arrays have the same length n (samples at SAMPLE_RATE_HZ):
+    - t_s: timestamps in s from the plant's start, strictly increasing;
+    - knee_angle_deg: knee flexion in deg (flexion positive);
+    - knee_velocity_deg_s: knee angular velocity in deg/s;
+    - load_n: axial load (ground reaction force) under the prosthetic foot in N;
+    - phase: FSM phase label per sample, an index into PHASES (int8).
+    duration_s is the cycle duration in s. flags is a subset of CYCLE_FLAGS; a cycle with
+    any flag must not be used for tuning. index counts cycles since the plant started.
+    """
+
+    index: int
+    t_s: NDArray[np.float64]
+    knee_angle_deg: NDArray[np.float64]
+    knee_velocity_deg_s: NDArray[np.float64]
+    load_n: NDArray[np.float64]
+    phase: NDArray[np.int8]
+    duration_s: float
+    flags: frozenset[str] = frozenset()
+    body_weight_n: float = 0.0
+    poses: NDArray[np.float64] | None = None  # optional (frames, bodies, 7) pos+quat for 3D
+
+    @property
+    def ok(self) -> bool:
+        return not self.flags
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t_s.shape[0])

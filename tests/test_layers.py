@@ -1,0 +1,63 @@
+"""Layers import downward only (ARCHITECTURE.md): a static walk of every import."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# For each layer, the top-level modules it must never import.
+FORBIDDEN = {
+    "tuner": {"app", "server", "sim", "mujoco", "fastapi", "starlette", "uvicorn", "sqlite3",
+              "sqlite_utils", "viser", "rerun", "socket", "asyncio", "time", "random"},
+    "sim": {"app", "server", "fastapi", "starlette", "uvicorn", "sqlite3", "sqlite_utils"},
+    "app": {"server", "fastapi", "starlette"},
+}
+ONLY_SIM_MAY_IMPORT = {"mujoco"}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+def _files(layer: str) -> list[Path]:
+    return sorted((ROOT / layer).rglob("*.py"))
+
+
+@pytest.mark.parametrize("layer", sorted(FORBIDDEN))
+def test_layer_imports_point_downward(layer: str) -> None:
+    bad = {
+        str(f.relative_to(ROOT)): sorted(_imports(f) & FORBIDDEN[layer]) for f in _files(layer)
+    }
+    bad = {k: v for k, v in bad.items() if v}
+    assert not bad, f"{layer}/ reaches upward or outside its layer: {bad}"
+
+
+def test_only_sim_imports_mujoco() -> None:
+    offenders = [
+        str(f.relative_to(ROOT))
+        for layer in ("tuner", "app", "server")
+        for f in _files(layer)
+        if _imports(f) & ONLY_SIM_MAY_IMPORT
+    ]
+    assert not offenders, f"only sim/ may import mujoco: {offenders}"
+
+
+def test_only_server_imports_fastapi() -> None:
+    offenders = [
+        str(f.relative_to(ROOT))
+        for layer in ("tuner", "sim", "app")
+        for f in _files(layer)
+        if _imports(f) & {"fastapi", "starlette"}
+    ]
+    assert not offenders, f"only server/ may import fastapi: {offenders}"
