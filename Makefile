@@ -27,7 +27,7 @@ chromium: ## install Debian's chromium for the browser tests when missing
 	@chromium --version
 
 run: $(STAMP) ## start the dashboard with the simulated patient on http://127.0.0.1:8000
-	$(PY) -m app serve --host $(HOST) --port $(PORT)
+	$(PY) -m server serve --host $(HOST) --port $(PORT)
 
 demo: $(STAMP) ## headless demo: a full tuning session against the sim
 	$(PY) -m app demo
