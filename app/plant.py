@@ -24,3 +24,9 @@ class Plant(Protocol):
     def reset_to_safe(self) -> None: ...
 
     def stop(self) -> None: ...
+
+
+def is_linked(plant: Plant) -> bool:
+    """True unless the plant exposes is_linked() and it says the link is down."""
+    probe = getattr(plant, "is_linked", None)
+    return bool(probe()) if callable(probe) else True

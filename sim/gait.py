@@ -33,6 +33,15 @@ class OutOfBoundsError(PlantError, ValueError):
     """A parameter set lies outside the plant's declared bounds; it was not applied."""
 
 
+class LinkLostError(PlantError):
+    """The plant stopped answering (heartbeat lost, connection dropped). Tuning must pause;
+    a plant that can recover exposes is_linked() -> bool, polled by the session engine."""
+
+
+class PlantFaultError(PlantError):
+    """The plant reported a fault (device fault code, simulated fall it cannot recover from)."""
+
+
 class UnknownPhaseError(PlantError, KeyError):
     """A phase name is not one of STF, STE, SWF, SWE."""
 
