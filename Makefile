@@ -17,7 +17,8 @@ $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.lock
-	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	@# the project itself is put on sys.path by a .pth file (no build step, no wheel needed)
+	$(PY) -c "import os, sysconfig; open(os.path.join(sysconfig.get_paths()['purelib'], 'kneetune.pth'), 'w').write(os.getcwd() + '\\n')"
 	@touch $(STAMP)
 
 venv: $(STAMP) ## create .venv from requirements.lock when missing or stale
