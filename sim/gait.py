@@ -54,9 +54,7 @@ def phase_index(name: str) -> int:
     try:
         return PHASES.index(name)
     except ValueError:
-        raise UnknownPhaseError(
-            f"unknown phase {name!r}: use one of {', '.join(PHASES)}"
-        ) from None
+        raise UnknownPhaseError(f"unknown phase {name!r}: use one of {', '.join(PHASES)}") from None
 
 
 @dataclass(frozen=True, slots=True)

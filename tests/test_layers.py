@@ -11,8 +11,23 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # For each layer, the top-level modules it must never import.
 FORBIDDEN = {
-    "tuner": {"app", "server", "sim", "mujoco", "fastapi", "starlette", "uvicorn", "sqlite3",
-              "sqlite_utils", "viser", "rerun", "socket", "asyncio", "time", "random"},
+    "tuner": {
+        "app",
+        "server",
+        "sim",
+        "mujoco",
+        "fastapi",
+        "starlette",
+        "uvicorn",
+        "sqlite3",
+        "sqlite_utils",
+        "viser",
+        "rerun",
+        "socket",
+        "asyncio",
+        "time",
+        "random",
+    },
     "sim": {"app", "server", "fastapi", "starlette", "uvicorn", "sqlite3", "sqlite_utils"},
     "app": {"server", "fastapi", "starlette"},
 }
@@ -36,9 +51,7 @@ def _files(layer: str) -> list[Path]:
 
 @pytest.mark.parametrize("layer", sorted(FORBIDDEN))
 def test_layer_imports_point_downward(layer: str) -> None:
-    bad = {
-        str(f.relative_to(ROOT)): sorted(_imports(f) & FORBIDDEN[layer]) for f in _files(layer)
-    }
+    bad = {str(f.relative_to(ROOT)): sorted(_imports(f) & FORBIDDEN[layer]) for f in _files(layer)}
     bad = {k: v for k, v in bad.items() if v}
     assert not bad, f"{layer}/ reaches upward or outside its layer: {bad}"
 
