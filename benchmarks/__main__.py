@@ -43,7 +43,7 @@ def main(argv: list[str]) -> int:
     lines = [f"# Benchmark figures ({doc['written']})", ""]
     for sec, res in figures.items():
         lines.append(f"## {sec}")
-        lines += [f"- {k}: {v}" for k, v in res.items()]  # type: ignore[union-attr]
+        lines += [f"- {k}: {v}" for k, v in dict(res).items()]  # type: ignore[call-overload]
         lines.append("")
     (RESULTS / "latest.md").write_text("\n".join(lines))
     print(f"wrote {out_json}")

@@ -79,7 +79,8 @@ class ImpedanceParams:
     swe: PhaseParams
 
     def __getitem__(self, phase: str) -> PhaseParams:
-        return getattr(self, PHASES[phase_index(phase)].lower())  # type: ignore[no-any-return]
+        value: PhaseParams = getattr(self, PHASES[phase_index(phase)].lower())
+        return value
 
     def items(self) -> Iterator[tuple[str, PhaseParams]]:
         for name in PHASES:
