@@ -1,0 +1,46 @@
+"""Embedded normative data: identical to docs/normative/*.csv, cited, well-formed."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tuner.normative import (
+    CITATION,
+    CURVE_NAMES,
+    UnknownCurveError,
+    load_curve,
+    target_harmonics,
+)
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "normative"
+
+
+@pytest.mark.parametrize("name", CURVE_NAMES)
+def test_embedded_equals_csv(name: str) -> None:
+    rows = list(csv.DictReader((DOCS / f"bovi2011_{name}.csv").open()))
+    c = load_curve(name)
+    np.testing.assert_array_equal(c.pct, [float(r["pct"]) for r in rows])
+    np.testing.assert_array_equal(c.mean_deg, [float(r["mean_deg"]) for r in rows])
+    np.testing.assert_array_equal(c.sd_deg, [float(r["sd_deg"]) for r in rows])
+
+
+def test_names_citation_and_errors() -> None:
+    assert len(CURVE_NAMES) == 8 and "adult_natural" in CURVE_NAMES
+    assert "doi:10.1016/j.gaitpost.2010.08.009" in CITATION
+    assert "Bovi" in (DOCS / "PROVENANCE.md").read_text()
+    with pytest.raises(UnknownCurveError, match="adult_natural"):
+        load_curve("ramp_up")
+
+
+def test_target_harmonics_fit_error_matches_provenance() -> None:
+    # PROVENANCE.md: RMS error of the N = 6 fit of the natural-speed mean is 0.32 deg.
+    from tuner.features import harmonic_series
+
+    c = load_curve()
+    coef = target_harmonics(c, 6)
+    rms = float(np.sqrt(np.mean((harmonic_series(coef, c.pct[:-1] / 100) - c.mean_deg[:-1]) ** 2)))
+    assert rms == pytest.approx(0.32, abs=0.06)

@@ -1,0 +1,256 @@
+"""PICE policy evaluation (Li et al. 2022, eqs. 15-23): a variational inequality over E.
+
+Sample estimates (eq. 19), with phi = svec(zz') (+ 1), z = [x; u], z' = [x'; pi(x')]:
+    A_hat = 1/N sum phi(z_n) (phi(z_n) - alpha phi(z'_n))',  b_hat = 1/N sum phi(z_n) g_n.
+Importance weights (eq. 20), our reading: with continuous actions and a deterministic target
+policy pi, the next state-action pair is evaluated at u' = pi(x') rather than at the
+recorded next action. This is the Q-function (LSTD-Q) form of off-policy evaluation: Q of a
+pair depends on the behaviour policy only through which pairs were sampled, and the
+transition s -> (x', pi(x')) is already the target policy's, so the weight is 1 for every
+sample. (A literal indicator delta(u'_recorded = pi(x')) would be zero almost surely.)
+The 1/(N+1) of the paper is a positive factor that does not change the solution.
+
+The evaluation is the r in E = (PSD cone [x R_+]) cap ball(delta) with
+    (A_hat r - b_hat)'(r' - r) >= 0   for all r' in E,
+equivalently the zero of the natural map F(r) = r - proj_E(r - (A_hat r - b_hat)).
+||F(r)|| is the certificate reported by every solve (relative: / max(||r||, ||b_hat||)).
+
+Default solver "newton": semismooth Newton on F_g(r) = r - proj_E(r - g (A r - b)),
+g = 1/||A||_F (same zeros for every g > 0). proj_E is piecewise smooth (eigenvalue clipping
+then ball scaling), hence strongly semismooth, and an element of its generalised Jacobian is
+known in closed form (Daleckii-Krein divided differences in the eigenbasis). Near a solution
+where the Jacobian I - D(I - gA) is nonsingular the iteration converges quadratically; a
+backtracking line search on ||F_g|| and a projected-step fallback globalise it.
+Solver "projected": the paper's iteration r <- proj_E[r - g_j (A r - b)] with g_j ~ 1/j
+(eq. 23) and Dykstra's algorithm for proj_E; it needs >= 1e5 iterations on such problems.
+
+Tiny or off-policy data sets can make the inequality have several solutions (singular
+Jacobian, `locally_unique` False) or make the solver fail (`converged` False): callers see
+both flags and decide (the trainers keep the previous policy on a failed evaluation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuner.projection import dykstra, proj_ball, proj_cone, proj_e
+from tuner.quadratic import n_basis, quad_features, split_r, triu_layout
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Result of one policy evaluation.
+
+    Attributes:
+        r: basis vector of the solution (svec of H, then the constant if used).
+        H: (k, k) symmetric PSD matrix of Q(x, u) = z'Hz + constant.
+        constant: constant term of Q (0 without the constant feature).
+        residual: natural residual ||r - proj_E(r - (A r - b))||.
+        rel_residual: residual / max(||r||, ||b||).
+        iterations: solver iterations (Newton steps or projected steps).
+        solver: "newton", "projected" or "lstsq".
+        converged: rel_residual <= the requested tolerance.
+        locally_unique: the solver's Jacobian was well conditioned at the solution (False
+            hints at several solutions of the inequality).
+    """
+
+    r: FloatArray
+    H: FloatArray
+    constant: float
+    residual: float
+    rel_residual: float
+    iterations: int
+    solver: str
+    converged: bool
+    locally_unique: bool
+
+
+def lstd_system(
+    x: FloatArray,
+    u: FloatArray,
+    g: FloatArray,
+    x_next: FloatArray,
+    u_next: FloatArray,
+    discount: float,
+    constant: bool = False,
+) -> tuple[FloatArray, FloatArray]:
+    """(A_hat, b_hat) of eq. 19 with unit importance weights (see the module docstring)."""
+    phi = quad_features(np.concatenate([x, u], axis=1), constant)
+    phi_next = quad_features(np.concatenate([x_next, u_next], axis=1), constant)
+    n = phi.shape[0]
+    a = phi.T @ (phi - discount * phi_next) / n
+    b = phi.T @ g / n
+    return a, b
+
+
+def natural_residual(
+    a: FloatArray, b: FloatArray, r: FloatArray, k: int, radius: float, constant: bool
+) -> float:
+    """||r - proj_E(r - (A r - b))||, zero exactly at a solution of the inequality."""
+    return float(np.linalg.norm(r - proj_e(r - (a @ r - b), k, radius, constant)))
+
+
+def _proj_jacobian(
+    y: FloatArray, k: int, radius: float, constant: bool
+) -> tuple[FloatArray, FloatArray]:
+    """proj_E(y) and one element of its generalised Jacobian (d x d)."""
+    nb = n_basis(k)
+    i, j, w = triu_layout(k)
+    ymat = np.zeros((k, k))
+    ymat[i, j] = y[:nb] / w
+    ymat[j, i] = y[:nb] / w
+    lam, q = np.linalg.eigh(ymat)
+    lp = np.maximum(lam, 0.0)
+    p = np.empty_like(y)
+    pm = (q * lp) @ q.T
+    p[:nb] = pm[i, j] * w
+    # Divided differences of max(., 0) on the eigenvalues (Daleckii-Krein).
+    dl = lam[:, None] - lam[None, :]
+    close = np.abs(dl) <= 1e-12 * max(1.0, float(np.abs(lam).max()))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        omega = np.where(
+            close,
+            (lam[:, None] + lam[None, :] > 0).astype(float),
+            (lp[:, None] - lp[None, :]) / np.where(close, 1.0, dl),
+        )
+    # T: svec(dY) -> svec(Q' dY Q), orthogonal.
+    t = (w[:, None] * w[None, :] / 2.0) * (q[i][:, i] * q[j][:, j] + q[j][:, i] * q[i][:, j]).T
+    d = np.zeros((y.shape[0], y.shape[0]))
+    d[:nb, :nb] = t.T @ (omega[i, j][:, None] * t)
+    if constant:
+        p[nb] = max(y[nb], 0.0)
+        d[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
+    nrm = float(np.linalg.norm(p))
+    if nrm > radius:
+        ph = p / nrm
+        d = (radius / nrm) * (d - np.outer(ph, ph @ d))
+        p = p * (radius / nrm)
+    return p, d
+
+
+def _finish(
+    a: FloatArray,
+    b: FloatArray,
+    r: FloatArray,
+    k: int,
+    radius: float,
+    constant: bool,
+    iterations: int,
+    solver: str,
+    tol: float,
+    unique: bool,
+) -> Evaluation:
+    res = natural_residual(a, b, r, k, radius, constant)
+    scale = max(float(np.linalg.norm(r)), float(np.linalg.norm(b)), 1e-300)
+    h, c = split_r(r, k, constant)
+    return Evaluation(r, h, c, res, res / scale, iterations, solver, res / scale <= tol, unique)
+
+
+def solve_newton(
+    a: FloatArray,
+    b: FloatArray,
+    k: int,
+    radius: float = 100.0,
+    constant: bool = False,
+    r0: FloatArray | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 60,
+) -> Evaluation:
+    """Semismooth Newton on the natural map (see the module docstring)."""
+    d = a.shape[0]
+    gam = 1.0 / max(float(np.linalg.norm(a)), 1e-300)
+    eye = np.eye(d)
+    ga = gam * a
+    gb = gam * b
+    start = np.linalg.lstsq(a, b, rcond=None)[0] if r0 is None else r0
+    r = proj_e(np.asarray(start, dtype=np.float64), k, radius, constant)
+    bscale = float(np.linalg.norm(b))
+    unique = True
+    it = 0
+    p, dj = _proj_jacobian(r - (ga @ r - gb), k, radius, constant)
+    f = r - p
+    fn = float(np.linalg.norm(f))
+    for it in range(1, max_iter + 1):
+        rel = natural_residual(a, b, r, k, radius, constant) / max(
+            float(np.linalg.norm(r)), bscale, 1e-300
+        )
+        if rel <= tol:
+            return _finish(a, b, r, k, radius, constant, it - 1, "newton", tol, unique)
+        jac = eye - dj @ (eye - ga)
+        try:
+            step = np.linalg.solve(jac, -f)
+            unique = bool(np.linalg.cond(jac) < 1e12)
+        except np.linalg.LinAlgError:
+            step = np.linalg.lstsq(jac, -f, rcond=None)[0]
+            unique = False
+        t = 1.0
+        accepted = False
+        for _ in range(30):
+            rn = r + t * step
+            pn, djn = _proj_jacobian(rn - (ga @ rn - gb), k, radius, constant)
+            fnew = rn - pn
+            fnn = float(np.linalg.norm(fnew))
+            if fnn <= (1.0 - 1e-4 * t) * fn or fnn == 0.0:
+                accepted = True
+                break
+            t *= 0.5
+        if not accepted:  # projected (fixed-point) step: always defined
+            rn = p
+            pn, djn = _proj_jacobian(rn - (ga @ rn - gb), k, radius, constant)
+            fnew = rn - pn
+            fnn = float(np.linalg.norm(fnew))
+        r, p, dj, f, fn = rn, pn, djn, fnew, fnn
+    return _finish(a, b, r, k, radius, constant, it, "newton", tol, unique)
+
+
+def solve_projected(
+    a: FloatArray,
+    b: FloatArray,
+    k: int,
+    radius: float = 100.0,
+    constant: bool = False,
+    r0: FloatArray | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 200_000,
+    step0: float | None = None,
+    decay_iters: float = 1_000.0,
+    check_every: int = 100,
+) -> Evaluation:
+    """The paper's projected iteration (eq. 21) with Dykstra's projection (eq. 22).
+
+    Step g_j = step0 * decay_iters / (decay_iters + j), so (g_j - g_{j+1}) / g_j = O(1/j) as
+    eq. 23 asks; step0 defaults to 1/||A||_F. Stops when the certified relative natural
+    residual is <= tol (checked every `check_every` steps; a small change of r between steps
+    is no certificate) or after max_iter steps.
+    """
+    g0 = step0 if step0 is not None else 1.0 / max(float(np.linalg.norm(a)), 1e-300)
+    r = np.zeros(a.shape[0]) if r0 is None else np.array(r0, dtype=np.float64)
+    sets = (lambda v: proj_cone(v, k, constant), lambda v: proj_ball(v, radius))
+    bscale = float(np.linalg.norm(b))
+    j = 0
+    for j in range(1, max_iter + 1):
+        gj = g0 * decay_iters / (decay_iters + j)
+        r, _ = dykstra(r - gj * (a @ r - b), sets, tol=1e-14, max_cycles=50)
+        if j % check_every == 0:
+            res = natural_residual(a, b, r, k, radius, constant)
+            if res <= tol * max(float(np.linalg.norm(r)), bscale, 1e-300):
+                break
+    return _finish(a, b, r, k, radius, constant, j, "projected", tol, True)
+
+
+def solve_lstsq(a: FloatArray, b: FloatArray, k: int, constant: bool = False) -> Evaluation:
+    """Unconstrained LSTD-Q (LSPI's evaluation): A r = b, least squares when singular.
+
+    The residual reported is ||A r - b|| / max(||r||, ||b||) (no constraint set).
+    """
+    r = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+    res = float(np.linalg.norm(a @ r - b))
+    scale = max(float(np.linalg.norm(r)), float(np.linalg.norm(b)), 1e-300)
+    h, c = split_r(r, k, constant)
+    unique = bool(np.linalg.matrix_rank(a) == a.shape[0])
+    return Evaluation(r, h, c, res, res / scale, 1, "lstsq", res / scale <= 1e-8, unique)

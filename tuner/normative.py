@@ -1,0 +1,104 @@
+"""Normative knee flexion curves (Bovi et al. 2011) and the target features derived from them.
+
+Citation: Bovi G., Rabuffetti M., Mazzoleni P., Ferrarin M. "A multiple-task gait analysis
+approach: kinematic, kinetic and EMG reference data for healthy young and adult subjects."
+Gait & Posture 33 (2011) 6-13. doi:10.1016/j.gaitpost.2010.08.009.
+
+The numbers are embedded as Python constants (tuner/_normative_data.py), so nothing is read
+from disk at run time; the CSV copies and their provenance live in docs/normative/.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuner._normative_data import CURVES
+from tuner.features import EXTREMUM_KIND, TimeFeatures, extremum, harmonic_coefficients
+
+CITATION = (
+    "Bovi G., Rabuffetti M., Mazzoleni P., Ferrarin M. A multiple-task gait analysis approach: "
+    "kinematic, kinetic and EMG reference data for healthy young and adult subjects. "
+    "Gait & Posture 33 (2011) 6-13. doi:10.1016/j.gaitpost.2010.08.009"
+)
+CURVE_NAMES: tuple[str, ...] = tuple(sorted(CURVES))
+
+# Search windows in % of the cycle (PROVENANCE.md): STF 0-30, STE STF-peak..60,
+# SWF 50-90, SWE SWF-peak..100. "peak" = the previous phase's extremum.
+_WINDOWS_PCT: tuple[tuple[float | None, float], ...] = (
+    (0.0, 30.0),
+    (None, 60.0),
+    (50.0, 90.0),
+    (None, 100.0),
+)
+
+
+class UnknownCurveError(KeyError):
+    """A curve name that is not in CURVE_NAMES."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+@dataclass(frozen=True)
+class NormativeCurve:
+    """A mean knee flexion curve over one gait cycle.
+
+    Attributes:
+        name: one of CURVE_NAMES.
+        pct: (101,) percent of the cycle, 0..100.
+        mean_deg: (101,) mean knee flexion in deg.
+        sd_deg: (101,) one standard deviation in deg.
+    """
+
+    name: str
+    pct: NDArray[np.float64]
+    mean_deg: NDArray[np.float64]
+    sd_deg: NDArray[np.float64]
+
+
+def load_curve(name: str = "adult_natural") -> NormativeCurve:
+    """The embedded curve called name (e.g. "adult_natural", "adult_speed_S")."""
+    if name not in CURVES:
+        raise UnknownCurveError(f"unknown curve {name!r}: use one of {', '.join(CURVE_NAMES)}")
+    mean, sd = CURVES[name]
+    return NormativeCurve(
+        name=name,
+        pct=np.arange(101, dtype=np.float64),
+        mean_deg=np.array(mean, dtype=np.float64),
+        sd_deg=np.array(sd, dtype=np.float64),
+    )
+
+
+def target_time_features(curve: NormativeCurve) -> TimeFeatures:
+    """Per-phase extrema of the curve (sub-sample, same refinement as extract_time_features)."""
+    y = curve.mean_deg
+    z = curve.pct / 100.0
+    angles = np.empty(4)
+    times = np.empty(4)
+    prev = 0.0
+    for k, (lo_pct, hi_pct) in enumerate(_WINDOWS_PCT):
+        lo_z = prev if lo_pct is None else lo_pct / 100.0
+        lo = int(np.searchsorted(z, lo_z - 1e-12))
+        hi = int(np.searchsorted(z, hi_pct / 100.0 + 1e-12))
+        angles[k], times[k] = extremum(y, z, lo, hi, EXTREMUM_KIND[k])
+        prev = times[k]
+    return TimeFeatures(angles, times)
+
+
+def reference_phase_labels(curve: NormativeCurve) -> NDArray[np.int8]:
+    """Phase labels (0..3) for the curve's samples, boundaries halfway between extrema.
+
+    Useful to run extract_time_features on a normative curve (or a shifted copy) as if it
+    were a recorded cycle.
+    """
+    t = target_time_features(curve).peak_time_frac
+    bounds = (t[:-1] + t[1:]) / 2.0
+    return np.searchsorted(bounds, curve.pct / 100.0).astype(np.int8)
+
+
+def target_harmonics(curve: NormativeCurve, n_harmonics: int = 6) -> NDArray[np.float64]:
+    """Fourier coefficients [a0, a1, b1, ..., aN, bN] of the curve's mean, in deg."""
+    return harmonic_coefficients(curve.mean_deg, n_harmonics)

@@ -1,0 +1,209 @@
+"""Online on-policy PICE (Li et al. 2022, Algorithm 2) with early stopping.
+
+Samples arrive one impedance update at a time. While learning is active, every batch of
+Nb = batch_size samples is first checked against the early-stopping rules (tuner.rules:
+the 95 % interval of the cost slope lies below zero - only when no safety reset happened in
+the batch - or the mean cost < 0.043); if a rule fires, learning is deactivated and the
+current policy is kept. Otherwise the current greedy policy is evaluated on the batch
+(evaluating the next pair at u' = pi(x'), see tuner.evaluation), improved, and the batch
+discarded. While learning is inactive, actions are greedy (no exploration) and costs are
+monitored in windows of Nb: learning is reactivated when a full window satisfies neither
+rule (cost no longer provably falling and above the threshold), on a safety reset, or by an
+explicit reactivate(reason).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tuner.boxqp import BoxQPPolicy
+from tuner.pice import PICEConfig, Transitions, TunerInputError, evaluate, r_of
+from tuner.rules import early_stop
+
+FloatArray = NDArray[np.float64]
+STATE_VERSION = 1
+
+
+class OnlinePICE:
+    """One phase's online learner: act, observe, update every batch_size samples.
+
+    Args:
+        config: settings (PICEConfig() by default).
+        rng: generator for the exploration noise; default np.random.default_rng(0), so a
+            run is reproducible bit for bit.
+        H: optional initial Q matrix (for example an offline result's H); zero (policy
+            u = 0) by default.
+        constant: constant term of the initial Q.
+    """
+
+    def __init__(
+        self,
+        config: PICEConfig | None = None,
+        rng: np.random.Generator | None = None,
+        H: ArrayLike | None = None,
+        constant: float = 0.0,
+    ) -> None:
+        self.config = config or PICEConfig()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        k = self.config.k
+        h = np.zeros((k, k)) if H is None else np.array(H, dtype=np.float64)
+        if h.shape != (k, k) or not np.all(np.isfinite(h)) or not np.allclose(h, h.T):
+            raise TunerInputError(
+                f"OnlinePICE H: need a finite symmetric ({k}, {k}) matrix, got shape {h.shape}"
+            )
+        self._set_q(h, float(constant))
+        self.learning_active = True
+        self.policy_updates = 0
+        self.last_decision: str | None = None
+        self._buf: list[tuple[FloatArray, FloatArray, float, FloatArray]] = []
+        self._buf_reset = False
+        self._monitor: list[float] = []
+
+    def _set_q(self, h: FloatArray, constant: float) -> None:
+        self.H = 0.5 * (h + h.T)
+        self.constant = constant
+        self._policy = BoxQPPolicy(self.H, self.config.n_state)
+
+    def _state(self, x: ArrayLike, name: str) -> FloatArray:
+        v = np.asarray(x, dtype=np.float64)
+        if v.shape != (self.config.n_state,) or not np.all(np.isfinite(v)):
+            raise TunerInputError(f"{name} must be finite with shape ({self.config.n_state},)")
+        return v
+
+    def greedy(self, x: ArrayLike) -> FloatArray:
+        """Greedy action in [-1, 1]^m of the current Q (no exploration)."""
+        return self._policy(self._state(x, "x"))
+
+    def act(self, x: ArrayLike) -> FloatArray:
+        """Action to apply: greedy, plus clipped Gaussian exploration while learning."""
+        u = self.greedy(x)
+        std = self.config.exploration_std
+        if self.learning_active and std > 0.0:
+            u = np.clip(u + self.rng.normal(0.0, std, u.shape[0]), -1.0, 1.0)
+        return u
+
+    def observe(
+        self, x: ArrayLike, u: ArrayLike, g: float, x_next: ArrayLike, safety_reset: bool = False
+    ) -> bool:
+        """Record one sample; returns True when a policy update happened at this call.
+
+        safety_reset marks a sample whose update hit the safety bound (parameters reset):
+        the slope rule then does not apply to its batch, and inactive learning restarts.
+        """
+        xv, xn = self._state(x, "x"), self._state(x_next, "x_next")
+        uv = np.asarray(u, dtype=np.float64)
+        if uv.shape != (self.config.n_action,) or not np.all(np.isfinite(uv)):
+            raise TunerInputError(f"u must be finite with shape ({self.config.n_action},)")
+        if not np.isfinite(g):
+            raise TunerInputError("g (stage cost) must be finite")
+        if not self.learning_active:
+            self._monitor.append(float(g))
+            if safety_reset:
+                self.reactivate("safety reset while learning was inactive")
+            elif len(self._monitor) >= self.config.batch_size:
+                es = early_stop(
+                    self._monitor, self.config.early_stop_cost, self.config.early_stop_confidence
+                )
+                self._monitor = []
+                if not es.stop:
+                    self.reactivate(
+                        f"cost no longer decreasing and mean {es.mean_cost:.4g} >= "
+                        f"{self.config.early_stop_cost}"
+                    )
+            return False
+        self._buf.append((xv, uv, float(g), xn))
+        self._buf_reset = self._buf_reset or safety_reset
+        if len(self._buf) < self.config.batch_size:
+            return False
+        batch = Transitions(
+            np.array([s[0] for s in self._buf]),
+            np.array([s[1] for s in self._buf]),
+            np.array([s[2] for s in self._buf]),
+            np.array([s[3] for s in self._buf]),
+        )
+        had_reset = self._buf_reset
+        self._buf, self._buf_reset = [], False
+        es = early_stop(
+            batch.g.tolist(),
+            self.config.early_stop_cost,
+            self.config.early_stop_confidence,
+            had_reset=had_reset,
+        )
+        if es.stop:
+            self.learning_active = False
+            self._monitor = []
+            if es.reason == "slope":
+                self.last_decision = (
+                    f"deactivated: cost slope 95% interval below zero (upper {es.ci_high:.3g})"
+                )
+            else:
+                self.last_decision = (
+                    f"deactivated: mean cost {es.mean_cost:.4g} < {self.config.early_stop_cost}"
+                )
+            return False
+        ev = evaluate(batch, self._policy, self.config, r0=r_of(self.H, self.constant, self.config))
+        if not ev.converged:
+            self.last_decision = (
+                f"update skipped: evaluation not certified (relative natural residual "
+                f"{ev.rel_residual:.2e})"
+            )
+            return False
+        self._set_q(ev.H, ev.constant)
+        self.policy_updates += 1
+        return True
+
+    def reactivate(self, reason: str) -> None:
+        """Turn online learning back on (fresh batch), recording why."""
+        self.learning_active = True
+        self._buf, self._buf_reset, self._monitor = [], False, []
+        self.last_decision = f"reactivated: {reason}"
+
+    def state_dict(self) -> dict[str, Any]:
+        """JSON-safe snapshot (lists, not arrays) for storage and crash resume."""
+        return {
+            "version": STATE_VERSION,
+            "config": self.config.to_dict(),
+            "H": self.H.tolist(),
+            "constant": self.constant,
+            "learning_active": self.learning_active,
+            "policy_updates": self.policy_updates,
+            "last_decision": self.last_decision,
+            "buffer": [[s[0].tolist(), s[1].tolist(), s[2], s[3].tolist()] for s in self._buf],
+            "buffer_had_reset": self._buf_reset,
+            "monitor": list(self._monitor),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    @classmethod
+    def from_state_dict(
+        cls, d: dict[str, Any], rng: np.random.Generator | None = None
+    ) -> OnlinePICE:
+        """Rebuild a learner from state_dict(); the stored generator state unless rng given."""
+        if d.get("version") != STATE_VERSION:
+            raise TunerInputError(
+                f"OnlinePICE state version {d.get('version')!r} unsupported; expected "
+                f"{STATE_VERSION}"
+            )
+        if rng is None:
+            bitgen = getattr(np.random, str(d["rng"]["bit_generator"]))(0)
+            bitgen.state = d["rng"]
+            rng = np.random.Generator(bitgen)
+        obj = cls(PICEConfig(**d["config"]), rng=rng, H=d["H"], constant=float(d["constant"]))
+        obj.learning_active = bool(d["learning_active"])
+        obj.policy_updates = int(d["policy_updates"])
+        obj.last_decision = d["last_decision"]
+        obj._buf = [
+            (
+                np.array(x, dtype=np.float64),
+                np.array(u, dtype=np.float64),
+                float(g),
+                np.array(xn, dtype=np.float64),
+            )
+            for x, u, g, xn in d["buffer"]
+        ]
+        obj._buf_reset = bool(d["buffer_had_reset"])
+        obj._monitor = [float(c) for c in d["monitor"]]
+        return obj

@@ -1,0 +1,283 @@
+"""PICE configuration, transition buffers and the offline off-policy trainer (Algorithm 1).
+
+Offline PICE (Li et al. 2022, Algorithm 1): on a fixed buffer of (x, u, g, x') samples,
+repeat {u'_n = pi_i(x'_n); evaluate pi_i by the PSD-constrained variational inequality;
+pi_{i+1} = greedy box-QP policy of the new Q} until ||r_i - r_(i-1)||_2 <= offline_tol or
+max_policy_iterations evaluations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tuner.boxqp import BoxQPPolicy
+from tuner.evaluation import Evaluation, lstd_system, solve_lstsq, solve_newton, solve_projected
+from tuner.quadratic import n_basis, svec
+
+FloatArray = NDArray[np.float64]
+Policy = Callable[[FloatArray], FloatArray]
+SOLVERS = ("newton", "projected", "lstsq")
+
+
+class TunerInputError(ValueError):
+    """Bad input to a trainer; the message names the field and the fix."""
+
+
+@dataclass(frozen=True)
+class PICEConfig:
+    """Settings of PICE (defaults of the paper where it gives one).
+
+    Attributes:
+        n_state: state dimension n (2 for time features, 2N+1 for harmonics).
+        n_action: action dimension m (3: dK, dtheta_e, dC normalised).
+        discount: discount factor alpha.
+        ball_radius: radius delta of the ball bounding E (||H||_F + constant).
+        batch_size: online batch Nb (samples per policy update).
+        offline_tol: offline stop when ||r_i - r_(i-1)||_2 <= this.
+        max_policy_iterations: cap on offline evaluations.
+        exploration_std: std of Gaussian noise added to the normalised action while online
+            learning is active (then clipped to [-1, 1]); evaluation needs it (with u = pi(x)
+            exactly the quadratic features are rank deficient).
+        solver: "newton" (semismooth Newton, default), "projected" (the paper's iteration)
+            or "lstsq" (unconstrained LSTD-Q: the LSPI baseline).
+        eval_tol: relative natural residual that certifies an evaluation.
+        constant_feature: add a constant basis function (noise makes Q affine).
+        early_stop_cost: mean stage cost below which online learning stops (0.043).
+        early_stop_confidence: confidence level of the slope interval (0.95).
+        projected_max_iter: iteration cap of the projected solver.
+    """
+
+    n_state: int = 2
+    n_action: int = 3
+    discount: float = 0.9
+    ball_radius: float = 100.0
+    batch_size: int = 15
+    offline_tol: float = 1e-4
+    max_policy_iterations: int = 50
+    exploration_std: float = 0.3
+    solver: str = "newton"
+    eval_tol: float = 1e-10
+    constant_feature: bool = True
+    early_stop_cost: float = 0.043
+    early_stop_confidence: float = 0.95
+    projected_max_iter: int = 200_000
+
+    def __post_init__(self) -> None:
+        checks: list[tuple[str, bool, str]] = [
+            ("n_state", self.n_state >= 1, "use a positive integer"),
+            ("n_action", self.n_action >= 1, "use a positive integer"),
+            ("discount", 0.0 <= self.discount < 1.0, "use a value in [0, 1)"),
+            ("ball_radius", self.ball_radius > 0.0, "use a positive radius"),
+            ("batch_size", self.batch_size >= 2, "use at least 2 samples per batch"),
+            ("offline_tol", self.offline_tol > 0.0, "use a positive tolerance"),
+            ("max_policy_iterations", self.max_policy_iterations >= 1, "use >= 1"),
+            ("exploration_std", self.exploration_std >= 0.0, "use a std >= 0"),
+            ("solver", self.solver in SOLVERS, f"use one of {SOLVERS}"),
+            ("eval_tol", self.eval_tol > 0.0, "use a positive tolerance"),
+            ("early_stop_confidence", 0.0 < self.early_stop_confidence < 1.0, "use (0, 1)"),
+        ]
+        for name, ok, fix in checks:
+            if not ok:
+                raise TunerInputError(f"PICEConfig.{name}={getattr(self, name)!r}: {fix}")
+
+    @property
+    def k(self) -> int:
+        """Dimension of z = [x; u]."""
+        return self.n_state + self.n_action
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe dict of the settings."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """A buffer of samples: x (N, n), u (N, m), g (N,), x_next (N, n), all finite."""
+
+    x: FloatArray
+    u: FloatArray
+    g: FloatArray
+    x_next: FloatArray
+
+    def __post_init__(self) -> None:
+        arrs = {
+            k: np.asarray(getattr(self, k), dtype=np.float64) for k in ("x", "u", "g", "x_next")
+        }
+        x, u, g, xn = arrs["x"], arrs["u"], arrs["g"], arrs["x_next"]
+        if x.ndim != 2 or u.ndim != 2 or g.ndim != 1 or xn.shape != x.shape:
+            raise TunerInputError(
+                f"Transitions: x {x.shape}, u {u.shape}, g {g.shape}, x_next {xn.shape}; "
+                "give x (N, n), u (N, m), g (N,), x_next (N, n)"
+            )
+        if not (x.shape[0] == u.shape[0] == g.shape[0]) or x.shape[0] == 0:
+            raise TunerInputError(
+                "Transitions: x, u, g, x_next need the same number N >= 1 of rows"
+            )
+        for k, a in arrs.items():
+            if not np.all(np.isfinite(a)):
+                raise TunerInputError(f"Transitions.{k} holds NaN or inf; drop those samples")
+            object.__setattr__(self, k, a)
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def check(self, config: PICEConfig) -> None:
+        """Raise TunerInputError if the dimensions do not match config."""
+        if self.x.shape[1] != config.n_state or self.u.shape[1] != config.n_action:
+            raise TunerInputError(
+                f"Transitions have n={self.x.shape[1]}, m={self.u.shape[1]} but PICEConfig has "
+                f"n_state={config.n_state}, n_action={config.n_action}; make them agree"
+            )
+
+
+def zero_policy(m: int) -> Policy:
+    """The always-admissible initial policy u = 0."""
+
+    def pol(x: FloatArray) -> FloatArray:
+        return np.zeros((np.atleast_2d(x).shape[0], m))
+
+    return pol
+
+
+def evaluate(
+    data: Transitions,
+    policy: Policy,
+    config: PICEConfig,
+    r0: FloatArray | None = None,
+    solver: str | None = None,
+) -> Evaluation:
+    """Evaluate `policy` on `data` (off- or on-policy) with the configured solver."""
+    a, b = lstd_system(
+        data.x,
+        data.u,
+        data.g,
+        data.x_next,
+        policy(data.x_next),
+        config.discount,
+        config.constant_feature,
+    )
+    kind = solver or config.solver
+    if kind == "lstsq":
+        return solve_lstsq(a, b, config.k, config.constant_feature)
+    if kind == "projected":
+        return solve_projected(
+            a,
+            b,
+            config.k,
+            config.ball_radius,
+            config.constant_feature,
+            r0,
+            config.eval_tol,
+            config.projected_max_iter,
+        )
+    return solve_newton(
+        a, b, config.k, config.ball_radius, config.constant_feature, r0, config.eval_tol
+    )
+
+
+def r_of(h: ArrayLike, constant: float, config: PICEConfig) -> FloatArray:
+    """Basis vector for (H, constant) under config's feature layout."""
+    r = svec(h)
+    return np.append(r, constant) if config.constant_feature else r
+
+
+@dataclass
+class OfflineResult:
+    """Outcome of offline PICE.
+
+    Attributes:
+        H: (n+m, n+m) symmetric PSD matrix of the final Q(x, u) = z'Hz + constant.
+        constant: constant term of the final Q.
+        iterations: number of policy evaluations performed.
+        converged: ||r_i - r_(i-1)|| <= offline_tol was reached.
+        r_change: the last ||r_i - r_(i-1)||_2 (inf after one evaluation).
+        evaluations: every evaluation (residuals, solver iterations, flags).
+    """
+
+    H: FloatArray
+    constant: float
+    iterations: int
+    converged: bool
+    r_change: float
+    n_state: int
+    evaluations: list[Evaluation] = field(default_factory=list)
+
+    def policy(self, x: ArrayLike) -> FloatArray:
+        """Greedy action(s) in [-1, 1]^m for state(s) x (n,) or (N, n)."""
+        return BoxQPPolicy(self.H, self.n_state)(x)
+
+
+def policy_iteration(
+    data: Transitions,
+    config: PICEConfig,
+    initial_policy: Policy | ArrayLike | None = None,
+    solver: str | None = None,
+) -> OfflineResult:
+    """Algorithm 1 with a choice of evaluation solver ("lstsq" gives LSPI)."""
+    data.check(config)
+    if initial_policy is None:
+        pol: Policy = zero_policy(config.n_action)
+    elif callable(initial_policy):
+        pol = initial_policy
+    else:
+        h0 = np.asarray(initial_policy, dtype=np.float64)
+        if h0.shape != (config.k, config.k):
+            raise TunerInputError(
+                f"initial_policy: an array must be an H of shape ({config.k}, {config.k})"
+            )
+        pol = BoxQPPolicy(h0, config.n_state)
+    r_prev: FloatArray | None = None
+    evals: list[Evaluation] = []
+    change = float("inf")
+    h = np.zeros((config.k, config.k))
+    const = 0.0
+    for _ in range(config.max_policy_iterations):
+        ev = evaluate(data, pol, config, r0=r_prev, solver=solver)
+        evals.append(ev)
+        h, const = ev.H, ev.constant
+        pol = BoxQPPolicy(h, config.n_state)
+        if r_prev is not None:
+            change = float(np.linalg.norm(ev.r - r_prev))
+            if change <= config.offline_tol:
+                return OfflineResult(h, const, len(evals), True, change, config.n_state, evals)
+        r_prev = ev.r
+    return OfflineResult(h, const, len(evals), False, change, config.n_state, evals)
+
+
+def train_offline(
+    transitions: Transitions,
+    config: PICEConfig | None = None,
+    initial_policy: Policy | ArrayLike | None = None,
+) -> OfflineResult:
+    """Offline off-policy PICE on a fixed buffer (Algorithm 1).
+
+    Args:
+        transitions: the samples (any behaviour policy).
+        config: settings; PICEConfig() by default.
+        initial_policy: None (u = 0), a callable mapping (N, n) states to (N, m) actions, or
+            an (n+m, n+m) H whose greedy policy starts the iteration.
+
+    Returns:
+        OfflineResult with the final H, the number of evaluations and their certificates.
+    """
+    return policy_iteration(transitions, config or PICEConfig(), initial_policy)
+
+
+__all__ = [
+    "SOLVERS",
+    "OfflineResult",
+    "PICEConfig",
+    "Transitions",
+    "TunerInputError",
+    "evaluate",
+    "n_basis",
+    "policy_iteration",
+    "r_of",
+    "train_offline",
+    "zero_policy",
+]
