@@ -1,0 +1,47 @@
+"""`kneetune serve`: run the dashboard on uvicorn (127.0.0.1 by default).
+
+On the first run (no user accounts yet) an admin account is created and its password printed
+once; set it yourself beforehand with `kneetune create-admin`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def add_command(sub: Any) -> None:
+    p = sub.add_parser("serve", help="run the clinician dashboard")
+    p.add_argument("--host", default=None, help="bind address (default KNEETUNE_HOST, 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="TCP port (default KNEETUNE_PORT, 8000)")
+    p.add_argument("--no-viewer", action="store_true", help="do not start the 3D walker view")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.settings import get_settings
+    from server.config import ServerSettings
+    from server.main import create_app
+
+    settings = get_settings()
+    server_settings = ServerSettings()
+    if args.no_viewer:
+        server_settings = server_settings.model_copy(update={"viewer_enabled": False})
+    app = create_app(settings, server_settings)
+    password = app.state.ctx.accounts.ensure_admin("admin")
+    if password is not None:
+        print(
+            "First run: created the admin account\n"
+            f"    username: admin\n    password: {password}\n"
+            "This password is shown only once. Change it with `kneetune create-admin`.",
+            flush=True,
+        )
+    host = args.host or settings.host
+    port = args.port or settings.port
+    print(
+        f"kneetune dashboard on http://{host}:{port}/  (database {settings.database})", flush=True
+    )
+    uvicorn.run(app, host=host, port=port, log_level="info", ws="websockets")
+    return 0

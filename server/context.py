@@ -1,0 +1,29 @@
+"""The objects one running dashboard shares between its routes (held on app.state.ctx)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from app.accounts import Accounts
+from app.bus import Bus
+from app.settings import Settings
+from app.store import Store
+from server.config import ServerSettings
+
+if TYPE_CHECKING:
+    from app.sessions import SessionManager
+    from server.viewer import Viewer3D
+
+
+@dataclass
+class Context:
+    """Settings, storage, bus, accounts, session manager and the optional 3D view."""
+
+    settings: Settings
+    server: ServerSettings
+    store: Store
+    bus: Bus
+    accounts: Accounts
+    manager: SessionManager
+    viewer: Viewer3D | None = None

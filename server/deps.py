@@ -1,0 +1,64 @@
+"""FastAPI dependencies: the shared context and the authenticated user (cookie or bearer)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends
+from starlette.requests import HTTPConnection
+
+from app.accounts import User
+from server.context import Context
+from server.problems import ApiError
+
+
+def get_ctx(conn: HTTPConnection) -> Context:
+    ctx: Context = conn.app.state.ctx
+    return ctx
+
+
+Ctx = Annotated[Context, Depends(get_ctx)]
+
+
+def request_token(conn: HTTPConnection, cookie_name: str) -> str | None:
+    """The login token of a request: an `Authorization: Bearer` header, else the cookie."""
+    auth = conn.headers.get("authorization", "")
+    if auth[:7].lower() == "bearer ":
+        return auth[7:].strip() or None
+    return conn.cookies.get(cookie_name) or None
+
+
+def user_of(conn: HTTPConnection, ctx: Context) -> User | None:
+    token = request_token(conn, ctx.server.cookie_name)
+    return ctx.accounts.resolve_token(token) if token else None
+
+
+def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
+    """The logged-in user; 401 problem for an anonymous or expired request."""
+    user = user_of(conn, ctx)
+    if user is None:
+        raise ApiError(
+            401,
+            "not_authenticated",
+            "log in first: this route needs a session cookie or a bearer token",
+            fix="POST /api/auth/login (browser) or /api/auth/token (REST) with your credentials",
+        )
+    return user
+
+
+CurrentUser = Annotated[User, Depends(current_user)]
+
+
+def admin_user(user: CurrentUser) -> User:
+    """The logged-in user if an admin; 403 problem otherwise."""
+    if not user.is_admin:
+        raise ApiError(
+            403,
+            "forbidden",
+            f"user {user.username!r} is a clinician; this route needs an admin",
+            fix="ask an administrator",
+        )
+    return user
+
+
+AdminUser = Annotated[User, Depends(admin_user)]

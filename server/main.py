@@ -1,0 +1,96 @@
+"""The FastAPI application factory of the clinician dashboard.
+
+create_app() wires one Store (SQLite), one Bus, the account service and the SessionManager
+into the routes, installs the problem-shape error handlers and the body size limit, serves the
+browser UI from static/ at / and the OpenAPI docs at /docs. Every /api route except login,
+token and health needs a logged-in user.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.responses import FileResponse, Response
+from fastapi.staticfiles import StaticFiles
+
+from app.accounts import Accounts
+from app.bus import Bus
+from app.sessions import PlantFactory, SessionManager
+from app.settings import Settings, get_settings
+from app.store import Store
+from server import problems
+from server.config import ServerSettings
+from server.context import Context
+from server.limits import BodyLimit
+from server.routes import auth, catalog, patients, sessions, stream, users
+
+PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
+"""The only /api routes served to anonymous requests."""
+
+
+def create_app(
+    settings: Settings | None = None,
+    server_settings: ServerSettings | None = None,
+    *,
+    bus: Bus | None = None,
+    plant_factory: PlantFactory | None = None,
+) -> FastAPI:
+    """Build the dashboard app. Storage and sessions are created now (so a TestClient works
+    without entering the lifespan); the 3D view starts with the lifespan and everything is
+    shut down at its end. plant_factory replaces app.plants.make_plant (tests, benchmarks)."""
+    settings = settings or get_settings()
+    server_settings = server_settings or ServerSettings()
+    store = Store(settings.database)
+    bus = bus or Bus()
+    ctx = Context(
+        settings=settings,
+        server=server_settings,
+        store=store,
+        bus=bus,
+        accounts=Accounts(store, ttl_s=server_settings.token_ttl_s),
+        manager=SessionManager(store, bus, settings, plant_factory=plant_factory),
+    )
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        if server_settings.viewer_enabled and ctx.viewer is None:
+            from server.viewer import Viewer3D
+
+            ctx.viewer = Viewer3D(bus, port=server_settings.viewer_port)
+        try:
+            yield
+        finally:
+            ctx.manager.shutdown()
+            if ctx.viewer is not None:
+                ctx.viewer.stop()
+                ctx.viewer = None
+
+    app = FastAPI(
+        title="kneetune",
+        version="0.1.0",
+        summary="Clinician dashboard: PICE impedance tuning of a powered knee prosthesis",
+        lifespan=lifespan,
+    )
+    app.state.ctx = ctx
+    problems.install(app)
+    app.add_middleware(BodyLimit, max_bytes=server_settings.max_body_bytes)
+
+    @app.get("/api/health", tags=["meta"])
+    def health() -> dict[str, Any]:
+        """Liveness probe (public)."""
+        return {"ok": True}
+
+    for module in (auth, users, patients, catalog, sessions, stream):
+        app.include_router(module.router)
+
+    static_dir = server_settings.static_dir
+
+    @app.get("/", include_in_schema=False)
+    def index() -> Response:
+        return FileResponse(static_dir / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=static_dir), name="static")
+    return app

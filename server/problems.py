@@ -1,0 +1,213 @@
+"""One JSON problem shape (RFC 9457 style) for every error the API returns.
+
+Shape: {"type", "title", "status", "detail", "code", "field", "fix", "errors"} served as
+application/problem+json. Domain errors from app/ (KneetuneError and its subclasses), plant
+errors, validation errors, unknown routes (404), wrong methods (405), oversized bodies (413)
+and unexpected failures (500) all pass through here, so a client parses one shape.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError, ResponseValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.errors import KneetuneError
+from sim.gait import OutOfBoundsError, PlantError, UnknownPhaseError
+
+log = logging.getLogger("kneetune.server")
+
+PROBLEM_MEDIA = "application/problem+json"
+
+_TITLES = {
+    400: "Bad request",
+    401: "Not authenticated",
+    403: "Forbidden",
+    404: "Not found",
+    405: "Method not allowed",
+    409: "Conflict",
+    413: "Request too large",
+    415: "Unsupported media type",
+    422: "Invalid input",
+    500: "Internal error",
+    503: "Unavailable",
+}
+
+_STATUS_BY_CLASS = {
+    "NotFoundError": 404,
+    "InvalidInputError": 422,
+    "ConflictError": 409,
+    "AuthError": 401,
+    "ForbiddenError": 403,
+}
+
+
+class ApiError(Exception):
+    """An error raised by the server layer itself, carrying its HTTP status."""
+
+    def __init__(
+        self, status: int, code: str, detail: str, *, field: str | None = None, fix: str = ""
+    ) -> None:
+        super().__init__(detail)
+        self.status, self.code, self.detail, self.field, self.fix = status, code, detail, field, fix
+
+
+def problem(
+    status: int,
+    code: str,
+    detail: str,
+    *,
+    field: str | None = None,
+    fix: str = "",
+    errors: list[dict[str, Any]] | None = None,
+    headers: dict[str, str] | None = None,
+) -> JSONResponse:
+    """Build the problem response."""
+    body = {
+        "type": f"/problems/{code}",
+        "title": _TITLES.get(status, "Error"),
+        "status": status,
+        "detail": detail,
+        "code": code,
+        "field": field,
+        "fix": fix,
+        "errors": errors or [],
+    }
+    return JSONResponse(body, status_code=status, media_type=PROBLEM_MEDIA, headers=headers)
+
+
+def status_of(exc: KneetuneError) -> int:
+    """HTTP status of a domain error, by its class (or the closest base class)."""
+    for cls in type(exc).__mro__:
+        if cls.__name__ in _STATUS_BY_CLASS:
+            return _STATUS_BY_CLASS[cls.__name__]
+    return 400
+
+
+def _loc(loc: tuple[Any, ...] | list[Any]) -> str:
+    return ".".join(str(p) for p in loc)
+
+
+def _validation_errors(errs: list[Any]) -> list[dict[str, Any]]:
+    out = []
+    for e in errs:
+        out.append(
+            {
+                "field": _loc(e.get("loc", ())),
+                "message": str(e.get("msg", "")),
+                "type": str(e.get("type", "")),
+            }
+        )
+    return out
+
+
+def _validation_problem(errs: list[dict[str, Any]]) -> JSONResponse:
+    first = errs[0] if errs else {"field": None, "message": "invalid input"}
+    detail = "; ".join(f"{e['field']}: {e['message']}" for e in errs[:5]) or "invalid input"
+    return problem(
+        422,
+        "validation_error",
+        detail,
+        field=first["field"],
+        fix="correct the named field(s) and send the request again",
+        errors=errs,
+    )
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers that turn every exception into the problem shape."""
+
+    @app.exception_handler(ApiError)
+    async def _api(_: Request, exc: ApiError) -> JSONResponse:
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        return problem(
+            exc.status, exc.code, exc.detail, field=exc.field, fix=exc.fix, headers=headers
+        )
+
+    @app.exception_handler(KneetuneError)
+    async def _domain(_: Request, exc: KneetuneError) -> JSONResponse:
+        status = status_of(exc)
+        headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+        return problem(
+            status,
+            str(getattr(exc, "code", "error")),
+            str(getattr(exc, "message", exc)),
+            field=getattr(exc, "field", None),
+            fix=str(getattr(exc, "fix", "") or ""),
+            headers=headers,
+        )
+
+    @app.exception_handler(OutOfBoundsError)
+    async def _bounds(_: Request, exc: OutOfBoundsError) -> JSONResponse:
+        return problem(
+            422,
+            "out_of_bounds",
+            str(exc),
+            field="params",
+            fix="choose values inside the bounds shown by GET /api/catalog",
+        )
+
+    @app.exception_handler(UnknownPhaseError)
+    async def _phase(_: Request, exc: UnknownPhaseError) -> JSONResponse:
+        return problem(
+            422, "unknown_phase", str(exc), field="phase", fix="use one of STF, STE, SWF, SWE"
+        )
+
+    @app.exception_handler(PlantError)
+    async def _plant(_: Request, exc: PlantError) -> JSONResponse:
+        return problem(409, "plant_error", str(exc), fix="check the plant and try again")
+
+    @app.exception_handler(ResponseValidationError)
+    async def _response_validation(request: Request, exc: ResponseValidationError) -> JSONResponse:
+        log.error(
+            "response of %s %s failed validation: %s",
+            request.method,
+            request.url.path,
+            exc.errors(),
+        )
+        return problem(
+            500,
+            "internal_error",
+            "the server built an invalid response",
+            fix="report it with the time of the request",
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def _req_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        return _validation_problem(_validation_errors(list(exc.errors())))
+
+    @app.exception_handler(ValidationError)
+    async def _validation(_: Request, exc: ValidationError) -> JSONResponse:
+        return _validation_problem(_validation_errors(list(exc.errors())))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed", 413: "too_large"}.get(
+            exc.status_code, "http_error"
+        )
+        detail = str(exc.detail)
+        fix = ""
+        if exc.status_code == 404:
+            detail = f"no route {request.method} {request.url.path}"
+            fix = "see /docs for the routes"
+        elif exc.status_code == 405:
+            detail = f"method {request.method} not allowed on {request.url.path}"
+            fix = "see /docs for the methods this route accepts"
+        return problem(
+            exc.status_code, code, detail, fix=fix, headers=dict(exc.headers or {}) or None
+        )
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem(
+            500,
+            "internal_error",
+            "the server failed to handle this request",
+            fix="retry; if it persists, report it with the time of the request",
+        )

@@ -1,0 +1,1 @@
+"""REST and WebSocket routes of the dashboard, one module per resource."""

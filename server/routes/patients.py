@@ -1,0 +1,62 @@
+"""Patients: create, read, update, delete (through app.store.Store), and their sessions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Response
+
+from server.deps import AdminUser, Ctx, CurrentUser
+from server.schemas import PROBLEMS, PatientIn, PatientPatch
+
+router = APIRouter(prefix="/api/patients", tags=["patients"], responses=PROBLEMS)
+
+
+@router.get("")
+def list_patients(user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+    """Every patient, oldest first."""
+    return ctx.store.list_patients()
+
+
+@router.post("", status_code=201)
+def create_patient(body: PatientIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Create a patient; `preset` names the sim walker used for simulated sessions."""
+    p = ctx.store.create_patient(body.model_dump(exclude_none=True))
+    ctx.store.audit(user.username, "patient.create", f"patient:{p['id']}", {"name": p["name"]})
+    return p
+
+
+@router.get("/{patient_id}")
+def get_patient(patient_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    return ctx.store.get_patient(patient_id)
+
+
+@router.patch("/{patient_id}")
+def update_patient(
+    patient_id: str, body: PatientPatch, user: CurrentUser, ctx: Ctx
+) -> dict[str, Any]:
+    """Change the given fields only."""
+    data = body.model_dump(exclude_unset=True)
+    for required in ("name", "notes", "data"):  # not nullable: an explicit null means no change
+        if data.get(required, "") is None:
+            del data[required]
+    p = ctx.store.update_patient(patient_id, data)
+    ctx.store.audit(
+        user.username, "patient.update", f"patient:{patient_id}", {"changed": sorted(data)}
+    )
+    return p
+
+
+@router.delete("/{patient_id}", status_code=204)
+def delete_patient(patient_id: str, admin: AdminUser, ctx: Ctx) -> Response:
+    """Delete a patient without sessions (admin only; sessions are never deleted here)."""
+    ctx.store.delete_patient(patient_id)
+    ctx.store.audit(admin.username, "patient.delete", f"patient:{patient_id}", {})
+    return Response(status_code=204)
+
+
+@router.get("/{patient_id}/sessions")
+def patient_sessions(patient_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+    """The patient's session history, oldest first."""
+    ctx.store.get_patient(patient_id)
+    return ctx.store.list_sessions(patient_id)

@@ -1,0 +1,139 @@
+"""Tuning sessions: create, control (start, pause, resume, stop, emergency stop), manual
+override, approve mode, history (updates, cycles, events, audit) and exports.
+
+Every control call goes to app.sessions.SessionManager with the logged-in user as the actor;
+the manager records the action in the audit log and publishes it on the bus.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from fastapi import APIRouter, Query
+from fastapi.responses import Response
+
+from app.specs import SessionSpec
+from server.deps import Ctx, CurrentUser
+from server.schemas import PROBLEMS, ApproveModeIn, OverrideIn
+from sim.gait import ImpedanceParams
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
+
+
+@router.get("")
+def list_sessions(
+    user: CurrentUser, ctx: Ctx, patient_id: str | None = Query(None, max_length=64)
+) -> list[dict[str, Any]]:
+    """Sessions, oldest first, optionally of one patient."""
+    return ctx.manager.list(patient_id)
+
+
+@router.post("", status_code=201)
+def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Create a session from its spec (state created; call start to walk)."""
+    return ctx.manager.create(spec, user.username)
+
+
+@router.get("/{session_id}")
+def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    return ctx.manager.get(session_id)
+
+
+def _action(name: str) -> None:
+    def handler(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+        getattr(ctx.manager, name)(session_id, user.username)
+        return ctx.manager.get(session_id)
+
+    handler.__name__ = f"{name}_session"
+    handler.__doc__ = {
+        "start": "Start walking and tuning.",
+        "pause": "Pause after the current impedance update.",
+        "resume": "Resume a paused or interrupted session.",
+        "stop": "Stop the session for good.",
+        "estop": "Emergency stop: reset the plant to the safe parameters at once and stop.",
+        "approve": "Apply the proposed update (approve mode).",
+        "reject": "Discard the proposed update (approve mode).",
+    }[name]
+    router.add_api_route(f"/{{session_id}}/{name}", handler, methods=["POST"], name=name)
+
+
+for _name in ("start", "pause", "resume", "stop", "estop", "approve", "reject"):
+    _action(_name)
+
+
+@router.put("/{session_id}/override")
+def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Apply the clinician's 12 parameters (checked against the plant's bounds first)."""
+    params = ImpedanceParams.from_mapping(body.params.model_dump())
+    ctx.manager.override(session_id, params, user.username)
+    return ctx.manager.get(session_id)
+
+
+@router.put("/{session_id}/approve-mode")
+def approve_mode(
+    session_id: str, body: ApproveModeIn, user: CurrentUser, ctx: Ctx
+) -> dict[str, Any]:
+    """In approve mode each proposed update waits for approve or reject."""
+    ctx.manager.set_approve_mode(session_id, body.on, user.username)
+    return ctx.manager.get(session_id)
+
+
+@router.get("/{session_id}/updates")
+def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+    """Every impedance update (features, costs, parameters per phase)."""
+    return ctx.store.list_updates(session_id)
+
+
+@router.get("/{session_id}/events")
+def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+    return ctx.store.list_events(session_id)
+
+
+@router.get("/{session_id}/audit")
+def audit(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+    """Who did what to this session, and when (Unix s)."""
+    ctx.store.get_session(session_id)
+    return ctx.store.list_audit(session_id)
+
+
+def _download(data: bytes, media: str, name: str) -> Response:
+    return Response(
+        data, media_type=media, headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
+
+
+@router.get("/{session_id}/export.json", response_class=Response)
+def export_json(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
+    """The whole session as JSON (metadata, parameters, samples, cycles, policies, events,
+    audit)."""
+    from app.export import export_json as to_json
+
+    data = to_json(ctx.store, session_id)
+    ctx.store.audit(user.username, "session.export", session_id, {"format": "json"})
+    return _download(data, "application/json", f"kneetune-{session_id}.json")
+
+
+@router.get("/{session_id}/export.zip", response_class=Response)
+def export_zip(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
+    """The whole session as CSV files in a zip."""
+    from app.export import export_zip as to_zip
+
+    data = to_zip(ctx.store, session_id)
+    ctx.store.audit(user.username, "session.export", session_id, {"format": "zip"})
+    return _download(data, "application/zip", f"kneetune-{session_id}.zip")
+
+
+@router.get("/{session_id}/export.rrd", response_class=Response)
+def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
+    """A rerun recording of the session (opens in the Rerun viewer)."""
+    from app.recording import write_rrd
+
+    ctx.store.get_session(session_id)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{session_id}.rrd"
+        write_rrd(ctx.store, session_id, path)
+        data = path.read_bytes()
+    ctx.store.audit(user.username, "session.export", session_id, {"format": "rrd"})
+    return _download(data, "application/octet-stream", f"kneetune-{session_id}.rrd")

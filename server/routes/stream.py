@@ -1,0 +1,102 @@
+"""WebSocket /api/sessions/{id}/stream: the live messages of one session (stream-messages.md).
+
+The bus serialises each message once; its subscriber callback (called in a session worker
+thread) only schedules the same bytes onto this event loop with call_soon_threadsafe, into a
+bounded per-viewer queue. A send loop per viewer forwards them unchanged as binary frames. A
+viewer who joins late gets the bus's recent history first. A viewer too slow to keep up (queue
+full) is closed with code 1013 and reconnects; messages carry `seq`, so it can skip repeats.
+Close codes: 4401 not logged in, 4403 foreign origin, 4404 unknown session.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from urllib.parse import urlsplit
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+
+from app.errors import NotFoundError
+from server.deps import get_ctx, user_of
+
+router = APIRouter(tags=["stream"])
+
+
+class ViewerQueue:
+    """Bounded queue of serialised messages for one viewer, fed from any thread."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, maxsize: int) -> None:
+        self.loop = loop
+        self.queue: asyncio.Queue[bytes] = asyncio.Queue(maxsize)
+        self.overflowed = asyncio.Event()
+
+    def deliver(self, data: bytes) -> None:
+        """Bus callback: never blocks, never touches the queue off the loop thread."""
+        with contextlib.suppress(RuntimeError):  # loop already closed: viewer is gone
+            self.loop.call_soon_threadsafe(self._put, data)
+
+    def _put(self, data: bytes) -> None:
+        try:
+            self.queue.put_nowait(data)
+        except asyncio.QueueFull:
+            self.overflowed.set()
+
+
+def _same_origin(ws: WebSocket) -> bool:
+    origin = ws.headers.get("origin")
+    if not origin:
+        return True  # non-browser clients send no Origin
+    return urlsplit(origin).netloc == ws.headers.get("host", "")
+
+
+async def _send_loop(ws: WebSocket, vq: ViewerQueue) -> None:
+    while True:
+        data = await vq.queue.get()
+        await ws.send_bytes(data)
+        if vq.queue.empty():
+            await asyncio.sleep(0)  # let other viewers and the server run between bursts
+
+
+async def _until_disconnect(ws: WebSocket) -> None:
+    while True:
+        msg = await ws.receive()
+        if msg["type"] == "websocket.disconnect":
+            return
+
+
+@router.websocket("/api/sessions/{session_id}/stream")
+async def stream(ws: WebSocket, session_id: str) -> None:
+    """Replay recent history, then forward every new message of the session."""
+    ctx = get_ctx(ws)
+    await ws.accept()
+    if not _same_origin(ws):
+        await ws.close(code=4403, reason="foreign origin")
+        return
+    user = await asyncio.to_thread(user_of, ws, ctx)
+    if user is None:
+        await ws.close(code=4401, reason="not logged in")
+        return
+    try:
+        await asyncio.to_thread(ctx.store.get_session, session_id)
+    except NotFoundError:
+        await ws.close(code=4404, reason="unknown session")
+        return
+    vq = ViewerQueue(asyncio.get_running_loop(), ctx.server.stream_queue_messages)
+    sub = ctx.bus.subscribe(session_id, vq.deliver, replay=True)
+    tasks = [
+        asyncio.create_task(_send_loop(ws, vq)),
+        asyncio.create_task(_until_disconnect(ws)),
+        asyncio.create_task(vq.overflowed.wait()),
+    ]
+    try:
+        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        if tasks[2] in done:
+            with contextlib.suppress(Exception):
+                await ws.close(code=1013, reason="viewer too slow: reconnect")
+    except (WebSocketDisconnect, RuntimeError):
+        pass
+    finally:
+        sub.close()
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)

@@ -1,0 +1,38 @@
+"""User accounts (admin only)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.deps import AdminUser, Ctx
+from server.schemas import PROBLEMS, UserIn, UserOut, UserPatch
+
+router = APIRouter(prefix="/api/users", tags=["users"], responses=PROBLEMS)
+
+
+@router.get("", response_model=list[UserOut])
+def list_users(admin: AdminUser, ctx: Ctx) -> list[UserOut]:
+    return [UserOut(**u.to_dict()) for u in ctx.accounts.list_users()]
+
+
+@router.post("", response_model=UserOut, status_code=201)
+def create_user(body: UserIn, admin: AdminUser, ctx: Ctx) -> UserOut:
+    u = ctx.accounts.create_user(body.username, body.password, body.role, body.display_name)
+    ctx.store.audit(
+        admin.username, "user_create", f"user:{u.id}", {"username": u.username, "role": u.role}
+    )
+    return UserOut(**u.to_dict())
+
+
+@router.patch("/{user_id}", response_model=UserOut)
+def update_user(user_id: int, body: UserPatch, admin: AdminUser, ctx: Ctx) -> UserOut:
+    u = ctx.accounts.update_user(
+        user_id,
+        role=body.role,
+        password=body.password,
+        display_name=body.display_name,
+        active=body.active,
+    )
+    changed = sorted(k for k, v in body.model_dump().items() if v is not None)
+    ctx.store.audit(admin.username, "user_update", f"user:{u.id}", {"changed": changed})
+    return UserOut(**u.to_dict())

@@ -1,0 +1,144 @@
+"""Typed request and response bodies of the REST API (shown in the OpenAPI docs at /docs)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from sim.patients import PRESETS
+
+
+class Strict(BaseModel):
+    """Request bodies refuse unknown fields, so a typo is an error and not silently dropped."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Credentials(Strict):
+    username: str = Field(min_length=1, max_length=64)
+    password: str = Field(min_length=1, max_length=256)
+
+
+class UserOut(BaseModel):
+    id: int
+    username: str
+    role: Literal["clinician", "admin"]
+    display_name: str
+    active: bool
+    created_at: float = Field(description="Unix s")
+
+
+class LoginOut(BaseModel):
+    user: UserOut
+    expires_at_s: float = Field(description="expiry of the session cookie, Unix s")
+
+
+class TokenOut(BaseModel):
+    token: str = Field(description="send as `Authorization: Bearer <token>`")
+    token_type: Literal["bearer"] = "bearer"
+    expires_at_s: float = Field(description="expiry of the token, Unix s")
+    user: UserOut
+
+
+class UserIn(Strict):
+    username: str = Field(min_length=2, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
+    password: str = Field(min_length=10, max_length=256)
+    role: Literal["clinician", "admin"] = "clinician"
+    display_name: str = Field("", max_length=200)
+
+
+class UserPatch(Strict):
+    password: str | None = Field(None, min_length=10, max_length=256)
+    role: Literal["clinician", "admin"] | None = None
+    display_name: str | None = Field(None, max_length=200)
+    active: bool | None = None
+
+
+def _check_preset(v: str | None) -> str | None:
+    if v is not None and v not in PRESETS:
+        raise ValueError(f"unknown sim preset {v!r}: use one of {', '.join(sorted(PRESETS))}")
+    return v
+
+
+class PatientIn(Strict):
+    """A patient record (fields of app.store.PATIENT_FIELDS); units in the names."""
+
+    name: str = Field(min_length=1, max_length=120, description="display name or pseudonym")
+    preset: str | None = Field(
+        None, max_length=64, description="sim walker preset for simulated sessions"
+    )
+    side: Literal["left", "right"] | None = Field(None, description="prosthetic side")
+    body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
+    height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
+    notes: str = Field("", max_length=4000)
+    data: dict[str, Any] | None = Field(None, description="free-form extra fields (JSON)")
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str | None) -> str | None:
+        return _check_preset(v)
+
+
+class PatientPatch(Strict):
+    name: str | None = Field(None, min_length=1, max_length=120)
+    preset: str | None = Field(None, max_length=64)
+    side: Literal["left", "right"] | None = None
+    body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
+    height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
+    notes: str | None = Field(None, max_length=4000)
+    data: dict[str, Any] | None = None
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str | None) -> str | None:
+        return _check_preset(v)
+
+
+class PhaseValues(Strict):
+    k_nm_per_deg: float = Field(allow_inf_nan=False)
+    theta_e_deg: float = Field(allow_inf_nan=False)
+    c_nms_per_deg: float = Field(allow_inf_nan=False)
+
+
+class ParamsIn(Strict):
+    """All 12 impedance parameters (K Nm/deg, theta_e deg, C Nm s/deg per phase)."""
+
+    STF: PhaseValues
+    STE: PhaseValues
+    SWF: PhaseValues
+    SWE: PhaseValues
+
+
+class OverrideIn(Strict):
+    params: ParamsIn
+
+
+class ApproveModeIn(Strict):
+    on: bool
+
+
+class Problem(BaseModel):
+    """The one error shape of the API (media type application/problem+json)."""
+
+    type: str
+    title: str
+    status: int
+    detail: str
+    code: str
+    field: str | None
+    fix: str
+    errors: list[dict[str, Any]]
+
+
+PROBLEMS: dict[int | str, dict[str, Any]] = {
+    s: {"model": Problem, "description": d}
+    for s, d in (
+        (401, "not logged in"),
+        (403, "role not allowed"),
+        (404, "no such resource"),
+        (409, "wrong state"),
+        (413, "body too large"),
+        (422, "invalid input"),
+    )
+}

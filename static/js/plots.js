@@ -1,0 +1,134 @@
+// uPlot charts of the live view: knee profile over the normative band with target boxes,
+// stage cost per phase with policy-update marks, and the evolution of one parameter.
+/* global uPlot */
+import { PHASES, PHASE_COLORS } from "./dom.js";
+
+function size(el, height) {
+  return { width: Math.max(240, Math.floor(el.clientWidth || 600)), height };
+}
+
+export function kneePlot(el, normative) {
+  const pct = normative.pct;
+  const lo = normative.mean_deg.map((m, i) => m - normative.sd_deg[i]);
+  const hi = normative.mean_deg.map((m, i) => m + normative.sd_deg[i]);
+  const empty = pct.map(() => null);
+  const data = [pct, lo, hi, normative.mean_deg, empty];
+  const targets = normative.targets;
+  const drawBoxes = (u) => {
+    const { ctx } = u;
+    ctx.save();
+    ctx.lineWidth = 1.5 * devicePixelRatio;
+    for (const t of targets) {
+      const x0 = u.valToPos(t.pct_range[0], "x", true);
+      const x1 = u.valToPos(t.pct_range[1], "x", true);
+      const y0 = u.valToPos(t.deg_range[1], "y", true);
+      const y1 = u.valToPos(t.deg_range[0], "y", true);
+      ctx.strokeStyle = PHASE_COLORS[t.phase];
+      ctx.fillStyle = PHASE_COLORS[t.phase] + "33";
+      ctx.fillRect(x0, y0, x1 - x0, y1 - y0);
+      ctx.strokeRect(x0, y0, x1 - x0, y1 - y0);
+      ctx.fillStyle = PHASE_COLORS[t.phase];
+      ctx.font = `${11 * devicePixelRatio}px system-ui, sans-serif`;
+      ctx.fillText(t.phase, x1 + 3 * devicePixelRatio, y0 + 9 * devicePixelRatio);
+    }
+    ctx.restore();
+  };
+  const opts = {
+    ...size(el, 300),
+    scales: { x: { time: false, range: [0, 100] }, y: { range: [-5, 75] } },
+    axes: [{ label: "gait cycle (%)" }, { label: "knee flexion (deg)" }],
+    series: [
+      {},
+      { label: "−1 SD", stroke: "#9aa5b1", width: 0, points: { show: false } },
+      { label: "+1 SD", stroke: "#9aa5b1", width: 0, points: { show: false } },
+      { label: `normative (${normative.name})`, stroke: "#6b7785", dash: [6, 4], width: 1.5 },
+      { label: "knee (latest cycle)", stroke: "#111827", width: 2.5, spanGaps: false },
+    ],
+    bands: [{ series: [2, 1], fill: "rgba(120,140,160,0.18)" }],
+    hooks: { draw: [drawBoxes] },
+    legend: { live: false },
+  };
+  const u = new uPlot(opts, data, el);
+  return {
+    u,
+    setCycle(msg) {
+      data[4] = msg.knee_angle_deg;
+      data[0] = msg.pct.length === pct.length ? pct : msg.pct;
+      u.setData(data);
+    },
+    resize() { u.setSize(size(el, 300)); },
+  };
+}
+
+export function costPlot(el) {
+  // x: update index; one series per phase; policy updates drawn as triangles on the curve.
+  const data = [[], ...PHASES.map(() => [])];
+  const marks = []; // {phase, x, y}
+  const drawMarks = (u) => {
+    const { ctx } = u;
+    ctx.save();
+    for (const m of marks) {
+      const x = u.valToPos(m.x, "x", true);
+      const y = u.valToPos(Math.max(m.y, 1e-5), "y", true);
+      const s = 5 * devicePixelRatio;
+      ctx.fillStyle = PHASE_COLORS[m.phase];
+      ctx.beginPath();
+      ctx.moveTo(x, y - s - 2); ctx.lineTo(x - s, y - 2 * s - 4); ctx.lineTo(x + s, y - 2 * s - 4);
+      ctx.closePath();
+      ctx.fill();
+    }
+    ctx.restore();
+  };
+  const opts = {
+    ...size(el, 210),
+    scales: { x: { time: false }, y: { distr: 3 } },
+    axes: [{ label: "impedance update" }, { label: "stage cost", size: 60 }],
+    series: [{ label: "update" }, ...PHASES.map((p) => ({
+      label: p, stroke: PHASE_COLORS[p], width: 1.8, points: { show: false } }))],
+    hooks: { draw: [drawMarks] },
+  };
+  const u = new uPlot(opts, data, el);
+  const seen = new Set();
+  return {
+    u,
+    add(update) {
+      if (seen.has(update.update_index)) return;
+      seen.add(update.update_index);
+      data[0].push(update.update_index);
+      PHASES.forEach((p, i) => {
+        const ph = update.phases[p] || {};
+        const c = typeof ph.cost === "number" ? Math.max(ph.cost, 1e-5) : null;
+        data[i + 1].push(c);
+        if (ph.policy_updated && c !== null) marks.push({ phase: p, x: update.update_index, y: c });
+      });
+      u.setData(data);
+    },
+    resize() { u.setSize(size(el, 210)); },
+  };
+}
+
+export function paramPlot(el, name, label, boundsByPhase) {
+  const data = [[], ...PHASES.map(() => [])];
+  const opts = {
+    ...size(el, 170),
+    scales: { x: { time: false } },
+    axes: [{ label: "impedance update" }, { label, size: 55 }],
+    series: [{ label: "update" }, ...PHASES.map((p) => ({
+      label: p, stroke: PHASE_COLORS[p], width: 1.6, points: { show: false } }))],
+    legend: { show: false },
+  };
+  const u = new uPlot(opts, data, el);
+  const seen = new Set();
+  return {
+    u,
+    add(update) {
+      if (seen.has(update.update_index) || !update.params) return;
+      seen.add(update.update_index);
+      data[0].push(update.update_index);
+      PHASES.forEach((p, i) => data[i + 1].push(update.params[p] ? update.params[p][name] : null));
+      u.setData(data);
+    },
+    resize() { u.setSize(size(el, 170)); },
+    bounds: boundsByPhase,
+  };
+}
