@@ -22,11 +22,13 @@ convex case exactly (an indefinite Huu is then first projected to the PSD cone).
 from __future__ import annotations
 
 import itertools
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 MAX_ENUM_ACTIONS = 7
 _FEAS_TOL = 1e-9
 
@@ -44,8 +46,15 @@ class BoxQPPolicy:
         self.huu = hm[n_state:, n_state:].copy()
         self.hux = hm[n_state:, :n_state].copy()
         self._table: tuple[FloatArray, FloatArray] | None = None
-        if self.m <= MAX_ENUM_ACTIONS:
-            self._table = _face_table(self.huu, self.hux)
+        # Strictly convex case: the unconstrained minimiser, where it lies in the box, is the
+        # unique solution; other states go to the exact enumeration (table built lazily).
+        self._gain: FloatArray | None = None
+        try:
+            chol = np.linalg.cholesky(self.huu)
+            if float(np.diag(chol).min()) > 1e-9 * max(float(np.abs(self.huu).max()), 1e-300):
+                self._gain = np.asarray(-np.linalg.solve(self.huu, self.hux), dtype=np.float64)
+        except np.linalg.LinAlgError:
+            pass
 
     def objective(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
         """u'Huu u + 2 x'Hxu u for batches x (N, n), u (N, m)."""
@@ -60,41 +69,74 @@ class BoxQPPolicy:
         xb = np.atleast_2d(xv)
         if xb.shape[1] != self.n or xb.ndim != 2:
             raise ValueError(f"state has shape {xv.shape}; expected ({self.n},) or (N, {self.n})")
-        if self._table is not None:
-            u = _enumerate(self._table, self.huu, self.hux, xb)
+        if self._gain is not None:
+            u = xb @ self._gain.T
+            outside = np.abs(u).max(axis=1) > 1.0
+            if outside.any():
+                u[outside] = self._solve(xb[outside])
         else:
-            u = np.stack([_active_set(self.huu, self.hux @ xi) for xi in xb])
+            u = self._solve(xb)
         return u[0] if xv.ndim == 1 else u
+
+    def _solve(self, xb: FloatArray) -> FloatArray:
+        if self.m > MAX_ENUM_ACTIONS:
+            return np.stack([_active_set(self.huu, self.hux @ xi) for xi in xb])
+        if self._table is None:
+            self._table = _face_table(self.huu, self.hux)
+        return _enumerate(self._table, self.huu, self.hux, xb)
+
+
+@lru_cache(maxsize=16)
+def _faces(m: int) -> tuple[FloatArray, IntArray, tuple[tuple[int, IntArray, IntArray], ...]]:
+    """Face sign patterns (3^m, m), each face's free-subset id, and subsets grouped by size.
+
+    A pure table of constants per m (cached; nothing else is global).
+    """
+    signs = np.array(list(itertools.product((0.0, -1.0, 1.0), repeat=m)))
+    bits = (signs == 0.0) @ (1 << np.arange(m))
+    groups = []
+    for size in range(1, m + 1):
+        combos = list(itertools.combinations(range(m), size))
+        idx = np.array(combos, dtype=np.intp)
+        ids = (1 << idx).sum(axis=1)
+        groups.append((size, idx, ids))
+    for a in (signs, bits):
+        a.setflags(write=False)
+    return signs, bits.astype(np.intp), tuple(groups)
 
 
 def _face_table(huu: FloatArray, hux: FloatArray) -> tuple[FloatArray, FloatArray]:
-    m, n = hux.shape
-    faces = list(itertools.product((0.0, -1.0, 1.0), repeat=m))
-    big_m = np.zeros((len(faces), m, n))
-    big_c = np.zeros((len(faces), m))
-    for f, face in enumerate(faces):
-        s = np.array(face)
-        free = s == 0.0
-        fixed = ~free
-        big_c[f, fixed] = s[fixed]
-        if free.any():
-            pinv = np.linalg.pinv(huu[np.ix_(free, free)], rcond=1e-12, hermitian=True)
-            big_m[f][free] = -pinv @ hux[free]
-            big_c[f, free] = -pinv @ (huu[np.ix_(free, fixed)] @ s[fixed])
-    return big_m, big_c
+    """Affine maps u_f(x) = M_f x + c_f of every face's stationary point (least squares)."""
+    m = huu.shape[0]
+    signs, bits, groups = _faces(m)
+    g = np.zeros((1 << m, m, m))  # embedded pseudo-inverse of Huu[F, F] per free subset F
+    scale = max(float(np.abs(huu).max()), 1e-300)
+    for _size, idx, ids in groups:
+        sub = huu[idx[:, :, None], idx[:, None, :]]
+        lam, vec = np.linalg.eigh(sub)
+        inv = np.where(np.abs(lam) > 1e-12 * scale, 1.0 / np.where(lam == 0.0, 1.0, lam), 0.0)
+        pinv = (vec * inv[:, None, :]) @ np.swapaxes(vec, 1, 2)
+        rows = idx[:, :, None]
+        cols = idx[:, None, :]
+        g[ids[:, None, None], rows, cols] = pinv
+    gf = g[bits]
+    big_m = -(gf @ hux)
+    big_c = signs - np.einsum("fij,fj->fi", gf, signs @ huu)
+    return np.ascontiguousarray(big_m.transpose(1, 2, 0)), np.ascontiguousarray(big_c.T[:, None, :])
 
 
 def _enumerate(
     table: tuple[FloatArray, FloatArray], huu: FloatArray, hux: FloatArray, xb: FloatArray
 ) -> FloatArray:
-    big_m, big_c = table
-    cand = np.einsum("fmn,bn->fbm", big_m, xb) + big_c[:, None, :]
-    feasible = np.all(np.abs(cand) <= 1.0 + _FEAS_TOL, axis=2)
-    lin = xb @ hux.T
-    obj = np.einsum("fbi,ij,fbj->fb", cand, huu, cand) + 2.0 * np.einsum("bi,fbi->fb", lin, cand)
-    obj = np.where(feasible, obj, np.inf)
-    best = np.argmin(obj, axis=0)
-    u = cand[best, np.arange(xb.shape[0])]
+    """Best feasible face candidate per state; arrays laid out (m, N, faces) for speed."""
+    big_m, big_c = table  # (m, n, F), (m, 1, F)
+    cand = xb @ big_m + big_c  # (m, N, F)
+    lin = (xb @ hux.T).T  # (m, N)
+    hc = np.tensordot(huu, cand, axes=1)
+    obj = ((hc + 2.0 * lin[:, :, None]) * cand).sum(axis=0)
+    obj[(np.abs(cand) > 1.0 + _FEAS_TOL).any(axis=0)] = np.inf
+    best = np.argmin(obj, axis=1)
+    u = cand[:, np.arange(xb.shape[0]), best].T
     return np.clip(u, -1.0, 1.0)
 
 

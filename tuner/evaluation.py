@@ -32,14 +32,16 @@ both flags and decide (the trainers keep the previous policy on a failed evaluat
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tuner.projection import dykstra, proj_ball, proj_cone, proj_e
-from tuner.quadratic import n_basis, quad_features, split_r, triu_layout
+from tuner.quadratic import quad_features, split_r, triu_layout
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 
 
 @dataclass(frozen=True)
@@ -95,42 +97,87 @@ def natural_residual(
     return float(np.linalg.norm(r - proj_e(r - (a @ r - b), k, radius, constant)))
 
 
+@lru_cache(maxsize=32)
+def _layout(k: int) -> tuple[IntArray, IntArray, FloatArray, IntArray, FloatArray]:
+    """Flat index tables for svec <-> matrix and for the eigenbasis map T (constants per k)."""
+    i, j, w = triu_layout(k)
+    upper = i * k + j
+    lower = j * k + i
+    # T[lp, l] = w_lp w_l / 2 (Q[i_l, a] Q[j_l, b] + Q[j_l, a] Q[i_l, b]), lp = (a, b).
+    ii = (i[:, None] * k + i[None, :]).ravel()
+    jj = (j[:, None] * k + j[None, :]).ravel()
+    ji = (j[:, None] * k + i[None, :]).ravel()
+    ij = (i[:, None] * k + j[None, :]).ravel()
+    quad = np.stack([ii, jj, ji, ij])
+    wwh = (w[:, None] * w[None, :] / 2.0).T.copy()
+    return upper, lower, w, quad, wwh
+
+
+def _project(
+    y: FloatArray, k: int, radius: float, constant: bool
+) -> tuple[FloatArray, tuple[FloatArray, FloatArray, float]]:
+    """proj_E(y) and what its Jacobian needs (eigenvalues, eigenvectors, cone-point norm)."""
+    upper, lower, w, _, _ = _layout(k)
+    nb = upper.shape[0]
+    ymat = np.empty(k * k)
+    v = y[:nb] / w
+    ymat[upper] = v
+    ymat[lower] = v
+    lam, q = np.linalg.eigh(ymat.reshape(k, k))
+    p = np.empty_like(y)
+    p[:nb] = (((q * np.maximum(lam, 0.0)) @ q.T).ravel()[upper]) * w
+    if constant:
+        p[nb] = max(float(y[nb]), 0.0)
+    nrm = float(np.sqrt(p @ p))
+    if nrm > radius:
+        p = p * (radius / nrm)
+    return p, (lam, q, nrm)
+
+
+def _jacobian(
+    y: FloatArray,
+    p: FloatArray,
+    info: tuple[FloatArray, FloatArray, float],
+    k: int,
+    radius: float,
+    constant: bool,
+) -> FloatArray:
+    """One element of the generalised Jacobian of proj_E at y (d x d).
+
+    PSD part: T' diag(omega) T with T the orthogonal map svec(X) -> svec(Q'XQ) and omega the
+    divided differences of max(., 0) on the eigenvalues (Daleckii-Krein); ball part: the
+    derivative of y -> radius y / ||y|| when the cone point lies outside the ball.
+    """
+    lam, q, nrm = info
+    upper, _, _, quad, wwh = _layout(k)
+    nb = upper.shape[0]
+    d = np.zeros((y.shape[0], y.shape[0]))
+    if lam[0] > 0.0:
+        d[:nb, :nb] = np.eye(nb)
+    elif lam[-1] > 0.0:
+        lp = np.maximum(lam, 0.0)
+        dl = lam[:, None] - lam[None, :]
+        close = np.abs(dl) <= 1e-12 * max(1.0, float(np.abs(lam).max()))
+        both = (lam[:, None] + lam[None, :] > 0).astype(np.float64)
+        omega = np.where(close, both, (lp[:, None] - lp[None, :]) / np.where(close, 1.0, dl))
+        qf = q.ravel()
+        m1, m2, m3, m4 = qf[quad].reshape(4, nb, nb)
+        t = wwh * (m1 * m2 + m3 * m4).T
+        d[:nb, :nb] = t.T @ (omega.ravel()[upper][:, None] * t)
+    if constant:
+        d[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
+    if nrm > radius:
+        ph = p / radius
+        d = (radius / nrm) * (d - np.outer(ph, ph @ d))
+    return d
+
+
 def _proj_jacobian(
     y: FloatArray, k: int, radius: float, constant: bool
 ) -> tuple[FloatArray, FloatArray]:
     """proj_E(y) and one element of its generalised Jacobian (d x d)."""
-    nb = n_basis(k)
-    i, j, w = triu_layout(k)
-    ymat = np.zeros((k, k))
-    ymat[i, j] = y[:nb] / w
-    ymat[j, i] = y[:nb] / w
-    lam, q = np.linalg.eigh(ymat)
-    lp = np.maximum(lam, 0.0)
-    p = np.empty_like(y)
-    pm = (q * lp) @ q.T
-    p[:nb] = pm[i, j] * w
-    # Divided differences of max(., 0) on the eigenvalues (Daleckii-Krein).
-    dl = lam[:, None] - lam[None, :]
-    close = np.abs(dl) <= 1e-12 * max(1.0, float(np.abs(lam).max()))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        omega = np.where(
-            close,
-            (lam[:, None] + lam[None, :] > 0).astype(float),
-            (lp[:, None] - lp[None, :]) / np.where(close, 1.0, dl),
-        )
-    # T: svec(dY) -> svec(Q' dY Q), orthogonal.
-    t = (w[:, None] * w[None, :] / 2.0) * (q[i][:, i] * q[j][:, j] + q[j][:, i] * q[i][:, j]).T
-    d = np.zeros((y.shape[0], y.shape[0]))
-    d[:nb, :nb] = t.T @ (omega[i, j][:, None] * t)
-    if constant:
-        p[nb] = max(y[nb], 0.0)
-        d[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
-    nrm = float(np.linalg.norm(p))
-    if nrm > radius:
-        ph = p / nrm
-        d = (radius / nrm) * (d - np.outer(ph, ph @ d))
-        p = p * (radius / nrm)
-    return p, d
+    p, info = _project(y, k, radius, constant)
+    return p, _jacobian(y, p, info, k, radius, constant)
 
 
 def _finish(
@@ -161,51 +208,112 @@ def solve_newton(
     tol: float = 1e-10,
     max_iter: int = 60,
 ) -> Evaluation:
-    """Semismooth Newton on the natural map (see the module docstring)."""
+    """Semismooth Newton on the natural map (see the module docstring).
+
+    Runs from r0 (when given), then from the projected LSTD solution, then from 0, until one
+    run certifies; reports the best certified (or, failing all, the lowest-residual) point.
+    """
+    starts: list[FloatArray | None] = [] if r0 is None else [np.asarray(r0, dtype=np.float64)]
+    starts += [None, np.zeros(a.shape[0])]  # None: the LSTD solution, computed when needed
+    best: Evaluation | None = None
+    total = 0
+    for s in starts:
+        s0 = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0]) if s is None else s
+        r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, max_iter)
+        total += its
+        ev = _finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+        if best is None or ev.rel_residual < best.rel_residual:
+            best = ev
+        if ev.converged:
+            break
+    assert best is not None
+    return Evaluation(
+        best.r,
+        best.H,
+        best.constant,
+        best.residual,
+        best.rel_residual,
+        total,
+        "newton",
+        best.converged,
+        best.locally_unique,
+    )
+
+
+def _newton_run(
+    a: FloatArray,
+    b: FloatArray,
+    k: int,
+    radius: float,
+    constant: bool,
+    r0: FloatArray,
+    tol: float,
+    max_iter: int,
+    memory: int = 6,
+) -> tuple[FloatArray, int, bool]:
+    """One globalised semismooth Newton run; returns (r, iterations, Jacobian regular).
+
+    Line search: nonmonotone (Grippo-Lampariello-Lucidi) on ||F_g|| against the largest of
+    the last `memory` residuals, because full semismooth steps can raise the residual
+    briefly while the active eigenvalue pattern settles. Stop test: ||F_1|| <= ||F_g|| *
+    max(1, 1/g) (the natural residual is monotone in its step), so ||F_g|| * max(1, 1/g)
+    <= tol * scale certifies the unit-step residual; the caller recomputes it exactly.
+    """
     d = a.shape[0]
     gam = 1.0 / max(float(np.linalg.norm(a)), 1e-300)
+    bound = max(1.0, 1.0 / gam)
     eye = np.eye(d)
     ga = gam * a
     gb = gam * b
-    start = np.linalg.lstsq(a, b, rcond=None)[0] if r0 is None else r0
-    r = proj_e(np.asarray(start, dtype=np.float64), k, radius, constant)
+    m_gam = eye - ga
     bscale = float(np.linalg.norm(b))
-    unique = True
-    it = 0
-    p, dj = _proj_jacobian(r - (ga @ r - gb), k, radius, constant)
+    r = proj_e(r0, k, radius, constant)
+    y = r - (ga @ r - gb)
+    p, info = _project(y, k, radius, constant)
     f = r - p
-    fn = float(np.linalg.norm(f))
-    for it in range(1, max_iter + 1):
-        rel = natural_residual(a, b, r, k, radius, constant) / max(
-            float(np.linalg.norm(r)), bscale, 1e-300
-        )
-        if rel <= tol:
-            return _finish(a, b, r, k, radius, constant, it - 1, "newton", tol, unique)
-        jac = eye - dj @ (eye - ga)
+    fn = float(np.sqrt(f @ f))
+    hist = [fn]
+    jac: FloatArray | None = None
+    for it in range(max_iter):
+        if fn * bound <= tol * max(float(np.sqrt(r @ r)), bscale, 1e-300):
+            if jac is None:
+                jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
+            return r, it, _regular(jac)
+        jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
         try:
             step = np.linalg.solve(jac, -f)
-            unique = bool(np.linalg.cond(jac) < 1e12)
         except np.linalg.LinAlgError:
             step = np.linalg.lstsq(jac, -f, rcond=None)[0]
-            unique = False
+        if not np.all(np.isfinite(step)):
+            step = np.linalg.lstsq(jac, -f, rcond=None)[0]
+        ref = max(hist[-memory:])
         t = 1.0
         accepted = False
-        for _ in range(30):
+        for _ in range(20):
             rn = r + t * step
-            pn, djn = _proj_jacobian(rn - (ga @ rn - gb), k, radius, constant)
+            yn = rn - (ga @ rn - gb)
+            pn, infon = _project(yn, k, radius, constant)
             fnew = rn - pn
-            fnn = float(np.linalg.norm(fnew))
-            if fnn <= (1.0 - 1e-4 * t) * fn or fnn == 0.0:
+            fnn = float(np.sqrt(fnew @ fnew))
+            if fnn <= (1.0 - 1e-4 * t) * ref:
                 accepted = True
                 break
             t *= 0.5
         if not accepted:  # projected (fixed-point) step: always defined
             rn = p
-            pn, djn = _proj_jacobian(rn - (ga @ rn - gb), k, radius, constant)
+            yn = rn - (ga @ rn - gb)
+            pn, infon = _project(yn, k, radius, constant)
             fnew = rn - pn
-            fnn = float(np.linalg.norm(fnew))
-        r, p, dj, f, fn = rn, pn, djn, fnew, fnn
-    return _finish(a, b, r, k, radius, constant, it, "newton", tol, unique)
+            fnn = float(np.sqrt(fnew @ fnew))
+        r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
+        hist.append(fn)
+    return r, max_iter, _regular(jac if jac is not None else eye)
+
+
+def _regular(jac: FloatArray) -> bool:
+    """Whether the Newton matrix is well conditioned (the solution is locally unique)."""
+    sv = np.linalg.svd(jac, compute_uv=False)
+    return bool(sv[-1] > 1e-10 * sv[0])
 
 
 def solve_projected(
