@@ -40,6 +40,8 @@ class ViewerQueue:
             self.queue.put_nowait(data)
         except asyncio.QueueFull:
             self.overflowed.set()
+            self.queue.get_nowait()  # wake the sender so that it sees the overflow and closes
+            self.queue.put_nowait(data)
 
 
 def _same_origin(ws: WebSocket) -> bool:
@@ -50,11 +52,16 @@ def _same_origin(ws: WebSocket) -> bool:
 
 
 async def _send_loop(ws: WebSocket, vq: ViewerQueue) -> None:
-    while True:
-        data = await vq.queue.get()
-        await ws.send_bytes(data)
-        if vq.queue.empty():
-            await asyncio.sleep(0)  # let other viewers and the server run between bursts
+    """Forward queued bytes; close with 1013 when the viewer fell too far behind."""
+    try:
+        while not vq.overflowed.is_set():
+            data = await vq.queue.get()
+            await ws.send_bytes(data)
+            if vq.queue.empty():
+                await asyncio.sleep(0)  # let other viewers and the server run between bursts
+        await ws.close(code=1013, reason="viewer too slow: reconnect")
+    except (WebSocketDisconnect, RuntimeError, OSError):
+        pass  # the viewer went away; the receive side ends the handler
 
 
 async def _until_disconnect(ws: WebSocket) -> None:
@@ -83,20 +90,11 @@ async def stream(ws: WebSocket, session_id: str) -> None:
         return
     vq = ViewerQueue(asyncio.get_running_loop(), ctx.server.stream_queue_messages)
     sub = ctx.bus.subscribe(session_id, vq.deliver, replay=True)
-    tasks = [
-        asyncio.create_task(_send_loop(ws, vq)),
-        asyncio.create_task(_until_disconnect(ws)),
-        asyncio.create_task(vq.overflowed.wait()),
-    ]
+    sender = asyncio.create_task(_send_loop(ws, vq))
     try:
-        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
-        if tasks[2] in done:
-            with contextlib.suppress(Exception):
-                await ws.close(code=1013, reason="viewer too slow: reconnect")
+        await _until_disconnect(ws)
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
         sub.close()
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        sender.cancel()

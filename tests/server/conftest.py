@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from argon2 import PasswordHasher
@@ -21,9 +22,13 @@ ADMIN = ("admin", "admin-password-1")
 CLINICIAN = ("clin", "clinician-password-1")
 
 
-def make_app(tmp_path: Path, **server: object) -> FastAPI:
+def make_app(tmp_path: Path, plant_factory: Any = None, **server: object) -> FastAPI:
     settings = Settings(data_dir=tmp_path, db_path=tmp_path / "kneetune.db")
-    app = create_app(settings, ServerSettings(viewer_enabled=False, **server))  # type: ignore[arg-type]
+    app = create_app(
+        settings,
+        ServerSettings(viewer_enabled=False, **server),
+        plant_factory=plant_factory,  # type: ignore[arg-type]
+    )
     accounts = Accounts(app.state.ctx.store, hasher=FAST_HASHER)
     app.state.ctx.accounts = accounts
     accounts.create_user(*ADMIN, role="admin")

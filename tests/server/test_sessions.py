@@ -1,0 +1,159 @@
+"""Session routes and the WebSocket stream against the real SessionManager and Store, with the
+scripted fake plant of tests/fakes.py (fast, no MuJoCo)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import orjson
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from tests.fakes import FakePlant
+from tests.server.conftest import CLINICIAN, assert_problem, login, make_app
+
+
+def _factory(spec: Any, patient: dict[str, Any], mode: str, seed: int) -> FakePlant:
+    return FakePlant(seed=seed, delay_s=0.03)
+
+
+@pytest.fixture
+def sapp(tmp_path: Path) -> Iterator[FastAPI]:
+    a = make_app(tmp_path, plant_factory=_factory)
+    yield a
+    a.state.ctx.manager.shutdown()
+    a.state.ctx.store.close()
+
+
+@pytest.fixture
+def client(sapp: FastAPI) -> TestClient:
+    return login(TestClient(sapp), CLINICIAN)
+
+
+def _spec(pid: str, **kw: Any) -> dict[str, Any]:
+    return {
+        "patient_id": pid,
+        "plant": {"kind": "sim", "preset": "default", "pace": None},
+        "max_updates": 40,
+        **kw,
+    }
+
+
+def _new_session(client: TestClient, **kw: Any) -> dict[str, Any]:
+    pid = client.post("/api/patients", json={"name": "Ann"}).json()["id"]
+    r = client.post("/api/sessions", json=_spec(pid, **kw))
+    assert r.status_code == 201, r.text
+    return r.json()  # type: ignore[no-any-return]
+
+
+def _wait(client: TestClient, sid: str, pred: Any, timeout_s: float = 20.0) -> dict[str, Any]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        s = client.get(f"/api/sessions/{sid}").json()
+        if pred(s):
+            return s  # type: ignore[no-any-return]
+        time.sleep(0.05)
+    raise AssertionError(f"session never reached the condition: {s}")
+
+
+def test_bad_session_spec_is_422_and_stores_nothing(client: TestClient) -> None:
+    pid = client.post("/api/patients", json={"name": "Ann"}).json()["id"]
+    bad_params = {
+        p: {"k_nm_per_deg": 1e6, "theta_e_deg": 0, "c_nms_per_deg": 0}
+        for p in ("STF", "STE", "SWF", "SWE")
+    }
+    for spec, field in (
+        (_spec(pid, mode="swimming"), "mode"),
+        (_spec(pid, phases={"XYZ": {}}), "phases"),
+        (_spec(pid, initial_params=bad_params), "initial_params"),
+        (_spec(pid, max_updates=0), "max_updates"),
+        (_spec(pid, plant={"kind": "rocket"}), "plant"),
+    ):
+        body = assert_problem(client.post("/api/sessions", json=spec), 422)
+        assert field in (body["field"] or "") + body["detail"], body
+    assert_problem(client.post("/api/sessions", json=_spec("no-such-patient")), 404)
+    assert client.get("/api/sessions").json() == []
+
+
+def test_session_lifecycle_stream_and_audit(sapp: FastAPI, client: TestClient) -> None:
+    s = _new_session(client)
+    sid = s["id"]
+    assert s["state"] == "created"
+    assert_problem(client.post(f"/api/sessions/{sid}/pause"), 409)
+    assert client.post(f"/api/sessions/{sid}/start").status_code == 200
+    with client.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        seen: dict[str, dict[str, Any]] = {}
+        seqs = []
+        while not {"status", "cycle", "update"} <= set(seen):
+            msg = orjson.loads(ws.receive_bytes())
+            seen.setdefault(msg["type"], msg)
+            seqs.append(msg["seq"])
+        assert seqs == sorted(seqs) and seqs[0] == 1  # the late joiner got the history first
+    cycle, update = seen["cycle"], seen["update"]
+    assert len(cycle["pct"]) == len(cycle["knee_angle_deg"]) == 101
+    assert set(update["phases"]) == {"STF", "STE", "SWF", "SWE"}
+    assert client.post(f"/api/sessions/{sid}/pause").json()["state"] == "paused"
+    params = client.get("/api/catalog").json()["start_params"]
+    params["SWF"]["k_nm_per_deg"] = 1e6
+    body = assert_problem(client.put(f"/api/sessions/{sid}/override", json={"params": params}), 422)
+    assert "SWF" in body["detail"]
+    assert client.post(f"/api/sessions/{sid}/resume").status_code == 200
+    _wait(client, sid, lambda s: s["state"] == "running")
+    r = client.put(f"/api/sessions/{sid}/approve-mode", json={"on": True})
+    assert r.status_code == 200
+    after = client.post(f"/api/sessions/{sid}/estop").json()
+    assert after["state"] == "stopped" and after["reason"] == "emergency stop"
+    assert_problem(client.post(f"/api/sessions/{sid}/start"), 409)
+    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    assert "estop" in kinds
+    actions = [a["action"] for a in client.get(f"/api/sessions/{sid}/audit").json()]
+    for a in (
+        "session.create",
+        "session.start",
+        "session.pause",
+        "session.resume",
+        "session.approve_mode",
+        "session.estop",
+    ):
+        assert a in actions
+    assert all(a["actor"] == CLINICIAN[0] for a in client.get(f"/api/sessions/{sid}/audit").json())
+    ups = client.get(f"/api/sessions/{sid}/updates").json()
+    assert ups and ups[0]["update_index"] >= 1
+    hist = client.get(f"/api/patients/{s['patient_id']}/sessions").json()
+    assert [h["id"] for h in hist] == [sid]
+
+
+def test_stream_unknown_session_and_foreign_origin(client: TestClient) -> None:
+    with client.websocket_connect("/api/sessions/nope/stream") as ws:
+        with pytest.raises(WebSocketDisconnect) as e:
+            ws.receive_bytes()
+    assert e.value.code == 4404
+    s = _new_session(client)
+    headers = {"origin": "http://evil.example"}
+    with client.websocket_connect(f"/api/sessions/{s['id']}/stream", headers=headers) as ws:
+        with pytest.raises(WebSocketDisconnect) as e:
+            ws.receive_bytes()
+    assert e.value.code == 4403
+
+
+def test_many_viewers_get_the_same_bytes(sapp: FastAPI, client: TestClient) -> None:
+    s = _new_session(client)
+    bus = sapp.state.ctx.bus
+    sockets = [client.websocket_connect(f"/api/sessions/{s['id']}/stream") for _ in range(3)]
+    entered = [ws.__enter__() for ws in sockets]
+    try:
+        first = [ws.receive_bytes() for ws in entered]  # the "created" status from history
+        sent = bus.publish(
+            s["id"],
+            {"type": "event", "kind": "fault", "phase": None, "actor": "system", "message": "test"},
+        )
+        got = [ws.receive_bytes() for ws in entered]
+        assert len(set(first)) == 1 and all(g == sent for g in got)
+    finally:
+        for ws in sockets:
+            ws.__exit__(None, None, None)
