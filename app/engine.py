@@ -1,0 +1,416 @@
+"""The tuning loop of one session (ARCHITECTURE.md, data flow of one impedance update).
+
+Per update: walk n cycles under the current 12 parameters; average features per phase;
+safety reset when a peak error passes the bound; per phase complete the transition
+(x, u, g, x') and feed it to the online learner (a policy update every batch); success
+bookkeeping (8 of 10); choose the next action, clamp to the plant's bounds; commit everything
+in one transaction (app.records); publish; only then apply the new parameters.
+
+The engine is the single writer of its session's state, except the emergency stop, which
+the manager writes at once (app.sessions) while the engine only stands down.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+
+from app import records
+from app.bus import Bus
+from app.control import Control
+from app.learners import make_learners, restore_learners
+from app.observe import Observation, Targets, observe
+from app.phase_tuner import Pending, PhaseTuner
+from app.plant import Plant, is_linked
+from app.specs import SessionSpec
+from app.store import Store
+from sim.gait import (
+    PHASES,
+    GaitCycle,
+    ImpedanceParams,
+    LinkLostError,
+    PlantFaultError,
+)
+from tuner.costs import action_to_delta, delta_to_action
+from tuner.normative import load_curve
+from tuner.rules import safety_violation
+
+log = logging.getLogger(__name__)
+MAX_BAD_WALKS = 5
+
+
+class SessionEngine:
+    """Runs one session on one plant until success, the update limit, stop or failure."""
+
+    def __init__(
+        self,
+        store: Store,
+        bus: Bus,
+        session_id: str,
+        spec: SessionSpec,
+        plant: Plant,
+        control: Control,
+        link_poll_s: float = 0.5,
+        resume: dict[str, Any] | None = None,
+    ) -> None:
+        self.store, self.bus, self.sid, self.spec = store, bus, session_id, spec
+        self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
+        desc = plant.describe()
+        self.bounds = desc.bounds
+        self.safe = spec.initial() or desc.safe_params
+        self.bounds.check(self.safe)
+        self.targets = Targets.of(load_curve(spec.target_curve))
+        self.patient_id = store.get_session(session_id)["patient_id"]
+        self.approve_mode = spec.approve_mode
+        if resume is None:
+            self.k = 0
+            self.params = self.safe
+            self.proposed: ImpedanceParams | None = None
+            self.tuners, self.rngs = make_learners(store, spec)
+            self.bad_walks = 0
+        else:
+            self.k = int(resume["k"])
+            self.params = ImpedanceParams.from_mapping(resume["params"])
+            prop = resume.get("proposed")
+            self.proposed = None if prop is None else ImpedanceParams.from_mapping(prop)
+            self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
+            self.tuners, self.rngs = restore_learners(spec, resume["phases"])
+            self.bad_walks = int(resume.get("bad_walks", 0))
+
+    # -- state helpers ----------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        """Everything needed to resume after a crash, stored with each update."""
+        return {
+            "k": self.k,
+            "params": self.params.to_mapping(),
+            "proposed": None if self.proposed is None else self.proposed.to_mapping(),
+            "approve_mode": self.approve_mode,
+            "bad_walks": self.bad_walks,
+            "phases": {t.name: t.to_state(self.rngs.get(t.name)) for t in self.tuners},
+        }
+
+    def _state(self, state: str, reason: str | None, **extra: Any) -> None:
+        if self.control.estop:  # the manager owns the state after an emergency stop
+            return
+        records.set_state(self.store, self.sid, state, reason, **extra)
+        self.bus.publish(
+            self.sid, {"type": "status", "state": state, "update_index": self.k, "reason": reason}
+        )
+
+    def _event(
+        self,
+        kind: str,
+        message: str,
+        actor: str = "tuner",
+        phase: str | None = None,
+        details: dict[str, Any] | None = None,
+    ) -> None:
+        ev = records.event(self.sid, self.k, kind, message, actor, phase, details)
+        with self.store.transaction() as db:
+            self.store.add_event(db, ev)
+        records.publish_event(self.bus, ev)
+
+    def _apply(self, params: ImpedanceParams) -> bool:
+        """Apply unless an emergency stop came first (checked under the control lock)."""
+        with self.control.cond:
+            if self.control.estop:
+                return False
+            self.plant.apply(params)
+            return True
+
+    # -- the loop -----------------------------------------------------------------------
+    def run(self) -> str:
+        """Run to an end state; returns it. Never raises (failures end the session)."""
+        try:
+            return self._run()
+        except Exception as e:  # a bug or an unexpected plant error: fail safe, keep data
+            log.exception("session %s failed", self.sid)
+            self._safe_reset()
+            self._event("failed", f"session failed: {type(e).__name__}: {e}", actor="system")
+            self._state("failed", f"error: {type(e).__name__}")
+            self.plant.stop()
+            return "failed"
+
+    def _safe_reset(self) -> None:
+        try:
+            self.plant.reset_to_safe()
+        except Exception:  # the plant may be gone; nothing more to do
+            log.exception("reset_to_safe failed for session %s", self.sid)
+
+    def _run(self) -> str:
+        resumed = self.k > 0
+        self._state("running", None, started=True)
+        self._event(
+            "resumed_after_crash" if resumed else "started",
+            f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'}",
+            actor="system",
+        )
+        if not self._apply(self.params):
+            return self._end()
+        if self.proposed is not None:
+            end = self._await_approval()
+            if end:
+                return end
+        while True:
+            end = self._checkpoint()
+            if end:
+                return end
+            if self.k >= self.spec.max_updates:
+                self._event("failed", f"{self.k} updates without success", actor="system")
+                self._state("failed", "max updates reached", ended=True)
+                self.plant.stop()
+                return "failed"
+            try:
+                cycles = self.plant.walk(self.spec.cycles_per_update)
+            except LinkLostError as e:
+                self._link_lost(str(e))
+                continue
+            except PlantFaultError as e:
+                self._safe_reset()
+                self._event("fault", f"plant fault: {e}", actor="plant")
+                self._state("failed", "plant fault", ended=True)
+                self.plant.stop()
+                return "failed"
+            if self.control.ending:
+                continue  # a walk cut short by stop: no sample is formed from it
+            end = self._update(cycles)
+            if end:
+                return end
+
+    def _end(self) -> str:
+        """Stand down after stop, emergency stop or shutdown."""
+        c = self.control
+        if c.estop:  # the manager already reset the plant and wrote state + event
+            self._safe_reset()
+            self.plant.stop()
+            return "stopped"
+        if c.interrupt:
+            self._state("interrupted", "server shutdown")
+            self.plant.stop()
+            return "interrupted"
+        self._event("stopped", "session stopped", actor=c.actor)
+        self._state("stopped", "clinician stop", ended=True)
+        self.plant.stop()
+        return "stopped"
+
+    def _checkpoint(self) -> str | None:
+        """Between updates: stop, pause, override, approve-mode changes."""
+        c = self.control
+        if c.ending:
+            return self._end()
+        if c.approve_mode is not None:
+            self.approve_mode, c.approve_mode = bool(c.approve_mode), None
+        if c.override is not None:
+            self._override(c.override, c.actor)
+            c.override = None
+        if c.pause:
+            self._event("paused", "tuning paused", actor=c.actor)
+            self._state("paused", "clinician pause")
+            while c.pause and not c.ending:
+                c.wait(0.2)
+                if c.override is not None:
+                    self._override(c.override, c.actor)
+                    c.override = None
+            if c.ending:
+                return self._end()
+            self._event("resumed", "tuning resumed", actor=c.actor)
+            self._state("running", None)
+        return None
+
+    def _override(self, params: ImpedanceParams, actor: str) -> None:
+        self.bounds.check(params)
+        if not self._apply(params):
+            return
+        self.params = params
+        for t in self.tuners:
+            if t.pending is not None:  # the next transition is not the learner's action
+                t.pending.usable = t.pending.on_policy = False
+        self._event(
+            "override",
+            "parameters set by clinician",
+            actor=actor,
+            details={"params": params.to_mapping()},
+        )
+        records.save_engine(self.store, self.sid, self.snapshot())
+
+    def _link_lost(self, message: str) -> None:
+        self._event("link_lost", f"link lost: {message}", actor="plant")
+        self._state("paused", "link lost")
+        while not self.control.ending and not is_linked(self.plant):
+            self.control.wait(self.link_poll_s)
+        if self.control.ending:
+            return
+        self._event("link_restored", "link restored; parameters re-applied", actor="plant")
+        self._state("running", None)
+        self._apply(self.params)
+
+    # -- one impedance update ---------------------------------------------------------------
+    def _update(self, cycles: list[GaitCycle]) -> str | None:
+        obs = observe(cycles, self.targets)
+        if obs is None:
+            self.bad_walks += 1
+            self._event(
+                "fault",
+                f"no usable gait cycle in {len(cycles)} walked",
+                actor="plant",
+                details={"flags": [sorted(c.flags) for c in cycles]},
+            )
+            if self.bad_walks >= MAX_BAD_WALKS:
+                self._safe_reset()
+                self._state("failed", "no usable gait cycles", ended=True)
+                self.plant.stop()
+                return "failed"
+            return None
+        self.bad_walks = 0
+        self.k += 1
+        step = self._decide(obs)
+        records.commit_update(
+            self.store, self.sid, self.patient_id, self.spec, self.k, step, cycles, self.snapshot()
+        )
+        records.publish_update(self.bus, self.sid, self.k, step, cycles)
+        if all(t.success for t in self.tuners if t.tune):
+            self._event("succeeded", f"all tuned phases succeeded after {self.k} updates")
+            self._state("succeeded", f"success after {self.k} updates", ended=True)
+            self.plant.stop()
+            return "succeeded"
+        if self.proposed is not None:
+            return self._await_approval()
+        self._apply(self.params)
+        return None
+
+    def _decide(self, obs: Observation) -> records.Step:
+        """Transitions, learning, success, next action and clamped parameters."""
+        step = records.Step(obs=obs)
+        bad = [
+            p
+            for i, p in enumerate(PHASES)
+            if safety_violation(float(obs.peak_error_deg[i]), self.spec.safety_bound_deg)
+        ]
+        reset = bool(bad)
+        cur = self.params.to_array()
+        xs, us = {}, {}
+        for i, t in enumerate(self.tuners):
+            pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
+            x = t.state(pe, te, obs.harmonic_error_deg[i])
+            xs[t.name] = x
+            step.policy_updated[t.name] = self._learn(t, x, step, reset)
+            if t.record_errors(pe, te):
+                step.events.append(
+                    ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
+                )
+            t.last_reset = reset
+            if reset or not t.tune or t.success or t.learner is None:
+                us[t.name] = np.zeros(3)
+            else:
+                us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
+        if reset:
+            new = self.safe.to_array()
+            for p in bad:
+                e = float(obs.peak_error_deg[PHASES.index(p)])
+                step.events.append(
+                    (
+                        "safety_reset",
+                        p,
+                        f"{p} peak error {e:+.1f} deg beyond the "
+                        f"{self.spec.safety_bound_deg:g} deg safety bound: "
+                        "reset to safe set",
+                    )
+                )
+        else:
+            new = cur.copy()
+            for i, t in enumerate(self.tuners):
+                new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
+            lo, hi = self.bounds.arrays()
+            new = np.clip(new, lo, hi)
+        for i, t in enumerate(self.tuners):
+            on_policy = not reset and t.tune and not t.success and t.learner is not None
+            u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
+            g = t.cost(xs[t.name], u)
+            t.costs.append(g)
+            sample = step.samples.get(t.name)
+            if sample is not None:
+                sample["u_next"] = u.tolist()
+            t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
+            step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
+        params = ImpedanceParams.from_array(new)
+        step.params_before = self.params
+        if self.approve_mode and not reset and params != self.params:
+            self.proposed = params
+            step.proposed = params
+        else:
+            self.params = params
+        step.params = self.params
+        step.tuners = self.tuners
+        return step
+
+    def _learn(self, t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool:
+        """Complete the pending transition with x'; feed it to the learner when on-policy."""
+        p = t.pending
+        if p is None:
+            return False
+        step.samples[t.name] = {
+            "x": p.x,
+            "u": p.u,
+            "g": p.g,
+            "x_next": x.tolist(),
+            "u_next": None,
+            "usable": p.usable,
+        }
+        if not (p.on_policy and t.learner is not None and t.tune and not t.success):
+            return False
+        was_active = t.learner.learning_active
+        updated = bool(
+            t.learner.observe(np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset)
+        )
+        if updated:
+            step.events.append(
+                ("policy_update", t.name, f"{t.name} policy update {t.learner.policy_updates}")
+            )
+        if was_active and not t.learner.learning_active:
+            step.events.append(
+                (
+                    "early_stop",
+                    t.name,
+                    f"{t.name} online learning deactivated: {t.learner.last_decision}",
+                )
+            )
+        elif not was_active and t.learner.learning_active:
+            step.events.append(
+                (
+                    "learning_reactivated",
+                    t.name,
+                    f"{t.name} online learning reactivated: {t.learner.last_decision}",
+                )
+            )
+        return updated
+
+    def _await_approval(self) -> str | None:
+        """Approve mode: hold the proposal until approve, reject or stop."""
+        c = self.control
+        self._state("running", "awaiting approval")
+        while c.decision is None and not c.ending:
+            c.wait(0.2)
+        if c.ending:
+            return self._end()
+        decision, c.decision = c.decision, None
+        assert self.proposed is not None
+        if decision == "approve":
+            if not self._apply(self.proposed):
+                return self._end()
+            self.params = self.proposed
+            self._event("approved", "proposed parameters applied", actor=c.actor)
+        else:
+            for t in self.tuners:
+                if t.pending is not None:
+                    t.pending.u = [0.0, 0.0, 0.0]
+                    t.pending.g = t.cost(np.asarray(t.pending.x), np.zeros(3))
+                    t.pending.on_policy = False  # u = 0 really happened: usable offline
+            self._event(
+                "rejected", "proposed parameters rejected; kept the current ones", actor=c.actor
+            )
+        self.proposed = None
+        records.save_engine(self.store, self.sid, self.snapshot())
+        self._state("running", None)
+        return None

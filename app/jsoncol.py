@@ -1,0 +1,58 @@
+"""JSON text columns: orjson encode/decode with exact float round trips, numpy allowed."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import orjson
+
+from app.bus import encode
+
+
+def dumps(value: Any) -> str:
+    """Serialise to JSON text (numpy arrays and scalars allowed); floats round-trip exactly.
+
+    Integers beyond 64 bits (a PCG64 generator state) fall back to the standard library.
+    """
+    try:
+        return encode(value).decode()
+    except TypeError:
+        return json.dumps(value, default=_plain, separators=(",", ":"))
+
+
+def _plain(obj: Any) -> Any:
+    return orjson.loads(encode(obj))
+
+
+def loads(text: str | bytes | None) -> Any:
+    """Parse JSON text; None stays None."""
+    if text is None:
+        return None
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
+
+
+def decode_row(row: dict[str, Any]) -> dict[str, Any]:
+    """Replace every ``<name>_json`` column by ``<name>`` holding the decoded value."""
+    out: dict[str, Any] = {}
+    for key, value in row.items():
+        if key.endswith("_json"):
+            out[key[: -len("_json")]] = loads(value)
+        else:
+            out[key] = value
+    return out
+
+
+def encode_row(row: dict[str, Any], json_columns: frozenset[str]) -> dict[str, Any]:
+    """Inverse of decode_row for the given column names (``x`` -> ``x_json`` text)."""
+    out: dict[str, Any] = {}
+    for key, value in row.items():
+        col = f"{key}_json"
+        if col in json_columns:
+            out[col] = None if value is None else dumps(value)
+        else:
+            out[key] = value
+    return out

@@ -1,0 +1,145 @@
+"""One FSM phase of a session: its features, state, learner, success record and pending action.
+
+The engine holds four of these. Each turns the averaged gait features of an update into the
+normalised state x, asks its learner (online PICE, or LSPI as a baseline) for an action u, and
+remembers (x, u, g) until the next update completes the transition (x, u, g, x').
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.errors import InvalidInputError
+from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_state, stage_cost
+from tuner.rules import in_target, is_success
+
+FloatArray = NDArray[np.float64]
+N_HARMONICS = 2
+"""Harmonics per phase segment for harmonic features: state dimension 2 * 2 + 1 = 5."""
+
+
+class Learner(Protocol):
+    """What the engine needs of a tuner policy (tuner.OnlinePICE satisfies it)."""
+
+    learning_active: bool
+    policy_updates: int
+    last_decision: Any
+
+    def act(self, x: FloatArray) -> FloatArray: ...
+
+    def greedy(self, x: FloatArray) -> FloatArray: ...
+
+    def observe(
+        self, x: FloatArray, u: FloatArray, g: float, x_next: FloatArray, safety_reset: bool = ...
+    ) -> bool: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+
+@dataclass
+class Pending:
+    """The half of a transition known after an update: state, applied action, stage cost."""
+
+    x: list[float]
+    u: list[float]
+    g: float
+    usable: bool  # False when the action was not the learner's (reset, override, reject)
+    on_policy: bool  # True when the learner chose u (only those are fed back online)
+
+
+@dataclass
+class PhaseTuner:
+    """Per-phase tuning state of one session (serialisable through to_state/load_state)."""
+
+    name: str
+    tune: bool
+    features: str
+    learner: Learner | None
+    scaling: PhaseScaling = field(default_factory=PhaseScaling)
+    weights: CostWeights | None = None
+    history: list[bool] = field(default_factory=list)
+    costs: list[float] = field(default_factory=list)
+    success: bool = False
+    pending: Pending | None = None
+    last_reset: bool = False
+
+    @classmethod
+    def build(cls, name: str, tune: bool, features: str, learner: Learner | None) -> PhaseTuner:
+        if features not in ("time", "harmonic"):
+            raise InvalidInputError(
+                f"{name}: unknown features {features!r}",
+                field="features",
+                fix="use time or harmonic",
+            )
+        n_state = 2 if features == "time" else 2 * N_HARMONICS + 1
+        weights = None if n_state == 2 else CostWeights(rs=np.eye(n_state) / n_state)
+        return cls(name, tune, features, learner, default_scaling(name), weights)
+
+    # -- state and cost -------------------------------------------------------------
+    def state(
+        self, peak_error_deg: float, time_error_frac: float, harmonic_error_deg: FloatArray | None
+    ) -> FloatArray:
+        """Normalised state x: time features (2,) or harmonic coefficient errors (5,)."""
+        if self.features == "time":
+            return np.asarray(
+                normalised_state(peak_error_deg, time_error_frac, self.scaling), dtype=np.float64
+            )
+        assert harmonic_error_deg is not None
+        return np.asarray(harmonic_error_deg, dtype=np.float64) / self.scaling.peak_deg
+
+    def cost(self, x: FloatArray, u: FloatArray) -> float:
+        return float(stage_cost(x, u, self.weights))
+
+    def record_errors(self, peak_error_deg: float, time_error_frac: float) -> bool:
+        """Append this update's in-target flag; latch success at 8 of the last 10."""
+        hit = in_target(peak_error_deg, time_error_frac)
+        self.history.append(hit)
+        newly = False
+        if self.tune and not self.success and is_success(self.history):
+            self.success = newly = True
+        return newly
+
+    def in_target_count(self, window: int = 10) -> int:
+        return sum(self.history[-window:])
+
+    @property
+    def status(self) -> str:
+        if not self.tune:
+            return "fixed"
+        if self.last_reset:
+            return "reset"
+        if self.success:
+            return "success"
+        if self.learner is not None and not self.learner.learning_active:
+            return "deployed"
+        return "learning"
+
+    @property
+    def policy_updates(self) -> int:
+        return 0 if self.learner is None else int(self.learner.policy_updates)
+
+    # -- persistence ----------------------------------------------------------------
+    def to_state(self, rng: np.random.Generator | None) -> dict[str, Any]:
+        """JSON-safe snapshot (learner state, rng state, history, pending transition)."""
+        return {
+            "learner": None if self.learner is None else self.learner.state_dict(),
+            "rng": None if rng is None else rng.bit_generator.state,
+            "history": list(self.history),
+            "costs": list(self.costs),
+            "success": self.success,
+            "last_reset": self.last_reset,
+            "pending": None if self.pending is None else self.pending.__dict__.copy(),
+        }
+
+    def load_state(self, d: dict[str, Any]) -> None:
+        """Restore history, success and the pending transition (the learner is rebuilt)."""
+        self.history = [bool(h) for h in d["history"]]
+        self.costs = [float(c) for c in d["costs"]]
+        self.success = bool(d["success"])
+        self.last_reset = bool(d.get("last_reset", False))
+        p = d.get("pending")
+        self.pending = None if p is None else Pending(**p)
