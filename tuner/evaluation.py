@@ -213,13 +213,28 @@ def solve_newton(
     Runs from r0 (when given), then from the projected LSTD solution, then from 0, until one
     run certifies; reports the best certified (or, failing all, the lowest-residual) point.
     """
-    starts: list[FloatArray | None] = [] if r0 is None else [np.asarray(r0, dtype=np.float64)]
-    starts += [None, np.zeros(a.shape[0])]  # None: the LSTD solution, computed when needed
+    # Attempts: a short run with step 1/||A|| (fast on well-posed data), then longer runs
+    # with a 100x step, which separates the eigenvalues of the PSD active set better (the
+    # multipliers enter r - g(Ar - b) scaled by g): continuing, then from the LSTD
+    # solution (when r0 was the first start), then from 0.
+    plan: list[tuple[str, float, int]] = [("first", 1.0, min(12, max_iter))]
+    plan.append(("continue", 100.0, max_iter))
+    if r0 is not None:
+        plan.append(("lstsq", 100.0, max_iter))
+    plan.append(("zero", 100.0, max_iter))
     best: Evaluation | None = None
     total = 0
-    for s in starts:
-        s0 = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0]) if s is None else s
-        r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, max_iter)
+    r = np.zeros(a.shape[0])
+    for start, scale, iters in plan:
+        if start == "first" and r0 is not None:
+            s0 = np.asarray(r0, dtype=np.float64)
+        elif start in ("first", "lstsq"):
+            s0 = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+        elif start == "continue":
+            s0 = r
+        else:
+            s0 = np.zeros(a.shape[0])
+        r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, iters, gamma_scale=scale)
         total += its
         ev = _finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
         if best is None or ev.rel_residual < best.rel_residual:
@@ -250,6 +265,7 @@ def _newton_run(
     tol: float,
     max_iter: int,
     memory: int = 6,
+    gamma_scale: float = 1.0,
 ) -> tuple[FloatArray, int, bool]:
     """One globalised semismooth Newton run; returns (r, iterations, Jacobian regular).
 
@@ -260,7 +276,7 @@ def _newton_run(
     <= tol * scale certifies the unit-step residual; the caller recomputes it exactly.
     """
     d = a.shape[0]
-    gam = 1.0 / max(float(np.linalg.norm(a)), 1e-300)
+    gam = gamma_scale / max(float(np.linalg.norm(a)), 1e-300)
     bound = max(1.0, 1.0 / gam)
     eye = np.eye(d)
     ga = gam * a
