@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
 import orjson
 
 from app.bus import encode
+
+_BIG_INT = re.compile(r"\d{19,}")
 
 
 def dumps(value: Any) -> str:
@@ -29,10 +32,10 @@ def loads(text: str | bytes | None) -> Any:
     """Parse JSON text; None stays None."""
     if text is None:
         return None
-    try:
-        return orjson.loads(text)
-    except orjson.JSONDecodeError:
-        return json.loads(text)
+    raw = text.decode() if isinstance(text, bytes) else text
+    if _BIG_INT.search(raw):  # orjson would turn integers beyond 64 bits into floats
+        return json.loads(raw)
+    return orjson.loads(raw)
 
 
 def decode_row(row: dict[str, Any]) -> dict[str, Any]:

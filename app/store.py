@@ -305,7 +305,7 @@ class Store:
         if kind is not None:
             where.append("kind = ?")
             params.append(kind)
-        sql = f"SELECT * FROM policies WHERE {' AND '.join(where)} ORDER BY created_at, id"
+        sql = f"SELECT * FROM policies WHERE {' AND '.join(where)} ORDER BY rowid"
         return self.rows(sql, tuple(params))
 
     def put_job(self, job_id: str, **fields: Any) -> None:
