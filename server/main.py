@@ -25,7 +25,7 @@ from server import problems
 from server.config import ServerSettings
 from server.context import Context
 from server.limits import BodyLimit
-from server.routes import auth, catalog, patients, sessions, stream, users
+from server.routes import auth, catalog, patients, policies, sessions, stream, users
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
@@ -83,7 +83,7 @@ def create_app(
         """Liveness probe (public)."""
         return {"ok": True}
 
-    for module in (auth, users, patients, catalog, sessions, stream):
+    for module in (auth, users, patients, catalog, policies, sessions, stream):
         app.include_router(module.router)
 
     static_dir = server_settings.static_dir

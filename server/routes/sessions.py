@@ -137,3 +137,14 @@ def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
         data = path.read_bytes()
     ctx.store.audit(user.username, "session.export", session_id, {"format": "rrd"})
     return _download(data, "application/octet-stream", f"kneetune-{session_id}.rrd")
+
+
+@router.get("/{session_id}/viewer")
+def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """URL of the 3D walker view (viser, 127.0.0.1) now following this session, or null when
+    the view is turned off (KNEETUNE_VIEWER_ENABLED=false) or the plant is not simulated."""
+    s = ctx.store.get_session(session_id)
+    if ctx.viewer is None or (s.get("spec") or {}).get("plant", {}).get("kind") != "sim":
+        return {"url": None}
+    ctx.viewer.watch(session_id)
+    return {"url": ctx.viewer.url}

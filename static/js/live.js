@@ -146,7 +146,7 @@ export async function liveView(root, sid) {
 
   root.replaceChildren(h("section", { class: "live" },
     h("div", { class: "live-head" },
-      h("div", {}, h("a", { href: `#/patients/${session.patient_id}` }, "← ", patient ? patient.name : "patient"),
+      h("div", {}, h("a", { class: "back", href: `#/patients/${session.patient_id}` }, "← ", patient ? patient.name : "patient"),
         h("h1", {}, `Session · ${spec.mode || session.mode || ""}`, " ", stateBadge), progress, " ", reason),
       h("div", { class: "controls" }, buttons.start, buttons.pause, buttons.resume, buttons.stop,
         h("label", { class: "check" }, approveToggle, "Approve mode"),

@@ -3,6 +3,8 @@
 /* global uPlot */
 import { PHASES, PHASE_COLORS } from "./dom.js";
 
+const INT_INCRS = [1, 2, 5, 10, 20, 25, 50, 100, 200, 500, 1000];
+
 function size(el, height) {
   return { width: Math.max(240, Math.floor(el.clientWidth || 600)), height };
 }
@@ -34,7 +36,7 @@ export function kneePlot(el, normative) {
     ctx.restore();
   };
   const opts = {
-    ...size(el, 300),
+    ...size(el, 250),
     scales: { x: { time: false, range: [0, 100] }, y: { range: [-5, 75] } },
     axes: [{ label: "gait cycle (%)" }, { label: "knee flexion (deg)" }],
     series: [
@@ -56,7 +58,7 @@ export function kneePlot(el, normative) {
       data[0] = msg.pct.length === pct.length ? pct : msg.pct;
       u.setData(data);
     },
-    resize() { u.setSize(size(el, 300)); },
+    resize() { u.setSize(size(el, 250)); },
   };
 }
 
@@ -80,12 +82,13 @@ export function costPlot(el) {
     ctx.restore();
   };
   const opts = {
-    ...size(el, 210),
+    ...size(el, 175),
     scales: { x: { time: false }, y: { distr: 3 } },
-    axes: [{ label: "impedance update" }, { label: "stage cost", size: 60 }],
+    axes: [{ label: "impedance update", incrs: INT_INCRS }, { label: "stage cost", size: 60 }],
     series: [{ label: "update" }, ...PHASES.map((p) => ({
       label: p, stroke: PHASE_COLORS[p], width: 1.8, points: { show: false } }))],
     hooks: { draw: [drawMarks] },
+    legend: { live: false },
   };
   const u = new uPlot(opts, data, el);
   const seen = new Set();
@@ -103,16 +106,16 @@ export function costPlot(el) {
       });
       u.setData(data);
     },
-    resize() { u.setSize(size(el, 210)); },
+    resize() { u.setSize(size(el, 175)); },
   };
 }
 
 export function paramPlot(el, name, label, boundsByPhase) {
   const data = [[], ...PHASES.map(() => [])];
   const opts = {
-    ...size(el, 170),
+    ...size(el, 135),
     scales: { x: { time: false } },
-    axes: [{ label: "impedance update" }, { label, size: 55 }],
+    axes: [{ incrs: INT_INCRS, size: 30 }, { label, size: 55 }],
     series: [{ label: "update" }, ...PHASES.map((p) => ({
       label: p, stroke: PHASE_COLORS[p], width: 1.6, points: { show: false } }))],
     legend: { show: false },
@@ -128,7 +131,7 @@ export function paramPlot(el, name, label, boundsByPhase) {
       PHASES.forEach((p, i) => data[i + 1].push(update.params[p] ? update.params[p][name] : null));
       u.setData(data);
     },
-    resize() { u.setSize(size(el, 170)); },
+    resize() { u.setSize(size(el, 135)); },
     bounds: boundsByPhase,
   };
 }
