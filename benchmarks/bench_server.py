@@ -48,10 +48,13 @@ class Dashboard:
         self.port = free_port()
         self.base = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "KNEETUNE_DATA_DIR": str(tmp), "KNEETUNE_VIEWER_ENABLED": "false"}
-        self.log = open(tmp / "server.log", "wb")  # noqa: SIM115 - closed in stop()
+        self.log = open(tmp / "server.log", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server", "serve", "--port", str(self.port), "--no-viewer"],
-            cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT,
+            cwd=ROOT,
+            env=env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
         )
         self.http = httpx.Client(base_url=self.base, timeout=30.0)
         end = time.monotonic() + 60
@@ -71,8 +74,12 @@ class Dashboard:
         self.patient = self.http.post("/api/patients", json={"name": "bench"}).json()["id"]
 
     def new_session(self, seed: int) -> str:
-        spec = {"patient_id": self.patient, "seed": seed, "max_updates": 135,
-                "plant": {"kind": "sim", "preset": "default", "pace": 1.0}}
+        spec = {
+            "patient_id": self.patient,
+            "seed": seed,
+            "max_updates": 135,
+            "plant": {"kind": "sim", "preset": "default", "pace": 1.0},
+        }
         r = self.http.post("/api/sessions", json=spec)
         r.raise_for_status()
         return str(r.json()["id"])
@@ -97,8 +104,9 @@ class Dashboard:
 
 
 async def _viewer(url: str, token: str, until: float, out: list[tuple[str, float, dict]]) -> None:
-    async with connect(url, additional_headers={"Authorization": f"Bearer {token}"},
-                       max_size=None) as ws:
+    async with connect(
+        url, additional_headers={"Authorization": f"Bearer {token}"}, max_size=None
+    ) as ws:
         while time.time() < until:
             try:
                 raw = await asyncio.wait_for(ws.recv(), timeout=max(0.1, until - time.time()))
@@ -117,16 +125,25 @@ def _latency(d: Dashboard, viewers: int, window_s: float) -> dict[str, Any]:
 
     async def main() -> None:
         until = start + window_s
-        tasks = [asyncio.create_task(_viewer(d.ws_url(sid), d.token, until, got))
-                 for _ in range(viewers)]
+        tasks = [
+            asyncio.create_task(_viewer(d.ws_url(sid), d.token, until, got)) for _ in range(viewers)
+        ]
         await asyncio.sleep(0.5)
         d.start(sid)
         await asyncio.gather(*tasks)
 
     asyncio.run(main())
     d.stop(sid)
-    lat = np.array([now - m["t_cycle_end_s"] for t, now, m in got
-                    if t == "cycle" and m["t_wall_s"] >= start]) * 1000.0
+    lat = (
+        np.array(
+            [
+                now - m["t_cycle_end_s"]
+                for t, now, m in got
+                if t == "cycle" and m["t_wall_s"] >= start
+            ]
+        )
+        * 1000.0
+    )
     if lat.size == 0:
         raise RuntimeError("no cycle message reached the viewers")
     return {

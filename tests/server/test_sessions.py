@@ -3,7 +3,9 @@ scripted fake plant of tests/fakes.py (fast, no MuJoCo)."""
 
 from __future__ import annotations
 
+import io
 import time
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -126,6 +128,20 @@ def test_session_lifecycle_stream_and_audit(sapp: FastAPI, client: TestClient) -
     assert ups and ups[0]["update_index"] >= 1
     hist = client.get(f"/api/patients/{s['patient_id']}/sessions").json()
     assert [h["id"] for h in hist] == [sid]
+    _check_exports(client, sid)
+
+
+def _check_exports(client: TestClient, sid: str) -> None:
+    r = client.get(f"/api/sessions/{sid}/export.json")
+    assert r.status_code == 200 and "attachment" in r.headers["content-disposition"]
+    assert sid.encode() in r.content and b"session.estop" in r.content  # audit included
+    r = client.get(f"/api/sessions/{sid}/export.zip")
+    assert r.status_code == 200
+    names = zipfile.ZipFile(io.BytesIO(r.content)).namelist()
+    assert names and all(n.endswith((".csv", ".json")) for n in names)
+    r = client.get(f"/api/sessions/{sid}/export.rrd")
+    assert r.status_code == 200 and r.content[:4] == b"RRF2"
+    assert_problem(client.get("/api/sessions/nope/export.json"), 404)
 
 
 def test_stream_unknown_session_and_foreign_origin(client: TestClient) -> None:
@@ -157,3 +173,19 @@ def test_many_viewers_get_the_same_bytes(sapp: FastAPI, client: TestClient) -> N
     finally:
         for ws in sockets:
             ws.__exit__(None, None, None)
+
+
+def test_slow_viewer_is_closed_not_waited_for(sapp: FastAPI, client: TestClient) -> None:
+    """A viewer whose queue overflows is closed with 1013; publishing never blocks."""
+    s = _new_session(client)
+    bus = sapp.state.ctx.bus
+    sapp.state.ctx.server.stream_queue_messages = 16
+    with client.websocket_connect(f"/api/sessions/{s['id']}/stream") as ws:
+        ws.receive_bytes()
+        for i in range(500):  # returns although nobody reads: the callback only schedules
+            bus.publish(s["id"], {"type": "event", "kind": "fault", "message": str(i)})
+        codes = []
+        with pytest.raises(WebSocketDisconnect) as e:
+            for _ in range(600):
+                codes.append(orjson.loads(ws.receive_bytes())["seq"])
+        assert e.value.code == 1013
