@@ -134,7 +134,7 @@ async function route() {
     let m;
     if ((m = hash.match(/^#\/patients\/([\w-]+)$/))) await patientView(m[1]);
     else if ((m = hash.match(/^#\/sessions\/([\w-]+)$/))) {
-      const node = h("div");
+      const node = h("div", { id: "live-root" });
       mount(node);
       teardown = await liveView(node, m[1]);
     } else await patientsView();
