@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 
 COMMANDS: tuple[str, ...] = (
-    # "app.demo",            # kneetune demo
+    "app.demo",  # kneetune demo
     # "app.device.emulator", # kneetune device-emulator
 )
 

@@ -22,6 +22,7 @@ from app.bus import Bus
 from app.control import Control
 from app.engine import SessionEngine
 from app.errors import ConflictError, InvalidInputError
+from app.learners import pretrained_h
 from app.plant import Plant
 from app.plants import make_plant
 from app.settings import Settings
@@ -114,6 +115,10 @@ class SessionManager:
                     field="initial_params",
                     fix="choose values inside the ranges shown",
                 )
+        for name in s.tuned_phases():
+            opt = s.phase(name)
+            if opt.initial_policy == "pretrained" and opt.policy_id:
+                pretrained_h(self.store, opt.policy_id, name, opt.features)
         sid, now = new_id(), time.time()
         with self.store.transaction() as db:
             self.store.insert(

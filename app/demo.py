@@ -1,0 +1,156 @@
+"""`kneetune demo` (also `make demo`): a full headless tuning session against the sim.
+
+Creates a virtual patient from a sim preset, runs one session with a tqdm progress bar (one
+tick per impedance update), then prints per phase the impedance updates, policy updates,
+final errors, final parameters and success, and where the database, the exports and the
+.rrd recording were written. Exit code 0 when the session succeeded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import orjson
+from tqdm import tqdm
+
+from app.bus import Bus
+from app.export import export_json, export_zip
+from app.recording import write_rrd
+from app.sessions import SessionManager
+from app.settings import Settings, get_settings
+from app.store import Store
+from sim.gait import PHASES
+
+PARAM_UNITS = (("k_nm_per_deg", "Nm/deg"), ("theta_e_deg", "deg"), ("c_nms_per_deg", "Nm s/deg"))
+
+
+def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("demo", help="headless tuning session against the simulated patient")
+    p.add_argument("--patient", default="default", help="sim patient preset (default: default)")
+    p.add_argument("--mode", default="level", choices=("level", "ramp_up", "ramp_down"))
+    p.add_argument("--seed", type=int, default=0, help="session seed (bit-for-bit repeatable)")
+    p.add_argument("--max-updates", type=int, default=None, help="limit (default: settings)")
+    p.add_argument("--initial-policy", default="zero", choices=("zero", "random", "pretrained"))
+    p.add_argument("--policy-id", default=None, help="stored offline policy (pretrained start)")
+    p.add_argument("--data-dir", type=Path, default=None, help="override KNEETUNE_DATA_DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def create_virtual_patient(store: Store, preset: str) -> dict[str, Any]:
+    from sim.patients import get_patient
+
+    person = get_patient(preset)
+    return store.create_patient(
+        {
+            "name": f"Virtual patient ({preset})",
+            "preset": preset,
+            "body_mass_kg": person.body_mass_kg,
+            "height_m": person.height_m,
+            "side": person.side,
+            "data": {"cadence_steps_per_min": person.cadence_steps_per_min},
+        }
+    )
+
+
+def demo_spec(patient_id: str, args: argparse.Namespace, max_updates: int) -> dict[str, Any]:
+    from sim.params import START_PARAMS
+
+    phase = {"initial_policy": args.initial_policy, "policy_id": args.policy_id}
+    return {
+        "patient_id": patient_id,
+        "plant": {"kind": "sim", "preset": args.patient, "pace": None},
+        "mode": args.mode,
+        "initial_params": START_PARAMS.to_mapping(),
+        "phases": {p: dict(phase) for p in PHASES},
+        "max_updates": max_updates,
+        "seed": args.seed,
+    }
+
+
+def summary(store: Store, sid: str) -> list[str]:
+    """Per-phase lines: updates to success, policy updates, final errors and parameters."""
+    ups = store.list_updates(sid)
+    session = store.get_session(sid)
+    events = store.list_events(sid)
+    success_at = {e["phase"]: e["update_index"] for e in events if e["kind"] == "phase_success"}
+    lines = [
+        f"session {sid}: {session['state']} ({session['reason']}) after "
+        f"{session['update_index']} impedance updates"
+    ]
+    if not ups:
+        return lines
+    last = ups[-1]
+    for p in PHASES:
+        ph = last["phases"][p]
+        prm = last["params"][p]
+        params = ", ".join(f"{k.split('_')[0]}={prm[k]:.4g} {unit}" for k, unit in PARAM_UNITS)
+        done = f"success at update {success_at[p]}" if p in success_at else "no success"
+        lines.append(
+            f"  {p}: {done}; impedance updates {session['update_index']}; policy updates "
+            f"{ph['policy_updates']}; final peak error {ph['peak_error_deg']:+.2f} deg, "
+            f"timing error {ph['time_error_pct']:+.2f} %; params {params}"
+        )
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    base = get_settings()
+    settings = (
+        base
+        if args.data_dir is None
+        else Settings(
+            **{**base.model_dump(), "data_dir": args.data_dir, "db_path": None, "exports_dir": None}
+        )
+    )
+    store = Store(settings.database)
+    bus = Bus()
+    manager = SessionManager(store, bus, settings)
+    max_updates = args.max_updates or settings.max_updates
+    patient = create_virtual_patient(store, args.patient)
+    s = manager.create(demo_spec(patient["id"], args, max_updates), "demo")
+    sid = s["id"]
+    bar = tqdm(
+        total=max_updates,
+        unit="update",
+        desc="tuning",
+        disable=args.quiet,
+        file=sys.stdout,
+        dynamic_ncols=True,
+    )
+    lock = threading.Lock()
+
+    def on_message(data: bytes) -> None:
+        msg = orjson.loads(data)
+        if msg["type"] != "update":
+            return
+        errs = " ".join(
+            f"{p}{v['peak_error_deg']:+.1f}" + ("*" if v["status"] == "success" else "")
+            for p, v in msg["phases"].items()
+        )
+        with lock:
+            bar.update(1)
+            bar.set_postfix_str(errs)
+
+    sub = bus.subscribe(sid, on_message, replay=False)
+    manager.start(sid, "demo")
+    end = manager.wait(sid)
+    sub.close()
+    bar.close()
+    out = settings.exports
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"session-{sid}.json").write_bytes(export_json(store, sid))
+    (out / f"session-{sid}.zip").write_bytes(export_zip(store, sid))
+    rrd = write_rrd(store, sid, out / f"session-{sid}.rrd")
+    for line in summary(store, sid):
+        print(line)
+    print(f"database:  {settings.database.resolve()}")
+    print(f"export:    {(out / f'session-{sid}.json').resolve()} (+ .zip with CSV tables)")
+    print(f"recording: {rrd.resolve()} (open with: rerun {rrd})")
+    manager.shutdown()
+    store.close()
+    return 0 if end["state"] == "succeeded" else 1

@@ -1,0 +1,180 @@
+"""Offline pre-training (PICE Algorithm 1) from stored samples, and a background job API.
+
+Samples are selected by patient(s), mode, session(s) and phase; each phase's policy is
+trained off-policy on its own samples (PICE, or LSPI as a baseline) and the set is stored as
+one offline policy whose id a session spec names (initial_policy "pretrained").
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from app.errors import InvalidInputError
+from app.jsoncol import dumps
+from app.learners import n_state
+from app.store import Store, new_id
+from sim.gait import PHASES
+from tuner.baselines import train_lspi
+from tuner.pice import PICEConfig, Transitions, train_offline
+
+MIN_SAMPLES = 15
+"""Fewest samples a phase needs to be trained (one online batch)."""
+
+
+class Selection(BaseModel):
+    """Which stored samples train the policy (all given filters apply together)."""
+
+    model_config = ConfigDict(extra="forbid")
+    patient_ids: list[str] | None = None
+    session_ids: list[str] | None = None
+    mode: str | None = "level"
+    phases: list[str] = Field(default_factory=lambda: list(PHASES))
+    features: str = "time"
+    algorithm: str = "pice"
+    name: str = ""
+
+
+def _selection(sel: Selection | dict[str, Any]) -> Selection:
+    if isinstance(sel, Selection):
+        s = sel
+    else:
+        try:
+            s = Selection.model_validate(sel)
+        except ValidationError as e:
+            err = e.errors()[0]
+            loc = ".".join(str(p) for p in err["loc"])
+            raise InvalidInputError(
+                f"invalid selection: {loc}: {err['msg']}",
+                field=loc,
+                fix="see app.pretrain.Selection",
+            ) from None
+    for p in s.phases:
+        if p not in PHASES:
+            raise InvalidInputError(
+                f"unknown phase {p!r}", field="phases", fix=f"use one of {', '.join(PHASES)}"
+            )
+    if s.features not in ("time", "harmonic") or s.algorithm not in ("pice", "lspi"):
+        raise InvalidInputError(
+            "features must be time|harmonic and algorithm pice|lspi",
+            field="features" if s.features not in ("time", "harmonic") else "algorithm",
+            fix="use one of the listed values",
+        )
+    return s
+
+
+def transitions(store: Store, sel: Selection, phase: str) -> Transitions | None:
+    """The selected usable samples of one phase as a Transitions buffer (None if too few)."""
+    rows = [
+        r
+        for r in store.list_samples(
+            patient_ids=sel.patient_ids,
+            session_ids=sel.session_ids,
+            mode=sel.mode,
+            phase=phase,
+            usable_only=True,
+        )
+        if r["features"] == sel.features
+    ]
+    if len(rows) < MIN_SAMPLES:
+        return None
+    return Transitions(
+        np.array([r["x"] for r in rows], dtype=np.float64),
+        np.array([r["u"] for r in rows], dtype=np.float64),
+        np.array([r["g"] for r in rows], dtype=np.float64),
+        np.array([r["x_next"] for r in rows], dtype=np.float64),
+    )
+
+
+def pretrain(store: Store, selection: Selection | dict[str, Any], actor: str = "system") -> str:
+    """Train and store per-phase policies from the selected samples; returns the policy id."""
+    sel = _selection(selection)
+    cfg = PICEConfig(n_state=n_state(sel.features), n_action=3)
+    phases: dict[str, Any] = {}
+    counts: dict[str, int] = {}
+    for p in sel.phases:
+        data = transitions(store, sel, p)
+        counts[p] = 0 if data is None else len(data)
+        if data is None:
+            continue
+        result = (train_lspi if sel.algorithm == "lspi" else train_offline)(data, cfg)
+        phases[p] = {
+            "H": result.H.tolist(),
+            "constant": float(result.constant),
+            "iterations": int(result.iterations),
+            "converged": bool(result.converged),
+            "r_change": float(result.r_change),
+            "n_samples": len(data),
+            "features": sel.features,
+        }
+    if not phases:
+        raise InvalidInputError(
+            f"too few samples for every phase (need {MIN_SAMPLES}, found {counts})",
+            field="selection",
+            fix="select more sessions or patients, or run sessions first",
+        )
+    pid = new_id()
+    with store.transaction() as db:
+        store.insert(
+            db,
+            "policies",
+            {
+                "id": pid,
+                "kind": "offline",
+                "session_id": None,
+                "phase": None,
+                "update_index": None,
+                "iteration": max(v["iterations"] for v in phases.values()),
+                "data_json": dumps(
+                    {
+                        "phases": phases,
+                        "selection": sel.model_dump(),
+                        "algorithm": sel.algorithm,
+                        "name": sel.name,
+                    }
+                ),
+                "created_at": time.time(),
+            },
+        )
+    store.audit(actor, "policy.pretrain", pid, {"samples": counts})
+    return pid
+
+
+class PretrainJobs:
+    """Pre-training in background threads; progress and results in the jobs table."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self._threads: dict[str, threading.Thread] = {}
+
+    def submit(self, selection: Selection | dict[str, Any], actor: str) -> str:
+        """Validate the selection now, train in a thread; returns the job id."""
+        sel = _selection(selection)
+        job_id = new_id()
+        self.store.put_job(job_id, kind="pretrain", state="queued", params=sel.model_dump())
+
+        def work() -> None:
+            self.store.put_job(job_id, state="running")
+            try:
+                pid = pretrain(self.store, sel, actor)
+                self.store.put_job(job_id, state="done", result={"policy_id": pid})
+            except Exception as e:  # reported through the job row
+                self.store.put_job(job_id, state="failed", error=f"{type(e).__name__}: {e}")
+
+        t = threading.Thread(target=work, name=f"pretrain-{job_id[:8]}", daemon=True)
+        self._threads[job_id] = t
+        t.start()
+        return job_id
+
+    def get(self, job_id: str) -> dict[str, Any]:
+        return self.store.get_job(job_id)
+
+    def wait(self, job_id: str, timeout_s: float | None = None) -> dict[str, Any]:
+        t = self._threads.get(job_id)
+        if t is not None:
+            t.join(timeout_s)
+        return self.get(job_id)

@@ -1,0 +1,48 @@
+"""Offline pre-training from stored samples, the job API, and a session started from it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from app.errors import InvalidInputError, NotFoundError
+from app.pretrain import PretrainJobs, pretrain
+from tests.app.conftest import Harness
+
+
+def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
+    h = harness()
+    s = h.run(max_updates=40, seed=1)
+    pid = pretrain(h.store, {"patient_ids": [h.patient["id"]], "mode": "level"})
+    pol = h.store.get_policy(pid)
+    assert pol["kind"] == "offline" and set(pol["data"]["phases"]) == {"STF", "STE", "SWF", "SWE"}
+    for entry in pol["data"]["phases"].values():
+        assert entry["n_samples"] == 39
+        assert np.linalg.eigvalsh(np.array(entry["H"])).min() >= -1e-9  # PSD
+    phases = {p: {"initial_policy": "pretrained", "policy_id": pid} for p in ("STF", "SWF")}
+    s2 = h.run(max_updates=3, phases=phases)
+    assert s2["state"] in ("failed", "succeeded") and s2["id"] != s["id"]
+
+
+def test_pretrain_bad_selection(harness: Callable[..., Harness]) -> None:
+    h = harness()
+    with pytest.raises(InvalidInputError) as e:
+        pretrain(h.store, {"patient_ids": [h.patient["id"]]})
+    assert "too few samples" in str(e.value)
+    with pytest.raises(InvalidInputError):
+        pretrain(h.store, {"phases": ["KNEE"]})
+    with pytest.raises(InvalidInputError):
+        pretrain(h.store, {"bogus": 1})
+    with pytest.raises(NotFoundError):
+        h.run(phases={"STF": {"initial_policy": "pretrained", "policy_id": "missing"}})
+
+
+def test_pretrain_job(harness: Callable[..., Harness]) -> None:
+    h = harness()
+    h.run(max_updates=20)
+    jobs = PretrainJobs(h.store)
+    job = jobs.wait(jobs.submit({"mode": "level", "algorithm": "lspi"}, "clin"), 60)
+    assert job["state"] == "done", job
+    assert h.store.get_policy(job["result"]["policy_id"])["data"]["algorithm"] == "lspi"

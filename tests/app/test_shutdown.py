@@ -1,0 +1,29 @@
+"""A graceful shutdown leaves running sessions interrupted; resume continues them."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from app.bus import Bus
+from app.sessions import SessionManager
+from tests.app.conftest import Harness
+from tests.fakes import FakePlant
+
+
+def test_shutdown_interrupts_and_resume_continues(harness: Callable[..., Harness]) -> None:
+    h = harness(delay_s=0.01)
+    s = h.manager.create(h.spec(max_updates=25), "tester")
+    h.manager.start(s["id"], "tester")
+    while h.store.get_session(s["id"])["update_index"] < 5:
+        time.sleep(0.01)
+    h.manager.shutdown()
+    row = h.store.get_session(s["id"])
+    assert row["state"] == "interrupted" and row["reason"] == "server shutdown"
+    k = row["update_index"]
+    mgr = SessionManager(h.store, Bus(), plant_factory=lambda *a: FakePlant(seed=1))
+    mgr.resume(s["id"], "tester")
+    end = mgr.wait(s["id"], 30)
+    assert end["update_index"] == 25 > k
+    assert len(h.store.list_samples(s["id"])) == 24 * 4
+    mgr.shutdown()
