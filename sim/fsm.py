@@ -1,0 +1,103 @@
+"""Phase detection of the FSM impedance controller from knee angle, velocity and load.
+
+These are the rules a device would run at 200 Hz; thresholds are configuration (fractions
+of body weight, deg, deg/s, s). Transitions, in gait order:
+
+- SWE -> STF (heel strike, a new cycle): load > heel_strike_bw * BW after swe_min_s in SWE.
+- STF -> STE: knee velocity < -stf_to_ste_vel_deg_s after stf_min_s in STF (flexion peaked).
+- STE -> SWF: load < ste_to_swf_bw * BW and >= ste_min_since_hs_s since heel strike.
+- SWF -> SWE: angle > swf_min_angle_deg and velocity < -swf_to_swe_vel_deg_s after swf_min_s.
+
+Each state has a timeout after which the next state is forced (a fallback); a forced
+transition is counted in `forced`, and SWE running past its timeout marks the cycle
+incomplete (no heel strike came).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+STF: Final[int] = 0
+STE: Final[int] = 1
+SWF: Final[int] = 2
+SWE: Final[int] = 3
+
+
+@dataclass(frozen=True, slots=True)
+class FSMConfig:
+    """Transition thresholds of the phase detector (units in the names)."""
+
+    heel_strike_bw: float = 0.15
+    swe_min_s: float = 0.05
+    stf_min_s: float = 0.05
+    stf_to_ste_vel_deg_s: float = 0.0
+    ste_to_swf_bw: float = 0.4
+    ste_min_since_hs_s: float = 0.25
+    swf_min_angle_deg: float = 20.0
+    swf_to_swe_vel_deg_s: float = 0.0
+    swf_min_s: float = 0.05
+    stf_max_s: float = 0.35
+    ste_max_s: float = 1.0
+    swf_max_s: float = 0.6
+    swe_max_s: float = 0.8
+
+
+class PhaseDetector:
+    """Stateful FSM phase detector; call update() once per sample.
+
+    Attributes:
+        phase: current phase index (STF=0, STE=1, SWF=2, SWE=3).
+        forced: number of timeout-forced transitions since the last heel strike.
+        timed_out: True when SWE exceeded its timeout (the cycle cannot complete normally).
+    """
+
+    __slots__ = ("_bw", "_cfg", "forced", "phase", "t_enter", "t_hs", "timed_out")
+
+    def __init__(self, body_weight_n: float, config: FSMConfig | None = None) -> None:
+        self._cfg = config or FSMConfig()
+        self._bw = float(body_weight_n)
+        self.reset(0.0)
+
+    def reset(self, t_s: float, phase: int = SWE) -> None:
+        """Restart in `phase` at time t_s (s)."""
+        self.phase = phase
+        self.t_enter = t_s
+        self.t_hs = t_s
+        self.forced = 0
+        self.timed_out = False
+
+    def update(self, t_s: float, angle_deg: float, vel_deg_s: float, load_n: float) -> int:
+        """Advance the FSM with one sample; returns the phase for this sample."""
+        c = self._cfg
+        ph = self.phase
+        dt = t_s - self.t_enter
+        if ph == SWE:
+            if dt >= c.swe_min_s and load_n > c.heel_strike_bw * self._bw:
+                self.phase, self.t_enter, self.t_hs = STF, t_s, t_s
+                self.forced = 0
+                self.timed_out = False
+            elif dt > c.swe_max_s:
+                self.timed_out = True
+        elif ph == STF:
+            if dt >= c.stf_min_s and vel_deg_s < -c.stf_to_ste_vel_deg_s:
+                self.phase, self.t_enter = STE, t_s
+            elif dt > c.stf_max_s:
+                self.phase, self.t_enter = STE, t_s
+                self.forced += 1
+        elif ph == STE:
+            if t_s - self.t_hs >= c.ste_min_since_hs_s and load_n < c.ste_to_swf_bw * self._bw:
+                self.phase, self.t_enter = SWF, t_s
+            elif dt > c.ste_max_s:
+                self.phase, self.t_enter = SWF, t_s
+                self.forced += 1
+        elif (
+            dt >= c.swf_min_s
+            and angle_deg > c.swf_min_angle_deg
+            and (vel_deg_s < -c.swf_to_swe_vel_deg_s)
+        ):
+            self.phase, self.t_enter = SWE, t_s
+        elif dt > c.swf_max_s:
+            self.phase, self.t_enter = SWE, t_s
+            self.forced += 1
+        return self.phase

@@ -1,0 +1,161 @@
+"""SimPlant: the MuJoCo walker behind the Plant interface (app.plant.Plant).
+
+A SimPlant owns one Walker. apply() checks the declared bounds before anything reaches the
+knee; walk(n) returns n GaitCycles (flagged ones included, never silently dropped); the
+plant runs as fast as it can (pace=None) or paced at a multiple of real time for a live
+view. Same patient, mode, seed and parameters give bit-identical cycles.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Final, Literal
+
+import numpy as np
+
+from sim.gait import (
+    GaitCycle,
+    ImpedanceParams,
+    PlantDescription,
+    PlantError,
+    PlantFaultError,
+)
+from sim.params import DEFAULT_BOUNDS, START_PARAMS
+from sim.patients import Patient, get_patient
+from sim.walker import Walker
+
+Mode = Literal["level", "ramp_up", "ramp_down"]
+MODES: Final[dict[str, float]] = {"level": 0.0, "ramp_up": 5.0, "ramp_down": -5.0}
+"""Floor slope in deg for each walking mode."""
+MAX_FALLS_IN_A_ROW: Final[int] = 5
+
+
+class SimPlant:
+    """A simulated patient walking with the FSM-IC knee.
+
+    Args:
+        patient: a Patient or the name of a preset (sim.patients.PRESETS).
+        mode: "level", "ramp_up" or "ramp_down" (a 5 deg slope).
+        seed: seed of the stride-to-stride variability (combined with patient.seed).
+        pace: None runs as fast as possible; 1.0 real time, 2.0 twice real time.
+        record_poses: fill GaitCycle.poses with (frames, bodies, 7) pos+quat at ~29 Hz.
+    """
+
+    def __init__(
+        self,
+        patient: Patient | str,
+        mode: str = "level",
+        seed: int = 0,
+        pace: float | None = None,
+        record_poses: bool = False,
+    ) -> None:
+        self.patient = get_patient(patient) if isinstance(patient, str) else patient
+        if mode not in MODES:
+            raise PlantError(f"unknown mode {mode!r}: use one of {', '.join(MODES)}")
+        if pace is not None and not (np.isfinite(pace) and pace > 0):
+            raise PlantError(f"pace={pace!r} must be a positive speed factor or None")
+        self.mode = mode
+        self.seed = int(seed)
+        self.pace = pace
+        self._walker = Walker(
+            self.patient, slope_deg=MODES[mode], seed=self.seed, record_poses=record_poses
+        )
+        self._desc = PlantDescription(
+            kind="sim",
+            name=f"sim:{self.patient.name}:{mode}",
+            bounds=DEFAULT_BOUNDS,
+            safe_params=START_PARAMS,
+            capabilities=("poses", "pace", "modes", "deterministic"),
+        )
+        self._params = START_PARAMS
+        self._walker.set_impedance(START_PARAMS.to_array())
+        self._walker.run(0)
+        self._walker.run(1, discard=self._walker.cfg.warmup_cycles - 1)
+        self._stopped = False
+
+    @property
+    def body_names(self) -> list[str]:
+        """Names of the bodies in GaitCycle.poses, in order."""
+        return list(self._walker.body_names)
+
+    @property
+    def params(self) -> ImpedanceParams:
+        """The parameters currently applied."""
+        return self._params
+
+    @property
+    def falls(self) -> int:
+        """Falls since the plant was created."""
+        return self._walker.falls
+
+    def describe(self) -> PlantDescription:
+        return self._desc
+
+    def apply(self, params: ImpedanceParams) -> None:
+        """Validate against the bounds (OutOfBoundsError, nothing applied) and apply."""
+        self._desc.bounds.check(params)
+        self._walker.set_impedance(params.to_array())
+        self._params = params
+
+    def walk(self, n_cycles: int) -> list[GaitCycle]:
+        """Walk n_cycles gait cycles; flagged cycles (fall, incomplete) are included."""
+        if self._stopped:
+            raise PlantError("the sim plant was stopped: create a new SimPlant to walk again")
+        if n_cycles < 0:
+            raise ValueError(f"n_cycles={n_cycles} must be >= 0")
+        out: list[GaitCycle] = []
+        falls_row = 0
+        wall0, sim0 = time.perf_counter(), self._walker.t_s
+        while len(out) < n_cycles:
+            c = self._walker.run(1)[0]
+            out.append(c)
+            falls_row = falls_row + 1 if "fall" in c.flags else 0
+            if falls_row >= MAX_FALLS_IN_A_ROW:
+                raise PlantFaultError(
+                    f"the simulated patient fell {falls_row} times in a row with these "
+                    "parameters; call reset_to_safe() before walking again"
+                )
+            if self.pace is not None:
+                ahead = (self._walker.t_s - sim0) / self.pace - (time.perf_counter() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+        return out
+
+    def reset_to_safe(self) -> None:
+        """Apply describe().safe_params."""
+        self.apply(self._desc.safe_params)
+
+    def stop(self) -> None:
+        """Stop the plant (idempotent); walk() refuses afterwards."""
+        self._stopped = True
+
+    def geometry(self) -> list[dict[str, object]]:
+        """Shapes of the visible geoms per body, for a 3D view.
+
+        Each item: body (name), type ("sphere", "capsule", "box", "plane"), size (MuJoCo
+        half-sizes, m), pos and quat (w, x, y, z) in the body frame, rgba.
+        """
+        m = self._walker.m
+        import mujoco
+
+        gt = mujoco.mjtGeom
+        names = {
+            gt.mjGEOM_SPHERE: "sphere",
+            gt.mjGEOM_CAPSULE: "capsule",
+            gt.mjGEOM_BOX: "box",
+            gt.mjGEOM_PLANE: "plane",
+        }
+        out: list[dict[str, object]] = []
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            out.append(
+                {
+                    "body": m.body(b).name or "world",
+                    "type": names.get(int(m.geom_type[g]), "other"),
+                    "size": [float(v) for v in m.geom_size[g]],
+                    "pos": [float(v) for v in m.geom_pos[g]],
+                    "quat": [float(v) for v in m.geom_quat[g]],
+                    "rgba": [float(v) for v in m.geom_rgba[g]],
+                }
+            )
+        return out

@@ -1,0 +1,272 @@
+"""The physics loop: a MuJoCo walker whose prosthetic knee runs FSM impedance control.
+
+One controller tick is 5 ms (200 Hz, the device rate) = CONTROL_SUBSTEPS physics steps via
+mj_step(nstep). Per tick, Python only: advances the gait clock, copies two reference table
+rows into ctrl, reads knee angle, velocity and foot loads, runs the phase detector and, at a
+phase change, rewrites the prosthetic knee actuator's gains so that MuJoCo evaluates
+tau = K (theta_e - theta) - C omega natively every physics step.
+
+Gait clock: runs on time at the patient's period, is resynchronised at the intact heel
+strike and holds terminal swing until the intact foot touches down. The prosthetic hip
+follows the same hip reference half a cycle later. The intact knee is compliant during its
+stance (weight acceptance) and stiff in swing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from sim.fsm import STE, STF, SWE, FSMConfig, PhaseDetector
+from sim.gait import GaitCycle
+from sim.model import TIMESTEP_S, body_dims, build_mjcf
+from sim.patients import MAX_OFFSET_DEG, MAX_PERIOD_JITTER, Patient
+from sim.reference import TABLE_SIZE, build_reference
+
+CONTROL_DT_S: Final[float] = 0.005
+CONTROL_SUBSTEPS: Final[int] = round(CONTROL_DT_S / TIMESTEP_S)
+POSE_EVERY: Final[int] = 7
+"""Record body poses every 7th tick (about 29 Hz) when poses are requested."""
+_R2D: Final[float] = 180.0 / np.pi
+_D2R: Final[float] = np.pi / 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class WalkerConfig:
+    """Gains of the intact side and clock settings (Nm/rad, Nm s/rad, fractions of a cycle)."""
+
+    knee_stance_kp: float = 1500.0
+    knee_stance_kv: float = 40.0
+    knee_swing_kp: float = 1500.0
+    knee_swing_kv: float = 40.0
+    stance_end_s: float = 0.6
+    hold_at_s: float = 0.97
+    resync_after_s: float = 0.9
+    warmup_cycles: int = 3
+    fall_height_frac: float = 0.6
+    max_cycle_periods: float = 2.5
+
+
+class Walker:
+    """The simulated person; produces prosthetic-side GaitCycles (see sim.gait.GaitCycle)."""
+
+    def __init__(
+        self,
+        patient: Patient,
+        slope_deg: float = 0.0,
+        seed: int = 0,
+        fsm_config: FSMConfig | None = None,
+        config: WalkerConfig | None = None,
+        record_poses: bool = False,
+        timestep_s: float = TIMESTEP_S,
+    ) -> None:
+        self.patient = patient
+        self.cfg = config or WalkerConfig()
+        self.slope_rad = float(np.deg2rad(slope_deg))
+        self.m = mujoco.MjModel.from_xml_string(build_mjcf(patient, slope_deg))
+        self.m.opt.timestep = timestep_s
+        self._nsub = round(CONTROL_DT_S / timestep_s)
+        self.d = mujoco.MjData(self.m)
+        self.dims = body_dims(patient)
+        self.bw_n = patient.body_weight_n
+        self.fsm = PhaseDetector(self.bw_n, fsm_config)
+        self.record_poses = record_poses
+        self.body_names = [self.m.body(i).name for i in range(1, self.m.nbody)]
+        self._rng = np.random.default_rng([patient.seed, seed])
+        ramp = float(slope_deg)
+        ref = build_reference(
+            hip_offset_deg=patient.hip_offset_deg + 0.6 * ramp,
+            hip_scale=patient.hip_scale,
+            knee_scale=patient.knee_scale,
+            ankle_offset_deg=patient.ankle_offset_deg + 0.5 * ramp,
+        )
+        half = TABLE_SIZE // 2
+        self._pos = np.stack([ref.hip, ref.knee, ref.ankle, np.roll(ref.hip, -half)], axis=1)
+        self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, np.roll(ref.hip_d, -half)], 1)
+        j = self.m.joint
+        self._qx, self._qz = j("root_x").qposadr[0], j("root_z").qposadr[0]
+        self._qk, self._vk = j("p_knee").qposadr[0], j("p_knee").dofadr[0]
+        self._ik_act = self.m.actuator("i_knee_pos").id
+        self._ik_vel = self.m.actuator("i_knee_vel").id
+        self._pk_act = self.m.actuator("p_knee").id
+        self._g = self.dims.gain_scale
+        self._knee_gains = np.zeros((4, 3))
+        self.t_s = 0.0
+        self._tick = 0
+        self._buf: list[tuple[float, float, float, float, int]] | None = None
+        self._poses: list[NDArray[np.float64]] = []
+        self._t_hs = 0.0
+        self.cycle_index = 0
+        self.falls = 0
+        self._init_state()
+
+    # ----------------------------------------------------------------- set-up
+    def _init_state(self) -> None:
+        m, d = self.m, self.d
+        mujoco.mj_resetData(m, d)
+        q = self._pos[0]
+        j = m.joint
+        init = {"i_hip": q[0], "i_knee": q[1], "i_ankle": q[2], "p_hip": q[3],
+                "p_knee": np.deg2rad(6.0), "p_ankle": 0.0}  # fmt: skip
+        for name, val in init.items():
+            d.qpos[j(name).qposadr[0]] = val
+        mujoco.mj_kinematics(m, d)
+        lowest = min(d.geom_xpos[m.geom(n).id][2] for n in ("i_heel", "i_ball", "p_heel", "p_ball"))
+        d.qpos[self._qz] = -(lowest - 0.02) - 0.002
+        d.qvel[j("root_x").dofadr[0]] = 0.9 * self.dims.leg_m / 0.9 * 1.1 / self.patient.period_s
+        mujoco.mj_forward(m, d)
+        self.fsm.reset(self.t_s, phase=STE)
+        self._s = 0.0
+        self._inv_t = 1.0 / self.patient.period_s
+        self._offs = np.zeros(4)
+        self._intact_stance = True
+        self._set_intact_knee(stance=True)
+        self._il_prev = 1e9
+        self._apply_knee(STE)
+
+    def _set_intact_knee(self, stance: bool) -> None:
+        c, g = self.cfg, self._g
+        kp = (c.knee_stance_kp if stance else c.knee_swing_kp) * g
+        kv = (c.knee_stance_kv if stance else c.knee_swing_kv) * g
+        m = self.m
+        m.actuator_gainprm[self._ik_act, 0] = kp
+        m.actuator_biasprm[self._ik_act, 1] = -kp
+        m.actuator_gainprm[self._ik_vel, 0] = kv
+        m.actuator_biasprm[self._ik_vel, 2] = -kv
+        self._intact_stance = stance
+
+    def set_impedance(self, params: NDArray[np.float64]) -> None:
+        """Use a (4, 3) array of (K Nm/deg, theta_e deg, C Nm s/deg) per phase from now on."""
+        a = np.asarray(params, dtype=np.float64)
+        self._knee_gains = np.stack([a[:, 0] * _R2D, a[:, 1] * _D2R, a[:, 2] * _R2D], axis=1)
+        self._apply_knee(self.fsm.phase)
+
+    def _apply_knee(self, phase: int) -> None:
+        kp, th, kv = self._knee_gains[phase]
+        a, m = self._pk_act, self.m
+        m.actuator_gainprm[a, 0] = kp
+        m.actuator_biasprm[a, 1] = -kp
+        m.actuator_biasprm[a, 2] = -kv
+        self.d.ctrl[a] = th
+
+    def _new_intact_cycle(self) -> None:
+        v = self.patient.variability
+        if v <= 0.0:
+            self._inv_t = 1.0 / self.patient.period_s
+            self._offs[:] = 0.0
+            return
+        jt, jo = MAX_PERIOD_JITTER * v, MAX_OFFSET_DEG * v * _D2R
+        r = self._rng.standard_normal(5) * 0.5
+        self._inv_t = 1.0 / (self.patient.period_s * (1.0 + float(np.clip(r[0] * jt, -jt, jt))))
+        self._offs[:] = np.clip(r[1:] * jo, -jo, jo)
+
+    def restart(self) -> None:
+        """Put the walker back on its feet (after a fall) at the initial gait state."""
+        self._init_state()
+
+    # ------------------------------------------------------------------- loop
+    def run(self, n_cycles: int, discard: int = 0) -> list[GaitCycle]:
+        """Walk until n_cycles prosthetic cycles (after `discard` more) have completed.
+
+        A cycle ending in a fall or running too long is returned flagged and the walker is
+        restarted (its next warm-up cycles are discarded).
+        """
+        m, d, cfg = self.m, self.d, self.cfg
+        ctrl, qpos, qvel, sens = d.ctrl, d.qpos, d.qvel, d.sensordata
+        pos_tab, vel_tab, offs = self._pos, self._vel, self._offs
+        fsm, step = self.fsm, mujoco.mj_step
+        qk, vk, qx, qz = self._qk, self._vk, self._qx, self._qz
+        nsub, dt, N = self._nsub, CONTROL_DT_S, TABLE_SIZE
+        thr = 0.15 * self.bw_n
+        fall_h = cfg.fall_height_frac * self.dims.leg_m - self.dims.leg_m
+        tan_sl = np.tan(self.slope_rad)
+        max_dur = cfg.max_cycle_periods * self.patient.period_s
+        out: list[GaitCycle] = []
+        skip = discard
+        buf, poses, t_hs = self._buf, self._poses, self._t_hs
+        tick = self._tick
+        phase = fsm.phase
+        t = self.t_s
+        while len(out) < n_cycles:
+            s = self._s + dt * self._inv_t
+            if s >= cfg.hold_at_s and self._il_prev < thr:
+                s = cfg.hold_at_s
+            if s >= cfg.stance_end_s and self._intact_stance:
+                self._set_intact_knee(stance=False)
+            idx = int(s * N)
+            if idx >= N:
+                idx = N - 1
+            ctrl[0:4] = pos_tab[idx] + offs
+            ctrl[4:8] = vel_tab[idx] * self._inv_t
+            step(m, d, nsub)
+            t += dt
+            tick += 1
+            il = sens[0] + sens[1]
+            if s > cfg.resync_after_s and il > thr >= self._il_prev:
+                s = 0.0
+                self._set_intact_knee(stance=True)
+                self._new_intact_cycle()
+            self._il_prev = il
+            self._s = s
+            ang = qpos[qk] * _R2D
+            vel = qvel[vk] * _R2D
+            load = sens[2] + sens[3]
+            ph = fsm.update(t, ang, vel, load)
+            if ph != phase:
+                self._apply_knee(ph)
+                if ph == STF:
+                    if buf is not None and len(buf) > 2:
+                        if skip > 0:
+                            skip -= 1
+                        else:
+                            out.append(self._cycle(buf, poses, t - t_hs, frozenset()))
+                    buf, poses, t_hs = [], [], t
+                phase = ph
+            if buf is not None:
+                buf.append((t, ang, vel, load, ph))
+                if self.record_poses and tick % POSE_EVERY == 0:
+                    poses.append(np.concatenate([d.xpos[1:], d.xquat[1:]], axis=1))
+            fell = qpos[qz] - (qpos[qx] * tan_sl) < fall_h
+            if fell or (buf is not None and t - t_hs > max_dur):
+                flags = {"fall", "incomplete"} if fell else {"incomplete"}
+                if fell:
+                    self.falls += 1
+                if buf:
+                    if fsm.phase != SWE or len({b[4] for b in buf}) < 4:
+                        flags.add("missing_phase")
+                    out.append(self._cycle(buf, poses, t - t_hs, frozenset(flags)))
+                self.t_s = t
+                self._init_state()
+                buf, poses, phase, skip = None, [], fsm.phase, cfg.warmup_cycles
+        self.t_s, self._tick = t, tick
+        self._buf, self._poses, self._t_hs = buf, poses, t_hs
+        return out
+
+    def _cycle(
+        self,
+        buf: list[tuple[float, float, float, float, int]],
+        poses: list[NDArray[np.float64]],
+        duration_s: float,
+        flags: frozenset[str],
+    ) -> GaitCycle:
+        a = np.array(buf, dtype=np.float64)
+        ph = a[:, 4].astype(np.int8)
+        if len(np.unique(ph)) < 4:
+            flags = flags | {"missing_phase"}
+        self.cycle_index += 1
+        return GaitCycle(
+            index=self.cycle_index - 1,
+            t_s=a[:, 0].copy(),
+            knee_angle_deg=a[:, 1].copy(),
+            knee_velocity_deg_s=a[:, 2].copy(),
+            load_n=a[:, 3].copy(),
+            phase=ph,
+            duration_s=float(duration_s),
+            flags=flags,
+            body_weight_n=self.bw_n,
+            poses=np.stack(poses) if (self.record_poses and poses) else None,
+        )

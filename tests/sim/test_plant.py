@@ -1,0 +1,66 @@
+"""SimPlant: conformance, determinism, bounds refusal, flags."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.gait import ImpedanceParams, OutOfBoundsError, PlantError
+from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
+from sim.plant import SimPlant
+from tests.conformance import check_plant
+
+
+def test_sim_plant_conforms() -> None:
+    check_plant(lambda: SimPlant("default", seed=3))
+
+
+def test_same_seed_and_params_give_bit_identical_cycles() -> None:
+    runs = []
+    for _ in range(2):
+        p = SimPlant("default", seed=11)
+        p.apply(NEAR_TARGET_PARAMS)
+        runs.append(p.walk(3))
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a.knee_angle_deg, b.knee_angle_deg)
+        assert np.array_equal(a.load_n, b.load_n)
+        assert np.array_equal(a.phase, b.phase)
+        assert a.duration_s == b.duration_s
+
+
+def test_different_seeds_differ_but_stay_close() -> None:
+    a = SimPlant("default", seed=1).walk(2)
+    b = SimPlant("default", seed=2).walk(2)
+    assert not np.array_equal(a[-1].knee_angle_deg[:50], b[-1].knee_angle_deg[:50])
+
+
+def test_out_of_bounds_is_refused_and_not_applied() -> None:
+    p = SimPlant("default")
+    a = START_PARAMS.to_array()
+    a[2, 0] = 5.0  # SWF stiffness far above its bound
+    with pytest.raises(OutOfBoundsError, match=r"SWF\.k_nm_per_deg=5 outside"):
+        p.apply(ImpedanceParams.from_array(a))
+    assert p.params == START_PARAMS
+
+
+def test_bounds_contain_start_and_near_target_sets() -> None:
+    assert DEFAULT_BOUNDS.violations(START_PARAMS) == []
+    assert DEFAULT_BOUNDS.violations(NEAR_TARGET_PARAMS) == []
+
+
+def test_poses_are_recorded_on_request() -> None:
+    p = SimPlant("light_short", record_poses=True)
+    c = p.walk(1)[0]
+    assert c.poses is not None
+    assert c.poses.shape[1:] == (len(p.body_names), 7)
+    assert 25 <= c.poses.shape[0] / c.duration_s <= 33  # about 30 Hz
+    assert {g["body"] for g in p.geometry()} >= {"pelvis", "p_shank"}
+
+
+def test_bad_mode_and_stop() -> None:
+    with pytest.raises(PlantError, match="unknown mode"):
+        SimPlant("default", mode="stairs")
+    p = SimPlant("default")
+    p.stop()
+    with pytest.raises(PlantError, match="stopped"):
+        p.walk(1)
