@@ -24,11 +24,14 @@ def free_port() -> int:
 
 
 @contextmanager
-def serve_in_thread(app: FastAPI, port: int | None = None, timeout_s: float = 20.0) -> Iterator[str]:
+def serve_in_thread(
+    app: FastAPI, port: int | None = None, timeout_s: float = 20.0
+) -> Iterator[str]:
     """Serve app on 127.0.0.1:port (a free one by default); yields "http://127.0.0.1:port"."""
     port = port or free_port()
-    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning",
-                            ws="websockets", lifespan="on")
+    config = uvicorn.Config(
+        app, host="127.0.0.1", port=port, log_level="warning", ws="websockets", lifespan="on"
+    )
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
     thread.start()

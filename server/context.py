@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 from app.accounts import Accounts
 from app.bus import Bus
+from app.pretrain import PretrainJobs
 from app.settings import Settings
 from app.store import Store
 from server.config import ServerSettings
@@ -18,7 +19,7 @@ if TYPE_CHECKING:
 
 @dataclass
 class Context:
-    """Settings, storage, bus, accounts, session manager and the optional 3D view."""
+    """Settings, storage, bus, accounts, sessions, pre-training jobs and the optional 3D view."""
 
     settings: Settings
     server: ServerSettings
@@ -26,4 +27,5 @@ class Context:
     bus: Bus
     accounts: Accounts
     manager: SessionManager
+    jobs: PretrainJobs
     viewer: Viewer3D | None = None

@@ -18,6 +18,7 @@ from fastapi.staticfiles import StaticFiles
 
 from app.accounts import Accounts
 from app.bus import Bus
+from app.pretrain import PretrainJobs
 from app.sessions import PlantFactory, SessionManager
 from app.settings import Settings, get_settings
 from app.store import Store
@@ -25,7 +26,7 @@ from server import problems
 from server.config import ServerSettings
 from server.context import Context
 from server.limits import BodyLimit
-from server.routes import auth, catalog, patients, policies, sessions, stream, users
+from server.routes import auth, catalog, patients, policies, pretrain, sessions, stream, users
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
@@ -52,6 +53,7 @@ def create_app(
         bus=bus,
         accounts=Accounts(store, ttl_s=server_settings.token_ttl_s),
         manager=SessionManager(store, bus, settings, plant_factory=plant_factory),
+        jobs=PretrainJobs(store),
     )
 
     @asynccontextmanager
@@ -83,7 +85,7 @@ def create_app(
         """Liveness probe (public)."""
         return {"ok": True}
 
-    for module in (auth, users, patients, catalog, policies, sessions, stream):
+    for module in (auth, users, patients, catalog, policies, pretrain, sessions, stream):
         app.include_router(module.router)
 
     static_dir = server_settings.static_dir

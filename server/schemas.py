@@ -118,6 +118,80 @@ class ApproveModeIn(Strict):
     on: bool
 
 
+class Open(BaseModel):
+    """Response models list the documented fields; further stored fields pass through."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class PatientOut(Open):
+    id: str
+    name: str
+    preset: str | None
+    side: str | None
+    body_mass_kg: float | None
+    height_m: float | None
+    notes: str
+    data: dict[str, Any]
+    created_at: float = Field(description="Unix s")
+    updated_at: float = Field(description="Unix s")
+
+
+class SessionOut(Open):
+    id: str
+    patient_id: str
+    mode: str
+    state: Literal["created", "running", "paused", "succeeded", "stopped", "failed", "interrupted"]
+    reason: str | None
+    update_index: int = Field(description="impedance updates completed")
+    created_by: str
+    created_at: float = Field(description="Unix s")
+    updated_at: float = Field(description="Unix s")
+    started_at: float | None = None
+    ended_at: float | None = None
+
+
+class SessionDetail(SessionOut):
+    spec: dict[str, Any] = Field(description="the app.specs.SessionSpec it runs")
+    live: bool = Field(description="a worker thread is running it in this process")
+    proposed: dict[str, dict[str, float]] | None = Field(
+        description="parameters waiting for approve or reject (approve mode)"
+    )
+
+
+class AuditOut(Open):
+    id: int
+    ts: float = Field(description="Unix s")
+    actor: str
+    action: str
+    target: str
+    session_id: str | None
+    details: dict[str, Any]
+
+
+class EventOut(Open):
+    id: int
+    session_id: str
+    update_index: int
+    kind: str
+    phase: str | None
+    actor: str
+    message: str
+    details: dict[str, Any]
+    created_at: float = Field(description="Unix s")
+
+
+class JobOut(Open):
+    id: str
+    kind: str
+    state: Literal["queued", "running", "done", "failed"]
+    params: dict[str, Any]
+    result: dict[str, Any] | None = None
+    error: str | None = None
+    created_at: float
+    updated_at: float
+
+
 class Problem(BaseModel):
     """The one error shape of the API (media type application/problem+json)."""
 

@@ -7,18 +7,18 @@ from typing import Any
 from fastapi import APIRouter, Response
 
 from server.deps import AdminUser, Ctx, CurrentUser
-from server.schemas import PROBLEMS, PatientIn, PatientPatch
+from server.schemas import PROBLEMS, PatientIn, PatientOut, PatientPatch, SessionOut
 
 router = APIRouter(prefix="/api/patients", tags=["patients"], responses=PROBLEMS)
 
 
-@router.get("")
+@router.get("", response_model=list[PatientOut])
 def list_patients(user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """Every patient, oldest first."""
     return ctx.store.list_patients()
 
 
-@router.post("", status_code=201)
+@router.post("", status_code=201, response_model=PatientOut)
 def create_patient(body: PatientIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """Create a patient; `preset` names the sim walker used for simulated sessions."""
     p = ctx.store.create_patient(body.model_dump(exclude_none=True))
@@ -26,12 +26,12 @@ def create_patient(body: PatientIn, user: CurrentUser, ctx: Ctx) -> dict[str, An
     return p
 
 
-@router.get("/{patient_id}")
+@router.get("/{patient_id}", response_model=PatientOut)
 def get_patient(patient_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     return ctx.store.get_patient(patient_id)
 
 
-@router.patch("/{patient_id}")
+@router.patch("/{patient_id}", response_model=PatientOut)
 def update_patient(
     patient_id: str, body: PatientPatch, user: CurrentUser, ctx: Ctx
 ) -> dict[str, Any]:
@@ -55,7 +55,7 @@ def delete_patient(patient_id: str, admin: AdminUser, ctx: Ctx) -> Response:
     return Response(status_code=204)
 
 
-@router.get("/{patient_id}/sessions")
+@router.get("/{patient_id}/sessions", response_model=list[SessionOut])
 def patient_sessions(patient_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """The patient's session history, oldest first."""
     ctx.store.get_patient(patient_id)

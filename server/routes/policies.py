@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter
 
-from server.deps import CurrentUser, Ctx
+from server.deps import Ctx, CurrentUser
 from server.schemas import PROBLEMS
 
 router = APIRouter(prefix="/api", tags=["policies"], responses=PROBLEMS)

@@ -16,13 +16,21 @@ from fastapi.responses import Response
 
 from app.specs import SessionSpec
 from server.deps import Ctx, CurrentUser
-from server.schemas import PROBLEMS, ApproveModeIn, OverrideIn
+from server.schemas import (
+    PROBLEMS,
+    ApproveModeIn,
+    AuditOut,
+    EventOut,
+    OverrideIn,
+    SessionDetail,
+    SessionOut,
+)
 from sim.gait import ImpedanceParams
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
 
 
-@router.get("")
+@router.get("", response_model=list[SessionOut])
 def list_sessions(
     user: CurrentUser, ctx: Ctx, patient_id: str | None = Query(None, max_length=64)
 ) -> list[dict[str, Any]]:
@@ -30,13 +38,13 @@ def list_sessions(
     return ctx.manager.list(patient_id)
 
 
-@router.post("", status_code=201)
+@router.post("", status_code=201, response_model=SessionDetail)
 def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """Create a session from its spec (state created; call start to walk)."""
     return ctx.manager.create(spec, user.username)
 
 
-@router.get("/{session_id}")
+@router.get("/{session_id}", response_model=SessionDetail)
 def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     return ctx.manager.get(session_id)
 
@@ -56,14 +64,20 @@ def _action(name: str) -> None:
         "approve": "Apply the proposed update (approve mode).",
         "reject": "Discard the proposed update (approve mode).",
     }[name]
-    router.add_api_route(f"/{{session_id}}/{name}", handler, methods=["POST"], name=name)
+    router.add_api_route(
+        f"/{{session_id}}/{name}",
+        handler,
+        methods=["POST"],
+        name=name,
+        response_model=SessionDetail,
+    )
 
 
 for _name in ("start", "pause", "resume", "stop", "estop", "approve", "reject"):
     _action(_name)
 
 
-@router.put("/{session_id}/override")
+@router.put("/{session_id}/override", response_model=SessionDetail)
 def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """Apply the clinician's 12 parameters (checked against the plant's bounds first)."""
     params = ImpedanceParams.from_mapping(body.params.model_dump())
@@ -71,7 +85,7 @@ def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> 
     return ctx.manager.get(session_id)
 
 
-@router.put("/{session_id}/approve-mode")
+@router.put("/{session_id}/approve-mode", response_model=SessionDetail)
 def approve_mode(
     session_id: str, body: ApproveModeIn, user: CurrentUser, ctx: Ctx
 ) -> dict[str, Any]:
@@ -86,12 +100,12 @@ def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]
     return ctx.store.list_updates(session_id)
 
 
-@router.get("/{session_id}/events")
+@router.get("/{session_id}/events", response_model=list[EventOut])
 def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     return ctx.store.list_events(session_id)
 
 
-@router.get("/{session_id}/audit")
+@router.get("/{session_id}/audit", response_model=list[AuditOut])
 def audit(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """Who did what to this session, and when (Unix s)."""
     ctx.store.get_session(session_id)

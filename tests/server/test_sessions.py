@@ -189,3 +189,18 @@ def test_slow_viewer_is_closed_not_waited_for(sapp: FastAPI, client: TestClient)
             for _ in range(600):
                 codes.append(orjson.loads(ws.receive_bytes())["seq"])
         assert e.value.code == 1013
+
+
+def test_pretrain_job_api(client: TestClient) -> None:
+    body = assert_problem(client.post("/api/pretrain", json={"phases": ["XX"]}), 422)
+    assert "XX" in body["detail"]
+    r = client.post("/api/pretrain", json={"patient_ids": ["nobody"], "mode": "level"})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    end = time.monotonic() + 20
+    while job["state"] in ("queued", "running") and time.monotonic() < end:
+        time.sleep(0.05)
+        job = client.get(f"/api/pretrain/{job['id']}").json()
+    assert job["state"] == "failed" and job["error"]  # no samples: the job says so
+    assert client.get("/api/policies").json() == []
+    assert_problem(client.get("/api/pretrain/nope"), 404)
