@@ -192,6 +192,7 @@ def _finish(
     tol: float,
     unique: bool,
 ) -> Evaluation:
+    r = proj_e(r, k, radius, constant)  # iterates may leave E; the answer never does
     res = natural_residual(a, b, r, k, radius, constant)
     scale = max(float(np.linalg.norm(r)), float(np.linalg.norm(b)), 1e-300)
     h, c = split_r(r, k, constant)
@@ -207,6 +208,7 @@ def solve_newton(
     r0: FloatArray | None = None,
     tol: float = 1e-10,
     max_iter: int = 60,
+    fallback_iter: int = 3000,
 ) -> Evaluation:
     """Semismooth Newton on the natural map (see the module docstring).
 
@@ -241,6 +243,15 @@ def solve_newton(
             best = ev
         if ev.converged:
             break
+    if best is not None and not best.converged:
+        # Last resort: fixed-step projected iteration (exact projection), which can reach
+        # solutions Newton's merit function cannot (nonmonotone A), then a Newton polish.
+        r, its = _projected_fixed(a, b, k, radius, constant, best.r, tol, fallback_iter)
+        r, its2, unique = _newton_run(a, b, k, radius, constant, r, tol, 20, gamma_scale=1.0)
+        total += its + its2
+        ev = _finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+        if ev.rel_residual < best.rel_residual:
+            best = ev
     assert best is not None
     return Evaluation(
         best.r,
@@ -324,6 +335,30 @@ def _newton_run(
         r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
         hist.append(fn)
     return r, max_iter, _regular(jac if jac is not None else eye)
+
+
+def _projected_fixed(
+    a: FloatArray,
+    b: FloatArray,
+    k: int,
+    radius: float,
+    constant: bool,
+    r0: FloatArray,
+    tol: float,
+    max_iter: int,
+) -> tuple[FloatArray, int]:
+    """r <- proj_E(r - g (A r - b)) with g = 1/||A||_F, until ||F_g|| small or max_iter."""
+    gam = 1.0 / max(float(np.linalg.norm(a)), 1e-300)
+    bound = max(1.0, 1.0 / gam)
+    bscale = float(np.linalg.norm(b))
+    r = proj_e(r0, k, radius, constant)
+    for it in range(1, max_iter + 1):
+        rn = proj_e(r - gam * (a @ r - b), k, radius, constant)
+        step = float(np.linalg.norm(rn - r))
+        r = rn
+        if step * bound <= 1e-3 * tol * max(float(np.linalg.norm(r)), bscale, 1e-300):
+            return r, it
+    return r, max_iter
 
 
 def _regular(jac: FloatArray) -> bool:

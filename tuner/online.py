@@ -144,7 +144,7 @@ class OnlinePICE:
                     f"deactivated: mean cost {es.mean_cost:.4g} < {self.config.early_stop_cost}"
                 )
             return False
-        ev = evaluate(batch, self._policy, self.config, r0=r_of(self.H, self.constant, self.config))
+        ev = evaluate(batch, self._policy, self.config, r0=r_of(self.H, self.constant, True))
         if not ev.converged:
             self.last_decision = (
                 f"update skipped: evaluation not certified (relative natural residual "

@@ -46,7 +46,11 @@ class PICEConfig:
         solver: "newton" (semismooth Newton, default), "projected" (the paper's iteration)
             or "lstsq" (unconstrained LSTD-Q: the LSPI baseline).
         eval_tol: relative natural residual that certifies an evaluation.
-        constant_feature: add a constant basis function (noise makes Q affine).
+        constant_feature: add a constant basis function (noise makes Q affine: PICE_NOTES
+            measured a lower H error floor and more reliable stopping). None (default) =
+            automatic: used when the data hold at least 3x as many samples as unknowns
+            (offline buffers such as 135 samples), not for the paper's online batch of 15,
+            where 16 unknowns would be underdetermined. True/False force it.
         early_stop_cost: mean stage cost below which online learning stops (0.043).
         early_stop_confidence: confidence level of the slope interval (0.95).
         projected_max_iter: iteration cap of the projected solver.
@@ -62,7 +66,7 @@ class PICEConfig:
     exploration_std: float = 0.3
     solver: str = "newton"
     eval_tol: float = 1e-10
-    constant_feature: bool = True
+    constant_feature: bool | None = None
     early_stop_cost: float = 0.043
     early_stop_confidence: float = 0.95
     projected_max_iter: int = 200_000
@@ -84,6 +88,12 @@ class PICEConfig:
         for name, ok, fix in checks:
             if not ok:
                 raise TunerInputError(f"PICEConfig.{name}={getattr(self, name)!r}: {fix}")
+
+    def uses_constant(self, n_samples: int) -> bool:
+        """Whether evaluations on n_samples samples use the constant feature."""
+        if self.constant_feature is not None:
+            return self.constant_feature
+        return n_samples >= 3 * n_basis(self.k, True)
 
     @property
     def k(self) -> int:
@@ -151,39 +161,37 @@ def evaluate(
     r0: FloatArray | None = None,
     solver: str | None = None,
 ) -> Evaluation:
-    """Evaluate `policy` on `data` (off- or on-policy) with the configured solver."""
+    """Evaluate `policy` on `data` (off- or on-policy) with the configured solver.
+
+    r0 (a warm start) may carry the constant or not; it is adapted to the layout used.
+    """
+    use_c = config.uses_constant(len(data))
     a, b = lstd_system(
-        data.x,
-        data.u,
-        data.g,
-        data.x_next,
-        policy(data.x_next),
-        config.discount,
-        config.constant_feature,
+        data.x, data.u, data.g, data.x_next, policy(data.x_next), config.discount, use_c
     )
+    if r0 is not None and r0.shape[0] != b.shape[0]:
+        r0 = np.append(r0, 0.0) if use_c else r0[:-1]
     kind = solver or config.solver
     if kind == "lstsq":
-        return solve_lstsq(a, b, config.k, config.constant_feature)
+        return solve_lstsq(a, b, config.k, use_c)
     if kind == "projected":
         return solve_projected(
             a,
             b,
             config.k,
             config.ball_radius,
-            config.constant_feature,
+            use_c,
             r0,
             config.eval_tol,
             config.projected_max_iter,
         )
-    return solve_newton(
-        a, b, config.k, config.ball_radius, config.constant_feature, r0, config.eval_tol
-    )
+    return solve_newton(a, b, config.k, config.ball_radius, use_c, r0, config.eval_tol)
 
 
-def r_of(h: ArrayLike, constant: float, config: PICEConfig) -> FloatArray:
-    """Basis vector for (H, constant) under config's feature layout."""
+def r_of(h: ArrayLike, constant: float, use_constant: bool) -> FloatArray:
+    """Basis vector for (H, constant) with or without the constant feature."""
     r = svec(h)
-    return np.append(r, constant) if config.constant_feature else r
+    return np.append(r, constant) if use_constant else r
 
 
 @dataclass

@@ -1,0 +1,104 @@
+"""Offline PICE (Algorithm 1) on LQ problems: optimal gain, harmonic-sized states, inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.tuner.lq import LQ, gain_of
+from tuner.pice import PICEConfig, Transitions, TunerInputError, train_offline
+
+SYS = LQ()
+
+
+@pytest.mark.parametrize("constant", [False, True])
+def test_offline_policy_iteration_reaches_the_riccati_optimum(constant: bool) -> None:
+    k_opt, h_opt = SYS.optimal()
+    data = SYS.off_policy(135, np.random.default_rng(0))
+    res = train_offline(data, PICEConfig(constant_feature=constant))
+    assert res.converged and res.iterations <= 8
+    assert all(e.converged and e.rel_residual <= 1e-8 for e in res.evaluations)
+    assert np.abs(res.H - h_opt).max() <= 1e-9 * np.abs(h_opt).max()
+    # the greedy box policy equals -K* x where -K* x lies inside the box
+    x = np.random.default_rng(1).uniform(-0.3, 0.3, (20, 2))
+    np.testing.assert_allclose(res.policy(x), -x @ k_opt.T, atol=1e-8)
+    assert np.abs(SYS.b @ (gain_of(res.H, 2) - k_opt)).max() <= 1e-9
+
+
+def test_noisy_data_pice_policy_cost_is_near_optimal() -> None:
+    k_opt, _ = SYS.optimal()
+    best = SYS.closed_loop_cost(k_opt)
+    ratios = []
+    for seed in range(5):
+        data = SYS.off_policy(135, np.random.default_rng(seed), noise=0.02)
+        res = train_offline(data, PICEConfig())
+        assert np.linalg.eigvalsh(res.H).min() >= -1e-9
+        ratios.append(SYS.closed_loop_cost(gain_of(res.H, 2)) / best)
+    assert np.median(ratios) < 1.5
+
+
+def test_harmonic_sized_state_works_with_pice() -> None:
+    """n = 13 (N = 6 harmonics), m = 3: exact evaluation and policy iteration."""
+    rng = np.random.default_rng(7)
+    n, m = 13, 3
+    a = 0.6 * np.linalg.qr(rng.normal(size=(n, n)))[0]
+    b = rng.normal(0, 0.3, (n, m))
+    sys_h = LQ(a=a, b=b, rs=0.5 * np.eye(n), ra=0.01 * np.eye(m), alpha=0.7)
+    data = sys_h.off_policy(400, rng, x_range=0.3, u_range=0.5)
+    cfg = PICEConfig(n_state=n, n_action=m, discount=0.7)
+    k_opt, h_opt = sys_h.optimal()
+    res = train_offline(data, cfg)
+    assert res.converged
+    assert res.H.shape == (16, 16)
+    assert np.abs(res.H - h_opt).max() <= 1e-8 * np.abs(h_opt).max()
+
+
+def test_initial_policy_forms_and_determinism() -> None:
+    data = SYS.off_policy(60, np.random.default_rng(2), noise=0.01)
+    cfg = PICEConfig()
+    a = train_offline(data, cfg)
+    b = train_offline(data, cfg)
+    assert a.H.tobytes() == b.H.tobytes() and a.iterations == b.iterations
+    c = train_offline(data, cfg, initial_policy=a.H)
+    d = train_offline(data, cfg, initial_policy=lambda x: np.zeros((np.atleast_2d(x).shape[0], 3)))
+    assert c.converged and d.converged
+    assert c.iterations <= a.iterations
+    with pytest.raises(TunerInputError, match="initial_policy"):
+        train_offline(data, cfg, initial_policy=np.eye(3))
+
+
+def test_iteration_cap_and_projected_solver_option() -> None:
+    data = SYS.off_policy(45, np.random.default_rng(3))
+    res = train_offline(data, PICEConfig(max_policy_iterations=1))
+    assert res.iterations == 1 and not res.converged
+    proj = train_offline(
+        data,
+        PICEConfig(
+            solver="projected", constant_feature=False, eval_tol=1e-7, max_policy_iterations=3
+        ),
+    )
+    assert proj.evaluations[0].solver == "projected"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"discount": 1.0}, "discount"),
+        ({"solver": "magic"}, "solver"),
+        ({"batch_size": 1}, "batch_size"),
+        ({"ball_radius": 0.0}, "ball_radius"),
+    ],
+)
+def test_config_errors_name_the_field(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(TunerInputError, match=match):
+        PICEConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_transitions_errors_name_the_problem() -> None:
+    x = np.zeros((4, 2))
+    with pytest.raises(TunerInputError, match="NaN"):
+        Transitions(x, np.zeros((4, 3)), np.array([0, 0, np.nan, 0]), x)
+    with pytest.raises(TunerInputError, match="same number"):
+        Transitions(x, np.zeros((3, 3)), np.zeros(4), x)
+    with pytest.raises(TunerInputError, match="n_state"):
+        train_offline(Transitions(x, np.zeros((4, 2)), np.zeros(4), x), PICEConfig())
