@@ -77,7 +77,10 @@ def summary(store: Store, sid: str) -> list[str]:
     ups = store.list_updates(sid)
     session = store.get_session(sid)
     events = store.list_events(sid)
-    success_at = {e["phase"]: e["update_index"] for e in events if e["kind"] == "phase_success"}
+    success_at: dict[str, int] = {}
+    for e in events:
+        if e["kind"] == "phase_success":
+            success_at.setdefault(e["phase"], e["update_index"])
     lines = [
         f"session {sid}: {session['state']} ({session['reason']}) after "
         f"{session['update_index']} impedance updates"
@@ -89,7 +92,9 @@ def summary(store: Store, sid: str) -> list[str]:
         ph = last["phases"][p]
         prm = last["params"][p]
         params = ", ".join(f"{k.split('_')[0]}={prm[k]:.4g} {unit}" for k, unit in PARAM_UNITS)
-        done = f"success at update {success_at[p]}" if p in success_at else "no success"
+        done = "success" if ph["status"] == "success" else "no success"
+        if p in success_at:
+            done += f" (first at update {success_at[p]})"
         lines.append(
             f"  {p}: {done}; impedance updates {session['update_index']}; policy updates "
             f"{ph['policy_updates']}; final peak error {ph['peak_error_deg']:+.2f} deg, "

@@ -95,13 +95,18 @@ class PhaseTuner:
         return float(stage_cost(x, u, self.weights))
 
     def record_errors(self, peak_error_deg: float, time_error_frac: float) -> bool:
-        """Append this update's in-target flag; latch success at 8 of the last 10."""
+        """Append this update's in-target flag; True when the phase has just become successful.
+
+        Success is not latched: a phase is successful while 8 of its last 10 updates are in
+        the target set, and it keeps being tuned, because the phases are coupled (changing
+        one phase's parameters moves the others' peaks). The session succeeds when every
+        tuned phase is successful at the same update.
+        """
         hit = in_target(peak_error_deg, time_error_frac)
         self.history.append(hit)
-        newly = False
-        if self.tune and not self.success and is_success(self.history):
-            self.success = newly = True
-        return newly
+        was = self.success
+        self.success = self.tune and is_success(self.history)
+        return self.success and not was
 
     def in_target_count(self, window: int = 10) -> int:
         return sum(self.history[-window:])
