@@ -36,6 +36,7 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from tuner.projection import dykstra, proj_ball, proj_cone, proj_e
 from tuner.quadratic import quad_features, split_r, triu_layout
@@ -123,7 +124,9 @@ def _project(
     v = y[:nb] / w
     ymat[upper] = v
     ymat[lower] = v
-    lam, q = np.linalg.eigh(ymat.reshape(k, k))
+    lam, q, info_ = lapack.dsyev(ymat.reshape(k, k))
+    if info_ != 0:
+        lam, q = np.linalg.eigh(ymat.reshape(k, k))
     p = np.empty_like(y)
     p[:nb] = (((q * np.maximum(lam, 0.0)) @ q.T).ravel()[upper]) * w
     if constant:
@@ -300,18 +303,17 @@ def _newton_run(
     f = r - p
     fn = float(np.sqrt(f @ f))
     hist = [fn]
-    jac: FloatArray | None = None
+    regular = True
     for it in range(max_iter):
         if fn * bound <= tol * max(float(np.sqrt(r @ r)), bscale, 1e-300):
-            if jac is None:
+            if it == 0:
                 jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
-            return r, it, _regular(jac)
+                regular = _lu_regular(lapack.dgetrf(jac)[0])
+            return r, it, regular
         jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
-        try:
-            step = np.linalg.solve(jac, -f)
-        except np.linalg.LinAlgError:
-            step = np.linalg.lstsq(jac, -f, rcond=None)[0]
-        if not np.all(np.isfinite(step)):
+        lu, _piv, step, flag = lapack.dgesv(jac, -f)
+        regular = flag == 0 and _lu_regular(lu)
+        if flag != 0 or not np.all(np.isfinite(step)):
             step = np.linalg.lstsq(jac, -f, rcond=None)[0]
         ref = max(hist[-memory:])
         t = 1.0
@@ -334,7 +336,7 @@ def _newton_run(
             fnn = float(np.sqrt(fnew @ fnew))
         r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
         hist.append(fn)
-    return r, max_iter, _regular(jac if jac is not None else eye)
+    return r, max_iter, regular
 
 
 def _projected_fixed(
@@ -361,10 +363,14 @@ def _projected_fixed(
     return r, max_iter
 
 
-def _regular(jac: FloatArray) -> bool:
-    """Whether the Newton matrix is well conditioned (the solution is locally unique)."""
-    sv = np.linalg.svd(jac, compute_uv=False)
-    return bool(sv[-1] > 1e-10 * sv[0])
+def _lu_regular(lu: FloatArray) -> bool:
+    """Whether an LU factor's pivots show a well-conditioned matrix (locally unique solution).
+
+    The ratio of the smallest to the largest |U_ii| is a cheap lower-bound proxy of the
+    reciprocal condition number; below 1e-10 the Newton matrix is treated as singular.
+    """
+    d = np.abs(np.diag(lu))
+    return bool(d.min() > 1e-10 * max(float(d.max()), 1e-300))
 
 
 def solve_projected(

@@ -12,6 +12,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from tuner.quadratic import n_basis, smat, svec
 
@@ -20,7 +21,10 @@ FloatArray = NDArray[np.float64]
 
 def proj_psd(r: FloatArray, k: int) -> FloatArray:
     """Nearest point of the PSD cone to svec vector r (k x k matrices): clip eigenvalues."""
-    lam, q = np.linalg.eigh(smat(r, k))
+    m = smat(r, k)
+    lam, q, info = lapack.dsyev(m)
+    if info != 0:
+        lam, q = np.linalg.eigh(m)
     return svec((q * np.maximum(lam, 0.0)) @ q.T)
 
 

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 EARLY_STOP_COST = 0.043
 
@@ -100,7 +100,7 @@ def early_stop(
         resid = g - mean - b * kc
         dof = g.size - 2
         se = float(np.sqrt(max(float(resid @ resid), 0.0) / dof / sxx))
-        tq = float(stats.t.ppf(0.5 + confidence / 2.0, dof))
+        tq = float(special.stdtrit(dof, 0.5 + confidence / 2.0))
         slope, ci_high = b, b + tq * se
     if not had_reset and ci_high is not None and ci_high < 0.0:
         return EarlyStop(True, "slope", slope, ci_high, mean)

@@ -46,7 +46,7 @@ def test_harmonic_sized_state_works_with_pice() -> None:
     sys_h = LQ(a=a, b=b, rs=0.5 * np.eye(n), ra=0.01 * np.eye(m), alpha=0.7)
     data = sys_h.off_policy(400, rng, x_range=0.3, u_range=0.5)
     cfg = PICEConfig(n_state=n, n_action=m, discount=0.7)
-    k_opt, h_opt = sys_h.optimal()
+    _, h_opt = sys_h.optimal()
     res = train_offline(data, cfg)
     assert res.converged
     assert res.H.shape == (16, 16)

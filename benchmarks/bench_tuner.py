@@ -1,0 +1,169 @@
+"""Tuner benchmarks: offline PICE, one online update, feature extraction, LQ accuracy.
+
+Problem: the discounted linear-quadratic system of tests/tuner/lq.py (n = 2, m = 3, the
+paper's costs, discount 0.9). Offline: 135 off-policy samples (uniform behaviour policy),
+trained to ||r_i - r_(i-1)|| <= 1e-4 with every evaluation certified to a relative natural
+residual <= 1e-8 (eval_tol). Online: batches of 15 on-policy samples (exploration std 0.3,
+process noise std 0.05), timing the observe() call that evaluates and improves.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
+
+from tuner import OnlinePICE, PICEConfig, Transitions, train_offline
+from tuner.features import extract_time_features, harmonic_coefficients
+from tuner.normative import load_curve, reference_phase_labels
+from tuner.pice import evaluate
+
+A = np.array([[0.6, 0.2], [-0.1, 0.7]])
+B = np.array([[0.3, -0.2, 0.1], [0.1, 0.25, -0.15]])
+RS = np.diag([1.0, 0.5])
+RA = 0.01 * np.eye(3)
+ALPHA = 0.9
+
+
+def _cost(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    return np.einsum("bi,ij,bj->b", x, RS, x) + np.einsum("bi,ij,bj->b", u, RA, u)
+
+
+def _q_of_gain(k: np.ndarray) -> np.ndarray:
+    acl = A - B @ k
+    p = solve_discrete_lyapunov(np.sqrt(ALPHA) * acl.T, RS + k.T @ RA @ k)
+    return np.block(
+        [
+            [RS + ALPHA * A.T @ p @ A, ALPHA * A.T @ p @ B],
+            [ALPHA * B.T @ p @ A, RA + ALPHA * B.T @ p @ B],
+        ]
+    )
+
+
+def _optimal() -> tuple[np.ndarray, np.ndarray]:
+    p = solve_discrete_are(np.sqrt(ALPHA) * A, np.sqrt(ALPHA) * B, RS, RA)
+    k = ALPHA * np.linalg.solve(RA + ALPHA * B.T @ p @ B, B.T @ p @ A)
+    return k, _q_of_gain(k)
+
+
+def _off_policy(n: int, seed: int, noise: float) -> Transitions:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.3, 0.3, (n, 2))
+    u = rng.uniform(-0.5, 0.5, (n, 3))
+    xn = x @ A.T + u @ B.T + noise * rng.normal(size=(n, 2))
+    return Transitions(x, u, _cost(x, u), xn)
+
+
+def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, object]:
+    cfg = PICEConfig(offline_tol=1e-4, eval_tol=1e-8)
+    times, iters, certified, worst, converged = [], [], 0, 0.0, 0
+    total_evals = 0
+    for seed in range(n_sets):
+        data = _off_policy(135, seed, noise)
+        res = train_offline(data, cfg)  # warm-up and checks
+        total_evals += len(res.evaluations)
+        certified += sum(e.rel_residual <= 1e-8 for e in res.evaluations)
+        worst = max(worst, max(e.rel_residual for e in res.evaluations))
+        converged += int(res.converged)
+        iters.append(res.iterations)
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            train_offline(data, cfg)
+            times.append(time.perf_counter() - t0)
+    ms = np.array(times) * 1e3
+    return {
+        "median_ms": round(float(np.median(ms)), 3),
+        "p90_ms": round(float(np.percentile(ms, 90)), 3),
+        "evaluations_certified": f"{certified}/{total_evals}",
+        "max_rel_natural_residual": float(f"{worst:.3g}"),
+        "converged_sets": f"{converged}/{n_sets}",
+        "median_evaluations": float(np.median(iters)),
+    }
+
+
+def _online(n_learners: int = 12, updates_each: int = 30) -> dict[str, object]:
+    times, skipped = [], 0
+    for seed in range(n_learners):
+        cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
+        learner = OnlinePICE(cfg, rng=np.random.default_rng(seed))
+        rng = np.random.default_rng(1000 + seed)
+        x = rng.uniform(-1, 1, 2)
+        for _step in range(15 * updates_each):
+            u = learner.act(x)
+            xn = A @ x + B @ u + rng.normal(0, 0.05, 2)
+            g = float(_cost(x[None], u[None])[0])
+            last = len(learner._buf) == cfg.batch_size - 1  # this call completes a batch
+            t0 = time.perf_counter()
+            updated = learner.observe(x, u, g, xn)
+            dt = time.perf_counter() - t0
+            if last and learner.learning_active:
+                times.append(dt)
+                skipped += int(not updated)
+            x = xn if np.linalg.norm(xn) > 0.1 else rng.uniform(-1, 1, 2)
+    ms = np.array(times) * 1e3
+    return {
+        "updates": len(times),
+        "p50_ms": round(float(np.median(ms)), 3),
+        "p99_ms": round(float(np.percentile(ms, 99)), 3),
+        "max_ms": round(float(ms.max()), 3),
+        "skipped_uncertified": skipped,
+    }
+
+
+def _features(repeats: int = 400) -> dict[str, object]:
+    curve = load_curve()
+    labels = reference_phase_labels(curve)
+    # One 200 Hz cycle of 1.1 s (221 samples) built from the normative curve.
+    z = np.linspace(0, 1, 221)
+    y = np.interp(z, curve.pct / 100, curve.mean_deg)
+    ph = labels[np.clip(np.round(z * 100).astype(int), 0, 100)]
+    t = 10.0 + 1.1 * z
+    out: dict[str, object] = {}
+    for name, fn in (
+        ("time_features_us_per_cycle", lambda: extract_time_features(y, ph, t_s=t)),
+        ("harmonics_us_per_cycle", lambda: harmonic_coefficients(y, 6, t_s=t)),
+    ):
+        fn()
+        best = np.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / repeats)
+        out[name] = round(best * 1e6, 1)
+    return out
+
+
+def _accuracy() -> dict[str, object]:
+    k_opt, h_opt = _optimal()
+    k0 = np.array([[0.5, 0.1], [-0.3, 0.4], [0.2, -0.2]])
+    data = _off_policy(135, 0, 0.0)
+    cfg = PICEConfig()
+    ev = evaluate(data, lambda x: np.clip(-np.atleast_2d(x) @ k0.T, -1, 1), cfg)
+    exact = _q_of_gain(k0)
+    res = train_offline(data, cfg)
+    k = np.linalg.solve(res.H[2:, 2:], res.H[2:, :2])
+    return {
+        "lq_eval_rel_err_H_vs_lyapunov": float(
+            f"{np.abs(ev.H - exact).max() / np.abs(exact).max():.3g}"
+        ),
+        "lq_offline_rel_err_H_vs_riccati": float(
+            f"{np.abs(res.H - h_opt).max() / np.abs(h_opt).max():.3g}"
+        ),
+        "lq_offline_gain_err_B(K-K*)": float(f"{np.abs(B @ (k - k_opt)).max():.3g}"),
+        "lq_offline_evaluations": res.iterations,
+    }
+
+
+def run() -> dict[str, object]:
+    out: dict[str, object] = {}
+    for key, val in _offline(0.0).items():
+        out[f"offline135_noisefree_{key}"] = val
+    for key, val in _offline(0.02).items():
+        out[f"offline135_noise0.02_{key}"] = val
+    for key, val in _online().items():
+        out[f"online_update15_{key}"] = val
+    out.update(_features())
+    out.update(_accuracy())
+    return out
