@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 COMMANDS: tuple[str, ...] = (
     "app.demo",  # kneetune demo
-    # "app.device.emulator", # kneetune device-emulator
+    "app.device.cli",  # kneetune device-emulator
 )
 
 

@@ -1,0 +1,309 @@
+"""Device emulator: a Plant (the MuJoCo walker) behind the device protocol v1 server side.
+
+DeviceEmulator runs a WebSocket server on its own asyncio loop thread and a Walker thread.
+It enforces everything a real controller must: the pairing key, frame tags and counters,
+the declared bounds (an out-of-bounds param_set is refused with OUT_OF_BOUNDS and never
+reaches the plant), the emergency-stop latch and the heartbeat timeout. It records what it
+received and rejected so that tests can audit the wire. Spec: docs/device-protocol.md.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+from websockets.asyncio.server import Server, ServerConnection, serve
+from websockets.exceptions import ConnectionClosed
+
+from app.device import messages as m
+from app.device.protocol import (
+    HEARTBEAT_INTERVAL_S,
+    HEARTBEAT_TIMEOUT_S,
+    MAX_FRAME_BYTES,
+    PROTOCOL_VERSION,
+    SUBPROTOCOL,
+    ErrorCode,
+    FrameCounter,
+    Outbox,
+    ProtocolError,
+    Sender,
+    derive_session_key,
+    new_nonce,
+    pairing_key_bytes,
+    unseal,
+)
+from app.device.walker import Walker
+from app.plant import Plant
+
+log = logging.getLogger(__name__)
+
+CLOSE_AUTH_FAILED = 4401
+CLOSE_BAD_HELLO = 4400
+CLOSE_REPLACED = 4409
+CLOSE_TIMEOUT = 4408
+
+
+@dataclass
+class EmulatorLog:
+    """What the emulated device saw: accepted and refused parameter sets, rejected frames."""
+
+    accepted: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    refused: list[tuple[int, str, str]] = field(default_factory=list)
+    rejected: list[tuple[str, str]] = field(default_factory=list)
+    connections: int = 0
+    link_losses: int = 0
+
+
+class _Conn:
+    """One authenticated connection: its outbox, the peer's frame counter, last receipt."""
+
+    def __init__(self, ws: ServerConnection, key: bytes) -> None:
+        self.ws = ws
+        self.key = key
+        self.outbox = Outbox(Sender(key), ws.send)
+        self.counter = FrameCounter()
+        self.last_rx = time.monotonic()
+
+    def post(self, type_: str, fields: dict[str, Any], urgent: bool = False) -> None:
+        self.outbox.post(type_, fields, urgent)
+
+
+class DeviceEmulator:
+    """Serve `plant` as a device on ws://host:port (port 0 picks a free one).
+
+    start() returns once listening; address is then the URL for DeviceLinkPlant.
+    close() stops the server, the walker and the plant.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        pairing_key: str,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        device_id: str = "kneetune-emulator",
+        firmware: str = "emulator-1.0",
+    ) -> None:
+        self._key = pairing_key_bytes(pairing_key)
+        self.host, self.port = host, port
+        self.device_id, self.firmware = device_id, firmware
+        self.boot_id = uuid.uuid4().hex
+        self.log = EmulatorLog()
+        self.walker = Walker(plant, self._on_cycle, self._on_fault)
+        self.desc = self.walker.desc
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="device-emulator")
+        self._server: Server | None = None
+        self._active: _Conn | None = None
+        self._last_ack: dict[str, Any] | None = None
+
+    @property
+    def address(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def start(self) -> DeviceEmulator:
+        self._thread.start()
+        asyncio.run_coroutine_threadsafe(self._listen(), self._loop).result(timeout=10)
+        self.walker.start()
+        return self
+
+    def close(self) -> None:
+        """Stop serving; connections are closed without goodbye (like a powered-off knee)."""
+        if self._thread.is_alive():
+            with contextlib.suppress(Exception):
+                asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(timeout=10)
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(timeout=10)
+        self.walker.close()
+
+    def sever(self) -> None:
+        """Abort the current connection (test hook for a dropped cable)."""
+        conn = self._active
+        if conn is not None:
+            self._loop.call_soon_threadsafe(conn.ws.transport.abort)
+
+    async def _listen(self) -> None:
+        self._server = await serve(
+            self._handle, self.host, self.port, subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
+            compression=None, ping_interval=None, max_size=MAX_FRAME_BYTES,
+        )  # fmt: skip
+        self.port = self._server.sockets[0].getsockname()[1]
+
+    async def _shutdown(self) -> None:
+        if self._server is not None:
+            self._server.close(close_connections=False)
+            for ws in list(self._server.connections):
+                ws.transport.abort()
+            await self._server.wait_closed()
+
+    # ---- walker callbacks (walker thread) -------------------------------------------------
+    def _on_cycle(self, wire: dict[str, Any]) -> None:
+        self._loop.call_soon_threadsafe(self._post_active, "cycle", wire, False)
+
+    def _on_fault(self, code: str, detail: str, fatal: bool) -> None:
+        fields = {"code": code, "detail": detail, "fatal": fatal}
+        self._loop.call_soon_threadsafe(self._post_active, "fault", fields, True)
+
+    def _post_active(self, type_: str, fields: dict[str, Any], urgent: bool) -> None:
+        if self._active is not None:
+            self._active.post(type_, fields, urgent)
+
+    # ---- connection ------------------------------------------------------------------------
+    async def _handshake(self, ws: ServerConnection) -> tuple[_Conn, dict[str, Any]] | None:
+        boot = Sender(self._key)
+        try:
+            frame = await asyncio.wait_for(ws.recv(decode=False), HEARTBEAT_TIMEOUT_S * 5)
+            hello = m.validate(unseal(self._key, bytes(frame)), frozenset({"hello"}))
+        except ProtocolError as e:
+            code = ErrorCode.AUTH_FAILED if e.code == ErrorCode.BAD_TAG else e.code
+            self.log.rejected.append((code.value, e.detail))
+            log.warning("handshake rejected: %s %s", code.value, e.detail)
+            await ws.send(boot.frame("error", code=code.value, detail=e.detail, ref_n=0))
+            closing = CLOSE_AUTH_FAILED if code == ErrorCode.AUTH_FAILED else CLOSE_BAD_HELLO
+            await ws.close(closing, code.value)
+            return None
+        except (TimeoutError, ConnectionClosed):
+            return None
+        if PROTOCOL_VERSION not in hello["versions"]:
+            detail = f"device speaks v{PROTOCOL_VERSION}, client offered {hello['versions']}"
+            await ws.send(boot.frame("error", code="BAD_VERSION", detail=detail, ref_n=hello["n"]))
+            await ws.close(CLOSE_BAD_HELLO, "BAD_VERSION")
+            return None
+        try:
+            client_nonce = bytes.fromhex(hello["client_nonce"])
+        except ValueError:
+            await ws.close(CLOSE_BAD_HELLO, "BAD_FIELD client_nonce")
+            return None
+        device_nonce = new_nonce()
+        self.walker.begin()
+        snap = self.walker.snapshot()
+        await ws.send(
+            boot.frame(
+                "welcome", version=PROTOCOL_VERSION, device_id=self.device_id,
+                firmware=self.firmware, boot_id=self.boot_id, client_nonce=hello["client_nonce"],
+                device_nonce=device_nonce.hex(), bounds=self.desc.bounds.to_mapping(),
+                safe_params=self.desc.safe_params.to_mapping(), units=dict(self.desc.units),
+                capabilities=[*self.desc.capabilities, "resend", "estop_latch"],
+                sample_rate_hz=self.desc.sample_rate_hz,
+                heartbeat_interval_ms=int(HEARTBEAT_INTERVAL_S * 1000),
+                heartbeat_timeout_ms=int(HEARTBEAT_TIMEOUT_S * 1000),
+                last_seq=self._last_ack["seq"] if self._last_ack else 0, **snap,
+            )
+        )  # fmt: skip
+        return _Conn(ws, derive_session_key(self._key, client_nonce, device_nonce)), hello
+
+    async def _handle(self, ws: ServerConnection) -> None:
+        got = await self._handshake(ws)
+        if got is None:
+            return
+        conn, hello = got
+        old, self._active = self._active, conn
+        self.log.connections += 1
+        if old is not None:
+            await old.ws.close(CLOSE_REPLACED, "replaced by a new connection")
+        if hello.get("boot_id") == self.boot_id:
+            for c in self.walker.cycles_between(hello["resume_from"]):
+                conn.post("cycle", c)
+        tasks = [asyncio.create_task(conn.outbox.run()), asyncio.create_task(self._heartbeat(conn))]
+        try:
+            async for frame in ws:
+                if isinstance(frame, bytes):
+                    self._receive(conn, frame)
+        except ConnectionClosed:
+            pass
+        finally:
+            for t in tasks:
+                t.cancel()
+            if self._active is conn:
+                self._active = None
+
+    async def _heartbeat(self, conn: _Conn) -> None:
+        while True:
+            await asyncio.sleep(HEARTBEAT_INTERVAL_S)
+            if time.monotonic() - conn.last_rx > HEARTBEAT_TIMEOUT_S:
+                self.log.link_losses += 1
+                log.warning("client heartbeat lost; keeping applied parameters, closing link")
+                await conn.ws.close(CLOSE_TIMEOUT, "heartbeat timeout")
+                return
+            conn.post("heartbeat", {"t_ms": int(time.monotonic() * 1000), **self._hb_fields()})
+
+    def _hb_fields(self) -> dict[str, Any]:
+        s = self.walker.snapshot()
+        return {k: s[k] for k in ("state", "applied_seq", "next_cycle", "latched")}
+
+    def _receive(self, conn: _Conn, frame: bytes) -> None:
+        n = 0
+        try:
+            msg = unseal(conn.key, frame)
+            n = msg["n"]
+            conn.counter.check(n)
+            m.validate(msg, m.CLIENT_TYPES)
+        except ProtocolError as e:
+            self.log.rejected.append((e.code.value, e.detail))
+            log.warning("rejected frame: %s %s", e.code.value, e.detail)
+            conn.post("error", {"code": e.code.value, "detail": e.detail, "ref_n": n}, True)
+            return
+        conn.last_rx = time.monotonic()
+        type_ = msg["type"]
+        if type_ == "stop":
+            self.walker.halt(bool(msg["emergency"]))
+            s = self.walker.snapshot()
+            conn.post(
+                "stop_ack",
+                {"ref_n": n, "emergency": msg["emergency"], "latched": s["latched"],
+                 "state": s["state"]},
+                urgent=True,
+            )  # fmt: skip
+        elif type_ in ("param_set", "reset_to_safe"):
+            conn.post("param_ack", self._param(msg), urgent=True)
+        elif type_ == "resend":
+            for c in self.walker.cycles_between(msg["from_cycle"], msg["to_cycle"]):
+                conn.post("cycle", c)
+        elif type_ == "get_status":
+            conn.post("status", self.walker.snapshot())
+        elif type_ == "error":
+            log.warning("client reported %s: %s", msg["code"], msg["detail"])
+
+    def _param(self, msg: dict[str, Any]) -> dict[str, Any]:
+        seq = msg["seq"]
+        last = self._last_ack
+        if last is not None and seq == last["seq"]:
+            return {**last, "applied_seq": self.walker.snapshot()["applied_seq"], "duplicate": True}
+        if (last is not None and seq < last["seq"]) or seq == 0:
+            return self._refuse(seq, ErrorCode.STALE_SEQ, f"seq {seq} after {last and last['seq']}")
+        reset = msg["type"] == "reset_to_safe"
+        if self.walker.snapshot()["latched"] and not reset:
+            return self._refuse(
+                seq, ErrorCode.ESTOPPED, "emergency stop latched; send reset_to_safe"
+            )
+        if reset:
+            params = self.desc.safe_params
+        else:
+            try:
+                params = m.params_from_wire(msg["params"])
+            except ProtocolError as e:
+                return self._refuse(seq, e.code, e.detail)
+            bad = self.desc.bounds.violations(params)
+            if bad:
+                return self._refuse(seq, ErrorCode.OUT_OF_BOUNDS, "; ".join(bad))
+        applied = self.walker.accept(seq, params, clear_latch=reset)
+        self.log.accepted.append((seq, params.to_mapping()))
+        self._last_ack = {"seq": seq, "accepted": True, "applied_seq": applied}
+        return self._last_ack
+
+    def _refuse(self, seq: int, code: ErrorCode, detail: str) -> dict[str, Any]:
+        self.log.refused.append((seq, code.value, detail))
+        log.warning("param_set %d refused: %s %s", seq, code.value, detail)
+        ack = {
+            "seq": seq, "accepted": False, "code": code.value, "detail": detail,
+            "applied_seq": self.walker.snapshot()["applied_seq"],
+        }  # fmt: skip
+        if code != ErrorCode.STALE_SEQ:
+            self._last_ack = ack
+        return ack

@@ -1,0 +1,446 @@
+"""Client side of device protocol v1: connection, handshake, heartbeats, reconnection.
+
+Link owns a private asyncio loop in a daemon thread. Callers (DeviceLinkPlant, in the
+session engine's worker thread) only touch the shared state under `_cond` and schedule
+sends with call_soon_threadsafe. Received cycles are kept by device index; gaps (a dropped
+or corrupt frame) are re-requested with `resend`, duplicates are ignored, so each cycle the
+device walked is delivered once, in order.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from collections import Counter, deque
+from dataclasses import dataclass
+from typing import Any
+
+from websockets.asyncio.client import ClientConnection, connect
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+
+from app.device import messages as m
+from app.device.protocol import (
+    HEARTBEAT_INTERVAL_S,
+    HEARTBEAT_TIMEOUT_S,
+    MAX_FRAME_BYTES,
+    PROTOCOL_VERSION,
+    SUBPROTOCOL,
+    ErrorCode,
+    FrameCounter,
+    Outbox,
+    ProtocolError,
+    Sender,
+    derive_session_key,
+    new_nonce,
+    pairing_key_bytes,
+    unseal,
+)
+from sim.gait import ImpedanceParams, LinkLostError, PlantDescription, PlantFaultError
+
+log = logging.getLogger(__name__)
+
+GAP_GIVE_UP_S = 3.0
+"""A missing cycle not delivered (even after resend requests) within this time (s) is lost."""
+
+
+class DeviceAuthError(PlantFaultError):
+    """The device rejected the pairing key (or its reply failed authentication)."""
+
+
+@dataclass
+class _Desired:
+    seq: int
+    params: ImpedanceParams
+    reset: bool
+    ack: dict[str, Any] | None = None
+
+
+class _Conn:
+    def __init__(self, ws: ClientConnection, key: bytes) -> None:
+        self.ws, self.key = ws, key
+        self.outbox = Outbox(Sender(key), ws.send)
+        self.counter = FrameCounter()
+        self.last_rx = time.monotonic()
+        self.last_resend = 0.0
+
+
+class Link:
+    """Self-healing connection to one device; shared state guarded by `_cond`."""
+
+    def __init__(self, address: str, pairing_key: str, client_id: str) -> None:
+        self.address, self.client_id = address, client_id
+        self._key = pairing_key_bytes(pairing_key)
+        self._cond = threading.Condition()
+        self._linked = False
+        self.auth_error: str | None = None
+        self._desc: PlantDescription | None = None
+        self._boot_id = ""
+        self._seq = 0
+        self._desired: _Desired | None = None
+        self._acked: _Desired | None = None
+        self._device_applied = 0
+        self._latched = False
+        self._cycles: dict[int, dict[str, Any]] = {}
+        self._kept: deque[dict[str, Any]] = deque()
+        self._frontier = 0  # next device cycle index to hand out
+        self._next_rx = 0  # lowest device cycle index not yet received
+        self._stop_acks: list[tuple[float, dict[str, Any]]] = []
+        self._fatal: dict[str, Any] | None = None
+        self._gap_since: float | None = None
+        self._stats: Counter[str] = Counter()
+        self.sent: list[tuple[str, int, dict[str, Any] | None]] = []  # audit of param frames
+        self._closing = False
+        self._conn: _Conn | None = None
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
+        self._task: asyncio.Future[None] | None = None
+
+    # ---- caller thread --------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+        self._task = asyncio.run_coroutine_threadsafe(self._manager(), self._loop)  # type: ignore[assignment]
+
+    def close(self) -> None:
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
+        if self._thread.is_alive():
+            if self._task is not None:
+                self._loop.call_soon_threadsafe(self._task.cancel)
+            with contextlib.suppress(Exception):
+                asyncio.run_coroutine_threadsafe(asyncio.sleep(0.05), self._loop).result(2)
+            self._loop.call_soon_threadsafe(self._loop.stop)
+            self._thread.join(timeout=5)
+
+    @property
+    def linked(self) -> bool:
+        with self._cond:
+            return self._linked
+
+    def wait_linked(self, timeout_s: float) -> bool:
+        with self._cond:
+            self._cond.wait_for(lambda: self._linked or self.auth_error is not None, timeout_s)
+            return self._linked
+
+    def description(self) -> PlantDescription:
+        with self._cond:
+            if self._desc is None:
+                raise LinkLostError(f"no handshake with {self.address} yet")
+            return self._desc
+
+    def already_applied(self, params: ImpedanceParams) -> bool:
+        with self._cond:
+            d = self._desired
+            return bool(
+                self._linked and not self._latched and d is not None and d.ack is not None
+                and d.ack["accepted"] and d.params == params and not d.reset
+                and self._device_applied == d.seq
+            )  # fmt: skip
+
+    def set_desired(self, params: ImpedanceParams, reset: bool) -> None:
+        with self._cond:
+            self._seq += 1
+            self._desired = _Desired(self._seq, params, reset)
+        self._loop.call_soon_threadsafe(self._send_desired)
+
+    def desired_seq(self) -> int | None:
+        with self._cond:
+            return None if self._desired is None else self._desired.seq
+
+    def clear_desired(self) -> None:
+        """After a refusal: the desired set is the last accepted one again."""
+        with self._cond:
+            self._desired = self._acked
+
+    def wait_ack(self, timeout_s: float, resend: bool) -> dict[str, Any] | None:
+        """The desired set's acknowledgment, or None on timeout or while unlinked."""
+        if resend:
+            self.count("param_retries")
+            self._loop.call_soon_threadsafe(self._send_desired)
+        with self._cond:
+            if self._desired is None:
+                return {"accepted": True}
+            self._cond.wait_for(
+                lambda: self._desired is None or self._desired.ack is not None or not self._linked,
+                timeout_s,
+            )
+            return {"accepted": True} if self._desired is None else self._desired.ack
+
+    def take_cycles(self, seq: int | None, k: int, timeout_s: float) -> list[dict[str, Any]]:
+        """Up to k next cycles walked under `seq` (any when None); others are discarded."""
+        out: list[dict[str, Any]] = []
+        with self._cond:
+            if not self._kept and self._frontier not in self._cycles:
+                self._cond.wait(timeout_s)
+            while self._kept and len(out) < k:
+                c = self._kept.popleft()
+                if seq is None or c["param_seq"] == seq:
+                    out.append(c)
+            while self._frontier < self._next_rx and self._frontier not in self._cycles:
+                self._frontier += 1  # a gap given up as lost
+            while len(out) < k and self._frontier in self._cycles:
+                c = self._cycles.pop(self._frontier)
+                self._frontier += 1
+                if seq is None or c["param_seq"] == seq:
+                    out.append(c)
+                else:
+                    self._stats["cycles_other_params"] += 1
+        return out
+
+    def put_back(self, cycles: list[dict[str, Any]]) -> None:
+        """Return cycles of an interrupted walk so that the next walk can use them."""
+        with self._cond:
+            self._kept.extendleft(reversed(cycles))
+
+    def latched(self) -> bool:
+        with self._cond:
+            return self._latched
+
+    def take_fatal_fault(self) -> dict[str, Any] | None:
+        with self._cond:
+            f, self._fatal = self._fatal, None
+            return f
+
+    def send_stop(self, emergency: bool, reason: str, timeout_s: float) -> float:
+        """Send stop and wait for stop_ack; returns the latency in s."""
+        t0 = time.perf_counter()
+        with self._cond:
+            before = len(self._stop_acks)
+        self._loop.call_soon_threadsafe(self._post, "stop", {"emergency": emergency,
+                                        "reason": reason}, True)  # fmt: skip
+        with self._cond:
+            if not self._cond.wait_for(lambda: len(self._stop_acks) > before, timeout_s):
+                raise LinkLostError(f"stop not acknowledged by {self.address} in {timeout_s} s")
+            return self._stop_acks[before][0] - t0
+
+    def count(self, name: str, k: int = 1) -> None:
+        with self._cond:
+            self._stats[name] += k
+
+    def stats_snapshot(self) -> dict[str, Any]:
+        with self._cond:
+            return dict(self._stats)
+
+    # ---- loop thread ----------------------------------------------------------------------
+    def _post(self, type_: str, fields: dict[str, Any], urgent: bool = False) -> None:
+        if self._conn is not None:
+            self._conn.outbox.post(type_, fields, urgent)
+
+    def _send_desired(self) -> None:
+        with self._cond:
+            d = self._desired
+            if d is None or self._conn is None:
+                return
+            if d.reset:
+                self.sent.append(("reset_to_safe", d.seq, None))
+                fields: dict[str, Any] = {"seq": d.seq}
+            else:
+                self.sent.append(("param_set", d.seq, d.params.to_mapping()))
+                fields = {"seq": d.seq, "params": d.params.to_mapping()}
+        self._post("reset_to_safe" if d.reset else "param_set", fields, True)
+
+    async def _manager(self) -> None:
+        backoff = 0.1
+        while not self._closing:
+            try:
+                await self._session()
+                backoff = 0.1
+            except DeviceAuthError as e:
+                with self._cond:
+                    self.auth_error = str(e)
+                    self._cond.notify_all()
+                log.warning("%s", e)
+                backoff = 2.0
+            except (OSError, TimeoutError, ConnectionClosed, InvalidHandshake, InvalidURI) as e:
+                log.debug("connect to %s failed: %r", self.address, e)
+            except ProtocolError as e:
+                log.warning("handshake with %s failed: %s", self.address, e)
+            finally:
+                with self._cond:
+                    if self._linked:
+                        self._stats["link_losses"] += 1
+                    self._linked = False
+                    self._conn = None
+                    self._cond.notify_all()
+            await asyncio.sleep(backoff)
+            backoff = min(backoff * 2, 1.0)
+
+    async def _session(self) -> None:
+        ws = await connect(
+            self.address, subprotocols=[SUBPROTOCOL], compression=None, ping_interval=None,  # type: ignore[list-item]
+            proxy=None, open_timeout=3 * HEARTBEAT_TIMEOUT_S, max_size=MAX_FRAME_BYTES,
+            close_timeout=0.5,
+        )  # fmt: skip
+        try:
+            conn = await self._handshake(ws)
+            self._conn = conn
+            tasks = [
+                asyncio.create_task(conn.outbox.run()),
+                asyncio.create_task(self._reader(conn)),
+                asyncio.create_task(self._heartbeat(conn)),
+            ]
+            self._send_desired()
+            try:
+                await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for t in tasks:
+                    t.cancel()
+        finally:
+            self._conn = None
+            ws.transport.abort()
+
+    async def _handshake(self, ws: ClientConnection) -> _Conn:
+        nonce = new_nonce()
+        with self._cond:
+            resume, boot_id = self._next_rx, self._boot_id
+        await ws.send(
+            Sender(self._key).frame(
+                "hello", versions=[PROTOCOL_VERSION], client_id=self.client_id,
+                client_nonce=nonce.hex(), boot_id=boot_id, resume_from=resume,
+            )
+        )  # fmt: skip
+        frame = await asyncio.wait_for(ws.recv(decode=False), 3 * HEARTBEAT_TIMEOUT_S)
+        try:
+            msg = unseal(self._key, bytes(frame))
+        except ProtocolError as e:
+            if e.code == ErrorCode.BAD_TAG:
+                raise DeviceAuthError(
+                    f"device at {self.address} rejected the pairing key: enter the key shown "
+                    "on the device"
+                ) from None
+            raise
+        if msg["type"] == "error":
+            if msg.get("code") == ErrorCode.AUTH_FAILED:
+                raise DeviceAuthError(f"device at {self.address} rejected the pairing key")
+            raise ProtocolError(ErrorCode(msg.get("code", "INTERNAL")), str(msg.get("detail")))
+        m.validate(msg, frozenset({"welcome"}))
+        if msg["client_nonce"] != nonce.hex():
+            raise ProtocolError(ErrorCode.BAD_FIELD, "welcome echoes another nonce", "client_nonce")
+        key = derive_session_key(self._key, nonce, bytes.fromhex(msg["device_nonce"]))
+        self._on_welcome(msg)
+        return _Conn(ws, key)
+
+    def _on_welcome(self, w: dict[str, Any]) -> None:
+        with self._cond:
+            self._desc = PlantDescription(
+                kind="device", name=f"{w['device_id']} ({w['firmware']})",
+                bounds=m.bounds_from_wire(w["bounds"]),
+                safe_params=m.params_from_wire(w["safe_params"]),
+                sample_rate_hz=float(w["sample_rate_hz"]),
+                capabilities=tuple(w["capabilities"]), units=dict(w["units"]),
+            )  # fmt: skip
+            rebooted = w["boot_id"] != self._boot_id
+            if rebooted:
+                if self._boot_id:
+                    self._stats["device_reboots"] += 1
+                self._boot_id = w["boot_id"]
+                self._cycles.clear()
+                self._frontier = self._next_rx = w["next_cycle"]
+            self._seq = max(self._seq, w["last_seq"])
+            self._device_applied, self._latched = w["applied_seq"], w["latched"]
+            d = self._desired
+            if d is not None and (d.ack is None or w["applied_seq"] != d.seq):
+                if rebooted or w["last_seq"] >= d.seq:
+                    self._seq += 1
+                    d.seq = self._seq  # a new number: the device has answered the old one
+                d.ack = None
+            self._linked = True
+            self._stats["handshakes"] += 1
+            self._cond.notify_all()
+
+    async def _reader(self, conn: _Conn) -> None:
+        async for frame in conn.ws:
+            if not isinstance(frame, bytes):
+                continue
+            n = 0
+            try:
+                msg = unseal(conn.key, frame)
+                n = msg["n"]
+                conn.counter.check(n)
+                m.validate(msg, m.DEVICE_TYPES)
+            except ProtocolError as e:
+                self.count(f"rejected_{e.code.value}")
+                log.warning("rejected device frame: %s %s", e.code.value, e.detail)
+                conn.outbox.post("error", {"code": e.code.value, "detail": e.detail, "ref_n": n})
+                continue
+            conn.last_rx = time.monotonic()
+            self._dispatch(conn, msg)
+
+    def _dispatch(self, conn: _Conn, msg: dict[str, Any]) -> None:
+        t, want_resend, resend_to = msg["type"], False, 0
+        with self._cond:
+            if t == "cycle":
+                i = msg["index"]
+                if i < self._next_rx or i in self._cycles:
+                    self._stats["duplicate_cycles"] += 1
+                else:
+                    self._cycles[i] = msg
+                    while self._next_rx in self._cycles:
+                        self._next_rx += 1
+                    want_resend, resend_to = self._gap(time.monotonic())
+            elif t == "param_ack":
+                d = self._desired
+                if d is not None and msg["seq"] == d.seq:
+                    d.ack = msg
+                    if msg["accepted"]:
+                        self._acked = d
+                        self._device_applied = msg["applied_seq"]
+                        self._latched = self._latched and not d.reset
+                else:
+                    self._stats["stale_acks"] += 1
+            elif t == "stop_ack":
+                self._stop_acks.append((time.perf_counter(), msg))
+                self._latched = msg["latched"]
+                self._device_applied = 0  # the device runs its own safe set now
+            elif t in ("heartbeat", "status"):
+                self._device_applied = msg.get("applied_seq", self._device_applied)
+                self._latched = bool(msg.get("latched", self._latched))
+                resend_to = msg.get("next_cycle", 0)
+                want_resend = resend_to > self._next_rx and not self._cycles
+            elif t == "fault":
+                self._stats[f"fault_{msg['code']}"] += 1
+                if msg["fatal"]:
+                    self._fatal = msg
+                log.warning("device fault %s: %s", msg["code"], msg["detail"])
+            elif t == "error":
+                self._stats[f"device_error_{msg['code']}"] += 1
+                log.warning("device rejected a frame: %s %s", msg["code"], msg["detail"])
+            resend_from = self._next_rx
+            self._cond.notify_all()
+        now = time.monotonic()
+        if want_resend and now - conn.last_resend > HEARTBEAT_INTERVAL_S:
+            conn.last_resend = now
+            self.count("resend_requests")
+            conn.outbox.post("resend", {"from_cycle": resend_from, "to_cycle": resend_to})
+
+    def _gap(self, now: float) -> tuple[bool, int]:
+        """(a gap exists, end of the first gap); gives up on a gap older than GAP_GIVE_UP_S
+        (the device no longer holds it), counting its cycles as lost. Caller holds _cond."""
+        above = [k for k in self._cycles if k > self._next_rx]
+        if not above:
+            self._gap_since = None
+            return False, 0
+        end = min(above)
+        if self._gap_since is None:
+            self._gap_since = now
+        elif now - self._gap_since > GAP_GIVE_UP_S:
+            self._stats["cycles_lost"] += end - self._next_rx
+            log.warning("cycles %d..%d never arrived; skipped", self._next_rx, end - 1)
+            self._next_rx = end
+            while self._next_rx in self._cycles:
+                self._next_rx += 1
+            self._gap_since = None
+            return self._gap(now)
+        return True, end
+
+    async def _heartbeat(self, conn: _Conn) -> None:
+        while True:
+            await asyncio.sleep(HEARTBEAT_INTERVAL_S)
+            if time.monotonic() - conn.last_rx > HEARTBEAT_TIMEOUT_S:
+                self.count("heartbeat_timeouts")
+                log.warning("device heartbeat lost (> %.1f s)", HEARTBEAT_TIMEOUT_S)
+                return
+            conn.outbox.post("heartbeat", {"t_ms": int(time.monotonic() * 1000)})

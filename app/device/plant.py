@@ -1,0 +1,214 @@
+"""DeviceLinkPlant: the Plant interface over device protocol v1 (docs/device-protocol.md).
+
+The session engine calls this plant synchronously from a worker thread. The WebSocket client
+runs on a private asyncio loop in its own thread (app.device.link.Link); this class only
+waits on its condition variable. Safety: apply() checks the device's declared bounds and
+refuses before anything is sent; the device checks again. Parameter sets carry sequence
+numbers, are retried until acknowledged, and every returned gait cycle ran entirely under
+the last acknowledged set (its param_seq). Link loss surfaces as sim.gait.LinkLostError
+from walk(); is_linked() reports the link and the link reconnects by itself.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from typing import Any
+
+from app.device.link import DeviceAuthError, Link
+from app.device.messages import cycle_from_wire
+from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
+from sim.gait import (
+    GaitCycle,
+    ImpedanceParams,
+    LinkLostError,
+    OutOfBoundsError,
+    PlantDescription,
+    PlantFaultError,
+)
+
+log = logging.getLogger(__name__)
+
+__all__ = ["DeviceAuthError", "DeviceLinkPlant"]
+
+
+class DeviceLinkPlant:
+    """A prosthesis (or the emulator) reached at `address` (ws://host:port).
+
+    Args:
+        address: WebSocket URL of the device, e.g. "ws://127.0.0.1:8765".
+        pairing_key: the key shown by the device; authenticates both sides.
+        timeout_s: how long (s) the constructor waits for the first handshake.
+        cycle_timeout_s: walk() raises PlantFaultError when the linked device sends no
+            usable gait cycle for this long (s) (patient not walking).
+
+    Raises (constructor): LinkLostError when no device answers within timeout_s;
+    DeviceAuthError when the device rejects the pairing key.
+    """
+
+    def __init__(
+        self,
+        address: str,
+        pairing_key: str,
+        timeout_s: float = 5.0,
+        cycle_timeout_s: float = 30.0,
+    ) -> None:
+        self.address = address
+        self.cycle_timeout_s = cycle_timeout_s
+        self.link = Link(address, pairing_key, client_id=f"kneetune-{uuid.uuid4().hex[:12]}")
+        self._returned = 0
+        self._stopped = False
+        self.link.start()
+        if not self.link.wait_linked(timeout_s):
+            err = self.link.auth_error
+            self.link.close()
+            if err is not None:
+                raise DeviceAuthError(err)
+            raise LinkLostError(
+                f"no device answered at {address} within {timeout_s:g} s: check that the "
+                "device (or `kneetune device-emulator`) is running and the address is right"
+            )
+
+    # ---- Plant protocol -------------------------------------------------------------------
+    def describe(self) -> PlantDescription:
+        return self.link.description()
+
+    def is_linked(self) -> bool:
+        """True while the handshake is done and the device's heartbeats arrive in time."""
+        return self.link.linked
+
+    def apply(self, params: ImpedanceParams) -> None:
+        """Validate against the declared bounds, then send and wait for the acknowledgment.
+
+        Raises OutOfBoundsError (nothing sent) or, when the device refuses, OutOfBoundsError
+        / PlantFaultError with its code. When the link is down or no acknowledgment comes
+        after PARAM_ATTEMPTS attempts, the set stays pending: it is re-sent on reconnection
+        and the next walk() raises LinkLostError until it is acknowledged.
+        """
+        self._check_open()
+        self.describe().bounds.check(params)
+        if self.link.already_applied(params):
+            return
+        self.link.set_desired(params, reset=False)
+        self._confirm(raise_link=False)
+
+    def reset_to_safe(self) -> None:
+        """Apply the device's safe parameters (reset_to_safe also clears an estop latch)."""
+        self._check_open()
+        self.link.set_desired(self.describe().safe_params, reset=True)
+        self._confirm(raise_link=False)
+
+    def walk(self, n_cycles: int) -> list[GaitCycle]:
+        """The next n complete gait cycles walked under the last acknowledged parameters.
+
+        Raises LinkLostError when the link drops or the pending set cannot be acknowledged
+        (cycles collected so far are kept for the next call, so none is lost),
+        PlantFaultError on a fatal device fault, an estop, or cycle_timeout_s without cycles.
+        """
+        if n_cycles < 0:
+            raise ValueError(f"n_cycles must be >= 0, got {n_cycles}")
+        self._check_open()
+        self._confirm(raise_link=True)
+        seq = self.link.desired_seq()
+        got: list[dict[str, Any]] = []
+        deadline = time.monotonic() + self.cycle_timeout_s
+        try:
+            while len(got) < n_cycles:
+                got += self.link.take_cycles(seq, n_cycles - len(got), timeout_s=0.05)
+                if len(got) >= n_cycles:
+                    break
+                self._check_open()
+                if not self.link.linked:
+                    raise LinkLostError(
+                        f"device link to {self.address} lost (no heartbeat); tuning must "
+                        "pause until is_linked() is True again"
+                    )
+                if self.link.desired_seq() != seq:
+                    # superseded (reset_to_safe from another thread, or re-sent with a new
+                    # number after a reboot): only cycles under the new set count
+                    seq, got = self.link.desired_seq(), []
+                    self.link.count("walks_restarted")
+                self._check_fault()
+                if time.monotonic() > deadline:
+                    raise PlantFaultError(
+                        f"no gait cycle from the device for {self.cycle_timeout_s:g} s: is "
+                        "the patient walking? (cycle_timeout_s)"
+                    )
+        except BaseException:
+            self.link.put_back(got)
+            raise
+        out = []
+        for w in got:
+            out.append(cycle_from_wire(w, index=self._returned))
+            self._returned += 1
+        return out
+
+    def stop(self) -> None:
+        """Stop the knee into its safe parameters (stop, not latched) and close the link."""
+        if self._stopped:
+            return
+        self._stopped = True
+        if self.link.linked:
+            try:
+                self.link.send_stop(emergency=False, reason="session end", timeout_s=1.0)
+            except LinkLostError as e:
+                log.warning("stop not acknowledged: %s", e)
+        self.link.close()
+
+    # ---- beyond the Plant protocol --------------------------------------------------------
+    def emergency_stop(self, reason: str = "clinician emergency stop") -> float:
+        """Send an emergency stop (latched on the device) and wait for its acknowledgment.
+
+        Returns the round-trip latency in s. Raises LinkLostError if unacknowledged within
+        1 s. Clear the latch with reset_to_safe().
+        """
+        self._check_open()
+        return self.link.send_stop(emergency=True, reason=reason, timeout_s=1.0)
+
+    def stats(self) -> dict[str, Any]:
+        """Counters of the link: rejected frames by code, retries, losses, reconnects, ..."""
+        return self.link.stats_snapshot()
+
+    # ---- internals ------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._stopped:
+            raise PlantFaultError("device link plant was stopped; create a new one")
+
+    def _check_fault(self) -> None:
+        fault = self.link.take_fatal_fault()
+        if fault is not None:
+            raise PlantFaultError(f"device fault {fault['code']}: {fault['detail']}")
+        if self.link.latched():
+            raise PlantFaultError(
+                "device is emergency-stopped (latched); call reset_to_safe() to release it"
+            )
+
+    def _confirm(self, raise_link: bool) -> None:
+        """Make sure the desired set is acknowledged (retrying), or raise/leave pending."""
+        for attempt in range(PARAM_ATTEMPTS):
+            ack = self.link.wait_ack(ACK_TIMEOUT_S, resend=attempt > 0)
+            if ack is None:
+                if not self.link.linked:
+                    break
+                continue
+            if ack["accepted"]:
+                return
+            code, detail = ack.get("code", "REFUSED"), ack.get("detail", "")
+            self.link.clear_desired()
+            if code == "OUT_OF_BOUNDS":
+                raise OutOfBoundsError(f"device refused the parameters: {detail}")
+            if code == "ESTOPPED":
+                raise PlantFaultError(
+                    "device is emergency-stopped (latched); call reset_to_safe() to release it"
+                )
+            raise PlantFaultError(f"device refused parameter set: {code} {detail}")
+        seq = self.link.desired_seq()
+        msg = (
+            f"parameter set seq {seq} not acknowledged by {self.address} after "
+            f"{PARAM_ATTEMPTS} attempts; it stays pending and is re-sent on reconnection"
+        )
+        self.link.count("unacked_surfaced")
+        if raise_link:
+            raise LinkLostError(msg)
+        log.warning(msg)

@@ -1,0 +1,206 @@
+"""Device link protocol v1: constants, error codes and authenticated frames.
+
+A frame is one binary WebSocket message: a 16-byte tag followed by a UTF-8 JSON object.
+The tag is the first 16 bytes of HMAC-SHA256(key, json_bytes); `hello` and `welcome` are
+tagged with the pairing key itself, every later frame with the session key derived from the
+pairing key and both nonces (derive_session_key). The JSON object always carries
+`v` (protocol version), `type` and `n` (the sender's frame counter, 1, 2, 3, ... per
+connection and direction). The full specification is docs/device-protocol.md.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import hmac
+from collections import deque
+from collections.abc import Awaitable, Callable
+from enum import StrEnum
+from typing import Any, Final
+
+import orjson
+
+PROTOCOL_VERSION: Final[int] = 1
+SUBPROTOCOL: Final[str] = "kneetune.device.v1"
+TAG_BYTES: Final[int] = 16
+MAX_FRAME_BYTES: Final[int] = 1 << 20
+NONCE_BYTES: Final[int] = 16
+
+HEARTBEAT_INTERVAL_S: Final[float] = 0.2
+"""Each side sends a heartbeat when it has sent nothing else for this long (s)."""
+HEARTBEAT_TIMEOUT_S: Final[float] = 1.0
+"""A side that has received no valid frame for this long (s) declares the link lost."""
+ACK_TIMEOUT_S: Final[float] = 0.25
+"""The client resends an unacknowledged param_set after this long (s)."""
+PARAM_ATTEMPTS: Final[int] = 4
+"""Attempts (first send + 3 retries) before an unacknowledged param_set is surfaced."""
+CYCLE_BUFFER: Final[int] = 256
+"""Completed cycles the device keeps for `resend` after a gap or a reconnection."""
+KDF_LABEL: Final[bytes] = b"kneetune/device/v1"
+
+
+class ErrorCode(StrEnum):
+    """Machine-readable codes carried by `error` frames and refused `param_ack` frames."""
+
+    MALFORMED = "MALFORMED"  # shorter than the tag, not UTF-8 JSON, or not a JSON object
+    BAD_TAG = "BAD_TAG"  # HMAC tag does not match: corrupt frame or wrong key
+    BAD_VERSION = "BAD_VERSION"  # `v` missing or not a supported protocol version
+    UNKNOWN_TYPE = "UNKNOWN_TYPE"  # `type` missing or not a message of this version
+    BAD_FIELD = "BAD_FIELD"  # a required field is missing, of the wrong type or invalid
+    DUPLICATE = "DUPLICATE"  # frame counter `n` already received on this connection
+    OUT_OF_ORDER = "OUT_OF_ORDER"  # `n` lower than the highest received, never seen
+    TOO_LARGE = "TOO_LARGE"  # frame longer than MAX_FRAME_BYTES
+    AUTH_FAILED = "AUTH_FAILED"  # hello tag wrong (pairing key mismatch)
+    NOT_READY = "NOT_READY"  # a message other than hello before the handshake
+    OUT_OF_BOUNDS = "OUT_OF_BOUNDS"  # param_set outside the declared bounds: not applied
+    STALE_SEQ = "STALE_SEQ"  # param_set seq lower than the last accepted one
+    ESTOPPED = "ESTOPPED"  # emergency stop latched: send reset_to_safe to clear it
+    INTERNAL = "INTERNAL"  # device-side failure; see the detail text
+
+
+class ProtocolError(Exception):
+    """A frame or message was rejected; `code` is an ErrorCode, `field` the bad field."""
+
+    def __init__(self, code: ErrorCode, detail: str, field: str | None = None) -> None:
+        super().__init__(f"{code.value}: {detail}")
+        self.code = code
+        self.detail = detail
+        self.field = field
+
+
+def new_nonce() -> bytes:
+    """Fresh random nonce for the handshake (os-level CSPRNG)."""
+    import secrets
+
+    return secrets.token_bytes(NONCE_BYTES)
+
+
+def pairing_key_bytes(pairing_key: str) -> bytes:
+    """The pairing key as bytes (UTF-8 of the string shown on the device); must be >= 8."""
+    if len(pairing_key) < 8:
+        raise ValueError(
+            "pairing_key is too short: use the key shown by the device (at least 8 characters)"
+        )
+    return pairing_key.encode("utf-8")
+
+
+def derive_session_key(pairing_key: bytes, client_nonce: bytes, device_nonce: bytes) -> bytes:
+    """HMAC-SHA256(pairing_key, KDF_LABEL || client_nonce || device_nonce)."""
+    return hmac.new(pairing_key, KDF_LABEL + client_nonce + device_nonce, hashlib.sha256).digest()
+
+
+def tag(key: bytes, payload: bytes) -> bytes:
+    """First TAG_BYTES bytes of HMAC-SHA256(key, payload)."""
+    return hmac.new(key, payload, hashlib.sha256).digest()[:TAG_BYTES]
+
+
+def seal(key: bytes, message: dict[str, Any]) -> bytes:
+    """Serialise a message (must already hold v, type, n) into a tagged frame."""
+    payload = orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY)
+    return tag(key, payload) + payload
+
+
+def unseal(key: bytes, frame: bytes) -> dict[str, Any]:
+    """Verify the tag and parse the JSON object; checks `v`, `type` and `n` only.
+
+    Raises ProtocolError(TOO_LARGE | MALFORMED | BAD_TAG | BAD_VERSION | UNKNOWN_TYPE |
+    BAD_FIELD). Field validation per type is messages.validate().
+    """
+    if len(frame) > MAX_FRAME_BYTES:
+        raise ProtocolError(ErrorCode.TOO_LARGE, f"frame of {len(frame)} bytes")
+    if len(frame) <= TAG_BYTES:
+        raise ProtocolError(ErrorCode.MALFORMED, f"frame of {len(frame)} bytes has no payload")
+    got, payload = frame[:TAG_BYTES], frame[TAG_BYTES:]
+    if not hmac.compare_digest(got, tag(key, payload)):
+        raise ProtocolError(ErrorCode.BAD_TAG, "HMAC tag mismatch (corrupt frame or wrong key)")
+    return parse_payload(payload)
+
+
+def parse_payload(payload: bytes) -> dict[str, Any]:
+    """Parse and check the envelope of an already authenticated payload."""
+    from app.device.messages import MESSAGE_TYPES
+
+    try:
+        msg = orjson.loads(payload)
+    except orjson.JSONDecodeError as e:
+        raise ProtocolError(ErrorCode.MALFORMED, f"payload is not UTF-8 JSON: {e}") from None
+    if not isinstance(msg, dict):
+        raise ProtocolError(ErrorCode.MALFORMED, "payload must be a JSON object")
+    if msg.get("v") != PROTOCOL_VERSION or isinstance(msg.get("v"), bool):
+        raise ProtocolError(
+            ErrorCode.BAD_VERSION, f"v={msg.get('v')!r}; this side speaks v={PROTOCOL_VERSION}", "v"
+        )
+    if msg.get("type") not in MESSAGE_TYPES:
+        raise ProtocolError(ErrorCode.UNKNOWN_TYPE, f"type={msg.get('type')!r}", "type")
+    n = msg.get("n")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ProtocolError(ErrorCode.BAD_FIELD, f"n={n!r}: need an integer >= 1", "n")
+    return msg
+
+
+class FrameCounter:
+    """Receiver-side check of the sender's frame counter `n` on one connection.
+
+    Counters must increase. A counter already seen (within the last `window`) is a
+    DUPLICATE; a lower, unseen counter is OUT_OF_ORDER. Gaps (lost frames) are accepted
+    and counted, since cycles and acknowledgments have their own recovery.
+    """
+
+    def __init__(self, window: int = 1024) -> None:
+        self.highest = 0
+        self.gaps = 0
+        self._seen: deque[int] = deque(maxlen=window)
+        self._seen_set: set[int] = set()
+
+    def check(self, n: int) -> None:
+        """Raise ProtocolError(DUPLICATE | OUT_OF_ORDER) or record n as received."""
+        if n in self._seen_set:
+            raise ProtocolError(ErrorCode.DUPLICATE, f"frame n={n} already received", "n")
+        if n < self.highest:
+            raise ProtocolError(ErrorCode.OUT_OF_ORDER, f"frame n={n} after n={self.highest}", "n")
+        if n > self.highest + 1:
+            self.gaps += n - self.highest - 1
+        self.highest = n
+        if len(self._seen) == self._seen.maxlen:
+            self._seen_set.discard(self._seen[0])
+        self._seen.append(n)
+        self._seen_set.add(n)
+
+
+class Sender:
+    """Stamps v and the next frame counter onto outgoing messages of one connection."""
+
+    def __init__(self, key: bytes) -> None:
+        self.key = key
+        self.n = 0
+
+    def frame(self, type_: str, **fields: Any) -> bytes:
+        self.n += 1
+        return seal(self.key, {"v": PROTOCOL_VERSION, "type": type_, "n": self.n, **fields})
+
+
+class Outbox:
+    """Ordered output of one connection: urgent messages (acks, stops) jump the queue.
+
+    The frame counter is stamped when a message leaves the queue, so frames always go out
+    with increasing `n` whatever their priority.
+    """
+
+    def __init__(self, sender: Sender, send: Callable[[bytes], Awaitable[None]]) -> None:
+        self.sender = sender
+        self._send = send
+        self._queue: asyncio.PriorityQueue[tuple[int, int, str, dict[str, Any]]] = (
+            asyncio.PriorityQueue()
+        )
+        self._order = 0
+
+    def post(self, type_: str, fields: dict[str, Any], urgent: bool = False) -> None:
+        """Queue a message (call on the connection's event loop)."""
+        self._order += 1
+        self._queue.put_nowait((0 if urgent else 1, self._order, type_, fields))
+
+    async def run(self) -> None:
+        """Send queued messages until cancelled or the connection fails."""
+        while True:
+            _, _, type_, fields = await self._queue.get()
+            await self._send(self.sender.frame(type_, **fields))
