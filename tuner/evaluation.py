@@ -120,12 +120,11 @@ def _project(
     """proj_E(y) and what its Jacobian needs (eigenvalues, eigenvectors, cone-point norm)."""
     upper, lower, w, _, _ = _layout(k)
     nb = upper.shape[0]
-    ymat = np.empty(k * k)
-    v = y[:nb] / w
-    ymat[upper] = v
-    ymat[lower] = v
+    ymat = np.zeros(k * k)
+    ymat[upper] = y[:nb] / w  # LAPACK dsyev reads the upper triangle only
     lam, q, info_ = lapack.dsyev(ymat.reshape(k, k))
     if info_ != 0:
+        ymat[lower] = ymat[upper]
         lam, q = np.linalg.eigh(ymat.reshape(k, k))
     p = np.empty_like(y)
     p[:nb] = (((q * np.maximum(lam, 0.0)) @ q.T).ravel()[upper]) * w
@@ -211,7 +210,7 @@ def solve_newton(
     r0: FloatArray | None = None,
     tol: float = 1e-10,
     max_iter: int = 60,
-    fallback_iter: int = 3000,
+    fallback_iter: int = 1000,
 ) -> Evaluation:
     """Semismooth Newton on the natural map (see the module docstring).
 
@@ -222,7 +221,7 @@ def solve_newton(
     # with a 100x step, which separates the eigenvalues of the PSD active set better (the
     # multipliers enter r - g(Ar - b) scaled by g): continuing, then from the LSTD
     # solution (when r0 was the first start), then from 0.
-    plan: list[tuple[str, float, int]] = [("first", 1.0, min(12, max_iter))]
+    plan: list[tuple[str, float, int]] = [("first", 1.0, min(4, max_iter))]
     plan.append(("continue", 100.0, max_iter))
     if r0 is not None:
         plan.append(("lstsq", 100.0, max_iter))
@@ -278,7 +277,7 @@ def _newton_run(
     r0: FloatArray,
     tol: float,
     max_iter: int,
-    memory: int = 6,
+    memory: int = 20,
     gamma_scale: float = 1.0,
 ) -> tuple[FloatArray, int, bool]:
     """One globalised semismooth Newton run; returns (r, iterations, Jacobian regular).
