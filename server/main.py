@@ -26,6 +26,7 @@ from server import problems
 from server.config import ServerSettings
 from server.context import Context
 from server.limits import BodyLimit
+from server.pose_tap import tapping_factory
 from server.routes import auth, catalog, patients, policies, pretrain, sessions, stream, users
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
@@ -46,15 +47,19 @@ def create_app(
     server_settings = server_settings or ServerSettings()
     store = Store(settings.database)
     bus = bus or Bus()
+    holder: list[Context] = []
+    factory = tapping_factory(lambda: holder[0].viewer if holder else None, plant_factory)
     ctx = Context(
         settings=settings,
         server=server_settings,
         store=store,
         bus=bus,
         accounts=Accounts(store, ttl_s=server_settings.token_ttl_s),
-        manager=SessionManager(store, bus, settings, plant_factory=plant_factory),
+        manager=SessionManager(store, bus, settings, plant_factory=factory),
         jobs=PretrainJobs(store),
     )
+
+    holder.append(ctx)
 
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:

@@ -16,6 +16,7 @@ from fastapi.responses import Response
 
 from app.specs import SessionSpec
 from server.deps import Ctx, CurrentUser
+from server.pose_tap import launching
 from server.schemas import (
     PROBLEMS,
     ApproveModeIn,
@@ -25,6 +26,7 @@ from server.schemas import (
     SessionDetail,
     SessionOut,
 )
+from server.viewer_geometry import walker_geometry
 from sim.gait import ImpedanceParams
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
@@ -51,7 +53,8 @@ def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
 
 def _action(name: str) -> None:
     def handler(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-        getattr(ctx.manager, name)(session_id, user.username)
+        with launching(session_id):  # the 3D view's pose tap learns the session id
+            getattr(ctx.manager, name)(session_id, user.username)
         return ctx.manager.get(session_id)
 
     handler.__name__ = f"{name}_session"
@@ -158,7 +161,8 @@ def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """URL of the 3D walker view (viser, 127.0.0.1) now following this session, or null when
     the view is turned off (KNEETUNE_VIEWER_ENABLED=false) or the plant is not simulated."""
     s = ctx.store.get_session(session_id)
-    if ctx.viewer is None or (s.get("spec") or {}).get("plant", {}).get("kind") != "sim":
+    plant = (s.get("spec") or {}).get("plant") or {}
+    if ctx.viewer is None or plant.get("kind") != "sim":
         return {"url": None}
-    ctx.viewer.watch(session_id)
+    ctx.viewer.watch(session_id, walker_geometry(str(plant.get("preset", "default"))))
     return {"url": ctx.viewer.url}

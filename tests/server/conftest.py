@@ -26,7 +26,7 @@ def make_app(tmp_path: Path, plant_factory: Any = None, **server: object) -> Fas
     settings = Settings(data_dir=tmp_path, db_path=tmp_path / "kneetune.db")
     app = create_app(
         settings,
-        ServerSettings(viewer_enabled=False, **server),
+        ServerSettings(**{"viewer_enabled": False, **server}),
         plant_factory=plant_factory,  # type: ignore[arg-type]
     )
     accounts = Accounts(app.state.ctx.store, hasher=FAST_HASHER)

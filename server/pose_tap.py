@@ -1,0 +1,104 @@
+"""Feed the 3D view with the walker's body poses of simulated sessions.
+
+When the 3D view is on, the server's plant factory builds simulated plants with pose
+recording and wraps them in PoseTap, which hands each walk's pose frames (about 30 per second
+of gait) to the viewer after the walk returns; the viewer plays them back at their own rate,
+so the view runs one impedance update (4 cycles) behind the knee plot. Poses do not go over
+the bus: 30 messages a second would push the knee cycles out of its replay history.
+
+The tap learns its session id from `launching(sid)`, which the start and resume routes wrap
+around SessionManager.start/resume (the manager builds the plant synchronously in that call).
+"""
+
+from __future__ import annotations
+
+import contextvars
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, Protocol
+
+from app.errors import InvalidInputError
+from app.plant import Plant
+from app.plants import make_plant
+from app.specs import DevicePlantSpec, SimPlantSpec
+from sim.gait import GaitCycle, ImpedanceParams, PlantDescription
+
+_launching: contextvars.ContextVar[str | None] = contextvars.ContextVar("launching", default=None)
+POSE_RATE_HZ = 29.0  # SimPlant records poses at about this rate
+
+
+class PoseSink(Protocol):
+    def offer(self, session_id: str, bodies: list[str], frames: Any, rate_hz: float) -> None: ...
+
+
+@contextmanager
+def launching(session_id: str) -> Iterator[None]:
+    """Mark plants built inside this block as belonging to session_id."""
+    token = _launching.set(session_id)
+    try:
+        yield
+    finally:
+        _launching.reset(token)
+
+
+class PoseTap:
+    """A Plant that delegates to a pose-recording SimPlant and offers its poses to a sink."""
+
+    def __init__(self, plant: Any, session_id: str, sink: PoseSink) -> None:
+        self._plant, self.session_id, self._sink = plant, session_id, sink
+
+    def describe(self) -> PlantDescription:
+        return self._plant.describe()
+
+    def apply(self, params: ImpedanceParams) -> None:
+        self._plant.apply(params)
+
+    def walk(self, n_cycles: int) -> list[GaitCycle]:
+        cycles: list[GaitCycle] = self._plant.walk(n_cycles)
+        frames = [c.poses for c in cycles if c.poses is not None]
+        if frames:
+            import numpy as np
+
+            self._sink.offer(
+                self.session_id, list(self._plant.body_names), np.concatenate(frames), POSE_RATE_HZ
+            )
+        return cycles
+
+    def reset_to_safe(self) -> None:
+        self._plant.reset_to_safe()
+
+    def stop(self) -> None:
+        self._plant.stop()
+
+    def geometry(self) -> list[dict[str, object]]:
+        return self._plant.geometry()
+
+
+Factory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], Plant]
+
+
+def tapping_factory(sink_of: Callable[[], PoseSink | None], base: Factory | None = None) -> Factory:
+    """A plant factory that, while a viewer exists, builds sim plants with pose recording
+    (as app.plants.make_plant does, plus record_poses) wrapped in PoseTap; otherwise it defers
+    to base (default make_plant)."""
+    fallback: Factory = base or make_plant
+
+    def make(
+        spec: SimPlantSpec | DevicePlantSpec, patient: dict[str, Any], mode: str, seed: int
+    ) -> Plant:
+        sink, sid = sink_of(), _launching.get()
+        if base is not None or sink is None or sid is None or not isinstance(spec, SimPlantSpec):
+            return fallback(spec, patient, mode, seed)
+        from sim.patients import UnknownPatientError, get_patient
+        from sim.plant import SimPlant
+
+        try:
+            person = get_patient(spec.preset)
+        except UnknownPatientError as e:
+            raise InvalidInputError(
+                str(e), field="plant.preset", fix="use a listed preset"
+            ) from None
+        plant = SimPlant(person, mode=mode, seed=seed, pace=spec.pace, record_poses=True)
+        return PoseTap(plant, sid, sink)
+
+    return make
