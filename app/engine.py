@@ -301,7 +301,7 @@ class SessionEngine:
                     ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
                 )
             t.last_reset = reset
-            if reset or not t.tune or t.learner is None:
+            if reset or not t.tune or t.learner is None or t.success:
                 us[t.name] = np.zeros(3)
             else:
                 us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
@@ -325,7 +325,7 @@ class SessionEngine:
             lo, hi = self.bounds.arrays()
             new = np.clip(new, lo, hi)
         for i, t in enumerate(self.tuners):
-            on_policy = not reset and t.tune and t.learner is not None
+            on_policy = not reset and t.tune and t.learner is not None and not t.success
             u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
             g = t.cost(xs[t.name], u)
             t.costs.append(g)

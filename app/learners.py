@@ -79,7 +79,7 @@ def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], di
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const)
-        tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner))
+        tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale))
     return tuners, {}
 
 
@@ -92,7 +92,7 @@ def restore_learners(
         opt = spec.phase(name)
         d = phases[name]
         learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
-        t = PhaseTuner.build(name, opt.tune, opt.features, learner)
+        t = PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale)
         t.load_state(d)
         tuners.append(t)
     return tuners, {}

@@ -68,7 +68,14 @@ class PhaseTuner:
     last_reset: bool = False
 
     @classmethod
-    def build(cls, name: str, tune: bool, features: str, learner: Learner | None) -> PhaseTuner:
+    def build(
+        cls,
+        name: str,
+        tune: bool,
+        features: str,
+        learner: Learner | None,
+        action_scale: tuple[float, float, float] | None = None,
+    ) -> PhaseTuner:
         if features not in ("time", "harmonic"):
             raise InvalidInputError(
                 f"{name}: unknown features {features!r}",
@@ -77,7 +84,10 @@ class PhaseTuner:
             )
         n_state = 2 if features == "time" else 2 * N_HARMONICS + 1
         weights = None if n_state == 2 else CostWeights(rs=np.eye(n_state) / n_state)
-        return cls(name, tune, features, learner, default_scaling(name), weights)
+        scaling = default_scaling(name)
+        if action_scale is not None:
+            scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
+        return cls(name, tune, features, learner, scaling, weights)
 
     # -- state and cost -------------------------------------------------------------
     def state(
@@ -99,8 +109,9 @@ class PhaseTuner:
 
         Success is not latched: a phase is successful while 8 of its last 10 updates are in
         the target set, and it keeps being tuned, because the phases are coupled (changing
-        one phase's parameters moves the others' peaks). The session succeeds when every
-        tuned phase is successful at the same update.
+        one phase's parameters moves the others' peaks). While successful, a phase holds its
+        parameters (the engine applies u = 0); if it drops below 8 of 10 it is tuned again.
+        The session succeeds when every tuned phase is successful at the same update.
         """
         hit = in_target(peak_error_deg, time_error_frac)
         self.history.append(hit)

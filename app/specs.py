@@ -48,6 +48,18 @@ class PhaseOptions(BaseModel):
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = None
+    action_scale: tuple[float, float, float] | None = Field(
+        default=None,
+        description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "
+        "dC Nm s/deg); None: the paper's scaling (tuner.costs.default_scaling).",
+    )
+
+    @field_validator("action_scale")
+    @classmethod
+    def _positive(cls, v: tuple[float, float, float] | None) -> Any:
+        if v is not None and not all(0 < a < 100 for a in v):
+            raise ValueError("every action_scale factor must be positive (and below 100)")
+        return v
 
 
 class SessionSpec(BaseModel):
