@@ -1,0 +1,162 @@
+"""DeviceLinkPlant against the emulator: the Plant contract, refusals, estop, link loss."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from websockets.sync.client import connect
+
+from app.device.emulator import DeviceEmulator
+from app.device.plant import DeviceAuthError, DeviceLinkPlant
+from app.device.protocol import SUBPROTOCOL, Sender, derive_session_key, unseal
+from app.device.proxy import FaultProxy
+from app.plant import is_linked
+from sim.gait import LinkLostError, OutOfBoundsError, PhaseParams, PlantFaultError
+from tests.conformance import check_plant
+from tests.device.conftest import KEY
+from tests.fakes import BOUNDS, IDEAL, FakePlant
+
+
+def test_device_link_plant_conforms(emulator: DeviceEmulator) -> None:
+    check_plant(lambda: DeviceLinkPlant(emulator.address, KEY))
+    assert all(BOUNDS.violations(p) == [] for p in emulator.walker.plant.applied)  # type: ignore[attr-defined]
+
+
+def test_wrong_key_and_missing_device_are_typed_errors(emulator: DeviceEmulator) -> None:
+    with pytest.raises(DeviceAuthError, match="pairing key"):
+        DeviceLinkPlant(emulator.address, "not-the-key", timeout_s=2)
+    assert emulator.log.rejected[-1][0] == "AUTH_FAILED"
+    with pytest.raises(LinkLostError, match="no device answered"):
+        DeviceLinkPlant("ws://127.0.0.1:9", KEY, timeout_s=0.5)
+
+
+def test_describe_carries_the_device_declaration(emulator: DeviceEmulator) -> None:
+    p = DeviceLinkPlant(emulator.address, KEY)
+    d = p.describe()
+    assert d.kind == "device" and d.bounds == BOUNDS and d.sample_rate_hz == 200.0
+    assert d.units["k_nm_per_deg"] == "Nm/deg" and "resend" in d.capabilities
+    p.stop()
+
+
+def _raw_session(address: str) -> tuple[object, Sender, bytes]:
+    ws = connect(address, subprotocols=[SUBPROTOCOL], proxy=None)  # type: ignore[list-item]
+    nonce = b"\x01" * 16
+    ws.send(
+        Sender(KEY.encode()).frame(
+            "hello", versions=[1], client_id="raw", client_nonce=nonce.hex(), boot_id="",
+            resume_from=0,
+        )
+    )  # fmt: skip
+    welcome = unseal(KEY.encode(), ws.recv())
+    key = derive_session_key(KEY.encode(), nonce, bytes.fromhex(welcome["device_nonce"]))
+    return ws, Sender(key), key
+
+
+def _recv_type(ws: object, key: bytes, type_: str) -> dict[str, object]:
+    while True:
+        msg = unseal(key, ws.recv(timeout=2))  # type: ignore[attr-defined]
+        if msg["type"] == type_:
+            return msg
+
+
+def test_device_refuses_out_of_bounds_even_from_a_rogue_client(emulator: DeviceEmulator) -> None:
+    ws, tx, key = _raw_session(emulator.address)
+    bad = IDEAL.replace_phase("SWF", PhaseParams(5.0, 50.0, 0.01)).to_mapping()
+    ws.send(tx.frame("param_set", seq=1, params=bad))  # type: ignore[attr-defined]
+    ack = _recv_type(ws, key, "param_ack")
+    assert ack["accepted"] is False and ack["code"] == "OUT_OF_BOUNDS"
+    assert "SWF.k_nm_per_deg=5" in str(ack["detail"])
+    ws.send(tx.frame("param_set", seq=2, params=IDEAL.to_mapping()))  # type: ignore[attr-defined]
+    assert _recv_type(ws, key, "param_ack")["accepted"] is True
+    # a retry of seq 2 (new frame, same seq) is re-acknowledged, an older seq is stale
+    ws.send(tx.frame("param_set", seq=2, params=IDEAL.to_mapping()))  # type: ignore[attr-defined]
+    again = _recv_type(ws, key, "param_ack")
+    assert again["accepted"] is True and again["duplicate"] is True
+    ws.send(tx.frame("param_set", seq=1, params=IDEAL.to_mapping()))  # type: ignore[attr-defined]
+    assert _recv_type(ws, key, "param_ack")["code"] == "STALE_SEQ"
+    ws.close()  # type: ignore[attr-defined]
+    time.sleep(0.1)
+    plant = emulator.walker.plant
+    assert isinstance(plant, FakePlant)
+    assert all(BOUNDS.violations(p) == [] for p in plant.applied)
+    assert [s for s, _, _ in emulator.log.refused] == [1, 1]
+
+
+def test_client_refuses_before_sending(proxy: FaultProxy) -> None:
+    p = DeviceLinkPlant(proxy.address, KEY)
+    with pytest.raises(OutOfBoundsError, match=r"STF\.theta_e_deg"):
+        p.apply(IDEAL.replace_phase("STF", PhaseParams(3.0, 40.0, 0.06)))
+    p.apply(IDEAL)
+    p.stop()
+    assert len(proxy.log.param_sets) == 1
+    assert all(BOUNDS.violations(_p(m)) == [] for m in proxy.log.param_sets)
+
+
+def _p(msg: dict[str, object]):  # type: ignore[no-untyped-def]
+    from sim.gait import ImpedanceParams
+
+    return ImpedanceParams.from_mapping(msg["params"])  # type: ignore[arg-type]
+
+
+def test_emergency_stop_latches_until_reset(emulator: DeviceEmulator) -> None:
+    p = DeviceLinkPlant(emulator.address, KEY)
+    p.apply(IDEAL)
+    assert len(p.walk(1)) == 1
+    latency_s = p.emergency_stop()
+    assert latency_s > 0
+    assert emulator.walker.snapshot()["state"] == "estopped"
+    with pytest.raises(PlantFaultError, match="reset_to_safe"):
+        p.apply(IDEAL.replace_phase("STE", PhaseParams(4.5, 7.0, 0.06)))
+    with pytest.raises(PlantFaultError, match="emergency-stopped"):
+        p.walk(1)
+    p.reset_to_safe()
+    assert emulator.walker.snapshot()["state"] == "walking"
+    assert len(p.walk(2)) == 2
+    p.stop()
+    p.stop()
+    assert emulator.walker.snapshot()["state"] == "stopped"
+
+
+def test_heartbeat_loss_raises_link_lost_and_the_link_heals(proxy: FaultProxy) -> None:
+    p = DeviceLinkPlant(proxy.address, KEY)
+    p.apply(IDEAL)
+    first = p.walk(2)
+    proxy.set(blackhole=True)
+    t0 = time.monotonic()
+    with pytest.raises(LinkLostError, match="lost"):
+        p.walk(50)
+    assert time.monotonic() - t0 < 5.0
+    assert not is_linked(p)
+    proxy.set()
+    deadline = time.monotonic() + 10
+    while not p.is_linked() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert p.is_linked()
+    p.apply(IDEAL)  # same set, already applied: nothing re-sent
+    more = p.walk(3)
+    assert [c.index for c in more] == [first[-1].index + 1 + i for i in range(3)]
+    s = p.stats()
+    assert s["link_losses"] >= 1 and s["handshakes"] >= 2
+    p.stop()
+
+
+def test_unacknowledged_param_set_is_retried_then_surfaced(proxy: FaultProxy) -> None:
+    p = DeviceLinkPlant(proxy.address, KEY)
+    proxy.set(drop_p=1.0)  # every frame lost, the connection stays up for a moment
+    p.apply(IDEAL)  # pending: retried, then left for reconnection (apply does not raise)
+    assert p.stats()["param_retries"] == 3
+    with pytest.raises(LinkLostError, match="not acknowledged|lost"):
+        p.walk(1)
+    proxy.set()
+    deadline = time.monotonic() + 10
+    while not p.is_linked() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    cycles = p.walk(2)  # the pending set went out after reconnection
+    assert len(cycles) == 2
+    assert emulator_params(proxy) == IDEAL.to_mapping()
+    p.stop()
+
+
+def emulator_params(proxy: FaultProxy) -> object:
+    return proxy.log.param_sets[-1]["params"]
