@@ -89,11 +89,13 @@ def _online(n_learners: int = 12, updates_each: int = 30) -> dict[str, object]:
         learner = OnlinePICE(cfg, rng=np.random.default_rng(seed))
         rng = np.random.default_rng(1000 + seed)
         x = rng.uniform(-1, 1, 2)
-        for _step in range(15 * updates_each):
+        # The early-stopping rules are disabled (cost 0, confidence ~1): every 15th call
+        # completes a batch and evaluates + improves.
+        for step in range(15 * updates_each):
             u = learner.act(x)
             xn = A @ x + B @ u + rng.normal(0, 0.05, 2)
             g = float(_cost(x[None], u[None])[0])
-            last = len(learner._buf) == cfg.batch_size - 1  # this call completes a batch
+            last = step % cfg.batch_size == cfg.batch_size - 1
             t0 = time.perf_counter()
             updated = learner.observe(x, u, g, xn)
             dt = time.perf_counter() - t0

@@ -37,7 +37,9 @@ class PICEConfig:
         n_action: action dimension m (3: dK, dtheta_e, dC normalised).
         discount: discount factor alpha.
         ball_radius: radius delta of the ball bounding E (||H||_F + constant).
-        batch_size: online batch Nb (samples per policy update).
+        batch_size: online batch Nb (samples per policy update). An evaluation has
+            (n+m)(n+m+1)/2 unknowns (15 for n = 2, m = 3; 136 for 13 harmonics): use a
+            batch at least that large, or the inequality has many solutions.
         offline_tol: offline stop when ||r_i - r_(i-1)||_2 <= this.
         max_policy_iterations: cap on offline evaluations.
         exploration_std: std of Gaussian noise added to the normalised action while online
@@ -214,6 +216,11 @@ class OfflineResult:
     r_change: float
     n_state: int
     evaluations: list[Evaluation] = field(default_factory=list)
+
+    @property
+    def certified(self) -> bool:
+        """Every evaluation reached its natural-residual tolerance."""
+        return all(e.converged for e in self.evaluations)
 
     def policy(self, x: ArrayLike) -> FloatArray:
         """Greedy action(s) in [-1, 1]^m for state(s) x (n,) or (N, n)."""

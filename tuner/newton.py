@@ -1,0 +1,257 @@
+"""Semismooth Newton on the natural map of the PICE variational inequality (default solver).
+
+Solves F_g(r) = r - proj_E(r - g (A r - b)) = 0 (same zeros for every step g > 0).
+proj_E is piecewise smooth (eigenvalue clipping, then scaling into the ball), hence strongly
+semismooth; one element of its generalised Jacobian is known in closed form (Daleckii-Krein
+divided differences in the eigenbasis, see _jacobian). Where the Newton matrix
+I - D (I - g A) is nonsingular near a solution, convergence is quadratic. Globalisation: a
+nonmonotone line search, restarts from other points with a larger step g (better separated
+active eigenvalues), and a fixed-step projected iteration as the last resort.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import lapack
+
+from tuner.projected import projected_fixed
+from tuner.projection import proj_e
+from tuner.quadratic import triu_layout
+from tuner.vi import Evaluation, finish
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+
+@lru_cache(maxsize=32)
+def _layout(k: int) -> tuple[IntArray, IntArray, FloatArray, IntArray, FloatArray]:
+    """Flat index tables for svec <-> matrix and for the eigenbasis map T (constants per k)."""
+    i, j, w = triu_layout(k)
+    upper = i * k + j
+    lower = j * k + i
+    # T[lp, l] = w_lp w_l / 2 (Q[i_l, a] Q[j_l, b] + Q[j_l, a] Q[i_l, b]), lp = (a, b).
+    ii = (i[:, None] * k + i[None, :]).ravel()
+    jj = (j[:, None] * k + j[None, :]).ravel()
+    ji = (j[:, None] * k + i[None, :]).ravel()
+    ij = (i[:, None] * k + j[None, :]).ravel()
+    quad = np.stack([ii, jj, ji, ij])
+    wwh = (w[:, None] * w[None, :] / 2.0).T.copy()
+    return upper, lower, w, quad, wwh
+
+
+def _project(
+    y: FloatArray, k: int, radius: float, constant: bool
+) -> tuple[FloatArray, tuple[FloatArray, FloatArray, float]]:
+    """proj_E(y) and what its Jacobian needs (eigenvalues, eigenvectors, cone-point norm)."""
+    upper, lower, w, _, _ = _layout(k)
+    nb = upper.shape[0]
+    ymat = np.zeros(k * k)
+    ymat[upper] = y[:nb] / w  # LAPACK dsyev reads the upper triangle only
+    lam, q, info_ = lapack.dsyev(ymat.reshape(k, k))
+    if info_ != 0:
+        ymat[lower] = ymat[upper]
+        lam, q = np.linalg.eigh(ymat.reshape(k, k))
+    p = np.empty_like(y)
+    p[:nb] = (((q * np.maximum(lam, 0.0)) @ q.T).ravel()[upper]) * w
+    if constant:
+        p[nb] = max(float(y[nb]), 0.0)
+    nrm = float(np.sqrt(p @ p))
+    if nrm > radius:
+        p = p * (radius / nrm)
+    return p, (lam, q, nrm)
+
+
+def _jacobian(
+    y: FloatArray,
+    p: FloatArray,
+    info: tuple[FloatArray, FloatArray, float],
+    k: int,
+    radius: float,
+    constant: bool,
+) -> FloatArray:
+    """One element of the generalised Jacobian of proj_E at y (d x d).
+
+    PSD part: T' diag(omega) T with T the orthogonal map svec(X) -> svec(Q'XQ) and omega the
+    divided differences of max(., 0) on the eigenvalues (Daleckii-Krein); ball part: the
+    derivative of y -> radius y / ||y|| when the cone point lies outside the ball.
+    """
+    lam, q, nrm = info
+    upper, _, _, quad, wwh = _layout(k)
+    nb = upper.shape[0]
+    d = np.zeros((y.shape[0], y.shape[0]))
+    if lam[0] > 0.0:
+        d[:nb, :nb] = np.eye(nb)
+    elif lam[-1] > 0.0:
+        lp = np.maximum(lam, 0.0)
+        dl = lam[:, None] - lam[None, :]
+        close = np.abs(dl) <= 1e-12 * max(1.0, float(np.abs(lam).max()))
+        both = (lam[:, None] + lam[None, :] > 0).astype(np.float64)
+        omega = np.where(close, both, (lp[:, None] - lp[None, :]) / np.where(close, 1.0, dl))
+        qf = q.ravel()
+        m1, m2, m3, m4 = qf[quad].reshape(4, nb, nb)
+        t = wwh * (m1 * m2 + m3 * m4).T
+        d[:nb, :nb] = t.T @ (omega.ravel()[upper][:, None] * t)
+    if constant:
+        d[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
+    if nrm > radius:
+        ph = p / radius
+        d = (radius / nrm) * (d - np.outer(ph, ph @ d))
+    return d
+
+
+def _proj_jacobian(
+    y: FloatArray, k: int, radius: float, constant: bool
+) -> tuple[FloatArray, FloatArray]:
+    """proj_E(y) and one element of its generalised Jacobian (d x d)."""
+    p, info = _project(y, k, radius, constant)
+    return p, _jacobian(y, p, info, k, radius, constant)
+
+
+def solve_newton(
+    a: FloatArray,
+    b: FloatArray,
+    k: int,
+    radius: float = 100.0,
+    constant: bool = False,
+    r0: FloatArray | None = None,
+    tol: float = 1e-10,
+    max_iter: int = 60,
+    fallback_iter: int = 1000,
+) -> Evaluation:
+    """Semismooth Newton on the natural map (see the module docstring).
+
+    Runs from r0 (when given), then from the projected LSTD solution, then from 0, until one
+    run certifies; reports the best certified (or, failing all, the lowest-residual) point.
+    """
+    # Attempts: a short run with step 1/||A|| (fast on well-posed data), then longer runs
+    # with a 100x step, which separates the eigenvalues of the PSD active set better (the
+    # multipliers enter r - g(Ar - b) scaled by g): continuing, then from the LSTD
+    # solution (when r0 was the first start), then from 0.
+    plan: list[tuple[str, float, int]] = [("first", 1.0, min(4, max_iter))]
+    plan.append(("continue", 100.0, max_iter))
+    if r0 is not None:
+        plan.append(("lstsq", 100.0, max_iter))
+    plan.append(("zero", 100.0, max_iter))
+    best: Evaluation | None = None
+    total = 0
+    r = np.zeros(a.shape[0])
+    for start, scale, iters in plan:
+        if start == "first" and r0 is not None:
+            s0 = np.asarray(r0, dtype=np.float64)
+        elif start in ("first", "lstsq"):
+            s0 = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+        elif start == "continue":
+            s0 = r
+        else:
+            s0 = np.zeros(a.shape[0])
+        r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, iters, gamma_scale=scale)
+        total += its
+        ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+        if best is None or ev.rel_residual < best.rel_residual:
+            best = ev
+        if ev.converged:
+            break
+    if best is not None and not best.converged:
+        # Last resort: fixed-step projected iteration (exact projection), which can reach
+        # solutions Newton's merit function cannot (nonmonotone A), then a Newton polish.
+        r, its = projected_fixed(a, b, k, radius, constant, best.r, tol, fallback_iter)
+        r, its2, unique = _newton_run(a, b, k, radius, constant, r, tol, 20, gamma_scale=1.0)
+        total += its + its2
+        ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+        if ev.rel_residual < best.rel_residual:
+            best = ev
+    assert best is not None
+    return Evaluation(
+        best.r,
+        best.H,
+        best.constant,
+        best.residual,
+        best.rel_residual,
+        total,
+        "newton",
+        best.converged,
+        best.locally_unique,
+    )
+
+
+def _newton_run(
+    a: FloatArray,
+    b: FloatArray,
+    k: int,
+    radius: float,
+    constant: bool,
+    r0: FloatArray,
+    tol: float,
+    max_iter: int,
+    memory: int = 20,
+    gamma_scale: float = 1.0,
+) -> tuple[FloatArray, int, bool]:
+    """One globalised semismooth Newton run; returns (r, iterations, Jacobian regular).
+
+    Line search: nonmonotone (Grippo-Lampariello-Lucidi) on ||F_g|| against the largest of
+    the last `memory` residuals, because full semismooth steps can raise the residual
+    briefly while the active eigenvalue pattern settles. Stop test: ||F_1|| <= ||F_g|| *
+    max(1, 1/g) (the natural residual is monotone in its step), so ||F_g|| * max(1, 1/g)
+    <= tol * scale certifies the unit-step residual; the caller recomputes it exactly.
+    """
+    d = a.shape[0]
+    gam = gamma_scale / max(float(np.linalg.norm(a)), 1e-300)
+    bound = max(1.0, 1.0 / gam)
+    eye = np.eye(d)
+    ga = gam * a
+    gb = gam * b
+    m_gam = eye - ga
+    bscale = float(np.linalg.norm(b))
+    r = proj_e(r0, k, radius, constant)
+    y = r - (ga @ r - gb)
+    p, info = _project(y, k, radius, constant)
+    f = r - p
+    fn = float(np.sqrt(f @ f))
+    hist = [fn]
+    regular = True
+    for it in range(max_iter):
+        if fn * bound <= tol * max(float(np.sqrt(r @ r)), bscale, 1e-300):
+            if it == 0:
+                jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
+                regular = _lu_regular(lapack.dgetrf(jac)[0])
+            return r, it, regular
+        jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
+        lu, _piv, step, flag = lapack.dgesv(jac, -f)
+        regular = flag == 0 and _lu_regular(lu)
+        if flag != 0 or not np.all(np.isfinite(step)):
+            step = np.linalg.lstsq(jac, -f, rcond=None)[0]
+        ref = max(hist[-memory:])
+        t = 1.0
+        accepted = False
+        for _ in range(20):
+            rn = r + t * step
+            yn = rn - (ga @ rn - gb)
+            pn, infon = _project(yn, k, radius, constant)
+            fnew = rn - pn
+            fnn = float(np.sqrt(fnew @ fnew))
+            if fnn <= (1.0 - 1e-4 * t) * ref:
+                accepted = True
+                break
+            t *= 0.5
+        if not accepted:  # projected (fixed-point) step: always defined
+            rn = p
+            yn = rn - (ga @ rn - gb)
+            pn, infon = _project(yn, k, radius, constant)
+            fnew = rn - pn
+            fnn = float(np.sqrt(fnew @ fnew))
+        r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
+        hist.append(fn)
+    return r, max_iter, regular
+
+
+def _lu_regular(lu: FloatArray) -> bool:
+    """Whether an LU factor's pivots show a well-conditioned matrix (locally unique solution).
+
+    The ratio of the smallest to the largest |U_ii| is a cheap lower-bound proxy of the
+    reciprocal condition number; below 1e-10 the Newton matrix is treated as singular.
+    """
+    d = np.abs(np.diag(lu))
+    return bool(d.min() > 1e-10 * max(float(d.max()), 1e-300))
