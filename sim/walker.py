@@ -39,8 +39,8 @@ _D2R: Final[float] = np.pi / 180.0
 class WalkerConfig:
     """Gains of the intact side and clock settings (Nm/rad, Nm s/rad, fractions of a cycle)."""
 
-    knee_stance_kp: float = 1500.0
-    knee_stance_kv: float = 40.0
+    knee_stance_kp: float = 400.0
+    knee_stance_kv: float = 18.0
     knee_swing_kp: float = 1500.0
     knee_swing_kv: float = 40.0
     stance_end_s: float = 0.6
@@ -49,6 +49,7 @@ class WalkerConfig:
     warmup_cycles: int = 3
     fall_height_frac: float = 0.6
     max_cycle_periods: float = 2.5
+    min_cycle_periods: float = 0.6
 
 
 class Walker:
@@ -193,8 +194,12 @@ class Walker:
         t = self.t_s
         while len(out) < n_cycles:
             s = self._s + dt * self._inv_t
-            if s >= cfg.hold_at_s and self._il_prev < thr:
+            if s >= cfg.hold_at_s and cfg.hold_at_s < 1.0 and self._il_prev < thr:
                 s = cfg.hold_at_s
+            elif s >= 1.0:
+                s -= 1.0
+                self._set_intact_knee(stance=True)
+                self._new_intact_cycle()
             if s >= cfg.stance_end_s and self._intact_stance:
                 self._set_intact_knee(stance=False)
             idx = int(s * N)
@@ -257,6 +262,8 @@ class Walker:
         ph = a[:, 4].astype(np.int8)
         if len(np.unique(ph)) < 4:
             flags = flags | {"missing_phase"}
+        if duration_s < self.cfg.min_cycle_periods * self.patient.period_s:
+            flags = flags | {"incomplete"}  # a stumble or scuff, not a stride
         self.cycle_index += 1
         return GaitCycle(
             index=self.cycle_index - 1,

@@ -1,0 +1,40 @@
+"""Every preset walks; ramps walk; falls are flagged, never hidden."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.params import START_PARAMS
+from sim.patients import PRESETS
+from sim.plant import SimPlant
+from sim.walker import Walker
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+def test_each_preset_walks_300_cycles_at_the_start_set(preset: str) -> None:
+    plant = SimPlant(preset, seed=7)
+    plant.apply(START_PARAMS)
+    cycles = plant.walk(300)
+    assert plant.falls == 0
+    assert all(c.ok for c in cycles), [sorted(c.flags) for c in cycles if not c.ok][:5]
+    d = np.array([c.duration_s for c in cycles])
+    assert d.std() < 0.05 * d.mean()  # regular gait, not a stumble
+
+
+@pytest.mark.parametrize("mode", ["ramp_up", "ramp_down"])
+def test_default_patient_walks_ramps(mode: str) -> None:
+    plant = SimPlant("default", mode=mode, seed=1)
+    cycles = plant.walk(30)
+    assert plant.falls == 0 and all(c.ok for c in cycles)
+
+
+def test_a_fall_is_flagged_and_the_walker_restarts() -> None:
+    w = Walker(PRESETS["default"], seed=0)
+    w.set_impedance(np.tile([5.0, 90.0, 0.0], (4, 1)))  # a knee that drives into flexion
+    cycles = w.run(4)
+    assert w.falls >= 1
+    fallen = [c for c in cycles if "fall" in c.flags]
+    assert fallen and all("incomplete" in c.flags for c in fallen)
+    assert not any(c.ok for c in fallen)
