@@ -103,6 +103,26 @@ def summary(store: Store, sid: str) -> list[str]:
     return lines
 
 
+def warm_up(manager: SessionManager, patient: str, seed: int, max_updates: int) -> str:
+    """Pre-train from "previous sessions": random-start sessions on the other presets."""
+    from app.cohort import run_trial
+    from app.pretrain import pretrain
+    from sim.patients import PRESETS
+
+    others = [p for p in PRESETS if p != patient]
+    print(f"pre-training: {len(others)} random-start sessions on {', '.join(others)}")
+    trials = [
+        run_trial(manager, p, seed + 1000 + i, "random", max_updates=max_updates)
+        for i, p in enumerate(others)
+    ]
+    pid = pretrain(
+        manager.store, {"session_ids": [t.session_id for t in trials], "name": "demo warm-up"}
+    )
+    n = {p: v["n_samples"] for p, v in manager.store.get_policy(pid)["data"]["phases"].items()}
+    print(f"pre-trained policy {pid} (offline PICE, samples per phase {n})")
+    return pid
+
+
 def run(args: argparse.Namespace) -> int:
     base = get_settings()
     settings = (
@@ -116,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
     bus = Bus()
     manager = SessionManager(store, bus, settings)
     max_updates = args.max_updates or settings.max_updates
+    if args.initial_policy == "pretrained" and not args.policy_id:
+        args.policy_id = warm_up(manager, args.patient, args.seed, max_updates)
     patient = create_virtual_patient(store, args.patient)
     s = manager.create(demo_spec(patient["id"], args, max_updates), "demo")
     sid = s["id"]

@@ -1,0 +1,48 @@
+"""Full sessions against the MuJoCo SimPlant (slow): success, and pre-trained vs random."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from app.bus import Bus
+from app.cohort import compare_starts
+from app.demo import create_virtual_patient, demo_spec
+from app.sessions import SessionManager
+from app.store import Store
+
+
+@pytest.fixture
+def manager(tmp_path: Path) -> Iterator[SessionManager]:
+    store = Store(tmp_path / "sim.db")
+    m = SessionManager(store, Bus())
+    yield m
+    m.shutdown()
+    store.close()
+
+
+@pytest.mark.slow
+def test_demo_session_reaches_success(manager: SessionManager) -> None:
+    args = argparse.Namespace(
+        patient="default", mode="level", seed=0, initial_policy="zero", policy_id=None
+    )
+    patient = create_virtual_patient(manager.store, "default")
+    s = manager.create(demo_spec(patient["id"], args, 135), "test")
+    manager.start(s["id"], "test")
+    end = manager.wait(s["id"], 300)
+    assert end["state"] == "succeeded", end
+    assert end["update_index"] <= 135
+    last = manager.store.list_updates(s["id"])[-1]
+    for p, v in last["phases"].items():
+        assert v["status"] == "success", (p, v)
+        assert v["in_target_count"] >= 8
+
+
+@pytest.mark.slow
+def test_pretrained_start_needs_fewer_updates(manager: SessionManager) -> None:
+    out = compare_starts(manager, ["light_short", "heavy_tall", "steady"], seed=0)
+    assert out["pretrained"]["mean_updates"] < out["random"]["mean_updates"], out
+    assert out["pretrained"]["success_rate"] >= out["random"]["success_rate"], out
