@@ -42,6 +42,7 @@ from tuner.costs import (
     action_to_delta,
     default_scaling,
     delta_to_action,
+    harmonic_weights,
     normalised_state,
     stage_cost,
     tolerance_edge_cost,
@@ -55,6 +56,7 @@ from tuner.features import (
     extract_time_features,
     harmonic_coefficients,
     harmonic_series,
+    harmonic_state,
     resample_cycle,
 )
 from tuner.normative import (
@@ -109,6 +111,8 @@ __all__ = [
     "extract_time_features",
     "harmonic_coefficients",
     "harmonic_series",
+    "harmonic_state",
+    "harmonic_weights",
     "in_target",
     "is_success",
     "load_curve",

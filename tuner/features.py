@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 PHASES: tuple[str, str, str, str] = ("STF", "STE", "SWF", "SWE")
 EXTREMUM_KIND: tuple[str, str, str, str] = ("max", "min", "max", "min")
 MIN_SAMPLES = 8
+CYCLES_PER_UPDATE = 4  # cycles averaged per impedance update (Li et al. 2022, IV-A)
 
 FloatArray = NDArray[np.float64]
 
@@ -206,6 +207,23 @@ def harmonic_coefficients(
         out[2 * k - 1] = 2.0 * np.mean(theta * np.cos(w))
         out[2 * k] = 2.0 * np.mean(theta * np.sin(w))
     return out
+
+
+def harmonic_state(
+    knee_angle_deg: ArrayLike,
+    target_coefficients: ArrayLike,
+    t_s: ArrayLike | None = None,
+) -> FloatArray:
+    """Harmonic state s = coefficients of the cycle - target coefficients, (2N+1,) in deg.
+
+    N follows the target's length (target_harmonics(curve, N)). By Parseval,
+    mean over the cycle of (theta_N - target_N)^2 = s0^2 / 4 + 1/2 sum_{i>0} s_i^2, which is
+    the 1/2 ||s||^2 of Cetindag et al. eq. 9 up to the mean term.
+    """
+    target = np.asarray(target_coefficients, dtype=np.float64)
+    if target.ndim != 1 or target.shape[0] % 2 != 1 or not np.all(np.isfinite(target)):
+        raise FeatureError("target_coefficients must be finite [a0, a1, b1, ..., aN, bN]")
+    return harmonic_coefficients(knee_angle_deg, (target.shape[0] - 1) // 2, t_s) - target
 
 
 def harmonic_series(coefficients: ArrayLike, z: ArrayLike) -> FloatArray:

@@ -126,25 +126,25 @@ def solve_newton(
     Runs from r0 (when given), then from the projected LSTD solution, then from 0, until one
     run certifies; reports the best certified (or, failing all, the lowest-residual) point.
     """
-    # Attempts: a short run with step 1/||A|| (fast on well-posed data), then longer runs
-    # with a 100x step, which separates the eigenvalues of the PSD active set better (the
-    # multipliers enter r - g(Ar - b) scaled by g): continuing, then from the LSTD
-    # solution (when r0 was the first start), then from 0.
-    plan: list[tuple[str, float, int]] = [("first", 1.0, min(4, max_iter))]
-    plan.append(("continue", 100.0, max_iter))
+    # Attempts (measured on the benchmark problems): two steps with g = 1/||A|| from the
+    # warm start (enough on well-posed data: offline evaluations converge in 1-2), then
+    # runs with a 100x step, which separates the eigenvalues of the PSD active set better
+    # (the multipliers enter r - g(Ar - b) scaled by g): from 0 (the most reliable start on
+    # 15-sample online batches), from the warm start, from the LSTD solution.
+    plan: list[tuple[str, float, int]] = [
+        ("first", 1.0, min(2, max_iter)),
+        ("zero", 100.0, max_iter),
+        ("first", 100.0, max_iter),
+    ]
     if r0 is not None:
         plan.append(("lstsq", 100.0, max_iter))
-    plan.append(("zero", 100.0, max_iter))
     best: Evaluation | None = None
     total = 0
-    r = np.zeros(a.shape[0])
     for start, scale, iters in plan:
         if start == "first" and r0 is not None:
             s0 = np.asarray(r0, dtype=np.float64)
         elif start in ("first", "lstsq"):
             s0 = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
-        elif start == "continue":
-            s0 = r
         else:
             s0 = np.zeros(a.shape[0])
         r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, iters, gamma_scale=scale)

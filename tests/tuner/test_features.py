@@ -149,3 +149,20 @@ def test_determinism() -> None:
     b = extract_time_features(CURVE.mean_deg.copy(), LABELS.copy())
     assert a.peak_angle_deg.tobytes() == b.peak_angle_deg.tobytes()
     assert a.peak_time_frac.tobytes() == b.peak_time_frac.tobytes()
+
+
+def test_harmonic_state_and_weights() -> None:
+    from tuner.costs import harmonic_weights, stage_cost
+    from tuner.features import harmonic_state
+    from tuner.normative import target_harmonics
+
+    target = target_harmonics(CURVE, 6)
+    s0 = harmonic_state(CURVE.mean_deg, target)
+    np.testing.assert_allclose(s0, 0.0, atol=1e-12)
+    z = np.linspace(0.0, 1.0, 101)
+    s = harmonic_state(CURVE.mean_deg + 2.0 * np.cos(2 * np.pi * 2 * z), target)
+    np.testing.assert_allclose(s, np.eye(13)[3] * 2.0, atol=0.05)
+    w = harmonic_weights(6)
+    assert stage_cost(s, np.zeros(3), w) == pytest.approx(0.5 * float(s @ s))
+    with pytest.raises(FeatureError, match="target_coefficients"):
+        harmonic_state(CURVE.mean_deg, target[:-1])
