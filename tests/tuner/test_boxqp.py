@@ -7,6 +7,9 @@ import itertools
 import cvxpy as cp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from tuner.boxqp import MAX_ENUM_ACTIONS, BoxQPPolicy
 
@@ -110,3 +113,18 @@ def test_large_m_uses_exact_active_set() -> None:
             _, best = _cvx(h[2:, 2:], lin)
             assert np.all(np.abs(u) <= 1)
             assert _obj(h[2:, 2:], lin, u) <= best + 1e-6 * (1 + abs(best))
+
+
+@given(
+    arrays(np.float64, (5, 5), elements=st.floats(-5, 5)),
+    arrays(np.float64, (4, 2), elements=st.floats(-50, 50)),
+    st.booleans(),
+)
+@settings(max_examples=80, deadline=None)
+def test_actions_always_lie_in_the_box(g: np.ndarray, xs: np.ndarray, psd: bool) -> None:
+    h = g @ g.T if psd else (g + g.T) / 2
+    u = BoxQPPolicy(h, 2)(xs)
+    assert u.shape == (4, 3) and np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.0)
+    if psd:
+        for x, ui in zip(xs, u, strict=True):
+            assert _kkt_ok(h[2:, 2:], h[2:, :2] @ x, ui, tol=1e-6)

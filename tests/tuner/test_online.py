@@ -133,3 +133,21 @@ def test_online_lspi_baseline_uses_the_same_interface() -> None:
     )
     flags = _run(learner, 45, np.random.default_rng(2), np.array([0.8, -0.6]))
     assert any(flags)
+
+
+def test_harmonic_sized_online_learner_updates() -> None:
+    """n = 13 (6 harmonics): one batch of 140 > 136 unknowns gives a PSD update."""
+    rng = np.random.default_rng(0)
+    n = 13
+    a = 0.6 * np.linalg.qr(rng.normal(size=(n, n)))[0]
+    b = rng.normal(0, 0.3, (n, 3))
+    learner = OnlinePICE(PICEConfig(n_state=n, batch_size=140), rng=np.random.default_rng(1))
+    x = rng.normal(0, 0.5, n)
+    flags = []
+    for _ in range(140):
+        u = learner.act(x)
+        xn = a @ x + b @ u + rng.normal(0, 0.05, n)
+        flags.append(learner.observe(x, u, 0.5 * float(x @ x) + 0.01 * float(u @ u), xn))
+        x = xn
+    assert flags[-1] and learner.policy_updates == 1
+    assert learner.H.shape == (16, 16) and np.linalg.eigvalsh(learner.H).min() >= -1e-9
