@@ -184,19 +184,28 @@ def resample_cycle(
 
 
 def harmonic_coefficients(
-    knee_angle_deg: ArrayLike, n_harmonics: int = 6, t_s: ArrayLike | None = None
+    knee_angle_deg: ArrayLike,
+    n_harmonics: int = 6,
+    t_s: ArrayLike | None = None,
+    duration_s: float | None = None,
 ) -> FloatArray:
     """Fourier coefficients [a0, a1, b1, ..., aN, bN] of the cycle, (2N+1,) in deg.
 
     The cycle is resampled at M = max(200, 4N+4) uniform points on [0, 1) (the final sample,
     the next heel strike, is the period's start again); the coefficients are the discrete
     projections a_n = 2/M sum theta cos(2 pi n z), b_n = 2/M sum theta sin(2 pi n z), i.e.
-    the least-squares trigonometric fit of degree N on that grid.
+    the least-squares trigonometric fit of degree N on that grid. With duration_s (the
+    cycle's duration in s, longer than t_s[-1] - t_s[0] when the last sample precedes the
+    next heel strike) the gap to the next cycle is bridged periodically, through the first
+    sample.
     """
     if n_harmonics < 0:
         raise FeatureError(f"n_harmonics={n_harmonics} must be >= 0")
     y = _as_signal(knee_angle_deg)
-    z = _cycle_fraction(y.shape[0], t_s, None)
+    z = _cycle_fraction(y.shape[0], t_s, duration_s)
+    if z[-1] < 1.0:
+        z = np.append(z, 1.0)
+        y = np.append(y, y[0])
     m = max(200, 4 * n_harmonics + 4)
     grid = np.arange(m) / m
     theta = np.interp(grid, z, y)

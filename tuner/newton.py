@@ -39,6 +39,8 @@ def _layout(k: int) -> tuple[IntArray, IntArray, FloatArray, IntArray, FloatArra
     ij = (i[:, None] * k + j[None, :]).ravel()
     quad = np.stack([ii, jj, ji, ij])
     wwh = (w[:, None] * w[None, :] / 2.0).T.copy()
+    for arr in (upper, lower, quad, wwh):
+        arr.setflags(write=False)
     return upper, lower, w, quad, wwh
 
 

@@ -166,3 +166,12 @@ def test_harmonic_state_and_weights() -> None:
     assert stage_cost(s, np.zeros(3), w) == pytest.approx(0.5 * float(s @ s))
     with pytest.raises(FeatureError, match="target_coefficients"):
         harmonic_state(CURVE.mean_deg, target[:-1])
+
+
+def test_harmonics_with_duration_bridge_the_period() -> None:
+    coef = np.array([10.0, 3.0, -2.0, 0.5, 1.5])
+    n = 250
+    t = 7.0 + np.arange(n) / 200.0  # 200 Hz, last sample 5 ms before the next heel strike
+    y = harmonic_series(coef, np.arange(n) / n)
+    est = harmonic_coefficients(y, n_harmonics=2, t_s=t, duration_s=n / 200.0)
+    np.testing.assert_allclose(est, coef, atol=2e-3)

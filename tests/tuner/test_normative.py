@@ -21,7 +21,8 @@ DOCS = Path(__file__).resolve().parents[2] / "docs" / "normative"
 
 @pytest.mark.parametrize("name", CURVE_NAMES)
 def test_embedded_equals_csv(name: str) -> None:
-    rows = list(csv.DictReader((DOCS / f"bovi2011_{name}.csv").open()))
+    with (DOCS / f"bovi2011_{name}.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
     c = load_curve(name)
     np.testing.assert_array_equal(c.pct, [float(r["pct"]) for r in rows])
     np.testing.assert_array_equal(c.mean_deg, [float(r["mean_deg"]) for r in rows])
