@@ -159,7 +159,13 @@ class DeviceEmulator:
         boot = Sender(self._key)
         try:
             frame = await asyncio.wait_for(ws.recv(decode=False), HEARTBEAT_TIMEOUT_S * 5)
-            hello = m.validate(unseal(self._key, bytes(frame)), frozenset({"hello"}))
+            first = unseal(self._key, bytes(frame))
+            if first["type"] != "hello":
+                raise ProtocolError(ErrorCode.NOT_READY, f"{first['type']} before hello")
+            hello = m.validate(first, frozenset({"hello"}))
+            if len(hello["client_nonce"]) != 32:
+                raise ProtocolError(ErrorCode.BAD_FIELD, "client_nonce: need 32 hex digits")
+            client_nonce = bytes.fromhex(hello["client_nonce"])
         except ProtocolError as e:
             code = ErrorCode.AUTH_FAILED if e.code == ErrorCode.BAD_TAG else e.code
             self.log.rejected.append((code.value, e.detail))
@@ -168,17 +174,15 @@ class DeviceEmulator:
             closing = CLOSE_AUTH_FAILED if code == ErrorCode.AUTH_FAILED else CLOSE_BAD_HELLO
             await ws.close(closing, code.value)
             return None
+        except ValueError:
+            await ws.close(CLOSE_BAD_HELLO, "BAD_FIELD client_nonce")
+            return None
         except (TimeoutError, ConnectionClosed):
             return None
         if PROTOCOL_VERSION not in hello["versions"]:
             detail = f"device speaks v{PROTOCOL_VERSION}, client offered {hello['versions']}"
             await ws.send(boot.frame("error", code="BAD_VERSION", detail=detail, ref_n=hello["n"]))
             await ws.close(CLOSE_BAD_HELLO, "BAD_VERSION")
-            return None
-        try:
-            client_nonce = bytes.fromhex(hello["client_nonce"])
-        except ValueError:
-            await ws.close(CLOSE_BAD_HELLO, "BAD_FIELD client_nonce")
             return None
         device_nonce = new_nonce()
         self.walker.begin()

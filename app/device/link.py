@@ -90,6 +90,7 @@ class Link:
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
         self._fatal: dict[str, Any] | None = None
         self._gap_since: float | None = None
+        self._gap_at = -1  # next_rx when the current gap was first seen
         self._stats: Counter[str] = Counter()
         self.sent: list[tuple[str, int, dict[str, Any] | None]] = []  # audit of param frames
         self._closing = False
@@ -340,6 +341,7 @@ class Link:
                 self._cycles.clear()
                 self._frontier = self._next_rx = w["next_cycle"]
             self._seq = max(self._seq, w["last_seq"])
+            self._gap_since = None  # the device replays from resume_from first
             self._device_applied, self._latched = w["applied_seq"], w["latched"]
             d = self._desired
             if d is not None and (d.ack is None or w["applied_seq"] != d.seq):
@@ -424,8 +426,8 @@ class Link:
             self._gap_since = None
             return False, 0
         end = min(above)
-        if self._gap_since is None:
-            self._gap_since = now
+        if self._gap_since is None or self._gap_at != self._next_rx:
+            self._gap_since, self._gap_at = now, self._next_rx
         elif now - self._gap_since > GAP_GIVE_UP_S:
             self._stats["cycles_lost"] += end - self._next_rx
             log.warning("cycles %d..%d never arrived; skipped", self._next_rx, end - 1)

@@ -146,7 +146,7 @@ def test_unacknowledged_param_set_is_retried_then_surfaced(proxy: FaultProxy) ->
     proxy.set(drop_p=1.0)  # every frame lost, the connection stays up for a moment
     p.apply(IDEAL)  # pending: retried, then left for reconnection (apply does not raise)
     assert p.stats()["param_retries"] == 3
-    with pytest.raises(LinkLostError, match="not acknowledged|lost"):
+    with pytest.raises(LinkLostError, match=r"not acknowledged|lost"):
         p.walk(1)
     proxy.set()
     deadline = time.monotonic() + 10
