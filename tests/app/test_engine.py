@@ -103,10 +103,10 @@ def test_estop_resets_to_safe_at_once(harness: H) -> None:
     h.manager.start(s["id"], "tester")
     time.sleep(0.1)
     plant = h.plants[0]
-    before = plant.resets
-    t0 = time.monotonic()
+    before, walks = plant.resets, plant.walk_calls
     out = h.manager.estop(s["id"], "clin")
-    assert time.monotonic() - t0 < 0.3  # did not wait for the walk to end
+    # reset while the worker is still inside its 0.5 s walk: estop did not wait for it
+    assert plant.walk_calls == walks and h.manager.get(s["id"])["live"]
     assert plant.resets == before + 1 and plant.params == START
     assert out["state"] == "stopped" and out["reason"] == "emergency stop"
     h.manager.wait(s["id"], 5)
