@@ -110,11 +110,12 @@ def _face_table(huu: FloatArray, hux: FloatArray) -> tuple[FloatArray, FloatArra
     m = huu.shape[0]
     signs, bits, groups = _faces(m)
     g = np.zeros((1 << m, m, m))  # embedded pseudo-inverse of Huu[F, F] per free subset F
-    scale = max(float(np.abs(huu).max()), 1e-300)
+    thr = 1e-12 * max(float(np.abs(huu).max()), 1e-150)
     for _size, idx, ids in groups:
         sub = huu[idx[:, :, None], idx[:, None, :]]
         lam, vec = np.linalg.eigh(sub)
-        inv = np.where(np.abs(lam) > 1e-12 * scale, 1.0 / np.where(lam == 0.0, 1.0, lam), 0.0)
+        keep = np.abs(lam) > thr
+        inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
         pinv = (vec * inv[:, None, :]) @ np.swapaxes(vec, 1, 2)
         rows = idx[:, :, None]
         cols = idx[:, None, :]
