@@ -1,0 +1,65 @@
+"""Device link latency on loopback: parameter set -> acknowledgment, and emergency stop.
+
+The emulator serves the MuJoCo walker (SimPlant, paced at real time, so the walker thread
+competes with the link as on a busy controller); DeviceLinkPlant talks to it over
+ws://127.0.0.1. Figures are wall-clock round trips measured in the client.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from app.device.emulator import DeviceEmulator
+from app.device.plant import DeviceLinkPlant
+from sim.gait import PhaseParams
+from sim.params import START_PARAMS
+from sim.plant import SimPlant
+
+KEY = "bench-pairing-key"
+N_PARAM_SETS = 1000
+N_ESTOPS = 100
+
+
+def _pct(x: list[float], q: float) -> float:
+    return round(float(np.percentile(np.asarray(x) * 1e3, q)), 3)
+
+
+def run() -> dict[str, object]:
+    emu = DeviceEmulator(SimPlant("default", seed=0, pace=1.0), KEY).start()
+    plant = DeviceLinkPlant(emu.address, KEY)
+    try:
+        a = START_PARAMS
+        b = START_PARAMS.replace_phase("SWF", PhaseParams(0.36, 58.0, 0.013))
+        rtt: list[float] = []
+        for i in range(N_PARAM_SETS):
+            t0 = time.perf_counter()
+            plant.apply(a if i % 2 else b)  # bounds check, send, wait for param_ack
+            rtt.append(time.perf_counter() - t0)
+        estop: list[float] = []
+        for _ in range(N_ESTOPS):
+            estop.append(plant.emergency_stop("benchmark"))
+            plant.reset_to_safe()
+        stop_s = plant.link.send_stop(emergency=False, reason="benchmark", timeout_s=1.0)
+        stats = plant.stats()
+    finally:
+        plant.stop()
+        emu.close()
+    return {
+        "param_ack_rtt_p50_ms": _pct(rtt, 50),
+        "param_ack_rtt_p99_ms": _pct(rtt, 99),
+        "param_ack_rtt_max_ms": _pct(rtt, 100),
+        "param_sets": N_PARAM_SETS,
+        "param_retries": stats.get("param_retries", 0),
+        "estop_ack_p50_ms": _pct(estop, 50),
+        "estop_ack_p99_ms": _pct(estop, 99),
+        "estop_ack_max_ms": _pct(estop, 100),
+        "estops": N_ESTOPS,
+        "estop_within_100ms_fraction": float(np.mean(np.asarray(estop) < 0.1)),
+        "stop_ack_ms": round(stop_s * 1e3, 3),
+    }
+
+
+if __name__ == "__main__":
+    print(run())
