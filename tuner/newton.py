@@ -11,6 +11,7 @@ active eigenvalues), and a fixed-step projected iteration as the last resort.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -27,28 +28,29 @@ IntArray = NDArray[np.intp]
 
 
 @lru_cache(maxsize=32)
-def _layout(k: int) -> tuple[IntArray, IntArray, FloatArray, IntArray, FloatArray]:
+def _layout(
+    k: int,
+) -> tuple[IntArray, IntArray, FloatArray, IntArray, FloatArray, IntArray, IntArray]:
     """Flat index tables for svec <-> matrix and for the eigenbasis map T (constants per k)."""
     i, j, w = triu_layout(k)
     upper = i * k + j
     lower = j * k + i
-    # T[lp, l] = w_lp w_l / 2 (Q[i_l, a] Q[j_l, b] + Q[j_l, a] Q[i_l, b]), lp = (a, b).
-    ii = (i[:, None] * k + i[None, :]).ravel()
-    jj = (j[:, None] * k + j[None, :]).ravel()
-    ji = (j[:, None] * k + i[None, :]).ravel()
-    ij = (i[:, None] * k + j[None, :]).ravel()
-    quad = np.stack([ii, jj, ji, ij])
-    wwh = (w[:, None] * w[None, :] / 2.0).T.copy()
+    # T[lp, l] = w_lp w_l / 2 (Q[i_l, a] Q[j_l, b] + Q[j_l, a] Q[i_l, b]), lp = (a, b):
+    # flat indices into Q of the four factors, laid out [lp, l].
+    ia, ja = i[:, None], j[:, None]  # a = i_lp, b = j_lp (rows)
+    il, jl = i[None, :], j[None, :]  # i_l, j_l (columns)
+    quad = np.stack([il * k + ia, jl * k + ja, jl * k + ia, il * k + ja]).reshape(4, -1)
+    wwh = w[:, None] * w[None, :] / 2.0
     for arr in (upper, lower, quad, wwh):
         arr.setflags(write=False)
-    return upper, lower, w, quad, wwh
+    return upper, lower, w, quad, wwh, i, j
 
 
 def _project(
     y: FloatArray, k: int, radius: float, constant: bool
 ) -> tuple[FloatArray, tuple[FloatArray, FloatArray, float]]:
     """proj_E(y) and what its Jacobian needs (eigenvalues, eigenvectors, cone-point norm)."""
-    upper, lower, w, _, _ = _layout(k)
+    upper, lower, w, _, _, _, _ = _layout(k)
     nb = upper.shape[0]
     ymat = np.zeros(k * k)
     ymat[upper] = y[:nb] / w  # LAPACK dsyev reads the upper triangle only
@@ -81,21 +83,20 @@ def _jacobian(
     derivative of y -> radius y / ||y|| when the cone point lies outside the ball.
     """
     lam, q, nrm = info
-    upper, _, _, quad, wwh = _layout(k)
+    upper, _, _, quad, wwh, i, j = _layout(k)
     nb = upper.shape[0]
     d = np.zeros((y.shape[0], y.shape[0]))
     if lam[0] > 0.0:
         d[:nb, :nb] = np.eye(nb)
     elif lam[-1] > 0.0:
-        lp = np.maximum(lam, 0.0)
-        dl = lam[:, None] - lam[None, :]
-        close = np.abs(dl) <= 1e-12 * max(1.0, float(np.abs(lam).max()))
-        both = (lam[:, None] + lam[None, :] > 0).astype(np.float64)
-        omega = np.where(close, both, (lp[:, None] - lp[None, :]) / np.where(close, 1.0, dl))
-        qf = q.ravel()
-        m1, m2, m3, m4 = qf[quad].reshape(4, nb, nb)
-        t = wwh * (m1 * m2 + m3 * m4).T
-        d[:nb, :nb] = t.T @ (omega.ravel()[upper][:, None] * t)
+        li, lj = lam[i], lam[j]
+        dl = li - lj
+        close = np.abs(dl) <= 1e-12 * max(1.0, abs(float(lam[0])), abs(float(lam[-1])))
+        divided = (np.maximum(li, 0.0) - np.maximum(lj, 0.0)) / np.where(close, 1.0, dl)
+        omega = np.where(close, (li + lj > 0.0).astype(np.float64), divided)
+        m1, m2, m3, m4 = q.ravel()[quad].reshape(4, nb, nb)
+        t = wwh * (m1 * m2 + m3 * m4)
+        d[:nb, :nb] = t.T @ (omega[:, None] * t)
     if constant:
         d[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
     if nrm > radius:
@@ -203,50 +204,49 @@ def _newton_run(
     gam = gamma_scale / max(float(np.linalg.norm(a)), 1e-300)
     bound = max(1.0, 1.0 / gam)
     eye = np.eye(d)
-    ga = gam * a
     gb = gam * b
-    m_gam = eye - ga
+    m_gam = eye - gam * a
     bscale = float(np.linalg.norm(b))
     r = proj_e(r0, k, radius, constant)
-    y = r - (ga @ r - gb)
+    y = m_gam @ r + gb
     p, info = _project(y, k, radius, constant)
     f = r - p
-    fn = float(np.sqrt(f @ f))
+    fn = math.sqrt(float(f @ f))
     hist = [fn]
-    regular = True
+    lu: FloatArray | None = None
+    flag = 0
     for it in range(max_iter):
-        if fn * bound <= tol * max(float(np.sqrt(r @ r)), bscale, 1e-300):
-            if it == 0:
+        if fn * bound <= tol * max(math.sqrt(float(r @ r)), bscale, 1e-300):
+            if lu is None:
                 jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
-                regular = _lu_regular(lapack.dgetrf(jac)[0])
-            return r, it, regular
+                lu, _piv, flag = lapack.dgetrf(jac)
+            return r, it, flag == 0 and _lu_regular(lu)
         jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
         lu, _piv, step, flag = lapack.dgesv(jac, -f)
-        regular = flag == 0 and _lu_regular(lu)
-        if flag != 0 or not np.all(np.isfinite(step)):
+        if flag != 0 or not math.isfinite(float(step.sum())):
             step = np.linalg.lstsq(jac, -f, rcond=None)[0]
         ref = max(hist[-memory:])
         t = 1.0
         accepted = False
         for _ in range(20):
             rn = r + t * step
-            yn = rn - (ga @ rn - gb)
+            yn = m_gam @ rn + gb
             pn, infon = _project(yn, k, radius, constant)
             fnew = rn - pn
-            fnn = float(np.sqrt(fnew @ fnew))
+            fnn = math.sqrt(float(fnew @ fnew))
             if fnn <= (1.0 - 1e-4 * t) * ref:
                 accepted = True
                 break
             t *= 0.5
         if not accepted:  # projected (fixed-point) step: always defined
             rn = p
-            yn = rn - (ga @ rn - gb)
+            yn = m_gam @ rn + gb
             pn, infon = _project(yn, k, radius, constant)
             fnew = rn - pn
-            fnn = float(np.sqrt(fnew @ fnew))
+            fnn = math.sqrt(float(fnew @ fnew))
         r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
         hist.append(fn)
-    return r, max_iter, regular
+    return r, max_iter, lu is not None and flag == 0 and _lu_regular(lu)
 
 
 def _lu_regular(lu: FloatArray) -> bool:
