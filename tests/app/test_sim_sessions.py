@@ -46,3 +46,14 @@ def test_pretrained_start_needs_fewer_updates(manager: SessionManager) -> None:
     out = compare_starts(manager, ["light_short", "heavy_tall", "steady"], seed=0)
     assert out["pretrained"]["mean_updates"] < out["random"]["mean_updates"], out
     assert out["pretrained"]["success_rate"] >= out["random"]["success_rate"], out
+
+
+@pytest.mark.slow
+def test_same_seed_same_sim_session(manager: SessionManager) -> None:
+    from app.cohort import run_trial
+
+    a = run_trial(manager, "default", 5, "zero", max_updates=8)
+    b = run_trial(manager, "default", 5, "zero", max_updates=8)
+    ua = [u["phases"] for u in manager.store.list_updates(a.session_id)]
+    ub = [u["phases"] for u in manager.store.list_updates(b.session_id)]
+    assert ua == ub and len(ua) == 8
