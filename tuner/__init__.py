@@ -3,6 +3,13 @@
 Everything here is deterministic given its inputs (randomness only through a numpy
 Generator passed in) and imports only the standard library, numpy, scipy and cvxpy.
 
+Modules: features (per-phase extrema, Fourier coefficients), normative (Bovi 2011 curves
+and targets), costs (scaling, stage cost), rules (target set, success, safety, early
+stopping), quadratic (svec basis r <-> H), projection (PSD cone, ball, Dykstra), boxqp
+(exact greedy policy over [-1, 1]^m), evaluation / vi / newton / projected (the PICE
+variational inequality and its solvers), pice (PICEConfig, Transitions, offline
+Algorithm 1), online (OnlinePICE, Algorithm 2), baselines (LSPI, momentum Q-learning).
+
 Example: offline PICE on a small linear system, then an online learner started from it.
 
 >>> import numpy as np

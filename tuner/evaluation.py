@@ -22,8 +22,11 @@ with g_j ~ 1/j (eq. 23) and Dykstra's algorithm; it needs >= 1e5 iterations here
 Solver "lstsq": unconstrained LSTD-Q, the LSPI baseline.
 
 Tiny or off-policy data sets can make the inequality have several solutions (singular
-Jacobian, `locally_unique` False) or make the solver fail (`converged` False): callers see
-both flags and decide (the trainers keep the previous policy on a failed evaluation).
+Jacobian, `locally_unique` False) or make the solver fail (`converged` False; E is compact,
+so a solution exists, but A_hat need not be monotone and no method is guaranteed to find
+it). The answer always lies in E (projected) and callers see both flags: OnlinePICE keeps
+its previous Q on an uncertified evaluation; offline training continues with the
+lowest-residual point and reports OfflineResult.certified.
 """
 
 from __future__ import annotations
