@@ -77,6 +77,7 @@ class Link:
         self._linked = False
         self.auth_error: str | None = None
         self._desc: PlantDescription | None = None
+        self._welcome_params: ImpedanceParams | None = None
         self._boot_id = ""
         self._seq = 0
         self._desired: _Desired | None = None
@@ -146,6 +147,14 @@ class Link:
             self._seq += 1
             self._desired = _Desired(self._seq, params, reset)
         self._loop.call_soon_threadsafe(self._send_desired)
+
+    def acked_params(self) -> ImpedanceParams:
+        with self._cond:
+            if self._acked is not None:
+                return self._acked.params
+            if self._welcome_params is None:
+                raise LinkLostError(f"no handshake with {self.address} yet")
+            return self._welcome_params
 
     def desired_seq(self) -> int | None:
         with self._cond:
@@ -333,6 +342,7 @@ class Link:
                 sample_rate_hz=float(w["sample_rate_hz"]),
                 capabilities=tuple(w["capabilities"]), units=dict(w["units"]),
             )  # fmt: skip
+            self._welcome_params = m.params_from_wire(w["params"])
             rebooted = w["boot_id"] != self._boot_id
             if rebooted:
                 if self._boot_id:
@@ -340,6 +350,7 @@ class Link:
                 self._boot_id = w["boot_id"]
                 self._cycles.clear()
                 self._frontier = self._next_rx = w["next_cycle"]
+                self._acked = None  # a restarted device runs its own set until re-sent
             self._seq = max(self._seq, w["last_seq"])
             self._gap_since = None  # the device replays from resume_from first
             self._device_applied, self._latched = w["applied_seq"], w["latched"]

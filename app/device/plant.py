@@ -74,6 +74,11 @@ class DeviceLinkPlant:
     def describe(self) -> PlantDescription:
         return self.link.description()
 
+    @property
+    def params(self) -> ImpedanceParams:
+        """The last parameter set the device acknowledged (its safe set before any)."""
+        return self.link.acked_params()
+
     def is_linked(self) -> bool:
         """True while the handshake is done and the device's heartbeats arrive in time."""
         return self.link.linked

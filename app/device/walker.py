@@ -107,22 +107,25 @@ class Walker:
     def _run(self) -> None:
         while True:
             with self._cond:
-                while not self._closing and self.state != "walking":
+                while not self._closing and self.state != "walking" and self._pending is None:
                     self._cond.wait()
                 if self._closing:
                     return
                 pending, self._pending = self._pending, None
-                seq = self.applied_seq
+                walking, seq = self.state == "walking", self.applied_seq
             try:
-                if pending is not None:
+                if pending is not None:  # also while stopped: the safe set goes on at once
                     self.plant.apply(pending[1])
+                if not walking:
+                    continue
                 cycles = self.plant.walk(1)
             except PlantFaultError as e:
-                log.warning("plant fault: %s; resetting to safe parameters", e)
-                self._on_fault("PLANT_FAULT", str(e), False)
+                log.warning("plant fault: %s; safe parameters, stopped", e)
                 with self._cond:
                     self._pending = (0, self.desc.safe_params)
                     self.applied_seq, self.params = 0, self.desc.safe_params
+                    self.state = "stopped"
+                self._on_fault("PLANT_FAULT", str(e), True)
                 continue
             except Exception as e:  # a crashed walker must surface as a fatal fault
                 log.exception("walker failed")

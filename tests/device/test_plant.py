@@ -160,3 +160,21 @@ def test_unacknowledged_param_set_is_retried_then_surfaced(proxy: FaultProxy) ->
 
 def emulator_params(proxy: FaultProxy) -> object:
     return proxy.log.param_sets[-1]["params"]
+
+
+def test_a_device_fault_surfaces_as_plant_fault_and_the_knee_goes_safe() -> None:
+    fake = FakePlant(seed=2, delay_s=0.02, script={6: "fault"})
+    emu = DeviceEmulator(fake, KEY).start()
+    try:
+        p = DeviceLinkPlant(emu.address, KEY)
+        p.apply(IDEAL)
+        with pytest.raises(PlantFaultError, match="PLANT_FAULT"):
+            p.walk(20)
+        assert emu.walker.snapshot()["state"] == "stopped"
+        time.sleep(0.1)
+        assert fake.applied[-1] == emu.desc.safe_params
+        p.reset_to_safe()  # the clinician releases it: walking again under the safe set
+        assert len(p.walk(2)) == 2 and p.params == emu.desc.safe_params
+        p.stop()
+    finally:
+        emu.close()
