@@ -11,6 +11,8 @@ snapshot stored with its last committed update.
 from __future__ import annotations
 
 import builtins
+import os
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -29,6 +31,21 @@ from app.settings import Settings
 from app.specs import DevicePlantSpec, SessionSpec, SimPlantSpec, parse_spec
 from app.store import Store, new_id
 from sim.gait import ImpedanceParams, PlantError
+
+
+def _owner_alive(row: dict[str, Any]) -> bool:
+    """True when the recorded owner process runs on this host (and is not this process)."""
+    pid, host = row.get("owner_pid"), row.get("owner_host")
+    if pid is None or host != socket.gethostname() or pid == os.getpid():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
 
 PlantFactory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], Plant]
 ACTIVE = ("running", "paused")
@@ -61,9 +78,15 @@ class SessionManager:
 
     # -- bookkeeping ----------------------------------------------------------------------
     def _mark_interrupted(self) -> None:
-        """Sessions left running or paused by a process that ended are now interrupted."""
+        """Sessions left running or paused by a process that ended are now interrupted.
+
+        A session whose owner process is still alive on this host is left alone.
+        """
+        owners = {
+            r["id"]: r for r in self.store.rows("SELECT id, owner_pid, owner_host FROM sessions")
+        }
         for s in self.store.list_sessions():
-            if s["state"] in ACTIVE:
+            if s["state"] in ACTIVE and not _owner_alive(owners.get(s["id"], {})):
                 ev = records.event(
                     s["id"],
                     s["update_index"],
@@ -155,6 +178,8 @@ class SessionManager:
                 field="plant",
                 fix="check the plant (device switched on and paired?)",
             ) from None
+        with self.store.transaction() as db:
+            self.store.set_session(db, sid, owner_pid=os.getpid(), owner_host=socket.gethostname())
         control = Control(actor=actor)
         engine = SessionEngine(
             self.store,

@@ -27,3 +27,21 @@ def test_shutdown_interrupts_and_resume_continues(harness: Callable[..., Harness
     assert end["update_index"] == 25 > k
     assert len(h.store.list_samples(s["id"])) == 24 * 4
     mgr.shutdown()
+
+
+def test_live_owner_keeps_its_sessions(harness: Callable[..., Harness]) -> None:
+    import os
+    import socket
+
+    h = harness()
+    s = h.manager.create(h.spec(), "tester")
+    with h.store.transaction() as db:  # as if another live process were running it
+        h.store.set_session(
+            db, s["id"], state="running", owner_pid=os.getppid(), owner_host=socket.gethostname()
+        )
+    SessionManager(h.store, Bus())
+    assert h.store.get_session(s["id"])["state"] == "running"
+    with h.store.transaction() as db:  # that process is gone now
+        h.store.set_session(db, s["id"], owner_pid=2**22 + 12345)
+    SessionManager(h.store, Bus())
+    assert h.store.get_session(s["id"])["state"] == "interrupted"
