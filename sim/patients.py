@@ -38,7 +38,9 @@ class Patient:
         name: preset or generated name.
         body_mass_kg: total mass including the prosthesis (45-130 kg).
         height_m: standing height (1.45-2.05 m); segment lengths scale with it (Winter).
-        cadence_steps_per_min: steps per minute (85-125); gait cycle period = 120 / cadence s.
+        cadence_steps_per_min: cadence of the gait clock in steps per minute (85-125); the
+            clock period is 120 / cadence s. The walked stride is about 10 % longer, since
+            terminal swing waits for foot contact (measured per preset in docs/sim.md).
         side: prosthetic side, "left" or "right" (mirrors the 3D view; the sim is planar).
         variability: stride-to-stride variability, 0 (none) to 1 (the bounded maximum).
         seed: seed of this patient's stride-to-stride randomness.

@@ -37,7 +37,15 @@ _D2R: Final[float] = np.pi / 180.0
 
 @dataclass(frozen=True, slots=True)
 class WalkerConfig:
-    """Gains of the intact side and clock settings (Nm/rad, Nm s/rad, fractions of a cycle)."""
+    """Gains of the intact side and clock settings (Nm/rad, Nm s/rad, fractions of a cycle).
+
+    The intact knee is compliant in its stance (knee_stance_*) so that the prosthetic leg
+    takes real weight in double support (weight acceptance) and stiff in swing. The clock
+    holds at hold_at_s until the intact foot touches down, resynchronises at an intact heel
+    strike after resync_after_s, and runs at clock_scale x the patient's period. Cycles
+    shorter than min_cycle_periods or longer than max_cycle_periods periods are flagged
+    incomplete; a pelvis below fall_height_frac of leg length is a fall.
+    """
 
     knee_stance_kp: float = 400.0
     knee_stance_kv: float = 18.0
@@ -50,6 +58,7 @@ class WalkerConfig:
     fall_height_frac: float = 0.6
     max_cycle_periods: float = 2.5
     min_cycle_periods: float = 0.6
+    clock_scale: float = 1.0
 
 
 class Walker:
@@ -75,6 +84,7 @@ class Walker:
         self.dims = body_dims(patient)
         self.bw_n = patient.body_weight_n
         self.fsm = PhaseDetector(self.bw_n, fsm_config)
+        self._clock_period_s = patient.period_s * self.cfg.clock_scale
         self.record_poses = record_poses
         self.body_names = [self.m.body(i).name for i in range(1, self.m.nbody)]
         self._rng = np.random.default_rng([patient.seed, seed])
@@ -122,7 +132,7 @@ class Walker:
         mujoco.mj_forward(m, d)
         self.fsm.reset(self.t_s, phase=STE)
         self._s = 0.0
-        self._inv_t = 1.0 / self.patient.period_s
+        self._inv_t = 1.0 / self._clock_period_s
         self._offs = np.zeros(4)
         self._intact_stance = True
         self._set_intact_knee(stance=True)
@@ -157,12 +167,12 @@ class Walker:
     def _new_intact_cycle(self) -> None:
         v = self.patient.variability
         if v <= 0.0:
-            self._inv_t = 1.0 / self.patient.period_s
+            self._inv_t = 1.0 / self._clock_period_s
             self._offs[:] = 0.0
             return
         jt, jo = MAX_PERIOD_JITTER * v, MAX_OFFSET_DEG * v * _D2R
         r = self._rng.standard_normal(5) * 0.5
-        self._inv_t = 1.0 / (self.patient.period_s * (1.0 + float(np.clip(r[0] * jt, -jt, jt))))
+        self._inv_t = 1.0 / (self._clock_period_s * (1.0 + float(np.clip(r[0] * jt, -jt, jt))))
         self._offs[:] = np.clip(r[1:] * jo, -jo, jo)
 
     def restart(self) -> None:
