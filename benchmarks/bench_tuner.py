@@ -14,7 +14,7 @@ import time
 import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
-from tuner import OnlinePICE, PICEConfig, Transitions, train_offline
+from tuner import OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
 from tuner.features import extract_time_features, harmonic_coefficients
 from tuner.normative import load_curve, reference_phase_labels
 from tuner.pice import evaluate
@@ -158,6 +158,45 @@ def _accuracy() -> dict[str, object]:
     }
 
 
+def _closed_loop_ratio(h: np.ndarray) -> float:
+    """Cost of the greedy policy of h from unit initial states, relative to the optimum."""
+    k_opt, _ = _optimal()
+
+    def cost(k: np.ndarray) -> float:
+        ik = np.vstack([np.eye(2), -k])
+        return float(np.trace(ik.T @ _q_of_gain(k) @ ik))
+
+    k = np.linalg.solve(h[2:, 2:] + 1e-12 * np.eye(3), h[2:, :2])
+    if np.abs(np.linalg.eigvals(A - B @ k)).max() * np.sqrt(ALPHA) >= 1.0:
+        return float("inf")
+    return cost(k) / cost(k_opt)
+
+
+def _accuracy_noisy(n_sets: int = 20) -> dict[str, object]:
+    """Noisy data: closed-loop cost of PICE vs LSPI policies; PSD-ness at N = 15."""
+    cfg = PICEConfig()
+    pice, lspi = [], []
+    for seed in range(n_sets):
+        data = _off_policy(135, seed, 0.02)
+        pice.append(_closed_loop_ratio(train_offline(data, cfg).H))
+        lspi.append(_closed_loop_ratio(train_lspi(data, cfg).H))
+    k0 = np.array([[0.5, 0.1], [-0.3, 0.4], [0.2, -0.2]])
+    pol = lambda x: np.clip(-np.atleast_2d(x) @ k0.T, -1, 1)  # noqa: E731
+    indefinite, pice_min_eig = 0, np.inf
+    for seed in range(n_sets):
+        data = _off_policy(15, 100 + seed, 0.1)
+        indefinite += int(np.linalg.eigvalsh(evaluate(data, pol, cfg, solver="lstsq").H).min() < 0)
+        pice_min_eig = min(
+            pice_min_eig, float(np.linalg.eigvalsh(evaluate(data, pol, cfg).H).min())
+        )
+    return {
+        "lq_noise0.02_N135_pice_cost_ratio_median": round(float(np.median(pice)), 4),
+        "lq_noise0.02_N135_lspi_cost_ratio_median": round(float(np.median(lspi)), 4),
+        "lq_noise0.1_N15_lstd_indefinite_sets": f"{indefinite}/{n_sets}",
+        "lq_noise0.1_N15_pice_min_eigenvalue": float(f"{pice_min_eig:.3g}"),
+    }
+
+
 def run() -> dict[str, object]:
     out: dict[str, object] = {}
     for key, val in _offline(0.0).items():
@@ -168,4 +207,5 @@ def run() -> dict[str, object]:
         out[f"online_update15_{key}"] = val
     out.update(_features())
     out.update(_accuracy())
+    out.update(_accuracy_noisy())
     return out
