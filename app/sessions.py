@@ -138,6 +138,15 @@ class SessionManager:
                     field="initial_params",
                     fix="choose values inside the ranges shown",
                 )
+        if isinstance(s.plant, SimPlantSpec):
+            from sim.patients import PRESETS
+
+            if s.plant.preset not in PRESETS:
+                raise InvalidInputError(
+                    f"unknown sim patient preset {s.plant.preset!r}",
+                    field="plant.preset",
+                    fix=f"use one of {', '.join(PRESETS)}",
+                )
         for name in s.tuned_phases():
             opt = s.phase(name)
             if opt.initial_policy == "pretrained" and opt.policy_id:

@@ -146,6 +146,9 @@ def test_bad_input_is_typed(harness: H) -> None:
         bad = START.to_mapping()
         bad["SWF"]["k_nm_per_deg"] = 99.0
         h.manager.create(h.spec(initial_params=bad), "t")
+    with pytest.raises(InvalidInputError) as e:
+        h.manager.create(h.spec(plant={"kind": "sim", "preset": "nobody"}), "t")
+    assert e.value.field == "plant.preset" and "default" in str(e.value)
     from app.errors import NotFoundError
 
     with pytest.raises(NotFoundError):
