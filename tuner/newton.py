@@ -134,8 +134,11 @@ def solve_newton(
     # runs with a 100x step, which separates the eigenvalues of the PSD active set better
     # (the multipliers enter r - g(Ar - b) scaled by g): from 0 (the most reliable start on
     # 15-sample online batches), from the warm start, from the LSTD solution.
+    # For large problems (13 harmonics: d = 136) full runs with g = 1/||A|| from the warm
+    # start were the fastest (12-20 steps, where zero-start 100x runs needed > 100).
+    first_iter = min(2, max_iter) if a.shape[0] <= 40 else max_iter
     plan: list[tuple[str, float, int]] = [
-        ("first", 1.0, min(2, max_iter)),
+        ("first", 1.0, first_iter),
         ("zero", 100.0, max_iter),
         ("first", 100.0, max_iter),
     ]
