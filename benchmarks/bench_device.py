@@ -46,6 +46,7 @@ def run() -> dict[str, object]:
     finally:
         plant.stop()
         emu.close()
+    busy = _estop_while_streaming()
     return {
         "param_ack_rtt_p50_ms": _pct(rtt, 50),
         "param_ack_rtt_p99_ms": _pct(rtt, 99),
@@ -58,7 +59,33 @@ def run() -> dict[str, object]:
         "estops": N_ESTOPS,
         "estop_within_100ms_fraction": float(np.mean(np.asarray(estop) < 0.1)),
         "stop_ack_ms": round(stop_s * 1e3, 3),
+        "estop_ack_busy_stream_p99_ms": _pct(busy, 99),
+        "estop_ack_busy_stream_max_ms": _pct(busy, 100),
     }
+
+
+def _estop_while_streaming() -> list[float]:
+    """Emergency stops while the device streams about 100 cycles/s and replays its buffer:
+    the acknowledgment must jump the queue of outgoing cycles."""
+    from tests.fakes import FakePlant
+
+    emu = DeviceEmulator(FakePlant(seed=0, delay_s=0.01), KEY).start()
+    plant = DeviceLinkPlant(emu.address, KEY)
+    out: list[float] = []
+    try:
+        plant.walk(50)
+        for _ in range(30):
+            plant.link._loop.call_soon_threadsafe(  # a full-buffer replay is queued first
+                plant.link._post, "resend", {"from_cycle": 0, "to_cycle": 10**9}
+            )
+            time.sleep(0.002)
+            out.append(plant.emergency_stop("benchmark"))
+            plant.reset_to_safe()
+            plant.walk(2)
+    finally:
+        plant.stop()
+        emu.close()
+    return out
 
 
 if __name__ == "__main__":

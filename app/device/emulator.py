@@ -27,6 +27,7 @@ from app.device.protocol import (
     HEARTBEAT_TIMEOUT_S,
     MAX_FRAME_BYTES,
     PROTOCOL_VERSION,
+    RESEND_MAX,
     SUBPROTOCOL,
     ErrorCode,
     FrameCounter,
@@ -212,7 +213,7 @@ class DeviceEmulator:
         if old is not None:
             await old.ws.close(CLOSE_REPLACED, "replaced by a new connection")
         if hello.get("boot_id") == self.boot_id:
-            for c in self.walker.cycles_between(hello["resume_from"]):
+            for c in self.walker.cycles_between(hello["resume_from"])[:RESEND_MAX]:
                 conn.post("cycle", c)
         tasks = [asyncio.create_task(conn.outbox.run()), asyncio.create_task(self._heartbeat(conn))]
         try:
@@ -267,7 +268,7 @@ class DeviceEmulator:
         elif type_ in ("param_set", "reset_to_safe"):
             conn.post("param_ack", self._param(msg), urgent=True)
         elif type_ == "resend":
-            for c in self.walker.cycles_between(msg["from_cycle"], msg["to_cycle"]):
+            for c in self.walker.cycles_between(msg["from_cycle"], msg["to_cycle"])[:RESEND_MAX]:
                 conn.post("cycle", c)
         elif type_ == "get_status":
             conn.post("status", self.walker.snapshot())

@@ -412,7 +412,8 @@ class Link:
                 self._device_applied = msg.get("applied_seq", self._device_applied)
                 self._latched = bool(msg.get("latched", self._latched))
                 resend_to = msg.get("next_cycle", 0)
-                want_resend = resend_to > self._next_rx and not self._cycles
+                gap = any(k > self._next_rx for k in self._cycles)  # handled per cycle
+                want_resend = resend_to > self._next_rx and not gap
             elif t == "fault":
                 self._stats[f"fault_{msg['code']}"] += 1
                 if msg["fatal"]:

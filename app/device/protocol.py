@@ -36,6 +36,9 @@ PARAM_ATTEMPTS: Final[int] = 4
 """Attempts (first send + 3 retries) before an unacknowledged param_set is surfaced."""
 CYCLE_BUFFER: Final[int] = 256
 """Completed cycles the device keeps for `resend` after a gap or a reconnection."""
+RESEND_MAX: Final[int] = 16
+"""At most this many cycles answer one resend (or the replay after a reconnection), so that a
+stop acknowledgment never queues behind megabytes of replayed cycles in the TCP stream."""
 KDF_LABEL: Final[bytes] = b"kneetune/device/v1"
 
 
