@@ -136,6 +136,10 @@ def test_heartbeat_loss_raises_link_lost_and_the_link_heals(proxy: FaultProxy) -
     p.apply(IDEAL)  # same set, already applied: nothing re-sent
     more = p.walk(3)
     assert [c.index for c in more] == [first[-1].index + 1 + i for i in range(3)]
+    # device time is continuous: the cycles walked during the outage were replayed, none lost
+    dt = 1.0 / p.describe().sample_rate_hz
+    for a, b in zip([*first, *more], [*first[1:], *more], strict=False):
+        assert b.t_s[0] == pytest.approx(a.t_s[-1] + dt)
     s = p.stats()
     assert s["link_losses"] >= 1 and s["handshakes"] >= 2
     p.stop()
