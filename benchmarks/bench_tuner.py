@@ -107,6 +107,7 @@ def _online(n_learners: int = 12, updates_each: int = 30) -> dict[str, object]:
     return {
         "updates": len(times),
         "p50_ms": round(float(np.median(ms)), 3),
+        "p90_ms": round(float(np.percentile(ms, 90)), 3),
         "p99_ms": round(float(np.percentile(ms, 99)), 3),
         "max_ms": round(float(ms.max()), 3),
         "skipped_uncertified": skipped,
