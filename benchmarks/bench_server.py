@@ -8,8 +8,12 @@ temporary database, so the measuring clients do not compete with it for the GIL.
    as stamped by the engine). Goal p99 <= 50 ms.
 2. Concurrency: N simulated sessions at real-time pace (pace 1.0) at once, one viewer each;
    a session keeps pace when its simulated gait time over the measuring window is at least
-   95 % of the wall time between its first and last update. The figure is the largest N at
-   which every session keeps pace (goal >= 8).
+   95 % of the wall time between its first and last update. N goes 8, 16, 24, 32 (4 and 6
+   if 8 fails); the figure is the largest N at which every session kept pace (goal >= 8).
+
+Note: the engine publishes a update's 4 cycle messages together once the update is committed
+and stamps `t_cycle_end_s` then, so the latency measured is from that stamp (end of the
+update's last cycle plus feature, tuner and storage work) to receipt.
 """
 
 from __future__ import annotations
@@ -196,7 +200,7 @@ def run() -> dict[str, object]:
             out |= _latency(d, viewers=10, window_s=40.0)
             sustained = 0
             tried: dict[str, float] = {}
-            for n in (8, 12, 16):
+            for n in (8, 16, 24, 32):
                 ratios = _pace(d, n, window_s=25.0, warmup_s=8.0)
                 tried[str(n)] = round(min(ratios), 3)
                 if min(ratios) < KEEP_PACE:

@@ -135,7 +135,7 @@ export async function liveView(root, sid) {
   try {
     const v = await api("GET", `/api/sessions/${sid}/viewer`);
     if (v.url) {
-      viewer = h("details", { class: "card", id: "viewer" }, h("summary", {}, "3D walker"),
+      viewer = h("details", { class: "card", id: "viewer", open: true }, h("summary", {}, "3D walker (one update behind)"),
         h("iframe", { src: v.url, title: "3D walker view", loading: "lazy" }));
     }
   } catch { /* viewer disabled */ }

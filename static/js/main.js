@@ -18,6 +18,7 @@ async function whoami() {
   document.getElementById("whoami").textContent = me ? `${me.username} (${me.role})` : "";
   document.getElementById("logout").hidden = !me;
   document.getElementById("nav").hidden = !me;
+  document.getElementById("nav-users").hidden = !me || me.role !== "admin";
   return me;
 }
 
@@ -127,12 +128,54 @@ async function patientView(pid) {
     h("div", { class: "two-col" }, form, history)));
 }
 
+async function usersView() {
+  const body = h("tbody");
+  async function refresh() {
+    const users = await api("GET", "/api/users");
+    body.replaceChildren(...users.map((u) => {
+      const role = h("select", { onchange: async () => {
+        try { await api("PATCH", `/api/users/${u.id}`, { role: role.value }); toast("Role changed", "ok"); }
+        catch (e) { toast(describe(e)); }
+      } }, ["clinician", "admin"].map((r) => h("option", { value: r, selected: r === u.role }, r)));
+      const active = h("input", { type: "checkbox", checked: u.active, onchange: async () => {
+        try { await api("PATCH", `/api/users/${u.id}`, { active: active.checked }); }
+        catch (e) { toast(describe(e)); }
+      } });
+      return h("tr", {}, h("td", {}, u.username), h("td", {}, u.display_name || "–"),
+        h("td", {}, role), h("td", {}, active), h("td", {}, when(u.created_at)));
+    }));
+  }
+  const name = h("input", { name: "username", required: true, maxlength: 64 });
+  const display = h("input", { name: "display_name", maxlength: 200 });
+  const pw = h("input", { name: "password", type: "password", required: true, minlength: 10 });
+  const role = h("select", { name: "role" }, h("option", { value: "clinician" }, "clinician"),
+    h("option", { value: "admin" }, "admin"));
+  const form = h("form", { class: "card", id: "new-user", onsubmit: async (ev) => {
+    ev.preventDefault();
+    try {
+      await api("POST", "/api/users", { username: name.value, display_name: display.value,
+        password: pw.value, role: role.value });
+      form.reset();
+      toast("User created", "ok");
+      await refresh();
+    } catch (e) { toast(describe(e)); }
+  } }, h("h2", {}, "New user"), h("div", { class: "fields" }, h("label", {}, "Username", name),
+    h("label", {}, "Display name", display), h("label", {}, "Password (10+ characters)", pw),
+    h("label", {}, "Role", role), h("button", { type: "submit", class: "primary" }, "Create user")));
+  mount(h("section", { class: "page" }, h("h1", {}, "Users"),
+    h("div", { class: "card" }, h("table", { class: "grid" }, h("thead", {}, h("tr", {},
+      ...["Username", "Name", "Role", "Active", "Created"].map((t) => h("th", {}, t)))), body)),
+    form));
+  await refresh();
+}
+
 async function route() {
   const hash = location.hash || "#/patients";
   if (!me && !(await whoami())) { loginView(); return; }
   try {
     let m;
     if ((m = hash.match(/^#\/patients\/([\w-]+)$/))) await patientView(m[1]);
+    else if (hash === "#/users" && me.role === "admin") await usersView();
     else if ((m = hash.match(/^#\/sessions\/([\w-]+)$/))) {
       const node = h("div", { id: "live-root" });
       mount(node);

@@ -204,3 +204,20 @@ def test_pretrain_job_api(client: TestClient) -> None:
     assert job["state"] == "failed" and job["error"]  # no samples: the job says so
     assert client.get("/api/policies").json() == []
     assert_problem(client.get("/api/pretrain/nope"), 404)
+
+
+def test_approve_mode_waits_for_the_clinician(client: TestClient) -> None:
+    s = _new_session(client, approve_mode=True)
+    sid = s["id"]
+    assert_problem(client.post(f"/api/sessions/{sid}/approve"), 409)  # not running
+    client.post(f"/api/sessions/{sid}/start")
+    s = _wait(client, sid, lambda s: s["proposed"] is not None)
+    held = s["update_index"]
+    time.sleep(0.3)
+    assert client.get(f"/api/sessions/{sid}").json()["update_index"] == held  # nothing applied
+    assert client.post(f"/api/sessions/{sid}/approve").status_code == 200
+    s = _wait(client, sid, lambda s: s["update_index"] > held and s["proposed"] is not None)
+    assert client.post(f"/api/sessions/{sid}/reject").status_code == 200
+    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    assert "approved" in kinds and "rejected" in kinds
+    client.post(f"/api/sessions/{sid}/stop")
