@@ -20,22 +20,19 @@ import numpy as np
 from app import records
 from app.bus import Bus
 from app.control import Control
+from app.decide import decide
 from app.learners import make_learners, restore_learners
 from app.observe import Observation, Targets, observe
-from app.phase_tuner import Pending, PhaseTuner
 from app.plant import Plant, is_linked
 from app.specs import SessionSpec
 from app.store import Store
 from sim.gait import (
-    PHASES,
     GaitCycle,
     ImpedanceParams,
     LinkLostError,
     PlantFaultError,
 )
-from tuner.costs import action_to_delta, delta_to_action
 from tuner.normative import load_curve
-from tuner.rules import safety_violation
 
 log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
@@ -206,17 +203,23 @@ class SessionEngine:
             self._override(c.override, c.actor)
             c.override = None
         if c.pause:
-            self._event("paused", "tuning paused", actor=c.actor)
-            self._state("paused", "clinician pause")
-            while c.pause and not c.ending:
-                c.wait(0.2)
-                if c.override is not None:
-                    self._override(c.override, c.actor)
-                    c.override = None
-            if c.ending:
-                return self._end()
-            self._event("resumed", "tuning resumed", actor=c.actor)
-            self._state("running", None)
+            return self._hold_pause(None)
+        return None
+
+    def _hold_pause(self, resume_reason: str | None) -> str | None:
+        """Paused by the clinician: wait (overrides still apply) until resume or stop."""
+        c = self.control
+        self._event("paused", "tuning paused", actor=c.actor)
+        self._state("paused", "clinician pause")
+        while c.pause and not c.ending:
+            c.wait(0.2)
+            if c.override is not None:
+                self._override(c.override, c.actor)
+                c.override = None
+        if c.ending:
+            return self._end()
+        self._event("resumed", "tuning resumed", actor=c.actor)
+        self._state("running", resume_reason)
         return None
 
     def _override(self, params: ImpedanceParams, actor: str) -> None:
@@ -281,110 +284,7 @@ class SessionEngine:
         return None
 
     def _decide(self, obs: Observation) -> records.Step:
-        """Transitions, learning, success, next action and clamped parameters."""
-        step = records.Step(obs=obs)
-        bad = [
-            p
-            for i, p in enumerate(PHASES)
-            if safety_violation(float(obs.peak_error_deg[i]), self.spec.safety_bound_deg)
-        ]
-        reset = bool(bad)
-        cur = self.params.to_array()
-        xs, us = {}, {}
-        for i, t in enumerate(self.tuners):
-            pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
-            x = t.state(pe, te, obs.harmonic_error_deg[i])
-            xs[t.name] = x
-            step.policy_updated[t.name] = self._learn(t, x, step, reset)
-            if t.record_errors(pe, te):
-                step.events.append(
-                    ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
-                )
-            t.last_reset = reset
-            if reset or not t.tune or t.learner is None or t.success:
-                us[t.name] = np.zeros(3)
-            else:
-                us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
-        if reset:
-            new = self.safe.to_array()
-            for p in bad:
-                e = float(obs.peak_error_deg[PHASES.index(p)])
-                step.events.append(
-                    (
-                        "safety_reset",
-                        p,
-                        f"{p} peak error {e:+.1f} deg beyond the "
-                        f"{self.spec.safety_bound_deg:g} deg safety bound: "
-                        "reset to safe set",
-                    )
-                )
-        else:
-            new = cur.copy()
-            for i, t in enumerate(self.tuners):
-                new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-            lo, hi = self.bounds.arrays()
-            new = np.clip(new, lo, hi)
-        for i, t in enumerate(self.tuners):
-            on_policy = not reset and t.tune and t.learner is not None and not t.success
-            u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
-            g = t.cost(xs[t.name], u)
-            t.costs.append(g)
-            sample = step.samples.get(t.name)
-            if sample is not None:
-                sample["u_next"] = u.tolist()
-            t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
-            step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
-        params = ImpedanceParams.from_array(new)
-        step.params_before = self.params
-        if self.approve_mode and not reset and params != self.params:
-            self.proposed = params
-            step.proposed = params
-        else:
-            self.params = params
-        step.params = self.params
-        step.tuners = self.tuners
-        return step
-
-    def _learn(self, t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool:
-        """Complete the pending transition with x'; feed it to the learner when on-policy."""
-        p = t.pending
-        if p is None:
-            return False
-        step.samples[t.name] = {
-            "x": p.x,
-            "u": p.u,
-            "g": p.g,
-            "x_next": x.tolist(),
-            "u_next": None,
-            "usable": p.usable,
-        }
-        if not (p.on_policy and t.learner is not None and t.tune):
-            return False
-        was_active = t.learner.learning_active
-        updated = bool(
-            t.learner.observe(np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset)
-        )
-        if updated:
-            step.events.append(
-                ("policy_update", t.name, f"{t.name} policy update {t.learner.policy_updates}")
-            )
-        if was_active and not t.learner.learning_active:
-            step.events.append(
-                (
-                    "early_stop",
-                    t.name,
-                    f"{t.name} online learning deactivated: {t.learner.last_decision}",
-                )
-            )
-        elif not was_active and t.learner.learning_active:
-            step.events.append(
-                (
-                    "learning_reactivated",
-                    t.name,
-                    f"{t.name} online learning reactivated: {t.learner.last_decision}",
-                )
-            )
-        return updated
+        return decide(self, obs)
 
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""
@@ -392,6 +292,10 @@ class SessionEngine:
         self._state("running", "awaiting approval")
         while c.decision is None and not c.ending:
             c.wait(0.2)
+            if c.pause:
+                end = self._hold_pause("awaiting approval")
+                if end:
+                    return end
         if c.ending:
             return self._end()
         decision, c.decision = c.decision, None

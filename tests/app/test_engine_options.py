@@ -111,3 +111,20 @@ def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
         Settings()
     for name, field in Settings.model_fields.items():
         assert field.description, f"Settings.{name} is undocumented"
+
+
+def test_pause_while_awaiting_approval(harness: H) -> None:
+    h = harness()
+    s = h.manager.create(h.spec(approve_mode=True), "tester")
+    sid = s["id"]
+    h.manager.start(sid, "tester")
+    deadline = time.time() + 5
+    while h.manager.get(sid)["reason"] != "awaiting approval" and time.time() < deadline:
+        time.sleep(0.01)
+    assert h.manager.pause(sid, "clin", timeout_s=5)["state"] == "paused"
+    h.manager.resume(sid, "clin")
+    while h.manager.get(sid)["state"] != "running" and time.time() < deadline:
+        time.sleep(0.01)
+    assert h.manager.get(sid)["reason"] == "awaiting approval"
+    h.manager.approve(sid, "clin")
+    assert h.manager.stop(sid, "clin")["state"] == "stopped"
