@@ -22,18 +22,18 @@ if TYPE_CHECKING:
     from app.engine import SessionEngine
 
 
-def decide(self: SessionEngine, obs: Observation) -> records.Step:
+def decide(engine: SessionEngine, obs: Observation) -> records.Step:
     """Transitions, learning, success, next action and clamped parameters."""
     step = records.Step(obs=obs)
     bad = [
         p
         for i, p in enumerate(PHASES)
-        if safety_violation(float(obs.peak_error_deg[i]), self.spec.safety_bound_deg)
+        if safety_violation(float(obs.peak_error_deg[i]), engine.spec.safety_bound_deg)
     ]
     reset = bool(bad)
-    cur = self.params.to_array()
+    cur = engine.params.to_array()
     xs, us = {}, {}
-    for i, t in enumerate(self.tuners):
+    for i, t in enumerate(engine.tuners):
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
         x = t.state(pe, te, obs.harmonic_error_deg[i])
         xs[t.name] = x
@@ -48,7 +48,7 @@ def decide(self: SessionEngine, obs: Observation) -> records.Step:
         else:
             us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
     if reset:
-        new = self.safe.to_array()
+        new = engine.safe.to_array()
         for p in bad:
             e = float(obs.peak_error_deg[PHASES.index(p)])
             step.events.append(
@@ -56,17 +56,17 @@ def decide(self: SessionEngine, obs: Observation) -> records.Step:
                     "safety_reset",
                     p,
                     f"{p} peak error {e:+.1f} deg beyond the "
-                    f"{self.spec.safety_bound_deg:g} deg safety bound: "
+                    f"{engine.spec.safety_bound_deg:g} deg safety bound: "
                     "reset to safe set",
                 )
             )
     else:
         new = cur.copy()
-        for i, t in enumerate(self.tuners):
+        for i, t in enumerate(engine.tuners):
             new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-        lo, hi = self.bounds.arrays()
+        lo, hi = engine.bounds.arrays()
         new = np.clip(new, lo, hi)
-    for i, t in enumerate(self.tuners):
+    for i, t in enumerate(engine.tuners):
         on_policy = not reset and t.tune and t.learner is not None and not t.success
         u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
         g = t.cost(xs[t.name], u)
@@ -77,14 +77,14 @@ def decide(self: SessionEngine, obs: Observation) -> records.Step:
         t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
         step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
     params = ImpedanceParams.from_array(new)
-    step.params_before = self.params
-    if self.approve_mode and not reset and params != self.params:
-        self.proposed = params
+    step.params_before = engine.params
+    if engine.approve_mode and not reset and params != engine.params:
+        engine.proposed = params
         step.proposed = params
     else:
-        self.params = params
-    step.params = self.params
-    step.tuners = self.tuners
+        engine.params = params
+    step.params = engine.params
+    step.tuners = engine.tuners
     return step
 
 
