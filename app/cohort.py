@@ -97,6 +97,7 @@ def compare_starts(
         return {
             "updates": ups,
             "mean_updates": sum(ups) / len(ups),
+            "success": [t.success for t in ts],
             "success_rate": sum(t.success for t in ts) / len(ts),
             "policy_updates": [t.policy_updates for t in ts],
         }

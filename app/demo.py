@@ -88,7 +88,12 @@ def summary(store: Store, sid: str) -> list[str]:
     if not ups:
         return lines
     last = ups[-1]
+    initial = session["spec"]["initial_params"]
     for p in PHASES:
+        changed, prev = 0, initial[p] if initial else None
+        for u in ups:
+            changed += u["params"][p] != prev
+            prev = u["params"][p]
         ph = last["phases"][p]
         prm = last["params"][p]
         params = ", ".join(f"{k.split('_')[0]}={prm[k]:.4g} {unit}" for k, unit in PARAM_UNITS)
@@ -96,7 +101,7 @@ def summary(store: Store, sid: str) -> list[str]:
         if p in success_at:
             done += f" (first at update {success_at[p]})"
         lines.append(
-            f"  {p}: {done}; impedance updates {session['update_index']}; policy updates "
+            f"  {p}: {done}; impedance updates {changed} of {len(ups)}; policy updates "
             f"{ph['policy_updates']}; final peak error {ph['peak_error_deg']:+.2f} deg, "
             f"timing error {ph['time_error_pct']:+.2f} %; params {params}"
         )

@@ -68,12 +68,19 @@ def _plot(out: dict[str, Any], path: Path) -> None:
     x = range(len(presets))
     fig, ax = plt.subplots(figsize=(8, 4))
     w = 0.38
-    ax.bar([i - w / 2 for i in x], out["random"]["updates"], w, label="random start")
-    ax.bar([i + w / 2 for i in x], out["pretrained"]["updates"], w, label="pre-trained start")
+    for off, key, label in (
+        (-w / 2, "random", "random start"),
+        (w / 2, "pretrained", "pre-trained start"),
+    ):
+        bars = ax.bar([i + off for i in x], out[key]["updates"], w, label=label)
+        for bar, ok in zip(bars, out[key]["success"], strict=True):
+            if not ok:  # censored at the limit: no success
+                bar.set_hatch("//")
+                bar.set_alpha(0.5)
     ax.axhline(135, color="grey", ls="--", lw=1, label="limit (135)")
     ax.set_xticks(list(x), presets, rotation=20)
     ax.set_ylabel("impedance updates to success")
-    ax.set_title("PICE on the sim: pre-trained vs random initial policy")
+    ax.set_title("PICE on the sim: pre-trained vs random initial policy (hatched: no success)")
     ax.legend()
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
