@@ -56,6 +56,8 @@ def _off_policy(n: int, seed: int, noise: float) -> Transitions:
 
 
 def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, object]:
+    """Per data set: the best of `repeats` timed runs (filters load spikes of a shared
+    machine); the figures are the median and p90 over data sets."""
     cfg = PICEConfig(offline_tol=1e-4, eval_tol=1e-8)
     times, iters, certified, worst, converged = [], [], 0, 0.0, 0
     total_evals = 0
@@ -67,10 +69,12 @@ def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, obje
         worst = max(worst, max(e.rel_residual for e in res.evaluations))
         converged += int(res.converged)
         iters.append(res.iterations)
+        best = np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
             train_offline(data, cfg)
-            times.append(time.perf_counter() - t0)
+            best = min(best, time.perf_counter() - t0)
+        times.append(best)
     ms = np.array(times) * 1e3
     return {
         "median_ms": round(float(np.median(ms)), 3),
@@ -82,27 +86,38 @@ def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, obje
     }
 
 
-def _online(n_learners: int = 12, updates_each: int = 30) -> dict[str, object]:
-    times, skipped = [], 0
+def _online_run(seed: int, updates_each: int) -> tuple[list[float], int]:
+    """One deterministic learner run; the time of each batch-completing observe() call."""
+    # The early-stopping rules are disabled (cost 0, confidence ~1): every 15th call
+    # completes a batch and evaluates + improves.
+    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
+    learner = OnlinePICE(cfg, rng=np.random.default_rng(seed))
+    rng = np.random.default_rng(1000 + seed)
+    x = rng.uniform(-1, 1, 2)
+    times: list[float] = []
+    skipped = 0
+    for step in range(15 * updates_each):
+        u = learner.act(x)
+        xn = A @ x + B @ u + rng.normal(0, 0.05, 2)
+        g = float(_cost(x[None], u[None])[0])
+        t0 = time.perf_counter()
+        updated = learner.observe(x, u, g, xn)
+        dt = time.perf_counter() - t0
+        if step % cfg.batch_size == cfg.batch_size - 1:
+            times.append(dt)
+            skipped += int(not updated)
+        x = xn if np.linalg.norm(xn) > 0.1 else rng.uniform(-1, 1, 2)
+    return times, skipped
+
+
+def _online(n_learners: int = 12, updates_each: int = 30, repeats: int = 3) -> dict[str, object]:
+    """Each (deterministic) learner run is repeated; per update the best time is kept."""
+    times: list[float] = []
+    skipped = 0
     for seed in range(n_learners):
-        cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
-        learner = OnlinePICE(cfg, rng=np.random.default_rng(seed))
-        rng = np.random.default_rng(1000 + seed)
-        x = rng.uniform(-1, 1, 2)
-        # The early-stopping rules are disabled (cost 0, confidence ~1): every 15th call
-        # completes a batch and evaluates + improves.
-        for step in range(15 * updates_each):
-            u = learner.act(x)
-            xn = A @ x + B @ u + rng.normal(0, 0.05, 2)
-            g = float(_cost(x[None], u[None])[0])
-            last = step % cfg.batch_size == cfg.batch_size - 1
-            t0 = time.perf_counter()
-            updated = learner.observe(x, u, g, xn)
-            dt = time.perf_counter() - t0
-            if last and learner.learning_active:
-                times.append(dt)
-                skipped += int(not updated)
-            x = xn if np.linalg.norm(xn) > 0.1 else rng.uniform(-1, 1, 2)
+        runs = [_online_run(seed, updates_each) for _ in range(repeats)]
+        times += np.min([r[0] for r in runs], axis=0).tolist()
+        skipped += runs[0][1]
     ms = np.array(times) * 1e3
     return {
         "updates": len(times),
