@@ -43,5 +43,5 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"kneetune dashboard on http://{host}:{port}/  (database {settings.database})", flush=True
     )
-    uvicorn.run(app, host=host, port=port, log_level="info", ws="websockets")
+    uvicorn.run(app, host=host, port=port, log_level="info", ws="websockets-sansio")
     return 0

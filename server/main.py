@@ -13,6 +13,7 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, Response
 from fastapi.staticfiles import StaticFiles
 
@@ -80,6 +81,8 @@ def create_app(
         version="0.1.0",
         summary="Clinician dashboard: PICE impedance tuning of a powered knee prosthesis",
         lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
     )
     app.state.ctx = ctx
     problems.install(app)
@@ -94,6 +97,17 @@ def create_app(
         app.include_router(module.router)
 
     static_dir = server_settings.static_dir
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> Response:
+        """Swagger UI served from static/vendor (nothing is fetched from the internet)."""
+        return get_swagger_ui_html(
+            openapi_url="/openapi.json",
+            title="kneetune API",
+            swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
+            swagger_favicon_url="data:,",
+        )
 
     @app.get("/", include_in_schema=False)
     def index() -> Response:

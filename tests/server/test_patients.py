@@ -39,3 +39,21 @@ def test_catalog_and_normative(clinician: TestClient) -> None:
     assert swf["deg_range"][1] - swf["deg_range"][0] == 2 * cat["target"]["peak_deg"]
     assert 55 < swf["peak_angle_deg"] < 70 and "Bovi" in n["citation"]
     assert_problem(clinician.get("/api/normative/no_such_curve"), 404)
+
+
+def test_openapi_docs_are_local_and_typed(anon: TestClient) -> None:
+    html = anon.get("/docs").text
+    assert "/static/vendor/swagger-ui/swagger-ui-bundle.js" in html and "cdn" not in html
+    assert anon.get("/static/vendor/swagger-ui/swagger-ui-bundle.js").status_code == 200
+    schemas = anon.get("/openapi.json").json()["components"]["schemas"]
+    for name in (
+        "PatientIn",
+        "PatientOut",
+        "SessionSpec",
+        "SessionDetail",
+        "Problem",
+        "Credentials",
+        "OverrideIn",
+    ):
+        assert name in schemas
+    assert anon.get("/").headers["content-type"].startswith("text/html")
