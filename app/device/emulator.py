@@ -99,7 +99,9 @@ class DeviceEmulator:
         self.walker = Walker(plant, self._on_cycle, self._on_fault)
         self.desc = self.walker.desc
         self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="device-emulator")
+        self._thread = threading.Thread(
+            target=self._loop.run_forever, name="device-emulator", daemon=True
+        )
         self._server: Server | None = None
         self._active: _Conn | None = None
         self._last_ack: dict[str, Any] | None = None

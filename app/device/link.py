@@ -14,7 +14,7 @@ import contextlib
 import logging
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +22,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 from app.device import messages as m
+from app.device.inbox import CycleInbox
 from app.device.protocol import (
     HEARTBEAT_INTERVAL_S,
     HEARTBEAT_TIMEOUT_S,
@@ -41,9 +42,6 @@ from app.device.protocol import (
 from sim.gait import ImpedanceParams, LinkLostError, PlantDescription, PlantFaultError
 
 log = logging.getLogger(__name__)
-
-GAP_GIVE_UP_S = 3.0
-"""A missing cycle not delivered (even after resend requests) within this time (s) is lost."""
 
 
 class DeviceAuthError(PlantFaultError):
@@ -84,15 +82,10 @@ class Link:
         self._acked: _Desired | None = None
         self._device_applied = 0
         self._latched = False
-        self._cycles: dict[int, dict[str, Any]] = {}
-        self._kept: deque[dict[str, Any]] = deque()
-        self._frontier = 0  # next device cycle index to hand out
-        self._next_rx = 0  # lowest device cycle index not yet received
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
         self._fatal: dict[str, Any] | None = None
-        self._gap_since: float | None = None
-        self._gap_at = -1  # next_rx when the current gap was first seen
         self._stats: Counter[str] = Counter()
+        self._inbox = CycleInbox(self._stats)
         self.sent: list[tuple[str, int, dict[str, Any] | None]] = []  # audit of param frames
         self._closing = False
         self._conn: _Conn | None = None
@@ -181,29 +174,15 @@ class Link:
 
     def take_cycles(self, seq: int | None, k: int, timeout_s: float) -> list[dict[str, Any]]:
         """Up to k next cycles walked under `seq` (any when None); others are discarded."""
-        out: list[dict[str, Any]] = []
         with self._cond:
-            if not self._kept and self._frontier not in self._cycles:
+            if not self._inbox.ready():
                 self._cond.wait(timeout_s)
-            while self._kept and len(out) < k:
-                c = self._kept.popleft()
-                if seq is None or c["param_seq"] == seq:
-                    out.append(c)
-            while self._frontier < self._next_rx and self._frontier not in self._cycles:
-                self._frontier += 1  # a gap given up as lost
-            while len(out) < k and self._frontier in self._cycles:
-                c = self._cycles.pop(self._frontier)
-                self._frontier += 1
-                if seq is None or c["param_seq"] == seq:
-                    out.append(c)
-                else:
-                    self._stats["cycles_other_params"] += 1
-        return out
+            return self._inbox.take(seq, k)
 
     def put_back(self, cycles: list[dict[str, Any]]) -> None:
         """Return cycles of an interrupted walk so that the next walk can use them."""
         with self._cond:
-            self._kept.extendleft(reversed(cycles))
+            self._inbox.put_back(cycles)
 
     def latched(self) -> bool:
         with self._cond:
@@ -268,6 +247,8 @@ class Link:
                 log.debug("connect to %s failed: %r", self.address, e)
             except ProtocolError as e:
                 log.warning("handshake with %s failed: %s", self.address, e)
+            except Exception:  # never let a bad device reply end the reconnection loop
+                log.exception("device link to %s failed", self.address)
             finally:
                 with self._cond:
                     if self._linked:
@@ -305,7 +286,7 @@ class Link:
     async def _handshake(self, ws: ClientConnection) -> _Conn:
         nonce = new_nonce()
         with self._cond:
-            resume, boot_id = self._next_rx, self._boot_id
+            resume, boot_id = self._inbox.next_rx, self._boot_id
         await ws.send(
             Sender(self._key).frame(
                 "hello", versions=[PROTOCOL_VERSION], client_id=self.client_id,
@@ -329,7 +310,13 @@ class Link:
         m.validate(msg, frozenset({"welcome"}))
         if msg["client_nonce"] != nonce.hex():
             raise ProtocolError(ErrorCode.BAD_FIELD, "welcome echoes another nonce", "client_nonce")
-        key = derive_session_key(self._key, nonce, bytes.fromhex(msg["device_nonce"]))
+        try:
+            device_nonce = bytes.fromhex(msg["device_nonce"])
+        except ValueError:
+            device_nonce = b""
+        if len(device_nonce) != len(nonce):
+            raise ProtocolError(ErrorCode.BAD_FIELD, "need 32 hex digits", "device_nonce")
+        key = derive_session_key(self._key, nonce, device_nonce)
         self._on_welcome(msg)
         return _Conn(ws, key)
 
@@ -348,11 +335,10 @@ class Link:
                 if self._boot_id:
                     self._stats["device_reboots"] += 1
                 self._boot_id = w["boot_id"]
-                self._cycles.clear()
-                self._frontier = self._next_rx = w["next_cycle"]
+                self._inbox.reset(w["next_cycle"])
                 self._acked = None  # a restarted device runs its own set until re-sent
             self._seq = max(self._seq, w["last_seq"])
-            self._gap_since = None  # the device replays from resume_from first
+            self._inbox.reconnected()  # the device replays from resume_from first
             self._device_applied, self._latched = w["applied_seq"], w["latched"]
             d = self._desired
             if d is not None and (d.ack is None or w["applied_seq"] != d.seq):
@@ -386,14 +372,7 @@ class Link:
         t, want_resend, resend_to = msg["type"], False, 0
         with self._cond:
             if t == "cycle":
-                i = msg["index"]
-                if i < self._next_rx or i in self._cycles:
-                    self._stats["duplicate_cycles"] += 1
-                else:
-                    self._cycles[i] = msg
-                    while self._next_rx in self._cycles:
-                        self._next_rx += 1
-                    want_resend, resend_to = self._gap(time.monotonic())
+                want_resend, resend_to = self._inbox.add(msg, time.monotonic())
             elif t == "param_ack":
                 d = self._desired
                 if d is not None and msg["seq"] == d.seq:
@@ -412,8 +391,7 @@ class Link:
                 self._device_applied = msg.get("applied_seq", self._device_applied)
                 self._latched = bool(msg.get("latched", self._latched))
                 resend_to = msg.get("next_cycle", 0)
-                gap = any(k > self._next_rx for k in self._cycles)  # handled per cycle
-                want_resend = resend_to > self._next_rx and not gap
+                want_resend = self._inbox.tail_missing(resend_to)
             elif t == "fault":
                 self._stats[f"fault_{msg['code']}"] += 1
                 if msg["fatal"]:
@@ -422,33 +400,13 @@ class Link:
             elif t == "error":
                 self._stats[f"device_error_{msg['code']}"] += 1
                 log.warning("device rejected a frame: %s %s", msg["code"], msg["detail"])
-            resend_from = self._next_rx
+            resend_from = self._inbox.next_rx
             self._cond.notify_all()
         now = time.monotonic()
         if want_resend and now - conn.last_resend > HEARTBEAT_INTERVAL_S:
             conn.last_resend = now
             self.count("resend_requests")
             conn.outbox.post("resend", {"from_cycle": resend_from, "to_cycle": resend_to})
-
-    def _gap(self, now: float) -> tuple[bool, int]:
-        """(a gap exists, end of the first gap); gives up on a gap older than GAP_GIVE_UP_S
-        (the device no longer holds it), counting its cycles as lost. Caller holds _cond."""
-        above = [k for k in self._cycles if k > self._next_rx]
-        if not above:
-            self._gap_since = None
-            return False, 0
-        end = min(above)
-        if self._gap_since is None or self._gap_at != self._next_rx:
-            self._gap_since, self._gap_at = now, self._next_rx
-        elif now - self._gap_since > GAP_GIVE_UP_S:
-            self._stats["cycles_lost"] += end - self._next_rx
-            log.warning("cycles %d..%d never arrived; skipped", self._next_rx, end - 1)
-            self._next_rx = end
-            while self._next_rx in self._cycles:
-                self._next_rx += 1
-            self._gap_since = None
-            return self._gap(now)
-        return True, end
 
     async def _heartbeat(self, conn: _Conn) -> None:
         while True:

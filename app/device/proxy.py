@@ -57,7 +57,9 @@ class FaultProxy:
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="fault-proxy")
+        self._thread = threading.Thread(
+            target=self._loop.run_forever, name="fault-proxy", daemon=True
+        )
         self._server: Server | None = None
         self._pairs: set[tuple[ServerConnection, ClientConnection]] = set()
         self._late: set[asyncio.Future[None]] = set()
