@@ -121,6 +121,12 @@ class SessionEngine:
     def run(self) -> str:
         """Run to an end state; returns it. Never raises (failures end the session)."""
         try:
+            return self._run_safely()
+        finally:
+            self.store.release()
+
+    def _run_safely(self) -> str:
+        try:
             return self._run()
         except Exception as e:  # a bug or an unexpected plant error: fail safe, keep data
             log.exception("session %s failed", self.sid)

@@ -164,6 +164,8 @@ class PretrainJobs:
                 self.store.put_job(job_id, state="done", result={"policy_id": pid})
             except Exception as e:  # reported through the job row
                 self.store.put_job(job_id, state="failed", error=f"{type(e).__name__}: {e}")
+            finally:
+                self.store.release()
 
         t = threading.Thread(target=work, name=f"pretrain-{job_id[:8]}", daemon=True)
         self._threads[job_id] = t

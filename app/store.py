@@ -77,6 +77,17 @@ class Store:
             raise
         db.conn.execute("COMMIT")
 
+    def release(self) -> None:
+        """Close the calling thread's connection (worker threads call this as they end)."""
+        db: sqlite_utils.Database | None = getattr(self._local, "db", None)
+        if db is None:
+            return
+        self._local.db = None
+        with self._lock:
+            if db.conn in self._all:
+                self._all.remove(db.conn)
+        db.conn.close()
+
     def close(self) -> None:
         """Close every connection this Store opened (any thread)."""
         with self._lock:
