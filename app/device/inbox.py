@@ -69,8 +69,10 @@ class CycleInbox:
             c = self._kept.popleft()
             if seq is None or c["param_seq"] == seq:
                 out.append(c)
-        self._skip_lost()
-        while len(out) < k and self.frontier in self._cycles:
+        while len(out) < k:
+            self._skip_lost()
+            if self.frontier not in self._cycles:
+                break
             c = self._cycles.pop(self.frontier)
             self.frontier += 1
             if seq is None or c["param_seq"] == seq:
