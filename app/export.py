@@ -3,7 +3,8 @@
 Both formats carry the session row (spec and resumable engine state), its patient, the
 parameter history (impedance_updates), samples, gait cycles, policies, events and audit
 entries. JSON columns are embedded as JSON values in the .json export and as JSON text in
-the CSVs; floats are written in shortest round-trip form, NULL as ``\\N`` in CSV, so an import
+the CSVs; floats are written in shortest round-trip form, NULL as ``\\N`` in CSV (a text that
+starts with a backslash gets one more), so an import
 reproduces every stored value. import_session() validates everything first and writes in one
 transaction under a new session id: a corrupted file raises InvalidInputError and leaves the
 database untouched.
@@ -63,6 +64,8 @@ def _cell(v: Any) -> str:
         return NULL
     if isinstance(v, float):
         return repr(v)
+    if isinstance(v, str) and v.startswith("\\"):  # keep text apart from the NULL marker
+        return "\\" + v
     return str(v)
 
 
@@ -106,6 +109,8 @@ def _corrupt(what: str, field: str | None = None) -> InvalidInputError:
 def _typed(value: str, kind: str, where: str) -> Any:
     if value == NULL:
         return None
+    if value.startswith("\\\\"):
+        return value[1:]
     try:
         if "INT" in kind:
             return int(value)
