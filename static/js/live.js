@@ -200,7 +200,11 @@ export async function liveView(root, sid) {
     if (u.params) editor.set(u.params);
     showProposed(u);
   }
+  const seenEvents = new Set();
   function onEvent(e) {
+    const key = `${e.kind}|${e.phase}|${e.update_index}|${e.message}`;
+    if (seenEvents.has(key)) return; // stored events and the bus replay overlap
+    seenEvents.add(key);
     const li = h("li", { class: `ev-${e.kind}` }, h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
       h("b", {}, ` ${e.kind}`), e.phase ? ` ${e.phase}` : "", ` · ${e.actor} · `, e.message);
     eventList.prepend(li);
