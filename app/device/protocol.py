@@ -52,11 +52,11 @@ class ErrorCode(StrEnum):
     BAD_FIELD = "BAD_FIELD"  # a required field is missing, of the wrong type or invalid
     DUPLICATE = "DUPLICATE"  # frame counter `n` already received on this connection
     OUT_OF_ORDER = "OUT_OF_ORDER"  # `n` lower than the highest received, never seen
-    TOO_LARGE = "TOO_LARGE"  # frame longer than MAX_FRAME_BYTES
+    TOO_LARGE = "TOO_LARGE"  # frame longer than 1 MiB (MAX_FRAME_BYTES)
     AUTH_FAILED = "AUTH_FAILED"  # hello tag wrong (pairing key mismatch)
     NOT_READY = "NOT_READY"  # a message other than hello before the handshake
     OUT_OF_BOUNDS = "OUT_OF_BOUNDS"  # param_set outside the declared bounds: not applied
-    STALE_SEQ = "STALE_SEQ"  # param_set seq lower than the last accepted one
+    STALE_SEQ = "STALE_SEQ"  # param_set or reset_to_safe seq lower than the last answered one
     ESTOPPED = "ESTOPPED"  # emergency stop latched: send reset_to_safe to clear it
     INTERNAL = "INTERNAL"  # device-side failure; see the detail text
 
