@@ -3,6 +3,7 @@ frames are rejected with the documented code (offline codec and live emulator)."
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 from typing import Any
@@ -37,8 +38,13 @@ K = b"k" * 32
 
 
 def _doc_examples() -> list[dict[str, Any]]:
-    blocks = re.findall(r"```json\n(.*?)\n```", DOC.read_text(), flags=re.S)
-    return [orjson.loads(b) for b in blocks]
+    """Fresh copies of the JSON examples in docs/device-protocol.md."""
+    return [orjson.loads(b) for b in _doc_blocks()]
+
+
+@functools.cache
+def _doc_blocks() -> tuple[str, ...]:
+    return tuple(re.findall(r"```json\n(.*?)\n```", DOC.read_text(), flags=re.S))
 
 
 def test_doc_has_an_example_of_every_message_and_every_code() -> None:
@@ -205,3 +211,42 @@ def test_device_emulator_command_is_registered() -> None:
 
     args = build_parser().parse_args(["device-emulator", "--port", "0", "--speed", "4"])
     assert args.command == "device-emulator" and args.port == 0 and args.speed == 4.0
+
+
+_json = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats(allow_nan=False)
+    | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=6), inner,
+                                                                 max_size=4),
+    max_leaves=20,
+)  # fmt: skip
+_fields = sorted({f for fs in m.MESSAGE_TYPES.values() for f in fs})
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.sampled_from(sorted(m.MESSAGE_TYPES)),
+    st.dictionaries(st.sampled_from(_fields), _json, max_size=8),
+    st.integers(0, 3),
+)
+def test_authentic_garbage_never_crashes_the_decoder(
+    type_: str, fields: dict[str, Any], base: int
+) -> None:
+    """Any payload with a valid tag either validates or raises ProtocolError."""
+    msg: dict[str, Any] = {**_ok(type_), **fields} if base else {"type": type_, **fields}
+    msg.setdefault("v", 1)
+    msg.setdefault("n", 1)
+    try:
+        payload = orjson.dumps(msg)
+    except (TypeError, orjson.JSONEncodeError):
+        return
+    try:
+        got = m.validate(unseal(K, _raw(payload)))
+        if got["type"] == "param_set":
+            m.params_from_wire(got["params"])
+        elif got["type"] == "cycle":
+            m.cycle_from_wire(got)
+        elif got["type"] == "welcome":
+            m.bounds_from_wire(got["bounds"])
+    except ProtocolError:
+        pass
