@@ -47,6 +47,7 @@ def run() -> dict[str, object]:
         plant.stop()
         emu.close()
     busy = _estop_while_streaming()
+    session_estop = _session_estops()
     return {
         "param_ack_rtt_p50_ms": _pct(rtt, 50),
         "param_ack_rtt_p99_ms": _pct(rtt, 99),
@@ -61,7 +62,48 @@ def run() -> dict[str, object]:
         "stop_ack_ms": round(stop_s * 1e3, 3),
         "estop_ack_busy_stream_p99_ms": _pct(busy, 99),
         "estop_ack_busy_stream_max_ms": _pct(busy, 100),
+        "session_estop_call_p50_ms": _pct(session_estop, 50),
+        "session_estop_call_max_ms": _pct(session_estop, 100),
+        "session_estops": len(session_estop),
     }
+
+
+def _session_estops(n: int = 5) -> list[float]:
+    """SessionManager.estop() on running device sessions (the dashboard's e-stop button):
+    the call returns once the device acknowledged reset_to_safe and the event is stored."""
+    import tempfile
+    from pathlib import Path
+
+    from app.bus import Bus
+    from app.sessions import SessionManager
+    from app.settings import Settings
+    from app.store import Store
+
+    out: list[float] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        emu = DeviceEmulator(SimPlant("default", seed=1, pace=20.0), KEY).start()
+        store = Store(Path(tmp) / "bench.db")
+        mgr = SessionManager(store, Bus(), Settings(link_poll_s=0.05))
+        try:
+            pid = store.create_patient({"name": "Bench", "side": "right"})["id"]
+            for i in range(n):
+                spec = {
+                    "patient_id": pid, "seed": i, "initial_params": START_PARAMS.to_mapping(),
+                    "plant": {"kind": "device", "address": emu.address, "pairing_key": KEY},
+                }  # fmt: skip
+                sid = mgr.create(spec, "bench")["id"]
+                mgr.start(sid, "bench")
+                while store.get_session(sid)["update_index"] < 1:
+                    time.sleep(0.01)
+                t0 = time.perf_counter()
+                mgr.estop(sid, "bench")
+                out.append(time.perf_counter() - t0)
+                mgr.wait(sid, 30)
+        finally:
+            mgr.shutdown()
+            store.close()
+            emu.close()
+    return out
 
 
 def _estop_while_streaming() -> list[float]:
