@@ -2,9 +2,9 @@
 
 Units: K in Nm/deg, theta_e in deg, C in Nm s/deg. The bounds are ranges that walked
 (docs/sim.md: each parameter swept alone, and random sets drawn inside the box); the start
-set walks with peak errors of several degrees (about -6, -4, +4, -3 deg on the default
+set walks with peak errors of several degrees (about -5, -4, +4, -3 deg on the default
 patient); the near-target set puts every peak within 0.5 deg and every peak time within
-1 % of the cycle of the Bovi 2011 targets on the default patient, showing that the tuning
+2 % of the cycle of the Bovi 2011 targets on the default patient, showing that the tuning
 problem has a solution in this model.
 """
 
@@ -15,17 +15,17 @@ from typing import Final
 from sim.gait import ImpedanceParams, ParamBounds
 
 DEFAULT_BOUNDS: Final[ParamBounds] = ParamBounds(
-    lower=((1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.1, 45.0, 0.0), (0.2, 0.0, 0.02)),
-    upper=((14.0, 25.0, 0.3), (14.0, 22.0, 0.3), (0.6, 75.0, 0.06), (1.5, 20.0, 0.2)),
+    lower=((2.0, 0.0, 0.01), (2.0, 2.0, 0.01), (0.15, 42.0, 0.005), (0.4, 4.0, 0.03)),
+    upper=((12.0, 22.0, 0.2), (10.0, 22.0, 0.2), (0.55, 68.0, 0.045), (1.3, 20.0, 0.16)),
 )
 """Inclusive bounds per phase (STF, STE, SWF, SWE) x (K Nm/deg, theta_e deg, C Nm s/deg)."""
 
 START_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
-    [[6.0, 9.0, 0.06], [4.0, 10.0, 0.06], [0.35, 59.0, 0.015], [0.8, 9.0, 0.08]]
+    [[6.0, 8.0, 0.06], [4.0, 10.0, 0.06], [0.35, 55.0, 0.015], [0.8, 10.0, 0.08]]
 )
 """Known-safe start set (also the plant's safe_params)."""
 
 NEAR_TARGET_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
-    [[6.0, 13.0, 0.06], [4.0, 13.0, 0.06], [0.35, 53.5, 0.015], [0.8, 12.5, 0.08]]
+    [[6.0, 11.7, 0.06], [4.0, 13.0, 0.06], [0.35, 49.5, 0.015], [0.8, 13.6, 0.08]]
 )
 """A set whose peaks lie inside the PICE target set for the default patient."""

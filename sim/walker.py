@@ -31,6 +31,10 @@ CONTROL_DT_S: Final[float] = 0.005
 CONTROL_SUBSTEPS: Final[int] = round(CONTROL_DT_S / TIMESTEP_S)
 POSE_EVERY: Final[int] = 7
 """Record body poses every 7th tick (about 29 Hz) when poses are requested."""
+RAMP_HIP_PER_DEG: Final[float] = 0.6
+"""Hip reference offset (deg) per deg of floor slope (ascent flexes the hip more)."""
+RAMP_ANKLE_PER_DEG: Final[float] = 0.5
+"""Intact ankle reference offset (deg, dorsiflexion +) per deg of floor slope."""
 _R2D: Final[float] = 180.0 / np.pi
 _D2R: Final[float] = np.pi / 180.0
 
@@ -59,6 +63,15 @@ class WalkerConfig:
     max_cycle_periods: float = 2.5
     min_cycle_periods: float = 0.6
     clock_scale: float = 1.0
+    p_hip_swing_flexion_deg: float = 5.0
+
+
+def _swing_bump(amp_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Extra hip flexion (rad) over a leg's swing (55-100 % of its cycle), and d/ds."""
+    z = np.arange(TABLE_SIZE, dtype=np.float64) / TABLE_SIZE
+    u = np.clip((z - 0.55) / 0.45, 0.0, 1.0)
+    a = np.deg2rad(amp_deg)
+    return a * np.sin(np.pi * u) ** 2, a * np.pi / 0.45 * np.sin(2 * np.pi * u) * (u > 0) * (u < 1)
 
 
 class Walker:
@@ -90,14 +103,17 @@ class Walker:
         self._rng = np.random.default_rng([patient.seed, seed])
         ramp = float(slope_deg)
         ref = build_reference(
-            hip_offset_deg=patient.hip_offset_deg + 0.6 * ramp,
+            hip_offset_deg=patient.hip_offset_deg + RAMP_HIP_PER_DEG * ramp,
             hip_scale=patient.hip_scale,
             knee_scale=patient.knee_scale,
-            ankle_offset_deg=patient.ankle_offset_deg + 0.5 * ramp,
+            ankle_offset_deg=patient.ankle_offset_deg + RAMP_ANKLE_PER_DEG * ramp,
         )
         half = TABLE_SIZE // 2
-        self._pos = np.stack([ref.hip, ref.knee, ref.ankle, np.roll(ref.hip, -half)], axis=1)
-        self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, np.roll(ref.hip_d, -half)], 1)
+        bump, bump_d = _swing_bump(self.cfg.p_hip_swing_flexion_deg)
+        p_hip = np.roll(ref.hip, -half) + np.roll(bump, -half)
+        p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
+        self._pos = np.stack([ref.hip, ref.knee, ref.ankle, p_hip], axis=1)
+        self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, p_hip_d], axis=1)
         j = self.m.joint
         self._qx, self._qz = j("root_x").qposadr[0], j("root_z").qposadr[0]
         self._qk, self._vk = j("p_knee").qposadr[0], j("p_knee").dofadr[0]

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.params import START_PARAMS
+from sim.gait import ImpedanceParams
+from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import PRESETS
 from sim.plant import SimPlant
 from sim.walker import Walker
@@ -23,11 +24,44 @@ def test_each_preset_walks_300_cycles_at_the_start_set(preset: str) -> None:
     assert d.std() < 0.05 * d.mean()  # regular gait, not a stumble
 
 
-@pytest.mark.parametrize("mode", ["ramp_up", "ramp_down"])
-def test_default_patient_walks_ramps(mode: str) -> None:
-    plant = SimPlant("default", mode=mode, seed=1)
-    cycles = plant.walk(30)
+RAMP_WALKERS = {
+    "ramp_up": sorted(PRESETS),
+    "ramp_down": sorted(set(PRESETS) - {"slow"}),  # docs/sim.md: slow stumbles downhill
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("mode", "preset"), [(m, p) for m, names in RAMP_WALKERS.items() for p in names]
+)
+def test_presets_walk_ramps(mode: str, preset: str) -> None:
+    plant = SimPlant(preset, mode=mode, seed=1)
+    cycles = plant.walk(40)
     assert plant.falls == 0 and all(c.ok for c in cycles)
+
+
+def test_default_patient_walks_ramps_quickly() -> None:
+    for mode in ("ramp_up", "ramp_down"):
+        plant = SimPlant("default", mode=mode, seed=2)
+        cycles = plant.walk(10)
+        assert plant.falls == 0 and all(c.ok for c in cycles)
+
+
+@pytest.mark.slow
+def test_random_sets_inside_the_bounds_walk() -> None:
+    """No falls anywhere in the box; irregular strides (flagged) stay rare (docs/sim.md)."""
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    rng = np.random.default_rng(2)
+    irregular_sets, flagged = 0, 0
+    for k in range(12):
+        plant = SimPlant("default", seed=k)
+        plant.apply(ImpedanceParams.from_array(rng.uniform(lo, hi)))
+        cycles = plant.walk(10)
+        assert plant.falls == 0, k
+        bad = sum(not c.ok for c in cycles)
+        irregular_sets += bad > 0
+        flagged += bad
+    assert irregular_sets <= 1 and flagged <= 6
 
 
 def test_a_fall_is_flagged_and_the_walker_restarts() -> None:
