@@ -30,7 +30,7 @@ from app.plants import make_plant
 from app.settings import Settings
 from app.specs import DevicePlantSpec, SessionSpec, SimPlantSpec, parse_spec
 from app.store import Store, new_id
-from sim.gait import ImpedanceParams, PlantError
+from sim.gait import ImpedanceParams, OutOfBoundsError, PlantError
 
 
 def _owner_alive(row: dict[str, Any]) -> bool:
@@ -128,10 +128,12 @@ class SessionManager:
         if s.initial_params is not None:
             init = s.initial()
             assert init is not None
-            # bounds are the plant's; a sim plant's are known without building it
+            # bounds are the plant's; a sim plant's are known without building it (other
+            # plants' bounds are checked when start() builds the plant)
             from sim.params import DEFAULT_BOUNDS
 
-            if isinstance(s.plant, SimPlantSpec) and DEFAULT_BOUNDS.violations(init):
+            sim_plant = isinstance(s.plant, SimPlantSpec) and self._factory is make_plant
+            if sim_plant and DEFAULT_BOUNDS.violations(init):
                 raise InvalidInputError(
                     "initial parameters outside the plant's bounds: "
                     + "; ".join(DEFAULT_BOUNDS.violations(init)),
@@ -190,16 +192,27 @@ class SessionManager:
         with self.store.transaction() as db:
             self.store.set_session(db, sid, owner_pid=os.getpid(), owner_host=socket.gethostname())
         control = Control(actor=actor)
-        engine = SessionEngine(
-            self.store,
-            self.bus,
-            sid,
-            spec,
-            plant,
-            control,
-            link_poll_s=self.settings.link_poll_s,
-            resume=resume,
-        )
+        try:
+            engine = SessionEngine(
+                self.store,
+                self.bus,
+                sid,
+                spec,
+                plant,
+                control,
+                link_poll_s=self.settings.link_poll_s,
+                resume=resume,
+            )
+        except OutOfBoundsError as e:
+            plant.stop()
+            raise InvalidInputError(
+                str(e),
+                field="initial_params",
+                fix="choose initial parameters inside the plant's bounds",
+            ) from None
+        except Exception:
+            plant.stop()
+            raise
         thread = threading.Thread(target=engine.run, name=f"session-{sid[:8]}", daemon=True)
         with self._lock:
             self._workers[sid] = _Worker(thread, control, plant, engine)

@@ -38,7 +38,7 @@ def _demo(tmp: Path) -> dict[str, Any]:
         original(*a, **k)
         times.append(time.perf_counter() - t0)
 
-    records.commit_update = timed  # type: ignore[assignment]
+    records.commit_update = timed
     try:
         parser = argparse.ArgumentParser()
         demo.add_command(parser.add_subparsers())
@@ -47,7 +47,7 @@ def _demo(tmp: Path) -> dict[str, Any]:
         code = demo.run(args)
         wall = time.perf_counter() - t0
     finally:
-        records.commit_update = original  # type: ignore[assignment]
+        records.commit_update = original
     return {
         "demo_wall_s": round(wall, 2),
         "demo_exit_code": code,

@@ -142,10 +142,19 @@ def test_bad_input_is_typed(harness: H) -> None:
     with pytest.raises(InvalidInputError) as e:
         h.manager.create(h.spec(phases={"XYZ": {"tune": True}}), "t")
     assert e.value.field == "phases" and "STF" in str(e.value)
-    with pytest.raises(InvalidInputError):
-        bad = START.to_mapping()
-        bad["SWF"]["k_nm_per_deg"] = 99.0
-        h.manager.create(h.spec(initial_params=bad), "t")
+    bad = START.to_mapping()
+    bad["SWF"]["k_nm_per_deg"] = 99.0
+    created = h.manager.create(h.spec(initial_params=bad), "t")  # plant bounds known at start
+    with pytest.raises(InvalidInputError) as e:
+        h.manager.start(created["id"], "t")
+    assert "SWF.k_nm_per_deg" in str(e.value) and h.plants[-1].applied == []
+    assert h.store.get_session(created["id"])["state"] == "created"
+    from app.bus import Bus
+    from app.sessions import SessionManager
+
+    with pytest.raises(InvalidInputError) as e:  # sim bounds are checked at create already
+        SessionManager(h.store, Bus()).create(h.spec(initial_params=bad), "t")
+    assert e.value.field == "initial_params"
     with pytest.raises(InvalidInputError) as e:
         h.manager.create(h.spec(plant={"kind": "sim", "preset": "nobody"}), "t")
     assert e.value.field == "plant.preset" and "default" in str(e.value)
