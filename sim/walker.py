@@ -114,6 +114,8 @@ class Walker:
         p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
         self._pos = np.stack([ref.hip, ref.knee, ref.ankle, p_hip], axis=1)
         self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, p_hip_d], axis=1)
+        self._tab = np.empty((TABLE_SIZE, 8))
+        """ctrl rows for this intact cycle: reference + offsets (rad), velocity (rad/s)."""
         j = self.m.joint
         self._qx, self._qz = j("root_x").qposadr[0], j("root_z").qposadr[0]
         self._qk, self._vk = j("p_knee").qposadr[0], j("p_knee").dofadr[0]
@@ -150,6 +152,7 @@ class Walker:
         self._s = 0.0
         self._inv_t = 1.0 / self._clock_period_s
         self._offs = np.zeros(4)
+        self._refresh_tab()
         self._intact_stance = True
         self._set_intact_knee(stance=True)
         self._il_prev = 1e9
@@ -185,11 +188,17 @@ class Walker:
         if v <= 0.0:
             self._inv_t = 1.0 / self._clock_period_s
             self._offs[:] = 0.0
-            return
-        jt, jo = MAX_PERIOD_JITTER * v, MAX_OFFSET_DEG * v * _D2R
-        r = self._rng.standard_normal(5) * 0.5
-        self._inv_t = 1.0 / (self._clock_period_s * (1.0 + float(np.clip(r[0] * jt, -jt, jt))))
-        self._offs[:] = np.clip(r[1:] * jo, -jo, jo)
+        else:
+            jt, jo = MAX_PERIOD_JITTER * v, MAX_OFFSET_DEG * v * _D2R
+            r = self._rng.standard_normal(5) * 0.5
+            jitter = 1.0 + float(np.clip(r[0] * jt, -jt, jt))
+            self._inv_t = 1.0 / (self._clock_period_s * jitter)
+            self._offs[:] = np.clip(r[1:] * jo, -jo, jo)
+        self._refresh_tab()
+
+    def _refresh_tab(self) -> None:
+        self._tab[:, :4] = self._pos + self._offs
+        self._tab[:, 4:] = self._vel * self._inv_t
 
     def restart(self) -> None:
         """Put the walker back on its feet (after a fall) at the initial gait state."""
@@ -204,7 +213,7 @@ class Walker:
         """
         m, d, cfg = self.m, self.d, self.cfg
         ctrl, qpos, qvel, sens = d.ctrl, d.qpos, d.qvel, d.sensordata
-        pos_tab, vel_tab, offs = self._pos, self._vel, self._offs
+        tab = self._tab
         fsm, step = self.fsm, mujoco.mj_step
         qk, vk, qx, qz = self._qk, self._vk, self._qx, self._qz
         nsub, dt, N = self._nsub, CONTROL_DT_S, TABLE_SIZE
@@ -231,8 +240,7 @@ class Walker:
             idx = int(s * N)
             if idx >= N:
                 idx = N - 1
-            ctrl[0:4] = pos_tab[idx] + offs
-            ctrl[4:8] = vel_tab[idx] * self._inv_t
+            ctrl[0:8] = tab[idx]
             step(m, d, nsub)
             t += dt
             tick += 1

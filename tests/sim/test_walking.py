@@ -24,15 +24,9 @@ def test_each_preset_walks_300_cycles_at_the_start_set(preset: str) -> None:
     assert d.std() < 0.05 * d.mean()  # regular gait, not a stumble
 
 
-RAMP_WALKERS = {
-    "ramp_up": sorted(PRESETS),
-    "ramp_down": sorted(set(PRESETS) - {"slow"}),  # docs/sim.md: slow stumbles downhill
-}
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("mode", "preset"), [(m, p) for m, names in RAMP_WALKERS.items() for p in names]
+    ("mode", "preset"), [(m, p) for m in ("ramp_up", "ramp_down") for p in sorted(PRESETS)]
 )
 def test_presets_walk_ramps(mode: str, preset: str) -> None:
     plant = SimPlant(preset, mode=mode, seed=1)
