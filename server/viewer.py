@@ -42,8 +42,8 @@ class Viewer3D:
         self.server.gui.configure_theme(
             control_layout="collapsible", show_logo=False, show_share_button=False
         )
-        self.server.initial_camera.position = (0.6, -2.4, 1.1)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.6)
+        self.server.initial_camera.position = (1.3, -3.4, 1.3)
+        self.server.initial_camera.look_at = (0.85, 0.0, 0.7)  # walker left of the panel
         self.server.scene.add_grid("/ground", width=6.0, height=2.0, cell_size=0.25)
         self._queue: queue.Queue[bytes | None] = queue.Queue(maxsize=64)
         self._playback: tuple[list[str], Any, float] | None = None

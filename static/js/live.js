@@ -81,7 +81,9 @@ export async function liveView(root, sid) {
   const act = async (name) => {
     try {
       const s = await api("POST", `/api/sessions/${sid}/${name}`);
-      setState(s.state, s.reason);
+      // The stream carries state changes in order; a reply to start/resume can predate the
+      // engine's own "running" status, so only an ended session is taken from the reply.
+      if (TERMINAL.has(s.state)) setState(s.state, s.reason);
     } catch (e) { toast(describe(e)); }
   };
   for (const name of ["start", "pause", "resume", "stop"]) {
