@@ -227,15 +227,20 @@ class Walker:
         tick = self._tick
         phase = fsm.phase
         t = self.t_s
+        hold, hold_on = cfg.hold_at_s, cfg.hold_at_s < 1.0
+        resync, stance_end = cfg.resync_after_s, cfg.stance_end_s
+        s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
+        record_poses = self.record_poses
         while len(out) < n_cycles:
-            s = self._s + dt * self._inv_t
-            if s >= cfg.hold_at_s and cfg.hold_at_s < 1.0 and self._il_prev < thr:
-                s = cfg.hold_at_s
+            s = s + dt * inv_t
+            if hold_on and s >= hold and il_prev < thr:
+                s = hold
             elif s >= 1.0:
                 s -= 1.0
                 self._set_intact_knee(stance=True)
                 self._new_intact_cycle()
-            if s >= cfg.stance_end_s and self._intact_stance:
+                inv_t = self._inv_t
+            if s >= stance_end and self._intact_stance:
                 self._set_intact_knee(stance=False)
             idx = int(s * N)
             if idx >= N:
@@ -244,16 +249,17 @@ class Walker:
             step(m, d, nsub)
             t += dt
             tick += 1
-            il = sens[0] + sens[1]
-            if s > cfg.resync_after_s and il > thr >= self._il_prev:
+            sd = sens.tolist()
+            il = sd[0] + sd[1]
+            if s > resync and il > thr >= il_prev:
                 s = 0.0
                 self._set_intact_knee(stance=True)
                 self._new_intact_cycle()
-            self._il_prev = il
-            self._s = s
-            ang = qpos[qk] * _R2D
-            vel = qvel[vk] * _R2D
-            load = sens[2] + sens[3]
+                inv_t = self._inv_t
+            il_prev = il
+            ang = float(qpos[qk]) * _R2D
+            vel = float(qvel[vk]) * _R2D
+            load = sd[2] + sd[3]
             ph = fsm.update(t, ang, vel, load)
             if ph != phase:
                 self._apply_knee(ph)
@@ -267,7 +273,7 @@ class Walker:
                 phase = ph
             if buf is not None:
                 buf.append((t, ang, vel, load, ph))
-                if self.record_poses and tick % POSE_EVERY == 0:
+                if record_poses and tick % POSE_EVERY == 0:
                     poses.append(np.concatenate([d.xpos[1:], d.xquat[1:]], axis=1))
             fell = qpos[qz] - (qpos[qx] * tan_sl) < fall_h
             if fell or (buf is not None and t - t_hs > max_dur):
@@ -280,7 +286,9 @@ class Walker:
                     out.append(self._cycle(buf, poses, t - t_hs, frozenset(flags)))
                 self.t_s = t
                 self._init_state()
+                s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
                 buf, poses, phase, skip = None, [], fsm.phase, cfg.warmup_cycles
+        self._s, self._il_prev = s, il_prev
         self.t_s, self._tick = t, tick
         self._buf, self._poses, self._t_hs = buf, poses, t_hs
         return out
