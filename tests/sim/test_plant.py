@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.gait import ImpedanceParams, OutOfBoundsError, PlantError
+from sim.gait import ImpedanceParams, OutOfBoundsError, PlantError, PlantFaultError
 from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
 from sim.plant import SimPlant
 from tests.conformance import check_plant
@@ -64,3 +64,15 @@ def test_bad_mode_and_stop() -> None:
     p.stop()
     with pytest.raises(PlantError, match="stopped"):
         p.walk(1)
+
+
+def test_repeated_falls_raise_a_plant_fault() -> None:
+    p = SimPlant("default")
+    p._walker.set_impedance(np.tile([5.0, 90.0, 0.0], (4, 1)))  # bypass the bounds on purpose
+    with pytest.raises(PlantFaultError, match="fell 5 times in a row"):
+        p.walk(20)
+
+
+def test_pace_must_be_positive() -> None:
+    with pytest.raises(PlantError, match="pace"):
+        SimPlant("default", pace=0.0)
