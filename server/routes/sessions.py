@@ -14,7 +14,8 @@ from typing import Any
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
-from app.specs import SessionSpec
+from app.errors import InvalidInputError
+from app.specs import SessionSpec, SimPlantSpec
 from server.deps import Ctx, CurrentUser
 from server.pose_tap import launching
 from server.schemas import (
@@ -28,6 +29,7 @@ from server.schemas import (
 )
 from server.viewer_geometry import walker_geometry
 from sim.gait import ImpedanceParams
+from sim.params import DEFAULT_BOUNDS
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
 
@@ -42,7 +44,19 @@ def list_sessions(
 
 @router.post("", status_code=201, response_model=SessionDetail)
 def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    """Create a session from its spec (state created; call start to walk)."""
+    """Create a session from its spec (state created; call start to walk). Initial
+    parameters of a sim session outside the sim's bounds are refused here, before anything is
+    stored (the manager checks them itself only when it builds plants with make_plant, and the
+    server's factory wraps make_plant for the 3D view)."""
+    init = spec.initial()
+    if isinstance(spec.plant, SimPlantSpec) and init is not None:
+        bad = DEFAULT_BOUNDS.violations(init)
+        if bad:
+            raise InvalidInputError(
+                "initial parameters outside the plant's bounds: " + "; ".join(bad),
+                field="initial_params",
+                fix="choose values inside the ranges shown",
+            )
     return ctx.manager.create(spec, user.username)
 
 
