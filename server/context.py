@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from app.accounts import Accounts
@@ -11,6 +11,7 @@ from app.pretrain import PretrainJobs
 from app.settings import Settings
 from app.store import Store
 from server.config import ServerSettings
+from server.throttle import LoginThrottle
 
 if TYPE_CHECKING:
     from app.sessions import SessionManager
@@ -29,3 +30,4 @@ class Context:
     manager: SessionManager
     jobs: PretrainJobs
     viewer: Viewer3D | None = None
+    throttle: LoginThrottle = field(default_factory=LoginThrottle)

@@ -4,16 +4,32 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 
+from app.accounts import User
+from app.errors import AuthError
+from server.context import Context
 from server.deps import Ctx, CurrentUser, request_token
 from server.schemas import PROBLEMS, Credentials, LoginOut, TokenOut, UserOut
 
 router = APIRouter(prefix="/api/auth", tags=["auth"], responses=PROBLEMS)
 
 
+def _authenticate(ctx: Context, body: Credentials) -> User:
+    """Check credentials under the login throttle (429 after repeated failures)."""
+    throttle = ctx.throttle
+    throttle.check(body.username)
+    try:
+        user = ctx.accounts.authenticate(body.username, body.password)
+    except AuthError:
+        throttle.failed(body.username)
+        raise
+    throttle.succeeded(body.username)
+    return user
+
+
 @router.post("/login", response_model=LoginOut)
 def login(body: Credentials, response: Response, ctx: Ctx) -> LoginOut:
     """Check the credentials and set an HttpOnly, SameSite=Lax session cookie."""
-    user = ctx.accounts.authenticate(body.username, body.password)
+    user = _authenticate(ctx, body)
     token, expires = ctx.accounts.issue_token(user, "cookie")
     response.set_cookie(
         ctx.server.cookie_name,
@@ -31,7 +47,7 @@ def login(body: Credentials, response: Response, ctx: Ctx) -> LoginOut:
 @router.post("/token", response_model=TokenOut)
 def token(body: Credentials, ctx: Ctx) -> TokenOut:
     """Check the credentials and return a bearer token for REST clients."""
-    user = ctx.accounts.authenticate(body.username, body.password)
+    user = _authenticate(ctx, body)
     tok, expires = ctx.accounts.issue_token(user, "bearer")
     ctx.store.audit(user.username, "login", f"user:{user.id}", {"via": "bearer"})
     return TokenOut(token=tok, expires_at_s=expires, user=UserOut(**user.to_dict()))

@@ -19,7 +19,7 @@ def _summary(p: dict[str, Any]) -> dict[str, Any]:
         "id": p["id"],
         "kind": p["kind"],
         "created_at": p["created_at"],
-        "label": data.get("label") if isinstance(data, dict) else None,
+        "label": (data.get("name") or None) if isinstance(data, dict) else None,
         "selection": sel,
     }
 

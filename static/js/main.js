@@ -117,6 +117,23 @@ async function patientView(pid) {
       h("thead", {}, h("tr", {}, ...["Created", "Mode", "State", "Updates", "By", ""].map(
         (t) => h("th", {}, t)))), h("tbody", {}, rows))
       : h("p", { class: "muted" }, "No sessions yet."));
+  const jobInfo = h("span", { class: "muted small", id: "pretrain-info" });
+  const pretrainBtn = h("button", { id: "btn-pretrain", disabled: !sessions.length, onclick: async () => {
+    try {
+      let job = await api("POST", "/api/pretrain", { patient_ids: [pid], mode: "level",
+        name: `${patient.name} (level)` });
+      jobInfo.textContent = `pre-training ${job.state}…`;
+      while (job.state === "queued" || job.state === "running") {
+        await new Promise((r) => setTimeout(r, 1000));
+        job = await api("GET", `/api/pretrain/${job.id}`);
+      }
+      jobInfo.textContent = job.state === "done"
+        ? `policy ${job.result.policy_id.slice(0, 8)} ready: pick it as "pre-trained" below`
+        : `pre-training failed: ${job.error}`;
+      if (job.state === "done") patientView(pid);
+    } catch (e) { toast(describe(e)); }
+  } }, "Pre-train a policy from these sessions");
+  history.append(h("div", { class: "form-actions" }, pretrainBtn, jobInfo));
   const form = newSessionForm(patient, catalog, async (spec) => {
     const s = await api("POST", "/api/sessions", spec);
     location.hash = `#/sessions/${s.id}`;

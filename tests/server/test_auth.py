@@ -138,3 +138,15 @@ def test_first_run_admin_once_and_create_admin(
     store = Store(tmp_path / "k.db")
     assert Accounts(store).authenticate("admin", "a-brand-new-password").is_admin
     store.close()
+
+
+def test_repeated_wrong_passwords_are_throttled(anon: TestClient) -> None:
+    bad = {"username": CLINICIAN[0], "password": "wrong-password"}
+    for _ in range(5):
+        assert_problem(anon.post("/api/auth/login", json=bad), 401)
+    good = {"username": CLINICIAN[0], "password": CLINICIAN[1]}
+    body = assert_problem(anon.post("/api/auth/token", json=good), 429)
+    assert body["code"] == "too_many_attempts" and "wait" in body["fix"]
+    assert anon.post(
+        "/api/auth/login", json={"username": ADMIN[0], "password": ADMIN[1]}
+    ).is_success
