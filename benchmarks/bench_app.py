@@ -6,7 +6,8 @@
   update (update row, samples, 4 gait cycles, events, engine snapshot), measured on every
   update of the demo session (SQLite WAL, synchronous=FULL, file in a temporary directory).
 - cohort_*: updates to success over the 6 sim presets, random vs pre-trained start
-  (app.cohort protocol); failed sessions count as the 135-update limit. Plot:
+  (app.cohort protocol), for two data collections (seeds 0 and 1); failed sessions count as
+  the 135-update limit. Plot:
   benchmarks/results/app_cohort.png.
 """
 
@@ -20,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 RESULTS = Path(__file__).parent / "results"
+SEEDS = (0, 1)
+"""Data collections over the cohort; the pre-training data (and so the result) vary a lot."""
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -66,7 +69,7 @@ def _plot(out: dict[str, Any], path: Path) -> None:
 
     presets = out["presets"]
     x = range(len(presets))
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(10, 4.5))
     w = 0.38
     for off, key, label in (
         (-w / 2, "random", "random start"),
@@ -78,7 +81,7 @@ def _plot(out: dict[str, Any], path: Path) -> None:
                 bar.set_hatch("//")
                 bar.set_alpha(0.5)
     ax.axhline(135, color="grey", ls="--", lw=1, label="limit (135)")
-    ax.set_xticks(list(x), presets, rotation=20)
+    ax.set_xticks(list(x), presets, rotation=35, ha="right", fontsize=8)
     ax.set_ylabel("impedance updates to success")
     ax.set_title("PICE on the sim: pre-trained vs random initial policy (hatched: no success)")
     ax.legend()
@@ -86,6 +89,22 @@ def _plot(out: dict[str, Any], path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _pool(outs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One comparison over several data collections: lists concatenated in seed order."""
+    pooled: dict[str, Any] = {
+        "presets": [f"{p}/s{i}" for i, o in enumerate(outs) for p in o["presets"]]
+    }
+    for key in ("random", "pretrained"):
+        m = {
+            k: [v for o in outs for v in o[key][k]]
+            for k in ("updates", "success", "policy_updates")
+        }
+        m["mean_updates"] = sum(m["updates"]) / len(m["updates"])
+        m["success_rate"] = sum(m["success"]) / len(m["success"])
+        pooled[key] = m
+    return pooled
 
 
 def _cohort(tmp: Path) -> dict[str, Any]:
@@ -98,27 +117,33 @@ def _cohort(tmp: Path) -> dict[str, Any]:
     store = Store(tmp / "cohort.db")
     manager = SessionManager(store, Bus())
     t0 = time.perf_counter()
-    out = compare_starts(manager, list(PRESETS), seed=0)
+    outs = [compare_starts(manager, list(PRESETS), seed=s) for s in SEEDS]
     wall = time.perf_counter() - t0
     manager.shutdown()
     store.close()
+    out = _pool(outs)
     png = RESULTS / "app_cohort.png"
     _plot(out, png)
     r, p = out["random"], out["pretrained"]
-    return {
-        "cohort_patients": len(out["presets"]),
-        "cohort_presets": out["presets"],
-        "cohort_random_updates": r["updates"],
-        "cohort_pretrained_updates": p["updates"],
+    figures: dict[str, Any] = {
+        "cohort_patients": len(PRESETS),
+        "cohort_presets": list(PRESETS),
+        "cohort_collections_seeds": list(SEEDS),
+    }
+    for s, o in zip(SEEDS, outs, strict=True):
+        figures[f"cohort_s{s}_random_updates"] = o["random"]["updates"]
+        figures[f"cohort_s{s}_pretrained_updates"] = o["pretrained"]["updates"]
+    figures |= {
         "cohort_random_mean_updates": round(r["mean_updates"], 1),
         "cohort_pretrained_mean_updates": round(p["mean_updates"], 1),
-        "cohort_random_success_rate": r["success_rate"],
-        "cohort_pretrained_success_rate": p["success_rate"],
+        "cohort_random_success_rate": round(r["success_rate"], 3),
+        "cohort_pretrained_success_rate": round(p["success_rate"], 3),
         "cohort_random_policy_updates": r["policy_updates"],
         "cohort_pretrained_policy_updates": p["policy_updates"],
         "cohort_wall_s": round(wall, 1),
         "cohort_plot": str(png),
     }
+    return figures
 
 
 def run() -> dict[str, object]:

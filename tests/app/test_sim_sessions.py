@@ -43,9 +43,13 @@ def test_demo_session_reaches_success(manager: SessionManager) -> None:
 
 @pytest.mark.slow
 def test_pretrained_start_needs_fewer_updates(manager: SessionManager) -> None:
-    out = compare_starts(manager, ["light_short", "heavy_tall", "steady"], seed=0)
-    assert out["pretrained"]["mean_updates"] < out["random"]["mean_updates"], out
-    assert out["pretrained"]["success_rate"] >= out["random"]["success_rate"], out
+    presets = ["light_short", "heavy_tall", "steady"]
+    runs = [compare_starts(manager, presets, seed=s) for s in (0, 1)]  # two data collections
+    pre = [u for r in runs for u in r["pretrained"]["updates"]]
+    rnd = [u for r in runs for u in r["random"]["updates"]]
+    assert sum(pre) < sum(rnd), runs
+    ok = [r[k]["success_rate"] for r in runs for k in ("pretrained", "random")]
+    assert ok[0] + ok[2] >= ok[1] + ok[3], runs
 
 
 @pytest.mark.slow
