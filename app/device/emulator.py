@@ -47,7 +47,6 @@ log = logging.getLogger(__name__)
 CLOSE_AUTH_FAILED = 4401
 CLOSE_BAD_HELLO = 4400
 CLOSE_REPLACED = 4409
-CLOSE_TIMEOUT = 4408
 
 
 @dataclass
@@ -105,6 +104,7 @@ class DeviceEmulator:
         self._server: Server | None = None
         self._active: _Conn | None = None
         self._last_ack: dict[str, Any] | None = None
+        self._closing_tasks: set[asyncio.Task[None]] = set()
 
     @property
     def address(self) -> str:
@@ -134,7 +134,7 @@ class DeviceEmulator:
     async def _listen(self) -> None:
         self._server = await serve(
             self._handle, self.host, self.port, subprotocols=[SUBPROTOCOL],  # type: ignore[list-item]
-            compression=None, ping_interval=None, max_size=MAX_FRAME_BYTES,
+            compression=None, ping_interval=None, max_size=MAX_FRAME_BYTES, close_timeout=0.5,
         )  # fmt: skip
         self.port = self._server.sockets[0].getsockname()[1]
 
@@ -213,7 +213,11 @@ class DeviceEmulator:
         old, self._active = self._active, conn
         self.log.connections += 1
         if old is not None:
-            await old.ws.close(CLOSE_REPLACED, "replaced by a new connection")
+            # the old peer is presumed dead: do not wait for its closing handshake
+            task = asyncio.create_task(old.ws.close(CLOSE_REPLACED, "replaced by a new connection"))
+            self._closing_tasks.add(task)
+            task.add_done_callback(self._closing_tasks.discard)
+            self._loop.call_later(0.5, old.ws.transport.abort)
         if hello.get("boot_id") == self.boot_id:
             for c in self.walker.cycles_between(hello["resume_from"])[:RESEND_MAX]:
                 conn.post("cycle", c)
@@ -236,7 +240,7 @@ class DeviceEmulator:
             if time.monotonic() - conn.last_rx > HEARTBEAT_TIMEOUT_S:
                 self.log.link_losses += 1
                 log.warning("client heartbeat lost; keeping applied parameters, closing link")
-                await conn.ws.close(CLOSE_TIMEOUT, "heartbeat timeout")
+                conn.ws.transport.abort()  # a silent peer will not answer a closing handshake
                 return
             conn.post("heartbeat", {"t_ms": int(time.monotonic() * 1000), **self._hb_fields()})
 

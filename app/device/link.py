@@ -43,6 +43,9 @@ from sim.gait import ImpedanceParams, LinkLostError, PlantDescription, PlantFaul
 
 log = logging.getLogger(__name__)
 
+HANDSHAKE_TIMEOUT_S = 1.5
+"""The client gives up on a connection whose welcome does not arrive within this time (s)."""
+
 
 class DeviceAuthError(PlantFaultError):
     """The device rejected the pairing key (or its reply failed authentication)."""
@@ -262,7 +265,7 @@ class Link:
     async def _session(self) -> None:
         ws = await connect(
             self.address, subprotocols=[SUBPROTOCOL], compression=None, ping_interval=None,  # type: ignore[list-item]
-            proxy=None, open_timeout=3 * HEARTBEAT_TIMEOUT_S, max_size=MAX_FRAME_BYTES,
+            proxy=None, open_timeout=HANDSHAKE_TIMEOUT_S, max_size=MAX_FRAME_BYTES,
             close_timeout=0.5,
         )  # fmt: skip
         try:
@@ -293,7 +296,7 @@ class Link:
                 client_nonce=nonce.hex(), boot_id=boot_id, resume_from=resume,
             )
         )  # fmt: skip
-        frame = await asyncio.wait_for(ws.recv(decode=False), 3 * HEARTBEAT_TIMEOUT_S)
+        frame = await asyncio.wait_for(ws.recv(decode=False), HANDSHAKE_TIMEOUT_S)
         try:
             msg = unseal(self._key, bytes(frame))
         except ProtocolError as e:

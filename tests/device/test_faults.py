@@ -26,7 +26,7 @@ from sim.gait import ImpedanceParams, PhaseParams
 from tests.device.conftest import CYCLE_DELAY_S, KEY
 from tests.fakes import BOUNDS, START, FakePlant
 
-NOISE = {"drop_p": 0.04, "duplicate_p": 0.04, "corrupt_p": 0.04, "delay_p": 0.04, "delay_s": 0.03}
+NOISE = {"drop_p": 0.06, "duplicate_p": 0.06, "corrupt_p": 0.06, "delay_p": 0.06, "delay_s": 0.03}
 UPDATES = 24
 
 
@@ -79,7 +79,29 @@ def test_session_survives_link_faults(tmp_path: Path) -> None:
         proxy.set(**NOISE)
 
         # 2. the emulator is killed mid-session and restarted on the same port
-        _wait(lambda: k() >= paused_at + 5, 60, "progress after relink")
+        try:
+            _wait(lambda: k() >= paused_at + 5, 60, "progress after relink")
+        except AssertionError:
+            L = plants[0].link
+            print(
+                "DEBUG",
+                store.get_session(sid)["state"],
+                store.get_session(sid)["reason"],
+                k(),
+                L.linked,
+                L._desired,
+                L._device_applied,
+                L._latched,
+                L._inbox.frontier,
+                L._inbox.next_rx,
+                sorted(L._inbox._cycles)[:8],
+                len(L._inbox._kept),
+                emus[0].walker.snapshot()["next_cycle"],
+                emus[0].walker.snapshot()["state"],
+                plants[0].stats(),
+                emus[0].log.refused[-3:],
+            )
+            raise
         with pytest.raises(Exception, match="outside"):  # a clinician override out of bounds
             mgr.override(sid, START.replace_phase("SWF", PhaseParams(0.9, 50.0, 0.01)), "doc")
         emus[0].close()
