@@ -18,6 +18,10 @@ log = logging.getLogger(__name__)
 GAP_GIVE_UP_S: Final[float] = 3.0
 """A missing cycle not delivered (even after resend requests) within this time (s) is lost."""
 
+MAX_BACKLOG: Final[int] = 256
+"""Unconsumed cycles kept at most (about 4 min of walking); older ones are dropped, counted
+in cycles_dropped_backlog, so a long clinician pause cannot grow memory without bound."""
+
 Cycle = dict[str, Any]
 
 
@@ -52,7 +56,19 @@ class CycleInbox:
         self._cycles[i] = msg
         while self.next_rx in self._cycles:
             self.next_rx += 1
+        if len(self._cycles) > MAX_BACKLOG:
+            self._drop_oldest(len(self._cycles) - MAX_BACKLOG)
         return self._gap(now)
+
+    def _drop_oldest(self, k: int) -> None:
+        for old in sorted(self._cycles)[:k]:
+            del self._cycles[old]
+            self.frontier = max(self.frontier, old + 1)
+            self._stats["cycles_dropped_backlog"] += 1
+        if self.next_rx < self.frontier:  # a gap fell off the old end: nothing to wait for
+            self.next_rx = self.frontier
+            while self.next_rx in self._cycles:
+                self.next_rx += 1
 
     def tail_missing(self, device_next: int) -> bool:
         """The device reports cycles up to device_next and no later one has arrived."""

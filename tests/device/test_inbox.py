@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from app.device.inbox import GAP_GIVE_UP_S, CycleInbox
+from app.device.inbox import GAP_GIVE_UP_S, MAX_BACKLOG, CycleInbox
 
 
 def _c(i: int, seq: int = 1) -> dict[str, int]:
@@ -53,3 +53,15 @@ def test_tail_missing_only_without_a_later_cycle() -> None:
     assert box.tail_missing(2) and not box.tail_missing(1)
     box.add(_c(3), 0.0)
     assert not box.tail_missing(4)  # the gap is handled by add()
+
+
+def test_backlog_is_bounded_dropping_the_oldest() -> None:
+    stats: Counter[str] = Counter()
+    box = CycleInbox(stats)
+    box.add(_c(0), 0.0)
+    for i in range(2, MAX_BACKLOG + 60):  # 1 never arrives
+        box.add(_c(i), 0.0)
+    assert stats["cycles_dropped_backlog"] == 59  # 315 received, 256 kept
+    got = box.take(1, MAX_BACKLOG + 60)
+    assert len(got) == MAX_BACKLOG and got[0]["index"] == 60 and not stats["cycles_lost"]
+    assert box.add(_c(1), 0.0) == (False, 0) and stats["duplicate_cycles"] == 1
