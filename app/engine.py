@@ -307,10 +307,11 @@ class SessionEngine:
         decision, c.decision = c.decision, None
         assert self.proposed is not None
         if decision == "approve":
-            if not self._apply(self.proposed):
-                return self._end()
-            self.params = self.proposed
+            approved, self.params, self.proposed = self.proposed, self.proposed, None
+            records.approve_update(self.store, self.sid, self.k, approved, self.snapshot())
             self._event("approved", "proposed parameters applied", actor=c.actor)
+            if not self._apply(approved):
+                return self._end()
         else:
             for t in self.tuners:
                 if t.pending is not None:

@@ -100,6 +100,19 @@ def save_engine(store: Store, sid: str, snapshot: dict[str, Any]) -> None:
         store.set_session(db, sid, engine=snapshot)
 
 
+def approve_update(
+    store: Store, sid: str, k: int, params: ImpedanceParams, snapshot: dict[str, Any]
+) -> None:
+    """Record approved parameters as those applied after update k (before applying them)."""
+    with store.transaction() as db:
+        db.execute(
+            "UPDATE impedance_updates SET params_json = ? "
+            "WHERE session_id = ? AND update_index = ?",
+            (dumps(params.to_mapping()), sid, k),
+        )
+        store.set_session(db, sid, engine=snapshot)
+
+
 def phase_payload(step: Step, i: int) -> dict[str, Any]:
     """The per-phase body of an update (message and stored row alike)."""
     t = step.tuners[i]

@@ -61,6 +61,8 @@ def test_approve_mode_holds_until_approved(harness: H) -> None:
     h.manager.reject(sid, "clin")
     time.sleep(0.1)
     assert plant.params == proposed  # rejected: kept the approved set
+    first = h.store.list_updates(sid)[0]
+    assert first["params"] == first["proposed"] == proposed.to_mapping()  # history: applied
     h.manager.stop(sid, "clin")
     with pytest.raises(ConflictError):
         h.manager.approve(sid, "clin")
