@@ -110,11 +110,25 @@ class SessionEngine:
         records.publish_event(self.bus, ev)
 
     def _apply(self, params: ImpedanceParams) -> bool:
-        """Apply unless an emergency stop came first (checked under the control lock)."""
-        with self.control.cond:
+        """Apply unless an emergency stop came first; False when nothing stays applied.
+
+        The e-stop never waits for this (a device apply can take a round trip): it sets its
+        flag and resets the plant at once. If the flag appears while this apply is under
+        way, the reset may have come first, so the safe set is applied once more after it.
+        A lost link pauses the session here like a lost walk does (app.engine._link_lost).
+        """
+        while True:
             if self.control.estop:
                 return False
-            self.plant.apply(params)
+            try:
+                self.plant.apply(params)
+            except LinkLostError as e:
+                if not self._link_lost(str(e), reapply=False):
+                    return False
+                continue
+            if self.control.estop:
+                self._safe_reset()
+                return False
             return True
 
     # -- the loop -----------------------------------------------------------------------
@@ -244,16 +258,17 @@ class SessionEngine:
         )
         records.save_engine(self.store, self.sid, self.snapshot())
 
-    def _link_lost(self, message: str) -> None:
+    def _link_lost(self, message: str, reapply: bool = True) -> bool:
+        """Pause until the plant's link is back (True) or the session ends (False)."""
         self._event("link_lost", f"link lost: {message}", actor="plant")
         self._state("paused", "link lost")
         while not self.control.ending and not is_linked(self.plant):
             self.control.wait(self.link_poll_s)
         if self.control.ending:
-            return
+            return False
         self._event("link_restored", "link restored; parameters re-applied", actor="plant")
         self._state("running", None)
-        self._apply(self.params)
+        return self._apply(self.params) if reapply else True
 
     # -- one impedance update ---------------------------------------------------------------
     def _update(self, cycles: list[GaitCycle]) -> str | None:

@@ -279,11 +279,9 @@ class SessionManager:
         row = self.store.get_session(sid)
         w = self._worker(sid)
         if w is not None:
-            with w.control.cond:
-                w.control.estop = True
-                w.control.actor = actor
-                w.control.cond.notify_all()
+            w.control.estop = True  # seen by the engine before and after any apply
             w.plant.reset_to_safe()
+            w.control.set(actor=actor)
         elif row["state"] in ("succeeded", "stopped", "failed"):
             raise ConflictError(
                 f"session {sid!r} already ended ({row['state']})",

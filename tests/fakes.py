@@ -6,7 +6,8 @@ angle responds linearly to its phase's parameters around IDEAL (where peaks sit 
 adult normative curve), so a tuner can drive the errors into the target set. Peak times
 respond to damping. A script maps a walk call number (1-based) to an action: "link_lost"
 (raise LinkLostError until relink() is called), "fault" (raise PlantFaultError), or a dict
-{"peak_offset_deg": {"SWF": 15.0}} added to that walk's peaks (to force a safety reset).
+{"peak_offset_deg": {"SWF": 15.0}} added to that walk's peaks (to force a safety reset). The
+key ("apply", k) with "link_lost" loses the link at the first apply after walk k.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ class FakePlant:
     def __init__(
         self,
         seed: int = 0,
-        script: Mapping[int, Any] | None = None,
+        script: Mapping[Any, Any] | None = None,
         delay_s: float = 0.0,
         noise_deg: float = 0.3,
         period_s: float = 1.1,
@@ -79,6 +80,11 @@ class FakePlant:
 
     def apply(self, params: ImpedanceParams) -> None:
         BOUNDS.check(params)
+        if self.script.get(("apply", self.walk_calls)) == "link_lost" and self.linked:
+            self.script.pop(("apply", self.walk_calls))
+            self.linked = False
+        if not self.linked:
+            raise LinkLostError("fake link lost while applying")
         with self._lock:
             self.params = params
             self.applied.append(params)

@@ -10,7 +10,7 @@ import orjson
 import pytest
 
 from app.errors import ConflictError, InvalidInputError
-from sim.gait import PHASES
+from sim.gait import PHASES, ImpedanceParams
 from tests.app.conftest import Harness
 from tests.fakes import BOUNDS, START
 
@@ -128,6 +128,23 @@ def test_link_loss_pauses_and_recovers(harness: H) -> None:
     kinds = [e["kind"] for e in h.store.list_events(s["id"])]
     assert "link_lost" in kinds and "link_restored" in kinds
     assert end["update_index"] == 4
+
+
+def test_link_lost_while_applying(harness: H) -> None:
+    h = harness(script={("apply", 2): "link_lost"})
+    s = h.manager.create(h.spec(max_updates=4), "tester")
+    h.manager.start(s["id"], "tester")
+    deadline = time.time() + 5
+    while h.store.get_session(s["id"])["reason"] != "link lost" and time.time() < deadline:
+        time.sleep(0.01)
+    n_applied = len(h.plants[0].applied)
+    h.plants[0].relink()
+    end = h.manager.wait(s["id"], 10)
+    assert end["update_index"] == 4
+    ups = h.store.list_updates(s["id"])
+    assert ImpedanceParams.from_mapping(ups[1]["params"]) in h.plants[0].applied[n_applied:]
+    kinds = [e["kind"] for e in h.store.list_events(s["id"])]
+    assert kinds.index("link_lost") < kinds.index("link_restored")
 
 
 def test_fault_fails_session_safely(harness: H) -> None:
