@@ -43,6 +43,8 @@ from sim.gait import ImpedanceParams, LinkLostError, PlantDescription, PlantFaul
 
 log = logging.getLogger(__name__)
 
+RESEND_INTERVAL_S = 0.1
+"""At most one resend request per this interval (s) while a gap is open."""
 HANDSHAKE_TIMEOUT_S = 1.5
 """The client gives up on a connection whose welcome does not arrive within this time (s)."""
 
@@ -406,7 +408,7 @@ class Link:
             resend_from = self._inbox.next_rx
             self._cond.notify_all()
         now = time.monotonic()
-        if want_resend and now - conn.last_resend > HEARTBEAT_INTERVAL_S:
+        if want_resend and now - conn.last_resend > RESEND_INTERVAL_S:
             conn.last_resend = now
             self.count("resend_requests")
             conn.outbox.post("resend", {"from_cycle": resend_from, "to_cycle": resend_to})

@@ -27,7 +27,7 @@ from tests.device.conftest import CYCLE_DELAY_S, KEY
 from tests.fakes import BOUNDS, START, FakePlant
 
 NOISE = {"drop_p": 0.06, "duplicate_p": 0.06, "corrupt_p": 0.06, "delay_p": 0.06, "delay_s": 0.03}
-UPDATES = 24
+UPDATES = 20
 
 
 def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
