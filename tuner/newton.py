@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from scipy.linalg import lapack
 
 from tuner.projected import projected_fixed
-from tuner.projection import proj_e
+from tuner.projection import proj_cone, proj_e
 from tuner.quadratic import triu_layout
 from tuner.vi import Evaluation, finish
 
@@ -113,6 +113,26 @@ def _proj_jacobian(
     return p, _jacobian(y, p, info, k, radius, constant)
 
 
+# Attempt plan for small problems (d <= 40: the 5 x 5 H of one knee phase), measured on
+# the 360 on-policy 15-sample batches of benchmarks/bench_tuner.py (12 learners x 30
+# updates): (start, step scale, iteration cap). Starts: "warm" is r0 (or the projected
+# LSTD solution without r0), "zero" is r = 0, "sphere" is proj_cone(b) scaled onto the
+# ball's boundary (many 15-sample solutions have ||r|| = radius). The first entry is the
+# offline fast path (warm starts from the previous policy's Q converge in 1-2 steps on
+# 135 samples). On 15-sample batches A_hat is ill-conditioned (cond 1e6-1e9) and often
+# not monotone; no single start/step solved more than 327/360, but different ones fail on
+# different batches, so a portfolio of capped runs solved 359/360 at a p99 cost of ~125
+# steps, where runs capped at 60 with a 1000-step projected fallback took up to 1200.
+_SMALL_PLAN: tuple[tuple[str, float, int], ...] = (
+    ("warm", 1.0, 2),
+    ("zero", 100.0, 40),
+    ("sphere", 1000.0, 40),
+    ("sphere", 10.0, 40),
+    ("warm", 100.0, 40),
+    ("sphere", 1.0, 40),
+)
+
+
 def solve_newton(
     a: FloatArray,
     b: FloatArray,
@@ -126,33 +146,39 @@ def solve_newton(
 ) -> Evaluation:
     """Semismooth Newton on the natural map (see the module docstring).
 
-    Runs from r0 (when given), then from the projected LSTD solution, then from 0, until one
-    run certifies; reports the best certified (or, failing all, the lowest-residual) point.
+    Tries a fixed plan of (start, step g, iteration cap) runs - starts r0 (or the projected
+    LSTD solution), 0 and a point on the ball's boundary - until one certifies; reports the
+    best certified (or, failing all, the lowest-residual) point after a capped projected
+    iteration and a Newton polish. max_iter caps every run; fallback_iter caps the
+    projected iteration.
     """
-    # Attempts (measured on the benchmark problems): two steps with g = 1/||A|| from the
-    # warm start (enough on well-posed data: offline evaluations converge in 1-2), then
-    # runs with a 100x step, which separates the eigenvalues of the PSD active set better
-    # (the multipliers enter r - g(Ar - b) scaled by g): from 0 (the most reliable start on
-    # 15-sample online batches), from the warm start, from the LSTD solution.
-    # For large problems (13 harmonics: d = 136) full runs with g = 1/||A|| from the warm
-    # start were the fastest (12-20 steps, where zero-start 100x runs needed > 100).
-    first_iter = min(2, max_iter) if a.shape[0] <= 40 else max_iter
-    plan: list[tuple[str, float, int]] = [
-        ("first", 1.0, first_iter),
-        ("zero", 100.0, max_iter),
-        ("first", 100.0, max_iter),
-    ]
-    if r0 is not None:
-        plan.append(("lstsq", 100.0, max_iter))
+    d = a.shape[0]
+    plan: list[tuple[str, float, int]]
+    if d <= 40:
+        plan = [(s, g, min(n, max_iter)) for s, g, n in _SMALL_PLAN]
+    else:
+        # For large problems (13 harmonics: d = 136) full runs with g = 1/||A|| from the
+        # warm start were the fastest (12-20 steps, where zero-start 100x runs needed > 100).
+        plan = [("warm", 1.0, max_iter), ("zero", 100.0, max_iter), ("warm", 100.0, max_iter)]
+        if r0 is not None:
+            plan.append(("lstsq", 100.0, max_iter))
+    warm: FloatArray | None = None
     best: Evaluation | None = None
     total = 0
     for start, scale, iters in plan:
-        if start == "first" and r0 is not None:
-            s0 = np.asarray(r0, dtype=np.float64)
-        elif start in ("first", "lstsq"):
-            s0 = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+        if start == "zero":
+            s0 = np.zeros(d)
+        elif start == "sphere":
+            s0 = proj_cone(b, k, constant)
+            nrm = float(np.linalg.norm(s0))
+            if nrm > 0.0:
+                s0 = s0 * (radius / nrm)
+        elif start == "warm" and r0 is not None:
+            s0 = proj_e(np.asarray(r0, dtype=np.float64), k, radius, constant)
         else:
-            s0 = np.zeros(a.shape[0])
+            if warm is None:
+                warm = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
+            s0 = warm
         r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, iters, gamma_scale=scale)
         total += its
         ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
@@ -160,7 +186,7 @@ def solve_newton(
             best = ev
         if ev.converged:
             break
-    if best is not None and not best.converged:
+    if best is not None and not best.converged and fallback_iter > 0:
         # Last resort: fixed-step projected iteration (exact projection), which can reach
         # solutions Newton's merit function cannot (nonmonotone A), then a Newton polish.
         r, its = projected_fixed(a, b, k, radius, constant, best.r, tol, fallback_iter)
