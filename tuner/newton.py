@@ -46,6 +46,14 @@ def _layout(
     return upper, lower, w, quad, wwh, i, j
 
 
+@lru_cache(maxsize=32)
+def _inv_weights(k: int) -> FloatArray:
+    """1 / w of the svec weights (constants per k)."""
+    winv = 1.0 / _layout(k)[2]
+    winv.setflags(write=False)
+    return winv
+
+
 def _project(
     y: FloatArray, k: int, radius: float, constant: bool
 ) -> tuple[FloatArray, tuple[FloatArray, FloatArray, float]]:
@@ -53,18 +61,25 @@ def _project(
     upper, lower, w, _, _, _, _ = _layout(k)
     nb = upper.shape[0]
     ymat = np.zeros(k * k)
-    ymat[upper] = y[:nb] / w  # LAPACK dsyev reads the upper triangle only
-    lam, q, info_ = lapack.dsyev(ymat.reshape(k, k))
+    ymat[upper] = y[:nb] * _inv_weights(k)  # LAPACK dsyevd reads the upper triangle only
+    lam, q, info_ = lapack.dsyevd(ymat.reshape(k, k), lower=0)
     if info_ != 0:
         ymat[lower] = ymat[upper]
         lam, q = np.linalg.eigh(ymat.reshape(k, k))
-    p = np.empty_like(y)
-    p[:nb] = (((q * np.maximum(lam, 0.0)) @ q.T).ravel()[upper]) * w
+    if lam[0] >= 0.0:  # already PSD: the cone part is y itself
+        p = y.copy()
+    elif lam[-1] <= 0.0:
+        p = np.zeros_like(y)
+    else:
+        p = np.empty_like(y)
+        pos = lam > 0.0
+        qp = q[:, pos]
+        p[:nb] = ((qp * lam[pos]) @ qp.T).ravel()[upper] * w
     if constant:
         p[nb] = max(float(y[nb]), 0.0)
-    nrm = float(np.sqrt(p @ p))
+    nrm = math.sqrt(float(p @ p))
     if nrm > radius:
-        p = p * (radius / nrm)
+        p *= radius / nrm
     return p, (lam, q, nrm)
 
 
