@@ -2,7 +2,7 @@
 
 Units: K in Nm/deg, theta_e in deg, C in Nm s/deg. The bounds are ranges that walked
 (docs/sim.md: each parameter swept alone, and random sets drawn inside the box); the start
-set walks with peak errors of several degrees (about -5, -4, +4, -3 deg on the default
+set walks with peak errors of several degrees (about -4, -4, +4, -3 deg on the default
 patient); the near-target set puts every peak within 0.5 deg and every peak time within
 2 % of the cycle of the Bovi 2011 targets on the default patient, showing that the tuning
 problem has a solution in this model.
@@ -21,11 +21,13 @@ DEFAULT_BOUNDS: Final[ParamBounds] = ParamBounds(
 """Inclusive bounds per phase (STF, STE, SWF, SWE) x (K Nm/deg, theta_e deg, C Nm s/deg)."""
 
 START_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
-    [[6.0, 8.0, 0.06], [4.0, 10.0, 0.06], [0.35, 55.0, 0.015], [0.8, 10.0, 0.08]]
+    [[4.0, 7.0, 0.06], [4.0, 10.0, 0.06], [0.35, 55.0, 0.015], [0.8, 10.0, 0.08]]
 )
-"""Known-safe start set (also the plant's safe_params)."""
+"""Known-safe start set (also the plant's safe_params). STF K is 4, not 6: with a stiffer
+STF spring and theta_e below about 7 deg the heel-strike bump becomes the stance maximum and
+the STF peak time jumps from about 13 % to 5.5 % of the cycle (docs/sim.md)."""
 
 NEAR_TARGET_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
-    [[6.0, 11.7, 0.06], [4.0, 13.0, 0.06], [0.35, 49.5, 0.015], [0.8, 13.6, 0.08]]
+    [[4.0, 9.8, 0.06], [4.0, 13.0, 0.06], [0.35, 49.5, 0.015], [0.8, 13.6, 0.08]]
 )
 """A set whose peaks lie inside the PICE target set for the default patient."""
