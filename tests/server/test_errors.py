@@ -96,3 +96,52 @@ def test_patient_fuzz_never_500(app: FastAPI, clinician: TestClient, body: dict)
     assert r.status_code in (201, 422), r.text
     after = clinician.get("/api/patients").json()
     assert len(after) == len(before) + (1 if r.status_code == 201 else 0)
+
+
+_json = st.recursive(
+    st.one_of(
+        st.none(), st.booleans(), st.integers(-(10**12), 10**12), st.floats(), st.text(max_size=12)
+    ),
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=12), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+_spec_keys = st.sampled_from(
+    [
+        "patient_id",
+        "plant",
+        "mode",
+        "target_curve",
+        "initial_params",
+        "phases",
+        "max_updates",
+        "approve_mode",
+        "seed",
+    ]
+)
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.dictionaries(_spec_keys, _json, max_size=6),
+    st.dictionaries(st.text(max_size=5), _json, max_size=3),
+)
+def test_session_and_override_fuzz_never_500(
+    clinician: TestClient, spec: dict, override: dict
+) -> None:
+    r = clinician.post(
+        "/api/sessions",
+        content=json.dumps(spec, allow_nan=True),
+        headers={"Content-Type": "application/json"},
+    )
+    assert r.status_code in (404, 422), r.text
+    r = clinician.put(
+        "/api/sessions/x/override",
+        content=json.dumps(override, allow_nan=True),
+        headers={"Content-Type": "application/json"},
+    )
+    assert r.status_code in (404, 422), r.text
+    assert clinician.get("/api/sessions").json() == []
