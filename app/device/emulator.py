@@ -12,7 +12,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import threading
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
 from app.device import messages as m
+from app.device.loopthread import LoopThread
 from app.device.protocol import (
     HEARTBEAT_INTERVAL_S,
     HEARTBEAT_TIMEOUT_S,
@@ -97,10 +97,8 @@ class DeviceEmulator:
         self.log = EmulatorLog()
         self.walker = Walker(plant, self._on_cycle, self._on_fault)
         self.desc = self.walker.desc
-        self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(
-            target=self._loop.run_forever, name="device-emulator", daemon=True
-        )
+        self._lt = LoopThread("device-emulator")
+        self._loop = self._lt.loop
         self._server: Server | None = None
         self._active: _Conn | None = None
         self._last_ack: dict[str, Any] | None = None
@@ -111,25 +109,24 @@ class DeviceEmulator:
         return f"ws://{self.host}:{self.port}"
 
     def start(self) -> DeviceEmulator:
-        self._thread.start()
-        asyncio.run_coroutine_threadsafe(self._listen(), self._loop).result(timeout=10)
+        self._lt.start()
+        self._lt.run(self._listen())
         self.walker.start()
         return self
 
     def close(self) -> None:
         """Stop serving; connections are closed without goodbye (like a powered-off knee)."""
-        if self._thread.is_alive():
+        if not self._loop.is_closed():
             with contextlib.suppress(Exception):
-                asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(timeout=10)
-            self._loop.call_soon_threadsafe(self._loop.stop)
-            self._thread.join(timeout=10)
+                self._lt.run(self._shutdown())
+            self._lt.close()
         self.walker.close()
 
     def sever(self) -> None:
         """Abort the current connection (test hook for a dropped cable)."""
         conn = self._active
         if conn is not None:
-            self._loop.call_soon_threadsafe(conn.ws.transport.abort)
+            self._lt.call(conn.ws.transport.abort)
 
     async def _listen(self) -> None:
         self._server = await serve(
@@ -147,11 +144,11 @@ class DeviceEmulator:
 
     # ---- walker callbacks (walker thread) -------------------------------------------------
     def _on_cycle(self, wire: dict[str, Any]) -> None:
-        self._loop.call_soon_threadsafe(self._post_active, "cycle", wire, False)
+        self._lt.call(self._post_active, "cycle", wire, False)
 
     def _on_fault(self, code: str, detail: str, fatal: bool) -> None:
         fields = {"code": code, "detail": detail, "fatal": fatal}
-        self._loop.call_soon_threadsafe(self._post_active, "fault", fields, True)
+        self._lt.call(self._post_active, "fault", fields, True)
 
     def _post_active(self, type_: str, fields: dict[str, Any], urgent: bool) -> None:
         if self._active is not None:

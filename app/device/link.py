@@ -10,7 +10,6 @@ device walked is delivered once, in order.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import threading
 import time
@@ -23,6 +22,7 @@ from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 from app.device import messages as m
 from app.device.inbox import CycleInbox
+from app.device.loopthread import LoopThread
 from app.device.protocol import (
     HEARTBEAT_INTERVAL_S,
     HEARTBEAT_TIMEOUT_S,
@@ -94,26 +94,19 @@ class Link:
         self.sent: list[tuple[str, int, dict[str, Any] | None]] = []  # audit of param frames
         self._closing = False
         self._conn: _Conn | None = None
-        self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, daemon=True)
-        self._task: asyncio.Future[None] | None = None
+        self._lt = LoopThread("device-link")
+        self._loop = self._lt.loop
 
     # ---- caller thread --------------------------------------------------------------------
     def start(self) -> None:
-        self._thread.start()
-        self._task = asyncio.run_coroutine_threadsafe(self._manager(), self._loop)  # type: ignore[assignment]
+        self._lt.start()
+        self._lt.spawn(self._manager())
 
     def close(self) -> None:
         with self._cond:
             self._closing = True
             self._cond.notify_all()
-        if self._thread.is_alive():
-            if self._task is not None:
-                self._loop.call_soon_threadsafe(self._task.cancel)
-            with contextlib.suppress(Exception):
-                asyncio.run_coroutine_threadsafe(asyncio.sleep(0.05), self._loop).result(2)
-            self._loop.call_soon_threadsafe(self._loop.stop)
-            self._thread.join(timeout=5)
+        self._lt.close()
 
     @property
     def linked(self) -> bool:
@@ -144,7 +137,7 @@ class Link:
         with self._cond:
             self._seq += 1
             self._desired = _Desired(self._seq, params, reset)
-        self._loop.call_soon_threadsafe(self._send_desired)
+        self._lt.call(self._send_desired)
 
     def acked_params(self) -> ImpedanceParams:
         with self._cond:
@@ -167,7 +160,7 @@ class Link:
         """The desired set's acknowledgment, or None on timeout or while unlinked."""
         if resend:
             self.count("param_retries")
-            self._loop.call_soon_threadsafe(self._send_desired)
+            self._lt.call(self._send_desired)
         with self._cond:
             if self._desired is None:
                 return {"accepted": True}
@@ -203,7 +196,7 @@ class Link:
         t0 = time.perf_counter()
         with self._cond:
             before = len(self._stop_acks)
-        self._loop.call_soon_threadsafe(self._post, "stop", {"emergency": emergency,
+        self._lt.call(self._post, "stop", {"emergency": emergency,
                                         "reason": reason}, True)  # fmt: skip
         with self._cond:
             if not self._cond.wait_for(lambda: len(self._stop_acks) > before, timeout_s):

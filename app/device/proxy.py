@@ -24,6 +24,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
+from app.device.loopthread import LoopThread
 from app.device.protocol import MAX_FRAME_BYTES, SUBPROTOCOL, TAG_BYTES
 
 log = logging.getLogger(__name__)
@@ -56,10 +57,8 @@ class FaultProxy:
         self.log = ProxyLog()
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
-        self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(
-            target=self._loop.run_forever, name="fault-proxy", daemon=True
-        )
+        self._lt = LoopThread("fault-proxy")
+        self._loop = self._lt.loop
         self._server: Server | None = None
         self._pairs: set[tuple[ServerConnection, ClientConnection]] = set()
         self._late: set[asyncio.Future[None]] = set()
@@ -69,8 +68,8 @@ class FaultProxy:
         return f"ws://{self.host}:{self.port}"
 
     def start(self) -> FaultProxy:
-        self._thread.start()
-        asyncio.run_coroutine_threadsafe(self._listen(), self._loop).result(timeout=10)
+        self._lt.start()
+        self._lt.run(self._listen())
         return self
 
     def set(self, **faults: Any) -> None:
@@ -86,16 +85,15 @@ class FaultProxy:
                 a.transport.abort()
                 b.transport.abort()
 
-        self._loop.call_soon_threadsafe(_abort)
+        self._lt.call(_abort)
 
     def close(self) -> None:
-        if not self._thread.is_alive():
+        if self._loop.is_closed():
             return
         self.sever()
         with contextlib.suppress(Exception):
-            asyncio.run_coroutine_threadsafe(self._shutdown(), self._loop).result(timeout=10)
-        self._loop.call_soon_threadsafe(self._loop.stop)
-        self._thread.join(timeout=10)
+            self._lt.run(self._shutdown())
+        self._lt.close()
 
     async def _listen(self) -> None:
         self._server = await serve(
