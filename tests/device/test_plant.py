@@ -182,3 +182,24 @@ def test_a_device_fault_surfaces_as_plant_fault_and_the_knee_goes_safe() -> None
         p.stop()
     finally:
         emu.close()
+
+
+def test_closing_releases_every_file_descriptor() -> None:
+    import gc
+    import os
+
+    def fds() -> int:
+        return len(os.listdir("/proc/self/fd"))
+
+    gc.collect()
+    before = fds()
+    for i in range(4):
+        emu = DeviceEmulator(FakePlant(seed=i, delay_s=0.02), KEY).start()
+        proxy = FaultProxy(emu.address).start()
+        p = DeviceLinkPlant(proxy.address, KEY)
+        p.walk(1)
+        p.stop()
+        proxy.close()
+        emu.close()
+    gc.collect()
+    assert fds() - before <= 1
