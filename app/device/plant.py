@@ -44,7 +44,7 @@ class DeviceLinkPlant:
             usable gait cycle for this long (s) (patient not walking).
 
     Raises (constructor): LinkLostError when no device answers within timeout_s;
-    DeviceAuthError when the device rejects the pairing key.
+    DeviceAuthError when the device rejects the pairing key (or it is under 8 characters).
     """
 
     def __init__(
@@ -56,7 +56,10 @@ class DeviceLinkPlant:
     ) -> None:
         self.address = address
         self.cycle_timeout_s = cycle_timeout_s
-        self.link = Link(address, pairing_key, client_id=f"kneetune-{uuid.uuid4().hex[:12]}")
+        try:
+            self.link = Link(address, pairing_key, client_id=f"kneetune-{uuid.uuid4().hex[:12]}")
+        except ValueError as e:  # pairing key too short: nothing was opened
+            raise DeviceAuthError(f"pairing_key: {e}") from None
         self._returned = 0
         self._stopped = False
         self.link.start()

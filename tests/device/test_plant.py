@@ -27,6 +27,8 @@ def test_wrong_key_and_missing_device_are_typed_errors(emulator: DeviceEmulator)
     with pytest.raises(DeviceAuthError, match="pairing key"):
         DeviceLinkPlant(emulator.address, "not-the-key", timeout_s=2)
     assert emulator.log.rejected[-1][0] == "AUTH_FAILED"
+    with pytest.raises(DeviceAuthError, match="pairing_key"):
+        DeviceLinkPlant(emulator.address, "short")
     with pytest.raises(LinkLostError, match="no device answered"):
         DeviceLinkPlant("ws://127.0.0.1:9", KEY, timeout_s=0.5)
 
