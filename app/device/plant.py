@@ -79,7 +79,7 @@ class DeviceLinkPlant:
 
     @property
     def params(self) -> ImpedanceParams:
-        """The last parameter set the device acknowledged (its safe set before any)."""
+        """The last parameter set the device acknowledged (before any: what it reported)."""
         return self.link.acked_params()
 
     def is_linked(self) -> bool:
