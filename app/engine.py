@@ -13,6 +13,7 @@ the manager writes at once (app.sessions) while the engine only stands down.
 from __future__ import annotations
 
 import logging
+import time
 from typing import Any
 
 import numpy as np
@@ -61,6 +62,7 @@ class SessionEngine:
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.patient_id = store.get_session(session_id)["patient_id"]
         self.approve_mode = spec.approve_mode
+        self.walk_end_wall_s: float | None = None
         if resume is None:
             self.k = 0
             self.params = self.safe
@@ -181,6 +183,7 @@ class SessionEngine:
                 return "failed"
             try:
                 cycles = self.plant.walk(self.spec.cycles_per_update)
+                self.walk_end_wall_s = time.time()
             except LinkLostError as e:
                 self._link_lost(str(e))
                 continue
@@ -291,9 +294,17 @@ class SessionEngine:
         self.k += 1
         step = self._decide(obs)
         records.commit_update(
-            self.store, self.sid, self.patient_id, self.spec, self.k, step, cycles, self.snapshot()
+            self.store,
+            self.sid,
+            self.patient_id,
+            self.spec,
+            self.k,
+            step,
+            cycles,
+            self.snapshot(),
+            self.walk_end_wall_s,
         )
-        records.publish_update(self.bus, self.sid, self.k, step, cycles)
+        records.publish_update(self.bus, self.sid, self.k, step, cycles, self.walk_end_wall_s)
         if all(t.success for t in self.tuners if t.tune):
             self._event("succeeded", f"all tuned phases succeeded after {self.k} updates")
             self._state("succeeded", f"success after {self.k} updates", ended=True)

@@ -146,7 +146,16 @@ def phase_payload(step: Step, i: int) -> dict[str, Any]:
     }
 
 
-def _cycle_row(sid: str, k: int, c: GaitCycle, now: float) -> dict[str, Any]:
+def cycle_end_wall_s(cycles: Sequence[GaitCycle], walk_end_wall_s: float) -> list[float]:
+    """Wall time (Unix s) at which each cycle ended: the walk returned when the last one did;
+    earlier ones ended earlier by their plant-time difference (exact for real-time plants)."""
+    if not cycles:
+        return []
+    last = float(cycles[-1].t_s[-1])
+    return [walk_end_wall_s - (last - float(c.t_s[-1])) for c in cycles]
+
+
+def _cycle_row(sid: str, k: int, c: GaitCycle, t_end: float) -> dict[str, Any]:
     return {
         "session_id": sid,
         "update_index": k,
@@ -159,7 +168,7 @@ def _cycle_row(sid: str, k: int, c: GaitCycle, now: float) -> dict[str, Any]:
         "load_n_json": dumps(c.load_n),
         "phase_json": dumps(np.asarray(c.phase).tolist()),
         "body_weight_n": float(c.body_weight_n),
-        "t_end_wall_s": now,
+        "t_end_wall_s": t_end,
     }
 
 
@@ -172,6 +181,7 @@ def commit_update(
     step: Step,
     cycles: Sequence[GaitCycle],
     snapshot: dict[str, Any],
+    walk_end_wall_s: float | None = None,
 ) -> None:
     """Write the whole update in one BEGIN IMMEDIATE transaction."""
     now = time.time()
@@ -235,18 +245,26 @@ def commit_update(
                         "created_at": now,
                     },
                 )
-        for c in cycles:
-            store.insert(db, "gait_cycles", _cycle_row(sid, k, c, now))
+        ends = cycle_end_wall_s(cycles, walk_end_wall_s or now)
+        for c, t_end in zip(cycles, ends, strict=True):
+            store.insert(db, "gait_cycles", _cycle_row(sid, k, c, t_end))
         for kind, phase, message in step.events:
             store.add_event(db, event(sid, k, kind, message, "tuner", phase))
         store.set_session(db, sid, update_index=k, engine=snapshot)
 
 
-def publish_update(bus: Bus, sid: str, k: int, step: Step, cycles: Sequence[GaitCycle]) -> None:
+def publish_update(
+    bus: Bus,
+    sid: str,
+    k: int,
+    step: Step,
+    cycles: Sequence[GaitCycle],
+    walk_end_wall_s: float | None = None,
+) -> None:
     """Publish the cycle, update and event messages of a committed update."""
-    now = time.time()
+    ends = cycle_end_wall_s(cycles, walk_end_wall_s or time.time())
     pct = np.linspace(0.0, 100.0, 101)
-    for c in cycles:
+    for c, t_end in zip(cycles, ends, strict=True):
         z = np.linspace(0.0, 1.0, c.n_samples)
         ph = np.asarray(c.phase)[np.clip(np.searchsorted(z, pct / 100.0), 0, c.n_samples - 1)]
         bus.publish(
@@ -260,7 +278,7 @@ def publish_update(bus: Bus, sid: str, k: int, step: Step, cycles: Sequence[Gait
                 "pct": pct,
                 "knee_angle_deg": resample_cycle(c.knee_angle_deg, 101, c.t_s),
                 "phase": ph.astype(int),
-                "t_cycle_end_s": now,
+                "t_cycle_end_s": t_end,
             },
         )
     assert step.params is not None

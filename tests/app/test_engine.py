@@ -30,7 +30,10 @@ def test_session_stores_every_update(harness: H) -> None:
     assert [u["update_index"] for u in ups] == list(range(1, 21))
     samples = h.store.list_samples(sid)
     assert len(samples) == 19 * 4  # the first update only opens the transitions
-    assert len(h.store.list_cycles(sid)) == 20 * 4
+    cycles = h.store.list_cycles(sid)
+    assert len(cycles) == 20 * 4
+    ends = [c["t_end_wall_s"] for c in cycles[:4]]  # one walk: ends spaced by cycle durations
+    assert ends == sorted(ends) and abs((ends[1] - ends[0]) - cycles[1]["duration_s"]) < 0.02
     for u in ups:  # every applied parameter set is inside the plant's bounds
         from sim.gait import ImpedanceParams
 
