@@ -46,3 +46,19 @@ def test_pretrain_job(harness: Callable[..., Harness]) -> None:
     job = jobs.wait(jobs.submit({"mode": "level", "algorithm": "lspi"}, "clin"), 60)
     assert job["state"] == "done", job
     assert h.store.get_policy(job["result"]["policy_id"])["data"]["algorithm"] == "lspi"
+
+
+def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
+    h = harness()
+    h.run(max_updates=30, phases={"STF": {"features": "harmonic"}})
+    pid = pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic"})
+    phases = h.store.get_policy(pid)["data"]["phases"]
+    assert set(phases) == {"STF"}  # STE was tuned on time features
+    assert np.array(phases["STF"]["H"]).shape == (8, 8)
+    with pytest.raises(InvalidInputError):  # a harmonic policy cannot start a time phase
+        h.run(phases={"STF": {"initial_policy": "pretrained", "policy_id": pid}})
+    s = h.run(
+        max_updates=3,
+        phases={"STF": {"features": "harmonic", "initial_policy": "pretrained", "policy_id": pid}},
+    )
+    assert s["update_index"] == 3
