@@ -250,3 +250,17 @@ def test_authentic_garbage_never_crashes_the_decoder(
             m.bounds_from_wire(got["bounds"])
     except ProtocolError:
         pass
+
+
+def test_live_device_refuses_an_unsupported_version(emulator: DeviceEmulator) -> None:
+    from websockets.exceptions import ConnectionClosed
+
+    key = KEY.encode()
+    with connect(emulator.address, subprotocols=[SUBPROTOCOL], proxy=None) as ws:  # type: ignore[list-item]
+        ws.send(Sender(key).frame("hello", versions=[2], client_id="future",
+                                  client_nonce="00" * 16, boot_id="", resume_from=0))  # fmt: skip
+        err = unseal(key, ws.recv(timeout=2))  # type: ignore[arg-type]
+        assert err["type"] == "error" and err["code"] == "BAD_VERSION"
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=2)
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 4400
