@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 COMMANDS: tuple[str, ...] = (
     "app.demo",  # kneetune demo
+    "app.datacli",  # kneetune export / import / record / pretrain
     "app.device.cli",  # kneetune device-emulator
 )
 

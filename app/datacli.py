@@ -1,0 +1,100 @@
+"""Data commands: `kneetune export | import | record | pretrain` on the settings' database.
+
+Headless counterparts of the dashboard's export, import, recording and pre-training, for
+research pipelines. Typed errors print their message and fix and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from app.errors import KneetuneError
+from app.settings import get_settings
+from app.store import Store
+
+
+def _guard(fn: Callable[[argparse.Namespace, Store], int]) -> Callable[[argparse.Namespace], int]:
+    def handler(args: argparse.Namespace) -> int:
+        store = Store(get_settings().database)
+        try:
+            return fn(args, store)
+        except KneetuneError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        finally:
+            store.close()
+
+    return handler
+
+
+def _export(args: argparse.Namespace, store: Store) -> int:
+    from app.export import export_json, export_zip
+
+    data = (
+        export_zip(store, args.session_id)
+        if args.format == "zip"
+        else export_json(store, args.session_id)
+    )
+    out = Path(args.out or f"session-{args.session_id}.{args.format}")
+    out.write_bytes(data)
+    print(out)
+    return 0
+
+
+def _import(args: argparse.Namespace, store: Store) -> int:
+    from app.export import import_session
+
+    print(import_session(store, Path(args.file).read_bytes()))
+    return 0
+
+
+def _record(args: argparse.Namespace, store: Store) -> int:
+    from app.recording import write_rrd
+
+    print(write_rrd(store, args.session_id, args.out or f"session-{args.session_id}.rrd"))
+    return 0
+
+
+def _pretrain(args: argparse.Namespace, store: Store) -> int:
+    from app.pretrain import pretrain
+
+    pid = pretrain(
+        store,
+        {
+            "patient_ids": args.patient or None,
+            "session_ids": args.session or None,
+            "mode": args.mode,
+            "features": args.features,
+            "algorithm": args.algorithm,
+            "name": args.name,
+        },
+        actor="cli",
+    )
+    print(pid)
+    return 0
+
+
+def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = sub.add_parser("export", help="export a session as JSON or as CSV tables in a zip")
+    p.add_argument("session_id")
+    p.add_argument("--format", choices=("json", "zip"), default="json")
+    p.add_argument("--out", default=None, help="file to write (default session-<id>.<format>)")
+    p.set_defaults(func=_guard(_export))
+    p = sub.add_parser("import", help="import an exported session (JSON or zip) as a new one")
+    p.add_argument("file")
+    p.set_defaults(func=_guard(_import))
+    p = sub.add_parser("record", help="write a session's Rerun .rrd recording")
+    p.add_argument("session_id")
+    p.add_argument("--out", default=None)
+    p.set_defaults(func=_guard(_record))
+    p = sub.add_parser("pretrain", help="offline PICE from stored samples; prints the policy id")
+    p.add_argument("--patient", action="append", default=[], help="patient id (repeatable)")
+    p.add_argument("--session", action="append", default=[], help="session id (repeatable)")
+    p.add_argument("--mode", default="level")
+    p.add_argument("--features", choices=("time", "harmonic"), default="time")
+    p.add_argument("--algorithm", choices=("pice", "lspi"), default="pice")
+    p.add_argument("--name", default="")
+    p.set_defaults(func=_guard(_pretrain))

@@ -1,0 +1,41 @@
+"""`kneetune export / import / record / pretrain` against a settings database."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from app.settings import get_settings
+from tests.app.conftest import Harness
+
+
+def test_data_commands(
+    harness: Callable[..., Harness],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    h = harness()
+    sid = h.run(max_updates=20)["id"]
+    monkeypatch.setenv("KNEETUNE_DB_PATH", str(h.store.path))
+    get_settings.cache_clear()
+    try:
+        out = tmp_path / "s.zip"
+        assert main(["export", sid, "--format", "zip", "--out", str(out)]) == 0
+        assert main(["import", str(out)]) == 0
+        new = capsys.readouterr().out.split()[-1]
+        assert len(h.store.list_samples(new)) == len(h.store.list_samples(sid)) == 19 * 4
+        assert main(["record", sid, "--out", str(tmp_path / "s.rrd")]) == 0
+        assert (tmp_path / "s.rrd").stat().st_size > 0
+        assert main(["pretrain", "--session", sid]) == 0
+        pid = capsys.readouterr().out.split()[-1]
+        assert h.store.get_policy(pid)["kind"] == "offline"
+        (tmp_path / "bad.json").write_text("{}")
+        assert main(["import", str(tmp_path / "bad.json")]) == 2
+        assert "corrupted import file" in capsys.readouterr().err
+        assert main(["export", "nope"]) == 2
+    finally:
+        get_settings.cache_clear()
