@@ -100,24 +100,32 @@ def _jacobian(
     lam, q, nrm = info
     upper, _, _, quad, wwh, i, j = _layout(k)
     nb = upper.shape[0]
-    d = np.zeros((y.shape[0], y.shape[0]))
+    d = y.shape[0]
     if lam[0] > 0.0:
-        d[:nb, :nb] = np.eye(nb)
+        dpsd = np.eye(nb)
     elif lam[-1] > 0.0:
         li, lj = lam[i], lam[j]
         dl = li - lj
-        close = np.abs(dl) <= 1e-12 * max(1.0, abs(float(lam[0])), abs(float(lam[-1])))
-        divided = (np.maximum(li, 0.0) - np.maximum(lj, 0.0)) / np.where(close, 1.0, dl)
-        omega = np.where(close, (li + lj > 0.0).astype(np.float64), divided)
-        m1, m2, m3, m4 = q.ravel()[quad].reshape(4, nb, nb)
-        t = wwh * (m1 * m2 + m3 * m4)
-        d[:nb, :nb] = t.T @ (omega[:, None] * t)
+        pl = np.maximum(lam, 0.0)
+        close = np.abs(dl) <= 1e-12 * max(1.0, -float(lam[0]), float(lam[-1]))
+        omega = (pl[i] - pl[j]) / np.where(close, 1.0, dl)
+        if close.any():
+            omega[close] = (li + lj > 0.0)[close]
+        m = q.ravel()[quad]
+        t = wwh * (m[0] * m[1] + m[2] * m[3]).reshape(nb, nb)
+        dpsd = t.T @ (omega[:, None] * t)
+    else:
+        dpsd = np.zeros((nb, nb))
+    if d == nb and nrm <= radius:
+        return dpsd
+    jac = np.zeros((d, d))
+    jac[:nb, :nb] = dpsd
     if constant:
-        d[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
+        jac[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
     if nrm > radius:
         ph = p / radius
-        d = (radius / nrm) * (d - np.outer(ph, ph @ d))
-    return d
+        jac = (radius / nrm) * (jac - np.outer(ph, ph @ jac))
+    return jac
 
 
 def _proj_jacobian(
