@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import pytest
 from websockets.sync.client import connect
@@ -205,3 +206,47 @@ def test_closing_releases_every_file_descriptor() -> None:
         emu.close()
     gc.collect()
     assert fds() - before <= 1
+
+
+def _fake_device(reply: Callable[[dict[str, object]], bytes]) -> tuple[object, str]:
+    """A one-message device: answers each hello with reply(hello)."""
+    import threading
+
+    from websockets.sync.server import serve
+
+    def handler(ws: object) -> None:
+        hello = unseal(KEY.encode(), ws.recv())  # type: ignore[attr-defined]
+        ws.send(reply(hello))  # type: ignore[attr-defined]
+        time.sleep(0.3)
+
+    server = serve(handler, "127.0.0.1", 0, subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server, f"ws://127.0.0.1:{server.socket.getsockname()[1]}"
+
+
+def _welcome(hello: dict[str, object], key: bytes, nonce: str | None = None) -> bytes:
+    from tests.device.test_protocol import _ok
+
+    w = {**_ok("welcome"), "n": 1, "client_nonce": nonce or hello["client_nonce"]}
+    fields = {k: v for k, v in w.items() if k not in ("v", "n", "type")}
+    return Sender(key).frame("welcome", **fields)
+
+
+def test_client_rejects_a_replayed_or_forged_welcome() -> None:
+    honest, addr = _fake_device(lambda h: _welcome(h, KEY.encode()))
+    try:  # the control: a correct welcome links
+        DeviceLinkPlant(addr, KEY, timeout_s=1.0).stop()
+    finally:
+        honest.shutdown()  # type: ignore[attr-defined]
+    replay, addr = _fake_device(lambda h: _welcome(h, KEY.encode(), nonce="ab" * 16))
+    try:
+        with pytest.raises(LinkLostError):  # another nonce: a replayed welcome never links
+            DeviceLinkPlant(addr, KEY, timeout_s=1.0)
+    finally:
+        replay.shutdown()  # type: ignore[attr-defined]
+    forged, addr = _fake_device(lambda h: _welcome(h, b"someone-elses-key"))
+    try:
+        with pytest.raises(DeviceAuthError):
+            DeviceLinkPlant(addr, KEY, timeout_s=2.0)
+    finally:
+        forged.shutdown()  # type: ignore[attr-defined]
