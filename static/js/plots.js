@@ -43,7 +43,7 @@ export function kneePlot(el, normative) {
       {},
       { label: "−1 SD", stroke: "#9aa5b1", width: 0, points: { show: false } },
       { label: "+1 SD", stroke: "#9aa5b1", width: 0, points: { show: false } },
-      { label: `normative (${normative.name})`, stroke: "#6b7785", dash: [6, 4], width: 1.5 },
+      { label: `normative mean ± 1 SD (${normative.name}), target boxes`, stroke: "#6b7785", dash: [6, 4], width: 1.5 },
       { label: "knee (latest cycle)", stroke: "#111827", width: 2.5, spanGaps: false },
     ],
     bands: [{ series: [2, 1], fill: "rgba(120,140,160,0.18)" }],
