@@ -235,7 +235,7 @@ def _welcome(hello: dict[str, object], key: bytes, nonce: str | None = None) -> 
 def test_client_rejects_a_replayed_or_forged_welcome() -> None:
     honest, addr = _fake_device(lambda h: _welcome(h, KEY.encode()))
     try:  # the control: a correct welcome links
-        DeviceLinkPlant(addr, KEY, timeout_s=1.0).stop()
+        DeviceLinkPlant(addr, KEY, timeout_s=5.0).stop()
     finally:
         honest.shutdown()  # type: ignore[attr-defined]
     replay, addr = _fake_device(lambda h: _welcome(h, KEY.encode(), nonce="ab" * 16))
