@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from typing import Annotated
+from urllib.parse import urlsplit
 
 from fastapi import Depends
 from starlette.requests import HTTPConnection
@@ -33,8 +34,24 @@ def user_of(conn: HTTPConnection, ctx: Context) -> User | None:
     return ctx.accounts.resolve_token(token) if token else None
 
 
+def _foreign_origin(conn: HTTPConnection) -> bool:
+    origin = conn.headers.get("origin")
+    return bool(origin) and urlsplit(origin).netloc != conn.headers.get("host", "")
+
+
 def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
-    """The logged-in user; 401 problem for an anonymous or expired request."""
+    """The logged-in user; 401 problem for an anonymous or expired request. A cookie-borne
+    request that changes something must come from this site's own pages (Origin check, on top
+    of the SameSite=Lax cookie); bearer-token clients are not affected."""
+    cookie_auth = not conn.headers.get("authorization")
+    if cookie_auth and conn.scope.get("method") not in (None, "GET", "HEAD", "OPTIONS"):
+        if _foreign_origin(conn):
+            raise ApiError(
+                403,
+                "foreign_origin",
+                "request from another site refused",
+                fix="use the dashboard's own pages or a bearer token",
+            )
     user = user_of(conn, ctx)
     if user is None:
         raise ApiError(

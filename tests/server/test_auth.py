@@ -150,3 +150,12 @@ def test_repeated_wrong_passwords_are_throttled(anon: TestClient) -> None:
     assert anon.post(
         "/api/auth/login", json={"username": ADMIN[0], "password": ADMIN[1]}
     ).is_success
+
+
+def test_cookie_requests_from_another_site_are_refused(clinician: TestClient) -> None:
+    evil = {"Origin": "http://evil.example"}
+    body = assert_problem(clinician.post("/api/patients", json={"name": "X"}, headers=evil), 403)
+    assert body["code"] == "foreign_origin"
+    assert clinician.get("/api/patients").json() == []
+    same = {"Origin": "http://testserver"}
+    assert clinician.post("/api/patients", json={"name": "X"}, headers=same).status_code == 201
