@@ -92,7 +92,7 @@ def test_client_refuses_before_sending(proxy: FaultProxy) -> None:
         p.apply(IDEAL.replace_phase("STF", PhaseParams(3.0, 40.0, 0.06)))
     p.apply(IDEAL)
     p.stop()
-    assert len(proxy.log.param_sets) == 1
+    assert {m["seq"] for m in proxy.log.param_sets} == {1}  # only the valid set (or retries)
     assert all(BOUNDS.violations(_p(m)) == [] for m in proxy.log.param_sets)
 
 
