@@ -20,7 +20,7 @@ from scipy.linalg import lapack
 
 from tuner.projected import projected_fixed
 from tuner.projection import proj_cone, proj_e
-from tuner.quadratic import triu_layout
+from tuner.quadratic import svec, triu_layout
 from tuner.vi import Evaluation, finish
 
 FloatArray = NDArray[np.float64]
@@ -156,6 +156,10 @@ _SMALL_PLAN: tuple[tuple[str, float, int], ...] = (
 )
 
 
+_MULTISTARTS = 8
+_MULTISTART_SEED = 20221
+
+
 def solve_newton(
     a: FloatArray,
     b: FloatArray,
@@ -188,7 +192,12 @@ def solve_newton(
     warm: FloatArray | None = None
     best: Evaluation | None = None
     total = 0
-    for start, scale, iters in plan:
+    for n_try, (start, scale, iters) in enumerate(plan):
+        if n_try == 0 and d <= 40 and r0 is not None and _nullity(r0, k) >= 2:
+            # The 2-step fast path pays off when the answer is (nearly) definite: offline
+            # warm starts have rank >= k - 1 and it certified 153/169 evaluations; online
+            # 15-sample warm starts mostly have rank <= k - 2, where it certified 1/237.
+            continue
         if start == "zero":
             s0 = np.zeros(d)
         elif start == "sphere":
@@ -209,6 +218,27 @@ def solve_newton(
             best = ev
         if ev.converged:
             break
+    if best is not None and not best.converged and d <= 40:
+        # Multistart from fixed pseudo-random points on the ball's boundary (seeded here:
+        # deterministic). The failures of the plan above are mostly batches whose only
+        # solutions found have ||r|| = radius; on those, starts H = c GG' with ||H|| =
+        # radius certified in 6-20 steps where the plan's starts wandered.
+        gen = np.random.default_rng(_MULTISTART_SEED)
+        for n_try in range(_MULTISTARTS):
+            g = gen.standard_normal((k, k))
+            s0 = np.zeros(d)
+            s0[: k * (k + 1) // 2] = svec(g @ g.T)
+            s0 *= radius / max(float(np.linalg.norm(s0)), 1e-300)
+            scale = 100.0 if n_try % 2 == 0 else 1000.0
+            r, its, unique = _newton_run(
+                a, b, k, radius, constant, s0, tol, min(20, max_iter), gamma_scale=scale
+            )
+            total += its
+            ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+            if ev.rel_residual < best.rel_residual:
+                best = ev
+            if ev.converged:
+                break
     if best is not None and not best.converged and fallback_iter > 0:
         # Last resort: fixed-step projected iteration (exact projection), which can reach
         # solutions Newton's merit function cannot (nonmonotone A), then a Newton polish.
@@ -299,6 +329,15 @@ def _newton_run(
         r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
         hist.append(fn)
     return r, max_iter, lu is not None and flag == 0 and _lu_regular(lu)
+
+
+def _nullity(r: FloatArray, k: int) -> int:
+    """Number of eigenvalues of the H block of r at most 1e-12 ||H||_2 (numerical nullity)."""
+    upper, _, _, _, _, _, _ = _layout(k)
+    hmat = np.zeros(k * k)
+    hmat[upper] = np.asarray(r, dtype=np.float64)[: upper.shape[0]] * _inv_weights(k)
+    lam, _q, _info = lapack.dsyevd(hmat.reshape(k, k), compute_v=0, lower=0)
+    return int(np.sum(lam <= 1e-12 * max(float(np.abs(lam).max()), 1e-300)))
 
 
 def _lu_regular(lu: FloatArray) -> bool:
