@@ -13,7 +13,7 @@ import numpy as np
 
 from app import records
 from app.observe import Observation
-from app.phase_tuner import Pending, PhaseTuner
+from app.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
 from sim.gait import PHASES, ImpedanceParams
 from tuner.costs import action_to_delta, delta_to_action
 from tuner.rules import safety_violation
@@ -41,6 +41,20 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
         if t.record_errors(pe, te):
             step.events.append(
                 ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
+            )
+        if t.stalled():
+            assert t.learner is not None
+            t.learner.reactivate(
+                f"the deployed policy kept {t.name} outside the target set for "
+                f"{STALL_UPDATES} updates"
+            )
+            t.stall = 0
+            step.events.append(
+                (
+                    "learning_reactivated",
+                    t.name,
+                    f"{t.name} online learning reactivated: {t.learner.last_decision}",
+                )
             )
         t.last_reset = reset
         if reset or not t.tune or t.learner is None or t.success:

@@ -18,6 +18,11 @@ from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_s
 from tuner.rules import in_target, is_success
 
 FloatArray = NDArray[np.float64]
+STALL_UPDATES = 15
+"""Updates a deployed (not learning) policy may keep its phase outside the target set before
+the engine reactivates online learning. The paper's cost rule alone cannot: a phase with a
+1.6 deg peak error and no timing error costs 0.035 < 0.043, so a deployed policy that holds
+it there is never reactivated although the phase never succeeds."""
 N_HARMONICS = 2
 """Harmonics per phase segment for harmonic features: state dimension 2 * 2 + 1 = 5."""
 
@@ -36,6 +41,8 @@ class Learner(Protocol):
     def observe(
         self, x: FloatArray, u: FloatArray, g: float, x_next: FloatArray, safety_reset: bool = ...
     ) -> bool: ...
+
+    def reactivate(self, reason: str) -> None: ...
 
     def state_dict(self) -> dict[str, Any]: ...
 
@@ -66,6 +73,7 @@ class PhaseTuner:
     success: bool = False
     pending: Pending | None = None
     last_reset: bool = False
+    stall: int = 0  # consecutive updates deployed and outside the target set
 
     @classmethod
     def build(
@@ -115,9 +123,16 @@ class PhaseTuner:
         """
         hit = in_target(peak_error_deg, time_error_frac)
         self.history.append(hit)
+        deployed = self.learner is not None and not self.learner.learning_active
+        self.stall = self.stall + 1 if (deployed and not hit) else 0
         was = self.success
         self.success = self.tune and is_success(self.history)
         return self.success and not was
+
+    def stalled(self) -> bool:
+        """A tuned, unsuccessful phase whose deployed policy has not reached the target set
+        for STALL_UPDATES updates in a row."""
+        return self.tune and not self.success and self.stall >= STALL_UPDATES
 
     def in_target_count(self, window: int = 10) -> int:
         return sum(self.history[-window:])
@@ -148,6 +163,7 @@ class PhaseTuner:
             "costs": list(self.costs),
             "success": self.success,
             "last_reset": self.last_reset,
+            "stall": self.stall,
             "pending": None if self.pending is None else self.pending.__dict__.copy(),
         }
 
@@ -157,5 +173,6 @@ class PhaseTuner:
         self.costs = [float(c) for c in d["costs"]]
         self.success = bool(d["success"])
         self.last_reset = bool(d.get("last_reset", False))
+        self.stall = int(d.get("stall", 0))
         p = d.get("pending")
         self.pending = None if p is None else Pending(**p)

@@ -130,3 +130,19 @@ def test_pause_while_awaiting_approval(harness: H) -> None:
     assert h.manager.get(sid)["reason"] == "awaiting approval"
     h.manager.approve(sid, "clin")
     assert h.manager.stop(sid, "clin")["state"] == "stopped"
+
+
+def test_stalled_deployed_phase_is_reactivated() -> None:
+    from app.phase_tuner import STALL_UPDATES, PhaseTuner
+    from tuner.online import OnlinePICE
+
+    learner = OnlinePICE()
+    learner.learning_active = False  # deployed by early stopping
+    t = PhaseTuner.build("STE", True, "time", learner)
+    for _ in range(STALL_UPDATES - 1):
+        t.record_errors(1.6, 0.0)  # cost 0.035 < 0.043: the cost rule alone never reacts
+    assert not t.stalled()
+    t.record_errors(1.6, 0.0)
+    assert t.stalled()
+    t.record_errors(0.5, 0.0)  # back in target: the streak ends
+    assert not t.stalled() and t.stall == 0
