@@ -5,8 +5,11 @@ proj_E is piecewise smooth (eigenvalue clipping, then scaling into the ball), he
 semismooth; one element of its generalised Jacobian is known in closed form (Daleckii-Krein
 divided differences in the eigenbasis, see _jacobian). Where the Newton matrix
 I - D (I - g A) is nonsingular near a solution, convergence is quadratic. Globalisation: a
-nonmonotone line search, restarts from other points with a larger step g (better separated
-active eigenvalues), and a fixed-step projected iteration as the last resort.
+nonmonotone line search and a portfolio of capped runs from different starts and steps g
+(a larger g separates the active eigenvalues better); for small problems (d <= 40) then a
+seeded multistart on the ball's boundary; for large ones a fixed-step projected iteration
+as the last resort. A VI over the compact E always has a solution, but with a nonmonotone
+A_hat no method is guaranteed to find it: an uncertified result is reported as such.
 """
 
 from __future__ import annotations
@@ -169,7 +172,7 @@ def solve_newton(
     r0: FloatArray | None = None,
     tol: float = 1e-10,
     max_iter: int = 60,
-    fallback_iter: int = 1000,
+    fallback_iter: int | None = None,
 ) -> Evaluation:
     """Semismooth Newton on the natural map (see the module docstring).
 
@@ -177,7 +180,9 @@ def solve_newton(
     LSTD solution), 0 and a point on the ball's boundary - until one certifies; reports the
     best certified (or, failing all, the lowest-residual) point after a capped projected
     iteration and a Newton polish. max_iter caps every run; fallback_iter caps the
-    projected iteration.
+    projected iteration (None: 1000 steps for d > 40, none for d <= 40, where on 1058
+    benchmark evaluations and 370 extra 15-sample batches it certified no evaluation that
+    the plan and the multistart had missed, yet cost ~1000 steps, 20-60 ms, per failure).
     """
     d = a.shape[0]
     plan: list[tuple[str, float, int]]
@@ -239,6 +244,8 @@ def solve_newton(
                 best = ev
             if ev.converged:
                 break
+    if fallback_iter is None:
+        fallback_iter = 0 if d <= 40 else 1000
     if best is not None and not best.converged and fallback_iter > 0:
         # Last resort: fixed-step projected iteration (exact projection), which can reach
         # solutions Newton's merit function cannot (nonmonotone A), then a Newton polish.
