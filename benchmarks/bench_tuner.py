@@ -10,11 +10,13 @@ process noise std 0.05), timing the observe() call that evaluates and improves.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
-from tuner import OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
+import tuner.online as online_mod
+from tuner import Evaluation, OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
 from tuner.features import extract_time_features, harmonic_coefficients
 from tuner.normative import load_curve, reference_phase_labels
 from tuner.pice import evaluate
@@ -129,6 +131,32 @@ def _online(n_learners: int = 12, updates_each: int = 30, repeats: int = 3) -> d
     }
 
 
+def _online_steps(n_learners: int = 12, updates_each: int = 30) -> dict[str, object]:
+    """Solver steps per online update (load-independent, unlike the times): the same runs
+    with tuner.online's evaluate wrapped to record Evaluation.iterations."""
+    steps: list[int] = []
+    original = online_mod.evaluate
+
+    def recording(*args: Any, **kwargs: Any) -> Evaluation:
+        ev = original(*args, **kwargs)
+        steps.append(ev.iterations)
+        return ev
+
+    online_mod.evaluate = recording
+    try:
+        for seed in range(n_learners):
+            _online_run(seed, updates_each)
+    finally:
+        online_mod.evaluate = original
+    arr = np.array(steps)
+    return {
+        "solver_steps_p50": float(np.median(arr)),
+        "solver_steps_p90": float(np.percentile(arr, 90)),
+        "solver_steps_p99": float(np.percentile(arr, 99)),
+        "solver_steps_max": int(arr.max()),
+    }
+
+
 def _features(repeats: int = 400) -> dict[str, object]:
     curve = load_curve()
     labels = reference_phase_labels(curve)
@@ -220,6 +248,8 @@ def run() -> dict[str, object]:
     for key, val in _offline(0.02).items():
         out[f"offline135_noise0.02_{key}"] = val
     for key, val in _online().items():
+        out[f"online_update15_{key}"] = val
+    for key, val in _online_steps().items():
         out[f"online_update15_{key}"] = val
     out.update(_features())
     out.update(_accuracy())
