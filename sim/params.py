@@ -21,13 +21,14 @@ DEFAULT_BOUNDS: Final[ParamBounds] = ParamBounds(
 """Inclusive bounds per phase (STF, STE, SWF, SWE) x (K Nm/deg, theta_e deg, C Nm s/deg)."""
 
 START_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
-    [[4.0, 7.0, 0.06], [4.0, 10.0, 0.06], [0.35, 55.0, 0.015], [0.8, 10.0, 0.08]]
+    [[5.0, 7.5, 0.06], [4.0, 10.0, 0.06], [0.35, 55.0, 0.015], [0.8, 10.0, 0.08]]
 )
-"""Known-safe start set (also the plant's safe_params). STF K is 4, not 6: with a stiffer
+"""Known-safe start set (also the plant's safe_params). STF K is 5, not 6: with a stiffer
 STF spring and theta_e below about 7 deg the heel-strike bump becomes the stance maximum and
-the STF peak time jumps from about 13 % to 5.5 % of the cycle (docs/sim.md)."""
+the STF peak time jumps from about 13 % to 5.5 % of the cycle (docs/sim.md); at K 5 that
+edge lies at theta_e 5-6, about 2 deg below the start."""
 
 NEAR_TARGET_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
-    [[4.0, 9.8, 0.06], [4.0, 13.0, 0.06], [0.35, 49.5, 0.015], [0.8, 13.6, 0.08]]
+    [[5.0, 10.6, 0.06], [4.0, 13.0, 0.06], [0.35, 49.5, 0.015], [0.8, 13.6, 0.08]]
 )
 """A set whose peaks lie inside the PICE target set for the default patient."""
