@@ -211,7 +211,7 @@ def solve_newton(
             if nrm > 0.0:
                 s0 = s0 * (radius / nrm)
         elif start == "warm" and r0 is not None:
-            s0 = proj_e(np.asarray(r0, dtype=np.float64), k, radius, constant)
+            s0 = np.asarray(r0, dtype=np.float64)  # _newton_run projects onto E
         else:
             if warm is None:
                 warm = np.asarray(np.linalg.lstsq(a, b, rcond=None)[0], dtype=np.float64)
@@ -343,6 +343,8 @@ def _nullity(r: FloatArray, k: int) -> int:
     upper, _, _, _, _, _, _ = _layout(k)
     hmat = np.zeros(k * k)
     hmat[upper] = np.asarray(r, dtype=np.float64)[: upper.shape[0]] * _inv_weights(k)
+    if lapack.dpotrf(hmat.reshape(k, k), lower=0)[1] == 0:  # positive definite (cheap test)
+        return 0
     lam, _q, _info = lapack.dsyevd(hmat.reshape(k, k), compute_v=0, lower=0)
     return int(np.sum(lam <= 1e-12 * max(float(np.abs(lam).max()), 1e-300)))
 
