@@ -22,9 +22,8 @@ def make_plant(
 ) -> Plant:
     """Build the plant a session runs on; unknown presets give InvalidInputError."""
     if isinstance(plant, SimPlantSpec):
-        from sim.plant import SimPlant
-
         from sim.patients import UnknownPatientError, get_patient
+        from sim.plant import SimPlant
 
         try:
             person = get_patient(plant.preset)
