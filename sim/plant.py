@@ -92,13 +92,21 @@ class SimPlant:
         return self._desc
 
     def apply(self, params: ImpedanceParams) -> None:
-        """Validate against the bounds (OutOfBoundsError, nothing applied) and apply."""
+        """Validate against the bounds (OutOfBoundsError, nothing applied) and apply.
+
+        Thread-safe against a running walk (an emergency reset_to_safe from another
+        thread takes effect at the walker's next 5 ms tick).
+        """
         self._desc.bounds.check(params)
         self._walker.set_impedance(params.to_array())
         self._params = params
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
-        """Walk n_cycles gait cycles; flagged cycles (fall, incomplete) are included."""
+        """Walk n_cycles gait cycles; flagged cycles (fall, incomplete) are included.
+
+        stop() from another thread ends a walk early: the cycles completed so far are
+        returned (the session engine forms no sample from a walk cut short by stop).
+        """
         if self._stopped:
             raise PlantError("the sim plant was stopped: create a new SimPlant to walk again")
         if n_cycles < 0:
@@ -106,7 +114,7 @@ class SimPlant:
         out: list[GaitCycle] = []
         falls_row = 0
         wall0, sim0 = time.perf_counter(), self._walker.t_s
-        while len(out) < n_cycles:
+        while len(out) < n_cycles and not self._stopped:
             c = self._walker.run(1)[0]
             out.append(c)
             falls_row = falls_row + 1 if "fall" in c.flags else 0
@@ -116,9 +124,9 @@ class SimPlant:
                     "parameters; call reset_to_safe() before walking again"
                 )
             if self.pace is not None:
-                ahead = (self._walker.t_s - sim0) / self.pace - (time.perf_counter() - wall0)
-                if ahead > 0:
-                    time.sleep(ahead)
+                due = wall0 + (self._walker.t_s - sim0) / self.pace
+                while not self._stopped and (ahead := due - time.perf_counter()) > 0:
+                    time.sleep(min(ahead, 0.05))
         return out
 
     def reset_to_safe(self) -> None:

@@ -124,6 +124,8 @@ class Walker:
         self._pk_act = self.m.actuator("p_knee").id
         self._g = self.dims.gain_scale
         self._knee_gains = np.zeros((4, 3))
+        self._dirty = False
+        self._running = False
         self.t_s = 0.0
         self._tick = 0
         self._buf: list[tuple[float, float, float, float, int]] | None = None
@@ -170,10 +172,18 @@ class Walker:
         self._intact_stance = stance
 
     def set_impedance(self, params: NDArray[np.float64]) -> None:
-        """Use a (4, 3) array of (K Nm/deg, theta_e deg, C Nm s/deg) per phase from now on."""
+        """Use a (4, 3) array of (K Nm/deg, theta_e deg, C Nm s/deg) per phase from now on.
+
+        Safe to call from another thread while run() is walking (an emergency reset): the
+        new gains are swapped in as one array and written to the actuator by the physics
+        thread at its next 5 ms tick (or at once when the walker is idle).
+        """
         a = np.asarray(params, dtype=np.float64)
         self._knee_gains = np.stack([a[:, 0] * _R2D, a[:, 1] * _D2R, a[:, 2] * _R2D], axis=1)
-        self._apply_knee(self.fsm.phase)
+        self._dirty = True
+        if not self._running:
+            self._dirty = False
+            self._apply_knee(self.fsm.phase)
 
     def _apply_knee(self, phase: int) -> None:
         kp, th, kv = self._knee_gains[phase]
@@ -231,7 +241,11 @@ class Walker:
         resync, stance_end = cfg.resync_after_s, cfg.stance_end_s
         s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
         record_poses = self.record_poses
+        self._running = True
         while len(out) < n_cycles:
+            if self._dirty:
+                self._dirty = False
+                self._apply_knee(phase)
             s = s + dt * inv_t
             if hold_on and s >= hold and il_prev < thr:
                 s = hold
@@ -289,6 +303,10 @@ class Walker:
                 s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
                 buf, poses, phase, skip = None, [], fsm.phase, cfg.warmup_cycles
         self._s, self._il_prev = s, il_prev
+        self._running = False
+        if self._dirty:
+            self._dirty = False
+            self._apply_knee(fsm.phase)
         self.t_s, self._tick = t, tick
         self._buf, self._poses, self._t_hs = buf, poses, t_hs
         return out

@@ -76,3 +76,14 @@ def test_repeated_falls_raise_a_plant_fault() -> None:
 def test_pace_must_be_positive() -> None:
     with pytest.raises(PlantError, match="pace"):
         SimPlant("default", pace=0.0)
+
+
+def test_stop_from_another_thread_cuts_a_paced_walk_short() -> None:
+    import threading
+
+    p = SimPlant("default", pace=1.0)  # real time: 40 cycles would take about 50 s
+    threading.Timer(0.3, p.reset_to_safe).start()
+    threading.Timer(0.6, p.stop).start()
+    cycles = p.walk(40)
+    assert len(cycles) < 40
+    assert p.params == START_PARAMS
