@@ -13,6 +13,7 @@ from typing import Final, Literal
 
 import numpy as np
 
+from sim.fsm import FSMConfig
 from sim.gait import (
     GaitCycle,
     ImpedanceParams,
@@ -22,7 +23,7 @@ from sim.gait import (
 )
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import Patient, get_patient
-from sim.walker import Walker
+from sim.walker import Walker, WalkerConfig
 
 Mode = Literal["level", "ramp_up", "ramp_down"]
 MODES: Final[dict[str, float]] = {"level": 0.0, "ramp_up": 5.0, "ramp_down": -5.0}
@@ -39,6 +40,8 @@ class SimPlant:
         seed: seed of the stride-to-stride variability (combined with patient.seed).
         pace: None runs as fast as possible; 1.0 real time, 2.0 twice real time.
         record_poses: fill GaitCycle.poses with (frames, bodies, 7) pos+quat at ~29 Hz.
+        fsm_config: phase-detection thresholds (sim.fsm.FSMConfig), default as on a device.
+        walker_config: intact-side gains and gait-clock settings (sim.walker.WalkerConfig).
     """
 
     def __init__(
@@ -48,6 +51,8 @@ class SimPlant:
         seed: int = 0,
         pace: float | None = None,
         record_poses: bool = False,
+        fsm_config: FSMConfig | None = None,
+        walker_config: WalkerConfig | None = None,
     ) -> None:
         self.patient = get_patient(patient) if isinstance(patient, str) else patient
         if mode not in MODES:
@@ -58,7 +63,12 @@ class SimPlant:
         self.seed = int(seed)
         self.pace = pace
         self._walker = Walker(
-            self.patient, slope_deg=MODES[mode], seed=self.seed, record_poses=record_poses
+            self.patient,
+            slope_deg=MODES[mode],
+            seed=self.seed,
+            fsm_config=fsm_config,
+            config=walker_config,
+            record_poses=record_poses,
         )
         self._desc = PlantDescription(
             kind="sim",

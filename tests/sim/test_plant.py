@@ -87,3 +87,12 @@ def test_stop_from_another_thread_cuts_a_paced_walk_short() -> None:
     cycles = p.walk(40)
     assert len(cycles) < 40
     assert p.params == START_PARAMS
+
+
+def test_fsm_thresholds_are_configuration() -> None:
+    from sim.fsm import FSMConfig
+
+    late = SimPlant("default", fsm_config=FSMConfig(heel_strike_bw=0.6))
+    early = SimPlant("default")
+    a, b = late.walk(2)[-1], early.walk(2)[-1]
+    assert a.load_n[0] > 0.6 * a.body_weight_n > b.load_n[0]  # STF starts at a higher load
