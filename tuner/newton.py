@@ -3,7 +3,7 @@
 Solves F_g(r) = r - proj_E(r - g (A r - b)) = 0 (same zeros for every step g > 0).
 proj_E is piecewise smooth (eigenvalue clipping, then scaling into the ball), hence strongly
 semismooth; one element of its generalised Jacobian is known in closed form (Daleckii-Krein
-divided differences in the eigenbasis, see _jacobian). Where the Newton matrix
+divided differences in the eigenbasis, see tuner.natural_map). Where the Newton matrix
 I - D (I - g A) is nonsingular near a solution, convergence is quadratic. Globalisation: a
 nonmonotone line search and a portfolio of capped runs from different starts and steps g
 (a larger g separates the active eigenvalues better); for small problems (d <= 40) then a
@@ -15,128 +15,18 @@ A_hat no method is guaranteed to find it: an uncertified result is reported as s
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from tuner.natural_map import jacobian, nullity, project
 from tuner.projected import projected_fixed
 from tuner.projection import proj_cone, proj_e
-from tuner.quadratic import svec, triu_layout
-from tuner.vi import Evaluation, finish
+from tuner.quadratic import split_r, svec
+from tuner.vi import Evaluation
 
 FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.intp]
-
-
-@lru_cache(maxsize=32)
-def _layout(
-    k: int,
-) -> tuple[IntArray, IntArray, FloatArray, IntArray, FloatArray, IntArray, IntArray]:
-    """Flat index tables for svec <-> matrix and for the eigenbasis map T (constants per k)."""
-    i, j, w = triu_layout(k)
-    upper = i * k + j
-    lower = j * k + i
-    # T[lp, l] = w_lp w_l / 2 (Q[i_l, a] Q[j_l, b] + Q[j_l, a] Q[i_l, b]), lp = (a, b):
-    # flat indices into Q of the four factors, laid out [lp, l].
-    ia, ja = i[:, None], j[:, None]  # a = i_lp, b = j_lp (rows)
-    il, jl = i[None, :], j[None, :]  # i_l, j_l (columns)
-    quad = np.stack([il * k + ia, jl * k + ja, jl * k + ia, il * k + ja]).reshape(4, -1)
-    wwh = w[:, None] * w[None, :] / 2.0
-    for arr in (upper, lower, quad, wwh):
-        arr.setflags(write=False)
-    return upper, lower, w, quad, wwh, i, j
-
-
-@lru_cache(maxsize=32)
-def _inv_weights(k: int) -> FloatArray:
-    """1 / w of the svec weights (constants per k)."""
-    winv = 1.0 / _layout(k)[2]
-    winv.setflags(write=False)
-    return winv
-
-
-def _project(
-    y: FloatArray, k: int, radius: float, constant: bool
-) -> tuple[FloatArray, tuple[FloatArray, FloatArray, float]]:
-    """proj_E(y) and what its Jacobian needs (eigenvalues, eigenvectors, cone-point norm)."""
-    upper, lower, w, _, _, _, _ = _layout(k)
-    nb = upper.shape[0]
-    ymat = np.zeros(k * k)
-    ymat[upper] = y[:nb] * _inv_weights(k)  # LAPACK dsyevd reads the upper triangle only
-    lam, q, info_ = lapack.dsyevd(ymat.reshape(k, k), lower=0)
-    if info_ != 0:
-        ymat[lower] = ymat[upper]
-        lam, q = np.linalg.eigh(ymat.reshape(k, k))
-    if lam[0] >= 0.0:  # already PSD: the cone part is y itself
-        p = y.copy()
-    elif lam[-1] <= 0.0:
-        p = np.zeros_like(y)
-    else:
-        p = np.empty_like(y)
-        pos = lam > 0.0
-        qp = q[:, pos]
-        p[:nb] = ((qp * lam[pos]) @ qp.T).ravel()[upper] * w
-    if constant:
-        p[nb] = max(float(y[nb]), 0.0)
-    nrm = math.sqrt(float(p @ p))
-    if nrm > radius:
-        p *= radius / nrm
-    return p, (lam, q, nrm)
-
-
-def _jacobian(
-    y: FloatArray,
-    p: FloatArray,
-    info: tuple[FloatArray, FloatArray, float],
-    k: int,
-    radius: float,
-    constant: bool,
-) -> FloatArray:
-    """One element of the generalised Jacobian of proj_E at y (d x d).
-
-    PSD part: T' diag(omega) T with T the orthogonal map svec(X) -> svec(Q'XQ) and omega the
-    divided differences of max(., 0) on the eigenvalues (Daleckii-Krein); ball part: the
-    derivative of y -> radius y / ||y|| when the cone point lies outside the ball.
-    """
-    lam, q, nrm = info
-    upper, _, _, quad, wwh, i, j = _layout(k)
-    nb = upper.shape[0]
-    d = y.shape[0]
-    if lam[0] > 0.0:
-        dpsd = np.eye(nb)
-    elif lam[-1] > 0.0:
-        li, lj = lam[i], lam[j]
-        dl = li - lj
-        pl = np.maximum(lam, 0.0)
-        close = np.abs(dl) <= 1e-12 * max(1.0, -float(lam[0]), float(lam[-1]))
-        omega = (pl[i] - pl[j]) / np.where(close, 1.0, dl)
-        if close.any():
-            omega[close] = (li + lj > 0.0)[close]
-        m = q.ravel()[quad]
-        t = wwh * (m[0] * m[1] + m[2] * m[3]).reshape(nb, nb)
-        dpsd = t.T @ (omega[:, None] * t)
-    else:
-        dpsd = np.zeros((nb, nb))
-    if d == nb and nrm <= radius:
-        return dpsd
-    jac = np.zeros((d, d))
-    jac[:nb, :nb] = dpsd
-    if constant:
-        jac[nb, nb] = 1.0 if y[nb] > 0.0 else 0.0
-    if nrm > radius:
-        ph = p / radius
-        jac = (radius / nrm) * (jac - np.outer(ph, ph @ jac))
-    return jac
-
-
-def _proj_jacobian(
-    y: FloatArray, k: int, radius: float, constant: bool
-) -> tuple[FloatArray, FloatArray]:
-    """proj_E(y) and one element of its generalised Jacobian (d x d)."""
-    p, info = _project(y, k, radius, constant)
-    return p, _jacobian(y, p, info, k, radius, constant)
 
 
 # Attempt plan for small problems (d <= 40: the 5 x 5 H of one knee phase), measured on
@@ -198,7 +88,7 @@ def solve_newton(
     best: Evaluation | None = None
     total = 0
     for n_try, (start, scale, iters) in enumerate(plan):
-        if n_try == 0 and d <= 40 and r0 is not None and _nullity(r0, k) >= 2:
+        if n_try == 0 and d <= 40 and r0 is not None and nullity(r0, k) >= 2:
             # The 2-step fast path pays off when the answer is (nearly) definite: offline
             # warm starts have rank >= k - 1 and it certified 153/169 evaluations; online
             # 15-sample warm starts mostly have rank <= k - 2, where it certified 1/237.
@@ -218,7 +108,7 @@ def solve_newton(
             s0 = warm
         r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, iters, gamma_scale=scale)
         total += its
-        ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+        ev = _finish(a, b, r, k, radius, constant, total, tol, unique)
         if best is None or ev.rel_residual < best.rel_residual:
             best = ev
         if ev.converged:
@@ -239,7 +129,7 @@ def solve_newton(
                 a, b, k, radius, constant, s0, tol, min(20, max_iter), gamma_scale=scale
             )
             total += its
-            ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+            ev = _finish(a, b, r, k, radius, constant, total, tol, unique)
             if ev.rel_residual < best.rel_residual:
                 best = ev
             if ev.converged:
@@ -252,7 +142,7 @@ def solve_newton(
         r, its = projected_fixed(a, b, k, radius, constant, best.r, tol, fallback_iter)
         r, its2, unique = _newton_run(a, b, k, radius, constant, r, tol, 20, gamma_scale=1.0)
         total += its + its2
-        ev = finish(a, b, r, k, radius, constant, total, "newton", tol, unique)
+        ev = _finish(a, b, r, k, radius, constant, total, tol, unique)
         if ev.rel_residual < best.rel_residual:
             best = ev
     assert best is not None
@@ -298,7 +188,7 @@ def _newton_run(
     bscale = float(np.linalg.norm(b))
     r = proj_e(r0, k, radius, constant)
     y = m_gam @ r + gb
-    p, info = _project(y, k, radius, constant)
+    p, info = project(y, k, radius, constant)
     f = r - p
     fn = math.sqrt(float(f @ f))
     hist = [fn]
@@ -307,10 +197,10 @@ def _newton_run(
     for it in range(max_iter):
         if fn * bound <= tol * max(math.sqrt(float(r @ r)), bscale, 1e-300):
             if lu is None:
-                jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
+                jac = eye - jacobian(y, p, info, k, radius, constant) @ m_gam
                 lu, _piv, flag = lapack.dgetrf(jac)
             return r, it, flag == 0 and _lu_regular(lu)
-        jac = eye - _jacobian(y, p, info, k, radius, constant) @ m_gam
+        jac = eye - jacobian(y, p, info, k, radius, constant) @ m_gam
         lu, _piv, step, flag = lapack.dgesv(jac, -f)
         if flag != 0 or not math.isfinite(float(step.sum())):
             step = np.linalg.lstsq(jac, -f, rcond=None)[0]
@@ -320,7 +210,7 @@ def _newton_run(
         for _ in range(20):
             rn = r + t * step
             yn = m_gam @ rn + gb
-            pn, infon = _project(yn, k, radius, constant)
+            pn, infon = project(yn, k, radius, constant)
             fnew = rn - pn
             fnn = math.sqrt(float(fnew @ fnew))
             if fnn <= (1.0 - 1e-4 * t) * ref:
@@ -330,7 +220,7 @@ def _newton_run(
         if not accepted:  # projected (fixed-point) step: always defined
             rn = p
             yn = m_gam @ rn + gb
-            pn, infon = _project(yn, k, radius, constant)
+            pn, infon = project(yn, k, radius, constant)
             fnew = rn - pn
             fnn = math.sqrt(float(fnew @ fnew))
         r, y, p, info, f, fn = rn, yn, pn, infon, fnew, fnn
@@ -338,15 +228,29 @@ def _newton_run(
     return r, max_iter, lu is not None and flag == 0 and _lu_regular(lu)
 
 
-def _nullity(r: FloatArray, k: int) -> int:
-    """Number of eigenvalues of the H block of r at most 1e-12 ||H||_2 (numerical nullity)."""
-    upper, _, _, _, _, _, _ = _layout(k)
-    hmat = np.zeros(k * k)
-    hmat[upper] = np.asarray(r, dtype=np.float64)[: upper.shape[0]] * _inv_weights(k)
-    if lapack.dpotrf(hmat.reshape(k, k), lower=0)[1] == 0:  # positive definite (cheap test)
-        return 0
-    lam, _q, _info = lapack.dsyevd(hmat.reshape(k, k), compute_v=0, lower=0)
-    return int(np.sum(lam <= 1e-12 * max(float(np.abs(lam).max()), 1e-300)))
+def _finish(
+    a: FloatArray,
+    b: FloatArray,
+    r: FloatArray,
+    k: int,
+    radius: float,
+    constant: bool,
+    iterations: int,
+    tol: float,
+    unique: bool,
+) -> Evaluation:
+    """Certificate of one run, as tuner.vi.finish but with Newton's leaner projection.
+
+    r is projected onto E first (iterates may leave E; the answer never does), then the
+    natural residual ||r - proj_E(r - (A r - b))|| is computed with the same exact
+    projection (eigenvalue clipping, then scaling into the ball).
+    """
+    r, _ = project(r, k, radius, constant)
+    f = r - project(r - (a @ r - b), k, radius, constant)[0]
+    res = math.sqrt(float(f @ f))
+    scale = max(math.sqrt(float(r @ r)), math.sqrt(float(b @ b)), 1e-300)
+    h, c = split_r(r, k, constant)
+    return Evaluation(r, h, c, res, res / scale, iterations, "newton", res / scale <= tol, unique)
 
 
 def _lu_regular(lu: FloatArray) -> bool:
