@@ -61,9 +61,11 @@ def lstd_system(
     constant: bool = False,
 ) -> tuple[FloatArray, FloatArray]:
     """(A_hat, b_hat) of eq. 19 with unit importance weights (see the module docstring)."""
-    phi = quad_features(np.concatenate([x, u], axis=1), constant)
-    phi_next = quad_features(np.concatenate([x_next, u_next], axis=1), constant)
-    n = phi.shape[0]
+    n = x.shape[0]
+    # One feature call for the pairs and the next pairs (stacked): fewer numpy calls.
+    z = np.concatenate([np.concatenate([x, x_next]), np.concatenate([u, u_next])], axis=1)
+    both = quad_features(z, constant)
+    phi, phi_next = both[:n], both[n:]
     a = phi.T @ (phi - discount * phi_next) / n
     b = phi.T @ g / n
     return a, b
