@@ -22,7 +22,7 @@ from scipy.linalg import lapack
 
 from tuner.natural_map import jacobian, nullity, project
 from tuner.projected import projected_fixed
-from tuner.projection import proj_cone, proj_e
+from tuner.projection import proj_cone
 from tuner.quadratic import split_r, svec
 from tuner.vi import Evaluation
 
@@ -186,7 +186,7 @@ def _newton_run(
     gb = gam * b
     m_gam = eye - gam * a
     bscale = float(np.linalg.norm(b))
-    r = proj_e(r0, k, radius, constant)
+    r = project(np.asarray(r0, dtype=np.float64), k, radius, constant)[0]
     y = m_gam @ r + gb
     p, info = project(y, k, radius, constant)
     f = r - p
