@@ -62,7 +62,8 @@ class SessionEngine:
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.patient_id = store.get_session(session_id)["patient_id"]
         self.approve_mode = spec.approve_mode
-        self.walk_end_wall_s: float | None = None
+        self._walked: list[GaitCycle] = []  # cycles of the update being walked
+        self._walked_ends: list[float] = []  # wall time (Unix s) each was reported
         if resume is None:
             self.k = 0
             self.params = self.safe
@@ -119,6 +120,8 @@ class SessionEngine:
         way, the reset may have come first, so the safe set is applied once more after it.
         A lost link pauses the session here like a lost walk does (app.engine._link_lost).
         """
+        if params != self.params:  # cycles walked under other parameters are not this update's
+            self._walked, self._walked_ends = [], []
         while True:
             if self.control.estop:
                 return False
@@ -182,8 +185,7 @@ class SessionEngine:
                 self.plant.stop()
                 return "failed"
             try:
-                cycles = self.plant.walk(self.spec.cycles_per_update)
-                self.walk_end_wall_s = time.time()
+                cycles, ends = self._walk()
             except LinkLostError as e:
                 self._link_lost(str(e))
                 continue
@@ -195,9 +197,26 @@ class SessionEngine:
                 return "failed"
             if self.control.ending:
                 continue  # a walk cut short by stop: no sample is formed from it
-            end = self._update(cycles)
+            end = self._update(cycles, ends)
             if end:
                 return end
+
+    def _walk(self) -> tuple[list[GaitCycle], list[float]]:
+        """Walk one update's cycles one at a time and publish each as soon as it ends, so a
+        viewer sees it at once. Cycles walked before a lost link are kept for the retry (the
+        same parameters are re-applied); a walk cut short by stop returns what it has."""
+        while len(self._walked) < self.spec.cycles_per_update and not self.control.ending:
+            got = self.plant.walk(1)
+            for c in got:
+                t_end = time.time()
+                self._walked.append(c)
+                self._walked_ends.append(t_end)
+                records.publish_cycle(self.bus, self.sid, self.k + 1, c, t_end)
+            if not got:
+                break
+        cycles, ends = self._walked, self._walked_ends
+        self._walked, self._walked_ends = [], []
+        return cycles, ends
 
     def _end(self) -> str:
         """Stand down after stop, emergency stop or shutdown."""
@@ -274,7 +293,7 @@ class SessionEngine:
         return self._apply(self.params) if reapply else True
 
     # -- one impedance update ---------------------------------------------------------------
-    def _update(self, cycles: list[GaitCycle]) -> str | None:
+    def _update(self, cycles: list[GaitCycle], ends: list[float]) -> str | None:
         obs = observe(cycles, self.targets)
         if obs is None:
             self.bad_walks += 1
@@ -302,9 +321,9 @@ class SessionEngine:
             step,
             cycles,
             self.snapshot(),
-            self.walk_end_wall_s,
+            ends,
         )
-        records.publish_update(self.bus, self.sid, self.k, step, cycles, self.walk_end_wall_s)
+        records.publish_update(self.bus, self.sid, self.k, step)
         if all(t.success for t in self.tuners if t.tune):
             self._event("succeeded", f"all tuned phases succeeded after {self.k} updates")
             self._state("succeeded", f"success after {self.k} updates", ended=True)

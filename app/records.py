@@ -181,9 +181,13 @@ def commit_update(
     step: Step,
     cycles: Sequence[GaitCycle],
     snapshot: dict[str, Any],
-    walk_end_wall_s: float | None = None,
+    cycle_ends_wall_s: Sequence[float] | None = None,
 ) -> None:
-    """Write the whole update in one BEGIN IMMEDIATE transaction."""
+    """Write the whole update in one BEGIN IMMEDIATE transaction.
+
+    cycle_ends_wall_s: wall time (Unix s) at which each cycle was reported; estimated from
+    the plant's timestamps when absent.
+    """
     now = time.time()
     phases = {t.name: phase_payload(step, i) for i, t in enumerate(step.tuners)}
     assert step.params is not None
@@ -245,7 +249,7 @@ def commit_update(
                         "created_at": now,
                     },
                 )
-        ends = cycle_end_wall_s(cycles, walk_end_wall_s or now)
+        ends = cycle_end_wall_s(cycles, now) if cycle_ends_wall_s is None else cycle_ends_wall_s
         for c, t_end in zip(cycles, ends, strict=True):
             store.insert(db, "gait_cycles", _cycle_row(sid, k, c, t_end))
         for kind, phase, message in step.events:
@@ -253,34 +257,32 @@ def commit_update(
         store.set_session(db, sid, update_index=k, engine=snapshot)
 
 
-def publish_update(
-    bus: Bus,
-    sid: str,
-    k: int,
-    step: Step,
-    cycles: Sequence[GaitCycle],
-    walk_end_wall_s: float | None = None,
-) -> None:
-    """Publish the cycle, update and event messages of a committed update."""
-    ends = cycle_end_wall_s(cycles, walk_end_wall_s or time.time())
+def cycle_message(k: int, c: GaitCycle, t_end_wall_s: float) -> dict[str, Any]:
+    """The `cycle` message of docs/stream-messages.md (profile resampled to 101 points)."""
     pct = np.linspace(0.0, 100.0, 101)
-    for c, t_end in zip(cycles, ends, strict=True):
-        z = np.linspace(0.0, 1.0, c.n_samples)
-        ph = np.asarray(c.phase)[np.clip(np.searchsorted(z, pct / 100.0), 0, c.n_samples - 1)]
-        bus.publish(
-            sid,
-            {
-                "type": "cycle",
-                "update_index": k,
-                "cycle_index": int(c.index),
-                "duration_s": float(c.duration_s),
-                "flags": sorted(c.flags),
-                "pct": pct,
-                "knee_angle_deg": resample_cycle(c.knee_angle_deg, 101, c.t_s),
-                "phase": ph.astype(int),
-                "t_cycle_end_s": t_end,
-            },
-        )
+    z = np.linspace(0.0, 1.0, c.n_samples)
+    ph = np.asarray(c.phase)[np.clip(np.searchsorted(z, pct / 100.0), 0, c.n_samples - 1)]
+    return {
+        "type": "cycle",
+        "update_index": k,
+        "cycle_index": int(c.index),
+        "duration_s": float(c.duration_s),
+        "flags": sorted(c.flags),
+        "pct": pct,
+        "knee_angle_deg": resample_cycle(c.knee_angle_deg, 101, c.t_s),
+        "phase": ph.astype(int),
+        "t_cycle_end_s": t_end_wall_s,
+    }
+
+
+def publish_cycle(bus: Bus, sid: str, k: int, c: GaitCycle, t_end_wall_s: float) -> None:
+    """Publish one gait cycle as soon as the plant reports it (display only; the tuner's
+    sample is committed with the whole update)."""
+    bus.publish(sid, cycle_message(k, c, t_end_wall_s))
+
+
+def publish_update(bus: Bus, sid: str, k: int, step: Step) -> None:
+    """Publish the update and event messages of a committed update (its cycles went live)."""
     assert step.params is not None
     bus.publish(
         sid,
@@ -311,6 +313,7 @@ __all__ = [
     "Step",
     "commit_update",
     "event",
+    "publish_cycle",
     "publish_event",
     "publish_update",
     "save_engine",

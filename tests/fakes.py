@@ -74,6 +74,9 @@ class FakePlant:
         self.linked = True
         self._cycle = 0
         self._t = 0.0
+        self.cycles_per_update = 4  # the engine's default; scripts count groups of these
+        self._cycles_in_group = 0
+        self._group_action: dict[str, Any] | None = None
 
     def describe(self) -> PlantDescription:
         return PlantDescription(kind="fake", name="fake", bounds=BOUNDS, safe_params=self._safe)
@@ -112,8 +115,16 @@ class FakePlant:
         return peak, np.clip(tfrac, [0.05, 0.3, 0.6, 0.9], [0.2, 0.5, 0.8, 0.99])
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
-        self.walk_calls += 1
-        action = self.script.get(self.walk_calls)
+        """Walk n cycles. Scripts are keyed by update walk: the k-th group of
+        cycles_per_update cycles (the engine walks an update's cycles one call at a time)."""
+        first_of_group = self._cycles_in_group == 0
+        if first_of_group:
+            self.walk_calls += 1
+        action = self.script.get(self.walk_calls) if first_of_group else None
+        if isinstance(action, dict):
+            self._group_action = action
+        elif first_of_group:
+            self._group_action = None
         if action == "link_lost":
             self.linked = False
         if not self.linked:
@@ -123,12 +134,13 @@ class FakePlant:
         if self.delay_s:
             time.sleep(self.delay_s)
         offset = np.zeros(4)
-        if isinstance(action, dict):
-            for name, v in action.get("peak_offset_deg", {}).items():
+        if self._group_action is not None:
+            for name, v in self._group_action.get("peak_offset_deg", {}).items():
                 offset[PHASES.index(name)] = v
         with self._lock:
             params = self.params
         peak, tfrac = self.peaks(params)
+        self._cycles_in_group = (self._cycles_in_group + n_cycles) % self.cycles_per_update
         return [self._cycle_of(peak + offset, tfrac) for _ in range(n_cycles)]
 
     def _cycle_of(self, peak: np.ndarray, tfrac: np.ndarray) -> GaitCycle:

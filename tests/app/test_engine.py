@@ -32,8 +32,12 @@ def test_session_stores_every_update(harness: H) -> None:
     assert len(samples) == 19 * 4  # the first update only opens the transitions
     cycles = h.store.list_cycles(sid)
     assert len(cycles) == 20 * 4
-    ends = [c["t_end_wall_s"] for c in cycles[:4]]  # one walk: ends spaced by cycle durations
-    assert ends == sorted(ends) and abs((ends[1] - ends[0]) - cycles[1]["duration_s"]) < 0.02
+    ends = [c["t_end_wall_s"] for c in cycles]  # wall time each cycle was reported
+    assert ends == sorted(ends)
+    live = [m for m in _messages(h, sid) if m["type"] == "cycle"]  # published as each ended
+    assert [m["t_cycle_end_s"] for m in live] == ends
+    first_update = next(i for i, m in enumerate(_messages(h, sid)) if m["type"] == "update")
+    assert [m["type"] for m in _messages(h, sid)[:first_update]].count("cycle") == 4
     for u in ups:  # every applied parameter set is inside the plant's bounds
         from sim.gait import ImpedanceParams
 
