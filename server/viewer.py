@@ -39,9 +39,7 @@ class Viewer3D:
         self.port = int(self.server.get_port())
         self.host = host
         self.server.scene.set_up_direction("+z")
-        self.server.gui.configure_theme(
-            control_layout="collapsible", show_logo=False, show_share_button=False
-        )
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False)
         self.server.initial_camera.position = (1.3, -3.4, 1.3)
         self.server.initial_camera.look_at = (0.85, 0.0, 0.7)  # walker left of the panel
         self.server.scene.add_grid("/ground", width=6.0, height=2.0, cell_size=0.25)
