@@ -55,6 +55,7 @@ class SessionEngine:
     ) -> None:
         self.store, self.bus, self.sid, self.spec = store, bus, session_id, spec
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
+        self.started_by = control.actor  # who pressed start (or resume after a crash)
         desc = plant.describe()
         self.bounds = desc.bounds
         self.safe = spec.initial() or desc.safe_params
@@ -167,7 +168,7 @@ class SessionEngine:
         self._event(
             "resumed_after_crash" if resumed else "started",
             f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'}",
-            actor="system",
+            actor=self.started_by,
         )
         if not self._apply(self.params):
             return self._end()

@@ -92,8 +92,10 @@ def test_pause_resume_and_stop(harness: H) -> None:
     assert h.store.get_session(sid)["update_index"] >= k + 2
     end = h.manager.stop(sid, "clin")
     assert end["state"] == "stopped" and h.plants[0].stopped
-    kinds = [e["kind"] for e in h.store.list_events(sid)]
+    events = h.store.list_events(sid)
+    kinds = [e["kind"] for e in events]
     assert kinds[:1] == ["started"] and {"paused", "resumed", "stopped"} <= set(kinds)
+    assert events[0]["actor"] == "tester"  # who pressed start, not "system"
     actions = [a["action"] for a in h.store.list_audit(sid)]
     assert actions == [
         "session.create",
