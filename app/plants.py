@@ -19,8 +19,12 @@ def make_plant(
     patient: dict[str, Any] | None = None,
     mode: str = "level",
     seed: int = 0,
+    record_poses: bool = False,
 ) -> Plant:
-    """Build the plant a session runs on; unknown presets give InvalidInputError."""
+    """Build the plant a session runs on; unknown presets give InvalidInputError.
+
+    record_poses asks a sim plant for body poses per cycle (the 3D view); a device ignores it.
+    """
     if isinstance(plant, SimPlantSpec):
         from sim.patients import UnknownPatientError, get_patient
         from sim.plant import SimPlant
@@ -31,7 +35,7 @@ def make_plant(
             raise InvalidInputError(
                 str(e), field="plant.preset", fix="use a listed preset"
             ) from None
-        return SimPlant(person, mode=mode, seed=seed, pace=plant.pace)
+        return SimPlant(person, mode=mode, seed=seed, pace=plant.pace, record_poses=record_poses)
     from app.device.plant import DeviceLinkPlant
 
     return DeviceLinkPlant(plant.address, plant.pairing_key, timeout_s=plant.timeout_s)

@@ -17,7 +17,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, Protocol
 
-from app.errors import InvalidInputError
 from app.plant import Plant
 from app.plants import make_plant
 from app.specs import DevicePlantSpec, SimPlantSpec
@@ -89,16 +88,7 @@ def tapping_factory(sink_of: Callable[[], PoseSink | None], base: Factory | None
         sink, sid = sink_of(), _launching.get()
         if base is not None or sink is None or sid is None or not isinstance(spec, SimPlantSpec):
             return fallback(spec, patient, mode, seed)
-        from sim.patients import UnknownPatientError, get_patient
-        from sim.plant import SimPlant
-
-        try:
-            person = get_patient(spec.preset)
-        except UnknownPatientError as e:
-            raise InvalidInputError(
-                str(e), field="plant.preset", fix="use a listed preset"
-            ) from None
-        plant = SimPlant(person, mode=mode, seed=seed, pace=spec.pace, record_poses=True)
+        plant = make_plant(spec, patient, mode, seed, record_poses=True)
         return PoseTap(plant, sid, sink)
 
     return make
