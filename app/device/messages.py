@@ -8,6 +8,7 @@ field is rejected with ErrorCode.BAD_FIELD naming the field. Units are those of 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, Final
 
 import numpy as np
@@ -85,7 +86,10 @@ def _is_num(v: Any) -> bool:
     return (_is_int(v) or isinstance(v, float)) and math.isfinite(v)
 
 
-def _check_params(field: str, v: Any) -> None:
+def _check_table(
+    field: str, v: Any, valid: Callable[[Any], bool], why: Callable[[Any], str]
+) -> None:
+    """A {phase: {parameter: value}} object with exactly the 4 phases and 3 parameters."""
     if not isinstance(v, dict) or set(v) != set(PHASES):
         raise _bad(field, f"need an object with exactly the phases {', '.join(PHASES)}")
     for p in PHASES:
@@ -93,23 +97,25 @@ def _check_params(field: str, v: Any) -> None:
         if not isinstance(row, dict) or set(row) != set(PARAM_NAMES):
             raise _bad(f"{field}.{p}", f"need exactly {', '.join(PARAM_NAMES)}")
         for k in PARAM_NAMES:
-            if not _is_num(row[k]):
-                raise _bad(f"{field}.{p}.{k}", f"{row[k]!r} is not a finite number")
+            if not valid(row[k]):
+                raise _bad(f"{field}.{p}.{k}", why(row[k]))
+
+
+def _check_params(field: str, v: Any) -> None:
+    _check_table(field, v, _is_num, lambda x: f"{x!r} is not a finite number")
+
+
+def _is_range(pair: Any) -> bool:
+    return isinstance(pair, list) and len(pair) == 2 and all(map(_is_num, pair))
 
 
 def _check_bounds(field: str, v: Any) -> None:
-    if not isinstance(v, dict) or set(v) != set(PHASES):
-        raise _bad(field, f"need an object with exactly the phases {', '.join(PHASES)}")
+    _check_table(field, v, _is_range, lambda _: "need [lower, upper] finite numbers")
     for p in PHASES:
-        row = v[p]
-        if not isinstance(row, dict) or set(row) != set(PARAM_NAMES):
-            raise _bad(f"{field}.{p}", f"need exactly {', '.join(PARAM_NAMES)}")
         for k in PARAM_NAMES:
-            pair = row[k]
-            if not (isinstance(pair, list) and len(pair) == 2 and all(map(_is_num, pair))):
-                raise _bad(f"{field}.{p}.{k}", "need [lower, upper] finite numbers")
-            if pair[0] > pair[1]:
-                raise _bad(f"{field}.{p}.{k}", f"lower {pair[0]} > upper {pair[1]}")
+            lo, hi = v[p][k]
+            if lo > hi:
+                raise _bad(f"{field}.{p}.{k}", f"lower {lo} > upper {hi}")
 
 
 def _check_kind(field: str, kind: str, v: Any) -> None:
