@@ -56,6 +56,7 @@ class SessionEngine:
         self.store, self.bus, self.sid, self.spec = store, bus, session_id, spec
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
         self.started_by = control.actor  # who pressed start (or resume after a crash)
+        self.awaiting = False  # a committed proposal waits for approve / reject
         desc = plant.describe()
         self.bounds = desc.bounds
         self.safe = spec.initial() or desc.safe_params
@@ -340,6 +341,13 @@ class SessionEngine:
 
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""
+        self.awaiting = True
+        try:
+            return self._hold_for_decision()
+        finally:
+            self.awaiting = False
+
+    def _hold_for_decision(self) -> str | None:
         c = self.control
         self._state("running", "awaiting approval")
         while c.decision is None and not c.ending:

@@ -331,7 +331,7 @@ class SessionManager:
 
     def _decide(self, sid: str, decision: str, actor: str) -> dict[str, Any]:
         w = self._require_worker(sid, decision)
-        if w.engine.proposed is None:
+        if w.engine.proposed is None or not w.engine.awaiting:
             raise ConflictError(
                 f"session {sid!r} has no proposal waiting",
                 field="proposed",
@@ -353,8 +353,9 @@ class SessionManager:
         w = self._worker(sid)
         row["live"] = w is not None
         row["proposed"] = None
-        if w is not None and w.engine.proposed is not None:
-            row["proposed"] = w.engine.proposed.to_mapping()
+        proposed = w.engine.proposed if w is not None and w.engine.awaiting else None
+        if proposed is not None:  # only once committed and waiting (update_index is its own)
+            row["proposed"] = proposed.to_mapping()
         return row
 
     def list(self, patient_id: str | None = None) -> builtins.list[dict[str, Any]]:
