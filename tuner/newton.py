@@ -23,8 +23,8 @@ from scipy.linalg import lapack
 from tuner.natural_map import jacobian, nullity, project
 from tuner.projected import projected_fixed
 from tuner.projection import proj_cone
-from tuner.quadratic import split_r, svec
-from tuner.vi import Evaluation
+from tuner.quadratic import svec
+from tuner.vi import Evaluation, finish
 
 FloatArray = NDArray[np.float64]
 
@@ -239,18 +239,12 @@ def _finish(
     tol: float,
     unique: bool,
 ) -> Evaluation:
-    """Certificate of one run, as tuner.vi.finish but with Newton's leaner projection.
+    """Certificate of one run: tuner.vi.finish with Newton's leaner (same, exact) projection."""
 
-    r is projected onto E first (iterates may leave E; the answer never does), then the
-    natural residual ||r - proj_E(r - (A r - b))|| is computed with the same exact
-    projection (eigenvalue clipping, then scaling into the ball).
-    """
-    r, _ = project(r, k, radius, constant)
-    f = r - project(r - (a @ r - b), k, radius, constant)[0]
-    res = math.sqrt(float(f @ f))
-    scale = max(math.sqrt(float(r @ r)), math.sqrt(float(b @ b)), 1e-300)
-    h, c = split_r(r, k, constant)
-    return Evaluation(r, h, c, res, res / scale, iterations, "newton", res / scale <= tol, unique)
+    def proj(x: FloatArray) -> FloatArray:
+        return project(x, k, radius, constant)[0]
+
+    return finish(a, b, r, k, radius, constant, iterations, "newton", tol, unique, proj=proj)
 
 
 def _lu_regular(lu: FloatArray) -> bool:

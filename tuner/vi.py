@@ -7,6 +7,7 @@ E = (PSD cone [x R_+ for the constant]) cap ball(delta). The inequality
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,9 +65,18 @@ def finish(
     solver: str,
     tol: float,
     unique: bool,
+    proj: Callable[[FloatArray], FloatArray] | None = None,
 ) -> Evaluation:
-    r = proj_e(r, k, radius, constant)  # iterates may leave E; the answer never does
-    res = natural_residual(a, b, r, k, radius, constant)
+    """Certify r: project it onto E (iterates may leave E; the answer never does), then the
+    natural residual. proj is an exact projection onto E (default proj_e); a solver may pass
+    a faster implementation of the same projection."""
+    if proj is None:
+
+        def proj(x: FloatArray) -> FloatArray:
+            return proj_e(x, k, radius, constant)
+
+    r = proj(r)
+    res = float(np.linalg.norm(r - proj(r - (a @ r - b))))
     scale = max(float(np.linalg.norm(r)), float(np.linalg.norm(b)), 1e-300)
     h, c = split_r(r, k, constant)
     return Evaluation(r, h, c, res, res / scale, iterations, solver, res / scale <= tol, unique)
