@@ -26,13 +26,14 @@ RUN pip install -r requirements.lock
 COPY pyproject.toml README.md Makefile ./
 COPY app ./app
 COPY server ./server
+COPY plant ./plant
 COPY sim ./sim
 COPY tuner ./tuner
 COPY migrations ./migrations
 COPY static ./static
 COPY docs ./docs
 # The code runs from /opt/kneetune (PYTHONPATH); no build step, so no build backend needed.
-RUN python -c "import app.cli, server.cli, sim.plant, tuner" \
+RUN python -c "import app.cli, server.cli, plant, sim.plant, tuner" \
     && useradd --create-home --uid 10001 kneetune \
     && mkdir -p /data \
     && chown kneetune:kneetune /data

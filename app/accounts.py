@@ -112,7 +112,7 @@ class Accounts:
     """Account and token operations on the store's SQLite database.
 
     Args:
-        store: app.store.Store (connection() and transaction()), with
+        store: app.storage.store.Store (connection() and transaction()), with
             migration 0002 applied.
         ttl_s: lifetime of a login token in s.
         hasher: argon2 hasher; the default uses argon2-cffi's recommended parameters (tests

@@ -13,8 +13,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from app.pretrain import pretrain
-from app.sessions import SessionManager
-from sim.gait import PHASES
+from app.session.manager import SessionManager
+from plant.types import PHASES
 
 
 @dataclass(frozen=True)

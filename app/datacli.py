@@ -13,7 +13,7 @@ from pathlib import Path
 
 from app.errors import KneetuneError
 from app.settings import get_settings
-from app.store import Store
+from app.storage.store import Store
 
 
 def _guard(fn: Callable[[argparse.Namespace, Store], int]) -> Callable[[argparse.Namespace], int]:
@@ -31,7 +31,7 @@ def _guard(fn: Callable[[argparse.Namespace, Store], int]) -> Callable[[argparse
 
 
 def _export(args: argparse.Namespace, store: Store) -> int:
-    from app.export import export_json, export_zip
+    from app.storage.export import export_json, export_zip
 
     data = (
         export_zip(store, args.session_id)
@@ -45,14 +45,14 @@ def _export(args: argparse.Namespace, store: Store) -> int:
 
 
 def _import(args: argparse.Namespace, store: Store) -> int:
-    from app.export import import_session
+    from app.storage.export import import_session
 
     print(import_session(store, Path(args.file).read_bytes()))
     return 0
 
 
 def _record(args: argparse.Namespace, store: Store) -> int:
-    from app.recording import write_rrd
+    from app.storage.recording import write_rrd
 
     print(write_rrd(store, args.session_id, args.out or f"session-{args.session_id}.rrd"))
     return 0

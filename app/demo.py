@@ -18,12 +18,12 @@ import orjson
 from tqdm import tqdm
 
 from app.bus import Bus
-from app.export import export_json, export_zip
-from app.recording import write_rrd
-from app.sessions import SessionManager
+from app.session.manager import SessionManager
 from app.settings import Settings, get_settings
-from app.store import Store
-from sim.gait import PHASES
+from app.storage.export import export_json, export_zip
+from app.storage.recording import write_rrd
+from app.storage.store import Store
+from plant.types import PHASES
 
 PARAM_UNITS = (("k_nm_per_deg", "Nm/deg"), ("theta_e_deg", "deg"), ("c_nms_per_deg", "Nm s/deg"))
 

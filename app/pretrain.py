@@ -15,10 +15,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app.errors import InvalidInputError
-from app.jsoncol import dumps
-from app.learners import n_state
-from app.store import Store, new_id
-from sim.gait import PHASES
+from app.session.learners import n_state
+from app.storage.jsoncol import dumps
+from app.storage.store import Store, new_id
+from plant.types import PHASES
 from tuner.baselines import train_lspi
 from tuner.pice import PICEConfig, Transitions, train_offline
 

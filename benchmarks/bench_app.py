@@ -31,7 +31,8 @@ def _percentile(values: list[float], q: float) -> float:
 
 
 def _demo(tmp: Path) -> dict[str, Any]:
-    from app import demo, records
+    from app import demo
+    from app.session import records
 
     times: list[float] = []
     original = records.commit_update
@@ -110,8 +111,8 @@ def _pool(outs: list[dict[str, Any]]) -> dict[str, Any]:
 def _cohort(tmp: Path) -> dict[str, Any]:
     from app.bus import Bus
     from app.cohort import compare_starts
-    from app.sessions import SessionManager
-    from app.store import Store
+    from app.session.manager import SessionManager
+    from app.storage.store import Store
     from sim.patients import PRESETS
 
     store = Store(tmp / "cohort.db")

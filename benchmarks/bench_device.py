@@ -13,7 +13,7 @@ import numpy as np
 
 from app.device.emulator import DeviceEmulator
 from app.device.plant import DeviceLinkPlant
-from sim.gait import PhaseParams
+from plant.types import PhaseParams
 from sim.params import START_PARAMS
 from sim.plant import SimPlant
 
@@ -75,9 +75,9 @@ def _session_estops(n: int = 5) -> list[float]:
     from pathlib import Path
 
     from app.bus import Bus
-    from app.sessions import SessionManager
+    from app.session.manager import SessionManager
     from app.settings import Settings
-    from app.store import Store
+    from app.storage.store import Store
 
     out: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -33,7 +33,7 @@ import orjson
 from websockets.asyncio.client import connect
 
 from app.accounts import Accounts
-from app.store import Store
+from app.storage.store import Store
 from server.background import free_port
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from app.accounts import Accounts
     from app.errors import KneetuneError
     from app.settings import get_settings
-    from app.store import Store
+    from app.storage.store import Store
 
     if args.password_env:
         password = os.environ.get(args.password_env, "")

@@ -9,12 +9,12 @@ from app.accounts import Accounts
 from app.bus import Bus
 from app.pretrain import PretrainJobs
 from app.settings import Settings
-from app.store import Store
+from app.storage.store import Store
 from server.config import ServerSettings
 from server.throttle import LoginThrottle
 
 if TYPE_CHECKING:
-    from app.sessions import SessionManager
+    from app.session.manager import SessionManager
     from server.viewer import Viewer3D
 
 

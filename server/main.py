@@ -20,9 +20,9 @@ from fastapi.staticfiles import StaticFiles
 from app.accounts import Accounts
 from app.bus import Bus
 from app.pretrain import PretrainJobs
-from app.sessions import PlantFactory, SessionManager
+from app.session.manager import PlantFactory, SessionManager
 from app.settings import Settings, get_settings
-from app.store import Store
+from app.storage.store import Store
 from server import problems
 from server.config import ServerSettings
 from server.context import Context
@@ -43,7 +43,8 @@ def create_app(
 ) -> FastAPI:
     """Build the dashboard app. Storage and sessions are created now (so a TestClient works
     without entering the lifespan); the 3D view starts with the lifespan and everything is
-    shut down at its end. plant_factory replaces app.plants.make_plant (tests, benchmarks)."""
+    shut down at its end. plant_factory replaces app.session.plants.make_plant (tests,
+    benchmarks)."""
     settings = settings or get_settings()
     server_settings = server_settings or ServerSettings()
     store = Store(settings.database)

@@ -17,10 +17,10 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, Protocol
 
-from app.plant import Plant
-from app.plants import make_plant
-from app.specs import DevicePlantSpec, SimPlantSpec
-from sim.gait import GaitCycle, ImpedanceParams, PlantDescription
+from app.session.plants import make_plant
+from app.session.specs import DevicePlantSpec, SimPlantSpec
+from plant.protocol import Plant
+from plant.types import GaitCycle, ImpedanceParams, PlantDescription
 
 _launching: contextvars.ContextVar[str | None] = contextvars.ContextVar("launching", default=None)
 POSE_RATE_HZ = 29.0  # SimPlant records poses at about this rate
@@ -78,7 +78,8 @@ Factory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], P
 
 def tapping_factory(sink_of: Callable[[], PoseSink | None], base: Factory | None = None) -> Factory:
     """A plant factory that, while a viewer exists, builds sim plants with pose recording
-    (as app.plants.make_plant does, plus record_poses) wrapped in PoseTap; otherwise it defers
+    (as app.session.plants.make_plant does, plus record_poses) wrapped in PoseTap; otherwise it
+    defers
     to base (default make_plant)."""
     fallback: Factory = base or make_plant
 

@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.errors import KneetuneError
-from sim.gait import OutOfBoundsError, PlantError, UnknownPhaseError
+from plant.types import OutOfBoundsError, PlantError, UnknownPhaseError
 
 log = logging.getLogger("kneetune.server")
 

@@ -62,7 +62,7 @@ def _check_preset(v: str | None) -> str | None:
 
 
 class PatientIn(Strict):
-    """A patient record (fields of app.store.PATIENT_FIELDS); units in the names."""
+    """A patient record (fields of app.storage.store.PATIENT_FIELDS); units in the names."""
 
     name: str = Field(min_length=1, max_length=120, description="display name or pseudonym")
     preset: str | None = Field(
@@ -152,7 +152,7 @@ class SessionOut(Open):
 
 
 class SessionDetail(SessionOut):
-    spec: dict[str, Any] = Field(description="the app.specs.SessionSpec it runs")
+    spec: dict[str, Any] = Field(description="the app.session.specs.SessionSpec it runs")
     live: bool = Field(description="a worker thread is running it in this process")
     proposed: dict[str, dict[str, float]] | None = Field(
         description="parameters waiting for approve or reject (approve mode)"

@@ -1,4 +1,4 @@
 """MuJoCo walker with an FSM impedance-controlled prosthetic knee, and virtual patients.
 
-Importing `sim` or `sim.gait` does not load MuJoCo; the physics lives in submodules.
+Importing `sim` or `plant.types` does not load MuJoCo; the physics lives in submodules.
 """

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.gait import PHASES, GaitCycle, ImpedanceParams
+from plant.types import PHASES, GaitCycle, ImpedanceParams
 from sim.normative import MEAN_DEG, PCT, SD_DEG, TARGET_PEAK_DEG, TARGET_PEAK_FRAC
 from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PRESETS, get_patient

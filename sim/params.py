@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Final
 
-from sim.gait import ImpedanceParams, ParamBounds
+from plant.types import ImpedanceParams, ParamBounds
 
 DEFAULT_BOUNDS: Final[ParamBounds] = ParamBounds(
     lower=((2.0, 0.0, 0.01), (2.0, 2.0, 0.01), (0.15, 42.0, 0.005), (0.4, 4.0, 0.03)),

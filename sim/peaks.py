@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.gait import GaitCycle
+from plant.types import GaitCycle
 
 _SIGN = np.array([1.0, -1.0, 1.0, -1.0])
 

@@ -1,4 +1,4 @@
-"""SimPlant: the MuJoCo walker behind the Plant interface (app.plant.Plant).
+"""SimPlant: the MuJoCo walker behind the Plant interface (plant.protocol.Plant).
 
 A SimPlant owns one Walker. apply() checks the declared bounds before anything reaches the
 knee; walk(n) returns n GaitCycles (flagged ones included, never silently dropped); the
@@ -13,14 +13,14 @@ from typing import Final, Literal
 
 import numpy as np
 
-from sim.fsm import FSMConfig
-from sim.gait import (
+from plant.types import (
     GaitCycle,
     ImpedanceParams,
     PlantDescription,
     PlantError,
     PlantFaultError,
 )
+from sim.fsm import FSMConfig
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import Patient, get_patient
 from sim.walker import Walker, WalkerConfig

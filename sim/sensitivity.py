@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.gait import PARAM_NAMES, PHASES, ImpedanceParams
+from plant.types import PARAM_NAMES, PHASES, ImpedanceParams
 from sim.params import DEFAULT_BOUNDS
 from sim.patients import Patient
 from sim.peaks import mean_peaks

@@ -21,8 +21,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from plant.types import GaitCycle
 from sim.fsm import STE, STF, SWE, FSMConfig, PhaseDetector
-from sim.gait import GaitCycle
 from sim.model import TIMESTEP_S, body_dims, build_mjcf
 from sim.patients import MAX_OFFSET_DEG, MAX_PERIOD_JITTER, Patient
 from sim.reference import TABLE_SIZE, build_reference
@@ -75,7 +75,7 @@ def _swing_bump(amp_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64
 
 
 class Walker:
-    """The simulated person; produces prosthetic-side GaitCycles (see sim.gait.GaitCycle)."""
+    """The simulated person; produces prosthetic-side GaitCycles (see plant.types.GaitCycle)."""
 
     def __init__(
         self,

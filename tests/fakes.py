@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.gait import (
+from plant.types import (
     PHASES,
     SAMPLE_RATE_HZ,
     GaitCycle,

@@ -28,6 +28,20 @@ FORBIDDEN = {
         "time",
         "random",
     },
+    "plant": {
+        "app",
+        "server",
+        "sim",
+        "tuner",
+        "mujoco",
+        "fastapi",
+        "starlette",
+        "uvicorn",
+        "sqlite3",
+        "sqlite_utils",
+        "viser",
+        "rerun",
+    },
     "sim": {"app", "server", "fastapi", "starlette", "uvicorn", "sqlite3", "sqlite_utils"},
     "app": {"server", "fastapi", "starlette"},
 }
@@ -59,7 +73,7 @@ def test_layer_imports_point_downward(layer: str) -> None:
 def test_only_sim_imports_mujoco() -> None:
     offenders = [
         str(f.relative_to(ROOT))
-        for layer in ("tuner", "app", "server")
+        for layer in ("tuner", "plant", "app", "server")
         for f in _files(layer)
         if _imports(f) & ONLY_SIM_MAY_IMPORT
     ]
@@ -69,7 +83,7 @@ def test_only_sim_imports_mujoco() -> None:
 def test_only_server_imports_fastapi() -> None:
     offenders = [
         str(f.relative_to(ROOT))
-        for layer in ("tuner", "sim", "app")
+        for layer in ("tuner", "plant", "sim", "app")
         for f in _files(layer)
         if _imports(f) & {"fastapi", "starlette"}
     ]

@@ -40,7 +40,7 @@ from app.device.protocol import (
     unseal,
 )
 from app.device.walker import Walker
-from app.plant import Plant
+from plant.protocol import Plant
 
 log = logging.getLogger(__name__)
 

@@ -39,7 +39,7 @@ from app.device.protocol import (
     pairing_key_bytes,
     unseal,
 )
-from sim.gait import ImpedanceParams, LinkLostError, PlantDescription, PlantFaultError
+from plant.types import ImpedanceParams, LinkLostError, PlantDescription, PlantFaultError
 
 log = logging.getLogger(__name__)
 

@@ -2,7 +2,7 @@
 
 MESSAGE_TYPES maps every message type to its required fields and their kinds. Extra fields
 are ignored (forward compatibility within a major version); a missing or mistyped required
-field is rejected with ErrorCode.BAD_FIELD naming the field. Units are those of sim.gait.
+field is rejected with ErrorCode.BAD_FIELD naming the field. Units are those of plant.types.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any, Final
 import numpy as np
 
 from app.device.protocol import ErrorCode, ProtocolError
-from sim.gait import (
+from plant.types import (
     CYCLE_FLAGS,
     PARAM_NAMES,
     PHASES,

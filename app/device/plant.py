@@ -5,7 +5,7 @@ runs on a private asyncio loop in its own thread (app.device.link.Link); this cl
 waits on its condition variable. Safety: apply() checks the device's declared bounds and
 refuses before anything is sent; the device checks again. Parameter sets carry sequence
 numbers, are retried until acknowledged, and every returned gait cycle ran entirely under
-the last acknowledged set (its param_seq). Link loss surfaces as sim.gait.LinkLostError
+the last acknowledged set (its param_seq). Link loss surfaces as plant.types.LinkLostError
 from walk(); is_linked() reports the link and the link reconnects by itself.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 from app.device.link import DeviceAuthError, Link
 from app.device.messages import cycle_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
-from sim.gait import (
+from plant.types import (
     GaitCycle,
     ImpedanceParams,
     LinkLostError,

@@ -17,8 +17,8 @@ from typing import Any
 
 from app.device.messages import cycle_to_wire
 from app.device.protocol import CYCLE_BUFFER
-from app.plant import Plant
-from sim.gait import ImpedanceParams, PlantFaultError
+from plant.protocol import Plant
+from plant.types import ImpedanceParams, PlantFaultError
 
 log = logging.getLogger(__name__)
 

@@ -7,10 +7,10 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from plant.types import PARAM_NAMES, PHASES
 from server.deps import CurrentUser
 from server.problems import ApiError
 from server.schemas import PROBLEMS
-from sim.gait import PARAM_NAMES, PHASES
 from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PRESETS
 from tuner.normative import CITATION, CURVE_NAMES, load_curve, target_time_features

@@ -1,4 +1,4 @@
-"""Patients: create, read, update, delete (through app.store.Store), and their sessions."""
+"""Patients: create, read, update, delete (through app.storage.store.Store), and their sessions."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Tuning sessions: create, control (start, pause, resume, stop, emergency stop), manual
 override, approve mode, history (updates, cycles, events, audit) and exports.
 
-Every control call goes to app.sessions.SessionManager with the logged-in user as the actor;
+Every control call goes to app.session.manager.SessionManager with the logged-in user as the actor;
 the manager records the action in the audit log and publishes it on the bus.
 """
 
@@ -15,7 +15,8 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from app.errors import InvalidInputError
-from app.specs import SessionSpec, SimPlantSpec
+from app.session.specs import SessionSpec, SimPlantSpec
+from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser
 from server.pose_tap import launching
 from server.schemas import (
@@ -28,7 +29,6 @@ from server.schemas import (
     SessionOut,
 )
 from server.viewer_geometry import walker_geometry
-from sim.gait import ImpedanceParams
 from sim.params import DEFAULT_BOUNDS
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
@@ -139,7 +139,7 @@ def _download(data: bytes, media: str, name: str) -> Response:
 def export_json(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
     """The whole session as JSON (metadata, parameters, samples, cycles, policies, events,
     audit)."""
-    from app.export import export_json as to_json
+    from app.storage.export import export_json as to_json
 
     data = to_json(ctx.store, session_id)
     ctx.store.audit(user.username, "session.export", session_id, {"format": "json"})
@@ -149,7 +149,7 @@ def export_json(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
 @router.get("/{session_id}/export.zip", response_class=Response)
 def export_zip(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
     """The whole session as CSV files in a zip."""
-    from app.export import export_zip as to_zip
+    from app.storage.export import export_zip as to_zip
 
     data = to_zip(ctx.store, session_id)
     ctx.store.audit(user.username, "session.export", session_id, {"format": "zip"})
@@ -159,7 +159,7 @@ def export_zip(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
 @router.get("/{session_id}/export.rrd", response_class=Response)
 def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
     """A rerun recording of the session (opens in the Rerun viewer)."""
-    from app.recording import write_rrd
+    from app.storage.recording import write_rrd
 
     ctx.store.get_session(session_id)
     with tempfile.TemporaryDirectory() as tmp:

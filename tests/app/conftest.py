@@ -9,9 +9,9 @@ from typing import Any
 import pytest
 
 from app.bus import Bus
-from app.sessions import SessionManager
+from app.session.manager import SessionManager
 from app.settings import Settings
-from app.store import Store
+from app.storage.store import Store
 from tests.fakes import START, FakePlant
 
 

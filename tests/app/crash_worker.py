@@ -8,8 +8,8 @@ from __future__ import annotations
 import sys
 
 from app.bus import Bus
-from app.sessions import SessionManager
-from app.store import Store
+from app.session.manager import SessionManager
+from app.storage.store import Store
 from tests.fakes import START, FakePlant
 
 

@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 from app.bus import Bus
-from app.sessions import SessionManager
-from app.store import Store
+from app.session.manager import SessionManager
+from app.storage.store import Store
 from tests.fakes import FakePlant
 
 ROOT = Path(__file__).resolve().parents[2]

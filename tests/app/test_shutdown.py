@@ -6,7 +6,7 @@ import time
 from collections.abc import Callable
 
 from app.bus import Bus
-from app.sessions import SessionManager
+from app.session.manager import SessionManager
 from tests.app.conftest import Harness
 from tests.fakes import FakePlant
 

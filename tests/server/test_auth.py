@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
 from app.accounts import Accounts
-from app.store import Store
+from app.storage.store import Store
 from server.cli import main as cli_main
 from server.main import PUBLIC_PATHS
 from tests.server.conftest import ADMIN, CLINICIAN, assert_problem

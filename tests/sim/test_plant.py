@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.gait import ImpedanceParams, OutOfBoundsError, PlantError, PlantFaultError
+from plant.conformance import check_plant
+from plant.types import ImpedanceParams, OutOfBoundsError, PlantError, PlantFaultError
 from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
 from sim.plant import SimPlant
-from tests.conformance import check_plant
 
 
 def test_sim_plant_conforms() -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from sim.gait import ImpedanceParams
+from plant.types import ImpedanceParams
 from sim.normative import TARGET_PEAK_DEG, TARGET_PEAK_FRAC
 from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import get_patient

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.gait import ImpedanceParams
+from plant.types import ImpedanceParams
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import PRESETS
 from sim.plant import SimPlant

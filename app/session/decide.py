@@ -1,0 +1,142 @@
+"""Decisions of one impedance update: transitions, learning, success, actions, clamping.
+
+Split from app.session.engine so that each module holds one concept: engine.py runs the loop and the
+controls, this module turns one Observation into a records.Step (and updates the phase
+tuners and the engine's parameters accordingly).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from app.session import records
+from app.session.observe import Observation
+from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
+from plant.types import PHASES, ImpedanceParams
+from tuner.costs import action_to_delta, delta_to_action
+from tuner.rules import safety_violation
+
+if TYPE_CHECKING:
+    from app.session.engine import SessionEngine
+
+
+def decide(engine: SessionEngine, obs: Observation) -> records.Step:
+    """Transitions, learning, success, next action and clamped parameters."""
+    step = records.Step(obs=obs)
+    bad = [
+        p
+        for i, p in enumerate(PHASES)
+        if safety_violation(float(obs.peak_error_deg[i]), engine.spec.safety_bound_deg)
+    ]
+    reset = bool(bad)
+    cur = engine.params.to_array()
+    xs, us = {}, {}
+    for i, t in enumerate(engine.tuners):
+        pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
+        x = t.state(pe, te, obs.harmonic_error_deg[i])
+        xs[t.name] = x
+        step.policy_updated[t.name] = learn(t, x, step, reset)
+        if t.record_errors(pe, te):
+            step.events.append(
+                ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
+            )
+        if t.stalled():
+            assert t.learner is not None
+            t.learner.reactivate(
+                f"the deployed policy kept {t.name} outside the target set for "
+                f"{STALL_UPDATES} updates"
+            )
+            t.stall = 0
+            step.events.append(
+                (
+                    "learning_reactivated",
+                    t.name,
+                    f"{t.name} online learning reactivated: {t.learner.last_decision}",
+                )
+            )
+        t.last_reset = reset
+        if reset or not t.tune or t.learner is None or t.success:
+            us[t.name] = np.zeros(3)
+        else:
+            us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
+    if reset:
+        new = engine.safe.to_array()
+        for p in bad:
+            e = float(obs.peak_error_deg[PHASES.index(p)])
+            step.events.append(
+                (
+                    "safety_reset",
+                    p,
+                    f"{p} peak error {e:+.1f} deg beyond the "
+                    f"{engine.spec.safety_bound_deg:g} deg safety bound: "
+                    "reset to safe set",
+                )
+            )
+    else:
+        new = cur.copy()
+        for i, t in enumerate(engine.tuners):
+            new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
+        lo, hi = engine.bounds.arrays()
+        new = np.clip(new, lo, hi)
+    for i, t in enumerate(engine.tuners):
+        on_policy = not reset and t.tune and t.learner is not None and not t.success
+        u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
+        g = t.cost(xs[t.name], u)
+        t.costs.append(g)
+        sample = step.samples.get(t.name)
+        if sample is not None:
+            sample["u_next"] = u.tolist()
+        t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
+        step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
+    params = ImpedanceParams.from_array(new)
+    step.params_before = engine.params
+    if engine.approve_mode and not reset and params != engine.params:
+        engine.proposed = params
+        step.proposed = params
+    else:
+        engine.params = params
+    step.params = engine.params
+    step.tuners = engine.tuners
+    return step
+
+
+def learn(t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool:
+    """Complete the pending transition with x'; feed it to the learner when on-policy."""
+    p = t.pending
+    if p is None:
+        return False
+    step.samples[t.name] = {
+        "x": p.x,
+        "u": p.u,
+        "g": p.g,
+        "x_next": x.tolist(),
+        "u_next": None,
+        "usable": p.usable,
+    }
+    if not (p.on_policy and t.learner is not None and t.tune):
+        return False
+    was_active = t.learner.learning_active
+    updated = bool(t.learner.observe(np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset))
+    if updated:
+        step.events.append(
+            ("policy_update", t.name, f"{t.name} policy update {t.learner.policy_updates}")
+        )
+    if was_active and not t.learner.learning_active:
+        step.events.append(
+            (
+                "early_stop",
+                t.name,
+                f"{t.name} online learning deactivated: {t.learner.last_decision}",
+            )
+        )
+    elif not was_active and t.learner.learning_active:
+        step.events.append(
+            (
+                "learning_reactivated",
+                t.name,
+                f"{t.name} online learning reactivated: {t.learner.last_decision}",
+            )
+        )
+    return updated

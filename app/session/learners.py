@@ -1,0 +1,98 @@
+"""Per-phase learners of a session: online PICE (or LSPI) from a zero, random or pre-trained Q.
+
+Each phase gets its own generator, seeded from (session seed, phase index), so a session is
+reproducible bit for bit and a phase's exploration does not depend on the others'. A
+pre-trained start reads the H of that phase from a stored offline policy (app.pretrain).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from app.errors import InvalidInputError
+from app.session.phase_tuner import N_HARMONICS, PhaseTuner
+from app.session.specs import PhaseOptions, SessionSpec
+from app.storage.store import Store
+from plant.types import PHASES
+from tuner.online import OnlinePICE
+from tuner.pice import PICEConfig
+
+RANDOM_GAIN_STD = 0.5
+"""Std of the entries of a random initial feedback gain (normalised units)."""
+
+
+def n_state(features: str) -> int:
+    return 2 if features == "time" else 2 * N_HARMONICS + 1
+
+
+def config_for(opt: PhaseOptions) -> PICEConfig:
+    """PICE settings of a phase: dimensions from its features, solver from its algorithm."""
+    solver = "lstsq" if opt.algorithm == "lspi" else "newton"
+    return PICEConfig(n_state=n_state(opt.features), n_action=3, solver=solver)
+
+
+def random_h(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
+    """A random PSD Q matrix whose greedy policy is u = -K x with a random gain K (m, n).
+
+    H = [[K'K + I, K'], [K, I]] is PSD (its Schur complement is I) and its unconstrained
+    minimiser over u is -K x: a random but admissible (bounded, box-clipped) initial policy.
+    """
+    k = rng.normal(0.0, RANDOM_GAIN_STD, (m, n))
+    return np.block([[k.T @ k + np.eye(n), k.T], [k, np.eye(m)]])
+
+
+def pretrained_h(store: Store, policy_id: str, phase: str, features: str) -> tuple[Any, float]:
+    """(H, constant) of one phase from a stored offline policy; typed errors when unusable."""
+    pol = store.get_policy(policy_id)
+    entry = (pol["data"].get("phases") or {}).get(phase)
+    if entry is None:
+        raise InvalidInputError(
+            f"policy {policy_id!r} has no {phase} policy",
+            field=f"phases.{phase}.policy_id",
+            fix="pre-train with samples of this phase or choose another policy",
+        )
+    if entry.get("features", "time") != features:
+        raise InvalidInputError(
+            f"policy {policy_id!r} was trained on {entry.get('features')} features, not {features}",
+            field=f"phases.{phase}.features",
+            fix="use the policy's features",
+        )
+    return entry["H"], float(entry.get("constant", 0.0))
+
+
+def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], dict[str, Any]]:
+    """Fresh phase tuners for a new session (learner per tuned phase)."""
+    tuners = []
+    for i, name in enumerate(PHASES):
+        opt = spec.phase(name)
+        learner = None
+        if opt.tune:
+            cfg = config_for(opt)
+            rng = np.random.default_rng([spec.seed, i])
+            h: Any = None
+            const = 0.0
+            if opt.initial_policy == "random":
+                h = random_h(np.random.default_rng([spec.seed, i, 1]), cfg.n_state, 3)
+            elif opt.initial_policy == "pretrained":
+                assert opt.policy_id is not None
+                h, const = pretrained_h(store, opt.policy_id, name, opt.features)
+            learner = OnlinePICE(cfg, rng=rng, H=h, constant=const)
+        tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale))
+    return tuners, {}
+
+
+def restore_learners(
+    spec: SessionSpec, phases: dict[str, Any]
+) -> tuple[list[PhaseTuner], dict[str, Any]]:
+    """Phase tuners rebuilt from a stored engine snapshot (crash resume)."""
+    tuners = []
+    for name in PHASES:
+        opt = spec.phase(name)
+        d = phases[name]
+        learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
+        t = PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale)
+        t.load_state(d)
+        tuners.append(t)
+    return tuners, {}

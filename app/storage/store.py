@@ -1,0 +1,350 @@
+"""Durable storage of kneetune on SQLite (WAL) through sqlite-utils.
+
+One database file; the schema comes from migrations/ (app.storage.migrate). Each thread gets its own
+connection (``connection()``). Every read-then-write runs inside ``transaction()``, which opens
+with BEGIN IMMEDIATE so two writers never interleave between their read and their write. The
+session engine commits each impedance update (its samples, cycles, events and resumable engine
+state) in one transaction before it applies the next parameters.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import sqlite_utils
+
+from app.errors import InvalidInputError, NotFoundError
+from app.storage.jsoncol import decode_row, dumps, loads
+from app.storage.migrate import migrate
+
+PATIENT_FIELDS = ("name", "preset", "body_mass_kg", "height_m", "side", "notes", "data")
+SIDES = ("left", "right")
+
+
+def new_id() -> str:
+    """A fresh random object id (32 hex characters)."""
+    return uuid.uuid4().hex
+
+
+class Store:
+    """The kneetune database: migrations on open, per-thread connections, typed accessors."""
+
+    def __init__(self, db_path: str | Path) -> None:
+        self.path = Path(db_path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._local = threading.local()
+        self._all: list[sqlite3.Connection] = []
+        self._lock = threading.Lock()
+        db = self.connection()
+        db.execute("PRAGMA journal_mode=WAL")
+        self.applied = migrate(db.conn)
+
+    # -- connections and transactions -------------------------------------------------
+    def connection(self) -> sqlite_utils.Database:
+        """The calling thread's sqlite-utils Database (opened on first use)."""
+        db: sqlite_utils.Database | None = getattr(self._local, "db", None)
+        if db is None:
+            conn = sqlite3.connect(str(self.path), timeout=30.0, check_same_thread=True)
+            conn.execute("PRAGMA busy_timeout=30000")
+            conn.execute("PRAGMA foreign_keys=ON")
+            conn.execute("PRAGMA synchronous=FULL")
+            db = sqlite_utils.Database(conn)
+            self._local.db = db
+            with self._lock:
+                self._all.append(conn)
+        return db
+
+    @contextmanager
+    def transaction(self) -> Iterator[sqlite_utils.Database]:
+        """BEGIN IMMEDIATE ... COMMIT (ROLLBACK on any error); nested use is a savepoint."""
+        db = self.connection()
+        if db.conn.in_transaction:
+            with db.atomic():
+                yield db
+            return
+        db.conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield db
+        except BaseException:
+            db.conn.execute("ROLLBACK")
+            raise
+        db.conn.execute("COMMIT")
+
+    def release(self) -> None:
+        """Close the calling thread's connection (worker threads call this as they end)."""
+        db: sqlite_utils.Database | None = getattr(self._local, "db", None)
+        if db is None:
+            return
+        self._local.db = None
+        with self._lock:
+            if db.conn in self._all:
+                self._all.remove(db.conn)
+        db.conn.close()
+
+    def close(self) -> None:
+        """Close every connection this Store opened (any thread)."""
+        with self._lock:
+            conns, self._all = self._all, []
+        for conn in conns:
+            try:
+                conn.close()
+            except sqlite3.ProgrammingError:
+                pass
+        self._local = threading.local()
+
+    def rows(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> list[dict[str, Any]]:
+        """Query rows as decoded dicts (``*_json`` columns parsed)."""
+        return [decode_row(r) for r in self.connection().query(sql, params)]
+
+    def raw_rows(self, table: str, where: str, params: tuple[Any, ...], order: str) -> list[dict]:
+        """Rows exactly as stored (no decoding), for export."""
+        return list(self.connection().table(table).rows_where(where, params, order_by=order))
+
+    def insert(self, db: sqlite_utils.Database, table: str, row: dict[str, Any]) -> int | None:
+        """Insert one already-encoded row inside the caller's transaction; returns rowid."""
+        return db.table(table).insert(row).last_rowid
+
+    # -- patients ---------------------------------------------------------------------
+    def _patient_row(self, data: dict[str, Any], partial: bool) -> dict[str, Any]:
+        unknown = set(data) - set(PATIENT_FIELDS) - {"id"}
+        if unknown:
+            raise InvalidInputError(
+                f"unknown patient field(s) {sorted(unknown)}",
+                field=sorted(unknown)[0],
+                fix=f"use only {', '.join(PATIENT_FIELDS)}",
+            )
+        if not partial and not str(data.get("name", "")).strip():
+            raise InvalidInputError("patient name is missing", field="name", fix="give a name")
+        if "side" in data and data["side"] is not None and data["side"] not in SIDES:
+            raise InvalidInputError(
+                f"side {data['side']!r} is not valid", field="side", fix="use left or right"
+            )
+        for key, lo, hi in (("body_mass_kg", 20.0, 250.0), ("height_m", 1.0, 2.3)):
+            v = data.get(key)
+            if v is not None and not (isinstance(v, (int, float)) and lo <= v <= hi):
+                raise InvalidInputError(
+                    f"{key}={v!r} is out of range", field=key, fix=f"give a number in [{lo}, {hi}]"
+                )
+        row = {k: data[k] for k in PATIENT_FIELDS if k in data and k != "data"}
+        if "data" in data:
+            if not isinstance(data["data"], dict):
+                raise InvalidInputError("data must be an object", field="data", fix="send {}")
+            row["data_json"] = dumps(data["data"])
+        return row
+
+    def create_patient(self, data: dict[str, Any]) -> dict[str, Any]:
+        """Validate and insert a patient; returns it (with its new id)."""
+        row = self._patient_row(data, partial=False)
+        now = time.time()
+        row |= {"id": data.get("id") or new_id(), "created_at": now, "updated_at": now}
+        row.setdefault("notes", "")
+        row.setdefault("data_json", "{}")
+        with self.transaction() as db:
+            self.insert(db, "patients", row)
+        return self.get_patient(row["id"])
+
+    def get_patient(self, patient_id: str) -> dict[str, Any]:
+        rows = self.rows("SELECT * FROM patients WHERE id = ?", (patient_id,))
+        if not rows:
+            raise NotFoundError(
+                f"unknown patient {patient_id!r}", field="patient_id", fix="list patients first"
+            )
+        return rows[0]
+
+    def list_patients(self) -> list[dict[str, Any]]:
+        return self.rows("SELECT * FROM patients ORDER BY created_at, id")
+
+    def update_patient(self, patient_id: str, data: dict[str, Any]) -> dict[str, Any]:
+        row = self._patient_row(data, partial=True)
+        row.pop("id", None)
+        with self.transaction() as db:
+            self.get_patient(patient_id)
+            if row:
+                db.table("patients").update(patient_id, row | {"updated_at": time.time()})
+        return self.get_patient(patient_id)
+
+    def delete_patient(self, patient_id: str) -> None:
+        """Delete a patient without sessions (their data is never lost silently)."""
+        with self.transaction() as db:
+            self.get_patient(patient_id)
+            n = db.execute("SELECT count(*) FROM sessions WHERE patient_id = ?", (patient_id,))
+            if n.fetchone()[0]:
+                from app.errors import ConflictError
+
+                raise ConflictError(
+                    f"patient {patient_id!r} has sessions",
+                    field="patient_id",
+                    fix="export and delete the sessions first, or keep the patient",
+                )
+            db.execute("DELETE FROM patients WHERE id = ?", (patient_id,))
+
+    # -- audit and events -------------------------------------------------------------
+    def audit(
+        self, actor: str, action: str, target: str, details: dict[str, Any] | None = None
+    ) -> None:
+        """Append one audit entry (who did what to which object)."""
+        details = details or {}
+        sid = details.get("session_id") or (target if action.startswith("session.") else None)
+        with self.transaction() as db:
+            self.insert(
+                db,
+                "audit",
+                {
+                    "ts": time.time(),
+                    "actor": actor,
+                    "action": action,
+                    "target": target,
+                    "session_id": sid,
+                    "details_json": dumps(details),
+                },
+            )
+
+    def list_audit(self, session_id: str | None = None) -> list[dict[str, Any]]:
+        if session_id is None:
+            return self.rows("SELECT * FROM audit ORDER BY id")
+        return self.rows("SELECT * FROM audit WHERE session_id = ? ORDER BY id", (session_id,))
+
+    def add_event(self, db: sqlite_utils.Database, event: dict[str, Any]) -> None:
+        """Insert an event row inside the caller's transaction."""
+        row = dict(event)
+        row["details_json"] = dumps(row.pop("details", {}) or {})
+        row.setdefault("created_at", time.time())
+        self.insert(db, "events", row)
+
+    def list_events(self, session_id: str) -> list[dict[str, Any]]:
+        self.get_session(session_id)
+        return self.rows("SELECT * FROM events WHERE session_id = ? ORDER BY id", (session_id,))
+
+    # -- sessions ---------------------------------------------------------------------
+    def get_session(self, session_id: str, with_engine: bool = False) -> dict[str, Any]:
+        rows = self.rows("SELECT * FROM sessions WHERE id = ?", (session_id,))
+        if not rows:
+            raise NotFoundError(
+                f"unknown session {session_id!r}", field="session_id", fix="list sessions first"
+            )
+        row = rows[0]
+        if not with_engine:
+            row.pop("engine", None)
+        return row
+
+    def list_sessions(self, patient_id: str | None = None) -> list[dict[str, Any]]:
+        cols = "id, patient_id, mode, state, reason, update_index, created_by, created_at, "
+        cols += "updated_at, started_at, ended_at"
+        if patient_id is None:
+            return self.rows(f"SELECT {cols} FROM sessions ORDER BY created_at, id")
+        return self.rows(
+            f"SELECT {cols} FROM sessions WHERE patient_id = ? ORDER BY created_at, id",
+            (patient_id,),
+        )
+
+    def set_session(self, db: sqlite_utils.Database, session_id: str, **fields: Any) -> None:
+        """Update session columns inside the caller's transaction (``engine`` is JSON)."""
+        row = {k: v for k, v in fields.items() if k != "engine"}
+        if "engine" in fields:
+            row["engine_json"] = dumps(fields["engine"])
+        row["updated_at"] = time.time()
+        db.table("sessions").update(session_id, row)
+
+    def list_updates(self, session_id: str) -> list[dict[str, Any]]:
+        self.get_session(session_id)
+        return self.rows(
+            "SELECT * FROM impedance_updates WHERE session_id = ? ORDER BY update_index",
+            (session_id,),
+        )
+
+    def list_cycles(self, session_id: str) -> list[dict[str, Any]]:
+        self.get_session(session_id)
+        return self.rows(
+            "SELECT * FROM gait_cycles WHERE session_id = ? ORDER BY id", (session_id,)
+        )
+
+    def list_samples(
+        self,
+        session_id: str | None = None,
+        *,
+        patient_ids: list[str] | None = None,
+        session_ids: list[str] | None = None,
+        mode: str | None = None,
+        phase: str | None = None,
+        usable_only: bool = False,
+    ) -> list[dict[str, Any]]:
+        """Samples filtered by session(s), patient(s), mode and phase, in storage order."""
+        where, params = ["1=1"], []
+        if session_id is not None:
+            session_ids = [session_id]
+        for col, values in (("session_id", session_ids), ("patient_id", patient_ids)):
+            if values is not None:
+                where.append(f"{col} IN ({','.join('?' * len(values))})" if values else "0=1")
+                params += list(values)
+        if mode is not None:
+            where.append("mode = ?")
+            params.append(mode)
+        if phase is not None:
+            where.append("phase = ?")
+            params.append(phase)
+        if usable_only:
+            where.append("usable = 1")
+        return self.rows(
+            f"SELECT * FROM samples WHERE {' AND '.join(where)} ORDER BY id", tuple(params)
+        )
+
+    # -- policies and jobs ------------------------------------------------------------
+    def get_policy(self, policy_id: str) -> dict[str, Any]:
+        rows = self.rows("SELECT * FROM policies WHERE id = ?", (policy_id,))
+        if not rows:
+            raise NotFoundError(
+                f"unknown policy {policy_id!r}",
+                field="policy_id",
+                fix="pre-train a policy first or pick one from the policy list",
+            )
+        return rows[0]
+
+    def list_policies(
+        self, session_id: str | None = None, kind: str | None = None
+    ) -> list[dict[str, Any]]:
+        where, params = ["1=1"], []
+        if session_id is not None:
+            where.append("session_id = ?")
+            params.append(session_id)
+        if kind is not None:
+            where.append("kind = ?")
+            params.append(kind)
+        sql = f"SELECT * FROM policies WHERE {' AND '.join(where)} ORDER BY rowid"
+        return self.rows(sql, tuple(params))
+
+    def put_job(self, job_id: str, **fields: Any) -> None:
+        """Create or update a background job row."""
+        now = time.time()
+        row = {k: v for k, v in fields.items() if k not in ("params", "result")}
+        for k in ("params", "result"):
+            if k in fields:
+                row[f"{k}_json"] = dumps(fields[k])
+        with self.transaction() as db:
+            exists = db.execute("SELECT 1 FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            if exists:
+                db.table("jobs").update(job_id, row | {"updated_at": now})
+            else:
+                row.setdefault("params_json", "{}")
+                self.insert(db, "jobs", row | {"id": job_id, "created_at": now, "updated_at": now})
+
+    def get_job(self, job_id: str) -> dict[str, Any]:
+        rows = self.rows("SELECT * FROM jobs WHERE id = ?", (job_id,))
+        if not rows:
+            raise NotFoundError(f"unknown job {job_id!r}", field="job_id", fix="list jobs first")
+        return rows[0]
+
+    def engine_state(self, session_id: str) -> Any:
+        """The resumable engine state stored with the last committed update (or None)."""
+        row = (
+            self.connection()
+            .execute("SELECT engine_json FROM sessions WHERE id = ?", (session_id,))
+            .fetchone()
+        )
+        return loads(row[0]) if row else None

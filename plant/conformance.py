@@ -1,0 +1,112 @@
+"""The shared Plant conformance check: every Plant implementation runs check_plant().
+
+Usage in a test module:
+
+    def test_my_plant_conforms() -> None:
+        check_plant(lambda: MyPlant(...))
+
+It checks the contract of plant.protocol.Plant and ARCHITECTURE.md: describe() is well formed;
+out-of-bounds parameters are refused with OutOfBoundsError naming the field (and nothing is
+applied); walk(n) returns n well-formed GaitCycles; reset_to_safe() applies
+describe().safe_params; stop() is idempotent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from plant.protocol import Plant
+from plant.types import (
+    CYCLE_FLAGS,
+    PARAM_NAMES,
+    PHASES,
+    GaitCycle,
+    ImpedanceParams,
+    OutOfBoundsError,
+    PlantDescription,
+)
+
+
+def check_description(d: PlantDescription) -> None:
+    """describe() carries bounds containing the safe set, a sample rate and units."""
+    assert isinstance(d, PlantDescription)
+    lo, hi = d.bounds.arrays()
+    assert lo.shape == hi.shape == (4, 3)
+    assert np.all(lo <= hi), "every lower bound must be <= its upper bound"
+    assert d.bounds.violations(d.safe_params) == [], "safe_params must lie inside the bounds"
+    assert d.sample_rate_hz > 0
+    for key in PARAM_NAMES:
+        assert key in d.units
+
+
+def check_cycle(c: GaitCycle, sample_rate_hz: float) -> None:
+    """One GaitCycle is well formed (lengths, monotone time, labels, flags, finite values)."""
+    assert isinstance(c, GaitCycle)
+    n = c.n_samples
+    assert n >= 2
+    for arr in (c.knee_angle_deg, c.knee_velocity_deg_s, c.load_n, c.phase):
+        assert arr.shape == (n,)
+    assert c.phase.dtype == np.int8
+    assert set(np.unique(c.phase)) <= set(range(len(PHASES)))
+    dt = np.diff(c.t_s)
+    assert np.all(dt > 0), "t_s must be strictly increasing"
+    assert np.allclose(np.median(dt), 1.0 / sample_rate_hz, rtol=0.05)
+    assert c.duration_s > 0
+    assert c.flags <= set(CYCLE_FLAGS), f"unknown flags {set(c.flags) - set(CYCLE_FLAGS)}"
+    for arr in (c.t_s, c.knee_angle_deg, c.knee_velocity_deg_s, c.load_n):
+        assert np.all(np.isfinite(arr))
+    if c.poses is not None:
+        assert c.poses.ndim == 3 and c.poses.shape[2] == 7
+
+
+def _outside(d: PlantDescription, phase: int, param: int, above: bool) -> ImpedanceParams:
+    lo, hi = d.bounds.arrays()
+    a = d.safe_params.to_array()
+    span = max(hi[phase, param] - lo[phase, param], 1.0)
+    a[phase, param] = hi[phase, param] + 0.1 * span if above else lo[phase, param] - 0.1 * span
+    return ImpedanceParams.from_array(a)
+
+
+def check_plant(make_plant: Callable[[], Plant], n_cycles: int = 3) -> None:
+    """Run a fresh plant from make_plant() through the Plant contract."""
+    plant = make_plant()
+    assert isinstance(plant, Plant)
+    d = plant.describe()
+    check_description(d)
+
+    current = getattr(plant, "params", None)
+    for phase, param, above in ((0, 0, True), (2, 1, False), (3, 2, True)):
+        bad = _outside(d, phase, param, above)
+        try:
+            plant.apply(bad)
+        except OutOfBoundsError as err:
+            assert f"{PHASES[phase]}.{PARAM_NAMES[param]}" in str(err), str(err)
+        else:
+            raise AssertionError(f"{PHASES[phase]}: an out-of-bounds set was accepted")
+        if current is not None:
+            assert plant.params == current, "a refused parameter set must not be applied"  # type: ignore[attr-defined]
+
+    lo, hi = d.bounds.arrays()
+    inside = ImpedanceParams.from_array(0.9 * d.safe_params.to_array() + 0.1 * (lo + hi) / 2)
+    plant.apply(inside)
+    if current is not None:
+        assert plant.params == inside  # type: ignore[attr-defined]
+    assert plant.walk(0) == []
+    cycles = plant.walk(n_cycles)
+    assert len(cycles) == n_cycles
+    for c in cycles:
+        check_cycle(c, d.sample_rate_hz)
+    idx = [c.index for c in cycles]
+    assert idx == sorted(idx) and len(set(idx)) == len(idx), "cycle indices must increase"
+    assert cycles[0].t_s[0] < cycles[-1].t_s[0]
+
+    plant.reset_to_safe()
+    if current is not None:
+        assert plant.params == d.safe_params  # type: ignore[attr-defined]
+    after = plant.walk(1)
+    assert len(after) == 1 and after[0].index > cycles[-1].index
+
+    plant.stop()
+    plant.stop()

@@ -1,0 +1,148 @@
+"""Per-phase options (harmonic features, LSPI, random start, fixed phases), approve mode,
+clinician override, concurrent sessions and settings from the environment."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from app.errors import ConflictError, InvalidInputError
+from app.settings import Settings
+from plant.types import ImpedanceParams
+from tests.app.conftest import Harness
+from tests.fakes import START
+
+H = Callable[..., Harness]
+
+
+def test_phase_options_run(harness: H) -> None:
+    h = harness()
+    phases = {
+        "STF": {"features": "harmonic"},
+        "STE": {"algorithm": "lspi", "initial_policy": "random"},
+        "SWF": {"tune": False},
+        "SWE": {"initial_policy": "random", "action_scale": [0.05, 2.0, 0.002]},
+    }
+    s = h.run(max_updates=35, phases=phases, seed=4)
+    ups = h.store.list_updates(s["id"])
+    assert len(ups) == 35
+    assert len(ups[0]["phases"]["STF"]["x"]) == 5  # harmonic state
+    assert len(ups[0]["phases"]["STE"]["x"]) == 2
+    assert all(u["phases"]["SWF"]["status"] == "fixed" for u in ups)
+    assert all(u["params"]["SWF"] == START.to_mapping()["SWF"] for u in ups)
+    assert ups[0]["phases"]["SWE"]["u"] != [0.0, 0.0, 0.0]  # random policy acts at once
+    assert {x["features"] for x in h.store.list_samples(s["id"], phase="STF")} == {"harmonic"}
+
+
+def test_approve_mode_holds_until_approved(harness: H) -> None:
+    h = harness()
+    s = h.manager.create(h.spec(approve_mode=True, max_updates=4), "tester")
+    sid = s["id"]
+    h.manager.start(sid, "tester")
+    deadline = time.time() + 5
+    while h.manager.get(sid)["reason"] != "awaiting approval" and time.time() < deadline:
+        time.sleep(0.01)
+    row = h.manager.get(sid)
+    assert row["reason"] == "awaiting approval" and row["proposed"] is not None
+    plant = h.plants[0]
+    assert plant.params == START  # nothing applied while waiting
+    proposed = ImpedanceParams.from_mapping(row["proposed"])
+    h.manager.approve(sid, "clin")
+    deadline = time.time() + 5
+    while plant.params != proposed and time.time() < deadline:
+        time.sleep(0.01)
+    assert plant.params == proposed
+    while h.manager.get(sid)["proposed"] is None and time.time() < deadline:
+        time.sleep(0.01)
+    h.manager.reject(sid, "clin")
+    time.sleep(0.1)
+    assert plant.params == proposed  # rejected: kept the approved set
+    first = h.store.list_updates(sid)[0]
+    assert first["params"] == first["proposed"] == proposed.to_mapping()  # history: applied
+    h.manager.stop(sid, "clin")
+    with pytest.raises(ConflictError):
+        h.manager.approve(sid, "clin")
+    kinds = [e["kind"] for e in h.store.list_events(sid)]
+    assert "approved" in kinds and "rejected" in kinds
+
+
+def test_override_is_bounds_checked_and_applied(harness: H) -> None:
+    h = harness(delay_s=0.01)
+    s = h.manager.create(h.spec(), "tester")
+    sid = s["id"]
+    h.manager.start(sid, "tester")
+    arr = START.to_array()
+    arr[2, 0] = 5.0  # SWF K far outside [0.05, 0.6]
+    with pytest.raises(InvalidInputError) as e:
+        h.manager.override(sid, ImpedanceParams.from_array(arr), "clin")
+    assert "SWF.k_nm_per_deg" in str(e.value)
+    arr[2, 0] = 0.4
+    good = ImpedanceParams.from_array(arr)
+    h.manager.override(sid, good, "clin")
+    deadline = time.time() + 5
+    while good not in h.plants[0].applied and time.time() < deadline:
+        time.sleep(0.01)
+    assert good in h.plants[0].applied
+    h.manager.stop(sid, "clin")
+    assert "override" in [e["kind"] for e in h.store.list_events(sid)]
+
+
+def test_sessions_run_concurrently(harness: H) -> None:
+    h = harness(delay_s=0.02)
+    ids = [h.manager.create(h.spec(max_updates=10, seed=i), "t")["id"] for i in range(3)]
+    for sid in ids:
+        h.manager.start(sid, "t")
+    running = [h.manager.get(sid)["live"] for sid in ids]
+    assert all(running) and threading.active_count() >= 4  # one worker thread each
+    for sid in ids:
+        assert h.manager.wait(sid, 30)["update_index"] == 10
+
+
+def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("KNEETUNE_DATA_DIR", str(tmp_path))
+    monkeypatch.setenv("KNEETUNE_MAX_UPDATES", "50")
+    s = Settings()
+    assert s.database == tmp_path / "kneetune.db" and s.max_updates == 50
+    assert s.exports == tmp_path / "exports"
+    monkeypatch.setenv("KNEETUNE_PORT", "99999")
+    with pytest.raises(ValueError):
+        Settings()
+    for name, field in Settings.model_fields.items():
+        assert field.description, f"Settings.{name} is undocumented"
+
+
+def test_pause_while_awaiting_approval(harness: H) -> None:
+    h = harness()
+    s = h.manager.create(h.spec(approve_mode=True), "tester")
+    sid = s["id"]
+    h.manager.start(sid, "tester")
+    deadline = time.time() + 5
+    while h.manager.get(sid)["reason"] != "awaiting approval" and time.time() < deadline:
+        time.sleep(0.01)
+    assert h.manager.pause(sid, "clin", timeout_s=5)["state"] == "paused"
+    h.manager.resume(sid, "clin")
+    while h.manager.get(sid)["state"] != "running" and time.time() < deadline:
+        time.sleep(0.01)
+    assert h.manager.get(sid)["reason"] == "awaiting approval"
+    h.manager.approve(sid, "clin")
+    assert h.manager.stop(sid, "clin")["state"] == "stopped"
+
+
+def test_stalled_deployed_phase_is_reactivated() -> None:
+    from app.session.phase_tuner import STALL_UPDATES, PhaseTuner
+    from tuner.online import OnlinePICE
+
+    learner = OnlinePICE()
+    learner.learning_active = False  # deployed by early stopping
+    t = PhaseTuner.build("STE", True, "time", learner)
+    for _ in range(STALL_UPDATES - 1):
+        t.record_errors(1.6, 0.0)  # cost 0.035 < 0.043: the cost rule alone never reacts
+    assert not t.stalled()
+    t.record_errors(1.6, 0.0)
+    assert t.stalled()
+    t.record_errors(0.5, 0.0)  # back in target: the streak ends
+    assert not t.stalled() and t.stall == 0

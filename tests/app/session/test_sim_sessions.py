@@ -1,0 +1,63 @@
+"""Full sessions against the MuJoCo SimPlant (slow): success, and pre-trained vs random."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from app.bus import Bus
+from app.cohort import compare_starts
+from app.demo import create_virtual_patient, demo_spec
+from app.session.manager import SessionManager
+from app.storage.store import Store
+
+
+@pytest.fixture
+def manager(tmp_path: Path) -> Iterator[SessionManager]:
+    store = Store(tmp_path / "sim.db")
+    m = SessionManager(store, Bus())
+    yield m
+    m.shutdown()
+    store.close()
+
+
+@pytest.mark.slow
+def test_demo_session_reaches_success(manager: SessionManager) -> None:
+    args = argparse.Namespace(
+        patient="default", mode="level", seed=0, initial_policy="zero", policy_id=None
+    )
+    patient = create_virtual_patient(manager.store, "default")
+    s = manager.create(demo_spec(patient["id"], args, 135), "test")
+    manager.start(s["id"], "test")
+    end = manager.wait(s["id"], 300)
+    assert end["state"] == "succeeded", end
+    assert end["update_index"] <= 135
+    last = manager.store.list_updates(s["id"])[-1]
+    for p, v in last["phases"].items():
+        assert v["status"] == "success", (p, v)
+        assert v["in_target_count"] >= 8
+
+
+@pytest.mark.slow
+def test_pretrained_start_needs_fewer_updates(manager: SessionManager) -> None:
+    presets = ["light_short", "heavy_tall", "steady"]
+    runs = [compare_starts(manager, presets, seed=s) for s in (0, 1)]  # two data collections
+    pre = [u for r in runs for u in r["pretrained"]["updates"]]
+    rnd = [u for r in runs for u in r["random"]["updates"]]
+    assert sum(pre) < sum(rnd), runs
+    ok = [r[k]["success_rate"] for r in runs for k in ("pretrained", "random")]
+    assert ok[0] + ok[2] >= ok[1] + ok[3], runs
+
+
+@pytest.mark.slow
+def test_same_seed_same_sim_session(manager: SessionManager) -> None:
+    from app.cohort import run_trial
+
+    a = run_trial(manager, "default", 5, "zero", max_updates=8)
+    b = run_trial(manager, "default", 5, "zero", max_updates=8)
+    ua = [u["phases"] for u in manager.store.list_updates(a.session_id)]
+    ub = [u["phases"] for u in manager.store.list_updates(b.session_id)]
+    assert ua == ub and len(ua) == 8
