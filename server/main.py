@@ -20,7 +20,8 @@ from fastapi.staticfiles import StaticFiles
 from app.accounts import Accounts
 from app.bus import Bus
 from app.pretrain import PretrainJobs
-from app.session.manager import PlantFactory, SessionManager
+from app.session.manager import SessionManager
+from app.session.plants import PlantBounds, PlantFactory, bounds_for
 from app.settings import Settings, get_settings
 from app.storage.store import Store
 from server import problems
@@ -40,11 +41,13 @@ def create_app(
     *,
     bus: Bus | None = None,
     plant_factory: PlantFactory | None = None,
+    plant_bounds: PlantBounds | None = None,
 ) -> FastAPI:
     """Build the dashboard app. Storage and sessions are created now (so a TestClient works
     without entering the lifespan); the 3D view starts with the lifespan and everything is
     shut down at its end. plant_factory replaces app.session.plants.make_plant (tests,
-    benchmarks)."""
+    benchmarks); plant_bounds tells its plants' bounds before one is built (see
+    SessionManager)."""
     settings = settings or get_settings()
     server_settings = server_settings or ServerSettings()
     store = Store(settings.database)
@@ -57,7 +60,13 @@ def create_app(
         store=store,
         bus=bus,
         accounts=Accounts(store, ttl_s=server_settings.token_ttl_s),
-        manager=SessionManager(store, bus, settings, plant_factory=factory),
+        manager=SessionManager(
+            store,
+            bus,
+            settings,
+            plant_factory=factory,
+            plant_bounds=plant_bounds or (bounds_for if plant_factory is None else None),
+        ),
         jobs=PretrainJobs(store),
     )
 

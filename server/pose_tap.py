@@ -6,38 +6,24 @@ of gait) to the viewer after the walk returns; the viewer plays them back at the
 so the view runs one impedance update (4 cycles) behind the knee plot. Poses do not go over
 the bus: 30 messages a second would push the knee cycles out of its replay history.
 
-The tap learns its session id from `launching(sid)`, which the start and resume routes wrap
-around SessionManager.start/resume (the manager builds the plant synchronously in that call).
+The tap learns its session id from the plant factory's session_id argument.
 """
 
 from __future__ import annotations
 
-import contextvars
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from typing import Any, Protocol
 
-from app.session.plants import make_plant
-from app.session.specs import DevicePlantSpec, SimPlantSpec
+from app.session.plants import PlantFactory, PlantSpec, make_plant
+from app.session.specs import SimPlantSpec
 from plant.protocol import Plant
 from plant.types import GaitCycle, ImpedanceParams, PlantDescription
 
-_launching: contextvars.ContextVar[str | None] = contextvars.ContextVar("launching", default=None)
 POSE_RATE_HZ = 29.0  # SimPlant records poses at about this rate
 
 
 class PoseSink(Protocol):
     def offer(self, session_id: str, bodies: list[str], frames: Any, rate_hz: float) -> None: ...
-
-
-@contextmanager
-def launching(session_id: str) -> Iterator[None]:
-    """Mark plants built inside this block as belonging to session_id."""
-    token = _launching.set(session_id)
-    try:
-        yield
-    finally:
-        _launching.reset(token)
 
 
 class PoseTap:
@@ -73,23 +59,20 @@ class PoseTap:
         return self._plant.geometry()
 
 
-Factory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], Plant]
-
-
-def tapping_factory(sink_of: Callable[[], PoseSink | None], base: Factory | None = None) -> Factory:
+def tapping_factory(
+    sink_of: Callable[[], PoseSink | None], base: PlantFactory | None = None
+) -> PlantFactory:
     """A plant factory that, while a viewer exists, builds sim plants with pose recording
     (as app.session.plants.make_plant does, plus record_poses) wrapped in PoseTap; otherwise it
     defers
     to base (default make_plant)."""
-    fallback: Factory = base or make_plant
+    fallback: PlantFactory = base or make_plant
 
-    def make(
-        spec: SimPlantSpec | DevicePlantSpec, patient: dict[str, Any], mode: str, seed: int
-    ) -> Plant:
-        sink, sid = sink_of(), _launching.get()
-        if base is not None or sink is None or sid is None or not isinstance(spec, SimPlantSpec):
-            return fallback(spec, patient, mode, seed)
-        plant = make_plant(spec, patient, mode, seed, record_poses=True)
+    def make(spec: PlantSpec, patient: dict[str, Any], mode: str, seed: int, sid: str) -> Plant:
+        sink = sink_of()
+        if base is not None or sink is None or not sid or not isinstance(spec, SimPlantSpec):
+            return fallback(spec, patient, mode, seed, sid)
+        plant = make_plant(spec, patient, mode, seed, sid, record_poses=True)
         return PoseTap(plant, sid, sink)
 
     return make

@@ -15,7 +15,6 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,8 +24,8 @@ from app.session import records
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.learners import pretrained_h
-from app.session.plants import make_plant
-from app.session.specs import DevicePlantSpec, SessionSpec, SimPlantSpec, parse_spec
+from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
+from app.session.specs import SessionSpec, SimPlantSpec, parse_spec
 from app.settings import Settings
 from app.storage.store import Store, new_id
 from plant.protocol import Plant
@@ -47,8 +46,12 @@ def _owner_alive(row: dict[str, Any]) -> bool:
     return True
 
 
-PlantFactory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], Plant]
 ACTIVE = ("running", "paused")
+
+
+def _unknown_bounds(plant: PlantSpec) -> None:
+    """Bounds of a custom factory's plants are not known before one is built."""
+    return None
 
 
 @dataclass
@@ -68,10 +71,17 @@ class SessionManager:
         bus: Bus,
         settings: Settings | None = None,
         plant_factory: PlantFactory | None = None,
+        plant_bounds: PlantBounds | None = None,
     ) -> None:
+        """plant_factory builds the plants (default make_plant); plant_bounds tells the bounds
+        those plants declare before one is built (default: bounds_for with the default
+        factory; unknown, so checked only at start against describe(), with another one)."""
         self.store, self.bus = store, bus
         self.settings = settings or Settings()
         self._factory: PlantFactory = plant_factory or make_plant
+        self._bounds: PlantBounds = plant_bounds or (
+            bounds_for if plant_factory is None else _unknown_bounds
+        )
         self._lock = threading.Lock()
         self._workers: dict[str, _Worker] = {}
         self._mark_interrupted()
@@ -128,15 +138,13 @@ class SessionManager:
         if s.initial_params is not None:
             init = s.initial()
             assert init is not None
-            # bounds are the plant's; a sim plant's are known without building it (other
-            # plants' bounds are checked when start() builds the plant)
-            from sim.params import DEFAULT_BOUNDS
-
-            sim_plant = isinstance(s.plant, SimPlantSpec) and self._factory is make_plant
-            if sim_plant and DEFAULT_BOUNDS.violations(init):
+            # bounds are the plant's: known now for a sim plant, checked against describe()
+            # when start() builds any other plant
+            bounds = self._bounds(s.plant)
+            if bounds is not None and bounds.violations(init):
                 raise InvalidInputError(
                     "initial parameters outside the plant's bounds: "
-                    + "; ".join(DEFAULT_BOUNDS.violations(init)),
+                    + "; ".join(bounds.violations(init)),
                     field="initial_params",
                     fix="choose values inside the ranges shown",
                 )
@@ -182,7 +190,7 @@ class SessionManager:
         spec = self._spec(sid)
         patient = self.store.get_patient(spec.patient_id)
         try:
-            plant = self._factory(spec.plant, patient, spec.mode, spec.seed)
+            plant = self._factory(spec.plant, patient, spec.mode, spec.seed, sid)
         except PlantError as e:
             raise ConflictError(
                 f"plant unavailable: {e}",

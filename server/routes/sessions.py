@@ -14,11 +14,9 @@ from typing import Any
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
-from app.errors import InvalidInputError
-from app.session.specs import SessionSpec, SimPlantSpec
+from app.session.specs import SessionSpec
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser
-from server.pose_tap import launching
 from server.schemas import (
     PROBLEMS,
     ApproveModeIn,
@@ -29,7 +27,6 @@ from server.schemas import (
     SessionOut,
 )
 from server.viewer_geometry import walker_geometry
-from sim.params import DEFAULT_BOUNDS
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
 
@@ -45,18 +42,8 @@ def list_sessions(
 @router.post("", status_code=201, response_model=SessionDetail)
 def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """Create a session from its spec (state created; call start to walk). Initial
-    parameters of a sim session outside the sim's bounds are refused here, before anything is
-    stored (the manager checks them itself only when it builds plants with make_plant, and the
-    server's factory wraps make_plant for the 3D view)."""
-    init = spec.initial()
-    if isinstance(spec.plant, SimPlantSpec) and init is not None:
-        bad = DEFAULT_BOUNDS.violations(init)
-        if bad:
-            raise InvalidInputError(
-                "initial parameters outside the plant's bounds: " + "; ".join(bad),
-                field="initial_params",
-                fix="choose values inside the ranges shown",
-            )
+    parameters outside the plant's bounds (known now for a sim plant) are refused before
+    anything is stored."""
     return ctx.manager.create(spec, user.username)
 
 
@@ -67,8 +54,7 @@ def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
 
 def _action(name: str) -> None:
     def handler(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-        with launching(session_id):  # the 3D view's pose tap learns the session id
-            getattr(ctx.manager, name)(session_id, user.username)
+        getattr(ctx.manager, name)(session_id, user.username)
         return ctx.manager.get(session_id)
 
     handler.__name__ = f"{name}_session"

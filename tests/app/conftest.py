@@ -34,7 +34,7 @@ class Harness:
         )
         self.patient = store.create_patient({"name": "Test Patient", "side": "right"})
 
-    def _make(self, spec: Any, patient: Any, mode: str, seed: int) -> FakePlant:
+    def _make(self, spec: Any, patient: Any, mode: str, seed: int, sid: str) -> FakePlant:
         p = FakePlant(seed=seed, **self.fake)
         self.plants.append(p)
         return p

@@ -16,7 +16,9 @@ from tests.fakes import START, FakePlant
 def main() -> None:
     store = Store(sys.argv[1])
     mgr = SessionManager(
-        store, Bus(), plant_factory=lambda spec, patient, mode, seed: FakePlant(seed, delay_s=0.03)
+        store,
+        Bus(),
+        plant_factory=lambda spec, patient, mode, seed, sid: FakePlant(seed, delay_s=0.03),
     )
     patient = store.create_patient({"name": "Crash Test"})
     s = mgr.create(

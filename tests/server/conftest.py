@@ -22,12 +22,15 @@ ADMIN = ("admin", "admin-password-1")
 CLINICIAN = ("clin", "clinician-password-1")
 
 
-def make_app(tmp_path: Path, plant_factory: Any = None, **server: object) -> FastAPI:
+def make_app(
+    tmp_path: Path, plant_factory: Any = None, plant_bounds: Any = None, **server: object
+) -> FastAPI:
     settings = Settings(data_dir=tmp_path, db_path=tmp_path / "kneetune.db")
     app = create_app(
         settings,
         ServerSettings(**{"viewer_enabled": False, **server}),
-        plant_factory=plant_factory,  # type: ignore[arg-type]
+        plant_factory=plant_factory,
+        plant_bounds=plant_bounds,
     )
     accounts = Accounts(app.state.ctx.store, hasher=FAST_HASHER)
     app.state.ctx.accounts = accounts

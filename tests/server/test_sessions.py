@@ -16,17 +16,17 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 
-from tests.fakes import FakePlant
+from tests.fakes import BOUNDS, FakePlant
 from tests.server.conftest import CLINICIAN, assert_problem, login, make_app
 
 
-def _factory(spec: Any, patient: dict[str, Any], mode: str, seed: int) -> FakePlant:
+def _factory(spec: Any, patient: dict[str, Any], mode: str, seed: int, sid: str) -> FakePlant:
     return FakePlant(seed=seed, delay_s=0.03)
 
 
 @pytest.fixture
 def sapp(tmp_path: Path) -> Iterator[FastAPI]:
-    a = make_app(tmp_path, plant_factory=_factory)
+    a = make_app(tmp_path, plant_factory=_factory, plant_bounds=lambda spec: BOUNDS)
     yield a
     a.state.ctx.manager.shutdown()
     a.state.ctx.store.close()

@@ -46,8 +46,8 @@ def test_session_survives_link_faults(tmp_path: Path) -> None:
     proxy.set(**NOISE)
     plants: list[DeviceLinkPlant] = []
 
-    def factory(spec: Any, patient: Any, mode: str, seed: int) -> Plant:
-        p = make_plant(spec, patient, mode, seed)
+    def factory(spec: Any, patient: Any, mode: str, seed: int, sid: str) -> Plant:
+        p = make_plant(spec, patient, mode, seed, sid)
         assert isinstance(p, DeviceLinkPlant)
         plants.append(p)
         return p
