@@ -1,39 +1,51 @@
 """Decisions of one impedance update: transitions, learning, success, actions, clamping.
 
-Split from app.session.engine so that each module holds one concept: engine.py runs the loop and the
-controls, this module turns one Observation into a records.Step (and updates the phase
-tuners and the engine's parameters accordingly).
+Split from app.session.engine so that each module holds one concept: engine.py runs the loop
+and the controls; decide() turns one Observation and the parameters in force into a
+records.Step. It never touches the engine: the engine applies step.params / step.proposed. The
+only state it changes is that of the phase tuners it is given (their learners and histories),
+which is what learning is.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
 
 import numpy as np
 
 from app.session import records
 from app.session.observe import Observation
 from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
-from plant.types import PHASES, ImpedanceParams
+from plant.types import PHASES, ImpedanceParams, ParamBounds
 from tuner.costs import action_to_delta, delta_to_action
 from tuner.rules import safety_violation
 
-if TYPE_CHECKING:
-    from app.session.engine import SessionEngine
 
+def decide(
+    obs: Observation,
+    tuners: Sequence[PhaseTuner],
+    *,
+    params: ImpedanceParams,
+    safe: ImpedanceParams,
+    bounds: ParamBounds,
+    safety_bound_deg: float,
+    approve_mode: bool,
+) -> records.Step:
+    """Transitions, learning, success, next action and clamped parameters.
 
-def decide(engine: SessionEngine, obs: Observation) -> records.Step:
-    """Transitions, learning, success, next action and clamped parameters."""
+    params is the set in force (that obs was walked under); step.params is the set to apply
+    next, or, when approve_mode holds back a change, params again with step.proposed the change.
+    """
     step = records.Step(obs=obs)
     bad = [
         p
         for i, p in enumerate(PHASES)
-        if safety_violation(float(obs.peak_error_deg[i]), engine.spec.safety_bound_deg)
+        if safety_violation(float(obs.peak_error_deg[i]), safety_bound_deg)
     ]
     reset = bool(bad)
-    cur = engine.params.to_array()
+    cur = params.to_array()
     xs, us = {}, {}
-    for i, t in enumerate(engine.tuners):
+    for i, t in enumerate(tuners):
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
         x = t.state(pe, te, obs.harmonic_error_deg[i])
         xs[t.name] = x
@@ -62,7 +74,7 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
         else:
             us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
     if reset:
-        new = engine.safe.to_array()
+        new = safe.to_array()
         for p in bad:
             e = float(obs.peak_error_deg[PHASES.index(p)])
             step.events.append(
@@ -70,17 +82,17 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
                     "safety_reset",
                     p,
                     f"{p} peak error {e:+.1f} deg beyond the "
-                    f"{engine.spec.safety_bound_deg:g} deg safety bound: "
+                    f"{safety_bound_deg:g} deg safety bound: "
                     "reset to safe set",
                 )
             )
     else:
         new = cur.copy()
-        for i, t in enumerate(engine.tuners):
+        for i, t in enumerate(tuners):
             new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-        lo, hi = engine.bounds.arrays()
+        lo, hi = bounds.arrays()
         new = np.clip(new, lo, hi)
-    for i, t in enumerate(engine.tuners):
+    for i, t in enumerate(tuners):
         on_policy = not reset and t.tune and t.learner is not None and not t.success
         u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
         g = t.cost(xs[t.name], u)
@@ -90,15 +102,12 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
             sample["u_next"] = u.tolist()
         t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
         step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
-    params = ImpedanceParams.from_array(new)
-    step.params_before = engine.params
-    if engine.approve_mode and not reset and params != engine.params:
-        engine.proposed = params
-        step.proposed = params
+    nxt = ImpedanceParams.from_array(new)
+    if approve_mode and not reset and nxt != params:
+        step.params, step.proposed = params, nxt
     else:
-        engine.params = params
-    step.params = engine.params
-    step.tuners = engine.tuners
+        step.params = nxt
+    step.tuners = tuners
     return step
 
 

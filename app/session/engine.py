@@ -337,7 +337,21 @@ class SessionEngine:
         return None
 
     def _decide(self, obs: Observation) -> records.Step:
-        return decide(self, obs)
+        """Decide the update, then apply its outcome to the engine."""
+        step = decide(
+            obs,
+            self.tuners,
+            params=self.params,
+            safe=self.safe,
+            bounds=self.bounds,
+            safety_bound_deg=self.spec.safety_bound_deg,
+            approve_mode=self.approve_mode,
+        )
+        assert step.params is not None
+        self.params = step.params
+        if step.proposed is not None:
+            self.proposed = step.proposed
+        return step
 
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""

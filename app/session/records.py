@@ -26,7 +26,7 @@ from tuner.features import resample_cycle
 
 @dataclass
 class Step:
-    """The outcome of one update, filled by SessionEngine._decide."""
+    """The outcome of one update, made by app.session.decide.decide."""
 
     obs: Observation
     x: dict[str, np.ndarray] = field(default_factory=dict)
@@ -35,7 +35,6 @@ class Step:
     samples: dict[str, dict[str, Any] | None] = field(default_factory=dict)
     policy_updated: dict[str, bool] = field(default_factory=dict)
     events: list[tuple[str, str | None, str]] = field(default_factory=list)
-    params_before: ImpedanceParams | None = None
     params: ImpedanceParams | None = None
     proposed: ImpedanceParams | None = None
     tuners: Sequence[PhaseTuner] = ()
