@@ -33,7 +33,7 @@ COPY migrations ./migrations
 COPY static ./static
 COPY docs ./docs
 # The code runs from /opt/kneetune (PYTHONPATH); no build step, so no build backend needed.
-RUN python -c "import app.cli, server.cli, plant, sim.plant, tuner" \
+RUN python -c "import server.cli, plant, sim.plant, tuner" \
     && useradd --create-home --uid 10001 kneetune \
     && mkdir -p /data \
     && chown kneetune:kneetune /data

@@ -79,22 +79,39 @@ def _pretrain(args: argparse.Namespace, store: Store) -> int:
 
 def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("export", help="export a session as JSON or as CSV tables in a zip")
-    p.add_argument("session_id")
-    p.add_argument("--format", choices=("json", "zip"), default="json")
+    p.add_argument("session_id", help="id of the session to export (see GET /api/sessions)")
+    p.add_argument(
+        "--format",
+        choices=("json", "zip"),
+        default="json",
+        help="json: one document; zip: one CSV file per table (default json)",
+    )
     p.add_argument("--out", default=None, help="file to write (default session-<id>.<format>)")
     p.set_defaults(func=_guard(_export))
     p = sub.add_parser("import", help="import an exported session (JSON or zip) as a new one")
-    p.add_argument("file")
+    p.add_argument("file", help="a file written by `kneetune export` (.json or .zip)")
     p.set_defaults(func=_guard(_import))
     p = sub.add_parser("record", help="write a session's Rerun .rrd recording")
-    p.add_argument("session_id")
-    p.add_argument("--out", default=None)
+    p.add_argument("session_id", help="id of the session to record")
+    p.add_argument("--out", default=None, help="file to write (default session-<id>.rrd)")
     p.set_defaults(func=_guard(_record))
     p = sub.add_parser("pretrain", help="offline PICE from stored samples; prints the policy id")
     p.add_argument("--patient", action="append", default=[], help="patient id (repeatable)")
     p.add_argument("--session", action="append", default=[], help="session id (repeatable)")
-    p.add_argument("--mode", default="level")
-    p.add_argument("--features", choices=("time", "harmonic"), default="time")
-    p.add_argument("--algorithm", choices=("pice", "lspi"), default="pice")
-    p.add_argument("--name", default="")
+    p.add_argument(
+        "--mode", default="level", help="walking mode of the samples: level, ramp_up, ramp_down"
+    )
+    p.add_argument(
+        "--features",
+        choices=("time", "harmonic"),
+        default="time",
+        help="state: time (peak errors) or harmonic (Fourier coefficients) (default time)",
+    )
+    p.add_argument(
+        "--algorithm",
+        choices=("pice", "lspi"),
+        default="pice",
+        help="pice: PSD-constrained policy iteration; lspi: the unconstrained baseline",
+    )
+    p.add_argument("--name", default="", help="a label stored with the policy")
     p.set_defaults(func=_guard(_pretrain))

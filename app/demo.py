@@ -31,10 +31,20 @@ PARAM_UNITS = (("k_nm_per_deg", "Nm/deg"), ("theta_e_deg", "deg"), ("c_nms_per_d
 def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("demo", help="headless tuning session against the simulated patient")
     p.add_argument("--patient", default="default", help="sim patient preset (default: default)")
-    p.add_argument("--mode", default="level", choices=("level", "ramp_up", "ramp_down"))
+    p.add_argument(
+        "--mode",
+        default="level",
+        choices=("level", "ramp_up", "ramp_down"),
+        help="walking mode (default level)",
+    )
     p.add_argument("--seed", type=int, default=0, help="session seed (bit-for-bit repeatable)")
     p.add_argument("--max-updates", type=int, default=None, help="limit (default: settings)")
-    p.add_argument("--initial-policy", default="zero", choices=("zero", "random", "pretrained"))
+    p.add_argument(
+        "--initial-policy",
+        default="zero",
+        choices=("zero", "random", "pretrained"),
+        help="zero: no adjustment until learnt; random: random PSD Q; pretrained: --policy-id",
+    )
     p.add_argument("--policy-id", default=None, help="stored offline policy (pretrained start)")
     p.add_argument("--data-dir", type=Path, default=None, help="override KNEETUNE_DATA_DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

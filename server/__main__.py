@@ -1,4 +1,4 @@
-"""`python -m server ...`: the kneetune command line with the server commands."""
+"""`python -m server ...`: the one kneetune command line (server.cli)."""
 
 from server.cli import main
 

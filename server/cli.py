@@ -1,12 +1,41 @@
-"""The `kneetune` entry point: app.cli commands plus the server's serve and create-admin."""
+"""The one `kneetune` command line: every subcommand of every layer.
+
+`kneetune ...`, `python -m server ...` and `python -m app ...` are the same CLI. Each command
+lives in its own module listed in COMMANDS; the module defines `add_command(subparsers)`,
+which registers a subparser with `set_defaults(func=handler)`, where handler(args) -> int is
+the exit code. Modules are imported only to build the parser, so a command's heavy imports
+(MuJoCo, the web server) load only when it runs.
+"""
 
 from __future__ import annotations
 
-from app import cli as app_cli
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
 
-COMMANDS: tuple[str, ...] = (*app_cli.COMMANDS, "server.cmd_serve", "server.cmd_admin")
+COMMANDS: tuple[str, ...] = (
+    "server.cmd_serve",  # kneetune serve
+    "server.cmd_admin",  # kneetune create-admin
+    "app.demo",  # kneetune demo
+    "app.datacli",  # kneetune export / import / record / pretrain
+    "app.device.cli",  # kneetune device-emulator
+)
+
+
+def build_parser(modules: Sequence[str] = COMMANDS) -> argparse.ArgumentParser:
+    """The argument parser with one subcommand per registered command."""
+    p = argparse.ArgumentParser(
+        prog="kneetune",
+        description="kneetune: reinforcement-learning (PICE) impedance tuning of a powered knee",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in modules:
+        importlib.import_module(name).add_command(sub)
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
     """Parse argv (default sys.argv) and run the chosen command; returns the exit code."""
-    return app_cli.main(argv, modules=COMMANDS)
+    args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    return int(args.func(args))

@@ -59,8 +59,14 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
+ENTRY_ALIASES = {Path("app/__main__.py")}
+"""`python -m app` is an alias of the one CLI at the edge (server.cli); nothing imports it."""
+
+
 def _files(layer: str) -> list[Path]:
-    return sorted((ROOT / layer).rglob("*.py"))
+    return sorted(
+        f for f in (ROOT / layer).rglob("*.py") if f.relative_to(ROOT) not in ENTRY_ALIASES
+    )
 
 
 @pytest.mark.parametrize("layer", sorted(FORBIDDEN))

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from app.cli import main
 from app.settings import get_settings
+from server.cli import main
 from tests.app.conftest import Harness
 
 

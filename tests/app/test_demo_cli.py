@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from app.cli import main
+from server.cli import main
 
 
 def test_demo_command_writes_db_export_and_recording(

@@ -207,7 +207,7 @@ def test_live_device_answers_bad_frames_with_error_codes(emulator: DeviceEmulato
 
 
 def test_device_emulator_command_is_registered() -> None:
-    from app.cli import build_parser
+    from server.cli import build_parser
 
     args = build_parser().parse_args(["device-emulator", "--port", "0", "--speed", "4"])
     assert args.command == "device-emulator" and args.port == 0 and args.speed == 4.0
