@@ -3,8 +3,8 @@
 Bovi G, Rabuffetti M, Mazzoleni P, Ferrarin M (2011). A multiple-task gait analysis approach:
 kinematic, kinetic and EMG reference data for healthy young and adult subjects. Gait &
 Posture 33(1):6-13. Adult group, natural speed; mean and SD (deg) at 0..100 % of the cycle
-(the same data as docs/normative/bovi2011_adult_natural.csv). The tuner has its own copy in
-tuner/normative.py; sim/ must not import tuner/.
+(the same data as tuner/data/bovi2011_adult_natural.csv, checked by
+tests/tuner/test_normative.py). sim/ does not import tuner/, so it keeps this compact copy.
 """
 
 from __future__ import annotations

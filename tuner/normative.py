@@ -4,18 +4,20 @@ Citation: Bovi G., Rabuffetti M., Mazzoleni P., Ferrarin M. "A multiple-task gai
 approach: kinematic, kinetic and EMG reference data for healthy young and adult subjects."
 Gait & Posture 33 (2011) 6-13. doi:10.1016/j.gaitpost.2010.08.009.
 
-The numbers are embedded as Python constants (tuner/_normative_data.py), so nothing is read
-from disk at run time; the CSV copies and their provenance live in docs/normative/.
+The curves ship as package data, tuner/data/bovi2011_<name>.csv (pct, mean_deg, sd_deg; 101
+rows each), read once per curve and cached: a read-only resource of this package, the same
+bytes every run. Their provenance is docs/normative/PROVENANCE.md.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from importlib import resources
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tuner._normative_data import CURVES
 from tuner.features import EXTREMUM_KIND, TimeFeatures, extremum, harmonic_coefficients
 
 CITATION = (
@@ -23,7 +25,15 @@ CITATION = (
     "kinematic, kinetic and EMG reference data for healthy young and adult subjects. "
     "Gait & Posture 33 (2011) 6-13. doi:10.1016/j.gaitpost.2010.08.009"
 )
-CURVE_NAMES: tuple[str, ...] = tuple(sorted(CURVES))
+_DATA = resources.files(__package__ or "tuner").joinpath("data")
+_PREFIX = "bovi2011_"
+CURVE_NAMES: tuple[str, ...] = tuple(
+    sorted(
+        f.name.removeprefix(_PREFIX).removesuffix(".csv")
+        for f in _DATA.iterdir()
+        if f.name.startswith(_PREFIX) and f.name.endswith(".csv")
+    )
+)
 
 # Search windows in % of the cycle (PROVENANCE.md): STF 0-30, STE STF-peak..60,
 # SWF 50-90, SWE SWF-peak..100. "peak" = the previous phase's extremum.
@@ -59,16 +69,25 @@ class NormativeCurve:
     sd_deg: NDArray[np.float64]
 
 
+@functools.cache
+def _table(name: str) -> NDArray[np.float64]:
+    """The 101 x 3 table (pct, mean_deg, sd_deg) of a shipped curve, read once."""
+    text = _DATA.joinpath(f"{_PREFIX}{name}.csv").read_text(encoding="utf-8")
+    lines = text.strip().splitlines()
+    if lines[0].strip() != "pct,mean_deg,sd_deg":
+        raise ValueError(f"{_PREFIX}{name}.csv: unexpected header {lines[0]!r}")
+    table = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]], dtype=np.float64)
+    table.setflags(write=False)
+    return table
+
+
 def load_curve(name: str = "adult_natural") -> NormativeCurve:
-    """The embedded curve called name (e.g. "adult_natural", "adult_speed_S")."""
-    if name not in CURVES:
+    """The shipped curve called name (e.g. "adult_natural", "adult_speed_S")."""
+    if name not in CURVE_NAMES:
         raise UnknownCurveError(f"unknown curve {name!r}: use one of {', '.join(CURVE_NAMES)}")
-    mean, sd = CURVES[name]
+    t = _table(name)
     return NormativeCurve(
-        name=name,
-        pct=np.arange(101, dtype=np.float64),
-        mean_deg=np.array(mean, dtype=np.float64),
-        sd_deg=np.array(sd, dtype=np.float64),
+        name=name, pct=t[:, 0].copy(), mean_deg=t[:, 1].copy(), sd_deg=t[:, 2].copy()
     )
 
 

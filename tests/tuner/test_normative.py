@@ -1,4 +1,5 @@
-"""Embedded normative data: identical to docs/normative/*.csv, cited, well-formed."""
+"""Shipped normative data (tuner/data/*.csv): parsed exactly, cited, well-formed; the sim's
+compact copy of the natural-speed curve equals it."""
 
 from __future__ import annotations
 
@@ -16,17 +17,28 @@ from tuner.normative import (
     target_harmonics,
 )
 
-DOCS = Path(__file__).resolve().parents[2] / "docs" / "normative"
+ROOT = Path(__file__).resolve().parents[2]
+DOCS = ROOT / "docs" / "normative"
+DATA = ROOT / "tuner" / "data"
 
 
 @pytest.mark.parametrize("name", CURVE_NAMES)
-def test_embedded_equals_csv(name: str) -> None:
-    with (DOCS / f"bovi2011_{name}.csv").open() as fh:
+def test_loaded_equals_csv(name: str) -> None:
+    with (DATA / f"bovi2011_{name}.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     c = load_curve(name)
     np.testing.assert_array_equal(c.pct, [float(r["pct"]) for r in rows])
     np.testing.assert_array_equal(c.mean_deg, [float(r["mean_deg"]) for r in rows])
     np.testing.assert_array_equal(c.sd_deg, [float(r["sd_deg"]) for r in rows])
+
+
+def test_sim_copy_equals_the_shipped_curve() -> None:
+    from sim import normative as simnorm
+
+    c = load_curve("adult_natural")
+    np.testing.assert_array_equal(simnorm.PCT, c.pct)
+    np.testing.assert_array_equal(simnorm.MEAN_DEG, c.mean_deg)
+    np.testing.assert_array_equal(simnorm.SD_DEG, c.sd_deg)
 
 
 def test_names_citation_and_errors() -> None:
