@@ -36,9 +36,10 @@ demo: $(STAMP) ## headless demo: a full tuning session against the sim
 device-emulator: $(STAMP) ## run the MuJoCo walker behind the device protocol
 	$(PY) -m app device-emulator
 
-lint: $(STAMP) ## ruff lint and format check
+lint: $(STAMP) ## ruff lint, format check and vulture (dead code)
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+	$(PY) -m vulture
 
 format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .

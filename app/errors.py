@@ -53,9 +53,3 @@ class AuthError(KneetuneError):
     """Missing or wrong credentials."""
 
     code = "unauthorized"
-
-
-class ForbiddenError(KneetuneError):
-    """Authenticated, but the role may not do this."""
-
-    code = "forbidden"

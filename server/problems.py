@@ -44,7 +44,6 @@ _STATUS_BY_CLASS = {
     "InvalidInputError": 422,
     "ConflictError": 409,
     "AuthError": 401,
-    "ForbiddenError": 403,
 }
 
 

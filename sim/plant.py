@@ -9,7 +9,7 @@ view. Same patient, mode, seed and parameters give bit-identical cycles.
 from __future__ import annotations
 
 import time
-from typing import Final, Literal
+from typing import Final
 
 import numpy as np
 
@@ -25,7 +25,6 @@ from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import Patient, get_patient
 from sim.walker import Walker, WalkerConfig
 
-Mode = Literal["level", "ramp_up", "ramp_down"]
 MODES: Final[dict[str, float]] = {"level": 0.0, "ramp_up": 5.0, "ramp_down": -5.0}
 """Floor slope in deg for each walking mode."""
 MAX_FALLS_IN_A_ROW: Final[int] = 5

@@ -1,7 +1,7 @@
 """The physics loop: a MuJoCo walker whose prosthetic knee runs FSM impedance control.
 
-One controller tick is 5 ms (200 Hz, the device rate) = CONTROL_SUBSTEPS physics steps via
-mj_step(nstep). Per tick, Python only: advances the gait clock, copies two reference table
+One controller tick is 5 ms (200 Hz, the device rate) = CONTROL_DT_S / TIMESTEP_S physics
+steps via mj_step(nstep). Per tick, Python only: advances the gait clock, copies two reference table
 rows into ctrl, reads knee angle, velocity and foot loads, runs the phase detector and, at a
 phase change, rewrites the prosthetic knee actuator's gains so that MuJoCo evaluates
 tau = K (theta_e - theta) - C omega natively every physics step.
@@ -28,7 +28,6 @@ from sim.patients import MAX_OFFSET_DEG, MAX_PERIOD_JITTER, Patient
 from sim.reference import TABLE_SIZE, build_reference
 
 CONTROL_DT_S: Final[float] = 0.005
-CONTROL_SUBSTEPS: Final[int] = round(CONTROL_DT_S / TIMESTEP_S)
 POSE_EVERY: Final[int] = 7
 """Record body poses every 7th tick (about 29 Hz) when poses are requested."""
 RAMP_HIP_PER_DEG: Final[float] = 0.6
@@ -209,10 +208,6 @@ class Walker:
     def _refresh_tab(self) -> None:
         self._tab[:, :4] = self._pos + self._offs
         self._tab[:, 4:] = self._vel * self._inv_t
-
-    def restart(self) -> None:
-        """Put the walker back on its feet (after a fall) at the initial gait state."""
-        self._init_state()
 
     # ------------------------------------------------------------------- loop
     def run(self, n_cycles: int, discard: int = 0) -> list[GaitCycle]:

@@ -56,14 +56,6 @@ class BoxQPPolicy:
         except np.linalg.LinAlgError:
             pass
 
-    def objective(self, x: ArrayLike, u: ArrayLike) -> FloatArray:
-        """u'Huu u + 2 x'Hxu u for batches x (N, n), u (N, m)."""
-        xb = np.atleast_2d(np.asarray(x, dtype=np.float64))
-        ub = np.atleast_2d(np.asarray(u, dtype=np.float64))
-        return np.einsum("bi,ij,bj->b", ub, self.huu, ub) + 2.0 * np.einsum(
-            "bj,ij,bi->b", xb, self.hux, ub
-        )
-
     def __call__(self, x: ArrayLike) -> FloatArray:
         xv = np.asarray(x, dtype=np.float64)
         xb = np.atleast_2d(xv)

@@ -23,7 +23,6 @@ from numpy.typing import ArrayLike, NDArray
 PHASES: tuple[str, str, str, str] = ("STF", "STE", "SWF", "SWE")
 EXTREMUM_KIND: tuple[str, str, str, str] = ("max", "min", "max", "min")
 MIN_SAMPLES = 8
-CYCLES_PER_UPDATE = 4  # cycles averaged per impedance update (Li et al. 2022, IV-A)
 
 FloatArray = NDArray[np.float64]
 

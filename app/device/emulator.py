@@ -57,7 +57,6 @@ class EmulatorLog:
     refused: list[tuple[int, str, str]] = field(default_factory=list)
     rejected: list[tuple[str, str]] = field(default_factory=list)
     connections: int = 0
-    link_losses: int = 0
 
 
 class _Conn:
@@ -235,7 +234,6 @@ class DeviceEmulator:
         while True:
             await asyncio.sleep(HEARTBEAT_INTERVAL_S)
             if time.monotonic() - conn.last_rx > HEARTBEAT_TIMEOUT_S:
-                self.log.link_losses += 1
                 log.warning("client heartbeat lost; keeping applied parameters, closing link")
                 conn.ws.transport.abort()  # a silent peer will not answer a closing handshake
                 return

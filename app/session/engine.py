@@ -70,7 +70,7 @@ class SessionEngine:
             self.k = 0
             self.params = self.safe
             self.proposed: ImpedanceParams | None = None
-            self.tuners, self.rngs = make_learners(store, spec)
+            self.tuners = make_learners(store, spec)
             self.bad_walks = 0
         else:
             self.k = int(resume["k"])
@@ -78,7 +78,7 @@ class SessionEngine:
             prop = resume.get("proposed")
             self.proposed = None if prop is None else ImpedanceParams.from_mapping(prop)
             self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
-            self.tuners, self.rngs = restore_learners(spec, resume["phases"])
+            self.tuners = restore_learners(spec, resume["phases"])
             self.bad_walks = int(resume.get("bad_walks", 0))
 
     # -- state helpers ----------------------------------------------------------------
@@ -90,7 +90,7 @@ class SessionEngine:
             "proposed": None if self.proposed is None else self.proposed.to_mapping(),
             "approve_mode": self.approve_mode,
             "bad_walks": self.bad_walks,
-            "phases": {t.name: t.to_state(self.rngs.get(t.name)) for t in self.tuners},
+            "phases": {t.name: t.to_state() for t in self.tuners},
         }
 
     def _state(self, state: str, reason: str | None, **extra: Any) -> None:

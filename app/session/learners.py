@@ -62,8 +62,9 @@ def pretrained_h(store: Store, policy_id: str, phase: str, features: str) -> tup
     return entry["H"], float(entry.get("constant", 0.0))
 
 
-def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], dict[str, Any]]:
-    """Fresh phase tuners for a new session (learner per tuned phase)."""
+def make_learners(store: Store, spec: SessionSpec) -> list[PhaseTuner]:
+    """Fresh phase tuners for a new session (learner per tuned phase; each learner carries its
+    own exploration generator, seeded from the session seed and the phase index)."""
     tuners = []
     for i, name in enumerate(PHASES):
         opt = spec.phase(name)
@@ -80,12 +81,10 @@ def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], di
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const)
         tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale))
-    return tuners, {}
+    return tuners
 
 
-def restore_learners(
-    spec: SessionSpec, phases: dict[str, Any]
-) -> tuple[list[PhaseTuner], dict[str, Any]]:
+def restore_learners(spec: SessionSpec, phases: dict[str, Any]) -> list[PhaseTuner]:
     """Phase tuners rebuilt from a stored engine snapshot (crash resume)."""
     tuners = []
     for name in PHASES:
@@ -95,4 +94,4 @@ def restore_learners(
         t = PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale)
         t.load_state(d)
         tuners.append(t)
-    return tuners, {}
+    return tuners

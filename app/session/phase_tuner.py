@@ -154,11 +154,10 @@ class PhaseTuner:
         return 0 if self.learner is None else int(self.learner.policy_updates)
 
     # -- persistence ----------------------------------------------------------------
-    def to_state(self, rng: np.random.Generator | None) -> dict[str, Any]:
-        """JSON-safe snapshot (learner state, rng state, history, pending transition)."""
+    def to_state(self) -> dict[str, Any]:
+        """JSON-safe snapshot (learner state with its generator, history, pending transition)."""
         return {
             "learner": None if self.learner is None else self.learner.state_dict(),
-            "rng": None if rng is None else rng.bit_generator.state,
             "history": list(self.history),
             "costs": list(self.costs),
             "success": self.success,

@@ -47,15 +47,3 @@ def decode_row(row: dict[str, Any]) -> dict[str, Any]:
         else:
             out[key] = value
     return out
-
-
-def encode_row(row: dict[str, Any], json_columns: frozenset[str]) -> dict[str, Any]:
-    """Inverse of decode_row for the given column names (``x`` -> ``x_json`` text)."""
-    out: dict[str, Any] = {}
-    for key, value in row.items():
-        col = f"{key}_json"
-        if col in json_columns:
-            out[col] = None if value is None else dumps(value)
-        else:
-            out[key] = value
-    return out

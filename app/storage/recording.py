@@ -17,13 +17,6 @@ from app.storage.store import Store
 from plant.types import PARAM_NAMES, PHASES
 from tuner.features import resample_cycle
 
-PHASE_COLORS = {
-    "STF": (31, 119, 180),
-    "STE": (44, 160, 44),
-    "SWF": (214, 39, 40),
-    "SWE": (148, 103, 189),
-}
-
 
 def write_rrd(store: Store, sid: str, path: str | Path) -> Path:
     """Write the session's recording to path (parent directories created); returns it."""

@@ -21,7 +21,7 @@ from typing import Any
 import sqlite_utils
 
 from app.errors import InvalidInputError, NotFoundError
-from app.storage.jsoncol import decode_row, dumps, loads
+from app.storage.jsoncol import decode_row, dumps
 from app.storage.migrate import migrate
 
 PATIENT_FIELDS = ("name", "preset", "body_mass_kg", "height_m", "side", "notes", "data")
@@ -339,12 +339,3 @@ class Store:
         if not rows:
             raise NotFoundError(f"unknown job {job_id!r}", field="job_id", fix="list jobs first")
         return rows[0]
-
-    def engine_state(self, session_id: str) -> Any:
-        """The resumable engine state stored with the last committed update (or None)."""
-        row = (
-            self.connection()
-            .execute("SELECT engine_json FROM sessions WHERE id = ?", (session_id,))
-            .fetchone()
-        )
-        return loads(row[0]) if row else None
