@@ -7,7 +7,6 @@ depend on what else runs on the machine; cycles_per_cpu_s is the single-core rat
 
 from __future__ import annotations
 
-import resource
 import time
 import tracemalloc
 
@@ -42,6 +41,5 @@ def run() -> dict[str, object]:
         "real_time_factor": round(sim_s / wall, 1),
         "trial_540_cycles_wall_s": round(trial_wall, 2),
         "python_peak_alloc_mib_40_cycles": round(peak / 2**20, 2),
-        "process_max_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "falls": plant.falls + trial.falls,
     }

@@ -113,20 +113,26 @@ def _online_run(seed: int, updates_each: int) -> tuple[list[float], int]:
 
 
 def _online(n_learners: int = 12, updates_each: int = 30, repeats: int = 3) -> dict[str, object]:
-    """Each (deterministic) learner run is repeated; per update the best time is kept."""
-    times: list[float] = []
+    """Each (deterministic) learner run is repeated. The tails (p50 .. max) are over every
+    timed update of every repeat, as a session would see them; `best_of_N_p99_ms` is the p99
+    of the per-update minimum over the repeats (the load-filtered cost of the computation)."""
+    all_times: list[float] = []
+    best: list[float] = []
     skipped = 0
     for seed in range(n_learners):
         runs = [_online_run(seed, updates_each) for _ in range(repeats)]
-        times += np.min([r[0] for r in runs], axis=0).tolist()
+        for r in runs:
+            all_times += r[0]
+        best += np.min([r[0] for r in runs], axis=0).tolist()
         skipped += runs[0][1]
-    ms = np.array(times) * 1e3
+    ms = np.array(all_times) * 1e3
     return {
-        "updates": len(times),
+        "updates_timed": len(all_times),
         "p50_ms": round(float(np.median(ms)), 3),
         "p90_ms": round(float(np.percentile(ms, 90)), 3),
         "p99_ms": round(float(np.percentile(ms, 99)), 3),
         "max_ms": round(float(ms.max()), 3),
+        f"best_of_{repeats}_p99_ms": round(float(np.percentile(np.array(best) * 1e3, 99)), 3),
         "skipped_uncertified": skipped,
     }
 
@@ -224,6 +230,8 @@ def _accuracy_noisy(n_sets: int = 20) -> dict[str, object]:
         data = _off_policy(135, seed, 0.02)
         pice.append(_closed_loop_ratio(train_offline(data, cfg).H))
         lspi.append(_closed_loop_ratio(train_lspi(data, cfg).H))
+    # an unstable closed loop has ratio inf: counted, not hidden in the median
+    unstable = {k: int(np.sum(~np.isfinite(v))) for k, v in (("pice", pice), ("lspi", lspi))}
     k0 = np.array([[0.5, 0.1], [-0.3, 0.4], [0.2, -0.2]])
     pol = lambda x: np.clip(-np.atleast_2d(x) @ k0.T, -1, 1)  # noqa: E731
     indefinite, pice_min_eig = 0, np.inf
@@ -236,6 +244,8 @@ def _accuracy_noisy(n_sets: int = 20) -> dict[str, object]:
     return {
         "lq_noise0.02_N135_pice_cost_ratio_median": round(float(np.median(pice)), 4),
         "lq_noise0.02_N135_lspi_cost_ratio_median": round(float(np.median(lspi)), 4),
+        "lq_noise0.02_N135_pice_unstable_policies": f"{unstable['pice']}/{n_sets}",
+        "lq_noise0.02_N135_lspi_unstable_policies": f"{unstable['lspi']}/{n_sets}",
         "lq_noise0.1_N15_lstd_indefinite_sets": f"{indefinite}/{n_sets}",
         "lq_noise0.1_N15_pice_min_eigenvalue": float(f"{pice_min_eig:.3g}"),
     }
