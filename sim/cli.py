@@ -3,6 +3,8 @@
 python -m sim walk --preset default --cycles 20 [--params start|near] [--mode level]
                    [--seed 0] [--png out.png]
 python -m sim sensitivity [--preset default] [--params near] [--cycles 12]
+python -m sim record --out gait.csv [--preset default] [--params start] [--cycles 6]
+                     [--mode level] [--seed 0]
 python -m sim presets
 """
 
@@ -16,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.gait import PHASES, GaitCycle, ImpedanceParams
+from sim.gait import PHASES, SAMPLE_RATE_HZ, GaitCycle, ImpedanceParams
 from sim.normative import MEAN_DEG, PCT, SD_DEG, TARGET_PEAK_DEG, TARGET_PEAK_FRAC
 from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PRESETS, get_patient
@@ -93,6 +95,42 @@ def _sensitivity(args: argparse.Namespace) -> int:
     return 0
 
 
+RECORD_COLUMNS = ("t_s", "knee_angle_deg", "knee_velocity_deg_s", "load_n", "phase")
+
+
+def _record(args: argparse.Namespace) -> int:
+    """Walk consecutive cycles and write them as a gait recording (CSV with a # header).
+
+    The file is what a device without a patient replays (agents/osl --offline): one row per
+    sample at the plant's sample rate, contiguous in time, phase labels 0..3 (STF..SWE).
+    """
+    plant = SimPlant(get_patient(args.preset), mode=args.mode, seed=args.seed)
+    plant.apply(PARAM_SETS[args.params])
+    cycles = plant.walk(args.cycles)
+    cmd = (f"python -m sim record --preset {args.preset} --params {args.params} "
+           f"--cycles {args.cycles} --mode {args.mode} --seed {args.seed}")  # fmt: skip
+    header = [
+        "kneetune gait recording v1 (MuJoCo walker, sim/)",
+        f"made by: {cmd}",
+        f"sample_rate_hz: {SAMPLE_RATE_HZ:g}",
+        f"body_weight_n: {cycles[0].body_weight_n:.4f}",
+        f"cycles: {len(cycles)} (flagged: {sum(1 for c in cycles if c.flags)})",
+        "units: t_s s since the walker started, knee_angle_deg deg (flexion +), "
+        "knee_velocity_deg_s deg/s, load_n N (axial, compression +), phase 0..3 = "
+        + ", ".join(PHASES),
+    ]
+    with open(args.out, "w", encoding="utf-8") as f:
+        f.writelines(f"# {line}\n" for line in header)
+        f.write(",".join(RECORD_COLUMNS) + "\n")
+        for c in cycles:
+            for t, a, v, ld, ph in zip(c.t_s, c.knee_angle_deg, c.knee_velocity_deg_s, c.load_n,
+                                       c.phase, strict=True):  # fmt: skip
+                f.write(f"{t:.3f},{a:.4f},{v:.3f},{ld:.2f},{int(ph)}\n")
+    n = sum(c.n_samples for c in cycles)
+    print(f"wrote {args.out}: {len(cycles)} cycles, {n} samples")
+    return 0
+
+
 def _presets(_: argparse.Namespace) -> int:
     for p in PRESETS.values():
         print(
@@ -116,6 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "walk":
             s.add_argument("--png", default=None, help="save a plot against the normative band")
         s.set_defaults(func=func)
+    r = sub.add_parser("record", help="write consecutive cycles as a gait recording (CSV)")
+    r.add_argument("--out", required=True, help="CSV file to write")
+    r.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    r.add_argument("--params", default="start", choices=sorted(PARAM_SETS))
+    r.add_argument("--mode", default="level", choices=sorted(MODES))
+    r.add_argument("--cycles", type=int, default=6)
+    r.add_argument("--seed", type=int, default=0)
+    r.set_defaults(func=_record)
     sub.add_parser("presets").set_defaults(func=_presets)
     return p
 
