@@ -1,0 +1,83 @@
+"""The agent: knee I/O + control loop (main thread) + protocol server (its own thread)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from osl_agent.config import AgentConfig
+from osl_agent.controller import Controller
+from osl_agent.knee import Knee
+from osl_agent.rtloop import PhaseLockedLoop
+from osl_agent.server import AgentServer, Audit
+from osl_agent.state import DeviceState
+
+log = logging.getLogger(__name__)
+
+
+class Agent:
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        knee: Knee,
+        pairing_key: str,
+        host: str = "127.0.0.1",
+        port: int = 8765,
+        audit_path: str | Path | None = None,
+    ) -> None:
+        self.cfg, self.knee = cfg, knee
+        self.state = DeviceState(cfg.safe())
+        self.controller = Controller(cfg, knee, self.state)
+        self.server = AgentServer(
+            self.state, cfg.declared_bounds(), pairing_key, cfg.device_id, cfg.rate_hz,
+            host=host, port=port, audit=Audit(audit_path),
+        )  # fmt: skip
+        self.controller.on_cycle = self.server.post_cycle
+        self.controller.on_fault = self.server.post_fault
+        self.skipped_ticks = 0
+
+    def start(self) -> Agent:
+        """Knee started on its safe set, then the server listens."""
+        # a thread switch at most every 1 ms (default 5): the network thread's JSON work
+        # cannot hold the control loop off the interpreter for a whole 5 ms period
+        sys.setswitchinterval(0.001)
+        self.knee.start()
+        self.controller.tick()  # the safe set is commanded before anyone can connect
+        self.server.start()
+        return self
+
+    def run(
+        self,
+        speed: float = 1.0,
+        max_ticks: int | None = None,
+        should_stop: Callable[[], bool] | None = None,
+        report: bool = False,
+    ) -> None:
+        """The control loop on the SDK's soft real-time loop (osl_agent.rtloop), at
+        rate_hz x speed ticks per wall-clock second.
+
+        speed > 1 only makes sense for a replayed gait (the sample clock runs at rate_hz).
+        Must run in the main thread (the SDK loop installs signal handlers); SIGINT/SIGTERM
+        end it cleanly.
+        """
+        loop = PhaseLockedLoop(dt=1.0 / (self.cfg.rate_hz * speed), report=report)
+        n = 0
+        for _t in loop:
+            self.controller.tick()
+            n += 1
+            if (max_ticks is not None and n >= max_ticks) or (
+                should_stop is not None and should_stop()
+            ):
+                loop.stop()
+        self.skipped_ticks = loop.skipped
+
+    def close(self) -> None:
+        """Safe set commanded, then the knee and the server stop."""
+        try:
+            self.state.halt(emergency=False)
+            self.controller.tick()
+        finally:
+            self.knee.stop()
+            self.server.close()

@@ -1,0 +1,108 @@
+"""The device state shared by the control loop and the network thread.
+
+Only plain fields change under `lock`, never I/O, so neither side waits on the other for
+more than a few microseconds: a slow or lost link cannot stall a control tick. The network
+thread decides (accept, refuse, stop); the control loop acts at its next tick (an
+immediate set, the pending set at heel strike) and reports cycles and faults.
+
+States (docs/device-protocol.md): idle (no client yet), walking, stopped (safe parameters,
+no cycles), estopped (emergency stop latched: only reset_to_safe releases it).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from typing import Any
+
+from osl_agent.params import Params
+from osl_agent.wire import CYCLE_BUFFER
+
+
+class DeviceState:
+    def __init__(self, safe: Params) -> None:
+        self.lock = threading.Lock()
+        self.safe = safe
+        self.state = "idle"
+        self.latched = False
+        self.applied_seq = 0
+        """Last accepted seq (0: the agent's own safe set, after power-up or a stop)."""
+        self.params = safe
+        self.pending: tuple[int, Params] | None = None
+        """Accepted set waiting for the next heel strike."""
+        self.immediate: tuple[int, Params] | None = (0, safe)
+        """Set the control loop applies at its next tick (stop, reset_to_safe, fault)."""
+        self.fault_hold: str | None = None
+        """Fatal fault whose condition has not cleared yet: walking cannot resume."""
+        self.next_cycle = 0
+        self.buffer: deque[dict[str, Any]] = deque(maxlen=CYCLE_BUFFER)
+
+    # ---- network thread -------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        with self.lock:
+            return {
+                "state": self.state,
+                "latched": self.latched,
+                "applied_seq": self.applied_seq,
+                "params": self.params.to_wire(),
+                "next_cycle": self.next_cycle,
+            }
+
+    def begin(self) -> None:
+        """A controlling client connected: an idle or stopped knee walks (not after a fault
+        whose condition persists, never out of a latched emergency stop)."""
+        with self.lock:
+            if self.state in ("idle", "stopped") and self.fault_hold is None:
+                self.state = "walking"
+
+    def accept(self, seq: int, params: Params) -> None:
+        """A validated set: applied at the next heel strike; applied_seq answers at once."""
+        with self.lock:
+            self.pending = (seq, params)
+            self.applied_seq, self.params = seq, params
+            if self.state in ("idle", "stopped"):
+                self.state = "walking"
+
+    def reset_to_safe(self, seq: int) -> None:
+        """The safe set under `seq`, now; releases the emergency-stop latch; walks."""
+        with self.lock:
+            self.pending = None
+            self.immediate = (seq, self.safe)
+            self.applied_seq, self.params = seq, self.safe
+            self.latched = False
+            self.state = "walking"
+
+    def halt(self, emergency: bool) -> dict[str, Any]:
+        """Stop now on the safe set; an emergency stop latches. Returns state and latch."""
+        with self.lock:
+            self.latched = self.latched or emergency
+            self.state = "estopped" if self.latched else "stopped"
+            self.pending = None
+            self.immediate = (0, self.safe)
+            self.applied_seq, self.params = 0, self.safe
+            return {"state": self.state, "latched": self.latched}
+
+    def cycles_between(self, first: int, end: int | None = None) -> list[dict[str, Any]]:
+        with self.lock:
+            return [
+                c for c in self.buffer if c["index"] >= first and (end is None or c["index"] < end)
+            ]
+
+    # ---- control loop ---------------------------------------------------------------------
+    def fault_stop(self, code: str) -> None:
+        """A fatal fault: safe set now, stopped (an estop stays estopped), held until clear."""
+        with self.lock:
+            self.fault_hold = code
+            if self.state != "estopped":
+                self.state = "stopped"
+            self.pending = None
+            self.immediate = (0, self.safe)
+            self.applied_seq, self.params = 0, self.safe
+
+    def add_cycle(self, wire: dict[str, Any]) -> dict[str, Any]:
+        """Number a completed cycle, keep it in the ring buffer; returns the message fields."""
+        with self.lock:
+            msg = {"index": self.next_cycle, **wire}
+            self.next_cycle += 1
+            self.buffer.append(msg)
+            return msg
