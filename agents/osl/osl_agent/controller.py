@@ -262,7 +262,7 @@ class Controller:
         if already:
             return
         log.warning("fatal fault %s: %s; safe parameters, stopped", code, detail)
-        self.state.fault_stop(code)
+        self.state.fault_stop(code, detail)
         self._buf = None
         self._fault(code, detail, True)
 

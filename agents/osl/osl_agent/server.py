@@ -240,6 +240,10 @@ class AgentServer:
         if hello["boot_id"] == self.boot_id:
             for c in self.state.cycles_between(hello["resume_from"])[: w.RESEND_MAX]:
                 conn.post("cycle", c)
+        with self.state.lock:
+            hold, detail = self.state.fault_hold, self.state.fault_detail
+        if hold is not None:  # why the knee is stopped, for a client that was not linked then
+            conn.post("fault", {"code": hold, "detail": detail, "fatal": True}, urgent=True)
         tasks = [asyncio.create_task(conn.run_outbox()), asyncio.create_task(self._heartbeat(conn))]
         try:
             async for frame in ws:

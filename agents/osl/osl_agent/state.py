@@ -34,6 +34,7 @@ class DeviceState:
         """Set the control loop applies at its next tick (stop, reset_to_safe, fault)."""
         self.fault_hold: str | None = None
         """Fatal fault whose condition has not cleared yet: walking cannot resume."""
+        self.fault_detail = ""
         self.next_cycle = 0
         self.buffer: deque[dict[str, Any]] = deque(maxlen=CYCLE_BUFFER)
 
@@ -89,10 +90,10 @@ class DeviceState:
             ]
 
     # ---- control loop ---------------------------------------------------------------------
-    def fault_stop(self, code: str) -> None:
+    def fault_stop(self, code: str, detail: str) -> None:
         """A fatal fault: safe set now, stopped (an estop stays estopped), held until clear."""
         with self.lock:
-            self.fault_hold = code
+            self.fault_hold, self.fault_detail = code, detail
             if self.state != "estopped":
                 self.state = "stopped"
             self.pending = None
