@@ -1,0 +1,201 @@
+"""kneetune against the OSL agent (agents/osl) over the real device protocol, end to end.
+
+The agent runs as a separate process in its own venv (agents/osl/.venv, opensourceleg 3.5.0
+with numpy < 2; `make osl-venv` creates it and `make test` does first), offline: the SDK's
+offline actuator and a replayed gait. kneetune drives it through DeviceLinkPlant and the
+SessionManager exactly as it drives a prosthesis. The agent logs every parameter set it
+received (--audit-log); the test checks them against the bounds the agent declared.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from app.bus import Bus
+from app.device.plant import DeviceLinkPlant
+from app.sessions import SessionManager
+from app.store import Store
+from sim.gait import ImpedanceParams, PlantFaultError
+from tests.conformance import check_plant
+
+ROOT = Path(__file__).resolve().parents[2]
+AGENT_DIR = ROOT / "agents" / "osl"
+AGENT_PY = AGENT_DIR / ".venv" / "bin" / "python"
+KEY = "osl-e2e-pairing-key"
+SPEED = 4.0
+"""Replay speed of the offline agent (x real time); its samples stay at 200 Hz."""
+
+pytestmark = pytest.mark.skipif(
+    not AGENT_PY.exists(),
+    reason="the OSL agent's own venv agents/osl/.venv is missing: `make osl-venv` creates it "
+    "(`make test` does so before running this suite)",
+)
+
+
+@dataclass
+class AgentProc:
+    proc: subprocess.Popen[bytes]
+    address: str
+    audit: Path
+    stats: Path
+    log: Path
+
+    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
+        rows = [json.loads(ln) for ln in self.audit.read_text().splitlines() if ln.strip()]
+        return [r for r in rows if kind is None or r["event"] == kind]
+
+
+def _wait(pred: Any, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture
+def agent(tmp_path: Path) -> Iterator[AgentProc]:
+    ready, log = tmp_path / "ready.json", tmp_path / "agent.log"
+    a = AgentProc(None, "", tmp_path / "audit.jsonl", tmp_path / "stats.json", log)  # type: ignore[arg-type]
+    # the agent's own environment: kneetune's PYTHONPATH would let it import kneetune
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    cmd = [
+        str(AGENT_PY), "-m", "osl_agent", "--offline", "--port", "0", "--speed", str(SPEED),
+        "--pairing-key", KEY, "--audit-log", str(a.audit), "--ready-file", str(ready),
+        "--stats-file", str(a.stats), "--log-dir", str(tmp_path / "sdk-logs"),
+    ]  # fmt: skip
+    with log.open("wb") as out:
+        a.proc = subprocess.Popen(cmd, cwd=AGENT_DIR, env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        _wait(lambda: ready.exists() or a.proc.poll() is not None, 60, "the agent to listen")
+        assert a.proc.poll() is None, f"the agent exited: {log.read_text()[-3000:]}"
+        a.address = json.loads(ready.read_text())["address"]
+        yield a
+    finally:
+        if a.proc.poll() is None:
+            a.proc.send_signal(signal.SIGTERM)  # the SDK loop's handler: a clean stop
+            try:
+                a.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                a.proc.kill()
+                a.proc.wait(5)
+        tail = log.read_text().splitlines()
+        print(
+            "\nagent:",
+            *[ln for ln in tail if "control loop" in ln or "cycles at" in ln],
+            sep="\n  ",
+        )
+
+
+def _bounds_violations(bounds: dict[str, Any], params: dict[str, Any]) -> list[str]:
+    return [
+        f"{p}.{k}={v}"
+        for p, row in params.items()
+        for k, v in row.items()
+        if not bounds[p][k][0] <= v <= bounds[p][k][1]
+    ]
+
+
+def test_tuning_session_against_the_agent(agent: AgentProc, tmp_path: Path) -> None:
+    probe = DeviceLinkPlant(agent.address, KEY)
+    desc = probe.describe()
+    assert desc.name.startswith("OSL-knee") and desc.sample_rate_hz == 200.0
+    bounds = desc.bounds.to_mapping()
+    probe.stop()
+
+    store = Store(tmp_path / "osl.db")
+    mgr = SessionManager(store, Bus())
+    try:
+        patient = store.create_patient({"name": "OSL bench"})
+        spec = {
+            "patient_id": patient["id"], "max_updates": 12, "cycles_per_update": 2,
+            "plant": {"kind": "device", "address": agent.address, "pairing_key": KEY},
+        }  # fmt: skip
+        s = mgr.create(spec, "tester")
+        mgr.start(s["id"], "tester")
+        end = mgr.wait(s["id"], 180)
+        assert end["update_index"] == 12, end
+        assert [u["update_index"] for u in store.list_updates(s["id"])] == list(range(1, 13))
+    finally:
+        mgr.shutdown()
+        store.close()
+
+    sets = agent.events("param_set")
+    accepted = [e for e in sets if e["accepted"]]
+    assert len({json.dumps(e["params"], sort_keys=True) for e in accepted}) >= 10, sets
+    offending = [(e["seq"], _bounds_violations(bounds, e["params"])) for e in sets]
+    assert [o for o in offending if o[1]] == [], "a set outside the agent's bounds reached it"
+    assert not [e for e in sets if e.get("code") == "OUT_OF_BOUNDS"]
+
+
+def test_dashboard_estop_and_the_emergency_stop_latch(agent: AgentProc, tmp_path: Path) -> None:
+    store = Store(tmp_path / "osl.db")
+    mgr = SessionManager(store, Bus())
+    try:
+        patient = store.create_patient({"name": "OSL bench"})
+        spec = {
+            "patient_id": patient["id"], "max_updates": 200, "cycles_per_update": 2,
+            "plant": {"kind": "device", "address": agent.address, "pairing_key": KEY},
+        }  # fmt: skip
+        s = mgr.create(spec, "tester")
+        mgr.start(s["id"], "tester")
+        _wait(lambda: store.get_session(s["id"])["update_index"] >= 2, 60, "two updates")
+        n_before = len(agent.events())
+        after = mgr.estop(s["id"], "clinician")
+        assert after["state"] == "stopped" and after["reason"] == "emergency stop"
+        mgr.wait(s["id"], 30)
+    finally:
+        mgr.shutdown()
+        store.close()
+    # the dashboard e-stop reached the agent: it stopped on its safe set, no set came after
+    tail = agent.events()[n_before:]
+    stops = [e for e in tail if e["event"] == "stop"]
+    assert stops and stops[-1]["state"] in ("stopped", "estopped")
+    last_stop = tail.index(stops[-1])
+    assert not [e for e in tail[last_stop:] if e["event"] == "param_set" and e["accepted"]]
+    # an emergency stop the agent received stays latched unless a reset_to_safe followed it
+    for i, e in enumerate(tail):
+        if e["event"] == "stop" and e["emergency"]:
+            released = any(x["event"] == "reset_to_safe" and x["accepted"] for x in tail[i:])
+            assert e["latched"] and (released or stops[-1]["latched"])
+
+    # the protocol's emergency stop (what the dashboard e-stop sends as `stop` emergency=true)
+    plant = DeviceLinkPlant(agent.address, KEY)
+    try:
+        assert plant.emergency_stop() < 1.0
+        stop = agent.events("stop")[-1]
+        assert stop["emergency"] and stop["latched"] and stop["state"] == "estopped"
+        safe = plant.describe().safe_params
+        other = ImpedanceParams.from_array(safe.to_array() * 0.98)
+        with pytest.raises(PlantFaultError, match="emergency-stopped"):
+            plant.apply(other)
+        assert agent.events("param_set")[-1]["code"] == "ESTOPPED"
+    finally:
+        plant.stop()  # a plain stop: the latch stays
+    again = DeviceLinkPlant(agent.address, KEY)  # a new connection: still latched
+    try:
+        assert again.link.latched()
+        with pytest.raises(PlantFaultError, match="emergency-stopped"):
+            again.walk(1)
+        again.reset_to_safe()  # the explicit release (docs/device-protocol.md section 5)
+        assert not again.link.latched() and len(again.walk(1)) == 1
+    finally:
+        again.stop()
+
+
+def test_device_link_plant_on_the_agent_conforms(agent: AgentProc) -> None:
+    check_plant(lambda: DeviceLinkPlant(agent.address, KEY))
+    sets = agent.events("param_set")
+    assert [e["code"] for e in sets if not e["accepted"]] == []  # refused by the client first
+    assert agent.proc.poll() is None
