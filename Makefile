@@ -6,9 +6,17 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
 PORT ?= 8000
+# The OSL device agent: its own program and venv (opensourceleg pins numpy < 2), its own lock.
+OSL_DIR := agents/osl
+OSL_VENV := $(OSL_DIR)/.venv
+OSL_PY := $(OSL_VENV)/bin/python
+OSL_STAMP := $(OSL_VENV)/.installed
+OSL_PORT ?= 8765
+OSL_KEY ?= osl-offline-key
 
 .DEFAULT_GOAL := help
-.PHONY: help venv run demo test test-fast lint format typecheck bench chromium clean device-emulator
+.PHONY: help venv run demo test test-fast lint format typecheck bench chromium clean device-emulator \
+	osl-venv osl-agent osl-test
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -36,6 +44,21 @@ demo: $(STAMP) ## headless demo: a full tuning session against the sim
 device-emulator: $(STAMP) ## run the MuJoCo walker behind the device protocol
 	$(PY) -m app device-emulator
 
+$(OSL_STAMP): $(OSL_DIR)/requirements.lock
+	@test -x $(OSL_PY) || $(PYTHON) -m venv $(OSL_VENV)
+	$(OSL_PY) -m pip install --quiet --upgrade pip
+	$(OSL_PY) -m pip install --quiet -r $(OSL_DIR)/requirements.lock
+	@touch $(OSL_STAMP)
+
+osl-venv: $(OSL_STAMP) ## create agents/osl/.venv from agents/osl/requirements.lock when missing or stale
+
+osl-agent: $(OSL_STAMP) ## start the OSL agent offline (replayed gait) on ws://127.0.0.1:8765, key osl-offline-key
+	cd $(OSL_DIR) && .venv/bin/python -m osl_agent --offline --port $(OSL_PORT) --pairing-key $(OSL_KEY)
+
+osl-test: $(OSL_STAMP) ## the OSL agent's own tests and type check, in its venv
+	cd $(OSL_DIR) && .venv/bin/python -m pytest -q
+	cd $(OSL_DIR) && .venv/bin/python -m mypy
+
 lint: $(STAMP) ## ruff lint and format check
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
@@ -47,7 +70,7 @@ format: $(STAMP) ## apply ruff formatting and autofixes
 typecheck: $(STAMP) ## mypy on tuner, sim, app, server
 	$(PY) -m mypy
 
-test: $(STAMP) chromium lint typecheck ## lint, typecheck and the whole suite (browser tests included)
+test: $(STAMP) chromium lint typecheck osl-test ## lint, typecheck, the agent's tests, the whole suite
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP) ## the suite without slow and browser tests
@@ -57,4 +80,4 @@ bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json 
 	$(PY) -m benchmarks
 
 clean: ## remove the virtual environment and caches
-	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) $(OSL_VENV) .mypy_cache .ruff_cache .pytest_cache

@@ -74,3 +74,22 @@ def test_only_server_imports_fastapi() -> None:
         if _imports(f) & {"fastapi", "starlette"}
     ]
     assert not offenders, f"only server/ may import fastapi: {offenders}"
+
+
+KNEETUNE_MODULES = {"app", "server", "tuner", "sim", "plant", "benchmarks", "tests", "kneetune"}
+"""Top-level packages of kneetune itself (tests/ included: kneetune's test helpers)."""
+
+
+def test_agents_never_import_kneetune() -> None:
+    """agents/* are separate programs in their own venvs (agents/osl: numpy < 2); they share
+    only the protocol document. Their own tests/ packages are theirs (agents/osl/tests)."""
+    agents = ROOT / "agents"
+    files = [f for f in sorted(agents.rglob("*.py")) if ".venv" not in f.parts]
+    assert files, "no agent sources found under agents/"
+    bad = {}
+    for f in files:
+        own_tests = f.relative_to(agents).parts[1] == "tests"
+        found = _imports(f) & (KNEETUNE_MODULES - ({"tests"} if own_tests else set()))
+        if found:
+            bad[str(f.relative_to(ROOT))] = sorted(found)
+    assert not bad, f"agents import kneetune: {bad}"

@@ -96,15 +96,21 @@ class _ImpedanceOut:
 
 
 class OslKnee:
-    """The real OSL knee: SDK actuator + load cell in an OpenSourceLeg robot (hardware only)."""
+    """The real OSL knee: SDK actuator + load cell in an OpenSourceLeg robot.
 
-    def __init__(self, hw: HardwareConfig, rate_hz: float, home: bool = False) -> None:
+    offline=True builds the same robot from the SDK's offline devices (constant readings):
+    a wiring check of this path without hardware, not a hardware-free mode (ReplayKnee).
+    """
+
+    def __init__(
+        self, hw: HardwareConfig, rate_hz: float, home: bool = False, offline: bool = False
+    ) -> None:
         from opensourceleg.robots.osl import OpenSourceLeg
 
         self.rate_hz = rate_hz
         self.hw = hw
-        self.actuator = make_actuator(hw, rate_hz, offline=False)
-        self.loadcell = _make_loadcell(hw)
+        self.actuator = make_actuator(hw, rate_hz, offline=offline)
+        self.loadcell = _make_loadcell(hw, offline)
         self.osl = OpenSourceLeg(
             tag="osl", actuators={"knee": self.actuator}, sensors={"loadcell": self.loadcell}
         )
@@ -137,7 +143,7 @@ class OslKnee:
         self.osl.stop()
 
 
-def _make_loadcell(hw: HardwareConfig) -> Any:
+def _make_loadcell(hw: HardwareConfig, offline: bool) -> Any:
     cal = np.asarray(hw.loadcell_calibration, dtype=np.float64)
     if cal.shape != (6, 6):
         raise ValueError(
@@ -149,7 +155,7 @@ def _make_loadcell(hw: HardwareConfig) -> Any:
 
         return DephyLoadcellAmplifier(
             calibration_matrix=cal, tag="loadcell", amp_gain=hw.loadcell_amp_gain,
-            exc=hw.loadcell_exc_v, bus=hw.loadcell_bus,
+            exc=hw.loadcell_exc_v, bus=hw.loadcell_bus, offline=offline,
         )  # fmt: skip
     raise ValueError(f"hardware.loadcell={hw.loadcell!r}: use dephy")
 

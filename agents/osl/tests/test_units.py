@@ -66,3 +66,26 @@ def test_params_convert_per_phase() -> None:
     assert swf.theta_e_rad == pytest.approx(math.radians(60.0))
     assert swf.b_nms_per_rad == pytest.approx(0.0011 * 180 / math.pi)
     assert Params.from_wire(safe.to_wire()) == safe
+
+
+def test_the_hardware_path_wires_up_on_the_sdks_offline_devices() -> None:
+    """OslKnee builds the SDK's OpenSourceLeg (actuator + load cell), starts it, reads and
+    commands it; here on offline devices, whose readings are the SDK's constants."""
+    import numpy as np
+
+    from osl_agent.config import HardwareConfig
+    from osl_agent.knee import OslKnee
+
+    hw = HardwareConfig(
+        loadcell_calibration=np.eye(6).tolist(), knee_sign=-1.0, knee_offset_deg=3.0
+    )
+    knee = OslKnee(hw, 200.0, offline=True)
+    knee.start()
+    r = knee.read()
+    assert r.knee_angle_rad == pytest.approx(u.angle_rad(3.0))  # sign * 0 + offset
+    assert r.fz_n == 0.0 and r.winding_temperature_c == 25.0
+    knee.command(u.to_sdk(2.0, 10.0, 0.05), u.angle_rad(10.0))
+    assert knee.out.commands == 1
+    knee.stop()
+    with pytest.raises(ValueError, match="6x6 calibration"):
+        OslKnee(HardwareConfig(), 200.0, offline=True)
