@@ -107,6 +107,20 @@ def _bounds_violations(bounds: dict[str, Any], params: dict[str, Any]) -> list[s
     ]
 
 
+def _start_session(
+    agent: AgentProc, store: Store, mgr: SessionManager, max_updates: int
+) -> dict[str, Any]:
+    """A tuning session on the agent from its own safe set (no initial_params), started."""
+    patient = store.create_patient({"name": "OSL bench"})
+    spec = {
+        "patient_id": patient["id"], "max_updates": max_updates, "cycles_per_update": 2,
+        "plant": {"kind": "device", "address": agent.address, "pairing_key": KEY},
+    }  # fmt: skip
+    s = mgr.create(spec, "tester")
+    mgr.start(s["id"], "tester")
+    return s
+
+
 def test_tuning_session_against_the_agent(agent: AgentProc, tmp_path: Path) -> None:
     probe = DeviceLinkPlant(agent.address, KEY)
     desc = probe.describe()
@@ -117,13 +131,7 @@ def test_tuning_session_against_the_agent(agent: AgentProc, tmp_path: Path) -> N
     store = Store(tmp_path / "osl.db")
     mgr = SessionManager(store, Bus())
     try:
-        patient = store.create_patient({"name": "OSL bench"})
-        spec = {
-            "patient_id": patient["id"], "max_updates": 12, "cycles_per_update": 2,
-            "plant": {"kind": "device", "address": agent.address, "pairing_key": KEY},
-        }  # fmt: skip
-        s = mgr.create(spec, "tester")
-        mgr.start(s["id"], "tester")
+        s = _start_session(agent, store, mgr, max_updates=12)
         end = mgr.wait(s["id"], 180)
         assert end["update_index"] == 12, end
         assert [u["update_index"] for u in store.list_updates(s["id"])] == list(range(1, 13))
@@ -143,13 +151,7 @@ def test_dashboard_estop_and_the_emergency_stop_latch(agent: AgentProc, tmp_path
     store = Store(tmp_path / "osl.db")
     mgr = SessionManager(store, Bus())
     try:
-        patient = store.create_patient({"name": "OSL bench"})
-        spec = {
-            "patient_id": patient["id"], "max_updates": 200, "cycles_per_update": 2,
-            "plant": {"kind": "device", "address": agent.address, "pairing_key": KEY},
-        }  # fmt: skip
-        s = mgr.create(spec, "tester")
-        mgr.start(s["id"], "tester")
+        s = _start_session(agent, store, mgr, max_updates=200)
         _wait(lambda: store.get_session(s["id"])["update_index"] >= 2, 60, "two updates")
         n_before = len(agent.events())
         after = mgr.estop(s["id"], "clinician")

@@ -40,6 +40,13 @@ class RawClient:
         self._last_tx = time.monotonic()
         return self.tx.n
 
+    def walk_under(self, seq: int, params: dict[str, Any]) -> dict[str, Any]:
+        """Send a set, check it is accepted, return the first whole cycle walked under it."""
+        self.send("param_set", seq=seq, params=params)
+        ack = self.recv_type("param_ack")
+        assert ack["accepted"] is True and ack["seq"] == seq, ack
+        return self.recv_type("cycle", 10, pred=lambda m: m["param_seq"] == seq)
+
     def send_raw(self, frame: bytes) -> None:
         self.ws.send(frame)
 

@@ -26,9 +26,7 @@ def test_link_loss_does_not_stall_the_loop(make_agent: Make) -> None:
 
     def script() -> dict[str, Any]:
         c = RawClient(a.server.address)
-        c.send("param_set", seq=1, params=new)
-        c.recv_type("param_ack")
-        last = c.recv_type("cycle", 10, pred=lambda m: m["param_seq"] == 1)
+        last = c.walk_under(1, new)
         # silence: nothing sent, nothing read, the socket left open (a pulled cable)
         t0, ticks0, cycles0 = time.monotonic(), a.controller.tick_index, a.state.next_cycle
         time.sleep(1.5)

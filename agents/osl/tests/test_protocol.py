@@ -144,9 +144,7 @@ def test_emergency_stop_latches_until_reset_to_safe(make_agent: Make) -> None:
 
     def script() -> dict[str, Any]:
         c = RawClient(a.server.address)
-        c.send("param_set", seq=1, params=new)
-        c.recv_type("param_ack")
-        c.recv_type("cycle", 10, pred=lambda m: m["param_seq"] == 1)
+        c.walk_under(1, new)
         n = c.send("stop", emergency=True, reason="test estop")
         ack = c.recv_type("stop_ack")
         c.send("param_set", seq=2, params=new)
