@@ -166,11 +166,14 @@ def test_dashboard_estop_and_the_emergency_stop_latch(agent: AgentProc, tmp_path
     assert stops and stops[-1]["state"] in ("stopped", "estopped")
     last_stop = tail.index(stops[-1])
     assert not [e for e in tail[last_stop:] if e["event"] == "param_set" and e["accepted"]]
-    # an emergency stop the agent received stays latched unless a reset_to_safe followed it
-    for i, e in enumerate(tail):
-        if e["event"] == "stop" and e["emergency"]:
-            released = any(x["event"] == "reset_to_safe" and x["accepted"] for x in tail[i:])
-            assert e["latched"] and (released or stops[-1]["latched"])
+    # if the dashboard e-stop is sent as an emergency stop, the agent latches it and nothing
+    # kneetune does while the session winds down may release it: in protocol v1 an accepted
+    # reset_to_safe is the release, so none may follow (only a clinician's explicit release)
+    emergency = [i for i, e in enumerate(tail) if e["event"] == "stop" and e["emergency"]]
+    if emergency:
+        after_estop = tail[emergency[0] :]
+        assert all(e["latched"] for e in after_estop if e["event"] == "stop")
+        assert not [e for e in after_estop if e["event"] == "reset_to_safe" and e["accepted"]]
 
     # the protocol's emergency stop (what the dashboard e-stop sends as `stop` emergency=true)
     plant = DeviceLinkPlant(agent.address, KEY)
