@@ -8,8 +8,10 @@ The SDK's loop offers two pacing modes (opensourceleg 3.5.0, utilities/softrealt
   the next ticks back to back (periods alternate between ~2 dt and ~0).
 PhaseLockedLoop keeps everything else of the SDK loop (its LoopKiller signal handling, the
 error statistics and report) and replaces only the original-phase step: sleep once until
-the next deadline on the grid t0 + k dt. A tick that ends more than one period late moves
-the grid forward (counted in `skipped`) instead of bursting ticks to catch up.
+the next deadline on the grid t0 + k dt, so the average rate is the target rate. After a
+stall (the OS did not run the process) the late ticks run at once to catch up, unless the
+loop fell more than `max_behind` periods behind: then the grid moves forward (the missed
+ticks are counted in `skipped`) rather than bursting.
 """
 
 from __future__ import annotations
@@ -20,8 +22,9 @@ from opensourceleg.utilities import SoftRealtimeLoop
 
 
 class PhaseLockedLoop(SoftRealtimeLoop):
-    def __init__(self, dt: float, report: bool = False) -> None:
+    def __init__(self, dt: float, report: bool = False, max_behind: int = 10) -> None:
         super().__init__(dt=dt, report=report, maintain_original_phase=True)
+        self.max_behind = max_behind
         self.skipped = 0
 
     def _next_original_phase(self) -> float:
@@ -43,8 +46,8 @@ class PhaseLockedLoop(SoftRealtimeLoop):
         self.sum_var += error**2
         self.n += 1
         self.loop_deadline += self.dt
-        if now > self.loop_deadline:  # more than a whole period late: re-anchor the grid
-            missed = int((now - self.loop_deadline) / self.dt) + 1
-            self.skipped += missed
-            self.loop_deadline += missed * self.dt
+        behind = int((now - self.loop_deadline) / self.dt)
+        if behind > self.max_behind:  # a long stall: re-anchor the grid instead of a burst
+            self.skipped += behind + 1
+            self.loop_deadline += (behind + 1) * self.dt
         return now - self.loop_start_time

@@ -89,3 +89,18 @@ def test_loop_rate_is_printed(make_agent: Make) -> None:
     print(f"\ncontrol loop at x1 with a client streaming {cycles} cycles:")
     print("  ", format_stats(a.controller.stats.summary(a.cfg.rate_hz)))
     assert a.controller.tick_index >= int(2.0 * a.cfg.rate_hz)
+
+
+def test_phase_locked_loop_reanchors_after_a_long_stall() -> None:
+    """A tick that stalls 40 periods moves the deadline grid instead of bursting 40 ticks."""
+    from osl_agent.rtloop import PhaseLockedLoop
+
+    loop = PhaseLockedLoop(dt=0.005, max_behind=10)
+    n = 0
+    for _t in loop:
+        n += 1
+        if n == 3:
+            time.sleep(0.2)  # the stall under test (40 periods)
+        if n >= 6:
+            loop.stop()
+    assert loop.skipped >= 30 and n == 6
