@@ -121,6 +121,7 @@ class Controller:
         self._buf_seq = 0
         self._buf_flags: set[str] = set()
         self._over_current_ticks = 0
+        self._errors = 0
         self._warned: set[str] = set()
         self.faults: list[tuple[str, bool]] = []
         self.cycles = 0
@@ -141,9 +142,23 @@ class Controller:
 
     # ---- one tick -------------------------------------------------------------------------
     def tick(self) -> None:
+        """One control tick. An unexpected error is a fatal INTERNAL fault (safe set, stopped);
+        one that repeats for a whole second of ticks ends the loop (the agent then stops the
+        knee)."""
         start = time.perf_counter()
         try:
             self._tick()
+            self._errors = 0
+        except Exception as e:
+            self._errors += 1
+            log.exception("control tick failed")
+            self._fatal("INTERNAL", f"control tick failed: {type(e).__name__}: {e}")
+            if self._errors >= self.cfg.rate_hz:
+                raise
+            try:
+                self._command(self.state.safe, self.fsm.phase, self.checked.r)
+            except Exception:
+                log.exception("cannot command the safe set")
         finally:
             self.stats.record(start, time.perf_counter())
             self.tick_index += 1

@@ -97,3 +97,20 @@ def test_torque_limit_clamps_and_flags_the_cycle(make_agent: Make) -> None:
     knee = a.knee
     assert abs(knee.last_torque_nm) <= 5.0 + 1e-9  # type: ignore[attr-defined]
     assert a.controller.active.sdk(2).k_nm_per_rad * angle_rad(1.0) == pytest.approx(1.2)
+
+
+def test_a_failing_tick_is_a_fatal_internal_fault(make_agent: Make) -> None:
+    a = make_agent()
+    real_read, calls = a.knee.read, {"n": 0}
+
+    def read_failing_once():  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] == 50:  # one bad sensor read, as a driver error would raise it
+            raise RuntimeError("sensor bus error")
+        return real_read()
+
+    a.knee.read = read_failing_once  # type: ignore[method-assign]
+    got = _until_fault(a, "INTERNAL")
+    assert got["fault"]["fatal"] is True and "sensor bus error" in got["fault"]["detail"]
+    assert got["status"]["state"] == "stopped" and got["status"]["applied_seq"] == 0
+    assert a.controller.tick_index > 50  # the loop went on
