@@ -136,14 +136,15 @@ class AgentServer:
         self._call(self._post_active, "cycle", msg, False)
 
     def post_fault(self, code: str, detail: str, fatal: bool) -> None:
-        self.audit.write("fault", code=code, detail=detail, fatal=fatal)
-        self._call(
-            self._post_active, "fault", {"code": code, "detail": detail, "fatal": fatal}, True
-        )
+        self._call(self._fault, {"code": code, "detail": detail, "fatal": fatal})
 
     def _call(self, *args: Any) -> None:
         with contextlib.suppress(RuntimeError):  # loop closed during shutdown
             self._loop.call_soon_threadsafe(*args)
+
+    def _fault(self, fields: dict[str, Any]) -> None:
+        self.audit.write("fault", **fields)  # file I/O here, on the network thread
+        self._post_active("fault", fields, True)
 
     def _post_active(self, type_: str, fields: dict[str, Any], urgent: bool) -> None:
         if self._active is not None:
