@@ -66,10 +66,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     # the SDK's logger writes its files to the working directory unless told otherwise
-    from opensourceleg.logging.logger import Logger
+    from opensourceleg.logging.logger import Logger, LogLevel
 
     Path(args.log_dir).mkdir(parents=True, exist_ok=True)
-    Logger(log_path=args.log_dir, file_name="opensourceleg", enable_csv_logging=False)
+    # INFO, not the SDK's DEBUG default: at DEBUG its FSM and offline stubs write a file line
+    # on every tick
+    Logger(log_path=args.log_dir, file_name="opensourceleg", file_level=LogLevel.INFO,
+           enable_csv_logging=False)  # fmt: skip
 
     from osl_agent.agent import Agent
     from osl_agent.controller import format_stats

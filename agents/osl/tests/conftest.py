@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from opensourceleg.logging.logger import Logger
+from opensourceleg.logging.logger import Logger, LogLevel
 
 from osl_agent.agent import Agent
 from osl_agent.config import AgentConfig, load_config
@@ -16,8 +16,9 @@ from osl_agent.knee import DEFAULT_GAIT, GaitRecording, ReplayKnee
 from tests.client import KEY, Background
 
 # the SDK's logger writes files to the working directory unless told otherwise
+# (INFO, as the agent's cli sets it: the SDK's DEBUG default writes a line on every tick)
 Logger(log_path=str(Path(tempfile.gettempdir()) / "osl-agent-tests"), file_name="opensourceleg",
-       enable_csv_logging=False)  # fmt: skip
+       file_level=LogLevel.INFO, enable_csv_logging=False)  # fmt: skip
 
 SPEED = 4.0
 """Replay speed in the tests (x real time): the loop ticks at 800 Hz, samples stay 200 Hz."""
