@@ -124,6 +124,8 @@ class Controller:
         self._errors = 0
         self._warned: set[str] = set()
         self.faults: list[tuple[str, bool]] = []
+        self.switches: list[tuple[int, int, str]] = []
+        """(seq, phase, how) each time the commanded set changed: "heel_strike" or "now"."""
         self.cycles = 0
         self.checked = Checked()
         s = cfg.safety
@@ -194,8 +196,10 @@ class Controller:
             if imm is not None:
                 self.active_seq, self.active = imm
                 self._buf = None  # a cycle whose parameters changed mid-way is not reported
+                self.switches.append((self.active_seq, phase, "now"))
             if self.fsm.heel_strike and self.state.pending is not None:
                 (self.active_seq, self.active), self.state.pending = self.state.pending, None
+                self.switches.append((self.active_seq, phase, "heel_strike"))
             walking = self.state.state == "walking"
             holding = self.state.fault_hold
         if holding is not None and self._condition_clear(holding, s):

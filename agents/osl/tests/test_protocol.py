@@ -136,6 +136,9 @@ def test_sets_apply_at_heel_strike_retries_and_stale(make_agent: Make) -> None:
     assert cyc["phase"][0] == 0 and cyc["flags"] == []  # a whole cycle, heel strike to heel strike
     assert set(cyc["phase"]) == {0, 1, 2, 3}
     assert cyc["t_s"][1] - cyc["t_s"][0] == pytest.approx(0.005)
+    # the control loop switched to set 5 at a heel strike (STF), not when it was acknowledged
+    assert (5, 0, "heel_strike") in a.controller.switches
+    assert [s for s in a.controller.switches if s[0] == 5] == [(5, 0, "heel_strike")]
 
 
 def test_emergency_stop_latches_until_reset_to_safe(make_agent: Make) -> None:
