@@ -1,4 +1,14 @@
-"""The Plant interface: the only way the session engine talks to a prosthesis or a simulation."""
+"""The Plant interface: the only way the session engine talks to a prosthesis or a simulation.
+
+Stop semantics (docs/device-protocol.md section 7, docs/app.md "Stops"):
+- stop(): end of a session. The knee goes to its safe set and stops walking (reporting
+  cycles); not latched. Failure cleanup uses it too.
+- emergency_stop(): the latched stop. The knee holds its safe set and stops walking; apply()
+  and walk() raise EmergencyStopLatchedError until release_emergency_stop().
+- release_emergency_stop(): the clinician's explicit release, the only call that clears a
+  latch. Nothing automatic (failure cleanup, reconnection, a new session) calls it.
+- reset_to_safe(): apply describe().safe_params; it never clears a latch.
+"""
 
 from __future__ import annotations
 
@@ -25,8 +35,30 @@ class Plant(Protocol):
 
     def stop(self) -> None: ...
 
+    def emergency_stop(self, reason: str = "emergency stop") -> bool:
+        """Latch: safe set, no walking. True once the plant confirmed it; False when it could
+        not be confirmed yet (a device whose link is down: re-sent on reconnection, before
+        anything else). Callable from any thread, idempotent."""
+        ...
+
+    def release_emergency_stop(self) -> None:
+        """Clear the latch (clinician action only): the knee takes its safe set and may walk
+        again. Raises PlantError (LinkLostError for a device) when it cannot be released."""
+        ...
+
+    def is_latched(self) -> bool:
+        """True while the plant confirms an emergency-stop latch."""
+        ...
+
 
 def is_linked(plant: Plant) -> bool:
     """True unless the plant exposes is_linked() and it says the link is down."""
     probe = getattr(plant, "is_linked", None)
     return bool(probe()) if callable(probe) else True
+
+
+def take_faults(plant: Plant) -> list[dict[str, object]]:
+    """Non-fatal and fatal faults the plant reported since the last call (code, detail,
+    fatal), for plants that expose take_faults(); [] otherwise."""
+    probe = getattr(plant, "take_faults", None)
+    return list(probe()) if callable(probe) else []

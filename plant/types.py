@@ -42,6 +42,13 @@ class PlantFaultError(PlantError):
     """The plant reported a fault (device fault code, simulated fall it cannot recover from)."""
 
 
+class EmergencyStopLatchedError(PlantFaultError):
+    """The plant is latched in emergency stop (by kneetune or by the knee's own stop button).
+
+    It holds its safe set and refuses apply() and walk() until a clinician releases it with
+    release_emergency_stop(); nothing automatic clears the latch."""
+
+
 class UnknownPhaseError(PlantError, KeyError):
     """A phase name is not one of STF, STE, SWF, SWE."""
 
@@ -196,7 +203,11 @@ class PlantDescription:
     )
 
 
-CYCLE_FLAGS: Final[tuple[str, ...]] = ("incomplete", "fall", "fault", "missing_phase")
+WIRE_FLAGS: Final[tuple[str, ...]] = ("incomplete", "fall", "fault", "missing_phase")
+"""Flags a plant (or a device, docs/device-protocol.md section 6) sets on a cycle."""
+IMPLAUSIBLE: Final[str] = "implausible"
+"""Flag set by the plausibility gate (plant.plausibility) on a cycle it rejected."""
+CYCLE_FLAGS: Final[tuple[str, ...]] = (*WIRE_FLAGS, IMPLAUSIBLE)
 
 
 @dataclass(frozen=True, slots=True)

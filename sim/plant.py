@@ -8,12 +8,14 @@ view. Same patient, mode, seed and parameters give bit-identical cycles.
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Final, Literal
 
 import numpy as np
 
 from plant.types import (
+    EmergencyStopLatchedError,
     GaitCycle,
     ImpedanceParams,
     PlantDescription,
@@ -82,6 +84,8 @@ class SimPlant:
         self._walker.run(0)
         self._walker.run(1, discard=self._walker.cfg.warmup_cycles - 1)
         self._stopped = False
+        self._latched = False
+        self._lock = threading.Lock()  # apply and the latch never interleave
 
     @property
     def body_names(self) -> list[str]:
@@ -104,12 +108,17 @@ class SimPlant:
     def apply(self, params: ImpedanceParams) -> None:
         """Validate against the bounds (OutOfBoundsError, nothing applied) and apply.
 
-        Thread-safe against a running walk (an emergency reset_to_safe from another
-        thread takes effect at the walker's next 5 ms tick).
+        Thread-safe against a running walk (an emergency stop from another thread takes
+        effect at the walker's next 5 ms tick). Raises EmergencyStopLatchedError while latched.
         """
         self._desc.bounds.check(params)
-        self._walker.set_impedance(params.to_array())
-        self._params = params
+        with self._lock:
+            if self._latched:
+                raise EmergencyStopLatchedError(
+                    "the simulated knee is latched in emergency stop: release it first"
+                )
+            self._walker.set_impedance(params.to_array())
+            self._params = params
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
         """Walk n_cycles gait cycles; flagged cycles (fall, incomplete) are included.
@@ -119,6 +128,7 @@ class SimPlant:
         """
         if self._stopped:
             raise PlantError("the sim plant was stopped: create a new SimPlant to walk again")
+        self._check_latch()
         if n_cycles < 0:
             raise ValueError(f"n_cycles={n_cycles} must be >= 0")
         out: list[GaitCycle] = []
@@ -126,6 +136,7 @@ class SimPlant:
         wall0, sim0 = time.perf_counter(), self._walker.t_s
         while len(out) < n_cycles and not self._stopped:
             c = self._walker.run(1)[0]
+            self._check_latch()  # latched during this cycle: it is not reported
             out.append(c)
             falls_row = falls_row + 1 if "fall" in c.flags else 0
             if falls_row >= MAX_FALLS_IN_A_ROW:
@@ -139,13 +150,43 @@ class SimPlant:
                     time.sleep(min(ahead, 0.05))
         return out
 
+    def _check_latch(self) -> None:
+        if self._latched:
+            raise EmergencyStopLatchedError(
+                "the simulated knee is latched in emergency stop (safe set held, not walking)"
+            )
+
     def reset_to_safe(self) -> None:
-        """Apply describe().safe_params."""
-        self.apply(self._desc.safe_params)
+        """Apply describe().safe_params (while latched the safe set is already held; the
+        latch stays)."""
+        if not self._latched:
+            self.apply(self._desc.safe_params)
 
     def stop(self) -> None:
-        """Stop the plant (idempotent); walk() refuses afterwards."""
-        self._stopped = True
+        """Stop the plant on its safe set (idempotent); walk() refuses afterwards."""
+        with self._lock:
+            self._walker.set_impedance(self._desc.safe_params.to_array())
+            self._params = self._desc.safe_params
+            self._stopped = True
+
+    def emergency_stop(self, reason: str = "emergency stop") -> bool:
+        """Latch at once (any thread): the safe set from the walker's next tick, no further
+        cycle reported; apply() and walk() refuse until release_emergency_stop()."""
+        with self._lock:
+            self._latched = True
+            self._walker.set_impedance(self._desc.safe_params.to_array())
+            self._params = self._desc.safe_params
+        return True
+
+    def release_emergency_stop(self) -> None:
+        """Clear the latch (the clinician's explicit release); the safe set stays applied."""
+        with self._lock:
+            self._latched = False
+            self._walker.set_impedance(self._desc.safe_params.to_array())
+            self._params = self._desc.safe_params
+
+    def is_latched(self) -> bool:
+        return self._latched
 
     def geometry(self) -> list[dict[str, object]]:
         """Shapes of the visible geoms per body, for a 3D view.

@@ -5,7 +5,8 @@ flexion peak, the STE extension minimum, the SWF flexion peak and the SWE minimu
 angle responds linearly to its phase's parameters around IDEAL (where peaks sit near the
 adult normative curve), so a tuner can drive the errors into the target set. Peak times
 respond to damping. A script maps a walk call number (1-based) to an action: "link_lost"
-(raise LinkLostError until relink() is called), "fault" (raise PlantFaultError), or a dict
+(raise LinkLostError until relink() is called), "fault" (raise PlantFaultError), "estop"
+(the knee's own stop button: latch and raise EmergencyStopLatchedError), or a dict
 {"peak_offset_deg": {"SWF": 15.0}} added to that walk's peaks (to force a safety reset). The
 key ("apply", k) with "link_lost" loses the link at the first apply after walk k.
 """
@@ -22,6 +23,7 @@ import numpy as np
 from plant.types import (
     PHASES,
     SAMPLE_RATE_HZ,
+    EmergencyStopLatchedError,
     GaitCycle,
     ImpedanceParams,
     LinkLostError,
@@ -71,6 +73,8 @@ class FakePlant:
         self.resets = 0
         self.walk_calls = 0
         self.stopped = False
+        self.latched = False
+        self.stops = self.estops = self.releases = 0
         self.linked = True
         self._cycle = 0
         self._t = 0.0
@@ -83,6 +87,8 @@ class FakePlant:
 
     def apply(self, params: ImpedanceParams) -> None:
         BOUNDS.check(params)
+        if self.latched:
+            raise EmergencyStopLatchedError("fake plant latched in emergency stop")
         if self.script.get(("apply", self.walk_calls)) == "link_lost" and self.linked:
             self.script.pop(("apply", self.walk_calls))
             self.linked = False
@@ -94,12 +100,33 @@ class FakePlant:
 
     def reset_to_safe(self) -> None:
         with self._lock:
+            if self.latched:  # the safe set is held already; the latch stays
+                return
             self.params = self._safe
             self.applied.append(self._safe)
             self.resets += 1
 
     def stop(self) -> None:
+        with self._lock:
+            self.params = self._safe
+            self.stops += 1
         self.stopped = True
+
+    def emergency_stop(self, reason: str = "emergency stop") -> bool:
+        with self._lock:
+            self.latched = True
+            self.params = self._safe
+            self.estops += 1
+        return True
+
+    def release_emergency_stop(self) -> None:
+        with self._lock:
+            self.latched = False
+            self.params = self._safe
+            self.releases += 1
+
+    def is_latched(self) -> bool:
+        return self.latched
 
     def is_linked(self) -> bool:
         return self.linked
@@ -129,10 +156,17 @@ class FakePlant:
             self.linked = False
         if not self.linked:
             raise LinkLostError("fake link lost")
+        if self.latched:
+            raise EmergencyStopLatchedError("fake plant latched in emergency stop")
         if action == "fault":
             raise PlantFaultError("fake fault")
+        if action == "estop":  # the knee's own stop button
+            self.emergency_stop("knee stop button")
+            raise EmergencyStopLatchedError("fake knee's own stop button latched")
         if self.delay_s:
             time.sleep(self.delay_s)
+        if self.latched:  # latched during this cycle: it is not reported
+            raise EmergencyStopLatchedError("fake plant latched in emergency stop")
         offset = np.zeros(4)
         if self._group_action is not None:
             for name, v in self._group_action.get("peak_offset_deg", {}).items():

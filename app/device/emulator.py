@@ -53,6 +53,8 @@ CLOSE_REPLACED = 4409
 class EmulatorLog:
     """What the emulated device saw: accepted and refused parameter sets, rejected frames."""
 
+    received: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
+    """(type, fields) of every valid client frame except heartbeats, in arrival order."""
     accepted: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
     refused: list[tuple[int, str, str]] = field(default_factory=list)
     rejected: list[tuple[str, str]] = field(default_factory=list)
@@ -121,6 +123,19 @@ class DeviceEmulator:
                 self._lt.run(self._shutdown())
             self._lt.close()
         self.walker.close()
+
+    def press_estop(self, detail: str = "stop button pressed on the knee") -> None:
+        """The knee's own emergency-stop button (test hook): latch now, on the safe set, and
+        report it as fault ESTOP (fatal); heartbeats then carry latched: true."""
+        self.walker.halt(emergency=True)
+        self._on_fault("ESTOP", detail, True)
+
+    def inject_fault(self, code: str, detail: str, fatal: bool) -> None:
+        """Report a device fault (test hook). A fatal one stops walking on the safe set, as
+        a controller does when it needs attention."""
+        if fatal:
+            self.walker.halt(emergency=False)
+        self._on_fault(code, detail, fatal)
 
     def sever(self) -> None:
         """Abort the current connection (test hook for a dropped cable)."""
@@ -259,6 +274,9 @@ class DeviceEmulator:
             return
         conn.last_rx = time.monotonic()
         type_ = msg["type"]
+        if type_ != "heartbeat":
+            fields = {k: v for k, v in msg.items() if k not in ("v", "type", "n")}
+            self.log.received.append((type_, fields))
         if type_ == "stop":
             self.walker.halt(bool(msg["emergency"]))
             s = self.walker.snapshot()

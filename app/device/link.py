@@ -13,7 +13,7 @@ import asyncio
 import logging
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -43,6 +43,8 @@ from plant.types import ImpedanceParams, LinkLostError, PlantDescription, PlantF
 
 log = logging.getLogger(__name__)
 
+ESTOP_FAULT = "ESTOP"
+"""Fault code with which a device reports its own (device-side) emergency stop."""
 RESEND_INTERVAL_S = 0.1
 """At most one resend request per this interval (s) while a gap is open."""
 HANDSHAKE_TIMEOUT_S = 1.5
@@ -87,8 +89,10 @@ class Link:
         self._acked: _Desired | None = None
         self._device_applied = 0
         self._latched = False
+        self._estop_pending: str | None = None  # reason of an unconfirmed emergency stop
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
         self._fatal: dict[str, Any] | None = None
+        self._faults: deque[dict[str, Any]] = deque(maxlen=256)  # every fault, for the engine
         self._stats: Counter[str] = Counter()
         self._inbox = CycleInbox(self._stats)
         self.sent: list[tuple[str, int, dict[str, Any] | None]] = []  # audit of param frames
@@ -191,6 +195,38 @@ class Link:
             f, self._fatal = self._fatal, None
             return f
 
+    def take_faults(self) -> list[dict[str, Any]]:
+        """Every fault frame received since the last call (code, detail, fatal)."""
+        with self._cond:
+            out = list(self._faults)
+            self._faults.clear()
+            return out
+
+    def estop_pending(self) -> bool:
+        with self._cond:
+            return self._estop_pending is not None
+
+    def emergency_stop(self, reason: str, timeout_s: float) -> float | None:
+        """Latch: forget any pending parameter set, send stop(emergency) and wait for its
+        stop_ack. Returns the latency in s, or None when unconfirmed (link down or no ack in
+        timeout_s): then it stays pending and is sent first after the next handshake."""
+        with self._cond:
+            self._estop_pending = reason
+            self._desired = None  # nothing queued for the knee survives an emergency stop
+            linked = self._linked
+        if not linked:
+            return None
+        try:
+            return self.send_stop(emergency=True, reason=reason, timeout_s=timeout_s)
+        except LinkLostError:
+            return None
+
+    def drop_desired(self) -> None:
+        """Forget the desired set without sending anything (a release that failed must never
+        be re-sent by itself after a reconnection)."""
+        with self._cond:
+            self._desired = None
+
     def send_stop(self, emergency: bool, reason: str, timeout_s: float) -> float:
         """Send stop and wait for stop_ack; returns the latency in s."""
         t0 = time.perf_counter()
@@ -271,6 +307,11 @@ class Link:
                 asyncio.create_task(self._reader(conn)),
                 asyncio.create_task(self._heartbeat(conn)),
             ]
+            with self._cond:
+                pending = self._estop_pending
+            if pending is not None:  # an unconfirmed emergency stop goes before anything else
+                self.count("estops_resent")
+                conn.outbox.post("stop", {"emergency": True, "reason": pending}, True)
             self._send_desired()
             try:
                 await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
@@ -384,6 +425,8 @@ class Link:
             elif t == "stop_ack":
                 self._stop_acks.append((time.perf_counter(), msg))
                 self._latched = msg["latched"]
+                if msg["emergency"] and msg["latched"]:
+                    self._estop_pending = None
                 self._device_applied = 0  # the device runs its own safe set now
             elif t in ("heartbeat", "status"):
                 self._device_applied = msg.get("applied_seq", self._device_applied)
@@ -392,6 +435,11 @@ class Link:
                 want_resend = self._inbox.tail_missing(resend_to)
             elif t == "fault":
                 self._stats[f"fault_{msg['code']}"] += 1
+                self._faults.append(
+                    {"code": msg["code"], "detail": msg["detail"], "fatal": msg["fatal"]}
+                )
+                if msg["code"] == ESTOP_FAULT:  # the knee's own stop button: latched there
+                    self._latched = True
                 if msg["fatal"]:
                     self._fatal = msg
                 log.warning("device fault %s: %s", msg["code"], msg["detail"])

@@ -15,9 +15,9 @@ import numpy as np
 
 from app.device.protocol import ErrorCode, ProtocolError
 from plant.types import (
-    CYCLE_FLAGS,
     PARAM_NAMES,
     PHASES,
+    WIRE_FLAGS,
     GaitCycle,
     ImpedanceParams,
     ParamBounds,
@@ -155,9 +155,9 @@ def _check_cycle(msg: dict[str, Any]) -> None:
         raise _bad("t_s", "timestamps must be strictly increasing")
     if any(not 0 <= p < len(PHASES) for p in msg["phase"]):
         raise _bad("phase", f"labels must be 0..{len(PHASES) - 1} ({', '.join(PHASES)})")
-    unknown = set(msg["flags"]) - set(CYCLE_FLAGS)
+    unknown = set(msg["flags"]) - set(WIRE_FLAGS)
     if unknown:
-        raise _bad("flags", f"unknown {sorted(unknown)}; use a subset of {list(CYCLE_FLAGS)}")
+        raise _bad("flags", f"unknown {sorted(unknown)}; use a subset of {list(WIRE_FLAGS)}")
     if msg["duration_s"] <= 0:
         raise _bad("duration_s", "must be > 0 s")
 

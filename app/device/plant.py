@@ -20,6 +20,7 @@ from app.device.link import DeviceAuthError, Link
 from app.device.messages import cycle_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
 from plant.types import (
+    EmergencyStopLatchedError,
     GaitCycle,
     ImpedanceParams,
     LinkLostError,
@@ -62,6 +63,7 @@ class DeviceLinkPlant:
             raise DeviceAuthError(f"pairing_key: {e}") from None
         self._returned = 0
         self._stopped = False
+        self.last_estop_latency_s: float | None = None
         self.link.start()
         if not self.link.wait_linked(timeout_s):
             err = self.link.auth_error
@@ -96,16 +98,20 @@ class DeviceLinkPlant:
         """
         self._check_open()
         self.describe().bounds.check(params)
+        self._check_latch()
         if self.link.already_applied(params):
             return
         self.link.set_desired(params, reset=False)
         self._confirm(raise_link=False)
 
     def reset_to_safe(self) -> None:
-        """Apply the device's safe parameters (reset_to_safe also clears an estop latch)."""
+        """Apply the device's safe parameters as a plain param_set. It never sends the wire
+        `reset_to_safe` (which clears a latch in protocol v1: only release_emergency_stop()
+        sends it); while latched the device holds its safe set already, and nothing is sent."""
         self._check_open()
-        self.link.set_desired(self.describe().safe_params, reset=True)
-        self._confirm(raise_link=False)
+        if self.link.latched() or self.link.estop_pending():
+            return
+        self.apply(self.describe().safe_params)
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
         """The next n complete gait cycles walked under the last acknowledged parameters.
@@ -117,6 +123,7 @@ class DeviceLinkPlant:
         if n_cycles < 0:
             raise ValueError(f"n_cycles must be >= 0, got {n_cycles}")
         self._check_open()
+        self._check_latch()
         self._confirm(raise_link=True)
         seq = self.link.desired_seq()
         got: list[dict[str, Any]] = []
@@ -153,26 +160,60 @@ class DeviceLinkPlant:
         return out
 
     def stop(self) -> None:
-        """Stop the knee into its safe parameters (stop, not latched) and close the link."""
+        """Stop the knee into its safe parameters (stop, not latched) and close the link.
+        A latched device gets nothing (its latch already holds the safe set)."""
         if self._stopped:
             return
         self._stopped = True
-        if self.link.linked:
+        if self.link.estop_pending():
+            log.error("closing the link to %s with an unconfirmed emergency stop", self.address)
+        if self.link.linked and not self.link.latched():
             try:
                 self.link.send_stop(emergency=False, reason="session end", timeout_s=1.0)
             except LinkLostError as e:
                 log.warning("stop not acknowledged: %s", e)
         self.link.close()
 
-    # ---- beyond the Plant protocol --------------------------------------------------------
-    def emergency_stop(self, reason: str = "clinician emergency stop") -> float:
-        """Send an emergency stop (latched on the device) and wait for its acknowledgment.
+    def emergency_stop(self, reason: str = "clinician emergency stop") -> bool:
+        """Send the latched stop (`stop`, emergency true) and wait up to 1 s for stop_ack.
 
-        Returns the round-trip latency in s. Raises LinkLostError if unacknowledged within
-        1 s. Clear the latch with reset_to_safe().
+        True when the device acknowledged the latch. False when the link is down (or no
+        acknowledgment came): the stop stays pending, is sent first after the next handshake,
+        and is_latched() turns True once the device confirms it. Any pending parameter set
+        is dropped. Clear the latch only with release_emergency_stop().
         """
+        if self._stopped:  # the link is closed: nothing can be sent any more
+            return self.link.latched()
+        latency_s = self.link.emergency_stop(reason, timeout_s=1.0)
+        self.last_estop_latency_s = latency_s
+        return latency_s is not None
+
+    def release_emergency_stop(self) -> None:
+        """The clinician's explicit release: the wire `reset_to_safe` (safe set, latch
+        cleared, walking resumes), acknowledged before this returns. Raises LinkLostError
+        while the link is down or unacknowledged (nothing stays pending: a release is never
+        sent by itself after a reconnection)."""
         self._check_open()
-        return self.link.send_stop(emergency=True, reason=reason, timeout_s=1.0)
+        if not self.link.linked:
+            raise LinkLostError(f"device link to {self.address} is down: cannot release yet")
+        if self.link.estop_pending():
+            raise LinkLostError("the emergency stop is not confirmed by the device yet")
+        self.link.set_desired(self.describe().safe_params, reset=True)
+        try:
+            self._confirm(raise_link=True)
+        except BaseException:
+            self.link.drop_desired()
+            raise
+
+    def is_latched(self) -> bool:
+        """True while the device reports its emergency-stop latch (ours or its own)."""
+        return self.link.latched()
+
+    def take_faults(self) -> list[dict[str, Any]]:
+        """Every fault the device reported since the last call (code, detail, fatal)."""
+        return self.link.take_faults()
+
+    # ---- beyond the Plant protocol --------------------------------------------------------
 
     def stats(self) -> dict[str, Any]:
         """Counters of the link: rejected frames by code, retries, losses, reconnects, ..."""
@@ -183,14 +224,17 @@ class DeviceLinkPlant:
         if self._stopped:
             raise PlantFaultError("device link plant was stopped; create a new one")
 
+    def _check_latch(self) -> None:
+        if self.link.latched() or self.link.estop_pending():
+            raise EmergencyStopLatchedError(
+                "device is emergency-stopped (latched); only release_emergency_stop() clears it"
+            )
+
     def _check_fault(self) -> None:
+        self._check_latch()
         fault = self.link.take_fatal_fault()
         if fault is not None:
             raise PlantFaultError(f"device fault {fault['code']}: {fault['detail']}")
-        if self.link.latched():
-            raise PlantFaultError(
-                "device is emergency-stopped (latched); call reset_to_safe() to release it"
-            )
 
     def _confirm(self, raise_link: bool) -> None:
         """Make sure the desired set is acknowledged (retrying), or raise/leave pending."""
@@ -207,8 +251,8 @@ class DeviceLinkPlant:
             if code == "OUT_OF_BOUNDS":
                 raise OutOfBoundsError(f"device refused the parameters: {detail}")
             if code == "ESTOPPED":
-                raise PlantFaultError(
-                    "device is emergency-stopped (latched); call reset_to_safe() to release it"
+                raise EmergencyStopLatchedError(
+                    "device is emergency-stopped (latched); only release_emergency_stop() clears it"
                 )
             raise PlantFaultError(f"device refused parameter set: {code} {detail}")
         seq = self.link.desired_seq()

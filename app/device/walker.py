@@ -91,8 +91,8 @@ class Walker:
     def halt(self, emergency: bool) -> None:
         """Stop now: safe parameters, no more cycles; emergency latches until reset."""
         with self._cond:
-            self.state = "estopped" if emergency else "stopped"
             self.latched = self.latched or emergency
+            self.state = "estopped" if self.latched else "stopped"  # a plain stop keeps a latch
             self._pending = (0, self.desc.safe_params)
             self.applied_seq, self.params = 0, self.desc.safe_params
             self._cond.notify_all()

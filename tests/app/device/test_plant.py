@@ -14,7 +14,13 @@ from app.device.protocol import SUBPROTOCOL, Sender, derive_session_key, unseal
 from app.device.proxy import FaultProxy
 from plant.conformance import check_plant
 from plant.protocol import is_linked
-from plant.types import LinkLostError, OutOfBoundsError, PhaseParams, PlantFaultError
+from plant.types import (
+    EmergencyStopLatchedError,
+    LinkLostError,
+    OutOfBoundsError,
+    PhaseParams,
+    PlantFaultError,
+)
 from tests.app.device.conftest import KEY
 from tests.fakes import BOUNDS, IDEAL, FakePlant
 
@@ -102,18 +108,23 @@ def _p(msg: dict[str, object]):  # type: ignore[no-untyped-def]
     return ImpedanceParams.from_mapping(msg["params"])  # type: ignore[arg-type]
 
 
-def test_emergency_stop_latches_until_reset(emulator: DeviceEmulator) -> None:
+def test_emergency_stop_latches_until_the_explicit_release(emulator: DeviceEmulator) -> None:
     p = DeviceLinkPlant(emulator.address, KEY)
     p.apply(IDEAL)
     assert len(p.walk(1)) == 1
-    latency_s = p.emergency_stop()
-    assert latency_s > 0
+    assert p.emergency_stop() is True and p.is_latched()
+    assert p.last_estop_latency_s is not None and p.last_estop_latency_s > 0
     assert emulator.walker.snapshot()["state"] == "estopped"
-    with pytest.raises(PlantFaultError, match="reset_to_safe"):
+    with pytest.raises(EmergencyStopLatchedError, match="release_emergency_stop"):
         p.apply(IDEAL.replace_phase("STE", PhaseParams(4.5, 7.0, 0.06)))
-    with pytest.raises(PlantFaultError, match="emergency-stopped"):
+    with pytest.raises(EmergencyStopLatchedError, match="emergency-stopped"):
         p.walk(1)
-    p.reset_to_safe()
+    p.reset_to_safe()  # never clears a latch: nothing is sent
+    time.sleep(0.1)
+    assert emulator.walker.snapshot()["state"] == "estopped"
+    assert [t for t, _ in emulator.log.received if t != "resend"][-1] == "stop"
+    p.release_emergency_stop()
+    assert emulator.log.received[-1][0] == "reset_to_safe" and not p.is_latched()
     assert emulator.walker.snapshot()["state"] == "walking"
     assert len(p.walk(2)) == 2
     p.stop()
@@ -178,7 +189,7 @@ def test_a_device_fault_surfaces_as_plant_fault_and_the_knee_goes_safe() -> None
         assert emu.walker.snapshot()["state"] == "stopped"
         time.sleep(0.1)
         assert fake.applied[-1] == emu.desc.safe_params
-        p.reset_to_safe()  # the clinician releases it: walking again under the safe set
+        p.reset_to_safe()  # a plain safe param_set: walking again under the safe set
         assert len(p.walk(2)) == 2 and p.params == emu.desc.safe_params
         p.stop()
     finally:
