@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import re
 import secrets
+import threading
 import time
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -117,15 +118,30 @@ class Accounts:
         ttl_s: lifetime of a login token in s.
         hasher: argon2 hasher; the default uses argon2-cffi's recommended parameters (tests
             pass cheaper ones; a login made with other parameters is re-hashed).
+        concurrency: at most this many hashes or verifications run at once (each holds
+            about 64 MiB and a core for tens of ms); callers beyond it wait.
     """
 
     def __init__(
-        self, store: _StoreLike, ttl_s: float = 12 * 3600.0, hasher: PasswordHasher | None = None
+        self,
+        store: _StoreLike,
+        ttl_s: float = 12 * 3600.0,
+        hasher: PasswordHasher | None = None,
+        concurrency: int = 2,
     ) -> None:
         self._store = store
         self.ttl_s = ttl_s
         self._hasher = hasher or PasswordHasher()
-        self._dummy_hash = self._hasher.hash(secrets.token_hex(16))
+        self._slots = threading.BoundedSemaphore(max(1, concurrency))
+        self._dummy_hash = self._hash(secrets.token_hex(16))
+
+    def _hash(self, password: str) -> str:
+        with self._slots:
+            return self._hasher.hash(password)
+
+    def _verify(self, pw_hash: str, password: str) -> None:
+        with self._slots:
+            self._hasher.verify(pw_hash, password)
 
     @property
     def _db(self) -> sqlite_utils.Database:
@@ -141,7 +157,7 @@ class Accounts:
         validate_username(username)
         validate_password(password)
         role = validate_role(role)
-        pw_hash = self._hasher.hash(password)
+        pw_hash = self._hash(password)
         with self._store.transaction() as db:
             if db.execute("SELECT 1 FROM users WHERE username = ?", [username]).fetchone():
                 raise ConflictError(
@@ -199,7 +215,7 @@ class Accounts:
         if role is not None:
             sets["role"] = validate_role(role)
         if password is not None:
-            sets["password_hash"] = self._hasher.hash(validate_password(password))
+            sets["password_hash"] = self._hash(validate_password(password))
         if display_name is not None:
             sets["display_name"] = display_name[:200]
         if active is not None:
@@ -221,7 +237,7 @@ class Accounts:
         ).fetchone()
         pw_hash = row[1] if row else self._dummy_hash
         try:
-            self._hasher.verify(pw_hash, password)
+            self._verify(pw_hash, password)
             ok = row is not None and bool(row[2])
         except (VerificationError, InvalidHashError):
             ok = False
@@ -233,7 +249,7 @@ class Accounts:
             with self._store.transaction() as db:
                 db.execute(
                     "UPDATE users SET password_hash = ? WHERE id = ?",
-                    [self._hasher.hash(password), row[0]],
+                    [self._hash(password), row[0]],
                 )
         return self.get(int(row[0]))
 

@@ -16,7 +16,9 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 class Settings(BaseSettings):
     """Application settings; every field can be set as ``KNEETUNE_<FIELD>`` (upper case)."""
 
-    model_config = SettingsConfigDict(env_prefix="KNEETUNE_", extra="ignore")
+    model_config = SettingsConfigDict(
+        env_prefix="KNEETUNE_", extra="ignore", env_parse_none_str="null"
+    )
 
     data_dir: Path = Field(
         default=Path("data"),
@@ -32,20 +34,31 @@ class Settings(BaseSettings):
         default=135,
         ge=1,
         le=10_000,
-        description="Default limit of impedance updates per session (the paper's 135).",
+        description="Limit of impedance updates of a session whose spec gives none "
+        "(the paper's 135).",
     )
     cycles_per_update: int = Field(
-        default=4, ge=1, le=20, description="Gait cycles walked and averaged per update."
+        default=4,
+        ge=1,
+        le=20,
+        description="Gait cycles walked and averaged per update, for a spec that gives none.",
     )
     safety_bound_deg: float = Field(
-        default=12.0, gt=0, description="Peak error (deg) beyond which parameters are reset."
+        default=12.0,
+        gt=0,
+        le=90,
+        description="Peak error (deg) beyond which parameters are reset: the default of every "
+        "session and its upper limit (a session may only tighten it).",
     )
     link_poll_s: float = Field(
         default=0.5, gt=0, description="Interval (s) at which a lost device link is re-polled."
     )
     sim_pace: float | None = Field(
-        default=None,
-        description="Default pace of simulated plants: None as fast as possible, 1.0 real time.",
+        default=1.0,
+        gt=0,
+        le=1000,
+        description="Pace of a simulated plant whose session spec gives none: 1.0 real time, "
+        "2.0 twice as fast; KNEETUNE_SIM_PACE=null as fast as possible.",
     )
     exports_dir: Path | None = Field(
         default=None, description="Where exports and .rrd files go; default <data_dir>/exports."

@@ -38,3 +38,10 @@ class ServerSettings(BaseSettings):
         default=2048, ge=16, description="per-viewer WebSocket send queue bound in messages"
     )
     static_dir: Path = Field(default=STATIC_DIR, description="directory of the browser UI files")
+    hash_concurrency: int = Field(
+        default=1,
+        ge=1,
+        le=64,
+        description="password hashes (argon2, ~64 MiB and tens of ms of CPU each) computed at "
+        "once; further logins wait in their own queue, never in front of session control",
+    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -31,3 +32,7 @@ class Context:
     jobs: PretrainJobs
     viewer: Viewer3D | None = None
     throttle: LoginThrottle = field(default_factory=LoginThrottle)
+    estop_pool: ThreadPoolExecutor = field(
+        default_factory=lambda: ThreadPoolExecutor(4, thread_name_prefix="estop")
+    )  # the emergency stop's own lane: never shared with other requests
+    hash_pool: ThreadPoolExecutor | None = None  # login / token: bounded password hashing

@@ -39,6 +39,21 @@ def _foreign_origin(conn: HTTPConnection) -> bool:
     return bool(origin) and urlsplit(origin).netloc != conn.headers.get("host", "")
 
 
+async def fast_ctx(conn: HTTPConnection) -> Context:
+    """The context, resolved on the event loop (no worker thread needed)."""
+    ctx: Context = conn.app.state.ctx
+    return ctx
+
+
+FastCtx = Annotated[Context, Depends(fast_ctx)]
+
+
+async def fast_user(conn: HTTPConnection, ctx: FastCtx) -> User:
+    """current_user resolved on the event loop (one indexed SQLite read), for the routes that
+    must never queue behind the worker threads: the emergency stop, login."""
+    return current_user(conn, ctx)
+
+
 def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
     """The logged-in user; 401 problem for an anonymous or expired request. A cookie-borne
     request that changes something must come from this site's own pages (Origin check, on top
@@ -64,6 +79,7 @@ def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
 
 
 CurrentUser = Annotated[User, Depends(current_user)]
+FastUser = Annotated[User, Depends(fast_user)]
 
 
 def admin_user(user: CurrentUser) -> User:

@@ -9,6 +9,7 @@ token and health needs a logged-in user.
 from __future__ import annotations
 
 from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -56,9 +57,12 @@ def create_app(
         server=server_settings,
         store=store,
         bus=bus,
-        accounts=Accounts(store, ttl_s=server_settings.token_ttl_s),
+        accounts=Accounts(
+            store, ttl_s=server_settings.token_ttl_s, concurrency=server_settings.hash_concurrency
+        ),
         manager=SessionManager(store, bus, settings, plant_factory=factory),
         jobs=PretrainJobs(store),
+        hash_pool=ThreadPoolExecutor(server_settings.hash_concurrency, thread_name_prefix="hash"),
     )
 
     holder.append(ctx)
@@ -73,6 +77,9 @@ def create_app(
             yield
         finally:
             ctx.manager.shutdown()
+            ctx.estop_pool.shutdown(wait=False)
+            if ctx.hash_pool is not None:
+                ctx.hash_pool.shutdown(wait=False)
             if ctx.viewer is not None:
                 ctx.viewer.stop()
                 ctx.viewer = None

@@ -69,6 +69,15 @@ class PoseTap:
     def stop(self) -> None:
         self._plant.stop()
 
+    def emergency_stop(self, reason: str = "emergency stop") -> bool:
+        return bool(self._plant.emergency_stop(reason))
+
+    def release_emergency_stop(self) -> None:
+        self._plant.release_emergency_stop()
+
+    def is_latched(self) -> bool:
+        return bool(self._plant.is_latched())
+
     def geometry(self) -> list[dict[str, object]]:
         return self._plant.geometry()
 

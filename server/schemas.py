@@ -141,7 +141,10 @@ class SessionOut(Open):
     id: str
     patient_id: str
     mode: str
-    state: Literal["created", "running", "paused", "succeeded", "stopped", "failed", "interrupted"]
+    state: Literal[
+        "created", "running", "paused", "succeeded", "stopped", "failed", "interrupted",
+        "estopped",
+    ]  # fmt: skip
     reason: str | None
     update_index: int = Field(description="impedance updates completed")
     created_by: str
@@ -157,6 +160,29 @@ class SessionDetail(SessionOut):
     proposed: dict[str, dict[str, float]] | None = Field(
         description="parameters waiting for approve or reject (approve mode)"
     )
+    knee_params: dict[str, dict[str, float]] | None = Field(
+        default=None,
+        description="the parameters in force at the knee: the engine's while it runs, the "
+        "plant's safe set after any stop",
+    )
+    safety: dict[str, Any] | None = Field(
+        default=None,
+        description="link: linked | lost | null (no plant here); latched (emergency-stop "
+        "latch not yet released); confirmed (the plant confirmed the latch); release_params "
+        "(what a release sets the knee to)",
+    )
+    estop: dict[str, Any] | None = Field(
+        default=None,
+        description="only in the reply of estop: confirmed, acked_at_wall_s (Unix s of the "
+        "plant's acknowledgment), plant_ack_ms",
+    )
+
+
+class ReleaseIn(Strict):
+    """The release of an emergency-stop latch: the parameters the clinician was shown as what
+    the knee will be set to (they must equal the plant's safe set)."""
+
+    params: ParamsIn
 
 
 class AuditOut(Open):

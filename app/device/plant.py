@@ -214,6 +214,10 @@ class DeviceLinkPlant:
         return self.link.take_faults()
 
     # ---- beyond the Plant protocol --------------------------------------------------------
+    def close(self) -> None:
+        """Close the link without sending anything (a latched knee keeps its latch)."""
+        self._stopped = True
+        self.link.close()
 
     def stats(self) -> dict[str, Any]:
         """Counters of the link: rejected frames by code, retries, losses, reconnects, ..."""

@@ -6,8 +6,13 @@ safety reset when a peak error passes the bound; per phase complete the transiti
 bookkeeping (8 of 10); choose the next action, clamp to the plant's bounds; commit everything
 in one transaction (app.session.records); publish; only then apply the new parameters.
 
-The engine is the single writer of its session's state, except the emergency stop, which
-the manager writes at once (app.session.manager) while the engine only stands down.
+The engine is the single writer of its session's state, except the clinician's emergency
+stop, which the manager writes at once (app.session.manager) while the engine only stands down.
+
+Stops (docs/app.md "Stops"): a plant fault or the knee's own emergency stop latches the plant
+(plant.emergency_stop()) and ends the session `estopped`; a failure (a bug, max updates, no
+usable cycles) ends it `failed` with a plain plant.stop(); nothing here clears a latch. Every
+cycle passes the plausibility gate (plant.plausibility) before features are computed.
 """
 
 from __future__ import annotations
@@ -26,8 +31,11 @@ from app.session.learners import make_learners, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.specs import SessionSpec
 from app.storage.store import Store
-from plant.protocol import Plant, is_linked
+from plant.plausibility import IMPLAUSIBLE_IN_A_ROW, GateContext, check_cycle
+from plant.protocol import Plant, is_linked, take_faults
 from plant.types import (
+    IMPLAUSIBLE,
+    EmergencyStopLatchedError,
     GaitCycle,
     ImpedanceParams,
     LinkLostError,
@@ -37,6 +45,10 @@ from tuner.normative import load_curve
 
 log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
+
+
+class ImplausibleRunError(Exception):
+    """IMPLAUSIBLE_IN_A_ROW implausible cycles in a row: the session pauses with the reason."""
 
 
 class SessionEngine:
@@ -52,6 +64,7 @@ class SessionEngine:
         control: Control,
         link_poll_s: float = 0.5,
         resume: dict[str, Any] | None = None,
+        period_s: float | None = None,
     ) -> None:
         self.store, self.bus, self.sid, self.spec = store, bus, session_id, spec
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
@@ -59,6 +72,9 @@ class SessionEngine:
         self.awaiting = False  # a committed proposal waits for approve / reject
         desc = plant.describe()
         self.bounds = desc.bounds
+        self.knee_safe = desc.safe_params  # what every stop leaves the knee on
+        self.gate = GateContext(period_s=period_s, sample_rate_hz=desc.sample_rate_hz)
+        self.implausible_row = 0
         self.safe = spec.initial() or desc.safe_params
         self.bounds.check(self.safe)
         self.targets = Targets.of(load_curve(spec.target_curve))
@@ -97,9 +113,61 @@ class SessionEngine:
         if self.control.estop:  # the manager owns the state after an emergency stop
             return
         records.set_state(self.store, self.sid, state, reason, **extra)
-        self.bus.publish(
-            self.sid, {"type": "status", "state": state, "update_index": self.k, "reason": reason}
+        msg: dict[str, Any] = {
+            "type": "status", "state": state, "update_index": self.k, "reason": reason
+        }  # fmt: skip
+        if extra.get("ended"):  # every stop leaves the knee on the plant's safe set
+            msg["knee_params"] = self.knee_safe.to_mapping()
+        self.bus.publish(self.sid, msg)
+
+    def _finish(self, state: str, reason: str, kind: str, message: str, actor: str) -> str:
+        """End the session: event (with the parameters now at the knee), state, plain stop."""
+        self._event(kind, message, actor=actor, details={"knee_params": self._knee()})
+        self._state(state, reason, ended=True)
+        self._plain_stop()
+        return state
+
+    def _knee(self) -> dict[str, dict[str, float]]:
+        return self.knee_safe.to_mapping()
+
+    def _plain_stop(self) -> None:
+        try:
+            self.plant.stop()
+        except Exception:  # the plant may be gone; nothing more to do
+            log.exception("stop failed for session %s", self.sid)
+
+    def _drain_faults(self) -> None:
+        """Every fault the plant reported (non-fatal ones too) becomes an event."""
+        for f in take_faults(self.plant):
+            code, detail, fatal = f.get("code"), f.get("detail"), bool(f.get("fatal"))
+            self._event(
+                "device_fault",
+                f"{'fatal ' if fatal else ''}device fault {code}: {detail}",
+                actor="plant",
+                details={"code": code, "detail": detail, "fatal": fatal},
+            )
+
+    def _latch(self, error: PlantFaultError) -> str:
+        """A plant fault or the knee's own emergency stop: latch the plant (the latched stop,
+        never a reset) and end the session estopped."""
+        self._drain_faults()
+        device_side = isinstance(error, EmergencyStopLatchedError)
+        reason = "device emergency stop" if device_side else "plant fault"
+        try:
+            confirmed = bool(self.plant.emergency_stop(f"kneetune: {reason}"))
+        except Exception:
+            log.exception("emergency_stop failed for session %s", self.sid)
+            confirmed = False
+        self._event(
+            "estop",
+            f"{reason}: {error}; the knee is latched on its safe set until a clinician "
+            "releases it" + ("" if confirmed else " (latch NOT YET CONFIRMED by the plant)"),
+            actor="plant",
+            details={"knee_params": self._knee(), "confirmed": confirmed, "source": reason},
         )
+        self._state("estopped", reason, ended=True)
+        records.publish_safety(self.bus, self.sid, is_linked(self.plant), True, confirmed)
+        return "estopped"
 
     def _event(
         self,
@@ -133,8 +201,12 @@ class SessionEngine:
                 if not self._link_lost(str(e), reapply=False):
                     return False
                 continue
-            if self.control.estop:
-                self._safe_reset()
+            except EmergencyStopLatchedError:
+                if self.control.estop:  # the manager's emergency stop came first
+                    return False
+                raise
+            if self.control.estop:  # the plant latched after this apply: it refuses the rest
+                self.plant.emergency_stop("clinician emergency stop")
                 return False
             return True
 
@@ -149,22 +221,29 @@ class SessionEngine:
     def _run_safely(self) -> str:
         try:
             return self._run()
-        except Exception as e:  # a bug or an unexpected plant error: fail safe, keep data
+        except PlantFaultError as e:
+            if self.control.estop:
+                return self._end()
+            log.warning("session %s: plant fault: %s", self.sid, e)
+            return self._latch(e)
+        except Exception as e:  # a bug or an unexpected error: plain stop, keep data
             log.exception("session %s failed", self.sid)
-            self._safe_reset()
-            self._event("failed", f"session failed: {type(e).__name__}: {e}", actor="system")
-            self._state("failed", f"error: {type(e).__name__}")
-            self.plant.stop()
-            return "failed"
-
-    def _safe_reset(self) -> None:
-        try:
-            self.plant.reset_to_safe()
-        except Exception:  # the plant may be gone; nothing more to do
-            log.exception("reset_to_safe failed for session %s", self.sid)
+            if self.control.estop:
+                return self._end()
+            return self._finish(
+                "failed",
+                f"error: {type(e).__name__}",
+                "failed",
+                f"session failed: {type(e).__name__}: {e}",
+                "system",
+            )
 
     def _run(self) -> str:
         resumed = self.k > 0
+        if self.plant.is_latched():  # latched before this session: only a release clears it
+            raise EmergencyStopLatchedError(
+                "the knee was already latched in emergency stop when the session started"
+            )
         self._state("running", None, started=True)
         self._event(
             "resumed_after_crash" if resumed else "started",
@@ -182,21 +261,23 @@ class SessionEngine:
             if end:
                 return end
             if self.k >= self.spec.max_updates:
-                self._event("failed", f"{self.k} updates without success", actor="system")
-                self._state("failed", "max updates reached", ended=True)
-                self.plant.stop()
-                return "failed"
+                return self._finish(
+                    "failed",
+                    "max updates reached",
+                    "failed",
+                    f"{self.k} updates without success",
+                    "system",
+                )
             try:
                 cycles, ends = self._walk()
             except LinkLostError as e:
                 self._link_lost(str(e))
                 continue
-            except PlantFaultError as e:
-                self._safe_reset()
-                self._event("fault", f"plant fault: {e}", actor="plant")
-                self._state("failed", "plant fault", ended=True)
-                self.plant.stop()
-                return "failed"
+            except ImplausibleRunError as e:
+                end = self._hold_pause(None, reason=str(e))
+                if end:
+                    return end
+                continue
             if self.control.ending:
                 continue  # a walk cut short by stop: no sample is formed from it
             end = self._update(cycles, ends)
@@ -208,33 +289,58 @@ class SessionEngine:
         viewer sees it at once. Cycles walked before a lost link are kept for the retry (the
         same parameters are re-applied); a walk cut short by stop returns what it has."""
         while len(self._walked) < self.spec.cycles_per_update and not self.control.ending:
-            got = self.plant.walk(1)
+            try:
+                got = self.plant.walk(1)
+            finally:
+                self._drain_faults()
             for c in got:
                 t_end = time.time()
-                self._walked.append(c)
-                self._walked_ends.append(t_end)
-                records.publish_cycle(self.bus, self.sid, self.k + 1, c, t_end)
+                if self._gate(c, t_end):
+                    self._walked.append(c)
+                    self._walked_ends.append(t_end)
+                    records.publish_cycle(self.bus, self.sid, self.k + 1, c, t_end)
             if not got:
                 break
         cycles, ends = self._walked, self._walked_ends
         self._walked, self._walked_ends = [], []
         return cycles, ends
 
+    def _gate(self, c: GaitCycle, t_end: float) -> bool:
+        """The plausibility gate: True when c may be used. An implausible cycle is stored at
+        once, flagged, with an event giving the reasons; it never reaches features or a
+        learner. IMPLAUSIBLE_IN_A_ROW of them in a row raise ImplausibleRunError."""
+        reasons = check_cycle(c, self.gate)
+        if not reasons:
+            self.implausible_row = 0
+            self.gate = GateContext(self.gate.period_s, self.gate.sample_rate_hz, float(c.t_s[-1]))
+            return True
+        self.implausible_row += 1
+        flagged = records.flag_cycle(c, IMPLAUSIBLE)
+        records.store_cycle(self.store, self.sid, self.k + 1, flagged, t_end)
+        self._event(
+            "implausible_cycle",
+            f"implausible gait cycle {c.index} ignored: {'; '.join(reasons)}",
+            actor="plant",
+            details={"cycle_index": int(c.index), "reasons": reasons},
+        )
+        if self.implausible_row >= IMPLAUSIBLE_IN_A_ROW:
+            self.implausible_row = 0
+            self._walked, self._walked_ends = [], []
+            raise ImplausibleRunError(
+                f"{IMPLAUSIBLE_IN_A_ROW} implausible gait cycles in a row: {reasons[0]}"
+            )
+        return False
+
     def _end(self) -> str:
         """Stand down after stop, emergency stop or shutdown."""
         c = self.control
-        if c.estop:  # the manager already reset the plant and wrote state + event
-            self._safe_reset()
-            self.plant.stop()
-            return "stopped"
+        if c.estop:  # the manager latched the plant, wrote state + event and keeps the plant
+            return "estopped"
         if c.interrupt:
             self._state("interrupted", "server shutdown")
-            self.plant.stop()
+            self._plain_stop()
             return "interrupted"
-        self._event("stopped", "session stopped", actor=c.actor)
-        self._state("stopped", "clinician stop", ended=True)
-        self.plant.stop()
-        return "stopped"
+        return self._finish("stopped", "clinician stop", "stopped", "session stopped", c.actor)
 
     def _checkpoint(self) -> str | None:
         """Between updates: stop, pause, override, approve-mode changes."""
@@ -250,13 +356,20 @@ class SessionEngine:
             return self._hold_pause(None)
         return None
 
-    def _hold_pause(self, resume_reason: str | None) -> str | None:
-        """Paused by the clinician: wait (overrides still apply) until resume or stop."""
+    def _hold_pause(self, resume_reason: str | None, reason: str | None = None) -> str | None:
+        """Paused by the clinician (or by the gate, with its reason): wait (overrides still
+        apply, faults are reported) until resume or stop."""
         c = self.control
-        self._event("paused", "tuning paused", actor=c.actor)
-        self._state("paused", "clinician pause")
+        if reason is not None:
+            c.set(pause=True)
+            self._event("paused", f"tuning paused: {reason}", actor="system")
+            self._state("paused", reason)
+        else:
+            self._event("paused", "tuning paused", actor=c.actor)
+            self._state("paused", "clinician pause")
         while c.pause and not c.ending:
             c.wait(0.2)
+            self._drain_faults()
             if c.override is not None:
                 self._override(c.override, c.actor)
                 c.override = None
@@ -266,7 +379,7 @@ class SessionEngine:
         self._state("running", resume_reason)
         return None
 
-    def _override(self, params: ImpedanceParams, actor: str) -> None:
+    def _override(self, params: ImpedanceParams, actor: str, replaced: bool = False) -> None:
         self.bounds.check(params)
         if not self._apply(params):
             return
@@ -276,7 +389,8 @@ class SessionEngine:
                 t.pending.usable = t.pending.on_policy = False
         self._event(
             "override",
-            "parameters set by clinician",
+            "parameters set by clinician"
+            + (" (replaces the proposal that was waiting)" if replaced else ""),
             actor=actor,
             details={"params": params.to_mapping()},
         )
@@ -286,12 +400,18 @@ class SessionEngine:
         """Pause until the plant's link is back (True) or the session ends (False)."""
         self._event("link_lost", f"link lost: {message}", actor="plant")
         self._state("paused", "link lost")
+        records.publish_safety(self.bus, self.sid, False, self.plant.is_latched(), None)
         while not self.control.ending and not is_linked(self.plant):
             self.control.wait(self.link_poll_s)
         if self.control.ending:
             return False
+        self._drain_faults()
+        if self.plant.is_latched():  # latched on the knee while the link was down
+            raise EmergencyStopLatchedError("the knee was latched while the link was down")
+        self.gate = GateContext(self.gate.period_s, self.gate.sample_rate_hz, None)  # may reboot
         self._event("link_restored", "link restored; parameters re-applied", actor="plant")
         self._state("running", None)
+        records.publish_safety(self.bus, self.sid, True, False, None)
         return self._apply(self.params) if reapply else True
 
     # -- one impedance update ---------------------------------------------------------------
@@ -306,10 +426,13 @@ class SessionEngine:
                 details={"flags": [sorted(c.flags) for c in cycles]},
             )
             if self.bad_walks >= MAX_BAD_WALKS:
-                self._safe_reset()
-                self._state("failed", "no usable gait cycles", ended=True)
-                self.plant.stop()
-                return "failed"
+                return self._finish(
+                    "failed",
+                    "no usable gait cycles",
+                    "failed",
+                    f"{MAX_BAD_WALKS} walks without a usable gait cycle",
+                    "system",
+                )
             return None
         self.bad_walks = 0
         self.k += 1
@@ -327,10 +450,13 @@ class SessionEngine:
         )
         records.publish_update(self.bus, self.sid, self.k, step)
         if all(t.success for t in self.tuners if t.tune):
-            self._event("succeeded", f"all tuned phases succeeded after {self.k} updates")
-            self._state("succeeded", f"success after {self.k} updates", ended=True)
-            self.plant.stop()
-            return "succeeded"
+            return self._finish(
+                "succeeded",
+                f"success after {self.k} updates",
+                "succeeded",
+                f"all tuned phases succeeded after {self.k} updates",
+                "tuner",
+            )
         if self.proposed is not None:
             return self._await_approval()
         self._apply(self.params)
@@ -350,14 +476,22 @@ class SessionEngine:
     def _hold_for_decision(self) -> str | None:
         c = self.control
         self._state("running", "awaiting approval")
-        while c.decision is None and not c.ending:
+        while c.decision is None and not c.ending and c.override is None:
             c.wait(0.2)
+            self._drain_faults()
             if c.pause:
                 end = self._hold_pause("awaiting approval")
                 if end:
                     return end
         if c.ending:
             return self._end()
+        if c.override is not None and c.decision is None:  # replaces the proposal at once
+            params, c.override = c.override, None
+            self.proposed = None
+            self._override(params, c.actor, replaced=True)
+            records.approve_update(self.store, self.sid, self.k, self.params, self.snapshot())
+            self._state("running", None)
+            return None
         decision, c.decision = c.decision, None
         assert self.proposed is not None
         if decision == "approve":

@@ -2,15 +2,20 @@
 
 Sessions run concurrently (one thread per running session, so sim work never blocks the
 server's event loop). The engine (app.session.engine) is the single writer of a running session's
-state; the manager writes only creation, the emergency stop (at once: the plant is reset to
-its safe set from the caller's thread) and the interrupted mark of sessions that a previous
-process left running. A session cut short by a crash or shutdown is resumed from the engine
-snapshot stored with its last committed update.
+state; the manager writes only creation, the emergency stop (at once: the plant gets the
+latched stop from the caller's thread, the worker only stands down), its release and the
+interrupted mark of sessions that a previous process left running. A session cut short by a
+crash or shutdown is resumed from the engine snapshot stored with its last committed update.
+
+A latched plant (session state `estopped`) is kept open here until a clinician releases it
+(release_estop): a device whose e-stop is not yet confirmed keeps reconnecting so that the
+stop is re-sent first, and the release needs the plant.
 """
 
 from __future__ import annotations
 
 import builtins
+import logging
 import os
 import socket
 import threading
@@ -26,11 +31,20 @@ from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.learners import pretrained_h
 from app.session.plants import make_plant
-from app.session.specs import DevicePlantSpec, SessionSpec, SimPlantSpec, parse_spec
+from app.session.specs import (
+    DevicePlantSpec,
+    SessionSpec,
+    SimPlantSpec,
+    apply_settings,
+    parse_spec,
+    redact_spec,
+)
 from app.settings import Settings
 from app.storage.store import Store, new_id
-from plant.protocol import Plant
+from plant.protocol import Plant, is_linked
 from plant.types import ImpedanceParams, OutOfBoundsError, PlantError
+
+log = logging.getLogger(__name__)
 
 
 def _owner_alive(row: dict[str, Any]) -> bool:
@@ -49,6 +63,24 @@ def _owner_alive(row: dict[str, Any]) -> bool:
 
 PlantFactory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], Plant]
 ACTIVE = ("running", "paused")
+ENDED = ("succeeded", "stopped", "failed", "estopped")
+CONFIRM_POLL_S = 0.05
+"""Interval (s) at which an unconfirmed emergency stop is checked for the plant's latch."""
+
+
+def patient_period_s(spec: SessionSpec, patient: dict[str, Any]) -> float | None:
+    """Stride period (s) the plausibility gate expects: the sim preset's for a simulated
+    plant, else 120 / the patient's cadence (steps/min) when it is recorded."""
+    if isinstance(spec.plant, SimPlantSpec):
+        from sim.patients import PRESETS
+
+        person = PRESETS.get(spec.plant.preset)
+        if person is not None:
+            return float(person.period_s)
+    cadence = (patient.get("data") or {}).get("cadence_steps_per_min")
+    if isinstance(cadence, int | float) and 30 <= cadence <= 200:
+        return 120.0 / float(cadence)
+    return None
 
 
 @dataclass
@@ -74,6 +106,8 @@ class SessionManager:
         self._factory: PlantFactory = plant_factory or make_plant
         self._lock = threading.Lock()
         self._workers: dict[str, _Worker] = {}
+        self._latched: dict[str, Plant] = {}  # estopped sessions' plants, until released
+        self._closing = threading.Event()
         self._mark_interrupted()
 
     # -- bookkeeping ----------------------------------------------------------------------
@@ -109,7 +143,10 @@ class SessionManager:
     def _require_worker(self, sid: str, action: str) -> _Worker:
         w = self._worker(sid)
         if w is None:
-            state = self.store.get_session(sid)["state"]
+            row = self.store.get_session(sid)
+            if row["state"] in ACTIVE:
+                raise self._not_here(sid, row, action)
+            state = row["state"]
             raise ConflictError(
                 f"cannot {action} session {sid!r} in state {state!r}",
                 field="state",
@@ -122,8 +159,10 @@ class SessionManager:
 
     # -- lifecycle ------------------------------------------------------------------------
     def create(self, spec: SessionSpec | dict[str, Any], actor: str) -> dict[str, Any]:
-        """Validate the spec, check the patient, store the session in state created."""
-        s = parse_spec(spec)
+        """Validate the spec (settings fill what it leaves out: max_updates,
+        cycles_per_update, safety_bound_deg, the sim pace), check the patient, store the
+        session in state created."""
+        s = parse_spec(apply_settings(spec, self.settings))
         self.store.get_patient(s.patient_id)
         if s.initial_params is not None:
             init = s.initial()
@@ -202,6 +241,7 @@ class SessionManager:
                 control,
                 link_poll_s=self.settings.link_poll_s,
                 resume=resume,
+                period_s=patient_period_s(spec, patient),
             )
         except OutOfBoundsError as e:
             plant.stop()
@@ -213,10 +253,46 @@ class SessionManager:
         except Exception:
             plant.stop()
             raise
-        thread = threading.Thread(target=engine.run, name=f"session-{sid[:8]}", daemon=True)
+        thread = threading.Thread(
+            target=self._run_worker, args=(sid, engine, plant), name=f"session-{sid[:8]}",
+            daemon=True,
+        )  # fmt: skip
         with self._lock:
             self._workers[sid] = _Worker(thread, control, plant, engine)
         thread.start()
+
+    def _run_worker(self, sid: str, engine: SessionEngine, plant: Plant) -> None:
+        if engine.run() == "estopped":  # the plant stays open, latched, until released
+            with self._lock:
+                self._latched[sid] = plant
+            self._watch_confirmation(sid, plant)
+
+    def _watch_confirmation(self, sid: str, plant: Plant) -> None:
+        """Record the plant's confirmation of an e-stop that could not be confirmed at once
+        (device link down): event estop_confirmed and a safety message."""
+        if plant.is_latched():
+            return
+
+        def watch() -> None:
+            while not self._closing.is_set():
+                with self._lock:
+                    if self._latched.get(sid, plant) is not plant:
+                        return  # released or replaced
+                if plant.is_latched():
+                    row = self.store.get_session(sid)
+                    ev = records.event(
+                        sid, row["update_index"], "estop_confirmed",
+                        "emergency stop confirmed by the plant: the knee is latched", "plant",
+                    )  # fmt: skip
+                    with self.store.transaction() as db:
+                        self.store.add_event(db, ev)
+                        self.store.set_session(db, sid, reason="emergency stop")
+                    records.publish_event(self.bus, ev)
+                    records.publish_safety(self.bus, sid, is_linked(plant), True, True)
+                    return
+                self._closing.wait(CONFIRM_POLL_S)
+
+        threading.Thread(target=watch, name=f"estop-confirm-{sid[:8]}", daemon=True).start()
 
     def start(self, sid: str, actor: str) -> dict[str, Any]:
         """Start a created session in a worker thread."""
@@ -236,7 +312,7 @@ class SessionManager:
         w = self._require_worker(sid, "pause")
         w.control.set(pause=True, actor=actor)
         self._audit(actor, "pause", sid)
-        self._wait_state(sid, ("paused", "stopped", "succeeded", "failed"), timeout_s)
+        self._wait_state(sid, ("paused", *ENDED), timeout_s)
         return self.get(sid)
 
     def resume(self, sid: str, actor: str) -> dict[str, Any]:
@@ -261,6 +337,8 @@ class SessionManager:
         w = self._worker(sid)
         if w is None:
             row = self.store.get_session(sid)
+            if row["state"] in ACTIVE:
+                raise self._not_here(sid, row, "stop")
             if row["state"] not in ("created", "interrupted"):
                 raise ConflictError(
                     f"session {sid!r} already ended ({row['state']})",
@@ -274,39 +352,181 @@ class SessionManager:
         self._audit(actor, "stop", sid)
         return self.get(sid)
 
-    def estop(self, sid: str, actor: str) -> dict[str, Any]:
-        """Emergency stop: reset the plant to its safe set at once, then end the session."""
-        row = self.store.get_session(sid)
-        w = self._worker(sid)
-        if w is not None:
-            w.control.estop = True  # seen by the engine before and after any apply
-            w.plant.reset_to_safe()
-            w.control.set(actor=actor)
-        elif row["state"] in ("succeeded", "stopped", "failed"):
-            raise ConflictError(
-                f"session {sid!r} already ended ({row['state']})",
-                field="state",
-                fix="nothing to stop",
-            )
-        ev = records.event(
-            sid, row["update_index"], "estop", "emergency stop: plant reset to the safe set", actor
+    def _not_here(self, sid: str, row: dict[str, Any], action: str) -> ConflictError:
+        owner = self.store.rows("SELECT owner_pid FROM sessions WHERE id = ?", (sid,))
+        pid = owner[0]["owner_pid"] if owner else None
+        return ConflictError(
+            f"cannot {action} session {sid!r}: it is {row['state']} but not run by this "
+            f"process (owner PID {pid})",
+            field="state",
+            fix="send the request to the process that runs the session",
         )
+
+    def estop(self, sid: str, actor: str) -> dict[str, Any]:
+        """Emergency stop: the latched stop to the plant at once (from this thread; the
+        worker only stands down), then the session ends `estopped`.
+
+        The reply's `estop` says whether the plant confirmed the latch (`confirmed`) and the
+        wall time (Unix s) of its acknowledgment. Unconfirmed (a device link down), the stop
+        is re-sent on reconnection and an estop_confirmed event follows.
+        """
+        row = self.store.get_session(sid)
+        t0 = time.perf_counter()
+        w = self._worker(sid)
+        plant: Plant | None
+        if w is not None:
+            w.control.set(estop=True, actor=actor)  # seen by the engine before any apply
+            plant = w.plant
+        else:
+            with self._lock:
+                plant = self._latched.get(sid)
+            if plant is None:
+                if row["state"] in ACTIVE:
+                    raise self._not_here(sid, row, "emergency-stop")
+                if row["state"] in ("succeeded", "stopped", "failed"):
+                    raise ConflictError(
+                        f"session {sid!r} already ended ({row['state']})",
+                        field="state",
+                        fix="nothing to stop",
+                    )
+                plant = self._open_plant(sid)  # created, interrupted or after a restart
+        confirmed = False
+        if plant is not None:
+            try:
+                confirmed = bool(plant.emergency_stop("clinician emergency stop"))
+            except Exception:  # never refuse an e-stop: report it unconfirmed
+                log.exception("emergency_stop failed for session %s", sid)
+        acked_at = time.time()
+        ack_ms = (time.perf_counter() - t0) * 1e3
+        if plant is not None and w is None:
+            with self._lock:
+                self._latched[sid] = plant
+            self._watch_confirmation(sid, plant)
+        knee = plant.describe().safe_params.to_mapping() if plant is not None else None
+        message = (
+            "emergency stop: the knee is latched on its safe set until a clinician releases it"
+            if confirmed
+            else "emergency stop sent but NOT YET CONFIRMED by the plant (link down); it is "
+            "re-sent on reconnection before anything else"
+        )
+        ev = records.event(
+            sid, row["update_index"], "estop", message, actor, None,
+            {"knee_params": knee, "confirmed": confirmed, "source": "clinician",
+             "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
+        )  # fmt: skip
+        reason = "emergency stop" if confirmed else "emergency stop (not yet confirmed)"
         with self.store.transaction() as db:
             self.store.add_event(db, ev)
-            self.store.set_session(
-                db, sid, state="stopped", reason="emergency stop", ended_at=time.time()
-            )
+            self.store.set_session(db, sid, state="estopped", reason=reason, ended_at=time.time())
         records.publish_event(self.bus, ev)
-        self.bus.publish(
-            sid,
-            {
-                "type": "status",
-                "state": "stopped",
-                "update_index": row["update_index"],
-                "reason": "emergency stop",
-            },
+        status: dict[str, Any] = {
+            "type": "status", "state": "estopped", "update_index": row["update_index"],
+            "reason": reason, "knee_params": knee,
+        }  # fmt: skip
+        self.bus.publish(sid, status)
+        linked = is_linked(plant) if plant is not None else False
+        records.publish_safety(self.bus, sid, linked, True, confirmed)
+        self._audit(actor, "estop", sid, confirmed=confirmed)
+        out = self.get(sid)
+        out["estop"] = {"confirmed": confirmed, "acked_at_wall_s": acked_at if confirmed else None,
+                        "plant_ack_ms": round(ack_ms, 3) if confirmed else None}  # fmt: skip
+        return out
+
+    def _open_plant(self, sid: str) -> Plant | None:
+        """A plant for a session that has none in this process (never started, interrupted,
+        or estopped before a restart); None when it cannot be reached."""
+        spec = self._spec(sid)
+        patient = self.store.get_patient(spec.patient_id)
+        try:
+            return self._factory(spec.plant, patient, spec.mode, spec.seed)
+        except PlantError as e:
+            log.warning("plant of session %s unavailable: %s", sid, e)
+            return None
+
+    def latched(self, sid: str) -> bool:
+        """True when the session ended estopped and no release followed its last e-stop."""
+        rows = self.store.rows(
+            "SELECT kind FROM events WHERE session_id = ? AND kind IN ('estop', "
+            "'estop_released') ORDER BY id DESC LIMIT 1",
+            (sid,),
         )
-        self._audit(actor, "estop", sid)
+        state = self.store.get_session(sid)["state"]
+        return state == "estopped" and bool(rows) and rows[0]["kind"] == "estop"
+
+    def release_params(self, sid: str) -> ImpedanceParams | None:
+        """What the knee will be set to by a release (its safe set), when known here."""
+        with self._lock:
+            plant = self._latched.get(sid)
+        if plant is not None:
+            return plant.describe().safe_params
+        rows = self.store.rows(
+            "SELECT details_json FROM events WHERE session_id = ? AND kind = 'estop' "
+            "ORDER BY id DESC LIMIT 1",
+            (sid,),
+        )
+        knee = (rows[0].get("details") or {}).get("knee_params") if rows else None
+        return None if knee is None else ImpedanceParams.from_mapping(knee)
+
+    def release_estop(self, sid: str, shown: ImpedanceParams, actor: str) -> dict[str, Any]:
+        """The clinician's explicit release of the emergency-stop latch (audited).
+
+        `shown` are the parameters the UI showed as what the knee will be set to; they must
+        equal the plant's safe set, else nothing is released (ConflictError). The plant then
+        gets its release (a device: the wire reset_to_safe, acknowledged) and a plain stop:
+        the session stays estopped, with an estop_released event.
+        """
+        row = self.store.get_session(sid)
+        if row["state"] != "estopped" or not self.latched(sid):
+            raise ConflictError(
+                f"session {sid!r} has no emergency-stop latch to release ({row['state']})",
+                field="state",
+                fix="only an estopped session can be released",
+            )
+        w = self._worker(sid)
+        if w is not None:
+            w.thread.join(10.0)  # the engine is standing down
+        with self._lock:
+            plant = self._latched.get(sid)
+        if plant is None:
+            plant = self._open_plant(sid)
+            if plant is None:
+                raise ConflictError(
+                    "the plant cannot be reached: the latch stays",
+                    field="plant",
+                    fix="check the device (switched on, in range) and try again",
+                )
+        safe = plant.describe().safe_params
+        if shown != safe:
+            raise InvalidInputError(
+                "the parameters shown are not the knee's safe set: nothing released",
+                field="params",
+                fix="reload the session, review what the knee will be set to, confirm again",
+            )
+        try:
+            plant.release_emergency_stop()
+        except PlantError as e:
+            raise ConflictError(
+                f"the plant did not confirm the release: {e}; the latch stays",
+                field="plant",
+                fix="wait until the link is back (indicator: linked) and release again",
+            ) from None
+        with self._lock:
+            self._latched.pop(sid, None)
+        try:
+            plant.stop()
+        except Exception:
+            log.exception("stop after release failed for session %s", sid)
+        ev = records.event(
+            sid, row["update_index"], "estop_released",
+            "emergency stop released by the clinician: the knee is on its safe set",
+            actor, None, {"knee_params": safe.to_mapping()},
+        )  # fmt: skip
+        with self.store.transaction() as db:
+            self.store.add_event(db, ev)
+            self.store.set_session(db, sid, reason="emergency stop released")
+        records.publish_event(self.bus, ev)
+        records.publish_safety(self.bus, sid, True, False, None)
+        self._audit(actor, "release_estop", sid, params=safe.to_mapping())
         return self.get(sid)
 
     def override(self, sid: str, params: ImpedanceParams, actor: str) -> dict[str, Any]:
@@ -350,16 +570,52 @@ class SessionManager:
     # -- queries --------------------------------------------------------------------------
     def get(self, sid: str) -> dict[str, Any]:
         row = self.store.get_session(sid)
+        row["spec"] = redact_spec(row.get("spec"))
         w = self._worker(sid)
         row["live"] = w is not None
+        row["knee_params"] = self._knee_params(sid, w)
+        row["safety"] = self._safety(sid, row, w)
         row["proposed"] = None
         proposed = w.engine.proposed if w is not None and w.engine.awaiting else None
         if proposed is not None:  # only once committed and waiting (update_index is its own)
             row["proposed"] = proposed.to_mapping()
         return row
 
+    def _knee_params(self, sid: str, w: _Worker | None) -> dict[str, Any] | None:
+        """The parameters in force at the knee: the engine's while it runs, else the safe
+        set every stop left it on (from the last ending event)."""
+        if w is not None and not w.control.ending:
+            return w.engine.params.to_mapping()
+        rows = self.store.rows(
+            "SELECT details_json FROM events WHERE session_id = ? AND kind IN ('stopped', "
+            "'failed', 'succeeded', 'estop', 'estop_released') ORDER BY id DESC LIMIT 1",
+            (sid,),
+        )
+        if not rows:
+            return None
+        knee = (rows[0].get("details") or {}).get("knee_params")
+        return knee if isinstance(knee, dict) else None
+
+    def _safety(self, sid: str, row: dict[str, Any], w: _Worker | None) -> dict[str, Any]:
+        """The link / latch indicator: link linked | lost | null (no plant in this process),
+        latched, confirmed, and release_params (what a release sets the knee to)."""
+        with self._lock:
+            plant = w.plant if w is not None else self._latched.get(sid)
+        latched = self.latched(sid)
+        release = self.release_params(sid) if latched else None
+        return {
+            "link": None if plant is None else ("linked" if is_linked(plant) else "lost"),
+            "latched": latched,
+            "confirmed": None if plant is None or not latched else plant.is_latched(),
+            "release_params": None if release is None else release.to_mapping(),
+        }
+
     def list(self, patient_id: str | None = None) -> builtins.list[dict[str, Any]]:
-        return self.store.list_sessions(patient_id)
+        out = self.store.list_sessions(patient_id)
+        for r in out:
+            if "spec" in r:
+                r["spec"] = redact_spec(r["spec"])
+        return out
 
     def _wait_state(self, sid: str, states: tuple[str, ...], timeout_s: float) -> None:
         end = time.monotonic() + timeout_s
@@ -377,10 +633,21 @@ class SessionManager:
         return self.get(sid)
 
     def shutdown(self, timeout_s: float = 30.0) -> None:
-        """End every worker; running sessions become interrupted (resumable)."""
+        """End every worker; running sessions become interrupted (resumable). Latched plants
+        are closed without any stop (the knee keeps its latch)."""
         with self._lock:
             workers = list(self._workers.items())
         for _, w in workers:
             w.control.set(interrupt=True)
         for _, w in workers:
             w.thread.join(timeout_s)
+        self._closing.set()
+        with self._lock:
+            latched, self._latched = list(self._latched.values()), {}
+        for plant in latched:
+            close = getattr(plant, "close", None)
+            try:
+                if callable(close):
+                    close()
+            except Exception:
+                log.exception("closing a latched plant failed")

@@ -7,6 +7,8 @@ keeps the whole update or none of it; the engine applies the next parameters onl
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -22,6 +24,8 @@ from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES, GaitCycle, ImpedanceParams
 from tuner.features import resample_cycle
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -155,19 +159,29 @@ def cycle_end_wall_s(cycles: Sequence[GaitCycle], walk_end_wall_s: float) -> lis
     return [walk_end_wall_s - (last - float(c.t_s[-1])) for c in cycles]
 
 
+def _finite(x: Any) -> float:
+    """x as a float, 0.0 when it is not a finite number (NOT NULL columns; such a cycle is
+    flagged implausible and its raw arrays are kept, NaN and inf as null)."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError, OverflowError):
+        return 0.0
+    return v if np.isfinite(v) else 0.0
+
+
 def _cycle_row(sid: str, k: int, c: GaitCycle, t_end: float) -> dict[str, Any]:
     return {
         "session_id": sid,
         "update_index": k,
         "cycle_index": int(c.index),
-        "duration_s": float(c.duration_s),
+        "duration_s": _finite(c.duration_s),
         "flags_json": dumps(sorted(c.flags)),
         "t_s_json": dumps(c.t_s),
         "knee_angle_deg_json": dumps(c.knee_angle_deg),
         "knee_velocity_deg_s_json": dumps(c.knee_velocity_deg_s),
         "load_n_json": dumps(c.load_n),
         "phase_json": dumps(np.asarray(c.phase).tolist()),
-        "body_weight_n": float(c.body_weight_n),
+        "body_weight_n": _finite(c.body_weight_n),
         "t_end_wall_s": t_end,
     }
 
@@ -277,8 +291,37 @@ def cycle_message(k: int, c: GaitCycle, t_end_wall_s: float) -> dict[str, Any]:
 
 def publish_cycle(bus: Bus, sid: str, k: int, c: GaitCycle, t_end_wall_s: float) -> None:
     """Publish one gait cycle as soon as the plant reports it (display only; the tuner's
-    sample is committed with the whole update)."""
-    bus.publish(sid, cycle_message(k, c, t_end_wall_s))
+    sample is committed with the whole update). A cycle that cannot be drawn is skipped."""
+    try:
+        msg = cycle_message(k, c, t_end_wall_s)
+    except Exception as e:  # display only: no cycle content may end a session
+        log.warning("cycle %s not published: %s", c.index, e)
+        return
+    bus.publish(sid, msg)
+
+
+def flag_cycle(c: GaitCycle, flag: str) -> GaitCycle:
+    """The same cycle with one more flag."""
+    return dataclasses.replace(c, flags=c.flags | {flag})
+
+
+def store_cycle(store: Store, sid: str, k: int, c: GaitCycle, t_end_wall_s: float) -> None:
+    """Store one cycle on its own (an implausible one: it never joins an update)."""
+    with store.transaction() as db:
+        store.insert(db, "gait_cycles", _cycle_row(sid, k, c, t_end_wall_s))
+
+
+def publish_safety(bus: Bus, sid: str, linked: bool, latched: bool, confirmed: bool | None) -> None:
+    """The `safety` message of docs/stream-messages.md: the link / latch indicator."""
+    bus.publish(
+        sid,
+        {
+            "type": "safety",
+            "link": "linked" if linked else "lost",
+            "latched": bool(latched),
+            "confirmed": confirmed,
+        },
+    )
 
 
 def publish_update(bus: Bus, sid: str, k: int, step: Step) -> None:

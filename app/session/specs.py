@@ -7,7 +7,7 @@ validation failure into an InvalidInputError that names the field and the fix.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -22,8 +22,14 @@ class SimPlantSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     kind: Literal["sim"] = "sim"
-    preset: str = "default"
-    pace: float | None = Field(default=1.0, gt=0)
+    preset: str = Field(default="default", max_length=64)
+    pace: float | None = Field(
+        default=1.0,
+        gt=0,
+        le=1000,
+        description="speed factor (1.0 real time); null as fast as possible; when the spec "
+        "leaves it out, the setting KNEETUNE_SIM_PACE applies",
+    )
 
 
 class DevicePlantSpec(BaseModel):
@@ -31,9 +37,14 @@ class DevicePlantSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     kind: Literal["device"] = "device"
-    address: str = "ws://127.0.0.1:8765"
-    pairing_key: str = Field(min_length=1)
-    timeout_s: float = Field(default=5.0, gt=0)
+    address: str = Field(default="ws://127.0.0.1:8765", max_length=256, pattern=r"^wss?://")
+    pairing_key: str = Field(
+        min_length=1,
+        max_length=256,
+        description="write-only: stored to reach the device, never returned by the API or "
+        "written into exports",
+    )
+    timeout_s: float = Field(default=5.0, gt=0, le=60, description="connection timeout (s)")
 
 
 PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind")]
@@ -113,6 +124,57 @@ class SessionSpec(BaseModel):
             if self.initial_params is None
             else ImpedanceParams.from_mapping(self.initial_params)
         )
+
+
+REDACTED = "********"
+"""What the API and exports show in place of a device pairing key."""
+
+
+def redact_spec(spec: Any) -> Any:
+    """A stored spec (dict) with the device pairing key replaced by REDACTED."""
+    if not isinstance(spec, dict):
+        return spec
+    plant = spec.get("plant")
+    if isinstance(plant, dict) and "pairing_key" in plant:
+        return {**spec, "plant": {**plant, "pairing_key": REDACTED}}
+    return spec
+
+
+class _SettingsLike(Protocol):
+    max_updates: int
+    cycles_per_update: int
+    safety_bound_deg: float
+    sim_pace: float | None
+
+
+def apply_settings(data: dict[str, Any] | SessionSpec, settings: _SettingsLike) -> dict[str, Any]:
+    """The spec with the settings' defaults for what it leaves out: max_updates,
+    cycles_per_update, safety_bound_deg and a sim plant's pace. The safety bound can only be
+    tightened: a spec bound above the setting is refused (InvalidInputError)."""
+    if isinstance(data, SessionSpec):
+        given = data.model_dump(exclude_unset=True)
+        given["plant"] = data.plant.model_dump(exclude_unset=True) | {"kind": data.plant.kind}
+        data = given
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    out.setdefault("max_updates", settings.max_updates)
+    out.setdefault("cycles_per_update", settings.cycles_per_update)
+    out.setdefault("safety_bound_deg", settings.safety_bound_deg)
+    bound = out["safety_bound_deg"]
+    if isinstance(bound, int | float) and bound > settings.safety_bound_deg:
+        raise InvalidInputError(
+            f"safety_bound_deg {bound:g} deg is looser than this installation's "
+            f"{settings.safety_bound_deg:g} deg (KNEETUNE_SAFETY_BOUND_DEG)",
+            field="safety_bound_deg",
+            fix=f"use at most {settings.safety_bound_deg:g} deg (the bound can only be tightened)",
+        )
+    plant = out.get("plant")
+    if plant is None:
+        out["plant"] = {"kind": "sim", "pace": settings.sim_pace}
+    elif isinstance(plant, dict) and plant.get("kind", "sim") == "sim" and "pace" not in plant:
+        out["plant"] = {**plant, "pace": settings.sim_pace}
+    return out
 
 
 def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:

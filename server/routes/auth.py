@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import Callable
+from typing import Any, TypeVar
+
 from fastapi import APIRouter, Request, Response
 
 from app.accounts import User
 from app.errors import AuthError
 from server.context import Context
-from server.deps import Ctx, CurrentUser, request_token
+from server.deps import Ctx, CurrentUser, FastCtx, request_token
 from server.schemas import PROBLEMS, Credentials, LoginOut, TokenOut, UserOut
 
+T = TypeVar("T")
 router = APIRouter(prefix="/api/auth", tags=["auth"], responses=PROBLEMS)
 
 
@@ -26,11 +31,29 @@ def _authenticate(ctx: Context, body: Credentials) -> User:
     return user
 
 
-@router.post("/login", response_model=LoginOut)
-def login(body: Credentials, response: Response, ctx: Ctx) -> LoginOut:
-    """Check the credentials and set an HttpOnly, SameSite=Lax session cookie."""
+async def _off_loop(ctx: Context, fn: Callable[..., T], *args: Any) -> T:
+    """Run fn in the bounded password-hashing pool (not the shared worker threads), so that
+    a burst of logins queues there and never in front of session control."""
+    loop = asyncio.get_running_loop()
+    return await loop.run_in_executor(ctx.hash_pool, fn, *args)
+
+
+def _cookie_login(ctx: Context, body: Credentials) -> tuple[User, str, float]:
     user = _authenticate(ctx, body)
     token, expires = ctx.accounts.issue_token(user, "cookie")
+    return user, token, expires
+
+
+def _bearer_login(ctx: Context, body: Credentials) -> tuple[User, str, float]:
+    user = _authenticate(ctx, body)
+    token, expires = ctx.accounts.issue_token(user, "bearer")
+    return user, token, expires
+
+
+@router.post("/login", response_model=LoginOut)
+async def login(body: Credentials, response: Response, ctx: FastCtx) -> LoginOut:
+    """Check the credentials and set an HttpOnly, SameSite=Lax session cookie."""
+    user, token, expires = await _off_loop(ctx, _cookie_login, ctx, body)
     response.set_cookie(
         ctx.server.cookie_name,
         token,
@@ -40,16 +63,17 @@ def login(body: Credentials, response: Response, ctx: Ctx) -> LoginOut:
         secure=ctx.server.cookie_secure,
         path="/",
     )
-    ctx.store.audit(user.username, "login", f"user:{user.id}", {"via": "cookie"})
+    await _off_loop(ctx, ctx.store.audit, user.username, "login", f"user:{user.id}",
+                    {"via": "cookie"})  # fmt: skip
     return LoginOut(user=UserOut(**user.to_dict()), expires_at_s=expires)
 
 
 @router.post("/token", response_model=TokenOut)
-def token(body: Credentials, ctx: Ctx) -> TokenOut:
+async def token(body: Credentials, ctx: FastCtx) -> TokenOut:
     """Check the credentials and return a bearer token for REST clients."""
-    user = _authenticate(ctx, body)
-    tok, expires = ctx.accounts.issue_token(user, "bearer")
-    ctx.store.audit(user.username, "login", f"user:{user.id}", {"via": "bearer"})
+    user, tok, expires = await _off_loop(ctx, _bearer_login, ctx, body)
+    await _off_loop(ctx, ctx.store.audit, user.username, "login", f"user:{user.id}",
+                    {"via": "bearer"})  # fmt: skip
     return TokenOut(token=tok, expires_at_s=expires, user=UserOut(**user.to_dict()))
 
 

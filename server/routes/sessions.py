@@ -7,6 +7,7 @@ the manager records the action in the audit log and publishes it on the bus.
 
 from __future__ import annotations
 
+import asyncio
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ from fastapi.responses import Response
 from app.errors import InvalidInputError
 from app.session.specs import SessionSpec, SimPlantSpec
 from plant.types import ImpedanceParams
-from server.deps import Ctx, CurrentUser
+from server.deps import Ctx, CurrentUser, FastCtx, FastUser
 from server.pose_tap import launching
 from server.schemas import (
     PROBLEMS,
@@ -25,6 +26,7 @@ from server.schemas import (
     AuditOut,
     EventOut,
     OverrideIn,
+    ReleaseIn,
     SessionDetail,
     SessionOut,
 )
@@ -77,7 +79,6 @@ def _action(name: str) -> None:
         "pause": "Pause after the current impedance update.",
         "resume": "Resume a paused or interrupted session.",
         "stop": "Stop the session for good.",
-        "estop": "Emergency stop: reset the plant to the safe parameters at once and stop.",
         "approve": "Apply the proposed update (approve mode).",
         "reject": "Discard the proposed update (approve mode).",
     }[name]
@@ -90,8 +91,31 @@ def _action(name: str) -> None:
     )
 
 
-for _name in ("start", "pause", "resume", "stop", "estop", "approve", "reject"):
+for _name in ("start", "pause", "resume", "stop", "approve", "reject"):
     _action(_name)
+
+
+@router.post("/{session_id}/estop", response_model=SessionDetail, name="estop")
+async def estop_session(session_id: str, user: FastUser, ctx: FastCtx) -> dict[str, Any]:
+    """Emergency stop: the latched stop to the plant at once (it holds its safe set and stops
+    walking until a clinician releases it); the session ends `estopped`. The fast lane: this
+    route runs on the event loop and in its own small thread pool, never behind other
+    requests or password hashing. `estop.confirmed` false means the plant could not confirm
+    yet (device link down): the stop is re-sent on reconnection before anything else."""
+    loop = asyncio.get_running_loop()
+    out: dict[str, Any] = await loop.run_in_executor(
+        ctx.estop_pool, ctx.manager.estop, session_id, user.username
+    )
+    return out
+
+
+@router.post("/{session_id}/release-estop", response_model=SessionDetail)
+def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Release the emergency-stop latch (audited): `params` must be the parameters the
+    clinician was shown as what the knee will be set to (`safety.release_params`, the
+    plant's safe set). Refused (409) while the plant cannot confirm the release."""
+    shown = ImpedanceParams.from_mapping(body.params.model_dump())
+    return ctx.manager.release_estop(session_id, shown, user.username)
 
 
 @router.put("/{session_id}/override", response_model=SessionDetail)

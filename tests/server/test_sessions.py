@@ -109,7 +109,8 @@ def test_session_lifecycle_stream_and_audit(sapp: FastAPI, client: TestClient) -
     r = client.put(f"/api/sessions/{sid}/approve-mode", json={"on": True})
     assert r.status_code == 200
     after = client.post(f"/api/sessions/{sid}/estop").json()
-    assert after["state"] == "stopped" and after["reason"] == "emergency stop"
+    assert after["state"] == "estopped" and after["reason"] == "emergency stop"
+    assert after["estop"]["confirmed"] is True and after["safety"]["latched"] is True
     assert_problem(client.post(f"/api/sessions/{sid}/start"), 409)
     kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
     assert "estop" in kinds

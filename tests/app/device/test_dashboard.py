@@ -1,7 +1,7 @@
 """The dashboard's API drives a "device" end to end: the real server app and SessionManager,
 DeviceLinkPlant, the fault proxy and the emulator serving the MuJoCo walker. The link is
 lost (the session shows paused / "link lost"), comes back (running again), and the
-clinician's emergency stop leaves the knee stopped on its safe parameters."""
+clinician's emergency stop leaves the knee latched on its safe parameters."""
 
 from __future__ import annotations
 
@@ -70,12 +70,11 @@ def test_dashboard_drives_the_device_through_link_loss_and_estop(
     _until(client, sid, lambda s: s["update_index"] > k)
 
     r = client.post(f"/api/sessions/{sid}/estop")
-    assert r.status_code == 200 and r.json()["state"] == "stopped"
-    end = time.monotonic() + 10
-    while emu.walker.snapshot()["state"] != "stopped" and time.monotonic() < end:
-        time.sleep(0.05)
+    assert r.status_code == 200 and r.json()["state"] == "estopped"
+    assert r.json()["estop"]["confirmed"] is True  # acknowledged before the reply
     snap = emu.walker.snapshot()
-    assert snap["state"] == "stopped" and snap["params"] == emu.desc.safe_params.to_mapping()
+    assert snap["state"] == "estopped" and snap["latched"]
+    assert snap["params"] == emu.desc.safe_params.to_mapping()
     kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
     assert {"link_lost", "link_restored", "estop"} <= set(kinds)
     assert not [r for r in emu.log.refused if r[1] == "OUT_OF_BOUNDS"]

@@ -12,7 +12,7 @@ import pytest
 from app.errors import ConflictError, InvalidInputError
 from plant.types import PHASES, ImpedanceParams
 from tests.app.conftest import Harness
-from tests.fakes import BOUNDS, START
+from tests.fakes import BOUNDS, IDEAL, START
 
 H = Callable[..., Harness]
 
@@ -106,22 +106,38 @@ def test_pause_resume_and_stop(harness: H) -> None:
     ]
 
 
-def test_estop_resets_to_safe_at_once(harness: H) -> None:
+def test_estop_latches_the_plant_at_once_until_released(harness: H) -> None:
     h = harness(delay_s=0.5)  # the worker is inside a long walk when the stop comes
     s = h.manager.create(h.spec(), "tester")
     h.manager.start(s["id"], "tester")
     time.sleep(0.1)
     plant = h.plants[0]
-    before, walks = plant.resets, plant.walk_calls
+    walks = plant.walk_calls
     out = h.manager.estop(s["id"], "clin")
-    # reset while the worker is still inside its 0.5 s walk: estop did not wait for it
+    # latched while the worker is still inside its 0.5 s walk: estop did not wait for it
     assert plant.walk_calls == walks and h.manager.get(s["id"])["live"]
-    assert plant.resets == before + 1 and plant.params == START
-    assert out["state"] == "stopped" and out["reason"] == "emergency stop"
+    assert plant.latched and plant.estops == 1 and plant.params == START
+    assert out["state"] == "estopped" and out["reason"] == "emergency stop"
+    assert out["estop"]["confirmed"] is True
     h.manager.wait(s["id"], 5)
-    assert plant.params == START and plant.stopped  # nothing applied after the e-stop
-    assert h.store.get_session(s["id"])["state"] == "stopped"
+    # nothing applied, reset, stopped or released after the e-stop
+    assert plant.params == START and plant.latched and plant.resets == 0
+    assert plant.stops == 0 and plant.releases == 0
+    got = h.manager.get(s["id"])
+    assert got["state"] == "estopped" and got["safety"]["latched"]
+    assert got["safety"]["release_params"] == START.to_mapping()
+    assert got["knee_params"] == START.to_mapping()
     assert [e["kind"] for e in h.store.list_events(s["id"])][-1] == "estop"
+    with pytest.raises(InvalidInputError):  # must confirm exactly what the knee gets
+        h.manager.release_estop(s["id"], IDEAL, "clin")
+    assert plant.latched
+    h.manager.release_estop(s["id"], START, "clin")
+    assert not plant.latched and plant.releases == 1 and plant.stops == 1
+    got = h.manager.get(s["id"])
+    assert got["state"] == "estopped" and not got["safety"]["latched"]
+    assert "session.release_estop" in [a["action"] for a in h.store.list_audit(s["id"])]
+    with pytest.raises(ConflictError):
+        h.manager.release_estop(s["id"], START, "clin")
 
 
 def test_link_loss_pauses_and_recovers(harness: H) -> None:
@@ -156,11 +172,13 @@ def test_link_lost_while_applying(harness: H) -> None:
     assert kinds.index("link_lost") < kinds.index("link_restored")
 
 
-def test_fault_fails_session_safely(harness: H) -> None:
+def test_a_plant_fault_latches_the_plant_and_ends_estopped(harness: H) -> None:
     h = harness(script={2: "fault"})
     s = h.run(max_updates=5)
-    assert s["state"] == "failed" and s["reason"] == "plant fault"
-    assert h.plants[0].resets >= 1
+    assert s["state"] == "estopped" and s["reason"] == "plant fault"
+    p = h.plants[0]
+    assert p.latched and p.estops == 1 and p.resets == 0 and p.stops == 0
+    assert s["safety"]["latched"] and s["knee_params"] == START.to_mapping()
 
 
 def test_bad_input_is_typed(harness: H) -> None:
