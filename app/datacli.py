@@ -16,9 +16,17 @@ from app.settings import get_settings
 from app.storage.store import Store
 
 
-def _guard(fn: Callable[[argparse.Namespace, Store], int]) -> Callable[[argparse.Namespace], int]:
+def _guard(
+    fn: Callable[[argparse.Namespace, Store], int], writes: bool = False
+) -> Callable[[argparse.Namespace], int]:
+    """Run fn on the settings' database; a command that writes takes the writer lock."""
+
     def handler(args: argparse.Namespace) -> int:
-        store = Store(get_settings().database)
+        try:
+            store = Store(get_settings().database, writer=writes)
+        except KneetuneError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         try:
             return fn(args, store)
         except KneetuneError as e:
@@ -85,7 +93,7 @@ def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.set_defaults(func=_guard(_export))
     p = sub.add_parser("import", help="import an exported session (JSON or zip) as a new one")
     p.add_argument("file")
-    p.set_defaults(func=_guard(_import))
+    p.set_defaults(func=_guard(_import, writes=True))
     p = sub.add_parser("record", help="write a session's Rerun .rrd recording")
     p.add_argument("session_id")
     p.add_argument("--out", default=None)
@@ -97,4 +105,4 @@ def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.add_argument("--features", choices=("time", "harmonic"), default="time")
     p.add_argument("--algorithm", choices=("pice", "lspi"), default="pice")
     p.add_argument("--name", default="")
-    p.set_defaults(func=_guard(_pretrain))
+    p.set_defaults(func=_guard(_pretrain, writes=True))

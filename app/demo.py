@@ -137,7 +137,13 @@ def run(args: argparse.Namespace) -> int:
             **{**base.model_dump(), "data_dir": args.data_dir, "db_path": None, "exports_dir": None}
         )
     )
-    store = Store(settings.database)
+    from app.storage.lock import DatabaseLockedError
+
+    try:
+        store = Store(settings.database, writer=True)
+    except DatabaseLockedError as e:  # a second writer on this database: refuse to start
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 2
     bus = Bus()
     manager = SessionManager(store, bus, settings)
     max_updates = args.max_updates or settings.max_updates

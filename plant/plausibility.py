@@ -95,7 +95,7 @@ def _check(c: GaitCycle, ctx: GateContext) -> list[str]:
     bad = [k for k, a in arrays.items() if a is None]
     if bad:
         return [f"{', '.join(bad)}: not a 1-D numeric array"]
-    t, ang, vel, load, ph = (arrays[k] for k in arrays)  # type: ignore[misc]
+    t, ang, vel, load, ph = (arrays[k] for k in arrays)
     assert t is not None and ang is not None and vel is not None and load is not None
     assert ph is not None
     n = t.size

@@ -42,7 +42,11 @@ def run(args: argparse.Namespace) -> int:
         if password != getpass.getpass("Repeat it: "):
             print("the two passwords differ; nothing changed", file=sys.stderr)
             return 2
-    store = Store(get_settings().database)
+    try:
+        store = Store(get_settings().database, writer=True)
+    except KneetuneError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     try:
         user = Accounts(store).set_admin(args.username, password)
     except KneetuneError as e:

@@ -7,6 +7,7 @@ once; set it yourself beforehand with `kneetune create-admin`.
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 
@@ -29,7 +30,13 @@ def run(args: argparse.Namespace) -> int:
     server_settings = ServerSettings()
     if args.no_viewer:
         server_settings = server_settings.model_copy(update={"viewer_enabled": False})
-    app = create_app(settings, server_settings)
+    from app.storage.lock import DatabaseLockedError
+
+    try:
+        app = create_app(settings, server_settings)
+    except DatabaseLockedError as e:  # a second writer on this database: refuse to start
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        return 2
     password = app.state.ctx.accounts.ensure_admin("admin")
     if password is not None:
         print(

@@ -48,7 +48,7 @@ def create_app(
     benchmarks)."""
     settings = settings or get_settings()
     server_settings = server_settings or ServerSettings()
-    store = Store(settings.database)
+    store = Store(settings.database, writer=True)
     bus = bus or Bus()
     holder: list[Context] = []
     factory = tapping_factory(lambda: holder[0].viewer if holder else None, plant_factory)

@@ -22,6 +22,7 @@ import sqlite_utils
 
 from app.errors import InvalidInputError, NotFoundError
 from app.storage.jsoncol import decode_row, dumps, loads
+from app.storage.lock import WriterLock
 from app.storage.migrate import migrate
 
 PATIENT_FIELDS = ("name", "preset", "body_mass_kg", "height_m", "side", "notes", "data")
@@ -36,9 +37,13 @@ def new_id() -> str:
 class Store:
     """The kneetune database: migrations on open, per-thread connections, typed accessors."""
 
-    def __init__(self, db_path: str | Path) -> None:
+    def __init__(self, db_path: str | Path, writer: bool = False) -> None:
+        """writer=True takes the database's writer lock (app.storage.lock) first, for the
+        server, the demo and writing CLI commands; it raises DatabaseLockedError when another
+        process holds it and is released by close()."""
         self.path = Path(db_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.writer_lock = WriterLock(self.path) if writer else None
         self._local = threading.local()
         self._all: list[sqlite3.Connection] = []
         self._lock = threading.Lock()
@@ -98,6 +103,8 @@ class Store:
             except sqlite3.ProgrammingError:
                 pass
         self._local = threading.local()
+        if self.writer_lock is not None:
+            self.writer_lock.release()
 
     def rows(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> list[dict[str, Any]]:
         """Query rows as decoded dicts (``*_json`` columns parsed)."""
