@@ -86,6 +86,9 @@ class SimPlant:
         self._stopped = False
         self._latched = False
         self._lock = threading.Lock()  # apply and the latch never interleave
+        self.commands: list[str] = []  # what the knee was told, in order (the sim's "wire")
+        self._faults: list[dict[str, object]] = []
+        self._fatal: str | None = None
 
     @property
     def body_names(self) -> list[str]:
@@ -119,6 +122,7 @@ class SimPlant:
                 )
             self._walker.set_impedance(params.to_array())
             self._params = params
+            self.commands.append("apply")
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
         """Walk n_cycles gait cycles; flagged cycles (fall, incomplete) are included.
@@ -129,6 +133,9 @@ class SimPlant:
         if self._stopped:
             raise PlantError("the sim plant was stopped: create a new SimPlant to walk again")
         self._check_latch()
+        if self._fatal is not None:
+            detail, self._fatal = self._fatal, None
+            raise PlantFaultError(f"simulated knee fault: {detail}")
         if n_cycles < 0:
             raise ValueError(f"n_cycles={n_cycles} must be >= 0")
         out: list[GaitCycle] = []
@@ -168,6 +175,7 @@ class SimPlant:
             self._walker.set_impedance(self._desc.safe_params.to_array())
             self._params = self._desc.safe_params
             self._stopped = True
+            self.commands.append("stop")
 
     def emergency_stop(self, reason: str = "emergency stop") -> bool:
         """Latch at once (any thread): the safe set from the walker's next tick, no further
@@ -176,6 +184,7 @@ class SimPlant:
             self._latched = True
             self._walker.set_impedance(self._desc.safe_params.to_array())
             self._params = self._desc.safe_params
+            self.commands.append("emergency_stop")
         return True
 
     def release_emergency_stop(self) -> None:
@@ -184,9 +193,24 @@ class SimPlant:
             self._latched = False
             self._walker.set_impedance(self._desc.safe_params.to_array())
             self._params = self._desc.safe_params
+            self.commands.append("release_emergency_stop")
 
     def is_latched(self) -> bool:
         return self._latched
+
+    def inject_fault(self, code: str, detail: str, fatal: bool) -> None:
+        """A simulated controller fault (test hook, as a device reports one): reported by
+        take_faults(); a fatal one also makes the next walk() raise PlantFaultError."""
+        with self._lock:
+            self._faults.append({"code": code, "detail": detail, "fatal": fatal})
+            if fatal:
+                self._fatal = f"{code}: {detail}"
+
+    def take_faults(self) -> list[dict[str, object]]:
+        """Faults reported since the last call (code, detail, fatal)."""
+        with self._lock:
+            out, self._faults = self._faults, []
+        return out
 
     def geometry(self) -> list[dict[str, object]]:
         """Shapes of the visible geoms per body, for a 3D view.

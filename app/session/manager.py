@@ -262,10 +262,35 @@ class SessionManager:
         thread.start()
 
     def _run_worker(self, sid: str, engine: SessionEngine, plant: Plant) -> None:
-        if engine.run() == "estopped":  # the plant stays open, latched, until released
-            with self._lock:
-                self._latched[sid] = plant
+        if engine.run() == "estopped":
+            self._park(sid, plant)
+
+    def _park(self, sid: str, plant: Plant) -> None:
+        """Keep a latched plant until the release. A device that holds its latch by itself
+        (capability estop_latch) is closed once it confirmed the latch (the release connects
+        again); until then it stays open so that the stop is re-sent on reconnection."""
+        with self._lock:
+            self._latched[sid] = plant
+        if plant.is_latched():
+            self._close_if_self_latching(sid, plant)
+        else:
             self._watch_confirmation(sid, plant)
+
+    def _close_if_self_latching(self, sid: str, plant: Plant) -> None:
+        try:
+            self_latching = "estop_latch" in plant.describe().capabilities
+        except PlantError:
+            return
+        close = getattr(plant, "close", None)
+        if not self_latching or not callable(close):
+            return
+        with self._lock:
+            if self._latched.get(sid) is plant:
+                del self._latched[sid]
+        try:
+            close()
+        except Exception:
+            log.exception("closing the latched plant of session %s failed", sid)
 
     def _watch_confirmation(self, sid: str, plant: Plant) -> None:
         """Record the plant's confirmation of an e-stop that could not be confirmed at once
@@ -289,6 +314,7 @@ class SessionManager:
                         self.store.set_session(db, sid, reason="emergency stop")
                     records.publish_event(self.bus, ev)
                     records.publish_safety(self.bus, sid, is_linked(plant), True, True)
+                    self._close_if_self_latching(sid, plant)
                     return
                 self._closing.wait(CONFIRM_POLL_S)
 
@@ -399,9 +425,7 @@ class SessionManager:
         acked_at = time.time()
         ack_ms = (time.perf_counter() - t0) * 1e3
         if plant is not None and w is None:
-            with self._lock:
-                self._latched[sid] = plant
-            self._watch_confirmation(sid, plant)
+            self._park(sid, plant)
         knee = plant.describe().safe_params.to_mapping() if plant is not None else None
         message = (
             "emergency stop: the knee is latched on its safe set until a clinician releases it"
@@ -442,6 +466,15 @@ class SessionManager:
         except PlantError as e:
             log.warning("plant of session %s unavailable: %s", sid, e)
             return None
+
+    def plant_of(self, sid: str) -> Plant | None:
+        """The plant this process holds for the session: its worker's, or the latched one
+        kept until release; None otherwise."""
+        w = self._worker(sid)
+        if w is not None:
+            return w.plant
+        with self._lock:
+            return self._latched.get(sid)
 
     def latched(self, sid: str) -> bool:
         """True when the session ended estopped and no release followed its last e-stop."""
@@ -603,12 +636,28 @@ class SessionManager:
             plant = w.plant if w is not None else self._latched.get(sid)
         latched = self.latched(sid)
         release = self.release_params(sid) if latched else None
+        confirmed: bool | None = None
+        if latched:
+            confirmed = plant.is_latched() if plant is not None else self._confirmed(sid)
         return {
             "link": None if plant is None else ("linked" if is_linked(plant) else "lost"),
             "latched": latched,
-            "confirmed": None if plant is None or not latched else plant.is_latched(),
+            "confirmed": confirmed,
             "release_params": None if release is None else release.to_mapping(),
         }
+
+    def _confirmed(self, sid: str) -> bool:
+        """From the events: the last e-stop was confirmed at once or by estop_confirmed."""
+        rows = self.store.rows(
+            "SELECT kind, details_json FROM events WHERE session_id = ? AND kind IN ('estop', "
+            "'estop_confirmed') ORDER BY id DESC LIMIT 1",
+            (sid,),
+        )
+        if not rows:
+            return False
+        return rows[0]["kind"] == "estop_confirmed" or bool(
+            (rows[0].get("details") or {}).get("confirmed")
+        )
 
     def list(self, patient_id: str | None = None) -> builtins.list[dict[str, Any]]:
         out = self.store.list_sessions(patient_id)
