@@ -8,7 +8,9 @@ Usage in a test module:
 It checks the contract of plant.protocol.Plant and ARCHITECTURE.md: describe() is well formed;
 out-of-bounds parameters are refused with OutOfBoundsError naming the field (and nothing is
 applied); walk(n) returns n well-formed GaitCycles; reset_to_safe() applies
-describe().safe_params; stop() is idempotent.
+describe().safe_params; emergency_stop() latches (apply and walk refuse with
+EmergencyStopLatchedError, reset_to_safe does not clear it) until release_emergency_stop();
+stop() is idempotent.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from plant.types import (
     CYCLE_FLAGS,
     PARAM_NAMES,
     PHASES,
+    EmergencyStopLatchedError,
     GaitCycle,
     ImpedanceParams,
     OutOfBoundsError,
@@ -108,5 +111,32 @@ def check_plant(make_plant: Callable[[], Plant], n_cycles: int = 3) -> None:
     after = plant.walk(1)
     assert len(after) == 1 and after[0].index > cycles[-1].index
 
+    check_latch(plant, inside)
+    again = plant.walk(1)
+    assert len(again) == 1 and again[0].index > after[-1].index
+
     plant.stop()
     plant.stop()
+
+
+def check_latch(plant: Plant, params: ImpedanceParams) -> None:
+    """emergency_stop() latches on the safe set until release_emergency_stop(), and nothing
+    else (apply, walk, reset_to_safe) gets through or clears it."""
+    d = plant.describe()
+    assert not plant.is_latched()
+    assert plant.emergency_stop("conformance check") is True, "a linked plant confirms at once"
+    assert plant.is_latched()
+    assert plant.emergency_stop("conformance check") is True, "emergency_stop is idempotent"
+    for attempt in (lambda: plant.apply(params), lambda: plant.walk(1)):
+        try:
+            attempt()
+        except EmergencyStopLatchedError:
+            pass
+        else:
+            raise AssertionError("a latched plant accepted apply() or walk()")
+    plant.reset_to_safe()
+    assert plant.is_latched(), "reset_to_safe() must not clear the latch"
+    if getattr(plant, "params", None) is not None:
+        assert plant.params == d.safe_params  # type: ignore[attr-defined]
+    plant.release_emergency_stop()
+    assert not plant.is_latched()

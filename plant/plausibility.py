@@ -8,7 +8,8 @@ docs/device-protocol.md section 6.1, so that a device maker can meet them:
 1. structure: every array 1-D with the same length, at least MIN_SAMPLES samples, at most
    MAX_SAMPLES; phase labels integers 0..3;
 2. time: t_s finite and strictly increasing, sample interval within [0.5, 2] x
-   1/sample_rate_hz, and not before the end of the previous cycle (no out-of-order cycles);
+   1/sample_rate_hz, and not before the end of the previous plausible cycle (no out-of-order
+   cycles);
 3. duration: duration_s finite and consistent with the samples (|n - duration_s x rate| <=
    max(3, 5 % of n)); within [DURATION_MIN_FRACTION, DURATION_MAX_FRACTION] x the patient's
    stride period when it is known, else within [MIN_DURATION_S, MAX_DURATION_S];

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -204,3 +204,45 @@ class FakePlant:
             duration_s=n / SAMPLE_RATE_HZ,
             body_weight_n=735.0,
         )
+
+
+Craft = Callable[[GaitCycle], GaitCycle]
+
+
+class CraftedPlant(FakePlant):
+    """A FakePlant that reports crafted cycles in place of its next walked ones: each craft
+    turns the cycle the fake walked into another (short, long, NaN, huge, out of order...),
+    for the plausibility-gate property tests. `crafts` is consumed in order, after `skip`
+    normal cycles (so that an out-of-order cycle has a predecessor); with armed=False only
+    once a set other than the safe one was applied (a device walks its safe set before the
+    session's first set, and the client drops those cycles)."""
+
+    def __init__(self, crafts: list[Craft], skip: int = 2, armed: bool = True, **kw: Any):
+        super().__init__(**kw)
+        self.crafts = list(crafts)
+        self.skip = skip
+        self.armed = armed
+        self._craft_lock = threading.Lock()
+
+    def apply(self, params: ImpedanceParams) -> None:
+        super().apply(params)
+        if params != self._safe:
+            self.armed = True
+
+    def walk(self, n_cycles: int) -> list[GaitCycle]:
+        out = []
+        for c in super().walk(n_cycles):
+            with self._craft_lock:
+                if not self.armed:
+                    craft = None
+                elif self.skip > 0:
+                    self.skip -= 1
+                    craft = None
+                else:
+                    craft = self.crafts.pop(0) if self.crafts else None
+            out.append(c if craft is None else craft(c))
+        return out
+
+    def remaining(self) -> int:
+        with self._craft_lock:
+            return len(self.crafts)

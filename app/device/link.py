@@ -427,6 +427,8 @@ class Link:
                 self._latched = msg["latched"]
                 if msg["emergency"] and msg["latched"]:
                     self._estop_pending = None
+                if self._desc is not None:  # the device holds its safe set now
+                    self._acked, self._welcome_params = None, self._desc.safe_params
                 self._device_applied = 0  # the device runs its own safe set now
             elif t in ("heartbeat", "status"):
                 self._device_applied = msg.get("applied_seq", self._device_applied)

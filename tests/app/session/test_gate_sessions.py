@@ -1,0 +1,202 @@
+"""Property tests: random, short, long, NaN, huge and out-of-order gait cycles fed through a
+whole session, in process (the sim path: the engine with a plant that reports them) and over
+the device link (the emulator serving that plant, DeviceLinkPlant, the engine). The session
+never fails or crashes on them, and no such cycle reaches features or a learner: each is
+stored flagged implausible (or refused at the protocol already), and every cycle kept in an
+update passes the gate."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from app.bus import Bus
+from app.device.emulator import DeviceEmulator
+from app.session.manager import SessionManager
+from app.settings import Settings
+from app.storage.store import Store
+from plant.plausibility import GateContext, check_cycle
+from plant.types import IMPLAUSIBLE, GaitCycle
+from tests.app.device.conftest import KEY
+from tests.fakes import IDEAL, START, Craft, CraftedPlant
+
+SENTINEL_BW_N = 1234.5  # body weight marking a crafted cycle in the store
+
+
+def _mark(c: GaitCycle, **kw: Any) -> GaitCycle:
+    return dataclasses.replace(c, body_weight_n=SENTINEL_BW_N, **kw)
+
+
+def _short(k: int) -> Craft:
+    def f(c: GaitCycle) -> GaitCycle:
+        return _mark(c, t_s=c.t_s[:k], knee_angle_deg=c.knee_angle_deg[:k],
+                     knee_velocity_deg_s=c.knee_velocity_deg_s[:k], load_n=c.load_n[:k],
+                     phase=c.phase[:k], duration_s=max(k, 1) / 200.0)  # fmt: skip
+
+    return f
+
+
+def _long(times: int) -> Craft:
+    def f(c: GaitCycle) -> GaitCycle:
+        n = c.n_samples * times
+        t = c.t_s[0] + np.arange(n) / 200.0
+        return _mark(c, t_s=t, knee_angle_deg=np.tile(c.knee_angle_deg, times),
+                     knee_velocity_deg_s=np.tile(c.knee_velocity_deg_s, times),
+                     load_n=np.tile(c.load_n, times), phase=np.tile(c.phase, times),
+                     duration_s=n / 200.0)  # fmt: skip
+
+    return f
+
+
+def _poison(channel: str, at: float, value: float) -> Craft:
+    def f(c: GaitCycle) -> GaitCycle:
+        a = np.asarray(getattr(c, channel), dtype=np.float64).copy()
+        a[int(at * (a.size - 1))] = value
+        return _mark(c, **{channel: a})
+
+    return f
+
+
+def _out_of_order(back_s: float) -> Craft:
+    def f(c: GaitCycle) -> GaitCycle:
+        return _mark(c, t_s=c.t_s - back_s)
+
+    return f
+
+
+def _random(seed: int, n: int) -> Craft:
+    def f(c: GaitCycle) -> GaitCycle:
+        rng = np.random.default_rng(seed)
+        scale = 10.0 ** rng.uniform(-2, 6)
+        return _mark(c, t_s=np.cumsum(rng.uniform(-0.01, 0.02, n)),
+                     knee_angle_deg=rng.normal(0, scale, n),
+                     knee_velocity_deg_s=rng.normal(0, scale, n),
+                     load_n=rng.normal(0, scale, n),
+                     phase=rng.integers(0, 4, n).astype(np.int8),
+                     duration_s=float(rng.uniform(-1, 100)))  # fmt: skip
+
+    return f
+
+
+def crafts(wire: bool) -> st.SearchStrategy[Craft]:
+    """Bad cycles; over the wire no NaN (JSON has none: the protocol refuses it earlier) and
+    no frame over 1 MiB."""
+    channels = st.sampled_from(["t_s", "knee_angle_deg", "knee_velocity_deg_s", "load_n"])
+    huge = st.floats(1e4, 1e300) | st.floats(-1e300, -1e4)
+    bad_value = huge if wire else huge | st.sampled_from([np.nan, np.inf, -np.inf])
+    return st.one_of(
+        st.integers(1, 39).map(_short),
+        st.integers(10, 13 if wire else 60).map(_long),
+        st.builds(
+            _poison,
+            st.sampled_from(["knee_angle_deg", "knee_velocity_deg_s", "load_n"]),
+            st.floats(0, 1),
+            huge,
+        ),  # fmt: skip
+        st.builds(_poison, channels, st.floats(0, 1), bad_value),
+        st.floats(20.0, 1e5).map(_out_of_order),  # before the last plausible cycle ended
+        st.builds(_random, st.integers(0, 2**32 - 1), st.integers(40, 600)),
+    )
+
+
+def _until(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < end, f"timed out: {what}"
+        time.sleep(0.02)
+
+
+def _drive(mgr: SessionManager, store: Store, sid: str, plant: CraftedPlant) -> None:
+    """Resume whenever the gate paused the session, until every crafted cycle was walked and a
+    normal update followed; then stop. The session must never end by itself."""
+    end = time.monotonic() + 120
+    k0: int | None = None
+    while True:
+        s = store.get_session(sid)
+        assert s["state"] not in ("failed", "estopped", "stopped", "succeeded"), s
+        if s["state"] == "paused" and s["reason"] != "link lost":
+            mgr.resume(sid, "tester")
+        if plant.remaining() == 0:
+            k0 = s["update_index"] if k0 is None else k0
+            if s["update_index"] > k0:
+                break
+        assert time.monotonic() < end, f"session stuck: {s}"
+        time.sleep(0.02)
+    assert mgr.stop(sid, "tester")["state"] == "stopped"
+
+
+def _check_store(store: Store, sid: str, n_crafted: int | None) -> None:
+    rows = store.list_cycles(sid)
+    crafted = [r for r in rows if r["body_weight_n"] == SENTINEL_BW_N]
+    assert all(IMPLAUSIBLE in r["flags"] for r in crafted)  # stored flagged, never unflagged
+    if n_crafted is not None:
+        assert len(crafted) == n_crafted
+    kinds = [e["kind"] for e in store.list_events(sid)]
+    assert "failed" not in kinds and "estop" not in kinds
+    # every cycle of a committed update passes the gate: nothing implausible was learned from
+    committed = {u["update_index"] for u in store.list_updates(sid)}
+    for r in rows:
+        if r["update_index"] in committed and IMPLAUSIBLE not in r["flags"]:
+            c = GaitCycle(0, np.asarray(r["t_s"], float), np.asarray(r["knee_angle_deg"], float),
+                          np.asarray(r["knee_velocity_deg_s"], float),
+                          np.asarray(r["load_n"], float), np.asarray(r["phase"], np.int8),
+                          r["duration_s"])  # fmt: skip
+            assert check_cycle(c, GateContext()) == [], r["cycle_index"]
+            assert r["body_weight_n"] != SENTINEL_BW_N
+
+
+@settings(max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(bad=st.lists(crafts(wire=False), min_size=1, max_size=8))
+def test_bad_cycles_through_the_sim_path_never_fail_a_session(
+    tmp_path_factory: Any, bad: list[Craft]
+) -> None:
+    tmp: Path = tmp_path_factory.mktemp("gate")
+    store = Store(tmp / "k.db")
+    made: list[CraftedPlant] = []
+
+    def factory(*_: Any) -> CraftedPlant:
+        made.append(CraftedPlant(list(bad), seed=1))
+        return made[-1]
+
+    mgr = SessionManager(store, Bus(history=2000), Settings(link_poll_s=0.02), factory)
+    try:
+        pid = store.create_patient({"name": "Gate"})["id"]
+        sid = mgr.create({"patient_id": pid, "initial_params": START.to_mapping(),
+                          "max_updates": 500}, "tester")["id"]  # fmt: skip
+        mgr.start(sid, "tester")
+        _drive(mgr, store, sid, made[0])
+        _check_store(store, sid, len(bad))
+    finally:
+        mgr.shutdown()
+        store.close()
+
+
+@settings(max_examples=5, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(bad=st.lists(crafts(wire=True), min_size=1, max_size=5))
+def test_bad_cycles_over_the_device_link_never_fail_a_session(
+    tmp_path_factory: Any, bad: list[Craft]
+) -> None:
+    tmp: Path = tmp_path_factory.mktemp("gate-dev")
+    plant = CraftedPlant(list(bad), seed=1, delay_s=0.02, armed=False)
+    emu = DeviceEmulator(plant, KEY).start()
+    store = Store(tmp / "k.db")
+    mgr = SessionManager(store, Bus(history=2000), Settings(link_poll_s=0.02))
+    try:
+        pid = store.create_patient({"name": "Gate"})["id"]
+        spec = {"patient_id": pid, "initial_params": IDEAL.to_mapping(), "max_updates": 500,
+                "plant": {"kind": "device", "address": emu.address, "pairing_key": KEY}}  # fmt: skip
+        sid = mgr.create(spec, "tester")["id"]
+        mgr.start(sid, "tester")
+        _drive(mgr, store, sid, plant)
+        _check_store(store, sid, None)  # some never arrive (refused on the wire, other seq)
+    finally:
+        mgr.shutdown()
+        store.close()
+        emu.close()
