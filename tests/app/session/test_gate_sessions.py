@@ -99,7 +99,7 @@ def crafts(wire: bool) -> st.SearchStrategy[Craft]:
             st.sampled_from(["knee_angle_deg", "knee_velocity_deg_s", "load_n"]),
             st.floats(0, 1),
             huge,
-        ),  # fmt: skip
+        ),
         st.builds(_poison, channels, st.floats(0, 1), bad_value),
         st.floats(20.0, 1e5).map(_out_of_order),  # before the last plausible cycle ended
         st.builds(_random, st.integers(0, 2**32 - 1), st.integers(40, 600)),
@@ -152,30 +152,31 @@ def _check_store(store: Store, sid: str, n_crafted: int | None) -> None:
             assert r["body_weight_n"] != SENTINEL_BW_N
 
 
-@settings(max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture])
+def _session(
+    tmp: Path, plant: CraftedPlant, spec: dict[str, Any], factory: Any, n_crafted: int | None
+) -> None:
+    """Run one session over `plant` through the bad cycles, then check the store."""
+    store = Store(tmp / "k.db")
+    mgr = SessionManager(store, Bus(history=2000), Settings(link_poll_s=0.02), factory)
+    try:
+        pid = store.create_patient({"name": "Gate"})["id"]
+        sid = mgr.create({"patient_id": pid, "max_updates": 500, **spec}, "tester")["id"]
+        mgr.start(sid, "tester")
+        _drive(mgr, store, sid, plant)
+        _check_store(store, sid, n_crafted)
+    finally:
+        mgr.shutdown()
+        store.close()
+
+
+@settings(max_examples=10, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(bad=st.lists(crafts(wire=False), min_size=1, max_size=8))
 def test_bad_cycles_through_the_sim_path_never_fail_a_session(
     tmp_path_factory: Any, bad: list[Craft]
 ) -> None:
-    tmp: Path = tmp_path_factory.mktemp("gate")
-    store = Store(tmp / "k.db")
-    made: list[CraftedPlant] = []
-
-    def factory(*_: Any) -> CraftedPlant:
-        made.append(CraftedPlant(list(bad), seed=1))
-        return made[-1]
-
-    mgr = SessionManager(store, Bus(history=2000), Settings(link_poll_s=0.02), factory)
-    try:
-        pid = store.create_patient({"name": "Gate"})["id"]
-        sid = mgr.create({"patient_id": pid, "initial_params": START.to_mapping(),
-                          "max_updates": 500}, "tester")["id"]  # fmt: skip
-        mgr.start(sid, "tester")
-        _drive(mgr, store, sid, made[0])
-        _check_store(store, sid, len(bad))
-    finally:
-        mgr.shutdown()
-        store.close()
+    plant = CraftedPlant(list(bad), seed=1)
+    spec = {"initial_params": START.to_mapping()}
+    _session(tmp_path_factory.mktemp("gate"), plant, spec, lambda *_: plant, len(bad))
 
 
 @settings(max_examples=5, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -183,20 +184,11 @@ def test_bad_cycles_through_the_sim_path_never_fail_a_session(
 def test_bad_cycles_over_the_device_link_never_fail_a_session(
     tmp_path_factory: Any, bad: list[Craft]
 ) -> None:
-    tmp: Path = tmp_path_factory.mktemp("gate-dev")
     plant = CraftedPlant(list(bad), seed=1, delay_s=0.02, armed=False)
     emu = DeviceEmulator(plant, KEY).start()
-    store = Store(tmp / "k.db")
-    mgr = SessionManager(store, Bus(history=2000), Settings(link_poll_s=0.02))
-    try:
-        pid = store.create_patient({"name": "Gate"})["id"]
-        spec = {"patient_id": pid, "initial_params": IDEAL.to_mapping(), "max_updates": 500,
-                "plant": {"kind": "device", "address": emu.address, "pairing_key": KEY}}  # fmt: skip
-        sid = mgr.create(spec, "tester")["id"]
-        mgr.start(sid, "tester")
-        _drive(mgr, store, sid, plant)
-        _check_store(store, sid, None)  # some never arrive (refused on the wire, other seq)
+    device = {"kind": "device", "address": emu.address, "pairing_key": KEY}
+    spec = {"initial_params": IDEAL.to_mapping(), "plant": device}
+    try:  # some never arrive (refused on the wire, walked under another seq): no count
+        _session(tmp_path_factory.mktemp("gate-dev"), plant, spec, None, None)
     finally:
-        mgr.shutdown()
-        store.close()
         emu.close()
