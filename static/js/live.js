@@ -3,8 +3,10 @@
 import { api, describe } from "./api.js";
 import { h, fmt, when, toast, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
 import { kneePlot, costPlot, paramPlot } from "./plots.js";
+import { overrideEditor } from "./override.js";
+import { safetyPanel } from "./safety.js";
 
-const TERMINAL = new Set(["succeeded", "stopped", "failed"]);
+const TERMINAL = new Set(["succeeded", "stopped", "failed", "estopped"]);
 const ENABLED = {
   start: (s) => s === "created",
   pause: (s) => s === "running",
@@ -36,36 +38,6 @@ function phaseCard(phase) {
   return { el, render };
 }
 
-function paramsEditor(catalog, current) {
-  const inputs = {};
-  const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph), ...catalog.param_names.map((n) => {
-    const [lo, hi] = catalog.bounds[ph][n];
-    const v = current && current[ph] ? current[ph][n] : catalog.start_params[ph][n];
-    const inp = h("input", { type: "number", step: "any", min: lo, max: hi, value: v,
-      class: "num", name: `ov.${ph}.${n}`, title: `allowed [${lo}, ${hi}]` });
-    inputs[`${ph}.${n}`] = inp;
-    return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}]`));
-  })));
-  const table = h("table", { class: "grid compact" }, h("thead", {}, h("tr", {}, h("th", {}, ""),
-    ...catalog.param_names.map((n) => h("th", {}, PARAM_LABELS[n])))), h("tbody", {}, rows));
-  return {
-    table,
-    value() {
-      const out = {};
-      for (const ph of PHASES) {
-        out[ph] = {};
-        for (const n of catalog.param_names) out[ph][n] = Number(inputs[`${ph}.${n}`].value);
-      }
-      return out;
-    },
-    set(params) {
-      for (const ph of PHASES) for (const n of catalog.param_names) {
-        if (params && params[ph]) inputs[`${ph}.${n}`].value = params[ph][n];
-      }
-    },
-  };
-}
-
 export async function liveView(root, sid) {
   const [session, catalog] = await Promise.all([
     api("GET", `/api/sessions/${sid}`), api("GET", "/api/catalog")]);
@@ -90,8 +62,11 @@ export async function liveView(root, sid) {
     buttons[name] = h("button", { id: `btn-${name}`, onclick: () => act(name) },
       name[0].toUpperCase() + name.slice(1));
   }
-  const estop = h("button", { id: "btn-estop", class: "estop", title: "Emergency stop: reset the knee to the safe parameters now",
-    onclick: () => act("estop") }, "EMERGENCY STOP");
+  const safety = safetyPanel(sid, session, { onStatus: (s) => {
+    setState(s.state, s.reason);
+    if (s.knee_params) showKnee(s.knee_params);
+  } });
+  const estop = safety.estop;
   const approveToggle = h("input", { type: "checkbox", id: "approve-mode",
     checked: !!spec.approve_mode, onchange: async () => {
       try { await api("PUT", `/api/sessions/${sid}/approve-mode`, { on: approveToggle.checked }); }
@@ -106,16 +81,10 @@ export async function liveView(root, sid) {
   const eventList = h("ol", { class: "log", id: "event-log" });
   const auditList = h("ol", { class: "log", id: "audit-log", hidden: true });
   const cycleInfo = h("span", { class: "muted small", id: "cycle-info" }, "waiting for the first gait cycle");
-  const editor = paramsEditor(catalog, spec.initial_params);
-  const override = h("details", { class: "card", id: "override" },
-    h("summary", {}, "Manual override of the 12 parameters"), editor.table,
-    h("div", { class: "form-actions" }, h("button", { class: "primary", id: "btn-override",
-      onclick: async () => {
-        try {
-          await api("PUT", `/api/sessions/${sid}/override`, { params: editor.value() });
-          toast("Override applied", "ok");
-        } catch (e) { toast(describe(e)); }
-      } }, "Apply override")));
+  // an override while a proposal waits replaces it at once (the engine drops the proposal)
+  const editor = overrideEditor(sid, catalog, session.knee_params || spec.initial_params, {
+    onApplied: () => { proposedBox.hidden = true; } });
+  const override = editor.el;
   const tabEvents = h("button", { class: "tab active", onclick: () => showTab("events") }, "Events");
   const tabAudit = h("button", { class: "tab", onclick: () => showTab("audit") }, "Audit");
   async function showTab(which) {
@@ -153,7 +122,8 @@ export async function liveView(root, sid) {
       h("div", { class: "controls" }, buttons.start, buttons.pause, buttons.resume, buttons.stop,
         h("label", { class: "check" }, approveToggle, "Approve mode"),
         h("span", { class: "exports" }, "Export:", ...exportLinks)),
-      estop),
+      safety.el),
+    safety.banners, safety.releaseBox,
     proposedBox,
     h("div", { class: "live-grid" },
       h("div", { class: "col-main" },
@@ -194,19 +164,33 @@ export async function liveView(root, sid) {
       h("button", { id: "btn-reject", onclick: () => act("reject").then(() => { proposedBox.hidden = true; }) }, "Reject"));
     proposedBox.hidden = false;
   }
+  const lastPhase = {};
   function onUpdate(u) {
     cost.add(u);
     params.forEach((p) => p.add(u));
-    for (const p of PHASES) cards[p].render(u.phases[p] ? { ...u.phases[p], params: (u.params || {})[p] || u.phases[p].params } : null);
+    for (const p of PHASES) {
+      lastPhase[p] = u.phases[p] || lastPhase[p] || null;
+      cards[p].render(u.phases[p] ? { ...u.phases[p], params: (u.params || {})[p] || u.phases[p].params } : null);
+    }
     setProgress(u.update_index);
-    if (u.params) editor.set(u.params);
+    if (u.params) editor.setLive(u.params);
     showProposed(u);
+  }
+  // After any stop the cards show what is in force at the knee: the plant's safe set.
+  function showKnee(knee) {
+    for (const p of PHASES) {
+      if (knee[p]) cards[p].render({ ...(lastPhase[p] || {}), params: knee[p], status: "at knee (safe set)" });
+    }
+    editor.setLive(knee);
+    proposedBox.hidden = true;
+    root.dataset.knee = "shown";
   }
   const seenEvents = new Set();
   function onEvent(e) {
     const key = `${e.kind}|${e.phase}|${e.update_index}|${e.message}`;
     if (seenEvents.has(key)) return; // stored events and the bus replay overlap
     seenEvents.add(key);
+    safety.onEvent(e);
     const li = h("li", { class: `ev-${e.kind}` }, h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
       h("b", {}, ` ${e.kind}`), e.phase ? ` ${e.phase}` : "", ` · ${e.actor} · `, e.message);
     eventList.prepend(li);
@@ -219,6 +203,7 @@ export async function liveView(root, sid) {
       api("GET", `/api/sessions/${sid}/events`)]);
     for (const u of ups) onUpdate({ update_index: u.update_index, phases: u.phases || {}, params: u.params, proposed: null });
     for (const e of evs) onEvent(e);
+    if (TERMINAL.has(session.state) && session.knee_params) showKnee(session.knee_params);
   } catch (e) { toast(describe(e)); }
 
   let lastSeq = 0;
@@ -238,7 +223,10 @@ export async function liveView(root, sid) {
         cycleInfo.textContent = `cycle ${msg.cycle_index} · update ${msg.update_index} · ${fmt(msg.duration_s, 2)} s` + (msg.flags && msg.flags.length ? ` · ${msg.flags.join(", ")}` : "");
         root.dataset.cycles = String(Number(root.dataset.cycles || 0) + 1);
       } else if (msg.type === "update") { onUpdate(msg); root.dataset.updates = String(Number(root.dataset.updates || 0) + 1); }
-      else if (msg.type === "status") { setState(msg.state, msg.reason); setProgress(msg.update_index); }
+      else if (msg.type === "status") {
+        setState(msg.state, msg.reason); setProgress(msg.update_index);
+        if (msg.knee_params) showKnee(msg.knee_params);
+      } else if (msg.type === "safety") safety.update(msg);
       else if (msg.type === "event") onEvent(msg);
     };
     ws.onclose = (ev) => {

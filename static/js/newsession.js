@@ -2,6 +2,7 @@
 // options and initial policy. Produces an app.specs.SessionSpec body.
 import { api, describe } from "./api.js";
 import { h, toast, PHASES, PARAM_LABELS } from "./dom.js";
+import { readNumber } from "./fields.js";
 
 export function newSessionForm(patient, catalog, onCreate) {
   const plantKind = h("select", { name: "plant_kind" },
@@ -34,8 +35,8 @@ export function newSessionForm(patient, catalog, onCreate) {
   const paramRows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph),
     ...catalog.param_names.map((n) => {
       const [lo, hi] = catalog.bounds[ph][n];
-      const inp = h("input", { type: "number", step: "any", min: lo, max: hi,
-        value: catalog.start_params[ph][n], name: `${ph}.${n}`, class: "num" });
+      const inp = h("input", { type: "text", inputmode: "decimal", title: `allowed [${lo}, ${hi}]`,
+        value: String(catalog.start_params[ph][n]), name: `${ph}.${n}`, class: "num", autocomplete: "off" });
       inputs[`${ph}.${n}`] = inp;
       return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}]`));
     })));
@@ -75,10 +76,25 @@ export function newSessionForm(patient, catalog, onCreate) {
   const form = h("form", { class: "card", id: "new-session", onsubmit: async (ev) => {
     ev.preventDefault();
     err.hidden = true;
+    // exact values: an empty or non-numeric field is an error on that field, never 0
+    const bad = [];
     const initial = {};
     for (const ph of PHASES) {
       initial[ph] = {};
-      for (const n of catalog.param_names) initial[ph][n] = Number(inputs[`${ph}.${n}`].value);
+      for (const n of catalog.param_names) {
+        const [lo, hi] = catalog.bounds[ph][n];
+        const r = readNumber(inputs[`${ph}.${n}`], { min: lo, max: hi });
+        if (r.ok) initial[ph][n] = r.value; else bad.push(`${ph} ${PARAM_LABELS[n]}: ${r.error}`);
+      }
+    }
+    const maxU = readNumber(maxUpdates, { min: 1, max: 10000, integer: true });
+    if (!maxU.ok) bad.push(`Max updates: ${maxU.error}`);
+    const seedV = readNumber(seed, { min: 0, integer: true });
+    if (!seedV.ok) bad.push(`Seed: ${seedV.error}`);
+    if (bad.length) {
+      err.textContent = `Not created: ${bad.join("; ")}`;
+      err.hidden = false;
+      return;
     }
     const phases = {};
     for (const ph of PHASES) {
@@ -91,8 +107,8 @@ export function newSessionForm(patient, catalog, onCreate) {
       ? { kind: "sim", preset: preset.value, pace: Number(pace.value) || null }
       : { kind: "device", address: address.value, pairing_key: pairing.value };
     const spec = { patient_id: patient.id, plant, mode: mode.value, target_curve: curve.value,
-      initial_params: initial, phases, max_updates: Number(maxUpdates.value),
-      approve_mode: approve.checked, seed: Number(seed.value) };
+      initial_params: initial, phases, max_updates: maxU.value,
+      approve_mode: approve.checked, seed: seedV.value };
     try { await onCreate(spec); } catch (e) {
       err.textContent = describe(e); err.hidden = false; toast(describe(e));
     }

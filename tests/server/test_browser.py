@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -99,8 +100,16 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             assert _updates(page) == paused_at  # nothing walks while paused
 
             page.click("#btn-estop")
-            expect(page.locator("#state")).to_have_text("stopped", timeout=15_000)
+            expect(page.locator("#state")).to_have_text("estopped", timeout=15_000)
             expect(page.locator("#event-log")).to_contain_text("estop")
+            expect(page.locator("#safety-indicator")).to_have_text("LATCHED")
+            expect(page.locator("#banners")).to_contain_text("latched")
+            expect(page.locator("#card-STF .badge")).to_have_text("at knee (safe set)")
+            page.click("#btn-release")  # shows what the knee will be set to first
+            expect(page.locator("#release-params")).to_contain_text("STF")
+            page.click("#btn-release-confirm")
+            expect(page.locator("#btn-release")).to_be_hidden(timeout=15_000)
+            expect(page.locator("#event-log")).to_contain_text("estop_released")
 
             with page.expect_download() as dl:
                 page.click("#export-json")
@@ -108,6 +117,89 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             doc = json.loads(Path(path).read_text())
             assert "estop" in json.dumps(doc)
             page.screenshot(path=str(ARTIFACTS / "after-estop.png"))
+            ctx.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+    assert not errors, errors
+
+
+def test_an_override_typed_while_updates_stream_is_applied_exactly(base_url: str) -> None:
+    """Live updates never overwrite a field being edited; an empty field is refused on that
+    field (nothing is sent); what is applied equals what was typed; a large change needs an
+    explicit confirmation."""
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
+    import httpx
+    from playwright.sync_api import expect, sync_playwright
+
+    profile = tempfile.mkdtemp(prefix="kneetune-chromium-")
+    errors: list[str] = []
+    try:
+        with sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, args=ARGS, headless=True,
+                viewport={"width": 1440, "height": 900},
+            )  # fmt: skip
+            page = ctx.new_page()
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(base_url)
+            page.fill("input[name=username]", CLINICIAN[0])
+            page.fill("input[name=password]", CLINICIAN[1])
+            page.click("form.login button[type=submit]")
+            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
+            page.fill("#new-patient input[name=name]", "Otto Override")
+            page.click("#new-patient button[type=submit]")
+            page.click("#view a:has-text('Otto Override')")
+            form = page.locator("#new-session")
+            form.locator("select[name=pace]").select_option("4")
+            form.locator("input[name='SWE.theta_e_deg']").fill("")  # empty: refused, never 0
+            form.locator("button[type=submit]").click()
+            expect(form.locator("p.error")).to_contain_text("SWE")
+            assert form.locator("input[name='SWE.theta_e_deg'].invalid").count() == 1
+            assert "#/sessions/" not in page.url
+            form.locator("input[name='SWE.theta_e_deg']").fill("10")
+            form.locator("button[type=submit]").click()
+            page.wait_for_selector("#btn-start:not([disabled])")
+            sid = page.url.rsplit("/", 1)[-1]
+            page.click("#btn-start")
+            count = "Number(document.getElementById('live-root').dataset.updates || 0) >= {}"
+            page.wait_for_function(count.format(2), timeout=90_000)
+            page.click("#override summary")
+            k = page.locator("input[name='ov.STF.k_nm_per_deg']")
+            k.fill("8")
+            theta = page.locator("input[name='ov.SWE.theta_e_deg']")
+            theta.fill("")
+            seen = _updates(page)
+            page.wait_for_function(count.format(seen + 2), timeout=90_000)  # updates streamed
+            assert k.input_value() == "8" and theta.input_value() == ""  # not overwritten
+            page.click("#btn-override")
+            expect(page.locator("#override-error")).to_contain_text("SWE")
+            assert page.locator("input[name='ov.SWE.theta_e_deg'].invalid").count() == 1
+            assert page.locator("#override-confirm").is_hidden()
+            theta.fill("10.25")
+            page.click("#btn-override")
+            expect(page.locator("#override-confirm")).to_contain_text("→")
+            confirm = page.locator("#btn-override-confirm")
+            expect(confirm).to_be_disabled()  # STF K 5 -> 8 is 30 % of its range
+            page.check("#override-large-ok")
+            confirm.click()
+            expect(page.locator("#toast")).to_contain_text("Override applied")
+            cookies = {c["name"]: c["value"] for c in ctx.cookies()}
+            with httpx.Client(base_url=base_url, cookies=cookies) as api:
+                audit = [a for a in api.get(f"/api/sessions/{sid}/audit").json()
+                         if a["action"] == "session.override"]  # fmt: skip
+                assert len(audit) == 1  # the refused attempt sent nothing
+                sent = audit[0]["details"]["params"]
+                assert sent["STF"]["k_nm_per_deg"] == 8.0
+                assert sent["SWE"]["theta_e_deg"] == 10.25
+                end = time.monotonic() + 30
+                applied = None
+                while applied is None and time.monotonic() < end:
+                    evs = api.get(f"/api/sessions/{sid}/events").json()
+                    applied = next((e for e in evs if e["kind"] == "override"), None)
+                    time.sleep(0.1)
+                assert applied is not None and applied["details"]["params"] == sent
+                api.post(f"/api/sessions/{sid}/stop")
             ctx.close()
     finally:
         shutil.rmtree(profile, ignore_errors=True)
