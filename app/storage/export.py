@@ -41,7 +41,11 @@ def _raw(store: Store, sid: str) -> dict[str, Any]:
     if not session:
         store.get_session(sid)  # raises NotFoundError
     patient = store.raw_rows("patients", "id = ?", (session[0]["patient_id"],), "id")
-    out: dict[str, Any] = {"session": session[0], "patient": patient[0]}
+    row = dict(session[0])
+    from app.session.specs import redact_spec
+
+    row["spec_json"] = dumps(redact_spec(loads(row["spec_json"])))  # no device pairing key
+    out: dict[str, Any] = {"session": row, "patient": patient[0]}
     for t in TABLES:
         rows = store.raw_rows(t, "session_id = ?", (sid,), _ORDER.get(t, "id"))
         out[t] = [{k: v for k, v in r.items() if k not in _DROP.get(t, ())} for r in rows]

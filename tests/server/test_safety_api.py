@@ -1,0 +1,94 @@
+"""The safety surface of the API: e-stop and its audited release, control requests for a
+session this process does not run, the write-only pairing key, bounded spec numbers."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from typing import Any
+
+from fastapi.testclient import TestClient
+
+from app.storage.store import Store
+from tests.fakes import START
+from tests.server.conftest import assert_problem
+from tests.server.test_sessions import _new_session, _spec, _wait, client, sapp  # noqa: F401
+
+KEY = "maker-secret-pairing-key"
+
+
+def test_estop_then_the_audited_release_showing_the_knees_safe_set(client: TestClient) -> None:
+    sid = _new_session(client)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    _wait(client, sid, lambda s: s["update_index"] >= 1)
+    r = client.post(f"/api/sessions/{sid}/estop")
+    assert r.status_code == 200
+    s = r.json()
+    assert s["state"] == "estopped" and s["estop"]["confirmed"] is True
+    assert s["estop"]["acked_at_wall_s"] > 0 and s["safety"]["latched"]
+    shown = s["safety"]["release_params"]
+    assert shown == START.to_mapping() == s["knee_params"]
+    wrong = {p: dict(v) for p, v in shown.items()}
+    wrong["STF"]["k_nm_per_deg"] += 1.0
+    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json={"params": wrong}), 422)
+    assert client.get(f"/api/sessions/{sid}").json()["safety"]["latched"]
+    r = client.post(f"/api/sessions/{sid}/release-estop", json={"params": shown})
+    assert r.status_code == 200, r.text
+    assert not r.json()["safety"]["latched"] and r.json()["state"] == "estopped"
+    actions = [a["action"] for a in client.get(f"/api/sessions/{sid}/audit").json()]
+    assert "session.estop" in actions and "session.release_estop" in actions
+    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json={"params": shown}), 409)
+
+
+def test_control_of_a_session_this_process_does_not_run_is_never_2xx(
+    client: TestClient, sapp: Any
+) -> None:
+    sid = _new_session(client)["id"]
+    store: Store = sapp.state.ctx.store
+    with store.transaction() as db:  # as another process running it would have written
+        store.set_session(db, sid, state="running", owner_pid=999_999_999, owner_host="elsewhere")
+    params = {"params": START.to_mapping()}
+    for r in (
+        client.post(f"/api/sessions/{sid}/estop"),
+        client.post(f"/api/sessions/{sid}/pause"),
+        client.post(f"/api/sessions/{sid}/stop"),
+        client.put(f"/api/sessions/{sid}/override", json=params),
+        client.post(f"/api/sessions/{sid}/approve"),
+    ):
+        body = assert_problem(r, 409)
+        assert "not run by this process" in body["detail"] or "cannot" in body["detail"]
+    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    assert "estop" not in kinds
+    assert client.get(f"/api/sessions/{sid}").json()["state"] == "running"
+
+
+def test_the_pairing_key_is_write_only(client: TestClient, sapp: Any) -> None:
+    pid = client.post("/api/patients", json={"name": "Key"}).json()["id"]
+    device = {"kind": "device", "address": "ws://127.0.0.1:9", "pairing_key": KEY}
+    r = client.post("/api/sessions", json=_spec(pid, plant=device))
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    for body in (r.text, client.get(f"/api/sessions/{sid}").text):
+        assert KEY not in body and "********" in body
+    for body in (
+        client.get("/api/sessions").text,
+        client.get(f"/api/patients/{pid}/sessions").text,
+    ):
+        assert KEY not in body
+    assert KEY.encode() not in client.get(f"/api/sessions/{sid}/export.json").content
+    z = zipfile.ZipFile(io.BytesIO(client.get(f"/api/sessions/{sid}/export.zip").content))
+    assert all(KEY.encode() not in z.read(n) for n in z.namelist())
+    stored = sapp.state.ctx.store.get_session(sid)["spec"]["plant"]["pairing_key"]
+    assert stored == KEY  # kept to reach the device
+
+
+def test_spec_numbers_have_upper_bounds(client: TestClient) -> None:
+    pid = client.post("/api/patients", json={"name": "Bounds"}).json()["id"]
+    for plant in (
+        {"kind": "device", "pairing_key": KEY, "timeout_s": 1e9},
+        {"kind": "device", "pairing_key": KEY, "address": "http://x"},
+        {"kind": "device", "pairing_key": "k" * 300},
+        {"kind": "sim", "pace": 1e9},
+    ):
+        assert_problem(client.post("/api/sessions", json=_spec(pid, plant=plant)), 422)
+    assert_problem(client.post("/api/sessions", json=_spec(pid, safety_bound_deg=30.0)), 422)
