@@ -5,32 +5,17 @@ from __future__ import annotations
 
 import io
 import zipfile
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
-import pytest
-from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
 from app.storage.store import Store
 from tests.fakes import START
-from tests.server.conftest import CLINICIAN, assert_problem, login, make_app
-from tests.server.test_sessions import _factory, _new_session, _spec, _wait
+from tests.server import test_sessions as ts
+from tests.server.conftest import assert_problem
+from tests.server.test_sessions import _new_session, _spec, _wait
 
-
-@pytest.fixture
-def sapp(tmp_path: Path) -> Iterator[FastAPI]:
-    a = make_app(tmp_path, plant_factory=_factory)
-    yield a
-    a.state.ctx.manager.shutdown()
-    a.state.ctx.store.close()
-
-
-@pytest.fixture
-def client(sapp: FastAPI) -> TestClient:
-    return login(TestClient(sapp), CLINICIAN)
-
+sapp, client = ts.sapp, ts.client  # the fixtures of the session route tests (fake plants)
 
 KEY = "maker-secret-pairing-key"
 
