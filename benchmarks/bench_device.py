@@ -39,8 +39,8 @@ def run() -> dict[str, object]:
             rtt.append(time.perf_counter() - t0)
         estop: list[float] = []
         for _ in range(N_ESTOPS):
-            estop.append(plant.emergency_stop("benchmark"))
-            plant.reset_to_safe()
+            estop.append(_latched_stop_s(plant))
+            plant.release_emergency_stop()
         stop_s = plant.link.send_stop(emergency=False, reason="benchmark", timeout_s=1.0)
         stats = plant.stats()
     finally:
@@ -68,9 +68,16 @@ def run() -> dict[str, object]:
     }
 
 
+def _latched_stop_s(plant: DeviceLinkPlant) -> float:
+    """One emergency stop; its stop -> stop_ack round trip in s."""
+    if not plant.emergency_stop("benchmark") or plant.last_estop_latency_s is None:
+        raise RuntimeError("emergency stop not acknowledged")
+    return plant.last_estop_latency_s
+
+
 def _session_estops(n: int = 5) -> list[float]:
     """SessionManager.estop() on running device sessions (the dashboard's e-stop button):
-    the call returns once the device acknowledged reset_to_safe and the event is stored."""
+    the call returns once the device acknowledged the latched stop and the event is stored."""
     import tempfile
     from pathlib import Path
 
@@ -121,8 +128,8 @@ def _estop_while_streaming() -> list[float]:
                 plant.link._post, "resend", {"from_cycle": 0, "to_cycle": 10**9}
             )
             time.sleep(0.002)
-            out.append(plant.emergency_stop("benchmark"))
-            plant.reset_to_safe()
+            out.append(_latched_stop_s(plant))
+            plant.release_emergency_stop()
             plant.walk(2)
     finally:
         plant.stop()

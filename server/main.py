@@ -35,6 +35,19 @@ PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
 
 
+def _low_priority() -> None:
+    """Lowest CPU priority for a password-hashing thread (Linux nice is per thread; argon2's
+    own lane threads inherit it), so that a login burst never starves session control, the
+    emergency stop or the simulated walkers of CPU."""
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):  # not Linux, or not permitted: bounded concurrency only
+        pass
+
+
 def create_app(
     settings: Settings | None = None,
     server_settings: ServerSettings | None = None,
@@ -62,7 +75,9 @@ def create_app(
         ),
         manager=SessionManager(store, bus, settings, plant_factory=factory),
         jobs=PretrainJobs(store),
-        hash_pool=ThreadPoolExecutor(server_settings.hash_concurrency, thread_name_prefix="hash"),
+        hash_pool=ThreadPoolExecutor(
+            server_settings.hash_concurrency, thread_name_prefix="hash", initializer=_low_priority
+        ),
     )
 
     holder.append(ctx)
