@@ -78,6 +78,9 @@ class PoseTap:
     def is_latched(self) -> bool:
         return bool(self._plant.is_latched())
 
+    def take_faults(self) -> list[dict[str, object]]:
+        return list(self._plant.take_faults())
+
     def geometry(self) -> list[dict[str, object]]:
         return self._plant.geometry()
 

@@ -245,6 +245,7 @@ class SessionEngine:
                 "the knee was already latched in emergency stop when the session started"
             )
         self._state("running", None, started=True)
+        records.publish_safety(self.bus, self.sid, is_linked(self.plant), False, None)
         self._event(
             "resumed_after_crash" if resumed else "started",
             f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'}",

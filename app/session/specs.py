@@ -58,7 +58,7 @@ class PhaseOptions(BaseModel):
     features: Literal["time", "harmonic"] = "time"
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
-    policy_id: str | None = None
+    policy_id: str | None = Field(default=None, max_length=64)
     action_scale: tuple[float, float, float] | None = Field(
         default=None,
         description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "
@@ -77,10 +77,10 @@ class SessionSpec(BaseModel):
     """Everything needed to run (and re-run) one tuning session."""
 
     model_config = ConfigDict(extra="forbid")
-    patient_id: str = Field(min_length=1)
+    patient_id: str = Field(min_length=1, max_length=64)
     plant: PlantSpec = Field(default_factory=SimPlantSpec)
     mode: Literal["level", "ramp_up", "ramp_down"] = "level"
-    target_curve: str = "adult_natural"
+    target_curve: str = Field(default="adult_natural", max_length=64)
     initial_params: dict[str, dict[str, float]] | None = None
     phases: dict[str, PhaseOptions] = Field(default_factory=dict, validate_default=True)
     max_updates: int = Field(default=135, ge=1, le=10_000)
