@@ -37,6 +37,6 @@ def test_override_while_a_proposal_waits_replaces_it(harness: Callable[..., Harn
     assert "replaces the proposal" in ov["message"]
     assert ImpedanceParams.from_mapping(ov["details"]["params"]) == mine
     assert "approved" not in [e["kind"] for e in events]
-    row = [u for u in h.store.list_updates(sid) if u["update_index"] == k][0]
+    row = next(u for u in h.store.list_updates(sid) if u["update_index"] == k)
     assert ImpedanceParams.from_mapping(row["params"]) == mine  # in force after update k
     h.manager.stop(sid, "tester")
