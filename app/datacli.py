@@ -16,9 +16,17 @@ from app.settings import get_settings
 from app.storage.store import Store
 
 
-def _guard(fn: Callable[[argparse.Namespace, Store], int]) -> Callable[[argparse.Namespace], int]:
+def _guard(
+    fn: Callable[[argparse.Namespace, Store], int], writes: bool = False
+) -> Callable[[argparse.Namespace], int]:
+    """Run fn on the settings' database; a command that writes takes the writer lock."""
+
     def handler(args: argparse.Namespace) -> int:
-        store = Store(get_settings().database)
+        try:
+            store = Store(get_settings().database, writer=writes)
+        except KneetuneError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         try:
             return fn(args, store)
         except KneetuneError as e:
@@ -90,7 +98,7 @@ def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.set_defaults(func=_guard(_export))
     p = sub.add_parser("import", help="import an exported session (JSON or zip) as a new one")
     p.add_argument("file", help="a file written by `kneetune export` (.json or .zip)")
-    p.set_defaults(func=_guard(_import))
+    p.set_defaults(func=_guard(_import, writes=True))
     p = sub.add_parser("record", help="write a session's Rerun .rrd recording")
     p.add_argument("session_id", help="id of the session to record")
     p.add_argument("--out", default=None, help="file to write (default session-<id>.rrd)")
@@ -114,4 +122,4 @@ def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
         help="pice: PSD-constrained policy iteration; lspi: the unconstrained baseline",
     )
     p.add_argument("--name", default="", help="a label stored with the policy")
-    p.set_defaults(func=_guard(_pretrain))
+    p.set_defaults(func=_guard(_pretrain, writes=True))

@@ -9,6 +9,7 @@ token and health needs a logged-in user.
 from __future__ import annotations
 
 from collections.abc import AsyncIterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -35,6 +36,19 @@ PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
 
 
+def _low_priority() -> None:
+    """Lowest CPU priority for a password-hashing thread (Linux nice is per thread; argon2's
+    own lane threads inherit it), so that a login burst never starves session control, the
+    emergency stop or the simulated walkers of CPU."""
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)
+    except (AttributeError, OSError):  # not Linux, or not permitted: bounded concurrency only
+        pass
+
+
 def create_app(
     settings: Settings | None = None,
     server_settings: ServerSettings | None = None,
@@ -50,7 +64,7 @@ def create_app(
     SessionManager)."""
     settings = settings or get_settings()
     server_settings = server_settings or ServerSettings()
-    store = Store(settings.database)
+    store = Store(settings.database, writer=True)
     bus = bus or Bus()
     holder: list[Context] = []
     factory = tapping_factory(lambda: holder[0].viewer if holder else None, plant_factory)
@@ -59,7 +73,9 @@ def create_app(
         server=server_settings,
         store=store,
         bus=bus,
-        accounts=Accounts(store, ttl_s=server_settings.token_ttl_s),
+        accounts=Accounts(
+            store, ttl_s=server_settings.token_ttl_s, concurrency=server_settings.hash_concurrency
+        ),
         manager=SessionManager(
             store,
             bus,
@@ -68,6 +84,9 @@ def create_app(
             plant_bounds=plant_bounds or (bounds_for if plant_factory is None else None),
         ),
         jobs=PretrainJobs(store),
+        hash_pool=ThreadPoolExecutor(
+            server_settings.hash_concurrency, thread_name_prefix="hash", initializer=_low_priority
+        ),
     )
 
     holder.append(ctx)
@@ -82,6 +101,9 @@ def create_app(
             yield
         finally:
             ctx.manager.shutdown()
+            ctx.estop_pool.shutdown(wait=False)
+            if ctx.hash_pool is not None:
+                ctx.hash_pool.shutdown(wait=False)
             if ctx.viewer is not None:
                 ctx.viewer.stop()
                 ctx.viewer = None

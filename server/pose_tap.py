@@ -55,6 +55,18 @@ class PoseTap:
     def stop(self) -> None:
         self._plant.stop()
 
+    def emergency_stop(self, reason: str = "emergency stop") -> bool:
+        return bool(self._plant.emergency_stop(reason))
+
+    def release_emergency_stop(self) -> None:
+        self._plant.release_emergency_stop()
+
+    def is_latched(self) -> bool:
+        return bool(self._plant.is_latched())
+
+    def take_faults(self) -> list[dict[str, object]]:
+        return list(self._plant.take_faults())
+
     def geometry(self) -> list[dict[str, object]]:
         return self._plant.geometry()
 

@@ -155,7 +155,7 @@ def test_dashboard_estop_and_the_emergency_stop_latch(agent: AgentProc, tmp_path
         _wait(lambda: store.get_session(s["id"])["update_index"] >= 2, 60, "two updates")
         n_before = len(agent.events())
         after = mgr.estop(s["id"], "clinician")
-        assert after["state"] == "stopped" and after["reason"] == "emergency stop"
+        assert after["state"] == "estopped" and "emergency stop" in after["reason"]
         mgr.wait(s["id"], 30)
     finally:
         mgr.shutdown()
@@ -178,14 +178,17 @@ def test_dashboard_estop_and_the_emergency_stop_latch(agent: AgentProc, tmp_path
     # the protocol's emergency stop (what the dashboard e-stop sends as `stop` emergency=true)
     plant = DeviceLinkPlant(agent.address, KEY)
     try:
-        assert plant.emergency_stop() < 1.0
+        assert plant.emergency_stop() is True  # acknowledged by the agent
         stop = agent.events("stop")[-1]
         assert stop["emergency"] and stop["latched"] and stop["state"] == "estopped"
         safe = plant.describe().safe_params
         other = ImpedanceParams.from_array(safe.to_array() * 0.98)
+        n_sets = len(agent.events("param_set"))
         with pytest.raises(PlantFaultError, match="emergency-stopped"):
             plant.apply(other)
-        assert agent.events("param_set")[-1]["code"] == "ESTOPPED"
+        # refused by the client while latched, or sent and refused by the agent: never applied
+        new_sets = agent.events("param_set")[n_sets:]
+        assert all(not e["accepted"] and e.get("code") == "ESTOPPED" for e in new_sets)
     finally:
         plant.stop()  # a plain stop: the latch stays
     again = DeviceLinkPlant(agent.address, KEY)  # a new connection: still latched
@@ -193,7 +196,7 @@ def test_dashboard_estop_and_the_emergency_stop_latch(agent: AgentProc, tmp_path
         assert again.link.latched()
         with pytest.raises(PlantFaultError, match="emergency-stopped"):
             again.walk(1)
-        again.reset_to_safe()  # the explicit release (docs/device-protocol.md section 5)
+        again.release_emergency_stop()  # the explicit release (docs/device-protocol.md)
         assert not again.link.latched() and len(again.walk(1)) == 1
     finally:
         again.stop()
