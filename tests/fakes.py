@@ -70,6 +70,8 @@ class FakePlant:
         self.applied: list[ImpedanceParams] = []
         self.resets = 0
         self.walk_calls = 0
+        self.walked: list[ImpedanceParams] = []  # the parameters each returned cycle ran under
+        self.in_walk = False  # True from the entry of a walk() call until it returns
         self.stopped = False
         self.linked = True
         self._cycle = 0
@@ -117,6 +119,13 @@ class FakePlant:
     def walk(self, n_cycles: int) -> list[GaitCycle]:
         """Walk n cycles. Scripts are keyed by update walk: the k-th group of
         cycles_per_update cycles (the engine walks an update's cycles one call at a time)."""
+        self.in_walk = True
+        try:
+            return self._walk(n_cycles)
+        finally:
+            self.in_walk = False
+
+    def _walk(self, n_cycles: int) -> list[GaitCycle]:
         first_of_group = self._cycles_in_group == 0
         if first_of_group:
             self.walk_calls += 1
@@ -141,6 +150,7 @@ class FakePlant:
             params = self.params
         peak, tfrac = self.peaks(params)
         self._cycles_in_group = (self._cycles_in_group + n_cycles) % self.cycles_per_update
+        self.walked.extend([params] * n_cycles)
         return [self._cycle_of(peak + offset, tfrac) for _ in range(n_cycles)]
 
     def _cycle_of(self, peak: np.ndarray, tfrac: np.ndarray) -> GaitCycle:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from typing import Any
 
 from plant.types import ImpedanceParams
 
@@ -33,6 +34,14 @@ class Control:
             for k, v in fields.items():
                 setattr(self, k, v)
             self.cond.notify_all()
+
+    def take(self, name: str) -> Any:
+        """Return a pending request (override, decision, approve_mode) and clear it in one
+        step under the lock, so a request set meanwhile is kept for the next take, not lost."""
+        with self.cond:
+            value = getattr(self, name)
+            setattr(self, name, None)
+            return value
 
     @property
     def ending(self) -> bool:

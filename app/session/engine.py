@@ -241,11 +241,12 @@ class SessionEngine:
         c = self.control
         if c.ending:
             return self._end()
-        if c.approve_mode is not None:
-            self.approve_mode, c.approve_mode = bool(c.approve_mode), None
-        if c.override is not None:
-            self._override(c.override, c.actor)
-            c.override = None
+        approve_mode = c.take("approve_mode")
+        if approve_mode is not None:
+            self.approve_mode = bool(approve_mode)
+        override = c.take("override")
+        if override is not None:
+            self._override(override, c.actor)
         if c.pause:
             return self._hold_pause(None)
         return None
@@ -257,9 +258,9 @@ class SessionEngine:
         self._state("paused", "clinician pause")
         while c.pause and not c.ending:
             c.wait(0.2)
-            if c.override is not None:
-                self._override(c.override, c.actor)
-                c.override = None
+            override = c.take("override")
+            if override is not None:
+                self._override(override, c.actor)
         if c.ending:
             return self._end()
         self._event("resumed", "tuning resumed", actor=c.actor)
@@ -372,7 +373,7 @@ class SessionEngine:
                     return end
         if c.ending:
             return self._end()
-        decision, c.decision = c.decision, None
+        decision = c.take("decision")
         assert self.proposed is not None
         if decision == "approve":
             approved, self.params, self.proposed = self.proposed, self.proposed, None

@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import orjson
 import pytest
 
 from app.errors import ConflictError, InvalidInputError
-from plant.types import PHASES, ImpedanceParams
+from plant.types import PHASES, ImpedanceParams, PhaseParams
 from tests.app.conftest import Harness
 from tests.fakes import BOUNDS, START
+from tests.waiting import wait_for
 
 H = Callable[..., Harness]
 
@@ -24,7 +25,7 @@ def _messages(h: Harness, sid: str) -> list[dict[str, Any]]:
 def test_session_stores_every_update(harness: H) -> None:
     h = harness()
     s = h.run(max_updates=20, seed=3)
-    assert s["state"] in ("failed", "succeeded") and s["update_index"] == 20
+    assert (s["state"], s["reason"], s["update_index"]) == ("failed", "max updates reached", 20)
     sid = s["id"]
     ups = h.manager.store.list_updates(sid)
     assert [u["update_index"] for u in ups] == list(range(1, 21))
@@ -61,6 +62,31 @@ def test_same_seed_same_session(harness: H) -> None:
     assert ua == ub
 
 
+def test_a_tunable_plant_is_tuned_to_success(harness: H) -> None:
+    """Seed 0 on the fake plant, from its off-target START, succeeds well inside the limit;
+    then every phase has 8 of its last 10 updates in target, and the final parameters put the
+    plant's own noise-free peaks (its model, not the tuner's record) inside the target set."""
+    from tuner.normative import load_curve, target_time_features
+    from tuner.rules import TargetSet
+
+    h = harness()
+    s = h.run(max_updates=135, seed=0)
+    k = s["update_index"]
+    assert (s["state"], s["reason"]) == ("succeeded", f"success after {k} updates") and k < 135
+    assert [e["kind"] for e in h.store.list_events(s["id"])][-1] == "succeeded"
+    ups = h.store.list_updates(s["id"])
+    for name in PHASES:
+        assert sum(u["phases"][name]["in_target"] for u in ups[-10:]) >= 8, name
+        assert ups[-1]["phases"][name]["status"] == "success"
+    target = target_time_features(load_curve())
+    peak_deg, time_frac = h.plants[0].peaks(ImpedanceParams.from_mapping(ups[-1]["params"]))
+    first_deg, _ = h.plants[0].peaks(START)
+    tol = TargetSet()
+    assert np.abs(first_deg - target.peak_angle_deg).max() > 2 * tol.peak_deg  # a real task
+    assert np.abs(peak_deg - target.peak_angle_deg).max() <= tol.peak_deg
+    assert np.abs(time_frac - target.peak_time_frac).max() <= tol.duration_frac
+
+
 def test_safety_reset_restores_initial_params(harness: H) -> None:
     h = harness(script={3: {"peak_offset_deg": {"SWF": 15.0}}})
     s = h.run(max_updates=5)
@@ -83,13 +109,25 @@ def test_pause_resume_and_stop(harness: H) -> None:
     paused = h.manager.pause(sid, "clin")
     assert paused["state"] == "paused"
     k = paused["update_index"]
-    time.sleep(0.1)
-    assert h.store.get_session(sid)["update_index"] == k  # nothing happens while paused
+    plant, walked = h.plants[0], len(h.plants[0].walked)
+    # Nothing walks while paused, yet the pause loop serves requests: overrides sent now are
+    # applied and recorded at update k with no cycle walked (an engine that walked on, or left
+    # its pause loop, would meet the next one only at the checkpoint after another update).
+    for i, stiff in enumerate((4.5, 5.0)):
+        other = START.replace_phase("STE", PhaseParams(stiff, 6.0, 0.05))
+        h.manager.override(sid, other, "clin")
+        ev = wait_for(
+            lambda n=i + 1: [e for e in h.store.list_events(sid) if e["kind"] == "override"][
+                n - 1 :
+            ],
+            10,
+            what=f"override {i + 1} served while paused",
+        )
+        assert ev[0]["update_index"] == k and plant.params == other
+        assert len(plant.walked) == walked and h.store.get_session(sid)["update_index"] == k
     h.manager.resume(sid, "clin")
-    deadline = time.time() + 10
-    while h.store.get_session(sid)["update_index"] < k + 2 and time.time() < deadline:
-        time.sleep(0.01)
-    assert h.store.get_session(sid)["update_index"] >= k + 2
+    wait_for(lambda: h.store.get_session(sid)["update_index"] >= k + 2, 10, what="update k+2")
+    assert plant.walked[walked] == other  # resumed under the parameters set while paused
     end = h.manager.stop(sid, "clin")
     assert end["state"] == "stopped" and h.plants[0].stopped
     events = h.store.list_events(sid)
@@ -101,6 +139,8 @@ def test_pause_resume_and_stop(harness: H) -> None:
         "session.create",
         "session.start",
         "session.pause",
+        "session.override",
+        "session.override",
         "session.resume",
         "session.stop",
     ]
@@ -110,12 +150,12 @@ def test_estop_resets_to_safe_at_once(harness: H) -> None:
     h = harness(delay_s=0.5)  # the worker is inside a long walk when the stop comes
     s = h.manager.create(h.spec(), "tester")
     h.manager.start(s["id"], "tester")
-    time.sleep(0.1)
     plant = h.plants[0]
-    before, walks = plant.resets, plant.walk_calls
+    wait_for(lambda: plant.in_walk, 10, what="the worker inside its first walk")
+    before = plant.resets
     out = h.manager.estop(s["id"], "clin")
     # reset while the worker is still inside its 0.5 s walk: estop did not wait for it
-    assert plant.walk_calls == walks and h.manager.get(s["id"])["live"]
+    assert plant.in_walk and plant.walked == [] and h.manager.get(s["id"])["live"]
     assert plant.resets == before + 1 and plant.params == START
     assert out["state"] == "stopped" and out["reason"] == "emergency stop"
     h.manager.wait(s["id"], 5)
@@ -128,9 +168,7 @@ def test_link_loss_pauses_and_recovers(harness: H) -> None:
     h = harness(script={2: "link_lost"})
     s = h.manager.create(h.spec(max_updates=4), "tester")
     h.manager.start(s["id"], "tester")
-    deadline = time.time() + 5
-    while h.store.get_session(s["id"])["reason"] != "link lost" and time.time() < deadline:
-        time.sleep(0.01)
+    wait_for(lambda: h.store.get_session(s["id"])["reason"] == "link lost", 10, what="link lost")
     assert h.store.get_session(s["id"])["state"] == "paused"
     h.plants[0].relink()
     end = h.manager.wait(s["id"], 10)
@@ -143,9 +181,7 @@ def test_link_lost_while_applying(harness: H) -> None:
     h = harness(script={("apply", 2): "link_lost"})
     s = h.manager.create(h.spec(max_updates=4), "tester")
     h.manager.start(s["id"], "tester")
-    deadline = time.time() + 5
-    while h.store.get_session(s["id"])["reason"] != "link lost" and time.time() < deadline:
-        time.sleep(0.01)
+    wait_for(lambda: h.store.get_session(s["id"])["reason"] == "link lost", 10, what="link lost")
     n_applied = len(h.plants[0].applied)
     h.plants[0].relink()
     end = h.manager.wait(s["id"], 10)
