@@ -57,6 +57,7 @@ class SessionEngine:
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
         self.started_by = control.actor  # who pressed start (or resume after a crash)
         self.awaiting = False  # a committed proposal waits for approve / reject
+        self.decisions = 0  # approve / reject decisions recorded (the manager waits on it)
         desc = plant.describe()
         self.bounds = desc.bounds
         self.safe = spec.initial() or desc.safe_params
@@ -393,4 +394,5 @@ class SessionEngine:
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())
         self._state("running", None)
+        self.decisions += 1
         return None

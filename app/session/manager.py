@@ -337,7 +337,10 @@ class SessionManager:
         self._audit(actor, "approve_mode", sid, on=bool(on))
         return self.get(sid)
 
-    def _decide(self, sid: str, decision: str, actor: str) -> dict[str, Any]:
+    def _decide(self, sid: str, decision: str, actor: str, timeout_s: float) -> dict[str, Any]:
+        """Hand the decision to the engine and wait, like pause, until it has recorded it (event,
+        parameter history, applied or kept), the session paused (a lost link, or a pause while
+        the proposal waited: the decision then takes effect on resume) or the worker ended."""
         w = self._require_worker(sid, decision)
         if w.engine.proposed is None or not w.engine.awaiting:
             raise ConflictError(
@@ -345,15 +348,23 @@ class SessionManager:
                 field="proposed",
                 fix="wait for the next proposed update",
             )
+        done = w.engine.decisions
         w.control.set(decision=decision, actor=actor)
         self._audit(actor, decision, sid)
+        end = time.monotonic() + timeout_s
+        while w.engine.decisions == done and w.thread.is_alive() and time.monotonic() < end:
+            if self.store.get_session(sid)["state"] == "paused":
+                break
+            time.sleep(0.02)
         return self.get(sid)
 
-    def approve(self, sid: str, actor: str) -> dict[str, Any]:
-        return self._decide(sid, "approve", actor)
+    def approve(self, sid: str, actor: str, timeout_s: float = 30.0) -> dict[str, Any]:
+        """Apply the waiting proposal; returns once the engine has (see _decide)."""
+        return self._decide(sid, "approve", actor, timeout_s)
 
-    def reject(self, sid: str, actor: str) -> dict[str, Any]:
-        return self._decide(sid, "reject", actor)
+    def reject(self, sid: str, actor: str, timeout_s: float = 30.0) -> dict[str, Any]:
+        """Discard the waiting proposal; returns once the engine has recorded it (see _decide)."""
+        return self._decide(sid, "reject", actor, timeout_s)
 
     # -- queries --------------------------------------------------------------------------
     def get(self, sid: str) -> dict[str, Any]:

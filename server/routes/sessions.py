@@ -64,8 +64,8 @@ def _action(name: str) -> None:
         "resume": "Resume a paused or interrupted session.",
         "stop": "Stop the session for good.",
         "estop": "Emergency stop: reset the plant to the safe parameters at once and stop.",
-        "approve": "Apply the proposed update (approve mode).",
-        "reject": "Discard the proposed update (approve mode).",
+        "approve": "Apply the proposed update (approve mode); returns once it is applied.",
+        "reject": "Discard the proposed update (approve mode); returns once it is recorded.",
     }[name]
     router.add_api_route(
         f"/{{session_id}}/{name}",

@@ -212,12 +212,23 @@ def test_approve_mode_waits_for_the_clinician(client: TestClient) -> None:
     assert_problem(client.post(f"/api/sessions/{sid}/approve"), 409)  # not running
     client.post(f"/api/sessions/{sid}/start")
     s = _wait(client, sid, lambda s: s["proposed"] is not None)
-    held = s["update_index"]
-    time.sleep(0.3)
-    assert client.get(f"/api/sessions/{sid}").json()["update_index"] == held  # nothing applied
+    held, proposed = s["update_index"], s["proposed"]
     assert client.post(f"/api/sessions/{sid}/approve").status_code == 200
+    # a 200 means done: the approval is recorded and the proposal is the parameter history's
+    approved = [e for e in _events(client, sid) if e["kind"] == "approved"]
+    assert [e["update_index"] for e in approved] == [held]
+    assert client.get(f"/api/sessions/{sid}/updates").json()[held - 1]["params"] == proposed
     s = _wait(client, sid, lambda s: s["update_index"] > held and s["proposed"] is not None)
     assert client.post(f"/api/sessions/{sid}/reject").status_code == 200
-    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
-    assert "approved" in kinds and "rejected" in kinds
+    rejected = [e for e in _events(client, sid) if e["kind"] == "rejected"]
+    assert [e["update_index"] for e in rejected] == [s["update_index"]]
     client.post(f"/api/sessions/{sid}/stop")
+    # nothing was walked while the proposal waited: the next update's first cycle ended after
+    # the clinician's approval
+    doc = client.get(f"/api/sessions/{sid}/export.json").json()
+    ends = [c["t_end_wall_s"] for c in doc["gait_cycles"] if c["update_index"] == held + 1]
+    assert len(ends) == 4 and min(ends) > approved[0]["created_at"]
+
+
+def _events(client: TestClient, sid: str) -> list[dict[str, Any]]:
+    return client.get(f"/api/sessions/{sid}/events").json()  # type: ignore[no-any-return]

@@ -3,10 +3,9 @@ clinician override, concurrent sessions and settings from the environment."""
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -15,6 +14,7 @@ from app.settings import Settings
 from plant.types import ImpedanceParams
 from tests.app.conftest import Harness
 from tests.fakes import START
+from tests.waiting import wait_for
 
 H = Callable[..., Harness]
 
@@ -43,24 +43,21 @@ def test_approve_mode_holds_until_approved(harness: H) -> None:
     s = h.manager.create(h.spec(approve_mode=True, max_updates=4), "tester")
     sid = s["id"]
     h.manager.start(sid, "tester")
-    deadline = time.time() + 5
-    while h.manager.get(sid)["reason"] != "awaiting approval" and time.time() < deadline:
-        time.sleep(0.01)
-    row = h.manager.get(sid)
-    assert row["reason"] == "awaiting approval" and row["proposed"] is not None
+    row = wait_for(lambda: _awaiting(h, sid), 10, what="the first proposal")
     plant = h.plants[0]
-    assert plant.params == START  # nothing applied while waiting
     proposed = ImpedanceParams.from_mapping(row["proposed"])
+    assert proposed != START and proposed not in plant.applied  # nothing applied while waiting
     h.manager.approve(sid, "clin")
-    deadline = time.time() + 5
-    while plant.params != proposed and time.time() < deadline:
-        time.sleep(0.01)
-    assert plant.params == proposed
-    while h.manager.get(sid)["proposed"] is None and time.time() < deadline:
-        time.sleep(0.01)
+    assert plant.params == proposed  # approve returns once the proposal is applied
+    row = wait_for(lambda: _awaiting(h, sid), 10, what="the second proposal")
+    second = ImpedanceParams.from_mapping(row["proposed"])
+    assert second != proposed
+    walked = len(plant.walked)
     h.manager.reject(sid, "clin")
-    time.sleep(0.1)
-    assert plant.params == proposed  # rejected: kept the approved set
+    assert "rejected" in [e["kind"] for e in h.store.list_events(sid)]  # recorded on return
+    # rejected: the session walks on under the approved set, the rejected one never applied
+    wait_for(lambda: len(plant.walked) > walked, 10, what="a walk after the rejection")
+    assert plant.walked[walked] == proposed and second not in plant.applied
     first = h.store.list_updates(sid)[0]
     assert first["params"] == first["proposed"] == proposed.to_mapping()  # history: applied
     h.manager.stop(sid, "clin")
@@ -68,6 +65,12 @@ def test_approve_mode_holds_until_approved(harness: H) -> None:
         h.manager.approve(sid, "clin")
     kinds = [e["kind"] for e in h.store.list_events(sid)]
     assert "approved" in kinds and "rejected" in kinds
+
+
+def _awaiting(h: Harness, sid: str) -> dict[str, Any] | None:
+    """The session row while a committed proposal waits for approve / reject, else None."""
+    row = h.manager.get(sid)
+    return row if row["reason"] == "awaiting approval" and row["proposed"] is not None else None
 
 
 def test_override_is_bounds_checked_and_applied(harness: H) -> None:
@@ -83,10 +86,7 @@ def test_override_is_bounds_checked_and_applied(harness: H) -> None:
     arr[2, 0] = 0.4
     good = ImpedanceParams.from_array(arr)
     h.manager.override(sid, good, "clin")
-    deadline = time.time() + 5
-    while good not in h.plants[0].applied and time.time() < deadline:
-        time.sleep(0.01)
-    assert good in h.plants[0].applied
+    wait_for(lambda: good in h.plants[0].applied, 10, what="the override applied")
     h.manager.stop(sid, "clin")
     assert "override" in [e["kind"] for e in h.store.list_events(sid)]
 
@@ -96,21 +96,46 @@ def test_sessions_run_concurrently(harness: H) -> None:
     ids = [h.manager.create(h.spec(max_updates=10, seed=i), "t")["id"] for i in range(3)]
     for sid in ids:
         h.manager.start(sid, "t")
-    running = [h.manager.get(sid)["live"] for sid in ids]
-    assert all(running) and threading.active_count() >= 4  # one worker thread each
+    assert all(h.manager.get(sid)["live"] for sid in ids)
     for sid in ids:
         assert h.manager.wait(sid, 30)["update_index"] == 10
+    # at the same time, not one after another: the last session to walk its first cycle did so
+    # before the first one to finish walked its last (each walk takes 40 x 0.02 s)
+    spans = [[c["t_end_wall_s"] for c in h.store.list_cycles(sid)] for sid in ids]
+    assert max(min(e) for e in spans) < min(max(e) for e in spans)
 
 
 def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    from pydantic import ValidationError
+
+    for name in Settings.model_fields:
+        monkeypatch.delenv(f"KNEETUNE_{name.upper()}", raising=False)
+    defaults = Settings()
     monkeypatch.setenv("KNEETUNE_DATA_DIR", str(tmp_path))
-    monkeypatch.setenv("KNEETUNE_MAX_UPDATES", "50")
+    s = Settings()  # the paths inside data_dir follow it
+    assert s.database == tmp_path / "kneetune.db" and s.exports == tmp_path / "exports"
+    env = {  # field: (KNEETUNE_ value, the value read); every field, none at its default
+        "data_dir": (str(tmp_path), tmp_path),
+        "db_path": (str(tmp_path / "other.db"), tmp_path / "other.db"),
+        "host": ("127.0.0.2", "127.0.0.2"),
+        "port": ("8123", 8123),
+        "max_updates": ("50", 50),
+        "cycles_per_update": ("6", 6),
+        "safety_bound_deg": ("9.5", 9.5),
+        "link_poll_s": ("0.25", 0.25),
+        "sim_pace": ("2.0", 2.0),
+        "exports_dir": (str(tmp_path / "out"), tmp_path / "out"),
+    }
+    assert set(env) == set(Settings.model_fields)
+    for name, (raw, _) in env.items():
+        monkeypatch.setenv(f"KNEETUNE_{name.upper()}", raw)
     s = Settings()
-    assert s.database == tmp_path / "kneetune.db" and s.max_updates == 50
-    assert s.exports == tmp_path / "exports"
+    for name, (_, value) in env.items():
+        assert getattr(s, name) == value != getattr(defaults, name), name
     monkeypatch.setenv("KNEETUNE_PORT", "99999")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValidationError) as e:
         Settings()
+    assert [err["loc"] for err in e.value.errors()] == [("port",)]
     for name, field in Settings.model_fields.items():
         assert field.description, f"Settings.{name} is undocumented"
 
@@ -120,14 +145,11 @@ def test_pause_while_awaiting_approval(harness: H) -> None:
     s = h.manager.create(h.spec(approve_mode=True), "tester")
     sid = s["id"]
     h.manager.start(sid, "tester")
-    deadline = time.time() + 5
-    while h.manager.get(sid)["reason"] != "awaiting approval" and time.time() < deadline:
-        time.sleep(0.01)
+    wait_for(lambda: _awaiting(h, sid), 10, what="the first proposal")
     assert h.manager.pause(sid, "clin", timeout_s=5)["state"] == "paused"
     h.manager.resume(sid, "clin")
-    while h.manager.get(sid)["state"] != "running" and time.time() < deadline:
-        time.sleep(0.01)
-    assert h.manager.get(sid)["reason"] == "awaiting approval"
+    row = wait_for(lambda: _awaiting(h, sid), 10, what="the proposal waiting again")
+    assert row["state"] == "running" and row["update_index"] == 1
     h.manager.approve(sid, "clin")
     assert h.manager.stop(sid, "clin")["state"] == "stopped"
 
