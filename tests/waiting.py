@@ -15,7 +15,7 @@ T = TypeVar("T")
 
 
 def wait_for(
-    condition: Callable[[], T],
+    condition: Callable[[], T | None],
     timeout_s: float,
     *,
     interval_s: float = 0.01,

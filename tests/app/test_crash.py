@@ -6,13 +6,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from app.bus import Bus
 from app.session.manager import SessionManager
 from app.storage.store import Store
 from tests.fakes import FakePlant
+from tests.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -29,9 +29,7 @@ def test_kill_then_resume_loses_no_sample(tmp_path: Path) -> None:
         assert proc.stdout is not None
         sid = proc.stdout.readline().strip()
         store = Store(db)
-        deadline = time.time() + 60
-        while time.time() < deadline and store.get_session(sid)["update_index"] < 10:
-            time.sleep(0.01)
+        wait_for(lambda: store.get_session(sid)["update_index"] >= 10, 60, what="update 10")
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
     finally:

@@ -4,7 +4,6 @@ scripted fake plant of tests/fakes.py (fast, no MuJoCo)."""
 from __future__ import annotations
 
 import io
-import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,6 +17,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from tests.fakes import BOUNDS, FakePlant
 from tests.server.conftest import CLINICIAN, assert_problem, login, make_app
+from tests.waiting import wait_for
 
 
 def _factory(spec: Any, patient: dict[str, Any], mode: str, seed: int, sid: str) -> FakePlant:
@@ -54,13 +54,11 @@ def _new_session(client: TestClient, **kw: Any) -> dict[str, Any]:
 
 
 def _wait(client: TestClient, sid: str, pred: Any, timeout_s: float = 20.0) -> dict[str, Any]:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
+    def reached() -> dict[str, Any] | None:
         s = client.get(f"/api/sessions/{sid}").json()
-        if pred(s):
-            return s  # type: ignore[no-any-return]
-        time.sleep(0.05)
-    raise AssertionError(f"session never reached the condition: {s}")
+        return s if pred(s) else None
+
+    return wait_for(reached, timeout_s, interval_s=0.05, what=f"session {sid} to reach {pred}")
 
 
 def test_bad_session_spec_is_422_and_stores_nothing(client: TestClient) -> None:
@@ -196,11 +194,13 @@ def test_pretrain_job_api(client: TestClient) -> None:
     assert "XX" in body["detail"]
     r = client.post("/api/pretrain", json={"patient_ids": ["nobody"], "mode": "level"})
     assert r.status_code == 202, r.text
-    job = r.json()
-    end = time.monotonic() + 20
-    while job["state"] in ("queued", "running") and time.monotonic() < end:
-        time.sleep(0.05)
-        job = client.get(f"/api/pretrain/{job['id']}").json()
+    jid = r.json()["id"]
+
+    def ended() -> dict[str, Any] | None:
+        job = client.get(f"/api/pretrain/{jid}").json()
+        return None if job["state"] in ("queued", "running") else job
+
+    job = wait_for(ended, 20, what="the pretrain job to end")
     assert job["state"] == "failed" and job["error"]  # no samples: the job says so
     assert client.get("/api/policies").json() == []
     assert_problem(client.get("/api/pretrain/nope"), 404)

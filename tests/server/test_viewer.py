@@ -3,7 +3,6 @@ from the poses of each walk (real SimPlant, as fast as possible)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import httpx
@@ -11,6 +10,7 @@ from fastapi.testclient import TestClient
 
 from server.background import free_port
 from tests.server.conftest import CLINICIAN, login, make_app
+from tests.waiting import wait_for
 
 
 def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
@@ -30,10 +30,7 @@ def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
         assert client.get(f"/api/sessions/{sid}/viewer").json()["url"] == viewer.url
         assert viewer.session_id == sid
         assert client.post(f"/api/sessions/{sid}/start").status_code == 200
-        end = time.monotonic() + 60
-        while viewer.frames_shown < 5 and time.monotonic() < end:
-            time.sleep(0.1)
-        assert viewer.frames_shown >= 5
+        wait_for(lambda: viewer.frames_shown >= 5, 60, interval_s=0.1, what="5 frames shown")
         dev = {"kind": "device", "address": "ws://127.0.0.1:1", "pairing_key": "k"}
         other = client.post("/api/sessions", json={**spec, "plant": dev}).json()["id"]
         assert client.get(f"/api/sessions/{other}/viewer").json()["url"] is None

@@ -5,7 +5,6 @@ clinician's emergency stop leaves the knee stopped on its safe parameters."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from sim.params import START_PARAMS
 from sim.plant import SimPlant
 from tests.app.device.conftest import KEY
 from tests.server.conftest import CLINICIAN, login, make_app
+from tests.waiting import wait_for
 
 
 @pytest.fixture
@@ -37,13 +37,11 @@ def rig(tmp_path: Path) -> Iterator[tuple[TestClient, DeviceEmulator, FaultProxy
 
 
 def _until(client: TestClient, sid: str, pred: Callable[[dict[str, Any]], bool]) -> dict[str, Any]:
-    end = time.monotonic() + 30
-    while time.monotonic() < end:
+    def reached() -> dict[str, Any] | None:
         s: dict[str, Any] = client.get(f"/api/sessions/{sid}").json()
-        if pred(s):
-            return s
-        time.sleep(0.05)
-    raise AssertionError(f"session never reached the condition: {s}")
+        return s if pred(s) else None
+
+    return wait_for(reached, 30, interval_s=0.05, what=f"session {sid} to reach {pred}")
 
 
 def test_dashboard_drives_the_device_through_link_loss_and_estop(
@@ -71,9 +69,7 @@ def test_dashboard_drives_the_device_through_link_loss_and_estop(
 
     r = client.post(f"/api/sessions/{sid}/estop")
     assert r.status_code == 200 and r.json()["state"] == "stopped"
-    end = time.monotonic() + 10
-    while emu.walker.snapshot()["state"] != "stopped" and time.monotonic() < end:
-        time.sleep(0.05)
+    wait_for(lambda: emu.walker.snapshot()["state"] == "stopped", 10, what="the device stopped")
     snap = emu.walker.snapshot()
     assert snap["state"] == "stopped" and snap["params"] == emu.desc.safe_params.to_mapping()
     kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]

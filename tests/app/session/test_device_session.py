@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from app.device.emulator import DeviceEmulator
 from app.session.manager import SessionManager
 from app.storage.store import Store
 from tests.fakes import START, FakePlant
+from tests.waiting import wait_for
 
 KEY = "test-pairing-key-0123"
 
@@ -45,9 +45,7 @@ def test_session_over_device_link_survives_a_dropped_link(
         "tester",
     )
     mgr.start(s["id"], "tester")
-    deadline = time.time() + 30
-    while store.get_session(s["id"])["update_index"] < 4 and time.time() < deadline:
-        time.sleep(0.01)
+    wait_for(lambda: store.get_session(s["id"])["update_index"] >= 4, 30, what="update 4")
     emulator.sever()
     end = mgr.wait(s["id"], 60)
     assert end["update_index"] == 12, end
