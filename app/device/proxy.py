@@ -115,6 +115,7 @@ class FaultProxy:
             )  # fmt: skip
         except (OSError, TimeoutError, ConnectionClosed) as e:
             log.info("upstream %s unreachable: %r", self.upstream, e)
+            self.log.counts["upstream_unreachable"] += 1
             client.transport.abort()
             return
         pair = (client, device)

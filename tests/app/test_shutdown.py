@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 from app.bus import Bus
 from app.session.manager import SessionManager
 from tests.app.conftest import Harness
 from tests.fakes import FakePlant
+from tests.waiting import wait_for
 
 
 def test_shutdown_interrupts_and_resume_continues(harness: Callable[..., Harness]) -> None:
     h = harness(delay_s=0.01)
     s = h.manager.create(h.spec(max_updates=25), "tester")
     h.manager.start(s["id"], "tester")
-    while h.store.get_session(s["id"])["update_index"] < 5:
-        time.sleep(0.01)
+    wait_for(lambda: h.store.get_session(s["id"])["update_index"] >= 5, 30, what="update 5")
     h.manager.shutdown()
     row = h.store.get_session(s["id"])
     assert row["state"] == "interrupted" and row["reason"] == "server shutdown"

@@ -6,7 +6,6 @@ lost, and the session resumes by itself."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ from app.bus import Bus
 from app.device.emulator import DeviceEmulator
 from app.device.plant import DeviceLinkPlant
 from app.device.proxy import FaultProxy
+from app.errors import InvalidInputError
 from app.session.manager import SessionManager
 from app.session.plants import make_plant
 from app.settings import Settings
@@ -25,17 +25,10 @@ from plant.protocol import Plant
 from plant.types import ImpedanceParams, PhaseParams
 from tests.app.device.conftest import CYCLE_DELAY_S, KEY
 from tests.fakes import BOUNDS, START, FakePlant
+from tests.waiting import wait_for
 
 NOISE = {"drop_p": 0.06, "duplicate_p": 0.06, "corrupt_p": 0.06, "delay_p": 0.06, "delay_s": 0.03}
 UPDATES = 20
-
-
-def _wait(cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 def test_session_survives_link_faults(tmp_path: Path) -> None:
@@ -68,45 +61,38 @@ def test_session_survives_link_faults(tmp_path: Path) -> None:
         k = lambda: store.get_session(sid)["update_index"]  # noqa: E731
         paused = lambda: store.get_session(sid)["state"] == "paused"  # noqa: E731
 
-        # 1. heartbeat loss: the proxy swallows everything for a while
-        _wait(lambda: k() >= 5, 60, "update 5")
+        # 1. heartbeat loss: the proxy swallows everything while the device walks on
+        wait_for(lambda: k() >= 5, 60, interval_s=0.02, what="update 5")
         proxy.set(blackhole=True)
-        _wait(paused, 10, "pause on heartbeat loss")
+        wait_for(paused, 10, interval_s=0.02, what="pause on heartbeat loss")
         assert store.get_session(sid)["reason"] == "link lost"
-        paused_at = k()
-        time.sleep(0.5)
-        assert k() == paused_at, "tuning must not advance while the link is lost"
+        paused_at, n_events = k(), len(store.list_events(sid))
+        walked = emus[0].walker.snapshot()["next_cycle"]
+        wait_for(
+            lambda: emus[0].walker.snapshot()["next_cycle"] >= walked + 8,
+            30,
+            what="the device walking 8 cycles into the outage (replayed after it)",
+        )
+        healed_at = time.time()  # Unix s, like the event rows
         proxy.set(**NOISE)
 
         # 2. the emulator is killed mid-session and restarted on the same port
-        try:
-            _wait(lambda: k() >= paused_at + 5, 60, "progress after relink")
-        except AssertionError:
-            L = plants[0].link
-            print(
-                "DEBUG",
-                store.get_session(sid)["state"],
-                store.get_session(sid)["reason"],
-                k(),
-                L.linked,
-                L._desired,
-                L._device_applied,
-                L._latched,
-                L._inbox.frontier,
-                L._inbox.next_rx,
-                sorted(L._inbox._cycles)[:8],
-                len(L._inbox._kept),
-                emus[0].walker.snapshot()["next_cycle"],
-                emus[0].walker.snapshot()["state"],
-                plants[0].stats(),
-                emus[0].log.refused[-3:],
-            )
-            raise
-        with pytest.raises(Exception, match="outside"):  # a clinician override out of bounds
+        wait_for(lambda: k() >= paused_at + 5, 60, interval_s=0.02, what="progress after relink")
+        # the engine held until the link was really back, and tuning did not advance while it
+        # was lost: restored at the same update, the next update committed only after that
+        restored = [e for e in store.list_events(sid)[n_events:] if e["kind"] == "link_restored"]
+        assert restored[0]["update_index"] == paused_at
+        assert restored[0]["created_at"] >= healed_at
+        assert store.list_updates(sid)[paused_at]["created_at"] >= restored[0]["created_at"]
+        with pytest.raises(InvalidInputError, match="outside"):  # an override out of bounds
             mgr.override(sid, START.replace_phase("SWF", PhaseParams(0.9, 50.0, 0.01)), "doc")
         emus[0].close()
-        _wait(paused, 10, "pause on emulator death")
-        time.sleep(0.3)
+        wait_for(paused, 10, interval_s=0.02, what="pause on emulator death")
+        wait_for(
+            lambda: proxy.log.counts["upstream_unreachable"] >= 1,
+            10,
+            what="the client reconnecting to the dead device, in vain",
+        )
         fakes.append(FakePlant(seed=2, delay_s=CYCLE_DELAY_S))
         emus.append(DeviceEmulator(fakes[1], KEY, port=port).start())
 

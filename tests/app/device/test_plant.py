@@ -17,6 +17,7 @@ from plant.protocol import is_linked
 from plant.types import LinkLostError, OutOfBoundsError, PhaseParams, PlantFaultError
 from tests.app.device.conftest import KEY
 from tests.fakes import BOUNDS, IDEAL, FakePlant
+from tests.waiting import wait_for
 
 
 def test_device_link_plant_conforms(emulator: DeviceEmulator) -> None:
@@ -79,9 +80,10 @@ def test_device_refuses_out_of_bounds_even_from_a_rogue_client(emulator: DeviceE
     ws.send(tx.frame("param_set", seq=1, params=IDEAL.to_mapping()))  # type: ignore[attr-defined]
     assert _recv_type(ws, key, "param_ack")["code"] == "STALE_SEQ"
     ws.close()  # type: ignore[attr-defined]
-    time.sleep(0.1)
     plant = emulator.walker.plant
     assert isinstance(plant, FakePlant)
+    # the accepted set reaches the knee at the next cycle; the refused one never does
+    wait_for(lambda: IDEAL in plant.applied, 10, what="the accepted set applied to the knee")
     assert all(BOUNDS.violations(p) == [] for p in plant.applied)
     assert [s for s, _, _ in emulator.log.refused] == [1, 1]
 
@@ -130,10 +132,7 @@ def test_heartbeat_loss_raises_link_lost_and_the_link_heals(proxy: FaultProxy) -
         p.walk(500)  # far more than the device walks before the heartbeat timeout
     assert not is_linked(p)
     proxy.set()
-    deadline = time.monotonic() + 10
-    while not p.is_linked() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert p.is_linked()
+    wait_for(p.is_linked, 10, interval_s=0.05, what="the link healed")
     p.apply(IDEAL)  # same set, already applied: nothing re-sent
     more = p.walk(3)
     assert [c.index for c in more] == [first[-1].index + 1 + i for i in range(3)]
@@ -154,9 +153,7 @@ def test_unacknowledged_param_set_is_retried_then_surfaced(proxy: FaultProxy) ->
     with pytest.raises(LinkLostError, match=r"not acknowledged|lost"):
         p.walk(1)
     proxy.set()
-    deadline = time.monotonic() + 10
-    while not p.is_linked() and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_for(p.is_linked, 10, interval_s=0.05, what="the link back")
     cycles = p.walk(2)  # the pending set went out after reconnection
     assert len(cycles) == 2
     assert emulator_params(proxy) == IDEAL.to_mapping()
@@ -176,8 +173,8 @@ def test_a_device_fault_surfaces_as_plant_fault_and_the_knee_goes_safe() -> None
         with pytest.raises(PlantFaultError, match="PLANT_FAULT"):
             p.walk(20)
         assert emu.walker.snapshot()["state"] == "stopped"
-        time.sleep(0.1)
-        assert fake.applied[-1] == emu.desc.safe_params
+        safe = emu.desc.safe_params
+        wait_for(lambda: fake.applied[-1:] == [safe], 10, what="the safe set applied")
         p.reset_to_safe()  # the clinician releases it: walking again under the safe set
         assert len(p.walk(2)) == 2 and p.params == emu.desc.safe_params
         p.stop()

@@ -25,6 +25,7 @@ from plant.conformance import check_plant
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.plant import SimPlant
 from tests.app.device.conftest import KEY
+from tests.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -79,18 +80,14 @@ def test_session_through_the_emulator_process_survives_a_kill(tmp_path: Path) ->
         }  # fmt: skip
         sid = mgr.create(spec, "tester")["id"]
         mgr.start(sid, "tester")
-        end = time.monotonic() + 60
-        while store.get_session(sid)["update_index"] < 3 and time.monotonic() < end:
-            time.sleep(0.05)
+        wait_for(lambda: store.get_session(sid)["update_index"] >= 3, 60, what="update 3")
         procs[0].send_signal(signal.SIGKILL)
         procs[0].wait(10)
-        while store.get_session(sid)["state"] != "paused" and time.monotonic() < end:
-            time.sleep(0.02)
+        wait_for(lambda: store.get_session(sid)["state"] == "paused", 30, what="pause on death")
         row = store.get_session(sid)
-        assert (row["state"], row["reason"]) == ("paused", "link lost")
-        stalled = row["update_index"]
-        time.sleep(0.5)
-        assert store.get_session(sid)["update_index"] == stalled
+        assert row["reason"] == "link lost"
+        stalled, n_events = row["update_index"], len(store.list_events(sid))
+        respawned_at = time.time()  # Unix s, like the event rows
         procs.append(_spawn(port))
         s = mgr.wait(sid, 90)
     finally:
@@ -104,4 +101,9 @@ def test_session_through_the_emulator_process_survives_a_kill(tmp_path: Path) ->
     assert len(store.list_cycles(sid)) == 32
     kinds = [e["kind"] for e in store.list_events(sid)]
     assert "link_lost" in kinds and "link_restored" in kinds
+    # held while the device was dead: restored at the same update once it was back, and the
+    # next update committed only after that
+    restored = [e for e in store.list_events(sid)[n_events:] if e["kind"] == "link_restored"]
+    assert restored[0]["update_index"] == stalled and restored[0]["created_at"] >= respawned_at
+    assert store.list_updates(sid)[stalled]["created_at"] >= restored[0]["created_at"]
     store.close()
