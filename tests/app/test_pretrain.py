@@ -9,12 +9,16 @@ import pytest
 
 from app.errors import InvalidInputError, NotFoundError
 from app.pretrain import PretrainJobs, pretrain
+from app.session.learners import config_for
+from app.session.specs import PhaseOptions
+from plant.types import PHASES
 from tests.app.conftest import Harness
+from tuner.online import OnlinePICE
 
 
 def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
     h = harness()
-    s = h.run(max_updates=40, seed=1)
+    h.run(max_updates=40, seed=1)
     pid = pretrain(h.store, {"patient_ids": [h.patient["id"]], "mode": "level"})
     pol = h.store.get_policy(pid)
     assert pol["kind"] == "offline" and set(pol["data"]["phases"]) == {"STF", "STE", "SWF", "SWE"}
@@ -22,8 +26,30 @@ def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
         assert entry["n_samples"] == 39
         assert np.linalg.eigvalsh(np.array(entry["H"])).min() >= -1e-9  # PSD
     phases = {p: {"initial_policy": "pretrained", "policy_id": pid} for p in ("STF", "SWF")}
-    s2 = h.run(max_updates=3, phases=phases)
-    assert s2["state"] in ("failed", "succeeded") and s2["id"] != s["id"]
+    s2 = h.run(max_updates=3, phases=phases, seed=7)
+    zero = h.run(max_updates=3, seed=7)  # the same session from the zero policy
+    for run in (s2, zero):  # 3 updates cannot succeed (8 in target of the last 10 needed)
+        assert (run["state"], run["reason"]) == ("failed", "max updates reached")
+    # the pre-trained H is the session's: in its learners and in what they did
+    snap = h.store.get_session(s2["id"], with_engine=True)["engine"]["phases"]
+    first = h.store.list_updates(s2["id"])[0]["phases"]
+    first_zero = h.store.list_updates(zero["id"])[0]["phases"]
+    for i, name in enumerate(PHASES):
+        if name in phases:
+            entry = pol["data"]["phases"][name]
+            assert np.allclose(snap[name]["learner"]["H"], entry["H"])
+            # the first action is the pre-trained policy's, exploration noise included
+            learner = OnlinePICE(
+                config_for(PhaseOptions()),
+                rng=np.random.default_rng([7, i]),
+                H=entry["H"],
+                constant=entry.get("constant", 0.0),
+            )
+            assert np.allclose(first[name]["u"], learner.act(first[name]["x"]))
+            assert not np.allclose(first[name]["u"], first_zero[name]["u"])
+        else:  # the other phases start from zero, exactly as in the zero session
+            assert not np.any(snap[name]["learner"]["H"])
+            assert first[name]["u"] == first_zero[name]["u"]
 
 
 def test_pretrain_bad_selection(harness: Callable[..., Harness]) -> None:

@@ -96,7 +96,8 @@ def test_session_through_the_emulator_process_survives_a_kill(tmp_path: Path) ->
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
                 p.wait(10)
-    assert s["state"] in ("failed", "succeeded") and s["update_index"] == 8
+    # 8 updates cannot succeed (success needs 8 in target of the last 10)
+    assert (s["state"], s["reason"], s["update_index"]) == ("failed", "max updates reached", 8)
     assert [u["update_index"] for u in store.list_updates(sid)] == list(range(1, 9))
     assert len(store.list_cycles(sid)) == 32
     kinds = [e["kind"] for e in store.list_events(sid)]
