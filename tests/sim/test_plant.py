@@ -29,9 +29,16 @@ def test_same_seed_and_params_give_bit_identical_cycles() -> None:
 
 
 def test_different_seeds_differ_but_stay_close() -> None:
-    a = SimPlant("default", seed=1).walk(2)
-    b = SimPlant("default", seed=2).walk(2)
-    assert not np.array_equal(a[-1].knee_angle_deg[:50], b[-1].knee_angle_deg[:50])
+    """Seeds vary the strides, not the patient: the same gait within a few degrees."""
+    from tuner.features import resample_cycle
+
+    a = SimPlant("default", seed=1).walk(2)[-1]
+    b = SimPlant("default", seed=2).walk(2)[-1]
+    assert a.ok and b.ok
+    assert not np.array_equal(a.knee_angle_deg[:50], b.knee_angle_deg[:50])
+    gap_deg = np.abs(resample_cycle(a.knee_angle_deg) - resample_cycle(b.knee_angle_deg))
+    assert gap_deg.max() < 5.0 < 0.1 * np.ptp(a.knee_angle_deg)  # vs a range of about 65 deg
+    assert abs(a.duration_s - b.duration_s) < 0.05 * a.duration_s
 
 
 def test_out_of_bounds_is_refused_and_not_applied() -> None:
@@ -82,11 +89,13 @@ def test_stop_from_another_thread_cuts_a_paced_walk_short() -> None:
     import threading
 
     p = SimPlant("default", pace=1.0)  # real time: 40 cycles would take about 50 s
+    p.apply(NEAR_TARGET_PARAMS)  # not the safe set, so the reset below is seen
+    assert p.params != p.describe().safe_params
     threading.Timer(0.3, p.reset_to_safe).start()
     threading.Timer(0.6, p.stop).start()
     cycles = p.walk(40)
     assert len(cycles) < 40
-    assert p.params == START_PARAMS
+    assert p.params == p.describe().safe_params == START_PARAMS
 
 
 def test_fsm_thresholds_are_configuration() -> None:

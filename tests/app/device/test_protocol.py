@@ -4,6 +4,8 @@ frames are rejected with the documented code (offline codec and live emulator)."
 from __future__ import annotations
 
 import functools
+import hashlib
+import hmac
 import re
 from pathlib import Path
 from typing import Any
@@ -29,7 +31,7 @@ from app.device.protocol import (
     tag,
     unseal,
 )
-from plant.types import PARAM_NAMES, PHASES, ImpedanceParams
+from plant.types import ImpedanceParams
 from tests.app.device.conftest import KEY
 from tests.fakes import IDEAL, FakePlant
 
@@ -168,7 +170,12 @@ def test_session_key_depends_on_both_nonces() -> None:
     a = derive_session_key(b"pairkey1", b"\x00" * 16, b"\x01" * 16)
     assert a != derive_session_key(b"pairkey1", b"\x00" * 16, b"\x02" * 16)
     assert a != derive_session_key(b"pairkey2", b"\x00" * 16, b"\x01" * 16)
-    assert len(a) == 32 and set(PARAM_NAMES) and PHASES
+    assert a != derive_session_key(b"pairkey1", b"\x03" * 16, b"\x01" * 16)  # client nonce
+    assert a != derive_session_key(b"pairkey1", b"\x01" * 16, b"\x00" * 16)  # their order
+    # the derivation docs/device-protocol.md gives a device's firmware, computed from the text
+    label = b"kneetune/device/v1"
+    doc = hmac.new(b"pairkey1", label + b"\x00" * 16 + b"\x01" * 16, hashlib.sha256).digest()
+    assert a == doc and len(a) == 32
 
 
 def test_live_device_answers_bad_frames_with_error_codes(emulator: DeviceEmulator) -> None:
