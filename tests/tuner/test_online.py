@@ -128,11 +128,26 @@ def test_pretrained_start_and_bad_input() -> None:
 
 
 def test_online_lspi_baseline_uses_the_same_interface() -> None:
-    learner = OnlinePICE(
-        PICEConfig(solver="lstsq", early_stop_cost=0.0), rng=np.random.default_rng(0)
-    )
-    flags = _run(learner, 45, np.random.default_rng(2), np.array([0.8, -0.6]))
-    assert any(flags)
+    """LSPI (unconstrained LSTD-Q) in the online loop: on noise-free data every batch's update
+    is the exact Q of the greedy policy it evaluated (discrete Lyapunov equation), so the
+    updates are policy iteration and reach the Riccati optimum."""
+    cfg = PICEConfig(solver="lstsq", early_stop_cost=0.0, early_stop_confidence=0.999999)
+    learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    x = np.array([0.3, -0.2])
+    gain, updates = np.zeros((3, 2)), []  # the zero policy first
+    _, h_opt = SYS.optimal()
+    for step in range(60):
+        u = learner.act(x)
+        xn = SYS.a @ x + SYS.b @ u
+        if learner.observe(x, u, float(SYS.cost(x[None], u[None])[0]), xn):
+            updates.append(step)
+            h_exact = SYS.q_of_gain(gain)
+            assert np.abs(learner.H - h_exact).max() <= 1e-9 * np.abs(h_exact).max()
+            gain = gain_of(learner.H, 2)
+        x = xn if np.linalg.norm(xn) > 0.05 else rng.uniform(-0.3, 0.3, 2)
+    assert updates == [14, 29, 44, 59] and learner.policy_updates == 4
+    assert np.abs(learner.H - h_opt).max() <= 1e-9 * np.abs(h_opt).max()
 
 
 def test_harmonic_sized_online_learner_updates() -> None:

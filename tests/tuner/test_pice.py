@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from tests.tuner.lq import LQ, gain_of
-from tuner.pice import PICEConfig, Transitions, TunerInputError, train_offline
+from tuner.boxqp import BoxQPPolicy
+from tuner.pice import (
+    PICEConfig,
+    Policy,
+    Transitions,
+    TunerInputError,
+    evaluate,
+    train_offline,
+    zero_policy,
+)
 
 SYS = LQ()
 
@@ -71,13 +80,21 @@ def test_iteration_cap_and_projected_solver_option() -> None:
     data = SYS.off_policy(45, np.random.default_rng(3))
     res = train_offline(data, PICEConfig(max_policy_iterations=1))
     assert res.iterations == 1 and not res.converged
-    proj = train_offline(
-        data,
-        PICEConfig(
-            solver="projected", constant_feature=False, eval_tol=1e-7, max_policy_iterations=3
-        ),
+    cfg = PICEConfig(
+        solver="projected", constant_feature=False, eval_tol=1e-7, max_policy_iterations=3
     )
-    assert proj.evaluations[0].solver == "projected"
+    proj = train_offline(data, cfg)
+    assert [e.solver for e in proj.evaluations] == ["projected"] * 3
+    # each evaluation is the point the Newton solver certifies for the same policy and data
+    pol: Policy = zero_policy(3)
+    for e in proj.evaluations:
+        ref = evaluate(data, pol, cfg, solver="newton")
+        assert e.converged and ref.converged and ref.locally_unique
+        assert np.abs(e.r - ref.r).max() <= 1e-3 * np.abs(ref.r).max()
+        pol = BoxQPPolicy(e.H, cfg.n_state)
+    # and the iteration reaches the Riccati optimum of the LQ problem
+    _, h_opt = SYS.optimal()
+    assert np.abs(proj.H - h_opt).max() <= 1e-3 * np.abs(h_opt).max()
 
 
 @pytest.mark.parametrize(
