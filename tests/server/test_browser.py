@@ -45,6 +45,10 @@ def _updates(page: object) -> int:
     return int(page.evaluate("Number(document.getElementById('live-root').dataset.updates || 0)"))  # type: ignore[attr-defined]
 
 
+def _cycles(page: object) -> int:
+    return int(page.evaluate("Number(document.getElementById('live-root').dataset.cycles || 0)"))  # type: ignore[attr-defined]
+
+
 def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
@@ -94,9 +98,13 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
 
             page.click("#btn-pause")
             expect(page.locator("#state")).to_have_text("paused", timeout=30_000)
-            paused_at = _updates(page)
-            page.wait_for_timeout(1500)
-            assert _updates(page) == paused_at  # nothing walks while paused
+            paused_at, cycles_at = _updates(page), _cycles(page)
+            # nothing walks while paused, yet the paused engine serves an override at once:
+            # it is logged with no cycle or update streamed since the pause
+            page.click("#override summary")
+            page.click("#btn-override")
+            expect(page.locator("#event-log li.ev-override")).to_have_count(1, timeout=15_000)
+            assert (_updates(page), _cycles(page)) == (paused_at, cycles_at)
 
             page.click("#btn-estop")
             expect(page.locator("#state")).to_have_text("stopped", timeout=15_000)
@@ -107,6 +115,8 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             path = dl.value.path()
             doc = json.loads(Path(path).read_text())
             assert "estop" in json.dumps(doc)
+            at = {e["kind"]: e["update_index"] for e in doc["events"]}
+            assert at["paused"] == at["override"] == at["estop"] == paused_at
             page.screenshot(path=str(ARTIFACTS / "after-estop.png"))
             ctx.close()
     finally:
