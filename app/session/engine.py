@@ -70,6 +70,7 @@ class SessionEngine:
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
         self.started_by = control.actor  # who pressed start (or resume after a crash)
         self.awaiting = False  # a committed proposal waits for approve / reject
+        self.decisions = 0  # approve / reject decisions recorded (the manager waits on it)
         desc = plant.describe()
         self.bounds = desc.bounds
         self.knee_safe = desc.safe_params  # what every stop leaves the knee on
@@ -348,11 +349,12 @@ class SessionEngine:
         c = self.control
         if c.ending:
             return self._end()
-        if c.approve_mode is not None:
-            self.approve_mode, c.approve_mode = bool(c.approve_mode), None
-        if c.override is not None:
-            self._override(c.override, c.actor)
-            c.override = None
+        approve_mode = c.take("approve_mode")
+        if approve_mode is not None:
+            self.approve_mode = bool(approve_mode)
+        override = c.take("override")
+        if override is not None:
+            self._override(override, c.actor)
         if c.pause:
             return self._hold_pause(None)
         return None
@@ -371,9 +373,9 @@ class SessionEngine:
         while c.pause and not c.ending:
             c.wait(0.2)
             self._drain_faults()
-            if c.override is not None:
-                self._override(c.override, c.actor)
-                c.override = None
+            override = c.take("override")
+            if override is not None:
+                self._override(override, c.actor)
         if c.ending:
             return self._end()
         self._event("resumed", "tuning resumed", actor=c.actor)
@@ -500,14 +502,15 @@ class SessionEngine:
                     return end
         if c.ending:
             return self._end()
-        if c.override is not None and c.decision is None:  # replaces the proposal at once
-            params, c.override = c.override, None
-            self.proposed = None
-            self._override(params, c.actor, replaced=True)
-            records.approve_update(self.store, self.sid, self.k, self.params, self.snapshot())
-            self._state("running", None)
-            return None
-        decision, c.decision = c.decision, None
+        if c.decision is None:
+            override = c.take("override")
+            if override is not None:  # replaces the proposal at once
+                self.proposed = None
+                self._override(override, c.actor, replaced=True)
+                records.approve_update(self.store, self.sid, self.k, self.params, self.snapshot())
+                self._state("running", None)
+                return None
+        decision = c.take("decision")
         assert self.proposed is not None
         if decision == "approve":
             approved, self.params, self.proposed = self.proposed, self.proposed, None
@@ -527,4 +530,5 @@ class SessionEngine:
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())
         self._state("running", None)
+        self.decisions += 1
         return None

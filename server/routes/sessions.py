@@ -65,8 +65,8 @@ def _action(name: str) -> None:
         "pause": "Pause after the current impedance update.",
         "resume": "Resume a paused or interrupted session.",
         "stop": "Stop the session for good.",
-        "approve": "Apply the proposed update (approve mode).",
-        "reject": "Discard the proposed update (approve mode).",
+        "approve": "Apply the proposed update (approve mode); returns once it is applied.",
+        "reject": "Discard the proposed update (approve mode); returns once it is recorded.",
     }[name]
     router.add_api_route(
         f"/{{session_id}}/{name}",

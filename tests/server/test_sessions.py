@@ -4,7 +4,6 @@ scripted fake plant of tests/fakes.py (fast, no MuJoCo)."""
 from __future__ import annotations
 
 import io
-import time
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,6 +17,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from tests.fakes import BOUNDS, FakePlant
 from tests.server.conftest import CLINICIAN, assert_problem, login, make_app
+from tests.waiting import wait_for
 
 
 def _factory(spec: Any, patient: dict[str, Any], mode: str, seed: int, sid: str) -> FakePlant:
@@ -54,13 +54,11 @@ def _new_session(client: TestClient, **kw: Any) -> dict[str, Any]:
 
 
 def _wait(client: TestClient, sid: str, pred: Any, timeout_s: float = 20.0) -> dict[str, Any]:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
+    def reached() -> dict[str, Any] | None:
         s = client.get(f"/api/sessions/{sid}").json()
-        if pred(s):
-            return s  # type: ignore[no-any-return]
-        time.sleep(0.05)
-    raise AssertionError(f"session never reached the condition: {s}")
+        return s if pred(s) else None
+
+    return wait_for(reached, timeout_s, interval_s=0.05, what=f"session {sid} to reach {pred}")
 
 
 def test_bad_session_spec_is_422_and_stores_nothing(client: TestClient) -> None:
@@ -197,11 +195,13 @@ def test_pretrain_job_api(client: TestClient) -> None:
     assert "XX" in body["detail"]
     r = client.post("/api/pretrain", json={"patient_ids": ["nobody"], "mode": "level"})
     assert r.status_code == 202, r.text
-    job = r.json()
-    end = time.monotonic() + 20
-    while job["state"] in ("queued", "running") and time.monotonic() < end:
-        time.sleep(0.05)
-        job = client.get(f"/api/pretrain/{job['id']}").json()
+    jid = r.json()["id"]
+
+    def ended() -> dict[str, Any] | None:
+        job = client.get(f"/api/pretrain/{jid}").json()
+        return None if job["state"] in ("queued", "running") else job
+
+    job = wait_for(ended, 20, what="the pretrain job to end")
     assert job["state"] == "failed" and job["error"]  # no samples: the job says so
     assert client.get("/api/policies").json() == []
     assert_problem(client.get("/api/pretrain/nope"), 404)
@@ -213,12 +213,23 @@ def test_approve_mode_waits_for_the_clinician(client: TestClient) -> None:
     assert_problem(client.post(f"/api/sessions/{sid}/approve"), 409)  # not running
     client.post(f"/api/sessions/{sid}/start")
     s = _wait(client, sid, lambda s: s["proposed"] is not None)
-    held = s["update_index"]
-    time.sleep(0.3)
-    assert client.get(f"/api/sessions/{sid}").json()["update_index"] == held  # nothing applied
+    held, proposed = s["update_index"], s["proposed"]
     assert client.post(f"/api/sessions/{sid}/approve").status_code == 200
+    # a 200 means done: the approval is recorded and the proposal is the parameter history's
+    approved = [e for e in _events(client, sid) if e["kind"] == "approved"]
+    assert [e["update_index"] for e in approved] == [held]
+    assert client.get(f"/api/sessions/{sid}/updates").json()[held - 1]["params"] == proposed
     s = _wait(client, sid, lambda s: s["update_index"] > held and s["proposed"] is not None)
     assert client.post(f"/api/sessions/{sid}/reject").status_code == 200
-    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
-    assert "approved" in kinds and "rejected" in kinds
+    rejected = [e for e in _events(client, sid) if e["kind"] == "rejected"]
+    assert [e["update_index"] for e in rejected] == [s["update_index"]]
     client.post(f"/api/sessions/{sid}/stop")
+    # nothing was walked while the proposal waited: the next update's first cycle ended after
+    # the clinician's approval
+    doc = client.get(f"/api/sessions/{sid}/export.json").json()
+    ends = [c["t_end_wall_s"] for c in doc["gait_cycles"] if c["update_index"] == held + 1]
+    assert len(ends) == 4 and min(ends) > approved[0]["created_at"]
+
+
+def _events(client: TestClient, sid: str) -> list[dict[str, Any]]:
+    return client.get(f"/api/sessions/{sid}/events").json()  # type: ignore[no-any-return]
