@@ -8,7 +8,8 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 
 .DEFAULT_GOAL := help
-.PHONY: help venv run demo test test-fast lint format typecheck bench chromium clean device-emulator
+.PHONY: help venv run demo test test-fast lint format typecheck bench chromium clean device-emulator \
+	docker-check
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -36,22 +37,26 @@ demo: $(STAMP) ## headless demo: a full tuning session against the sim
 device-emulator: $(STAMP) ## run the MuJoCo walker behind the device protocol
 	$(PY) -m app device-emulator
 
-lint: $(STAMP) ## ruff lint and format check
+lint: $(STAMP) ## ruff lint and format check, hadolint on the Dockerfile
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+	$(VENV)/bin/hadolint Dockerfile
 
 format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-typecheck: $(STAMP) ## mypy on tuner, sim, app, server
+typecheck: $(STAMP) ## mypy on tuner, plant, sim, app, server and .ci
 	$(PY) -m mypy
 
-test: $(STAMP) chromium lint typecheck ## lint, typecheck and the whole suite (browser tests included)
+test: $(STAMP) chromium lint typecheck docker-check ## lint, typecheck, the image and the whole suite
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP) ## the suite without slow and browser tests
 	$(PY) -m pytest -q -m "not slow and not browser"
+
+docker-check: ## as root: build the Dockerfile on a local Debian base and run the image
+	$(PYTHON) .ci/docker_check.py --json test-artifacts/docker-check.json
 
 bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json and .md
 	$(PY) -m benchmarks
