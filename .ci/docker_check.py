@@ -63,8 +63,12 @@ class CheckError(RuntimeError):
     """A step of the check failed; the message says which and why."""
 
 
+T0 = time.monotonic()
+
+
 def log(msg: str) -> None:
-    print(f"docker-check: {msg}", flush=True)
+    """A progress line with the seconds since the check started."""
+    print(f"docker-check [{time.monotonic() - T0:6.1f} s]: {msg}", flush=True)
 
 
 def run(cmd: Sequence[str], *, capture: bool = False, **kw: Any) -> str:
@@ -203,6 +207,7 @@ def build_base(engine: Engine) -> None:
             cmd.append(mirror)
         log(f"debootstrap {SUITE} with {', '.join(BASE_PACKAGES)}")
         run(cmd, capture=True)
+        log("debootstrap done; copying the host's CA bundle and committing the base")
         shutil.copyfile(host_ca_bundle(), rootfs / CONTAINER_CA_BUNDLE.lstrip("/"))
         # Cheap slimming: the .debs, apt lists and documentation are not needed to run.
         for rel in (
@@ -512,7 +517,7 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
             raise CheckError(f"session ended {done['state']} after {n} updates: {done}")
         log(f"session {done['id']} {done['state']} ({done.get('reason')}) after {n} updates")
         check_exports(api, done["id"])
-        # restart of the container
+        log("exports fine; restarting the container")
         t2 = time.monotonic()
         engine.podman("restart", "--time", "20", name)
         wait_healthy(c, api, args.timeout)
@@ -522,6 +527,7 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
         if after != before:
             raise CheckError(f"data changed over the restart:\n{before}\n->\n{after}")
         # a new container on the same data, with another inner port: the HEALTHCHECK follows it
+        log(f"data survived the restart ({timings['restart_to_healthy_s']:.1f} s); new container")
         c.remove()
         port2 = free_port()
         c2 = Container(engine, f"{name}-b", data, port2, 8100)
@@ -567,7 +573,6 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
 
     timings: dict[str, float] = {}
-    t_all = time.monotonic()
     try:
         t = time.monotonic()
         installed = ensure_tools()
@@ -580,16 +585,20 @@ def main(argv: list[str] | None = None) -> int:
             t = time.monotonic()
             build_base(engine)
             timings["base_build_s"] = time.monotonic() - t
+            log(f"base image built in {timings['base_build_s']:.0f} s")
         t = time.monotonic()
         build_image(engine, args.python, args.dockerfile)
         timings["image_build_s"] = time.monotonic() - t
+        log(f"image built in {timings['image_build_s']:.0f} s")
         size_mb = engine.image_size_mb(IMAGE_TAG)
         base_mb = engine.image_size_mb(BASE_TAG)
+        t = time.monotonic()
         check_run(engine, args, timings)
+        timings["run_checks_s"] = time.monotonic() - t
     except CheckError as e:
         print(f"docker-check: FAILED: {e}", file=sys.stderr, flush=True)
         return 1
-    timings["total_s"] = time.monotonic() - t_all
+    timings["total_s"] = time.monotonic() - T0
     summary = {
         "timings_s": {k: round(v, 1) for k, v in timings.items()},
         "image_mb": round(size_mb, 1),
