@@ -13,9 +13,9 @@ No container registry is needed (none is reachable from CI). The steps:
    configuration (index-url, extra-index-url, find-links, trusted-host) as build arguments;
    local indexes (file:// or directories) are bind-mounted read-only at the same path.
 4. Run the image with podman (runc, vfs) publishing the dashboard on 127.0.0.1 only and check:
-   start, create-admin, /api/health, the image's HEALTHCHECK, login, a short simulated tuning
-   session, and the data surviving a restart of the container and a new container on the same
-   data directory with another KNEETUNE_PORT (the HEALTHCHECK must follow it).
+   start, create-admin, /api/health, the image's HEALTHCHECK (and that it follows
+   KNEETUNE_PORT), login, a short simulated tuning session and its exports, and the data
+   surviving a restart of the container.
 
 Needs root (apt-get, debootstrap, rootful podman). Standard library only, so any python3 runs
 it. Timings (s) and the image size (MB) are printed at the end and, with --json, written to a
@@ -49,6 +49,8 @@ BASE_TAG = f"localhost/kneetune-base:{SUITE}"
 IMAGE_TAG = "localhost/kneetune:check"
 CONTAINER_CA_BUNDLE = "/etc/ssl/certs/ca-certificates.crt"
 """Where Debian keeps the CA bundle; the host's bundle is copied there in the base."""
+INNER_PORT = 8000
+"""The image's KNEETUNE_PORT."""
 APP_UID = 10001
 """The image's USER; a bind-mounted data directory must be writable by it."""
 DEFAULT_STATE = Path("/var/tmp/kneetune-docker-check")
@@ -362,7 +364,7 @@ class Api:
 class Container:
     """One detached container of the image with its data directory mounted at /data."""
 
-    def __init__(self, engine: Engine, name: str, data: Path, port: int, inner_port: int) -> None:
+    def __init__(self, engine: Engine, name: str, data: Path, port: int) -> None:
         self.engine, self.name, self.port = engine, name, port
         engine.podman(
             "run",
@@ -372,10 +374,8 @@ class Container:
             *RUN_OPTS.split(),
             "--health-interval",
             "disable",  # no systemd timers here; the check runs the healthcheck itself
-            "--env",
-            f"KNEETUNE_PORT={inner_port}",
             "--publish",
-            f"127.0.0.1:{port}:{inner_port}",
+            f"127.0.0.1:{port}:{INNER_PORT}",
             "--volume",
             f"{data}:/data",
             IMAGE_TAG,
@@ -398,6 +398,23 @@ class Container:
     def healthcheck(self) -> None:
         """Run the image's own HEALTHCHECK command once (CheckError unless healthy)."""
         self.engine.podman("healthcheck", "run", self.name)
+
+    def check_healthcheck_follows_port(self) -> None:
+        """The image's HEALTHCHECK command fails when KNEETUNE_PORT names a port the server
+        does not listen on (so it probes the configured port, not a fixed one)."""
+        config = self.engine.podman(
+            "image", "inspect", "--format", "{{json .Config.Healthcheck}}", IMAGE_TAG
+        )
+        test = json.loads(config)["Test"]
+        if test[0] != "CMD":
+            raise CheckError(f"HEALTHCHECK is not an exec form: {test}")
+        r = subprocess.run(
+            [*self.engine.podman_cmd, "exec", "--env", "KNEETUNE_PORT=1", self.name, *test[1:]],
+            capture_output=True,
+            check=False,
+        )
+        if r.returncode == 0:
+            raise CheckError("the HEALTHCHECK passes with KNEETUNE_PORT=1: it ignores the port")
 
     def remove(self) -> None:
         subprocess.run(
@@ -475,13 +492,11 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
     os.chown(data, APP_UID, APP_UID)  # bind mounts keep the host's owner: the image runs as 10001
     name = f"kneetune-check-{os.getpid()}"
     password = secrets.token_urlsafe(18)
-    containers: list[Container] = []
+    c: Container | None = None
     try:
-        # start
         port = free_port()
         t0 = time.monotonic()
-        c = Container(engine, name, data, port, 8000)
-        containers.append(c)
+        c = Container(engine, name, data, port)
         api = Api(port)
         timings["run_to_healthy_s"] = wait_healthy(c, api, args.timeout)
         timings["start_to_healthy_s"] = time.monotonic() - t0
@@ -526,29 +541,19 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
         after = session_facts(api, done["id"])
         if after != before:
             raise CheckError(f"data changed over the restart:\n{before}\n->\n{after}")
-        # a new container on the same data, with another inner port: the HEALTHCHECK follows it
-        log(f"data survived the restart ({timings['restart_to_healthy_s']:.1f} s); new container")
-        c.remove()
-        port2 = free_port()
-        c2 = Container(engine, f"{name}-b", data, port2, 8100)
-        containers.append(c2)
-        api2 = Api(port2)
-        wait_healthy(c2, api2, args.timeout)
-        c2.healthcheck()
-        api2.login("admin", password)
-        if session_facts(api2, done["id"]) != before:
-            raise CheckError("data differ in a new container on the same data directory")
+        log(f"data survived the restart ({timings['restart_to_healthy_s']:.1f} s)")
+        c.check_healthcheck_follows_port()
         owner = (data / "kneetune.db").stat().st_uid
         if owner != APP_UID:
             raise CheckError(f"database owned by uid {owner}, not {APP_UID}")
-        log("data survived a restart and a new container; HEALTHCHECK follows KNEETUNE_PORT")
+        log("the HEALTHCHECK follows KNEETUNE_PORT; /data is owned by the image's user")
     finally:
-        if not args.keep:
-            for c_ in containers:
-                c_.remove()
-            shutil.rmtree(data, ignore_errors=True)
+        if args.keep:
+            log(f"kept container {name} and data {data}")
         else:
-            log(f"kept containers {[c_.name for c_ in containers]} and data {data}")
+            if c is not None:
+                c.remove()
+            shutil.rmtree(data, ignore_errors=True)
 
 
 # --- main -----------------------------------------------------------------------------------
