@@ -54,6 +54,8 @@ INNER_PORT = 8000
 APP_UID = 10001
 """The image's USER; a bind-mounted data directory must be writable by it."""
 DEFAULT_STATE = Path("/var/tmp/kneetune-docker-check")
+IP_FORWARD = Path("/proc/sys/net/ipv4/ip_forward")
+"""podman's bridge network (CNI) switches IPv4 forwarding on; the check restores it."""
 PIP_KEYS = ("index-url", "extra-index-url", "find-links", "trusted-host")
 END_STATES = ("succeeded", "failed", "stopped")
 PODMAN_OPTS = "--storage-driver vfs --runtime runc --cgroup-manager cgroupfs --events-backend file"
@@ -493,6 +495,7 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
     name = f"kneetune-check-{os.getpid()}"
     password = secrets.token_urlsafe(18)
     c: Container | None = None
+    forwarding = IP_FORWARD.read_text().strip() if IP_FORWARD.exists() else None
     try:
         port = free_port()
         t0 = time.monotonic()
@@ -554,6 +557,8 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
             if c is not None:
                 c.remove()
             shutil.rmtree(data, ignore_errors=True)
+            if forwarding == "0" and IP_FORWARD.read_text().strip() != "0":
+                IP_FORWARD.write_text("0\n")  # podman's bridge turned it on; put it back
 
 
 # --- main -----------------------------------------------------------------------------------
