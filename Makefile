@@ -6,6 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
 PORT ?= 8000
+DOCKER_CHECK ?= 1
 # The OSL device agent: its own program and venv (opensourceleg pins numpy < 2), its own lock.
 OSL_DIR := agents/osl
 OSL_VENV := $(OSL_DIR)/.venv
@@ -16,7 +17,7 @@ OSL_KEY ?= osl-offline-key
 
 .DEFAULT_GOAL := help
 .PHONY: help venv run demo test test-fast lint format typecheck bench chromium clean device-emulator \
-	osl-venv osl-agent osl-test
+	osl-venv osl-agent osl-test docker-check
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -59,23 +60,27 @@ osl-test: $(OSL_STAMP) ## the OSL agent's own tests and type check, in its venv
 	cd $(OSL_DIR) && .venv/bin/python -m pytest -q
 	cd $(OSL_DIR) && .venv/bin/python -m mypy
 
-lint: $(STAMP) ## ruff lint, format check and vulture (dead code)
+lint: $(STAMP) ## ruff lint and format check, vulture (dead code), hadolint on the Dockerfile
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m vulture
+	$(VENV)/bin/hadolint Dockerfile
 
 format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-typecheck: $(STAMP) ## mypy on tuner, sim, app, server
+typecheck: $(STAMP) ## mypy on tuner, plant, sim, app, server and .ci
 	$(PY) -m mypy
 
-test: $(STAMP) chromium lint typecheck osl-test ## lint, typecheck, the agent's tests, the whole suite
+test: $(STAMP) chromium lint typecheck osl-test $(if $(filter 1,$(DOCKER_CHECK)),docker-check) ## lint, typecheck, the agent's tests, the image (DOCKER_CHECK=0 skips it), the whole suite
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP) ## the suite without slow and browser tests
 	$(PY) -m pytest -q -m "not slow and not browser"
+
+docker-check: ## as root: build the Dockerfile on a local Debian base and run the image
+	$(PYTHON) .ci/docker_check.py --json test-artifacts/docker-check.json
 
 bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json and .md
 	$(PY) -m benchmarks
