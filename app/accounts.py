@@ -207,11 +207,33 @@ class Accounts:
         if not sets:
             return self.get(user_id)
         with self._store.transaction() as db:
+            self._guard_last_admin(db, user_id, sets)
             cols = ", ".join(f"{k} = ?" for k in sets)
             db.execute(f"UPDATE users SET {cols} WHERE id = ?", [*sets.values(), user_id])
             if password is not None or active is False:
                 db.execute("DELETE FROM auth_tokens WHERE user_id = ?", [user_id])
         return self.get(user_id)
+
+    def _guard_last_admin(self, db: Any, user_id: int, sets: dict[str, Any]) -> None:
+        """Refuse (inside the caller's transaction) to demote or deactivate the last active
+        admin: without one, only the command line could manage accounts again."""
+        demote = sets.get("role", "admin") != "admin" or sets.get("active", 1) == 0
+        if not demote:
+            return
+        row = db.execute("SELECT role, active FROM users WHERE id = ?", [user_id]).fetchone()
+        if row is None or row[0] != "admin" or not row[1]:
+            return
+        others = db.execute(
+            "SELECT count(*) FROM users WHERE role = 'admin' AND active = 1 AND id != ?",
+            [user_id],
+        ).fetchone()[0]
+        if not others:
+            raise ConflictError(
+                "this is the last active admin: demoting or deactivating it would leave "
+                "nobody able to manage accounts",
+                field="role" if "role" in sets else "active",
+                fix="make another user an admin first",
+            )
 
     def authenticate(self, username: str, password: str) -> User:
         """Return the user when the password matches; AuthError otherwise (same message for

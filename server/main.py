@@ -28,7 +28,17 @@ from server.config import ServerSettings
 from server.context import Context
 from server.limits import BodyLimit
 from server.pose_tap import tapping_factory
-from server.routes import auth, catalog, patients, policies, pretrain, sessions, stream, users
+from server.routes import (
+    auth,
+    catalog,
+    clinic,
+    patients,
+    policies,
+    pretrain,
+    sessions,
+    stream,
+    users,
+)
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
@@ -94,7 +104,7 @@ def create_app(
         """Liveness probe (public)."""
         return {"ok": True}
 
-    for module in (auth, users, patients, catalog, policies, pretrain, sessions, stream):
+    for module in (auth, users, patients, catalog, policies, pretrain, sessions, clinic, stream):
         app.include_router(module.router)
 
     static_dir = server_settings.static_dir

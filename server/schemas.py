@@ -71,6 +71,9 @@ class PatientIn(Strict):
     side: Literal["left", "right"] | None = Field(None, description="prosthetic side")
     body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
+    cadence_steps_per_min: float | None = Field(
+        None, ge=40.0, le=160.0, allow_inf_nan=False, description="walking cadence, steps/min"
+    )
     notes: str = Field("", max_length=4000)
     data: dict[str, Any] | None = Field(None, description="free-form extra fields (JSON)")
 
@@ -86,6 +89,7 @@ class PatientPatch(Strict):
     side: Literal["left", "right"] | None = None
     body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
+    cadence_steps_per_min: float | None = Field(None, ge=40.0, le=160.0, allow_inf_nan=False)
     notes: str | None = Field(None, max_length=4000)
     data: dict[str, Any] | None = None
 
@@ -116,6 +120,15 @@ class OverrideIn(Strict):
 
 class ApproveModeIn(Strict):
     on: bool
+    pending: Literal["approve", "reject"] | None = Field(
+        None, description="turning approve mode off: apply or discard the waiting proposal"
+    )
+
+
+class ApproveIn(Strict):
+    params: ParamsIn | None = Field(
+        None, description="the clinician's edit of the proposal (all 12 values); null: as is"
+    )
 
 
 class Open(BaseModel):
@@ -131,6 +144,7 @@ class PatientOut(Open):
     side: str | None
     body_mass_kg: float | None
     height_m: float | None
+    cadence_steps_per_min: float | None = None
     notes: str
     data: dict[str, Any]
     created_at: float = Field(description="Unix s")
@@ -156,6 +170,15 @@ class SessionDetail(SessionOut):
     live: bool = Field(description="a worker thread is running it in this process")
     proposed: dict[str, dict[str, float]] | None = Field(
         description="parameters waiting for approve or reject (approve mode)"
+    )
+    proposal: dict[str, Any] | None = Field(
+        None,
+        description="the waiting proposal with its explanation per phase "
+        "(app.session.explain), or null",
+    )
+    approve_mode: bool | None = Field(None, description="approve mode in force (or asked for)")
+    params: dict[str, dict[str, float]] | None = Field(
+        None, description="parameters applied now (live sessions only)"
     )
 
 

@@ -24,6 +24,7 @@ class Control:
     interrupt: bool = False  # server shutdown: end as "interrupted", resumable
     override: ImpedanceParams | None = None
     decision: str | None = None  # "approve" | "reject" while a proposal waits
+    approved_params: ImpedanceParams | None = None  # the clinician's edit of the proposal
     actor: str = "system"
     approve_mode: bool | None = None  # a pending change of approve mode
 

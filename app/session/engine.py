@@ -24,6 +24,7 @@ from app.session.control import Control
 from app.session.decide import decide
 from app.session.learners import make_learners, restore_learners
 from app.session.observe import Observation, Targets, observe
+from app.session.proposal import approval_message
 from app.session.specs import SessionSpec
 from app.storage.store import Store
 from plant.protocol import Plant, is_linked
@@ -313,6 +314,8 @@ class SessionEngine:
             return None
         self.bad_walks = 0
         self.k += 1
+        if self.control.approve_mode is not None:  # a change that came during the walk
+            self.approve_mode, self.control.approve_mode = bool(self.control.approve_mode), None
         step = self._decide(obs)
         records.commit_update(
             self.store,
@@ -342,6 +345,7 @@ class SessionEngine:
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""
         self.awaiting = True
+        self.bus.publish(self.sid, approval_message(self, True, self.k))
         try:
             return self._hold_for_decision()
         finally:
@@ -350,7 +354,11 @@ class SessionEngine:
     def _hold_for_decision(self) -> str | None:
         c = self.control
         self._state("running", "awaiting approval")
+        auto = False
         while c.decision is None and not c.ending:
+            if c.approve_mode is False:  # turned off before this proposal reached anyone
+                auto = True
+                break
             c.wait(0.2)
             if c.pause:
                 end = self._hold_pause("awaiting approval")
@@ -358,24 +366,50 @@ class SessionEngine:
                     return end
         if c.ending:
             return self._end()
-        decision, c.decision = c.decision, None
+        decision, c.decision = ("approve" if auto else c.decision), None
+        edited, c.approved_params = c.approved_params, None
+        if c.approve_mode is not None:
+            self.approve_mode, c.approve_mode = bool(c.approve_mode), None
         assert self.proposed is not None
         if decision == "approve":
-            approved, self.params, self.proposed = self.proposed, self.proposed, None
+            approved = self.proposed if edited is None else edited
+            if edited is not None:
+                self._mark_off_policy(approved)
+            self.params, self.proposed = approved, None
             records.approve_update(self.store, self.sid, self.k, approved, self.snapshot())
-            self._event("approved", "proposed parameters applied", actor=c.actor)
+            if auto:
+                msg = "proposed parameters applied: approve mode was turned off"
+            elif edited is not None:
+                msg = "proposed parameters applied as edited by the clinician"
+            else:
+                msg = "proposed parameters applied"
+            details = {"params": approved.to_mapping()} if edited is not None else None
+            self._event("approved", msg, actor=c.actor, details=details)
             if not self._apply(approved):
                 return self._end()
         else:
-            for t in self.tuners:
-                if t.pending is not None:
-                    t.pending.u = [0.0, 0.0, 0.0]
-                    t.pending.g = t.cost(np.asarray(t.pending.x), np.zeros(3))
-                    t.pending.on_policy = False  # u = 0 really happened: usable offline
+            self._mark_off_policy(self.params)
             self._event(
                 "rejected", "proposed parameters rejected; kept the current ones", actor=c.actor
             )
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())
+        self.bus.publish(
+            self.sid, approval_message(None, self.approve_mode, self.k, decision, c.actor)
+        )
         self._state("running", None)
         return None
+
+    def _mark_off_policy(self, applied: ImpedanceParams) -> None:
+        """The clinician chose the parameters (reject keeps them, edit changes the proposal):
+        the pending transitions get the action that really happened, usable offline but not
+        the learner's own (never fed back online)."""
+        from tuner.costs import delta_to_action
+
+        cur, new = self.params.to_array(), applied.to_array()
+        for i, t in enumerate(self.tuners):
+            if t.pending is not None:
+                u = np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
+                t.pending.u = u.tolist()
+                t.pending.g = t.cost(np.asarray(t.pending.x), u)
+                t.pending.on_policy = False

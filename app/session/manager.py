@@ -26,11 +26,13 @@ from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.learners import pretrained_h
 from app.session.plants import make_plant
+from app.session.proposal import approval_message, proposal_view
+from app.session.simbody import with_patient_body
 from app.session.specs import DevicePlantSpec, SessionSpec, SimPlantSpec, parse_spec
 from app.settings import Settings
 from app.storage.store import Store, new_id
 from plant.protocol import Plant
-from plant.types import ImpedanceParams, OutOfBoundsError, PlantError
+from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
 
 
 def _owner_alive(row: dict[str, Any]) -> bool:
@@ -45,6 +47,18 @@ def _owner_alive(row: dict[str, Any]) -> bool:
     except PermissionError:  # exists, owned by someone else
         return True
     return True
+
+
+def _fix_for(state: str) -> str:
+    """What the clinician can do with a session that cannot start, by its state."""
+    if state in ("paused", "interrupted"):
+        return "press Resume to continue this session"
+    if state == "running":
+        return "the session is already running"
+    return (
+        "this session has ended and cannot be restarted: create a new session "
+        "(it can start from this session's final parameters)"
+    )
 
 
 PlantFactory = Callable[[SimPlantSpec | DevicePlantSpec, dict[str, Any], str, int], Plant]
@@ -113,7 +127,7 @@ class SessionManager:
             raise ConflictError(
                 f"cannot {action} session {sid!r} in state {state!r}",
                 field="state",
-                fix="start or resume the session first",
+                fix="start the session first" if state == "created" else _fix_for(state),
             )
         return w
 
@@ -124,7 +138,7 @@ class SessionManager:
     def create(self, spec: SessionSpec | dict[str, Any], actor: str) -> dict[str, Any]:
         """Validate the spec, check the patient, store the session in state created."""
         s = parse_spec(spec)
-        self.store.get_patient(s.patient_id)
+        s = with_patient_body(s, self.store.get_patient(s.patient_id))
         if s.initial_params is not None:
             init = s.initial()
             assert init is not None
@@ -225,7 +239,7 @@ class SessionManager:
             raise ConflictError(
                 f"session {sid!r} is {state}, not created",
                 field="state",
-                fix="use resume for paused or interrupted sessions",
+                fix=_fix_for(state),
             )
         self._launch(sid, actor, None)
         self._audit(actor, "start", sid)
@@ -251,7 +265,7 @@ class SessionManager:
             raise ConflictError(
                 f"cannot resume session {sid!r} in state {row['state']!r}",
                 field="state",
-                fix="only paused or interrupted sessions resume",
+                fix="only paused or interrupted sessions resume; " + _fix_for(row["state"]),
             )
         self._audit(actor, "resume", sid)
         return self.get(sid)
@@ -323,39 +337,89 @@ class SessionManager:
         self._audit(actor, "override", sid, params=params.to_mapping())
         return self.get(sid)
 
-    def set_approve_mode(self, sid: str, on: bool, actor: str) -> dict[str, Any]:
+    def set_approve_mode(
+        self, sid: str, on: bool, actor: str, pending: str | None = None
+    ) -> dict[str, Any]:
+        """Turn approve mode on or off. Turning it off while a proposal waits (or is about to)
+        needs pending = "approve" or "reject": the proposal is applied or discarded at once,
+        never left waiting. Every open tab learns of the change through an `approval`
+        message."""
         w = self._require_worker(sid, "change approve mode of")
-        w.control.set(approve_mode=bool(on), actor=actor)
-        self._audit(actor, "approve_mode", sid, on=bool(on))
+        if pending not in (None, "approve", "reject"):
+            raise InvalidInputError(
+                f"pending={pending!r}", field="pending", fix="use approve or reject"
+            )
+        waiting = w.engine.proposed is not None
+        if not on and waiting and pending is None:
+            raise ConflictError(
+                f"session {sid!r} has a proposal waiting for approval",
+                field="pending",
+                fix="say whether to apply (approve) or discard (reject) the waiting proposal "
+                "when turning approve mode off",
+            )
+        fields: dict[str, Any] = {"approve_mode": bool(on), "actor": actor}
+        if not on and waiting and pending is not None:
+            fields["decision"] = pending
+        w.control.set(**fields)
+        self._audit(actor, "approve_mode", sid, on=bool(on), pending=fields.get("decision"))
+        self.bus.publish(
+            sid, approval_message(w.engine, bool(on), w.engine.k, fields.get("decision"), actor)
+        )
         return self.get(sid)
 
-    def _decide(self, sid: str, decision: str, actor: str) -> dict[str, Any]:
+    def _decide(
+        self, sid: str, decision: str, actor: str, params: ImpedanceParams | None = None
+    ) -> dict[str, Any]:
         w = self._require_worker(sid, decision)
         if w.engine.proposed is None or not w.engine.awaiting:
             raise ConflictError(
                 f"session {sid!r} has no proposal waiting",
                 field="proposed",
-                fix="wait for the next proposed update",
+                fix="nothing to decide: it was decided already (perhaps in another tab) "
+                "or the next proposal is not ready yet",
             )
-        w.control.set(decision=decision, actor=actor)
-        self._audit(actor, decision, sid)
+        if params is not None:
+            bad = w.plant.describe().bounds.violations(params)
+            if bad:
+                raise InvalidInputError(
+                    "edited proposal outside the plant's bounds: " + "; ".join(bad),
+                    field="params",
+                    fix="choose values inside the ranges shown",
+                )
+        w.control.set(decision=decision, approved_params=params, actor=actor)
+        extra = {} if params is None else {"params": params.to_mapping()}
+        self._audit(actor, decision, sid, update_index=w.engine.k, **extra)
         return self.get(sid)
 
-    def approve(self, sid: str, actor: str) -> dict[str, Any]:
-        return self._decide(sid, "approve", actor)
+    def approve(
+        self, sid: str, actor: str, params: ImpedanceParams | None = None
+    ) -> dict[str, Any]:
+        """Apply the waiting proposal, or the clinician's edit of it (bounds-checked)."""
+        return self._decide(sid, "approve", actor, params)
 
     def reject(self, sid: str, actor: str) -> dict[str, Any]:
         return self._decide(sid, "reject", actor)
 
     # -- queries --------------------------------------------------------------------------
+    def live_params(self, sid: str) -> tuple[ImpedanceParams, ParamBounds]:
+        """The parameters applied now and the plant's bounds (running or paused sessions)."""
+        w = self._require_worker(sid, "adjust")
+        return w.engine.params, w.plant.describe().bounds
+
     def get(self, sid: str) -> dict[str, Any]:
         row = self.store.get_session(sid)
         w = self._worker(sid)
         row["live"] = w is not None
-        row["proposed"] = None
-        proposed = w.engine.proposed if w is not None and w.engine.awaiting else None
-        if proposed is not None:  # only once committed and waiting (update_index is its own)
-            row["proposed"] = proposed.to_mapping()
+        view = None if w is None else proposal_view(w.engine)
+        # only once committed and waiting (update_index is its own)
+        row["proposed"] = None if view is None else view["params"]
+        row["proposal"] = view
+        row["approve_mode"] = (
+            bool(row["spec"].get("approve_mode")) if w is None else w.engine.approve_mode
+        )
+        if w is not None and w.control.approve_mode is not None:
+            row["approve_mode"] = bool(w.control.approve_mode)  # asked for, not yet seen
+        row["params"] = None if w is None else w.engine.params.to_mapping()
         return row
 
     def list(self, patient_id: str | None = None) -> builtins.list[dict[str, Any]]:

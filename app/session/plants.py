@@ -1,6 +1,8 @@
 """The plant factory: a session spec's plant section -> a Plant.
 
-kind "sim" builds sim.plant.SimPlant for the named patient preset; kind "device" connects
+kind "sim" builds sim.plant.SimPlant for the named patient preset, with the body frozen into
+the spec at creation (app.session.simbody: the patient's mass, height, side and cadence) when
+there is one; kind "device" connects
 app.device.plant.DeviceLinkPlant to a prosthesis controller (or the emulator). Imports are
 local so the app works without MuJoCo loaded until a simulated session starts.
 """
@@ -26,7 +28,7 @@ def make_plant(
     record_poses asks a sim plant for body poses per cycle (the 3D view); a device ignores it.
     """
     if isinstance(plant, SimPlantSpec):
-        from sim.patients import UnknownPatientError, get_patient
+        from sim.patients import UnknownPatientError, get_patient, with_changes
         from sim.plant import SimPlant
 
         try:
@@ -35,6 +37,8 @@ def make_plant(
             raise InvalidInputError(
                 str(e), field="plant.preset", fix="use a listed preset"
             ) from None
+        if plant.body is not None:
+            person = with_changes(person, **plant.body.model_dump(exclude={"from_patient"}))
         return SimPlant(person, mode=mode, seed=seed, pace=plant.pace, record_poses=record_poses)
     from app.device.plant import DeviceLinkPlant
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from app.bus import Bus
+from app.plain import clinician_text
 from app.session.observe import Observation
 from app.session.phase_tuner import PhaseTuner
 from app.session.specs import SessionSpec
@@ -72,6 +73,7 @@ def publish_event(bus: Bus, ev: dict[str, Any]) -> None:
             "phase": ev["phase"],
             "actor": ev["actor"],
             "message": ev["message"],
+            "text": clinician_text(ev["kind"], ev["phase"], ev["message"], ev["actor"]),
             "update_index": ev["update_index"],
         },
     )
@@ -303,6 +305,7 @@ def publish_update(bus: Bus, sid: str, k: int, step: Step) -> None:
                 "phase": phase,
                 "actor": "tuner",
                 "message": message,
+                "text": clinician_text(kind, phase, message, "tuner"),
                 "update_index": k,
             },
         )

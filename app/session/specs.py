@@ -15,15 +15,36 @@ from app.errors import InvalidInputError
 from plant.types import PHASES, ImpedanceParams, PlantError, phase_index
 
 MODES = ("level", "ramp_up", "ramp_down")
+PAIRING_KEY_MIN_CHARS = 8
+"""Shortest pairing key the device link accepts (app.device.protocol.pairing_key_bytes)."""
+
+
+class SimBody(BaseModel):
+    """The body the simulated walker uses in place of its preset's (app.session.simbody)."""
+
+    model_config = ConfigDict(extra="forbid")
+    body_mass_kg: float = Field(ge=45.0, le=130.0)
+    height_m: float = Field(ge=1.45, le=2.05)
+    side: Literal["left", "right"]
+    cadence_steps_per_min: float = Field(ge=85.0, le=125.0)
+    from_patient: list[str] = Field(
+        default_factory=list, description="fields taken from the patient record"
+    )
 
 
 class SimPlantSpec(BaseModel):
-    """The MuJoCo walker; pace None runs as fast as possible, 1.0 real time."""
+    """The MuJoCo walker; pace None runs as fast as possible, 1.0 real time.
+
+    use_patient_body: walk the preset with the patient's mass, height, side and cadence
+    (filled into body at creation); false walks the preset exactly as defined.
+    """
 
     model_config = ConfigDict(extra="forbid")
     kind: Literal["sim"] = "sim"
     preset: str = "default"
     pace: float | None = Field(default=1.0, gt=0)
+    use_patient_body: bool = True
+    body: SimBody | None = None
 
 
 class DevicePlantSpec(BaseModel):
@@ -32,7 +53,10 @@ class DevicePlantSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
     kind: Literal["device"] = "device"
     address: str = "ws://127.0.0.1:8765"
-    pairing_key: str = Field(min_length=1)
+    pairing_key: str = Field(
+        min_length=PAIRING_KEY_MIN_CHARS,
+        description=f"the key shown by the device (at least {PAIRING_KEY_MIN_CHARS} characters)",
+    )
     timeout_s: float = Field(default=5.0, gt=0)
 
 

@@ -24,7 +24,16 @@ from app.errors import InvalidInputError, NotFoundError
 from app.storage.jsoncol import decode_row, dumps, loads
 from app.storage.migrate import migrate
 
-PATIENT_FIELDS = ("name", "preset", "body_mass_kg", "height_m", "side", "notes", "data")
+PATIENT_FIELDS = (
+    "name",
+    "preset",
+    "body_mass_kg",
+    "height_m",
+    "cadence_steps_per_min",
+    "side",
+    "notes",
+    "data",
+)
 SIDES = ("left", "right")
 
 
@@ -126,7 +135,11 @@ class Store:
             raise InvalidInputError(
                 f"side {data['side']!r} is not valid", field="side", fix="use left or right"
             )
-        for key, lo, hi in (("body_mass_kg", 20.0, 250.0), ("height_m", 1.0, 2.3)):
+        for key, lo, hi in (
+            ("body_mass_kg", 20.0, 250.0),
+            ("height_m", 1.0, 2.3),
+            ("cadence_steps_per_min", 40.0, 160.0),
+        ):
             v = data.get(key)
             if v is not None and not (isinstance(v, (int, float)) and lo <= v <= hi):
                 raise InvalidInputError(

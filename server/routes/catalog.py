@@ -7,13 +7,17 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from app.plain import OPTION_TEXT, PHASE_NAMES, STATUS_TEXT
+from app.report.data import target_boxes
+from app.session.adjust import ADJUSTMENTS
+from app.session.specs import PAIRING_KEY_MIN_CHARS
 from plant.types import PARAM_NAMES, PHASES
 from server.deps import CurrentUser
 from server.problems import ApiError
 from server.schemas import PROBLEMS
 from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PRESETS
-from tuner.normative import CITATION, CURVE_NAMES, load_curve, target_time_features
+from tuner.normative import CITATION, CURVE_NAMES, load_curve
 from tuner.rules import TargetSet
 
 router = APIRouter(prefix="/api", tags=["catalog"], responses=PROBLEMS)
@@ -48,6 +52,11 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
         "initial_policies": ["zero", "random", "pretrained"],
         "target": {"peak_deg": target.peak_deg, "duration_pct": 100.0 * target.duration_frac},
         "max_updates_default": 135,
+        "phase_names": PHASE_NAMES,
+        "option_text": OPTION_TEXT,
+        "status_text": STATUS_TEXT,
+        "adjustments": [a.to_dict() for a in ADJUSTMENTS.values()],
+        "pairing_key_min_chars": PAIRING_KEY_MIN_CHARS,
     }
 
 
@@ -64,21 +73,7 @@ def normative(name: str, user: CurrentUser) -> dict[str, Any]:
             fix=f"use one of {', '.join(CURVE_NAMES)}",
         )
     curve = load_curve(name)
-    feats = target_time_features(curve)
-    t = TargetSet()
-    targets = []
-    for i, phase in enumerate(PHASES):
-        deg = float(feats.peak_angle_deg[i])
-        pct = 100.0 * float(feats.peak_time_frac[i])
-        targets.append(
-            {
-                "phase": phase,
-                "peak_angle_deg": deg,
-                "peak_time_pct": pct,
-                "deg_range": [deg - t.peak_deg, deg + t.peak_deg],
-                "pct_range": [pct - 100.0 * t.duration_frac, pct + 100.0 * t.duration_frac],
-            }
-        )
+    targets = target_boxes(name)
     return {
         "name": curve.name,
         "pct": curve.pct.tolist(),

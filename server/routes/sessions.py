@@ -21,6 +21,7 @@ from server.deps import Ctx, CurrentUser
 from server.pose_tap import launching
 from server.schemas import (
     PROBLEMS,
+    ApproveIn,
     ApproveModeIn,
     AuditOut,
     EventOut,
@@ -78,7 +79,6 @@ def _action(name: str) -> None:
         "resume": "Resume a paused or interrupted session.",
         "stop": "Stop the session for good.",
         "estop": "Emergency stop: reset the plant to the safe parameters at once and stop.",
-        "approve": "Apply the proposed update (approve mode).",
         "reject": "Discard the proposed update (approve mode).",
     }[name]
     router.add_api_route(
@@ -90,8 +90,21 @@ def _action(name: str) -> None:
     )
 
 
-for _name in ("start", "pause", "resume", "stop", "estop", "approve", "reject"):
+for _name in ("start", "pause", "resume", "stop", "estop", "reject"):
     _action(_name)
+
+
+@router.post("/{session_id}/approve", response_model=SessionDetail)
+def approve_session(
+    session_id: str, user: CurrentUser, ctx: Ctx, body: ApproveIn | None = None
+) -> dict[str, Any]:
+    """Apply the proposed update (approve mode), or, with `params`, the clinician's edit of
+    it (checked against the plant's bounds)."""
+    params = None
+    if body is not None and body.params is not None:
+        params = ImpedanceParams.from_mapping(body.params.model_dump())
+    ctx.manager.approve(session_id, user.username, params)
+    return ctx.manager.get(session_id)
 
 
 @router.put("/{session_id}/override", response_model=SessionDetail)
@@ -106,8 +119,9 @@ def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> 
 def approve_mode(
     session_id: str, body: ApproveModeIn, user: CurrentUser, ctx: Ctx
 ) -> dict[str, Any]:
-    """In approve mode each proposed update waits for approve or reject."""
-    ctx.manager.set_approve_mode(session_id, body.on, user.username)
+    """In approve mode each proposed update waits for approve or reject. Turning it off while
+    a proposal waits needs `pending`: "approve" applies it, "reject" discards it."""
+    ctx.manager.set_approve_mode(session_id, body.on, user.username, body.pending)
     return ctx.manager.get(session_id)
 
 
@@ -178,5 +192,5 @@ def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     plant = (s.get("spec") or {}).get("plant") or {}
     if ctx.viewer is None or plant.get("kind") != "sim":
         return {"url": None}
-    ctx.viewer.watch(session_id, walker_geometry(str(plant.get("preset", "default"))))
+    ctx.viewer.watch(session_id, walker_geometry(SimPlantSpec.model_validate(plant)))
     return {"url": ctx.viewer.url}

@@ -1,0 +1,148 @@
+"""Plain language for clinicians (issue 13): phase names, option explanations, the state of a
+phase against its target, and event texts.
+
+The tuner's own messages (app.session.decide, tuner.online) stay in the log as written (they
+are exact); clinician_text() gives the sentence shown beside them in the dashboard and the
+report. The browser receives these tables from GET /api/catalog, so this module is the one
+source of the wording.
+"""
+
+from __future__ import annotations
+
+import re
+
+PHASE_NAMES = {
+    "STF": "stance flexion",
+    "STE": "stance extension",
+    "SWF": "swing flexion",
+    "SWE": "swing extension",
+}
+"""The four FSM phases by their codes."""
+
+OPTION_TEXT = {
+    "features": {
+        "time": "peak angle and its timing: the paper's 2-number state of each phase",
+        "harmonic": "shape of the phase's curve (2 harmonics): follows the whole curve",
+    },
+    "algorithm": {
+        "pice": "PICE (Li et al. 2022): learns a policy with safe, constrained changes",
+        "lspi": "LSPI: plain least-squares policy iteration (a baseline for comparison)",
+    },
+    "initial_policy": {
+        "zero": "start with no knowledge: the first changes are exploration",
+        "random": "start from a random admissible policy (for experiments)",
+        "pretrained": "start from a policy learned offline from earlier sessions",
+    },
+    "mode": {
+        "level": "level walking",
+        "ramp_up": "walking up a 5 deg ramp",
+        "ramp_down": "walking down a 5 deg ramp",
+    },
+}
+"""One-line explanations of the new-session options."""
+
+STATUS_TEXT = {
+    "learning": "learning: the tuner explores and improves its policy",
+    "deployed": "deployed: learning paused, the learned policy acts",
+    "success": "in target 8 of the last 10 updates: parameters held",
+    "reset": "safety reset: parameters back to the safe set",
+    "fixed": "not tuned: parameters fixed",
+}
+
+
+def phase_label(code: str | None) -> str:
+    """'STF (stance flexion)', or '' for no phase."""
+    if not code:
+        return ""
+    name = PHASE_NAMES.get(code)
+    return f"{code} ({name})" if name else code
+
+
+def target_text(
+    peak_error_deg: float | None,
+    time_error_pct: float | None,
+    peak_tol_deg: float,
+    time_tol_pct: float,
+) -> str:
+    """'in target', or 'out by X deg' / 'late by X % of the cycle' beyond the target box."""
+    if peak_error_deg is None or time_error_pct is None:
+        return "no data yet"
+    parts = []
+    over = abs(peak_error_deg) - peak_tol_deg
+    if over > 0:
+        parts.append(
+            f"{'too much' if peak_error_deg > 0 else 'too little'} flexion: out by {over:.1f} deg"
+        )
+    late = abs(time_error_pct) - time_tol_pct
+    if late > 0:
+        parts.append(
+            f"peak {'late' if time_error_pct > 0 else 'early'} by {late:.1f} % of the cycle"
+        )
+    return "in target" if not parts else "; ".join(parts)
+
+
+def _reason(decision: str) -> str:
+    d = decision.lower()
+    if "slope" in d and "below zero" in d:
+        return "its cost is steadily falling"
+    if "mean cost" in d and "<" in d:
+        return "its cost is already low"
+    if "safety reset" in d:
+        return "after a safety reset"
+    if "outside the target set" in d:
+        m = re.search(r"for (\d+) updates", d)
+        n = m.group(1) if m else "many"
+        return f"the learned policy kept it out of target for {n} updates"
+    if "no longer decreasing" in d:
+        return "its cost stopped falling"
+    return decision
+
+
+def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") -> str:
+    """The sentence a clinician reads for one event (kinds of docs/stream-messages.md)."""
+    ph = phase_label(phase)
+    who = f" by {actor}" if actor and actor not in ("tuner", "system", "plant") else ""
+    if kind == "early_stop":
+        return f"learning paused for {ph}: {_reason(message.split(': ', 1)[-1])}"
+    if kind == "learning_reactivated":
+        return f"learning resumed for {ph}: {_reason(message.split(': ', 1)[-1])}"
+    if kind == "policy_update":
+        m = re.search(r"(\d+)\s*$", message)
+        return f"{ph}: the tuner improved its policy" + (f" (#{m.group(1)})" if m else "")
+    if kind == "phase_success":
+        return f"{ph} is in target in 8 of the last 10 updates"
+    if kind == "safety_reset":
+        m = re.search(r"peak error ([+-][\d.]+) deg beyond the ([\d.]+) deg", message)
+        if m:
+            return (
+                f"{ph} bent {m.group(1)} deg off target, beyond the {m.group(2)} deg safety "
+                "limit: all parameters went back to the safe set"
+            )
+        return f"{ph}: safety limit passed, parameters back to the safe set"
+    if kind == "estop":
+        return f"EMERGENCY STOP{who}: knee set to the safe parameters; the session has ended"
+    if kind == "override":
+        return f"parameters set by hand{who}"
+    if kind == "approved":
+        return (
+            f"proposal approved{who}"
+            + (" with edits" if "edited" in message else "")
+            + (" (approve mode turned off)" if "turned off" in message else "")
+        )
+    if kind == "rejected":
+        return f"proposal rejected{who}: the current parameters stay"
+    if kind == "link_lost":
+        return "connection to the knee lost: tuning paused until it is back"
+    if kind == "link_restored":
+        return "connection to the knee is back: parameters sent again, tuning continues"
+    if kind == "fault":
+        return f"the knee or the walk reported a problem: {message.split(': ', 1)[-1]}"
+    if kind == "succeeded":
+        return "tuning done: " + message
+    if kind == "failed":
+        return "session ended without success: " + message.split(": ", 1)[-1]
+    if kind in ("started", "resumed", "paused", "stopped", "resumed_after_crash"):
+        return message + who
+    if kind == "interrupted":
+        return "the server stopped during the session: press Resume to continue"
+    return message

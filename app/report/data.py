@@ -1,0 +1,214 @@
+"""Everything the session report shows, gathered from storage into one plain dict.
+
+Sections (issue 13): identity (patient, session, dates, duration, plant, mode, who ran it),
+the knee profile at the start (first update) and at the end (last update) beside the
+normative band and the target boxes, per phase the errors, updates to success, policy
+updates and the initial and final parameters, the cost curves, the clinician actions
+(emergency stops, overrides, approvals, approve-mode changes: who and when) and the notes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from app.plain import PHASE_NAMES, clinician_text, target_text
+from app.session.visits import final_params, mean_profile
+from app.storage.notes import list_notes
+from app.storage.store import Store
+from plant.types import PHASES
+from tuner.normative import CITATION, load_curve, target_time_features
+from tuner.rules import TargetSet
+
+ACTION_EVENTS = (
+    "estop",
+    "override",
+    "approved",
+    "rejected",
+    "safety_reset",
+    "fault",
+    "link_lost",
+    "started",
+    "stopped",
+    "paused",
+    "resumed",
+)
+ACTION_AUDIT = (
+    "session.approve_mode",
+    "session.note_add",
+    "session.note_edit",
+    "session.export",
+    "session.report",
+)
+"""Audit actions listed beside the events (the others are events already)."""
+
+
+def target_boxes(curve_name: str) -> list[dict[str, Any]]:
+    """Per phase: the normative peak (deg, % of cycle) and its target box
+    (peak +/- TargetSet.peak_deg, time +/- TargetSet.duration_frac)."""
+    feats = target_time_features(load_curve(curve_name))
+    t = TargetSet()
+    out = []
+    for i, phase in enumerate(PHASES):
+        deg = float(feats.peak_angle_deg[i])
+        pct = 100.0 * float(feats.peak_time_frac[i])
+        out.append(
+            {
+                "phase": phase,
+                "peak_angle_deg": deg,
+                "peak_time_pct": pct,
+                "deg_range": [deg - t.peak_deg, deg + t.peak_deg],
+                "pct_range": [pct - 100.0 * t.duration_frac, pct + 100.0 * t.duration_frac],
+            }
+        )
+    return out
+
+
+def _profile(store: Store, sid: str, k: int) -> list[float] | None:
+    rows = store.rows(
+        "SELECT flags_json, t_s_json, knee_angle_deg_json FROM gait_cycles "
+        "WHERE session_id = ? AND update_index = ? ORDER BY id",
+        (sid, k),
+    )
+    return mean_profile(rows)
+
+
+def _initial_params(spec: dict[str, Any]) -> dict[str, dict[str, float]] | None:
+    if spec.get("initial_params"):
+        return spec["initial_params"]
+    if (spec.get("plant") or {}).get("kind") == "sim":
+        from sim.params import START_PARAMS
+
+        return START_PARAMS.to_mapping()
+    return None  # a device starts from its own safe set
+
+
+def _plant_text(plant: dict[str, Any]) -> str:
+    if plant.get("kind") != "sim":
+        return f"device at {plant.get('address', '?')}"
+    from app.session.simbody import describe_walker
+    from app.session.specs import SimPlantSpec
+
+    return "simulated walker: " + describe_walker(SimPlantSpec.model_validate(plant))
+
+
+def gather(store: Store, sid: str) -> dict[str, Any]:
+    """The report's content (see the module docstring)."""
+    s = store.get_session(sid)
+    spec = s["spec"]
+    patient = store.get_patient(s["patient_id"])
+    updates = store.list_updates(sid)
+    events = store.list_events(sid)
+    audit = store.list_audit(sid)
+    started_by = next((e["actor"] for e in events if e["kind"] == "started"), s["created_by"])
+    end = s.get("ended_at") or (updates[-1]["created_at"] if updates else None)
+    duration_s = (end - s["started_at"]) if (end and s.get("started_at")) else None
+    t = TargetSet()
+    success_at: dict[str, int | None] = dict.fromkeys(PHASES)
+    for e in events:
+        if e["kind"] == "phase_success" and e["phase"] in success_at:
+            success_at[e["phase"]] = success_at[e["phase"]] or e["update_index"]
+    last = updates[-1]["phases"] if updates else {}
+    first = updates[0]["phases"] if updates else {}
+    init = _initial_params(spec)
+    fin = final_params(store, sid)
+    phases = []
+    for p in PHASES:
+        lp, fp = last.get(p) or {}, first.get(p) or {}
+        phases.append(
+            {
+                "phase": p,
+                "name": PHASE_NAMES[p],
+                "tuned": (spec.get("phases") or {}).get(p, {}).get("tune", True),
+                "first_peak_error_deg": fp.get("peak_error_deg"),
+                "first_time_error_pct": fp.get("time_error_pct"),
+                "peak_error_deg": lp.get("peak_error_deg"),
+                "time_error_pct": lp.get("time_error_pct"),
+                "target_text": target_text(
+                    lp.get("peak_error_deg"),
+                    lp.get("time_error_pct"),
+                    t.peak_deg,
+                    100.0 * t.duration_frac,
+                ),
+                "status": lp.get("status"),
+                "in_target_count": lp.get("in_target_count"),
+                "updates_to_success": success_at[p],
+                "policy_updates": lp.get("policy_updates", 0),
+                "initial": None if init is None else init.get(p),
+                "final": None if fin is None else fin.get(p),
+            }
+        )
+    actions = [
+        {
+            "when": e["created_at"],
+            "who": e["actor"],
+            "what": e["kind"],
+            "text": clinician_text(e["kind"], e["phase"], e["message"], e["actor"]),
+            "update_index": e["update_index"],
+        }
+        for e in events
+        if e["kind"] in ACTION_EVENTS
+    ]
+    actions += [
+        {
+            "when": a["ts"],
+            "who": a["actor"],
+            "what": a["action"].removeprefix("session."),
+            "text": _audit_text(a),
+            "update_index": None,
+        }
+        for a in audit
+        if a["action"] in ACTION_AUDIT
+    ]
+    actions.sort(key=lambda r: r["when"])
+    curve = spec.get("target_curve", "adult_natural")
+    nc = load_curve(curve)
+    return {
+        "patient": patient,
+        "session": s,
+        "plant_text": _plant_text(spec.get("plant") or {}),
+        "mode": spec.get("mode", s["mode"]),
+        "started_by": started_by,
+        "duration_s": duration_s,
+        "n_updates": len(updates),
+        "curve": {
+            "name": nc.name,
+            "pct": nc.pct.tolist(),
+            "mean_deg": nc.mean_deg.tolist(),
+            "sd_deg": nc.sd_deg.tolist(),
+            "targets": target_boxes(curve),
+            "citation": CITATION,
+        },
+        "profile_start": _profile(store, sid, updates[0]["update_index"]) if updates else None,
+        "profile_end": _profile(store, sid, updates[-1]["update_index"]) if updates else None,
+        "phases": phases,
+        "costs": {
+            p: [(u["update_index"], (u["phases"].get(p) or {}).get("cost")) for u in updates]
+            for p in PHASES
+        },
+        "policy_marks": {
+            p: [
+                u["update_index"]
+                for u in updates
+                if (u["phases"].get(p) or {}).get("policy_updated")
+            ]
+            for p in PHASES
+        },
+        "actions": actions,
+        "notes": list_notes(store, sid),
+    }
+
+
+def _audit_text(a: dict[str, Any]) -> str:
+    d = a.get("details") or {}
+    act = a["action"].removeprefix("session.")
+    if act == "approve_mode":
+        on = "on" if d.get("on") else "off"
+        pend = d.get("pending")
+        return f"approve mode turned {on}" + (f" ({pend} the waiting proposal)" if pend else "")
+    if act == "note_add":
+        return "added a note"
+    if act == "note_edit":
+        return "edited a note"
+    if act in ("export", "report"):
+        return f"downloaded the session ({d.get('format', '?')})"
+    return act

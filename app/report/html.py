@@ -1,0 +1,64 @@
+"""The session report as one print-friendly HTML page (figures embedded as PNG data URIs,
+no script, an @media print style), the same content as the PDF."""
+
+from __future__ import annotations
+
+import base64
+from html import escape
+from typing import Any
+
+from app.report.figures import cost_figure, knee_figure
+from app.report.fmt import action_rows, identity_rows, param_rows, phase_rows, when
+
+STYLE = """
+body{font:13px/1.4 system-ui,sans-serif;color:#1b2430;max-width:900px;margin:1.5rem auto;
+padding:0 1rem}h1{font-size:1.4rem;margin:.2rem 0}h2{font-size:1.05rem;margin:1.2rem 0 .4rem;
+border-bottom:1px solid #dde3ea}table{border-collapse:collapse;width:100%}
+td,th{border:1px solid #dde3ea;padding:.25rem .4rem;text-align:left;vertical-align:top}
+th{background:#eef2f6}img{max-width:100%}.muted{color:#6b7785;font-size:.85em}
+.note{border-left:3px solid #1f5fa8;padding:.2rem .6rem;margin:.4rem 0;white-space:pre-wrap}
+.noprint a{margin-right:1rem}@media print{.noprint{display:none}body{margin:0;max-width:none}
+h2{break-after:avoid}table,img{break-inside:avoid}}
+"""
+
+
+def _img(png: bytes, alt: str) -> str:
+    return f'<img alt="{escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+
+
+def _table(rows: list[list[str]], head: bool = True) -> str:
+    out = []
+    for i, r in enumerate(rows):
+        tag = "th" if head and i == 0 else "td"
+        out.append("<tr>" + "".join(f"<{tag}>{escape(c)}</{tag}>" for c in r) + "</tr>")
+    return "<table>" + "".join(out) + "</table>"
+
+
+def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
+    """The HTML page of a gathered report (app.report.data.gather)."""
+    p = r["patient"]
+    notes = []
+    for n in r["notes"]:
+        edit = f" · edited by {escape(n['edited_by'])} {when(n['updated_at'])}"
+        notes.append(
+            f'<div class="note"><div class="muted">{escape(n["author"])} · '
+            f"{when(n['created_at'])}{edit if n['edited_by'] else ''}</div>"
+            f"{escape(n['text'])}</div>"
+        )
+    notes_html = "".join(notes) or "<p class=muted>No notes.</p>"
+    return f"""<!doctype html><html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>Session report · {escape(p["name"])}</title><style>{STYLE}</style></head><body>
+<p class="noprint"><a href="{escape(pdf_href)}" id="report-pdf">Download PDF</a>
+<a href="javascript:print()">Print</a></p>
+<h1>Session report · {escape(p["name"])}</h1>
+<p class="muted">kneetune: PICE impedance tuning of a powered knee prosthesis</p>
+{_table([[a, b] for a, b in identity_rows(r)], head=False)}
+<h2>Knee profile: start and end against the normative band and target boxes</h2>
+{_img(knee_figure(r), "knee profile at the start and at the end")}
+<p class="muted">Normative curve: {escape(r["curve"]["name"])}: {escape(r["curve"]["citation"])}</p>
+<h2>Per phase</h2>{_table(phase_rows(r))}<p></p>{_table(param_rows(r))}
+<h2>Cost per phase over the session</h2>{_img(cost_figure(r), "stage cost per phase")}
+<h2>Emergency stops, overrides, approvals and other actions</h2>{_table(action_rows(r))}
+<h2>Clinician's notes</h2>{notes_html}
+</body></html>"""

@@ -1,0 +1,93 @@
+"""Why the tuner proposes what it proposes (approve mode, issue 13).
+
+For each phase, from the committed update row (app.session.records.phase_payload) and the
+phase's learned Q matrix H:
+- current -> proposed K / theta_e / C, their change, with units;
+- the state driving the change: peak error (deg) and timing error (% of the cycle), and which
+  of the two is the larger in the tuner's normalised units (tuner.costs.normalised_state);
+- the policy's expected effect: the predicted decrease of the cost-to-go,
+  Q(x, 0) - Q(x, u) with Q(x, u) = [x; u]' H [x; u] (the constant term cancels), i.e. how much
+  better the learned Q rates the proposed change than keeping the current parameters;
+- whether the phase is learning (exploring, policy still updated) or deployed (learning
+  stopped, the greedy policy acts).
+Pure: numpy only, no engine access, so it is tested directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from plant.types import PARAM_NAMES, PHASES
+
+UNITS = {"k_nm_per_deg": "Nm/deg", "theta_e_deg": "deg", "c_nms_per_deg": "Nm s/deg"}
+DRIVER_TEXT = {
+    "peak": "peak angle error",
+    "timing": "timing error",
+    "none": "in target: no error to correct",
+}
+
+
+def q_value(h: np.ndarray, x: np.ndarray, u: np.ndarray) -> float:
+    """[x; u]' H [x; u] (dimensionless cost-to-go without the constant term)."""
+    z = np.concatenate([x, u])
+    return float(z @ h @ z)
+
+
+def _driver(x: list[float], features: str, in_target: bool) -> str:
+    if in_target:
+        return "none"
+    if features != "time" or len(x) < 2:
+        return "peak"
+    return "peak" if abs(x[0]) >= abs(x[1]) else "timing"
+
+
+def explain_phase(
+    phase: str,
+    row: Mapping[str, Any],
+    current: Mapping[str, float],
+    proposed: Mapping[str, float],
+    h: np.ndarray | None,
+) -> dict[str, Any]:
+    """The explanation of one phase (see the module docstring); row is the phase's entry of
+    the update that made the proposal."""
+    x = [float(v) for v in (row.get("x") or [])]
+    u = [float(v) for v in (row.get("u") or [])]
+    params: list[dict[str, Any]] = []
+    for n in PARAM_NAMES:
+        a, b = float(current[n]), float(proposed[n])
+        params.append({"name": n, "unit": UNITS[n], "current": a, "proposed": b, "change": b - a})
+    changed = any(abs(float(p["change"])) > 1e-12 for p in params)
+    decrease: float | None = None
+    if h is not None and x and len(u) == 3 and np.shape(h) == (len(x) + 3, len(x) + 3):
+        hx, xa, ua = np.asarray(h, dtype=np.float64), np.asarray(x), np.asarray(u)
+        decrease = q_value(hx, xa, np.zeros(3)) - q_value(hx, xa, ua)
+    status = str(row.get("status") or "")
+    driver = _driver(x, str(row.get("features") or "time"), bool(row.get("in_target")))
+    return {
+        "phase": phase,
+        "status": status,
+        "changed": changed,
+        "params": params,
+        "peak_error_deg": row.get("peak_error_deg"),
+        "time_error_pct": row.get("time_error_pct"),
+        "driver": driver,
+        "driver_text": DRIVER_TEXT[driver],
+        "predicted_cost_decrease": decrease,
+        "learned": h is not None and bool(np.any(np.asarray(h) != 0.0)),
+    }
+
+
+def explain(
+    phases_row: Mapping[str, Mapping[str, Any]],
+    current: Mapping[str, Mapping[str, float]],
+    proposed: Mapping[str, Mapping[str, float]],
+    h_by_phase: Mapping[str, np.ndarray | None],
+) -> dict[str, dict[str, Any]]:
+    """explain_phase for every phase of a proposal."""
+    return {
+        p: explain_phase(p, phases_row.get(p) or {}, current[p], proposed[p], h_by_phase.get(p))
+        for p in PHASES
+    }
