@@ -39,7 +39,7 @@ def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
     p = r["patient"]
     notes = []
     for n in r["notes"]:
-        edit = f" · edited by {escape(n['edited_by'])} {when(n['updated_at'])}"
+        edit = f" · edited by {escape(str(n['edited_by']))} {when(n['updated_at'])}"
         notes.append(
             f'<div class="note"><div class="muted">{escape(n["author"])} · '
             f"{when(n['created_at'])}{edit if n['edited_by'] else ''}</div>"

@@ -1,0 +1,318 @@
+"""The clinic visit through the REST API (issue 13), with the real SessionManager and Store
+and the scripted fake plant: notes, the report (PDF read back independently, HTML), start
+from a previous session (parameters and learned policy), the visit comparison, approve mode
+(explanations, edit, turning it off with a proposal waiting, the approval messages every tab
+gets), clinical-terms adjustments through the override, the last-admin guard, the pairing
+key length at create and state-aware error fixes."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+
+from app.session.specs import PAIRING_KEY_MIN_CHARS
+from tests.pdftext import page_count, text
+from tests.server.conftest import ADMIN, CLINICIAN, assert_problem, login, make_app
+from tests.server.test_sessions import _factory, _spec, _wait
+
+
+@pytest.fixture
+def capp(tmp_path: Path) -> Iterator[FastAPI]:
+    a = make_app(tmp_path, plant_factory=_factory)
+    yield a
+    a.state.ctx.manager.shutdown()
+    a.state.ctx.store.close()
+
+
+@pytest.fixture
+def client(capp: FastAPI) -> TestClient:
+    return login(TestClient(capp), CLINICIAN)
+
+
+def _session(client: TestClient, name: str = "Ann Example", **kw: Any) -> dict[str, Any]:
+    pid = client.post("/api/patients", json={"name": name}).json()["id"]
+    r = client.post("/api/sessions", json=_spec(pid, **kw))
+    assert r.status_code == 201, r.text
+    return r.json()  # type: ignore[no-any-return]
+
+
+def _run_until(client: TestClient, sid: str, updates: int) -> dict[str, Any]:
+    client.post(f"/api/sessions/{sid}/start")
+    return _wait(client, sid, lambda s: s["update_index"] >= updates or not s["live"])
+
+
+def test_notes_are_editable_and_audited(client: TestClient) -> None:
+    sid = _session(client)["id"]
+    r = client.post(f"/api/sessions/{sid}/notes", json={"text": "walks with a cane"})
+    assert r.status_code == 201, r.text
+    note = r.json()
+    assert note["author"] == CLINICIAN[0] and note["edited_by"] is None
+    r = client.patch(f"/api/sessions/{sid}/notes/{note['id']}", json={"text": "no cane today"})
+    assert r.json()["text"] == "no cane today" and r.json()["edited_by"] == CLINICIAN[0]
+    assert [n["text"] for n in client.get(f"/api/sessions/{sid}/notes").json()] == ["no cane today"]
+    audit = [a for a in client.get(f"/api/sessions/{sid}/audit").json() if "note" in a["action"]]
+    assert [a["action"] for a in audit] == ["session.note_add", "session.note_edit"]
+    assert audit[1]["details"]["old_text"] == "walks with a cane"
+    assert audit[1]["details"]["text"] == "no cane today"
+    assert_problem(client.post(f"/api/sessions/{sid}/notes", json={"text": "   "}), 422)
+    assert_problem(client.patch(f"/api/sessions/{sid}/notes/999", json={"text": "x"}), 404)
+
+
+def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
+    s = _session(client, name="Zoë Report")
+    sid = s["id"]
+    _run_until(client, sid, 3)
+    client.post(f"/api/sessions/{sid}/notes", json={"text": "socket fit checked"})
+    ov = client.post(
+        f"/api/sessions/{sid}/adjustments/preview", json={"name": "more_stance_flexion"}
+    ).json()["params"]
+    assert client.put(f"/api/sessions/{sid}/override", json={"params": ov}).status_code == 200
+    _wait(client, sid, lambda x: x["params"] == ov)
+    assert client.post(f"/api/sessions/{sid}/estop").json()["state"] == "stopped"
+    r = client.get(f"/api/sessions/{sid}/report.pdf")
+    assert r.status_code == 200 and r.headers["content-type"] == "application/pdf"
+    pdf = r.content
+    assert pdf.startswith(b"%PDF-")
+    assert page_count(pdf) >= 2
+    words = text(pdf)
+    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked", "θe initial → final",
+                   "STF (stance flexion)", "parameters set by hand by clin", sid):  # fmt: skip
+        assert needle in words, needle
+    html = client.get(f"/api/sessions/{sid}/report.html")
+    assert html.status_code == 200 and html.headers["content-type"].startswith("text/html")
+    page = html.text
+    assert "Zoë Report" in page and "socket fit checked" in page
+    assert page.count("data:image/png;base64,") == 2 and "@media print" in page
+    formats = [
+        a["details"]["format"]
+        for a in client.get(f"/api/sessions/{sid}/audit").json()
+        if a["action"] == "session.report"
+    ]
+    assert formats == ["pdf", "html"]
+
+
+def test_start_from_previous_session_and_its_learned_policy(
+    capp: FastAPI, client: TestClient
+) -> None:
+    first = _session(client)
+    sid = first["id"]
+    _run_until(client, sid, 12)  # at least one policy update (batch of 10)
+    client.post(f"/api/sessions/{sid}/stop")
+    prev = client.get(f"/api/sessions/{sid}/start-from").json()
+    last = client.get(f"/api/sessions/{sid}/updates").json()[-1]
+    assert prev["initial_params"] == last["params"]
+    assert set(prev["policy_phases"]) == {"STF", "STE", "SWF", "SWE"}
+    pol = client.post(f"/api/sessions/{sid}/carry-policy")
+    assert pol.status_code == 201, pol.text
+    pid = pol.json()["policy_id"]
+    phases = {p: {"initial_policy": "pretrained", "policy_id": pid} for p in prev["policy_phases"]}
+    fake = {"kind": "device", "address": "ws://127.0.0.1:1", "pairing_key": "k" * 8}
+    spec = _spec(  # the fake plant's bounds are not the sim's: it stands in for a device
+        first["patient_id"], initial_params=prev["initial_params"], phases=phases, plant=fake
+    )
+    r = client.post("/api/sessions", json=spec)
+    assert r.status_code == 201, r.text
+    nxt = r.json()["id"]
+    client.post(f"/api/sessions/{nxt}/start")
+    _wait(client, nxt, lambda s: s["update_index"] >= 1)
+    client.post(f"/api/sessions/{nxt}/pause")
+    engine = capp.state.ctx.manager._worker(nxt).engine
+    stored = capp.state.ctx.store.engine_state(sid)["phases"]
+    for t in engine.tuners:  # the carried Q is the one the earlier session ended with
+        np.testing.assert_array_equal(t.learner.H, np.asarray(stored[t.name]["learner"]["H"]))
+    client.post(f"/api/sessions/{nxt}/stop")
+    fresh = _session(client, name="New")["id"]
+    assert_problem(client.post(f"/api/sessions/{fresh}/carry-policy"), 409)
+
+
+def test_visit_comparison(client: TestClient) -> None:
+    a = _session(client)
+    pid = a["patient_id"]
+    _run_until(client, a["id"], 2)
+    client.post(f"/api/sessions/{a['id']}/stop")
+    b = client.post("/api/sessions", json=_spec(pid, mode="ramp_up")).json()
+    _run_until(client, b["id"], 3)
+    client.post(f"/api/sessions/{b['id']}/stop")
+    v = client.get(f"/api/patients/{pid}/visits").json()
+    assert len(v["pct"]) == 101
+    assert [x["session_id"] for x in v["visits"]] == [a["id"], b["id"]]
+    for x in v["visits"]:
+        assert len(x["profile_deg"]) == 101 and x["updates"] >= 2
+        ups = client.get(f"/api/sessions/{x['session_id']}/updates").json()
+        assert x["final_params"] == ups[-1]["params"]
+        assert x["peak_error_deg"]["SWF"] == ups[-1]["phases"]["SWF"]["peak_error_deg"]
+    assert_problem(client.get("/api/patients/nope/visits"), 404)
+
+
+def test_proposal_explained_edited_and_approve_mode_turned_off(client: TestClient) -> None:
+    sid = _session(client, approve_mode=True)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    s = _wait(client, sid, lambda s: s["proposal"] is not None)
+    prop = s["proposal"]
+    assert prop["params"] == s["proposed"] and prop["current"] == s["params"]
+    for ph, e in prop["explanation"].items():
+        assert e["status"] in ("learning", "deployed", "success", "reset", "fixed")
+        assert e["driver"] in ("peak", "timing", "none")
+        for p in e["params"]:
+            assert p["current"] == s["params"][ph][p["name"]]
+            assert p["proposed"] == s["proposed"][ph][p["name"]]
+            assert p["change"] == pytest.approx(p["proposed"] - p["current"])
+            assert p["unit"] in ("Nm/deg", "deg", "Nm s/deg")
+    # edit: the clinician's values are applied, not the proposal
+    edited = {ph: dict(v) for ph, v in s["proposed"].items()}
+    edited["SWF"]["theta_e_deg"] = s["params"]["SWF"]["theta_e_deg"] + 0.25
+    bad = {ph: dict(v) for ph, v in edited.items()}
+    bad["SWF"]["k_nm_per_deg"] = 99.0
+    assert_problem(client.post(f"/api/sessions/{sid}/approve", json={"params": bad}), 422)
+    k = s["update_index"]
+    assert client.post(f"/api/sessions/{sid}/approve", json={"params": edited}).status_code == 200
+    s = _wait(client, sid, lambda s: s["update_index"] > k and s["proposal"] is not None)
+    assert client.get(f"/api/sessions/{sid}/updates").json()[k - 1]["params"] == edited
+    # off with a proposal waiting: must say what happens to it
+    body = assert_problem(client.put(f"/api/sessions/{sid}/approve-mode", json={"on": False}), 409)
+    assert body["field"] == "pending"
+    waiting = s["proposed"]
+    k = s["update_index"]
+    r = client.put(f"/api/sessions/{sid}/approve-mode", json={"on": False, "pending": "approve"})
+    assert r.status_code == 200 and r.json()["approve_mode"] is False
+    s = _wait(client, sid, lambda s: s["update_index"] >= k + 2)  # runs on, never stalls
+    assert s["proposal"] is None and s["state"] == "running"
+    assert client.get(f"/api/sessions/{sid}/updates").json()[k - 1]["params"] == waiting
+    # back on, then off with reject: the current parameters stay
+    client.put(f"/api/sessions/{sid}/approve-mode", json={"on": True})
+    s = _wait(client, sid, lambda s: s["proposal"] is not None)
+    k, before = s["update_index"], s["params"]
+    r = client.put(f"/api/sessions/{sid}/approve-mode", json={"on": False, "pending": "reject"})
+    assert r.status_code == 200
+    s = _wait(client, sid, lambda s: s["update_index"] >= k + 1)
+    assert client.get(f"/api/sessions/{sid}/updates").json()[k - 1]["params"] == before
+    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    assert kinds.count("approved") >= 2 and "rejected" in kinds
+    client.post(f"/api/sessions/{sid}/stop")
+
+
+def test_every_tab_gets_approval_messages(client: TestClient) -> None:
+    sid = _session(client, approve_mode=True)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    s = _wait(client, sid, lambda s: s["proposal"] is not None)
+
+    def approvals(ws: Any, pred: Any) -> dict[str, Any]:
+        while True:
+            msg = orjson.loads(ws.receive_bytes())
+            if msg["type"] == "approval" and pred(msg):
+                return msg  # type: ignore[no-any-return]
+
+    with (
+        client.websocket_connect(f"/api/sessions/{sid}/stream") as tab1,
+        client.websocket_connect(f"/api/sessions/{sid}/stream") as tab2,
+    ):
+        for tab in (tab1, tab2):  # both learn of the waiting proposal (history replay)
+            m = approvals(tab, lambda m: m["proposal"] is not None)
+            assert m["proposal"]["update_index"] == s["update_index"]
+        assert client.post(f"/api/sessions/{sid}/approve").status_code == 200
+        for tab in (tab1, tab2):
+            m = approvals(tab, lambda m: m["decision"] == "approve")
+            assert m["proposal"] is None and m["actor"] == CLINICIAN[0]
+        client.put(f"/api/sessions/{sid}/approve-mode", json={"on": False, "pending": "approve"})
+        for tab in (tab1, tab2):
+            assert approvals(tab, lambda m: m["approve_mode"] is False)["approve_mode"] is False
+    client.post(f"/api/sessions/{sid}/stop")
+
+
+def test_adjustment_preview_stays_inside_the_bounds(client: TestClient) -> None:
+    sid = _session(client)["id"]
+    assert_problem(
+        client.post(f"/api/sessions/{sid}/adjustments/preview", json={"name": "stiffer_stance"}),
+        409,
+    )  # not running: nothing to adjust
+    client.post(f"/api/sessions/{sid}/start")
+    client.post(f"/api/sessions/{sid}/pause")
+    cur = client.get(f"/api/sessions/{sid}").json()["params"]
+    r = client.post(
+        f"/api/sessions/{sid}/adjustments/preview", json={"name": "stiffer_stance", "steps": 5}
+    ).json()
+    assert r["current"] == cur
+    bounds = client.get("/api/catalog").json()["bounds"]
+    for ph in ("STF", "STE"):
+        want = min(cur[ph]["k_nm_per_deg"] * 1.2**5, bounds[ph]["k_nm_per_deg"][1])
+        assert r["params"][ph]["k_nm_per_deg"] == pytest.approx(want)
+    assert {d["phase"] for d in r["differences"]} == {"STF", "STE"}
+    assert r["params"]["SWF"] == cur["SWF"] and r["params"]["SWE"] == cur["SWE"]
+    assert_problem(
+        client.post(f"/api/sessions/{sid}/adjustments/preview", json={"name": "nope"}), 422
+    )
+    names = {a["name"] for a in client.get("/api/adjustments").json()}
+    assert {"more_stance_flexion", "softer_terminal_impact", "faster_swing_extension"} <= names
+    client.post(f"/api/sessions/{sid}/stop")
+
+
+def test_the_last_admin_cannot_demote_or_deactivate_themselves(capp: FastAPI) -> None:
+    admin = login(TestClient(capp), ADMIN)
+    me = admin.get("/api/auth/me").json()
+    body = assert_problem(admin.patch(f"/api/users/{me['id']}", json={"role": "clinician"}), 409)
+    assert "last active admin" in body["detail"] and body["fix"]
+    assert_problem(admin.patch(f"/api/users/{me['id']}", json={"active": False}), 409)
+    assert admin.get("/api/auth/me").json()["role"] == "admin"
+    other = admin.post(
+        "/api/users", json={"username": "boss2", "password": "boss-password-2", "role": "admin"}
+    ).json()
+    r = admin.patch(f"/api/users/{me['id']}", json={"role": "clinician"})
+    assert r.status_code == 200 and r.json()["role"] == "clinician"
+    admin2 = login(TestClient(capp), ("boss2", "boss-password-2"))
+    assert_problem(admin2.patch(f"/api/users/{other['id']}", json={"active": False}), 409)
+
+
+def test_short_pairing_key_is_refused_at_create(client: TestClient) -> None:
+    from app.device.protocol import pairing_key_bytes
+
+    pid = client.post("/api/patients", json={"name": "D"}).json()["id"]
+    dev = {"kind": "device", "address": "ws://127.0.0.1:1"}
+    short = "k" * (PAIRING_KEY_MIN_CHARS - 1)
+    r = client.post("/api/sessions", json=_spec(pid, plant={**dev, "pairing_key": short}))
+    body = assert_problem(r, 422)
+    assert "pairing_key" in (body["field"] or "") + body["detail"]
+    with pytest.raises(ValueError):  # the same limit as the device link's
+        pairing_key_bytes(short)
+    ok = "k" * PAIRING_KEY_MIN_CHARS
+    pairing_key_bytes(ok)
+    assert (
+        client.post("/api/sessions", json=_spec(pid, plant={**dev, "pairing_key": ok})).status_code
+        == 201
+    )
+    assert client.get("/api/catalog").json()["pairing_key_min_chars"] == PAIRING_KEY_MIN_CHARS
+
+
+def test_error_fixes_fit_the_state(client: TestClient) -> None:
+    sid = _session(client)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    client.post(f"/api/sessions/{sid}/stop")
+    for call in (
+        client.post(f"/api/sessions/{sid}/start"),
+        client.post(f"/api/sessions/{sid}/resume"),
+        client.put(
+            f"/api/sessions/{sid}/override",
+            json={"params": client.get("/api/catalog").json()["start_params"]},
+        ),
+    ):
+        body = assert_problem(call, 409)
+        assert "press resume" not in body["fix"].lower()
+        assert "create a new session" in body["fix"]
+
+
+def test_events_carry_clinician_text(client: TestClient) -> None:
+    sid = _session(client)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    with client.websocket_connect(f"/api/sessions/{sid}/stream") as ws:
+        while True:
+            msg = orjson.loads(ws.receive_bytes())
+            if msg["type"] == "event":
+                break
+    assert msg["text"]
+    client.post(f"/api/sessions/{sid}/stop")
