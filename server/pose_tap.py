@@ -1,9 +1,12 @@
 """Feed the 3D view with the walker's body poses of simulated sessions.
 
 When the 3D view is on, the server's plant factory builds simulated plants with pose
-recording and wraps them in PoseTap, which hands each walk's pose frames (about 30 per second
-of gait) to the viewer after the walk returns; the viewer plays them back at their own rate,
-so the view runs one impedance update (4 cycles) behind the knee plot. Poses do not go over
+recording and wraps them in PoseTap. The sim computes a cycle much faster than real time, so
+the tap builds the plant unpaced and does the pacing itself: it walks one cycle, hands its
+pose frames (about 30 per second of gait) to the viewer at once, and then waits the cycle's
+duration (divided by the pace) before it reports the cycle. The viewer plays the frames during
+that wait, so the walker is seen walking the cycle while it is "walked", and the knee plot
+gets the cycle as the 3D view finishes it (no longer one walk behind). Poses do not go over
 the bus: 30 messages a second would push the knee cycles out of its replay history.
 
 The tap learns its session id from `launching(sid)`, which the start and resume routes wrap
@@ -13,6 +16,7 @@ around SessionManager.start/resume (the manager builds the plant synchronously i
 from __future__ import annotations
 
 import contextvars
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, Protocol
@@ -41,10 +45,15 @@ def launching(session_id: str) -> Iterator[None]:
 
 
 class PoseTap:
-    """A Plant that delegates to a pose-recording SimPlant and offers its poses to a sink."""
+    """A Plant that delegates to a pose-recording, unpaced SimPlant, offers each cycle's poses
+    to a sink and paces the walk itself (pace: multiple of real time; None: unpaced)."""
 
-    def __init__(self, plant: Any, session_id: str, sink: PoseSink) -> None:
+    def __init__(
+        self, plant: Any, session_id: str, sink: PoseSink, pace: float | None = None
+    ) -> None:
         self._plant, self.session_id, self._sink = plant, session_id, sink
+        self.pace = pace
+        self._stopped = threading.Event()
 
     def describe(self) -> PlantDescription:
         return self._plant.describe()
@@ -53,20 +62,25 @@ class PoseTap:
         self._plant.apply(params)
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
-        cycles: list[GaitCycle] = self._plant.walk(n_cycles)
-        frames = [c.poses for c in cycles if c.poses is not None]
-        if frames:
-            import numpy as np
-
-            self._sink.offer(
-                self.session_id, list(self._plant.body_names), np.concatenate(frames), POSE_RATE_HZ
-            )
-        return cycles
+        out: list[GaitCycle] = []
+        rate = POSE_RATE_HZ * (self.pace or 1.0)
+        while len(out) < n_cycles and not self._stopped.is_set():
+            got: list[GaitCycle] = self._plant.walk(1)
+            if not got:
+                break
+            c = got[0]
+            if c.poses is not None:
+                self._sink.offer(self.session_id, list(self._plant.body_names), c.poses, rate)
+            if self.pace is not None:  # the viewer plays the cycle during this wait
+                self._stopped.wait(float(c.duration_s) / self.pace)
+            out.append(c)
+        return out
 
     def reset_to_safe(self) -> None:
         self._plant.reset_to_safe()
 
     def stop(self) -> None:
+        self._stopped.set()
         self._plant.stop()
 
     def geometry(self) -> list[dict[str, object]]:
@@ -89,7 +103,8 @@ def tapping_factory(sink_of: Callable[[], PoseSink | None], base: Factory | None
         sink, sid = sink_of(), _launching.get()
         if base is not None or sink is None or sid is None or not isinstance(spec, SimPlantSpec):
             return fallback(spec, patient, mode, seed)
-        plant = make_plant(spec, patient, mode, seed, record_poses=True)
-        return PoseTap(plant, sid, sink)
+        unpaced = spec.model_copy(update={"pace": None})
+        plant = make_plant(unpaced, patient, mode, seed, record_poses=True)
+        return PoseTap(plant, sid, sink, pace=spec.pace)
 
     return make

@@ -40,6 +40,9 @@ class Viewer3D:
         self.host = host
         self.server.scene.set_up_direction("+z")
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
+        # viser shows its developer controls (ws URL, Save Canvas, Dev Settings, scene tree)
+        # only while the panel has no GUI of its own: a one-line status takes their place.
+        self.status = self.server.gui.add_markdown("**kneetune walker** · waiting for a session")
         self.server.initial_camera.position = (1.3, -3.4, 1.3)
         self.server.initial_camera.look_at = (0.85, 0.0, 0.7)  # walker left of the panel
         self.server.scene.add_grid("/ground", width=6.0, height=2.0, cell_size=0.25)
@@ -70,6 +73,7 @@ class Viewer3D:
                 self._sub.close()
             self.session_id = session_id
             self._sub = self._bus.subscribe(session_id, self._deliver, replay=False)
+            self.status.content = f"**kneetune walker** · session {session_id[:8]}"
 
     def _deliver(self, data: bytes) -> None:
         if b'"type":"pose"' not in data:

@@ -37,3 +37,40 @@ def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
         dev = {"kind": "device", "address": "ws://127.0.0.1:1", "pairing_key": "k" * 8}
         other = client.post("/api/sessions", json={**spec, "plant": dev}).json()["id"]
         assert client.get(f"/api/sessions/{other}/viewer").json()["url"] is None
+
+
+def test_pose_tap_streams_each_cycle_while_it_is_walked() -> None:
+    """Paced: one offer per cycle, with that cycle's own frames at the paced rate, made
+    before the tap's real-time wait for the cycle (so the view plays it while it is walked);
+    stop() ends the wait at once."""
+    import threading
+
+    from app.session.specs import SimPlantSpec
+    from server.pose_tap import POSE_RATE_HZ, launching, tapping_factory
+
+    offers: list[tuple[int, float]] = []
+    offered = threading.Event()
+
+    class Sink:
+        def offer(self, session_id: str, bodies: list[str], frames: object, rate_hz: float) -> None:
+            offers.append((len(frames), rate_hz))  # type: ignore[arg-type]
+            offered.set()
+
+    make = tapping_factory(lambda: Sink())
+    with launching("s1"):
+        fast = make(SimPlantSpec(pace=None), {}, "level", 0)
+    cycles = fast.walk(2)
+    assert [n for n, _ in offers] == [len(c.poses) for c in cycles]  # type: ignore[arg-type]
+    assert {r for _, r in offers} == {POSE_RATE_HZ}
+    offers.clear()
+    offered.clear()
+    with launching("s2"):
+        slow = make(SimPlantSpec(pace=0.001), {}, "level", 0)  # a cycle would take ~20 min
+    got: list[object] = []
+    t = threading.Thread(target=lambda: got.extend(slow.walk(3)))
+    t.start()
+    assert offered.wait(60)
+    slow.stop()
+    t.join(60)
+    assert not t.is_alive() and len(got) == 1 and len(offers) == 1
+    assert offers[0][1] == POSE_RATE_HZ * 0.001
