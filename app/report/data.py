@@ -209,6 +209,8 @@ def _audit_text(a: dict[str, Any]) -> str:
         return "added a note"
     if act == "note_edit":
         return "edited a note"
-    if act in ("export", "report"):
-        return f"downloaded the session ({d.get('format', '?')})"
+    if act == "report":
+        return f"downloaded this report ({d.get('format', '?')})"
+    if act == "export":
+        return f"exported the session data ({d.get('format', '?')})"
     return act

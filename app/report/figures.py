@@ -86,6 +86,7 @@ def cost_figure(report: dict[str, Any], width_in: float = 7.0, height_in: float 
         ax.legend(fontsize=7, ncol=4, loc="upper right")
     else:
         ax.text(0.5, 0.5, "no impedance update yet", ha="center", transform=ax.transAxes)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("impedance update")
     ax.set_ylabel("stage cost (▼ policy update)")
     ax.grid(alpha=0.3)

@@ -61,7 +61,8 @@ def describe_walker(plant: SimPlantSpec) -> str:
     b = plant.body
     if b is None:
         return f"sim preset '{plant.preset}' as defined (the patient's body is not used)"
-    given = ", ".join(b.from_patient) or "none"
+    names = {"body_mass_kg": "mass", "height_m": "height", "cadence_steps_per_min": "cadence"}
+    given = ", ".join(names.get(f, f) for f in b.from_patient) or "none"
     return (
         f"sim preset '{plant.preset}' with {b.body_mass_kg:g} kg, {b.height_m:g} m, "
         f"{b.side} side, {b.cadence_steps_per_min:g} steps/min (from the patient: {given})"

@@ -15,6 +15,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from app.errors import InvalidInputError
+from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser
@@ -133,7 +134,11 @@ def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]
 
 @router.get("/{session_id}/events", response_model=list[EventOut])
 def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
-    return ctx.store.list_events(session_id)
+    """The session's events, oldest first; `text` is the clinician's wording (app.plain)."""
+    rows = ctx.store.list_events(session_id)
+    for e in rows:
+        e["text"] = clinician_text(e["kind"], e["phase"], e["message"], e["actor"])
+    return rows
 
 
 @router.get("/{session_id}/audit", response_model=list[AuditOut])

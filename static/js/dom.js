@@ -45,3 +45,46 @@ export const PHASE_COLORS = { STF: "#1f6fb4", STE: "#e07b00", SWF: "#2a9d3a", SW
 export const PARAM_LABELS = {
   k_nm_per_deg: "K (Nm/deg)", theta_e_deg: "θe (deg)", c_nms_per_deg: "C (Nm s/deg)",
 };
+
+export function clearToast() {
+  const el = document.getElementById("toast");
+  clearTimeout(toastTimer);
+  el.hidden = true;
+  el.textContent = "";
+}
+
+// Phase names and plain-language tables; replaced by the server's (GET /api/catalog, app/plain.py).
+export const TERMS = {
+  phase_names: { STF: "stance flexion", STE: "stance extension", SWF: "swing flexion", SWE: "swing extension" },
+  option_text: {}, status_text: {}, target: { peak_deg: 1.5, duration_pct: 3 },
+};
+export function setTerms(catalog) {
+  Object.assign(TERMS, { phase_names: catalog.phase_names, option_text: catalog.option_text,
+    status_text: catalog.status_text, target: catalog.target });
+}
+export function phaseLabel(code) { return `${code} · ${TERMS.phase_names[code] || ""}`; }
+
+// "in target", or how far out: the plain reading of a phase's errors (app/plain.py target_text).
+export function targetText(peakErrDeg, timeErrPct) {
+  if (typeof peakErrDeg !== "number" || typeof timeErrPct !== "number") return "no data yet";
+  const parts = [];
+  const over = Math.abs(peakErrDeg) - TERMS.target.peak_deg;
+  if (over > 0) parts.push(`${peakErrDeg > 0 ? "too much" : "too little"} flexion: out by ${over.toFixed(1)} deg`);
+  const late = Math.abs(timeErrPct) - TERMS.target.duration_pct;
+  if (late > 0) parts.push(`peak ${timeErrPct > 0 ? "late" : "early"} by ${late.toFixed(1)} % of the cycle`);
+  return parts.length ? parts.join("; ") : "in target";
+}
+
+// A modal question with buttons [{value, label, cls}]; resolves to the chosen value (null: Esc).
+export function ask(title, text, buttons) {
+  return new Promise((resolve) => {
+    const dlg = h("dialog", { class: "ask", id: "ask" });
+    const done = (v) => { dlg.close(); dlg.remove(); resolve(v); };
+    dlg.append(h("h2", {}, title), h("p", {}, text), h("div", { class: "form-actions" },
+      buttons.map((b) => h("button", { class: b.cls || "", dataset: { value: b.value },
+        onclick: () => done(b.value) }, b.label))));
+    dlg.addEventListener("cancel", (ev) => { ev.preventDefault(); ev.stopPropagation(); done(null); });
+    document.body.append(dlg);
+    dlg.showModal();
+  });
+}

@@ -1,8 +1,15 @@
 // Live session view: knee profile, per-phase cards, cost and parameter plots, event log,
-// audit log, controls (start, pause, resume, stop, emergency stop, override, approve mode).
+// audit log, controls (start, pause, resume, stop, emergency stop, override, approve mode),
+// the explained proposal (proposal.js), clinical-terms adjustments (adjust.js) and notes
+// (notes.js). Keyboard: Alt+S presses the EMERGENCY STOP (docs/app.md).
 import { api, describe } from "./api.js";
-import { h, fmt, when, toast, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
+import { h, fmt, when, toast, ask, phaseLabel, targetText, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
 import { kneePlot, costPlot, paramPlot } from "./plots.js";
+import { proposalPanel } from "./proposal.js";
+import { adjustPanel } from "./adjust.js";
+import { notesPanel } from "./notes.js";
+
+export const ESTOP_SHORTCUT = { key: "s", altKey: true, label: "Alt+S" };
 
 const TERMINAL = new Set(["succeeded", "stopped", "failed"]);
 const ENABLED = {
@@ -19,8 +26,10 @@ function phaseCard(phase) {
     p = p || {};
     const par = p.params || {};
     el.replaceChildren(
-      h("div", { class: "phase-head" }, h("b", {}, phase),
-        h("span", { class: `badge status-${p.status || "none"}` }, p.status || "waiting")),
+      h("div", { class: "phase-head" }, h("b", {}, phase, h("span", { class: "phase-name" }, ` ${TERMS.phase_names[phase] || ""}`)),
+        h("span", { class: `badge status-${p.status || "none"}`, title: TERMS.status_text[p.status] || "" }, p.status || "waiting")),
+      h("div", { class: `target-text ${p.in_target ? "in" : p.status ? "out" : ""}` },
+        p.status ? targetText(p.peak_error_deg, p.time_error_pct) : "no update yet"),
       h("dl", {},
         h("dt", {}, "K"), h("dd", {}, fmt(par.k_nm_per_deg, 3), h("small", {}, " Nm/deg")),
         h("dt", {}, "θe"), h("dd", {}, fmt(par.theta_e_deg, 2), h("small", {}, " deg")),
@@ -78,6 +87,7 @@ export async function liveView(root, sid) {
   const progress = h("span", { class: "muted", id: "progress" });
   const reason = h("span", { class: "muted small", id: "reason" });
   const buttons = {};
+  let state = session.state;
   const act = async (name) => {
     try {
       const s = await api("POST", `/api/sessions/${sid}/${name}`);
@@ -86,18 +96,59 @@ export async function liveView(root, sid) {
       if (TERMINAL.has(s.state)) setState(s.state, s.reason);
     } catch (e) { toast(describe(e)); }
   };
-  for (const name of ["start", "pause", "resume", "stop"]) {
+  for (const name of ["start", "pause", "resume"]) {
     buttons[name] = h("button", { id: `btn-${name}`, onclick: () => act(name) },
       name[0].toUpperCase() + name.slice(1));
   }
-  const estop = h("button", { id: "btn-estop", class: "estop", title: "Emergency stop: reset the knee to the safe parameters now",
-    onclick: () => act("estop") }, "EMERGENCY STOP");
+  buttons.stop = h("button", { id: "btn-stop", onclick: async () => {
+    const ok = await ask("Stop this session?", "Stopping is final: the session cannot be "
+      + "resumed afterwards (you can start a new session from its final parameters). "
+      + "The knee keeps its current parameters.",
+    [{ value: "stop", label: "Stop for good", cls: "danger" }, { value: null, label: "Keep running" }]);
+    if (ok === "stop") act("stop");
+  } }, "Stop");
+  const pressEstop = async () => {
+    try {
+      const s = await api("POST", `/api/sessions/${sid}/estop`);
+      setState(s.state, s.reason);
+    } catch (e) {
+      if (e.status === 409 && TERMINAL.has(state)) {
+        toast("The session has already stopped: the knee is on its safe parameters.", "info");
+      } else toast(describe(e));
+    }
+  };
+  const estop = h("button", { id: "btn-estop", class: "estop", type: "button",
+    title: `Emergency stop: reset the knee to the safe parameters now and end the session (${ESTOP_SHORTCUT.label})`,
+    "aria-keyshortcuts": ESTOP_SHORTCUT.label, onclick: pressEstop },
+  "EMERGENCY STOP", h("span", { class: "kbd" }, ESTOP_SHORTCUT.label));
+  const onKey = (ev) => {
+    if (ev.altKey === ESTOP_SHORTCUT.altKey && ev.key.toLowerCase() === ESTOP_SHORTCUT.key
+      && !ev.ctrlKey && !ev.metaKey) {
+      ev.preventDefault();
+      estop.focus();
+      pressEstop();
+    }
+  };
+  window.addEventListener("keydown", onKey);
+  const proposal = proposalPanel(sid, catalog);
   const approveToggle = h("input", { type: "checkbox", id: "approve-mode",
-    checked: !!spec.approve_mode, onchange: async () => {
-      try { await api("PUT", `/api/sessions/${sid}/approve-mode`, { on: approveToggle.checked }); }
-      catch (e) { approveToggle.checked = !approveToggle.checked; toast(describe(e)); }
+    checked: session.approve_mode ?? !!spec.approve_mode, onchange: async () => {
+      const on = approveToggle.checked;
+      const body = { on };
+      if (!on && proposal.current) {
+        const choice = await ask("A proposal is waiting", "Turning approve mode off applies "
+          + "every later proposal at once. What should happen to the one waiting now?",
+        [{ value: "approve", label: "Apply it", cls: "primary" }, { value: "reject", label: "Reject it" },
+          { value: null, label: "Keep approve mode on" }]);
+        if (!choice) { approveToggle.checked = true; return; }
+        body.pending = choice;
+      }
+      try {
+        await api("PUT", `/api/sessions/${sid}/approve-mode`, body);
+        if (body.pending) proposal.show(null);
+      } catch (e) { approveToggle.checked = !on; toast(describe(e)); }
     } });
-  const proposedBox = h("div", { class: "proposed", id: "proposed", hidden: true });
+  const proposedBox = proposal.el;
 
   const kneeEl = h("div", { class: "plot", id: "knee-plot" });
   const costEl = h("div", { class: "plot", id: "cost-plot" });
@@ -137,7 +188,7 @@ export async function liveView(root, sid) {
   try {
     const v = await api("GET", `/api/sessions/${sid}/viewer`);
     if (v.url) {
-      viewer = h("details", { class: "card", id: "viewer", open: true }, h("summary", {}, "3D walker (one update behind)"),
+      viewer = h("details", { class: "card", id: "viewer", open: true }, h("summary", {}, "3D walker (shown while each cycle is walked)"),
         h("iframe", { src: v.url, title: "3D walker view", loading: "lazy" }));
     }
   } catch { /* viewer disabled */ }
@@ -145,35 +196,50 @@ export async function liveView(root, sid) {
   const exportLinks = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"]]
     .map(([p, l]) => h("a", { class: "button ghost", href: `/api/sessions/${sid}/${p}`,
       download: "", id: `export-${p.split(".")[1]}` }, l));
+  const reportLinks = [
+    h("a", { class: "button", id: "report-pdf", href: `/api/sessions/${sid}/report.pdf`, download: "" }, "Report (PDF)"),
+    h("a", { class: "button ghost", id: "report-html", href: `/api/sessions/${sid}/report.html`, target: "_blank" }, "Print view"),
+  ];
+  const notes = notesPanel(sid);
+  const adjust = adjustPanel(sid, catalog);
+  const plant = spec.plant || {};
+  const body = plant.body;
+  const plantText = plant.kind === "device" ? `device ${plant.address || ""}`
+    : `simulated walker '${plant.preset || "default"}'` + (body
+      ? ` (${body.body_mass_kg} kg, ${body.height_m} m, ${body.side} side, ${body.cadence_steps_per_min} steps/min)`
+      : " (preset body)");
+  const started = session.started_at || session.created_at;
 
   root.replaceChildren(h("section", { class: "live" },
     h("div", { class: "live-head" },
-      h("div", {}, h("a", { class: "back", href: `#/patients/${session.patient_id}` }, "← ", patient ? patient.name : "patient"),
-        h("h1", {}, `Session · ${spec.mode || session.mode || ""}`, " ", stateBadge), progress, " ", reason),
+      h("div", { class: "head-id" }, h("a", { class: "back", href: `#/patients/${session.patient_id}` }, "← ", patient ? patient.name : "patient"),
+        h("h1", { id: "session-title" }, patient ? patient.name : "Session", h("span", { class: "muted small" },
+          ` · ${plantText} · ${new Date(started * 1000).toLocaleString()} · ${(TERMS.option_text.mode || {})[spec.mode] || spec.mode || session.mode}`),
+        " ", stateBadge), progress, " ", reason),
       h("div", { class: "controls" }, buttons.start, buttons.pause, buttons.resume, buttons.stop,
-        h("label", { class: "check" }, approveToggle, "Approve mode"),
-        h("span", { class: "exports" }, "Export:", ...exportLinks)),
+        h("label", { class: "check", title: "each proposed change waits for your approval" }, approveToggle, "Approve mode"),
+        h("span", { class: "exports" }, ...reportLinks, h("span", { class: "muted small" }, "Export:"), ...exportLinks)),
       estop),
     proposedBox,
     h("div", { class: "live-grid" },
-      h("div", { class: "col-main" },
-        h("div", { class: "card" }, h("div", { class: "card-head" }, h("h2", {}, "Knee profile"), cycleInfo), kneeEl),
-        h("div", { class: "card" }, h("h2", {}, "Stage cost per phase ",
-          h("span", { class: "muted small" }, "▼ marks a policy update")), costEl),
-        h("div", { class: "card" }, h("h2", {}, "Parameter evolution"),
-          h("div", { class: "param-plots" }, paramEls))),
-      h("div", { class: "col-side" },
-        h("div", { class: "phase-cards" }, PHASES.map((p) => cards[p].el)),
+      h("div", { class: "card area-knee" }, h("div", { class: "card-head" }, h("h2", {}, "Knee profile"), cycleInfo), kneeEl),
+      h("div", { class: "phase-cards area-cards" }, PHASES.map((p) => cards[p].el)),
+      h("div", { class: "card area-cost" }, h("h2", {}, "Stage cost per phase ",
+        h("span", { class: "muted small" }, "▼ marks a policy update; lower is closer to target")), costEl),
+      h("div", { class: "card area-params" }, h("h2", {}, "Parameter evolution"),
+        h("div", { class: "param-plots" }, paramEls)),
+      h("div", { class: "area-side" },
         h("div", { class: "card log-card" }, h("div", { class: "tabs" }, tabEvents, tabAudit),
           eventList, auditList),
-        override, viewer))));
+        adjust.el, override, notes.el, viewer))));
 
   const knee = kneePlot(kneeEl, normative);
   const cost = costPlot(costEl);
   const params = catalog.param_names.map((n, i) => paramPlot(paramEls[i], n, PARAM_LABELS[n]));
   const maxUpdates = spec.max_updates || catalog.max_updates_default;
 
-  function setState(state, why) {
+  function setState(st, why) {
+    state = st;
     stateBadge.textContent = state;
     stateBadge.className = `badge state-${state}`;
     reason.textContent = why ? `(${why})` : "";
@@ -184,31 +250,26 @@ export async function liveView(root, sid) {
   setState(session.state, session.reason);
   setProgress(session.update_index || 0);
 
-  function showProposed(update) {
-    if (!update.proposed) { proposedBox.hidden = true; return; }
-    const rows = PHASES.map((p) => h("span", { class: "prop" }, h("b", {}, p), " K ",
-      fmt(update.proposed[p].k_nm_per_deg, 3), " θe ", fmt(update.proposed[p].theta_e_deg, 2),
-      " C ", fmt(update.proposed[p].c_nms_per_deg, 4)));
-    proposedBox.replaceChildren(h("b", {}, `Proposed update ${update.update_index}: `), ...rows,
-      h("button", { class: "primary", id: "btn-approve", onclick: () => act("approve").then(() => { proposedBox.hidden = true; }) }, "Approve"),
-      h("button", { id: "btn-reject", onclick: () => act("reject").then(() => { proposedBox.hidden = true; }) }, "Reject"));
-    proposedBox.hidden = false;
+  function onApproval(msg) {
+    approveToggle.checked = !!msg.approve_mode;
+    proposal.show(msg.proposal || null);
   }
+  proposal.show(session.proposal || null);
   function onUpdate(u) {
     cost.add(u);
     params.forEach((p) => p.add(u));
     for (const p of PHASES) cards[p].render(u.phases[p] ? { ...u.phases[p], params: (u.params || {})[p] || u.phases[p].params } : null);
     setProgress(u.update_index);
     if (u.params) editor.set(u.params);
-    showProposed(u);
   }
   const seenEvents = new Set();
   function onEvent(e) {
     const key = `${e.kind}|${e.phase}|${e.update_index}|${e.message}`;
     if (seenEvents.has(key)) return; // stored events and the bus replay overlap
     seenEvents.add(key);
-    const li = h("li", { class: `ev-${e.kind}` }, h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
-      h("b", {}, ` ${e.kind}`), e.phase ? ` ${e.phase}` : "", ` · ${e.actor} · `, e.message);
+    const li = h("li", { class: `ev-${e.kind}`, title: `${e.kind}: ${e.message}` },
+      h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
+      " ", e.text || e.message, h("span", { class: "muted small" }, ` · ${e.actor}`));
     eventList.prepend(li);
     while (eventList.children.length > 300) eventList.lastChild.remove();
   }
@@ -240,18 +301,23 @@ export async function liveView(root, sid) {
       } else if (msg.type === "update") { onUpdate(msg); root.dataset.updates = String(Number(root.dataset.updates || 0) + 1); }
       else if (msg.type === "status") { setState(msg.state, msg.reason); setProgress(msg.update_index); }
       else if (msg.type === "event") onEvent(msg);
+      else if (msg.type === "approval") onApproval(msg);
+      else if (msg.type === "note") notes.refresh();
     };
     ws.onclose = (ev) => {
+      if (!closed && ev.code === 4401) window.dispatchEvent(new CustomEvent("kneetune:unauthenticated"));
       if (closed || [4401, 4403, 4404].includes(ev.code)) return;
       setTimeout(() => { if (!closed) connect(); }, 1000);
     };
   }
   connect();
+  notes.refresh();
   const onResize = () => { knee.resize(); cost.resize(); params.forEach((p) => p.resize()); };
   window.addEventListener("resize", onResize);
   return () => {
     closed = true;
     if (ws) ws.close();
     window.removeEventListener("resize", onResize);
+    window.removeEventListener("keydown", onKey);
   };
 }

@@ -1,12 +1,17 @@
-// Hash router and the simple views: login, patient list, patient page (history + new session).
+// Hash router and the simple views: login, patient list, patient page (edit, visits compared,
+// history with reports, new session), users. Logging out in one tab logs out every tab.
 import { api, describe } from "./api.js";
-import { h, fmt, when, toast } from "./dom.js";
+import { h, fmt, when, toast, clearToast, setTerms } from "./dom.js";
 import { newSessionForm } from "./newsession.js";
 import { liveView } from "./live.js";
+import { patientFields } from "./patientform.js";
+import { visitsCard } from "./visits.js";
 
 const view = document.getElementById("view");
 let me = null;
 let teardown = null;
+const pretrainInfo = new Map(); // patient id -> last pre-training message (survives re-renders)
+const authChannel = "BroadcastChannel" in window ? new BroadcastChannel("kneetune-auth") : null;
 
 function mount(...nodes) {
   if (teardown) { teardown(); teardown = null; }
@@ -22,7 +27,13 @@ async function whoami() {
   return me;
 }
 
-function loginView() {
+let catalogCache = null;
+async function catalog() {
+  if (!catalogCache) { catalogCache = await api("GET", "/api/catalog"); setTerms(catalogCache); }
+  return catalogCache;
+}
+
+function loginView(message) {
   const user = h("input", { name: "username", autocomplete: "username", required: true });
   const pass = h("input", { name: "password", type: "password", autocomplete: "current-password",
     required: true });
@@ -33,11 +44,13 @@ function loginView() {
     try {
       await api("POST", "/api/auth/login", { username: user.value, password: pass.value });
       await whoami();
+      authChannel?.postMessage({ type: "login" });
       location.hash = "#/patients";
       route();
     } catch (e) { err.textContent = describe(e); err.hidden = false; }
   } },
   h("h1", {}, "Sign in"),
+  message ? h("p", { class: "muted", id: "login-message" }, message) : null,
   h("label", {}, "Username", user),
   h("label", {}, "Password", pass),
   err,
@@ -49,38 +62,21 @@ function loginView() {
 async function patientsView() {
   const list = h("tbody");
   const table = h("table", { class: "grid" },
-    h("thead", {}, h("tr", {}, h("th", {}, "Name"), h("th", {}, "Sim preset"),
-      h("th", {}, "Side"), h("th", {}, "Mass (kg)"), h("th", {}, "Height (m)"),
-      h("th", {}, "Created"))), list);
-  const catalog = await api("GET", "/api/catalog");
-  const name = h("input", { name: "name", required: true, maxlength: 120, placeholder: "Name or pseudonym" });
-  const preset = h("select", { name: "preset" },
-    Object.keys(catalog.presets).map((p) => h("option", { value: p, selected: p === "default" }, p)));
-  const side = h("select", { name: "side" }, h("option", { value: "right" }, "right"),
-    h("option", { value: "left" }, "left"));
-  const mass = h("input", { name: "body_mass_kg", type: "number", min: 20, max: 250, step: "0.1",
-    placeholder: "75" });
-  const height = h("input", { name: "height_m", type: "number", min: 1.0, max: 2.3, step: "0.01",
-    placeholder: "1.75" });
-  const notes = h("input", { name: "notes", maxlength: 4000, placeholder: "Notes" });
+    h("thead", {}, h("tr", {}, ...["Name", "Gait style", "Side", "Mass (kg)", "Height (m)",
+      "Cadence (steps/min)", "Created"].map((t) => h("th", {}, t)))), list);
+  const cat = await catalog();
+  const pf = patientFields(cat);
   const form = h("form", { class: "card row-form", id: "new-patient", onsubmit: async (ev) => {
     ev.preventDefault();
-    const body = { name: name.value.trim(), preset: preset.value, side: side.value,
-      notes: notes.value };
-    if (mass.value) body.body_mass_kg = Number(mass.value);
-    if (height.value) body.height_m = Number(height.value);
     try {
-      const p = await api("POST", "/api/patients", body);
+      const p = await api("POST", "/api/patients", pf.value());
       toast(`Patient ${p.name} created`, "ok");
       form.reset();
       await refresh();
     } catch (e) { toast(describe(e)); }
   } },
   h("h2", {}, "New patient"),
-  h("div", { class: "fields" },
-    h("label", {}, "Name", name), h("label", {}, "Sim preset", preset),
-    h("label", {}, "Side", side), h("label", {}, "Mass (kg)", mass),
-    h("label", {}, "Height (m)", height), h("label", { class: "grow" }, "Notes", notes),
+  h("div", { class: "fields" }, ...pf.nodes,
     h("button", { type: "submit", class: "primary" }, "Create patient")));
 
   async function refresh() {
@@ -89,60 +85,88 @@ async function patientsView() {
       h("td", {}, h("a", { href: `#/patients/${p.id}` }, p.name)),
       h("td", {}, p.preset || "–"), h("td", {}, p.side || "–"),
       h("td", {}, fmt(p.body_mass_kg, 1)), h("td", {}, fmt(p.height_m, 2)),
-      h("td", {}, when(p.created_at)))));
-    if (!patients.length) list.append(h("tr", {}, h("td", { colspan: 6, class: "muted" },
+      h("td", {}, fmt(p.cadence_steps_per_min, 0)), h("td", {}, when(p.created_at)))));
+    if (!patients.length) list.append(h("tr", {}, h("td", { colspan: 7, class: "muted" },
       "No patients yet: create one below.")));
   }
   mount(h("section", { class: "page" }, h("h1", {}, "Patients"),
-    h("div", { class: "card" }, table), form));
+    h("div", { class: "card scroll-x" }, table), form));
   await refresh();
 }
 
 const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"]];
 
+function editPatientCard(patient, cat, pid) {
+  const pf = patientFields(cat, patient);
+  const form = h("form", { id: "edit-patient", onsubmit: async (ev) => {
+    ev.preventDefault();
+    try {
+      const p = await api("PATCH", `/api/patients/${pid}`, pf.value(true));
+      toast(`Patient ${p.name} saved`, "ok");
+      await patientView(pid);
+    } catch (e) { toast(describe(e)); }
+  } }, h("div", { class: "fields" }, ...pf.nodes,
+    h("button", { type: "submit", class: "primary", id: "btn-save-patient" }, "Save patient")));
+  return h("details", { class: "card", id: "patient-edit" }, h("summary", {}, "Edit patient"), form);
+}
+
 async function patientView(pid) {
-  const [patient, sessions, catalog] = await Promise.all([
-    api("GET", `/api/patients/${pid}`), api("GET", `/api/patients/${pid}/sessions`),
-    api("GET", "/api/catalog")]);
-  const rows = sessions.slice().reverse().map((s) => h("tr", {},
-    h("td", {}, when(s.created_at)), h("td", {}, s.mode),
+  const [patient, sessions, cat] = await Promise.all([
+    api("GET", `/api/patients/${pid}`), api("GET", `/api/patients/${pid}/sessions`), catalog()]);
+  let form = null;
+  const startFrom = async (sid) => {
+    try { form.prefill(await api("GET", `/api/sessions/${sid}/start-from`)); } catch (e) { toast(describe(e)); }
+  };
+  const rows = sessions.slice().reverse().map((s) => h("tr", { dataset: { sessionId: s.id } },
+    h("td", {}, when(s.created_at)), h("td", {}, s.mode.replace("_", " ")),
     h("td", {}, h("span", { class: `badge state-${s.state}` }, s.state)),
     h("td", {}, String(s.update_index)), h("td", {}, s.created_by),
     h("td", { class: "actions" },
       h("a", { class: "button", href: `#/sessions/${s.id}` }, "Open"),
+      h("button", { class: "start-from", onclick: () => startFrom(s.id),
+        title: "fill the new-session form with this session's final parameters" }, "Start from this"),
+      h("a", { class: "button ghost report-pdf", href: `/api/sessions/${s.id}/report.pdf`, download: "" }, "Report PDF"),
+      h("a", { class: "button ghost", href: `/api/sessions/${s.id}/report.html`, target: "_blank" }, "Print"),
       ...EXPORTS.map(([path, label]) => h("a", { class: "button ghost",
         href: `/api/sessions/${s.id}/${path}`, download: "" }, label)))));
   const history = h("div", { class: "card" }, h("h2", {}, "Session history"),
-    sessions.length ? h("table", { class: "grid", id: "history" },
+    sessions.length ? h("div", { class: "scroll-x" }, h("table", { class: "grid", id: "history" },
       h("thead", {}, h("tr", {}, ...["Created", "Mode", "State", "Updates", "By", ""].map(
-        (t) => h("th", {}, t)))), h("tbody", {}, rows))
+        (t) => h("th", {}, t)))), h("tbody", {}, rows)))
       : h("p", { class: "muted" }, "No sessions yet."));
-  const jobInfo = h("span", { class: "muted small", id: "pretrain-info" });
+  const jobInfo = h("span", { class: "muted small", id: "pretrain-info" }, pretrainInfo.get(pid) || "");
+  const say = (text) => { pretrainInfo.set(pid, text); jobInfo.textContent = text; };
   const pretrainBtn = h("button", { id: "btn-pretrain", disabled: !sessions.length, onclick: async () => {
     try {
       let job = await api("POST", "/api/pretrain", { patient_ids: [pid], mode: "level",
         name: `${patient.name} (level)` });
-      jobInfo.textContent = `pre-training ${job.state}…`;
+      say(`pre-training ${job.state}…`);
       while (job.state === "queued" || job.state === "running") {
         await new Promise((r) => setTimeout(r, 1000));
         job = await api("GET", `/api/pretrain/${job.id}`);
       }
-      jobInfo.textContent = job.state === "done"
-        ? `policy ${job.result.policy_id.slice(0, 8)} ready: pick it as "pre-trained" below`
-        : `pre-training failed: ${job.error}`;
-      if (job.state === "done") patientView(pid);
+      say(job.state === "done"
+        ? `policy ${job.result.policy_id.slice(0, 8)} ready: pick it as "pretrained" below`
+        : `pre-training failed: ${job.error}`);
+      if (job.state === "done" && location.hash === `#/patients/${pid}`) await patientView(pid);
     } catch (e) { toast(describe(e)); }
   } }, "Pre-train a policy from these sessions");
   history.append(h("div", { class: "form-actions" }, pretrainBtn, jobInfo));
-  const form = newSessionForm(patient, catalog, async (spec) => {
+  form = newSessionForm(patient, cat, async (spec) => {
     const s = await api("POST", "/api/sessions", spec);
     location.hash = `#/sessions/${s.id}`;
   });
+  const body = [patient.body_mass_kg && `${patient.body_mass_kg} kg`, patient.height_m && `${patient.height_m} m`,
+    patient.side && `${patient.side} side`, patient.cadence_steps_per_min && `${patient.cadence_steps_per_min} steps/min`]
+    .filter(Boolean).join(" · ");
+  let visits = null;
+  try { visits = await visitsCard(pid); } catch (e) { toast(describe(e)); }
   mount(h("section", { class: "page" },
     h("p", {}, h("a", { href: "#/patients" }, "← Patients")),
     h("h1", {}, patient.name, h("span", { class: "muted small" },
-      `  preset ${patient.preset || "default"} · ${patient.side || "side ?"}`)),
-    h("div", { class: "two-col" }, form, history)));
+      `  ${body || "body not recorded"} · gait style ${patient.preset || "default"}`)),
+    editPatientCard(patient, cat, pid),
+    h("div", { class: "two-col" }, form, h("div", {}, history, visits))));
 }
 
 async function usersView() {
@@ -150,17 +174,23 @@ async function usersView() {
   async function refresh() {
     const users = await api("GET", "/api/users");
     body.replaceChildren(...users.map((u) => {
-      const role = h("select", { onchange: async () => {
+      const role = h("select", { name: `role-${u.username}`, onchange: async () => {
         try { await api("PATCH", `/api/users/${u.id}`, { role: role.value }); toast("Role changed", "ok"); }
         catch (e) { toast(describe(e)); }
+        await refresh();
       } }, ["clinician", "admin"].map((r) => h("option", { value: r, selected: r === u.role }, r)));
-      const active = h("input", { type: "checkbox", checked: u.active, onchange: async () => {
+      const active = h("input", { type: "checkbox", name: `active-${u.username}`, checked: u.active, onchange: async () => {
         try { await api("PATCH", `/api/users/${u.id}`, { active: active.checked }); }
         catch (e) { toast(describe(e)); }
+        await refresh();
       } });
       return h("tr", {}, h("td", {}, u.username), h("td", {}, u.display_name || "–"),
         h("td", {}, role), h("td", {}, active), h("td", {}, when(u.created_at)));
     }));
+    if (me && !users.some((u) => u.username === me.username && u.role === "admin")) {
+      await whoami();
+      route();
+    }
   }
   const name = h("input", { name: "username", required: true, maxlength: 64 });
   const display = h("input", { name: "display_name", maxlength: 200 });
@@ -180,7 +210,7 @@ async function usersView() {
     h("label", {}, "Display name", display), h("label", {}, "Password (10+ characters)", pw),
     h("label", {}, "Role", role), h("button", { type: "submit", class: "primary" }, "Create user")));
   mount(h("section", { class: "page" }, h("h1", {}, "Users"),
-    h("div", { class: "card" }, h("table", { class: "grid" }, h("thead", {}, h("tr", {},
+    h("div", { class: "card scroll-x" }, h("table", { class: "grid", id: "users" }, h("thead", {}, h("tr", {},
       ...["Username", "Name", "Role", "Active", "Created"].map((t) => h("th", {}, t)))), body)),
     form));
   await refresh();
@@ -190,6 +220,7 @@ async function route() {
   const hash = location.hash || "#/patients";
   if (!me && !(await whoami())) { loginView(); return; }
   try {
+    await catalog();
     let m;
     if ((m = hash.match(/^#\/patients\/([\w-]+)$/))) await patientView(m[1]);
     else if (hash === "#/users" && me.role === "admin") await usersView();
@@ -201,12 +232,23 @@ async function route() {
   } catch (e) { toast(describe(e)); }
 }
 
-window.addEventListener("hashchange", route);
-window.addEventListener("kneetune:unauthenticated", () => { me = null; whoami(); loginView(); });
-document.getElementById("logout").addEventListener("click", async () => {
-  try { await api("POST", "/api/auth/logout"); } catch { /* already logged out */ }
+function loggedOut(message) {
   me = null;
-  await whoami();
-  loginView();
+  mount();
+  clearToast();
+  whoami();
+  loginView(message);
+}
+
+window.addEventListener("hashchange", route);
+window.addEventListener("kneetune:unauthenticated", () => loggedOut("Your login has ended: sign in again."));
+authChannel?.addEventListener("message", (ev) => {
+  if (ev.data && ev.data.type === "logout" && me) loggedOut("You were logged out in another tab.");
+});
+document.getElementById("logout").addEventListener("click", async () => {
+  if (teardown) { teardown(); teardown = null; } // stop streaming before the token goes
+  try { await api("POST", "/api/auth/logout"); } catch { /* already logged out */ }
+  authChannel?.postMessage({ type: "logout" });
+  loggedOut();
 });
 route();

@@ -1,7 +1,17 @@
 // New-session form: plant, mode, target curve, initial parameters (bounds shown), per-phase
-// options and initial policy. Produces an app.specs.SessionSpec body.
+// options and initial policy, each option explained in a line. Produces an
+// app.session.specs.SessionSpec body. prefill(from) starts it from an earlier session's final
+// parameters (GET /api/sessions/{id}/start-from), optionally with its learned policy.
 import { api, describe } from "./api.js";
-import { h, toast, PHASES, PARAM_LABELS } from "./dom.js";
+import { h, toast, PHASES, PARAM_LABELS, TERMS, phaseLabel } from "./dom.js";
+
+const FIELD_NAMES = { body_mass_kg: "mass", height_m: "height", side: "side",
+  cadence_steps_per_min: "cadence" };
+
+function optionSelect(name, values, kind, labels = {}) {
+  return h("select", { name }, values.map((v) => h("option", { value: v,
+    title: (TERMS.option_text[kind] || {})[v] || "" }, labels[v] || v)));
+}
 
 export function newSessionForm(patient, catalog, onCreate) {
   const plantKind = h("select", { name: "plant_kind" },
@@ -11,17 +21,42 @@ export function newSessionForm(patient, catalog, onCreate) {
   const pace = h("select", { name: "pace" },
     h("option", { value: "1" }, "real time"), h("option", { value: "2" }, "2× real time"),
     h("option", { value: "4" }, "4× real time"), h("option", { value: "0" }, "as fast as possible"));
+  const useBody = h("input", { type: "checkbox", name: "use_patient_body", checked: true });
+  const walks = h("p", { class: "walks small", id: "walks" });
   const address = h("input", { name: "address", value: "ws://127.0.0.1:8765" });
-  const pairing = h("input", { name: "pairing_key", placeholder: "pairing key" });
-  const simFields = h("div", { class: "fields" }, h("label", {}, "Preset", preset),
-    h("label", {}, "Pace", pace));
+  const minKey = catalog.pairing_key_min_chars || 8;
+  const pairing = h("input", { name: "pairing_key", placeholder: `pairing key (${minKey}+ characters)`,
+    autocomplete: "off" });
+  const simFields = h("div", {}, h("div", { class: "fields" }, h("label", {}, "Gait style (preset)", preset),
+    h("label", {}, "Pace", pace), h("label", { class: "check" }, useBody, "walk the patient's body")), walks);
   const devFields = h("div", { class: "fields", hidden: true },
     h("label", { class: "grow" }, "Device address", address), h("label", {}, "Pairing key", pairing));
+  const describeWalker = () => {
+    const base = catalog.presets[preset.value];
+    if (!useBody.checked) {
+      walks.textContent = `Walks the preset '${preset.value}' as defined: ${base.body_mass_kg} kg, `
+        + `${base.height_m} m, ${base.side} side, ${base.cadence_steps_per_min} steps/min (the patient's body is not used).`;
+      return;
+    }
+    const pick = (k) => (patient[k] ?? base[k]);
+    const own = ["body_mass_kg", "height_m", "side", "cadence_steps_per_min"].filter((k) => patient[k] != null);
+    walks.textContent = `Walks the preset '${preset.value}' with ${pick("body_mass_kg")} kg, ${pick("height_m")} m, `
+      + `${pick("side")} side, ${pick("cadence_steps_per_min")} steps/min`
+      + (own.length ? ` (from the patient: ${own.map((k) => FIELD_NAMES[k]).join(", ")}).`
+        : " (the patient record gives none of these: preset values).");
+  };
+  preset.addEventListener("change", describeWalker);
+  useBody.addEventListener("change", describeWalker);
+  describeWalker();
   plantKind.addEventListener("change", () => {
     simFields.hidden = plantKind.value !== "sim";
     devFields.hidden = plantKind.value !== "device";
   });
-  const mode = h("select", { name: "mode" }, catalog.modes.map((m) => h("option", { value: m }, m)));
+  const mode = optionSelect("mode", catalog.modes, "mode");
+  const modeHint = h("span", { class: "muted small" });
+  const showMode = () => { modeHint.textContent = (TERMS.option_text.mode || {})[mode.value] || ""; };
+  mode.addEventListener("change", showMode);
+  showMode();
   const curve = h("select", { name: "target_curve" }, catalog.curves.map((c) =>
     h("option", { value: c, selected: c === "adult_natural" }, c)));
   const maxUpdates = h("input", { name: "max_updates", type: "number", min: 1, max: 10000,
@@ -31,7 +66,7 @@ export function newSessionForm(patient, catalog, onCreate) {
 
   // Initial parameters with their bounds.
   const inputs = {};
-  const paramRows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph),
+  const paramRows = PHASES.map((ph) => h("tr", {}, h("th", { title: TERMS.phase_names[ph] }, ph),
     ...catalog.param_names.map((n) => {
       const [lo, hi] = catalog.bounds[ph][n];
       const inp = h("input", { type: "number", step: "any", min: lo, max: hi,
@@ -43,38 +78,51 @@ export function newSessionForm(patient, catalog, onCreate) {
     h("th", {}, "Phase"), ...catalog.param_names.map((n) => h("th", {}, PARAM_LABELS[n])))),
   h("tbody", {}, paramRows));
 
-  // Per-phase options.
+  // Per-phase options, each value explained.
   const policySelects = [];
   const opts = {};
   const optRows = PHASES.map((ph) => {
     const tune = h("input", { type: "checkbox", checked: true, name: `${ph}.tune` });
-    const features = h("select", { name: `${ph}.features` },
-      catalog.features.map((f) => h("option", { value: f }, f)));
-    const algorithm = h("select", { name: `${ph}.algorithm` },
-      catalog.algorithms.map((a) => h("option", { value: a }, a.toUpperCase())));
-    const init = h("select", { name: `${ph}.initial_policy` },
-      catalog.initial_policies.map((p) => h("option", { value: p }, p)));
+    const features = optionSelect(`${ph}.features`, catalog.features, "features");
+    const algorithm = optionSelect(`${ph}.algorithm`, catalog.algorithms, "algorithm",
+      { pice: "PICE", lspi: "LSPI" });
+    const init = optionSelect(`${ph}.initial_policy`, catalog.initial_policies, "initial_policy");
     const policy = h("select", { name: `${ph}.policy_id`, disabled: true },
       h("option", { value: "" }, "–"));
     init.addEventListener("change", () => { policy.disabled = init.value !== "pretrained"; });
     policySelects.push(policy);
     opts[ph] = { tune, features, algorithm, init, policy };
-    return h("tr", {}, h("th", {}, ph), h("td", {}, tune), h("td", {}, features),
+    return h("tr", {}, h("th", {}, phaseLabel(ph)), h("td", {}, tune), h("td", {}, features),
       h("td", {}, algorithm), h("td", {}, init), h("td", {}, policy));
   });
-  const optTable = h("table", { class: "grid compact" }, h("thead", {}, h("tr", {},
+  const optTable = h("div", { class: "scroll-x" }, h("table", { class: "grid compact" }, h("thead", {}, h("tr", {},
     ...["Phase", "Tune", "Features", "Algorithm", "Initial policy", "Pre-trained policy"].map(
-      (t) => h("th", {}, t)))), h("tbody", {}, optRows));
+      (t) => h("th", {}, t)))), h("tbody", {}, optRows)));
+  const legend = h("dl", { class: "legend small", id: "option-legend" },
+    ...["features", "algorithm", "initial_policy"].flatMap((kind) =>
+      Object.entries(TERMS.option_text[kind] || {}).flatMap(([k, text]) => [
+        h("dt", {}, k === "pice" || k === "lspi" ? k.toUpperCase() : k), h("dd", {}, text)])));
   api("GET", "/api/policies").then((list) => {
     for (const sel of policySelects) {
       for (const p of list) sel.append(h("option", { value: p.id }, p.label || p.id.slice(0, 8)));
     }
   }).catch(() => {});
 
+  // Start from an earlier session.
+  let from = null;
+  const carry = h("input", { type: "checkbox", name: "carry_policy", id: "carry-policy" });
+  const fromBox = h("div", { class: "from-box", id: "start-from-box", hidden: true });
+
   const err = h("p", { class: "error", hidden: true });
   const form = h("form", { class: "card", id: "new-session", onsubmit: async (ev) => {
     ev.preventDefault();
     err.hidden = true;
+    if (plantKind.value === "device" && pairing.value.length < minKey) {
+      err.textContent = `The pairing key has ${pairing.value.length} characters: enter the key shown by the device (at least ${minKey}).`;
+      err.hidden = false;
+      pairing.focus();
+      return;
+    }
     const initial = {};
     for (const ph of PHASES) {
       initial[ph] = {};
@@ -88,24 +136,61 @@ export function newSessionForm(patient, catalog, onCreate) {
         policy_id: o.init.value === "pretrained" ? (o.policy.value || null) : null };
     }
     const plant = plantKind.value === "sim"
-      ? { kind: "sim", preset: preset.value, pace: Number(pace.value) || null }
+      ? { kind: "sim", preset: preset.value, pace: Number(pace.value) || null,
+        use_patient_body: useBody.checked }
       : { kind: "device", address: address.value, pairing_key: pairing.value };
-    const spec = { patient_id: patient.id, plant, mode: mode.value, target_curve: curve.value,
-      initial_params: initial, phases, max_updates: Number(maxUpdates.value),
-      approve_mode: approve.checked, seed: Number(seed.value) };
-    try { await onCreate(spec); } catch (e) {
+    try {
+      if (from && carry.checked) {
+        const { policy_id: pid } = await api("POST", `/api/sessions/${from.session_id}/carry-policy`);
+        for (const ph of from.policy_phases) {
+          phases[ph] = { ...phases[ph], initial_policy: "pretrained", policy_id: pid };
+        }
+      }
+      const spec = { patient_id: patient.id, plant, mode: mode.value, target_curve: curve.value,
+        initial_params: initial, phases, max_updates: Number(maxUpdates.value),
+        approve_mode: approve.checked, seed: Number(seed.value) };
+      await onCreate(spec);
+    } catch (e) {
       err.textContent = describe(e); err.hidden = false; toast(describe(e));
     }
   } },
-  h("h2", {}, "New tuning session"),
-  h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Mode", mode),
+  h("h2", {}, "New tuning session"), fromBox,
+  h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Mode", mode, modeHint),
     h("label", {}, "Target curve", curve), h("label", {}, "Max updates", maxUpdates),
-    h("label", {}, "Seed", seed), h("label", { class: "check" }, approve, "Approve mode")),
+    h("label", {}, "Seed", seed), h("label", { class: "check" }, approve, "Approve mode (each change waits for you)")),
   simFields, devFields,
   h("h3", {}, "Initial parameters ", h("span", { class: "muted small" }, "(allowed range below each)")),
-  paramTable,
-  h("h3", {}, "Per-phase options"), optTable, err,
+  h("div", { class: "scroll-x" }, paramTable),
+  h("h3", {}, "Per-phase options"), optTable, legend, err,
   h("div", { class: "form-actions" },
     h("button", { type: "submit", class: "primary" }, "Create session")));
+
+  form.prefill = (data) => {
+    from = data;
+    for (const ph of PHASES) for (const n of catalog.param_names) {
+      if (data.initial_params && data.initial_params[ph]) inputs[`${ph}.${n}`].value = data.initial_params[ph][n];
+    }
+    if (data.mode) mode.value = data.mode;
+    if (data.target_curve) curve.value = data.target_curve;
+    if (data.plant && data.plant.kind === "sim") {
+      plantKind.value = "sim"; preset.value = data.plant.preset;
+      plantKind.dispatchEvent(new Event("change"));
+      describeWalker();
+    }
+    for (const ph of PHASES) {
+      const o = (data.phases || {})[ph];
+      if (o) { opts[ph].tune.checked = o.tune; opts[ph].features.value = o.features; opts[ph].algorithm.value = o.algorithm; }
+    }
+    carry.checked = false;
+    carry.disabled = !(data.policy_phases || []).length;
+    fromBox.replaceChildren(
+      h("b", {}, `Starting from session ${data.session_id.slice(0, 8)}: its final parameters are filled in below. `),
+      h("label", { class: "check" }, carry, "also start from its learned policy",
+        h("span", { class: "muted small" }, carry.disabled ? " (it has none yet)"
+          : ` (${data.policy_phases.join(", ")})`)),
+      h("button", { type: "button", class: "ghost", onclick: () => { from = null; fromBox.hidden = true; } }, "Cancel"));
+    fromBox.hidden = false;
+    form.scrollIntoView({ block: "start" });
+  };
   return form;
 }

@@ -1,0 +1,96 @@
+// The proposal of approve mode, explained (app/session/explain.py): per phase the current and
+// proposed K / θe / C with the change and units, the error that drives it (peak or timing),
+// the learned Q's predicted decrease of the cost-to-go, and whether the phase is learning or
+// deployed. The clinician approves, rejects or edits it before it is applied.
+import { api, describe } from "./api.js";
+import { h, fmt, toast, phaseLabel, PHASES, PARAM_LABELS, TERMS } from "./dom.js";
+
+const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
+
+function signed(v, d) { return (v > 0 ? "+" : v < 0 ? "−" : "±") + Math.abs(v).toFixed(d); }
+
+export function proposalPanel(sid, catalog) {
+  const el = h("section", { class: "proposed", id: "proposed", hidden: true,
+    "aria-live": "polite" });
+  let current = null;
+
+  async function decide(path, body) {
+    try { await api("POST", `/api/sessions/${sid}/${path}`, body); show(null); } catch (e) {
+      toast(describe(e));
+    }
+  }
+
+  function driverText(e) {
+    if (e.driver === "none") return "in target: nothing to correct";
+    const pe = typeof e.peak_error_deg === "number" ? `${signed(e.peak_error_deg, 1)} deg` : "–";
+    const te = typeof e.time_error_pct === "number" ? `${signed(e.time_error_pct, 1)} %` : "–";
+    return e.driver === "peak" ? `peak error ${pe} (timing ${te})` : `timing error ${te} (peak ${pe})`;
+  }
+  function effectText(e) {
+    if (!e.changed) return "no change";
+    if (e.predicted_cost_decrease === null || e.predicted_cost_decrease === undefined) return "–";
+    if (!e.learned) return "not learned yet: an exploring step";
+    const d = e.predicted_cost_decrease;
+    return d >= 0 ? `cost-to-go ${fmt(d, 3)} lower` : `cost-to-go ${fmt(-d, 3)} higher (exploration)`;
+  }
+
+  function editor(prop) {
+    const inputs = {};
+    const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph), ...catalog.param_names.map((n) => {
+      const [lo, hi] = catalog.bounds[ph][n];
+      const inp = h("input", { type: "number", step: "any", min: lo, max: hi, class: "num",
+        name: `edit.${ph}.${n}`, value: prop.params[ph][n], title: `allowed [${lo}, ${hi}]` });
+      inputs[`${ph}.${n}`] = inp;
+      return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}]`));
+    })));
+    const apply = h("button", { class: "primary", id: "btn-approve-edited", onclick: () => {
+      const params = {};
+      for (const ph of PHASES) {
+        params[ph] = {};
+        for (const n of catalog.param_names) {
+          const raw = inputs[`${ph}.${n}`].value;
+          if (raw === "") { toast(`${ph} ${PARAM_LABELS[n]}: enter a value`); return; }
+          params[ph][n] = Number(raw);
+        }
+      }
+      decide("approve", { params });
+    } }, "Apply edited values");
+    return h("div", { class: "scroll-x", id: "proposal-editor" }, h("table", { class: "grid compact" },
+      h("thead", {}, h("tr", {}, h("th", {}, ""), ...catalog.param_names.map((n) => h("th", {}, PARAM_LABELS[n])))),
+      h("tbody", {}, rows)), h("div", { class: "form-actions" }, apply,
+      h("button", { class: "ghost", onclick: () => show(current) }, "Cancel edit")));
+  }
+
+  function show(prop) {
+    current = prop;
+    if (!prop) { el.hidden = true; el.replaceChildren(); return; }
+    const rows = PHASES.map((ph) => {
+      const e = prop.explanation[ph];
+      const cells = e.params.map((p) => h("td", { class: p.change ? "changed" : "" },
+        `${fmt(p.current, DIGITS[p.name])} → ${fmt(p.proposed, DIGITS[p.name])}`,
+        h("div", { class: "muted small" }, p.change ? `${signed(p.change, DIGITS[p.name])} ${p.unit}` : "unchanged")));
+      return h("tr", { id: `prop-${ph}` }, h("th", {}, phaseLabel(ph)),
+        h("td", {}, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
+        h("td", { class: "driver" }, driverText(e)), ...cells,
+        h("td", { class: "effect" }, effectText(e)));
+    });
+    el.replaceChildren(
+      h("div", { class: "prop-head" }, h("h2", {}, `Proposed change after update ${prop.update_index}: waiting for you`),
+        h("div", { class: "form-actions" },
+          h("button", { class: "primary", id: "btn-approve", onclick: () => decide("approve") }, "Approve"),
+          h("button", { id: "btn-reject", onclick: () => decide("reject") }, "Reject"),
+          h("button", { class: "ghost", id: "btn-edit-proposal", onclick: () => {
+            el.querySelector("#proposal-editor")?.remove();
+            el.append(editor(prop));
+          } }, "Edit…"))),
+      h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "proposal-table" },
+        h("thead", {}, h("tr", {}, ...["Phase", "Status", "Driven by", "K (Nm/deg)", "θe (deg)",
+          "C (Nm s/deg)", "Expected effect (learned Q)"].map((t) => h("th", {}, t)))),
+        h("tbody", {}, rows))),
+      h("p", { class: "muted small" }, "Expected effect: how much lower the learned Q rates the cost-to-go of "
+        + "this change than keeping the current parameters (Q(x, 0) − Q(x, u)). Learning: the tuner "
+        + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts."));
+    el.hidden = false;
+  }
+  return { el, show, get current() { return current; } };
+}
