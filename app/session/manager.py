@@ -22,11 +22,12 @@ from typing import Any
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.session import records
+from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.learners import pretrained_h
 from app.session.plants import make_plant
-from app.session.proposal import approval_message, proposal_view
+from app.session.proposal import proposal_view
 from app.session.simbody import with_patient_body
 from app.session.specs import DevicePlantSpec, SessionSpec, SimPlantSpec, parse_spec
 from app.settings import Settings
@@ -73,8 +74,8 @@ class _Worker:
     engine: SessionEngine
 
 
-class SessionManager:
-    """Owns the running sessions of one process."""
+class SessionManager(ApprovalControls):
+    """Owns the running sessions of one process (approve mode: app.session.approvals)."""
 
     def __init__(
         self,
@@ -336,69 +337,6 @@ class SessionManager:
         w.control.set(override=params, actor=actor)
         self._audit(actor, "override", sid, params=params.to_mapping())
         return self.get(sid)
-
-    def set_approve_mode(
-        self, sid: str, on: bool, actor: str, pending: str | None = None
-    ) -> dict[str, Any]:
-        """Turn approve mode on or off. Turning it off while a proposal waits (or is about to)
-        needs pending = "approve" or "reject": the proposal is applied or discarded at once,
-        never left waiting. Every open tab learns of the change through an `approval`
-        message."""
-        w = self._require_worker(sid, "change approve mode of")
-        if pending not in (None, "approve", "reject"):
-            raise InvalidInputError(
-                f"pending={pending!r}", field="pending", fix="use approve or reject"
-            )
-        waiting = w.engine.proposed is not None
-        if not on and waiting and pending is None:
-            raise ConflictError(
-                f"session {sid!r} has a proposal waiting for approval",
-                field="pending",
-                fix="say whether to apply (approve) or discard (reject) the waiting proposal "
-                "when turning approve mode off",
-            )
-        fields: dict[str, Any] = {"approve_mode": bool(on), "actor": actor}
-        if not on and waiting and pending is not None:
-            fields["decision"] = pending
-        w.control.set(**fields)
-        self._audit(actor, "approve_mode", sid, on=bool(on), pending=fields.get("decision"))
-        self.bus.publish(
-            sid, approval_message(w.engine, bool(on), w.engine.k, fields.get("decision"), actor)
-        )
-        return self.get(sid)
-
-    def _decide(
-        self, sid: str, decision: str, actor: str, params: ImpedanceParams | None = None
-    ) -> dict[str, Any]:
-        w = self._require_worker(sid, decision)
-        if w.engine.proposed is None or not w.engine.awaiting:
-            raise ConflictError(
-                f"session {sid!r} has no proposal waiting",
-                field="proposed",
-                fix="nothing to decide: it was decided already (perhaps in another tab) "
-                "or the next proposal is not ready yet",
-            )
-        if params is not None:
-            bad = w.plant.describe().bounds.violations(params)
-            if bad:
-                raise InvalidInputError(
-                    "edited proposal outside the plant's bounds: " + "; ".join(bad),
-                    field="params",
-                    fix="choose values inside the ranges shown",
-                )
-        w.control.set(decision=decision, approved_params=params, actor=actor)
-        extra = {} if params is None else {"params": params.to_mapping()}
-        self._audit(actor, decision, sid, update_index=w.engine.k, **extra)
-        return self.get(sid)
-
-    def approve(
-        self, sid: str, actor: str, params: ImpedanceParams | None = None
-    ) -> dict[str, Any]:
-        """Apply the waiting proposal, or the clinician's edit of it (bounds-checked)."""
-        return self._decide(sid, "approve", actor, params)
-
-    def reject(self, sid: str, actor: str) -> dict[str, Any]:
-        return self._decide(sid, "reject", actor)
 
     # -- queries --------------------------------------------------------------------------
     def live_params(self, sid: str) -> tuple[ImpedanceParams, ParamBounds]:

@@ -269,7 +269,8 @@ export async function liveView(root, sid) {
     seenEvents.add(key);
     const li = h("li", { class: `ev-${e.kind}`, title: `${e.kind}: ${e.message}` },
       h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
-      " ", e.text || e.message, h("span", { class: "muted small" }, ` · ${e.actor}`));
+      " ", e.text || e.message,
+      (e.text || "").includes(`by ${e.actor}`) ? null : h("span", { class: "muted small" }, ` · ${e.actor}`));
     eventList.prepend(li);
     while (eventList.children.length > 300) eventList.lastChild.remove();
   }

@@ -100,7 +100,7 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
 
             page.click("#btn-estop")
             expect(page.locator("#state")).to_have_text("stopped", timeout=15_000)
-            expect(page.locator("#event-log")).to_contain_text("estop")
+            expect(page.locator("#event-log")).to_contain_text("EMERGENCY STOP by")
 
             with page.expect_download() as dl:
                 page.click("#export-json")
