@@ -43,8 +43,8 @@ class Viewer3D:
         # viser shows its developer controls (ws URL, Save Canvas, Dev Settings, scene tree)
         # only while the panel has no GUI of its own: a one-line status takes their place.
         self.status = self.server.gui.add_markdown("**kneetune walker** · waiting for a session")
-        self.server.initial_camera.position = (1.3, -3.4, 1.3)
-        self.server.initial_camera.look_at = (0.85, 0.0, 0.7)  # walker left of the panel
+        self.server.initial_camera.position = (0.9, -4.2, 1.2)
+        self.server.initial_camera.look_at = (0.45, 0.0, 0.8)  # whole walker, left of the status
         self.server.scene.add_grid("/ground", width=6.0, height=2.0, cell_size=0.25)
         self._queue: queue.Queue[bytes | None] = queue.Queue(maxsize=64)
         self._playback: tuple[list[str], Any, float] | None = None

@@ -66,13 +66,13 @@ export function proposalPanel(sid, catalog) {
     if (!prop) { el.hidden = true; el.replaceChildren(); return; }
     const rows = PHASES.map((ph) => {
       const e = prop.explanation[ph];
-      const cells = e.params.map((p) => h("td", { class: p.change ? "changed" : "" },
+      const cells = e.params.map((p) => h("td", { class: p.change ? "changed" : "", dataset: { label: PARAM_LABELS[p.name] } },
         `${fmt(p.current, DIGITS[p.name])} → ${fmt(p.proposed, DIGITS[p.name])}`,
         h("div", { class: "muted small" }, p.change ? `${signed(p.change, DIGITS[p.name])} ${p.unit}` : "unchanged")));
       return h("tr", { id: `prop-${ph}` }, h("th", {}, phaseLabel(ph)),
-        h("td", {}, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
-        h("td", { class: "driver" }, driverText(e)), ...cells,
-        h("td", { class: "effect" }, effectText(e)));
+        h("td", { dataset: { label: "Status" } }, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
+        h("td", { class: "driver", dataset: { label: "Driven by" } }, driverText(e)), ...cells,
+        h("td", { class: "effect", dataset: { label: "Expected effect" } }, effectText(e)));
     });
     el.replaceChildren(
       h("div", { class: "prop-head" }, h("h2", {}, `Proposed change after update ${prop.update_index}: waiting for you`),

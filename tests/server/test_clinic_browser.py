@@ -471,3 +471,31 @@ def test_plain_language_and_form_checks(server: Any, browser: Any) -> None:
     page.click("dialog#ask button:has-text('Stop for good')")
     expect(page.locator("#state")).to_have_text("stopped", timeout=15_000)
     expect(page.locator("#btn-resume")).to_be_disabled()
+
+
+def test_3d_view_hides_the_viser_developer_panels(tmp_path: Path, browser: Any) -> None:
+    from playwright.sync_api import expect
+
+    from server.background import free_port
+
+    app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
+    with serve_in_thread(app) as base:
+        page = _login(browser(), base)
+        paced = {"kind": "sim", "preset": "default", "pace": 2.0}
+        sid = _session(page, base, _patient(page, base, "Willa Walker"), plant=paced)
+        page.goto(f"{base}/#/sessions/{sid}")
+        page.click("#btn-start")
+        frame = page.frame_locator("#viewer iframe")
+        expect(frame.locator("body")).to_contain_text("kneetune walker", timeout=30_000)
+        expect(frame.locator("body")).to_contain_text(f"session {sid[:8]}")
+        body = frame.locator("body").inner_text()
+        for dev in ("Save Canvas", "Dev Settings", "Share"):
+            assert dev not in body, dev
+        viewer = app.state.ctx.viewer
+        _wait_api(page, f"{base}/api/sessions/{sid}", lambda s: viewer.frames_shown > 30)
+        page.locator("#viewer").scroll_into_view_if_needed()
+        page.locator("#viewer").screenshot(path=str(ARTIFACTS / "viewer-desktop.png"))
+        page.click("#btn-stop")
+        page.click("dialog#ask button:has-text('Stop for good')")
+        expect(page.locator("#state")).to_have_text("stopped", timeout=30_000)
+    app.state.ctx.store.close()
