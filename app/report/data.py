@@ -204,7 +204,8 @@ def _audit_text(a: dict[str, Any]) -> str:
     if act == "approve_mode":
         on = "on" if d.get("on") else "off"
         pend = d.get("pending")
-        return f"approve mode turned {on}" + (f" ({pend} the waiting proposal)" if pend else "")
+        done = {"approve": "the waiting proposal applied", "reject": "the waiting proposal rejected"}
+        return f"approve mode turned {on}" + (f" ({done[pend]})" if pend in done else "")
     if act == "note_add":
         return "added a note"
     if act == "note_edit":

@@ -84,7 +84,7 @@ def cost_figure(report: dict[str, Any], width_in: float = 7.0, height_in: float 
             ax.scatter(mx, my, marker="v", color=PHASE_COLORS[p], s=18, zorder=3)
     if any_data:
         ax.set_yscale("log")
-        ax.legend(fontsize=7, ncol=4, loc="upper right")
+        ax.legend(fontsize=7, ncol=4, loc="best", framealpha=0.85)
     else:
         ax.text(0.5, 0.5, "no impedance update yet", ha="center", transform=ax.transAxes)
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))

@@ -102,6 +102,8 @@ def render_pdf(r: dict[str, Any]) -> bytes:
     _table(pdf, phase_rows(r), (30, 34, 34, 44, 22, 18))
     _table(pdf, param_rows(r), (36, 48, 48, 50))
 
+    if pdf.will_page_break(72):  # keep the heading with its figure
+        pdf.add_page()
     _heading(pdf, "Cost per phase over the session")
     pdf.image(io.BytesIO(cost_figure(r)), w=170)
 
