@@ -204,7 +204,10 @@ def _audit_text(a: dict[str, Any]) -> str:
     if act == "approve_mode":
         on = "on" if d.get("on") else "off"
         pend = d.get("pending")
-        done = {"approve": "the waiting proposal applied", "reject": "the waiting proposal rejected"}
+        done = {
+            "approve": "the waiting proposal applied",
+            "reject": "the waiting proposal rejected",
+        }
         return f"approve mode turned {on}" + (f" ({done[pend]})" if pend in done else "")
     if act == "note_add":
         return "added a note"

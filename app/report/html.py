@@ -1,5 +1,6 @@
 """The session report as one print-friendly HTML page (figures embedded as PNG data URIs,
-no script, an @media print style), the same content as the PDF."""
+no script, an @media print style), the same content as the PDF. Self-contained, so a saved
+copy keeps its figures and style; REPORT_CSP is the page's own strict policy."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ from typing import Any
 from app.report.figures import cost_figure, knee_figure
 from app.report.fmt import action_rows, identity_rows, param_rows, phase_rows, when
 
+REPORT_CSP = "default-src 'none'; style-src 'unsafe-inline'; img-src data:; base-uri 'none'"
+"""No script at all; only the inline style and the embedded figures."""
 STYLE = """
 body{font:13px/1.4 system-ui,sans-serif;color:#1b2430;max-width:900px;margin:1.5rem auto;
 padding:0 1rem}h1{font-size:1.4rem;margin:.2rem 0}h2{font-size:1.05rem;margin:1.2rem 0 .4rem;
@@ -50,7 +53,7 @@ def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>Session report · {escape(p["name"])}</title><style>{STYLE}</style></head><body>
 <p class="noprint"><a href="{escape(pdf_href)}" id="report-pdf">Download PDF</a>
-<a href="javascript:print()">Print</a></p>
+<span class="muted">Print this page with the browser (Ctrl+P): the links are left out.</span></p>
 <h1>Session report · {escape(p["name"])}</h1>
 <p class="muted">kneetune: PICE impedance tuning of a powered knee prosthesis</p>
 {_table([[a, b] for a, b in identity_rows(r)], head=False)}

@@ -75,10 +75,12 @@ def report_pdf(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
 @router.get("/sessions/{session_id}/report.html", response_class=HTMLResponse)
 def report_html(session_id: str, user: CurrentUser, ctx: Ctx) -> HTMLResponse:
     """The session report as a print-friendly HTML page."""
-    from app.report.html import render_html
+    from app.report.html import REPORT_CSP, render_html
 
     page = render_html(_report(ctx, session_id, user, "html"), pdf_href="report.pdf")
-    return HTMLResponse(page, headers={"Cache-Control": "no-store"})
+    return HTMLResponse(
+        page, headers={"Cache-Control": "no-store", "Content-Security-Policy": REPORT_CSP}
+    )
 
 
 @router.get("/sessions/{session_id}/start-from")

@@ -4,6 +4,8 @@ and the patient record mapped onto the sim walker."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -109,3 +111,28 @@ def test_the_patient_walks_with_their_body() -> None:
     off = SessionSpec(patient_id="p", plant=SimPlantSpec(use_patient_body=False))
     assert with_patient_body(off, rec).plant.body is None  # type: ignore[union-attr]
     assert "as defined" in describe_walker(SimPlantSpec(use_patient_body=False))
+
+
+def test_approve_mode_off_never_leaves_a_proposal_waiting(harness: Any) -> None:
+    """Approve mode turned off at any moment (here straight into the engine's mailbox, as if
+    the manager had seen no proposal yet): the session runs on, whether the change reaches
+    the engine before it proposes (no proposal) or while the proposal waits (applied, with an
+    event saying why)."""
+    import time
+
+    h = harness(delay_s=0.01)
+    s = h.manager.create(h.spec(approve_mode=True, max_updates=40), "tester")
+    sid = s["id"]
+    h.manager.start(sid, "tester")
+    w = h.manager._worker(sid)
+    assert w is not None
+    w.control.set(approve_mode=False)
+    end = time.monotonic() + 60
+    while time.monotonic() < end and h.manager.get(sid)["update_index"] < 4:
+        time.sleep(0.02)
+    got = h.manager.get(sid)
+    assert got["update_index"] >= 4 and got["proposal"] is None
+    assert got["approve_mode"] is False
+    msgs = [e["message"] for e in h.store.list_events(sid) if e["kind"] == "approved"]
+    assert all("turned off" in m for m in msgs)
+    h.manager.stop(sid, "tester")
