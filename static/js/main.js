@@ -18,6 +18,18 @@ function mount(...nodes) {
   view.replaceChildren(...nodes);
 }
 
+// A view that loads data may finish after the user has moved on (a slow list, a quick
+// click): guard() gives a mount that only shows it if no newer route has started since.
+let routeSeq = 0;
+class Superseded extends Error { constructor() { super("the page changed while it loaded"); } }
+function guard() {
+  const seq = routeSeq;
+  return (...nodes) => {
+    if (seq !== routeSeq) throw new Superseded();
+    mount(...nodes);
+  };
+}
+
 async function whoami() {
   try { me = await api("GET", "/api/auth/me"); } catch { me = null; }
   document.getElementById("whoami").textContent = me ? `${me.username} (${me.role})` : "";
@@ -34,6 +46,7 @@ async function catalog() {
 }
 
 function loginView(message) {
+  routeSeq += 1; // nothing still loading may replace the login
   const user = h("input", { name: "username", autocomplete: "username", required: true });
   const pass = h("input", { name: "password", type: "password", autocomplete: "current-password",
     required: true });
@@ -60,6 +73,7 @@ function loginView(message) {
 }
 
 async function patientsView() {
+  const show = guard();
   const list = h("tbody");
   const table = h("table", { class: "grid" },
     h("thead", {}, h("tr", {}, ...["Name", "Gait style", "Side", "Mass (kg)", "Height (m)",
@@ -89,7 +103,7 @@ async function patientsView() {
     if (!patients.length) list.append(h("tr", {}, h("td", { colspan: 7, class: "muted" },
       "No patients yet: create one below.")));
   }
-  mount(h("section", { class: "page" }, h("h1", {}, "Patients"),
+  show(h("section", { class: "page" }, h("h1", {}, "Patients"),
     h("div", { class: "card scroll-x" }, table), form));
   await refresh();
 }
@@ -111,6 +125,7 @@ function editPatientCard(patient, cat, pid) {
 }
 
 async function patientView(pid) {
+  const show = guard();
   const [patient, sessions, cat] = await Promise.all([
     api("GET", `/api/patients/${pid}`), api("GET", `/api/patients/${pid}/sessions`), catalog()]);
   let form = null;
@@ -161,7 +176,7 @@ async function patientView(pid) {
     .filter(Boolean).join(" · ");
   let visits = null;
   try { visits = await visitsCard(pid); } catch (e) { toast(describe(e)); }
-  mount(h("section", { class: "page" },
+  show(h("section", { class: "page" },
     h("p", {}, h("a", { href: "#/patients" }, "← Patients")),
     h("h1", {}, patient.name, h("span", { class: "muted small" },
       `  ${body || "body not recorded"} · gait style ${patient.preset || "default"}`)),
@@ -170,6 +185,7 @@ async function patientView(pid) {
 }
 
 async function usersView() {
+  const show = guard();
   const body = h("tbody");
   async function refresh() {
     const users = await api("GET", "/api/users");
@@ -209,7 +225,7 @@ async function usersView() {
   } }, h("h2", {}, "New user"), h("div", { class: "fields" }, h("label", {}, "Username", name),
     h("label", {}, "Display name", display), h("label", {}, "Password (10+ characters)", pw),
     h("label", {}, "Role", role), h("button", { type: "submit", class: "primary" }, "Create user")));
-  mount(h("section", { class: "page" }, h("h1", {}, "Users"),
+  show(h("section", { class: "page" }, h("h1", {}, "Users"),
     h("div", { class: "card scroll-x" }, h("table", { class: "grid", id: "users" }, h("thead", {}, h("tr", {},
       ...["Username", "Name", "Role", "Active", "Created"].map((t) => h("th", {}, t)))), body)),
     form));
@@ -217,6 +233,7 @@ async function usersView() {
 }
 
 async function route() {
+  const seq = ++routeSeq;
   const hash = location.hash || "#/patients";
   if (!me && !(await whoami())) { loginView(); return; }
   try {
@@ -227,9 +244,11 @@ async function route() {
     else if ((m = hash.match(/^#\/sessions\/([\w-]+)$/))) {
       const node = h("div", { id: "live-root" });
       mount(node);
-      teardown = await liveView(node, m[1]);
+      const stop = await liveView(node, m[1]);
+      if (seq === routeSeq) teardown = stop;
+      else stop(); // the user moved on while it loaded: close its stream at once
     } else await patientsView();
-  } catch (e) { toast(describe(e)); }
+  } catch (e) { if (!(e instanceof Superseded)) toast(describe(e)); }
 }
 
 function loggedOut(message) {

@@ -441,8 +441,8 @@ def test_plain_language_and_form_checks(server: Any, browser: Any) -> None:
     expect(page.locator("#session-title")).to_contain_text("simulated walker 'default'")
     expect(page.locator("#session-title")).to_contain_text("left side")
     expect(page.locator("#card-STF")).to_contain_text("stance flexion")
-    log = page.locator("#event-log").inner_text()
-    assert "policy" in log and "deactivated: deactivated" not in log
+    expect(page.locator("#event-log")).to_contain_text("the tuner improved its policy")
+    assert "deactivated: deactivated" not in page.locator("#event-log").inner_text()
     page.goto(f"{base}/#/patients/{pid}")
     legend = page.locator("#option-legend")
     expect(legend).to_contain_text("PICE")
