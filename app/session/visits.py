@@ -46,13 +46,14 @@ def start_from(store: Store, sid: str) -> dict[str, Any]:
     spec = s["spec"]
     state = store.engine_state(sid) or {}
     learned = [p for p, d in (state.get("phases") or {}).items() if d.get("learner")]
+    plant = {k: v for k, v in (spec.get("plant") or {}).items() if k != "pairing_key"}
     return {
         "session_id": sid,
         "patient_id": s["patient_id"],
         "initial_params": final_params(store, sid),
         "mode": spec.get("mode"),
         "target_curve": spec.get("target_curve"),
-        "plant": spec.get("plant"),
+        "plant": plant,  # a device's pairing key is never sent back
         "phases": spec.get("phases"),
         "policy_phases": learned,
     }

@@ -120,6 +120,8 @@ def test_start_from_previous_session_and_its_learned_policy(
     r = client.post("/api/sessions", json=spec)
     assert r.status_code == 201, r.text
     nxt = r.json()["id"]
+    again = client.get(f"/api/sessions/{nxt}/start-from").json()
+    assert again["plant"]["kind"] == "device" and "pairing_key" not in again["plant"]
     client.post(f"/api/sessions/{nxt}/start")
     _wait(client, nxt, lambda s: s["update_index"] >= 1)
     client.post(f"/api/sessions/{nxt}/pause")
