@@ -21,10 +21,11 @@ export function proposalPanel(sid, catalog) {
   }
 
   function driverText(e) {
-    if (e.driver === "none") return "in target: nothing to correct";
+    if (e.driver === "none") return ["in target: nothing to correct"];
     const pe = typeof e.peak_error_deg === "number" ? `${signed(e.peak_error_deg, 1)} deg` : "–";
     const te = typeof e.time_error_pct === "number" ? `${signed(e.time_error_pct, 1)} %` : "–";
-    return e.driver === "peak" ? `peak error ${pe} (timing ${te})` : `timing error ${te} (peak ${pe})`;
+    return e.driver === "peak" ? [`peak error ${pe}`, h("div", { class: "muted small" }, `timing ${te}`)]
+      : [`timing error ${te}`, h("div", { class: "muted small" }, `peak ${pe}`)];
   }
   function effectText(e) {
     if (!e.changed) return "no change";
@@ -71,7 +72,7 @@ export function proposalPanel(sid, catalog) {
         h("div", { class: "muted small" }, p.change ? `${signed(p.change, DIGITS[p.name])} ${p.unit}` : "unchanged")));
       return h("tr", { id: `prop-${ph}` }, h("th", {}, phaseLabel(ph)),
         h("td", { dataset: { label: "Status" } }, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
-        h("td", { class: "driver", dataset: { label: "Driven by" } }, driverText(e)), ...cells,
+        h("td", { class: "driver", dataset: { label: "Driven by" } }, ...driverText(e)), ...cells,
         h("td", { class: "effect", dataset: { label: "Expected effect" } }, effectText(e)));
     });
     el.replaceChildren(
