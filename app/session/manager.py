@@ -26,10 +26,13 @@ from typing import Any
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.session import records
+from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.learners import pretrained_h
 from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
+from app.session.proposal import proposal_view
+from app.session.simbody import with_patient_body
 from app.session.specs import (
     SessionSpec,
     SimPlantSpec,
@@ -40,7 +43,7 @@ from app.session.specs import (
 from app.settings import Settings
 from app.storage.store import Store, new_id
 from plant.protocol import Plant, is_linked
-from plant.types import ImpedanceParams, OutOfBoundsError, PlantError
+from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +60,18 @@ def _owner_alive(row: dict[str, Any]) -> bool:
     except PermissionError:  # exists, owned by someone else
         return True
     return True
+
+
+def _fix_for(state: str) -> str:
+    """What the clinician can do with a session that cannot start, by its state."""
+    if state in ("paused", "interrupted"):
+        return "press Resume to continue this session"
+    if state == "running":
+        return "the session is already running"
+    return (
+        "this session has ended and cannot be restarted: create a new session "
+        "(it can start from this session's final parameters)"
+    )
 
 
 ACTIVE = ("running", "paused")
@@ -93,8 +108,8 @@ class _Worker:
     engine: SessionEngine
 
 
-class SessionManager:
-    """Owns the running sessions of one process."""
+class SessionManager(ApprovalControls):
+    """Owns the running sessions of one process (approve mode: app.session.approvals)."""
 
     def __init__(
         self,
@@ -159,7 +174,7 @@ class SessionManager:
             raise ConflictError(
                 f"cannot {action} session {sid!r} in state {state!r}",
                 field="state",
-                fix="start or resume the session first",
+                fix="start the session first" if state == "created" else _fix_for(state),
             )
         return w
 
@@ -169,10 +184,11 @@ class SessionManager:
     # -- lifecycle ------------------------------------------------------------------------
     def create(self, spec: SessionSpec | dict[str, Any], actor: str) -> dict[str, Any]:
         """Validate the spec (settings fill what it leaves out: max_updates,
-        cycles_per_update, safety_bound_deg, the sim pace), check the patient, store the
-        session in state created."""
+        cycles_per_update, safety_bound_deg, the sim pace), check the patient (a sim session
+        walks with the patient's body unless the spec says otherwise), store the session in
+        state created."""
         s = parse_spec(apply_settings(spec, self.settings))
-        self.store.get_patient(s.patient_id)
+        s = with_patient_body(s, self.store.get_patient(s.patient_id))
         if s.initial_params is not None:
             init = s.initial()
             assert init is not None
@@ -334,7 +350,7 @@ class SessionManager:
             raise ConflictError(
                 f"session {sid!r} is {state}, not created",
                 field="state",
-                fix="use resume for paused or interrupted sessions",
+                fix=_fix_for(state),
             )
         self._launch(sid, actor, None)
         self._audit(actor, "start", sid)
@@ -360,7 +376,7 @@ class SessionManager:
             raise ConflictError(
                 f"cannot resume session {sid!r} in state {row['state']!r}",
                 field="state",
-                fix="only paused or interrupted sessions resume",
+                fix="only paused or interrupted sessions resume; " + _fix_for(row["state"]),
             )
         self._audit(actor, "resume", sid)
         return self.get(sid)
@@ -583,42 +599,12 @@ class SessionManager:
         self._audit(actor, "override", sid, params=params.to_mapping())
         return self.get(sid)
 
-    def set_approve_mode(self, sid: str, on: bool, actor: str) -> dict[str, Any]:
-        w = self._require_worker(sid, "change approve mode of")
-        w.control.set(approve_mode=bool(on), actor=actor)
-        self._audit(actor, "approve_mode", sid, on=bool(on))
-        return self.get(sid)
-
-    def _decide(self, sid: str, decision: str, actor: str, timeout_s: float) -> dict[str, Any]:
-        """Hand the decision to the engine and wait, like pause, until it has recorded it (event,
-        parameter history, applied or kept), the session paused (a lost link, or a pause while
-        the proposal waited: the decision then takes effect on resume) or the worker ended."""
-        w = self._require_worker(sid, decision)
-        if w.engine.proposed is None or not w.engine.awaiting:
-            raise ConflictError(
-                f"session {sid!r} has no proposal waiting",
-                field="proposed",
-                fix="wait for the next proposed update",
-            )
-        done = w.engine.decisions
-        w.control.set(decision=decision, actor=actor)
-        self._audit(actor, decision, sid)
-        end = time.monotonic() + timeout_s
-        while w.engine.decisions == done and w.thread.is_alive() and time.monotonic() < end:
-            if self.store.get_session(sid)["state"] == "paused":
-                break
-            time.sleep(0.02)
-        return self.get(sid)
-
-    def approve(self, sid: str, actor: str, timeout_s: float = 30.0) -> dict[str, Any]:
-        """Apply the waiting proposal; returns once the engine has (see _decide)."""
-        return self._decide(sid, "approve", actor, timeout_s)
-
-    def reject(self, sid: str, actor: str, timeout_s: float = 30.0) -> dict[str, Any]:
-        """Discard the waiting proposal; returns once the engine has recorded it (see _decide)."""
-        return self._decide(sid, "reject", actor, timeout_s)
-
     # -- queries --------------------------------------------------------------------------
+    def live_params(self, sid: str) -> tuple[ImpedanceParams, ParamBounds]:
+        """The parameters applied now and the plant's bounds (running or paused sessions)."""
+        w = self._require_worker(sid, "adjust")
+        return w.engine.params, w.plant.describe().bounds
+
     def get(self, sid: str) -> dict[str, Any]:
         row = self.store.get_session(sid)
         row["spec"] = redact_spec(row.get("spec"))
@@ -626,10 +612,16 @@ class SessionManager:
         row["live"] = w is not None
         row["knee_params"] = self._knee_params(sid, w)
         row["safety"] = self._safety(sid, row, w)
-        row["proposed"] = None
-        proposed = w.engine.proposed if w is not None and w.engine.awaiting else None
-        if proposed is not None:  # only once committed and waiting (update_index is its own)
-            row["proposed"] = proposed.to_mapping()
+        view = None if w is None else proposal_view(w.engine)
+        # only once committed and waiting (update_index is its own)
+        row["proposed"] = None if view is None else view["params"]
+        row["proposal"] = view
+        row["approve_mode"] = (
+            bool(row["spec"].get("approve_mode")) if w is None else w.engine.approve_mode
+        )
+        if w is not None and w.control.approve_mode is not None:
+            row["approve_mode"] = bool(w.control.approve_mode)  # asked for, not yet seen
+        row["params"] = None if w is None else w.engine.params.to_mapping()
         return row
 
     def _knee_params(self, sid: str, w: _Worker | None) -> dict[str, Any] | None:

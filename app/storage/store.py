@@ -21,11 +21,20 @@ from typing import Any
 import sqlite_utils
 
 from app.errors import InvalidInputError, NotFoundError
-from app.storage.jsoncol import decode_row, dumps
+from app.storage.jsoncol import decode_row, dumps, loads
 from app.storage.lock import WriterLock
 from app.storage.migrate import migrate
 
-PATIENT_FIELDS = ("name", "preset", "body_mass_kg", "height_m", "side", "notes", "data")
+PATIENT_FIELDS = (
+    "name",
+    "preset",
+    "body_mass_kg",
+    "height_m",
+    "cadence_steps_per_min",
+    "side",
+    "notes",
+    "data",
+)
 SIDES = ("left", "right")
 
 
@@ -133,7 +142,11 @@ class Store:
             raise InvalidInputError(
                 f"side {data['side']!r} is not valid", field="side", fix="use left or right"
             )
-        for key, lo, hi in (("body_mass_kg", 20.0, 250.0), ("height_m", 1.0, 2.3)):
+        for key, lo, hi in (
+            ("body_mass_kg", 20.0, 250.0),
+            ("height_m", 1.0, 2.3),
+            ("cadence_steps_per_min", 40.0, 160.0),
+        ):
             v = data.get(key)
             if v is not None and not (isinstance(v, (int, float)) and lo <= v <= hi):
                 raise InvalidInputError(
@@ -346,3 +359,12 @@ class Store:
         if not rows:
             raise NotFoundError(f"unknown job {job_id!r}", field="job_id", fix="list jobs first")
         return rows[0]
+
+    def engine_state(self, session_id: str) -> Any:
+        """The resumable engine state stored with the last committed update (or None)."""
+        row = (
+            self.connection()
+            .execute("SELECT engine_json FROM sessions WHERE id = ?", (session_id,))
+            .fetchone()
+        )
+        return loads(row[0]) if row and row[0] is not None else None

@@ -15,11 +15,13 @@ from typing import Any
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
-from app.session.specs import SessionSpec
+from app.plain import clinician_text
+from app.session.specs import SessionSpec, SimPlantSpec
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser, FastCtx, FastUser
 from server.schemas import (
     PROBLEMS,
+    ApproveIn,
     ApproveModeIn,
     AuditOut,
     EventOut,
@@ -65,7 +67,6 @@ def _action(name: str) -> None:
         "pause": "Pause after the current impedance update.",
         "resume": "Resume a paused or interrupted session.",
         "stop": "Stop the session for good.",
-        "approve": "Apply the proposed update (approve mode); returns once it is applied.",
         "reject": "Discard the proposed update (approve mode); returns once it is recorded.",
     }[name]
     router.add_api_route(
@@ -77,7 +78,7 @@ def _action(name: str) -> None:
     )
 
 
-for _name in ("start", "pause", "resume", "stop", "approve", "reject"):
+for _name in ("start", "pause", "resume", "stop", "reject"):
     _action(_name)
 
 
@@ -104,6 +105,19 @@ def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx)
     return ctx.manager.release_estop(session_id, shown, user.username)
 
 
+@router.post("/{session_id}/approve", response_model=SessionDetail)
+def approve_session(
+    session_id: str, user: CurrentUser, ctx: Ctx, body: ApproveIn | None = None
+) -> dict[str, Any]:
+    """Apply the proposed update (approve mode), or, with `params`, the clinician's edit of
+    it (checked against the plant's bounds); returns once it is applied."""
+    params = None
+    if body is not None and body.params is not None:
+        params = ImpedanceParams.from_mapping(body.params.model_dump())
+    ctx.manager.approve(session_id, user.username, params)
+    return ctx.manager.get(session_id)
+
+
 @router.put("/{session_id}/override", response_model=SessionDetail)
 def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """Apply the clinician's 12 parameters (checked against the plant's bounds first)."""
@@ -116,8 +130,9 @@ def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> 
 def approve_mode(
     session_id: str, body: ApproveModeIn, user: CurrentUser, ctx: Ctx
 ) -> dict[str, Any]:
-    """In approve mode each proposed update waits for approve or reject."""
-    ctx.manager.set_approve_mode(session_id, body.on, user.username)
+    """In approve mode each proposed update waits for approve or reject. Turning it off while
+    a proposal waits needs `pending`: "approve" applies it, "reject" discards it."""
+    ctx.manager.set_approve_mode(session_id, body.on, user.username, body.pending)
     return ctx.manager.get(session_id)
 
 
@@ -129,7 +144,11 @@ def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]
 
 @router.get("/{session_id}/events", response_model=list[EventOut])
 def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
-    return ctx.store.list_events(session_id)
+    """The session's events, oldest first; `text` is the clinician's wording (app.plain)."""
+    rows = ctx.store.list_events(session_id)
+    for e in rows:
+        e["text"] = clinician_text(e["kind"], e["phase"], e["message"], e["actor"])
+    return rows
 
 
 @router.get("/{session_id}/audit", response_model=list[AuditOut])
@@ -188,5 +207,5 @@ def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     plant = (s.get("spec") or {}).get("plant") or {}
     if ctx.viewer is None or plant.get("kind") != "sim":
         return {"url": None}
-    ctx.viewer.watch(session_id, walker_geometry(str(plant.get("preset", "default"))))
+    ctx.viewer.watch(session_id, walker_geometry(SimPlantSpec.model_validate(plant)))
     return {"url": ctx.viewer.url}

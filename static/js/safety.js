@@ -47,7 +47,10 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
       if (s.estop && s.estop.confirmed === false) {
         banner("estop", "sent but NOT YET CONFIRMED: the link is down; it is re-sent on reconnection before anything else", true);
       }
-    } catch (e) { toast(describe(e)); }
+    } catch (e) {
+      if (e.status === 409) toast("The session has already ended: the knee holds its safe parameters.", "info");
+      else toast(describe(e));
+    }
   }
 
   async function showRelease() {

@@ -109,7 +109,7 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
 
             page.click("#btn-estop")
             expect(page.locator("#state")).to_have_text("estopped", timeout=15_000)
-            expect(page.locator("#event-log")).to_contain_text("estop")
+            expect(page.locator("#event-log")).to_contain_text("EMERGENCY STOP by")
             expect(page.locator("#safety-indicator")).to_have_text("LATCHED")
             expect(page.locator("#banners")).to_contain_text("latched")
             expect(page.locator("#card-STF .badge")).to_have_text("at knee (safe set)")
@@ -117,7 +117,7 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             expect(page.locator("#release-params")).to_contain_text("STF")
             page.click("#btn-release-confirm")
             expect(page.locator("#btn-release")).to_be_hidden(timeout=15_000)
-            expect(page.locator("#event-log")).to_contain_text("estop_released")
+            expect(page.locator("#event-log")).to_contain_text("emergency stop released")
 
             with page.expect_download() as dl:
                 page.click("#export-json")
