@@ -15,12 +15,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app.errors import InvalidInputError
-from app.session.learners import n_state
+from app.session.learners import features_config
 from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES
 from tuner.baselines import train_lspi
-from tuner.pice import PICEConfig, Transitions, train_offline
+from tuner.pice import Transitions, train_offline
 
 MIN_SAMPLES = 15
 """Fewest samples a phase needs to be trained (one online batch)."""
@@ -93,7 +93,7 @@ def transitions(store: Store, sel: Selection, phase: str) -> Transitions | None:
 def pretrain(store: Store, selection: Selection | dict[str, Any], actor: str = "system") -> str:
     """Train and store per-phase policies from the selected samples; returns the policy id."""
     sel = _selection(selection)
-    cfg = PICEConfig(n_state=n_state(sel.features), n_action=3)
+    cfg = features_config(sel.features)
     phases: dict[str, Any] = {}
     counts: dict[str, int] = {}
     for p in sel.phases:

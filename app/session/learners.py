@@ -16,8 +16,10 @@ from app.session.phase_tuner import N_HARMONICS, PhaseTuner
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
 from plant.types import PHASES
+from tuner.harmonic import BAND_EDGE_COST
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
+from tuner.quadratic import n_basis
 
 RANDOM_GAIN_STD = 0.5
 """Std of the entries of a random initial feedback gain (normalised units)."""
@@ -27,10 +29,26 @@ def n_state(features: str) -> int:
     return 2 if features == "time" else 2 * N_HARMONICS + 1
 
 
+def features_config(features: str, solver: str = "newton") -> PICEConfig:
+    """PICE settings for a state kind. Time: the paper's (batch 15 = the 15 unknowns of a
+    quadratic Q in 2 + 3 variables, early stop below 0.043). Harmonic (3 numbers per phase,
+    tuner.harmonic): a batch of 21 = the unknowns of a quadratic Q in 3 + 3 variables, and
+    early stop below the band-edge cost 1.0, the same quantity as its success rule."""
+    n = n_state(features)
+    if features == "time":
+        return PICEConfig(n_state=n, n_action=3, solver=solver)
+    return PICEConfig(
+        n_state=n,
+        n_action=3,
+        solver=solver,
+        batch_size=n_basis(n + 3, False),
+        early_stop_cost=BAND_EDGE_COST,
+    )
+
+
 def config_for(opt: PhaseOptions) -> PICEConfig:
     """PICE settings of a phase: dimensions from its features, solver from its algorithm."""
-    solver = "lstsq" if opt.algorithm == "lspi" else "newton"
-    return PICEConfig(n_state=n_state(opt.features), n_action=3, solver=solver)
+    return features_config(opt.features, "lstsq" if opt.algorithm == "lspi" else "newton")
 
 
 def random_h(rng: np.random.Generator, n: int, m: int) -> np.ndarray:

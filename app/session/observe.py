@@ -1,10 +1,10 @@
 """From the gait cycles of one impedance update to per-phase errors (PICE section IV-A).
 
 Time-domain features are extracted per cycle and averaged over the usable cycles (the paper
-uses 4 per update). Harmonic features (Cetindag et al. 2024) are the Fourier coefficients of
-each phase's segment of the knee curve, resampled onto [0, 1), minus those of the target
-curve's segment; averaged likewise. Cycles with flags, or whose features cannot be computed,
-are left out.
+uses 4 per update). Harmonic states (Cetindag et al. 2024, in normative-SD units:
+tuner.harmonic) are the Fourier coefficients of each FSM phase window's z-score against the
+target curve, on the windows the FSM produced in that cycle; averaged likewise. Cycles with
+flags, or whose features cannot be computed, are left out.
 """
 
 from __future__ import annotations
@@ -15,55 +15,42 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from app.session.phase_tuner import N_HARMONICS
 from plant.types import GaitCycle
 from tuner.features import (
     FeatureError,
     TimeFeatures,
     average_time_features,
     extract_time_features,
-    harmonic_coefficients,
 )
-from tuner.normative import NormativeCurve, reference_phase_labels, target_time_features
+from tuner.harmonic import window_states
+from tuner.normative import NormativeCurve, target_time_features
 
 FloatArray = NDArray[np.float64]
-SEGMENT_POINTS = 64
 
 
 @dataclass(frozen=True)
 class Targets:
-    """Target features of a normative curve: time features and per-phase harmonics (4, 5)."""
+    """Targets of a normative curve: its time features, and the curve itself (mean and SD)
+    against which the harmonic states are z-scores (state 0 = the mean curve)."""
 
     time: TimeFeatures
-    harmonics_deg: FloatArray
+    curve: NormativeCurve
 
     @classmethod
     def of(cls, curve: NormativeCurve) -> Targets:
-        labels = reference_phase_labels(curve)
-        return cls(target_time_features(curve), _segment_harmonics(curve.mean_deg, labels))
+        return cls(target_time_features(curve), curve)
 
 
 @dataclass(frozen=True)
 class Observation:
-    """Averaged features of one update: (4,) peaks, errors and (4, 5) harmonic errors."""
+    """Averaged features of one update: (4,) peaks and errors, and the (4, 3) harmonic
+    states in normative-SD units (tuner.harmonic.window_states)."""
 
     features: TimeFeatures
     peak_error_deg: FloatArray
     time_error_frac: FloatArray
-    harmonic_error_deg: FloatArray
+    harmonic_state_sd: FloatArray
     n_cycles: int
-
-
-def _segment_harmonics(angle_deg: FloatArray, phase: NDArray[np.integer]) -> FloatArray:
-    out = np.zeros((4, 2 * N_HARMONICS + 1))
-    for k in range(4):
-        idx = np.flatnonzero(phase == k)
-        if idx.size < 2:
-            raise FeatureError(f"phase {k} has fewer than 2 samples in the cycle")
-        seg = angle_deg[idx[0] : idx[-1] + 1]
-        seg = np.interp(np.linspace(0, 1, SEGMENT_POINTS), np.linspace(0, 1, seg.size), seg)
-        out[k] = harmonic_coefficients(seg, N_HARMONICS)
-    return out
 
 
 def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None:
@@ -75,7 +62,7 @@ def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None
             continue
         try:
             f = extract_time_features(c.knee_angle_deg, c.phase, c.t_s, c.duration_s)
-            h = _segment_harmonics(np.asarray(c.knee_angle_deg, dtype=np.float64), c.phase)
+            h = window_states(c.knee_angle_deg, c.phase, targets.curve, c.t_s, c.duration_s)
         except FeatureError:
             continue
         if not (np.all(np.isfinite(f.peak_angle_deg)) and np.all(np.isfinite(h))):
@@ -86,5 +73,4 @@ def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None
         return None
     avg = average_time_features(feats)
     peak_err, time_err = avg.errors(targets.time)
-    harmonic_err = np.mean(harm, axis=0) - targets.harmonics_deg
-    return Observation(avg, peak_err, time_err, harmonic_err, len(feats))
+    return Observation(avg, peak_err, time_err, np.mean(harm, axis=0), len(feats))

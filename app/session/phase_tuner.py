@@ -14,7 +14,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.errors import InvalidInputError
-from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_state, stage_cost
+from tuner.costs import (
+    CostWeights,
+    PhaseScaling,
+    default_scaling,
+    harmonic_weights,
+    normalised_state,
+    stage_cost,
+)
+from tuner.harmonic import WINDOW_HARMONICS, in_band
 from tuner.rules import in_target, is_success
 
 FloatArray = NDArray[np.float64]
@@ -23,8 +31,9 @@ STALL_UPDATES = 15
 the engine reactivates online learning. The paper's cost rule alone cannot: a phase with a
 1.6 deg peak error and no timing error costs 0.035 < 0.043, so a deployed policy that holds
 it there is never reactivated although the phase never succeeds."""
-N_HARMONICS = 2
-"""Harmonics per phase segment for harmonic features: state dimension 2 * 2 + 1 = 5."""
+N_HARMONICS = WINDOW_HARMONICS
+"""Harmonics per FSM phase window for harmonic features: state dimension 2 * 1 + 1 = 3
+(tuner.harmonic; docs/harmonic.md)."""
 
 
 class Learner(Protocol):
@@ -74,6 +83,7 @@ class PhaseTuner:
     pending: Pending | None = None
     last_reset: bool = False
     stall: int = 0  # consecutive updates deployed and outside the target set
+    last_x: FloatArray | None = None  # the latest state (judges the harmonic band rule)
 
     @classmethod
     def build(
@@ -90,8 +100,8 @@ class PhaseTuner:
                 field="features",
                 fix="use time or harmonic",
             )
-        n_state = 2 if features == "time" else 2 * N_HARMONICS + 1
-        weights = None if n_state == 2 else CostWeights(rs=np.eye(n_state) / n_state)
+        # harmonic: g = 1/2 ||s||^2 + u'Ra u, the mean squared z-score of the window
+        weights = None if features == "time" else harmonic_weights(N_HARMONICS)
         scaling = default_scaling(name)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
@@ -99,15 +109,17 @@ class PhaseTuner:
 
     # -- state and cost -------------------------------------------------------------
     def state(
-        self, peak_error_deg: float, time_error_frac: float, harmonic_error_deg: FloatArray | None
+        self, peak_error_deg: float, time_error_frac: float, harmonic_sd: FloatArray | None
     ) -> FloatArray:
-        """Normalised state x: time features (2,) or harmonic coefficient errors (5,)."""
+        """Normalised state x: time features (2,) or the window's harmonic state in
+        normative-SD units (3,), already normalised (tuner.harmonic)."""
         if self.features == "time":
-            return np.asarray(
-                normalised_state(peak_error_deg, time_error_frac, self.scaling), dtype=np.float64
-            )
-        assert harmonic_error_deg is not None
-        return np.asarray(harmonic_error_deg, dtype=np.float64) / self.scaling.peak_deg
+            x = normalised_state(peak_error_deg, time_error_frac, self.scaling)
+        else:
+            assert harmonic_sd is not None
+            x = harmonic_sd
+        self.last_x = np.asarray(x, dtype=np.float64)
+        return self.last_x
 
     def cost(self, x: FloatArray, u: FloatArray) -> float:
         return float(stage_cost(x, u, self.weights))
@@ -121,7 +133,11 @@ class PhaseTuner:
         parameters (the engine applies u = 0); if it drops below 8 of 10 it is tuned again.
         The session succeeds when every tuned phase is successful at the same update.
         """
-        hit = in_target(peak_error_deg, time_error_frac)
+        if self.features == "harmonic":  # the band rule, in the cost's own space
+            assert self.last_x is not None, "state() before record_errors()"
+            hit = in_band(self.last_x)
+        else:
+            hit = in_target(peak_error_deg, time_error_frac)
         self.history.append(hit)
         deployed = self.learner is not None and not self.learner.learning_active
         self.stall = self.stall + 1 if (deployed and not hit) else 0

@@ -1,0 +1,185 @@
+"""The harmonic (Fourier) state in normative-SD units: state, cost, band rule, target.
+
+Design (docs/harmonic.md): the knee curve's deviation from the normative mean is divided by
+the normative SD sample by sample, e(z) = (theta(z) - mean(z)) / sd(z) (z = fraction of the
+cycle), and the Fourier coefficients of e are the state. Every coefficient is then a multiple
+of the normative SD, and by Parseval the harmonic stage cost
+
+    g(s, 0) = 1/2 ||s||^2 = mean over the window of e_N(z)^2
+
+(with the mean coefficient stored as s0 = a0 / sqrt(2), so the identity is exact rather
+than the paper's eq. 9 approximation) is the mean squared z-score of the N-harmonic
+reconstruction of the deviation. RMS |e| <= 1 is "inside the normative +/- 1 SD band in
+the RMS sense", so the success rule (band_cost <= BAND_EDGE_COST = 1) and the early-stop
+threshold (the same 1.0, the cost at the band's edge, as 0.043 is the cost at the edge of
+the time-domain target set) live in the cost's own space.
+
+Two windows:
+- window_states: one state per FSM phase, on the samples the FSM labelled with that phase
+  (the windows the FSM actually produces, about 0/13/59/73 % of the cycle on the sim),
+  WINDOW_HARMONICS = 1 harmonic each: 3 numbers per phase, 21 unknowns in the quadratic Q
+  with 3 actions, so an online batch of 21 determines an evaluation;
+- cycle_state: the whole cycle, N = 6 (Cetindag et al. 2024, Table I), 13 numbers; used
+  offline (the paper's experiment, benchmarks/bench_harmonic.py), where 8000 samples cover
+  the 136 unknowns.
+
+The target a clinician sees for both is the normative mean with its +/- 1 SD band
+(band_target); a cycle equal to the mean has state exactly zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tuner.features import FeatureError, _as_signal, _cycle_fraction, harmonic_coefficients
+from tuner.normative import NormativeCurve
+
+FloatArray = NDArray[np.float64]
+WINDOW_HARMONICS = 1
+"""Harmonics per FSM phase window (state dimension 2 * 1 + 1 = 3)."""
+CYCLE_HARMONICS = 6
+"""Harmonics of the whole-cycle state (Cetindag et al. 2024, Table I)."""
+BAND_EDGE_COST = 1.0
+"""band_cost at the edge of the +/- 1 SD band (RMS z-score 1): the success and
+early-stop threshold of the harmonic state."""
+_SQRT2 = float(np.sqrt(2.0))
+
+
+def state_dim(n_harmonics: int) -> int:
+    """Length of a state with n_harmonics harmonics: 2N + 1."""
+    return 2 * n_harmonics + 1
+
+
+def z_score(knee_angle_deg: ArrayLike, z_frac: ArrayLike, curve: NormativeCurve) -> FloatArray:
+    """e = (theta - mean) / sd at cycle fractions z_frac (0..1), dimensionless (SD units)."""
+    y = _as_signal(knee_angle_deg)
+    z = np.asarray(z_frac, dtype=np.float64)
+    if z.shape != y.shape:
+        raise FeatureError(f"z_frac has shape {z.shape}; it must match the angles {y.shape}")
+    pct = curve.pct / 100.0
+    sd = np.interp(z, pct, curve.sd_deg)
+    if np.any(sd <= 0.0):
+        raise FeatureError(f"normative curve {curve.name!r} has a non-positive SD")
+    return (y - np.interp(z, pct, curve.mean_deg)) / sd
+
+
+def sd_state(e: ArrayLike, n_harmonics: int, z_frac: ArrayLike | None = None) -> FloatArray:
+    """State of a z-score signal: [a0 / sqrt 2, a1, b1, ..., aN, bN] over its span.
+
+    z_frac gives the sample positions (any increasing values; the span is mapped onto
+    [0, 1]); uniform when None. The span is treated as one period (a window of the cycle is
+    closed through its ends), so 1/2 ||s||^2 equals the mean square of the N-harmonic
+    reconstruction on the span.
+    """
+    c = harmonic_coefficients(e, n_harmonics, t_s=z_frac)
+    c[0] /= _SQRT2
+    return c
+
+
+def band_cost(s: ArrayLike) -> float:
+    """1/2 ||s||^2: mean squared z-score of the reconstruction (BAND_EDGE_COST = band edge)."""
+    v = np.asarray(s, dtype=np.float64)
+    return 0.5 * float(v @ v)
+
+
+def in_band(s: ArrayLike, edge: float = BAND_EDGE_COST) -> bool:
+    """True when the state's RMS z-score is within the +/- 1 SD band (edge included)."""
+    return band_cost(s) <= edge
+
+
+def reconstruct(s: ArrayLike, z: ArrayLike) -> FloatArray:
+    """The z-score curve e_N(z) of a state (inverse of sd_state on its span, z in 0..1)."""
+    v = np.array(s, dtype=np.float64)
+    v[0] *= _SQRT2
+    zz = np.asarray(z, dtype=np.float64)
+    out = np.full(zz.shape, v[0] / 2.0)
+    for k in range(1, (v.shape[0] - 1) // 2 + 1):
+        w = 2.0 * np.pi * k * zz
+        out = out + v[2 * k - 1] * np.cos(w) + v[2 * k] * np.sin(w)
+    return out
+
+
+def _phase_windows(phase: NDArray[np.integer]) -> list[tuple[int, int]]:
+    """Index range [lo, hi) of the longest contiguous run of each label 0..3."""
+    out = []
+    for k in range(4):
+        idx = np.flatnonzero(phase == k)
+        if idx.size < 2:
+            raise FeatureError(f"phase {k} has fewer than 2 samples in the cycle")
+        breaks = np.flatnonzero(np.diff(idx) > 1)
+        starts = np.concatenate(([0], breaks + 1))
+        ends = np.concatenate((breaks + 1, [idx.size]))
+        j = int(np.argmax(ends - starts))
+        out.append((int(idx[starts[j]]), int(idx[ends[j] - 1]) + 1))
+    return out
+
+
+def window_states(
+    knee_angle_deg: ArrayLike,
+    phase: ArrayLike,
+    curve: NormativeCurve,
+    t_s: ArrayLike | None = None,
+    duration_s: float | None = None,
+    n_harmonics: int = WINDOW_HARMONICS,
+) -> FloatArray:
+    """Per-phase states (4, 2N+1) on the FSM's own phase windows.
+
+    Each window is the longest run of samples labelled with the phase; its z-scores against
+    the normative curve at the same cycle fractions give the phase's state (sd_state).
+    """
+    y = _as_signal(knee_angle_deg)
+    ph = np.asarray(phase)
+    if ph.shape != y.shape:
+        raise FeatureError(f"phase has shape {ph.shape}; it must match knee_angle_deg {y.shape}")
+    z = _cycle_fraction(y.shape[0], t_s, duration_s)
+    e = z_score(y, z, curve)
+    out = np.empty((4, state_dim(n_harmonics)))
+    for k, (lo, hi) in enumerate(_phase_windows(ph.astype(np.int64))):
+        out[k] = sd_state(e[lo:hi], n_harmonics, z[lo:hi])
+    return out
+
+
+def cycle_state(
+    knee_angle_deg: ArrayLike,
+    curve: NormativeCurve,
+    t_s: ArrayLike | None = None,
+    duration_s: float | None = None,
+    n_harmonics: int = CYCLE_HARMONICS,
+) -> FloatArray:
+    """Whole-cycle state (2N+1,): harmonics of the z-score over one period (N = 6)."""
+    y = _as_signal(knee_angle_deg)
+    z = _cycle_fraction(y.shape[0], t_s, duration_s)
+    e = z_score(y, z, curve)
+    if z[-1] < 1.0:  # close the period through the first sample (next heel strike)
+        z, e = np.append(z, 1.0), np.append(e, e[0])
+    return sd_state(e, n_harmonics, z)
+
+
+def band_target(curve: NormativeCurve) -> dict[str, list[float]]:
+    """What the clinician is shown as the harmonic target: the normative mean (state 0) and
+    the +/- 1 SD band (RMS edge of the success rule), per % of the cycle, in deg."""
+    return {
+        "pct": curve.pct.tolist(),
+        "target_deg": curve.mean_deg.tolist(),
+        "band_lo_deg": (curve.mean_deg - curve.sd_deg).tolist(),
+        "band_hi_deg": (curve.mean_deg + curve.sd_deg).tolist(),
+    }
+
+
+def band_rms(
+    knee_angle_deg: ArrayLike,
+    curve: NormativeCurve,
+    t_s: ArrayLike | None = None,
+    duration_s: float | None = None,
+    phase: ArrayLike | None = None,
+) -> FloatArray:
+    """Measured RMS z-score (not truncated): of the whole cycle, shape (1,), or per FSM
+    phase window, shape (4,), when phase labels are given."""
+    y = _as_signal(knee_angle_deg)
+    z = _cycle_fraction(y.shape[0], t_s, duration_s)
+    e = z_score(y, z, curve)
+    if phase is None:
+        return np.array([float(np.sqrt(np.mean(e**2)))])
+    wins = _phase_windows(np.asarray(phase).astype(np.int64))
+    return np.array([float(np.sqrt(np.mean(e[lo:hi] ** 2))) for lo, hi in wins])
