@@ -13,6 +13,7 @@ from server.problems import ApiError
 from server.schemas import PROBLEMS
 from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PRESETS
+from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, band_target
 from tuner.normative import CITATION, CURVE_NAMES, load_curve, target_time_features
 from tuner.rules import TargetSet
 
@@ -53,8 +54,10 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
 
 @router.get("/normative/{name}")
 def normative(name: str, user: CurrentUser) -> dict[str, Any]:
-    """A normative knee curve (mean and SD per % of cycle) and the per-phase target boxes:
-    peak angle +/- TargetSet.peak_deg and peak time +/- TargetSet.duration_frac."""
+    """A normative knee curve (mean and SD per % of cycle), the per-phase target boxes of the
+    time-domain state (peak angle +/- TargetSet.peak_deg, peak time +/- duration_frac) and the
+    target of the harmonic state (tuner.harmonic.band_target: the curve whose state is zero
+    and the +/- 1 SD band whose RMS edge is the harmonic success rule)."""
     if name not in CURVE_NAMES:
         raise ApiError(
             404,
@@ -85,5 +88,12 @@ def normative(name: str, user: CurrentUser) -> dict[str, Any]:
         "mean_deg": curve.mean_deg.tolist(),
         "sd_deg": curve.sd_deg.tolist(),
         "targets": targets,
+        "harmonic": {
+            **band_target(curve),
+            "harmonics_per_window": WINDOW_HARMONICS,
+            "band_edge_cost": BAND_EDGE_COST,
+            "rule": "RMS of (knee - mean) / SD over each FSM phase window <= 1 "
+            "(the N-harmonic reconstruction), in 8 of the last 10 updates",
+        },
         "citation": CITATION,
     }

@@ -168,7 +168,8 @@ export async function liveView(root, sid) {
           eventList, auditList),
         override, viewer))));
 
-  const knee = kneePlot(kneeEl, normative);
+  const harmonicPhases = PHASES.filter((p) => ((spec.phases || {})[p] || {}).features === "harmonic");
+  const knee = kneePlot(kneeEl, normative, harmonicPhases);
   const cost = costPlot(costEl);
   const params = catalog.param_names.map((n, i) => paramPlot(paramEls[i], n, PARAM_LABELS[n]));
   const maxUpdates = spec.max_updates || catalog.max_updates_default;

@@ -9,13 +9,18 @@ function size(el, height) {
   return { width: Math.max(240, Math.floor(el.clientWidth || 600)), height };
 }
 
-export function kneePlot(el, normative) {
+// harmonicPhases: phases tuned on the harmonic state. Their target is the one the tuner uses,
+// normative.harmonic (the curve whose harmonic state is zero and its +/- 1 SD band), and no
+// peak box is drawn for them; time-domain phases keep their peak boxes.
+export function kneePlot(el, normative, harmonicPhases = []) {
   const pct = normative.pct;
-  const lo = normative.mean_deg.map((m, i) => m - normative.sd_deg[i]);
-  const hi = normative.mean_deg.map((m, i) => m + normative.sd_deg[i]);
+  const harm = harmonicPhases.length > 0 && normative.harmonic;
+  const mean = harm ? normative.harmonic.target_deg : normative.mean_deg;
+  const lo = harm ? normative.harmonic.band_lo_deg : normative.mean_deg.map((m, i) => m - normative.sd_deg[i]);
+  const hi = harm ? normative.harmonic.band_hi_deg : normative.mean_deg.map((m, i) => m + normative.sd_deg[i]);
   const empty = pct.map(() => null);
-  const data = [pct, lo, hi, normative.mean_deg, empty];
-  const targets = normative.targets;
+  const data = [pct, lo, hi, mean, empty];
+  const targets = normative.targets.filter((t) => !harmonicPhases.includes(t.phase));
   const drawBoxes = (u) => {
     const { ctx } = u;
     ctx.save();
@@ -43,7 +48,10 @@ export function kneePlot(el, normative) {
       {},
       { label: "−1 SD", stroke: "#9aa5b1", width: 0, points: { show: false } },
       { label: "+1 SD", stroke: "#9aa5b1", width: 0, points: { show: false } },
-      { label: `normative mean ± 1 SD (${normative.name}), target boxes`, stroke: "#6b7785", dash: [6, 4], width: 1.5 },
+      { label: harm
+          ? `harmonic target: normative mean, RMS within ± 1 SD per phase (${normative.name})${targets.length ? "; peak boxes" : ""}`
+          : `normative mean ± 1 SD (${normative.name}), target boxes`,
+        stroke: "#6b7785", dash: [6, 4], width: 1.5 },
       { label: "knee (latest cycle)", stroke: "#111827", width: 2.5, spanGaps: false },
     ],
     bands: [{ series: [2, 1], fill: "rgba(120,140,160,0.18)" }],

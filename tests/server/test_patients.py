@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from fastapi.testclient import TestClient
 
 from tests.server.conftest import assert_problem
@@ -39,6 +41,31 @@ def test_catalog_and_normative(clinician: TestClient) -> None:
     assert swf["deg_range"][1] - swf["deg_range"][0] == 2 * cat["target"]["peak_deg"]
     assert 55 < swf["peak_angle_deg"] < 70 and "Bovi" in n["citation"]
     assert_problem(clinician.get("/api/normative/no_such_curve"), 404)
+
+
+def test_harmonic_target_is_what_the_ui_draws(clinician: TestClient) -> None:
+    """The knee plot of a harmonic session draws normative.harmonic (static/js/plots.js):
+    that curve is the harmonic state's target (state exactly zero) and its band edge is
+    the band rule's edge (RMS z-score 1), for every curve."""
+    import numpy as np
+
+    from tuner.harmonic import band_rms, cycle_state, window_states
+    from tuner.normative import CURVE_NAMES, load_curve
+
+    for name in CURVE_NAMES:
+        drawn = clinician.get(f"/api/normative/{name}").json()["harmonic"]
+        curve = load_curve(name)
+        target = np.asarray(drawn["target_deg"])
+        assert drawn["pct"] == curve.pct.tolist()
+        np.testing.assert_allclose(cycle_state(target, curve), 0.0, atol=1e-12)
+        labels = np.searchsorted([13, 59, 73], curve.pct, side="right")
+        np.testing.assert_allclose(window_states(target, labels, curve), 0.0, atol=1e-12)
+        for edge in (drawn["band_lo_deg"], drawn["band_hi_deg"]):
+            np.testing.assert_allclose(band_rms(edge, curve, phase=labels), 1.0, rtol=1e-12)
+        off = target + 0.5 * (np.asarray(drawn["band_hi_deg"]) - target)  # half an SD
+        assert 0.0 < 0.5 * float(cycle_state(off, curve) @ cycle_state(off, curve)) < 1.0
+    js = (Path(__file__).parents[2] / "static" / "js" / "plots.js").read_text()
+    assert "normative.harmonic.target_deg" in js and "normative.harmonic.band_hi_deg" in js
 
 
 def test_openapi_docs_are_local_and_typed(anon: TestClient) -> None:
