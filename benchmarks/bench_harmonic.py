@@ -34,7 +34,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-
 import numpy as np
 
 from tuner.baselines import MomentumQConfig, momentum_q_step

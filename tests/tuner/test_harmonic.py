@@ -78,7 +78,7 @@ def test_cost_grows_as_the_curve_departs() -> None:
         costs.append(band_cost(cycle_state(c.knee_angle_deg, curve, c.t_s, c.duration_s)))
         w = window_states(c.knee_angle_deg, c.phase, curve, c.t_s, c.duration_s)
         window_costs.append([band_cost(x) for x in w])
-    assert all(a < b for a, b in zip(costs, costs[1:], strict=False))
+    assert np.all(np.diff(costs) > 0)
     wc = np.array(window_costs)
     assert np.all(np.diff(wc, axis=0) > 0)  # every phase window's cost grows too
     # Parseval: the whole-cycle cost is the mean squared z-score of the departure (N = 6
