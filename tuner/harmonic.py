@@ -46,9 +46,9 @@ early-stop threshold of the harmonic state."""
 _SQRT2 = float(np.sqrt(2.0))
 
 
-def state_dim(n_harmonics: int) -> int:
-    """Length of a state with n_harmonics harmonics: 2N + 1."""
-    return 2 * n_harmonics + 1
+def state_dim(n_harmonics: int, tail: bool = False) -> int:
+    """Length of a state with n_harmonics harmonics: 2N + 1 (+ 1 with the tail norm)."""
+    return 2 * n_harmonics + 1 + int(tail)
 
 
 def z_score(knee_angle_deg: ArrayLike, z_frac: ArrayLike, curve: NormativeCurve) -> FloatArray:
@@ -64,17 +64,27 @@ def z_score(knee_angle_deg: ArrayLike, z_frac: ArrayLike, curve: NormativeCurve)
     return (y - np.interp(z, pct, curve.mean_deg)) / sd
 
 
-def sd_state(e: ArrayLike, n_harmonics: int, z_frac: ArrayLike | None = None) -> FloatArray:
-    """State of a z-score signal: [a0 / sqrt 2, a1, b1, ..., aN, bN] over its span.
+def sd_state(
+    e: ArrayLike, n_harmonics: int, z_frac: ArrayLike | None = None, tail: bool = False
+) -> FloatArray:
+    """State of a z-score signal: [a0 / sqrt 2, a1, b1, ..., aN, bN] over its span, and with
+    tail=True one more number, the norm of all harmonics above N.
 
     z_frac gives the sample positions (any increasing values; the span is mapped onto
-    [0, 1]); uniform when None. The span is treated as one period (a window of the cycle is
-    closed through its ends), so 1/2 ||s||^2 equals the mean square of the N-harmonic
-    reconstruction on the span.
+    [0, 1]); uniform when None. The span is treated as one period, so 1/2 ||s||^2 is the
+    mean square of the N-harmonic reconstruction on the span; with the tail
+    t = sqrt(2 (mean e^2 - 1/2 ||s_N||^2)) (Parseval: the energy of the harmonics above N)
+    it is the mean square of e itself, truncating nothing.
     """
     c = harmonic_coefficients(e, n_harmonics, t_s=z_frac)
     c[0] /= _SQRT2
-    return c
+    if not tail:
+        return c
+    y = np.asarray(e, dtype=np.float64)
+    z = _cycle_fraction(y.shape[0], z_frac, None)
+    m = max(200, 4 * n_harmonics + 4)  # the grid of harmonic_coefficients
+    energy = float(np.mean(np.interp(np.arange(m) / m, z, y) ** 2))
+    return np.append(c, np.sqrt(max(0.0, 2.0 * energy - float(c @ c))))
 
 
 def band_cost(s: ArrayLike) -> float:
@@ -122,11 +132,14 @@ def window_states(
     t_s: ArrayLike | None = None,
     duration_s: float | None = None,
     n_harmonics: int = WINDOW_HARMONICS,
+    tail: bool = True,
 ) -> FloatArray:
-    """Per-phase states (4, 2N+1) on the FSM's own phase windows.
+    """Per-phase states (4, 2N+2) on the FSM's own phase windows ((4, 2N+1) without tail).
 
     Each window is the longest run of samples labelled with the phase; its z-scores against
-    the normative curve at the same cycle fractions give the phase's state (sd_state).
+    the normative curve at the same cycle fractions give the phase's state (sd_state, with
+    the tail norm by default, so that its band cost is the window's whole mean squared
+    z-score).
     """
     y = _as_signal(knee_angle_deg)
     ph = np.asarray(phase)
@@ -134,10 +147,20 @@ def window_states(
         raise FeatureError(f"phase has shape {ph.shape}; it must match knee_angle_deg {y.shape}")
     z = _cycle_fraction(y.shape[0], t_s, duration_s)
     e = z_score(y, z, curve)
-    out = np.empty((4, state_dim(n_harmonics)))
+    out = np.empty((4, state_dim(n_harmonics, tail)))
     for k, (lo, hi) in enumerate(_phase_windows(ph.astype(np.int64))):
-        out[k] = sd_state(e[lo:hi], n_harmonics, z[lo:hi])
+        out[k] = sd_state(e[lo:hi], n_harmonics, z[lo:hi], tail)
     return out
+
+
+def window_fractions(
+    phase: ArrayLike, t_s: ArrayLike | None = None, duration_s: float | None = None
+) -> FloatArray:
+    """Fraction of the cycle (4,) spanned by each FSM phase window of window_states."""
+    ph = np.asarray(phase)
+    z = _cycle_fraction(ph.shape[0], t_s, duration_s)
+    z = np.append(z, 1.0)  # the window of the last sample ends at the next heel strike
+    return np.array([z[hi] - z[lo] for lo, hi in _phase_windows(ph.astype(np.int64))])
 
 
 def cycle_state(

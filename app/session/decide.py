@@ -35,7 +35,7 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
     xs, us = {}, {}
     for i, t in enumerate(engine.tuners):
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
-        x = t.state(pe, te, obs.harmonic_state_sd[i])
+        x = t.state(pe, te, obs.harmonic_state_sd[i], obs.harmonic_cycle_cost)
         xs[t.name] = x
         step.policy_updated[t.name] = learn(t, x, step, reset)
         if t.record_errors(pe, te):

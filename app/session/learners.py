@@ -16,7 +16,7 @@ from app.session.phase_tuner import N_HARMONICS, PhaseTuner
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
 from plant.types import PHASES
-from tuner.harmonic import BAND_EDGE_COST
+from tuner.harmonic import BAND_EDGE_COST, state_dim
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
 from tuner.quadratic import n_basis
@@ -25,15 +25,24 @@ RANDOM_GAIN_STD = 0.5
 """Std of the entries of a random initial feedback gain (normalised units)."""
 
 
+HARMONIC_EXPLORATION_STD = 0.5
+"""Exploration std of a harmonic phase (0.3 for time). Measured on the default patient: at
+fixed parameters a window state's update-to-update std is 0.03-0.06 against a sensitivity of
+0.1-0.2 per unit action (time state: 0.004-0.015 against 0.06-0.15), and the neighbouring
+phases' actions move a window too; with 0.3 the swing learners often learned the wrong sign
+(docs/harmonic.md)."""
+
+
 def n_state(features: str) -> int:
-    return 2 if features == "time" else 2 * N_HARMONICS + 1
+    return 2 if features == "time" else state_dim(N_HARMONICS, tail=True)
 
 
 def features_config(features: str, solver: str = "newton") -> PICEConfig:
     """PICE settings for a state kind. Time: the paper's (batch 15 = the 15 unknowns of a
-    quadratic Q in 2 + 3 variables, early stop below 0.043). Harmonic (3 numbers per phase,
-    tuner.harmonic): a batch of 21 = the unknowns of a quadratic Q in 3 + 3 variables, and
-    early stop below the band-edge cost 1.0, the same quantity as its success rule."""
+    quadratic Q in 2 + 3 variables, early stop below 0.043). Harmonic (4 numbers per phase,
+    tuner.harmonic): a batch of 28 = the unknowns of a quadratic Q in 4 + 3 variables, early
+    stop below the band-edge cost 1.0 (the quantity of its success rule), exploration
+    HARMONIC_EXPLORATION_STD."""
     n = n_state(features)
     if features == "time":
         return PICEConfig(n_state=n, n_action=3, solver=solver)
@@ -43,6 +52,7 @@ def features_config(features: str, solver: str = "newton") -> PICEConfig:
         solver=solver,
         batch_size=n_basis(n + 3, False),
         early_stop_cost=BAND_EDGE_COST,
+        exploration_std=HARMONIC_EXPLORATION_STD,
     )
 
 

@@ -22,7 +22,7 @@ from tuner.features import (
     average_time_features,
     extract_time_features,
 )
-from tuner.harmonic import window_states
+from tuner.harmonic import band_cost, window_fractions, window_states
 from tuner.normative import NormativeCurve, target_time_features
 
 FloatArray = NDArray[np.float64]
@@ -43,20 +43,25 @@ class Targets:
 
 @dataclass(frozen=True)
 class Observation:
-    """Averaged features of one update: (4,) peaks and errors, and the (4, 3) harmonic
-    states in normative-SD units (tuner.harmonic.window_states)."""
+    """Averaged features of one update: (4,) peaks and errors, the (4, 3) harmonic states in
+    normative-SD units (tuner.harmonic.window_states), the (4,) fraction of the cycle in each
+    FSM phase window, and the whole cycle's band cost: the window-length-weighted mean of the
+    windows' band costs (the mean squared z-score of the reconstruction over the cycle)."""
 
     features: TimeFeatures
     peak_error_deg: FloatArray
     time_error_frac: FloatArray
     harmonic_state_sd: FloatArray
     n_cycles: int
+    window_frac: FloatArray
+    harmonic_cycle_cost: float
 
 
 def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None:
     """Averaged features of the usable cycles, or None when no cycle is usable."""
     feats: list[TimeFeatures] = []
     harm: list[FloatArray] = []
+    frac: list[FloatArray] = []
     for c in cycles:
         if not c.ok:
             continue
@@ -69,8 +74,11 @@ def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None
             continue
         feats.append(f)
         harm.append(h)
+        frac.append(window_fractions(c.phase, c.t_s, c.duration_s))
     if not feats:
         return None
     avg = average_time_features(feats)
     peak_err, time_err = avg.errors(targets.time)
-    return Observation(avg, peak_err, time_err, np.mean(harm, axis=0), len(feats))
+    states, fr = np.mean(harm, axis=0), np.mean(frac, axis=0)
+    cycle_cost = float(sum(f * band_cost(s) for f, s in zip(fr, states, strict=True)))
+    return Observation(avg, peak_err, time_err, states, len(feats), fr, cycle_cost)

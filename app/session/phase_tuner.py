@@ -18,11 +18,10 @@ from tuner.costs import (
     CostWeights,
     PhaseScaling,
     default_scaling,
-    harmonic_weights,
     normalised_state,
     stage_cost,
 )
-from tuner.harmonic import WINDOW_HARMONICS, in_band
+from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
 from tuner.rules import in_target, is_success
 
 FloatArray = NDArray[np.float64]
@@ -32,8 +31,8 @@ the engine reactivates online learning. The paper's cost rule alone cannot: a ph
 1.6 deg peak error and no timing error costs 0.035 < 0.043, so a deployed policy that holds
 it there is never reactivated although the phase never succeeds."""
 N_HARMONICS = WINDOW_HARMONICS
-"""Harmonics per FSM phase window for harmonic features: state dimension 2 * 1 + 1 = 3
-(tuner.harmonic; docs/harmonic.md)."""
+"""Harmonics per FSM phase window for harmonic features; with the norm of the higher
+harmonics the state has 2 * 1 + 2 = 4 numbers (tuner.harmonic; docs/harmonic.md)."""
 
 
 class Learner(Protocol):
@@ -83,7 +82,8 @@ class PhaseTuner:
     pending: Pending | None = None
     last_reset: bool = False
     stall: int = 0  # consecutive updates deployed and outside the target set
-    last_x: FloatArray | None = None  # the latest state (judges the harmonic band rule)
+    last_x: FloatArray | None = None  # the latest state
+    last_cycle_cost: float | None = None  # the latest whole-cycle band cost (harmonic rule)
 
     @classmethod
     def build(
@@ -101,7 +101,8 @@ class PhaseTuner:
                 fix="use time or harmonic",
             )
         # harmonic: g = 1/2 ||s||^2 + u'Ra u, the mean squared z-score of the window
-        weights = None if features == "time" else harmonic_weights(N_HARMONICS)
+        n = state_dim(N_HARMONICS, tail=True)
+        weights = None if features == "time" else CostWeights(rs=0.5 * np.eye(n))
         scaling = default_scaling(name)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
@@ -109,16 +110,21 @@ class PhaseTuner:
 
     # -- state and cost -------------------------------------------------------------
     def state(
-        self, peak_error_deg: float, time_error_frac: float, harmonic_sd: FloatArray | None
+        self,
+        peak_error_deg: float,
+        time_error_frac: float,
+        harmonic_sd: FloatArray | None,
+        cycle_cost: float | None = None,
     ) -> FloatArray:
         """Normalised state x: time features (2,) or the window's harmonic state in
-        normative-SD units (3,), already normalised (tuner.harmonic)."""
+        normative-SD units (4,), already normalised (tuner.harmonic)."""
         if self.features == "time":
             x = normalised_state(peak_error_deg, time_error_frac, self.scaling)
         else:
             assert harmonic_sd is not None
             x = harmonic_sd
         self.last_x = np.asarray(x, dtype=np.float64)
+        self.last_cycle_cost = cycle_cost
         return self.last_x
 
     def cost(self, x: FloatArray, u: FloatArray) -> float:
@@ -132,10 +138,16 @@ class PhaseTuner:
         one phase's parameters moves the others' peaks). While successful, a phase holds its
         parameters (the engine applies u = 0); if it drops below 8 of 10 it is tuned again.
         The session succeeds when every tuned phase is successful at the same update.
+
+        A harmonic phase is in target when the whole cycle's band cost (the window-length-
+        weighted mean of the four windows' costs, each the phase's own stage cost at u = 0)
+        is at most the band edge 1: RMS z-score of the knee curve against the normative
+        mean <= 1 over the cycle. A window rule alone cannot be met on the sim: the SWF
+        window's start is set by the STE parameters (docs/harmonic.md).
         """
         if self.features == "harmonic":  # the band rule, in the cost's own space
-            assert self.last_x is not None, "state() before record_errors()"
-            hit = in_band(self.last_x)
+            assert self.last_cycle_cost is not None, "state() with the cycle cost first"
+            hit = self.last_cycle_cost <= BAND_EDGE_COST
         else:
             hit = in_target(peak_error_deg, time_error_frac)
         self.history.append(hit)

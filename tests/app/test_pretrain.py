@@ -54,7 +54,7 @@ def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
     pid = pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic"})
     phases = h.store.get_policy(pid)["data"]["phases"]
     assert set(phases) == {"STF"}  # STE was tuned on time features
-    assert np.array(phases["STF"]["H"]).shape == (6, 6)  # 3 harmonic numbers + 3 actions
+    assert np.array(phases["STF"]["H"]).shape == (7, 7)  # 4 harmonic numbers + 3 actions
     with pytest.raises(InvalidInputError):  # a harmonic policy cannot start a time phase
         h.run(phases={"STF": {"initial_policy": "pretrained", "policy_id": pid}})
     s = h.run(

@@ -63,7 +63,7 @@ def test_states_and_cost_are_exactly_zero_at_the_target() -> None:
     c = FourierPlant(0.0).walk(1)[0]
     w = window_states(c.knee_angle_deg, c.phase, curve, c.t_s, c.duration_s)
     s = cycle_state(c.knee_angle_deg, curve, c.t_s, c.duration_s)
-    assert w.shape == (4, 3) and s.shape == (2 * CYCLE_HARMONICS + 1,)
+    assert w.shape == (4, 4) and s.shape == (2 * CYCLE_HARMONICS + 1,)
     np.testing.assert_allclose(w, 0.0, atol=1e-12)
     np.testing.assert_allclose(s, 0.0, atol=1e-12)
     assert band_cost(s) == pytest.approx(0.0, abs=1e-20) and in_band(s)
@@ -94,6 +94,20 @@ def test_cost_grows_as_the_curve_departs() -> None:
         c = FourierPlant(d).walk(1)[0]
         assert in_band(cycle_state(c.knee_angle_deg, curve, c.t_s, c.duration_s)) is expect
         assert bool(band_rms(c.knee_angle_deg, curve, c.t_s, c.duration_s)[0] <= 1.0) is expect
+
+
+def test_window_cost_is_the_measured_band_error() -> None:
+    """With the tail norm, a window's cost is its whole mean squared z-score (nothing is
+    truncated): it matches band_rms of the samples up to the resampling, while the
+    1-harmonic part alone underestimates it."""
+    curve = _curve()
+    c = FourierPlant(3.0).walk(1)[0]
+    w = window_states(c.knee_angle_deg, c.phase, curve, c.t_s, c.duration_s)
+    short = window_states(c.knee_angle_deg, c.phase, curve, c.t_s, c.duration_s, tail=False)
+    measured = band_rms(c.knee_angle_deg, curve, c.t_s, c.duration_s, c.phase) ** 2
+    np.testing.assert_allclose([band_cost(x) for x in w], measured, rtol=0.03)
+    np.testing.assert_allclose(w[:, :3], short, rtol=1e-12)
+    assert np.all([band_cost(x) for x in short] <= np.array([band_cost(x) for x in w]))
 
 
 def test_sd_state_inverts_and_matches_parseval() -> None:

@@ -30,7 +30,7 @@ def test_phase_options_run(harness: H) -> None:
     s = h.run(max_updates=35, phases=phases, seed=4)
     ups = h.store.list_updates(s["id"])
     assert len(ups) == s["update_index"] and 21 <= len(ups) <= 35  # may succeed early
-    assert len(ups[0]["phases"]["STF"]["x"]) == 3  # harmonic state: 1 harmonic per window
+    assert len(ups[0]["phases"]["STF"]["x"]) == 4  # harmonic: 1 harmonic + tail per window
     assert len(ups[0]["phases"]["STE"]["x"]) == 2
     assert all(u["phases"]["SWF"]["status"] == "fixed" for u in ups)
     assert all(u["params"]["SWF"] == START.to_mapping()["SWF"] for u in ups)

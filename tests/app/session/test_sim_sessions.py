@@ -61,3 +61,20 @@ def test_same_seed_same_sim_session(manager: SessionManager) -> None:
     ua = [u["phases"] for u in manager.store.list_updates(a.session_id)]
     ub = [u["phases"] for u in manager.store.list_updates(b.session_id)]
     assert ua == ub and len(ua) == 8
+
+
+@pytest.mark.slow
+def test_harmonic_session_succeeds_on_the_default_patient(manager: SessionManager) -> None:
+    """Every phase on the harmonic state, zero start: the session succeeds, and the knee
+    profile, outside the normative band in the RMS sense at the start, ends at its edge or
+    inside, measured on the stored cycles rather than on the tuner's own numbers (the rule
+    judges the mean state of an update's 4 cycles, so the measure may differ by a little)."""
+    from benchmarks.harmonic_sessions import final_profile_error, session
+
+    r = session(manager, "default", 0, "harmonic")
+    assert r["success"] and r["updates"] <= 135, r
+    sid = r["session_id"]
+    last = manager.store.list_updates(sid)[-1]
+    assert all(v["status"] == "success" and len(v["x"]) == 4 for v in last["phases"].values())
+    assert final_profile_error(manager.store, sid, "adult_natural", update=1)["rms_z"] > 1.1
+    assert final_profile_error(manager.store, sid, "adult_natural")["rms_z"] <= 1.03, r
