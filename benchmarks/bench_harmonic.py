@@ -15,12 +15,17 @@ States of each cycle, the same cycles for both:
 - harmonic: the whole-cycle state with N = 6 (tuner.harmonic.cycle_state: z-scores against
   the normative mean / SD), cost g = 1/2 |s|^2 + 0.01 |u|^2 (eq. 9).
 
-Learners on each: momentum Q-learning (eq. 16; eta 0.7, mu 0.9, gamma 0.7, batch 100, one
-pass over the data = 80 steps, from r = 0, the "naive" Q of no adjustment), and offline PICE
-(Algorithm 1, same gamma) on all 8000 samples. The figure of merit is the paper's: the mean
-Bellman error on the whole data set, BE = mean (Q(s,u) - g - gamma min_u+ Q(s+, u+))^2, its
+Learners on each, from the paper's "naive" initial weights (Q = the stage cost's quadratic,
+greedy action u = 0 everywhere): momentum Q-learning (eq. 16; eta 0.7, mu 0.9, gamma 0.7,
+batch 100, one pass over the data = 80 steps) and offline PICE (Algorithm 1, same gamma, from
+the policy u = 0) on all 8000 samples. The figure of merit is the paper's: the mean Bellman
+error on the whole data set, BE = mean (Q(s,u) - g - gamma min_u+ Q(s+, u+))^2, its
 improvement 100 (BE_0 - BE_final) / BE_0, and the iterations until BE stays within 1 % of
-BE_0 of its final value. Plot: benchmarks/results/harmonic_be.png (BE / BE_0 per iteration).
+BE_0 of its final value. The step is eta_i = 0.7 / i (eq. 15: "proportional to 1/i") on
+features normalised by the largest eigenvalue of their second moment (feature_scale, 11 for
+the harmonic state, 2 for the time state): as printed (a constant 0.7 on raw features) both
+states diverge on this data; the other readings are reported as variants. Plot:
+benchmarks/results/harmonic_be.png (BE / BE_0 per iteration).
 
 Also: harmonic vs time-domain online sessions on the default patient and the presets
 (success, updates, and the normative-band RMS z-score of the final knee profile).
@@ -30,6 +35,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -39,7 +45,7 @@ import numpy as np
 from tuner.baselines import MomentumQConfig, momentum_q_step
 from tuner.boxqp import BoxQPPolicy
 from tuner.pice import PICEConfig, Transitions, evaluate, r_of
-from tuner.quadratic import n_basis, quad_features, split_r
+from tuner.quadratic import n_basis, quad_features, split_r, svec
 
 RESULTS = Path(__file__).parent / "results"
 N_SAMPLES = 8000
@@ -48,6 +54,9 @@ DATA_SEED = 11
 ACTION_UNIT = (1.0, 0.002)  # SWE dtheta_e (deg), dC (Nm s/deg) per unit action
 R_U = 0.01
 CONVERGED_FRAC = 0.01
+MAIN = "eta_0.7_over_i_normalised"
+"""The reported schedule: eta_i = 0.7 / i (eq. 15's 1/i, Table I's 0.7) on features
+normalised by feature_scale (the same eta then means the same for both states), mu 0.9."""
 
 
 def _dataset(n: int = N_SAMPLES, seed: int = DATA_SEED) -> dict[str, Any]:
@@ -65,7 +74,9 @@ def _dataset(n: int = N_SAMPLES, seed: int = DATA_SEED) -> dict[str, Any]:
     lo, hi = (np.asarray(a)[3, 1:] for a in DEFAULT_BOUNDS.arrays())
     unit = np.asarray(ACTION_UNIT)
     params = START_PARAMS.to_array()
-    xs_t, xs_h, us = [], [], []
+    xs_t: list[np.ndarray] = []
+    xs_h: list[np.ndarray] = []
+    us: list[np.ndarray] = []
     t0 = time.perf_counter()
     walked = 0
     while len(xs_t) < n + 1:
@@ -126,28 +137,42 @@ def feature_scale(data: Transitions) -> float:
     return float(np.linalg.eigvalsh(phi.T @ phi / len(data))[-1])
 
 
-def momentum_q(data: Transitions, cfg: MomentumQConfig) -> list[float]:
-    """BE on the whole set after each momentum step (index 0: r = 0)."""
-    r = np.zeros(n_basis(cfg.n_state + cfg.n_action, cfg.constant_feature))
-    r_prev = r.copy()
+def naive_r(data: Transitions, state: str) -> np.ndarray:
+    """The paper's initial weights, the "naive" controller of no adjustment: Q = the stage
+    cost's quadratic (blockdiag(Rs, Ru)), whose greedy action is u = 0 for every state."""
+    n, m = data.x.shape[1], data.u.shape[1]
+    rs = np.tile([1.0, 0.5], n // 2) if state == "time" else np.full(n, 0.5)
+    return svec(np.diag(np.concatenate([rs, np.full(m, R_U)])))
+
+
+def momentum_q(
+    data: Transitions,
+    cfg: MomentumQConfig,
+    r0: np.ndarray,
+    step: Callable[[int], float],
+) -> list[float]:
+    """BE on the whole set after each momentum step (eq. 16) of size step(i), i = 0, 1, ...
+    (index 0 of the result: BE at r0)."""
+    r, r_prev = r0.copy(), r0.copy()
     be = [bellman_error(data, r, cfg.gamma, cfg.constant_feature)]
     n = len(data)
     for i in range(cfg.iterations):
         idx = (np.arange(cfg.batch_size) + i * cfg.batch_size) % n
         batch = Transitions(data.x[idx], data.u[idx], data.g[idx], data.x_next[idx])
-        r_new, _ = momentum_q_step(r, r_prev, batch, cfg)
+        r_new, _ = momentum_q_step(r, r_prev, batch, replace(cfg, eta=step(i)))
         r_prev, r = r, r_new
         err = bellman_error(data, r, cfg.gamma, cfg.constant_feature)
         be.append(err if np.isfinite(err) else float("inf"))
     return be
 
 
-def pice_offline(data: Transitions, gamma: float) -> tuple[list[float], bool]:
-    """BE after each offline PICE policy evaluation (index 0: r = 0), and certification."""
+def pice_offline(data: Transitions, gamma: float, r0: np.ndarray) -> tuple[list[float], bool]:
+    """BE after each offline PICE policy evaluation from the policy u = 0 (index 0: BE at
+    r0, the naive Q), and whether every evaluation was certified."""
     n, m = data.x.shape[1], data.u.shape[1]
     cfg = PICEConfig(n_state=n, n_action=m, discount=gamma, max_policy_iterations=30)
     use_c = cfg.uses_constant(len(data))
-    be = [bellman_error(data, np.zeros(n_basis(n + m, use_c)), gamma, use_c)]
+    be = [bellman_error(data, r0, gamma, False)]
     pol = BoxQPPolicy(np.zeros((n + m, n + m)), n)
     r_prev = None
     certified = True
@@ -161,6 +186,31 @@ def pice_offline(data: Transitions, gamma: float) -> tuple[list[float], bool]:
             break
         r_prev = r
     return be, certified
+
+
+def summary(be: list[float]) -> dict[str, Any]:
+    """The paper's Table II figures of one BE curve, and its best point."""
+    ok = bool(np.isfinite(be[-1]))
+    return {
+        "improvement_pct": round(100 * (be[0] - be[-1]) / be[0], 2) if ok else None,
+        "iterations_to_converge": _converged_at(be) if ok else None,
+        "iterations_run": len(be) - 1,
+        "be_initial": float(f"{be[0]:.4g}"),
+        "be_final": float(f"{be[-1]:.4g}") if ok else None,
+        "best_improvement_pct": round(100 * (be[0] - min(be)) / be[0], 2),
+    }
+
+
+def schedules(lam: float) -> dict[str, tuple[Callable[[int], float], float]]:
+    """Step-size readings of eta = 0.7 (Table I) with "eta^(i) proportional to 1/i" (eq. 15):
+    name -> (step(i), momentum). MAIN is the reported one."""
+    return {
+        MAIN: (lambda i: 0.7 / (i + 1) / lam, 0.9),
+        "eta_0.7_const_raw": (lambda i: 0.7, 0.9),
+        "eta_0.7_over_i_raw": (lambda i: 0.7 / (i + 1), 0.9),
+        "eta_0.7_const_normalised_mu0": (lambda i: 0.7 / lam, 0.0),
+        "eta_0.07_const_normalised": (lambda i: 0.07 / lam, 0.9),
+    }
 
 
 def _plot(curves: dict[str, list[float]], path: Path) -> None:
@@ -177,7 +227,11 @@ def _plot(curves: dict[str, list[float]], path: Path) -> None:
                     label=f"{state} state")  # fmt: skip
         ax.set_xlabel("iteration" if algo == "momentum_q" else "policy evaluation")
         ax.set_ylabel("normalised mean Bellman error BE / BE_0")
-        ax.set_title("momentum Q-learning (eq. 16)" if algo == "momentum_q" else "offline PICE")
+        ax.set_title(
+            "momentum Q-learning (eq. 16), eta 0.7 / i normalised, mu 0.9"
+            if algo == "momentum_q"
+            else "offline PICE (Algorithm 1)"
+        )
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
         ax.legend()
@@ -188,45 +242,42 @@ def _plot(curves: dict[str, list[float]], path: Path) -> None:
 
 
 def be_experiment(n: int = N_SAMPLES) -> dict[str, Any]:
+    """Table II on our sim: BE improvement and iterations, momentum Q-learning and PICE."""
     data = _dataset(n)
     out: dict[str, Any] = {
         "ns": n,
         "dataset_wall_s": round(data["dataset_wall_s"], 1),
         "dataset_cycles_per_s": round(data["cycles_walked"] / data["dataset_wall_s"], 1),
-        "paper_improvement_pct": {"harmonic": 15.70, "time": 6.16},
-        "paper_iterations": {"harmonic": 40, "time": 30},
+        "paper": {"harmonic": [15.70, 40], "time": [6.16, 30]},
+        "main_schedule": MAIN,
     }
     curves: dict[str, list[float]] = {}
     for state in ("harmonic", "time"):
         d: Transitions = data[state]
-        cfg = MomentumQConfig(n_state=d.x.shape[1], n_action=2, iterations=n // 100, batch_size=100)
-        raw = momentum_q(d, cfg)  # eta 0.7 on the raw features, as printed
+        cfg = MomentumQConfig(n_state=d.x.shape[1], n_action=2, iterations=n // 100)
         lam = feature_scale(d)
-        out[f"feature_scale_{state}"] = float(f"{lam:.4g}")
-        out[f"momentum_q_raw_eta_{state}"] = {
-            "improvement_pct": round(100 * (raw[0] - raw[-1]) / raw[0], 2),
-            "diverged": bool(not np.isfinite(raw[-1]) or raw[-1] > raw[0]),
+        r0 = naive_r(d, state)
+        out[f"{state}_state"] = {
+            "dim": int(d.x.shape[1]),
+            "unknowns": n_basis(d.x.shape[1] + 2),
+            "feature_scale": float(f"{lam:.4g}"),
         }
+        for name, (step, mu) in schedules(lam).items():
+            t0 = time.perf_counter()
+            be = momentum_q(d, replace(cfg, mu=mu), r0, step)
+            res = summary(be) | {"wall_s": round(time.perf_counter() - t0, 2)}
+            if name == MAIN:
+                out[f"momentum_q_{state}"] = res
+                curves[f"momentum_q_{state}"] = be
+            else:
+                out.setdefault("momentum_q_variants", {})[f"{name}_{state}"] = res
         t0 = time.perf_counter()
-        be = momentum_q(d, replace(cfg, eta=cfg.eta / lam))  # eta 0.7 on normalised features
-        t1 = time.perf_counter()
-        pbe, cert = pice_offline(d, cfg.gamma)
-        t2 = time.perf_counter()
-        curves[f"momentum_q_{state}"], curves[f"pice_{state}"] = be, pbe
-        for algo, b, wall in (("momentum_q", be, t1 - t0), ("pice", pbe, t2 - t1)):
-            ok = bool(np.isfinite(b[-1]))
-            out[f"{algo}_{state}"] = {
-                "improvement_pct": round(100 * (b[0] - b[-1]) / b[0], 2) if ok else None,
-                "iterations_to_converge": _converged_at(b) if ok else None,
-                "iterations_run": len(b) - 1,
-                "be_initial": float(f"{b[0]:.4g}"),
-                "be_final": float(f"{b[-1]:.4g}") if ok else None,
-                "min_improvement_pct": round(100 * (b[0] - min(b)) / b[0], 2),
-                "wall_s": round(wall, 2),
-            }
-        out[f"pice_{state}"]["certified"] = cert
-        out[f"state_dim_{state}"] = int(d.x.shape[1])
-        out[f"unknowns_{state}"] = n_basis(d.x.shape[1] + 2)
+        pbe, cert = pice_offline(d, cfg.gamma, r0)
+        out[f"pice_{state}"] = summary(pbe) | {
+            "certified": cert,
+            "wall_s": round(time.perf_counter() - t0, 2),
+        }
+        curves[f"pice_{state}"] = pbe
     RESULTS.mkdir(exist_ok=True)
     _plot(curves, RESULTS / "harmonic_be.png")
     out["plot"] = "benchmarks/results/harmonic_be.png"

@@ -121,7 +121,7 @@ def compare(tmp: Path, presets: list[str] | None = None) -> dict[str, Any]:
                 round(float(v), 3) for v in np.mean([r["rms_z_windows"] for r in rs], axis=0)
             ],
         }
-    out["runs"] = runs
+    out["runs"] = [{k: v for k, v in r.items() if k != "session_id"} for r in runs]
     return out
 
 
