@@ -3,8 +3,9 @@
 Everything here is deterministic given its inputs (randomness only through a numpy
 Generator passed in) and imports only the standard library, numpy, scipy and cvxpy.
 
-Modules: features (per-phase extrema, Fourier coefficients), normative (Bovi 2011 curves
-and targets), costs (scaling, stage cost), rules (target set, success, safety, early
+Modules: features (per-phase extrema, Fourier coefficients), harmonic (the harmonic state
+in normative-SD units, its band cost and band rule), normative (Bovi 2011 curves and
+targets), costs (scaling, stage cost), rules (target set, success, safety, early
 stopping), quadratic (svec basis r <-> H), projection (PSD cone, ball, Dykstra), boxqp
 (exact greedy policy over [-1, 1]^m), evaluation / vi / newton / projected (the PICE
 variational inequality and its solvers), pice (PICEConfig, Transitions, offline
