@@ -23,7 +23,13 @@ from tuner.baselines import train_lspi
 from tuner.pice import Transitions, train_offline
 
 MIN_SAMPLES = 15
-"""Fewest samples a phase needs to be trained (one online batch)."""
+"""Fewest samples a time-state phase needs to be trained (one online batch); a harmonic
+phase needs its own batch (28, the unknowns of its Q): min_samples()."""
+
+
+def min_samples(features: str) -> int:
+    """Fewest samples one phase of this state kind needs: one online batch."""
+    return max(MIN_SAMPLES, features_config(features).batch_size)
 
 
 class Selection(BaseModel):
@@ -80,7 +86,7 @@ def transitions(store: Store, sel: Selection, phase: str) -> Transitions | None:
         )
         if r["features"] == sel.features
     ]
-    if len(rows) < MIN_SAMPLES:
+    if len(rows) < min_samples(sel.features):
         return None
     return Transitions(
         np.array([r["x"] for r in rows], dtype=np.float64),
@@ -113,7 +119,7 @@ def pretrain(store: Store, selection: Selection | dict[str, Any], actor: str = "
         }
     if not phases:
         raise InvalidInputError(
-            f"too few samples for every phase (need {MIN_SAMPLES}, found {counts})",
+            f"too few samples for every phase (need {min_samples(sel.features)}, found {counts})",
             field="selection",
             fix="select more sessions or patients, or run sessions first",
         )

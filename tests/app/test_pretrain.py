@@ -50,7 +50,8 @@ def test_pretrain_job(harness: Callable[..., Harness]) -> None:
 
 def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
     h = harness()
-    h.run(max_updates=30, phases={"STF": {"features": "harmonic"}})
+    for seed in (0, 1):  # two sessions: more than one harmonic batch (28) of STF samples
+        h.run(max_updates=40, phases={"STF": {"features": "harmonic"}}, seed=seed)
     pid = pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic"})
     phases = h.store.get_policy(pid)["data"]["phases"]
     assert set(phases) == {"STF"}  # STE was tuned on time features
