@@ -287,7 +287,8 @@ def be_experiment(n: int = N_SAMPLES) -> dict[str, Any]:
 def run() -> dict[str, Any]:
     out = be_experiment()
     with tempfile.TemporaryDirectory() as tmp:
-        from benchmarks.harmonic_sessions import compare
+        from benchmarks.harmonic_sessions import compare, compare_pretrained
 
         out["sessions"] = compare(Path(tmp))
+        out["pretrained"] = compare_pretrained(Path(tmp))
     return out

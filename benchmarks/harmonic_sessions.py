@@ -56,8 +56,16 @@ def final_profile_error(
     }
 
 
-def session(manager: Any, preset: str, seed: int, features: str) -> dict[str, Any]:
-    """One zero-start session of `features` on `preset`; its outcome and final profile."""
+def session(
+    manager: Any,
+    preset: str,
+    seed: int,
+    features: str,
+    start: str = "zero",
+    policy_id: str | None = None,
+) -> dict[str, Any]:
+    """One session of `features` on `preset` from the `start` policy (zero, random or
+    pretrained with policy_id); its outcome and final profile."""
     from plant.types import PHASES
     from sim.params import START_PARAMS
 
@@ -68,7 +76,10 @@ def session(manager: Any, preset: str, seed: int, features: str) -> dict[str, An
             "patient_id": patient["id"],
             "plant": {"kind": "sim", "preset": preset, "pace": None},
             "initial_params": START_PARAMS.to_mapping(),
-            "phases": {p: {"features": features} for p in PHASES},
+            "phases": {
+                p: {"features": features, "initial_policy": start, "policy_id": policy_id}
+                for p in PHASES
+            },
             "max_updates": MAX_UPDATES,
             "seed": seed,
         },
@@ -81,10 +92,68 @@ def session(manager: Any, preset: str, seed: int, features: str) -> dict[str, An
         "preset": preset,
         "seed": seed,
         "features": features,
+        "start": start,
         "success": end["state"] == "succeeded",
         "updates": int(end["update_index"]),
         **final_profile_error(store, s["id"], "adult_natural"),
     }
+
+
+def summarise(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate, censored mean updates and final band errors of a set of sessions."""
+    default = [r for r in rs if r["preset"] == "default"] or rs
+    return {
+        "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
+        "default_success_rate": round(sum(r["success"] for r in default) / len(default), 3),
+        "mean_updates_censored": round(statistics.fmean(r["updates"] for r in rs), 1),
+        "final_rms_z_mean": round(statistics.fmean(r["rms_z"] for r in rs), 3),
+        "final_rms_z_default": round(statistics.fmean(r["rms_z"] for r in default), 3),
+        "final_rms_deg_mean": round(statistics.fmean(r["rms_deg"] for r in rs), 2),
+        "final_rms_z_windows_mean": [
+            round(float(v), 3) for v in np.mean([r["rms_z_windows"] for r in rs], axis=0)
+        ],
+    }
+
+
+def compare_pretrained(
+    tmp: Path, seeds: tuple[int, ...] = (0, 1, 2, 3), collections: tuple[int, ...] = (100, 200)
+) -> dict[str, Any]:
+    """Offline pre-training from stored sessions, per state kind and data collection: one
+    random-start session on each preset but the default patient (the stored data; session
+    seeds collection + i), app.pretrain on their pooled samples, then sessions on the
+    default patient from the pre-trained policy (seeds `seeds`)."""
+    from app.bus import Bus
+    from app.pretrain import pretrain
+    from app.session.manager import SessionManager
+    from app.storage.store import Store
+    from sim.patients import PRESETS
+
+    others = [p for p in PRESETS if p != "default"]
+    store = Store(tmp / "harmonic_pretrained.db")
+    manager = SessionManager(store, Bus())
+    out: dict[str, Any] = {"collection_presets": others, "seeds": list(seeds)}
+    try:
+        for features in ("time", "harmonic"):
+            for c in collections:
+                coll = [
+                    session(manager, p, c + i, features, "random") for i, p in enumerate(others)
+                ]
+                pid = pretrain(
+                    store,
+                    {"session_ids": [r["session_id"] for r in coll], "features": features},
+                )
+                pre = [session(manager, "default", s, features, "pretrained", pid) for s in seeds]
+                out[f"{features}_collection_{c}"] = {
+                    "collection_success_rate": round(
+                        sum(r["success"] for r in coll) / len(coll), 3
+                    ),
+                    "pretrained": summarise(pre),
+                    "pretrained_updates": [r["updates"] for r in pre],
+                }
+    finally:
+        manager.shutdown()
+        store.close()
+    return out
 
 
 def compare(tmp: Path, presets: list[str] | None = None) -> dict[str, Any]:
@@ -108,23 +177,14 @@ def compare(tmp: Path, presets: list[str] | None = None) -> dict[str, Any]:
         store.close()
     out: dict[str, Any] = {"presets": names, "seeds": list(SEEDS)}
     for features in ("time", "harmonic"):
-        rs = [r for r in runs if r["features"] == features]
-        default = [r for r in rs if r["preset"] == "default"]
-        out[features] = {
-            "success_rate": round(sum(r["success"] for r in rs) / len(rs), 3),
-            "default_success_rate": round(sum(r["success"] for r in default) / len(default), 3),
-            "mean_updates_censored": round(statistics.fmean(r["updates"] for r in rs), 1),
-            "final_rms_z_mean": round(statistics.fmean(r["rms_z"] for r in rs), 3),
-            "final_rms_z_default": round(statistics.fmean(r["rms_z"] for r in default), 3),
-            "final_rms_deg_mean": round(statistics.fmean(r["rms_deg"] for r in rs), 2),
-            "final_rms_z_windows_mean": [
-                round(float(v), 3) for v in np.mean([r["rms_z_windows"] for r in rs], axis=0)
-            ],
-        }
+        out[features] = summarise([r for r in runs if r["features"] == features])
     out["runs"] = [{k: v for k, v in r.items() if k != "session_id"} for r in runs]
     return out
 
 
 if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as d:
-        print(json.dumps(compare(Path(d), sys.argv[1:] or None), indent=1))
+        if sys.argv[1:] == ["pretrained"]:
+            print(json.dumps(compare_pretrained(Path(d)), indent=1))
+        else:
+            print(json.dumps(compare(Path(d), sys.argv[1:] or None), indent=1))
