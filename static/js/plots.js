@@ -59,6 +59,7 @@ export function kneePlot(el, normative, harmonicPhases = []) {
     legend: { live: false },
   };
   const u = new uPlot(opts, data, el);
+  el.drawnTarget = { pct, lo, hi, mean, boxes: targets.map((t) => t.phase) }; // read by tests
   return {
     u,
     setCycle(msg) {

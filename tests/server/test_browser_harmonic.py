@@ -1,0 +1,65 @@
+"""Browser test: the knee plot of a session on the harmonic state draws exactly the harmonic
+state's target (tuner.harmonic.band_target: the curve whose state is 0, its +/- 1 SD band)
+and no peak boxes for the harmonic phases; a time-state phase keeps its box."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.server.conftest import CLINICIAN
+from tests.server.test_browser import ARGS, CHROMIUM, base_url  # noqa: F401  (fixture)
+from tuner.harmonic import band_target, cycle_state
+from tuner.normative import load_curve
+
+pytestmark = pytest.mark.browser
+
+
+def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa: F811
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
+    from playwright.sync_api import expect, sync_playwright
+
+    profile = tempfile.mkdtemp(prefix="kneetune-chromium-")
+    errors: list[str] = []
+    try:
+        with sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, args=ARGS, headless=True
+            )
+            page = ctx.new_page()
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(base_url)
+            page.fill("input[name=username]", CLINICIAN[0])
+            page.fill("input[name=password]", CLINICIAN[1])
+            page.click("form.login button[type=submit]")
+            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
+            page.fill("#new-patient input[name=name]", "Harmonic Example")
+            page.click("#new-patient button[type=submit]")
+            page.click("#view a:has-text('Harmonic Example')")
+            form = page.locator("#new-session")
+            for ph in ("STF", "STE", "SWF"):  # SWE stays on the time state
+                form.locator(f"select[name='{ph}.features']").select_option("harmonic")
+            form.locator("button[type=submit]").click()
+            page.wait_for_function(
+                "document.getElementById('knee-plot') && "
+                "document.getElementById('knee-plot').drawnTarget",
+                timeout=30_000,
+            )
+            drawn = page.evaluate("document.getElementById('knee-plot').drawnTarget")
+            ctx.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+    assert not errors, errors
+    curve = load_curve("adult_natural")
+    want = band_target(curve)
+    assert drawn["pct"] == want["pct"]
+    np.testing.assert_array_equal(drawn["mean"], want["target_deg"])
+    np.testing.assert_array_equal(drawn["lo"], want["band_lo_deg"])
+    np.testing.assert_array_equal(drawn["hi"], want["band_hi_deg"])
+    np.testing.assert_allclose(cycle_state(np.asarray(drawn["mean"]), curve), 0.0, atol=1e-12)
+    assert drawn["boxes"] == ["SWE"]
