@@ -10,6 +10,7 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi import FastAPI
@@ -45,6 +46,22 @@ def _updates(page: object) -> int:
     return int(page.evaluate("Number(document.getElementById('live-root').dataset.updates || 0)"))  # type: ignore[attr-defined]
 
 
+def open_new_patient(page: Any, base_url: str, name: str, preset: str | None = None) -> None:
+    """Log in as the clinician, create a patient and open its page (the new-session form)."""
+    from playwright.sync_api import expect
+
+    page.goto(base_url)
+    page.fill("input[name=username]", CLINICIAN[0])
+    page.fill("input[name=password]", CLINICIAN[1])
+    page.click("form.login button[type=submit]")
+    expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
+    page.fill("#new-patient input[name=name]", name)
+    if preset is not None:
+        page.select_option("#new-patient select[name=preset]", preset)
+    page.click("#new-patient button[type=submit]")
+    page.click(f"#view a:has-text('{name}')")
+
+
 def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
@@ -65,16 +82,7 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             )
             page = ctx.new_page()
             page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(base_url)
-            page.fill("input[name=username]", CLINICIAN[0])
-            page.fill("input[name=password]", CLINICIAN[1])
-            page.click("form.login button[type=submit]")
-            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
-
-            page.fill("#new-patient input[name=name]", "Ann Example")
-            page.select_option("#new-patient select[name=preset]", "default")
-            page.click("#new-patient button[type=submit]")
-            page.click("#view a:has-text('Ann Example')")
+            open_new_patient(page, base_url, "Ann Example", preset="default")
             form = page.locator("#new-session")
             expect(form.locator(".bounds").first).to_contain_text("[")  # bounds shown
             form.locator("select[name=pace]").select_option("4")

@@ -11,8 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.server.conftest import CLINICIAN
-from tests.server.test_browser import ARGS, CHROMIUM, base_url  # noqa: F401  (fixture)
+from tests.server.test_browser import (  # noqa: F401  (base_url: the fixture)
+    ARGS,
+    CHROMIUM,
+    base_url,
+    open_new_patient,
+)
 from tuner.harmonic import band_target, cycle_state
 from tuner.normative import load_curve
 
@@ -22,7 +26,7 @@ pytestmark = pytest.mark.browser
 def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa: F811
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import sync_playwright
 
     profile = tempfile.mkdtemp(prefix="kneetune-chromium-")
     errors: list[str] = []
@@ -33,14 +37,7 @@ def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa
             )
             page = ctx.new_page()
             page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(base_url)
-            page.fill("input[name=username]", CLINICIAN[0])
-            page.fill("input[name=password]", CLINICIAN[1])
-            page.click("form.login button[type=submit]")
-            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
-            page.fill("#new-patient input[name=name]", "Harmonic Example")
-            page.click("#new-patient button[type=submit]")
-            page.click("#view a:has-text('Harmonic Example')")
+            open_new_patient(page, base_url, "Harmonic Example")
             form = page.locator("#new-session")
             for ph in ("STF", "STE", "SWF"):  # SWE stays on the time state
                 form.locator(f"select[name='{ph}.features']").select_option("harmonic")
