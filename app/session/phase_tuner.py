@@ -14,13 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.errors import InvalidInputError
-from tuner.costs import (
-    CostWeights,
-    PhaseScaling,
-    default_scaling,
-    normalised_state,
-    stage_cost,
-)
+from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_state, stage_cost
 from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
 from tuner.rules import in_target, is_success
 
@@ -82,7 +76,6 @@ class PhaseTuner:
     pending: Pending | None = None
     last_reset: bool = False
     stall: int = 0  # consecutive updates deployed and outside the target set
-    last_x: FloatArray | None = None  # the latest state
     last_cycle_cost: float | None = None  # the latest whole-cycle band cost (harmonic rule)
 
     @classmethod
@@ -118,14 +111,13 @@ class PhaseTuner:
     ) -> FloatArray:
         """Normalised state x: time features (2,) or the window's harmonic state in
         normative-SD units (4,), already normalised (tuner.harmonic)."""
-        if self.features == "time":
-            x = normalised_state(peak_error_deg, time_error_frac, self.scaling)
-        else:
-            assert harmonic_sd is not None
-            x = harmonic_sd
-        self.last_x = np.asarray(x, dtype=np.float64)
         self.last_cycle_cost = cycle_cost
-        return self.last_x
+        if self.features == "time":
+            return np.asarray(
+                normalised_state(peak_error_deg, time_error_frac, self.scaling), dtype=np.float64
+            )
+        assert harmonic_sd is not None
+        return np.asarray(harmonic_sd, dtype=np.float64)
 
     def cost(self, x: FloatArray, u: FloatArray) -> float:
         return float(stage_cost(x, u, self.weights))
