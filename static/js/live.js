@@ -27,7 +27,9 @@ function phaseCard(phase) {
         h("dt", {}, "C"), h("dd", {}, fmt(par.c_nms_per_deg, 4), h("small", {}, " Nm s/deg")),
         h("dt", {}, "peak err"), h("dd", {}, fmt(p.peak_error_deg, 2), h("small", {}, " deg")),
         h("dt", {}, "time err"), h("dd", {}, fmt(p.time_error_pct, 2), h("small", {}, " %")),
-        h("dt", {}, "in target"),
+        h("dt", { title: p.features === "harmonic"
+          ? "updates with the cycle's RMS z-score within the ±1 SD band" : "updates in the target set" },
+        p.features === "harmonic" ? "in band" : "in target"),
         h("dd", { class: "count" }, `${p.in_target_count ?? 0}/${p.window ?? 10}`),
         h("dt", {}, "cost"), h("dd", {}, fmt(p.cost, 4)),
         h("dt", {}, "policy upd."), h("dd", {}, String(p.policy_updates ?? 0))));
