@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from app.errors import InvalidInputError
 from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_state, stage_cost
+from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
 from tuner.rules import in_target, is_success
 
 FloatArray = NDArray[np.float64]
@@ -23,8 +24,9 @@ STALL_UPDATES = 15
 the engine reactivates online learning. The paper's cost rule alone cannot: a phase with a
 1.6 deg peak error and no timing error costs 0.035 < 0.043, so a deployed policy that holds
 it there is never reactivated although the phase never succeeds."""
-N_HARMONICS = 2
-"""Harmonics per phase segment for harmonic features: state dimension 2 * 2 + 1 = 5."""
+N_HARMONICS = WINDOW_HARMONICS
+"""Harmonics per FSM phase window for harmonic features; with the norm of the higher
+harmonics the state has 2 * 1 + 2 = 4 numbers (tuner.harmonic; docs/harmonic.md)."""
 
 
 class Learner(Protocol):
@@ -74,6 +76,7 @@ class PhaseTuner:
     pending: Pending | None = None
     last_reset: bool = False
     stall: int = 0  # consecutive updates deployed and outside the target set
+    last_cycle_cost: float | None = None  # the latest whole-cycle band cost (harmonic rule)
 
     @classmethod
     def build(
@@ -90,8 +93,9 @@ class PhaseTuner:
                 field="features",
                 fix="use time or harmonic",
             )
-        n_state = 2 if features == "time" else 2 * N_HARMONICS + 1
-        weights = None if n_state == 2 else CostWeights(rs=np.eye(n_state) / n_state)
+        # harmonic: g = 1/2 ||s||^2 + u'Ra u, the mean squared z-score of the window
+        n = state_dim(N_HARMONICS, tail=True)
+        weights = None if features == "time" else CostWeights(rs=0.5 * np.eye(n))
         scaling = default_scaling(name)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
@@ -99,15 +103,21 @@ class PhaseTuner:
 
     # -- state and cost -------------------------------------------------------------
     def state(
-        self, peak_error_deg: float, time_error_frac: float, harmonic_error_deg: FloatArray | None
+        self,
+        peak_error_deg: float,
+        time_error_frac: float,
+        harmonic_sd: FloatArray | None,
+        cycle_cost: float | None = None,
     ) -> FloatArray:
-        """Normalised state x: time features (2,) or harmonic coefficient errors (5,)."""
+        """Normalised state x: time features (2,) or the window's harmonic state in
+        normative-SD units (4,), already normalised (tuner.harmonic)."""
+        self.last_cycle_cost = cycle_cost
         if self.features == "time":
             return np.asarray(
                 normalised_state(peak_error_deg, time_error_frac, self.scaling), dtype=np.float64
             )
-        assert harmonic_error_deg is not None
-        return np.asarray(harmonic_error_deg, dtype=np.float64) / self.scaling.peak_deg
+        assert harmonic_sd is not None
+        return np.asarray(harmonic_sd, dtype=np.float64)
 
     def cost(self, x: FloatArray, u: FloatArray) -> float:
         return float(stage_cost(x, u, self.weights))
@@ -120,8 +130,18 @@ class PhaseTuner:
         one phase's parameters moves the others' peaks). While successful, a phase holds its
         parameters (the engine applies u = 0); if it drops below 8 of 10 it is tuned again.
         The session succeeds when every tuned phase is successful at the same update.
+
+        A harmonic phase is in target when the whole cycle's band cost (the window-length-
+        weighted mean of the four windows' costs, each the phase's own stage cost at u = 0)
+        is at most the band edge 1: RMS z-score of the knee curve against the normative
+        mean <= 1 over the cycle. A window rule alone cannot be met on the sim: the SWF
+        window's start is set by the STE parameters (docs/harmonic.md).
         """
-        hit = in_target(peak_error_deg, time_error_frac)
+        if self.features == "harmonic":  # the band rule, in the cost's own space
+            assert self.last_cycle_cost is not None, "state() with the cycle cost first"
+            hit = self.last_cycle_cost <= BAND_EDGE_COST
+        else:
+            hit = in_target(peak_error_deg, time_error_frac)
         self.history.append(hit)
         deployed = self.learner is not None and not self.learner.learning_active
         self.stall = self.stall + 1 if (deployed and not hit) else 0

@@ -38,7 +38,9 @@ function phaseCard(phase) {
         h("dt", {}, "C"), h("dd", {}, fmt(par.c_nms_per_deg, 4), h("small", {}, " Nm s/deg")),
         h("dt", {}, "peak err"), h("dd", {}, fmt(p.peak_error_deg, 2), h("small", {}, " deg")),
         h("dt", {}, "time err"), h("dd", {}, fmt(p.time_error_pct, 2), h("small", {}, " %")),
-        h("dt", {}, "in target"),
+        h("dt", { title: p.features === "harmonic"
+          ? "updates with the cycle's RMS z-score within the ±1 SD band" : "updates in the target set" },
+        p.features === "harmonic" ? "in band" : "in target"),
         h("dd", { class: "count" }, `${p.in_target_count ?? 0}/${p.window ?? 10}`),
         h("dt", {}, "cost"), h("dd", {}, fmt(p.cost, 4)),
         h("dt", {}, "policy upd."), h("dd", {}, String(p.policy_updates ?? 0))));
@@ -195,7 +197,8 @@ export async function liveView(root, sid) {
           eventList, auditList),
         adjust.el, override, notes.el, viewer))));
 
-  const knee = kneePlot(kneeEl, normative);
+  const harmonicPhases = PHASES.filter((p) => ((spec.phases || {})[p] || {}).features === "harmonic");
+  const knee = kneePlot(kneeEl, normative, harmonicPhases);
   const cost = costPlot(costEl);
   const params = catalog.param_names.map((n, i) => paramPlot(paramEls[i], n, PARAM_LABELS[n]));
   const maxUpdates = spec.max_updates || catalog.max_updates_default;

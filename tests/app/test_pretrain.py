@@ -76,11 +76,12 @@ def test_pretrain_job(harness: Callable[..., Harness]) -> None:
 
 def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
     h = harness()
-    h.run(max_updates=30, phases={"STF": {"features": "harmonic"}})
+    for seed in (0, 1):  # two sessions: more than one harmonic batch (28) of STF samples
+        h.run(max_updates=40, phases={"STF": {"features": "harmonic"}}, seed=seed)
     pid = pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic"})
     phases = h.store.get_policy(pid)["data"]["phases"]
     assert set(phases) == {"STF"}  # STE was tuned on time features
-    assert np.array(phases["STF"]["H"]).shape == (8, 8)
+    assert np.array(phases["STF"]["H"]).shape == (7, 7)  # 4 harmonic numbers + 3 actions
     with pytest.raises(InvalidInputError):  # a harmonic policy cannot start a time phase
         h.run(phases={"STF": {"initial_policy": "pretrained", "policy_id": pid}})
     s = h.run(
