@@ -75,7 +75,7 @@ def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
     ).json()["params"]
     assert client.put(f"/api/sessions/{sid}/override", json={"params": ov}).status_code == 200
     _wait(client, sid, lambda x: x["params"] == ov)
-    assert client.post(f"/api/sessions/{sid}/estop").json()["state"] == "stopped"
+    assert client.post(f"/api/sessions/{sid}/estop").json()["state"] == "estopped"
     r = client.get(f"/api/sessions/{sid}/report.pdf")
     assert r.status_code == 200 and r.headers["content-type"] == "application/pdf"
     pdf = r.content

@@ -43,7 +43,7 @@ def test_pose_tap_streams_each_cycle_while_it_is_walked() -> None:
     import threading
 
     from app.session.specs import SimPlantSpec
-    from server.pose_tap import POSE_RATE_HZ, launching, tapping_factory
+    from server.pose_tap import POSE_RATE_HZ, tapping_factory
 
     offers: list[tuple[int, float]] = []
     offered = threading.Event()
@@ -54,15 +54,13 @@ def test_pose_tap_streams_each_cycle_while_it_is_walked() -> None:
             offered.set()
 
     make = tapping_factory(lambda: Sink())
-    with launching("s1"):
-        fast = make(SimPlantSpec(pace=None), {}, "level", 0)
+    fast = make(SimPlantSpec(pace=None), {}, "level", 0, "s1")
     cycles = fast.walk(2)
     assert [n for n, _ in offers] == [len(c.poses) for c in cycles]  # type: ignore[arg-type]
     assert {r for _, r in offers} == {POSE_RATE_HZ}
     offers.clear()
     offered.clear()
-    with launching("s2"):
-        slow = make(SimPlantSpec(pace=0.001), {}, "level", 0)  # a cycle would take ~20 min
+    slow = make(SimPlantSpec(pace=0.001), {}, "level", 0, "s2")  # a cycle would take ~20 min
     got: list[object] = []
     t = threading.Thread(target=lambda: got.extend(slow.walk(3)))
     t.start()
