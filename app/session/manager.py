@@ -29,6 +29,7 @@ from app.session import records
 from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
+from app.session.kinds import ACTIVE_STATES, ENDED_STATES
 from app.session.learners import pretrained_h
 from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
 from app.session.proposal import proposal_view
@@ -74,8 +75,8 @@ def _fix_for(state: str) -> str:
     )
 
 
-ACTIVE = ("running", "paused")
-ENDED = ("succeeded", "stopped", "failed", "estopped")
+ACTIVE = tuple(sorted(ACTIVE_STATES))
+ENDED = tuple(sorted(ENDED_STATES))
 CONFIRM_POLL_S = 0.05
 """Interval (s) at which an unconfirmed emergency stop is checked for the plant's latch."""
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from app.bus import Bus
 from app.plain import clinician_text
+from app.session.kinds import event_kind, session_state
 from app.session.observe import Observation
 from app.session.phase_tuner import PhaseTuner
 from app.session.specs import SessionSpec
@@ -58,7 +59,7 @@ def event(
     return {
         "session_id": sid,
         "update_index": k,
-        "kind": kind,
+        "kind": str(event_kind(kind)),
         "phase": phase,
         "actor": actor,
         "message": message,
@@ -90,7 +91,7 @@ def set_state(
     started: bool = False,
     ended: bool = False,
 ) -> None:
-    fields: dict[str, Any] = {"state": state, "reason": reason}
+    fields: dict[str, Any] = {"state": str(session_state(state)), "reason": reason}
     now = time.time()
     if started:
         fields["started_at"] = now
