@@ -11,6 +11,7 @@ the account tables.
 from __future__ import annotations
 
 import hashlib
+import logging
 import re
 import secrets
 import time
@@ -29,6 +30,7 @@ Role = Literal["clinician", "admin"]
 TokenKind = Literal["cookie", "bearer"]
 MIN_PASSWORD_LEN: Final[int] = 10
 _USERNAME = re.compile(r"^[A-Za-z0-9_.@-]{2,64}$")
+log = logging.getLogger("kneetune.accounts")
 
 
 class _StoreLike(Protocol):
@@ -180,8 +182,15 @@ class Accounts:
         return None if row is None else self.get(int(row[0]))
 
     def list_users(self) -> list[User]:
+        """Every account, by id; a row that cannot be read is skipped and logged."""
         ids = [int(r[0]) for r in self._db.execute("SELECT id FROM users ORDER BY id")]
-        return [self.get(i) for i in ids]
+        out = []
+        for i in ids:
+            try:
+                out.append(self.get(i))
+            except (ValueError, TypeError) as e:
+                log.error("skipped unreadable user row %d: %s", i, e)
+        return out
 
     def update_user(
         self,

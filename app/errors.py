@@ -3,7 +3,8 @@
 Every error carries a machine-readable ``code``, the offending ``field`` (or None) and a
 ``fix`` that tells the user what to do. server/ maps the classes to HTTP statuses
 (NotFoundError 404, InvalidInputError 422, ConflictError 409, AuthError 401,
-ForbiddenError 403); nothing else in app/ knows about HTTP.
+ForbiddenError 403, StoredRowError 409, StorageError 503); nothing else in app/ knows about
+HTTP.
 """
 
 from __future__ import annotations
@@ -59,3 +60,22 @@ class ForbiddenError(KneetuneError):
     """Authenticated, but the role may not do this."""
 
     code = "forbidden"
+
+
+class StoredRowError(KneetuneError):
+    """A stored row cannot be read back (corrupt JSON, a value outside the schema): lists
+    skip it and log it; reading that one object names it."""
+
+    code = "unreadable_row"
+
+
+class StorageError(KneetuneError):
+    """The database cannot be used: missing, empty, corrupt, read-only or full."""
+
+    code = "storage_unavailable"
+
+
+class StorageFullError(StorageError):
+    """A write failed because the disk (or the database's size limit) is full."""
+
+    code = "storage_full"

@@ -26,6 +26,7 @@ from app.storage.store import Store
 from server import problems
 from server.config import ServerSettings
 from server.context import Context
+from server.jsonguard import JsonGuard
 from server.limits import BodyLimit
 from server.pose_tap import tapping_factory
 from server.routes import auth, catalog, patients, policies, pretrain, sessions, stream, users
@@ -87,6 +88,7 @@ def create_app(
     )
     app.state.ctx = ctx
     problems.install(app)
+    app.add_middleware(JsonGuard)  # inside BodyLimit: only bodies within the size limit
     app.add_middleware(BodyLimit, max_bytes=server_settings.max_body_bytes)
 
     @app.get("/api/health", tags=["meta"])

@@ -45,6 +45,8 @@ _STATUS_BY_CLASS = {
     "ConflictError": 409,
     "AuthError": 401,
     "ForbiddenError": 403,
+    "StoredRowError": 409,
+    "StorageError": 503,
 }
 
 

@@ -5,8 +5,33 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic.json_schema import JsonDict
 
+from app.errors import InvalidInputError
+from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
 from sim.patients import PRESETS
+
+NAME_PATTERN = r"\S"
+"""A name must hold at least one character that is not white space."""
+DATA_DESCRIPTION = (
+    f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
+    f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only)"
+)
+
+
+def _check_data(v: dict[str, Any] | None) -> dict[str, Any] | None:
+    if v is not None:
+        try:
+            check_free_json(v, field="data")
+        except InvalidInputError as e:
+            raise ValueError(e.message) from None
+    return v
+
+
+def _check_name(v: str | None) -> str | None:
+    if v is not None and not v.strip():
+        raise ValueError("the name is blank: give at least one visible character")
+    return v.strip() if v is not None else None
 
 
 class Strict(BaseModel):
@@ -55,6 +80,9 @@ class UserPatch(Strict):
     active: bool | None = None
 
 
+PRESET_FIELD: JsonDict = {"enum": [*sorted(PRESETS)]}
+
+
 def _check_preset(v: str | None) -> str | None:
     if v is not None and v not in PRESETS:
         raise ValueError(f"unknown sim preset {v!r}: use one of {', '.join(sorted(PRESETS))}")
@@ -64,35 +92,60 @@ def _check_preset(v: str | None) -> str | None:
 class PatientIn(Strict):
     """A patient record (fields of app.storage.store.PATIENT_FIELDS); units in the names."""
 
-    name: str = Field(min_length=1, max_length=120, description="display name or pseudonym")
+    name: str = Field(
+        min_length=1, max_length=120, pattern=NAME_PATTERN, description="display name or pseudonym"
+    )
     preset: str | None = Field(
-        None, max_length=64, description="sim walker preset for simulated sessions"
+        None,
+        max_length=64,
+        description="sim walker preset for simulated sessions",
+        json_schema_extra=PRESET_FIELD,
     )
     side: Literal["left", "right"] | None = Field(None, description="prosthetic side")
     body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
     notes: str = Field("", max_length=4000)
-    data: dict[str, Any] | None = Field(None, description="free-form extra fields (JSON)")
+    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
 
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str | None) -> str | None:
         return _check_preset(v)
 
+    @field_validator("name")
+    @classmethod
+    def _visible_name(cls, v: str) -> str | None:
+        return _check_name(v)
+
+    @field_validator("data")
+    @classmethod
+    def _plain_data(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        return _check_data(v)
+
 
 class PatientPatch(Strict):
-    name: str | None = Field(None, min_length=1, max_length=120)
-    preset: str | None = Field(None, max_length=64)
+    name: str | None = Field(None, min_length=1, max_length=120, pattern=NAME_PATTERN)
+    preset: str | None = Field(None, max_length=64, json_schema_extra=PRESET_FIELD)
     side: Literal["left", "right"] | None = None
     body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
     notes: str | None = Field(None, max_length=4000)
-    data: dict[str, Any] | None = None
+    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
 
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str | None) -> str | None:
         return _check_preset(v)
+
+    @field_validator("name")
+    @classmethod
+    def _visible_name(cls, v: str | None) -> str | None:
+        return _check_name(v)
+
+    @field_validator("data")
+    @classmethod
+    def _plain_data(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        return _check_data(v)
 
 
 class PhaseValues(Strict):

@@ -13,8 +13,26 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from app.errors import InvalidInputError
 from plant.types import PHASES, ImpedanceParams, PlantError, phase_index
+from sim.patients import PRESETS
+from tuner.normative import CURVE_NAMES
 
 MODES = ("level", "ramp_up", "ramp_down")
+PhaseName = Literal["STF", "STE", "SWF", "SWE"]
+MIN_PACE, MAX_PACE = 0.05, 1000.0
+"""Pace factors of a simulated plant (multiples of real time) a session may ask for."""
+DEVICE_ADDRESS = r"^wss?://[A-Za-z0-9.\-]+(:[0-9]{1,5})?(/[A-Za-z0-9._~\-/]*)?$"
+"""A device link address: ws:// or wss://, a host name or IPv4 address, optional port and
+path (docs/device-protocol.md section 1). file://, http:// and anything else are refused."""
+
+
+def one_of(value: str, names: tuple[str, ...], what: str) -> str:
+    """value if it is one of names; a ValueError listing them otherwise (a field validator)."""
+    if value not in names:
+        raise ValueError(f"unknown {what} {value!r}: use one of {', '.join(names)}")
+    return value
+
+
+ScaleFactor = Annotated[float, Field(gt=0, lt=100, allow_inf_nan=False)]
 
 
 class SimPlantSpec(BaseModel):
@@ -22,8 +40,13 @@ class SimPlantSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     kind: Literal["sim"] = "sim"
-    preset: str = "default"
-    pace: float | None = Field(default=1.0, gt=0)
+    preset: str = Field(default="default", json_schema_extra={"enum": [*sorted(PRESETS)]})
+    pace: float | None = Field(default=1.0, ge=MIN_PACE, le=MAX_PACE, allow_inf_nan=False)
+
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        return one_of(v, tuple(PRESETS), "sim patient preset")
 
 
 class DevicePlantSpec(BaseModel):
@@ -31,9 +54,9 @@ class DevicePlantSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     kind: Literal["device"] = "device"
-    address: str = "ws://127.0.0.1:8765"
-    pairing_key: str = Field(min_length=1)
-    timeout_s: float = Field(default=5.0, gt=0)
+    address: str = Field(default="ws://127.0.0.1:8765", max_length=300, pattern=DEVICE_ADDRESS)
+    pairing_key: str = Field(min_length=8, max_length=256)
+    timeout_s: float = Field(default=5.0, gt=0, le=300, allow_inf_nan=False)
 
 
 PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind")]
@@ -48,7 +71,7 @@ class PhaseOptions(BaseModel):
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = None
-    action_scale: tuple[float, float, float] | None = Field(
+    action_scale: tuple[ScaleFactor, ScaleFactor, ScaleFactor] | None = Field(
         default=None,
         description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "
         "dC Nm s/deg); None: the paper's scaling (tuner.costs.default_scaling).",
@@ -69,14 +92,19 @@ class SessionSpec(BaseModel):
     patient_id: str = Field(min_length=1)
     plant: PlantSpec = Field(default_factory=SimPlantSpec)
     mode: Literal["level", "ramp_up", "ramp_down"] = "level"
-    target_curve: str = "adult_natural"
-    initial_params: dict[str, dict[str, float]] | None = None
-    phases: dict[str, PhaseOptions] = Field(default_factory=dict, validate_default=True)
+    target_curve: str = Field(default="adult_natural", json_schema_extra={"enum": [*CURVE_NAMES]})
+    initial_params: dict[PhaseName, dict[str, float]] | None = None
+    phases: dict[PhaseName, PhaseOptions] = Field(default_factory=dict, validate_default=True)
     max_updates: int = Field(default=135, ge=1, le=10_000)
     approve_mode: bool = False
     seed: int = Field(default=0, ge=0, lt=2**63)
     cycles_per_update: int = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
+
+    @field_validator("target_curve")
+    @classmethod
+    def _known_curve(cls, v: str) -> str:
+        return one_of(v, CURVE_NAMES, "target curve")
 
     @field_validator("phases")
     @classmethod
@@ -102,7 +130,7 @@ class SessionSpec(BaseModel):
     def phase(self, name: str) -> PhaseOptions:
         """Options of one phase (defaults when not given)."""
         phase_index(name)
-        return self.phases.get(name, PhaseOptions())
+        return self.phases.get(name, PhaseOptions())  # type: ignore[call-overload]
 
     def tuned_phases(self) -> list[str]:
         return [p for p in PHASES if self.phase(p).tune]
@@ -111,7 +139,7 @@ class SessionSpec(BaseModel):
         return (
             None
             if self.initial_params is None
-            else ImpedanceParams.from_mapping(self.initial_params)
+            else ImpedanceParams.from_mapping({str(k): v for k, v in self.initial_params.items()})
         )
 
 
@@ -125,7 +153,12 @@ def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:
         spec = SessionSpec.model_validate(data)
     except ValidationError as e:
         err = e.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+        parts = [str(p) for p in err["loc"] if not str(p).startswith("function-")]
+        if parts[:1] == ["plant"] and parts[1:2] in (["sim"], ["device"]):
+            del parts[1]  # the tag of the discriminated union, not a field
+        if "[key]" in parts:  # a bad key of a mapping: name the mapping
+            parts = parts[: max(parts.index("[key]") - 1, 0)]
+        loc = ".".join(parts)
         msg = str(err["msg"]).removeprefix("Value error, ")
         raise InvalidInputError(
             f"invalid session spec: {loc or 'spec'}: {msg}",

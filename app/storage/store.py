@@ -9,6 +9,7 @@ state) in one transaction before it applies the next parameters.
 
 from __future__ import annotations
 
+import logging
 import sqlite3
 import threading
 import time
@@ -20,12 +21,18 @@ from typing import Any
 
 import sqlite_utils
 
-from app.errors import InvalidInputError, NotFoundError
-from app.storage.jsoncol import decode_row, dumps, loads
+from app.errors import InvalidInputError, NotFoundError, StoredRowError
+from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.migrate import migrate
 
 PATIENT_FIELDS = ("name", "preset", "body_mass_kg", "height_m", "side", "notes", "data")
 SIDES = ("left", "right")
+log = logging.getLogger("kneetune.storage")
+
+
+def _row_name(row: dict[str, Any]) -> str:
+    keys = ("id", "session_id", "update_index")
+    return ", ".join(f"{k}={row[k]!r}" for k in keys if k in row) or "no id"
 
 
 def new_id() -> str:
@@ -100,8 +107,34 @@ class Store:
         self._local = threading.local()
 
     def rows(self, sql: str, params: tuple[Any, ...] | dict[str, Any] = ()) -> list[dict[str, Any]]:
-        """Query rows as decoded dicts (``*_json`` columns parsed)."""
-        return [decode_row(r) for r in self.connection().query(sql, params)]
+        """Query rows as decoded dicts (``*_json`` columns parsed). A row whose JSON cannot
+        be decoded is skipped and logged, so one bad row never breaks a list."""
+        out = []
+        for r in self.connection().query(sql, params):
+            try:
+                out.append(decode_row(r))
+            except (ValueError, TypeError, UnicodeDecodeError) as e:
+                log.error("skipped an unreadable stored row (%s): %s", _row_name(r), e)
+        return out
+
+    def _one(self, table: str, key: str, value: Any, what: str, fix: str) -> dict[str, Any]:
+        """The one row of table whose key column equals value: NotFoundError when there is
+        none, StoredRowError (naming it) when it exists but cannot be decoded."""
+        rows = self.rows(f"SELECT * FROM {table} WHERE {key} = ?", (value,))
+        if rows:
+            return rows[0]
+        if self.connection().execute(f"SELECT 1 FROM {table} WHERE {key} = ?", (value,)).fetchone():
+            raise StoredRowError(
+                f"the stored {what} {value!r} cannot be read (corrupt data)",
+                field=f"{what}_id",
+                fix="delete it, or restore it from an export; the server log names the fault",
+            )
+        raise NotFoundError(f"unknown {what} {value!r}", field=f"{what}_id", fix=fix)
+
+    def exists(self, table: str, key: str, value: Any) -> bool:
+        """Whether a row with this key exists (without decoding it)."""
+        sql = f"SELECT 1 FROM {table} WHERE {key} = ?"
+        return self.connection().execute(sql, (value,)).fetchone() is not None
 
     def raw_rows(self, table: str, where: str, params: tuple[Any, ...], order: str) -> list[dict]:
         """Rows exactly as stored (no decoding), for export."""
@@ -120,8 +153,11 @@ class Store:
                 field=sorted(unknown)[0],
                 fix=f"use only {', '.join(PATIENT_FIELDS)}",
             )
-        if not partial and not str(data.get("name", "")).strip():
+        if (not partial or "name" in data) and not str(data.get("name") or "").strip():
             raise InvalidInputError("patient name is missing", field="name", fix="give a name")
+        for key in ("name", "preset", "side", "notes"):
+            if data.get(key) is not None:
+                check_free_json(data[key], field=key)
         if "side" in data and data["side"] is not None and data["side"] not in SIDES:
             raise InvalidInputError(
                 f"side {data['side']!r} is not valid", field="side", fix="use left or right"
@@ -136,7 +172,7 @@ class Store:
         if "data" in data:
             if not isinstance(data["data"], dict):
                 raise InvalidInputError("data must be an object", field="data", fix="send {}")
-            row["data_json"] = dumps(data["data"])
+            row["data_json"] = dumps(check_free_json(data["data"], field="data"))
         return row
 
     def create_patient(self, data: dict[str, Any]) -> dict[str, Any]:
@@ -151,12 +187,13 @@ class Store:
         return self.get_patient(row["id"])
 
     def get_patient(self, patient_id: str) -> dict[str, Any]:
-        rows = self.rows("SELECT * FROM patients WHERE id = ?", (patient_id,))
-        if not rows:
+        return self._one("patients", "id", patient_id, "patient", "list patients first")
+
+    def _require(self, table: str, value: str, what: str) -> None:
+        if not self.exists(table, "id", value):
             raise NotFoundError(
-                f"unknown patient {patient_id!r}", field="patient_id", fix="list patients first"
+                f"unknown {what} {value!r}", field=f"{what}_id", fix=f"list {what}s first"
             )
-        return rows[0]
 
     def list_patients(self) -> list[dict[str, Any]]:
         return self.rows("SELECT * FROM patients ORDER BY created_at, id")
@@ -165,7 +202,7 @@ class Store:
         row = self._patient_row(data, partial=True)
         row.pop("id", None)
         with self.transaction() as db:
-            self.get_patient(patient_id)
+            self._require("patients", patient_id, "patient")
             if row:
                 db.table("patients").update(patient_id, row | {"updated_at": time.time()})
         return self.get_patient(patient_id)
@@ -173,7 +210,7 @@ class Store:
     def delete_patient(self, patient_id: str) -> None:
         """Delete a patient without sessions (their data is never lost silently)."""
         with self.transaction() as db:
-            self.get_patient(patient_id)
+            self._require("patients", patient_id, "patient")
             n = db.execute("SELECT count(*) FROM sessions WHERE patient_id = ?", (patient_id,))
             if n.fetchone()[0]:
                 from app.errors import ConflictError
@@ -219,17 +256,12 @@ class Store:
         self.insert(db, "events", row)
 
     def list_events(self, session_id: str) -> list[dict[str, Any]]:
-        self.get_session(session_id)
+        self._require("sessions", session_id, "session")
         return self.rows("SELECT * FROM events WHERE session_id = ? ORDER BY id", (session_id,))
 
     # -- sessions ---------------------------------------------------------------------
     def get_session(self, session_id: str, with_engine: bool = False) -> dict[str, Any]:
-        rows = self.rows("SELECT * FROM sessions WHERE id = ?", (session_id,))
-        if not rows:
-            raise NotFoundError(
-                f"unknown session {session_id!r}", field="session_id", fix="list sessions first"
-            )
-        row = rows[0]
+        row = self._one("sessions", "id", session_id, "session", "list sessions first")
         if not with_engine:
             row.pop("engine", None)
         return row
@@ -253,14 +285,14 @@ class Store:
         db.table("sessions").update(session_id, row)
 
     def list_updates(self, session_id: str) -> list[dict[str, Any]]:
-        self.get_session(session_id)
+        self._require("sessions", session_id, "session")
         return self.rows(
             "SELECT * FROM impedance_updates WHERE session_id = ? ORDER BY update_index",
             (session_id,),
         )
 
     def list_cycles(self, session_id: str) -> list[dict[str, Any]]:
-        self.get_session(session_id)
+        self._require("sessions", session_id, "session")
         return self.rows(
             "SELECT * FROM gait_cycles WHERE session_id = ? ORDER BY id", (session_id,)
         )
@@ -297,14 +329,13 @@ class Store:
 
     # -- policies and jobs ------------------------------------------------------------
     def get_policy(self, policy_id: str) -> dict[str, Any]:
-        rows = self.rows("SELECT * FROM policies WHERE id = ?", (policy_id,))
-        if not rows:
-            raise NotFoundError(
-                f"unknown policy {policy_id!r}",
-                field="policy_id",
-                fix="pre-train a policy first or pick one from the policy list",
-            )
-        return rows[0]
+        return self._one(
+            "policies",
+            "id",
+            policy_id,
+            "policy",
+            "pre-train a policy first or pick one from the policy list",
+        )
 
     def list_policies(
         self, session_id: str | None = None, kind: str | None = None
@@ -335,10 +366,7 @@ class Store:
                 self.insert(db, "jobs", row | {"id": job_id, "created_at": now, "updated_at": now})
 
     def get_job(self, job_id: str) -> dict[str, Any]:
-        rows = self.rows("SELECT * FROM jobs WHERE id = ?", (job_id,))
-        if not rows:
-            raise NotFoundError(f"unknown job {job_id!r}", field="job_id", fix="list jobs first")
-        return rows[0]
+        return self._one("jobs", "id", job_id, "job", "list jobs first")
 
     def engine_state(self, session_id: str) -> Any:
         """The resumable engine state stored with the last committed update (or None)."""

@@ -7,6 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Response
 
 from server.deps import AdminUser, Ctx, CurrentUser
+from server.rows import valid_row, valid_rows
 from server.schemas import PROBLEMS, PatientIn, PatientOut, PatientPatch, SessionOut
 
 router = APIRouter(prefix="/api/patients", tags=["patients"], responses=PROBLEMS)
@@ -15,7 +16,7 @@ router = APIRouter(prefix="/api/patients", tags=["patients"], responses=PROBLEMS
 @router.get("", response_model=list[PatientOut])
 def list_patients(user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """Every patient, oldest first."""
-    return ctx.store.list_patients()
+    return valid_rows(PatientOut, ctx.store.list_patients(), "patient")
 
 
 @router.post("", status_code=201, response_model=PatientOut)
@@ -27,14 +28,12 @@ def create_patient(body: PatientIn, user: CurrentUser, ctx: Ctx) -> dict[str, An
 
 
 @router.get("/{patient_id}", response_model=PatientOut)
-def get_patient(patient_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    return ctx.store.get_patient(patient_id)
+def get_patient(patient_id: str, user: CurrentUser, ctx: Ctx) -> PatientOut:
+    return valid_row(PatientOut, ctx.store.get_patient(patient_id), "patient")
 
 
 @router.patch("/{patient_id}", response_model=PatientOut)
-def update_patient(
-    patient_id: str, body: PatientPatch, user: CurrentUser, ctx: Ctx
-) -> dict[str, Any]:
+def update_patient(patient_id: str, body: PatientPatch, user: CurrentUser, ctx: Ctx) -> PatientOut:
     """Change the given fields only."""
     data = body.model_dump(exclude_unset=True)
     for required in ("name", "notes", "data"):  # not nullable: an explicit null means no change
@@ -44,7 +43,7 @@ def update_patient(
     ctx.store.audit(
         user.username, "patient.update", f"patient:{patient_id}", {"changed": sorted(data)}
     )
-    return p
+    return valid_row(PatientOut, p, "patient")
 
 
 @router.delete("/{patient_id}", status_code=204)
@@ -58,5 +57,6 @@ def delete_patient(patient_id: str, admin: AdminUser, ctx: Ctx) -> Response:
 @router.get("/{patient_id}/sessions", response_model=list[SessionOut])
 def patient_sessions(patient_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """The patient's session history, oldest first."""
-    ctx.store.get_patient(patient_id)
-    return ctx.store.list_sessions(patient_id)
+    if not ctx.store.exists("patients", "id", patient_id):
+        ctx.store.get_patient(patient_id)  # the 404 problem
+    return valid_rows(SessionOut, ctx.store.list_sessions(patient_id), "session")

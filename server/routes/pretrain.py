@@ -8,6 +8,7 @@ from fastapi import APIRouter
 
 from app.pretrain import Selection
 from server.deps import Ctx, CurrentUser
+from server.rows import valid_row
 from server.schemas import PROBLEMS, JobOut
 
 router = APIRouter(prefix="/api/pretrain", tags=["policies"], responses=PROBLEMS)
@@ -22,5 +23,5 @@ def submit(selection: Selection, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
 
 
 @router.get("/{job_id}", response_model=JobOut)
-def get_job(job_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    return ctx.jobs.get(job_id)
+def get_job(job_id: str, user: CurrentUser, ctx: Ctx) -> JobOut:
+    return valid_row(JobOut, ctx.jobs.get(job_id), "job")

@@ -19,6 +19,7 @@ from app.session.specs import SessionSpec, SimPlantSpec
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser
 from server.pose_tap import launching
+from server.rows import valid_row, valid_rows
 from server.schemas import (
     PROBLEMS,
     ApproveModeIn,
@@ -39,7 +40,7 @@ def list_sessions(
     user: CurrentUser, ctx: Ctx, patient_id: str | None = Query(None, max_length=64)
 ) -> list[dict[str, Any]]:
     """Sessions, oldest first, optionally of one patient."""
-    return ctx.manager.list(patient_id)
+    return valid_rows(SessionOut, ctx.manager.list(patient_id), "session")
 
 
 @router.post("", status_code=201, response_model=SessionDetail)
@@ -61,8 +62,8 @@ def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, 
 
 
 @router.get("/{session_id}", response_model=SessionDetail)
-def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    return ctx.manager.get(session_id)
+def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> SessionDetail:
+    return valid_row(SessionDetail, ctx.manager.get(session_id), "session")
 
 
 def _action(name: str) -> None:
@@ -119,14 +120,15 @@ def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]
 
 @router.get("/{session_id}/events", response_model=list[EventOut])
 def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
-    return ctx.store.list_events(session_id)
+    return valid_rows(EventOut, ctx.store.list_events(session_id), "event")
 
 
 @router.get("/{session_id}/audit", response_model=list[AuditOut])
 def audit(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """Who did what to this session, and when (Unix s)."""
-    ctx.store.get_session(session_id)
-    return ctx.store.list_audit(session_id)
+    if not ctx.store.exists("sessions", "id", session_id):
+        ctx.store.get_session(session_id)  # the 404 problem
+    return valid_rows(AuditOut, ctx.store.list_audit(session_id), "audit entry")
 
 
 def _download(data: bytes, media: str, name: str) -> Response:

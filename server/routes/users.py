@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Path
 
 from server.deps import AdminUser, Ctx
+from server.rows import valid_rows
 from server.schemas import PROBLEMS, UserIn, UserOut, UserPatch
 
 router = APIRouter(prefix="/api/users", tags=["users"], responses=PROBLEMS)
@@ -12,7 +15,8 @@ router = APIRouter(prefix="/api/users", tags=["users"], responses=PROBLEMS)
 
 @router.get("", response_model=list[UserOut])
 def list_users(admin: AdminUser, ctx: Ctx) -> list[UserOut]:
-    return [UserOut(**u.to_dict()) for u in ctx.accounts.list_users()]
+    users = valid_rows(UserOut, (u.to_dict() for u in ctx.accounts.list_users()), "user")
+    return [UserOut(**u) for u in users]
 
 
 @router.post("", response_model=UserOut, status_code=201)
@@ -24,8 +28,11 @@ def create_user(body: UserIn, admin: AdminUser, ctx: Ctx) -> UserOut:
     return UserOut(**u.to_dict())
 
 
+UserId = Annotated[int, Path(ge=1, le=2**63 - 1, description="the user's id")]
+
+
 @router.patch("/{user_id}", response_model=UserOut)
-def update_user(user_id: int, body: UserPatch, admin: AdminUser, ctx: Ctx) -> UserOut:
+def update_user(user_id: UserId, body: UserPatch, admin: AdminUser, ctx: Ctx) -> UserOut:
     u = ctx.accounts.update_user(
         user_id,
         role=body.role,

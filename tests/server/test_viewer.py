@@ -34,6 +34,6 @@ def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
         while viewer.frames_shown < 5 and time.monotonic() < end:
             time.sleep(0.1)
         assert viewer.frames_shown >= 5
-        dev = {"kind": "device", "address": "ws://127.0.0.1:1", "pairing_key": "k"}
+        dev = {"kind": "device", "address": "ws://127.0.0.1:1", "pairing_key": "k" * 8}
         other = client.post("/api/sessions", json={**spec, "plant": dev}).json()["id"]
         assert client.get(f"/api/sessions/{other}/viewer").json()["url"] is None
