@@ -15,8 +15,11 @@ import logging
 import re
 import secrets
 import time
+from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
 from typing import Any, Final, Literal, Protocol
 
 import sqlite_utils
@@ -80,6 +83,22 @@ def _digest(token: str) -> str:
     return hashlib.sha256(token.encode("utf-8")).hexdigest()
 
 
+def token_digest(token: str) -> str:
+    """The stored (SHA-256 hex) form of a login token: what revocation listeners receive."""
+    return _digest(token)
+
+
+COMMON_PASSWORDS_FILE = Path(__file__).with_name("common_passwords.txt")
+"""Common passwords refused at any length (the file names its source)."""
+
+
+@cache
+def common_passwords() -> frozenset[str]:
+    """The shipped list of common passwords, lower-cased."""
+    lines = COMMON_PASSWORDS_FILE.read_text(encoding="utf-8").splitlines()
+    return frozenset(ln.strip() for ln in lines if ln.strip() and not ln.startswith("#"))
+
+
 def validate_username(username: str) -> str:
     """Return the username if it is 2..64 characters of letters, digits and _ . @ -."""
     if not isinstance(username, str) or not _USERNAME.match(username):
@@ -92,12 +111,20 @@ def validate_username(username: str) -> str:
 
 
 def validate_password(password: str) -> str:
-    """Return the password if it has at least MIN_PASSWORD_LEN characters."""
+    """Return the password if it has MIN_PASSWORD_LEN to 256 characters, is not one of the
+    common passwords (common_passwords(), compared case-insensitively) and is not one
+    character repeated."""
     if not isinstance(password, str) or len(password) < MIN_PASSWORD_LEN or len(password) > 256:
         raise InvalidInputError(
             "password too short or too long",
             field="password",
             fix=f"use {MIN_PASSWORD_LEN} to 256 characters",
+        )
+    if password.lower() in common_passwords() or len(set(password)) == 1:
+        raise InvalidInputError(
+            "this password is one of the most common ones and is guessed first",
+            field="password",
+            fix="choose a less common password, e.g. several unrelated words",
         )
     return password
 
@@ -128,6 +155,16 @@ class Accounts:
         self.ttl_s = ttl_s
         self._hasher = hasher or PasswordHasher()
         self._dummy_hash = self._hasher.hash(secrets.token_hex(16))
+        self.revoke_listeners: list[Callable[[str | None, int | None], None]] = []
+        """Called with (token digest, None) when one token is revoked and (None, user id)
+        when all of a user's are (password change, deactivation); must not block."""
+
+    def _revoked(self, digest: str | None, user_id: int | None) -> None:
+        for listener in list(self.revoke_listeners):
+            try:
+                listener(digest, user_id)
+            except Exception:  # a listener's failure must not undo the revocation
+                log.exception("revocation listener failed")
 
     @property
     def _db(self) -> sqlite_utils.Database:
@@ -220,6 +257,8 @@ class Accounts:
             db.execute(f"UPDATE users SET {cols} WHERE id = ?", [*sets.values(), user_id])
             if password is not None or active is False:
                 db.execute("DELETE FROM auth_tokens WHERE user_id = ?", [user_id])
+        if password is not None or active is False:
+            self._revoked(None, user_id)
         return self.get(user_id)
 
     def authenticate(self, username: str, password: str) -> User:
@@ -276,6 +315,7 @@ class Accounts:
     def revoke_token(self, token: str) -> None:
         with self._store.transaction() as db:
             db.execute("DELETE FROM auth_tokens WHERE token_sha256 = ?", [_digest(token)])
+        self._revoked(_digest(token), None)
 
     def ensure_admin(self, username: str = "admin") -> str | None:
         """On first run (no users at all) create an admin with a random password and return

@@ -11,6 +11,7 @@ from app.pretrain import PretrainJobs
 from app.settings import Settings
 from app.storage.store import Store
 from server.config import ServerSettings
+from server.revocation import StreamRegistry
 from server.throttle import LoginThrottle
 
 if TYPE_CHECKING:
@@ -31,3 +32,4 @@ class Context:
     jobs: PretrainJobs
     viewer: Viewer3D | None = None
     throttle: LoginThrottle = field(default_factory=LoginThrottle)
+    streams: StreamRegistry = field(default_factory=StreamRegistry)

@@ -26,6 +26,7 @@ from app.storage.store import Store
 from server import problems
 from server.config import ServerSettings
 from server.context import Context
+from server.headers import SecurityHeaders, inline_script_hashes
 from server.jsonguard import JsonGuard
 from server.limits import BodyLimit
 from server.pose_tap import tapping_factory
@@ -90,6 +91,12 @@ def create_app(
     problems.install(app)
     app.add_middleware(JsonGuard)  # inside BodyLimit: only bodies within the size limit
     app.add_middleware(BodyLimit, max_bytes=server_settings.max_body_bytes)
+    docs_hashes: dict[str, tuple[str, ...]] = {}
+    app.add_middleware(
+        SecurityHeaders,
+        frame_origin=lambda: ctx.viewer.origin if ctx.viewer is not None else None,
+        page_hashes=lambda path: docs_hashes.get(path, ()),
+    )
 
     @app.get("/api/health", tags=["meta"])
     def health() -> dict[str, Any]:
@@ -101,16 +108,20 @@ def create_app(
 
     static_dir = server_settings.static_dir
 
+    swagger = get_swagger_ui_html(
+        openapi_url="/openapi.json",
+        title="kneetune API",
+        swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
+        swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
+        swagger_favicon_url="data:,",
+    )
+    docs_hashes["/docs"] = inline_script_hashes(bytes(swagger.body).decode())
+
     @app.get("/docs", include_in_schema=False)
     def docs() -> Response:
-        """Swagger UI served from static/vendor (nothing is fetched from the internet)."""
-        return get_swagger_ui_html(
-            openapi_url="/openapi.json",
-            title="kneetune API",
-            swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
-            swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
-            swagger_favicon_url="data:,",
-        )
+        """Swagger UI served from static/vendor (nothing is fetched from the internet); its
+        one inline bootstrap script is allowed by hash in the CSP."""
+        return swagger
 
     @app.get("/", include_in_schema=False)
     def index() -> Response:

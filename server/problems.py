@@ -54,10 +54,18 @@ class ApiError(Exception):
     """An error raised by the server layer itself, carrying its HTTP status."""
 
     def __init__(
-        self, status: int, code: str, detail: str, *, field: str | None = None, fix: str = ""
+        self,
+        status: int,
+        code: str,
+        detail: str,
+        *,
+        field: str | None = None,
+        fix: str = "",
+        headers: dict[str, str] | None = None,
     ) -> None:
         super().__init__(detail)
         self.status, self.code, self.detail, self.field, self.fix = status, code, detail, field, fix
+        self.headers = headers
 
 
 def problem(
@@ -127,9 +135,10 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(ApiError)
     async def _api(_: Request, exc: ApiError) -> JSONResponse:
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else {}
+        headers |= exc.headers or {}
         return problem(
-            exc.status, exc.code, exc.detail, field=exc.field, fix=exc.fix, headers=headers
+            exc.status, exc.code, exc.detail, field=exc.field, fix=exc.fix, headers=headers or None
         )
 
     @app.exception_handler(KneetuneError)

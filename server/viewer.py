@@ -1,11 +1,13 @@
 """3D walker view: a viser server on 127.0.0.1 showing the body poses of one sim session.
 
-The page embeds it in an iframe. The viewer follows one session at a time (the last one
-asked for by GET /api/sessions/{id}/viewer). It subscribes to that session's bus messages;
-its bus callback only drops the bytes into a small bounded queue, and a daemon thread decodes
-`pose` messages and moves the bodies, so a slow 3D view never slows a session. Bodies are
-drawn from SimPlant.geometry() of the session's preset (boxes, spheres, capsules as a box
-with two end spheres); a body without geometry shows as a small box.
+The page embeds it in an iframe, at a URL carrying a per-session token (server.viewer_guard
+checks it and the Origin of the WebSocket; nothing is served without one). The viewer
+follows one session at a time (the last one asked for by GET /api/sessions/{id}/viewer).
+It subscribes to that session's bus messages; its bus callback only drops the bytes into a
+small bounded queue, and a daemon thread decodes `pose` messages and moves the bodies, so a
+slow 3D view never slows a session. Bodies are drawn from SimPlant.geometry() of the
+session's preset (boxes, spheres, capsules as a box with two end spheres); a body without
+geometry shows as a small box.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import orjson
 import viser
 
 from app.bus import Bus, Subscription
+from server.viewer_guard import ViewerGuard, install_guard
 
 log = logging.getLogger("kneetune.viewer")
 
@@ -33,11 +36,14 @@ class Viewer3D:
 
     def __init__(self, bus: Bus, port: int = 8081, host: str = "127.0.0.1") -> None:
         self._bus = bus
-        self.server = viser.ViserServer(
-            host=host, port=port, label="kneetune walker", verbose=False
-        )
+        self.guard = ViewerGuard()
+        with install_guard(self.guard):
+            self.server = viser.ViserServer(
+                host=host, port=port, label="kneetune walker", verbose=False
+            )
         self.port = int(self.server.get_port())
         self.host = host
+        self.guard.origin = self.origin
         self.server.scene.set_up_direction("+z")
         self.server.gui.configure_theme(show_logo=False, show_share_button=False)
         self.server.initial_camera.position = (1.3, -3.4, 1.3)
@@ -55,8 +61,18 @@ class Viewer3D:
         self._thread.start()
 
     @property
+    def origin(self) -> str:
+        """scheme://host:port of the view (the dashboard's CSP lets the page frame it)."""
+        return f"http://{self.host}:{self.port}"
+
+    @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}/"
+        """The bare view URL: refused without a token (see url_for)."""
+        return f"{self.origin}/"
+
+    def url_for(self, session_id: str) -> str:
+        """A URL of the view carrying a fresh token for session_id (server.viewer_guard)."""
+        return f"{self.origin}/t/{self.guard.issue(session_id)}/"
 
     def watch(self, session_id: str, geometry: list[dict[str, Any]] | None = None) -> None:
         """Follow session_id's pose messages (no-op when it is already followed); geometry
@@ -183,4 +199,5 @@ class Viewer3D:
                 self._sub = None
         with contextlib.suppress(queue.Full):
             self._queue.put_nowait(None)
+        self.guard.revoke_all()
         self.server.stop()

@@ -13,23 +13,28 @@ from server.schemas import PROBLEMS, Credentials, LoginOut, TokenOut, UserOut
 router = APIRouter(prefix="/api/auth", tags=["auth"], responses=PROBLEMS)
 
 
-def _authenticate(ctx: Context, body: Credentials) -> User:
-    """Check credentials under the login throttle (429 after repeated failures)."""
-    throttle = ctx.throttle
-    throttle.check(body.username)
+def _authenticate(ctx: Context, body: Credentials, request: Request) -> User:
+    """Check credentials under the login throttle (server.throttle: 429 with Retry-After
+    once the (username, address) pair or the address has failed too often; the attempt is
+    reserved before the password hash is computed)."""
+    address = request.client.host if request.client else "unknown"
+    attempt = ctx.throttle.begin(body.username, address)
     try:
         user = ctx.accounts.authenticate(body.username, body.password)
     except AuthError:
-        throttle.failed(body.username)
+        attempt.failed()
         raise
-    throttle.succeeded(body.username)
+    except BaseException:
+        attempt.cancel()  # not a wrong password (e.g. storage): release the reservation
+        raise
+    attempt.succeeded()
     return user
 
 
 @router.post("/login", response_model=LoginOut)
-def login(body: Credentials, response: Response, ctx: Ctx) -> LoginOut:
+def login(body: Credentials, request: Request, response: Response, ctx: Ctx) -> LoginOut:
     """Check the credentials and set an HttpOnly, SameSite=Lax session cookie."""
-    user = _authenticate(ctx, body)
+    user = _authenticate(ctx, body, request)
     token, expires = ctx.accounts.issue_token(user, "cookie")
     response.set_cookie(
         ctx.server.cookie_name,
@@ -45,9 +50,9 @@ def login(body: Credentials, response: Response, ctx: Ctx) -> LoginOut:
 
 
 @router.post("/token", response_model=TokenOut)
-def token(body: Credentials, ctx: Ctx) -> TokenOut:
+def token(body: Credentials, request: Request, ctx: Ctx) -> TokenOut:
     """Check the credentials and return a bearer token for REST clients."""
-    user = _authenticate(ctx, body)
+    user = _authenticate(ctx, body, request)
     tok, expires = ctx.accounts.issue_token(user, "bearer")
     ctx.store.audit(user.username, "login", f"user:{user.id}", {"via": "bearer"})
     return TokenOut(token=tok, expires_at_s=expires, user=UserOut(**user.to_dict()))

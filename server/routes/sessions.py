@@ -174,11 +174,12 @@ def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
 
 @router.get("/{session_id}/viewer")
 def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    """URL of the 3D walker view (viser, 127.0.0.1) now following this session, or null when
+    """URL of the 3D walker view (viser, 127.0.0.1) now following this session, carrying a
+    fresh access token for the iframe (the view refuses requests without one), or null when
     the view is turned off (KNEETUNE_VIEWER_ENABLED=false) or the plant is not simulated."""
     s = ctx.store.get_session(session_id)
     plant = (s.get("spec") or {}).get("plant") or {}
     if ctx.viewer is None or plant.get("kind") != "sim":
         return {"url": None}
     ctx.viewer.watch(session_id, walker_geometry(str(plant.get("preset", "default"))))
-    return {"url": ctx.viewer.url}
+    return {"url": ctx.viewer.url_for(session_id)}

@@ -5,7 +5,8 @@ thread) only schedules the same bytes onto this event loop with call_soon_thread
 bounded per-viewer queue. A send loop per viewer forwards them unchanged as binary frames. A
 viewer who joins late gets the bus's recent history first. A viewer too slow to keep up (queue
 full) is closed with code 1013 and reconnects; messages carry `seq`, so it can skip repeats.
-Close codes: 4401 not logged in, 4403 foreign origin, 4404 unknown session.
+Close codes: 4401 not logged in, or the login was revoked while streaming (logout, password
+change, deactivation, expiry: server.revocation), 4403 foreign origin, 4404 unknown session.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ from urllib.parse import urlsplit
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from app.accounts import token_digest
 from app.errors import NotFoundError
-from server.deps import get_ctx, user_of
+from server.deps import get_ctx, request_token, user_of
+from server.revocation import STREAM_RECHECK_S
 
 router = APIRouter(tags=["stream"])
 
@@ -71,6 +74,17 @@ async def _until_disconnect(ws: WebSocket) -> None:
             return
 
 
+async def _until_revoked(ws: WebSocket, revoked: asyncio.Event) -> None:
+    """Return once the stream's login is revoked (at once) or no longer resolves (re-checked
+    every STREAM_RECHECK_S: expiry, revocation by another process)."""
+    ctx = get_ctx(ws)
+    while True:
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(revoked.wait(), STREAM_RECHECK_S)
+        if revoked.is_set() or await asyncio.to_thread(user_of, ws, ctx) is None:
+            return
+
+
 @router.websocket("/api/sessions/{session_id}/stream")
 async def stream(ws: WebSocket, session_id: str) -> None:
     """Replay recent history, then forward every new message of the session."""
@@ -88,13 +102,25 @@ async def stream(ws: WebSocket, session_id: str) -> None:
     except NotFoundError:
         await ws.close(code=4404, reason="unknown session")
         return
+    ctx.streams.attach(ctx.accounts)
+    live = ctx.streams.add(token_digest(request_token(ws, ctx.server.cookie_name) or ""), user.id)
     vq = ViewerQueue(asyncio.get_running_loop(), ctx.server.stream_queue_messages)
     sub = ctx.bus.subscribe(session_id, vq.deliver, replay=True)
     sender = asyncio.create_task(_send_loop(ws, vq))
+    gone = asyncio.create_task(_until_disconnect(ws))
+    revoked = asyncio.create_task(_until_revoked(ws, live.revoked))
     try:
-        await _until_disconnect(ws)
+        await asyncio.wait({gone, revoked}, return_when=asyncio.FIRST_COMPLETED)
+        if revoked.done() and not gone.done():
+            sub.close()
+            sender.cancel()
+            with contextlib.suppress(WebSocketDisconnect, RuntimeError, OSError):
+                await ws.close(code=4401, reason="login revoked: log in again")
     except (WebSocketDisconnect, RuntimeError):
         pass
     finally:
+        ctx.streams.remove(live)
         sub.close()
         sender.cancel()
+        gone.cancel()
+        revoked.cancel()

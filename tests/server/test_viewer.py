@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import httpx
+import viser
 from fastapi.testclient import TestClient
 
 from server.background import free_port
@@ -19,7 +20,7 @@ def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
         client = login(raw, CLINICIAN)
         viewer = app.state.ctx.viewer
         assert viewer is not None and viewer.url.startswith("http://127.0.0.1:")
-        assert httpx.get(viewer.url, timeout=10).status_code == 200
+        assert httpx.get(viewer.url, timeout=10).status_code == 404  # no token, no page
         pid = client.post("/api/patients", json={"name": "V"}).json()["id"]
         spec = {
             "patient_id": pid,
@@ -27,7 +28,9 @@ def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
             "plant": {"kind": "sim", "preset": "default", "pace": None},
         }
         sid = client.post("/api/sessions", json=spec).json()["id"]
-        assert client.get(f"/api/sessions/{sid}/viewer").json()["url"] == viewer.url
+        url = client.get(f"/api/sessions/{sid}/viewer").json()["url"]
+        assert url.startswith(viewer.origin + "/t/")
+        assert httpx.get(url, timeout=10).status_code == 200
         assert viewer.session_id == sid
         assert client.post(f"/api/sessions/{sid}/start").status_code == 200
         end = time.monotonic() + 60
@@ -37,3 +40,41 @@ def test_viewer_follows_a_sim_session(tmp_path: Path) -> None:
         dev = {"kind": "device", "address": "ws://127.0.0.1:1", "pairing_key": "k" * 8}
         other = client.post("/api/sessions", json={**spec, "plant": dev}).json()["id"]
         assert client.get(f"/api/sessions/{other}/viewer").json()["url"] is None
+
+
+def test_viewer_refuses_without_a_token_or_from_a_foreign_origin(tmp_path: Path) -> None:
+    """Issue 14: the view on its own port had no auth and accepted a cross-origin WebSocket."""
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
+    with TestClient(app) as raw:
+        client = login(raw, CLINICIAN)
+        viewer = app.state.ctx.viewer
+        assert viewer is not None
+        pid = client.post("/api/patients", json={"name": "V"}).json()["id"]
+        sid = client.post("/api/sessions", json={"patient_id": pid}).json()["id"]
+        assert TestClient(app).get(f"/api/sessions/{sid}/viewer").status_code == 401
+        url = client.get(f"/api/sessions/{sid}/viewer").json()["url"]
+        ws_url = url.replace("http://", "ws://").rstrip("/")
+        page = httpx.get(url, timeout=10)
+        assert page.status_code == 200 and page.headers["x-content-type-options"] == "nosniff"
+        bare = viewer.origin.replace("http://", "ws://")
+        forged = ws_url.rsplit("/", 1)[0] + "/not-a-token"
+        for target, origin, status in (
+            (bare, viewer.origin, 404),  # no token
+            (forged, viewer.origin, 404),  # a guessed token
+            (ws_url, "http://evil.example", 403),  # a foreign page holding the token
+            (ws_url, None, 403),  # no Origin: not the iframe
+        ):
+            headers = {"Origin": origin} if origin else {}
+            try:
+                with connect(target, additional_headers=headers, open_timeout=5, proxy=None):
+                    raise AssertionError(f"{target} from {origin} was accepted")
+            except InvalidStatus as e:
+                assert e.response.status_code == status
+        with connect(ws_url, origin=viewer.origin, open_timeout=5, proxy=None,  # type: ignore[arg-type]
+                     subprotocols=[f"viser-v{viser.__version__}"]) as ws:  # type: ignore[list-item]  # fmt: skip
+            assert ws.protocol is not None  # the iframe's own origin with the token: accepted
+        viewer.guard.revoke_all()
+        assert httpx.get(url, timeout=10).status_code == 404
