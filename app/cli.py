@@ -29,5 +29,13 @@ def build_parser(modules: Sequence[str] = COMMANDS) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, modules: Sequence[str] = COMMANDS) -> int:
+    """Run one command; an application error (a refused database, bad input) is printed as
+    one line naming the problem and its fix, exit code 2, never a traceback."""
+    from app.errors import KneetuneError
+
     args = build_parser(modules).parse_args(sys.argv[1:] if argv is None else argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except KneetuneError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2

@@ -18,7 +18,11 @@ from app.storage.store import Store
 
 def _guard(fn: Callable[[argparse.Namespace, Store], int]) -> Callable[[argparse.Namespace], int]:
     def handler(args: argparse.Namespace) -> int:
-        store = Store(get_settings().database)
+        try:
+            store = Store(get_settings().database)
+        except KneetuneError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         try:
             return fn(args, store)
         except KneetuneError as e:

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import FileResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from app.accounts import Accounts
@@ -98,10 +97,19 @@ def create_app(
         page_hashes=lambda path: docs_hashes.get(path, ()),
     )
 
-    @app.get("/api/health", tags=["meta"])
-    def health() -> dict[str, Any]:
-        """Liveness probe (public)."""
-        return {"ok": True}
+    @app.get(
+        "/api/health",
+        tags=["meta"],
+        responses={503: {"description": "storage unusable: read-only, full or unavailable"}},
+    )
+    def health() -> Response:
+        """Liveness and storage probe (public): 200 with ok true when the database can be
+        read and written, 503 with ok false and the storage state (read_only, full,
+        unavailable) otherwise."""
+        storage = ctx.store.health()
+        ok = storage["state"] == "ok"
+        body = {"ok": ok, "storage": {k: v for k, v in storage.items() if k != "path"}}
+        return JSONResponse(body, status_code=200 if ok else 503)
 
     for module in (auth, users, patients, catalog, policies, pretrain, sessions, stream):
         app.include_router(module.router)

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from app.bus import Bus
+from app.errors import StorageError, StorageFullError
 from app.session import records
 from app.session.control import Control
 from app.session.decide import decide
@@ -94,9 +96,15 @@ class SessionEngine:
         }
 
     def _state(self, state: str, reason: str | None, **extra: Any) -> None:
+        """Store and publish the session state; with the storage unusable (full disk) the
+        state is still published and the failure logged (the update itself is kept by
+        _commit)."""
         if self.control.estop:  # the manager owns the state after an emergency stop
             return
-        records.set_state(self.store, self.sid, state, reason, **extra)
+        try:
+            records.set_state(self.store, self.sid, state, reason, **extra)
+        except StorageError as e:
+            log.error("session %s: state %s not stored: %s", self.sid, state, e)
         self.bus.publish(
             self.sid, {"type": "status", "state": state, "update_index": self.k, "reason": reason}
         )
@@ -110,8 +118,11 @@ class SessionEngine:
         details: dict[str, Any] | None = None,
     ) -> None:
         ev = records.event(self.sid, self.k, kind, message, actor, phase, details)
-        with self.store.transaction() as db:
-            self.store.add_event(db, ev)
+        try:
+            with self.store.transaction() as db:
+                self.store.add_event(db, ev)
+        except StorageError as e:
+            log.error("session %s: event %s not stored: %s", self.sid, kind, e)
         records.publish_event(self.bus, ev)
 
     def _apply(self, params: ImpedanceParams) -> bool:
@@ -314,17 +325,22 @@ class SessionEngine:
         self.bad_walks = 0
         self.k += 1
         step = self._decide(obs)
-        records.commit_update(
-            self.store,
-            self.sid,
-            self.patient_id,
-            self.spec,
-            self.k,
-            step,
-            cycles,
-            self.snapshot(),
-            ends,
+        snapshot = self.snapshot()
+        end = self._commit(
+            lambda: records.commit_update(
+                self.store,
+                self.sid,
+                self.patient_id,
+                self.spec,
+                self.k,
+                step,
+                cycles,
+                snapshot,
+                ends,
+            )
         )
+        if end:
+            return end
         records.publish_update(self.bus, self.sid, self.k, step)
         if all(t.success for t in self.tuners if t.tune):
             self._event("succeeded", f"all tuned phases succeeded after {self.k} updates")
@@ -335,6 +351,27 @@ class SessionEngine:
             return self._await_approval()
         self._apply(self.params)
         return None
+
+    def _commit(self, write: Callable[[], None]) -> str | None:
+        """Run one commit (a single transaction, so retrying it is safe). On a full disk the
+        session pauses with reason "storage full", keeping the update in memory; each resume
+        retries the commit, so nothing is lost once space is back. None once committed, the
+        end state if the session ends while waiting."""
+        while True:
+            try:
+                write()
+                return None
+            except StorageFullError as e:
+                log.error("session %s: update %d not stored: %s", self.sid, self.k, e)
+                c = self.control
+                c.set(pause=True)  # resume (the manager) clears it
+                self._event("storage_full", f"{e.message}; {e.fix}", actor="system")
+                self._state("paused", "storage full")
+                while c.pause and not c.ending:
+                    c.wait(0.2)
+                if c.ending:
+                    return self._end()
+                self._state("running", "retrying the commit after storage full")
 
     def _decide(self, obs: Observation) -> records.Step:
         return decide(self, obs)
@@ -362,7 +399,12 @@ class SessionEngine:
         assert self.proposed is not None
         if decision == "approve":
             approved, self.params, self.proposed = self.proposed, self.proposed, None
-            records.approve_update(self.store, self.sid, self.k, approved, self.snapshot())
+            snapshot = self.snapshot()
+            end = self._commit(
+                lambda: records.approve_update(self.store, self.sid, self.k, approved, snapshot)
+            )
+            if end:
+                return end
             self._event("approved", "proposed parameters applied", actor=c.actor)
             if not self._apply(approved):
                 return self._end()

@@ -9,7 +9,10 @@ state) in one transaction before it applies the next parameters.
 
 from __future__ import annotations
 
+import errno
 import logging
+import os
+import shutil
 import sqlite3
 import threading
 import time
@@ -21,7 +24,13 @@ from typing import Any
 
 import sqlite_utils
 
-from app.errors import InvalidInputError, NotFoundError, StoredRowError
+from app.errors import (
+    InvalidInputError,
+    NotFoundError,
+    StorageError,
+    StorageFullError,
+    StoredRowError,
+)
 from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.migrate import migrate
 
@@ -35,6 +44,69 @@ def _row_name(row: dict[str, Any]) -> str:
     return ", ".join(f"{k}={row[k]!r}" for k in keys if k in row) or "no id"
 
 
+SQLITE_HEADER = b"SQLite format 3\x00"
+DB_FILE_MODE = 0o600
+"""Database files are created readable and writable by their owner only."""
+_NO_PAGE_LIMIT = 4294967294  # SQLite's largest max_page_count
+MIN_FREE_BYTES = 1 << 20
+"""Below this much free space on the database's file system, health reports it full."""
+
+
+def _is_full(e: sqlite3.Error) -> bool:
+    code = getattr(e, "sqlite_errorcode", None)
+    return code == sqlite3.SQLITE_FULL or "database or disk is full" in str(e)
+
+
+def _is_read_only(e: sqlite3.Error) -> bool:
+    code = getattr(e, "sqlite_errorcode", None)
+    return (code is not None and code & 0xFF == sqlite3.SQLITE_READONLY) or "readonly" in str(e)
+
+
+def writable_dir(directory: Path) -> bool:
+    """Whether files can really be created in directory (a probe file, so that a read-only
+    mount is seen even by root, for whom the permission bits do not count)."""
+    probe = directory / f".kneetune-write-probe-{os.getpid()}-{threading.get_ident()}"
+    try:
+        fd = os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, DB_FILE_MODE)
+    except OSError:
+        return False
+    os.close(fd)
+    probe.unlink(missing_ok=True)
+    return True
+
+
+def check_database_file(path: Path) -> None:
+    """Refuse a database file that exists but is empty or not SQLite (StorageError naming
+    the path); create a new one with mode 0600 when it does not exist."""
+    fix_restore = "restore the file from a backup, or move it away to start a new database"
+    if path.exists():
+        size = path.stat().st_size
+        if size == 0:
+            raise StorageError(
+                f"the database file {path} is empty (0 bytes): refusing to start a new, empty "
+                "database in its place",
+                field="database",
+                fix=fix_restore,
+            )
+        with open(path, "rb") as f:
+            head = f.read(len(SQLITE_HEADER))
+        if head != SQLITE_HEADER:
+            raise StorageError(
+                f"the database file {path} is not an SQLite database (corrupt or another file)",
+                field="database",
+                fix=fix_restore,
+            )
+        return
+    if not writable_dir(path.parent):
+        raise StorageError(
+            f"the data directory {path.parent} is read-only: cannot create {path.name}",
+            field="database",
+            fix="make the data directory writable, or set KNEETUNE_DATA_DIR to one that is",
+        )
+    fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, DB_FILE_MODE)
+    os.close(fd)  # an empty file that SQLite fills on first use, with our mode
+
+
 def new_id() -> str:
     """A fresh random object id (32 hex characters)."""
     return uuid.uuid4().hex
@@ -43,15 +115,115 @@ def new_id() -> str:
 class Store:
     """The kneetune database: migrations on open, per-thread connections, typed accessors."""
 
-    def __init__(self, db_path: str | Path) -> None:
+    def __init__(self, db_path: str | Path, max_bytes: int | None = None) -> None:
+        """Open (or create, mode 0600) the database and apply migrations. Raises
+        StorageError naming the path for an empty, corrupt or unwritable database.
+        max_bytes caps the database's size (SQLite max_page_count); writes past it fail
+        like a full disk (StorageFullError)."""
         self.path = Path(db_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._local = threading.local()
         self._all: list[sqlite3.Connection] = []
         self._lock = threading.Lock()
-        db = self.connection()
-        db.execute("PRAGMA journal_mode=WAL")
-        self.applied = migrate(db.conn)
+        self._max_bytes = max_bytes
+        self._limit_version = 0
+        self.last_write_error: str | None = None  # "full" | "read_only" until a write succeeds
+        created = not self.path.exists()
+        check_database_file(self.path)
+        try:
+            db = self.connection()
+            db.execute("PRAGMA journal_mode=WAL")
+            self.applied = migrate(db.conn)
+        except sqlite3.DatabaseError as e:
+            self.close()
+            if not writable_dir(self.path.parent):
+                raise StorageError(
+                    f"the data directory {self.path.parent} is read-only: the database "
+                    f"{self.path} cannot be opened for writing ({e})",
+                    field="database",
+                    fix="make the data directory writable, or set KNEETUNE_DATA_DIR to one that is",
+                ) from None
+            if _is_read_only(e):
+                raise StorageError(
+                    f"the database {self.path} is read-only ({e})",
+                    field="database",
+                    fix="make the data directory and the database file writable",
+                ) from None
+            raise StorageError(
+                f"the database file {self.path} is corrupt ({e})",
+                field="database",
+                fix="restore the file from a backup, or move it away to start a new database",
+            ) from None
+        if not created and not writable_dir(self.path.parent):
+            self.close()
+            raise StorageError(
+                f"the data directory {self.path.parent} is read-only: the database "
+                f"{self.path} could be read but not written",
+                field="database",
+                fix="make the data directory writable, or set KNEETUNE_DATA_DIR to one that is",
+            )
+
+    # -- size limit and health --------------------------------------------------------
+    def set_max_bytes(self, max_bytes: int | None) -> None:
+        """Change the size cap (None: no cap); every thread's connection picks it up on
+        its next use."""
+        with self._lock:
+            self._max_bytes = max_bytes
+            self._limit_version += 1
+
+    def _apply_limit(self, db: sqlite_utils.Database) -> None:
+        if getattr(self._local, "limit_version", 0) == self._limit_version:
+            return
+        self._local.limit_version = self._limit_version
+        pages = _NO_PAGE_LIMIT
+        if self._max_bytes is not None:
+            page_size = int(db.conn.execute("PRAGMA page_size").fetchone()[0])
+            pages = max(1, self._max_bytes // page_size)
+        db.conn.execute(f"PRAGMA max_page_count = {int(pages)}")
+
+    def health(self) -> dict[str, Any]:
+        """Storage state for /api/health: state ok | read_only | full | unavailable, the
+        path, the free space of its file system in bytes and the last write failure."""
+        out: dict[str, Any] = {"path": str(self.path), "state": "ok"}
+        try:
+            out["free_bytes"] = shutil.disk_usage(self.path.parent).free
+            conn = self.connection().conn
+            conn.execute("SELECT count(*) FROM migrations").fetchone()
+            pages, limit, spare = (
+                int(conn.execute(f"PRAGMA {p}").fetchone()[0])
+                for p in ("page_count", "max_page_count", "freelist_count")
+            )
+        except (OSError, sqlite3.Error) as e:
+            return {**out, "state": "unavailable", "detail": str(e)}
+        out["last_write_error"] = self.last_write_error
+        if not writable_dir(self.path.parent) or not os.access(self.path, os.W_OK):
+            out["state"] = "read_only"
+        elif out["free_bytes"] < MIN_FREE_BYTES or limit - pages + spare < 2:
+            out["state"] = "full"
+        return out
+
+    def _write_failed(self, e: BaseException) -> BaseException:
+        """Translate a failed write into the typed storage error (others unchanged)."""
+        if isinstance(e, sqlite3.Error) and _is_full(e):
+            self.last_write_error = "full"
+            return StorageFullError(
+                f"storage full: the database {self.path} cannot grow ({e})",
+                field="database",
+                fix="free disk space (or raise the size limit), then resume",
+            )
+        if isinstance(e, OSError) and e.errno == errno.ENOSPC:
+            self.last_write_error = "full"
+            return StorageFullError(
+                f"storage full: {e}", field="database", fix="free disk space, then resume"
+            )
+        if isinstance(e, sqlite3.Error) and _is_read_only(e):
+            self.last_write_error = "read_only"
+            return StorageError(
+                f"the database {self.path} is read-only ({e})",
+                field="database",
+                fix="make the data directory and the database file writable",
+            )
+        return e
 
     # -- connections and transactions -------------------------------------------------
     def connection(self) -> sqlite_utils.Database:
@@ -66,6 +238,7 @@ class Store:
             self._local.db = db
             with self._lock:
                 self._all.append(conn)
+        self._apply_limit(db)
         return db
 
     @contextmanager
@@ -76,13 +249,21 @@ class Store:
             with db.atomic():
                 yield db
             return
-        db.conn.execute("BEGIN IMMEDIATE")
+        try:
+            db.conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.Error as e:
+            raise self._write_failed(e) from None
         try:
             yield db
-        except BaseException:
-            db.conn.execute("ROLLBACK")
-            raise
-        db.conn.execute("COMMIT")
+            db.conn.execute("COMMIT")
+        except BaseException as e:
+            if db.conn.in_transaction:
+                db.conn.execute("ROLLBACK")
+            err = self._write_failed(e)
+            if err is e:
+                raise
+            raise err from None
+        self.last_write_error = None
 
     def release(self) -> None:
         """Close the calling thread's connection (worker threads call this as they end)."""
