@@ -204,17 +204,13 @@ class Store:
 
     def _write_failed(self, e: BaseException) -> BaseException:
         """Translate a failed write into the typed storage error (others unchanged)."""
-        if isinstance(e, sqlite3.Error) and _is_full(e):
+        full = isinstance(e, sqlite3.Error) and _is_full(e)
+        if full or (isinstance(e, OSError) and e.errno == errno.ENOSPC):
             self.last_write_error = "full"
             return StorageFullError(
                 f"storage full: the database {self.path} cannot grow ({e})",
                 field="database",
                 fix="free disk space (or raise the size limit), then resume",
-            )
-        if isinstance(e, OSError) and e.errno == errno.ENOSPC:
-            self.last_write_error = "full"
-            return StorageFullError(
-                f"storage full: {e}", field="database", fix="free disk space, then resume"
             )
         if isinstance(e, sqlite3.Error) and _is_read_only(e):
             self.last_write_error = "read_only"
