@@ -3,7 +3,11 @@
 publish() is thread-safe and is called from session worker threads. Each message is
 serialised once (orjson) and the same bytes are handed to every subscriber; subscribers must
 not block (the server's callback only schedules the bytes onto its event loop). A bounded
-history per session lets a late viewer catch up. Message shapes: docs/stream-messages.md.
+history per session lets a late viewer catch up. Memory stays bounded for the life of the
+process: the session manager retires a session's channel when its worker ends (its history
+is cut to the last `retired_history` messages), and at most `max_channels` channels are
+kept (the least recently used one without subscribers is dropped first). Message shapes:
+docs/stream-messages.md.
 """
 
 from __future__ import annotations
@@ -57,17 +61,45 @@ class Subscription:
 class Bus:
     """Fan-out of serialised messages per session id, with replayable recent history."""
 
-    def __init__(self, history: int = 600) -> None:
+    def __init__(
+        self, history: int = 600, max_channels: int = 64, retired_history: int = 32
+    ) -> None:
         self._history = history
+        self.max_channels = max_channels
+        self.retired_history = retired_history
         self._lock = threading.Lock()
-        self._channels: dict[str, _Channel] = {}
+        self._channels: dict[str, _Channel] = {}  # in order of last use (oldest first)
         self._next = 0
 
     def _channel(self, session_id: str) -> _Channel:
-        ch = self._channels.get(session_id)
+        ch = self._channels.pop(session_id, None)
         if ch is None:
-            ch = self._channels[session_id] = _Channel(deque(maxlen=self._history))
+            ch = _Channel(deque(maxlen=self._history))
+        self._channels[session_id] = ch  # now the most recently used
+        if len(self._channels) > self.max_channels:
+            for sid in list(self._channels):
+                if len(self._channels) <= self.max_channels:
+                    break
+                if sid != session_id and not self._channels[sid].subscribers:
+                    del self._channels[sid]
         return ch
+
+    def retire(self, session_id: str) -> None:
+        """The session's worker ended: keep only the last retired_history messages of its
+        history (its final status for a late viewer); a resumed session's new messages are
+        kept in full again."""
+        with self._lock:
+            ch = self._channels.get(session_id)
+            if ch is not None:
+                ch.history = deque(
+                    list(ch.history)[-self.retired_history :] if self.retired_history else [],
+                    maxlen=self._history,
+                )
+
+    def channels(self) -> int:
+        """Channels held now (for tests and the soak benchmark)."""
+        with self._lock:
+            return len(self._channels)
 
     def publish(self, session_id: str, message: dict[str, Any]) -> bytes:
         """Stamp seq and wall time (t_wall_s, Unix s), serialise once, deliver to all."""
@@ -102,4 +134,5 @@ class Bus:
 
     def history(self, session_id: str) -> list[bytes]:
         with self._lock:
-            return list(self._channel(session_id).history)
+            ch = self._channels.get(session_id)
+            return [] if ch is None else list(ch.history)

@@ -213,10 +213,25 @@ class SessionManager:
         except Exception:
             plant.stop()
             raise
-        thread = threading.Thread(target=engine.run, name=f"session-{sid[:8]}", daemon=True)
+        thread = threading.Thread(
+            target=self._run, args=(sid, engine), name=f"session-{sid[:8]}", daemon=True
+        )
         with self._lock:
             self._workers[sid] = _Worker(thread, control, plant, engine)
         thread.start()
+
+    def _run(self, sid: str, engine: SessionEngine) -> None:
+        """Worker thread: run the engine, then release everything the session held (its
+        thread, plant and engine entry and its bus history), so memory stays flat however
+        many sessions the process runs."""
+        try:
+            engine.run()
+        finally:
+            with self._lock:
+                w = self._workers.get(sid)
+                if w is not None and w.engine is engine:
+                    del self._workers[sid]
+            self.bus.retire(sid)
 
     def start(self, sid: str, actor: str) -> dict[str, Any]:
         """Start a created session in a worker thread."""
@@ -375,6 +390,11 @@ class SessionManager:
         if w is not None:
             w.thread.join(timeout_s)
         return self.get(sid)
+
+    def live_workers(self) -> int:
+        """Worker entries held now (for tests and the soak benchmark)."""
+        with self._lock:
+            return len(self._workers)
 
     def shutdown(self, timeout_s: float = 30.0) -> None:
         """End every worker; running sessions become interrupted (resumable)."""

@@ -26,7 +26,7 @@ class Harness:
     """A SessionManager whose plants are FakePlants (kept in .plants by session seed)."""
 
     def __init__(self, store: Store, **fake: Any) -> None:
-        self.store, self.bus = store, Bus(history=5000)
+        self.store, self.bus = store, Bus(history=5000, retired_history=5000)
         self.fake = fake
         self.plants: list[FakePlant] = []
         self.manager = SessionManager(
