@@ -51,7 +51,7 @@ def _export(args: argparse.Namespace, store: Store) -> int:
 def _import(args: argparse.Namespace, store: Store) -> int:
     from app.storage.export import import_session
 
-    print(import_session(store, Path(args.file).read_bytes()))
+    print(import_session(store, Path(args.file)))  # streamed, with a size limit
     return 0
 
 

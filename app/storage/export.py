@@ -6,22 +6,36 @@ entries. JSON columns are embedded as JSON values in the .json export and as JSO
 the CSVs; floats are written in shortest round-trip form, NULL as ``\\N`` in CSV (a text that
 starts with a backslash gets one more), so an import
 reproduces every stored value. import_session() validates everything first and writes in one
-transaction under a new session id: a corrupted file raises InvalidInputError and leaves the
-database untouched.
+transaction under a new session id: a corrupted or forged file raises InvalidInputError (one
+clear message naming the table, row and column) and leaves the database untouched.
+
+Import is the way in for data written elsewhere, so it trusts nothing: every row of every
+table is checked against the schema (columns, types, NOT NULL, finite numbers, valid
+Unicode) and the meaning of its values (session states and modes, the spec, phases,
+parameters, the JSON kind of each JSON column); duplicates (an update_index twice) are
+refused by name; autoincrement ids are renumbered; imported audit rows are marked (actor
+``imported:<actor>``, details.imported), so an import can add history but never forge it. A
+zip is read member by member as a stream, each CSV parsed row by row, with a limit on the
+uncompressed bytes (max_bytes), so a small zip that expands to hundreds of MB is refused after
+reading at most max_bytes of it.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import math
+import sqlite3
 import zipfile
-from typing import Any
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
 
 import orjson
 
 from app.errors import InvalidInputError
-from app.storage.jsoncol import decode_row, dumps, loads
-from app.storage.store import Store, new_id
+from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
+from app.storage.store import PATIENT_FIELDS, Store, new_id
 
 FORMAT, VERSION = "kneetune-session", 1
 TABLES = ("impedance_updates", "samples", "gait_cycles", "policies", "events", "audit")
@@ -98,6 +112,26 @@ def export_zip(store: Store, sid: str) -> bytes:
     return buf.getvalue()
 
 
+MAX_IMPORT_BYTES = 64 << 20
+"""Default limit of an import in bytes: the JSON file, or the zip's members uncompressed."""
+_MANIFEST_MAX_BYTES = 1 << 20
+_SECTIONS = (("session", "sessions"), ("patient", "patients"), *[(t, t) for t in TABLES])
+_RENUMBERED = ("samples", "gait_cycles", "events", "audit")  # autoincrement ids: new ones
+SESSION_STATES = ("created", "running", "paused", "succeeded", "stopped", "failed", "interrupted")
+_JSON_KIND: dict[tuple[str, str], tuple[type, ...]] = {
+    ("patients", "data_json"): (dict,),
+    ("sessions", "spec_json"): (dict,),
+    ("sessions", "engine_json"): (dict,),
+    ("impedance_updates", "phases_json"): (dict,),
+    ("impedance_updates", "params_json"): (dict,),
+    ("impedance_updates", "proposed_json"): (dict,),
+    ("policies", "data_json"): (dict,),
+    ("events", "details_json"): (dict,),
+    ("audit", "details_json"): (dict,),
+}
+"""Kind of the decoded value of each JSON column (lists for the rest: arrays of samples)."""
+
+
 def _corrupt(what: str, field: str | None = None) -> InvalidInputError:
     return InvalidInputError(
         f"corrupted import file: {what}",
@@ -121,30 +155,78 @@ def _typed(value: str, kind: str, where: str) -> Any:
     return value
 
 
-def _from_zip(data: bytes) -> dict[str, Any]:
+class _Budget:
+    """Uncompressed bytes still allowed for this import."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes, self.left = max_bytes, max_bytes
+
+    def take(self, n: int, what: str) -> None:
+        self.left -= n
+        if self.left < 0:
+            raise _corrupt(
+                f"{what} expands beyond the import limit of {self.max_bytes} bytes "
+                "(a zip bomb, or a session too large for one import)",
+                what,
+            )
+
+
+class _Counting(io.RawIOBase):
+    """A readable stream charging every byte read to the budget (aborts past it)."""
+
+    def __init__(self, inner: IO[bytes], budget: _Budget, what: str) -> None:
+        self._inner, self._budget, self._what = inner, budget, what
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b: Any) -> int:
+        data = self._inner.read(len(b))
+        self._budget.take(len(data), self._what)
+        b[: len(data)] = data
+        return len(data)
+
+
+def _csv_rows(z: zipfile.ZipFile, name: str, meta: dict[str, Any], budget: _Budget) -> Iterator:
+    info = z.getinfo(f"{name}.csv")
+    if info.file_size > budget.left:  # declared too large: refused before reading any of it
+        budget.take(info.file_size, f"{name}.csv")
+    raw = io.BufferedReader(_Counting(z.open(info), budget, f"{name}.csv"), 1 << 16)
+    text = io.TextIOWrapper(raw, encoding="utf-8", errors="strict", newline="")
+    reader = csv.reader(text)
+    header = next(reader)
+    if header != meta["columns"]:
+        raise _corrupt(f"{name}.csv columns differ from the manifest", name)
+    types = meta["types"]
+    if not isinstance(types, dict):
+        raise _corrupt(f"manifest types of {name} are malformed", name)
+    for r in reader:
+        yield {c: _typed(v, str(types.get(c, "TEXT")), f"{name}.{c}")
+               for c, v in zip(header, r, strict=True)}  # fmt: skip
+
+
+def _from_zip(f: IO[bytes], budget: _Budget) -> dict[str, Any]:
     try:
-        z = zipfile.ZipFile(io.BytesIO(data))
-        manifest = orjson.loads(z.read("manifest.json"))
+        z = zipfile.ZipFile(f)
+        info = z.getinfo("manifest.json")
+        if info.file_size > _MANIFEST_MAX_BYTES:
+            raise _corrupt("manifest.json is too large", "manifest")
+        manifest = orjson.loads(z.read(info))
+        tables = manifest["tables"]
+        if not isinstance(tables, dict) or set(tables) != {n for n, _ in _SECTIONS}:
+            raise _corrupt("the manifest does not list the session's tables", "manifest")
         out: dict[str, Any] = {}
-        for name, meta in manifest["tables"].items():
-            text = z.read(f"{name}.csv").decode()
-            reader = csv.reader(io.StringIO(text))
-            header = next(reader)
-            if header != meta["columns"]:
-                raise _corrupt(f"{name}.csv columns differ from the manifest", name)
-            rows = [
-                {
-                    c: _typed(v, meta["types"].get(c, "TEXT"), f"{name}.{c}")
-                    for c, v in zip(header, r, strict=True)
-                }
-                for r in reader
-            ]
+        for name, meta in tables.items():
+            rows = list(_csv_rows(z, name, meta, budget))
             if len(rows) != meta["rows"]:
                 raise _corrupt(f"{name}.csv has {len(rows)} rows, manifest says {meta['rows']}")
+            if name in ("session", "patient") and len(rows) != 1:
+                raise _corrupt(f"{name}.csv must hold exactly one row", name)
             out[name] = rows[0] if name in ("session", "patient") else rows
     except InvalidInputError:
         raise
-    except (KeyError, ValueError, TypeError, StopIteration, zipfile.BadZipFile, OSError) as e:
+    except (KeyError, ValueError, TypeError, StopIteration, zipfile.BadZipFile, OSError,
+            csv.Error, EOFError, RuntimeError) as e:  # fmt: skip
         raise _corrupt(f"unreadable zip export ({type(e).__name__}: {e})") from None
     out["format"], out["version"] = manifest.get("format"), manifest.get("version")
     return out
@@ -152,29 +234,35 @@ def _from_zip(data: bytes) -> dict[str, Any]:
 
 def _from_json(data: bytes) -> dict[str, Any]:
     try:
-        doc = loads(data)
+        doc = orjson.loads(data)  # strict: no NaN, no lone surrogates, no invalid UTF-8
     except (ValueError, UnicodeDecodeError) as e:
         raise _corrupt(f"not JSON ({e})") from None
     if not isinstance(doc, dict):
         raise _corrupt("the document is not an object")
     out: dict[str, Any] = {"format": doc.get("format"), "version": doc.get("version")}
     try:
-        for name in ("session", "patient", *TABLES):
+        for name, _ in _SECTIONS:
             value = doc[name]
             rows = [value] if name in ("session", "patient") else value
+            if not isinstance(rows, list):
+                raise _corrupt(f"section {name} is not a list", name)
             enc = []
             for r in rows:
+                if not isinstance(r, dict):
+                    raise _corrupt(f"a row of {name} is not an object", name)
                 enc.append(
                     {
-                        (f"{k}_json" if k not in ("id",) and _is_json_col(name, k) else k): (
+                        (f"{k}_json" if _is_json_col(name, k) else k): (
                             dumps(v) if _is_json_col(name, k) and v is not None else v
                         )
                         for k, v in r.items()
                     }
                 )
             out[name] = enc[0] if name in ("session", "patient") else enc
-    except (KeyError, TypeError, AttributeError, IndexError) as e:
-        raise _corrupt(f"missing or malformed section ({type(e).__name__}: {e})") from None
+    except KeyError as e:
+        raise _corrupt(f"missing section {e}") from None
+    except TypeError as e:  # a value dumps() cannot write back
+        raise _corrupt(f"malformed section ({e})") from None
     return out
 
 
@@ -182,24 +270,53 @@ _JSON_COLS: dict[str, frozenset[str]] = {}
 
 
 def _is_json_col(section: str, key: str) -> bool:
-    return key in _JSON_COLS.get(section, frozenset())
+    return key != "id" and key in _JSON_COLS.get(section, frozenset())
 
 
 def _load_json_cols(store: Store) -> None:
-    for name, table in (
-        ("session", "sessions"),
-        ("patient", "patients"),
-        *[(t, t) for t in TABLES],
-    ):
+    for name, table in _SECTIONS:
         _JSON_COLS[name] = frozenset(c[:-5] for c in _columns(store, table) if c.endswith("_json"))
 
 
-def import_session(store: Store, data: bytes) -> str:
-    """Import an export (JSON or zip) as a new session; returns the new session id."""
-    if not isinstance(data, (bytes, bytearray)) or not data:
+def _open(data: bytes | bytearray | str | Path, max_bytes: int) -> IO[bytes]:
+    if isinstance(data, (bytes, bytearray)):
+        if not data:
+            raise _corrupt("empty upload")
+        return io.BytesIO(bytes(data))
+    path = Path(data)
+    try:
+        size = path.stat().st_size
+    except OSError as e:
+        raise InvalidInputError(
+            f"cannot read {path}: {e.strerror}", field="file", fix="check the path"
+        ) from None
+    if size == 0:
+        raise _corrupt(f"{path} is empty")
+    if size > max_bytes:
+        raise _corrupt(f"{path} is {size} bytes, above the import limit of {max_bytes} bytes")
+    return open(path, "rb")
+
+
+def import_session(
+    store: Store, data: bytes | bytearray | str | Path, max_bytes: int = MAX_IMPORT_BYTES
+) -> str:
+    """Import an export (JSON or zip; bytes or a file path) as a new session; returns the new
+    session id. At most max_bytes are read (the JSON file, or the zip's members
+    uncompressed). InvalidInputError, with nothing stored, for anything that is not an
+    unmodified export of a valid session."""
+    if not isinstance(data, (bytes, bytearray, str, Path)):
         raise _corrupt("empty upload")
     _load_json_cols(store)
-    doc = _from_zip(bytes(data)) if data[:2] == b"PK" else _from_json(bytes(data))
+    with _open(data, max_bytes) as f:
+        magic = f.read(2)
+        f.seek(0)
+        if magic == b"PK":
+            doc = _from_zip(f, _Budget(max_bytes))
+        else:
+            raw = f.read(max_bytes + 1)
+            if len(raw) > max_bytes:
+                raise _corrupt(f"the file is above the import limit of {max_bytes} bytes")
+            doc = _from_json(raw)
     if doc.get("format") != FORMAT or doc.get("version") != VERSION:
         raise _corrupt(
             f"format {doc.get('format')!r} version {doc.get('version')!r}; "
@@ -209,56 +326,137 @@ def import_session(store: Store, data: bytes) -> str:
     _validate(store, doc)
     sid = new_id()
     old = doc["session"]["id"]
-    with store.transaction() as db:
-        patient = doc["patient"]
-        exists = db.execute("SELECT 1 FROM patients WHERE id = ?", (patient["id"],)).fetchone()
-        if not exists:
-            store.insert(db, "patients", patient)
-        session = {**doc["session"], "id": sid}
-        if session.get("state") in ("running", "paused"):  # no live worker here
-            session["state"], session["reason"] = "interrupted", "imported"
-        store.insert(db, "sessions", session)
-        for t in TABLES:
-            for r in doc[t]:
-                row = {**r, "session_id": sid}
-                if t == "policies":
-                    row["id"] = new_id()
-                if t == "audit" and row.get("target") == old:
-                    row["target"] = sid
-                store.insert(db, t, row)
+    try:
+        with store.transaction() as db:
+            patient = doc["patient"]
+            exists = db.execute("SELECT 1 FROM patients WHERE id = ?", (patient["id"],))
+            if not exists.fetchone():
+                store.insert(db, "patients", patient)
+            session = {**doc["session"], "id": sid, "owner_pid": None, "owner_host": None}
+            if session.get("state") in ("running", "paused"):  # no live worker here
+                session["state"], session["reason"] = "interrupted", "imported"
+            store.insert(db, "sessions", session)
+            for t in TABLES:
+                for r in doc[t]:
+                    row = {**r, "session_id": sid}
+                    if t in _RENUMBERED:
+                        row.pop("id", None)
+                    if t == "policies":
+                        row["id"] = new_id()
+                    if t == "audit":
+                        row = _mark_imported(row, old, sid)
+                    store.insert(db, t, row)
+    except sqlite3.IntegrityError as e:
+        raise _corrupt(f"the file conflicts with stored data ({e})") from None
     store.audit("system", "session.import", sid, {"session_id": sid, "from": old})
     return sid
 
 
-def _validate(store: Store, doc: dict[str, Any]) -> None:
-    """Every section present with known columns and parseable JSON columns."""
-    from app.session.specs import SessionSpec
+def _mark_imported(row: dict[str, Any], old: str, sid: str) -> dict[str, Any]:
+    """An imported audit entry: actor "imported:<actor>" and details.imported, so it can
+    never pass for an action taken on this installation."""
+    details = loads(row.get("details_json")) or {}
+    details["imported"] = {"from_session": old, "actor": row.get("actor")}
+    out = {**row, "actor": f"imported:{row.get('actor')}", "details_json": dumps(details)}
+    if out.get("target") == old:
+        out["target"] = sid
+    return out
 
-    for name, table in (
-        ("session", "sessions"),
-        ("patient", "patients"),
-        *[(t, t) for t in TABLES],
-    ):
-        cols = set(_columns(store, table))
+
+def _check_cell(table: str, col: str, ctype: str, notnull: bool, v: Any, where: str) -> None:
+    """One stored value against its column: NOT NULL, type, finite, valid Unicode, JSON."""
+    if v is None:
+        if notnull:
+            raise _corrupt(f"{where} is missing", where)
+        return
+    if "INT" in ctype:
+        if not isinstance(v, int) or isinstance(v, bool) or not -(2**63) <= v < 2**63:
+            raise _corrupt(f"{where}={str(v)[:40]!r} is not an integer", where)
+    elif "REAL" in ctype:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise _corrupt(f"{where}={str(v)[:40]!r} is not a finite number", where)
+    elif not isinstance(v, str):
+        raise _corrupt(f"{where} is not text", where)
+    else:
+        try:
+            v.encode("utf-8")
+        except UnicodeEncodeError:
+            raise _corrupt(f"{where} is not valid Unicode", where) from None
+    if col.endswith("_json"):
+        try:
+            value = loads(v)
+            check_free_json(value, field=where, max_depth=32, max_bytes=1 << 30, big_ints=True)
+        except (ValueError, InvalidInputError) as e:
+            raise _corrupt(f"{where} is not valid JSON ({e})", where) from None
+        kinds = _JSON_KIND.get((table, col), (list,))
+        if value is not None and not isinstance(value, kinds):
+            want = " or ".join(k.__name__ for k in kinds).replace("dict", "an object")
+            raise _corrupt(f"{where} must be {want.replace('list', 'an array')}", where)
+
+
+def _validate(store: Store, doc: dict[str, Any]) -> None:
+    """Every section present, every row against its table's schema, then the meaning."""
+    for name, table in _SECTIONS:
+        info = store.connection().execute(f"PRAGMA table_info({table})").fetchall()
+        cols = {r[1]: ((r[2] or "TEXT").upper(), bool(r[3]) and r[4] is None) for r in info}
         rows = [doc[name]] if name in ("session", "patient") else doc[name]
         if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
             raise _corrupt(f"section {name} is malformed", name)
-        for r in rows:
-            unknown = set(r) - cols
+        for i, r in enumerate(rows):
+            unknown = set(r) - set(cols)
             if unknown:
                 raise _corrupt(f"{name} has unknown columns {sorted(unknown)}", name)
-            for c, v in r.items():
-                if c.endswith("_json") and v is not None:
-                    try:
-                        loads(v)
-                    except ValueError:
-                        raise _corrupt(f"{name}.{c} is not valid JSON", f"{name}.{c}") from None
+            for c, (ctype, required) in cols.items():
+                if c == "session_id" or (c == "id" and table in _RENUMBERED):
+                    continue  # replaced on import
+                if required and c not in r:
+                    raise _corrupt(f"{name}[{i}].{c} is missing", f"{name}.{c}")
+                if c in r:
+                    _check_cell(table, c, ctype, required, r[c], f"{name}[{i}].{c}")
+    _validate_meaning(store, doc)
+
+
+def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
+    from app.session.specs import MODES, SessionSpec
+    from plant.types import PHASES, ImpedanceParams, PlantError
+
+    s, p = doc["session"], doc["patient"]
+    if s.get("state") not in SESSION_STATES:
+        state = str(s.get("state"))[:40]
+        raise _corrupt(f"session.state {state!r} is not a session state", "session.state")
+    if s.get("mode") not in MODES:
+        raise _corrupt(f"session.mode {str(s.get('mode'))[:40]!r} is not a mode", "session.mode")
     try:
-        SessionSpec.model_validate(loads(doc["session"]["spec_json"]))
+        spec = SessionSpec.model_validate(loads(s["spec_json"]))
     except Exception as e:
         raise _corrupt(f"session spec invalid ({type(e).__name__})", "session.spec") from None
-    if not store.rows("SELECT 1 FROM patients WHERE id = ?", (doc["patient"].get("id"),)):
-        if not doc["patient"].get("name"):
-            raise _corrupt("patient has no name", "patient.name")
-    if doc["session"].get("patient_id") != doc["patient"].get("id"):
+    if s.get("patient_id") != p.get("id") or spec.patient_id != p.get("id"):
         raise _corrupt("session and patient do not match", "session.patient_id")
+    if not store.exists("patients", "id", p.get("id")):
+        try:
+            store._patient_row(
+                {k: v for k, v in decode_row(p).items() if k in PATIENT_FIELDS}, partial=False
+            )
+        except InvalidInputError as e:
+            raise _corrupt(f"patient: {e.message}", f"patient.{e.field}") from None
+    seen: set[Any] = set()
+    for u in doc["impedance_updates"]:
+        if u["update_index"] in seen:
+            raise _corrupt(f"update_index {u['update_index']} appears twice", "impedance_updates")
+        seen.add(u["update_index"])
+        try:
+            ImpedanceParams.from_mapping(loads(u["params_json"]))
+        except (PlantError, ValueError, TypeError, KeyError, AttributeError) as e:
+            raise _corrupt(f"update {u['update_index']}: parameters invalid ({e})",
+                           "impedance_updates.params") from None  # fmt: skip
+    keys: set[tuple[Any, Any]] = set()
+    for r in doc["samples"]:
+        if r["phase"] not in PHASES or r["features"] not in ("time", "harmonic"):
+            raise _corrupt(f"sample phase {r['phase']!r} / features {r['features']!r}", "samples")
+        key = (r["phase"], r["update_index"])
+        if key in keys:
+            raise _corrupt(f"sample {key} appears twice", "samples")
+        keys.add(key)
+    for r in doc["policies"]:
+        if r["kind"] not in ("online", "offline"):
+            raise _corrupt(f"policy kind {r['kind']!r}", "policies.kind")

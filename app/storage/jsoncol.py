@@ -73,10 +73,12 @@ def check_free_json(
     field: str = "data",
     max_depth: int = FREE_JSON_MAX_DEPTH,
     max_bytes: int = FREE_JSON_MAX_BYTES,
+    big_ints: bool = False,
 ) -> Any:
     """Return value if it is plain JSON that stores and reads back unchanged: objects with
     string keys, arrays, strings without lone surrogates (valid Unicode), finite numbers,
-    booleans and null, at most max_depth deep and max_bytes long once serialised. Raises
+    booleans and null, at most max_depth deep and max_bytes long once serialised; integers
+    within 64 bits unless big_ints (stored engine states hold 128-bit generator states). Raises
     InvalidInputError naming the offending path otherwise (iterative: no recursion limit)."""
 
     def bad(path: str, what: str, fix: str) -> InvalidInputError:
@@ -94,7 +96,7 @@ def check_free_json(
         elif isinstance(v, bool) or v is None:
             pass
         elif isinstance(v, int):
-            if not -(2**63) <= v < 2**63:
+            if not big_ints and not -(2**63) <= v < 2**63:
                 raise bad(path, "integer beyond 64 bits", "send a smaller number")
         elif isinstance(v, float):
             if v != v or v in (float("inf"), float("-inf")):
@@ -116,7 +118,7 @@ def check_free_json(
                               depth + 1))  # fmt: skip
         else:
             raise bad(path, f"{type(v).__name__} is not a JSON value", "send plain JSON")
-    size = len(orjson.dumps(value))
+    size = len(dumps(value))
     if size > max_bytes:
         raise bad(field, f"{size} bytes once serialised, above {max_bytes}", "send less data")
     return value

@@ -19,6 +19,8 @@ from tests.app.conftest import Harness
 def _normalised(store: Store, sid: str) -> dict[str, Any]:
     doc = orjson.loads(export_json(store, sid))
     doc["session"].pop("id")
+    for owner in ("owner_pid", "owner_host"):  # the exporting process: not carried over
+        doc["session"].pop(owner)
     for t in ("impedance_updates", "samples", "gait_cycles", "policies", "events", "audit"):
         for r in doc[t]:
             r.pop("session_id", None)
@@ -27,6 +29,8 @@ def _normalised(store: Store, sid: str) -> dict[str, Any]:
     doc["audit"] = [a for a in doc["audit"] if a["action"] != "session.import"]
     for a in doc["audit"]:
         a["target"] = "-"
+        a["actor"] = a["actor"].removeprefix("imported:")  # imported rows are marked
+        a["details"].pop("imported", None)
     return doc
 
 
