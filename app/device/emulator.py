@@ -1,7 +1,10 @@
 """Device emulator: a Plant (the MuJoCo walker) behind the device protocol v1 server side.
 
 DeviceEmulator runs a WebSocket server on its own asyncio loop thread and a Walker thread.
-It enforces everything a real controller must: the pairing key, frame tags and counters,
+It enforces everything a real controller must: the pairing key (and the proof of it: a hello
+changes nothing until the peer's first frame under the session key arrives, so a replayed
+hello can neither displace the controlling connection nor start the knee), frame tags and
+counters,
 the declared bounds (an out-of-bounds param_set is refused with OUT_OF_BOUNDS and never
 reaches the plant), the emergency-stop latch and the heartbeat timeout. It records what it
 received and rejected so that tests can audit the wire. Spec: docs/device-protocol.md.
@@ -23,6 +26,7 @@ from websockets.exceptions import ConnectionClosed
 from app.device import messages as m
 from app.device.loopthread import LoopThread
 from app.device.protocol import (
+    HANDSHAKE_TIMEOUT_S,
     HEARTBEAT_INTERVAL_S,
     HEARTBEAT_TIMEOUT_S,
     MAX_FRAME_BYTES,
@@ -158,7 +162,7 @@ class DeviceEmulator:
     async def _handshake(self, ws: ServerConnection) -> tuple[_Conn, dict[str, Any]] | None:
         boot = Sender(self._key)
         try:
-            frame = await asyncio.wait_for(ws.recv(decode=False), HEARTBEAT_TIMEOUT_S * 5)
+            frame = await asyncio.wait_for(ws.recv(decode=False), HANDSHAKE_TIMEOUT_S)
             first = unseal(self._key, bytes(frame))
             if first["type"] != "hello":
                 raise ProtocolError(ErrorCode.NOT_READY, f"{first['type']} before hello")
@@ -185,8 +189,7 @@ class DeviceEmulator:
             await ws.close(CLOSE_BAD_HELLO, "BAD_VERSION")
             return None
         device_nonce = new_nonce()
-        self.walker.begin()
-        snap = self.walker.snapshot()
+        snap = self.walker.snapshot()  # a hello changes nothing: walking starts on the proof
         await ws.send(
             boot.frame(
                 "welcome", version=PROTOCOL_VERSION, device_id=self.device_id,
@@ -202,11 +205,38 @@ class DeviceEmulator:
         )  # fmt: skip
         return _Conn(ws, derive_session_key(self._key, client_nonce, device_nonce)), hello
 
+    async def _proof(self, ws: ServerConnection, conn: _Conn) -> bytes | None:
+        """The peer's first frame after the welcome, if it is tagged with the session key
+        (which only a holder of the pairing key can derive); None (and the connection
+        closed with 4401) otherwise. Until then the device's state and its controlling
+        connection are untouched, so a replayed hello achieves nothing."""
+        try:
+            frame = await asyncio.wait_for(ws.recv(decode=False), HANDSHAKE_TIMEOUT_S)
+            msg = unseal(conn.key, bytes(frame))
+            conn.counter.check(msg["n"])
+            m.validate(msg, m.CLIENT_TYPES)
+        except (TimeoutError, ConnectionClosed):
+            with contextlib.suppress(ConnectionClosed):
+                await ws.close(CLOSE_AUTH_FAILED, "no proof of the pairing key")
+            return None
+        except ProtocolError as e:
+            self.log.rejected.append((ErrorCode.AUTH_FAILED.value, f"no proof: {e.detail}"))
+            log.warning("peer did not prove the pairing key: %s %s", e.code.value, e.detail)
+            with contextlib.suppress(ConnectionClosed):
+                await ws.close(CLOSE_AUTH_FAILED, "AUTH_FAILED")
+            return None
+        return bytes(frame)
+
     async def _handle(self, ws: ServerConnection) -> None:
         got = await self._handshake(ws)
         if got is None:
             return
         conn, hello = got
+        first = await self._proof(ws, conn)
+        if first is None:
+            return
+        conn.counter = FrameCounter()  # the proof frame is processed below like any other
+        self.walker.begin()
         old, self._active = self._active, conn
         self.log.connections += 1
         if old is not None:
@@ -219,6 +249,7 @@ class DeviceEmulator:
             for c in self.walker.cycles_between(hello["resume_from"])[:RESEND_MAX]:
                 conn.post("cycle", c)
         tasks = [asyncio.create_task(conn.outbox.run()), asyncio.create_task(self._heartbeat(conn))]
+        self._receive(conn, first)
         try:
             async for frame in ws:
                 if isinstance(frame, bytes):

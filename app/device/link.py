@@ -266,6 +266,9 @@ class Link:
         try:
             conn = await self._handshake(ws)
             self._conn = conn
+            # the proof of the key: the device acts on nothing (the hello included) before
+            # the first frame under the session key (docs/device-protocol.md section 2)
+            conn.outbox.post("get_status", {}, urgent=True)
             tasks = [
                 asyncio.create_task(conn.outbox.run()),
                 asyncio.create_task(self._reader(conn)),

@@ -26,6 +26,9 @@ TAG_BYTES: Final[int] = 16
 MAX_FRAME_BYTES: Final[int] = 1 << 20
 NONCE_BYTES: Final[int] = 16
 
+HANDSHAKE_TIMEOUT_S: Final[float] = 5.0
+"""The device waits this long (s) for the hello, and again for the peer's proof of the key
+(its first frame under the session key) after the welcome."""
 HEARTBEAT_INTERVAL_S: Final[float] = 0.2
 """Each side sends a heartbeat when it has sent nothing else for this long (s)."""
 HEARTBEAT_TIMEOUT_S: Final[float] = 1.0

@@ -174,7 +174,7 @@ def test_a_device_fault_surfaces_as_plant_fault_and_the_knee_goes_safe() -> None
         p = DeviceLinkPlant(emu.address, KEY)
         p.apply(IDEAL)
         with pytest.raises(PlantFaultError, match="PLANT_FAULT"):
-            p.walk(20)
+            p.walk(40)  # the fault comes with the 6th group of 4 cycles, whenever walking began
         assert emu.walker.snapshot()["state"] == "stopped"
         time.sleep(0.1)
         assert fake.applied[-1] == emu.desc.safe_params

@@ -187,8 +187,8 @@ def test_live_device_answers_bad_frames_with_error_codes(emulator: DeviceEmulato
         tx.n = 1
         good = tx.frame("get_status")  # n=2
         cases = [
+            (good, None),  # the first frame under K_s proves the key
             (good[:-2] + b"0}", "BAD_TAG"),
-            (good, None),
             (good, "DUPLICATE"),
             (tx.frame("param_set", seq=1), "BAD_FIELD"),  # n=3: counted, then refused
             (seal(sk, {"v": 1, "type": "get_status", "n": 1}), "OUT_OF_ORDER"),
