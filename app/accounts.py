@@ -111,16 +111,16 @@ def validate_username(username: str) -> str:
 
 
 def validate_password(password: str) -> str:
-    """Return the password if it has MIN_PASSWORD_LEN to 256 characters, is not one of the
-    common passwords (common_passwords(), compared case-insensitively) and is not one
-    character repeated."""
+    """Return the password if it has MIN_PASSWORD_LEN to 256 characters and is not one of the
+    common passwords (common_passwords(), compared case-insensitively; the API schema says
+    the same)."""
     if not isinstance(password, str) or len(password) < MIN_PASSWORD_LEN or len(password) > 256:
         raise InvalidInputError(
             "password too short or too long",
             field="password",
             fix=f"use {MIN_PASSWORD_LEN} to 256 characters",
         )
-    if password.lower() in common_passwords() or len(set(password)) == 1:
+    if password.lower() in common_passwords():
         raise InvalidInputError(
             "this password is one of the most common ones and is guessed first",
             field="password",

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -32,11 +32,13 @@ class Selection(BaseModel):
     model_config = ConfigDict(extra="forbid")
     patient_ids: list[str] | None = None
     session_ids: list[str] | None = None
-    mode: str | None = "level"
-    phases: list[str] = Field(default_factory=lambda: list(PHASES))
-    features: str = "time"
-    algorithm: str = "pice"
-    name: str = ""
+    mode: Literal["level", "ramp_up", "ramp_down"] | None = "level"
+    phases: list[Literal["STF", "STE", "SWF", "SWE"]] = Field(
+        default=["STF", "STE", "SWF", "SWE"], min_length=1
+    )
+    features: Literal["time", "harmonic"] = "time"
+    algorithm: Literal["pice", "lspi"] = "pice"
+    name: str = Field("", max_length=200)
 
 
 def _selection(sel: Selection | dict[str, Any]) -> Selection:

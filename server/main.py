@@ -22,7 +22,7 @@ from app.pretrain import PretrainJobs
 from app.session.manager import PlantFactory, SessionManager
 from app.settings import Settings, get_settings
 from app.storage.store import Store
-from server import problems
+from server import openapi, problems
 from server.config import ServerSettings
 from server.context import Context
 from server.headers import SecurityHeaders, inline_script_hashes
@@ -30,6 +30,7 @@ from server.jsonguard import JsonGuard
 from server.limits import BodyLimit
 from server.pose_tap import tapping_factory
 from server.routes import auth, catalog, patients, policies, pretrain, sessions, stream, users
+from server.schemas import HealthOut
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
@@ -88,6 +89,7 @@ def create_app(
     )
     app.state.ctx = ctx
     problems.install(app)
+    openapi.install(app, server_settings.cookie_name)
     app.add_middleware(JsonGuard)  # inside BodyLimit: only bodies within the size limit
     app.add_middleware(BodyLimit, max_bytes=server_settings.max_body_bytes)
     docs_hashes: dict[str, tuple[str, ...]] = {}
@@ -100,7 +102,8 @@ def create_app(
     @app.get(
         "/api/health",
         tags=["meta"],
-        responses={503: {"description": "storage unusable: read-only, full or unavailable"}},
+        response_model=HealthOut,
+        responses={503: {"model": HealthOut, "description": "storage unusable"}},
     )
     def health() -> Response:
         """Liveness and storage probe (public): 200 with ok true when the database can be

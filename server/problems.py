@@ -107,12 +107,12 @@ def _loc(loc: tuple[Any, ...] | list[Any]) -> str:
 def _validation_errors(errs: list[Any]) -> list[dict[str, Any]]:
     out = []
     for e in errs:
+        message = str(e.get("msg", ""))
+        given = e.get("input")
+        if isinstance(given, (str, int, float)) and not isinstance(given, bool):
+            message += f" (got {str(given)[:40]!r})"  # a scalar input is named, cut short
         out.append(
-            {
-                "field": _loc(e.get("loc", ())),
-                "message": str(e.get("msg", "")),
-                "type": str(e.get("type", "")),
-            }
+            {"field": _loc(e.get("loc", ())), "message": message, "type": str(e.get("type", ""))}
         )
     return out
 
@@ -128,6 +128,23 @@ def _validation_problem(errs: list[dict[str, Any]]) -> JSONResponse:
         fix="correct the named field(s) and send the request again",
         errors=errs,
     )
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at this request's path (several routes may share a
+    path, one per method), HEAD with GET: the Allow header of a 405."""
+    from starlette.routing import Match
+
+    scope = {**request.scope, "method": "GET"}
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        for method in getattr(route, "methods", None) or ():
+            match, _ = route.matches({**scope, "method": method})
+            if match == Match.FULL:
+                methods.add(method)
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
 
 
 def install(app: FastAPI) -> None:
@@ -207,12 +224,13 @@ def install(app: FastAPI) -> None:
         if exc.status_code == 404:
             detail = f"no route {request.method} {request.url.path}"
             fix = "see /docs for the routes"
-        elif exc.status_code == 405:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            allowed = allowed_methods(request)
+            headers["Allow"] = ", ".join(allowed)
             detail = f"method {request.method} not allowed on {request.url.path}"
-            fix = "see /docs for the methods this route accepts"
-        return problem(
-            exc.status_code, code, detail, fix=fix, headers=dict(exc.headers or {}) or None
-        )
+            fix = f"use {', '.join(allowed)}"
+        return problem(exc.status_code, code, detail, fix=fix, headers=headers or None)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

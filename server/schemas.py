@@ -7,8 +7,10 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.json_schema import JsonDict
 
+from app.accounts import common_passwords, validate_password
 from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
+from sim.params import DEFAULT_BOUNDS
 from sim.patients import PRESETS
 
 NAME_PATTERN = r"\S"
@@ -66,18 +68,49 @@ class TokenOut(BaseModel):
     user: UserOut
 
 
+def _password_schema(schema: JsonDict) -> None:
+    """The schema says what validate_password enforces: not one of the common passwords."""
+    schema["not"] = {"enum": [*sorted(common_passwords())]}
+    schema["description"] = (
+        "10 to 256 characters, not one of the common passwords shipped in "
+        "app/common_passwords.txt (compared case-insensitively)"
+    )
+
+
+def _check_password(v: str | None) -> str | None:
+    if v is not None:
+        try:
+            validate_password(v)
+        except InvalidInputError as e:
+            raise ValueError(e.message) from None
+    return v
+
+
 class UserIn(Strict):
     username: str = Field(min_length=2, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
-    password: str = Field(min_length=10, max_length=256)
+    password: str = Field(min_length=10, max_length=256, json_schema_extra=_password_schema)
     role: Literal["clinician", "admin"] = "clinician"
     display_name: str = Field("", max_length=200)
 
+    @field_validator("password")
+    @classmethod
+    def _not_common(cls, v: str) -> str | None:
+        return _check_password(v)
+
 
 class UserPatch(Strict):
-    password: str | None = Field(None, min_length=10, max_length=256)
+    password: str | None = Field(
+        None, min_length=10, max_length=256, json_schema_extra=_password_schema
+    )
+
     role: Literal["clinician", "admin"] | None = None
     display_name: str | None = Field(None, max_length=200)
     active: bool | None = None
+
+    @field_validator("password")
+    @classmethod
+    def _not_common(cls, v: str | None) -> str | None:
+        return _check_password(v)
 
 
 PRESET_FIELD: JsonDict = {"enum": [*sorted(PRESETS)]}
@@ -148,19 +181,28 @@ class PatientPatch(Strict):
         return _check_data(v)
 
 
-class PhaseValues(Strict):
-    k_nm_per_deg: float = Field(allow_inf_nan=False)
-    theta_e_deg: float = Field(allow_inf_nan=False)
-    c_nms_per_deg: float = Field(allow_inf_nan=False)
+def _bounded(phase: str) -> type[BaseModel]:
+    """The three values of one phase, inside the sim's bounds (GET /api/catalog)."""
+    from pydantic import create_model
+
+    b = DEFAULT_BOUNDS.to_mapping()[phase]
+    fields: dict[str, Any] = {
+        name: (float, Field(ge=lo, le=hi, allow_inf_nan=False)) for name, (lo, hi) in b.items()
+    }
+    return create_model(f"{phase}Values", __base__=Strict, **fields)
+
+
+STFValues, STEValues, SWFValues, SWEValues = (_bounded(p) for p in ("STF", "STE", "SWF", "SWE"))
 
 
 class ParamsIn(Strict):
-    """All 12 impedance parameters (K Nm/deg, theta_e deg, C Nm s/deg per phase)."""
+    """All 12 impedance parameters (K Nm/deg, theta_e deg, C Nm s/deg per phase), inside the
+    bounds of GET /api/catalog (a device's own bounds are checked as well)."""
 
-    STF: PhaseValues
-    STE: PhaseValues
-    SWF: PhaseValues
-    SWE: PhaseValues
+    STF: STFValues  # type: ignore[valid-type]
+    STE: STEValues  # type: ignore[valid-type]
+    SWF: SWFValues  # type: ignore[valid-type]
+    SWE: SWEValues  # type: ignore[valid-type]
 
 
 class OverrideIn(Strict):
@@ -269,3 +311,14 @@ PROBLEMS: dict[int | str, dict[str, Any]] = {
         (422, "invalid input"),
     )
 }
+
+
+class StorageState(Open):
+    state: Literal["ok", "read_only", "full", "unavailable"]
+    free_bytes: int | None = Field(None, description="free space of the database's disk, bytes")
+    last_write_error: str | None = None
+
+
+class HealthOut(BaseModel):
+    ok: bool = Field(description="the database can be read and written")
+    storage: StorageState

@@ -7,12 +7,13 @@ validation failure into an InvalidInputError that names the field and the fix.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, cast
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic.json_schema import JsonDict
 
 from app.errors import InvalidInputError
-from plant.types import PHASES, ImpedanceParams, PlantError, phase_index
+from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
 from sim.patients import PRESETS
 from tuner.normative import CURVE_NAMES
 
@@ -38,7 +39,8 @@ ScaleFactor = Annotated[float, Field(gt=0, lt=100, allow_inf_nan=False)]
 class SimPlantSpec(BaseModel):
     """The MuJoCo walker; pace None runs as fast as possible, 1.0 real time."""
 
-    model_config = ConfigDict(extra="forbid")
+    # kind has a default in Python, but the tagged union needs it on the wire
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"required": ["kind"]})
     kind: Literal["sim"] = "sim"
     preset: str = Field(default="default", json_schema_extra={"enum": [*sorted(PRESETS)]})
     pace: float | None = Field(default=1.0, ge=MIN_PACE, le=MAX_PACE, allow_inf_nan=False)
@@ -52,7 +54,9 @@ class SimPlantSpec(BaseModel):
 class DevicePlantSpec(BaseModel):
     """A prosthesis controller behind the device link (docs/device-protocol.md)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra={"required": ["kind", "pairing_key"]}
+    )
     kind: Literal["device"] = "device"
     address: str = Field(default="ws://127.0.0.1:8765", max_length=300, pattern=DEVICE_ADDRESS)
     pairing_key: str = Field(min_length=8, max_length=256)
@@ -85,10 +89,41 @@ class PhaseOptions(BaseModel):
         return v
 
 
+def _params_schema(bounds: dict[str, dict[str, list[float]]] | None) -> JsonDict:
+    """JSON schema of 12 impedance parameters (all phases, all three values), inside bounds
+    ({phase: {name: [lo, hi]}}) when given."""
+    phases: JsonDict = {}
+    for phase in PHASES:
+        props: JsonDict = {}
+        for name in PARAM_NAMES:
+            prop: JsonDict = {"type": "number"}
+            if bounds is not None:
+                prop["minimum"], prop["maximum"] = bounds[phase][name]
+            props[name] = prop
+        phases[phase] = {"type": "object", "properties": props, "required": [*PARAM_NAMES],
+                         "additionalProperties": False}  # fmt: skip
+    return {"type": "object", "properties": phases, "required": [*PHASES],
+            "additionalProperties": False}  # fmt: skip
+
+
+def _spec_schema(schema: JsonDict) -> None:
+    """What create enforces: initial parameters of a simulated plant (the default plant)
+    inside the sim's bounds (GET /api/catalog); a device checks its own bounds at start."""
+    from sim.params import DEFAULT_BOUNDS
+
+    props = cast(JsonDict, schema["properties"])
+    props["initial_params"] = {"anyOf": [_params_schema(None), {"type": "null"}],
+                               "default": None}  # fmt: skip
+    bounded: JsonDict = {"anyOf": [_params_schema(DEFAULT_BOUNDS.to_mapping()), {"type": "null"}]}
+    device: JsonDict = {"properties": {"kind": {"const": "device"}}, "required": ["kind"]}
+    schema["if"] = {"properties": {"plant": device}, "required": ["plant"]}
+    schema["else"] = {"properties": {"initial_params": bounded}}
+
+
 class SessionSpec(BaseModel):
     """Everything needed to run (and re-run) one tuning session."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=_spec_schema)
     patient_id: str = Field(min_length=1)
     plant: PlantSpec = Field(default_factory=SimPlantSpec)
     mode: Literal["level", "ramp_up", "ramp_down"] = "level"

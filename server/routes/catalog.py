@@ -3,9 +3,9 @@ and the normative curve with its target boxes for the live knee plot."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Path
 
 from plant.types import PARAM_NAMES, PHASES
 from server.deps import CurrentUser
@@ -52,7 +52,9 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
 
 
 @router.get("/normative/{name}")
-def normative(name: str, user: CurrentUser) -> dict[str, Any]:
+def normative(
+    name: Annotated[str, Path(json_schema_extra={"enum": [*CURVE_NAMES]})], user: CurrentUser
+) -> dict[str, Any]:
     """A normative knee curve (mean and SD per % of cycle) and the per-phase target boxes:
     peak angle +/- TargetSet.peak_deg and peak time +/- TargetSet.duration_frac."""
     if name not in CURVE_NAMES:

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Path
 
 from server.deps import AdminUser, Ctx
+from server.problems import ApiError
 from server.rows import valid_rows
 from server.schemas import PROBLEMS, UserIn, UserOut, UserPatch
 
@@ -33,6 +34,18 @@ UserId = Annotated[int, Path(ge=1, le=2**63 - 1, description="the user's id")]
 
 @router.patch("/{user_id}", response_model=UserOut)
 def update_user(user_id: UserId, body: UserPatch, admin: AdminUser, ctx: Ctx) -> UserOut:
+    """Change another account; an admin cannot deactivate, demote or re-password their own
+    account here (409), so that nobody locks the last admin out by mistake."""
+    if user_id == admin.id and (
+        body.active is False or body.role == "clinician" or body.password is not None
+    ):
+        raise ApiError(
+            409,
+            "own_account",
+            "you cannot deactivate, demote or change the password of your own account here",
+            field="user_id",
+            fix="ask another admin, or use `kneetune create-admin` on the server",
+        )
     u = ctx.accounts.update_user(
         user_id,
         role=body.role,

@@ -16,6 +16,8 @@ from app.settings import Settings
 from server.config import ServerSettings
 from server.main import create_app
 
+collect_ignore = ["fuzz_hooks.py"]  # schemathesis hooks, loaded by the fuzz run only
+
 FAST_HASHER = PasswordHasher(time_cost=1, memory_cost=1024, parallelism=1)
 """Still argon2id, with cheap parameters so that each test's logins take milliseconds."""
 ADMIN = ("admin", "admin-password-1")

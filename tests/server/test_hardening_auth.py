@@ -194,14 +194,14 @@ def test_other_users_streams_survive_a_revocation(sapp: FastAPI) -> None:
 # -- passwords -------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("pw", ["1234567890", "qwertyuiop", "Password123", "aaaaaaaaaaaa"])
+@pytest.mark.parametrize("pw", ["1234567890", "qwertyuiop", "Password123", "0000000000"])
 def test_common_passwords_are_refused(admin: TestClient, pw: str) -> None:
     with pytest.raises(InvalidInputError):
         validate_password(pw)
     body = assert_problem(
         admin.post("/api/users", json={"username": "newbie", "password": pw}), 422
     )
-    assert body["field"] == "password"
+    assert "password" in str(body["field"])
     assert "newbie" not in {u["username"] for u in admin.get("/api/users").json()}
 
 

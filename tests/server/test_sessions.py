@@ -218,6 +218,10 @@ def test_approve_mode_waits_for_the_clinician(client: TestClient) -> None:
     assert client.post(f"/api/sessions/{sid}/approve").status_code == 200
     s = _wait(client, sid, lambda s: s["update_index"] > held and s["proposed"] is not None)
     assert client.post(f"/api/sessions/{sid}/reject").status_code == 200
-    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    end = time.monotonic() + 20  # the engine records the decision on its own thread
+    kinds: list[str] = []
+    while time.monotonic() < end and "rejected" not in kinds:
+        kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+        time.sleep(0.02)
     assert "approved" in kinds and "rejected" in kinds
     client.post(f"/api/sessions/{sid}/stop")
