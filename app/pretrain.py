@@ -29,7 +29,7 @@ MIN_SAMPLES = 15
 class Selection(BaseModel):
     """Which stored samples train the policy (all given filters apply together)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     patient_ids: list[str] | None = None
     session_ids: list[str] | None = None
     mode: Literal["level", "ramp_up", "ramp_down"] | None = "level"

@@ -39,7 +39,7 @@ def _check_name(v: str | None) -> str | None:
 class Strict(BaseModel):
     """Request bodies refuse unknown fields, so a typo is an error and not silently dropped."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class Credentials(Strict):

@@ -79,7 +79,9 @@ def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], di
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const)
-        tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale))
+        tuners.append(
+            PhaseTuner.build(name, opt.tune, opt.features, learner, _scale(opt.action_scale))
+        )
     return tuners, {}
 
 
@@ -92,7 +94,12 @@ def restore_learners(
         opt = spec.phase(name)
         d = phases[name]
         learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
-        t = PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale)
+        t = PhaseTuner.build(name, opt.tune, opt.features, learner, _scale(opt.action_scale))
         t.load_state(d)
         tuners.append(t)
     return tuners, {}
+
+
+def _scale(a: list[float] | None) -> tuple[float, float, float] | None:
+    """The spec's action scale (three factors) as the tuner's tuple."""
+    return None if a is None else (float(a[0]), float(a[1]), float(a[2]))

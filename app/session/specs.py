@@ -40,7 +40,7 @@ class SimPlantSpec(BaseModel):
     """The MuJoCo walker; pace None runs as fast as possible, 1.0 real time."""
 
     # kind has a default in Python, but the tagged union needs it on the wire
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"required": ["kind"]})
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"required": ["kind"]})
     kind: Literal["sim"] = "sim"
     preset: str = Field(default="default", json_schema_extra={"enum": [*sorted(PRESETS)]})
     pace: float | None = Field(default=1.0, ge=MIN_PACE, le=MAX_PACE, allow_inf_nan=False)
@@ -55,7 +55,7 @@ class DevicePlantSpec(BaseModel):
     """A prosthesis controller behind the device link (docs/device-protocol.md)."""
 
     model_config = ConfigDict(
-        extra="forbid", json_schema_extra={"required": ["kind", "pairing_key"]}
+        extra="forbid", strict=True, json_schema_extra={"required": ["kind", "pairing_key"]}
     )
     kind: Literal["device"] = "device"
     address: str = Field(default="ws://127.0.0.1:8765", max_length=300, pattern=DEVICE_ADDRESS)
@@ -69,13 +69,15 @@ PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind"
 class PhaseOptions(BaseModel):
     """How one FSM phase is tuned."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
     tune: bool = True
     features: Literal["time", "harmonic"] = "time"
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = None
-    action_scale: tuple[ScaleFactor, ScaleFactor, ScaleFactor] | None = Field(
+    action_scale: list[ScaleFactor] | None = Field(
+        min_length=3,
+        max_length=3,
         default=None,
         description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "
         "dC Nm s/deg); None: the paper's scaling (tuner.costs.default_scaling).",
@@ -83,7 +85,7 @@ class PhaseOptions(BaseModel):
 
     @field_validator("action_scale")
     @classmethod
-    def _positive(cls, v: tuple[float, float, float] | None) -> Any:
+    def _positive(cls, v: list[float] | None) -> Any:
         if v is not None and not all(0 < a < 100 for a in v):
             raise ValueError("every action_scale factor must be positive (and below 100)")
         return v
@@ -123,7 +125,7 @@ def _spec_schema(schema: JsonDict) -> None:
 class SessionSpec(BaseModel):
     """Everything needed to run (and re-run) one tuning session."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra=_spec_schema)
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=_spec_schema)
     patient_id: str = Field(min_length=1)
     plant: PlantSpec = Field(default_factory=SimPlantSpec)
     mode: Literal["level", "ramp_up", "ramp_down"] = "level"

@@ -53,8 +53,8 @@ def test_schemathesis_finds_no_failure_with_all_checks(tmp_path: Path) -> None:
                 "KNEETUNE_FUZZ_PASSWORD": FUZZ_PASSWORD,
             }
             cmd = [
-                sys.executable, "-m", "schemathesis.cli", "--no-color", "run",
-                f"{base}/openapi.json", "--config-file", str(config),
+                sys.executable, "-m", "schemathesis.cli", "--no-color", "--config-file",
+                str(config), "run", f"{base}/openapi.json",
                 "--checks", "all", "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
                 "--seed", "14", "--suppress-health-check", "all", "--request-timeout", "30",
                 "--generation-database", "none",
