@@ -69,7 +69,20 @@ PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind"
 class PhaseOptions(BaseModel):
     """How one FSM phase is tuned."""
 
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(
+        extra="forbid",
+        strict=True,
+        json_schema_extra={  # what SessionSpec._known_phases enforces
+            "if": {
+                "properties": {"initial_policy": {"const": "pretrained"}},
+                "required": ["initial_policy"],
+            },
+            "then": {
+                "properties": {"policy_id": {"type": "string", "minLength": 1}},
+                "required": ["policy_id"],
+            },
+        },
+    )
     tune: bool = True
     features: Literal["time", "harmonic"] = "time"
     algorithm: Literal["pice", "lspi"] = "pice"
@@ -134,7 +147,7 @@ class SessionSpec(BaseModel):
     phases: dict[PhaseName, PhaseOptions] = Field(default_factory=dict, validate_default=True)
     max_updates: int = Field(default=135, ge=1, le=10_000)
     approve_mode: bool = False
-    seed: int = Field(default=0, ge=0, lt=2**63)
+    seed: int = Field(default=0, ge=0, le=2**32 - 1, description="random seed (32 bits)")
     cycles_per_update: int = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
 
@@ -150,7 +163,7 @@ class SessionSpec(BaseModel):
             if name not in PHASES:
                 raise ValueError(f"unknown phase {name!r}: use one of {', '.join(PHASES)}")
         for name, opt in v.items():
-            if opt.initial_policy == "pretrained" and not opt.policy_id:
+            if opt.initial_policy == "pretrained" and not opt.policy_id:  # schema: if/then
                 raise ValueError(f"{name}: initial_policy 'pretrained' needs a policy_id")
         return {p: v.get(p, PhaseOptions()) for p in PHASES}
 

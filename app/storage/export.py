@@ -385,7 +385,7 @@ def _check_cell(table: str, col: str, ctype: str, notnull: bool, v: Any, where: 
     if col.endswith("_json"):
         try:
             value = loads(v)
-            check_free_json(value, field=where, max_depth=32, max_bytes=1 << 30, big_ints=True)
+            check_free_json(value, field=where, max_depth=32, max_bytes=1 << 30)
         except (ValueError, InvalidInputError) as e:
             raise _corrupt(f"{where} is not valid JSON ({e})", where) from None
         kinds = _JSON_KIND.get((table, col), (list,))

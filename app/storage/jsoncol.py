@@ -73,12 +73,12 @@ def check_free_json(
     field: str = "data",
     max_depth: int = FREE_JSON_MAX_DEPTH,
     max_bytes: int = FREE_JSON_MAX_BYTES,
-    big_ints: bool = False,
+    big_ints: bool = True,
 ) -> Any:
     """Return value if it is plain JSON that stores and reads back unchanged: objects with
     string keys, arrays, strings without lone surrogates (valid Unicode), finite numbers,
-    booleans and null, at most max_depth deep and max_bytes long once serialised; integers
-    within 64 bits unless big_ints (stored engine states hold 128-bit generator states). Raises
+    booleans and null, at most max_depth deep and max_bytes long once serialised; integers of
+    any size (stored exactly, see dumps/loads) unless big_ints is False. Raises
     InvalidInputError naming the offending path otherwise (iterative: no recursion limit)."""
 
     def bad(path: str, what: str, fix: str) -> InvalidInputError:

@@ -29,7 +29,7 @@ def create_user(body: UserIn, admin: AdminUser, ctx: Ctx) -> UserOut:
     return UserOut(**u.to_dict())
 
 
-UserId = Annotated[int, Path(ge=1, le=2**63 - 1, description="the user's id")]
+UserId = Annotated[int, Path(ge=1, le=2**53 - 1, description="the user's id")]
 
 
 @router.patch("/{user_id}", response_model=UserOut)

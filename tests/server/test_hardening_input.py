@@ -120,7 +120,7 @@ def test_huge_or_non_positive_user_id_is_a_422(admin: TestClient, uid: str) -> N
 
 
 def test_largest_user_id_is_a_404(admin: TestClient) -> None:
-    assert_problem(admin.patch(f"/api/users/{2**63 - 1}", json={"display_name": "x"}), 404)
+    assert_problem(admin.patch(f"/api/users/{2**53 - 1}", json={"display_name": "x"}), 404)
 
 
 @pytest.mark.parametrize(
