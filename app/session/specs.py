@@ -9,7 +9,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, cast
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+)
 from pydantic.json_schema import JsonDict
 
 from app.errors import InvalidInputError
@@ -33,6 +40,15 @@ def one_of(value: str, names: tuple[str, ...], what: str) -> str:
     return value
 
 
+def _integral(v: Any) -> Any:
+    """JSON Schema's integer: a number without a fractional part (1.0 counts, 1.5 and "1"
+    do not), so that the schema's integers are exactly the accepted ones."""
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    return v
+
+
+Integer = Annotated[int, BeforeValidator(_integral)]
 ScaleFactor = Annotated[float, Field(gt=0, lt=100, allow_inf_nan=False)]
 
 
@@ -60,7 +76,9 @@ class DevicePlantSpec(BaseModel):
     kind: Literal["device"] = "device"
     address: str = Field(default="ws://127.0.0.1:8765", max_length=300, pattern=DEVICE_ADDRESS)
     pairing_key: str = Field(min_length=8, max_length=256)
-    timeout_s: float = Field(default=5.0, gt=0, le=300, allow_inf_nan=False)
+    timeout_s: float = Field(
+        default=5.0, gt=0, le=30, allow_inf_nan=False, description="connect timeout in s"
+    )
 
 
 PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind")]
@@ -145,10 +163,10 @@ class SessionSpec(BaseModel):
     target_curve: str = Field(default="adult_natural", json_schema_extra={"enum": [*CURVE_NAMES]})
     initial_params: dict[PhaseName, dict[str, float]] | None = None
     phases: dict[PhaseName, PhaseOptions] = Field(default_factory=dict, validate_default=True)
-    max_updates: int = Field(default=135, ge=1, le=10_000)
+    max_updates: Integer = Field(default=135, ge=1, le=10_000)
     approve_mode: bool = False
-    seed: int = Field(default=0, ge=0, le=2**32 - 1, description="random seed (32 bits)")
-    cycles_per_update: int = Field(default=4, ge=1, le=20)
+    seed: Integer = Field(default=0, ge=0, le=2**32 - 1, description="random seed (32 bits)")
+    cycles_per_update: Integer = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
 
     @field_validator("target_curve")

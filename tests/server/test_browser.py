@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -112,3 +113,49 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
     finally:
         shutil.rmtree(profile, ignore_errors=True)
     assert not errors, errors
+
+
+def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
+    """Issue 14: the security headers (CSP, frame-ancestors) and the viewer's token must not
+    break the viser iframe: its page loads, its WebSocket connects, no CSP violation."""
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
+    from playwright.sync_api import expect, sync_playwright
+
+    from server.background import free_port
+
+    app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
+    profile = tempfile.mkdtemp(prefix="kneetune-chromium-")
+    console: list[str] = []
+    try:
+        with serve_in_thread(app) as url, sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, args=ARGS, headless=True,
+                viewport={"width": 1440, "height": 900},
+            )  # fmt: skip
+            page = ctx.new_page()
+            page.on("console", lambda m: console.append(m.text))
+            page.goto(url)
+            page.fill("input[name=username]", CLINICIAN[0])
+            page.fill("input[name=password]", CLINICIAN[1])
+            page.click("form.login button[type=submit]")
+            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
+            page.fill("#new-patient input[name=name]", "Viewer Test")
+            page.click("#new-patient button[type=submit]")
+            page.click("#view a:has-text('Viewer Test')")
+            page.locator("#new-session button[type=submit]").click()
+            page.wait_for_selector("#viewer iframe", timeout=30_000)
+            src = page.locator("#viewer iframe").get_attribute("src") or ""
+            assert "/t/" in src  # the per-session token handed to the iframe
+            viewer = app.state.ctx.viewer
+            page.frame_locator("#viewer iframe").locator("canvas").first.wait_for(timeout=60_000)
+            deadline = time.monotonic() + 60
+            while not viewer.server.get_clients() and time.monotonic() < deadline:
+                time.sleep(0.1)  # viser's client connects its WebSocket from inside the frame
+            assert viewer.server.get_clients(), "viser's WebSocket never connected"
+            ctx.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+        app.state.ctx.store.close()
+    violations = [m for m in console if "Content Security Policy" in m or "Refused" in m]
+    assert not violations, violations

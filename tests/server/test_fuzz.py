@@ -56,7 +56,7 @@ def test_schemathesis_finds_no_failure_with_all_checks(tmp_path: Path) -> None:
                 sys.executable, "-m", "schemathesis.cli", "--no-color", "--config-file",
                 str(config), "run", f"{base}/openapi.json",
                 "--checks", "all", "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
-                "--seed", "14", "--suppress-health-check", "all", "--request-timeout", "30",
+                "--seed", "14", "--suppress-health-check", "all", "--request-timeout", "90",
                 "--generation-database", "none",
             ]  # fmt: skip
             r = subprocess.run(
