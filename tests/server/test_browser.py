@@ -66,6 +66,10 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             )
             page = ctx.new_page()
             page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on(  # the security headers must not block any part of the page
+                "console",
+                lambda m: errors.append(m.text) if "Content Security Policy" in m.text else None,
+            )
             page.goto(base_url)
             page.fill("input[name=username]", CLINICIAN[0])
             page.fill("input[name=password]", CLINICIAN[1])
@@ -84,7 +88,7 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             page.wait_for_selector("#btn-start:not([disabled])")
             page.click("#btn-start")
             expect(page.locator("#state")).to_have_text("running", timeout=30_000)
-            count = "Number(document.getElementById('live-root').dataset.{} || 0) >= {}"
+            count = "() => Number(document.getElementById('live-root').dataset.{} || 0) >= {}"
             page.wait_for_function(count.format("cycles", 4), timeout=60_000)
             page.wait_for_function(count.format("updates", 3), timeout=90_000)
             expect(page.locator("#cycle-info")).to_contain_text("cycle")
