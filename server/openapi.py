@@ -118,7 +118,8 @@ def _errors(op: dict[str, Any], name: str) -> None:
     statuses |= {503}
     if name in ("login", "token"):
         statuses |= {400, 429}
-        statuses.discard(403)
+        statuses.discard(403)  # public and Origin-free: never forbidden
+        op["responses"].pop("403", None)
     elif name == "health":
         statuses = {503}
     for status in sorted(statuses):

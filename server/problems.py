@@ -135,13 +135,11 @@ def allowed_methods(request: Request) -> list[str]:
     path, one per method), HEAD with GET: the Allow header of a 405."""
     from starlette.routing import Match
 
-    scope = {**request.scope, "method": "GET"}
     methods: set[str] = set()
-    for route in request.app.router.routes:
-        for method in getattr(route, "methods", None) or ():
-            match, _ = route.matches({**scope, "method": method})
-            if match == Match.FULL:
-                methods.add(method)
+    for method in ("GET", "POST", "PUT", "PATCH", "DELETE"):
+        scope = {**request.scope, "method": method}
+        if any(r.matches(scope)[0] == Match.FULL for r in request.app.router.routes):
+            methods.add(method)
     if "GET" in methods:
         methods.add("HEAD")
     return sorted(methods)
