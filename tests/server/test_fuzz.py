@@ -68,3 +68,62 @@ def test_schemathesis_finds_no_failure_with_all_checks(tmp_path: Path) -> None:
         ctx.store.close()
     print(r.stdout[-6000:])
     assert r.returncode == 0, r.stdout[-20000:] + r.stderr[-3000:]
+
+
+def test_every_session_operation_passes_every_check_on_a_live_session(tmp_path: Path) -> None:
+    """Explicit cases for the state-changing routes a random walk reaches rarely: a live
+    approve-mode sim session, and each operation on it validated by schemathesis with all
+    of its checks (status, content type, headers, schema of the response)."""
+    import time
+
+    import schemathesis
+    from fastapi.testclient import TestClient
+    from schemathesis.checks import CHECKS
+
+    from tests.server.conftest import CLINICIAN
+
+    app = make_app(tmp_path / "data")
+    ctx = app.state.ctx
+    schema = schemathesis.openapi.from_asgi("/openapi.json", app)
+    checks = [c for c in CHECKS.get_all() if c.__name__ != "ignored_auth"]  # per case below
+    try:
+        c = TestClient(app)
+        tok = c.post("/api/auth/token", json=dict(zip(("username", "password"), CLINICIAN,
+                                                      strict=True))).json()["token"]  # fmt: skip
+        auth = {"Authorization": f"Bearer {tok}"}
+        pid = c.post("/api/patients", json={"name": "Fz"}, headers=auth).json()["id"]
+        spec = {"patient_id": pid, "approve_mode": True,
+                "plant": {"kind": "sim", "preset": "default", "pace": 8.0}}  # fmt: skip
+        sid = c.post("/api/sessions", json=spec, headers=auth).json()["id"]
+
+        def call(path: str, method: str, **kw: object) -> int:
+            op = schema[path][method]
+            params = {"session_id": sid} if "{session_id}" in path else {}
+            if "{name}" in path:
+                params = {"name": "adult_natural"}
+            case = op.Case(path_parameters=params, headers=auth, **kw)  # type: ignore[arg-type]
+            return int(case.call_and_validate(checks=checks).status_code)
+
+        base = "/api/sessions/{session_id}"
+        assert call(f"{base}/start", "POST") == 200
+        end = time.monotonic() + 120
+        while ctx.manager.get(sid)["proposed"] is None and time.monotonic() < end:
+            time.sleep(0.05)
+        assert call(f"{base}/approve", "POST") == 200
+        while ctx.manager.get(sid)["proposed"] is None and time.monotonic() < end:
+            time.sleep(0.05)
+        assert call(f"{base}/reject", "POST") == 200
+        assert call(f"{base}/approve-mode", "PUT", body={"on": False}) == 200
+        from sim.params import START_PARAMS
+
+        assert call(f"{base}/override", "PUT", body={"params": START_PARAMS.to_mapping()}) == 200
+        assert call(f"{base}/pause", "POST") == 200
+        assert call(f"{base}/resume", "POST") == 200
+        for sub in ("", "/updates", "/events", "/audit", "/viewer", "/export.json"):
+            assert call(f"{base}{sub}", "GET") == 200
+        assert call("/api/normative/{name}", "GET") == 200
+        assert call(f"{base}/estop", "POST") == 200
+        assert call(f"{base}/stop", "POST") == 409  # already stopped: a documented problem
+    finally:
+        ctx.manager.shutdown()
+        ctx.store.close()
