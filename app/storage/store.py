@@ -194,7 +194,8 @@ class Store:
                 for p in ("page_count", "max_page_count", "freelist_count")
             )
         except (OSError, sqlite3.Error) as e:
-            return {**out, "state": "unavailable", "detail": str(e)}
+            state = "unavailable" if writable_dir(self.path.parent) else "read_only"
+            return {**out, "state": state, "detail": str(e)}
         out["last_write_error"] = self.last_write_error
         if not writable_dir(self.path.parent) or not os.access(self.path, os.W_OK):
             out["state"] = "read_only"
@@ -212,7 +213,9 @@ class Store:
                 field="database",
                 fix="free disk space (or raise the size limit), then resume",
             )
-        if isinstance(e, sqlite3.Error) and _is_read_only(e):
+        if isinstance(e, sqlite3.Error) and (
+            _is_read_only(e) or not writable_dir(self.path.parent)
+        ):
             self.last_write_error = "read_only"
             return StorageError(
                 f"the database {self.path} is read-only ({e})",
@@ -227,9 +230,13 @@ class Store:
         db: sqlite_utils.Database | None = getattr(self._local, "db", None)
         if db is None:
             conn = sqlite3.connect(str(self.path), timeout=30.0, check_same_thread=True)
-            conn.execute("PRAGMA busy_timeout=30000")
-            conn.execute("PRAGMA foreign_keys=ON")
-            conn.execute("PRAGMA synchronous=FULL")
+            try:
+                conn.execute("PRAGMA busy_timeout=30000")
+                conn.execute("PRAGMA foreign_keys=ON")
+                conn.execute("PRAGMA synchronous=FULL")
+            except sqlite3.Error:
+                conn.close()  # never keep a half-opened connection
+                raise
             db = sqlite_utils.Database(conn)
             self._local.db = db
             with self._lock:
@@ -240,7 +247,10 @@ class Store:
     @contextmanager
     def transaction(self) -> Iterator[sqlite_utils.Database]:
         """BEGIN IMMEDIATE ... COMMIT (ROLLBACK on any error); nested use is a savepoint."""
-        db = self.connection()
+        try:
+            db = self.connection()
+        except sqlite3.Error as e:  # the file cannot even be opened (read-only directory)
+            raise self._write_failed(e) from None
         if db.conn.in_transaction:
             with db.atomic():
                 yield db

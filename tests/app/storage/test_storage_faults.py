@@ -116,6 +116,17 @@ _READ_ONLY = textwrap.dedent(
     if sys.argv[2] == "make":
         Store(d + "/kneetune.db").close()
         raise SystemExit(0)
+    if sys.argv[2] == "live":  # the directory turns read-only under a running store
+        import subprocess
+        s = Store(d + "/live.db")
+        s.close()  # (a file open for writing would keep the remount from happening)
+        subprocess.run(["mount", "-o", "remount,ro", d], check=True)
+        print("HEALTH", s.health()["state"])
+        try:
+            s.create_patient({"name": "x"})
+        except StorageError as e:
+            print("WRITE", type(e).__name__)
+        raise SystemExit(0)
     try:
         Store(d + "/kneetune.db")
     except StorageError as e:
@@ -132,15 +143,17 @@ def test_a_read_only_data_directory_is_refused_at_start(tmp_path: Path) -> None:
     script = tmp_path / "ro.py"
     script.write_text(_READ_ONLY)
     py = f"{sys.executable} {script} {d}"
-    shell = f"mount -t tmpfs tmpfs {d} && {py} make && mount -o remount,ro {d} && {py} check"
+    shell = f"mount -t tmpfs tmpfs {d} || exit 99; {py} make && {py} live && {py} check"
     r = subprocess.run(
         ["unshare", "-rm", "sh", "-c", shell],
         env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    if r.returncode != 0 and "mount" in r.stderr and "REFUSED" not in r.stdout:
-        pytest.skip(f"no private mount namespace here: {r.stderr.strip()[:200]}")
+    if r.returncode == 99 or (r.returncode != 0 and "unshare" in r.stderr):
+        pytest.skip(f"no private mount namespace here: {r.stderr.strip()[-200:]}")
     assert "REFUSED" in r.stdout, r.stdout + r.stderr
     assert "read-only" in r.stdout and str(d) in r.stdout
+    assert "HEALTH read_only" in r.stdout  # /api/health's storage state
+    assert "WRITE StorageError" in r.stdout  # a typed error (503), not a raw traceback
 
 
 def _wait(pred: Callable[[], bool], timeout_s: float = 30.0) -> None:
