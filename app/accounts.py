@@ -11,12 +11,16 @@ the account tables.
 from __future__ import annotations
 
 import hashlib
+import logging
 import re
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
 from typing import Any, Final, Literal, Protocol
 
 import sqlite_utils
@@ -30,6 +34,7 @@ Role = Literal["clinician", "admin"]
 TokenKind = Literal["cookie", "bearer"]
 MIN_PASSWORD_LEN: Final[int] = 10
 _USERNAME = re.compile(r"^[A-Za-z0-9_.@-]{2,64}$")
+log = logging.getLogger("kneetune.accounts")
 
 
 class _StoreLike(Protocol):
@@ -79,6 +84,22 @@ def _digest(token: str) -> str:
     return hashlib.sha256(token.encode("utf-8")).hexdigest()
 
 
+def token_digest(token: str) -> str:
+    """The stored (SHA-256 hex) form of a login token: what revocation listeners receive."""
+    return _digest(token)
+
+
+COMMON_PASSWORDS_FILE = Path(__file__).with_name("common_passwords.txt")
+"""Common passwords refused at any length (the file names its source)."""
+
+
+@cache
+def common_passwords() -> frozenset[str]:
+    """The shipped list of common passwords, lower-cased."""
+    lines = COMMON_PASSWORDS_FILE.read_text(encoding="utf-8").splitlines()
+    return frozenset(ln.strip() for ln in lines if ln.strip() and not ln.startswith("#"))
+
+
 def validate_username(username: str) -> str:
     """Return the username if it is 2..64 characters of letters, digits and _ . @ -."""
     if not isinstance(username, str) or not _USERNAME.match(username):
@@ -91,12 +112,20 @@ def validate_username(username: str) -> str:
 
 
 def validate_password(password: str) -> str:
-    """Return the password if it has at least MIN_PASSWORD_LEN characters."""
+    """Return the password if it has MIN_PASSWORD_LEN to 256 characters and is not one of the
+    common passwords (common_passwords(), compared case-insensitively; the API schema says
+    the same)."""
     if not isinstance(password, str) or len(password) < MIN_PASSWORD_LEN or len(password) > 256:
         raise InvalidInputError(
             "password too short or too long",
             field="password",
             fix=f"use {MIN_PASSWORD_LEN} to 256 characters",
+        )
+    if password.lower() in common_passwords():
+        raise InvalidInputError(
+            "this password is one of the most common ones and is guessed first",
+            field="password",
+            fix="choose a less common password, e.g. several unrelated words",
         )
     return password
 
@@ -134,6 +163,9 @@ class Accounts:
         self._hasher = hasher or PasswordHasher()
         self._slots = threading.BoundedSemaphore(max(1, concurrency))
         self._dummy_hash = self._hash(secrets.token_hex(16))
+        self.revoke_listeners: list[Callable[[str | None, int | None], None]] = []
+        """Called with (token digest, None) when one token is revoked and (None, user id)
+        when all of a user's are (password change, deactivation); must not block."""
 
     def _hash(self, password: str) -> str:
         with self._slots:
@@ -142,6 +174,13 @@ class Accounts:
     def _verify(self, pw_hash: str, password: str) -> None:
         with self._slots:
             self._hasher.verify(pw_hash, password)
+
+    def _revoked(self, digest: str | None, user_id: int | None) -> None:
+        for listener in list(self.revoke_listeners):
+            try:
+                listener(digest, user_id)
+            except Exception:  # a listener's failure must not undo the revocation
+                log.exception("revocation listener failed")
 
     @property
     def _db(self) -> sqlite_utils.Database:
@@ -196,8 +235,15 @@ class Accounts:
         return None if row is None else self.get(int(row[0]))
 
     def list_users(self) -> list[User]:
+        """Every account, by id; a row that cannot be read is skipped and logged."""
         ids = [int(r[0]) for r in self._db.execute("SELECT id FROM users ORDER BY id")]
-        return [self.get(i) for i in ids]
+        out = []
+        for i in ids:
+            try:
+                out.append(self.get(i))
+            except (ValueError, TypeError) as e:
+                log.error("skipped unreadable user row %d: %s", i, e)
+        return out
 
     def update_user(
         self,
@@ -228,6 +274,8 @@ class Accounts:
             db.execute(f"UPDATE users SET {cols} WHERE id = ?", [*sets.values(), user_id])
             if password is not None or active is False:
                 db.execute("DELETE FROM auth_tokens WHERE user_id = ?", [user_id])
+        if password is not None or active is False:
+            self._revoked(None, user_id)
         return self.get(user_id)
 
     def _guard_last_admin(self, db: Any, user_id: int, sets: dict[str, Any]) -> None:
@@ -305,6 +353,7 @@ class Accounts:
     def revoke_token(self, token: str) -> None:
         with self._store.transaction() as db:
             db.execute("DELETE FROM auth_tokens WHERE token_sha256 = ?", [_digest(token)])
+        self._revoked(_digest(token), None)
 
     def ensure_admin(self, username: str = "admin") -> str | None:
         """On first run (no users at all) create an admin with a random password and return

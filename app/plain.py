@@ -130,6 +130,8 @@ def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") 
         return f"emergency stop released{who}: the knee is on its safe parameters again"
     if kind == "device_fault":
         return f"the knee reported a fault: {message.split(': ', 1)[-1]}"
+    if kind == "storage_full":
+        return "the disk is full: tuning paused, nothing lost; free space, then press Resume"
     if kind == "implausible_cycle":
         return f"a gait cycle was not used for learning (implausible): {message.split(': ', 1)[-1]}"
     if kind == "override":

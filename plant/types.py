@@ -21,6 +21,15 @@ swing extension. A phase label in a GaitCycle is the index into this tuple (0..3
 PARAM_NAMES: Final[tuple[str, str, str]] = ("k_nm_per_deg", "theta_e_deg", "c_nms_per_deg")
 """The three impedance parameters of one phase, in the order used by every array."""
 
+PARAM_LIMITS: Final[tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = (
+    (0.0, 20.0),
+    (-10.0, 120.0),
+    (0.0, 1.0),
+)
+"""The envelope no knee plant's parameters leave, per PARAM_NAMES (K Nm/deg, theta_e deg, C
+Nm s/deg): what an API can check before it knows the plant. Each plant declares its own,
+narrower bounds (describe().bounds), which are checked next."""
+
 SAMPLE_RATE_HZ: Final[float] = 200.0
 """Rate at which a plant reports knee samples in a GaitCycle."""
 

@@ -12,6 +12,7 @@ from app.pretrain import PretrainJobs
 from app.settings import Settings
 from app.storage.store import Store
 from server.config import ServerSettings
+from server.revocation import StreamRegistry
 from server.throttle import LoginThrottle
 
 if TYPE_CHECKING:
@@ -36,3 +37,4 @@ class Context:
         default_factory=lambda: ThreadPoolExecutor(4, thread_name_prefix="estop")
     )  # the emergency stop's own lane: never shared with other requests
     hash_pool: ThreadPoolExecutor | None = None  # login / token: bounded password hashing
+    streams: StreamRegistry = field(default_factory=StreamRegistry)

@@ -11,11 +11,10 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import asynccontextmanager
-from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import FileResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from app.accounts import Accounts
@@ -25,9 +24,11 @@ from app.session.manager import SessionManager
 from app.session.plants import PlantBounds, PlantFactory, bounds_for
 from app.settings import Settings, get_settings
 from app.storage.store import Store
-from server import problems
+from server import openapi, problems
 from server.config import ServerSettings
 from server.context import Context
+from server.headers import SecurityHeaders, inline_script_hashes
+from server.jsonguard import JsonGuard
 from server.limits import BodyLimit
 from server.pose_tap import tapping_factory
 from server.routes import (
@@ -41,6 +42,7 @@ from server.routes import (
     stream,
     users,
 )
+from server.schemas import HealthOut
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
@@ -128,28 +130,50 @@ def create_app(
     )
     app.state.ctx = ctx
     problems.install(app)
+    openapi.install(app, server_settings.cookie_name)
+    app.add_middleware(JsonGuard)  # inside BodyLimit: only bodies within the size limit
     app.add_middleware(BodyLimit, max_bytes=server_settings.max_body_bytes)
+    docs_hashes: dict[str, tuple[str, ...]] = {}
+    app.add_middleware(
+        SecurityHeaders,
+        frame_origin=lambda: ctx.viewer.origin if ctx.viewer is not None else None,
+        page_hashes=lambda path: docs_hashes.get(path, ()),
+    )
 
-    @app.get("/api/health", tags=["meta"])
-    def health() -> dict[str, Any]:
-        """Liveness probe (public)."""
-        return {"ok": True}
+    @app.get(
+        "/api/health",
+        tags=["meta"],
+        response_model=HealthOut,
+        responses={503: {"model": HealthOut, "description": "storage unusable"}},
+    )
+    def health() -> Response:
+        """Liveness and storage probe (public): 200 with ok true when the database can be
+        read and written, 503 with ok false and the storage state (read_only, full,
+        unavailable) otherwise."""
+        storage = ctx.store.health()
+        ok = storage["state"] == "ok"
+        body = {"ok": ok, "storage": {k: v for k, v in storage.items() if k != "path"}}
+        return JSONResponse(body, status_code=200 if ok else 503)
 
     for module in (auth, users, patients, catalog, policies, pretrain, sessions, clinic, stream):
         app.include_router(module.router)
 
     static_dir = server_settings.static_dir
 
+    swagger = get_swagger_ui_html(
+        openapi_url="/openapi.json",
+        title="kneetune API",
+        swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
+        swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
+        swagger_favicon_url="data:,",
+    )
+    docs_hashes["/docs"] = inline_script_hashes(bytes(swagger.body).decode())
+
     @app.get("/docs", include_in_schema=False)
     def docs() -> Response:
-        """Swagger UI served from static/vendor (nothing is fetched from the internet)."""
-        return get_swagger_ui_html(
-            openapi_url="/openapi.json",
-            title="kneetune API",
-            swagger_js_url="/static/vendor/swagger-ui/swagger-ui-bundle.js",
-            swagger_css_url="/static/vendor/swagger-ui/swagger-ui.css",
-            swagger_favicon_url="data:,",
-        )
+        """Swagger UI served from static/vendor (nothing is fetched from the internet); its
+        one inline bootstrap script is allowed by hash in the CSP."""
+        return swagger
 
     @app.get("/", include_in_schema=False)
     def index() -> Response:

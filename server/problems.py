@@ -44,6 +44,8 @@ _STATUS_BY_CLASS = {
     "InvalidInputError": 422,
     "ConflictError": 409,
     "AuthError": 401,
+    "StoredRowError": 409,
+    "StorageError": 503,
 }
 
 
@@ -51,10 +53,18 @@ class ApiError(Exception):
     """An error raised by the server layer itself, carrying its HTTP status."""
 
     def __init__(
-        self, status: int, code: str, detail: str, *, field: str | None = None, fix: str = ""
+        self,
+        status: int,
+        code: str,
+        detail: str,
+        *,
+        field: str | None = None,
+        fix: str = "",
+        headers: dict[str, str] | None = None,
     ) -> None:
         super().__init__(detail)
         self.status, self.code, self.detail, self.field, self.fix = status, code, detail, field, fix
+        self.headers = headers
 
 
 def problem(
@@ -96,12 +106,12 @@ def _loc(loc: tuple[Any, ...] | list[Any]) -> str:
 def _validation_errors(errs: list[Any]) -> list[dict[str, Any]]:
     out = []
     for e in errs:
+        message = str(e.get("msg", ""))
+        given = e.get("input")
+        if isinstance(given, (str, int, float)) and not isinstance(given, bool):
+            message += f" (got {str(given)[:40]!r})"  # a scalar input is named, cut short
         out.append(
-            {
-                "field": _loc(e.get("loc", ())),
-                "message": str(e.get("msg", "")),
-                "type": str(e.get("type", "")),
-            }
+            {"field": _loc(e.get("loc", ())), "message": message, "type": str(e.get("type", ""))}
         )
     return out
 
@@ -119,14 +129,30 @@ def _validation_problem(errs: list[dict[str, Any]]) -> JSONResponse:
     )
 
 
+def allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at this request's path (several routes may share a
+    path, one per method), HEAD with GET: the Allow header of a 405."""
+    from starlette.routing import Match
+
+    methods: set[str] = set()
+    for method in ("GET", "POST", "PUT", "PATCH", "DELETE"):
+        scope = {**request.scope, "method": method}
+        if any(r.matches(scope)[0] == Match.FULL for r in request.app.router.routes):
+            methods.add(method)
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
+
+
 def install(app: FastAPI) -> None:
     """Register the handlers that turn every exception into the problem shape."""
 
     @app.exception_handler(ApiError)
     async def _api(_: Request, exc: ApiError) -> JSONResponse:
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else {}
+        headers |= exc.headers or {}
         return problem(
-            exc.status, exc.code, exc.detail, field=exc.field, fix=exc.fix, headers=headers
+            exc.status, exc.code, exc.detail, field=exc.field, fix=exc.fix, headers=headers or None
         )
 
     @app.exception_handler(KneetuneError)
@@ -195,12 +221,13 @@ def install(app: FastAPI) -> None:
         if exc.status_code == 404:
             detail = f"no route {request.method} {request.url.path}"
             fix = "see /docs for the routes"
-        elif exc.status_code == 405:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            allowed = allowed_methods(request)
+            headers["Allow"] = ", ".join(allowed)
             detail = f"method {request.method} not allowed on {request.url.path}"
-            fix = "see /docs for the methods this route accepts"
-        return problem(
-            exc.status_code, code, detail, fix=fix, headers=dict(exc.headers or {}) or None
-        )
+            fix = f"use {', '.join(allowed)}"
+        return problem(exc.status_code, code, detail, fix=fix, headers=headers or None)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

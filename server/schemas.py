@@ -5,14 +5,41 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic.json_schema import JsonDict
 
+from app.accounts import common_passwords, validate_password
+from app.errors import InvalidInputError
+from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
+from plant.types import PARAM_LIMITS, PARAM_NAMES
 from sim.patients import PRESETS
+
+NAME_PATTERN = r"\S"
+"""A name must hold at least one character that is not white space."""
+DATA_DESCRIPTION = (
+    f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
+    f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only)"
+)
+
+
+def _check_data(v: dict[str, Any] | None) -> dict[str, Any] | None:
+    if v is not None:
+        try:
+            check_free_json(v, field="data")
+        except InvalidInputError as e:
+            raise ValueError(e.message) from None
+    return v
+
+
+def _check_name(v: str | None) -> str | None:
+    if v is not None and not v.strip():
+        raise ValueError("the name is blank: give at least one visible character")
+    return v.strip() if v is not None else None
 
 
 class Strict(BaseModel):
     """Request bodies refuse unknown fields, so a typo is an error and not silently dropped."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class Credentials(Strict):
@@ -41,18 +68,52 @@ class TokenOut(BaseModel):
     user: UserOut
 
 
+def _password_schema(schema: JsonDict) -> None:
+    """The schema says what validate_password enforces: not one of the common passwords."""
+    schema["not"] = {"enum": [*sorted(common_passwords())]}
+    schema["description"] = (
+        "10 to 256 characters, not one of the common passwords shipped in "
+        "app/common_passwords.txt (compared case-insensitively)"
+    )
+
+
+def _check_password(v: str | None) -> str | None:
+    if v is not None:
+        try:
+            validate_password(v)
+        except InvalidInputError as e:
+            raise ValueError(e.message) from None
+    return v
+
+
 class UserIn(Strict):
     username: str = Field(min_length=2, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
-    password: str = Field(min_length=10, max_length=256)
+    password: str = Field(min_length=10, max_length=256, json_schema_extra=_password_schema)
     role: Literal["clinician", "admin"] = "clinician"
     display_name: str = Field("", max_length=200)
 
+    @field_validator("password")
+    @classmethod
+    def _not_common(cls, v: str) -> str | None:
+        return _check_password(v)
+
 
 class UserPatch(Strict):
-    password: str | None = Field(None, min_length=10, max_length=256)
+    password: str | None = Field(
+        None, min_length=10, max_length=256, json_schema_extra=_password_schema
+    )
+
     role: Literal["clinician", "admin"] | None = None
     display_name: str | None = Field(None, max_length=200)
     active: bool | None = None
+
+    @field_validator("password")
+    @classmethod
+    def _not_common(cls, v: str | None) -> str | None:
+        return _check_password(v)
+
+
+PRESET_FIELD: JsonDict = {"enum": [*sorted(PRESETS)]}
 
 
 def _check_preset(v: str | None) -> str | None:
@@ -64,9 +125,14 @@ def _check_preset(v: str | None) -> str | None:
 class PatientIn(Strict):
     """A patient record (fields of app.storage.store.PATIENT_FIELDS); units in the names."""
 
-    name: str = Field(min_length=1, max_length=120, description="display name or pseudonym")
+    name: str = Field(
+        min_length=1, max_length=120, pattern=NAME_PATTERN, description="display name or pseudonym"
+    )
     preset: str | None = Field(
-        None, max_length=64, description="sim walker preset for simulated sessions"
+        None,
+        max_length=64,
+        description="sim walker preset for simulated sessions",
+        json_schema_extra=PRESET_FIELD,
     )
     side: Literal["left", "right"] | None = Field(None, description="prosthetic side")
     body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
@@ -75,43 +141,74 @@ class PatientIn(Strict):
         None, ge=40.0, le=160.0, allow_inf_nan=False, description="walking cadence, steps/min"
     )
     notes: str = Field("", max_length=4000)
-    data: dict[str, Any] | None = Field(None, description="free-form extra fields (JSON)")
+    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
 
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str | None) -> str | None:
         return _check_preset(v)
 
+    @field_validator("name")
+    @classmethod
+    def _visible_name(cls, v: str) -> str | None:
+        return _check_name(v)
+
+    @field_validator("data")
+    @classmethod
+    def _plain_data(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        return _check_data(v)
+
 
 class PatientPatch(Strict):
-    name: str | None = Field(None, min_length=1, max_length=120)
-    preset: str | None = Field(None, max_length=64)
+    name: str | None = Field(None, min_length=1, max_length=120, pattern=NAME_PATTERN)
+    preset: str | None = Field(None, max_length=64, json_schema_extra=PRESET_FIELD)
     side: Literal["left", "right"] | None = None
     body_mass_kg: float | None = Field(None, ge=20.0, le=250.0, allow_inf_nan=False)
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
     cadence_steps_per_min: float | None = Field(None, ge=40.0, le=160.0, allow_inf_nan=False)
     notes: str | None = Field(None, max_length=4000)
-    data: dict[str, Any] | None = None
+    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
 
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str | None) -> str | None:
         return _check_preset(v)
 
+    @field_validator("name")
+    @classmethod
+    def _visible_name(cls, v: str | None) -> str | None:
+        return _check_name(v)
 
-class PhaseValues(Strict):
-    k_nm_per_deg: float = Field(allow_inf_nan=False)
-    theta_e_deg: float = Field(allow_inf_nan=False)
-    c_nms_per_deg: float = Field(allow_inf_nan=False)
+    @field_validator("data")
+    @classmethod
+    def _plain_data(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
+        return _check_data(v)
+
+
+def _bounded(phase: str) -> type[BaseModel]:
+    """The three values of one phase, inside the envelope of every knee plant
+    (plant.types.PARAM_LIMITS); the session's plant checks its own, narrower bounds next and
+    answers 409 naming the field (the sim's are in GET /api/catalog)."""
+    from pydantic import create_model
+
+    fields: dict[str, Any] = {
+        name: (float, Field(ge=lo, le=hi, allow_inf_nan=False))
+        for name, (lo, hi) in zip(PARAM_NAMES, PARAM_LIMITS, strict=True)
+    }
+    return create_model(f"{phase}Values", __base__=Strict, **fields)
+
+
+STFValues, STEValues, SWFValues, SWEValues = (_bounded(p) for p in ("STF", "STE", "SWF", "SWE"))
 
 
 class ParamsIn(Strict):
-    """All 12 impedance parameters (K Nm/deg, theta_e deg, C Nm s/deg per phase)."""
+    """All 12 impedance parameters (K Nm/deg, theta_e deg, C Nm s/deg per phase), inside the
+    envelope plant.types.PARAM_LIMITS; outside the session plant's own bounds: 409."""
 
-    STF: PhaseValues
-    STE: PhaseValues
-    SWF: PhaseValues
-    SWE: PhaseValues
+    STF: STFValues  # type: ignore[valid-type]
+    STE: STEValues  # type: ignore[valid-type]
+    SWF: SWFValues  # type: ignore[valid-type]
+    SWE: SWEValues  # type: ignore[valid-type]
 
 
 class OverrideIn(Strict):
@@ -265,3 +362,14 @@ PROBLEMS: dict[int | str, dict[str, Any]] = {
         (422, "invalid input"),
     )
 }
+
+
+class StorageState(Open):
+    state: Literal["ok", "read_only", "full", "unavailable"]
+    free_bytes: int | None = Field(None, description="free space of the database's disk, bytes")
+    last_write_error: str | None = None
+
+
+class HealthOut(BaseModel):
+    ok: bool = Field(description="the database can be read and written")
+    storage: StorageState

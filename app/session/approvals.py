@@ -81,7 +81,7 @@ class ApprovalControls:
         if params is not None:
             bad = w.plant.describe().bounds.violations(params)
             if bad:
-                raise InvalidInputError(
+                raise ConflictError(
                     "edited proposal outside the plant's bounds: " + "; ".join(bad),
                     field="params",
                     fix="choose values inside the ranges shown",

@@ -55,6 +55,7 @@ class EventKind(StrEnum):
     FAULT = "fault"
     DEVICE_FAULT = "device_fault"
     IMPLAUSIBLE_CYCLE = "implausible_cycle"
+    STORAGE_FULL = "storage_full"  # a commit failed for a full disk: paused, retried on resume
     INTERRUPTED = "interrupted"
     RESUMED_AFTER_CRASH = "resumed_after_crash"
 

@@ -286,8 +286,18 @@ class SessionManager(ApprovalControls):
         thread.start()
 
     def _run_worker(self, sid: str, engine: SessionEngine, plant: Plant) -> None:
-        if engine.run() == "estopped":
-            self._park(sid, plant)
+        """Worker thread: run the engine (a latched plant is kept until its release), then
+        release everything else the session held (its worker entry: thread, plant and
+        engine, and its bus history), so memory stays flat however many sessions run."""
+        try:
+            if engine.run() == "estopped":
+                self._park(sid, plant)
+        finally:
+            with self._lock:
+                w = self._workers.get(sid)
+                if w is not None and w.engine is engine:
+                    del self._workers[sid]
+            self.bus.retire(sid)
 
     def _park(self, sid: str, plant: Plant) -> None:
         """Keep a latched plant until the release. A device that holds its latch by itself
@@ -591,7 +601,7 @@ class SessionManager(ApprovalControls):
         w = self._require_worker(sid, "override")
         bad = w.plant.describe().bounds.violations(params)
         if bad:
-            raise InvalidInputError(
+            raise ConflictError(
                 "override outside the plant's bounds: " + "; ".join(bad),
                 field="params",
                 fix="choose values inside the ranges shown",
@@ -691,6 +701,11 @@ class SessionManager(ApprovalControls):
         if w is not None:
             w.thread.join(timeout_s)
         return self.get(sid)
+
+    def live_workers(self) -> int:
+        """Worker entries held now (for tests and the soak benchmark)."""
+        with self._lock:
+            return len(self._workers)
 
     def shutdown(self, timeout_s: float = 30.0) -> None:
         """End every worker; running sessions become interrupted (resumable). Latched plants

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.errors import InvalidInputError
+from app.errors import ConflictError, InvalidInputError
 from app.session.specs import SessionSpec, SimBody, SimPlantSpec
 
 BODY_FIELDS = ("body_mass_kg", "height_m", "side", "cadence_steps_per_min")
@@ -21,7 +21,7 @@ BODY_FIELDS = ("body_mass_kg", "height_m", "side", "cadence_steps_per_min")
 
 def body_of(preset: str, patient: dict[str, Any]) -> SimBody:
     """The walker's body for this patient: record values where given, else the preset's;
-    InvalidInputError naming the field when the sim cannot walk the value."""
+    ConflictError (409) naming the field when the sim cannot walk the record's value."""
     from sim.patients import PatientError, UnknownPatientError, get_patient, with_changes
 
     try:
@@ -31,8 +31,8 @@ def body_of(preset: str, patient: dict[str, Any]) -> SimBody:
     changes = {k: patient[k] for k in BODY_FIELDS if patient.get(k) is not None}
     try:
         walker = with_changes(base, **changes)
-    except PatientError as e:
-        raise InvalidInputError(
+    except PatientError as e:  # the request is fine; the stored patient record conflicts
+        raise ConflictError(
             f"the simulated walker cannot use this patient's body: {e}",
             field="plant.use_patient_body",
             fix="edit the patient, or untick 'walk the patient's body' to walk the preset as is",

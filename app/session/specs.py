@@ -7,12 +7,22 @@ validation failure into an InvalidInputError that names the field and the fix.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Protocol
+from typing import Annotated, Any, Literal, Protocol, cast
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+)
+from pydantic.json_schema import JsonDict
 
 from app.errors import InvalidInputError
-from plant.types import PHASES, ImpedanceParams, PlantError, phase_index
+from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
+from sim.patients import PRESETS
+from tuner.normative import CURVE_NAMES
 
 MODES = ("level", "ramp_up", "ramp_down")
 PAIRING_KEY_MIN_CHARS = 8
@@ -32,6 +42,33 @@ class SimBody(BaseModel):
     )
 
 
+PhaseName = Literal["STF", "STE", "SWF", "SWE"]
+MIN_PACE, MAX_PACE = 0.05, 1000.0
+"""Pace factors of a simulated plant (multiples of real time) a session may ask for."""
+DEVICE_ADDRESS = r"^wss?://[A-Za-z0-9.\-]+(:[0-9]{1,5})?(/[A-Za-z0-9._~\-/]*)?$"
+"""A device link address: ws:// or wss://, a host name or IPv4 address, optional port and
+path (docs/device-protocol.md section 1). file://, http:// and anything else are refused."""
+
+
+def one_of(value: str, names: tuple[str, ...], what: str) -> str:
+    """value if it is one of names; a ValueError listing them otherwise (a field validator)."""
+    if value not in names:
+        raise ValueError(f"unknown {what} {value!r}: use one of {', '.join(names)}")
+    return value
+
+
+def _integral(v: Any) -> Any:
+    """JSON Schema's integer: a number without a fractional part (1.0 counts, 1.5 and "1"
+    do not), so that the schema's integers are exactly the accepted ones."""
+    if isinstance(v, float) and v.is_integer():
+        return int(v)
+    return v
+
+
+Integer = Annotated[int, BeforeValidator(_integral)]
+ScaleFactor = Annotated[float, Field(gt=0, lt=100, allow_inf_nan=False)]
+
+
 class SimPlantSpec(BaseModel):
     """The MuJoCo walker; pace None runs as fast as possible, 1.0 real time.
 
@@ -39,26 +76,35 @@ class SimPlantSpec(BaseModel):
     (filled into body at creation); false walks the preset exactly as defined.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    # kind has a default in Python, but the tagged union needs it on the wire
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"required": ["kind"]})
     kind: Literal["sim"] = "sim"
-    preset: str = Field(default="default", max_length=64)
+    preset: str = Field(default="default", json_schema_extra={"enum": [*sorted(PRESETS)]})
     pace: float | None = Field(
         default=1.0,
-        gt=0,
-        le=1000,
+        ge=MIN_PACE,
+        le=MAX_PACE,
+        allow_inf_nan=False,
         description="speed factor (1.0 real time); null as fast as possible; when the spec "
         "leaves it out, the setting KNEETUNE_SIM_PACE applies",
     )
     use_patient_body: bool = True
     body: SimBody | None = None
 
+    @field_validator("preset")
+    @classmethod
+    def _known_preset(cls, v: str) -> str:
+        return one_of(v, tuple(PRESETS), "sim patient preset")
+
 
 class DevicePlantSpec(BaseModel):
     """A prosthesis controller behind the device link (docs/device-protocol.md)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", strict=True, json_schema_extra={"required": ["kind", "pairing_key"]}
+    )
     kind: Literal["device"] = "device"
-    address: str = Field(default="ws://127.0.0.1:8765", max_length=256, pattern=r"^wss?://")
+    address: str = Field(default="ws://127.0.0.1:8765", max_length=300, pattern=DEVICE_ADDRESS)
     pairing_key: str = Field(
         min_length=PAIRING_KEY_MIN_CHARS,
         max_length=256,
@@ -66,7 +112,9 @@ class DevicePlantSpec(BaseModel):
         "characters); write-only: stored to reach the device, never returned by the API or "
         "written into exports",
     )
-    timeout_s: float = Field(default=5.0, gt=0, le=60, description="connection timeout (s)")
+    timeout_s: float = Field(
+        default=5.0, gt=0, le=30, allow_inf_nan=False, description="connect timeout in s"
+    )
 
 
 PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind")]
@@ -75,13 +123,28 @@ PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind"
 class PhaseOptions(BaseModel):
     """How one FSM phase is tuned."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid",
+        strict=True,
+        json_schema_extra={  # what SessionSpec._known_phases enforces
+            "if": {
+                "properties": {"initial_policy": {"const": "pretrained"}},
+                "required": ["initial_policy"],
+            },
+            "then": {
+                "properties": {"policy_id": {"type": "string", "minLength": 1}},
+                "required": ["policy_id"],
+            },
+        },
+    )
     tune: bool = True
     features: Literal["time", "harmonic"] = "time"
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = Field(default=None, max_length=64)
-    action_scale: tuple[float, float, float] | None = Field(
+    action_scale: list[ScaleFactor] | None = Field(
+        min_length=3,
+        max_length=3,
         default=None,
         description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "
         "dC Nm s/deg); None: the paper's scaling (tuner.costs.default_scaling).",
@@ -89,27 +152,63 @@ class PhaseOptions(BaseModel):
 
     @field_validator("action_scale")
     @classmethod
-    def _positive(cls, v: tuple[float, float, float] | None) -> Any:
+    def _positive(cls, v: list[float] | None) -> Any:
         if v is not None and not all(0 < a < 100 for a in v):
             raise ValueError("every action_scale factor must be positive (and below 100)")
         return v
 
 
+def _params_schema(bounds: dict[str, dict[str, list[float]]] | None) -> JsonDict:
+    """JSON schema of 12 impedance parameters (all phases, all three values), inside bounds
+    ({phase: {name: [lo, hi]}}) when given."""
+    phases: JsonDict = {}
+    for phase in PHASES:
+        props: JsonDict = {}
+        for name in PARAM_NAMES:
+            prop: JsonDict = {"type": "number"}
+            if bounds is not None:
+                prop["minimum"], prop["maximum"] = bounds[phase][name]
+            props[name] = prop
+        phases[phase] = {"type": "object", "properties": props, "required": [*PARAM_NAMES],
+                         "additionalProperties": False}  # fmt: skip
+    return {"type": "object", "properties": phases, "required": [*PHASES],
+            "additionalProperties": False}  # fmt: skip
+
+
+def _spec_schema(schema: JsonDict) -> None:
+    """What create enforces: initial parameters of a simulated plant (the default plant)
+    inside the sim's bounds (GET /api/catalog); a device checks its own bounds at start."""
+    from sim.params import DEFAULT_BOUNDS
+
+    props = cast(JsonDict, schema["properties"])
+    props["initial_params"] = {"anyOf": [_params_schema(None), {"type": "null"}],
+                               "default": None}  # fmt: skip
+    bounded: JsonDict = {"anyOf": [_params_schema(DEFAULT_BOUNDS.to_mapping()), {"type": "null"}]}
+    device: JsonDict = {"properties": {"kind": {"const": "device"}}, "required": ["kind"]}
+    schema["if"] = {"properties": {"plant": device}, "required": ["plant"]}
+    schema["else"] = {"properties": {"initial_params": bounded}}
+
+
 class SessionSpec(BaseModel):
     """Everything needed to run (and re-run) one tuning session."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra=_spec_schema)
     patient_id: str = Field(min_length=1, max_length=64)
     plant: PlantSpec = Field(default_factory=SimPlantSpec)
     mode: Literal["level", "ramp_up", "ramp_down"] = "level"
-    target_curve: str = Field(default="adult_natural", max_length=64)
-    initial_params: dict[str, dict[str, float]] | None = None
-    phases: dict[str, PhaseOptions] = Field(default_factory=dict, validate_default=True)
-    max_updates: int = Field(default=135, ge=1, le=10_000)
+    target_curve: str = Field(default="adult_natural", json_schema_extra={"enum": [*CURVE_NAMES]})
+    initial_params: dict[PhaseName, dict[str, float]] | None = None
+    phases: dict[PhaseName, PhaseOptions] = Field(default_factory=dict, validate_default=True)
+    max_updates: Integer = Field(default=135, ge=1, le=10_000)
     approve_mode: bool = False
-    seed: int = Field(default=0, ge=0, lt=2**63)
-    cycles_per_update: int = Field(default=4, ge=1, le=20)
+    seed: Integer = Field(default=0, ge=0, le=2**32 - 1, description="random seed (32 bits)")
+    cycles_per_update: Integer = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
+
+    @field_validator("target_curve")
+    @classmethod
+    def _known_curve(cls, v: str) -> str:
+        return one_of(v, CURVE_NAMES, "target curve")
 
     @field_validator("phases")
     @classmethod
@@ -118,7 +217,7 @@ class SessionSpec(BaseModel):
             if name not in PHASES:
                 raise ValueError(f"unknown phase {name!r}: use one of {', '.join(PHASES)}")
         for name, opt in v.items():
-            if opt.initial_policy == "pretrained" and not opt.policy_id:
+            if opt.initial_policy == "pretrained" and not opt.policy_id:  # schema: if/then
                 raise ValueError(f"{name}: initial_policy 'pretrained' needs a policy_id")
         return {p: v.get(p, PhaseOptions()) for p in PHASES}
 
@@ -135,7 +234,7 @@ class SessionSpec(BaseModel):
     def phase(self, name: str) -> PhaseOptions:
         """Options of one phase (defaults when not given)."""
         phase_index(name)
-        return self.phases.get(name, PhaseOptions())
+        return self.phases.get(name, PhaseOptions())  # type: ignore[call-overload]
 
     def tuned_phases(self) -> list[str]:
         return [p for p in PHASES if self.phase(p).tune]
@@ -144,7 +243,7 @@ class SessionSpec(BaseModel):
         return (
             None
             if self.initial_params is None
-            else ImpedanceParams.from_mapping(self.initial_params)
+            else ImpedanceParams.from_mapping({str(k): v for k, v in self.initial_params.items()})
         )
 
 
@@ -209,7 +308,12 @@ def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:
         spec = SessionSpec.model_validate(data)
     except ValidationError as e:
         err = e.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("function-"))
+        parts = [str(p) for p in err["loc"] if not str(p).startswith("function-")]
+        if parts[:1] == ["plant"] and parts[1:2] in (["sim"], ["device"]):
+            del parts[1]  # the tag of the discriminated union, not a field
+        if "[key]" in parts:  # a bad key of a mapping: name the mapping
+            parts = parts[: max(parts.index("[key]") - 1, 0)]
+        loc = ".".join(parts)
         msg = str(err["msg"]).removeprefix("Value error, ")
         raise InvalidInputError(
             f"invalid session spec: {loc or 'spec'}: {msg}",

@@ -18,16 +18,21 @@ T = TypeVar("T")
 router = APIRouter(prefix="/api/auth", tags=["auth"], responses=PROBLEMS)
 
 
-def _authenticate(ctx: Context, body: Credentials) -> User:
-    """Check credentials under the login throttle (429 after repeated failures)."""
-    throttle = ctx.throttle
-    throttle.check(body.username)
+def _authenticate(ctx: Context, body: Credentials, request: Request) -> User:
+    """Check credentials under the login throttle (server.throttle: 429 with Retry-After
+    once the (username, address) pair or the address has failed too often; the attempt is
+    reserved before the password hash is computed)."""
+    address = request.client.host if request.client else "unknown"
+    attempt = ctx.throttle.begin(body.username, address)
     try:
         user = ctx.accounts.authenticate(body.username, body.password)
     except AuthError:
-        throttle.failed(body.username)
+        attempt.failed()
         raise
-    throttle.succeeded(body.username)
+    except BaseException:
+        attempt.cancel()  # not a wrong password (e.g. storage): release the reservation
+        raise
+    attempt.succeeded()
     return user
 
 
@@ -38,22 +43,22 @@ async def _off_loop(ctx: Context, fn: Callable[..., T], *args: Any) -> T:
     return await loop.run_in_executor(ctx.hash_pool, fn, *args)
 
 
-def _cookie_login(ctx: Context, body: Credentials) -> tuple[User, str, float]:
-    user = _authenticate(ctx, body)
+def _cookie_login(ctx: Context, body: Credentials, request: Request) -> tuple[User, str, float]:
+    user = _authenticate(ctx, body, request)
     token, expires = ctx.accounts.issue_token(user, "cookie")
     return user, token, expires
 
 
-def _bearer_login(ctx: Context, body: Credentials) -> tuple[User, str, float]:
-    user = _authenticate(ctx, body)
+def _bearer_login(ctx: Context, body: Credentials, request: Request) -> tuple[User, str, float]:
+    user = _authenticate(ctx, body, request)
     token, expires = ctx.accounts.issue_token(user, "bearer")
     return user, token, expires
 
 
 @router.post("/login", response_model=LoginOut)
-async def login(body: Credentials, response: Response, ctx: FastCtx) -> LoginOut:
+async def login(body: Credentials, request: Request, response: Response, ctx: FastCtx) -> LoginOut:
     """Check the credentials and set an HttpOnly, SameSite=Lax session cookie."""
-    user, token, expires = await _off_loop(ctx, _cookie_login, ctx, body)
+    user, token, expires = await _off_loop(ctx, _cookie_login, ctx, body, request)
     response.set_cookie(
         ctx.server.cookie_name,
         token,
@@ -69,9 +74,9 @@ async def login(body: Credentials, response: Response, ctx: FastCtx) -> LoginOut
 
 
 @router.post("/token", response_model=TokenOut)
-async def token(body: Credentials, ctx: FastCtx) -> TokenOut:
+async def token(body: Credentials, request: Request, ctx: FastCtx) -> TokenOut:
     """Check the credentials and return a bearer token for REST clients."""
-    user, tok, expires = await _off_loop(ctx, _bearer_login, ctx, body)
+    user, tok, expires = await _off_loop(ctx, _bearer_login, ctx, body, request)
     await _off_loop(ctx, ctx.store.audit, user.username, "login", f"user:{user.id}",
                     {"via": "bearer"})  # fmt: skip
     return TokenOut(token=tok, expires_at_s=expires, user=UserOut(**user.to_dict()))

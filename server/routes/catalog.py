@@ -3,9 +3,9 @@ and the normative curve with its target boxes for the live knee plot."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Path
 
 from app.plain import OPTION_TEXT, PHASE_NAMES, STATUS_TEXT
 from app.report.data import target_boxes
@@ -62,7 +62,9 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
 
 
 @router.get("/normative/{name}")
-def normative(name: str, user: CurrentUser) -> dict[str, Any]:
+def normative(
+    name: Annotated[str, Path(json_schema_extra={"enum": [*CURVE_NAMES]})], user: CurrentUser
+) -> dict[str, Any]:
     """A normative knee curve (mean and SD per % of cycle), the per-phase target boxes of the
     time-domain state (peak angle +/- TargetSet.peak_deg, peak time +/- duration_frac) and the
     target of the harmonic state (tuner.harmonic.band_target: the curve whose state is zero

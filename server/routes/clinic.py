@@ -3,13 +3,14 @@ new session from an earlier one, adjustments in clinical terms and the visit com
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Path
 from fastapi.responses import HTMLResponse, Response
 from pydantic import Field
 
 from app.session import adjust, visits
+from app.session.specs import Integer
 from app.storage import notes
 from server.deps import Ctx, CurrentUser
 from server.schemas import PROBLEMS, Strict
@@ -22,8 +23,14 @@ class NoteIn(Strict):
 
 
 class AdjustIn(Strict):
-    name: str = Field(description="an adjustment of GET /api/adjustments")
-    steps: int = Field(1, ge=1, le=adjust.MAX_STEPS, description="how many steps of it")
+    name: str = Field(
+        description="an adjustment of GET /api/adjustments",
+        json_schema_extra={"enum": list(sorted(adjust.ADJUSTMENTS))},
+    )
+    steps: Integer = Field(1, ge=1, le=adjust.MAX_STEPS, description="how many steps of it")
+
+
+NoteId = Annotated[int, Path(ge=1, le=2**53 - 1, description="the note's id")]
 
 
 @router.get("/sessions/{session_id}/notes")
@@ -42,7 +49,7 @@ def add_note(session_id: str, body: NoteIn, user: CurrentUser, ctx: Ctx) -> dict
 
 @router.patch("/sessions/{session_id}/notes/{note_id}")
 def edit_note(
-    session_id: str, note_id: int, body: NoteIn, user: CurrentUser, ctx: Ctx
+    session_id: str, note_id: NoteId, body: NoteIn, user: CurrentUser, ctx: Ctx
 ) -> dict[str, Any]:
     """Change a note's text (audited with the old and the new text)."""
     note = notes.edit_note(ctx.store, session_id, note_id, body.text, user.username)

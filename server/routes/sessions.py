@@ -19,6 +19,7 @@ from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser, FastCtx, FastUser
+from server.rows import valid_row, valid_rows
 from server.schemas import (
     PROBLEMS,
     ApproveIn,
@@ -40,7 +41,7 @@ def list_sessions(
     user: CurrentUser, ctx: Ctx, patient_id: str | None = Query(None, max_length=64)
 ) -> list[dict[str, Any]]:
     """Sessions, oldest first, optionally of one patient."""
-    return ctx.manager.list(patient_id)
+    return valid_rows(SessionOut, ctx.manager.list(patient_id), "session")
 
 
 @router.post("", status_code=201, response_model=SessionDetail)
@@ -52,8 +53,8 @@ def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, 
 
 
 @router.get("/{session_id}", response_model=SessionDetail)
-def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    return ctx.manager.get(session_id)
+def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> SessionDetail:
+    return valid_row(SessionDetail, ctx.manager.get(session_id), "session")
 
 
 def _action(name: str) -> None:
@@ -105,7 +106,7 @@ def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx)
     return ctx.manager.release_estop(session_id, shown, user.username)
 
 
-@router.post("/{session_id}/approve", response_model=SessionDetail)
+@router.post("/{session_id}/approve", response_model=SessionDetail, name="approve")
 def approve_session(
     session_id: str, user: CurrentUser, ctx: Ctx, body: ApproveIn | None = None
 ) -> dict[str, Any]:
@@ -145,7 +146,7 @@ def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]
 @router.get("/{session_id}/events", response_model=list[EventOut])
 def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """The session's events, oldest first; `text` is the clinician's wording (app.plain)."""
-    rows = ctx.store.list_events(session_id)
+    rows = valid_rows(EventOut, ctx.store.list_events(session_id), "event")
     for e in rows:
         e["text"] = clinician_text(e["kind"], e["phase"], e["message"], e["actor"])
     return rows
@@ -154,8 +155,9 @@ def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]
 @router.get("/{session_id}/audit", response_model=list[AuditOut])
 def audit(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
     """Who did what to this session, and when (Unix s)."""
-    ctx.store.get_session(session_id)
-    return ctx.store.list_audit(session_id)
+    if not ctx.store.exists("sessions", "id", session_id):
+        ctx.store.get_session(session_id)  # the 404 problem
+    return valid_rows(AuditOut, ctx.store.list_audit(session_id), "audit entry")
 
 
 def _download(data: bytes, media: str, name: str) -> Response:
@@ -201,11 +203,12 @@ def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
 
 @router.get("/{session_id}/viewer")
 def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    """URL of the 3D walker view (viser, 127.0.0.1) now following this session, or null when
+    """URL of the 3D walker view (viser, 127.0.0.1) now following this session, carrying a
+    fresh access token for the iframe (the view refuses requests without one), or null when
     the view is turned off (KNEETUNE_VIEWER_ENABLED=false) or the plant is not simulated."""
     s = ctx.store.get_session(session_id)
     plant = (s.get("spec") or {}).get("plant") or {}
     if ctx.viewer is None or plant.get("kind") != "sim":
         return {"url": None}
     ctx.viewer.watch(session_id, walker_geometry(SimPlantSpec.model_validate(plant)))
-    return {"url": ctx.viewer.url}
+    return {"url": ctx.viewer.url_for(session_id)}

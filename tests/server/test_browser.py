@@ -87,6 +87,10 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             )
             page = ctx.new_page()
             page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on(  # the security headers must not block any part of the page
+                "console",
+                lambda m: errors.append(m.text) if "Content Security Policy" in m.text else None,
+            )
             open_new_patient(page, base_url, "Ann Example", preset="default")
             form = page.locator("#new-session")
             expect(form.locator(".bounds").first).to_contain_text("[")  # bounds shown
@@ -96,7 +100,7 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             page.wait_for_selector("#btn-start:not([disabled])")
             page.click("#btn-start")
             expect(page.locator("#state")).to_have_text("running", timeout=30_000)
-            count = "Number(document.getElementById('live-root').dataset.{} || 0) >= {}"
+            count = "() => Number(document.getElementById('live-root').dataset.{} || 0) >= {}"
             page.wait_for_function(count.format("cycles", 4), timeout=60_000)
             page.wait_for_function(count.format("updates", 3), timeout=90_000)
             expect(page.locator("#cycle-info")).to_contain_text("cycle")
@@ -180,7 +184,7 @@ def test_an_override_typed_while_updates_stream_is_applied_exactly(base_url: str
             page.wait_for_selector("#btn-start:not([disabled])")
             sid = page.url.rsplit("/", 1)[-1]
             page.click("#btn-start")
-            count = "Number(document.getElementById('live-root').dataset.updates || 0) >= {}"
+            count = "() => Number(document.getElementById('live-root').dataset.updates || 0) >= {}"
             page.wait_for_function(count.format(2), timeout=90_000)
             page.click("#override summary")
             k = page.locator("input[name='ov.STF.k_nm_per_deg']")
@@ -222,3 +226,49 @@ def test_an_override_typed_while_updates_stream_is_applied_exactly(base_url: str
     finally:
         shutil.rmtree(profile, ignore_errors=True)
     assert not errors, errors
+
+
+def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
+    """Issue 14: the security headers (CSP, frame-ancestors) and the viewer's token must not
+    break the viser iframe: its page loads, its WebSocket connects, no CSP violation."""
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
+    from playwright.sync_api import expect, sync_playwright
+
+    from server.background import free_port
+
+    app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
+    profile = tempfile.mkdtemp(prefix="kneetune-chromium-")
+    console: list[str] = []
+    try:
+        with serve_in_thread(app) as url, sync_playwright() as pw:
+            ctx = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, args=ARGS, headless=True,
+                viewport={"width": 1440, "height": 900},
+            )  # fmt: skip
+            page = ctx.new_page()
+            page.on("console", lambda m: console.append(m.text))
+            page.goto(url)
+            page.fill("input[name=username]", CLINICIAN[0])
+            page.fill("input[name=password]", CLINICIAN[1])
+            page.click("form.login button[type=submit]")
+            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
+            page.fill("#new-patient input[name=name]", "Viewer Test")
+            page.click("#new-patient button[type=submit]")
+            page.click("#view a:has-text('Viewer Test')")
+            page.locator("#new-session button[type=submit]").click()
+            page.wait_for_selector("#viewer iframe", timeout=30_000)
+            src = page.locator("#viewer iframe").get_attribute("src") or ""
+            assert "/t/" in src  # the per-session token handed to the iframe
+            viewer = app.state.ctx.viewer
+            page.frame_locator("#viewer iframe").locator("canvas").first.wait_for(timeout=60_000)
+            deadline = time.monotonic() + 60
+            while not viewer.server.get_clients() and time.monotonic() < deadline:
+                time.sleep(0.1)  # viser's client connects its WebSocket from inside the frame
+            assert viewer.server.get_clients(), "viser's WebSocket never connected"
+            ctx.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+        app.state.ctx.store.close()
+    violations = [m for m in console if "Content Security Policy" in m or "Refused" in m]
+    assert not violations, violations

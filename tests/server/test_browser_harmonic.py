@@ -43,7 +43,7 @@ def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa
                 form.locator(f"select[name='{ph}.features']").select_option("harmonic")
             form.locator("button[type=submit]").click()
             page.wait_for_function(
-                "document.getElementById('knee-plot') && "
+                "() => document.getElementById('knee-plot') && "
                 "document.getElementById('knee-plot').drawnTarget",
                 timeout=30_000,
             )

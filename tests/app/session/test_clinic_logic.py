@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.errors import InvalidInputError
+from app.errors import ConflictError, InvalidInputError
 from app.plain import clinician_text, phase_label, target_text
 from app.session.adjust import ADJUSTMENTS, preview
 from app.session.explain import explain_phase
@@ -106,7 +106,7 @@ def test_the_patient_walks_with_their_body() -> None:
     partial = body_of("default", {"side": "left"})
     assert partial.side == "left" and partial.body_mass_kg == PRESETS["default"].body_mass_kg
     assert partial.from_patient == ["side"]
-    with pytest.raises(InvalidInputError, match="body_mass_kg"):
+    with pytest.raises(ConflictError, match="body_mass_kg"):
         body_of("default", {"body_mass_kg": 30.0})
     off = SessionSpec(patient_id="p", plant=SimPlantSpec(use_patient_body=False))
     assert with_patient_body(off, rec).plant.body is None  # type: ignore[union-attr]
