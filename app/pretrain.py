@@ -20,7 +20,7 @@ from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES
 from tuner.baselines import train_lspi
-from tuner.pice import PICEConfig, Transitions, train_offline
+from tuner.pice import OfflineResult, PICEConfig, Transitions, on_ball_edge, train_offline
 
 MIN_SAMPLES = 15
 """Fewest samples a phase needs to be trained (one online batch)."""
@@ -90,33 +90,58 @@ def transitions(store: Store, sel: Selection, phase: str) -> Transitions | None:
     )
 
 
-def pretrain(store: Store, selection: Selection | dict[str, Any], actor: str = "system") -> str:
-    """Train and store per-phase policies from the selected samples; returns the policy id."""
-    sel = _selection(selection)
-    cfg = PICEConfig(n_state=n_state(sel.features), n_action=3)
+def deployable(result: OfflineResult, radius: float) -> str | None:
+    """None when an offline result may be deployed, else why not: its final evaluation is
+    uncertified, or ends on the ||r|| = delta ball edge (the ball bound, not the data,
+    decided the answer; such Q matrices are 20-30x a typical ||H|| and drive actions to the
+    box corners)."""
+    if not result.evaluations:
+        return "no evaluation"
+    last = result.evaluations[-1]
+    if not last.converged:
+        return f"final evaluation uncertified (relative natural residual {last.rel_residual:.2e})"
+    if on_ball_edge(last.r, radius):
+        return f"final evaluation on the ||H|| = {radius:g} ball edge"
+    return None
+
+
+def train_phases(
+    data: dict[str, Transitions], features: str = "time", algorithm: str = "pice"
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """Offline policies per phase from each phase's samples.
+
+    Returns (phases, refused): phases maps a phase to its stored entry (H, constant,
+    iterations, ...); refused maps a phase whose result may not be deployed (see
+    deployable) to the reason. LSPI results are stored as trained (a baseline).
+    """
+    cfg = PICEConfig(n_state=n_state(features), n_action=3)
     phases: dict[str, Any] = {}
-    counts: dict[str, int] = {}
-    for p in sel.phases:
-        data = transitions(store, sel, p)
-        counts[p] = 0 if data is None else len(data)
-        if data is None:
-            continue
-        result = (train_lspi if sel.algorithm == "lspi" else train_offline)(data, cfg)
+    refused: dict[str, str] = {}
+    for p, d in data.items():
+        if algorithm == "lspi":
+            result = train_lspi(d, cfg)
+        else:
+            result = train_offline(d, cfg)
+            why = deployable(result, cfg.ball_radius)
+            if why is not None:
+                refused[p] = why
+                continue
         phases[p] = {
             "H": result.H.tolist(),
             "constant": float(result.constant),
             "iterations": int(result.iterations),
             "converged": bool(result.converged),
             "r_change": float(result.r_change),
-            "n_samples": len(data),
-            "features": sel.features,
+            "n_samples": len(d),
+            "features": features,
         }
-    if not phases:
-        raise InvalidInputError(
-            f"too few samples for every phase (need {MIN_SAMPLES}, found {counts})",
-            field="selection",
-            fix="select more sessions or patients, or run sessions first",
-        )
+    return phases, refused
+
+
+def store_policy(
+    store: Store, phases: dict[str, Any], meta: dict[str, Any], actor: str = "system"
+) -> str:
+    """Store per-phase offline policies (train_phases) as one policy row; returns its id."""
     pid = new_id()
     with store.transaction() as db:
         store.insert(
@@ -129,19 +154,41 @@ def pretrain(store: Store, selection: Selection | dict[str, Any], actor: str = "
                 "phase": None,
                 "update_index": None,
                 "iteration": max(v["iterations"] for v in phases.values()),
-                "data_json": dumps(
-                    {
-                        "phases": phases,
-                        "selection": sel.model_dump(),
-                        "algorithm": sel.algorithm,
-                        "name": sel.name,
-                    }
-                ),
+                "data_json": dumps({"phases": phases, **meta}),
                 "created_at": time.time(),
             },
         )
-    store.audit(actor, "policy.pretrain", pid, {"samples": counts})
+    store.audit(
+        actor, "policy.pretrain", pid, {"samples": {p: v["n_samples"] for p, v in phases.items()}}
+    )
     return pid
+
+
+def pretrain(store: Store, selection: Selection | dict[str, Any], actor: str = "system") -> str:
+    """Train and store per-phase policies from the selected samples; returns the policy id.
+
+    A phase whose offline result is uncertified or ends on the ball edge is not stored
+    (train_phases); a session naming the policy for that phase is refused at creation.
+    """
+    sel = _selection(selection)
+    counts: dict[str, int] = {}
+    data: dict[str, Transitions] = {}
+    for p in sel.phases:
+        d = transitions(store, sel, p)
+        counts[p] = 0 if d is None else len(d)
+        if d is not None:
+            data[p] = d
+    phases, refused = train_phases(data, sel.features, sel.algorithm)
+    if not phases:
+        raise InvalidInputError(
+            f"too few samples for every phase (need {MIN_SAMPLES}, found {counts})"
+            + (f"; not deployable: {refused}" if refused else ""),
+            field="selection",
+            fix="select more sessions or patients, or run sessions first",
+        )
+    meta = {"selection": sel.model_dump(), "algorithm": sel.algorithm, "name": sel.name,
+            "refused": refused}  # fmt: skip
+    return store_policy(store, phases, meta, actor)
 
 
 class PretrainJobs:

@@ -35,7 +35,8 @@ TRACKING_GAINS: Final[dict[str, tuple[float, float]]] = {
 """(kp Nm/rad, kv Nm s/rad) of the reference-tracking joints for a 75 kg, 1.75 m patient;
 scaled by mass x height. Order = actuator order (positions 0-3, velocities 4-7)."""
 P_ANKLE_NM_PER_RAD: Final[float] = 600.0
-"""Stiffness of the passive prosthetic ankle (scaled by the patient's gain scale)."""
+"""Stiffness of the passive prosthetic ankle (scaled by the patient's gain scale and by
+Patient.foot_stiffness_scale)."""
 P_ANKLE_NMS_PER_RAD: Final[float] = 2.0
 
 
@@ -55,6 +56,7 @@ class BodyDims:
     p_shank_kg: float
     p_foot_kg: float
     gain_scale: float
+    foot_stiffness_scale: float = 1.0
 
     @property
     def leg_m(self) -> float:
@@ -65,7 +67,8 @@ def body_dims(p: Patient) -> BodyDims:
     """Segment dimensions for a patient (Winter proportions, prosthesis mass scaled by H)."""
     h, m = p.height_m, p.body_mass_kg
     thigh_kg, shank_kg, foot_kg = 0.100 * m, 0.0465 * m, 0.0145 * m
-    p_shank, p_foot = 2.2 * h / 1.75, 0.7 * h / 1.75
+    ps = p.prosthesis_mass_scale
+    p_shank, p_foot = 2.2 * h / 1.75 * ps, 0.7 * h / 1.75 * ps
     hat = m - 2 * thigh_kg - shank_kg - foot_kg - p_shank - p_foot
     return BodyDims(
         thigh_m=0.245 * h,
@@ -80,6 +83,7 @@ def body_dims(p: Patient) -> BodyDims:
         p_shank_kg=p_shank,
         p_foot_kg=p_foot,
         gain_scale=(m * h) / (75.0 * 1.75),
+        foot_stiffness_scale=p.foot_stiffness_scale,
     )
 
 
@@ -100,7 +104,8 @@ def _leg(prefix: str, y: float, d: BodyDims, prosthetic: bool, rgba: str) -> str
     foot_kg = d.p_foot_kg if prosthetic else d.foot_kg
     ankle = (
         f'<joint name="{prefix}ankle" type="hinge" axis="0 -1 0" '
-        f'stiffness="{P_ANKLE_NM_PER_RAD * d.gain_scale:.1f}" damping="{P_ANKLE_NMS_PER_RAD}"/>'
+        f'stiffness="{P_ANKLE_NM_PER_RAD * d.gain_scale * d.foot_stiffness_scale:.1f}" '
+        f'damping="{P_ANKLE_NMS_PER_RAD}"/>'
         if prosthetic
         else f'<joint name="{prefix}ankle" type="hinge" axis="0 -1 0" damping="1"/>'
     )

@@ -1,13 +1,27 @@
-"""Virtual patients: body, cadence, prosthetic side, variability and intact-leg reference.
+"""Virtual patients: body, cadence, prosthetic side, variability, hip strategy, prosthesis.
 
 A Patient is a frozen description; the walker's MJCF is generated from it (sim.model). The
 stride-to-stride variability is bounded: per-cycle hip/knee reference offsets of at most
-MAX_OFFSET_DEG and period jitter of at most MAX_PERIOD_JITTER, since larger hip offsets
-(about 2 deg, SIM_NOTES.md) made the gait chaotic.
+MAX_OFFSET_DEG x variability and period jitter of at most MAX_PERIOD_JITTER x variability,
+since larger hip offsets (about 2 deg, SIM_NOTES.md) made the gait chaotic.
+
+Three kinds of patients:
+
+- PRESETS: six named walkers (unchanged since they were introduced; their sessions are the
+  regression baseline).
+- HARD_CASES: named corners of the population (heavy_slow, light_fast, high_variability,
+  soft_foot_flexed_socket) that the tuner must also handle.
+- generated patients: generate_patient(seed, index) draws one patient of the documented
+  population (POPULATION) from its own generator seeded by (seed, index), so patient i is the
+  same whatever the cohort size. Its name is ``gen<seed>_<index>`` and get_patient resolves
+  such names, so a session spec can name a generated patient like a preset.
+  sim.population.validated_cohort walks every draw and rejects those that do not walk
+  (rules in sim/population.py); reject reasons are reported, never hidden.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, replace
 from typing import Final, Literal
 
@@ -42,12 +56,22 @@ class Patient:
             clock period is 120 / cadence s. The walked stride is about 10 % longer, since
             terminal swing waits for foot contact (measured per preset in docs/sim.md).
         side: prosthetic side, "left" or "right" (mirrors the 3D view; the sim is planar).
-        variability: stride-to-stride variability, 0 (none) to 1 (the bounded maximum).
+        variability: stride-to-stride variability, 0 (none) to 2; 1 gives reference offsets
+            up to MAX_OFFSET_DEG and period jitter up to MAX_PERIOD_JITTER, 2 twice that.
         seed: seed of this patient's stride-to-stride randomness.
         hip_offset_deg: constant offset added to both hip references (deg, flexion +).
         hip_scale: amplitude scale of the hip reference (1 = normal).
         knee_scale: amplitude scale of the intact knee reference.
         ankle_offset_deg: offset of the intact ankle reference (deg, dorsiflexion +).
+        prosthesis_mass_scale: mass (and inertia) of the prosthetic shank and foot relative
+            to the standard device (0.7-1.5; 1 = 2.2 kg + 0.7 kg at 1.75 m).
+        foot_stiffness_scale: stiffness of the passive prosthetic ankle/foot relative to the
+            standard foot (0.5-1.6): a compliance difference on the prosthetic side.
+        socket_flexion_deg: alignment of the socket: a constant flexion offset of the
+            prosthetic thigh reference only (deg, flexion +; -3 to +5).
+        p_hip_swing_flexion_deg: extra prosthetic hip flexion during its swing (deg, 0-10;
+            None = the walker config's value, 5 deg): how much the patient lifts the
+            prosthesis with the hip (a hip strategy).
     """
 
     name: str
@@ -61,18 +85,29 @@ class Patient:
     hip_scale: float = 1.0
     knee_scale: float = 1.0
     ankle_offset_deg: float = 0.0
+    prosthesis_mass_scale: float = 1.0
+    foot_stiffness_scale: float = 1.0
+    socket_flexion_deg: float = 0.0
+    p_hip_swing_flexion_deg: float | None = None
 
     def __post_init__(self) -> None:
+        swing = self.p_hip_swing_flexion_deg
         for field, lo, hi in (
             ("body_mass_kg", 45.0, 130.0),
             ("height_m", 1.45, 2.05),
             ("cadence_steps_per_min", 85.0, 125.0),
-            ("variability", 0.0, 1.0),
+            ("variability", 0.0, 2.0),
             ("hip_offset_deg", -4.0, 4.0),
             ("hip_scale", 0.8, 1.2),
             ("knee_scale", 0.8, 1.2),
             ("ankle_offset_deg", -5.0, 5.0),
+            ("prosthesis_mass_scale", 0.7, 1.5),
+            ("foot_stiffness_scale", 0.5, 1.6),
+            ("socket_flexion_deg", -3.0, 5.0),
+            ("p_hip_swing_flexion_deg", 0.0, 10.0),
         ):
+            if field == "p_hip_swing_flexion_deg" and swing is None:
+                continue
             v = float(getattr(self, field))
             if not (lo <= v <= hi) or not np.isfinite(v):
                 raise PatientError(
@@ -109,19 +144,109 @@ PRESETS: Final[dict[str, Patient]] = {
 }  # fmt: skip
 """Named presets spanning light/heavy, short/tall and slow/fast walkers."""
 
+HARD_CASES: Final[dict[str, Patient]] = {
+    p.name: p
+    for p in (
+        Patient("heavy_slow", body_mass_kg=118.0, height_m=1.80, cadence_steps_per_min=91.0,
+                variability=0.8, seed=11, prosthesis_mass_scale=1.4, hip_scale=0.9),
+        Patient("light_fast", body_mass_kg=51.0, height_m=1.52, cadence_steps_per_min=124.0,
+                side="left", seed=12, prosthesis_mass_scale=0.8, hip_scale=1.1),
+        Patient("high_variability", body_mass_kg=78.0, height_m=1.74,
+                cadence_steps_per_min=106.0, variability=2.0, seed=13, hip_offset_deg=1.0),
+        Patient("soft_foot_flexed_socket", body_mass_kg=88.0, height_m=1.86,
+                cadence_steps_per_min=100.0, seed=14, foot_stiffness_scale=0.55,
+                socket_flexion_deg=4.0, p_hip_swing_flexion_deg=8.0),
+    )
+}  # fmt: skip
+"""Named hard corners of the population: heavy and slow with a heavy device, light and
+fast, twice the maximum preset variability, a soft foot with a flexed socket alignment."""
+
+_GENERATED = re.compile(r"^gen(\d+)_(\d+)$")
+
 
 def get_patient(name: str) -> Patient:
-    """The preset called name; raises UnknownPatientError listing the presets."""
-    try:
+    """The preset or hard case called name, or the generated patient ``gen<seed>_<index>``;
+    raises UnknownPatientError listing the names."""
+    if name in PRESETS:
         return PRESETS[name]
-    except KeyError:
-        raise UnknownPatientError(
-            f"unknown patient preset {name!r}: use one of {', '.join(sorted(PRESETS))}"
-        ) from None
+    if name in HARD_CASES:
+        return HARD_CASES[name]
+    m = _GENERATED.match(name)
+    if m:
+        return generate_patient(int(m.group(1)), int(m.group(2)))
+    raise UnknownPatientError(
+        f"unknown patient preset {name!r}: use one of "
+        f"{', '.join(sorted(PRESETS) + sorted(HARD_CASES))} or gen<seed>_<index>"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Range:
+    """A closed interval [lo, hi] a generated field is drawn from (uniformly), with units."""
+
+    lo: float
+    hi: float
+    unit: str
+    why: str
+
+
+POPULATION: Final[dict[str, Range]] = {
+    "height_m": Range(1.50, 1.95, "m", "adult range of transfemoral users"),
+    "bmi_kg_m2": Range(18.5, 36.0, "kg/m^2", "mass = BMI x height^2, clipped to body_mass_kg"),
+    "body_mass_kg": Range(50.0, 120.0, "kg", "the clip applied to BMI x height^2"),
+    "cadence_steps_per_min": Range(90.0, 125.0, "steps/min", "slow to brisk (nominal clock)"),
+    "variability": Range(0.1, 1.6, "-", "stride-to-stride reference offsets and jitter"),
+    "hip_offset_deg": Range(-3.0, 3.0, "deg", "hip strategy: posture (-4 walked, -6 fell)"),
+    "hip_scale": Range(0.85, 1.15, "-", "hip strategy: range of motion, sets step length"),
+    "knee_scale": Range(0.88, 1.12, "-", "intact knee range of motion"),
+    "ankle_offset_deg": Range(-3.0, 3.0, "deg", "intact ankle posture"),
+    "prosthesis_mass_scale": Range(0.8, 1.4, "-", "light to heavy device"),
+    "foot_stiffness_scale": Range(0.55, 1.5, "-", "prosthetic-side compliance (foot)"),
+    "socket_flexion_deg": Range(-2.0, 4.0, "deg", "prosthetic-side alignment (socket)"),
+    "p_hip_swing_flexion_deg": Range(2.0, 9.0, "deg", "hip strategy: swing hip hiking"),
+}
+"""The generated population: every field drawn independently and uniformly from its range
+(mass through BMI, so that height and mass stay plausible together). Walking speed is not
+drawn: it follows from cadence x step length (hip_scale, height) and is measured by the
+validation walk (sim.population), which also rejects draws that do not walk."""
+
+
+def _draw(rng: np.random.Generator, key: str, digits: int = 3) -> float:
+    r = POPULATION[key]
+    return round(float(rng.uniform(r.lo, r.hi)), digits)
+
+
+def generate_patient(seed: int, index: int) -> Patient:
+    """Patient `index` of population `seed` (name gen<seed>_<index>), independent of the
+    cohort size: drawn from np.random.default_rng([seed, index])."""
+    if seed < 0 or index < 0:
+        raise PatientError(f"generate_patient: seed={seed} and index={index} must be >= 0")
+    rng = np.random.default_rng([seed, index, 10])
+    height = _draw(rng, "height_m")
+    mr = POPULATION["body_mass_kg"]
+    mass = round(float(np.clip(_draw(rng, "bmi_kg_m2") * height**2, mr.lo, mr.hi)), 1)
+    return Patient(
+        name=f"gen{seed}_{index}",
+        body_mass_kg=mass,
+        height_m=height,
+        cadence_steps_per_min=_draw(rng, "cadence_steps_per_min", 1),
+        side="left" if rng.random() < 0.5 else "right",
+        variability=_draw(rng, "variability", 2),
+        seed=int(rng.integers(2**31)),
+        hip_offset_deg=_draw(rng, "hip_offset_deg", 2),
+        hip_scale=_draw(rng, "hip_scale"),
+        knee_scale=_draw(rng, "knee_scale"),
+        ankle_offset_deg=_draw(rng, "ankle_offset_deg", 2),
+        prosthesis_mass_scale=_draw(rng, "prosthesis_mass_scale"),
+        foot_stiffness_scale=_draw(rng, "foot_stiffness_scale"),
+        socket_flexion_deg=_draw(rng, "socket_flexion_deg", 2),
+        p_hip_swing_flexion_deg=_draw(rng, "p_hip_swing_flexion_deg", 2),
+    )
 
 
 def random_patient(rng: np.random.Generator, name: str | None = None) -> Patient:
-    """A random patient inside the ranges that walk (for cohorts)."""
+    """A random patient from narrow sub-ranges of the fields (the first cohort, kept for
+    reproducibility of its results; generate_patient draws the documented population)."""
     height = float(rng.uniform(1.55, 1.95))
     bmi = float(rng.uniform(19.0, 30.0))
     mass = float(np.clip(bmi * height**2, 48.0, 120.0))

@@ -109,8 +109,11 @@ class Walker:
             ankle_offset_deg=patient.ankle_offset_deg + RAMP_ANKLE_PER_DEG * ramp,
         )
         half = TABLE_SIZE // 2
-        bump, bump_d = _swing_bump(self.cfg.p_hip_swing_flexion_deg)
+        swing = patient.p_hip_swing_flexion_deg
+        bump, bump_d = _swing_bump(self.cfg.p_hip_swing_flexion_deg if swing is None else swing)
         p_hip = np.roll(ref.hip, -half) + np.roll(bump, -half)
+        if patient.socket_flexion_deg != 0.0:
+            p_hip = p_hip + patient.socket_flexion_deg * _D2R
         p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
         self._pos = np.stack([ref.hip, ref.knee, ref.ankle, p_hip], axis=1)
         self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, p_hip_d], axis=1)

@@ -50,6 +50,8 @@ _SMALL_PLAN: tuple[tuple[str, float, int], ...] = (
 
 
 _MULTISTARTS = 8
+MAX_LINE_SEARCH = 20
+"""Step halvings per Newton step before the projected (fixed-point) step is taken."""
 _MULTISTART_SEED = 20221
 
 
@@ -63,6 +65,7 @@ def solve_newton(
     tol: float = 1e-10,
     max_iter: int = 60,
     fallback_iter: int | None = None,
+    max_steps: int | None = None,
 ) -> Evaluation:
     """Semismooth Newton on the natural map (see the module docstring).
 
@@ -73,6 +76,10 @@ def solve_newton(
     projected iteration (None: 1000 steps for d > 40, none for d <= 40, where on 1058
     benchmark evaluations and 370 extra 15-sample batches it certified no evaluation that
     the plan and the multistart had missed, yet cost ~1000 steps, 20-60 ms, per failure).
+    max_steps is a budget of Newton steps over all runs (None: no budget). Each step costs
+    at most one Jacobian and MAX_LINE_SEARCH + 1 projections, so the budget bounds the worst
+    case (online updates: PICEConfig.online_step_budget); when it runs out the best point
+    so far is reported, uncertified unless it already was certified.
     """
     d = a.shape[0]
     plan: list[tuple[str, float, int]]
@@ -87,7 +94,11 @@ def solve_newton(
     warm: FloatArray | None = None
     best: Evaluation | None = None
     total = 0
+    budget = math.inf if max_steps is None else float(max_steps)
     for n_try, (start, scale, iters) in enumerate(plan):
+        if total >= budget:
+            break
+        iters = int(min(iters, budget - total))
         if n_try == 0 and d <= 40 and r0 is not None and nullity(r0, k) >= 2:
             # The 2-step fast path pays off when the answer is (nearly) definite: offline
             # warm starts have rank >= k - 1 and it certified 153/169 evaluations; online
@@ -113,21 +124,22 @@ def solve_newton(
             best = ev
         if ev.converged:
             break
-    if best is not None and not best.converged and d <= 40:
+    if best is not None and not best.converged and d <= 40 and total < budget:
         # Multistart from fixed pseudo-random points on the ball's boundary (seeded here:
         # deterministic). The failures of the plan above are mostly batches whose only
         # solutions found have ||r|| = radius; on those, starts H = c GG' with ||H|| =
         # radius certified in 6-20 steps where the plan's starts wandered.
         gen = np.random.default_rng(_MULTISTART_SEED)
         for n_try in range(_MULTISTARTS):
+            if total >= budget:
+                break
             g = gen.standard_normal((k, k))
             s0 = np.zeros(d)
             s0[: k * (k + 1) // 2] = svec(g @ g.T)
             s0 *= radius / max(float(np.linalg.norm(s0)), 1e-300)
             scale = 100.0 if n_try % 2 == 0 else 1000.0
-            r, its, unique = _newton_run(
-                a, b, k, radius, constant, s0, tol, min(20, max_iter), gamma_scale=scale
-            )
+            cap = int(min(20, max_iter, budget - total))
+            r, its, unique = _newton_run(a, b, k, radius, constant, s0, tol, cap, gamma_scale=scale)
             total += its
             ev = _finish(a, b, r, k, radius, constant, total, tol, unique)
             if ev.rel_residual < best.rel_residual:
@@ -136,7 +148,7 @@ def solve_newton(
                 break
     if fallback_iter is None:
         fallback_iter = 0 if d <= 40 else 1000
-    if best is not None and not best.converged and fallback_iter > 0:
+    if best is not None and not best.converged and fallback_iter > 0 and total < budget:
         # Last resort: fixed-step projected iteration (exact projection), which can reach
         # solutions Newton's merit function cannot (nonmonotone A), then a Newton polish.
         r, its = projected_fixed(a, b, k, radius, constant, best.r, tol, fallback_iter)
@@ -145,7 +157,9 @@ def solve_newton(
         ev = _finish(a, b, r, k, radius, constant, total, tol, unique)
         if ev.rel_residual < best.rel_residual:
             best = ev
-    assert best is not None
+    if best is None:  # a zero budget: report the projected warm start, uncertified
+        s0 = np.zeros(d) if r0 is None else np.asarray(r0, dtype=np.float64)
+        best = _finish(a, b, s0, k, radius, constant, 0, tol, False)
     return Evaluation(
         best.r,
         best.H,
@@ -207,7 +221,7 @@ def _newton_run(
         ref = max(hist[-memory:])
         t = 1.0
         accepted = False
-        for _ in range(20):
+        for _ in range(MAX_LINE_SEARCH):
             rn = r + t * step
             yn = m_gam @ rn + gb
             pn, infon = project(yn, k, radius, constant)

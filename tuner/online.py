@@ -10,6 +10,20 @@ discarded. While learning is inactive, actions are greedy (no exploration) and c
 monitored in windows of Nb: learning is reactivated when a full window satisfies neither
 rule (cost no longer provably falling and above the threshold), on a safety reset, or by an
 explicit reactivate(reason).
+
+Two guards on what is deployed (issue 10): an evaluation that is uncertified, or whose
+solution lies on the ||r|| = delta ball edge (tuner.pice.on_ball_edge), does not replace the
+current Q (the batch is discarded, learning stays active). Each online evaluation runs under
+the Newton step budget PICEConfig.online_step_budget, which bounds its worst case.
+
+An early stop can be vetoed: observe(..., in_target=False) says the phase's latest update is
+outside the target set; a rule that fires then is ignored for this batch (recorded in
+last_decision) and the batch is evaluated and the policy improved. Measured on the sim
+(docs/tuning.md): 41 of 51 early stops fired while the phase was out of target, leaving a
+policy that pushes the wrong way deployed.
+
+allow_learning=False gives an offline-only learner: greedy actions, no policy update and no
+reactivation ever (PICE Fig. 4b: deploying offline policies alone).
 """
 
 from __future__ import annotations
@@ -20,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tuner.boxqp import BoxQPPolicy
-from tuner.pice import PICEConfig, Transitions, TunerInputError, evaluate, r_of
+from tuner.pice import PICEConfig, Transitions, TunerInputError, evaluate, on_ball_edge, r_of
 from tuner.rules import early_stop
 
 FloatArray = NDArray[np.float64]
@@ -37,6 +51,7 @@ class OnlinePICE:
         H: optional initial Q matrix (for example an offline result's H); zero (policy
             u = 0) by default.
         constant: constant term of the initial Q.
+        allow_learning: False for an offline-only learner (never updates or reactivates).
     """
 
     def __init__(
@@ -45,6 +60,7 @@ class OnlinePICE:
         rng: np.random.Generator | None = None,
         H: ArrayLike | None = None,
         constant: float = 0.0,
+        allow_learning: bool = True,
     ) -> None:
         self.config = config or PICEConfig()
         self.rng = rng if rng is not None else np.random.default_rng(0)
@@ -55,8 +71,11 @@ class OnlinePICE:
                 f"OnlinePICE H: need a finite symmetric ({k}, {k}) matrix, got shape {h.shape}"
             )
         self._set_q(h, float(constant))
-        self.learning_active = True
+        self.allow_learning = bool(allow_learning)
+        self.learning_active = self.allow_learning
         self.policy_updates = 0
+        self.vetoed_stops = 0
+        self.refused_updates = 0
         self.last_decision: str | None = None
         self._buf: list[tuple[FloatArray, FloatArray, float, FloatArray]] = []
         self._buf_reset = False
@@ -86,12 +105,20 @@ class OnlinePICE:
         return u
 
     def observe(
-        self, x: ArrayLike, u: ArrayLike, g: float, x_next: ArrayLike, safety_reset: bool = False
+        self,
+        x: ArrayLike,
+        u: ArrayLike,
+        g: float,
+        x_next: ArrayLike,
+        safety_reset: bool = False,
+        in_target: bool | None = None,
     ) -> bool:
         """Record one sample; returns True when a policy update happened at this call.
 
         safety_reset marks a sample whose update hit the safety bound (parameters reset):
         the slope rule then does not apply to its batch, and inactive learning restarts.
+        in_target: whether x_next (the latest update) lies in the target set; False vetoes
+        an early stop at the end of this batch (None: no veto, the paper's rules alone).
         """
         xv, xn = self._state(x, "x"), self._state(x_next, "x_next")
         uv = np.asarray(u, dtype=np.float64)
@@ -99,6 +126,8 @@ class OnlinePICE:
             raise TunerInputError(f"u must be finite with shape ({self.config.n_action},)")
         if not np.isfinite(g):
             raise TunerInputError("g (stage cost) must be finite")
+        if not self.allow_learning:
+            return False
         if not self.learning_active:
             self._monitor.append(float(g))
             if safety_reset:
@@ -132,7 +161,12 @@ class OnlinePICE:
             self.config.early_stop_confidence,
             had_reset=had_reset,
         )
-        if es.stop:
+        if es.stop and in_target is False:
+            self.vetoed_stops += 1
+            self.last_decision = (
+                f"early stop ({es.reason}) ignored: the latest update is outside the target set"
+            )
+        elif es.stop:
             self.learning_active = False
             self._monitor = []
             if es.reason == "slope":
@@ -144,11 +178,26 @@ class OnlinePICE:
                     f"deactivated: mean cost {es.mean_cost:.4g} < {self.config.early_stop_cost}"
                 )
             return False
-        ev = evaluate(batch, self._policy, self.config, r0=r_of(self.H, self.constant, True))
+        ev = evaluate(
+            batch,
+            self._policy,
+            self.config,
+            r0=r_of(self.H, self.constant, True),
+            max_steps=self.config.online_step_budget,
+            prox=self.config.online_prox,
+        )
         if not ev.converged:
+            self.refused_updates += 1
             self.last_decision = (
                 f"update skipped: evaluation not certified (relative natural residual "
-                f"{ev.rel_residual:.2e})"
+                f"{ev.rel_residual:.2e} after {ev.iterations} steps)"
+            )
+            return False
+        if on_ball_edge(ev.r, self.config.ball_radius):
+            self.refused_updates += 1
+            self.last_decision = (
+                f"update skipped: evaluation on the ||H|| = {self.config.ball_radius:g} ball "
+                "edge (the bound, not the data, decided it)"
             )
             return False
         self._set_q(ev.H, ev.constant)
@@ -156,7 +205,10 @@ class OnlinePICE:
         return True
 
     def reactivate(self, reason: str) -> None:
-        """Turn online learning back on (fresh batch), recording why."""
+        """Turn online learning back on (fresh batch), recording why (never offline-only)."""
+        if not self.allow_learning:
+            self.last_decision = f"reactivation refused (offline-only policy): {reason}"
+            return
         self.learning_active = True
         self._buf, self._buf_reset, self._monitor = [], False, []
         self.last_decision = f"reactivated: {reason}"
@@ -169,7 +221,10 @@ class OnlinePICE:
             "H": self.H.tolist(),
             "constant": self.constant,
             "learning_active": self.learning_active,
+            "allow_learning": self.allow_learning,
             "policy_updates": self.policy_updates,
+            "vetoed_stops": self.vetoed_stops,
+            "refused_updates": self.refused_updates,
             "last_decision": self.last_decision,
             "buffer": [[s[0].tolist(), s[1].tolist(), s[2], s[3].tolist()] for s in self._buf],
             "buffer_had_reset": self._buf_reset,
@@ -191,9 +246,17 @@ class OnlinePICE:
             bitgen = getattr(np.random, str(d["rng"]["bit_generator"]))(0)
             bitgen.state = d["rng"]
             rng = np.random.Generator(bitgen)
-        obj = cls(PICEConfig(**d["config"]), rng=rng, H=d["H"], constant=float(d["constant"]))
+        obj = cls(
+            PICEConfig(**d["config"]),
+            rng=rng,
+            H=d["H"],
+            constant=float(d["constant"]),
+            allow_learning=bool(d.get("allow_learning", True)),
+        )
         obj.learning_active = bool(d["learning_active"])
         obj.policy_updates = int(d["policy_updates"])
+        obj.vetoed_stops = int(d.get("vetoed_stops", 0))
+        obj.refused_updates = int(d.get("refused_updates", 0))
         obj.last_decision = d["last_decision"]
         obj._buf = [
             (

@@ -56,6 +56,10 @@ class PICEConfig:
         early_stop_cost: mean stage cost below which online learning stops (0.043).
         early_stop_confidence: confidence level of the slope interval (0.95).
         projected_max_iter: iteration cap of the projected solver.
+        online_step_budget: Newton steps (over all runs of tuner.newton.solve_newton) one
+            online evaluation may take; bounds an online update's worst case (about 3 ms on
+            the benchmark machine, benchmarks/bench_tuner.py). An evaluation that runs out
+            is uncertified and not deployed. None: no budget. Offline training has none.
     """
 
     n_state: int = 2
@@ -72,6 +76,8 @@ class PICEConfig:
     early_stop_cost: float = 0.043
     early_stop_confidence: float = 0.95
     projected_max_iter: int = 200_000
+    online_step_budget: int | None = 40
+    online_prox: float = 0.01
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
@@ -162,10 +168,17 @@ def evaluate(
     config: PICEConfig,
     r0: FloatArray | None = None,
     solver: str | None = None,
+    max_steps: int | None = None,
+    prox: float = 0.0,
 ) -> Evaluation:
     """Evaluate `policy` on `data` (off- or on-policy) with the configured solver.
 
     r0 (a warm start) may carry the constant or not; it is adapted to the layout used.
+    max_steps: Newton step budget (tuner.newton.solve_newton), None for none.
+    prox: weight of a proximal term towards r0 (relative to ||A_hat||): the inequality is
+        solved for A_hat + mu I and b_hat + mu r0 with mu = prox ||A_hat||_2, so directions
+        the batch does not determine stay at the previous Q instead of running to the ball
+        edge (see PICEConfig.online_prox). 0 (default) is the paper's evaluation.
     """
     use_c = config.uses_constant(len(data))
     a, b = lstd_system(
@@ -174,6 +187,10 @@ def evaluate(
     if r0 is not None and r0.shape[0] != b.shape[0]:
         r0 = np.append(r0, 0.0) if use_c else r0[:-1]
     kind = solver or config.solver
+    if prox > 0.0 and r0 is not None:
+        mu = prox * float(np.linalg.norm(a, 2))
+        a = a + mu * np.eye(a.shape[0])
+        b = b + mu * r0
     if kind == "lstsq":
         return solve_lstsq(a, b, config.k, use_c)
     if kind == "projected":
@@ -187,7 +204,23 @@ def evaluate(
             config.eval_tol,
             config.projected_max_iter,
         )
-    return solve_newton(a, b, config.k, config.ball_radius, use_c, r0, config.eval_tol)
+    return solve_newton(
+        a, b, config.k, config.ball_radius, use_c, r0, config.eval_tol, max_steps=max_steps
+    )
+
+
+BALL_EDGE_REL: float = 1e-6
+"""An evaluation with ||r|| >= (1 - BALL_EDGE_REL) delta ends on the ball edge."""
+
+
+def on_ball_edge(r: ArrayLike, radius: float) -> bool:
+    """Whether a solution r lies on the boundary ||r|| = delta of the trust ball.
+
+    There the ball constraint, not the data, fixed the answer: 40 of 360 online benchmark
+    evaluations ended there with ||H|| = 100 where a typical ||H|| is 3-5 (issue 10), and
+    their greedy policies push actions to the box corners. Such Q matrices are not deployed.
+    """
+    return bool(np.linalg.norm(np.asarray(r, dtype=np.float64)) >= (1.0 - BALL_EDGE_REL) * radius)
 
 
 def r_of(h: ArrayLike, constant: float, use_constant: bool) -> FloatArray:
@@ -291,6 +324,7 @@ __all__ = [
     "TunerInputError",
     "evaluate",
     "n_basis",
+    "on_ball_edge",
     "policy_iteration",
     "r_of",
     "train_offline",

@@ -16,7 +16,7 @@ from app.session.observe import Observation
 from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
 from plant.types import PHASES, ImpedanceParams
 from tuner.costs import action_to_delta, delta_to_action
-from tuner.rules import safety_violation
+from tuner.rules import in_target, safety_violation
 
 if TYPE_CHECKING:
     from app.session.engine import SessionEngine
@@ -37,7 +37,7 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
         x = t.state(pe, te, obs.harmonic_error_deg[i])
         xs[t.name] = x
-        step.policy_updated[t.name] = learn(t, x, step, reset)
+        step.policy_updated[t.name] = learn(t, x, step, reset, in_target(pe, te))
         if t.record_errors(pe, te):
             step.events.append(
                 ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
@@ -76,9 +76,11 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
             )
     else:
         new = cur.copy()
+        lo, hi = engine.bounds.arrays()
         for i, t in enumerate(engine.tuners):
             new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-        lo, hi = engine.bounds.arrays()
+            if t.learner is not None and t.learner.learning_active and not t.success:
+                new[i] = reflect(new[i], lo[i], hi[i])
         new = np.clip(new, lo, hi)
     for i, t in enumerate(engine.tuners):
         on_policy = not reset and t.tune and t.learner is not None and not t.success
@@ -102,8 +104,27 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
     return step
 
 
-def learn(t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool:
-    """Complete the pending transition with x'; feed it to the learner when on-policy."""
+def reflect(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Reflect values that leave [lo, hi] back inward by their excess (then clamp).
+
+    Used for phases still learning: a clamped step is recorded as "no change" for that
+    parameter, and exploration noise (SD 0.3) almost never reverses a saturated action, so
+    a clamped policy stays parked at the bound (docs/tuning.md). A reflected step is a real
+    move, recorded as the action actually taken.
+    """
+    out = np.where(v > hi, 2.0 * hi - v, v)
+    out = np.where(out < lo, 2.0 * lo - out, out)
+    return np.asarray(np.clip(out, lo, hi), dtype=np.float64)
+
+
+def learn(
+    t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool, hit: bool | None = None
+) -> bool:
+    """Complete the pending transition with x'; feed it to the learner when on-policy.
+
+    hit: whether this update (x) is in the target set; False vetoes an early stop at the
+    end of the learner's batch (tuner.online.OnlinePICE.observe).
+    """
     p = t.pending
     if p is None:
         return False
@@ -118,7 +139,11 @@ def learn(t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool
     if not (p.on_policy and t.learner is not None and t.tune):
         return False
     was_active = t.learner.learning_active
-    updated = bool(t.learner.observe(np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset))
+    updated = bool(
+        t.learner.observe(
+            np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset, in_target=hit
+        )
+    )
     if updated:
         step.events.append(
             ("policy_update", t.name, f"{t.name} policy update {t.learner.policy_updates}")

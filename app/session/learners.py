@@ -78,7 +78,7 @@ def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], di
             elif opt.initial_policy == "pretrained":
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
-            learner = OnlinePICE(cfg, rng=rng, H=h, constant=const)
+            learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
         tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale))
     return tuners, {}
 

@@ -141,14 +141,16 @@ class SessionManager:
                     fix="choose values inside the ranges shown",
                 )
         if isinstance(s.plant, SimPlantSpec):
-            from sim.patients import PRESETS
+            from sim.patients import PRESETS, UnknownPatientError, get_patient
 
-            if s.plant.preset not in PRESETS:
+            try:
+                get_patient(s.plant.preset)  # a preset, a hard case or gen<seed>_<index>
+            except UnknownPatientError:
                 raise InvalidInputError(
                     f"unknown sim patient preset {s.plant.preset!r}",
                     field="plant.preset",
                     fix=f"use one of {', '.join(PRESETS)}",
-                )
+                ) from None
         for name in s.tuned_phases():
             opt = s.phase(name)
             if opt.initial_policy == "pretrained" and opt.policy_id:

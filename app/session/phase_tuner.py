@@ -39,7 +39,13 @@ class Learner(Protocol):
     def greedy(self, x: FloatArray) -> FloatArray: ...
 
     def observe(
-        self, x: FloatArray, u: FloatArray, g: float, x_next: FloatArray, safety_reset: bool = ...
+        self,
+        x: FloatArray,
+        u: FloatArray,
+        g: float,
+        x_next: FloatArray,
+        safety_reset: bool = ...,
+        in_target: bool | None = ...,
     ) -> bool: ...
 
     def reactivate(self, reason: str) -> None: ...

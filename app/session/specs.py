@@ -48,6 +48,11 @@ class PhaseOptions(BaseModel):
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = None
+    online: bool = Field(
+        default=True,
+        description="False: offline-only, the initial policy is deployed and never updated "
+        "online (PICE Fig. 4b).",
+    )
     action_scale: tuple[float, float, float] | None = Field(
         default=None,
         description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "

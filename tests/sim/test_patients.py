@@ -35,7 +35,7 @@ def test_unknown_preset_lists_the_presets() -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("body_mass_kg", 300.0), ("height_m", 1.0), ("variability", 1.5), ("hip_offset_deg", 9.0)],
+    [("body_mass_kg", 300.0), ("height_m", 1.0), ("variability", 2.5), ("hip_offset_deg", 9.0)],
 )
 def test_out_of_range_fields_are_refused_by_name(field: str, value: float) -> None:
     with pytest.raises(PatientError, match=f"Patient.{field}="):
@@ -48,4 +48,4 @@ def test_cohort_is_reproducible_and_valid() -> None:
     assert len({p.name for p in a}) == 8
     assert cohort(8, seed=6) != a
     p = random_patient(np.random.default_rng(1))
-    assert 1.45 <= p.height_m <= 2.05 and 0.0 <= p.variability <= 1.0
+    assert 1.45 <= p.height_m <= 2.05 and 0.0 <= p.variability <= 2.0
