@@ -17,6 +17,7 @@ COMMANDS: tuple[str, ...] = (
     "app.demo",  # kneetune demo
     "app.datacli",  # kneetune export / import / record / pretrain
     "app.device.cli",  # kneetune device-emulator
+    "app.cohort",  # kneetune cohort
 )
 
 

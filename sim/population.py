@@ -93,18 +93,17 @@ def validate(
         else:
             ramps[mode] = tuple(round(float(v), 2) for v in e)
 
-        def fail(rule: str, detail: str, mode: str = mode) -> Validation:
-            return Validation(patient, False, f"{rule} in {mode}: {detail}", speed, cad, cv, err,
-                              cycles, ramps)  # fmt: skip
-
+        why = None
         if falls:
-            return fail("fall", f"{falls} fall(s) in {cycles} cycles")
-        if flagged > MAX_FLAGGED_FRACTION * cycles:
-            return fail("flagged", f"{flagged} of {cycles} cycles flagged")
-        if mode == "level" and not np.all(np.abs(e) <= SAFETY_MARGIN_DEG):
-            return fail("safety", f"start peak errors {np.round(e, 1).tolist()} deg")
-        if mode == "level" and not (SPEED_RANGE_M_S[0] <= speed <= SPEED_RANGE_M_S[1]):
-            return fail("speed", f"{speed:.2f} m/s")
+            why = f"fall in {mode}: {falls} fall(s) in {cycles} cycles"
+        elif flagged > MAX_FLAGGED_FRACTION * cycles:
+            why = f"flagged in {mode}: {flagged} of {cycles} cycles flagged"
+        elif mode == "level" and not np.all(np.abs(e) <= SAFETY_MARGIN_DEG):
+            why = f"safety in {mode}: start peak errors {np.round(e, 1).tolist()} deg"
+        elif mode == "level" and not (SPEED_RANGE_M_S[0] <= speed <= SPEED_RANGE_M_S[1]):
+            why = f"speed in {mode}: {speed:.2f} m/s"
+        if why is not None:
+            return Validation(patient, False, why, speed, cad, cv, err, cycles, ramps)
     return Validation(patient, True, None, speed, cad, cv, err, cycles, ramps)
 
 
