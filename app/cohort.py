@@ -85,6 +85,7 @@ def run_trial(
     features: str = "time",
     online: bool = True,
     phase_starts: dict[str, str] | None = None,
+    spec_options: dict[str, Any] | None = None,
 ) -> Trial:
     """Run one full sim session on a fresh virtual patient `preset` (any get_patient name).
 
@@ -114,6 +115,7 @@ def run_trial(
             "phases": phases,
             "max_updates": max_updates,
             "seed": seed,
+            **(spec_options or {}),
         },
         "cohort",
     )
@@ -169,9 +171,7 @@ def compare_starts(
 
 
 def _pretrain_sessions(manager: SessionManager, session_ids: list[str]) -> str:
-    return pretrain(
-        manager.store, {"session_ids": session_ids, "mode": "level", "name": "cohort"}
-    )
+    return pretrain(manager.store, {"session_ids": session_ids, "mode": "level", "name": "cohort"})
 
 
 # ------------------------------------------------------------------------- tasks
@@ -276,6 +276,7 @@ def _trial_task(task: Task) -> dict[str, Any]:
                 task["features"],
                 task.get("online", True),
                 starts,
+                task.get("spec_options"),
             )
             return _trial_result(store, t, task, starts)
         finally:
@@ -310,6 +311,7 @@ def _trial_result(store: Any, t: Trial, task: Task, starts: dict[str, str]) -> d
         "first_success_update": first,
         "initial_policy": starts,
         "refused_updates": sum(int(v.get("refused_updates", 0)) for v in learners.values()),
+        "refused_uncertified": sum(int(v.get("refused_uncertified", 0)) for v in learners.values()),
         "vetoed_stops": sum(int(v.get("vetoed_stops", 0)) for v in learners.values()),
         "safety_resets": sum(e["kind"] == "safety_reset" for e in events),
         "final_error": {
@@ -416,6 +418,7 @@ class CohortConfig:
     fig8: int = 0
     validation_cycles: int = 20
     progress: bool = True
+    spec_options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         bad = [a for a in self.arms if a not in ARMS]
@@ -510,6 +513,7 @@ class CohortRun:
             "initial": initial,
             "max_updates": c.max_updates,
             "features": c.features,
+            **({"spec_options": c.spec_options} if c.spec_options else {}),
             **kw,
         }
 
@@ -645,8 +649,9 @@ def summarise(trials: list[dict[str, Any]], limit: int = 135) -> dict[str, Any]:
         "phases_needing_policy_updates": round(
             statistics.fmean(len(t["phases_policy_updated"]) for t in trials), 3
         ),
-        "success_without_policy_updates": sum(t["success"] and t["policy_updates"] == 0
-                                              for t in trials),  # fmt: skip
+        "success_without_policy_updates": sum(
+            t["success"] and t["policy_updates"] == 0 for t in trials
+        ),  # fmt: skip
         "policy_updates_mean": round(statistics.fmean(t["policy_updates"] for t in trials), 2),
         "safety_resets_mean": round(statistics.fmean(t["safety_resets"] for t in trials), 2),
     }
@@ -733,8 +738,10 @@ def markdown(report: dict[str, Any]) -> str:
                   "| mode | n | success | median updates | success w/o policy updates |",
                   "|---|---|---|---|---|"]  # fmt: skip
         for r in report["fig8"]:
-            lines.append(f"| {r['mode']} | {r['n']} | {100 * r['success_rate']:.1f} % | "
-                         f"{r['median_updates']:g} | {r['success_without_policy_updates']} |")
+            lines.append(
+                f"| {r['mode']} | {r['n']} | {100 * r['success_rate']:.1f} % | "
+                f"{r['median_updates']:g} | {r['success_without_policy_updates']} |"
+            )
     rej = report["cohort"]["rejected"]
     if rej:
         lines += ["", "## Rejected draws", ""] + [f"- {v['name']}: {v['reason']}" for v in rej]
@@ -811,6 +818,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--fig4b", type=int, default=0, help="patients for the Fig. 4b protocol")
     p.add_argument("--fig8", type=int, default=0, help="patients for the Fig. 8 protocol")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--spec",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra session spec field for every trial (e.g. timing=cycle)",
+    )
     p.set_defaults(func=main)
 
 
@@ -830,6 +844,7 @@ def config_from_args(args: argparse.Namespace) -> CohortConfig:
         fig4b=args.fig4b,
         fig8=args.fig8,
         progress=not args.quiet,
+        spec_options=dict(kv.split("=", 1) for kv in args.spec),
     )
 
 

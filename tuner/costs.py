@@ -51,6 +51,31 @@ def default_scaling(phase_name: str) -> PhaseScaling:
     return PhaseScaling()
 
 
+RANGE_STEPS = 30
+"""Full normalised steps that cross a parameter's range under range_scaling."""
+
+
+def range_scaling(
+    phase_name: str, lower: ArrayLike, upper: ArrayLike, steps: int = RANGE_STEPS
+) -> PhaseScaling:
+    """The paper's scaling, with the K and C steps widened to (upper - lower) / steps where
+    that is larger (theta_e keeps the paper's step).
+
+    Why (docs/tuning.md): with the paper's 0.05 Nm/deg and 0.0005 Nm s/deg, crossing the
+    sim's declared K and C ranges takes 80-380 full steps, so within 135 updates only
+    theta_e moves; theta_e shifts peak angles but not peak times, and the timing errors
+    that only K and C can move (SWE: damping delays the minimum) were out of reach.
+    lower/upper: (K Nm/deg, theta_e deg, C Nm s/deg) bounds of the phase.
+    """
+    base = default_scaling(phase_name)
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo) or steps < 1:
+        raise ValueError("range_scaling: lower/upper must be (3,) with upper > lower; steps >= 1")
+    span = (hi - lo) / steps
+    act = (max(base.action[0], float(span[0])), base.action[1], max(base.action[2], float(span[2])))
+    return PhaseScaling(base.peak_deg, base.duration_frac, act)
+
+
 def _default_rs() -> FloatArray:
     return np.diag([1.0, 0.5])
 

@@ -76,6 +76,7 @@ class OnlinePICE:
         self.policy_updates = 0
         self.vetoed_stops = 0
         self.refused_updates = 0
+        self.refused_uncertified = 0
         self.last_decision: str | None = None
         self._buf: list[tuple[FloatArray, FloatArray, float, FloatArray]] = []
         self._buf_reset = False
@@ -188,6 +189,7 @@ class OnlinePICE:
         )
         if not ev.converged:
             self.refused_updates += 1
+            self.refused_uncertified += 1
             self.last_decision = (
                 f"update skipped: evaluation not certified (relative natural residual "
                 f"{ev.rel_residual:.2e} after {ev.iterations} steps)"
@@ -225,6 +227,7 @@ class OnlinePICE:
             "policy_updates": self.policy_updates,
             "vetoed_stops": self.vetoed_stops,
             "refused_updates": self.refused_updates,
+            "refused_uncertified": self.refused_uncertified,
             "last_decision": self.last_decision,
             "buffer": [[s[0].tolist(), s[1].tolist(), s[2], s[3].tolist()] for s in self._buf],
             "buffer_had_reset": self._buf_reset,
@@ -257,6 +260,7 @@ class OnlinePICE:
         obj.policy_updates = int(d["policy_updates"])
         obj.vetoed_stops = int(d.get("vetoed_stops", 0))
         obj.refused_updates = int(d.get("refused_updates", 0))
+        obj.refused_uncertified = int(d.get("refused_uncertified", 0))
         obj.last_decision = d["last_decision"]
         obj._buf = [
             (

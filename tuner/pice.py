@@ -60,6 +60,13 @@ class PICEConfig:
             online evaluation may take; bounds an online update's worst case (about 3 ms on
             the benchmark machine, benchmarks/bench_tuner.py). An evaluation that runs out
             is uncertified and not deployed. None: no budget. Offline training has none.
+        online_prox: proximal weight of an online evaluation towards the current Q (see
+            evaluate). On the sim's 15-sample batches without it, 8 of 8 STF and STE
+            evaluations of a session ended on the ball edge; with 0.01, none (docs/tuning.md).
+        offline_prox: the same in offline policy iteration, towards the previous iterate
+            (none at the first): at a fixed point r_i = r_(i-1) the term vanishes, so a
+            converged result solves the paper's inequality exactly. Default 0: offline
+            buffers of the cohort (thousands of samples) did not end on the ball edge.
     """
 
     n_state: int = 2
@@ -76,8 +83,9 @@ class PICEConfig:
     early_stop_cost: float = 0.043
     early_stop_confidence: float = 0.95
     projected_max_iter: int = 200_000
-    online_step_budget: int | None = 40
+    online_step_budget: int | None = 24
     online_prox: float = 0.01
+    offline_prox: float = 0.0
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
@@ -284,8 +292,9 @@ def policy_iteration(
     change = float("inf")
     h = np.zeros((config.k, config.k))
     const = 0.0
+    prox = config.offline_prox if (solver or config.solver) != "lstsq" else 0.0
     for _ in range(config.max_policy_iterations):
-        ev = evaluate(data, pol, config, r0=r_prev, solver=solver)
+        ev = evaluate(data, pol, config, r0=r_prev, solver=solver, prox=prox)
         evals.append(ev)
         h, const = ev.H, ev.constant
         pol = BoxQPPolicy(h, config.n_state)

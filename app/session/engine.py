@@ -70,7 +70,7 @@ class SessionEngine:
             self.k = 0
             self.params = self.safe
             self.proposed: ImpedanceParams | None = None
-            self.tuners, self.rngs = make_learners(store, spec)
+            self.tuners, self.rngs = make_learners(store, spec, self.bounds)
             self.bad_walks = 0
         else:
             self.k = int(resume["k"])
@@ -78,7 +78,7 @@ class SessionEngine:
             prop = resume.get("proposed")
             self.proposed = None if prop is None else ImpedanceParams.from_mapping(prop)
             self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
-            self.tuners, self.rngs = restore_learners(spec, resume["phases"])
+            self.tuners, self.rngs = restore_learners(spec, resume["phases"], self.bounds)
             self.bad_walks = int(resume.get("bad_walks", 0))
 
     # -- state helpers ----------------------------------------------------------------
@@ -296,7 +296,7 @@ class SessionEngine:
 
     # -- one impedance update ---------------------------------------------------------------
     def _update(self, cycles: list[GaitCycle], ends: list[float]) -> str | None:
-        obs = observe(cycles, self.targets)
+        obs = observe(cycles, self.targets, self.spec.timing)
         if obs is None:
             self.bad_walks += 1
             self._event(

@@ -15,7 +15,7 @@ from app.errors import InvalidInputError
 from app.session.phase_tuner import N_HARMONICS, PhaseTuner
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
-from plant.types import PHASES
+from plant.types import PHASES, ParamBounds
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
 
@@ -62,8 +62,19 @@ def pretrained_h(store: Store, policy_id: str, phase: str, features: str) -> tup
     return entry["H"], float(entry.get("constant", 0.0))
 
 
-def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], dict[str, Any]]:
-    """Fresh phase tuners for a new session (learner per tuned phase)."""
+def phase_bounds(spec: SessionSpec, bounds: ParamBounds | None, i: int) -> tuple[Any, Any] | None:
+    """(lower, upper) of phase i when the spec scales actions to the plant's ranges."""
+    if bounds is None or spec.action_scaling != "range":
+        return None
+    lo, hi = bounds.arrays()
+    return lo[i], hi[i]
+
+
+def make_learners(
+    store: Store, spec: SessionSpec, bounds: ParamBounds | None = None
+) -> tuple[list[PhaseTuner], dict[str, Any]]:
+    """Fresh phase tuners for a new session (learner per tuned phase); bounds are the
+    plant's (used for range-scaled actions, SessionSpec.action_scaling)."""
     tuners = []
     for i, name in enumerate(PHASES):
         opt = spec.phase(name)
@@ -79,20 +90,27 @@ def make_learners(store: Store, spec: SessionSpec) -> tuple[list[PhaseTuner], di
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
-        tuners.append(PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale))
+        tuners.append(
+            PhaseTuner.build(
+                name, opt.tune, opt.features, learner, opt.action_scale,
+                phase_bounds(spec, bounds, i),
+            )
+        )  # fmt: skip
     return tuners, {}
 
 
 def restore_learners(
-    spec: SessionSpec, phases: dict[str, Any]
+    spec: SessionSpec, phases: dict[str, Any], bounds: ParamBounds | None = None
 ) -> tuple[list[PhaseTuner], dict[str, Any]]:
     """Phase tuners rebuilt from a stored engine snapshot (crash resume)."""
     tuners = []
-    for name in PHASES:
+    for i, name in enumerate(PHASES):
         opt = spec.phase(name)
         d = phases[name]
         learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
-        t = PhaseTuner.build(name, opt.tune, opt.features, learner, opt.action_scale)
+        t = PhaseTuner.build(
+            name, opt.tune, opt.features, learner, opt.action_scale, phase_bounds(spec, bounds, i)
+        )
         t.load_state(d)
         tuners.append(t)
     return tuners, {}

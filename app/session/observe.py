@@ -5,6 +5,15 @@ uses 4 per update). Harmonic features (Cetindag et al. 2024) are the Fourier coe
 each phase's segment of the knee curve, resampled onto [0, 1), minus those of the target
 curve's segment; averaged likewise. Cycles with flags, or whose features cannot be computed,
 are left out.
+
+Timing (SessionSpec.timing): "cycle" measures each peak time as a fraction of the cycle,
+as the paper does. "stance_swing" (default) first maps the cycle piecewise linearly so that
+the cycle's own toe-off (its first SWF sample) falls at REFERENCE_TOE_OFF_FRAC: a peak in
+stance keeps its fraction of stance, a peak in swing its fraction of swing. The
+stance/swing split is set by the person (hip strategy, step length, body), not by the knee
+impedance: it varied from 53 % to 64 % of the cycle over 16 generated patients at the same
+parameters, and shifted the STE and SWF peak times by as much as the +-3 % target, so those
+timing targets could not be met by tuning (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -28,6 +37,9 @@ from tuner.normative import NormativeCurve, reference_phase_labels, target_time_
 
 FloatArray = NDArray[np.float64]
 SEGMENT_POINTS = 64
+REFERENCE_TOE_OFF_FRAC = 0.583
+"""Toe-off (FSM STE -> SWF) as a fraction of the cycle on the default patient at the
+near-target set, where every peak time lies within 2 % of its target (30 cycles)."""
 
 
 @dataclass(frozen=True)
@@ -66,8 +78,29 @@ def _segment_harmonics(angle_deg: FloatArray, phase: NDArray[np.integer]) -> Flo
     return out
 
 
-def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None:
-    """Averaged features of the usable cycles, or None when no cycle is usable."""
+def stance_swing_times(
+    peak_time_frac: FloatArray, toe_off_frac: float, reference: float = REFERENCE_TOE_OFF_FRAC
+) -> FloatArray:
+    """Peak times mapped so that toe_off_frac falls at the reference toe-off (see module)."""
+    f = np.asarray(peak_time_frac, dtype=np.float64)
+    to = min(max(float(toe_off_frac), 1e-3), 1.0 - 1e-3)
+    return np.where(f < to, f * reference / to, reference + (f - to) * (1 - reference) / (1 - to))
+
+
+def _toe_off_frac(c: GaitCycle) -> float:
+    ph = np.asarray(c.phase)
+    i = int(np.argmax(ph == 2))
+    t = np.asarray(c.t_s, dtype=np.float64)
+    return float((t[i] - t[0]) / c.duration_s)
+
+
+def observe(
+    cycles: Sequence[GaitCycle], targets: Targets, timing: str = "cycle"
+) -> Observation | None:
+    """Averaged features of the usable cycles, or None when no cycle is usable.
+
+    timing: "cycle" or "stance_swing" (see the module docstring).
+    """
     feats: list[TimeFeatures] = []
     harm: list[FloatArray] = []
     for c in cycles:
@@ -80,6 +113,10 @@ def observe(cycles: Sequence[GaitCycle], targets: Targets) -> Observation | None
             continue
         if not (np.all(np.isfinite(f.peak_angle_deg)) and np.all(np.isfinite(h))):
             continue
+        if timing == "stance_swing":
+            f = TimeFeatures(
+                f.peak_angle_deg, stance_swing_times(f.peak_time_frac, _toe_off_frac(c))
+            )
         feats.append(f)
         harm.append(h)
     if not feats:

@@ -14,7 +14,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.errors import InvalidInputError
-from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_state, stage_cost
+from tuner.costs import (
+    CostWeights,
+    PhaseScaling,
+    default_scaling,
+    normalised_state,
+    range_scaling,
+    stage_cost,
+)
 from tuner.rules import in_target, is_success
 
 FloatArray = NDArray[np.float64]
@@ -89,7 +96,10 @@ class PhaseTuner:
         features: str,
         learner: Learner | None,
         action_scale: tuple[float, float, float] | None = None,
+        bounds: tuple[Any, Any] | None = None,
     ) -> PhaseTuner:
+        """bounds: (lower, upper) of this phase's (K, theta_e, C); given, the action scale
+        is tuner.costs.range_scaling of them (unless action_scale names one)."""
         if features not in ("time", "harmonic"):
             raise InvalidInputError(
                 f"{name}: unknown features {features!r}",
@@ -98,7 +108,7 @@ class PhaseTuner:
             )
         n_state = 2 if features == "time" else 2 * N_HARMONICS + 1
         weights = None if n_state == 2 else CostWeights(rs=np.eye(n_state) / n_state)
-        scaling = default_scaling(name)
+        scaling = default_scaling(name) if bounds is None else range_scaling(name, *bounds)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
         return cls(name, tune, features, learner, scaling, weights)

@@ -82,6 +82,16 @@ class SessionSpec(BaseModel):
     seed: int = Field(default=0, ge=0, lt=2**63)
     cycles_per_update: int = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
+    action_scaling: Literal["range", "paper"] = Field(
+        default="range",
+        description="range: K and C steps widened to 1/30 of the plant's range "
+        "(tuner.costs.range_scaling); paper: the paper's fixed steps (docs/tuning.md).",
+    )
+    timing: Literal["stance_swing", "cycle"] = Field(
+        default="stance_swing",
+        description="stance_swing: peak times normalised to the reference stance/swing split "
+        "(app.session.observe); cycle: plain fractions of the cycle, as in the paper.",
+    )
 
     @field_validator("phases")
     @classmethod

@@ -47,11 +47,12 @@ def test_kill_then_resume_loses_no_sample(tmp_path: Path) -> None:
     assert store.get_session(sid)["state"] == "interrupted"
     mgr.resume(sid, "tester")
     end = mgr.wait(sid, 60)
-    assert end["update_index"] == 40 and end["state"] in ("failed", "succeeded")
+    n = end["update_index"]
+    assert (n == 40 and end["state"] == "failed") or (k < n <= 40 and end["state"] == "succeeded")
     after = store.list_samples(sid)
     assert after[: len(before)] == before
-    assert len(after) == 39 * 4  # the transition across the crash is formed too
-    assert [u["update_index"] for u in store.list_updates(sid)] == list(range(1, 41))
+    assert len(after) == (n - 1) * 4  # the transition across the crash is formed too
+    assert [u["update_index"] for u in store.list_updates(sid)] == list(range(1, n + 1))
     kinds = [e["kind"] for e in store.list_events(sid)]
     assert "interrupted" in kinds and "resumed_after_crash" in kinds
     mgr.shutdown()

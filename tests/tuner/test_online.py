@@ -25,8 +25,10 @@ def _run(learner: OnlinePICE, steps: int, rng: np.random.Generator, x: np.ndarra
 
 
 def test_noise_free_online_iteration_reaches_the_optimum() -> None:
-    """On-policy batches of 15, evaluated and discarded: Algorithm 2 converges like PI."""
-    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=0.999999)
+    """On-policy batches of 15, evaluated and discarded: Algorithm 2 converges like PI
+    (the paper's exact evaluation: no proximal term, which would bias each evaluation
+    towards the previous Q)."""
+    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=0.999999, online_prox=0.0)
     learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
     rng = np.random.default_rng(1)
     x = np.array([0.3, -0.2])
@@ -151,3 +153,60 @@ def test_harmonic_sized_online_learner_updates() -> None:
         x = xn
     assert flags[-1] and learner.policy_updates == 1
     assert learner.H.shape == (16, 16) and np.linalg.eigvalsh(learner.H).min() >= -1e-9
+
+
+def _batch(rng: np.random.Generator, g: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    return [(rng.uniform(-0.05, 0.05, 2), rng.uniform(-1, 1, 3), g) for _ in range(15)]
+
+
+def test_an_evaluation_on_the_ball_edge_is_never_deployed() -> None:
+    """A cost the quadratic Q cannot carry inside ||H|| <= delta drives the solution onto the
+    ball edge: the learner keeps its Q (and says why) instead of deploying it."""
+    cfg = PICEConfig(
+        early_stop_cost=0.0,
+        early_stop_confidence=1 - 1e-12,
+        online_prox=0.0,
+        online_step_budget=None,
+    )
+    learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
+    h0 = learner.H.copy()
+    rng = np.random.default_rng(3)
+    updated = [learner.observe(x, u, g, x * 0.9) for x, u, g in _batch(rng, 50.0)]
+    assert not any(updated) and learner.policy_updates == 0
+    assert np.array_equal(learner.H, h0) and learner.refused_updates == 1
+    assert learner.last_decision is not None and "ball edge" in learner.last_decision
+    # the same batch with a cost it can carry is deployed
+    ok = OnlinePICE(cfg, rng=np.random.default_rng(0))
+    assert [ok.observe(x, u, 0.01 * float(x @ x), x * 0.9) for x, u, _ in _batch(rng, 0.0)][-1]
+    assert ok.policy_updates == 1 and np.linalg.norm(ok.H) < 0.99 * cfg.ball_radius
+
+
+def test_an_uncertified_evaluation_is_never_deployed() -> None:
+    """With no solver steps left (budget 0) nothing is certified, so nothing is deployed."""
+    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, online_step_budget=0)
+    learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(4)
+    assert not any(learner.observe(x, u, 0.01, x * 0.9) for x, u, _ in _batch(rng, 0.0))
+    assert learner.policy_updates == 0 and learner.refused_uncertified == 1
+    assert learner.last_decision is not None and "not certified" in learner.last_decision
+
+
+def test_an_early_stop_is_ignored_while_the_latest_update_is_out_of_target() -> None:
+    cfg = PICEConfig(early_stop_cost=10.0)  # the cost rule fires on every batch
+    vetoed = OnlinePICE(cfg, rng=np.random.default_rng(0))
+    plain = OnlinePICE(cfg, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(5)
+    for x, u, g in _batch(rng, 0.0):
+        vetoed.observe(x, u, 0.01, x * 0.9, in_target=False)
+        plain.observe(x, u, 0.01, x * 0.9, in_target=True)
+    assert plain.learning_active is False and vetoed.learning_active is True
+    assert vetoed.vetoed_stops == 1 and vetoed.policy_updates == 1
+
+
+def test_offline_only_learner_never_updates_or_reactivates() -> None:
+    learner = OnlinePICE(PICEConfig(), rng=np.random.default_rng(0), allow_learning=False)
+    rng = np.random.default_rng(6)
+    assert not any(learner.observe(x, u, 5.0, x, safety_reset=True) for x, u, _ in _batch(rng, 0))
+    learner.reactivate("stall")
+    assert learner.learning_active is False and learner.policy_updates == 0
+    assert np.array_equal(learner.act(np.ones(2)), learner.greedy(np.ones(2)))  # no exploration

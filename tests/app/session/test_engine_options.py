@@ -29,7 +29,7 @@ def test_phase_options_run(harness: H) -> None:
     }
     s = h.run(max_updates=35, phases=phases, seed=4)
     ups = h.store.list_updates(s["id"])
-    assert len(ups) == 35
+    assert len(ups) == s["update_index"] and (len(ups) == 35 or s["state"] == "succeeded")
     assert len(ups[0]["phases"]["STF"]["x"]) == 5  # harmonic state
     assert len(ups[0]["phases"]["STE"]["x"]) == 2
     assert all(u["phases"]["SWF"]["status"] == "fixed" for u in ups)

@@ -1,0 +1,96 @@
+"""The cohort runner: identical results with 1 or 2 local workers and on Ray, resumable, CLI."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from app.cli import build_parser
+from app.cohort import CohortConfig, markdown, run_cohort, summarise
+
+
+def _cfg(**kw: Any) -> CohortConfig:
+    base: dict[str, Any] = dict(patients=2, seed=3, arms=("random", "loo"),
+                                initial_impedance="start", max_updates=16,
+                                validation_cycles=6, progress=False)  # fmt: skip
+    return CohortConfig(**(base | kw))
+
+
+def _strip(rep: dict[str, Any]) -> dict[str, Any]:
+    """The parts that must not depend on how the tasks were run."""
+    return {k: rep[k] for k in ("cohort", "initial_impedance", "trials", "summary", "table2")}
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return run_cohort(_cfg(workers=1), tmp_path_factory.mktemp("c1") / "r.json")
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_serial_results(serial: dict[str, Any], tmp_path: Path) -> None:
+    rep = run_cohort(_cfg(workers=2), tmp_path / "r.json")
+    assert _strip(rep) == _strip(serial)
+    trials = serial["trials"]
+    assert {(t["arm"], t["patient"]) for t in trials} == {
+        (a, p["name"]) for a in ("random", "loo") for p in serial["cohort"]["patients"]
+    }
+    for t in trials:
+        assert set(t["first_success_update"]) == {"STF", "STE", "SWF", "SWE"}
+        assert t["updates"] <= 16 and t["state"] in ("succeeded", "failed")
+    assert set(serial["summary"]) == {"random", "loo"}
+    for s in serial["summary"].values():
+        assert {"success_rate", "median_updates", "mean_updates", "n"} <= set(s) and s["n"] == 2
+    md = markdown(serial)
+    assert "Table II" in md and serial["trials"][0]["patient"] in md
+    assert (tmp_path / "r.md").exists() and (tmp_path / "r.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_a_rerun_resumes_from_the_checkpoint(serial: dict[str, Any], tmp_path: Path) -> None:
+    path = tmp_path / "r.json"
+    first = run_cohort(_cfg(arms=("random",)), path)
+    ckpt = path.with_name(path.name + ".partial.jsonl")
+    n_done = len(ckpt.read_text().splitlines())
+    again = run_cohort(_cfg(), path)  # adds the loo arm: only its 2 trials are new
+    assert len(ckpt.read_text().splitlines()) == n_done + 2
+    assert [t for t in again["trials"] if t["arm"] == "random"] == first["trials"]
+    assert _strip(again) == _strip(serial)
+
+
+@pytest.mark.slow
+def test_ray_local_gives_the_serial_results(serial: dict[str, Any], tmp_path: Path) -> None:
+    if importlib.util.find_spec("ray") is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI must install the optional extra 'ray' (pip install '.[ray]')")
+        pytest.skip("Ray is not installed (optional extra 'ray'); CI runs this test")
+    rep = run_cohort(_cfg(workers=2, ray="local"), tmp_path / "r.json")
+    assert _strip(rep) == _strip(serial)
+
+
+def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
+    args = build_parser().parse_args(
+        ["cohort", "--patients", "4", "--seed", "2", "--arms", "random,loo,pooled",
+         "--initial-impedance", "random", "--workers", "2", "--json", str(tmp_path / "x.json"),
+         "--ray", "local", "--features", "harmonic"]
+    )  # fmt: skip
+    from app.cohort import config_from_args
+
+    cfg = config_from_args(args)
+    assert cfg.arms == ("random", "loo", "pooled") and cfg.workers == 2 and cfg.ray == "local"
+    assert cfg.features == "harmonic" and cfg.initial_impedance == "random"
+    with pytest.raises(ValueError, match="arms"):
+        CohortConfig(arms=("loo",))
+    trials = [
+        {"success": True, "updates": 20, "phases_policy_updated": ["STF"], "policy_updates": 1,
+         "safety_resets": 0},
+        {"success": False, "updates": 135, "phases_policy_updated": [], "policy_updates": 0,
+         "safety_resets": 2},
+    ]  # fmt: skip
+    s = summarise(trials, 135)
+    assert s["success_rate"] == 0.5 and s["median_updates"] == 77.5 and s["n"] == 2
+    assert json.loads(json.dumps(s)) == s
