@@ -30,6 +30,11 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
         for i, p in enumerate(PHASES)
         if safety_violation(float(obs.peak_error_deg[i]), engine.spec.safety_bound_deg)
     ]
+    # A phase reset on the previous update that violates again: its own parameters were not
+    # the cause (coupling), so every phase is reset.
+    escalate = any(t.last_reset and t.name in bad for t in engine.tuners)
+    scope = engine.spec.safety_reset
+    reset_of = {p: bool(bad) and (scope == "all" or escalate or p in bad) for p in PHASES}
     reset = bool(bad)
     cur = engine.params.to_array()
     xs, us = {}, {}
@@ -37,7 +42,7 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
         x = t.state(pe, te, obs.harmonic_error_deg[i])
         xs[t.name] = x
-        step.policy_updated[t.name] = learn(t, x, step, reset, in_target(pe, te))
+        step.policy_updated[t.name] = learn(t, x, step, reset_of[t.name], in_target(pe, te))
         if t.record_errors(pe, te):
             step.events.append(
                 ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
@@ -56,13 +61,22 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
                     f"{t.name} online learning reactivated: {t.learner.last_decision}",
                 )
             )
-        t.last_reset = reset
-        if reset or not t.tune or t.learner is None or t.success:
+        t.last_reset = reset_of[t.name]
+        if reset_of[t.name] or not t.tune or t.learner is None or t.success:
             us[t.name] = np.zeros(3)
         else:
             us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
+    lo, hi = engine.bounds.arrays()
+    new = cur.copy()
+    for i, t in enumerate(engine.tuners):
+        if reset_of[t.name]:
+            new[i] = engine.safe.to_array()[i]
+            continue
+        new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
+        if t.learner is not None and t.learner.learning_active and not t.success:
+            new[i] = reflect(new[i], lo[i], hi[i])
+    new = np.clip(new, lo, hi)
     if reset:
-        new = engine.safe.to_array()
         for p in bad:
             e = float(obs.peak_error_deg[PHASES.index(p)])
             step.events.append(
@@ -74,23 +88,16 @@ def decide(engine: SessionEngine, obs: Observation) -> records.Step:
                     "reset to safe set",
                 )
             )
-    else:
-        new = cur.copy()
-        lo, hi = engine.bounds.arrays()
-        for i, t in enumerate(engine.tuners):
-            new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-            if t.learner is not None and t.learner.learning_active and not t.success:
-                new[i] = reflect(new[i], lo[i], hi[i])
-        new = np.clip(new, lo, hi)
     for i, t in enumerate(engine.tuners):
-        on_policy = not reset and t.tune and t.learner is not None and not t.success
-        u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
+        r = reset_of[t.name]
+        on_policy = not r and t.tune and t.learner is not None and not t.success
+        u = np.zeros(3) if r else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
         g = t.cost(xs[t.name], u)
         t.costs.append(g)
         sample = step.samples.get(t.name)
         if sample is not None:
             sample["u_next"] = u.tolist()
-        t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
+        t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not r, on_policy)
         step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
     params = ImpedanceParams.from_array(new)
     step.params_before = engine.params

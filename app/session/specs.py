@@ -87,6 +87,11 @@ class SessionSpec(BaseModel):
         description="range: K and C steps widened to 1/30 of the plant's range "
         "(tuner.costs.range_scaling); paper: the paper's fixed steps (docs/tuning.md).",
     )
+    safety_reset: Literal["phase", "all"] = Field(
+        default="phase",
+        description="phase: a peak beyond the safety bound resets that phase's parameters "
+        "(all phases if it violates again right after its reset); all: every phase.",
+    )
     timing: Literal["stance_swing", "cycle"] = Field(
         default="stance_swing",
         description="stance_swing: peak times normalised to the reference stance/swing split "

@@ -17,11 +17,19 @@ def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
     s = h.run(max_updates=40, seed=1)
     pid = pretrain(h.store, {"patient_ids": [h.patient["id"]], "mode": "level"})
     pol = h.store.get_policy(pid)
-    assert pol["kind"] == "offline" and set(pol["data"]["phases"]) == {"STF", "STE", "SWF", "SWE"}
+    stored, refused = set(pol["data"]["phases"]), set(pol["data"]["refused"])
+    assert pol["kind"] == "offline" and stored | refused == {"STF", "STE", "SWF", "SWE"}
+    assert stored and not stored & refused
+    for why in pol["data"]["refused"].values():  # never deployed: ball edge or uncertified
+        assert "ball edge" in why or "uncertified" in why
     for entry in pol["data"]["phases"].values():
         assert entry["n_samples"] == 39
         assert np.linalg.eigvalsh(np.array(entry["H"])).min() >= -1e-9  # PSD
-    phases = {p: {"initial_policy": "pretrained", "policy_id": pid} for p in ("STF", "SWF")}
+        assert np.linalg.norm(np.array(entry["H"])) < 100.0 * (1 - 1e-6)
+    for p in refused:  # a session cannot start from a refused phase
+        with pytest.raises(InvalidInputError):
+            h.run(phases={p: {"initial_policy": "pretrained", "policy_id": pid}})
+    phases = {p: {"initial_policy": "pretrained", "policy_id": pid} for p in sorted(stored)[:2]}
     s2 = h.run(max_updates=3, phases=phases)
     assert s2["state"] in ("failed", "succeeded") and s2["id"] != s["id"]
 
@@ -51,7 +59,11 @@ def test_pretrain_job(harness: Callable[..., Harness]) -> None:
 def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
     h = harness()
     h.run(max_updates=30, phases={"STF": {"features": "harmonic"}})
-    pid = pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic"})
+    # 29 fake-plant samples cannot determine the 37 harmonic unknowns: PICE's answer lies on
+    # the ball edge and is refused; the LSPI baseline is stored as trained.
+    with pytest.raises(InvalidInputError, match="not deployable"):
+        pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic"})
+    pid = pretrain(h.store, {"phases": ["STF", "STE"], "features": "harmonic", "algorithm": "lspi"})
     phases = h.store.get_policy(pid)["data"]["phases"]
     assert set(phases) == {"STF"}  # STE was tuned on time features
     assert np.array(phases["STF"]["H"]).shape == (8, 8)

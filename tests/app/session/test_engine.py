@@ -62,8 +62,9 @@ def test_same_seed_same_session(harness: H) -> None:
 
 
 def test_safety_reset_restores_initial_params(harness: H) -> None:
+    """scope "all": every phase goes back to the safe (initial) set."""
     h = harness(script={3: {"peak_offset_deg": {"SWF": 15.0}}})
-    s = h.run(max_updates=5)
+    s = h.run(max_updates=5, safety_reset="all")
     ev = [e for e in h.store.list_events(s["id"]) if e["kind"] == "safety_reset"]
     assert len(ev) == 1 and ev[0]["phase"] == "SWF" and ev[0]["update_index"] == 3
     u3 = h.store.list_updates(s["id"])[2]
@@ -71,6 +72,26 @@ def test_safety_reset_restores_initial_params(harness: H) -> None:
     assert all(p["status"] == "reset" for p in u3["phases"].values())
     s4 = [x for x in h.store.list_samples(s["id"]) if x["update_index"] == 4]
     assert all(x["usable"] == 0 for x in s4)  # the reset is not a policy action
+
+
+def test_safety_reset_of_one_phase_keeps_the_others(harness: H) -> None:
+    """Default scope "phase": only the violating phase is reset, the others keep tuning; a
+    phase violating again right after its reset resets every phase."""
+    h = harness(script={3: {"peak_offset_deg": {"SWF": 15.0}}})
+    s = h.run(max_updates=5)
+    u3 = h.store.list_updates(s["id"])[2]
+    assert u3["params"]["SWF"] == START.to_mapping()["SWF"]
+    assert u3["phases"]["SWF"]["status"] == "reset"
+    assert {p for p, v in u3["phases"].items() if v["status"] == "reset"} == {"SWF"}
+    s4 = {x["phase"]: x["usable"] for x in h.store.list_samples(s["id"]) if x["update_index"] == 4}
+    assert s4 == {"STF": 1, "STE": 1, "SWF": 0, "SWE": 1}
+    h2 = harness(
+        script={3: {"peak_offset_deg": {"SWF": 15.0}}, 4: {"peak_offset_deg": {"SWF": 15.0}}}
+    )
+    s2 = h2.run(max_updates=5)
+    u4 = h2.store.list_updates(s2["id"])[3]
+    assert u4["params"] == START.to_mapping()
+    assert all(p["status"] == "reset" for p in u4["phases"].values())
 
 
 def test_pause_resume_and_stop(harness: H) -> None:
