@@ -651,7 +651,7 @@ def summarise(trials: list[dict[str, Any]], limit: int = 135) -> dict[str, Any]:
         ),
         "success_without_policy_updates": sum(
             t["success"] and t["policy_updates"] == 0 for t in trials
-        ),  # fmt: skip
+        ),
         "policy_updates_mean": round(statistics.fmean(t["policy_updates"] for t in trials), 2),
         "safety_resets_mean": round(statistics.fmean(t["safety_resets"] for t in trials), 2),
     }
@@ -708,9 +708,14 @@ def markdown(report: dict[str, Any]) -> str:
                  f"{cfg['initial_impedance']}, features {cfg['features']}, limit "
                  f"{cfg['max_updates']} updates; {report['wall_s']} s wall, "
                  f"{report['trials_per_min']} trials/min.")  # fmt: skip
-    lines += ["", "## Summary", "",
-              "| arm | n | success | median updates | mean updates | phases needing policy "
-              "updates | success w/o policy updates |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "## Summary",
+        "",
+        "| arm | n | success | median updates | mean updates | phases needing policy "
+        "updates | success w/o policy updates |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for a in arms:
         s = report["summary"][a]
         lines.append(f"| {a} | {s['n']} | {100 * s['success_rate']:.1f} % | "

@@ -88,8 +88,12 @@ def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, obje
     }
 
 
-def _online_run(seed: int, updates_each: int) -> tuple[list[float], int]:
-    """One deterministic learner run; the time of each batch-completing observe() call."""
+def _online_run(
+    seed: int, updates_each: int, clock: Any = time.perf_counter
+) -> tuple[list[float], int]:
+    """One deterministic learner run; the time of each batch-completing observe() call
+    (clock: time.perf_counter for wall time, time.process_time for this process's CPU time,
+    which other processes on a shared machine do not inflate)."""
     # The early-stopping rules are disabled (cost 0, confidence ~1): every 15th call
     # completes a batch and evaluates + improves.
     cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
@@ -102,9 +106,9 @@ def _online_run(seed: int, updates_each: int) -> tuple[list[float], int]:
         u = learner.act(x)
         xn = A @ x + B @ u + rng.normal(0, 0.05, 2)
         g = float(_cost(x[None], u[None])[0])
-        t0 = time.perf_counter()
+        t0 = clock()
         updated = learner.observe(x, u, g, xn)
-        dt = time.perf_counter() - t0
+        dt = clock() - t0
         if step % cfg.batch_size == cfg.batch_size - 1:
             times.append(dt)
             skipped += int(not updated)
@@ -113,15 +117,23 @@ def _online_run(seed: int, updates_each: int) -> tuple[list[float], int]:
 
 
 def _online(n_learners: int = 12, updates_each: int = 30, repeats: int = 3) -> dict[str, object]:
-    """Each (deterministic) learner run is repeated; per update the best time is kept."""
+    """Each (deterministic) learner run is repeated; per update the best time is kept.
+
+    max_cpu_ms: the worst update in CPU time of this process (best of the repeats), the
+    figure for the <= 3 ms goal of issue 10 on a machine shared with other jobs.
+    """
     times: list[float] = []
+    cpu: list[float] = []
     skipped = 0
     for seed in range(n_learners):
         runs = [_online_run(seed, updates_each) for _ in range(repeats)]
         times += np.min([r[0] for r in runs], axis=0).tolist()
         skipped += runs[0][1]
+        cruns = [_online_run(seed, updates_each, time.process_time) for _ in range(repeats)]
+        cpu += np.min([r[0] for r in cruns], axis=0).tolist()
     ms = np.array(times) * 1e3
     return {
+        "max_cpu_ms": round(float(np.max(cpu) * 1e3), 3),
         "updates": len(times),
         "p50_ms": round(float(np.median(ms)), 3),
         "p90_ms": round(float(np.percentile(ms, 90)), 3),

@@ -14,8 +14,8 @@ from sim.patients import (
     generate_patient,
     get_patient,
 )
-from sim.population import validate, validated_cohort
 from sim.plant import SimPlant
+from sim.population import validate, validated_cohort
 
 
 def test_generated_patients_are_reproducible_named_and_inside_the_documented_ranges() -> None:

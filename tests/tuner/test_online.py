@@ -196,7 +196,7 @@ def test_an_early_stop_is_ignored_while_the_latest_update_is_out_of_target() -> 
     vetoed = OnlinePICE(cfg, rng=np.random.default_rng(0))
     plain = OnlinePICE(cfg, rng=np.random.default_rng(0))
     rng = np.random.default_rng(5)
-    for x, u, g in _batch(rng, 0.0):
+    for x, u, _ in _batch(rng, 0.0):
         vetoed.observe(x, u, 0.01, x * 0.9, in_target=False)
         plain.observe(x, u, 0.01, x * 0.9, in_target=True)
     assert plain.learning_active is False and vetoed.learning_active is True
