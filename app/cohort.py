@@ -217,7 +217,7 @@ def random_feasible_impedance(
     Returns (parameters as a mapping, draws needed); START_PARAMS with draws = -1 when none of
     `tries` draws was feasible.
     """
-    from plant.types import ImpedanceParams
+    from plant.types import ImpedanceParams, PlantFaultError
     from sim.normative import TARGET_PEAK_DEG
     from sim.params import DEFAULT_BOUNDS, START_PARAMS
     from sim.patients import get_patient
@@ -234,7 +234,10 @@ def random_feasible_impedance(
         params = ImpedanceParams.from_array(np.round(cand, 4))
         plant = SimPlant(person, seed=seed)
         plant.apply(params)
-        cycles = plant.walk(8)
+        try:
+            cycles = plant.walk(8)
+        except PlantFaultError:  # fell five times in a row: not feasible
+            continue
         ang, _ = mean_peaks(cycles)
         flagged = sum(not c.ok for c in cycles)
         if plant.falls == 0 and flagged <= 1 and np.all(np.abs(ang - TARGET_PEAK_DEG) <= 10.0):
@@ -361,7 +364,7 @@ class Executor:
                 if self.ray_address == "local":
                     ray.init(num_cpus=self.workers, include_dashboard=False,
                              log_to_driver=False)  # fmt: skip
-                else:
+                else:  # the cluster's workers must be able to import this project
                     ray.init(address=self.ray_address, log_to_driver=False)
             self._ray = ray.remote(run_task)
         elif self.workers > 1:
@@ -572,7 +575,9 @@ class CohortRun:
             "fig8": fig8_summary(fig8),
             "fig8_trials": [_public(t) for t in fig8],
             "wall_s": round(wall, 1),
-            "trials_per_min": round(60.0 * sum(len(v) for v in trials.values()) / wall, 2),
+            "trials_per_min": round(
+                60.0 * (sum(len(v) for v in trials.values()) + len(fig4b) + len(fig8)) / wall, 2
+            ),
         }
 
     def _fig4b(

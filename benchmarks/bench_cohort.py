@@ -62,8 +62,8 @@ def run() -> dict[str, object]:
                        initial_impedance="random", workers=WORKERS, fig4b=6, fig8=6,
                        progress=False)  # fmt: skip
     path = RESULTS / "cohort.json"
-    for old in (path.with_name(path.name + ".partial.jsonl"),):
-        old.unlink(missing_ok=True)  # a bench measures a fresh run
+    # Resumes from benchmarks/results/cohort.json.partial.jsonl when present (delete it for
+    # a fresh run; table2_wall_s is then the wall time of the run that completed it).
     rep = run_cohort(cfg, path)
     out: dict[str, object] = {"cohort_patients": len(rep["cohort"]["patients"]),
                               "cohort_rejected_draws": len(rep["cohort"]["rejected"])}  # fmt: skip

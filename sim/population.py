@@ -27,6 +27,7 @@ from typing import Final
 
 import numpy as np
 
+from plant.types import PlantFaultError
 from sim.normative import TARGET_PEAK_DEG
 from sim.patients import Patient, generate_patient
 from sim.peaks import mean_peaks
@@ -77,7 +78,11 @@ def validate(
         plant = SimPlant(patient, mode=mode, seed=seed)
         w = plant._walker
         x0, t0 = float(w.d.qpos[w._qx]), w.t_s
-        walked = plant.walk(cycles)
+        try:
+            walked = plant.walk(cycles)
+        except PlantFaultError as fault:  # five falls in a row: the plant refuses to go on
+            return Validation(patient, False, f"fall in {mode}: {fault}", speed, cad, cv, err,
+                              cycles, ramps)  # fmt: skip
         x1, t1 = float(w.d.qpos[w._qx]), w.t_s
         falls = plant.falls
         flagged = sum(not c.ok for c in walked)
