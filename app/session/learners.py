@@ -16,6 +16,7 @@ from app.session.phase_tuner import N_HARMONICS, PhaseTuner
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
 from plant.types import PHASES, ParamBounds
+from tuner.costs import PhaseScaling, tolerance_edge_cost
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
 
@@ -27,10 +28,16 @@ def n_state(features: str) -> int:
     return 2 if features == "time" else 2 * N_HARMONICS + 1
 
 
-def config_for(opt: PhaseOptions) -> PICEConfig:
-    """PICE settings of a phase: dimensions from its features, solver from its algorithm."""
+def config_for(opt: PhaseOptions, duration_frac: float = 0.24) -> PICEConfig:
+    """PICE settings of a phase: dimensions from its features, solver from its algorithm, and
+    the early-stop cost of the target-set corner under the state scaling (0.043 with the
+    paper's 0.24)."""
     solver = "lstsq" if opt.algorithm == "lspi" else "newton"
-    return PICEConfig(n_state=n_state(opt.features), n_action=3, solver=solver)
+    edge = tolerance_edge_cost(scaling=PhaseScaling(duration_frac=duration_frac))
+    return PICEConfig(
+        n_state=n_state(opt.features), n_action=3, solver=solver,
+        early_stop_cost=0.043 if duration_frac == 0.24 else round(edge, 4),
+    )  # fmt: skip
 
 
 def random_h(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
@@ -80,7 +87,7 @@ def make_learners(
         opt = spec.phase(name)
         learner = None
         if opt.tune:
-            cfg = config_for(opt)
+            cfg = config_for(opt, spec.duration_scale_frac)
             rng = np.random.default_rng([spec.seed, i])
             h: Any = None
             const = 0.0
@@ -93,7 +100,7 @@ def make_learners(
         tuners.append(
             PhaseTuner.build(
                 name, opt.tune, opt.features, learner, opt.action_scale,
-                phase_bounds(spec, bounds, i),
+                phase_bounds(spec, bounds, i), spec.duration_scale_frac,
             )
         )  # fmt: skip
     return tuners, {}
@@ -109,8 +116,9 @@ def restore_learners(
         d = phases[name]
         learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
         t = PhaseTuner.build(
-            name, opt.tune, opt.features, learner, opt.action_scale, phase_bounds(spec, bounds, i)
-        )
+            name, opt.tune, opt.features, learner, opt.action_scale, phase_bounds(spec, bounds, i),
+            spec.duration_scale_frac,
+        )  # fmt: skip
         t.load_state(d)
         tuners.append(t)
     return tuners, {}

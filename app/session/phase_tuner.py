@@ -97,6 +97,7 @@ class PhaseTuner:
         learner: Learner | None,
         action_scale: tuple[float, float, float] | None = None,
         bounds: tuple[Any, Any] | None = None,
+        duration_frac: float | None = None,
     ) -> PhaseTuner:
         """bounds: (lower, upper) of this phase's (K, theta_e, C); given, the action scale
         is tuner.costs.range_scaling of them (unless action_scale names one)."""
@@ -111,6 +112,8 @@ class PhaseTuner:
         scaling = default_scaling(name) if bounds is None else range_scaling(name, *bounds)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
+        if duration_frac is not None:
+            scaling = PhaseScaling(scaling.peak_deg, duration_frac, scaling.action)
         return cls(name, tune, features, learner, scaling, weights)
 
     # -- state and cost -------------------------------------------------------------

@@ -92,6 +92,14 @@ class SessionSpec(BaseModel):
         description="phase: a peak beyond the safety bound resets that phase's parameters "
         "(all phases if it violates again right after its reset); all: every phase.",
     )
+    duration_scale_frac: float = Field(
+        default=0.24,
+        gt=0.0,
+        le=1.0,
+        description="timing error (fraction of the cycle) that maps to a normalised state of 1; "
+        "0.24 as in the paper. 0.113 makes a 3 % timing error cost as much as a 1.5 deg peak "
+        "error; the early-stop cost follows the target-set corner.",
+    )
     timing: Literal["stance_swing", "cycle"] = Field(
         default="stance_swing",
         description="stance_swing: peak times normalised to the reference stance/swing split "

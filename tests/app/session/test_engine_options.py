@@ -146,3 +146,20 @@ def test_stalled_deployed_phase_is_reactivated() -> None:
     assert t.stalled()
     t.record_errors(0.5, 0.0)  # back in target: the streak ends
     assert not t.stalled() and t.stall == 0
+
+
+def test_timing_scale_and_range_scaled_actions_reach_the_phase_tuners() -> None:
+    from app.session.learners import config_for, make_learners
+    from app.session.specs import PhaseOptions, parse_spec
+    from sim.params import DEFAULT_BOUNDS
+
+    assert config_for(PhaseOptions()).early_stop_cost == 0.043
+    corner = (1.5 / 8) ** 2 + 0.5 * (0.03 / 0.113) ** 2  # the target-set corner, 0.0704
+    assert abs(config_for(PhaseOptions(), 0.113).early_stop_cost - corner) < 1e-4
+    spec = parse_spec({"patient_id": "p", "duration_scale_frac": 0.113})
+    tuners, _ = make_learners(None, spec, DEFAULT_BOUNDS)  # type: ignore[arg-type]
+    swe = tuners[3].scaling
+    assert swe.duration_frac == 0.113
+    assert swe.action[0] == 0.05 and abs(swe.action[2] - 0.13 / 30) < 1e-12  # C: range / 30
+    paper = parse_spec({"patient_id": "p", "action_scaling": "paper"})
+    assert make_learners(None, paper, DEFAULT_BOUNDS)[0][3].scaling.action == (0.05, 0.5, 0.0005)  # type: ignore[arg-type]
