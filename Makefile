@@ -26,6 +26,8 @@ $(STAMP): requirements.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.lock
+	@# the optional extra "ray" (python -m app cohort --ray ...): its test runs in CI, never skipped
+	$(PY) -m pip install --quiet 'ray==2.60.0'
 	@# the project itself is put on sys.path by a .pth file (no build step, no wheel needed)
 	$(PY) -c "import os, sysconfig; open(os.path.join(sysconfig.get_paths()['purelib'], 'kneetune.pth'), 'w').write(os.getcwd() + '\\n')"
 	@touch $(STAMP)

@@ -19,6 +19,7 @@ EXPECTED = {
     "record",
     "pretrain",
     "device-emulator",
+    "cohort",
 }
 
 

@@ -18,7 +18,7 @@ from app.session.observe import Observation
 from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
 from plant.types import PHASES, ImpedanceParams, ParamBounds
 from tuner.costs import action_to_delta, delta_to_action
-from tuner.rules import safety_violation
+from tuner.rules import in_target, safety_violation
 
 
 def decide(
@@ -30,11 +30,14 @@ def decide(
     bounds: ParamBounds,
     safety_bound_deg: float,
     approve_mode: bool,
+    safety_reset: str = "phase",
 ) -> records.Step:
     """Transitions, learning, success, next action and clamped parameters.
 
     params is the set in force (that obs was walked under); step.params is the set to apply
     next, or, when approve_mode holds back a change, params again with step.proposed the change.
+    safety_reset "phase" resets only a violating phase to the safe set (all phases when one
+    violates again right after its own reset: coupling), "all" resets every phase.
     """
     step = records.Step(obs=obs)
     bad = [
@@ -42,6 +45,10 @@ def decide(
         for i, p in enumerate(PHASES)
         if safety_violation(float(obs.peak_error_deg[i]), safety_bound_deg)
     ]
+    # A phase reset on the previous update that violates again: its own parameters were not
+    # the cause (coupling), so every phase is reset.
+    escalate = any(t.last_reset and t.name in bad for t in tuners)
+    reset_of = {p: bool(bad) and (safety_reset == "all" or escalate or p in bad) for p in PHASES}
     reset = bool(bad)
     cur = params.to_array()
     xs, us = {}, {}
@@ -49,7 +56,7 @@ def decide(
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
         x = t.state(pe, te, obs.harmonic_state_sd[i], obs.harmonic_cycle_cost)
         xs[t.name] = x
-        step.policy_updated[t.name] = learn(t, x, step, reset)
+        step.policy_updated[t.name] = learn(t, x, step, reset_of[t.name], in_target(pe, te))
         if t.record_errors(pe, te):
             step.events.append(
                 ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
@@ -68,39 +75,41 @@ def decide(
                     f"{t.name} online learning reactivated: {t.learner.last_decision}",
                 )
             )
-        t.last_reset = reset
-        if reset or not t.tune or t.learner is None or t.success:
+        t.last_reset = reset_of[t.name]
+        if reset_of[t.name] or not t.tune or t.learner is None or t.success:
             us[t.name] = np.zeros(3)
         else:
             us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
-    if reset:
-        new = safe.to_array()
-        for p in bad:
-            e = float(obs.peak_error_deg[PHASES.index(p)])
-            step.events.append(
-                (
-                    "safety_reset",
-                    p,
-                    f"{p} peak error {e:+.1f} deg beyond the "
-                    f"{safety_bound_deg:g} deg safety bound: "
-                    "reset to safe set",
-                )
-            )
-    else:
-        new = cur.copy()
-        for i, t in enumerate(tuners):
-            new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-        lo, hi = bounds.arrays()
-        new = np.clip(new, lo, hi)
+    lo, hi = bounds.arrays()
+    new = cur.copy()
     for i, t in enumerate(tuners):
-        on_policy = not reset and t.tune and t.learner is not None and not t.success
-        u = np.zeros(3) if reset else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
+        if reset_of[t.name]:
+            new[i] = safe.to_array()[i]
+            continue
+        new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
+        if t.learner is not None and t.learner.learning_active and not t.success:
+            new[i] = reflect(new[i], lo[i], hi[i])
+    new = np.clip(new, lo, hi)
+    for p in bad:
+        e = float(obs.peak_error_deg[PHASES.index(p)])
+        step.events.append(
+            (
+                "safety_reset",
+                p,
+                f"{p} peak error {e:+.1f} deg beyond the "
+                f"{safety_bound_deg:g} deg safety bound: reset to safe set",
+            )
+        )
+    for i, t in enumerate(tuners):
+        r = reset_of[t.name]
+        on_policy = not r and t.tune and t.learner is not None and not t.success
+        u = np.zeros(3) if r else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
         g = t.cost(xs[t.name], u)
         t.costs.append(g)
         sample = step.samples.get(t.name)
         if sample is not None:
             sample["u_next"] = u.tolist()
-        t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not reset, on_policy)
+        t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not r, on_policy)
         step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
     nxt = ImpedanceParams.from_array(new)
     if approve_mode and not reset and nxt != params:
@@ -111,8 +120,27 @@ def decide(
     return step
 
 
-def learn(t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool:
-    """Complete the pending transition with x'; feed it to the learner when on-policy."""
+def reflect(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Reflect values that leave [lo, hi] back inward by their excess (then clamp).
+
+    Used for phases still learning: a clamped step is recorded as "no change" for that
+    parameter, and exploration noise (SD 0.3) almost never reverses a saturated action, so
+    a clamped policy stays parked at the bound (docs/tuning.md). A reflected step is a real
+    move, recorded as the action actually taken.
+    """
+    out = np.where(v > hi, 2.0 * hi - v, v)
+    out = np.where(out < lo, 2.0 * lo - out, out)
+    return np.asarray(np.clip(out, lo, hi), dtype=np.float64)
+
+
+def learn(
+    t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool, hit: bool | None = None
+) -> bool:
+    """Complete the pending transition with x'; feed it to the learner when on-policy.
+
+    hit: whether this update (x) is in the target set; False vetoes an early stop at the
+    end of the learner's batch (tuner.online.OnlinePICE.observe).
+    """
     p = t.pending
     if p is None:
         return False
@@ -127,7 +155,11 @@ def learn(t: PhaseTuner, x: np.ndarray, step: records.Step, reset: bool) -> bool
     if not (p.on_policy and t.learner is not None and t.tune):
         return False
     was_active = t.learner.learning_active
-    updated = bool(t.learner.observe(np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset))
+    updated = bool(
+        t.learner.observe(
+            np.asarray(p.x), np.asarray(p.u), p.g, x, safety_reset=reset, in_target=hit
+        )
+    )
     if updated:
         step.events.append(
             ("policy_update", t.name, f"{t.name} policy update {t.learner.policy_updates}")

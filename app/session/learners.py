@@ -7,6 +7,7 @@ pre-trained start reads the H of that phase from a stored offline policy (app.pr
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -15,7 +16,8 @@ from app.errors import InvalidInputError
 from app.session.phase_tuner import N_HARMONICS, PhaseTuner
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
-from plant.types import PHASES
+from plant.types import PHASES, ParamBounds
+from tuner.costs import PhaseScaling, tolerance_edge_cost
 from tuner.harmonic import BAND_EDGE_COST, state_dim
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
@@ -56,9 +58,15 @@ def features_config(features: str, solver: str = "newton") -> PICEConfig:
     )
 
 
-def config_for(opt: PhaseOptions) -> PICEConfig:
-    """PICE settings of a phase: dimensions from its features, solver from its algorithm."""
-    return features_config(opt.features, "lstsq" if opt.algorithm == "lspi" else "newton")
+def config_for(opt: PhaseOptions, duration_frac: float = 0.24) -> PICEConfig:
+    """PICE settings of a phase: dimensions from its features, solver from its algorithm; for
+    the time state, the early-stop cost of the target-set corner under the state scaling
+    (0.043 with the paper's 0.24)."""
+    cfg = features_config(opt.features, "lstsq" if opt.algorithm == "lspi" else "newton")
+    if opt.features == "time" and duration_frac != 0.24:
+        edge = tolerance_edge_cost(scaling=PhaseScaling(duration_frac=duration_frac))
+        cfg = dataclasses.replace(cfg, early_stop_cost=round(edge, 4))
+    return cfg
 
 
 def random_h(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
@@ -90,15 +98,26 @@ def pretrained_h(store: Store, policy_id: str, phase: str, features: str) -> tup
     return entry["H"], float(entry.get("constant", 0.0))
 
 
-def make_learners(store: Store, spec: SessionSpec) -> list[PhaseTuner]:
-    """Fresh phase tuners for a new session (learner per tuned phase; each learner carries its
-    own exploration generator, seeded from the session seed and the phase index)."""
+def phase_bounds(spec: SessionSpec, bounds: ParamBounds | None, i: int) -> tuple[Any, Any] | None:
+    """(lower, upper) of phase i when the spec scales actions to the plant's ranges."""
+    if bounds is None or spec.action_scaling != "range":
+        return None
+    lo, hi = bounds.arrays()
+    return lo[i], hi[i]
+
+
+def make_learners(
+    store: Store, spec: SessionSpec, bounds: ParamBounds | None = None
+) -> list[PhaseTuner]:
+    """Fresh phase tuners for a new session (learner per tuned phase); bounds are the
+    plant's (used for range-scaled actions, SessionSpec.action_scaling); each learner carries
+    its own exploration generator, seeded from the session seed and the phase index."""
     tuners = []
     for i, name in enumerate(PHASES):
         opt = spec.phase(name)
         learner = None
         if opt.tune:
-            cfg = config_for(opt)
+            cfg = config_for(opt, spec.duration_scale_frac)
             rng = np.random.default_rng([spec.seed, i])
             h: Any = None
             const = 0.0
@@ -107,21 +126,29 @@ def make_learners(store: Store, spec: SessionSpec) -> list[PhaseTuner]:
             elif opt.initial_policy == "pretrained":
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
-            learner = OnlinePICE(cfg, rng=rng, H=h, constant=const)
+            learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
         tuners.append(
-            PhaseTuner.build(name, opt.tune, opt.features, learner, _scale(opt.action_scale))
-        )
+            PhaseTuner.build(
+                name, opt.tune, opt.features, learner, _scale(opt.action_scale),
+                phase_bounds(spec, bounds, i), spec.duration_scale_frac,
+            )
+        )  # fmt: skip
     return tuners
 
 
-def restore_learners(spec: SessionSpec, phases: dict[str, Any]) -> list[PhaseTuner]:
+def restore_learners(
+    spec: SessionSpec, phases: dict[str, Any], bounds: ParamBounds | None = None
+) -> list[PhaseTuner]:
     """Phase tuners rebuilt from a stored engine snapshot (crash resume)."""
     tuners = []
-    for name in PHASES:
+    for i, name in enumerate(PHASES):
         opt = spec.phase(name)
         d = phases[name]
         learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
-        t = PhaseTuner.build(name, opt.tune, opt.features, learner, _scale(opt.action_scale))
+        t = PhaseTuner.build(
+            name, opt.tune, opt.features, learner, _scale(opt.action_scale),
+            phase_bounds(spec, bounds, i), spec.duration_scale_frac,
+        )  # fmt: skip
         t.load_state(d)
         tuners.append(t)
     return tuners

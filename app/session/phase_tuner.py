@@ -14,7 +14,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.errors import InvalidInputError
-from tuner.costs import CostWeights, PhaseScaling, default_scaling, normalised_state, stage_cost
+from tuner.costs import (
+    CostWeights,
+    PhaseScaling,
+    default_scaling,
+    normalised_state,
+    range_scaling,
+    stage_cost,
+)
 from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
 from tuner.rules import in_target, is_success
 
@@ -41,7 +48,13 @@ class Learner(Protocol):
     def greedy(self, x: FloatArray) -> FloatArray: ...
 
     def observe(
-        self, x: FloatArray, u: FloatArray, g: float, x_next: FloatArray, safety_reset: bool = ...
+        self,
+        x: FloatArray,
+        u: FloatArray,
+        g: float,
+        x_next: FloatArray,
+        safety_reset: bool = ...,
+        in_target: bool | None = ...,
     ) -> bool: ...
 
     def reactivate(self, reason: str) -> None: ...
@@ -86,7 +99,11 @@ class PhaseTuner:
         features: str,
         learner: Learner | None,
         action_scale: tuple[float, float, float] | None = None,
+        bounds: tuple[Any, Any] | None = None,
+        duration_frac: float | None = None,
     ) -> PhaseTuner:
+        """bounds: (lower, upper) of this phase's (K, theta_e, C); given, the action scale
+        is tuner.costs.range_scaling of them (unless action_scale names one)."""
         if features not in ("time", "harmonic"):
             raise InvalidInputError(
                 f"{name}: unknown features {features!r}",
@@ -96,9 +113,11 @@ class PhaseTuner:
         # harmonic: g = 1/2 ||s||^2 + u'Ra u, the mean squared z-score of the window
         n = state_dim(N_HARMONICS, tail=True)
         weights = None if features == "time" else CostWeights(rs=0.5 * np.eye(n))
-        scaling = default_scaling(name)
+        scaling = default_scaling(name) if bounds is None else range_scaling(name, *bounds)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
+        if duration_frac is not None:
+            scaling = PhaseScaling(scaling.peak_deg, duration_frac, scaling.action)
         return cls(name, tune, features, learner, scaling, weights)
 
     # -- state and cost -------------------------------------------------------------

@@ -142,6 +142,11 @@ class PhaseOptions(BaseModel):
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = Field(default=None, max_length=64)
+    online: bool = Field(
+        default=True,
+        description="False: offline-only, the initial policy is deployed and never updated "
+        "online (PICE Fig. 4b).",
+    )
     action_scale: list[ScaleFactor] | None = Field(
         min_length=3,
         max_length=3,
@@ -204,6 +209,29 @@ class SessionSpec(BaseModel):
     seed: Integer = Field(default=0, ge=0, le=2**32 - 1, description="random seed (32 bits)")
     cycles_per_update: Integer = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
+    action_scaling: Literal["range", "paper"] = Field(
+        default="range",
+        description="range: K and C steps widened to 1/30 of the plant's range "
+        "(tuner.costs.range_scaling); paper: the paper's fixed steps (docs/tuning.md).",
+    )
+    safety_reset: Literal["phase", "all"] = Field(
+        default="phase",
+        description="phase: a peak beyond the safety bound resets that phase's parameters "
+        "(all phases if it violates again right after its reset); all: every phase.",
+    )
+    duration_scale_frac: float = Field(
+        default=0.24,
+        gt=0.0,
+        le=1.0,
+        description="timing error (fraction of the cycle) that maps to a normalised state of 1; "
+        "0.24 as in the paper. 0.113 makes a 3 % timing error cost as much as a 1.5 deg peak "
+        "error; the early-stop cost follows the target-set corner.",
+    )
+    timing: Literal["stance_swing", "cycle"] = Field(
+        default="stance_swing",
+        description="stance_swing: peak times normalised to the reference stance/swing split "
+        "(app.session.observe); cycle: plain fractions of the cycle, as in the paper.",
+    )
 
     @field_validator("target_curve")
     @classmethod
