@@ -28,7 +28,7 @@ from benchmarks.bench_server import Dashboard
 
 RUNNING = 8
 N_QUIET = 25
-N_BURST = 25
+N_BURST = 20
 BURST = 40
 BURST_LEAD_S = 0.15  # the burst is in flight (hashing) when the e-stop is sent
 
@@ -60,6 +60,19 @@ def _burst(base: str, n: int, done: threading.Event, statuses: list[int]) -> Non
 
     asyncio.run(main())
     done.set()
+
+
+def _topped_up(d: Dashboard, running: list[str], seed: int) -> tuple[list[str], int]:
+    """The sessions still running (a session may have succeeded meanwhile), topped up to
+    RUNNING with new ones; returns them and the last seed used."""
+    alive = [s for s in running if d.http.get(f"/api/sessions/{s}").json()["state"] == "running"]
+    while len(alive) < RUNNING:
+        seed += 1
+        new = d.new_session(seed)
+        d.start(new)
+        _wait_running(d, new)
+        alive.append(new)
+    return alive, seed
 
 
 def _estop(d: Dashboard, sid: str) -> tuple[float, float]:
@@ -94,6 +107,7 @@ def run() -> dict[str, object]:
                 ack: list[float] = []
                 rtt: list[float] = []
                 for _ in range(n):
+                    running, seed = _topped_up(d, running, seed)
                     sid = running.pop(0)
                     done = threading.Event()
                     t_b = time.monotonic()
@@ -109,10 +123,6 @@ def run() -> dict[str, object]:
                         if not done.wait(300):
                             raise RuntimeError("login burst did not finish")
                         burst_s.append(time.monotonic() - t_b)
-                    new = d.new_session(seed := seed + 1)
-                    d.start(new)
-                    _wait_running(d, new)
-                    running.append(new)
                 results[cond] = (ack, rtt)
             for sid in running:
                 d.stop(sid)
@@ -123,6 +133,8 @@ def run() -> dict[str, object]:
                 out[f"estop_{cond}_http_p50_ms"] = _pct(rtt, 50)
                 out[f"estop_{cond}_http_p99_ms"] = _pct(rtt, 99)
                 out[f"estop_{cond}_n"] = len(ack)
+                out[f"estop_{cond}_ack_slowest_ms"] = [round(a * 1e3, 1) for a in sorted(ack)[-3:]]
+                out[f"estop_{cond}_ack_over_100ms"] = int(np.sum(np.asarray(ack) > 0.1))
             out["burst_logins"] = BURST
             out["burst_duration_p50_s"] = round(float(np.median(burst_s)), 2)
             out["burst_statuses"] = sorted(set(burst_status))

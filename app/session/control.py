@@ -2,7 +2,7 @@
 
 The manager's thread sets requests; the engine's worker thread reads them between steps and
 while it waits (paused, awaiting approval, link lost). An emergency stop is also acted on
-directly by the manager (plant.reset_to_safe() at once), not only through this mailbox.
+directly by the manager (plant.emergency_stop() at once), not only through this mailbox.
 """
 
 from __future__ import annotations

@@ -186,8 +186,9 @@ class SessionEngine:
         """Apply unless an emergency stop came first; False when nothing stays applied.
 
         The e-stop never waits for this (a device apply can take a round trip): it sets its
-        flag and resets the plant at once. If the flag appears while this apply is under
-        way, the reset may have come first, so the safe set is applied once more after it.
+        flag and latches the plant at once, and a latched plant refuses any later apply. If
+        the flag appears while this apply is under way, the latched stop is sent once more
+        after it.
         A lost link pauses the session here like a lost walk does (app.session.engine._link_lost).
         """
         if params != self.params:  # cycles walked under other parameters are not this update's
