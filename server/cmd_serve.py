@@ -45,6 +45,9 @@ def run(args: argparse.Namespace) -> int:
             "This password is shown only once. Change it with `kneetune create-admin`.",
             flush=True,
         )
+    # Hand the GIL over every 1 ms (default 5 ms): the emergency-stop thread waits less
+    # behind the session workers for it (benchmarks/bench_estop.py).
+    sys.setswitchinterval(0.001)
     host = args.host or settings.host
     port = args.port or settings.port
     print(

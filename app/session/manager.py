@@ -396,10 +396,10 @@ class SessionManager:
         wall time (Unix s) of its acknowledgment. Unconfirmed (a device link down), the stop
         is re-sent on reconnection and an estop_confirmed event follows.
         """
-        row = self.store.get_session(sid)
-        t0 = time.perf_counter()
+        t0 = time.perf_counter()  # the plant first: no database access before its latch
         w = self._worker(sid)
         plant: Plant | None
+        row: dict[str, Any] | None = None
         if w is not None:
             w.control.set(estop=True, actor=actor)  # seen by the engine before any apply
             plant = w.plant
@@ -407,6 +407,7 @@ class SessionManager:
             with self._lock:
                 plant = self._latched.get(sid)
             if plant is None:
+                row = self.store.get_session(sid)
                 if row["state"] in ACTIVE:
                     raise self._not_here(sid, row, "emergency-stop")
                 if row["state"] in ("succeeded", "stopped", "failed"):
@@ -424,6 +425,7 @@ class SessionManager:
                 log.exception("emergency_stop failed for session %s", sid)
         acked_at = time.time()
         ack_ms = (time.perf_counter() - t0) * 1e3
+        row = row if row is not None else self.store.get_session(sid)
         if plant is not None and w is None:
             self._park(sid, plant)
         knee = plant.describe().safe_params.to_mapping() if plant is not None else None
