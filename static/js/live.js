@@ -168,6 +168,7 @@ export async function liveView(root, sid) {
   function onUpdate(u) {
     cost.add(u);
     params.forEach((p) => p.add(u));
+    if (kneeShown) return; // stopped: the cards keep what is in force at the knee
     for (const p of PHASES) {
       lastPhase[p] = u.phases[p] || lastPhase[p] || null;
       cards[p].render(u.phases[p] ? { ...u.phases[p], params: (u.params || {})[p] || u.phases[p].params } : null);
@@ -177,7 +178,9 @@ export async function liveView(root, sid) {
     showProposed(u);
   }
   // After any stop the cards show what is in force at the knee: the plant's safe set.
+  let kneeShown = false;
   function showKnee(knee) {
+    kneeShown = true;
     for (const p of PHASES) {
       if (knee[p]) cards[p].render({ ...(lastPhase[p] || {}), params: knee[p], status: "at knee (safe set)" });
     }
