@@ -13,7 +13,7 @@ import numpy as np
 
 from app.device.emulator import DeviceEmulator
 from app.device.plant import DeviceLinkPlant
-from plant.types import PhaseParams
+from plant.types import ImpedanceParams, PhaseParams
 from sim.params import START_PARAMS
 from sim.plant import SimPlant
 
@@ -106,6 +106,9 @@ def _session_estops(n: int = 5) -> list[float]:
                 mgr.estop(sid, "bench")
                 out.append(time.perf_counter() - t0)
                 mgr.wait(sid, 30)
+                # the knee stays latched for the next session until the explicit release
+                shown = mgr.get(sid)["safety"]["release_params"]
+                mgr.release_estop(sid, ImpedanceParams.from_mapping(shown), "bench")
         finally:
             mgr.shutdown()
             store.close()
