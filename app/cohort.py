@@ -838,7 +838,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.set_defaults(func=main)
 
 
-add_command = add_parser  # the app.cli convention
+add_command = add_parser  # the server.cli command convention
 
 
 def config_from_args(args: argparse.Namespace) -> CohortConfig:

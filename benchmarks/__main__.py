@@ -56,6 +56,21 @@ def run_section(name: str) -> dict[str, object]:
     return res
 
 
+def write_markdown(doc: dict[str, object]) -> None:
+    """benchmarks/results/latest.md from the figures document (latest.json)."""
+    lines = [f"# Benchmark figures ({doc['written']})", ""]
+    lines.append("Written by `make bench` (`python -m benchmarks`); each section ran in its own")
+    lines.append("process: `_max_rss_mib` is that process's peak memory, `_wall_s` its wall time.")
+    lines.append("")
+    sections = doc["sections"]
+    assert isinstance(sections, dict)
+    for sec, res in sections.items():
+        lines.append(f"## {sec}")
+        lines += [f"- {k}: {v}" for k, v in dict(res).items()]
+        lines.append("")
+    (RESULTS / "latest.md").write_text("\n".join(lines))
+
+
 def main(argv: list[str]) -> int:
     RESULTS.mkdir(exist_ok=True)
     out_json = RESULTS / "latest.json"
@@ -82,15 +97,7 @@ def main(argv: list[str]) -> int:
         "sections": figures,
     }
     out_json.write_text(json.dumps(doc, indent=2, default=str))
-    lines = [f"# Benchmark figures ({doc['written']})", ""]
-    lines.append("Written by `make bench` (`python -m benchmarks`); each section ran in its own")
-    lines.append("process: `_max_rss_mib` is that process's peak memory, `_wall_s` its wall time.")
-    lines.append("")
-    for sec, res in figures.items():
-        lines.append(f"## {sec}")
-        lines += [f"- {k}: {v}" for k, v in dict(res).items()]  # type: ignore[call-overload]
-        lines.append("")
-    (RESULTS / "latest.md").write_text("\n".join(lines))
+    write_markdown(doc)
     print(f"wrote {out_json.relative_to(ROOT)}")
     return 1 if failed else 0
 

@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from app.cli import build_parser
+from server.cli import build_parser
 from app.cohort import CohortConfig, markdown, run_cohort, summarise
 
 

@@ -89,7 +89,8 @@ def crafts(wire: bool) -> st.SearchStrategy[Craft]:
     """Bad cycles; over the wire no NaN (JSON has none: the protocol refuses it earlier) and
     no frame over 1 MiB."""
     channels = st.sampled_from(["t_s", "knee_angle_deg", "knee_velocity_deg_s", "load_n"])
-    huge = st.floats(1e4, 1e300) | st.floats(-1e300, -1e4)
+    # strictly outside every range (the load range ends at 1e4 N, inclusive)
+    huge = st.floats(1e4, 1e300, exclude_min=True) | st.floats(-1e300, -1e4, exclude_max=True)
     bad_value = huge if wire else huge | st.sampled_from([np.nan, np.inf, -np.inf])
     return st.one_of(
         st.integers(1, 39).map(_short),
