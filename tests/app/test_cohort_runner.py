@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from server.cli import build_parser
 from app.cohort import CohortConfig, markdown, run_cohort, summarise
+from server.cli import build_parser
 
 
 def _cfg(**kw: Any) -> CohortConfig:
