@@ -819,12 +819,24 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--patients", type=int, default=48, help="cohort size (validated draws)")
     p.add_argument("--seed", type=int, default=0, help="population and session seed")
     p.add_argument("--arms", default="random,loo", help="random plus any of loo, pooled")
-    p.add_argument("--initial-impedance", choices=("start", "random"), default="random")
+    p.add_argument(
+        "--initial-impedance",
+        choices=("start", "random"),
+        default="random",
+        help="start: the sim's start set; random: one random feasible set per block (default)",
+    )
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
     p.add_argument("--json", type=Path, default=None, help="report file (.md/.png beside it)")
     p.add_argument("--ray", default=None, help="Ray address, or 'local' (needs extra 'ray')")
-    p.add_argument("--features", choices=("time", "harmonic"), default="time")
-    p.add_argument("--max-updates", type=int, default=135)
+    p.add_argument(
+        "--features",
+        choices=("time", "harmonic"),
+        default="time",
+        help="state: time (peak errors) or harmonic (Fourier coefficients) (default time)",
+    )
+    p.add_argument(
+        "--max-updates", type=int, default=135, help="updates per trial before it fails (135)"
+    )
     p.add_argument("--fig4b", type=int, default=0, help="patients for the Fig. 4b protocol")
     p.add_argument("--fig8", type=int, default=0, help="patients for the Fig. 8 protocol")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

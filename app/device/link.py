@@ -303,18 +303,21 @@ class Link:
             conn = await self._handshake(ws)
             self._conn = conn
             # the proof of the key: the device acts on nothing (the hello included) before
-            # the first frame under the session key (docs/device-protocol.md section 2)
-            conn.outbox.post("get_status", {}, urgent=True)
+            # the first frame under the session key (docs/device-protocol.md section 2). An
+            # unconfirmed emergency stop is that first frame (it goes before anything else);
+            # otherwise get_status is.
+            with self._cond:
+                pending = self._estop_pending
+            if pending is not None:
+                self.count("estops_resent")
+                conn.outbox.post("stop", {"emergency": True, "reason": pending}, True)
+            else:
+                conn.outbox.post("get_status", {}, urgent=True)
             tasks = [
                 asyncio.create_task(conn.outbox.run()),
                 asyncio.create_task(self._reader(conn)),
                 asyncio.create_task(self._heartbeat(conn)),
             ]
-            with self._cond:
-                pending = self._estop_pending
-            if pending is not None:  # an unconfirmed emergency stop goes before anything else
-                self.count("estops_resent")
-                conn.outbox.post("stop", {"emergency": True, "reason": pending}, True)
             self._send_desired()
             try:
                 await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)

@@ -7,6 +7,7 @@ validation failure into an InvalidInputError that names the field and the fix.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, Literal, Protocol, cast
 
 from pydantic import (
@@ -19,7 +20,7 @@ from pydantic import (
 )
 from pydantic.json_schema import JsonDict
 
-from app.errors import InvalidInputError
+from app.errors import ConflictError, InvalidInputError
 from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
 from sim.patients import PRESETS
 from tuner.normative import CURVE_NAMES
@@ -43,6 +44,8 @@ class SimBody(BaseModel):
 
 
 PhaseName = Literal["STF", "STE", "SWF", "SWE"]
+GENERATED_PATIENT = r"^gen[0-9]{1,9}_[0-9]{1,6}$"
+"""Name of a generated cohort patient (sim.population: population seed, index)."""
 MIN_PACE, MAX_PACE = 0.05, 1000.0
 """Pace factors of a simulated plant (multiples of real time) a session may ask for."""
 DEVICE_ADDRESS = r"^wss?://[A-Za-z0-9.\-]+(:[0-9]{1,5})?(/[A-Za-z0-9._~\-/]*)?$"
@@ -79,7 +82,12 @@ class SimPlantSpec(BaseModel):
     # kind has a default in Python, but the tagged union needs it on the wire
     model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"required": ["kind"]})
     kind: Literal["sim"] = "sim"
-    preset: str = Field(default="default", json_schema_extra={"enum": [*sorted(PRESETS)]})
+    preset: str = Field(
+        default="default",
+        description="a listed preset, or a generated cohort patient gen<seed>_<index> "
+        "(sim.population)",
+        json_schema_extra={"anyOf": [{"enum": [*sorted(PRESETS)]}, {"pattern": GENERATED_PATIENT}]},
+    )
     pace: float | None = Field(
         default=1.0,
         ge=MIN_PACE,
@@ -94,6 +102,8 @@ class SimPlantSpec(BaseModel):
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str) -> str:
+        if re.fullmatch(GENERATED_PATIENT, v):  # resolved (and walked) when the plant is built
+            return v
         return one_of(v, tuple(PRESETS), "sim patient preset")
 
 
@@ -312,7 +322,8 @@ def apply_settings(data: dict[str, Any] | SessionSpec, settings: _SettingsLike) 
     out.setdefault("safety_bound_deg", settings.safety_bound_deg)
     bound = out["safety_bound_deg"]
     if isinstance(bound, int | float) and bound > settings.safety_bound_deg:
-        raise InvalidInputError(
+        # a valid spec that conflicts with this installation's setting: 409, not 422
+        raise ConflictError(
             f"safety_bound_deg {bound:g} deg is looser than this installation's "
             f"{settings.safety_bound_deg:g} deg (KNEETUNE_SAFETY_BOUND_DEG)",
             field="safety_bound_deg",

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from app.bus import Bus
-from app.errors import InvalidInputError
+from app.errors import ConflictError
 from app.session.manager import SessionManager
 from app.session.plants import make_plant
 from app.session.specs import SessionSpec
@@ -87,7 +87,7 @@ def test_safety_bound_setting_is_the_default_and_the_limit(rig: Any) -> None:
     r12 = rig(script=offset)
     s12 = r12.run(max_updates=3)
     assert "safety_reset" not in [e["kind"] for e in r12.store.list_events(s12["id"])]
-    with pytest.raises(InvalidInputError, match="only be tightened"):
+    with pytest.raises(ConflictError, match="only be tightened"):
         r.mgr.create({"patient_id": r.pid, "safety_bound_deg": 12.0}, "t")
     tight = r.mgr.create({"patient_id": r.pid, "safety_bound_deg": 3.0}, "t")
     assert tight["spec"]["safety_bound_deg"] == 3.0

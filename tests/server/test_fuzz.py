@@ -28,6 +28,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 CONFIG = """
+[checks]
+# response times are measured by benchmarks (make bench), never asserted by a test: the
+# check's 10 s default fails on a loaded machine; this limit only catches a hung request
+max_response_time = 120.0
+
 [phases.stateful]
 max-steps = 20
 """
@@ -58,9 +63,6 @@ def test_schemathesis_finds_no_failure_with_all_checks(tmp_path: Path) -> None:
                 "--checks", "all", "--max-examples", str(MAX_EXAMPLES), "--workers", "1",
                 "--seed", "14", "--suppress-health-check", "all", "--request-timeout", "90",
                 "--generation-database", "none",
-                # response times are measured by benchmarks, never asserted by a test (a
-                # loaded CI machine must not fail the fuzz run)
-                "--exclude-checks", "max_response_time",
             ]  # fmt: skip
             r = subprocess.run(
                 cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=3000,
@@ -126,7 +128,7 @@ def test_every_session_operation_passes_every_check_on_a_live_session(tmp_path: 
             assert call(f"{base}{sub}", "GET") == 200
         assert call("/api/normative/{name}", "GET") == 200
         assert call(f"{base}/estop", "POST") == 200
-        assert call(f"{base}/stop", "POST") == 409  # already stopped: a documented problem
+        assert call(f"{base}/stop", "POST") == 200  # a plain stop of an estopped knee: kept latched
     finally:
         ctx.manager.shutdown()
         ctx.store.close()

@@ -136,7 +136,7 @@ def test_phone_and_tablet_layouts(server: Any, browser: Any) -> None:
     ring = page.evaluate("getComputedStyle(document.getElementById('btn-estop')).outlineWidth")
     assert ring == "4px"
     page.keyboard.press("Alt+S")
-    expect(page.locator("#state")).to_have_text("stopped", timeout=15_000)
+    expect(page.locator("#state")).to_have_text("estopped", timeout=15_000)
     # a second press is not an error: the session is already stopped
     estop.click()
     toast = page.locator("#toast")

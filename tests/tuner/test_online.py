@@ -133,7 +133,10 @@ def test_online_lspi_baseline_uses_the_same_interface() -> None:
     """LSPI (unconstrained LSTD-Q) in the online loop: on noise-free data every batch's update
     is the exact Q of the greedy policy it evaluated (discrete Lyapunov equation), so the
     updates are policy iteration and reach the Riccati optimum."""
-    cfg = PICEConfig(solver="lstsq", early_stop_cost=0.0, early_stop_confidence=0.999999)
+    # online_prox 0: the paper's evaluation, so each update is the exact Q of its policy
+    cfg = PICEConfig(
+        solver="lstsq", early_stop_cost=0.0, early_stop_confidence=0.999999, online_prox=0.0
+    )
     learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
     rng = np.random.default_rng(1)
     x = np.array([0.3, -0.2])

@@ -16,7 +16,7 @@ from app.bus import Bus
 from app.device.emulator import DeviceEmulator
 from app.device.plant import DeviceLinkPlant
 from app.device.proxy import FaultProxy
-from app.errors import InvalidInputError
+from app.errors import ConflictError
 from app.session.manager import SessionManager
 from app.session.plants import make_plant
 from app.settings import Settings
@@ -84,7 +84,7 @@ def test_session_survives_link_faults(tmp_path: Path) -> None:
         assert restored[0]["update_index"] == paused_at
         assert restored[0]["created_at"] >= healed_at
         assert store.list_updates(sid)[paused_at]["created_at"] >= restored[0]["created_at"]
-        with pytest.raises(InvalidInputError, match="outside"):  # an override out of bounds
+        with pytest.raises(ConflictError, match="outside"):  # an override out of bounds
             mgr.override(sid, START.replace_phase("SWF", PhaseParams(0.9, 50.0, 0.01)), "doc")
         emus[0].close()
         wait_for(paused, 10, interval_s=0.02, what="pause on emulator death")

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from app.errors import ConflictError, InvalidInputError
+from app.errors import ConflictError
 from app.settings import Settings
 from plant.types import ImpedanceParams
 from tests.app.conftest import Harness
@@ -80,7 +80,7 @@ def test_override_is_bounds_checked_and_applied(harness: H) -> None:
     h.manager.start(sid, "tester")
     arr = START.to_array()
     arr[2, 0] = 5.0  # SWF K far outside [0.05, 0.6]
-    with pytest.raises(InvalidInputError) as e:
+    with pytest.raises(ConflictError) as e:  # the plant's bounds: a conflict with its plant
         h.manager.override(sid, ImpedanceParams.from_array(arr), "clin")
     assert "SWF.k_nm_per_deg" in str(e.value)
     arr[2, 0] = 0.4
@@ -179,9 +179,9 @@ def test_timing_scale_and_range_scaled_actions_reach_the_phase_tuners() -> None:
     corner = (1.5 / 8) ** 2 + 0.5 * (0.03 / 0.113) ** 2  # the target-set corner, 0.0704
     assert abs(config_for(PhaseOptions(), 0.113).early_stop_cost - corner) < 1e-4
     spec = parse_spec({"patient_id": "p", "duration_scale_frac": 0.113})
-    tuners, _ = make_learners(None, spec, DEFAULT_BOUNDS)  # type: ignore[arg-type]
+    tuners = make_learners(None, spec, DEFAULT_BOUNDS)  # type: ignore[arg-type]
     swe = tuners[3].scaling
     assert swe.duration_frac == 0.113
     assert swe.action[0] == 0.05 and abs(swe.action[2] - 0.13 / 30) < 1e-12  # C: range / 30
     paper = parse_spec({"patient_id": "p", "action_scaling": "paper"})
-    assert make_learners(None, paper, DEFAULT_BOUNDS)[0][3].scaling.action == (0.05, 0.5, 0.0005)  # type: ignore[arg-type]
+    assert make_learners(None, paper, DEFAULT_BOUNDS)[3].scaling.action == (0.05, 0.5, 0.0005)  # type: ignore[arg-type]
