@@ -262,7 +262,8 @@ function loggedOut(message) {
 window.addEventListener("hashchange", route);
 window.addEventListener("kneetune:unauthenticated", () => loggedOut("Your login has ended: sign in again."));
 authChannel?.addEventListener("message", (ev) => {
-  if (ev.data && ev.data.type === "logout" && me) loggedOut("You were logged out in another tab.");
+  // also after this tab saw its stream closed (4401): the reason is the other tab's logout
+  if (ev.data && ev.data.type === "logout") loggedOut("You were logged out in another tab.");
 });
 document.getElementById("logout").addEventListener("click", async () => {
   if (teardown) { teardown(); teardown = null; } // stop streaming before the token goes

@@ -40,15 +40,19 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   }
 
   async function press() {
+    const before = state.state;
     try {
       const s = await api("POST", `/api/sessions/${sid}/estop`);
+      if (before === "estopped") {
+        toast("The session has already stopped: the knee holds its safe parameters (latched stop sent again).", "info");
+      }
       update({ ...(s.safety || {}), state: s.state });
       if (onStatus) onStatus(s);
       if (s.estop && s.estop.confirmed === false) {
         banner("estop", "sent but NOT YET CONFIRMED: the link is down; it is re-sent on reconnection before anything else", true);
       }
     } catch (e) {
-      if (e.status === 409) toast("The session has already ended: the knee holds its safe parameters.", "info");
+      if (e.status === 409) toast("The session has already stopped: the knee holds its safe parameters.", "info");
       else toast(describe(e));
     }
   }

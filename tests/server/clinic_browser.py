@@ -114,7 +114,9 @@ def run_session(page: Any, base: str, sid: str, updates: int) -> None:
 
 
 def approve_session(page: Any, base: str, name: str) -> str:
-    sid = new_session(page, base, new_patient(page, base, name), approve_mode=True, max_updates=60)
+    sid = new_session(
+        page, base, new_patient(page, base, name), approve_mode=True, max_updates=1000
+    )
     call(page, "POST", f"{base}/api/sessions/{sid}/start")
     page.goto(f"{base}/#/sessions/{sid}")
     return sid

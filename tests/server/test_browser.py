@@ -115,7 +115,10 @@ def test_clinician_runs_a_sim_session_in_the_browser(base_url: str) -> None:
             # nothing walks while paused, yet the paused engine serves an override at once:
             # it is logged with no cycle or update streamed since the pause
             page.click("#override summary")
+            theta = page.locator("input[name='ov.STF.theta_e_deg']")
+            theta.fill(str(round(float(theta.input_value()) + 0.1, 4)))  # a small change
             page.click("#btn-override")
+            page.click("#btn-override-confirm")  # the review: current -> new, then apply
             expect(page.locator("#event-log li.ev-override")).to_have_count(1, timeout=15_000)
             assert (_updates(page), _cycles(page)) == (paused_at, cycles_at)
 
