@@ -356,7 +356,8 @@ class Api:
         return json.loads(raw) if raw else None
 
     def healthy(self) -> bool:
-        return bool(self.call("GET", "/api/health") == {"ok": True})
+        body = self.call("GET", "/api/health")
+        return isinstance(body, dict) and body.get("ok") is True
 
     def login(self, username: str, password: str) -> dict[str, Any]:
         self.token = None
