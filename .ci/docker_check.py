@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import secrets
 import shutil
 import socket
@@ -512,22 +513,12 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
             raise CheckError(f"no first-run admin message in the logs:\n{c.logs()}")
         c.healthcheck()
         log(f"healthy on 127.0.0.1:{port} after {timings['start_to_healthy_s']:.1f} s")
-        # create-admin (the documented way to set the admin's password)
-        engine.podman(
-            "exec",
-            "--env",
-            "KNEETUNE_CHECK_PASSWORD",
-            name,
-            "python",
-            "-m",
-            "server",
-            "create-admin",
-            "--password-env",
-            "KNEETUNE_CHECK_PASSWORD",
-            env={**os.environ, "KNEETUNE_CHECK_PASSWORD": password},
-        )
-        # login
-        who = api.login("admin", password)["user"]
+        # the first-run admin password from the logs; create-admin comes later, with the
+        # server stopped (one writer per database: a second writer refuses to start)
+        first = re.search(r"password: (\S+)", c.logs())
+        if first is None:
+            raise CheckError(f"no first-run password in the logs:\n{c.logs()}")
+        who = api.login("admin", first.group(1))["user"]
         if who["username"] != "admin" or api.call("GET", "/api/auth/me")["username"] != "admin":
             raise CheckError(f"login returned {who}")
         # a short sim session
@@ -542,7 +533,16 @@ def check_run(engine: Engine, args: argparse.Namespace, timings: dict[str, float
         check_exports(api, done["id"])
         log("exports fine; restarting the container")
         t2 = time.monotonic()
-        engine.podman("restart", "--time", "20", name)
+        engine.podman("stop", "--time", "20", name)
+        # create-admin (the documented way to set the admin's password) on the stopped
+        # server's data, in a one-off container of the image
+        engine.podman(
+            "run", "--rm", *RUN_OPTS.split(), "--env", "KNEETUNE_CHECK_PASSWORD",
+            "--volume", f"{data}:/data", IMAGE_TAG,
+            "python", "-m", "server", "create-admin", "--password-env", "KNEETUNE_CHECK_PASSWORD",
+            env={**os.environ, "KNEETUNE_CHECK_PASSWORD": password},
+        )  # fmt: skip
+        engine.podman("start", name)
         wait_healthy(c, api, args.timeout)
         timings["restart_to_healthy_s"] = time.monotonic() - t2
         api.login("admin", password)
