@@ -84,9 +84,9 @@ class SimPlantSpec(BaseModel):
     kind: Literal["sim"] = "sim"
     preset: str = Field(
         default="default",
-        description="a listed preset, or a generated cohort patient gen<seed>_<index> "
-        "(sim.population)",
-        json_schema_extra={"anyOf": [{"enum": [*sorted(PRESETS)]}, {"pattern": GENERATED_PATIENT}]},
+        description="a listed preset (the cohort runner may also name a generated patient "
+        "gen<seed>_<index>, sim.population, whose plant walks a validation first)",
+        json_schema_extra={"enum": [*sorted(PRESETS)]},
     )
     pace: float | None = Field(
         default=1.0,
