@@ -94,4 +94,5 @@ def test_spec_numbers_have_upper_bounds(client: TestClient) -> None:
         {"kind": "sim", "pace": 1e9},
     ):
         assert_problem(client.post("/api/sessions", json=_spec(pid, plant=plant)), 422)
-    assert_problem(client.post("/api/sessions", json=_spec(pid, safety_bound_deg=30.0)), 422)
+    # looser than the installation's bound: a valid spec in conflict with the setting (409)
+    assert_problem(client.post("/api/sessions", json=_spec(pid, safety_bound_deg=30.0)), 409)
