@@ -13,13 +13,18 @@ from app.session import adjust, visits
 from app.session.specs import Integer
 from app.storage import notes
 from server.deps import Ctx, CurrentUser
-from server.schemas import PROBLEMS, Strict
+from server.schemas import NAME_PATTERN, PROBLEMS, Strict
 
 router = APIRouter(prefix="/api", tags=["clinic"], responses=PROBLEMS)
 
 
 class NoteIn(Strict):
-    text: str = Field(min_length=1, max_length=notes.MAX_NOTE_CHARS)
+    text: str = Field(
+        min_length=1,
+        max_length=notes.MAX_NOTE_CHARS,
+        pattern=NAME_PATTERN,
+        description="the note; at least one character that is not white space",
+    )
 
 
 class AdjustIn(Strict):
