@@ -119,6 +119,11 @@ class DeviceEmulator:
         self.walker.start()
         return self
 
+    @property
+    def has_client(self) -> bool:
+        """Whether an authenticated client connection is open now."""
+        return self._active is not None
+
     def close(self) -> None:
         """Stop serving; connections are closed without goodbye (like a powered-off knee)."""
         if not self._loop.is_closed():

@@ -28,6 +28,7 @@ class Control:
     approved_params: ImpedanceParams | None = None  # the clinician's edit of the proposal
     actor: str = "system"
     approve_mode: bool | None = None  # a pending change of approve mode
+    waits: int = 0  # how many times the worker has waited on this mailbox (an observable)
 
     def set(self, **fields: object) -> None:
         """Set fields and wake the worker."""
@@ -51,4 +52,5 @@ class Control:
     def wait(self, timeout_s: float) -> None:
         """Sleep up to timeout_s, waking early on any request."""
         with self.cond:
+            self.waits += 1
             self.cond.wait(timeout_s)

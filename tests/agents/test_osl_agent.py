@@ -13,7 +13,6 @@ import json
 import os
 import signal
 import subprocess
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from app.session.manager import SessionManager
 from app.storage.store import Store
 from plant.conformance import check_plant
 from plant.types import ImpedanceParams, PlantFaultError
+from tests.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 AGENT_DIR = ROOT / "agents" / "osl"
@@ -56,12 +56,7 @@ class AgentProc:
 
 
 def _wait(pred: Any, timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    wait_for(pred, timeout_s, interval_s=0.02, what=what)
 
 
 @pytest.fixture

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import shutil
 import tempfile
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from fastapi import FastAPI
 
 from server.background import serve_in_thread
 from tests.server.conftest import CLINICIAN, make_app
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -217,13 +217,12 @@ def test_an_override_typed_while_updates_stream_is_applied_exactly(base_url: str
                 sent = audit[0]["details"]["params"]
                 assert sent["STF"]["k_nm_per_deg"] == 8.0
                 assert sent["SWE"]["theta_e_deg"] == 10.25
-                end = time.monotonic() + 30
-                applied = None
-                while applied is None and time.monotonic() < end:
-                    evs = api.get(f"/api/sessions/{sid}/events").json()
-                    applied = next((e for e in evs if e["kind"] == "override"), None)
-                    time.sleep(0.1)
-                assert applied is not None and applied["details"]["params"] == sent
+                applied = wait_for(
+                    lambda: next((e for e in api.get(f"/api/sessions/{sid}/events").json()
+                                  if e["kind"] == "override"), None),
+                    30, interval_s=0.1, what="the override event",
+                )  # fmt: skip
+                assert applied["details"]["params"] == sent
                 api.post(f"/api/sessions/{sid}/stop")
             ctx.close()
     finally:
@@ -265,10 +264,8 @@ def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
             assert "/t/" in src  # the per-session token handed to the iframe
             viewer = app.state.ctx.viewer
             page.frame_locator("#viewer iframe").locator("canvas").first.wait_for(timeout=60_000)
-            deadline = time.monotonic() + 60
-            while not viewer.server.get_clients() and time.monotonic() < deadline:
-                time.sleep(0.1)  # viser's client connects its WebSocket from inside the frame
-            assert viewer.server.get_clients(), "viser's WebSocket never connected"
+            # viser's client connects its WebSocket from inside the frame
+            wait_for(viewer.server.get_clients, 60, interval_s=0.1, what="viser's WebSocket")
             ctx.close()
     finally:
         shutil.rmtree(profile, ignore_errors=True)

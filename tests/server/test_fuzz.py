@@ -19,6 +19,7 @@ import pytest
 from server.background import serve_in_thread
 from server.throttle import LoginThrottle
 from tests.server.conftest import make_app
+from tests.waiting import wait_for
 
 pytest.importorskip("schemathesis", reason="schemathesis (test extra) is not installed")
 
@@ -79,7 +80,6 @@ def test_every_session_operation_passes_every_check_on_a_live_session(tmp_path: 
     """Explicit cases for the state-changing routes a random walk reaches rarely: a live
     approve-mode sim session, and each operation on it validated by schemathesis with all
     of its checks (status, content type, headers, schema of the response)."""
-    import time
 
     import schemathesis
     from fastapi.testclient import TestClient
@@ -111,12 +111,13 @@ def test_every_session_operation_passes_every_check_on_a_live_session(tmp_path: 
 
         base = "/api/sessions/{session_id}"
         assert call(f"{base}/start", "POST") == 200
-        end = time.monotonic() + 120
-        while ctx.manager.get(sid)["proposed"] is None and time.monotonic() < end:
-            time.sleep(0.05)
+
+        def proposal() -> object:
+            return ctx.manager.get(sid)["proposed"]
+
+        wait_for(proposal, 120, interval_s=0.05, what="a proposal")
         assert call(f"{base}/approve", "POST") == 200
-        while ctx.manager.get(sid)["proposed"] is None and time.monotonic() < end:
-            time.sleep(0.05)
+        wait_for(proposal, 120, interval_s=0.05, what="the next proposal")
         assert call(f"{base}/reject", "POST") == 200
         assert call(f"{base}/approve-mode", "PUT", body={"on": False}) == 200
         from sim.params import START_PARAMS

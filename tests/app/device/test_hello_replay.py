@@ -5,7 +5,6 @@ and conventions hold for the reference implementation."""
 from __future__ import annotations
 
 import re
-import time
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ from app.device.protocol import (
     unseal,
 )
 from tests.app.device.conftest import KEY
+from tests.waiting import wait_for
 
 DOC = Path(__file__).resolve().parents[3] / "docs" / "device-protocol.md"
 
@@ -47,12 +47,7 @@ def _close_code(ws: ClientConnection) -> int | None:
 
 
 def _wait(pred: Any, timeout_s: float = 10.0) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.01)
-    raise AssertionError("condition not reached")
+    wait_for(pred, timeout_s, what="the condition")
 
 
 def test_a_replayed_hello_changes_nothing_on_a_stopped_knee(emulator: DeviceEmulator) -> None:

@@ -19,6 +19,7 @@ from app.session.specs import SessionSpec, SimPlantSpec
 from plant.types import PARAM_NAMES, PHASES, ImpedanceParams
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import PRESETS
+from tests.waiting import wait_for
 
 
 def _m(phase: str) -> dict[str, float]:
@@ -118,7 +119,6 @@ def test_approve_mode_off_never_leaves_a_proposal_waiting(harness: Any) -> None:
     the manager had seen no proposal yet): the session runs on, whether the change reaches
     the engine before it proposes (no proposal) or while the proposal waits (applied, with an
     event saying why)."""
-    import time
 
     h = harness(delay_s=0.01)
     s = h.manager.create(h.spec(approve_mode=True, max_updates=40), "tester")
@@ -127,9 +127,7 @@ def test_approve_mode_off_never_leaves_a_proposal_waiting(harness: Any) -> None:
     w = h.manager._worker(sid)
     assert w is not None
     w.control.set(approve_mode=False)
-    end = time.monotonic() + 60
-    while time.monotonic() < end and h.manager.get(sid)["update_index"] < 4:
-        time.sleep(0.02)
+    wait_for(lambda: h.manager.get(sid)["update_index"] >= 4, 60, what="4 updates")
     got = h.manager.get(sid)
     assert got["update_index"] >= 4 and got["proposal"] is None
     assert got["approve_mode"] is False

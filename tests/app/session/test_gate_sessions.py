@@ -26,6 +26,7 @@ from plant.plausibility import GateContext, check_cycle
 from plant.types import IMPLAUSIBLE, GaitCycle
 from tests.app.device.conftest import KEY
 from tests.fakes import IDEAL, START, Craft, CraftedPlant
+from tests.waiting import wait_for
 
 SENTINEL_BW_N = 1234.5  # body weight marking a crafted cycle in the store
 
@@ -108,10 +109,7 @@ def crafts(wire: bool) -> st.SearchStrategy[Craft]:
 
 
 def _until(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while not pred():
-        assert time.monotonic() < end, f"timed out: {what}"
-        time.sleep(0.02)
+    wait_for(pred, timeout_s, interval_s=0.02, what=what)
 
 
 def _drive(mgr: SessionManager, store: Store, sid: str, plant: CraftedPlant) -> None:

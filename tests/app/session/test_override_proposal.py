@@ -3,19 +3,16 @@ clinician's parameters go to the knee without an approve, and the proposal is go
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 from plant.types import ImpedanceParams, PhaseParams
 from tests.app.conftest import Harness
 from tests.fakes import START
+from tests.waiting import wait_for
 
 
 def _until(pred: Callable[[], bool], what: str, timeout_s: float = 20.0) -> None:
-    end = time.monotonic() + timeout_s
-    while not pred():
-        assert time.monotonic() < end, f"timed out: {what}"
-        time.sleep(0.01)
+    wait_for(pred, timeout_s, what=what)
 
 
 def test_override_while_a_proposal_waits_replaces_it(harness: Callable[..., Harness]) -> None:

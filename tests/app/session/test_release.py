@@ -5,7 +5,6 @@ benchmarks/bench_soak.py, not asserted here)."""
 from __future__ import annotations
 
 import gc
-import time
 import weakref
 from typing import Any
 
@@ -14,6 +13,7 @@ from app.session.manager import SessionManager
 from app.settings import Settings
 from app.storage.store import Store
 from tests.fakes import START, FakePlant
+from tests.waiting import wait_for
 
 
 def test_ended_sessions_release_their_worker_plant_and_history(store: Store) -> None:
@@ -34,10 +34,7 @@ def test_ended_sessions_release_their_worker_plant_and_history(store: Store) -> 
         mgr.start(sid, "t")
         mgr.wait(sid, 60)
         sids.append(sid)
-    end = time.monotonic() + 10
-    while mgr.live_workers() and time.monotonic() < end:
-        time.sleep(0.01)
-    assert mgr.live_workers() == 0
+    wait_for(lambda: mgr.live_workers() == 0, 10, what="every worker thread ended")
     gc.collect()
     assert [r() for r in plants] == [None] * 20  # every plant was freed
     assert bus.channels() <= 8

@@ -6,7 +6,6 @@ holds, through reconnection and a new session, until the clinician's explicit re
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -22,18 +21,13 @@ from app.storage.store import Store
 from sim.params import START_PARAMS
 from sim.plant import SimPlant
 from tests.app.device.conftest import KEY
+from tests.waiting import wait_for
 
 PACE = 12.0  # x real time: a cycle in about 0.1 s
 
 
 def until(pred: Callable[[], Any], timeout_s: float = 30.0, what: str = "condition") -> Any:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        got = pred()
-        if got:
-            return got
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+    return wait_for(pred, timeout_s, interval_s=0.02, what=what)
 
 
 class Rig:
@@ -114,15 +108,18 @@ def _release(rig: Rig, sid: str) -> None:
 
 
 def _latch_holds(rig: Rig, sid: str, sim: SimPlant | None) -> None:
-    """The latch holds: nothing clears it in a while, nor does a new session on the knee."""
-    time.sleep(0.5)  # give anything automatic the chance to (wrongly) clear the latch
+    """The latch holds once everything automatic is over (the engine thread has ended; over the
+    link, the session's client has closed its connection), and a new session on the knee does
+    not clear it either."""
     if rig.kind == "sim":
         assert sim is not None and sim.is_latched()
         assert "release_emergency_stop" not in sim.commands
         assert "reset_to_safe" not in sim.commands
     else:
         assert rig.emu is not None
-        snap = rig.emu.walker.snapshot()
+        emu = rig.emu
+        until(lambda: not emu.has_client, what="the session's link closed")
+        snap = emu.walker.snapshot()
         assert snap["latched"] and snap["state"] == "estopped"
         assert snap["params"] == rig.emu.desc.safe_params.to_mapping()
         assert "reset_to_safe" not in [t for t, _ in rig.wire()]
@@ -144,8 +141,13 @@ def test_dashboard_estop_latches_until_the_release(rig: Rig) -> None:
         assert sim.commands[-1] == "emergency_stop" and sim.params == START_PARAMS
     else:
         got = rig.wire()[n0:]
-        assert got[0] == ("stop", {"emergency": True, "reason": "clinician emergency stop"})
-        assert all(t != "param_set" for t, _ in got[1:])  # nothing after the latched stop
+        stop = ("stop", {"emergency": True, "reason": "clinician emergency stop"})
+        assert stop in got
+        at = got.index(stop)
+        # Before it, at most parameter sets that were in flight (sent before the press, still in
+        # the proxy when the count was taken); after it, no parameter set at all.
+        assert all(t == "param_set" for t, _ in got[:at]) and at <= 2
+        assert all(t != "param_set" for t, _ in got[at + 1 :])
     _latch_holds(rig, sid, sim)
     _release(rig, sid)
     if sim is not None:

@@ -18,7 +18,6 @@ import stat
 import subprocess
 import sys
 import textwrap
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import pytest
 from app.errors import StorageError, StorageFullError
 from app.storage.store import Store
 from tests.app.conftest import Harness
+from tests.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -157,12 +157,7 @@ def test_a_read_only_data_directory_is_refused_at_start(tmp_path: Path) -> None:
 
 
 def _wait(pred: Callable[[], bool], timeout_s: float = 30.0) -> None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError("condition not reached")
+    wait_for(pred, timeout_s, interval_s=0.02, what="the condition")
 
 
 def test_a_full_disk_pauses_the_session_and_resume_loses_nothing(
@@ -179,7 +174,10 @@ def test_a_full_disk_pauses_the_session_and_resume_loses_nothing(
     assert row["state"] == "paused"
     stuck = row["update_index"]
     assert h.store.health()["state"] == "full"
-    time.sleep(0.3)  # the session waits (nothing walks on, nothing is marked failed)
+    w = h.manager._worker(sid)
+    assert w is not None
+    waited = w.control.waits  # the engine looks at its mailbox again and again, and waits on
+    _wait(lambda: w.control.waits >= waited + 3)  # (nothing walks on, nothing is marked failed)
     assert h.store.get_session(sid)["update_index"] == stuck
     assert h.store.get_session(sid)["state"] == "paused"
     h.manager.resume(sid, "tester")  # still full: it pauses again, keeping the update
