@@ -113,3 +113,66 @@ def test_agents_never_import_kneetune() -> None:
         if found:
             bad[str(f.relative_to(ROOT))] = sorted(found)
     assert not bad, f"agents import kneetune: {bad}"
+
+
+def _module_name(f: Path) -> str:
+    parts = list(f.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Module -> the kneetune modules it imports anywhere in its body (deferred imports in a
+    function count: a deferred import is how a cycle usually hides)."""
+    files = [f for layer in ("tuner", "plant", "sim", "app", "server") for f in _files(layer)]
+    mods = {_module_name(f): f for f in files}
+    graph: dict[str, set[str]] = {}
+    for name, f in mods.items():
+        deps: set[str] = set()
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f))):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                cands = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                cands = [a.name for a in node.names]
+            else:
+                continue
+            deps |= {c for c in cands if c in mods and c != name}
+        graph[name] = deps
+    return graph
+
+
+def test_no_import_cycles_between_modules() -> None:
+    """Every module sits strictly above what it imports (Tarjan's strongly connected
+    components: each must be a single module). A package importing its own submodules in
+    __init__ is the one exception that cannot form a cycle by itself."""
+    graph = _module_graph()
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    assert not cycles, f"import cycles: {cycles}"

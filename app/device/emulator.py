@@ -24,6 +24,7 @@ from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
 from app.device import messages as m
+from app.device.errors import ErrorCode, ProtocolError
 from app.device.loopthread import LoopThread
 from app.device.protocol import (
     HANDSHAKE_TIMEOUT_S,
@@ -33,10 +34,8 @@ from app.device.protocol import (
     PROTOCOL_VERSION,
     RESEND_MAX,
     SUBPROTOCOL,
-    ErrorCode,
     FrameCounter,
     Outbox,
-    ProtocolError,
     Sender,
     derive_session_key,
     new_nonce,

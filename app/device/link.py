@@ -21,6 +21,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
 
 from app.device import messages as m
+from app.device.errors import ErrorCode, ProtocolError
 from app.device.inbox import CycleInbox
 from app.device.loopthread import LoopThread
 from app.device.protocol import (
@@ -29,10 +30,8 @@ from app.device.protocol import (
     MAX_FRAME_BYTES,
     PROTOCOL_VERSION,
     SUBPROTOCOL,
-    ErrorCode,
     FrameCounter,
     Outbox,
-    ProtocolError,
     Sender,
     derive_session_key,
     new_nonce,

@@ -13,7 +13,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from app.device.protocol import ErrorCode, ProtocolError
+from app.device.errors import ErrorCode, ProtocolError
 from plant.types import (
     PARAM_NAMES,
     PHASES,

@@ -15,10 +15,12 @@ import hashlib
 import hmac
 from collections import deque
 from collections.abc import Awaitable, Callable
-from enum import StrEnum
 from typing import Any, Final
 
 import orjson
+
+from app.device.errors import ErrorCode, ProtocolError
+from app.device.messages import MESSAGE_TYPES
 
 PROTOCOL_VERSION: Final[int] = 1
 SUBPROTOCOL: Final[str] = "kneetune.device.v1"
@@ -43,35 +45,6 @@ RESEND_MAX: Final[int] = 16
 """At most this many cycles answer one resend (or the replay after a reconnection), so that a
 stop acknowledgment never queues behind megabytes of replayed cycles in the TCP stream."""
 KDF_LABEL: Final[bytes] = b"kneetune/device/v1"
-
-
-class ErrorCode(StrEnum):
-    """Machine-readable codes carried by `error` frames and refused `param_ack` frames."""
-
-    MALFORMED = "MALFORMED"  # shorter than the tag, not UTF-8 JSON, or not a JSON object
-    BAD_TAG = "BAD_TAG"  # HMAC tag does not match: corrupt frame or wrong key
-    BAD_VERSION = "BAD_VERSION"  # `v` missing or not a supported protocol version
-    UNKNOWN_TYPE = "UNKNOWN_TYPE"  # `type` missing or not a message of this version
-    BAD_FIELD = "BAD_FIELD"  # a required field is missing, of the wrong type or invalid
-    DUPLICATE = "DUPLICATE"  # frame counter `n` already received on this connection
-    OUT_OF_ORDER = "OUT_OF_ORDER"  # `n` lower than the highest received, never seen
-    TOO_LARGE = "TOO_LARGE"  # frame longer than 1 MiB (MAX_FRAME_BYTES)
-    AUTH_FAILED = "AUTH_FAILED"  # hello tag wrong (pairing key mismatch)
-    NOT_READY = "NOT_READY"  # a message other than hello before the handshake
-    OUT_OF_BOUNDS = "OUT_OF_BOUNDS"  # param_set outside the declared bounds: not applied
-    STALE_SEQ = "STALE_SEQ"  # param_set or reset_to_safe seq lower than the last answered one
-    ESTOPPED = "ESTOPPED"  # emergency stop latched: send reset_to_safe to clear it
-    INTERNAL = "INTERNAL"  # device-side failure; see the detail text
-
-
-class ProtocolError(Exception):
-    """A frame or message was rejected; `code` is an ErrorCode, `field` the bad field."""
-
-    def __init__(self, code: ErrorCode, detail: str, field: str | None = None) -> None:
-        super().__init__(f"{code.value}: {detail}")
-        self.code = code
-        self.detail = detail
-        self.field = field
 
 
 def new_nonce() -> bytes:
@@ -124,8 +97,6 @@ def unseal(key: bytes, frame: bytes) -> dict[str, Any]:
 
 def parse_payload(payload: bytes) -> dict[str, Any]:
     """Parse and check the envelope of an already authenticated payload."""
-    from app.device.messages import MESSAGE_TYPES
-
     try:
         msg = orjson.loads(payload)
     except orjson.JSONDecodeError as e:

@@ -7,16 +7,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.session.proposal import approval_message
+from app.session.worker import Worker
 from app.storage.store import Store
 from plant.types import ImpedanceParams
-
-if TYPE_CHECKING:
-    from app.session.manager import _Worker
 
 
 class ApprovalControls:
@@ -24,7 +22,7 @@ class ApprovalControls:
 
     bus: Bus
     store: Store
-    _require_worker: Callable[[str, str], _Worker]
+    _require_worker: Callable[[str, str], Worker]
     _audit: Callable[..., None]
     get: Callable[[str], dict[str, Any]]
 

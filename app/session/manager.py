@@ -20,7 +20,6 @@ import os
 import socket
 import threading
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from app.bus import Bus
@@ -41,6 +40,7 @@ from app.session.specs import (
     parse_spec,
     redact_spec,
 )
+from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.store import Store, new_id
 from plant.protocol import Plant, is_linked
@@ -99,14 +99,6 @@ def patient_period_s(spec: SessionSpec, patient: dict[str, Any]) -> float | None
 def _unknown_bounds(plant: PlantSpec) -> None:
     """Bounds of a custom factory's plants are not known before one is built."""
     return None
-
-
-@dataclass
-class _Worker:
-    thread: threading.Thread
-    control: Control
-    plant: Plant
-    engine: SessionEngine
 
 
 class SessionManager(ApprovalControls):

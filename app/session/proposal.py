@@ -8,17 +8,30 @@ open tab's approve checkbox and proposal box in step.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from app.session.explain import explain
+from app.session.phase_tuner import PhaseTuner
+from app.storage.store import Store
+from plant.types import ImpedanceParams
 
-if TYPE_CHECKING:
-    from app.session.engine import SessionEngine
+
+class ProposalSource(Protocol):
+    """What a proposal is read from: the session engine (app.session.engine.SessionEngine),
+    named by its members so that this module sits below the engine that imports it."""
+
+    sid: str
+    store: Store
+    k: int
+    params: ImpedanceParams
+    proposed: ImpedanceParams | None
+    awaiting: bool
+    tuners: list[PhaseTuner]
 
 
-def proposal_view(engine: SessionEngine) -> dict[str, Any] | None:
+def proposal_view(engine: ProposalSource) -> dict[str, Any] | None:
     """The waiting proposal with its explanation, or None when nothing waits."""
     proposed = engine.proposed
     if proposed is None or not engine.awaiting:
@@ -41,7 +54,7 @@ def proposal_view(engine: SessionEngine) -> dict[str, Any] | None:
 
 
 def approval_message(
-    engine: SessionEngine | None,
+    engine: ProposalSource | None,
     approve_mode: bool,
     k: int,
     decision: str | None = None,

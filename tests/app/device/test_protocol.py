@@ -19,12 +19,11 @@ from websockets.sync.client import connect
 
 from app.device import messages as m
 from app.device.emulator import DeviceEmulator
+from app.device.errors import ErrorCode, ProtocolError
 from app.device.protocol import (
     SUBPROTOCOL,
     TAG_BYTES,
-    ErrorCode,
     FrameCounter,
-    ProtocolError,
     Sender,
     derive_session_key,
     seal,
