@@ -89,7 +89,7 @@ def summary(store: Store, sid: str) -> list[str]:
     events = store.list_events(sid)
     success_at: dict[str, int] = {}
     for e in events:
-        if e["kind"] == "phase_success":
+        if e["kind"] == "phase_success" and e["phase"] is not None:
             success_at.setdefault(e["phase"], e["update_index"])
     lines = [
         f"session {sid}: {session['state']} ({session['reason']}) after "

@@ -100,8 +100,9 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
     events = store.list_events(sid)
     audit = store.list_audit(sid)
     started_by = next((e["actor"] for e in events if e["kind"] == "started"), s["created_by"])
-    end = s.get("ended_at") or (updates[-1]["created_at"] if updates else None)
-    duration_s = (end - s["started_at"]) if (end and s.get("started_at")) else None
+    end = s["ended_at"] or (updates[-1]["created_at"] if updates else None)
+    started = s["started_at"]
+    duration_s = (end - started) if (end and started) else None
     t = TargetSet()
     success_at: dict[str, int | None] = dict.fromkeys(PHASES)
     for e in events:
@@ -137,7 +138,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
                 "final": None if fin is None else fin.get(p),
             }
         )
-    actions = [
+    actions: list[dict[str, Any]] = [
         {
             "when": e["created_at"],
             "who": e["actor"],

@@ -13,6 +13,7 @@ from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.session.proposal import approval_message
 from app.session.worker import Worker
+from app.storage.rows import SessionView
 from app.storage.store import Store
 from plant.types import ImpedanceParams
 
@@ -24,11 +25,11 @@ class ApprovalControls:
     store: Store
     _require_worker: Callable[[str, str], Worker]
     _audit: Callable[..., None]
-    get: Callable[[str], dict[str, Any]]
+    get: Callable[[str], SessionView]
 
     def set_approve_mode(
         self, sid: str, on: bool, actor: str, pending: str | None = None
-    ) -> dict[str, Any]:
+    ) -> SessionView:
         """Turn approve mode on or off. Turning it off while a proposal waits (or is about to)
         needs pending = "approve" or "reject": the proposal is applied or discarded at once,
         never left waiting. Every open tab learns of the change through an `approval`
@@ -63,7 +64,7 @@ class ApprovalControls:
         actor: str,
         params: ImpedanceParams | None = None,
         timeout_s: float = 30.0,
-    ) -> dict[str, Any]:
+    ) -> SessionView:
         """Hand the decision to the engine and wait, like pause, until it has recorded it
         (event, parameter history, applied or kept), the session paused (a lost link, or a
         pause while the proposal waited: the decision then takes effect on resume) or the
@@ -95,13 +96,11 @@ class ApprovalControls:
             time.sleep(0.02)
         return self.get(sid)
 
-    def approve(
-        self, sid: str, actor: str, params: ImpedanceParams | None = None
-    ) -> dict[str, Any]:
+    def approve(self, sid: str, actor: str, params: ImpedanceParams | None = None) -> SessionView:
         """Apply the waiting proposal, or the clinician's edit of it (bounds-checked); returns
         once the engine has (see _decide)."""
         return self._decide(sid, "approve", actor, params)
 
-    def reject(self, sid: str, actor: str) -> dict[str, Any]:
+    def reject(self, sid: str, actor: str) -> SessionView:
         """Discard the waiting proposal; returns once the engine has recorded it."""
         return self._decide(sid, "reject", actor)

@@ -42,6 +42,7 @@ from app.session.specs import (
 )
 from app.session.worker import Worker as _Worker
 from app.settings import Settings
+from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
 from plant.protocol import Plant, is_linked
 from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
@@ -175,7 +176,7 @@ class SessionManager(ApprovalControls):
         self.store.audit(actor, f"session.{action}", sid, {"session_id": sid, **details})
 
     # -- lifecycle ------------------------------------------------------------------------
-    def create(self, spec: SessionSpec | dict[str, Any], actor: str) -> dict[str, Any]:
+    def create(self, spec: SessionSpec | dict[str, Any], actor: str) -> SessionView:
         """Validate the spec (settings fill what it leaves out: max_updates,
         cycles_per_update, safety_bound_deg, the sim pace), check the patient (a sim session
         walks with the patient's body unless the spec says otherwise), store the session in
@@ -348,7 +349,7 @@ class SessionManager(ApprovalControls):
 
         threading.Thread(target=watch, name=f"estop-confirm-{sid[:8]}", daemon=True).start()
 
-    def start(self, sid: str, actor: str) -> dict[str, Any]:
+    def start(self, sid: str, actor: str) -> SessionView:
         """Start a created session in a worker thread."""
         state = self.store.get_session(sid)["state"]
         if state != "created":
@@ -361,7 +362,7 @@ class SessionManager(ApprovalControls):
         self._audit(actor, "start", sid)
         return self.get(sid)
 
-    def pause(self, sid: str, actor: str, timeout_s: float = 30.0) -> dict[str, Any]:
+    def pause(self, sid: str, actor: str, timeout_s: float = 30.0) -> SessionView:
         """Ask the engine to pause after the current update; waits until it has."""
         w = self._require_worker(sid, "pause")
         w.control.set(pause=True, actor=actor)
@@ -369,7 +370,7 @@ class SessionManager(ApprovalControls):
         self._wait_state(sid, ("paused", *ENDED), timeout_s)
         return self.get(sid)
 
-    def resume(self, sid: str, actor: str) -> dict[str, Any]:
+    def resume(self, sid: str, actor: str) -> SessionView:
         """Resume a paused session, or an interrupted one from its last stored state."""
         row = self.store.get_session(sid, with_engine=True)
         w = self._worker(sid)
@@ -386,7 +387,7 @@ class SessionManager(ApprovalControls):
         self._audit(actor, "resume", sid)
         return self.get(sid)
 
-    def stop(self, sid: str, actor: str, timeout_s: float = 30.0) -> dict[str, Any]:
+    def stop(self, sid: str, actor: str, timeout_s: float = 30.0) -> SessionView:
         """Stop after the current walk (no sample from it); waits for the worker to end."""
         w = self._worker(sid)
         if w is None:
@@ -406,7 +407,7 @@ class SessionManager(ApprovalControls):
         self._audit(actor, "stop", sid)
         return self.get(sid)
 
-    def _not_here(self, sid: str, row: dict[str, Any], action: str) -> ConflictError:
+    def _not_here(self, sid: str, row: SessionRow, action: str) -> ConflictError:
         owner = self.store.rows("SELECT owner_pid FROM sessions WHERE id = ?", (sid,))
         pid = owner[0]["owner_pid"] if owner else None
         return ConflictError(
@@ -416,7 +417,7 @@ class SessionManager(ApprovalControls):
             fix="send the request to the process that runs the session",
         )
 
-    def estop(self, sid: str, actor: str) -> dict[str, Any]:
+    def estop(self, sid: str, actor: str) -> EstopReply:
         """Emergency stop: the latched stop to the plant at once (from this thread; the
         worker only stands down), then the session ends `estopped`.
 
@@ -427,7 +428,7 @@ class SessionManager(ApprovalControls):
         t0 = time.perf_counter()  # the plant first: no database access before its latch
         w = self._worker(sid)
         plant: Plant | None
-        row: dict[str, Any] | None = None
+        row: SessionRow | None = None
         if w is not None:
             w.control.set(estop=True, actor=actor)  # seen by the engine before any apply
             plant = w.plant
@@ -481,10 +482,11 @@ class SessionManager(ApprovalControls):
         linked = is_linked(plant) if plant is not None else False
         records.publish_safety(self.bus, sid, linked, True, confirmed)
         self._audit(actor, "estop", sid, confirmed=confirmed)
-        out = self.get(sid)
-        out["estop"] = {"confirmed": confirmed, "acked_at_wall_s": acked_at if confirmed else None,
-                        "plant_ack_ms": round(ack_ms, 3) if confirmed else None}  # fmt: skip
-        return out
+        return EstopReply(
+            **self.get(sid),
+            estop={"confirmed": confirmed, "acked_at_wall_s": acked_at if confirmed else None,
+                   "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
+        )  # fmt: skip
 
     def _open_plant(self, sid: str) -> Plant | None:
         """A plant for a session that has none in this process (never started, interrupted,
@@ -530,7 +532,7 @@ class SessionManager(ApprovalControls):
         knee = (rows[0].get("details") or {}).get("knee_params") if rows else None
         return None if knee is None else ImpedanceParams.from_mapping(knee)
 
-    def release_estop(self, sid: str, shown: ImpedanceParams, actor: str) -> dict[str, Any]:
+    def release_estop(self, sid: str, shown: ImpedanceParams, actor: str) -> SessionView:
         """The clinician's explicit release of the emergency-stop latch (audited).
 
         `shown` are the parameters the UI showed as what the knee will be set to; they must
@@ -592,7 +594,7 @@ class SessionManager(ApprovalControls):
         self._audit(actor, "release_estop", sid, params=safe.to_mapping())
         return self.get(sid)
 
-    def override(self, sid: str, params: ImpedanceParams, actor: str) -> dict[str, Any]:
+    def override(self, sid: str, params: ImpedanceParams, actor: str) -> SessionView:
         """Clinician parameters: bounds-checked here, applied by the engine between updates."""
         w = self._require_worker(sid, "override")
         bad = w.plant.describe().bounds.violations(params)
@@ -612,24 +614,26 @@ class SessionManager(ApprovalControls):
         w = self._require_worker(sid, "adjust")
         return w.engine.params, w.plant.describe().bounds
 
-    def get(self, sid: str) -> dict[str, Any]:
+    def get(self, sid: str) -> SessionView:
+        """The stored session (spec redacted) joined with what this process knows live."""
         row = self.store.get_session(sid)
-        row["spec"] = redact_spec(row.get("spec"))
+        row["spec"] = redact_spec(row["spec"])
         w = self._worker(sid)
-        row["live"] = w is not None
-        row["knee_params"] = self._knee_params(sid, w)
-        row["safety"] = self._safety(sid, row, w)
         view = None if w is None else proposal_view(w.engine)
-        # only once committed and waiting (update_index is its own)
-        row["proposed"] = None if view is None else view["params"]
-        row["proposal"] = view
-        row["approve_mode"] = (
-            bool(row["spec"].get("approve_mode")) if w is None else w.engine.approve_mode
-        )
+        approve_mode = bool(row["spec"].get("approve_mode")) if w is None else w.engine.approve_mode
         if w is not None and w.control.approve_mode is not None:
-            row["approve_mode"] = bool(w.control.approve_mode)  # asked for, not yet seen
-        row["params"] = None if w is None else w.engine.params.to_mapping()
-        return row
+            approve_mode = bool(w.control.approve_mode)  # asked for, not yet seen
+        return SessionView(
+            **row,
+            live=w is not None,
+            knee_params=self._knee_params(sid, w),
+            safety=self._safety(sid, w),
+            # only once committed and waiting (update_index is its own)
+            proposed=None if view is None else view["params"],
+            proposal=view,
+            approve_mode=approve_mode,
+            params=None if w is None else w.engine.params.to_mapping(),
+        )
 
     def _knee_params(self, sid: str, w: _Worker | None) -> dict[str, Any] | None:
         """The parameters in force at the knee: the engine's while it runs, else the safe
@@ -646,7 +650,7 @@ class SessionManager(ApprovalControls):
         knee = (rows[0].get("details") or {}).get("knee_params")
         return knee if isinstance(knee, dict) else None
 
-    def _safety(self, sid: str, row: dict[str, Any], w: _Worker | None) -> dict[str, Any]:
+    def _safety(self, sid: str, w: _Worker | None) -> SafetyView:
         """The link / latch indicator: link linked | lost | null (no plant in this process),
         latched, confirmed, and release_params (what a release sets the knee to)."""
         with self._lock:
@@ -676,12 +680,9 @@ class SessionManager(ApprovalControls):
             (rows[0].get("details") or {}).get("confirmed")
         )
 
-    def list(self, patient_id: str | None = None) -> builtins.list[dict[str, Any]]:
-        out = self.store.list_sessions(patient_id)
-        for r in out:
-            if "spec" in r:
-                r["spec"] = redact_spec(r["spec"])
-        return out
+    def list(self, patient_id: str | None = None) -> builtins.list[SessionSummary]:
+        """The session list (no spec: nothing to redact)."""
+        return self.store.list_sessions(patient_id)
 
     def _wait_state(self, sid: str, states: tuple[str, ...], timeout_s: float) -> None:
         end = time.monotonic() + timeout_s
@@ -690,7 +691,7 @@ class SessionManager(ApprovalControls):
                 return
             time.sleep(0.02)
 
-    def wait(self, sid: str, timeout_s: float | None = None) -> dict[str, Any]:
+    def wait(self, sid: str, timeout_s: float | None = None) -> SessionView:
         """Block until the session's worker ends (tests, demo); returns the session."""
         with self._lock:
             w = self._workers.get(sid)

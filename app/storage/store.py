@@ -20,7 +20,7 @@ import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import sqlite_utils
 
@@ -34,6 +34,7 @@ from app.errors import (
 from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.lock import WriterLock
 from app.storage.migrate import migrate
+from app.storage.rows import CycleRow, EventRow, SessionRow, SessionSummary, UpdateRow
 
 PATIENT_FIELDS = (
     "name",
@@ -463,26 +464,29 @@ class Store:
         row.setdefault("created_at", time.time())
         self.insert(db, "events", row)
 
-    def list_events(self, session_id: str) -> list[dict[str, Any]]:
+    def list_events(self, session_id: str) -> list[EventRow]:
         self._require("sessions", session_id, "session")
-        return self.rows("SELECT * FROM events WHERE session_id = ? ORDER BY id", (session_id,))
+        rows = self.rows("SELECT * FROM events WHERE session_id = ? ORDER BY id", (session_id,))
+        return cast(list[EventRow], rows)
 
     # -- sessions ---------------------------------------------------------------------
-    def get_session(self, session_id: str, with_engine: bool = False) -> dict[str, Any]:
+    def get_session(self, session_id: str, with_engine: bool = False) -> SessionRow:
         row = self._one("sessions", "id", session_id, "session", "list sessions first")
         if not with_engine:
             row.pop("engine", None)
-        return row
+        return cast(SessionRow, row)
 
-    def list_sessions(self, patient_id: str | None = None) -> list[dict[str, Any]]:
+    def list_sessions(self, patient_id: str | None = None) -> list[SessionSummary]:
         cols = "id, patient_id, mode, state, reason, update_index, created_by, created_at, "
         cols += "updated_at, started_at, ended_at"
         if patient_id is None:
-            return self.rows(f"SELECT {cols} FROM sessions ORDER BY created_at, id")
-        return self.rows(
-            f"SELECT {cols} FROM sessions WHERE patient_id = ? ORDER BY created_at, id",
-            (patient_id,),
-        )
+            rows = self.rows(f"SELECT {cols} FROM sessions ORDER BY created_at, id")
+        else:
+            rows = self.rows(
+                f"SELECT {cols} FROM sessions WHERE patient_id = ? ORDER BY created_at, id",
+                (patient_id,),
+            )
+        return cast(list[SessionSummary], rows)
 
     def set_session(self, db: sqlite_utils.Database, session_id: str, **fields: Any) -> None:
         """Update session columns inside the caller's transaction (``engine`` is JSON)."""
@@ -492,18 +496,20 @@ class Store:
         row["updated_at"] = time.time()
         db.table("sessions").update(session_id, row)
 
-    def list_updates(self, session_id: str) -> list[dict[str, Any]]:
+    def list_updates(self, session_id: str) -> list[UpdateRow]:
         self._require("sessions", session_id, "session")
-        return self.rows(
+        rows = self.rows(
             "SELECT * FROM impedance_updates WHERE session_id = ? ORDER BY update_index",
             (session_id,),
         )
+        return cast(list[UpdateRow], rows)
 
-    def list_cycles(self, session_id: str) -> list[dict[str, Any]]:
+    def list_cycles(self, session_id: str) -> list[CycleRow]:
         self._require("sessions", session_id, "session")
-        return self.rows(
+        rows = self.rows(
             "SELECT * FROM gait_cycles WHERE session_id = ? ORDER BY id", (session_id,)
         )
+        return cast(list[CycleRow], rows)
 
     def list_samples(
         self,

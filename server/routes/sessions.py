@@ -17,6 +17,7 @@ from fastapi.responses import Response
 
 from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
+from app.storage.rows import EstopReply, SessionView, UpdateRow
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser, FastCtx, FastUser
 from server.rows import valid_row, valid_rows
@@ -45,7 +46,7 @@ def list_sessions(
 
 
 @router.post("", status_code=201, response_model=SessionDetail)
-def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+def create_session(spec: SessionSpec, user: CurrentUser, ctx: Ctx) -> SessionView:
     """Create a session from its spec (state created; call start to walk). Initial
     parameters outside the plant's bounds (known now for a sim plant) are refused before
     anything is stored."""
@@ -58,7 +59,7 @@ def get_session(session_id: str, user: CurrentUser, ctx: Ctx) -> SessionDetail:
 
 
 def _action(name: str) -> None:
-    def handler(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    def handler(session_id: str, user: CurrentUser, ctx: Ctx) -> SessionView:
         getattr(ctx.manager, name)(session_id, user.username)
         return ctx.manager.get(session_id)
 
@@ -84,21 +85,21 @@ for _name in ("start", "pause", "resume", "stop", "reject"):
 
 
 @router.post("/{session_id}/estop", response_model=SessionDetail, name="estop")
-async def estop_session(session_id: str, user: FastUser, ctx: FastCtx) -> dict[str, Any]:
+async def estop_session(session_id: str, user: FastUser, ctx: FastCtx) -> EstopReply:
     """Emergency stop: the latched stop to the plant at once (it holds its safe set and stops
     walking until a clinician releases it); the session ends `estopped`. The fast lane: this
     route runs on the event loop and in its own small thread pool, never behind other
     requests or password hashing. `estop.confirmed` false means the plant could not confirm
     yet (device link down): the stop is re-sent on reconnection before anything else."""
     loop = asyncio.get_running_loop()
-    out: dict[str, Any] = await loop.run_in_executor(
+    out: EstopReply = await loop.run_in_executor(
         ctx.estop_pool, ctx.manager.estop, session_id, user.username
     )
     return out
 
 
 @router.post("/{session_id}/release-estop", response_model=SessionDetail)
-def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx) -> SessionView:
     """Release the emergency-stop latch (audited): `params` must be the parameters the
     clinician was shown as what the knee will be set to (`safety.release_params`, the
     plant's safe set). Refused (409) while the plant cannot confirm the release."""
@@ -109,7 +110,7 @@ def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx)
 @router.post("/{session_id}/approve", response_model=SessionDetail, name="approve")
 def approve_session(
     session_id: str, user: CurrentUser, ctx: Ctx, body: ApproveIn | None = None
-) -> dict[str, Any]:
+) -> SessionView:
     """Apply the proposed update (approve mode), or, with `params`, the clinician's edit of
     it (checked against the plant's bounds); returns once it is applied."""
     params = None
@@ -120,7 +121,7 @@ def approve_session(
 
 
 @router.put("/{session_id}/override", response_model=SessionDetail)
-def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> SessionView:
     """Apply the clinician's 12 parameters (checked against the plant's bounds first)."""
     params = ImpedanceParams.from_mapping(body.params.model_dump())
     ctx.manager.override(session_id, params, user.username)
@@ -128,17 +129,15 @@ def override(session_id: str, body: OverrideIn, user: CurrentUser, ctx: Ctx) -> 
 
 
 @router.put("/{session_id}/approve-mode", response_model=SessionDetail)
-def approve_mode(
-    session_id: str, body: ApproveModeIn, user: CurrentUser, ctx: Ctx
-) -> dict[str, Any]:
+def approve_mode(session_id: str, body: ApproveModeIn, user: CurrentUser, ctx: Ctx) -> SessionView:
     """In approve mode each proposed update waits for approve or reject. Turning it off while
     a proposal waits needs `pending`: "approve" applies it, "reject" discards it."""
     ctx.manager.set_approve_mode(session_id, body.on, user.username, body.pending)
     return ctx.manager.get(session_id)
 
 
-@router.get("/{session_id}/updates")
-def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+@router.get("/{session_id}/updates", response_model=list[dict[str, Any]])
+def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[UpdateRow]:
     """Every impedance update (features, costs, parameters per phase)."""
     return ctx.store.list_updates(session_id)
 
