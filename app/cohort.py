@@ -322,6 +322,7 @@ def _trial_result(store: Any, t: Trial, task: Task, starts: dict[str, str]) -> d
             for p, v in (ups[-1]["phases"].items() if ups else ())
         },
     }
+    out["final_profile"] = final_profile_error(store, t.session_id)
     tail = ups[-30:]
     out["last30_out_of_target"] = {
         p: {
@@ -340,6 +341,26 @@ def _trial_result(store: Any, t: Trial, task: Task, starts: dict[str, str]) -> d
             for p in PHASES
         }
     return out
+
+
+def final_profile_error(store: Any, session_id: str) -> dict[str, Any] | None:
+    """Normative-band error of the final knee profile: the mean of the last update's
+    unflagged cycles (all its cycles when every one is flagged) on 0..100 % of the cycle,
+    against the session's target curve (tuner.harmonic.profile_band_error: rms_deg,
+    rms_z, out_of_band_frac), whatever the state kind; None without cycles."""
+    from tuner.harmonic import mean_profile, profile_band_error
+    from tuner.normative import load_curve
+
+    rows = store.list_cycles(session_id)
+    if not rows:
+        return None
+    last = max(r["update_index"] for r in rows)
+    rows = [r for r in rows if r["update_index"] == last]
+    rows = [r for r in rows if not r["flags"]] or rows
+    curve = load_curve(store.get_session(session_id)["spec"].get("target_curve", "adult_natural"))
+    prof = mean_profile([(r["knee_angle_deg"], r["t_s"], r["duration_s"]) for r in rows])
+    err = profile_band_error(prof, curve)
+    return {"update": int(last), "cycles": len(rows), **{k: round(v, 4) for k, v in err.items()}}
 
 
 # --------------------------------------------------------------------- executors
@@ -659,6 +680,20 @@ def summarise(trials: list[dict[str, Any]], limit: int = 135) -> dict[str, Any]:
         ),
         "policy_updates_mean": round(statistics.fmean(t["policy_updates"] for t in trials), 2),
         "safety_resets_mean": round(statistics.fmean(t["safety_resets"] for t in trials), 2),
+        **_profile_medians(trials),
+    }
+
+
+PROFILE_KEYS = ("rms_deg", "rms_z", "out_of_band_frac")
+
+
+def _profile_medians(trials: list[dict[str, Any]]) -> dict[str, float | None]:
+    """Medians over the trials of the final profile's band errors (final_profile_error):
+    final_rms_deg_median, final_rms_z_median, final_out_of_band_frac_median."""
+    fp = [t["final_profile"] for t in trials if t.get("final_profile")]
+    return {
+        f"final_{k}_median": round(float(statistics.median(f[k] for f in fp)), 4) if fp else None
+        for k in PROFILE_KEYS
     }
 
 
@@ -718,15 +753,19 @@ def markdown(report: dict[str, Any]) -> str:
         "## Summary",
         "",
         "| arm | n | success | median updates | mean updates | phases needing policy "
-        "updates | success w/o policy updates |",
-        "|---|---|---|---|---|---|---|",
+        "updates | success w/o policy updates | final RMS, deg (median) | final RMS z "
+        "(median) | final cycle outside +/- 1 SD (median) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a in arms:
         s = report["summary"][a]
         lines.append(f"| {a} | {s['n']} | {100 * s['success_rate']:.1f} % | "
                      f"{s['median_updates']:g} | {s['mean_updates']:g} | "
                      f"{s['phases_needing_policy_updates']:g} | "
-                     f"{s['success_without_policy_updates']} |")  # fmt: skip
+                     f"{s['success_without_policy_updates']} | "
+                     f"{_fmt(s.get('final_rms_deg_median'), '.2f')} | "
+                     f"{_fmt(s.get('final_rms_z_median'), '.3f')} | "
+                     f"{_fmt(s.get('final_out_of_band_frac_median'), '.1%')} |")  # fmt: skip
     lines += ["", "## Table II (per block; phases 1-4 = STF, STE, SWF, SWE; * = no success)", ""]
     head = "| block | patient | " + " | ".join(f"{a} phases | {a} updates" for a in arms) + " |"
     lines += [head, "|" + "---|" * (2 + 2 * len(arms))]
@@ -756,6 +795,10 @@ def markdown(report: dict[str, Any]) -> str:
     if rej:
         lines += ["", "## Rejected draws", ""] + [f"- {v['name']}: {v['reason']}" for v in rej]
     return "\n".join(lines) + "\n"
+
+
+def _fmt(v: float | None, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
 
 
 def plot(report: dict[str, Any], path: Path) -> list[Path]:
@@ -881,7 +924,10 @@ def main(args: argparse.Namespace) -> int:
     report = run_cohort(cfg, args.json)
     for arm, s in report["summary"].items():
         print(f"{arm:>7}: success {100 * s['success_rate']:.1f} % of {s['n']}, median "
-              f"{s['median_updates']:g}, mean {s['mean_updates']:g} updates")  # fmt: skip
+              f"{s['median_updates']:g}, mean {s['mean_updates']:g} updates; final profile "
+              f"RMS {_fmt(s.get('final_rms_deg_median'), '.2f')} deg, RMS z "
+              f"{_fmt(s.get('final_rms_z_median'), '.3f')}, outside the band "
+              f"{_fmt(s.get('final_out_of_band_frac_median'), '.1%')} (medians)")  # fmt: skip
     if args.json:
         print(f"wrote {args.json} (+ .md, .png)")
     return 0

@@ -32,7 +32,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tuner.features import FeatureError, _as_signal, _cycle_fraction, harmonic_coefficients
+from tuner.features import (
+    FeatureError,
+    _as_signal,
+    _cycle_fraction,
+    harmonic_coefficients,
+)
 from tuner.normative import NormativeCurve
 
 FloatArray = NDArray[np.float64]
@@ -206,3 +211,35 @@ def band_rms(
         return np.array([float(np.sqrt(np.mean(e**2)))])
     wins = _phase_windows(np.asarray(phase).astype(np.int64))
     return np.array([float(np.sqrt(np.mean(e[lo:hi] ** 2))) for lo, hi in wins])
+
+
+def mean_profile(cycles: list[tuple[ArrayLike, ArrayLike, float]], n: int = 101) -> FloatArray:
+    """Mean knee profile of cycles [(knee_angle_deg, t_s, duration_s), ...], in deg, at n
+    points on 0..100 % of the cycle (ends included: the normative curves' grid when n = 101).
+
+    Each cycle is placed on its own fraction z = (t - t0) / duration_s and interpolated
+    periodically, so 100 % (the next heel strike) is the cycle's start again."""
+    if not cycles:
+        raise FeatureError("no cycles to average")
+    grid = np.linspace(0.0, 1.0, n)
+    out = []
+    for y, t, dur in cycles:
+        a = _as_signal(y)
+        out.append(np.interp(grid, _cycle_fraction(a.shape[0], t, dur), a, period=1.0))
+    return np.mean(out, axis=0)
+
+
+def profile_band_error(profile_deg: ArrayLike, curve: NormativeCurve) -> dict[str, float]:
+    """Normative-band error of a knee profile sampled on the curve's grid (curve.pct), over
+    the whole cycle: rms_deg (RMS error in deg against the normative mean), rms_z (RMS z-score,
+    1 = the edge of the +/- 1 SD band in the RMS sense) and out_of_band_frac (fraction of the
+    grid's points, 0..1, where the profile is outside mean +/- 1 SD)."""
+    y = np.asarray(profile_deg, dtype=np.float64)
+    if y.shape != curve.mean_deg.shape:
+        raise FeatureError(f"profile has shape {y.shape}; the curve's grid is {curve.pct.shape}")
+    d = y - curve.mean_deg
+    return {
+        "rms_deg": float(np.sqrt(np.mean(d**2))),
+        "rms_z": float(np.sqrt(np.mean((d / curve.sd_deg) ** 2))),
+        "out_of_band_frac": float(np.mean(np.abs(d) > curve.sd_deg)),
+    }

@@ -42,11 +42,16 @@ def test_two_workers_give_the_serial_results(serial: dict[str, Any], tmp_path: P
     for t in trials:
         assert set(t["first_success_update"]) == {"STF", "STE", "SWF", "SWE"}
         assert t["updates"] <= 16 and t["state"] in ("succeeded", "failed")
+        fp = t["final_profile"]
+        assert fp["update"] == t["updates"] and fp["cycles"] >= 1
+        assert fp["rms_deg"] > 0 and 0 <= fp["out_of_band_frac"] <= 1
     assert set(serial["summary"]) == {"random", "loo"}
     for s in serial["summary"].values():
         assert {"success_rate", "median_updates", "mean_updates", "n"} <= set(s) and s["n"] == 2
+        assert s["final_rms_deg_median"] > 0
     md = markdown(serial)
     assert "Table II" in md and serial["trials"][0]["patient"] in md
+    assert f"{serial['summary']['random']['final_rms_deg_median']:.2f} |" in md
     assert (tmp_path / "r.md").exists() and (tmp_path / "r.png").stat().st_size > 1000
 
 
@@ -85,12 +90,19 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
     assert cfg.features == "harmonic" and cfg.initial_impedance == "random"
     with pytest.raises(ValueError, match="arms"):
         CohortConfig(arms=("loo",))
+    fp = {"rms_deg": 4.0, "rms_z": 0.8, "out_of_band_frac": 0.2}
     trials = [
         {"success": True, "updates": 20, "phases_policy_updated": ["STF"], "policy_updates": 1,
-         "safety_resets": 0},
+         "safety_resets": 0, "final_profile": fp},
         {"success": False, "updates": 135, "phases_policy_updated": [], "policy_updates": 0,
-         "safety_resets": 2},
+         "safety_resets": 2, "final_profile": {k: 3 * v for k, v in fp.items()}},
+        {"success": False, "updates": 135, "phases_policy_updated": [], "policy_updates": 0,
+         "safety_resets": 0, "final_profile": None},  # no cycle recorded: not in the medians
     ]  # fmt: skip
     s = summarise(trials, 135)
+    assert s["success_rate"] == 0.3333 and s["median_updates"] == 135 and s["n"] == 3
+    assert s["final_rms_deg_median"] == 8.0 and s["final_rms_z_median"] == 1.6
+    assert s["final_out_of_band_frac_median"] == 0.4
+    s = summarise(trials[:2], 135)
     assert s["success_rate"] == 0.5 and s["median_updates"] == 77.5 and s["n"] == 2
     assert json.loads(json.dumps(s)) == s

@@ -21,6 +21,8 @@ from tuner.harmonic import (
     band_target,
     cycle_state,
     in_band,
+    mean_profile,
+    profile_band_error,
     reconstruct,
     sd_state,
     window_states,
@@ -147,3 +149,36 @@ def test_band_target_is_the_curve_the_state_measures_against() -> None:
     np.testing.assert_allclose(cycle_state(y, curve), 0.0, atol=1e-12)
     hi = np.asarray(t["band_hi_deg"])
     assert band_rms(hi, curve)[0] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_final_profile_band_error_of_a_known_curve() -> None:
+    """The cohort's final-profile metric: exact on curves whose distance from the mean is known."""
+    curve = _curve()
+    at = profile_band_error(curve.mean_deg, curve)
+    assert at == {"rms_deg": 0.0, "rms_z": 0.0, "out_of_band_frac": 0.0}
+    shifted = profile_band_error(curve.mean_deg + 3.0, curve)  # 3 deg = 0.6 SD everywhere
+    assert shifted["rms_deg"] == pytest.approx(3.0) and shifted["rms_z"] == pytest.approx(0.6)
+    assert shifted["out_of_band_frac"] == 0.0
+    # 2 SD above the mean on 0..40 % (41 of the 101 points), on the mean elsewhere
+    off = curve.mean_deg + np.where(curve.pct <= 40.0, 2.0 * SD_DEG, 0.0)
+    e = profile_band_error(off, curve)
+    assert e["out_of_band_frac"] == pytest.approx(41 / 101)
+    assert e["rms_deg"] == pytest.approx(np.sqrt(41 / 101) * 2.0 * SD_DEG)
+    assert e["rms_z"] == pytest.approx(np.sqrt(41 / 101) * 2.0)
+    with pytest.raises(FeatureError, match="grid"):
+        profile_band_error(curve.mean_deg[:50], curve)
+
+
+def test_mean_profile_of_cycles_is_on_the_normative_grid() -> None:
+    """Cycles of the target curve (200 Hz, no end sample) average to the curve itself, and
+    a cycle +d and a cycle -d average to the mean."""
+    curve = _curve()
+    cycles = [(c.knee_angle_deg, c.t_s, c.duration_s) for c in FourierPlant(0.0).walk(3)]
+    assert np.allclose(mean_profile(cycles), curve.mean_deg, atol=1e-9)
+    y, t, dur = cycles[0]
+    prof = mean_profile([(y + 4.0, t, dur), (y - 4.0, t, dur)])
+    assert profile_band_error(prof, curve)["rms_deg"] == pytest.approx(0.0, abs=1e-9)
+    one = mean_profile([(y + 4.0, t, dur)])
+    assert profile_band_error(one, curve)["rms_deg"] == pytest.approx(4.0)
+    with pytest.raises(FeatureError, match="no cycles"):
+        mean_profile([])
