@@ -24,7 +24,9 @@ run in a fresh temporary store inside a worker. Every task is a pure function of
 description, so results are identical with 1 or W local processes or on Ray; completed
 tasks are appended to FILE.partial.jsonl, and a rerun with the same arguments resumes from
 it. Outputs: FILE (JSON: config, cohort, trials, summary, table2, fig4b, fig8), FILE with
-.md (tables) and .png plots next to it.
+.md (tables) and .png plots next to it. Every trial also carries the normative-band error
+of its final knee profile (final_profile_error), whatever the state kind, and the summary
+its medians per arm.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Harmonic against time-domain state on a generated cohort (issue 11, item 3).
 
-Run alone with `python -m benchmarks bench_state_cohort` (about 4 min on 2 cores). The same
+Run alone with `python -m benchmarks bench_state_cohort` (about 2 min on 2 cores). The same
 cohort run twice, once per state kind, and nothing else different:
 `python -m app cohort --patients 16 --seed 1 --arms random --initial-impedance random
 --workers 2 --features time|harmonic` (16 validated generated patients, one random feasible
@@ -17,7 +17,7 @@ state kind (prefix time_ or harmonic_):
   (|peak error| <= 1.5 deg, |timing error| <= 3 %): each state measured by the other's rule;
 - success_rms_deg_median: median final RMS (deg) of the successful trials.
 
-The 48-patient protocol of the cohort issue (seed 0, arms random and loo) takes about 20
+The 48-patient protocol of the cohort issue (seed 0, arms random and loo) takes about 10
 minutes per state kind and is run by hand (docs/harmonic.md gives the command).
 """
 

@@ -17,8 +17,9 @@ the time-domain target set) live in the cost's own space.
 Two windows:
 - window_states: one state per FSM phase, on the samples the FSM labelled with that phase
   (the windows the FSM actually produces, about 0/13/59/73 % of the cycle on the sim),
-  WINDOW_HARMONICS = 1 harmonic each: 3 numbers per phase, 21 unknowns in the quadratic Q
-  with 3 actions, so an online batch of 21 determines an evaluation;
+  WINDOW_HARMONICS = 1 harmonic each plus the norm of the higher ones (tail=True): 4 numbers
+  per phase, 28 unknowns in the quadratic Q with 3 actions, so an online batch of 28
+  determines an evaluation;
 - cycle_state: the whole cycle, N = 6 (Cetindag et al. 2024, Table I), 13 numbers; used
   offline (the paper's experiment, benchmarks/bench_harmonic.py), where 8000 samples cover
   the 136 unknowns.
@@ -42,7 +43,7 @@ from tuner.normative import NormativeCurve
 
 FloatArray = NDArray[np.float64]
 WINDOW_HARMONICS = 1
-"""Harmonics per FSM phase window (state dimension 2 * 1 + 1 = 3)."""
+"""Harmonics per FSM phase window (state dimension 2 * 1 + 1 = 3, 4 with the tail norm)."""
 CYCLE_HARMONICS = 6
 """Harmonics of the whole-cycle state (Cetindag et al. 2024, Table I)."""
 BAND_EDGE_COST = 1.0
