@@ -1,8 +1,13 @@
 """Per-session publish/subscribe for live messages (WebSocket, rerun, tests).
 
-publish() is thread-safe and is called from session worker threads. Each message is
-serialised once (orjson) and the same bytes are handed to every subscriber; subscribers must
-not block (the server's callback only schedules the bytes onto its event loop). A bounded
+publish() is thread-safe and is called from session worker threads and from request threads
+(approve mode, notes, the emergency stop). Each message is serialised once (orjson) and the
+same bytes are handed to every subscriber, in the order of their `seq`: stamping and delivery
+happen under one lock, so a subscriber never gets seq n+1 before seq n (a viewer skips what it
+sees out of order as a repeat, which would lose the message), and a late subscriber's replayed
+history comes before anything new. Subscribers must therefore not block (the server's callback
+only schedules the bytes onto its event loop); the lock is re-entrant, so a callback may
+publish. A bounded
 history per session lets a late viewer catch up. Memory stays bounded for the life of the
 process: the session manager retires a session's channel when its worker ends (its history
 is cut to the last `retired_history` messages), and at most `max_channels` channels are
@@ -67,7 +72,7 @@ class Bus:
         self._history = history
         self.max_channels = max_channels
         self.retired_history = retired_history
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()  # held while delivering: seq order
         self._channels: dict[str, _Channel] = {}  # in order of last use (oldest first)
         self._next = 0
 
@@ -102,28 +107,29 @@ class Bus:
             return len(self._channels)
 
     def publish(self, session_id: str, message: dict[str, Any]) -> bytes:
-        """Stamp seq and wall time (t_wall_s, Unix s), serialise once, deliver to all."""
+        """Stamp seq and wall time (t_wall_s, Unix s), serialise once, deliver to all in seq
+        order (under the lock: another thread's next message waits until this one is
+        handed to every subscriber)."""
         with self._lock:
             ch = self._channel(session_id)
             ch.seq += 1
             msg = {**message, "session_id": session_id, "seq": ch.seq, "t_wall_s": time.time()}
             data = encode(msg)
             ch.history.append(data)
-            subs = list(ch.subscribers.values())
-        for deliver in subs:
-            deliver(data)
+            for deliver in list(ch.subscribers.values()):
+                deliver(data)
         return data
 
     def subscribe(self, session_id: str, deliver: Deliver, replay: bool = True) -> Subscription:
-        """Register deliver(bytes); with replay, the recent history is delivered first."""
+        """Register deliver(bytes); with replay, the recent history is delivered first,
+        before any message published after it (both under the lock)."""
         with self._lock:
             ch = self._channel(session_id)
             self._next += 1
             token = self._next
-            backlog = list(ch.history) if replay else []
+            for data in list(ch.history) if replay else []:
+                deliver(data)
             ch.subscribers[token] = deliver
-        for data in backlog:
-            deliver(data)
         return Subscription(self, session_id, token)
 
     def _unsubscribe(self, session_id: str, token: int) -> None:

@@ -11,7 +11,6 @@ from typing import TYPE_CHECKING, Any
 
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
-from app.session.proposal import approval_message
 from app.storage.store import Store
 from plant.types import ImpedanceParams
 
@@ -51,10 +50,12 @@ class ApprovalControls:
         fields: dict[str, Any] = {"approve_mode": bool(on), "actor": actor}
         if not on and waiting and pending is not None:
             fields["decision"] = pending
-        w.control.set(**fields)
         self._audit(actor, "approve_mode", sid, on=bool(on), pending=fields.get("decision"))
-        self.bus.publish(
-            sid, approval_message(w.engine, bool(on), w.engine.k, fields.get("decision"), actor)
+        # Turned off, no proposal stays: the waiting one is decided (pending), a later one is
+        # applied at once. The request to the loop and the message go out together (see
+        # SessionEngine.publish_approval), so no tab keeps a stale checkbox or proposal.
+        w.engine.publish_approval(
+            fields.get("decision"), actor, change=lambda: w.control.set(**fields), proposal=bool(on)
         )
         return self.get(sid)
 

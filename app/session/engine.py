@@ -18,6 +18,7 @@ cycle passes the plausibility gate (plant.plausibility) before features are comp
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -84,6 +85,8 @@ class SessionEngine:
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.patient_id = store.get_session(session_id)["patient_id"]
         self.approve_mode = spec.approve_mode
+        # held while an `approval` message is computed and published (publish_approval)
+        self._approval_lock = threading.Lock()
         self._walked: list[GaitCycle] = []  # cycles of the update being walked
         self._walked_ends: list[float] = []  # wall time (Unix s) each was reported
         if resume is None:
@@ -112,6 +115,35 @@ class SessionEngine:
             "bad_walks": self.bad_walks,
             "phases": {t.name: t.to_state() for t in self.tuners},
         }
+
+    @property
+    def effective_approve_mode(self) -> bool:
+        """Approve mode as asked for: a change not yet taken by the loop counts already."""
+        asked = self.control.approve_mode
+        return self.approve_mode if asked is None else bool(asked)
+
+    def publish_approval(
+        self,
+        decision: str | None = None,
+        actor: str | None = None,
+        *,
+        change: Callable[[], None] | None = None,
+        proposal: bool = True,
+    ) -> None:
+        """Publish the `approval` message: approve mode as asked for and the proposal waiting
+        now (none with proposal=False: a decision on it has been handed over). change() (a
+        request to the loop) runs first. Both the worker and the manager's request threads
+        publish through here: under one lock, a message is computed and published before the
+        next is computed, so the last message every tab gets describes the last state (a
+        request thread's message computed before the worker cleared the proposal cannot
+        arrive after the worker's own)."""
+        with self._approval_lock:
+            if change is not None:
+                change()
+            msg = approval_message(
+                self if proposal else None, self.effective_approve_mode, self.k, decision, actor
+            )
+            self.bus.publish(self.sid, msg)
 
     def _state(self, state: str, reason: str | None, **extra: Any) -> None:
         """Store and publish the session state; with the storage unusable (full disk) the
@@ -527,7 +559,7 @@ class SessionEngine:
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""
         self.awaiting = True
-        self.bus.publish(self.sid, approval_message(self, True, self.k))
+        self.publish_approval()
         try:
             return self._hold_for_decision()
         finally:
@@ -555,9 +587,7 @@ class SessionEngine:
                 self.proposed = None
                 self._override(override, c.actor, replaced=True)
                 records.approve_update(self.store, self.sid, self.k, self.params, self.snapshot())
-                self.bus.publish(
-                    self.sid, approval_message(None, self.approve_mode, self.k, None, c.actor)
-                )
+                self.publish_approval(None, c.actor, proposal=False)
                 self._state("running", None)
                 return None
         taken = c.take("decision")
@@ -595,9 +625,7 @@ class SessionEngine:
             )
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())
-        self.bus.publish(
-            self.sid, approval_message(None, self.approve_mode, self.k, decision, c.actor)
-        )
+        self.publish_approval(decision, c.actor, proposal=False)
         self._state("running", None)
         self.decisions += 1
         return None

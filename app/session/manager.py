@@ -631,11 +631,11 @@ class SessionManager(ApprovalControls):
         # only once committed and waiting (update_index is its own)
         row["proposed"] = None if view is None else view["params"]
         row["proposal"] = view
-        row["approve_mode"] = (
-            bool(row["spec"].get("approve_mode")) if w is None else w.engine.approve_mode
-        )
-        if w is not None and w.control.approve_mode is not None:
-            row["approve_mode"] = bool(w.control.approve_mode)  # asked for, not yet seen
+        if w is not None:  # as asked for: a change the loop has not taken yet counts
+            row["approve_mode"] = w.engine.effective_approve_mode
+        else:  # as the session left it (its last engine state), else as created
+            state = self.store.engine_state(sid) or {}
+            row["approve_mode"] = bool(state.get("approve_mode", row["spec"].get("approve_mode")))
         row["params"] = None if w is None else w.engine.params.to_mapping()
         return row
 

@@ -8,20 +8,36 @@ export class ApiError extends Error {
   }
 }
 
+// Every request belongs to the login it was sent under. After a logout (in this tab or in
+// another, or a 401 that ends the login) the answers to requests sent before it are dropped:
+// their promise never settles, so no view of the ended login re-renders, shows an error toast
+// on the login page or reports its 401 a second time.
+let login = 0;
+export function dropPending() { login += 1; }
+const NEVER = () => new Promise(() => {});
+
 export async function api(method, path, body) {
   const init = { method, headers: {}, credentials: "same-origin" };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);
   }
-  const res = await fetch(path, init);
-  if (res.status === 204) return null;
-  const type = res.headers.get("content-type") || "";
-  const data = type.includes("json") ? await res.json() : await res.text();
+  const mine = login;
+  let res, data;
+  try {
+    res = await fetch(path, init);
+    const type = res.headers.get("content-type") || "";
+    data = res.status === 204 ? null : type.includes("json") ? await res.json() : await res.text();
+  } catch (e) {
+    if (mine !== login) return NEVER();
+    throw e;
+  }
+  if (mine !== login) return NEVER();
   if (!res.ok) {
-    const problem = typeof data === "object" ? data : { status: res.status, detail: String(data) };
+    const problem = typeof data === "object" && data ? data : { status: res.status, detail: String(data) };
     if (res.status === 401 && !path.startsWith("/api/auth/")) {
       window.dispatchEvent(new CustomEvent("kneetune:unauthenticated"));
+      if (mine !== login) return NEVER(); // the login page is shown: no toast over it
     }
     throw new ApiError(problem);
   }

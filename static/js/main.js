@@ -1,6 +1,6 @@
 // Hash router and the simple views: login, patient list, patient page (edit, visits compared,
 // history with reports, new session), users. Logging out in one tab logs out every tab.
-import { api, describe } from "./api.js";
+import { api, describe, dropPending } from "./api.js";
 import { h, fmt, when, toast, clearToast, setTerms } from "./dom.js";
 import { newSessionForm } from "./newsession.js";
 import { liveView } from "./live.js";
@@ -39,9 +39,12 @@ async function whoami() {
   return me;
 }
 
-let catalogCache = null;
-async function catalog() {
-  if (!catalogCache) { catalogCache = await api("GET", "/api/catalog"); setTerms(catalogCache); }
+let catalogCache = null; // the promise of the catalog: loaded once, however many routes ask
+function catalog() {
+  if (!catalogCache) {
+    catalogCache = api("GET", "/api/catalog").then((c) => { setTerms(c); return c; });
+    catalogCache.catch(() => { catalogCache = null; }); // a failed load is tried again
+  }
   return catalogCache;
 }
 
@@ -232,12 +235,17 @@ async function usersView() {
   await refresh();
 }
 
+// Each route loads before it shows; a newer route (a hash change, the login's own redirect)
+// supersedes it, also while it waits for the login check or the catalog. The views take their
+// guard() at their start, right after the check below, so an older route that loaded last
+// never mounts its page over the newer one (the users page replaced by the patient list).
 async function route() {
   const seq = ++routeSeq;
   const hash = location.hash || "#/patients";
-  if (!me && !(await whoami())) { loginView(); return; }
+  if (!me && !(await whoami())) { if (seq === routeSeq) loginView(); return; }
   try {
     await catalog();
+    if (seq !== routeSeq) return;
     let m;
     if ((m = hash.match(/^#\/patients\/([\w-]+)$/))) await patientView(m[1]);
     else if (hash === "#/users" && me.role === "admin") await usersView();
@@ -252,6 +260,7 @@ async function route() {
 }
 
 function loggedOut(message) {
+  dropPending(); // what the ended login still had in flight is never shown
   me = null;
   mount();
   clearToast();

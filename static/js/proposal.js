@@ -17,6 +17,10 @@ export function proposalPanel(sid, catalog) {
   async function decide(path, body) {
     try { await api("POST", `/api/sessions/${sid}/${path}`, body); show(null); } catch (e) {
       toast(describe(e));
+      // decided already (another tab) or replaced: show what waits now, not the stale one
+      if (e.status === 409 && e.problem.field === "proposed") {
+        try { show((await api("GET", `/api/sessions/${sid}`)).proposal || null); } catch { /* toast shown */ }
+      }
     }
   }
 

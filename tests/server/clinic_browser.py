@@ -107,15 +107,23 @@ def wait_api(page: Any, url: str, pred: Callable[[Any], bool], timeout_ms: int =
         page.wait_for_timeout(100)
 
 
+def wait_true(page: Any, pred: Callable[[], bool], what: str, timeout_ms: int = 30_000) -> None:
+    """Poll a condition on the server's side until it holds (a deadline, not a sleep)."""
+    deadline = page.evaluate("Date.now()") + timeout_ms
+    while not pred():
+        assert page.evaluate("Date.now()") < deadline, f"never held: {what}"
+        page.wait_for_timeout(50)
+
+
 def run_session(page: Any, base: str, sid: str, updates: int) -> None:
     call(page, "POST", f"{base}/api/sessions/{sid}/start")
     wait_api(page, f"{base}/api/sessions/{sid}", lambda s: s["update_index"] >= updates)
     call(page, "POST", f"{base}/api/sessions/{sid}/stop")
 
 
-def approve_session(page: Any, base: str, name: str) -> str:
+def approve_session(page: Any, base: str, name: str, **spec: Any) -> str:
     sid = new_session(
-        page, base, new_patient(page, base, name), approve_mode=True, max_updates=1000
+        page, base, new_patient(page, base, name), approve_mode=True, max_updates=1000, **spec
     )
     call(page, "POST", f"{base}/api/sessions/{sid}/start")
     page.goto(f"{base}/#/sessions/{sid}")

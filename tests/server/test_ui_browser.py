@@ -25,25 +25,27 @@ from tests.server.clinic_browser import (
     run_session,
     server,
     wait_api,
+    wait_true,
 )
 from tests.server.conftest import ADMIN, CLINICIAN, make_app
 
 pytestmark = pytest.mark.browser
 FIXTURES = (browser, server)  # used by the tests below as fixtures
+PACED = {"kind": "sim", "preset": "default", "pace": 4.0}
 
 
-@pytest.mark.xfail(
-    reason="known defect after the branch merges (closing note, issue 13): the second tab "
-    "does not always follow approve mode and logout within the wait",
-    strict=False,
-)
 def test_two_tabs_stay_in_sync(server: Any, browser: Any) -> None:
+    """Both tabs end on the same checkbox and proposal however the server's request thread
+    and the session's worker interleave their `approval` messages (app.bus delivers in seq
+    order; SessionEngine.publish_approval computes and publishes under one lock)."""
     from playwright.sync_api import expect
 
-    base, _ = server
+    base, app = server
     ctx = browser()
     a = login_page(ctx, base)
-    sid = approve_session(a, base, "Tess Tabs")
+    # paced (4x real time, about 1 s an update): with approve mode off the session walks on
+    # by itself and must not reach success before the test turns approve mode on again
+    sid = approve_session(a, base, "Tess Tabs", plant=PACED)
     b = ctx.new_page()
     b.goto(f"{base}/#/sessions/{sid}")
     for tab in (a, b):
@@ -63,6 +65,11 @@ def test_two_tabs_stay_in_sync(server: Any, browser: Any) -> None:
     a.locator("dialog#ask button:has-text('Reject it')").click()
     expect(b.locator("#approve-mode")).not_to_be_checked(timeout=10_000)
     expect(b.locator("#proposed")).to_be_hidden()
+    # the worker has decided and moved on: no stale proposal arrives in b after that
+    wait_api(a, f"{base}/api/sessions/{sid}", lambda s: not (s["proposal"] or s["approve_mode"]))
+    expect(b.locator("#event-log li.ev-rejected")).to_have_count(2)  # b's and this one
+    expect(b.locator("#proposed")).to_be_hidden()
+    expect(b.locator("#approve-mode")).not_to_be_checked()
     a.check("#approve-mode")
     expect(b.locator("#approve-mode")).to_be_checked(timeout=10_000)
     b.fill("#note-text", "seen in both tabs")
@@ -72,18 +79,17 @@ def test_two_tabs_stay_in_sync(server: Any, browser: Any) -> None:
     a.click("#logout")
     expect(b.locator("#login-message")).to_contain_text("logged out in another tab")
     cycles = b.evaluate("Number(document.getElementById('live-root')?.dataset.cycles || -1)")
-    assert cycles == -1  # the live view (and its stream) is gone
+    assert cycles == -1  # the live view is gone, and the server has closed both streams:
+    wait_true(a, lambda: len(app.state.ctx.streams) == 0, "every stream of the login closed")
     expect(b.locator("#toast")).to_be_hidden()
     call(a, "POST", f"{base}/api/auth/login", {"username": CLINICIAN[0], "password": CLINICIAN[1]})
     call(a, "POST", f"{base}/api/sessions/{sid}/stop")
 
 
-@pytest.mark.xfail(
-    reason="known defect after the branch merges (closing note, issue 13): the users page "
-    "does not render for the admin in this test",
-    strict=False,
-)
 def test_last_admin_guard_in_the_users_page(server: Any, browser: Any) -> None:
+    """Straight after the login (whose own redirect to the patient list is still loading) the
+    admin opens the users page: it stays (main.js route: an older route never mounts over a
+    newer one), and the only admin can neither demote nor deactivate themselves."""
     from playwright.sync_api import expect
 
     base, _ = server
