@@ -23,9 +23,7 @@ from app.settings import Settings, get_settings
 from app.storage.export import export_json, export_zip
 from app.storage.recording import write_rrd
 from app.storage.store import Store
-from plant.types import PHASES
-
-PARAM_UNITS = (("k_nm_per_deg", "Nm/deg"), ("theta_e_deg", "deg"), ("c_nms_per_deg", "Nm s/deg"))
+from plant.types import PARAM_UNITS, PHASES
 
 
 def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -106,7 +104,9 @@ def summary(store: Store, sid: str) -> list[str]:
             prev = u["params"][p]
         ph = last["phases"][p]
         prm = last["params"][p]
-        params = ", ".join(f"{k.split('_')[0]}={prm[k]:.4g} {unit}" for k, unit in PARAM_UNITS)
+        params = ", ".join(
+            f"{k.split('_')[0]}={prm[k]:.4g} {unit}" for k, unit in PARAM_UNITS.items()
+        )
         done = "success" if ph["status"] == "success" else "no success"
         if p in success_at:
             done += f" (first at update {success_at[p]})"

@@ -98,6 +98,34 @@ def _reason(decision: str) -> str:
     return decision
 
 
+EVENT_TEXT = {
+    "phase_success": "{ph} is in target in 8 of the last 10 updates",
+    "safety_reset": "{ph}: safety limit passed, parameters back to the safe set",
+    "estop": "EMERGENCY STOP{who}: the knee holds its safe parameters and does not walk until "
+    "a clinician releases it; the session has ended",
+    "estop_confirmed": "the knee confirmed the emergency stop: it is latched on its safe "
+    "parameters",
+    "estop_released": "emergency stop released{who}: the knee is on its safe parameters again",
+    "device_fault": "the knee reported a fault: {detail}",
+    "storage_full": "the disk is full: tuning paused, nothing lost; free space, then press Resume",
+    "implausible_cycle": "a gait cycle was not used for learning (implausible): {detail}",
+    "override": "parameters set by hand{who}",
+    "rejected": "proposal rejected{who}: the current parameters stay",
+    "link_lost": "connection to the knee lost: tuning paused until it is back",
+    "link_restored": "connection to the knee is back: parameters sent again, tuning continues",
+    "fault": "the knee or the walk reported a problem: {detail}",
+    "succeeded": "tuning done: {message}",
+    "failed": "session ended without success: {detail}",
+    "interrupted": "the server stopped during the session: press Resume to continue",
+    **dict.fromkeys(
+        ("started", "resumed", "paused", "stopped", "resumed_after_crash"), "{message}{who}"
+    ),
+}
+"""The sentence for an event kind: {ph} its phase ('STF (stance flexion)'), {who} ' by <user>'
+for a clinician's action, {message} the engine's message, {detail} what follows its first ': '.
+clinician_text() words the kinds whose sentence depends on the message itself."""
+
+
 def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") -> str:
     """The sentence a clinician reads for one event (kinds of docs/stream-messages.md)."""
     ph = phase_label(phase)
@@ -109,8 +137,6 @@ def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") 
     if kind == "policy_update":
         m = re.search(r"(\d+)\s*$", message)
         return f"{ph}: the tuner improved its policy" + (f" (#{m.group(1)})" if m else "")
-    if kind == "phase_success":
-        return f"{ph} is in target in 8 of the last 10 updates"
     if kind == "safety_reset":
         m = re.search(r"peak error ([+-][\d.]+) deg beyond the ([\d.]+) deg", message)
         if m:
@@ -118,44 +144,13 @@ def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") 
                 f"{ph} bent {m.group(1)} deg off target, beyond the {m.group(2)} deg safety "
                 "limit: all parameters went back to the safe set"
             )
-        return f"{ph}: safety limit passed, parameters back to the safe set"
-    if kind == "estop":
-        return (
-            f"EMERGENCY STOP{who}: the knee holds its safe parameters and does not walk until "
-            "a clinician releases it; the session has ended"
-        )
-    if kind == "estop_confirmed":
-        return "the knee confirmed the emergency stop: it is latched on its safe parameters"
-    if kind == "estop_released":
-        return f"emergency stop released{who}: the knee is on its safe parameters again"
-    if kind == "device_fault":
-        return f"the knee reported a fault: {message.split(': ', 1)[-1]}"
-    if kind == "storage_full":
-        return "the disk is full: tuning paused, nothing lost; free space, then press Resume"
-    if kind == "implausible_cycle":
-        return f"a gait cycle was not used for learning (implausible): {message.split(': ', 1)[-1]}"
-    if kind == "override":
-        return f"parameters set by hand{who}"
     if kind == "approved":
         return (
             f"proposal approved{who}"
             + (" with edits" if "edited" in message else "")
             + (" (approve mode turned off)" if "turned off" in message else "")
         )
-    if kind == "rejected":
-        return f"proposal rejected{who}: the current parameters stay"
-    if kind == "link_lost":
-        return "connection to the knee lost: tuning paused until it is back"
-    if kind == "link_restored":
-        return "connection to the knee is back: parameters sent again, tuning continues"
-    if kind == "fault":
-        return f"the knee or the walk reported a problem: {message.split(': ', 1)[-1]}"
-    if kind == "succeeded":
-        return "tuning done: " + message
-    if kind == "failed":
-        return "session ended without success: " + message.split(": ", 1)[-1]
-    if kind in ("started", "resumed", "paused", "stopped", "resumed_after_crash"):
-        return message + who
-    if kind == "interrupted":
-        return "the server stopped during the session: press Resume to continue"
-    return message
+    text = EVENT_TEXT.get(kind)
+    if text is None:
+        return message
+    return text.format(ph=ph, who=who, message=message, detail=message.split(": ", 1)[-1])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Final
 
 import numpy as np
@@ -20,6 +21,16 @@ swing extension. A phase label in a GaitCycle is the index into this tuple (0..3
 
 PARAM_NAMES: Final[tuple[str, str, str]] = ("k_nm_per_deg", "theta_e_deg", "c_nms_per_deg")
 """The three impedance parameters of one phase, in the order used by every array."""
+
+PARAM_UNITS: Final[Mapping[str, str]] = MappingProxyType(
+    {"k_nm_per_deg": "Nm/deg", "theta_e_deg": "deg", "c_nms_per_deg": "Nm s/deg"}
+)
+"""The unit of each impedance parameter (as its name says)."""
+
+PARAM_SYMBOLS: Final[Mapping[str, str]] = MappingProxyType(
+    {"k_nm_per_deg": "K", "theta_e_deg": "θe", "c_nms_per_deg": "C"}
+)
+"""The symbol a clinician reads for each impedance parameter."""
 
 PARAM_LIMITS: Final[tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = (
     (0.0, 20.0),
@@ -202,9 +213,7 @@ class PlantDescription:
     capabilities: tuple[str, ...] = ()
     units: Mapping[str, str] = field(
         default_factory=lambda: {
-            "k_nm_per_deg": "Nm/deg",
-            "theta_e_deg": "deg",
-            "c_nms_per_deg": "Nm s/deg",
+            **PARAM_UNITS,
             "knee_angle_deg": "deg",
             "knee_velocity_deg_s": "deg/s",
             "load_n": "N",

@@ -198,6 +198,15 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
     }
 
 
+AUDIT_TEXT = {
+    "note_add": "added a note",
+    "note_edit": "edited a note",
+    "report": "downloaded this report ({format})",
+    "export": "exported the session data ({format})",
+}
+"""The report's sentence for an audited action ({format}: the file format it produced)."""
+
+
 def _audit_text(a: dict[str, Any]) -> str:
     d = a.get("details") or {}
     act = a["action"].removeprefix("session.")
@@ -209,12 +218,5 @@ def _audit_text(a: dict[str, Any]) -> str:
             "reject": "the waiting proposal rejected",
         }
         return f"approve mode turned {on}" + (f" ({done[pend]})" if pend in done else "")
-    if act == "note_add":
-        return "added a note"
-    if act == "note_edit":
-        return "edited a note"
-    if act == "report":
-        return f"downloaded this report ({d.get('format', '?')})"
-    if act == "export":
-        return f"exported the session data ({d.get('format', '?')})"
-    return act
+    text = AUDIT_TEXT.get(act)
+    return act if text is None else text.format(format=d.get("format", "?"))

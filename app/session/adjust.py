@@ -29,7 +29,14 @@ from typing import Any, Literal
 import numpy as np
 
 from app.errors import InvalidInputError
-from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, ParamBounds
+from plant.types import (
+    PARAM_NAMES,
+    PARAM_SYMBOLS,
+    PARAM_UNITS,
+    PHASES,
+    ImpedanceParams,
+    ParamBounds,
+)
 
 Op = Literal["add", "scale"]
 MAX_STEPS = 5
@@ -45,10 +52,9 @@ class Change:
     amount: float
 
     def text(self) -> str:
-        unit = {"k_nm_per_deg": "Nm/deg", "theta_e_deg": "deg", "c_nms_per_deg": "Nm s/deg"}
-        label = {"k_nm_per_deg": "K", "theta_e_deg": "θe", "c_nms_per_deg": "C"}[self.param]
+        label = PARAM_SYMBOLS[self.param]
         if self.op == "add":
-            return f"{self.phase} {label} {self.amount:+g} {unit[self.param]}"
+            return f"{self.phase} {label} {self.amount:+g} {PARAM_UNITS[self.param]}"
         return f"{self.phase} {label} × {self.amount:g}"
 
 

@@ -20,9 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from plant.types import PARAM_NAMES, PHASES
+from plant.types import PARAM_NAMES, PARAM_UNITS, PHASES
 
-UNITS = {"k_nm_per_deg": "Nm/deg", "theta_e_deg": "deg", "c_nms_per_deg": "Nm s/deg"}
 DRIVER_TEXT = {
     "peak": "peak angle error",
     "timing": "timing error",
@@ -58,7 +57,9 @@ def explain_phase(
     params: list[dict[str, Any]] = []
     for n in PARAM_NAMES:
         a, b = float(current[n]), float(proposed[n])
-        params.append({"name": n, "unit": UNITS[n], "current": a, "proposed": b, "change": b - a})
+        params.append(
+            {"name": n, "unit": PARAM_UNITS[n], "current": a, "proposed": b, "change": b - a}
+        )
     changed = any(abs(float(p["change"])) > 1e-12 for p in params)
     decrease: float | None = None
     if h is not None and x and len(u) == 3 and np.shape(h) == (len(x) + 3, len(x) + 3):

@@ -11,7 +11,7 @@ from app.plain import OPTION_TEXT, PHASE_NAMES, STATUS_TEXT
 from app.report.data import target_boxes
 from app.session.adjust import ADJUSTMENTS
 from app.session.specs import PAIRING_KEY_MIN_CHARS
-from plant.types import PARAM_NAMES, PHASES
+from plant.types import PARAM_NAMES, PARAM_UNITS, PHASES
 from server.deps import CurrentUser
 from server.problems import ApiError
 from server.schemas import PROBLEMS
@@ -33,7 +33,7 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
     return {
         "phases": list(PHASES),
         "param_names": list(PARAM_NAMES),
-        "units": {"k_nm_per_deg": "Nm/deg", "theta_e_deg": "deg", "c_nms_per_deg": "Nm s/deg"},
+        "units": dict(PARAM_UNITS),
         "presets": {
             name: {
                 "body_mass_kg": p.body_mass_kg,
