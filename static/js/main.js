@@ -42,8 +42,9 @@ async function whoami() {
 let catalogCache = null; // the promise of the catalog: loaded once, however many routes ask
 function catalog() {
   if (!catalogCache) {
-    catalogCache = api("GET", "/api/catalog").then((c) => { setTerms(c); return c; });
-    catalogCache.catch(() => { catalogCache = null; }); // a failed load is tried again
+    const load = api("GET", "/api/catalog").then((c) => { setTerms(c); return c; });
+    load.catch(() => { if (catalogCache === load) catalogCache = null; }); // tried again
+    catalogCache = load;
   }
   return catalogCache;
 }
@@ -261,6 +262,7 @@ async function route() {
 
 function loggedOut(message) {
   dropPending(); // what the ended login still had in flight is never shown
+  catalogCache = null; // a load still in flight never settles now: the next login loads anew
   me = null;
   mount();
   clearToast();
