@@ -620,9 +620,11 @@ class SessionManager(ApprovalControls):
         row["spec"] = redact_spec(row["spec"])
         w = self._worker(sid)
         view = None if w is None else proposal_view(w.engine)
-        approve_mode = bool(row["spec"].get("approve_mode")) if w is None else w.engine.approve_mode
-        if w is not None and w.control.approve_mode is not None:
-            approve_mode = bool(w.control.approve_mode)  # asked for, not yet seen
+        if w is not None:  # as asked for: a change the loop has not taken yet counts
+            approve_mode = w.engine.effective_approve_mode
+        else:  # as the session left it (its last engine state), else as created
+            state = self.store.engine_state(sid) or {}
+            approve_mode = bool(state.get("approve_mode", row["spec"].get("approve_mode")))
         return SessionView(
             **row,
             live=w is not None,
