@@ -136,7 +136,9 @@ def compare_starts(
     """Collect one random-policy session per patient, then per patient random vs pre-trained.
 
     Pre-training is leave-one-out by default: patient i's pre-trained session starts from a
-    policy trained on the collection sessions of every other patient.
+    policy trained on the collection sessions of every other patient. A phase the
+    pre-training refused (app.pretrain.train_phases: uncertified or on the ball edge) starts
+    from a random policy, as in the cohort runner.
     """
     collect = [
         run_trial(manager, p, seed + 1000 + i, "random", max_updates=max_updates)
@@ -149,7 +151,11 @@ def compare_starts(
             manager, [t.session_id for j, t in enumerate(collect) if j != i]
         )
         random_trials.append(run_trial(manager, p, seed + i, "random", max_updates=max_updates))
-        pre_trials.append(run_trial(manager, p, seed + i, "pretrained", pid, max_updates))
+        trained = manager.store.get_policy(pid)["data"].get("phases") or {}
+        starts = {q: ("pretrained" if q in trained else "random") for q in PHASES}
+        pre_trials.append(
+            run_trial(manager, p, seed + i, "pretrained", pid, max_updates, phase_starts=starts)
+        )
 
     def stats(ts: list[Trial]) -> dict[str, Any]:
         ups = [t.updates for t in ts]
@@ -866,8 +872,16 @@ def config_from_args(args: argparse.Namespace) -> CohortConfig:
         fig4b=args.fig4b,
         fig8=args.fig8,
         progress=not args.quiet,
-        spec_options=dict(kv.split("=", 1) for kv in args.spec),
+        spec_options={k: _spec_value(v) for k, v in (kv.split("=", 1) for kv in args.spec)},
     )
+
+
+def _spec_value(text: str) -> Any:
+    """A --spec value: JSON when it parses (numbers, true, null), else the plain string."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
 
 
 def main(args: argparse.Namespace) -> int:

@@ -36,9 +36,20 @@ from numpy.typing import ArrayLike, NDArray
 from tuner.boxqp import BoxQPPolicy
 from tuner.pice import PICEConfig, Transitions, TunerInputError, evaluate, on_ball_edge, r_of
 from tuner.rules import early_stop
+from tuner.vi import Evaluation
 
 FloatArray = NDArray[np.float64]
+Sample = tuple[FloatArray, FloatArray, float, FloatArray]
 STATE_VERSION = 1
+
+
+def _transitions(samples: list[Sample]) -> Transitions:
+    return Transitions(
+        np.array([s[0] for s in samples]),
+        np.array([s[1] for s in samples]),
+        np.array([s[2] for s in samples]),
+        np.array([s[3] for s in samples]),
+    )
 
 
 class OnlinePICE:
@@ -78,7 +89,7 @@ class OnlinePICE:
         self.refused_updates = 0
         self.refused_uncertified = 0
         self.last_decision: str | None = None
-        self._buf: list[tuple[FloatArray, FloatArray, float, FloatArray]] = []
+        self._buf: list[Sample] = []  # the current batch (early-stop rules)
         self._buf_reset = False
         self._monitor: list[float] = []
 
@@ -144,16 +155,12 @@ class OnlinePICE:
                         f"{self.config.early_stop_cost}"
                     )
             return False
-        self._buf.append((xv, uv, float(g), xn))
+        sample = (xv, uv, float(g), xn)
+        self._buf.append(sample)
         self._buf_reset = self._buf_reset or safety_reset
         if len(self._buf) < self.config.batch_size:
             return False
-        batch = Transitions(
-            np.array([s[0] for s in self._buf]),
-            np.array([s[1] for s in self._buf]),
-            np.array([s[2] for s in self._buf]),
-            np.array([s[3] for s in self._buf]),
-        )
+        batch = _transitions(self._buf)
         had_reset = self._buf_reset
         self._buf, self._buf_reset = [], False
         es = early_stop(
@@ -179,14 +186,7 @@ class OnlinePICE:
                     f"deactivated: mean cost {es.mean_cost:.4g} < {self.config.early_stop_cost}"
                 )
             return False
-        ev = evaluate(
-            batch,
-            self._policy,
-            self.config,
-            r0=r_of(self.H, self.constant, True),
-            max_steps=self.config.online_step_budget,
-            prox=self.config.online_prox,
-        )
+        ev = self._evaluate(batch)
         if not ev.converged:
             self.refused_updates += 1
             self.refused_uncertified += 1
@@ -205,6 +205,35 @@ class OnlinePICE:
         self._set_q(ev.H, ev.constant)
         self.policy_updates += 1
         return True
+
+    def _evaluate(self, batch: Transitions) -> Evaluation:
+        """Online evaluation of the current policy on batch, under the step budget.
+
+        With PICEConfig.online_prox_growth > 1, an evaluation that ends on the ball edge or
+        is not certified is solved again with the proximal weight multiplied by the growth
+        factor, at most online_prox_retries times: the first solve may take half of the
+        step budget, each retry what is left. A larger weight keeps the solution nearer the
+        current Q (the inequality becomes strongly monotone, and Newton converges in fewer
+        steps): the smallest weight of the sequence whose solution is certified and decided
+        by the data, not by the bound, is used.
+        """
+        cfg = self.config
+        r0 = r_of(self.H, self.constant, True)
+        budget, prox = cfg.online_step_budget, cfg.online_prox
+        retries = cfg.online_prox_retries if cfg.online_prox_growth > 1.0 and prox > 0 else 0
+        first = budget if budget is None or retries == 0 else max(1, budget // 2)
+        ev = evaluate(batch, self._policy, cfg, r0=r0, max_steps=first, prox=prox)
+        used = ev.iterations
+        for _ in range(retries):
+            if ev.converged and not on_ball_edge(ev.r, cfg.ball_radius):
+                break
+            left = None if budget is None else budget - used
+            if left is not None and left < 1:
+                break
+            prox *= cfg.online_prox_growth
+            ev = evaluate(batch, self._policy, cfg, r0=r0, max_steps=left, prox=prox)
+            used += ev.iterations
+        return ev
 
     def reactivate(self, reason: str) -> None:
         """Turn online learning back on (fresh batch), recording why (never offline-only)."""
@@ -262,15 +291,17 @@ class OnlinePICE:
         obj.refused_updates = int(d.get("refused_updates", 0))
         obj.refused_uncertified = int(d.get("refused_uncertified", 0))
         obj.last_decision = d["last_decision"]
-        obj._buf = [
-            (
-                np.array(x, dtype=np.float64),
-                np.array(u, dtype=np.float64),
-                float(g),
-                np.array(xn, dtype=np.float64),
-            )
-            for x, u, g, xn in d["buffer"]
-        ]
+        obj._buf = [_sample(s) for s in d["buffer"]]
         obj._buf_reset = bool(d["buffer_had_reset"])
         obj._monitor = [float(c) for c in d["monitor"]]
         return obj
+
+
+def _sample(s: list[Any]) -> Sample:
+    x, u, g, xn = s
+    return (
+        np.array(x, dtype=np.float64),
+        np.array(u, dtype=np.float64),
+        float(g),
+        np.array(xn, dtype=np.float64),
+    )

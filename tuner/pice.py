@@ -67,6 +67,10 @@ class PICEConfig:
             (none at the first): at a fixed point r_i = r_(i-1) the term vanishes, so a
             converged result solves the paper's inequality exactly. Default 0: offline
             buffers of the cohort (thousands of samples) did not end on the ball edge.
+        online_prox_growth, online_prox_retries: an online evaluation that ends on the
+            ball edge is solved again with the proximal weight times online_prox_growth, at
+            most online_prox_retries times, within the step budget (tuner.online). 1.0: no
+            retry (the evaluation is refused, as before).
     """
 
     n_state: int = 2
@@ -83,9 +87,11 @@ class PICEConfig:
     early_stop_cost: float = 0.043
     early_stop_confidence: float = 0.95
     projected_max_iter: int = 200_000
-    online_step_budget: int | None = 24
+    online_step_budget: int | None = 32
     online_prox: float = 0.01
     offline_prox: float = 0.0
+    online_prox_growth: float = 10.0
+    online_prox_retries: int = 2
 
     def __post_init__(self) -> None:
         checks: list[tuple[str, bool, str]] = [
@@ -100,6 +106,8 @@ class PICEConfig:
             ("solver", self.solver in SOLVERS, f"use one of {SOLVERS}"),
             ("eval_tol", self.eval_tol > 0.0, "use a positive tolerance"),
             ("early_stop_confidence", 0.0 < self.early_stop_confidence < 1.0, "use (0, 1)"),
+            ("online_prox_growth", self.online_prox_growth >= 1.0, "use a factor >= 1"),
+            ("online_prox_retries", self.online_prox_retries >= 0, "use a count >= 0"),
         ]
         for name, ok, fix in checks:
             if not ok:

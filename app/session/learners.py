@@ -126,6 +126,14 @@ def make_learners(
             elif opt.initial_policy == "pretrained":
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
+                # No retried evaluations (tuner.pice.PICEConfig.online_prox_growth): this Q
+                # was fit offline on hundreds to thousands of samples; when a 15-sample
+                # batch cannot be solved certified and off the ball edge, keeping it beats a
+                # strongly anchored 15-sample update. A random or zero Q carries no
+                # information, so there the retried update is kept. On 48 patients (seed 0)
+                # retries everywhere gave leave-one-out 50.0 % success, this 56.2 %
+                # (docs/tuning.md).
+                cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
         tuners.append(
             PhaseTuner.build(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -228,3 +229,57 @@ def test_offline_only_learner_never_updates_or_reactivates() -> None:
     learner.reactivate("stall")
     assert learner.learning_active is False and learner.policy_updates == 0
     assert np.array_equal(learner.act(np.ones(2)), learner.greedy(np.ones(2)))  # no exploration
+
+
+def _sim_batch() -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, float, np.ndarray]]]:
+    from pathlib import Path
+
+    d = json.loads((Path(__file__).parent / "data" / "ball_edge_batch.json").read_text())
+    rows = zip(d["x"], d["u"], d["g"], d["xn"], strict=True)
+    return np.array(d["H"]), [(np.array(x), np.array(u), g, np.array(xn)) for x, u, g, xn in rows]
+
+
+def test_a_ball_edge_evaluation_is_solved_again_nearer_the_current_q() -> None:
+    """A batch recorded from a cohort session: at the proximal weight 0.01 its evaluation
+    ends on the ||H|| = 100 edge and, refused, wastes 15 updates (69 of 114 refusals on
+    32 patients, docs/tuning.md). The default retries with the weight x10: the solution is
+    certified, inside the ball, and deployed. Without retries (growth 1) it is refused."""
+    h0, batch = _sim_batch()
+    base = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
+    refused = OnlinePICE(dataclasses.replace(base, online_prox_growth=1.0), H=h0)
+    assert not any(refused.observe(*s) for s in batch)
+    assert refused.refused_updates == 1 and "ball edge" in str(refused.last_decision)
+    learner = OnlinePICE(base, H=h0)
+    assert [learner.observe(*s) for s in batch][-1] and learner.policy_updates == 1
+    assert np.linalg.norm(learner.H) < 0.99 * base.ball_radius
+    assert not np.allclose(learner.H, h0)  # the data moved Q
+    assert np.linalg.eigvalsh(learner.H).min() >= -1e-9
+
+
+def test_the_retries_stay_inside_the_step_budget() -> None:
+    """The first solve gets half the budget and each retry what is left, so an online
+    update never takes more Newton steps than PICEConfig.online_step_budget."""
+    import tuner.online as online_mod
+
+    h0, batch = _sim_batch()
+    steps: list[int] = []
+    original = online_mod.evaluate
+
+    def recording(*args: object, **kwargs: object) -> object:
+        ev = original(*args, **kwargs)  # type: ignore[arg-type]
+        steps.append(ev.iterations)
+        return ev
+
+    for budget in (2, 7, 32):
+        steps.clear()
+        cfg = PICEConfig(
+            early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, online_step_budget=budget
+        )
+        online_mod.evaluate = recording  # type: ignore[assignment]
+        try:
+            learner = OnlinePICE(cfg, H=h0)
+            for s in batch:
+                learner.observe(*s)
+        finally:
+            online_mod.evaluate = original
+        assert steps and sum(steps) <= budget and steps[0] <= budget // 2
