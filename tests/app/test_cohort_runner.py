@@ -82,6 +82,11 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
 
     cfg = config_from_args(args)
     assert cfg.arms == ("random", "loo", "pooled") and cfg.workers == 2 and cfg.ray == "local"
+    # --spec values are JSON when they parse (a strict spec refuses "0.113" for a float)
+    spec = build_parser().parse_args(
+        ["cohort", "--spec", "duration_scale_frac=0.113", "--spec", "timing=cycle"]
+    )
+    assert config_from_args(spec).spec_options == {"duration_scale_frac": 0.113, "timing": "cycle"}
     assert cfg.features == "harmonic" and cfg.initial_impedance == "random"
     with pytest.raises(ValueError, match="arms"):
         CohortConfig(arms=("loo",))
