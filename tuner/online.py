@@ -13,8 +13,11 @@ explicit reactivate(reason).
 
 Two guards on what is deployed (issue 10): an evaluation that is uncertified, or whose
 solution lies on the ||r|| = delta ball edge (tuner.pice.on_ball_edge), does not replace the
-current Q (the batch is discarded, learning stays active). Each online evaluation runs under
-the Newton step budget PICEConfig.online_step_budget, which bounds its worst case.
+current Q (the batch is discarded, learning stays active). Before refusing, the evaluation
+is solved again with a larger proximal weight (PICEConfig.online_prox_growth, up to
+online_prox_retries times): nearer the current Q, strongly monotone, so usually certified
+and inside the ball. Each online update runs under the Newton step budget
+PICEConfig.online_step_budget (over all its solves), which bounds its worst case.
 
 An early stop can be vetoed: observe(..., in_target=False) says the phase's latest update is
 outside the target set; a rule that fires then is ignored for this batch (recorded in

@@ -56,10 +56,11 @@ class PICEConfig:
         early_stop_cost: mean stage cost below which online learning stops (0.043).
         early_stop_confidence: confidence level of the slope interval (0.95).
         projected_max_iter: iteration cap of the projected solver.
-        online_step_budget: Newton steps (over all runs of tuner.newton.solve_newton) one
-            online evaluation may take; bounds an online update's worst case (about 3 ms on
-            the benchmark machine, benchmarks/bench_tuner.py). An evaluation that runs out
-            is uncertified and not deployed. None: no budget. Offline training has none.
+        online_step_budget: Newton steps (over all runs of tuner.newton.solve_newton, and
+            over the retried solves) one online update may take; bounds its worst case (32
+            steps: 2.2 ms CPU on the benchmark machine, benchmarks/bench_tuner.py). An
+            evaluation that runs out is uncertified and not deployed. None: no budget.
+            Offline training has none.
         online_prox: proximal weight of an online evaluation towards the current Q (see
             evaluate). On the sim's 15-sample batches without it, 8 of 8 STF and STE
             evaluations of a session ended on the ball edge; with 0.01, none (docs/tuning.md).
@@ -68,9 +69,11 @@ class PICEConfig:
             converged result solves the paper's inequality exactly. Default 0: offline
             buffers of the cohort (thousands of samples) did not end on the ball edge.
         online_prox_growth, online_prox_retries: an online evaluation that ends on the
-            ball edge is solved again with the proximal weight times online_prox_growth, at
-            most online_prox_retries times, within the step budget (tuner.online). 1.0: no
-            retry (the evaluation is refused, as before).
+            ball edge or uncertified is solved again with the proximal weight times
+            online_prox_growth, at most online_prox_retries times; the first solve may take
+            half of online_step_budget, the retries what is left (tuner.online). 1.0: no
+            retry (the evaluation is refused). On 32 cohort patients the retries cut refused
+            evaluations from 186 to 27 (docs/tuning.md, item 8).
     """
 
     n_state: int = 2
