@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -15,6 +14,7 @@ import pytest
 from app.storage.lock import DatabaseLockedError
 from app.storage.store import Store
 from server.background import free_port
+from tests.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -47,17 +47,15 @@ def test_two_processes_on_one_data_dir_the_second_refuses(tmp_path: Path) -> Non
         cwd=ROOT, env=_env(tmp_path), stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
     try:
-        end = time.monotonic() + 60
-        while True:
+
+        def healthy() -> bool:
+            assert first.poll() is None, (tmp_path / "first.log").read_text()  # it died
             try:
-                if httpx.get(f"http://127.0.0.1:{port}/api/health").status_code == 200:
-                    break
+                return httpx.get(f"http://127.0.0.1:{port}/api/health").status_code == 200
             except httpx.HTTPError:
-                pass
-            assert first.poll() is None and time.monotonic() < end, (
-                tmp_path / "first.log"
-            ).read_text()
-            time.sleep(0.1)
+                return False
+
+        wait_for(healthy, 60, interval_s=0.1, what="the first server's /api/health")
         second = subprocess.run(
             [sys.executable, "-m", "server", "serve", "--port", str(free_port()), "--no-viewer"],
             cwd=ROOT, env=_env(tmp_path), capture_output=True, text=True, timeout=60,
