@@ -8,7 +8,6 @@ update passes the gate."""
 from __future__ import annotations
 
 import dataclasses
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -115,19 +114,20 @@ def _until(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 def _drive(mgr: SessionManager, store: Store, sid: str, plant: CraftedPlant) -> None:
     """Resume whenever the gate paused the session, until every crafted cycle was walked and a
     normal update followed; then stop. The session must never end by itself."""
-    end = time.monotonic() + 120
     k0: int | None = None
-    while True:
+
+    def walked_past_the_crafts() -> bool:
+        nonlocal k0
         s = store.get_session(sid)
         assert s["state"] not in ("failed", "estopped", "stopped", "succeeded"), s
         if s["state"] == "paused" and s["reason"] != "link lost":
             mgr.resume(sid, "tester")
         if plant.remaining() == 0:
             k0 = s["update_index"] if k0 is None else k0
-            if s["update_index"] > k0:
-                break
-        assert time.monotonic() < end, f"session stuck: {s}"
-        time.sleep(0.02)
+            return bool(s["update_index"] > k0)
+        return False
+
+    wait_for(walked_past_the_crafts, 120, interval_s=0.02, what="a normal update after the crafts")
     assert mgr.stop(sid, "tester")["state"] == "stopped"
 
 
