@@ -167,14 +167,7 @@ def test_an_override_typed_while_updates_stream_is_applied_exactly(base_url: str
             )  # fmt: skip
             page = ctx.new_page()
             page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(base_url)
-            page.fill("input[name=username]", CLINICIAN[0])
-            page.fill("input[name=password]", CLINICIAN[1])
-            page.click("form.login button[type=submit]")
-            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
-            page.fill("#new-patient input[name=name]", "Otto Override")
-            page.click("#new-patient button[type=submit]")
-            page.click("#view a:has-text('Otto Override')")
+            open_new_patient(page, base_url, "Otto Override")
             form = page.locator("#new-session")
             form.locator("select[name=pace]").select_option("4")
             form.locator("input[name='SWE.theta_e_deg']").fill("")  # empty: refused, never 0
@@ -235,7 +228,7 @@ def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
     break the viser iframe: its page loads, its WebSocket connects, no CSP violation."""
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import sync_playwright
 
     from server.background import free_port
 
@@ -250,14 +243,7 @@ def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
             )  # fmt: skip
             page = ctx.new_page()
             page.on("console", lambda m: console.append(m.text))
-            page.goto(url)
-            page.fill("input[name=username]", CLINICIAN[0])
-            page.fill("input[name=password]", CLINICIAN[1])
-            page.click("form.login button[type=submit]")
-            expect(page.locator("#whoami")).to_contain_text(CLINICIAN[0])
-            page.fill("#new-patient input[name=name]", "Viewer Test")
-            page.click("#new-patient button[type=submit]")
-            page.click("#view a:has-text('Viewer Test')")
+            open_new_patient(page, url, "Viewer Test")
             page.locator("#new-session button[type=submit]").click()
             page.wait_for_selector("#viewer iframe", timeout=30_000)
             src = page.locator("#viewer iframe").get_attribute("src") or ""
