@@ -17,6 +17,7 @@ docs/stream-messages.md.
 
 from __future__ import annotations
 
+import secrets
 import threading
 import time
 from collections import deque
@@ -51,6 +52,9 @@ class _Channel:
     history: deque[bytes]
     subscribers: dict[int, Deliver] = field(default_factory=dict)
     seq: int = 0
+    stream_id: str = field(default_factory=lambda: secrets.token_hex(8))
+    """Names this run of seq numbers: a new process (server restart) or a channel created
+    again after it was retired starts seq at 1 under a new stream_id."""
 
 
 class Subscription:
@@ -107,13 +111,14 @@ class Bus:
             return len(self._channels)
 
     def publish(self, session_id: str, message: dict[str, Any]) -> bytes:
-        """Stamp seq and wall time (t_wall_s, Unix s), serialise once, deliver to all in seq
-        order (under the lock: another thread's next message waits until this one is
+        """Stamp seq, stream_id and wall time (t_wall_s, Unix s), serialise once, deliver to
+        all in seq order (under the lock: another thread's next message waits until this one is
         handed to every subscriber)."""
         with self._lock:
             ch = self._channel(session_id)
             ch.seq += 1
-            msg = {**message, "session_id": session_id, "seq": ch.seq, "t_wall_s": time.time()}
+            msg = {**message, "session_id": session_id, "seq": ch.seq,
+                   "stream_id": ch.stream_id, "t_wall_s": time.time()}  # fmt: skip
             data = encode(msg)
             ch.history.append(data)
             for deliver in list(ch.subscribers.values()):

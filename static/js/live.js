@@ -267,6 +267,7 @@ export async function liveView(root, sid) {
   } catch (e) { toast(describe(e)); }
 
   let lastSeq = 0;
+  let lastStream = null; // a new stream_id (server restart) restarts seq at 1
   let ws = null;
   let closed = false;
   const decoder = new TextDecoder();
@@ -276,6 +277,7 @@ export async function liveView(root, sid) {
     ws.binaryType = "arraybuffer";
     ws.onmessage = (ev) => {
       const msg = JSON.parse(typeof ev.data === "string" ? ev.data : decoder.decode(ev.data));
+      if (msg.stream_id !== lastStream) { lastStream = msg.stream_id; lastSeq = 0; }
       if (msg.seq <= lastSeq) return;
       lastSeq = msg.seq;
       if (msg.type === "cycle") {

@@ -80,3 +80,23 @@ def test_a_deliver_callback_may_publish() -> None:
     ping.join(10.0)
     assert not ping.is_alive(), "publishing from a deliver callback deadlocked"
     assert [m["type"] for m in got] == ["ping", "pong"]
+
+
+def test_a_new_run_of_seq_numbers_has_a_new_stream_id() -> None:
+    """A viewer keeps its last seq per stream_id: within one channel the id stays, while a new
+    process (a new Bus) or a channel created again after its eviction starts seq at 1 under a
+    new id, so the viewer does not drop those messages as repeats."""
+    got: list[dict[str, Any]] = []
+    bus = Bus(max_channels=2)
+    sub = bus.subscribe("s1", lambda d: got.append(orjson.loads(d)), replay=False)
+    for i in range(3):
+        bus.publish("s1", {"type": "status", "i": i})
+    assert [m["seq"] for m in got] == [1, 2, 3] and len({m["stream_id"] for m in got}) == 1
+    first = got[0]["stream_id"]
+    restarted = orjson.loads(Bus().publish("s1", {"type": "status"}))
+    assert restarted["seq"] == 1 and restarted["stream_id"] != first
+    sub.close()  # a channel nobody watches can be evicted
+    bus.publish("s2", {"type": "status"})
+    bus.publish("s3", {"type": "status"})  # s1, the least recently used, is evicted
+    again = orjson.loads(bus.publish("s1", {"type": "status"}))
+    assert again["seq"] == 1 and again["stream_id"] != first
