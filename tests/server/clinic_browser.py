@@ -82,6 +82,11 @@ def new_patient(page: Any, base: str, name: str, **fields: Any) -> str:
     return str(r.json()["id"])
 
 
+PACED = {"kind": "sim", "preset": "default", "pace": 4.0}
+"""A sim plant at 4x real time (about 1 s an update): for a test that must act on a session
+that is still running (an unpaced session may reach success within seconds)."""
+
+
 def new_session(page: Any, base: str, pid: str, **spec: Any) -> str:
     body = {"patient_id": pid, "plant": {"kind": "sim", "preset": "default", "pace": None},
             "max_updates": 30, **spec}  # fmt: skip

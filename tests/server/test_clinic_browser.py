@@ -13,6 +13,7 @@ import pytest
 from tests.pdftext import page_count, text
 from tests.server.clinic_browser import (
     ARTIFACTS,
+    PACED,
     SIZES,
     approve_session,
     browser,
@@ -168,7 +169,7 @@ def test_approve_mode_off_with_a_pending_proposal(server: Any, browser: Any) -> 
 
     base, _ = server
     page = login_page(browser(), base)
-    sid = approve_session(page, base, "Otto Off")
+    sid = approve_session(page, base, "Otto Off", plant=PACED)  # still running at the stop
     expect(page.locator("#proposed")).to_be_visible(timeout=30_000)
     k = call(page, "GET", f"{base}/api/sessions/{sid}")["update_index"]
     page.uncheck("#approve-mode")

@@ -14,6 +14,7 @@ import pytest
 from server.background import serve_in_thread
 from tests.server.clinic_browser import (
     ARTIFACTS,
+    PACED,
     SIZES,
     approve_session,
     browser,
@@ -31,7 +32,6 @@ from tests.server.conftest import ADMIN, CLINICIAN, make_app
 
 pytestmark = pytest.mark.browser
 FIXTURES = (browser, server)  # used by the tests below as fixtures
-PACED = {"kind": "sim", "preset": "default", "pace": 4.0}
 
 
 def test_two_tabs_stay_in_sync(server: Any, browser: Any) -> None:
@@ -195,7 +195,7 @@ def test_plain_language_and_form_checks(server: Any, browser: Any) -> None:
     expect(page.locator("#pretrain-info")).to_contain_text("ready", timeout=60_000)
     expect(page.locator("#pretrain-info")).to_contain_text("ready")
     # stop asks first and says it is final
-    s2 = new_session(page, base, pid, max_updates=500)
+    s2 = new_session(page, base, pid, max_updates=500, plant=PACED)  # still running at Stop
     call(page, "POST", f"{base}/api/sessions/{s2}/start")
     page.goto(f"{base}/#/sessions/{s2}")
     page.click("#btn-stop")
