@@ -48,6 +48,9 @@ RESEND_INTERVAL_S = 0.1
 """At most one resend request per this interval (s) while a gap is open."""
 HANDSHAKE_TIMEOUT_S = 1.5
 """The client gives up on a connection whose welcome does not arrive within this time (s)."""
+LATCH_HOLD_S = 2.0
+"""How long (s) an acknowledged latch transition outranks heartbeats and statuses that
+contradict it (frames the device had queued before it sent the urgent ack)."""
 
 
 class DeviceAuthError(PlantFaultError):
@@ -88,6 +91,10 @@ class Link:
         self._acked: _Desired | None = None
         self._device_applied = 0
         self._latched = False
+        # (latch value, monotonic deadline in s) of the last explicit latch transition (stop_ack,
+        # release ack, ESTOP fault) until a heartbeat or status confirms it: the device answers
+        # urgent frames first, so a snapshot queued before the ack may arrive after it.
+        self._latch_hold: tuple[bool, float] | None = None
         self._estop_pending: str | None = None  # reason of an unconfirmed emergency stop
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
         self._fatal: dict[str, Any] | None = None
@@ -384,6 +391,7 @@ class Link:
             self._seq = max(self._seq, w["last_seq"])
             self._inbox.reconnected()  # the device replays from resume_from first
             self._device_applied, self._latched = w["applied_seq"], w["latched"]
+            self._latch_hold = None
             d = self._desired
             if d is not None and (d.ack is None or w["applied_seq"] != d.seq):
                 if rebooted or w["last_seq"] >= d.seq:
@@ -412,6 +420,22 @@ class Link:
             conn.last_rx = time.monotonic()
             self._dispatch(conn, msg)
 
+    def _set_latch(self, latched: bool) -> None:
+        """An explicit latch transition (under the condition's lock): held against older
+        snapshots for up to LATCH_HOLD_S, until a heartbeat or status agrees."""
+        self._latched = latched
+        self._latch_hold = (latched, time.monotonic() + LATCH_HOLD_S)
+
+    def _snapshot_latch(self, latched: bool) -> None:
+        """The `latched` of a heartbeat or status (under the lock). One that contradicts a held
+        transition was queued on the device before that transition's ack: it is ignored."""
+        hold = self._latch_hold
+        if hold is not None and latched != hold[0] and time.monotonic() < hold[1]:
+            self._stats["stale_snapshots"] += 1
+            return
+        self._latch_hold = None
+        self._latched = latched
+
     def _dispatch(self, conn: _Conn, msg: dict[str, Any]) -> None:
         t, want_resend, resend_to = msg["type"], False, 0
         with self._cond:
@@ -424,12 +448,13 @@ class Link:
                     if msg["accepted"]:
                         self._acked = d
                         self._device_applied = msg["applied_seq"]
-                        self._latched = self._latched and not d.reset
+                        if d.reset:
+                            self._set_latch(False)
                 else:
                     self._stats["stale_acks"] += 1
             elif t == "stop_ack":
                 self._stop_acks.append((time.perf_counter(), msg))
-                self._latched = msg["latched"]
+                self._set_latch(bool(msg["latched"]))
                 if msg["emergency"] and msg["latched"]:
                     self._estop_pending = None
                 if self._desc is not None:  # the device holds its safe set now
@@ -437,7 +462,8 @@ class Link:
                 self._device_applied = 0  # the device runs its own safe set now
             elif t in ("heartbeat", "status"):
                 self._device_applied = msg.get("applied_seq", self._device_applied)
-                self._latched = bool(msg.get("latched", self._latched))
+                if "latched" in msg:
+                    self._snapshot_latch(bool(msg["latched"]))
                 resend_to = msg.get("next_cycle", 0)
                 want_resend = self._inbox.tail_missing(resend_to)
             elif t == "fault":
@@ -446,7 +472,7 @@ class Link:
                     {"code": msg["code"], "detail": msg["detail"], "fatal": msg["fatal"]}
                 )
                 if msg["code"] == ESTOP_FAULT:  # the knee's own stop button: latched there
-                    self._latched = True
+                    self._set_latch(True)
                 if msg["fatal"]:
                     self._fatal = msg
                 log.warning("device fault %s: %s", msg["code"], msg["detail"])

@@ -21,7 +21,7 @@ from plant.types import (
     PhaseParams,
     PlantFaultError,
 )
-from tests.app.device.conftest import KEY
+from tests.app.device.conftest import CYCLE_DELAY_S, KEY
 from tests.fakes import BOUNDS, IDEAL, FakePlant
 from tests.waiting import wait_for
 
@@ -137,6 +137,37 @@ def test_emergency_stop_latches_until_the_explicit_release(emulator: DeviceEmula
     p.stop()
     p.stop()
     assert emulator.walker.snapshot()["state"] == "stopped"
+
+
+class _StaleStatusEmulator(DeviceEmulator):
+    """A device that had a status queued when each frame arrived: the urgent answer (stop_ack,
+    param_ack) overtakes it, so the status describing the knee before the frame comes after."""
+
+    def _receive(self, conn, frame):  # type: ignore[no-untyped-def]
+        conn.post("status", self.walker.snapshot())
+        super()._receive(conn, frame)
+
+
+def test_a_status_older_than_the_ack_does_not_undo_a_latch_transition() -> None:
+    emu = _StaleStatusEmulator(FakePlant(seed=1, delay_s=CYCLE_DELAY_S), KEY).start()
+    try:
+        p = DeviceLinkPlant(emu.address, KEY)
+        p.apply(IDEAL)
+        assert "stale_snapshots" not in p.link.stats_snapshot()
+        assert p.emergency_stop() is True
+        wait_for(lambda: p.link.stats_snapshot().get("stale_snapshots", 0) >= 1, 5.0,
+                 what="the pre-stop status (latched false) arrived after the stop_ack")  # fmt: skip
+        assert p.is_latched()  # the older snapshot did not unlatch the client's view
+        stale = p.link.stats_snapshot()["stale_snapshots"]
+        p.release_emergency_stop()
+        wait_for(lambda: p.link.stats_snapshot()["stale_snapshots"] > stale, 5.0,
+                 what="the pre-release status (latched) came after the param_ack")  # fmt: skip
+        assert not p.is_latched() and not emu.walker.snapshot()["latched"]
+        p.stop()  # the plain stop that ends a released session is sent, not skipped
+        assert emu.log.received[-1] == ("stop", {"emergency": False, "reason": "session end"})
+        assert emu.walker.snapshot()["state"] == "stopped"
+    finally:
+        emu.close()
 
 
 def test_heartbeat_loss_raises_link_lost_and_the_link_heals(proxy: FaultProxy) -> None:
