@@ -32,6 +32,7 @@ its medians per arm.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import statistics
@@ -373,7 +374,13 @@ def final_profile_error(store: Any, session_id: str) -> dict[str, Any] | None:
 
 # --------------------------------------------------------------------- executors
 def _key(task: Task) -> str:
-    return json.dumps({k: v for k, v in task.items() if k != "policy"}, sort_keys=True)
+    """The task's checkpoint key: its fields, with the policy (large) as a digest, so that a
+    rerun whose pre-training now gives other policies runs those trials again."""
+    key = {k: v for k, v in task.items() if k != "policy"}
+    if task.get("policy") is not None:
+        blob = json.dumps(task["policy"], sort_keys=True).encode()
+        key["policy_sha256"] = hashlib.sha256(blob).hexdigest()[:16]
+    return json.dumps(key, sort_keys=True)
 
 
 class Executor:

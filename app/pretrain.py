@@ -20,7 +20,7 @@ from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES
 from tuner.baselines import train_lspi
-from tuner.pice import OfflineResult, Transitions, on_ball_edge, train_offline
+from tuner.pice import OfflineResult, PICEConfig, Transitions, on_ball_edge, train_offline
 
 MIN_SAMPLES = 15
 """Fewest samples a time-state phase needs to be trained (one online batch); a harmonic
@@ -113,6 +113,40 @@ def deployable(result: OfflineResult, radius: float) -> str | None:
     return None
 
 
+TRIM_FRACTIONS = (0.05, 0.10, 0.20)
+"""Fractions of a phase's samples dropped, in turn, when its offline result is not deployable:
+those whose largest |state| coefficient (now or next) is the largest. A few far-out states
+(a harmonic SWE pool of the cohort held one at 17.7 normative SD where 95 % lie within 5)
+make the quadratic Bellman fit unbounded: the zero policy's Q grows with the ball radius."""
+
+
+def _trim(d: Transitions, frac: float) -> Transitions:
+    """The samples whose largest |x| or |x_next| coefficient is within the (1 - frac)
+    quantile of that score."""
+    score = np.maximum(np.abs(d.x).max(axis=1), np.abs(d.x_next).max(axis=1))
+    keep = score <= np.quantile(score, 1.0 - frac)
+    return Transitions(d.x[keep], d.u[keep], d.g[keep], d.x_next[keep])
+
+
+def train_trimmed(
+    d: Transitions, cfg: PICEConfig, min_n: int
+) -> tuple[OfflineResult, float, str | None]:
+    """Offline PICE on a phase's samples; a result that may not be deployed (deployable) is
+    trained again without the most far-out samples (TRIM_FRACTIONS, while at least min_n
+    remain). Returns (result, fraction of samples dropped, why not deployable or None)."""
+    result = train_offline(d, cfg)
+    why = deployable(result, cfg.ball_radius)
+    first = (result, 0.0, why)
+    for frac in TRIM_FRACTIONS if why is not None else ():
+        sub = _trim(d, frac)
+        if len(sub) < min_n:
+            break
+        result = train_offline(sub, cfg)
+        if deployable(result, cfg.ball_radius) is None:
+            return result, 1.0 - len(sub) / len(d), None
+    return first
+
+
 def train_phases(
     data: dict[str, Transitions], features: str = "time", algorithm: str = "pice"
 ) -> tuple[dict[str, Any], dict[str, str]]:
@@ -127,10 +161,9 @@ def train_phases(
     refused: dict[str, str] = {}
     for p, d in data.items():
         if algorithm == "lspi":
-            result = train_lspi(d, cfg)
+            result, trimmed = train_lspi(d, cfg), 0.0
         else:
-            result = train_offline(d, cfg)
-            why = deployable(result, cfg.ball_radius)
+            result, trimmed, why = train_trimmed(d, cfg, min_samples(features))
             if why is not None:
                 refused[p] = why
                 continue
@@ -142,6 +175,7 @@ def train_phases(
             "r_change": float(result.r_change),
             "n_samples": len(d),
             "features": features,
+            **({"trimmed_frac": round(trimmed, 4)} if trimmed else {}),
         }
     return phases, refused
 

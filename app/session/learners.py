@@ -132,8 +132,11 @@ def make_learners(
                 # strongly anchored 15-sample update. A random or zero Q carries no
                 # information, so there the retried update is kept. On 48 patients (seed 0)
                 # retries everywhere gave leave-one-out 50.0 % success, this 56.2 %
-                # (docs/tuning.md).
-                cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
+                # (docs/tuning.md). Harmonic phases do retry: without, 6.8 of their online
+                # evaluations per leave-one-out session were refused and 13 of 48 succeeded;
+                # with, 2.2 and 15 of 48 (docs/harmonic.md).
+                if opt.features != "harmonic":
+                    cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
         tuners.append(
             PhaseTuner.build(

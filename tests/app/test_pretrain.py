@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 from app.errors import InvalidInputError, NotFoundError
-from app.pretrain import PretrainJobs, pretrain
-from app.session.learners import config_for
+from app.pretrain import PretrainJobs, deployable, pretrain, train_phases, train_trimmed
+from app.session.learners import config_for, features_config
 from app.session.specs import PhaseOptions
 from plant.types import PHASES
 from tests.app.conftest import Harness
 from tuner.online import OnlinePICE
+from tuner.pice import Transitions, train_offline
 
 
 def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
@@ -103,3 +104,32 @@ def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
         phases={"STF": {"features": "harmonic", "initial_policy": "pretrained", "policy_id": pid}},
     )
     assert s["update_index"] == 3
+
+
+def test_far_out_samples_are_trimmed_until_the_result_is_deployable() -> None:
+    """A clean buffer trains as it is; 4 % of transitions whose next state is 15x the state
+    make the quadratic fit unbounded (on the ball edge), and without the 5 % most far-out
+    samples the result is deployable again (app.pretrain.train_trimmed)."""
+    rng = np.random.default_rng(0)
+    n = 1000
+    x, u = rng.normal(0.0, 1.0, (n, 2)), rng.uniform(-1.0, 1.0, (n, 3))
+    b = np.array([[0.3, 0.1, 0.0], [0.0, 0.2, 0.1]])
+    xn = 0.8 * x + u @ b.T + rng.normal(0.0, 0.05, (n, 2))
+    g = 0.5 * (x**2).sum(axis=1) + 0.01 * (u**2).sum(axis=1)
+    cfg = features_config("time")
+    clean = Transitions(x, u, g, xn)
+    result, frac, why = train_trimmed(clean, cfg, 15)
+    assert (frac, why) == (0.0, None) and deployable(result, cfg.ball_radius) is None
+    far = np.arange(n) % 25 == 0  # 4 %
+    xn_far = np.where(far[:, None], 15.0 * x, xn)
+    poisoned = Transitions(x, u, g, xn_far)
+    assert "ball edge" in str(deployable(train_offline(poisoned, cfg), cfg.ball_radius))
+    result, frac, why = train_trimmed(poisoned, cfg, 15)
+    assert why is None and deployable(result, cfg.ball_radius) is None
+    assert frac == pytest.approx(0.05, abs=0.002)
+    phases, refused = train_phases({"SWE": poisoned})
+    assert refused == {} and phases["SWE"]["trimmed_frac"] == pytest.approx(0.05, abs=0.002)
+    # too few samples to trim: refused, with the reason of the untrimmed result
+    small = Transitions(x[:20], u[:20], g[:20], np.where(far[:20, None], 15.0 * x[:20], xn[:20]))
+    _, frac, why = train_trimmed(small, cfg, 19)
+    assert frac == 0.0 and (why is None or "ball edge" in why or "uncertified" in why)
