@@ -1,10 +1,16 @@
-"""How close to the normative mean a patient's knee can be tuned at all (docs/harmonic.md).
+"""How close to its target a patient's knee can be tuned at all (docs/harmonic.md,
+docs/tuning.md).
 
 `python -m benchmarks.harmonic_reachable gen1_0 gen1_2 ...` prints, per patient (any
 sim.patients.get_patient name), the whole-cycle RMS z-score of the mean knee profile
 (tuner.harmonic.profile_band_error) at START_PARAMS and the lowest one a bounded Powell search
 over the 12 impedance parameters found (at most MAX_EVALS evaluations; each applies the
 parameters and walks 1 + CYCLES cycles on one continuous sim plant, the first discarded).
+`--target time` does the same for the time-domain target set of the sessions (the peak and
+stance/swing-normalised timing errors of app.session.observe): the score is the summed squared
+excess of each phase's errors over 2/3 of the target set (1.0 deg, 2 %), in target-set units,
+and the report gives the errors at the best set and whether every phase is in the target set
+(|peak| <= 1.5 deg, |timing| <= 3 %) there.
 It is a local search on noisy evaluations: its best is an upper bound on what is reachable
 from the start set, and slightly optimistic as a noisy minimum. About 25 s per patient.
 """
@@ -13,50 +19,118 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 MAX_EVALS = 500
 CYCLES = 4
 PLANT_SEED = 5
+TIME_MARGIN = (1.0, 0.02)
+"""Errors (deg, cycle fraction) below which the time score is 0: inside the target set with
+a margin for the stride-to-stride noise of a 4-cycle update."""
 
 
-def reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, float | int]:
-    """{"start_rms_z", "best_rms_z", "evaluations"} for one patient (RMS z, 1 = band edge)."""
+def _search(
+    patient: str, score: Callable[[Sequence[Any]], float], max_evals: int
+) -> tuple[float, float, np.ndarray, int]:
+    """Powell over the 12 parameters (as fractions of their ranges) of score(cycles), from
+    START_PARAMS. Returns (score at START, best score, best parameters (4, 3), evaluations)."""
     from scipy.optimize import minimize
 
     from plant.types import ImpedanceParams, PlantFaultError
     from sim.params import DEFAULT_BOUNDS, START_PARAMS
     from sim.plant import SimPlant
-    from tuner.harmonic import mean_profile, profile_band_error
-    from tuner.normative import load_curve
 
-    curve = load_curve("adult_natural")
     lo, hi = (a.ravel() for a in DEFAULT_BOUNDS.arrays())
     plant = SimPlant(patient, seed=PLANT_SEED)
     n = 0
 
-    def rms_z(v: np.ndarray) -> float:  # v: the 12 parameters as fractions of their ranges
+    def params_of(v: np.ndarray) -> np.ndarray:
+        return np.asarray(np.clip(lo + v * (hi - lo), lo, hi).reshape(4, 3).round(4))
+
+    def f(v: np.ndarray) -> float:
         nonlocal n
         n += 1
-        p = np.clip(lo + v * (hi - lo), lo, hi).reshape(4, 3).round(4)
-        plant.apply(ImpedanceParams.from_array(p))
+        plant.apply(ImpedanceParams.from_array(params_of(v)))
         try:
             cs = plant.walk(1 + CYCLES)[1:]
-        except PlantFaultError:  # fell: far outside the band
-            return 10.0
-        cs = [c for c in cs if c.ok] or cs
-        prof = mean_profile([(c.knee_angle_deg, c.t_s, c.duration_s) for c in cs])
-        return profile_band_error(prof, curve)["rms_z"]
+        except PlantFaultError:  # fell: far outside any target
+            return 100.0
+        return score([c for c in cs if c.ok] or cs)
 
     v0 = (START_PARAMS.to_array().ravel() - lo) / (hi - lo)
-    start = rms_z(v0)
-    res = minimize(rms_z, v0, method="Powell", bounds=[(0.0, 1.0)] * 12,
+    start = f(v0)
+    res = minimize(f, v0, method="Powell", bounds=[(0.0, 1.0)] * 12,
                    options={"maxfev": max_evals, "xtol": 1e-2, "ftol": 1e-3})  # fmt: skip
-    return {"start_rms_z": round(start, 3), "best_rms_z": round(float(res.fun), 3),
-            "evaluations": n}  # fmt: skip
+    return start, float(res.fun), params_of(res.x), n
+
+
+def reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, float | int]:
+    """{"start_rms_z", "best_rms_z", "evaluations"} for one patient (RMS z, 1 = band edge)."""
+    from tuner.harmonic import mean_profile, profile_band_error
+    from tuner.normative import load_curve
+
+    curve = load_curve("adult_natural")
+
+    def rms_z(cs: Sequence[Any]) -> float:
+        prof = mean_profile([(c.knee_angle_deg, c.t_s, c.duration_s) for c in cs])
+        return float(profile_band_error(prof, curve)["rms_z"])
+
+    start, best, _, n = _search(patient, rms_z, max_evals)
+    return {"start_rms_z": round(start, 3), "best_rms_z": round(best, 3), "evaluations": n}
+
+
+def time_reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, Any]:
+    """The time-domain target set: score at START and at the best set found, that set's
+    per-phase [peak error deg, timing error %] and whether every phase is in target there."""
+    from app.session.observe import Targets, observe
+    from plant.types import PHASES, ImpedanceParams
+    from sim.params import DEFAULT_BOUNDS
+    from sim.plant import SimPlant
+    from tuner.normative import load_curve
+
+    targets = Targets.of(load_curve("adult_natural"))
+
+    def errors(cs: Sequence[Any]) -> tuple[np.ndarray, np.ndarray] | None:
+        obs = observe(cs, targets, timing="stance_swing")
+        return None if obs is None else (obs.peak_error_deg, obs.time_error_frac)
+
+    def score(cs: Sequence[Any]) -> float:
+        e = errors(cs)
+        if e is None:
+            return 100.0
+        pe = np.maximum(np.abs(e[0]) - TIME_MARGIN[0], 0.0) / 1.5
+        te = np.maximum(np.abs(e[1]) - TIME_MARGIN[1], 0.0) / 0.03
+        return float(np.sum(pe**2 + te**2))
+
+    start, best, params, n = _search(patient, score, max_evals)
+    plant = SimPlant(patient, seed=PLANT_SEED + 1)  # the best set, walked again afresh
+    plant.apply(ImpedanceParams.from_array(params))
+    e = errors([c for c in plant.walk(1 + 2 * CYCLES)[1:] if c.ok])
+    if e is None:
+        return {"start_score": round(start, 3), "best_score": round(best, 3), "evaluations": n}
+    ok = bool(np.all(np.abs(e[0]) <= 1.5) and np.all(np.abs(e[1]) <= 0.03))
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    edge = (params - lo <= 0.01 * (hi - lo)) | (hi - params <= 0.01 * (hi - lo))
+    names = ("K", "theta_e", "C")
+    pairs = zip(e[0], e[1], strict=True)
+    return {
+        "at_bounds": [f"{ph}.{names[j]}" for i, ph in enumerate(PHASES) for j in range(3)
+                      if edge[i, j]],
+        "start_score": round(start, 3), "best_score": round(best, 3), "evaluations": n,
+        "best_errors": [[round(float(p), 2), round(100 * float(t), 2)] for p, t in pairs],
+        "in_target_at_best": ok,
+    }  # fmt: skip
 
 
 if __name__ == "__main__":
-    for name in sys.argv[1:]:
-        print(json.dumps({"patient": name, **reachable(name)}), flush=True)
+    args = sys.argv[1:]
+    fn: Callable[[str], dict[str, Any]] = reachable
+    if args[:2] == ["--target", "time"]:
+        fn, args = time_reachable, args[2:]
+    elif args[:2] == ["--target", "harmonic"]:
+        args = args[2:]
+    for name in args:
+        print(json.dumps({"patient": name, **fn(name)}), flush=True)
