@@ -111,3 +111,16 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
     s = summarise(trials[:2], 135)
     assert s["success_rate"] == 0.5 and s["median_updates"] == 77.5 and s["n"] == 2
     assert json.loads(json.dumps(s)) == s
+
+
+def test_a_trial_whose_policy_changed_is_not_taken_from_the_checkpoint() -> None:
+    """The checkpoint key of a task names its policy by digest: the same task with another
+    pre-trained policy (the pre-training changed since the checkpoint) is a new task."""
+    from app.cohort import _key
+
+    task: dict[str, Any] = {"kind": "trial", "patient": "gen0_1", "arm": "loo", "seed": 3}
+    a = {**task, "policy": {"SWE": {"H": [[1.0, 0.0], [0.0, 1.0]], "constant": 0.0}}}
+    b = {**task, "policy": {"SWE": {"H": [[1.0, 0.0], [0.0, 2.0]], "constant": 0.0}}}
+    assert _key(a) == _key(json.loads(json.dumps(a))) and _key(a) != _key(b)
+    assert _key(task) == json.dumps(task, sort_keys=True)  # no policy: the key as before
+    assert "policy_sha256" in json.loads(_key(a)) and "H" not in _key(a)
