@@ -9,8 +9,7 @@ not a test). Figures:
   median and mean updates (failures count as 135), phases needing online policy updates.
 - fig4b_*: offline-only policies from 15-135 samples on the first 6 patients.
 - fig8_*: the level-trained leave-one-out policy on 5 deg ramps for the first 6 patients.
-- throughput_*: trials per minute of the same 8 random-arm trials with 1 and with 2 local
-  worker processes, and whether both gave identical results.
+- throughput: its own section, benchmarks/bench_cohort_throughput.py.
 
 The report of the main run is written to benchmarks/results/cohort.{json,md,png}
 (`python -m app cohort --patients 48 --seed 0 --arms random,loo --initial-impedance random
@@ -19,39 +18,11 @@ The report of the main run is written to benchmarks/results/cohort.{json,md,png}
 
 from __future__ import annotations
 
-import tempfile
-import time
 from pathlib import Path
-from typing import Any
 
 RESULTS = Path(__file__).parent / "results"
 PATIENTS = 48
 WORKERS = 2
-
-
-def _throughput() -> dict[str, Any]:
-    from app.cohort import CohortConfig, CohortRun
-
-    out: dict[str, Any] = {}
-    results = {}
-    for w in (1, WORKERS):
-        cfg = CohortConfig(patients=8, seed=3, arms=("random",), initial_impedance="start",
-                           workers=w, progress=False)  # fmt: skip
-        run = CohortRun(cfg)
-        t0 = time.perf_counter()
-        with run.executor:
-            patients, _ = run._cohort()
-            trials = run._run([run._trial(p, "random", "table2", None) for p in patients], "t")
-        wall = time.perf_counter() - t0
-        out[f"throughput_trials_per_min_workers{w}"] = round(60 * len(trials) / wall, 2)
-        results[w] = trials
-    out["throughput_speedup"] = round(
-        out[f"throughput_trials_per_min_workers{WORKERS}"]
-        / out["throughput_trials_per_min_workers1"],
-        2,
-    )
-    out["throughput_identical_results"] = results[1] == results[WORKERS]
-    return out
 
 
 def run() -> dict[str, object]:
@@ -80,8 +51,6 @@ def run() -> dict[str, object]:
         ]
         out[f"fig8_{r['mode']}_n"] = r["n"]
     out["table2_wall_s"] = rep["wall_s"]
-    with tempfile.TemporaryDirectory():
-        out.update(_throughput())
     out["report"] = str(path.with_suffix(".md"))
     return out
 

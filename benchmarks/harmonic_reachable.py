@@ -13,6 +13,12 @@ and the report gives the errors at the best set and whether every phase is in th
 (|peak| <= 1.5 deg, |timing| <= 3 %) there.
 It is a local search on noisy evaluations: its best is an upper bound on what is reachable
 from the start set, and slightly optimistic as a noisy minimum. About 25 s per patient.
+
+`python -m benchmarks.harmonic_reachable --predictors FILE` reads such a JSON-lines file
+(`--target time` rows) and prints, for each numeric field of the patients' draws, a
+one-variable logistic fit of "in the target set at the best set" on the standardised field:
+its coefficient (per SD of the field; negative: larger values are reachable less often), the
+likelihood-ratio statistic and its chi-square p-value (1 degree of freedom), strongest first.
 """
 
 from __future__ import annotations
@@ -125,8 +131,55 @@ def time_reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, Any]:
     }  # fmt: skip
 
 
+PREDICTOR_FIELDS = (
+    "body_mass_kg", "height_m", "cadence_steps_per_min", "variability", "hip_offset_deg",
+    "hip_scale", "p_hip_swing_flexion_deg", "knee_scale", "ankle_offset_deg",
+    "prosthesis_mass_scale", "foot_stiffness_scale", "socket_flexion_deg",
+)  # fmt: skip
+"""The drawn fields of sim.patients.POPULATION (docs/tuning.md, "The cohort")."""
+
+
+def predictors(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One-variable logistic fits of reachability on each patient field (see the module
+    docstring); rows need "patient" and "in_target_at_best". Strongest first."""
+    from scipy.optimize import minimize
+    from scipy.stats import chi2
+
+    from sim.patients import get_patient
+
+    rows = [r for r in rows if "in_target_at_best" in r]
+    y = np.array([bool(r["in_target_at_best"]) for r in rows], dtype=np.float64)
+    if len(rows) < 3 or y.min() == y.max():
+        raise ValueError("predictors: need at least 3 rows with both outcomes")
+    pats = [get_patient(r["patient"]) for r in rows]
+
+    def nll(w: np.ndarray, z: np.ndarray) -> float:
+        s = w[0] + w[1] * z
+        return float(np.sum(np.logaddexp(0.0, s) - y * s))
+
+    base = nll(np.array([np.log(y.mean() / (1.0 - y.mean())), 0.0]), np.zeros_like(y))
+    out = []
+    for name in PREDICTOR_FIELDS:
+        x = np.array([float(getattr(p, name)) for p in pats])
+        z = (x - x.mean()) / x.std() if x.std() > 0 else np.zeros_like(x)
+        fit = minimize(nll, np.zeros(2), args=(z,), method="BFGS")
+        lr = max(0.0, 2.0 * (base - float(fit.fun)))
+        out.append({
+            "field": name, "coef_per_sd": round(float(fit.x[1]), 3), "lr_chi2": round(lr, 2),
+            "p_value": round(float(chi2.sf(lr, 1)), 4),
+            "mean_reachable": round(float(x[y == 1].mean()), 3),
+            "mean_unreachable": round(float(x[y == 0].mean()), 3),
+        })  # fmt: skip
+    return sorted(out, key=lambda d: -d["lr_chi2"])
+
+
 if __name__ == "__main__":
     args = sys.argv[1:]
+    if args[:1] == ["--predictors"] and len(args) == 2:
+        with open(args[1]) as f:
+            for row in predictors([json.loads(line) for line in f if line.strip()]):
+                print(json.dumps(row))
+        sys.exit(0)
     fn: Callable[[str], dict[str, Any]] = reachable
     if args[:2] == ["--target", "time"]:
         fn, args = time_reachable, args[2:]
