@@ -108,7 +108,7 @@ def deployable(result: OfflineResult, radius: float) -> str | None:
     last = result.evaluations[-1]
     if not last.converged:
         return f"final evaluation uncertified (relative natural residual {last.rel_residual:.2e})"
-    if on_ball_edge(last.r, radius):
+    if on_ball_edge(last.ball_r, radius):
         return f"final evaluation on the ||H|| = {radius:g} ball edge"
     return None
 

@@ -7,7 +7,7 @@
   speedup, and whether both gave identical results.
 - cpu_parallel_ceiling: what the machine's cores allow a process pool at all: the
   throughput of two identical pure-Python CPU loops in two processes against one loop in one
-  (2.0 on two full cores, less on shared or hyper-threaded ones; best of 3).
+  (2.0 on two full cores, less on shared or hyper-threaded ones; median of 5).
 - throughput_efficiency: the measured speedup as a fraction of that ceiling.
 """
 
@@ -32,20 +32,22 @@ def _cpu_loop_s(n: int) -> float:
     return time.perf_counter() - t0
 
 
-def _parallel_ceiling(workers: int = WORKERS, repeats: int = 3) -> float:
+def _parallel_ceiling(workers: int = WORKERS, repeats: int = 5) -> float:
     """Throughput of `workers` identical CPU loops in `workers` processes against one loop
-    in one process (best of `repeats`): what the machine's cores allow a process pool."""
+    in one process: what the machine's cores allow a process pool. The median over
+    `repeats` interleaved pairs (one loop alone, then `workers` at once), since the clock
+    rate of shared cores drifts between measurements."""
     import multiprocessing as mp
 
-    best = 0.0
+    ratios = []
     with mp.get_context("spawn").Pool(workers) as pool:
         pool.map(_cpu_loop_s, [1000] * workers)  # start the processes first
         for _ in range(repeats):
-            one = min(pool.map(_cpu_loop_s, [CEILING_LOOP]))
+            one = pool.apply(_cpu_loop_s, (CEILING_LOOP,))
             t0 = time.perf_counter()
             pool.map(_cpu_loop_s, [CEILING_LOOP] * workers, chunksize=1)
-            best = max(best, workers * one / (time.perf_counter() - t0))
-    return round(best, 2)
+            ratios.append(workers * one / (time.perf_counter() - t0))
+    return round(float(sorted(ratios)[len(ratios) // 2]), 2)
 
 
 def _throughput() -> dict[str, Any]:

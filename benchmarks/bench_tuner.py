@@ -17,6 +17,7 @@ from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 import tuner.online as online_mod
 from tuner import Evaluation, OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
+from tuner.costs import stage_floor
 from tuner.features import extract_time_features, harmonic_coefficients
 from tuner.normative import load_curve, reference_phase_labels
 from tuner.pice import evaluate
@@ -95,8 +96,9 @@ def _online_run(
     (clock: time.perf_counter for wall time, time.process_time for this process's CPU time,
     which other processes on a shared machine do not inflate)."""
     # The early-stopping rules are disabled (cost 0, confidence ~1): every 15th call
-    # completes a batch and evaluates + improves.
-    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
+    # completes a batch and evaluates + improves. The floor is the product's for the time
+    # state (app.session.learners.features_config): H >= blkdiag(Rs, Ra).
+    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, q_floor=stage_floor())
     learner = OnlinePICE(cfg, rng=np.random.default_rng(seed))
     rng = np.random.default_rng(1000 + seed)
     x = rng.uniform(-1, 1, 2)

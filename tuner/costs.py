@@ -101,6 +101,21 @@ class CostWeights:
             object.__setattr__(self, name, a)
 
 
+def stage_floor(weights: CostWeights | None = None) -> tuple[float, ...]:
+    """The diagonal of blkdiag(Rs, Ra): the floor a quadratic Q of this stage cost stays
+    above (PICEConfig.q_floor). With linear dynamics and a PSD quadratic value V,
+    Q(x, u) = g(x, u) + alpha V(x') has H = blkdiag(Rs, Ra) + alpha [A B]'P[A B], P PSD;
+    in particular the action curvature is at least Ra, so the greedy gain stays bounded.
+    Diagonal weights only (the product's are)."""
+    w = weights if weights is not None else CostWeights()
+    out: list[float] = []
+    for name, a in (("rs", w.rs), ("ra", w.ra)):
+        if not np.allclose(a, np.diag(np.diag(a))):
+            raise ValueError(f"stage_floor: CostWeights.{name} must be diagonal")
+        out += [float(v) for v in np.diag(a)]
+    return tuple(out)
+
+
 def harmonic_weights(n_harmonics: int = 6, n_action: int = 3, ra: float = 0.01) -> CostWeights:
     """Weights of the harmonic stage cost g = 1/2 ||s||^2 + u'Ra u (Cetindag et al. eq. 9).
 

@@ -198,7 +198,7 @@ class OnlinePICE:
                 f"{ev.rel_residual:.2e} after {ev.iterations} steps)"
             )
             return False
-        if on_ball_edge(ev.r, self.config.ball_radius):
+        if on_ball_edge(ev.ball_r, self.config.ball_radius):
             self.refused_updates += 1
             self.last_decision = (
                 f"update skipped: evaluation on the ||H|| = {self.config.ball_radius:g} ball "
@@ -228,7 +228,7 @@ class OnlinePICE:
         ev = evaluate(batch, self._policy, cfg, r0=r0, max_steps=first, prox=prox)
         used = ev.iterations
         for _ in range(retries):
-            if ev.converged and not on_ball_edge(ev.r, cfg.ball_radius):
+            if ev.converged and not on_ball_edge(ev.ball_r, cfg.ball_radius):
                 break
             left = None if budget is None else budget - used
             if left is not None and left < 1:

@@ -8,6 +8,7 @@ max_policy_iterations evaluations.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -17,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tuner.boxqp import BoxQPPolicy
 from tuner.evaluation import Evaluation, lstd_system, solve_lstsq, solve_newton, solve_projected
-from tuner.quadratic import n_basis, svec
+from tuner.quadratic import n_basis, split_r, svec
 
 FloatArray = NDArray[np.float64]
 Policy = Callable[[FloatArray], FloatArray]
@@ -74,6 +75,11 @@ class PICEConfig:
             half of online_step_budget, the retries what is left (tuner.online). 1.0: no
             retry (the evaluation is refused). On 32 cohort patients the retries cut refused
             evaluations from 186 to 27 (docs/tuning.md, item 8).
+        q_floor: the diagonal of a floor L (length n + m) that H must stay above, H - L
+            PSD, instead of H PSD; the ball then bounds ||H - L||. With L = blkdiag(Rs, Ra),
+            the stage cost's weights, this is exact for the model PICE assumes: with linear
+            dynamics and a PSD quadratic value V, Q = g + alpha V(x') has
+            H = blkdiag(Rs, Ra) + alpha M with M PSD. () (default): the paper's H PSD.
     """
 
     n_state: int = 2
@@ -95,8 +101,10 @@ class PICEConfig:
     offline_prox: float = 0.0
     online_prox_growth: float = 10.0
     online_prox_retries: int = 2
+    q_floor: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "q_floor", tuple(float(v) for v in self.q_floor))
         checks: list[tuple[str, bool, str]] = [
             ("n_state", self.n_state >= 1, "use a positive integer"),
             ("n_action", self.n_action >= 1, "use a positive integer"),
@@ -108,6 +116,15 @@ class PICEConfig:
             ("exploration_std", self.exploration_std >= 0.0, "use a std >= 0"),
             ("solver", self.solver in SOLVERS, f"use one of {SOLVERS}"),
             ("eval_tol", self.eval_tol > 0.0, "use a positive tolerance"),
+            (
+                "q_floor",
+                not self.q_floor
+                or (
+                    len(self.q_floor) == self.n_state + self.n_action
+                    and all(v >= 0.0 for v in self.q_floor)
+                ),
+                "use () or n_state + n_action values >= 0",
+            ),
             ("early_stop_confidence", 0.0 < self.early_stop_confidence < 1.0, "use (0, 1)"),
             ("online_prox_growth", self.online_prox_growth >= 1.0, "use a factor >= 1"),
             ("online_prox_retries", self.online_prox_retries >= 0, "use a count >= 0"),
@@ -128,8 +145,10 @@ class PICEConfig:
         return self.n_state + self.n_action
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-safe dict of the settings."""
-        return asdict(self)
+        """JSON-safe dict of the settings (q_floor as a list, as JSON gives it back)."""
+        d = asdict(self)
+        d["q_floor"] = list(self.q_floor)
+        return d
 
 
 @dataclass(frozen=True)
@@ -210,6 +229,27 @@ def evaluate(
         mu = prox * float(np.linalg.norm(a, 2))
         a = a + mu * np.eye(a.shape[0])
         b = b + mu * r0
+    if config.q_floor and kind != "lstsq":  # solve over L + E: r = floor + r', r' in E
+        floor = r_of(np.diag(np.asarray(config.q_floor, dtype=np.float64)), 0.0, use_c)
+        b = b - a @ floor
+        r0 = None if r0 is None else r0 - floor
+        cfg = dataclasses.replace(config, q_floor=())
+        ev = _solve(a, b, cfg, kind, use_c, r0, max_steps)
+        r = ev.r + floor
+        h, c = split_r(r, config.k, use_c)
+        return dataclasses.replace(ev, r=r, H=h, constant=c, floor=floor)
+    return _solve(a, b, config, kind, use_c, r0, max_steps)
+
+
+def _solve(
+    a: FloatArray,
+    b: FloatArray,
+    config: PICEConfig,
+    kind: str,
+    use_c: bool,
+    r0: FloatArray | None,
+    max_steps: int | None,
+) -> Evaluation:
     if kind == "lstsq":
         return solve_lstsq(a, b, config.k, use_c)
     if kind == "projected":

@@ -34,6 +34,9 @@ class Evaluation:
         converged: rel_residual <= the requested tolerance.
         locally_unique: the solver's Jacobian was well conditioned at the solution (False
             hints at several solutions of the inequality).
+        floor: the basis vector of the floor L of E when the evaluation was solved over
+            L + E (PICEConfig.q_floor): r - floor is the solver's variable, the one the ball
+            bounds; None when E itself.
     """
 
     r: FloatArray
@@ -45,6 +48,12 @@ class Evaluation:
     solver: str
     converged: bool
     locally_unique: bool
+    floor: FloatArray | None = None
+
+    @property
+    def ball_r(self) -> FloatArray:
+        """The vector the trust ball bounds: r, less the floor when there is one."""
+        return self.r if self.floor is None else self.r - self.floor
 
 
 def natural_residual(

@@ -13,11 +13,11 @@ from typing import Any
 import numpy as np
 
 from app.errors import InvalidInputError
-from app.session.phase_tuner import N_HARMONICS, PhaseTuner
+from app.session.phase_tuner import N_HARMONICS, PhaseTuner, stage_weights
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
 from plant.types import PHASES, ParamBounds
-from tuner.costs import PhaseScaling, tolerance_edge_cost
+from tuner.costs import PhaseScaling, stage_floor, tolerance_edge_cost
 from tuner.harmonic import BAND_EDGE_COST, state_dim
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
@@ -39,15 +39,27 @@ def n_state(features: str) -> int:
     return 2 if features == "time" else state_dim(N_HARMONICS, tail=True)
 
 
+FLOORED_FEATURES: tuple[str, ...] = ("time", "harmonic")
+"""State kinds whose evaluations keep H above the stage cost's floor, H - blkdiag(Rs, Ra)
+PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Measured
+on the 48-patient cohort (docs/tuning.md, item 10): with H PSD the pre-trained Q's action
+curvature fell to 0-0.001 (below Ra = 0.01), greedy gains reached 98 per unit state and the
+leave-one-out arm's outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of
+48 trials alike on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and
+leave-one-out success 44 % for both state kinds."""
+
+
 def features_config(features: str, solver: str = "newton") -> PICEConfig:
     """PICE settings for a state kind. Time: the paper's (batch 15 = the 15 unknowns of a
     quadratic Q in 2 + 3 variables, early stop below 0.043). Harmonic (4 numbers per phase,
     tuner.harmonic): a batch of 28 = the unknowns of a quadratic Q in 4 + 3 variables, early
     stop below the band-edge cost 1.0 (the quantity of its success rule), exploration
-    HARMONIC_EXPLORATION_STD."""
+    HARMONIC_EXPLORATION_STD. A kind in FLOORED_FEATURES evaluates over H >= blkdiag(Rs,
+    Ra) of its stage cost."""
     n = n_state(features)
+    floor = stage_floor(stage_weights(features)) if features in FLOORED_FEATURES else ()
     if features == "time":
-        return PICEConfig(n_state=n, n_action=3, solver=solver)
+        return PICEConfig(n_state=n, n_action=3, solver=solver, q_floor=floor)
     return PICEConfig(
         n_state=n,
         n_action=3,
@@ -55,6 +67,7 @@ def features_config(features: str, solver: str = "newton") -> PICEConfig:
         batch_size=n_basis(n + 3, False),
         early_stop_cost=BAND_EDGE_COST,
         exploration_std=HARMONIC_EXPLORATION_STD,
+        q_floor=floor,
     )
 
 

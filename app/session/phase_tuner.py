@@ -62,6 +62,15 @@ class Learner(Protocol):
     def state_dict(self) -> dict[str, Any]: ...
 
 
+def stage_weights(features: str) -> CostWeights:
+    """The stage cost's weights of a phase with this state kind: time, the paper's
+    Rs = diag(1, 0.5), Ra = 0.01 I; harmonic, g = 1/2 ||s||^2 + u'Ra u, the mean squared
+    z-score of the window (Rs = I / 2)."""
+    if features == "time":
+        return CostWeights()
+    return CostWeights(rs=0.5 * np.eye(state_dim(N_HARMONICS, tail=True)))
+
+
 @dataclass
 class Pending:
     """The half of a transition known after an update: state, applied action, stage cost."""
@@ -110,9 +119,7 @@ class PhaseTuner:
                 field="features",
                 fix="use time or harmonic",
             )
-        # harmonic: g = 1/2 ||s||^2 + u'Ra u, the mean squared z-score of the window
-        n = state_dim(N_HARMONICS, tail=True)
-        weights = None if features == "time" else CostWeights(rs=0.5 * np.eye(n))
+        weights = stage_weights(features)
         scaling = default_scaling(name) if bounds is None else range_scaling(name, *bounds)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))

@@ -13,6 +13,7 @@ from tuner.pice import (
     Transitions,
     TunerInputError,
     evaluate,
+    on_ball_edge,
     train_offline,
     zero_policy,
 )
@@ -104,6 +105,8 @@ def test_iteration_cap_and_projected_solver_option() -> None:
         ({"solver": "magic"}, "solver"),
         ({"batch_size": 1}, "batch_size"),
         ({"ball_radius": 0.0}, "ball_radius"),
+        ({"q_floor": (1.0, 0.5)}, "q_floor"),
+        ({"q_floor": (1.0, 0.5, -0.01, 0.01, 0.01)}, "q_floor"),
     ],
 )
 def test_config_errors_name_the_field(kwargs: dict[str, object], match: str) -> None:
@@ -119,3 +122,43 @@ def test_transitions_errors_name_the_problem() -> None:
         Transitions(x, np.zeros((3, 3)), np.zeros(4), x)
     with pytest.raises(TunerInputError, match="n_state"):
         train_offline(Transitions(x, np.zeros((4, 2)), np.zeros(4), x), PICEConfig())
+
+
+FLOOR = (1.0, 0.5, 0.01, 0.01, 0.01)  # blkdiag(Rs, Ra) of SYS
+
+
+def test_the_stage_cost_floor_keeps_an_exact_answer() -> None:
+    """The true Q of a linear system is blkdiag(Rs, Ra) + alpha [A B]'P[A B]: above the
+    floor, so on exact data the floored iteration reaches the same Riccati optimum."""
+    _, h_opt = SYS.optimal()
+    assert np.linalg.eigvalsh(h_opt - np.diag(FLOOR)).min() >= -1e-12  # rank n: on its edge
+    data = SYS.off_policy(135, np.random.default_rng(0))
+    res = train_offline(data, PICEConfig(q_floor=FLOOR))
+    assert res.converged and all(e.converged for e in res.evaluations)
+    assert np.abs(res.H - h_opt).max() <= 1e-9 * np.abs(h_opt).max()
+    assert all(e.floor is not None for e in res.evaluations)
+
+
+def test_the_stage_cost_floor_holds_where_the_psd_answer_falls_below_it() -> None:
+    """Small noisy batches: the paper's H >= 0 answer has action curvature below Ra (a
+    nearly flat Q, huge greedy gains); over the floor, H - blkdiag(Rs, Ra) stays PSD."""
+    below = 0
+    for seed in range(12):
+        data = SYS.off_policy(15, np.random.default_rng(seed), noise=0.05)
+        pol = zero_policy(3)
+        psd = evaluate(data, pol, PICEConfig())
+        fl = evaluate(data, pol, PICEConfig(q_floor=FLOOR))
+        assert psd.converged and fl.converged
+        assert np.linalg.eigvalsh(fl.H - np.diag(FLOOR)).min() >= -1e-9
+        assert np.linalg.eigvalsh(fl.H[2:, 2:]).min() >= 0.01 - 1e-9
+        below += int(np.linalg.eigvalsh(psd.H[2:, 2:]).min() < 0.01 - 1e-6)
+    assert below >= 3  # the floor was active, not a no-op
+
+
+def test_the_ball_bounds_the_distance_from_the_floor() -> None:
+    data = SYS.off_policy(135, np.random.default_rng(3))
+    ev = evaluate(data, zero_policy(3), PICEConfig(q_floor=FLOOR, ball_radius=0.5))
+    assert ev.converged and ev.floor is not None
+    assert on_ball_edge(ev.ball_r, 0.5)
+    assert abs(float(np.linalg.norm(ev.ball_r)) - 0.5) <= 1e-9
+    assert float(np.linalg.norm(ev.r)) > 1.0  # r itself carries the floor (||L|| = 1.12)
