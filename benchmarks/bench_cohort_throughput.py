@@ -1,14 +1,14 @@
 """Cohort runner throughput (issue 10): local process pool against one process.
 
-`python -m benchmarks bench_cohort_throughput` (about 5 min on 2 cores). Figures:
+`python -m benchmarks bench_cohort_throughput` (about 2.5 min on 2 cores). Figures:
 
 - throughput_*: trials per minute of the same 16 random-arm trials (population seed 3,
   START_PARAMS; validation walks included) with 1 and with 2 local worker processes, the
   speedup, and whether both gave identical results.
-- cpu_parallel_ceiling: what the machine's cores allow a process pool at all: the
-  throughput of two identical pure-Python CPU loops in two processes against one loop in one
-  (2.0 on two full cores, less on shared or hyper-threaded ones; median of 5).
-- throughput_efficiency: the measured speedup as a fraction of that ceiling.
+
+The two vCPUs of the benchmark machine are shared and their speed drifts: the same code gave
+1.67x, 1.97x and 1.89x in three runs of this section on one day. A measured "ceiling" (two CPU
+loops against one) scattered from 1.21x to 2.15x and was dropped as a figure.
 """
 
 from __future__ import annotations
@@ -18,36 +18,6 @@ from typing import Any
 
 WORKERS = 2
 THROUGHPUT_TRIALS = 16
-CEILING_LOOP = 15_000_000
-"""Iterations of the pure-Python loop of _cpu_loop_s (about 0.5 s on one core)."""
-
-
-def _cpu_loop_s(n: int) -> float:
-    """Wall time (s) of a pure-Python integer loop of n iterations in this process."""
-    t0 = time.perf_counter()
-    acc = 0
-    for i in range(n):
-        acc += i
-    assert acc >= 0
-    return time.perf_counter() - t0
-
-
-def _parallel_ceiling(workers: int = WORKERS, repeats: int = 5) -> float:
-    """Throughput of `workers` identical CPU loops in `workers` processes against one loop
-    in one process: what the machine's cores allow a process pool. The median over
-    `repeats` interleaved pairs (one loop alone, then `workers` at once), since the clock
-    rate of shared cores drifts between measurements."""
-    import multiprocessing as mp
-
-    ratios = []
-    with mp.get_context("spawn").Pool(workers) as pool:
-        pool.map(_cpu_loop_s, [1000] * workers)  # start the processes first
-        for _ in range(repeats):
-            one = pool.apply(_cpu_loop_s, (CEILING_LOOP,))
-            t0 = time.perf_counter()
-            pool.map(_cpu_loop_s, [CEILING_LOOP] * workers, chunksize=1)
-            ratios.append(workers * one / (time.perf_counter() - t0))
-    return round(float(sorted(ratios)[len(ratios) // 2]), 2)
 
 
 def _throughput() -> dict[str, Any]:
@@ -72,8 +42,6 @@ def _throughput() -> dict[str, Any]:
         2,
     )
     out["throughput_identical_results"] = results[1] == results[WORKERS]
-    out["cpu_parallel_ceiling"] = _parallel_ceiling()
-    out["throughput_efficiency"] = round(out["throughput_speedup"] / out["cpu_parallel_ceiling"], 2)
     return out
 
 

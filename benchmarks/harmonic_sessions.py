@@ -63,9 +63,12 @@ def session(
     features: str,
     start: str = "zero",
     policy_id: str | None = None,
+    pretrained_phases: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """One session of `features` on `preset` from the `start` policy (zero, random or
-    pretrained with policy_id); its outcome and final profile."""
+    pretrained with policy_id); its outcome and final profile. With start "pretrained",
+    the phases not in pretrained_phases (those the pre-training refused) start random, as
+    in the cohort runner."""
     from plant.types import PHASES
     from sim.params import START_PARAMS
 
@@ -78,6 +81,8 @@ def session(
             "initial_params": START_PARAMS.to_mapping(),
             "phases": {
                 p: {"features": features, "initial_policy": start, "policy_id": policy_id}
+                if start != "pretrained" or pretrained_phases is None or p in pretrained_phases
+                else {"features": features, "initial_policy": "random"}
                 for p in PHASES
             },
             "max_updates": MAX_UPDATES,
@@ -126,6 +131,7 @@ def compare_pretrained(
     from app.pretrain import pretrain
     from app.session.manager import SessionManager
     from app.storage.store import Store
+    from plant.types import PHASES
     from sim.patients import PRESETS
 
     others = [p for p in PRESETS if p != "default"]
@@ -142,12 +148,17 @@ def compare_pretrained(
                     store,
                     {"session_ids": [r["session_id"] for r in coll], "features": features},
                 )
-                pre = [session(manager, "default", s, features, "pretrained", pid) for s in seeds]
+                trained = tuple(store.get_policy(pid)["data"]["phases"])
+                pre = [
+                    session(manager, "default", s, features, "pretrained", pid, trained)
+                    for s in seeds
+                ]
                 out[f"{features}_collection_{c}"] = {
                     "collection_success_rate": round(
                         sum(r["success"] for r in coll) / len(coll), 3
                     ),
                     "pretrained": summarise(pre),
+                    "refused_phases": [p for p in PHASES if p not in trained],
                     "pretrained_updates": [r["updates"] for r in pre],
                 }
     finally:
