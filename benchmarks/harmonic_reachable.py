@@ -26,9 +26,12 @@ from __future__ import annotations
 import json
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
+
+from sim.patients import POPULATION, Patient, get_patient
 
 MAX_EVALS = 500
 CYCLES = 4
@@ -131,12 +134,9 @@ def time_reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, Any]:
     }  # fmt: skip
 
 
-PREDICTOR_FIELDS = (
-    "body_mass_kg", "height_m", "cadence_steps_per_min", "variability", "hip_offset_deg",
-    "hip_scale", "p_hip_swing_flexion_deg", "knee_scale", "ankle_offset_deg",
-    "prosthesis_mass_scale", "foot_stiffness_scale", "socket_flexion_deg",
-)  # fmt: skip
-"""The drawn fields of sim.patients.POPULATION (docs/tuning.md, "The cohort")."""
+PREDICTOR_FIELDS = tuple(k for k in POPULATION if k in {f.name for f in fields(Patient)})
+"""The drawn fields of sim.patients.POPULATION that a Patient carries (docs/tuning.md, "The
+cohort"; BMI is drawn but stored as body_mass_kg)."""
 
 
 def predictors(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -144,8 +144,6 @@ def predictors(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     docstring); rows need "patient" and "in_target_at_best". Strongest first."""
     from scipy.optimize import minimize
     from scipy.stats import chi2
-
-    from sim.patients import get_patient
 
     rows = [r for r in rows if "in_target_at_best" in r]
     y = np.array([bool(r["in_target_at_best"]) for r in rows], dtype=np.float64)

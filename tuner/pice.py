@@ -8,9 +8,8 @@ max_policy_iterations evaluations.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -233,11 +232,10 @@ def evaluate(
         floor = r_of(np.diag(np.asarray(config.q_floor, dtype=np.float64)), 0.0, use_c)
         b = b - a @ floor
         r0 = None if r0 is None else r0 - floor
-        cfg = dataclasses.replace(config, q_floor=())
-        ev = _solve(a, b, cfg, kind, use_c, r0, max_steps)
+        ev = _solve(a, b, config, kind, use_c, r0, max_steps)
         r = ev.r + floor
         h, c = split_r(r, config.k, use_c)
-        return dataclasses.replace(ev, r=r, H=h, constant=c, floor=floor)
+        return replace(ev, r=r, H=h, constant=c, floor=floor)
     return _solve(a, b, config, kind, use_c, r0, max_steps)
 
 
