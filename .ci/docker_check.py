@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`make docker-check`: build the project's Dockerfile on this machine and run the image.
+"""`make docker-check`: build the project's Dockerfile on the local host and run the image.
 
 No container registry is needed (none is reachable from CI). The steps:
 
@@ -139,7 +139,7 @@ class Engine:
         self.state = state
         store = ["--root", str(state / "storage"), "--runroot", str(state / "run")]
         self.buildah_cmd = ["buildah", *store, "--storage-driver", "vfs"]
-        # runc and cgroupfs: this machine has no systemd; events to a file, not journald
+        # runc and cgroupfs: the host may have no systemd; events to a file, not journald
         self.podman_cmd = ["podman", *store, *PODMAN_OPTS.split()]
 
     def buildah(self, *args: str, capture: bool = True, **kw: Any) -> str:

@@ -1,4 +1,4 @@
-"""Plain language for clinicians (issue 13): phase names, option explanations, the state of a
+"""Plain language for clinicians: phase names, option explanations, the state of a
 phase against its target, and event texts.
 
 The tuner's own messages (app.session.decide, tuner.online) stay in the log as written (they

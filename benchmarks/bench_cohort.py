@@ -1,4 +1,4 @@
-"""Cohort benchmark (issue 10): the paper's protocols on a validated virtual cohort.
+"""Cohort benchmark: the paper's protocols on a validated virtual cohort.
 
 Run alone with `python -m benchmarks bench_cohort` (about 15 min on 2 cores; it is a bench,
 not a test). Figures:

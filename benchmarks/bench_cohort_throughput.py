@@ -1,4 +1,4 @@
-"""Cohort runner throughput (issue 10): local process pool against one process.
+"""Cohort runner throughput: local process pool against one process.
 
 `python -m benchmarks bench_cohort_throughput` (about 2.5 min on 2 cores). Figures:
 

@@ -8,7 +8,7 @@ acknowledgment of the latched stop (`estop.acked_at_wall_s` of the reply, stampe
 server right after plant.emergency_stop() returned; same host clock), and the full HTTP
 round trip. Two conditions: quiet, and during a burst of 40 concurrent anonymous logins
 (unknown usernames, so that every one costs a full argon2 verification) sent just before.
-Goal (issue 9): p99 <= 100 ms in both.
+Goal: p99 <= 100 ms in both.
 """
 
 from __future__ import annotations

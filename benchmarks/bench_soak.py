@@ -1,4 +1,4 @@
-"""Soak benchmark: memory stays flat over many sessions (issue 14, "memory grows for the life
+"""Soak benchmark: memory stays flat over many sessions ("memory grows for the life
 of the process").
 
 A fresh subprocess (so that nothing else this run did is counted) builds the dashboard app

@@ -1,4 +1,4 @@
-"""Harmonic against time-domain state on a generated cohort (issue 11, item 3).
+"""Harmonic against time-domain state on a generated cohort.
 
 Run alone with `python -m benchmarks bench_state_cohort` (about 2 min on 2 cores). The same
 cohort run twice, once per state kind, and nothing else different:

@@ -123,7 +123,7 @@ def _online(n_learners: int = 12, updates_each: int = 30, repeats: int = 3) -> d
     timed update of every repeat, as a session would see them; `best_of_N_p99_ms` is the p99
     of the per-update minimum over the repeats (the load-filtered cost of the computation).
     max_cpu_ms: the worst update in CPU time of this process (best of the repeats), the
-    figure for the <= 3 ms goal of issue 10 on a machine shared with other jobs."""
+    figure for the <= 3 ms goal on a host shared with other jobs."""
     all_times: list[float] = []
     best: list[float] = []
     cpu: list[float] = []

@@ -1,4 +1,4 @@
--- 0004: the clinic visit (issue 13). Session notes the clinician writes and edits (each
+-- 0004: the clinic visit. Session notes the clinician writes and edits (each
 -- change is also written to the audit log with the old and new text), and the patient's
 -- cadence so that a simulated session walks at it. Times are Unix seconds (REAL).
 CREATE TABLE session_notes (

@@ -3,7 +3,7 @@
 A Patient is a frozen description; the walker's MJCF is generated from it (sim.model). The
 stride-to-stride variability is bounded: per-cycle hip/knee reference offsets of at most
 MAX_OFFSET_DEG x variability and period jitter of at most MAX_PERIOD_JITTER x variability,
-since larger hip offsets (about 2 deg, SIM_NOTES.md) made the gait chaotic.
+since larger hip offsets (about 2 deg) made the gait chaotic.
 
 Three kinds of patients:
 

@@ -11,7 +11,7 @@ monitored in windows of Nb: learning is reactivated when a full window satisfies
 rule (cost no longer provably falling and above the threshold), on a safety reset, or by an
 explicit reactivate(reason).
 
-Two guards on what is deployed (issue 10): an evaluation that is uncertified, or whose
+Two guards on what is deployed: an evaluation that is uncertified, or whose
 solution lies on the ||r|| = delta ball edge (tuner.pice.on_ball_edge), does not replace the
 current Q (the batch is discarded, learning stays active). Before refusing, the evaluation
 is solved again with a larger proximal weight (PICEConfig.online_prox_growth, up to

@@ -48,8 +48,8 @@ class PICEConfig:
         solver: "newton" (semismooth Newton, default), "projected" (the paper's iteration)
             or "lstsq" (unconstrained LSTD-Q: the LSPI baseline).
         eval_tol: relative natural residual that certifies an evaluation.
-        constant_feature: add a constant basis function (noise makes Q affine: PICE_NOTES
-            measured a lower H error floor and more reliable stopping). None (default) =
+        constant_feature: add a constant basis function (noise makes Q affine: with it the H
+            error floor is lower and stopping more reliable). None (default) =
             automatic: used when the data hold at least 3x as many samples as unknowns
             (offline buffers such as 135 samples), not for the paper's online batch of 15,
             where 16 unknowns would be underdetermined. True/False force it.
@@ -73,7 +73,7 @@ class PICEConfig:
             online_prox_growth, at most online_prox_retries times; the first solve may take
             half of online_step_budget, the retries what is left (tuner.online). 1.0: no
             retry (the evaluation is refused). On 32 cohort patients the retries cut refused
-            evaluations from 186 to 27 (docs/tuning.md, item 8).
+            evaluations from 186 to 27 (docs/tuning.md, fix 8).
         q_floor: the diagonal of a floor L (length n + m) that H must stay above, H - L
             PSD, instead of H PSD; the ball then bounds ||H - L||. With L = blkdiag(Rs, Ra),
             the stage cost's weights, this is exact for the model PICE assumes: with linear
@@ -274,7 +274,7 @@ def on_ball_edge(r: ArrayLike, radius: float) -> bool:
     """Whether a solution r lies on the boundary ||r|| = delta of the trust ball.
 
     There the ball constraint, not the data, fixed the answer: 40 of 360 online benchmark
-    evaluations ended there with ||H|| = 100 where a typical ||H|| is 3-5 (issue 10), and
+    evaluations ended there with ||H|| = 100 where a typical ||H|| is 3-5, and
     their greedy policies push actions to the box corners. Such Q matrices are not deployed.
     """
     return bool(np.linalg.norm(np.asarray(r, dtype=np.float64)) >= (1.0 - BALL_EDGE_REL) * radius)

@@ -1,6 +1,6 @@
 """Everything the session report shows, gathered from storage into one plain dict.
 
-Sections (issue 13): identity (patient, session, dates, duration, plant, mode, who ran it),
+Sections: identity (patient, session, dates, duration, plant, mode, who ran it),
 the knee profile at the start (first update) and at the end (last update) beside the
 normative band and the target boxes, per phase the errors, updates to success, policy
 updates and the initial and final parameters, the cost curves, the clinician actions

@@ -1,4 +1,4 @@
-"""Adjustments in clinical terms (issue 13; after the Clinical Tuning Interface, Reznick,
+"""Adjustments in clinical terms (after the Clinical Tuning Interface, Reznick,
 Best and Gregg, IEEE JTEHM 2025): the changes clinicians speak in, each a documented change
 of one phase's impedance parameters.
 

@@ -1,4 +1,4 @@
-"""The tuning loop of one session (ARCHITECTURE.md, data flow of one impedance update).
+"""The tuning loop of one session (docs/architecture.md, data flow of one impedance update).
 
 Per update: walk n cycles under the current 12 parameters; average features per phase;
 safety reset when a peak error passes the bound; per phase complete the transition

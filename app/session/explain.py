@@ -1,4 +1,4 @@
-"""Why the tuner proposes what it proposes (approve mode, issue 13).
+"""Why the tuner proposes what it proposes (approve mode).
 
 For each phase, from the committed update row (app.session.records.phase_payload) and the
 phase's learned Q matrix H:

@@ -42,7 +42,7 @@ def n_state(features: str) -> int:
 FLOORED_FEATURES: tuple[str, ...] = ("time", "harmonic")
 """State kinds whose evaluations keep H above the stage cost's floor, H - blkdiag(Rs, Ra)
 PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Measured
-on the 48-patient cohort (docs/tuning.md, item 10): with H PSD the pre-trained Q's action
+on the 48-patient cohort (docs/tuning.md, fix 10): with H PSD the pre-trained Q's action
 curvature fell to 0-0.001 (below Ra = 0.01), greedy gains reached 98 per unit state and the
 leave-one-out arm's outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of
 48 trials alike on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and

@@ -1,4 +1,4 @@
-"""A patient record mapped onto the simulated walker (issue 13: patient data reaches the sim).
+"""A patient record mapped onto the simulated walker (patient data reaches the sim).
 
 A simulated session for a patient walks the patient's sim preset (sim.patients.PRESETS) with
 the record's body mass, height, prosthetic side and cadence in place of the preset's (the

@@ -1,5 +1,5 @@
 """Visits over time: a session's final parameters and learned policy carried into the next
-session, and the comparison of a patient's visits (issue 13).
+session, and the comparison of a patient's visits.
 
 final_params() are the parameters applied after the last committed update (an approved or
 edited proposal included; a waiting one not), else the session's initial parameters.

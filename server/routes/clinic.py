@@ -1,4 +1,4 @@
-"""The clinic visit (issue 13): session notes, the session report (PDF and HTML), starting a
+"""The clinic visit: session notes, the session report (PDF and HTML), starting a
 new session from an earlier one, adjustments in clinical terms and the visit comparison."""
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 once (the engine's worker and a request thread: approve mode, a note, the emergency stop) and
 while a late subscriber's history is replayed. A viewer drops a message whose seq is not above
 the last it saw (a repeat after a reconnect), so a message delivered out of order was lost:
-the second tab then kept a stale approve checkbox or proposal (issue 13).
+the second tab then kept a stale approve checkbox or proposal.
 
 Each test lets a deliver callback start a second publisher and give it up to JOIN_S (s) to get
 its message through. Delivered under the bus's lock, the second message has to wait until the

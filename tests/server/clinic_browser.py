@@ -1,4 +1,4 @@
-"""Shared pieces of the browser tests of the clinic visit (issue 13): the dashboard served by
+"""Shared pieces of the browser tests of the clinic visit: the dashboard served by
 uvicorn in a thread on a temporary SQLite file with the MuJoCo sim as plant (unpaced, so an
 update takes a fraction of a second), fresh persistent Chromium contexts, and small API
 helpers that wait on conditions with a deadline."""

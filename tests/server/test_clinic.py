@@ -1,4 +1,4 @@
-"""The clinic visit through the REST API (issue 13), with the real SessionManager and Store
+"""The clinic visit through the REST API, with the real SessionManager and Store
 and the scripted fake plant: notes, the report (PDF read back independently, HTML), start
 from a previous session (parameters and learned policy), the visit comparison, approve mode
 (explanations, edit, turning it off with a proposal waiting, the approval messages every tab

@@ -1,7 +1,7 @@
 """The clinic visit in Debian's Chromium (Playwright) against the real dashboard and sim:
 report download, notes, start from a previous session, the visit comparison and patient edit,
 approve mode with explanations (and edit), approve mode turned off with a proposal waiting,
-and a clinical-terms adjustment previewed and applied (issue 13's test list)."""
+and a clinical-terms adjustment previewed and applied."""
 
 from __future__ import annotations
 

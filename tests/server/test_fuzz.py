@@ -1,4 +1,4 @@
-"""schemathesis against the running app, authenticated, with every check (issue 14).
+"""schemathesis against the running app, authenticated, with every check.
 
 The server is the real app on uvicorn (127.0.0.1, a temporary database) with the real sim
 plants; a started session walks at its spec's pace (real time by default), so it stays live

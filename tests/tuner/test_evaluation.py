@@ -94,7 +94,7 @@ def test_paper_projected_iteration_agrees_with_newton() -> None:
 
 
 def test_degenerate_data_is_reported_not_hidden() -> None:
-    """Without exploration (u = -Kx exactly) the 15 features have rank 3 (PICE_NOTES)."""
+    """Without exploration (u = -Kx exactly) the 15 features have rank 3: H is not identified."""
     x = np.random.default_rng(0).uniform(-1, 1, (30, 2))
     u = -x @ K0.T
     assert np.linalg.matrix_rank(quad_features(np.hstack([x, u]))) == 3
