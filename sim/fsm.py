@@ -1,16 +1,31 @@
 """Phase detection of the FSM impedance controller from knee angle, velocity and load.
 
 These are the rules a device would run at 200 Hz; thresholds are configuration (fractions
-of body weight, deg, deg/s, s). Transitions, in gait order:
+of body weight, deg, deg/s, s). The OSL agent (agents/osl/osl_agent/gait_fsm.py) runs the
+same rules with the same defaults; tests/agents/test_fsm_rules.py holds the two equal.
+Transitions, in gait order:
 
 - SWE -> STF (heel strike, a new cycle): load > heel_strike_bw * BW after swe_min_s in SWE.
 - STF -> STE: knee velocity < -stf_to_ste_vel_deg_s after stf_min_s in STF (flexion peaked).
-- STE -> SWF: load < ste_to_swf_bw * BW and >= ste_min_since_hs_s since heel strike.
+- STE -> SWF (toe-off): load < ste_to_swf_bw * BW and >= ste_min_since_hs_s since heel
+  strike. The toe-off threshold is below the heel-strike one (hysteresis): a load that
+  hovers near one threshold cannot flip stance and swing.
 - SWF -> SWE: angle > swf_min_angle_deg and velocity < -swf_to_swe_vel_deg_s after swf_min_s.
 
-Each state has a timeout after which the next state is forced (a fallback); a forced
-transition is counted in `forced`, and SWE running past its timeout marks the cycle
-incomplete (no heel strike came).
+Stance is left only when the load falls, never on a timeout: a person standing still (or
+at partial weight bearing) stays in stance however long. STF past stf_max_s goes on to STE
+(still stance); STE past ste_max_s stays in STE. Swing has timeouts: SWF past swf_max_s
+goes on to SWE; SWE past swe_max_s marks the cycle incomplete (no heel strike came).
+Every timeout is counted in `forced` (once per phase visit), which flags the cycle.
+
+Why these numbers (docs/osl-agent.md, "Phase rules", measured on `python -m sim record`
+gaits of every preset and a ramp): the walker's load jumps from 0 to >= 0.25 BW on the
+heel-strike sample and falls to a few hundredths of BW within 1 to 3 samples of toe-off, so
+0.2 BW in detects every heel strike on the same sample, 0.1 BW out detects toe-off 5 to 15
+ms after the load starts to vanish, the 0.1 BW between them (74 N for 735 N) is the
+hysteresis against load-cell noise, and partial weight bearing at 0.3 BW enters and holds
+stance. The minimum times only debounce: each is below the shortest phase measured (STF
+70 ms, SWF 165 ms, SWE 305 ms, stance 0.65 s against ste_min_since_hs_s 0.25 s).
 """
 
 from __future__ import annotations
@@ -28,11 +43,11 @@ SWE: Final[int] = 3
 class FSMConfig:
     """Transition thresholds of the phase detector (units in the names)."""
 
-    heel_strike_bw: float = 0.15
+    heel_strike_bw: float = 0.2
     swe_min_s: float = 0.05
     stf_min_s: float = 0.05
     stf_to_ste_vel_deg_s: float = 0.0
-    ste_to_swf_bw: float = 0.4
+    ste_to_swf_bw: float = 0.1
     ste_min_since_hs_s: float = 0.25
     swf_min_angle_deg: float = 20.0
     swf_to_swe_vel_deg_s: float = 0.0
@@ -42,17 +57,25 @@ class FSMConfig:
     swf_max_s: float = 0.6
     swe_max_s: float = 0.8
 
+    def __post_init__(self) -> None:
+        if not self.ste_to_swf_bw < self.heel_strike_bw:
+            raise ValueError(
+                f"ste_to_swf_bw={self.ste_to_swf_bw:g} must be below heel_strike_bw="
+                f"{self.heel_strike_bw:g} (toe-off below heel strike: hysteresis)"
+            )
+
 
 class PhaseDetector:
     """Stateful FSM phase detector; call update() once per sample.
 
     Attributes:
         phase: current phase index (STF=0, STE=1, SWF=2, SWE=3).
-        forced: number of timeout-forced transitions since the last heel strike.
+        forced: number of timeouts (forced transitions, stance held past ste_max_s) since
+            the last heel strike.
         timed_out: True when SWE exceeded its timeout (the cycle cannot complete normally).
     """
 
-    __slots__ = ("_bw", "_cfg", "forced", "phase", "t_enter", "t_hs", "timed_out")
+    __slots__ = ("_bw", "_cfg", "_held", "forced", "phase", "t_enter", "t_hs", "timed_out")
 
     def __init__(self, body_weight_n: float, config: FSMConfig | None = None) -> None:
         self._cfg = config or FSMConfig()
@@ -66,6 +89,7 @@ class PhaseDetector:
         self.t_hs = t_s
         self.forced = 0
         self.timed_out = False
+        self._held = False
 
     def update(self, t_s: float, angle_deg: float, vel_deg_s: float, load_n: float) -> int:
         """Advance the FSM with one sample; returns the phase for this sample."""
@@ -77,8 +101,10 @@ class PhaseDetector:
                 self.phase, self.t_enter, self.t_hs = STF, t_s, t_s
                 self.forced = 0
                 self.timed_out = False
-            elif dt > c.swe_max_s:
+                self._held = False
+            elif dt > c.swe_max_s and not self.timed_out:
                 self.timed_out = True
+                self.forced += 1
         elif ph == STF:
             if dt >= c.stf_min_s and vel_deg_s < -c.stf_to_ste_vel_deg_s:
                 self.phase, self.t_enter = STE, t_s
@@ -88,8 +114,8 @@ class PhaseDetector:
         elif ph == STE:
             if t_s - self.t_hs >= c.ste_min_since_hs_s and load_n < c.ste_to_swf_bw * self._bw:
                 self.phase, self.t_enter = SWF, t_s
-            elif dt > c.ste_max_s:
-                self.phase, self.t_enter = SWF, t_s
+            elif dt > c.ste_max_s and not self._held:
+                self._held = True  # stance held: flagged once, never left on a timeout
                 self.forced += 1
         elif (
             dt >= c.swf_min_s

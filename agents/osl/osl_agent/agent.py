@@ -13,6 +13,7 @@ from osl_agent.knee import Knee
 from osl_agent.rtloop import PhaseLockedLoop
 from osl_agent.server import AgentServer, Audit
 from osl_agent.state import DeviceState
+from osl_agent.ticklog import TickLog
 
 log = logging.getLogger(__name__)
 
@@ -26,10 +27,14 @@ class Agent:
         host: str = "127.0.0.1",
         port: int = 8765,
         audit_path: str | Path | None = None,
+        not_ready: str = "",
+        tick_log: str | Path | None = None,
     ) -> None:
         self.cfg, self.knee = cfg, knee
-        self.state = DeviceState(cfg.safe())
+        self.state = DeviceState(cfg.safe(), not_ready=not_ready)
         self.controller = Controller(cfg, knee, self.state)
+        if tick_log is not None:
+            self.controller.tick_log = TickLog(tick_log, flush_every=int(cfg.rate_hz))
         self.server = AgentServer(
             self.state, cfg.declared_bounds(), pairing_key, cfg.device_id, cfg.rate_hz,
             host=host, port=port, audit=Audit(audit_path),
@@ -39,12 +44,13 @@ class Agent:
         self.skipped_ticks = 0
 
     def start(self) -> Agent:
-        """Knee started on its safe set, then the server listens."""
+        """Knee started, one tick commanded (the passive set: the knee is passive until it is
+        loaded, or while not ready), then the server listens."""
         # a thread switch at most every 1 ms (default 5): the network thread's JSON work
         # cannot hold the control loop off the interpreter for a whole 5 ms period
         sys.setswitchinterval(0.001)
         self.knee.start()
-        self.controller.tick()  # the safe set is commanded before anyone can connect
+        self.controller.tick()  # commanded before anyone can connect
         self.server.start()
         return self
 
@@ -74,10 +80,14 @@ class Agent:
         self.skipped_ticks = loop.skipped
 
     def close(self) -> None:
-        """Safe set commanded, then the knee and the server stop."""
+        """Safe set commanded, then the knee and the server stop, then the tick log closes."""
         try:
             self.state.halt(emergency=False)
             self.controller.tick()
         finally:
-            self.knee.stop()
-            self.server.close()
+            try:
+                self.knee.stop()
+                self.server.close()
+            finally:
+                if self.controller.tick_log is not None:
+                    self.controller.tick_log.close()

@@ -1,7 +1,11 @@
 """`python -m osl_agent`: run the OSL device agent (docs/osl-agent.md).
 
 python -m osl_agent --offline [--gait gait/default_start.csv] [--speed 1] [--port 8765]
-python -m osl_agent --config /etc/osl-agent/config.json --host 0.0.0.0 [--home]
+python -m osl_agent calibrate --config /etc/osl-agent/config.json --calibration FILE
+python -m osl_agent --config /etc/osl-agent/config.json --calibration FILE --host 0.0.0.0
+
+`calibrate` runs once with the leg on the stand and is the only command that prompts; the
+service never reads standard input (under systemd it has none).
 """
 
 from __future__ import annotations
@@ -15,13 +19,25 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from osl_agent.config import config_json, load_config
+from osl_agent.config import AgentConfig, config_json, load_config
 
 HERE = Path(__file__).resolve().parents[1]
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m osl_agent", description=__doc__.splitlines()[0])
+    p.add_argument("command", nargs="?", choices=["run", "calibrate"], default="run",
+                   help="run (default): the agent; calibrate: zero the load cell and the joint "
+                   "on the stand and write --calibration (prompts)")  # fmt: skip
+    p.add_argument("--calibration", default=str(HERE / "var" / "calibration.json"),
+                   help="the calibration file `calibrate` writes and the agent reads "
+                   "(hardware; without a valid one the knee is not ready)")  # fmt: skip
+    p.add_argument("--sdk-offline", action="store_true",
+                   help="the hardware path on the SDK's offline devices (constant readings): "
+                   "a wiring check without a leg")  # fmt: skip
+    p.add_argument(
+        "--tick-log", default=None, help="CSV, one row per control tick (docs/osl-agent.md)"
+    )
     p.add_argument(
         "--offline", action="store_true", help="no hardware: SDK offline actuator, replayed gait"
     )
@@ -49,7 +65,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--duration-s", type=float, default=None, help="stop after this much sample time (s)"
     )
-    p.add_argument("--home", action="store_true", help="hardware: home the knee at start")
     p.add_argument(
         "--print-config", action="store_true", help="print the effective config and exit"
     )
@@ -74,10 +89,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     Logger(log_path=args.log_dir, file_name="opensourceleg", file_level=LogLevel.INFO,
            enable_csv_logging=False)  # fmt: skip
 
+    from osl_agent import calibration
     from osl_agent.agent import Agent
     from osl_agent.controller import format_stats
     from osl_agent.knee import DEFAULT_GAIT, GaitRecording, OslKnee, ReplayKnee
 
+    if args.command == "calibrate":
+        if args.offline:
+            print("calibrate is for the leg (or --sdk-offline), not --offline", file=sys.stderr)
+            return 2
+        return _calibrate(cfg, args.calibration, args.sdk_offline)
+    not_ready = ""
     if args.offline:
         gait = GaitRecording.load(args.gait or DEFAULT_GAIT)
         if gait.body_weight_n > 0 and args.config is None:
@@ -89,12 +111,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.speed != 1.0:
             print("--speed is for --offline only: a real knee runs in real time", file=sys.stderr)
             return 2
-        knee = OslKnee(cfg.hardware, cfg.rate_hz, home=args.home)
+        knee = OslKnee(cfg.hardware, cfg.rate_hz, offline=args.sdk_offline)
+        knee.calibration, not_ready = calibration.load(args.calibration, cfg)
+        if not_ready:
+            logging.getLogger("osl_agent").error("NOT READY (passive, sets refused): %s", not_ready)
     key = args.pairing_key
     if not key:
         key = secrets.token_urlsafe(9)
         print(f"pairing key: {key}  (type it into kneetune's device dialog)", flush=True)
-    agent = Agent(cfg, knee, key, host=args.host, port=args.port, audit_path=args.audit_log).start()
+    agent = Agent(cfg, knee, key, host=args.host, port=args.port, audit_path=args.audit_log,
+                  not_ready=not_ready, tick_log=args.tick_log).start()  # fmt: skip
     mode = (
         f"offline replay of {Path(args.gait or DEFAULT_GAIT).name} at x{args.speed:g}"
         if args.offline
@@ -116,4 +142,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("control loop:", format_stats(stats), flush=True)
         if args.stats_file:
             Path(args.stats_file).write_text(json.dumps(stats, indent=2))
+    return 0
+
+
+def _calibrate(cfg: AgentConfig, path: str, sdk_offline: bool) -> int:
+    """Interactive, on the stand: load-cell zero and joint zero into the calibration file."""
+    from osl_agent import calibration
+    from osl_agent.knee import OslKnee
+
+    knee = OslKnee(cfg.hardware, cfg.rate_hz, offline=sdk_offline)
+    try:
+        offset, source, zero_rad = knee.calibrate(input)
+    except EOFError:
+        print("calibrate prompts: run it from a terminal, not as a service", file=sys.stderr)
+        return 2
+    finally:
+        knee.stop()
+    cal = calibration.Calibration(
+        created_utc=calibration.now_utc(), device_id=cfg.device_id, loadcell_offset=offset,
+        joint_zero_source=source, joint_zero_rad=zero_rad, boot_id=calibration.boot_id(),
+    )  # fmt: skip
+    calibration.save(path, cal)
+    print(f"calibration written to {path}:\n{cal.to_json()}", flush=True)
     return 0

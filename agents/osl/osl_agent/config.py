@@ -9,11 +9,13 @@ lists the fields.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any, TypeVar
 
 from osl_agent.params import Bounds, Params
+from osl_agent.wire import PARAM_NAMES
 
 T = TypeVar("T")
 
@@ -24,6 +26,13 @@ DEFAULT_BOUNDS = {
     "SWE": {"k_nm_per_deg": [0.1, 1.2], "theta_e_deg": [0.0, 20.0], "c_nms_per_deg": [0.0, 0.12]},
 }
 """Declared bounds (protocol units). Upper stance stiffness 5 Nm/deg = 286 Nm/rad."""
+
+DEFAULT_PASSIVE = {"k_nm_per_deg": 0.0, "theta_e_deg": 0.0, "c_nms_per_deg": 0.02}
+"""Sit mode and not-ready: no spring, light damping (0.02 Nm s/deg: 2 Nm at 100 deg/s)."""
+
+DEFAULT_HOLD = {"k_nm_per_deg": 1.73, "theta_e_deg": 5.0, "c_nms_per_deg": 0.055}
+"""Latched emergency stop and fatal faults, in every phase: the safe set's early-stance row
+(a standing patient is supported; no swing flexion)."""
 
 DEFAULT_SAFE = {
     # OSL FSM example (knee): K 99.372 Nm/rad, B 3.180 Nm s/rad, theta 5 deg in early stance;
@@ -38,20 +47,24 @@ DEFAULT_SAFE = {
 
 @dataclass(frozen=True)
 class FsmConfig:
-    """Phase transition thresholds (the rules of kneetune's sim FSM and OSL's examples).
+    """Phase transition thresholds: the rules of kneetune's sim FSM (sim/fsm.py), same
+    defaults (kneetune's tests/agents/test_fsm_rules.py holds the two equal).
 
     SWE -> STF (heel strike): load > heel_strike_bw x BW after swe_min_s in SWE.
     STF -> STE: knee velocity < -stf_to_ste_vel_deg_s after stf_min_s (flexion peaked).
-    STE -> SWF (toe-off): load < ste_to_swf_bw x BW and ste_min_since_hs_s since heel strike.
+    STE -> SWF (toe-off): load < ste_to_swf_bw x BW and ste_min_since_hs_s since heel strike;
+    ste_to_swf_bw is below heel_strike_bw (hysteresis).
     SWF -> SWE: angle > swf_min_angle_deg and velocity < -swf_to_swe_vel_deg_s after swf_min_s.
-    Each phase has a timeout (*_max_s) after which the next phase is forced (flagged).
+    Stance is never left on a timeout: STF past stf_max_s goes on to STE, STE past
+    ste_max_s is flagged and held. SWF past swf_max_s goes on to SWE; SWE past swe_max_s is
+    flagged. The reasons for each number: docs/osl-agent.md, "Phase rules".
     """
 
-    heel_strike_bw: float = 0.15
+    heel_strike_bw: float = 0.2
     swe_min_s: float = 0.05
     stf_min_s: float = 0.05
     stf_to_ste_vel_deg_s: float = 0.0
-    ste_to_swf_bw: float = 0.4
+    ste_to_swf_bw: float = 0.1
     ste_min_since_hs_s: float = 0.25
     swf_min_angle_deg: float = 20.0
     swf_to_swe_vel_deg_s: float = 0.0
@@ -60,6 +73,25 @@ class FsmConfig:
     ste_max_s: float = 1.0
     swf_max_s: float = 0.6
     swe_max_s: float = 0.8
+
+    def __post_init__(self) -> None:
+        if not self.ste_to_swf_bw < self.heel_strike_bw:
+            raise ValueError(
+                f"fsm.ste_to_swf_bw={self.ste_to_swf_bw:g} must be below fsm.heel_strike_bw="
+                f"{self.heel_strike_bw:g} (toe-off below heel strike: hysteresis)"
+            )
+
+
+@dataclass(frozen=True)
+class SitConfig:
+    """The passive sit mode (gait_fsm.SitDetector): an unloaded (below the toe-off load),
+    flexed, still knee. Walking never meets it: in the recorded gaits the knee is above
+    45 deg and slower than 30 deg/s for at most 10 ms at a time (at the swing peak)."""
+
+    sit_min_angle_deg: float = 45.0
+    sit_max_vel_deg_s: float = 30.0
+    sit_enter_s: float = 0.3
+    """How long (s of sample time) the three conditions must hold before sit mode."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +116,11 @@ class HardwareConfig:
     """The OSL's knee actuator and load cell (ignored offline except gear ratio, tag)."""
 
     actuator: str = "dephy"
+    """Only "dephy": opensourceleg 3.5.0 has no impedance mode for Moteus (it logs "not
+    implemented") nor for T-Motor servo mode (NotImplementedError)."""
+    firmware_version: str = "7.2.0"
+    """The ActPack's firmware (the SDK's DephyActuator firmware_version; flexsea loads the
+    matching C library)."""
     port: str = "/dev/ttyACM0"
     gear_ratio: float = 9 * 83 / 18
     """OSL v2 knee: 9:1 belt stage x 83:18 ActPack, 41.5:1."""
@@ -96,6 +133,29 @@ class HardwareConfig:
     knee_sign: float = 1.0
     """+1 when the actuator's output angle grows with flexion (the OSL after homing)."""
     knee_offset_deg: float = 0.0
+    joint_encoder: str = "none"
+    """"as5048b": the OSL's output (joint) encoder on I2C sets the joint zero at every start;
+    "none": the zero comes from the SDK's homing (`calibrate`), valid until power-off."""
+    joint_encoder_bus: str = "/dev/i2c-1"
+    joint_encoder_a1: bool = False
+    joint_encoder_a2: bool = False
+    """The AS5048B's address pins (the SDK's A1_adr_pin, A2_adr_pin)."""
+    joint_encoder_sign: float = 1.0
+    """+1 when the joint encoder's angle grows with flexion."""
+
+    def __post_init__(self) -> None:
+        if self.actuator in ("moteus", "tmotor"):
+            raise ValueError(
+                f"hardware.actuator={self.actuator!r}: opensourceleg 3.5.0 has no impedance "
+                "mode for it (Moteus: not implemented; T-Motor servo mode: NotImplementedError),"
+                ' and the agent commands impedance only; use "dephy"'
+            )
+        if self.actuator != "dephy":
+            raise ValueError(f'hardware.actuator={self.actuator!r}: use "dephy"')
+        if self.joint_encoder not in ("none", "as5048b"):
+            raise ValueError(
+                f'hardware.joint_encoder={self.joint_encoder!r}: use "none" or "as5048b"'
+            )
 
 
 @dataclass(frozen=True)
@@ -111,6 +171,12 @@ class AgentConfig:
     max_cycle_s: float = 3.0
     """Cycles shorter than min are flagged incomplete; longer than max are cut and flagged."""
     fsm: FsmConfig = field(default_factory=FsmConfig)
+    sit: SitConfig = field(default_factory=SitConfig)
+    passive_params: dict[str, float] = field(default_factory=lambda: DEFAULT_PASSIVE)
+    """One row (K Nm/deg, theta_e deg, C Nm s/deg) for every phase in sit mode and while not
+    ready (no valid calibration). The agent's own, not a tuned set: not held to `bounds`."""
+    hold_params: dict[str, float] = field(default_factory=lambda: DEFAULT_HOLD)
+    """One row for every phase while an emergency stop is latched or a fatal fault held."""
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     hardware: HardwareConfig = field(default_factory=HardwareConfig)
 
@@ -120,12 +186,31 @@ class AgentConfig:
         bad = self.declared_bounds().violations(self.safe())
         if bad:
             raise ValueError("safe_params outside the declared bounds: " + "; ".join(bad))
+        self.passive()  # both rows checked at load time, not at the first sit or stop
+        self.hold()
+
+    def passive(self) -> Params:
+        return _one_row(self.passive_params, "passive_params")
+
+    def hold(self) -> Params:
+        return _one_row(self.hold_params, "hold_params")
 
     def declared_bounds(self) -> Bounds:
         return Bounds.from_wire(self.bounds)
 
     def safe(self) -> Params:
         return Params.from_wire(self.safe_params)
+
+
+def _one_row(row: dict[str, float], name: str) -> Params:
+    """One (K, theta_e, C) row in every phase; K and C must be finite and >= 0."""
+    try:
+        vals = tuple(float(row[k]) for k in PARAM_NAMES)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{name} needs numbers {list(PARAM_NAMES)}: {e}") from None
+    if not all(math.isfinite(v) for v in vals) or vals[0] < 0 or vals[2] < 0:
+        raise ValueError(f"{name}={row}: finite numbers, K and C >= 0")
+    return Params(rows=(vals, vals, vals, vals))  # type: ignore[arg-type]
 
 
 def _merge(obj: T, override: dict[str, Any]) -> T:

@@ -1,5 +1,14 @@
 """The control loop: one tick reads the knee, checks safety, runs the FSM, commands the
-impedance of the current phase and records the gait cycle.
+impedance of the current phase (or of the mode that overrides it) and records the gait cycle.
+
+What is commanded, first match wins (`mode`, the tick log's phase column):
+- PASSIVE: not ready (no valid calibration): the passive row in every phase;
+- HOLD: an emergency stop latched, or a fatal fault since the last release (a parameter set
+  or reset_to_safe): the fixed hold row in every phase, whatever phase the FSM detects, so
+  a standing patient is never driven into swing flexion; a lost link changes nothing;
+- SIT: unloaded, flexed and still (gait_fsm.SitDetector; also at power-up until the leg is
+  loaded): the passive row;
+- otherwise the phase's row of the set in force.
 
 It runs in the main thread on opensourceleg's SoftRealtimeLoop (its signal handling needs
 the main thread) at rate_hz >= 200 Hz. A tick never waits for the network: it takes the
@@ -16,8 +25,8 @@ Safety the agent enforces by itself (protocol `fault` messages, codes as below):
 - TORQUE_LIMIT (non-fatal): the commanded torque K (theta_e - theta) - C omega would exceed
   max_torque_nm; theta_e is clamped so it does not, and the cycle is flagged `fault`.
 The first three use the SDK's SafetyManager range checks on the readings. A fatal fault
-puts the safe set on at once, stops streaming (state stopped) and holds until its condition
-clears; then a parameter set or reset_to_safe resumes walking.
+puts the hold row on at once, stops streaming (state stopped) and holds until its condition
+clears and the clinician releases it (a parameter set or reset_to_safe).
 """
 
 from __future__ import annotations
@@ -33,11 +42,13 @@ from opensourceleg.extras.safety import SafetyDecorators, SafetyManager
 from opensourceleg.math import I2tLimitException, ThermalLimitException
 
 from osl_agent.config import AgentConfig
-from osl_agent.gait_fsm import STF, GaitFsm, Sample
+from osl_agent.gait_fsm import STF, GaitFsm, Sample, SitDetector
 from osl_agent.knee import Knee, Reading, ReplayKnee
 from osl_agent.params import Params
 from osl_agent.state import DeviceState
-from osl_agent.units import angle_deg, load_n_from_fz, velocity_deg_s
+from osl_agent.ticklog import TickLog
+from osl_agent.units import SdkImpedance, angle_deg, from_sdk, load_n_from_fz, velocity_deg_s
+from osl_agent.wire import PHASES
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +122,14 @@ class Controller:
         self.cfg, self.knee, self.state = cfg, knee, state
         self.dt_s = 1.0 / cfg.rate_hz
         self.fsm = GaitFsm(cfg.body_weight_n, cfg.fsm)
+        self.sit = SitDetector(cfg.body_weight_n, cfg.fsm, cfg.sit)
+        self.passive, self.hold = cfg.passive(), cfg.hold()
+        self.mode = "PASSIVE"
+        """What the last tick commanded: a phase name, SIT, HOLD or PASSIVE."""
+        self.tick_log: TickLog | None = None
+        self.last_command: tuple[str, tuple[float, float, float], float] = ("PASSIVE", (0, 0, 0), 0)
+        """(mode, (K Nm/deg, theta_e deg, C Nm s/deg) after the clamp, torque Nm) of the last
+        tick."""
         self.on_cycle: CycleSink = lambda _c: None
         self.on_fault: FaultSink = lambda _c, _d, _f: None
         self.active_seq, self.active = 0, state.safe
@@ -158,9 +177,9 @@ class Controller:
             if self._errors >= self.cfg.rate_hz:
                 raise
             try:
-                self._command(self.state.safe, self.fsm.phase, self.checked.r)
+                self._command(self.hold, self.fsm.phase, self.checked.r, "HOLD")
             except Exception:
-                log.exception("cannot command the safe set")
+                log.exception("cannot command the hold set")
         finally:
             self.stats.record(start, time.perf_counter())
             self.tick_index += 1
@@ -178,9 +197,9 @@ class Controller:
             fault = ("OVERTEMP", f"SDK thermal limit: {e}")
         except I2tLimitException as e:
             fault = ("CURRENT_LIMIT", f"SDK I2t limit: {e}")
-        if fault is not None:  # no trustworthy reading this tick: safe set on the last one
+        if fault is not None:  # no trustworthy reading this tick: hold set on the last one
             self._fatal(*fault)
-            self._command(self.state.safe, self.fsm.phase, self.checked.r)
+            self._command(self.hold, self.fsm.phase, self.checked.r, "HOLD")
             return
         self.checked.r = r
         s = Sample(
@@ -189,8 +208,12 @@ class Controller:
             velocity_deg_s(r.knee_velocity_rad_s),
             load_n_from_fz(r.fz_n),
         )
-        self._safety(s)
+        with self.state.lock:
+            ready = not self.state.not_ready
+        if ready:  # uncalibrated readings are meaningless: no limits, no phases on them
+            self._safety(s)
         phase = self.fsm.update(s)
+        sitting = self.sit.update(s, phase)
         with self.state.lock:
             imm, self.state.immediate = self.state.immediate, None
             if imm is not None:
@@ -202,16 +225,29 @@ class Controller:
                 self.switches.append((self.active_seq, phase, "heel_strike"))
             walking = self.state.state == "walking"
             holding = self.state.fault_hold
+            held = self.state.latched or self.state.faulted
         if holding is not None and self._condition_clear(holding, s):
             with self.state.lock:
                 self.state.fault_hold = None
-        clamped = self._command(self.active, phase, r)
-        if walking:
+        if not ready:
+            params, mode = self.passive, "PASSIVE"
+        elif held:
+            params, mode = self.hold, "HOLD"
+        elif sitting:
+            params, mode = self.passive, "SIT"
+        else:
+            params, mode = self.active, PHASES[phase]
+        clamped = self._command(params, phase, r, mode)
+        if walking and mode not in ("SIT", "PASSIVE"):
             self._record(s, phase, clamped)
         else:
             self._buf = None
+        if self.tick_log is not None:
+            m, cmd, tau = self.last_command
+            self.tick_log.write(t_s, m, s.knee_angle_deg, s.knee_velocity_deg_s, s.load_n, cmd,
+                                tau, r.motor_current_ma, r.winding_temperature_c, held)  # fmt: skip
 
-    def _command(self, params: Params, phase: int, r: Reading) -> bool:
+    def _command(self, params: Params, phase: int, r: Reading, mode: str) -> bool:
         """Impedance of `phase`; theta_e clamped to the torque limit. True when clamped."""
         imp = params.sdk(phase)
         lim = self.cfg.safety.max_torque_nm
@@ -226,6 +262,9 @@ class Controller:
             )
             tau = target
         self.knee.command(imp, theta_e)
+        self.mode = mode
+        sent = SdkImpedance(imp.k_nm_per_rad, theta_e, imp.b_nms_per_rad)
+        self.last_command = (mode, from_sdk(sent), tau)
         if isinstance(self.knee, ReplayKnee):
             self.knee.estimate(tau)
         return clamped

@@ -1,8 +1,10 @@
 """The knee's I/O through the opensourceleg SDK: sensor readings in, impedance commands out.
 
 Two sources of readings, one actuator path:
-- OslKnee: the real leg. An SDK actuator (Dephy ActPack by default; Moteus, T-Motor) in
-  impedance mode and the SDK load cell, inside opensourceleg's OpenSourceLeg robot.
+- OslKnee: the real leg. The SDK's Dephy ActPack actuator in impedance mode, the SDK load
+  cell and (optionally) the OSL's AS5048B joint encoder, inside opensourceleg's
+  OpenSourceLeg robot. Its zeros come from the calibration file (osl_agent.calibration):
+  starting it never prompts.
 - ReplayKnee: no hardware. The same SDK actuator class built with offline=True (its
   hardware methods are SDK stubs), with readings replayed from a recorded gait
   (gait/*.csv, made by kneetune's MuJoCo walker, `python -m sim record`). Motor current is
@@ -16,6 +18,7 @@ controller converts them (osl_agent.units).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -25,6 +28,7 @@ from numpy.typing import NDArray
 from opensourceleg.actuators.base import CONTROL_MODES, ActuatorBase
 from opensourceleg.math import ThermalModel
 
+from osl_agent.calibration import Calibration
 from osl_agent.config import HardwareConfig
 from osl_agent.units import SdkImpedance, angle_rad, fz_from_load_n, velocity_rad_s
 
@@ -53,23 +57,14 @@ class Knee(Protocol):
 
 
 def make_actuator(hw: HardwareConfig, rate_hz: float, offline: bool) -> ActuatorBase:
-    """The knee actuator class the lab uses (imports its extra only when chosen)."""
-    freq = int(rate_hz)
-    if hw.actuator == "dephy":
-        from opensourceleg.actuators.dephy import DephyActuator
+    """The knee actuator: the SDK's DephyActuator (HardwareConfig refuses the others: the SDK
+    has no impedance mode for them)."""
+    from opensourceleg.actuators.dephy import DephyActuator
 
-        return DephyActuator(tag="knee", port=hw.port, gear_ratio=hw.gear_ratio, frequency=freq,
-                             offline=offline)  # fmt: skip
-    if hw.actuator == "moteus":
-        from opensourceleg.actuators.moteus import MoteusActuator
-
-        return MoteusActuator(tag="knee", gear_ratio=hw.gear_ratio, frequency=freq, offline=offline)
-    if hw.actuator == "tmotor":
-        from opensourceleg.actuators.tmotor import TMotorServoActuator
-
-        return TMotorServoActuator(tag="knee", gear_ratio=hw.gear_ratio, frequency=freq,
-                                   offline=offline)  # fmt: skip
-    raise ValueError(f"hardware.actuator={hw.actuator!r}: use dephy, moteus or tmotor")
+    return DephyActuator(
+        tag="knee", firmware_version=hw.firmware_version, port=hw.port,
+        gear_ratio=hw.gear_ratio, frequency=int(rate_hz), offline=offline,
+    )  # fmt: skip
 
 
 class _ImpedanceOut:
@@ -96,33 +91,79 @@ class _ImpedanceOut:
 
 
 class OslKnee:
-    """The real OSL knee: SDK actuator + load cell in an OpenSourceLeg robot.
+    """The real OSL knee: SDK actuator + load cell (+ joint encoder) in an OpenSourceLeg robot.
 
     offline=True builds the same robot from the SDK's offline devices (constant readings):
-    a wiring check of this path without hardware, not a hardware-free mode (ReplayKnee).
+    a wiring check of this path without hardware (`--sdk-offline`), not a hardware-free mode
+    (ReplayKnee).
     """
 
-    def __init__(
-        self, hw: HardwareConfig, rate_hz: float, home: bool = False, offline: bool = False
-    ) -> None:
+    def __init__(self, hw: HardwareConfig, rate_hz: float, offline: bool = False) -> None:
         from opensourceleg.robots.osl import OpenSourceLeg
 
         self.rate_hz = rate_hz
         self.hw = hw
         self.actuator = make_actuator(hw, rate_hz, offline=offline)
         self.loadcell = _make_loadcell(hw, offline)
-        self.osl = OpenSourceLeg(
-            tag="osl", actuators={"knee": self.actuator}, sensors={"loadcell": self.loadcell}
-        )
+        sensors: dict[str, Any] = {"loadcell": self.loadcell}
+        self.encoder: Any = None
+        if hw.joint_encoder == "as5048b":
+            from opensourceleg.sensors.encoder import AS5048B
+
+            self.encoder = AS5048B(tag="joint_encoder_knee", bus=hw.joint_encoder_bus,
+                                   A1_adr_pin=hw.joint_encoder_a1, A2_adr_pin=hw.joint_encoder_a2,
+                                   offline=offline)  # fmt: skip
+            sensors["joint_encoder_knee"] = self.encoder
+        self.osl = OpenSourceLeg(tag="osl", actuators={"knee": self.actuator}, sensors=sensors)
         self.out = _ImpedanceOut(self.actuator, hw)
-        self._home = home
+        self.calibration: Calibration | None = None
+        """Applied at start(); None: not ready (the controller commands the passive set)."""
 
     def start(self) -> None:
+        """Open the devices, apply the stored calibration, enter impedance mode. Never
+        prompts (the SDK's calibrate() and home() do: they run only in `calibrate`)."""
         self.osl.start()
-        if self._home:
-            self.osl.home()
-        self.loadcell.calibrate()
+        if self.calibration is not None:
+            self._apply(self.calibration)
         self.out.enter()
+
+    def _apply(self, cal: Calibration) -> None:
+        # the SDK load cell keeps its zero in _calibration_offset (set by its calibrate(),
+        # no public setter in 3.5.0); a stored zero is put there the same way
+        self.loadcell._calibration_offset = np.asarray(cal.loadcell_offset, float).reshape(1, 6)
+        self.loadcell._is_calibrated = True
+        a = self.actuator
+        if cal.joint_zero_source == "homing":
+            a.set_motor_zero_position(cal.joint_zero_rad)
+            return
+        # joint encoder: the knee angle it reads fixes the motor zero, so that the actuator's
+        # output angle (what impedance mode's equilibrium is relative to) agrees with it
+        self.osl.update()
+        knee_rad = self.joint_angle_rad(cal.joint_zero_rad)
+        out_rad = self.hw.knee_sign * (knee_rad - angle_rad(self.hw.knee_offset_deg))
+        raw_motor_rad = a.motor_position + a.motor_zero_position
+        a.set_motor_zero_position(raw_motor_rad - out_rad * self.hw.gear_ratio)
+
+    def joint_angle_rad(self, zero_rad: float) -> float:
+        """The joint encoder's knee angle (rad, flexion +) relative to `zero_rad`, wrapped
+        to (-pi, pi]."""
+        d = self.hw.joint_encoder_sign * (float(self.encoder.position) - zero_rad)
+        return math.atan2(math.sin(d), math.cos(d))
+
+    def calibrate(self, prompt: Callable[[str], object]) -> tuple[list[float], str, float]:
+        """On the stand, interactively: zero the load cell (unloaded), then the joint zero.
+        Returns (load-cell offset, joint zero source, joint zero rad)."""
+        self.osl.start()
+        prompt("Leg on the stand, foot free: nothing may touch the foot. Press Enter.")
+        self.loadcell.calibrate()  # the SDK's zeroing (it asks once more itself)
+        offset = [float(x) for x in np.asarray(self.loadcell._calibration_offset).ravel()]
+        if self.encoder is not None:
+            prompt("Hold the knee at full extension and press Enter.")
+            self.osl.update()
+            return offset, "joint_encoder", float(self.encoder.position)
+        # no joint encoder: the SDK's homing drives the knee to its extension stop
+        self.osl.home()
+        return offset, "homing", float(self.actuator.motor_zero_position)
 
     def read(self) -> Reading:
         self.osl.update()  # actuator.update() raises the SDK's thermal / I2t exceptions

@@ -323,7 +323,13 @@ class AgentServer:
                 keep=False,
             )
         with self.state.lock:
-            latched, hold = self.state.latched, self.state.fault_hold
+            latched, hold, not_ready = (
+                self.state.latched,
+                self.state.fault_hold,
+                self.state.not_ready,
+            )
+        if not_ready:
+            return self._refuse(msg, w.ErrorCode.NOT_READY, f"knee not ready: {not_ready}")
         if latched and not reset:
             return self._refuse(
                 msg, w.ErrorCode.ESTOPPED, "emergency stop latched; send reset_to_safe"

@@ -6,7 +6,8 @@ thread decides (accept, refuse, stop); the control loop acts at its next tick (a
 immediate set, the pending set at heel strike) and reports cycles and faults.
 
 States (docs/device-protocol.md): idle (no client yet), walking, stopped (safe parameters,
-no cycles), estopped (emergency stop latched: only reset_to_safe releases it).
+no cycles), estopped (emergency stop latched: only reset_to_safe releases it). A knee that is
+not ready (`not_ready`, the reason: no valid calibration) stays idle and refuses sets.
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from osl_agent.wire import CYCLE_BUFFER
 
 
 class DeviceState:
-    def __init__(self, safe: Params) -> None:
+    def __init__(self, safe: Params, not_ready: str = "") -> None:
         self.lock = threading.Lock()
+        self.not_ready = not_ready
+        """Why the knee cannot walk ("" when ready): it commands only its passive set."""
         self.safe = safe
         self.state = "idle"
         self.latched = False
@@ -35,25 +38,32 @@ class DeviceState:
         self.fault_hold: str | None = None
         """Fatal fault whose condition has not cleared yet: walking cannot resume."""
         self.fault_detail = ""
+        self.faulted = False
+        """A fatal fault happened since the last release (param set or reset_to_safe): the
+        knee holds its hold set."""
         self.next_cycle = 0
         self.buffer: deque[dict[str, Any]] = deque(maxlen=CYCLE_BUFFER)
 
     # ---- network thread -------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
         with self.lock:
-            return {
+            snap = {
                 "state": self.state,
                 "latched": self.latched,
                 "applied_seq": self.applied_seq,
                 "params": self.params.to_wire(),
                 "next_cycle": self.next_cycle,
             }
+            if self.not_ready:  # optional (docs/device-protocol.md): absent when ready
+                snap["not_ready"] = self.not_ready
+            return snap
 
     def begin(self) -> None:
-        """A controlling client connected: an idle or stopped knee walks (not after a fault
-        whose condition persists, never out of a latched emergency stop)."""
+        """A controlling client connected: an idle or stopped knee walks (not after a fatal
+        fault until it is released, never out of a latched emergency stop, never while not
+        ready)."""
         with self.lock:
-            if self.state in ("idle", "stopped") and self.fault_hold is None:
+            if self.state in ("idle", "stopped") and not self.faulted and not self.not_ready:
                 self.state = "walking"
 
     def accept(self, seq: int, params: Params) -> None:
@@ -61,6 +71,7 @@ class DeviceState:
         with self.lock:
             self.pending = (seq, params)
             self.applied_seq, self.params = seq, params
+            self.faulted = False
             if self.state in ("idle", "stopped"):
                 self.state = "walking"
 
@@ -71,6 +82,7 @@ class DeviceState:
             self.immediate = (seq, self.safe)
             self.applied_seq, self.params = seq, self.safe
             self.latched = False
+            self.faulted = False
             self.state = "walking"
 
     def halt(self, emergency: bool) -> dict[str, Any]:
@@ -94,6 +106,7 @@ class DeviceState:
         """A fatal fault: safe set now, stopped (an estop stays estopped), held until clear."""
         with self.lock:
             self.fault_hold, self.fault_detail = code, detail
+            self.faulted = True
             if self.state != "estopped":
                 self.state = "stopped"
             self.pending = None

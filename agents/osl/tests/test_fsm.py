@@ -50,7 +50,7 @@ def test_thresholds_are_configurable(gait: GaitRecording) -> None:
     n = len(gait.t_s)
     base, _, _ = _run(gait, FsmConfig(), 2 * n)
     # a later toe-off threshold (less load) moves STE -> SWF later in every cycle
-    late, _, _ = _run(gait, dataclasses.replace(FsmConfig(), ste_to_swf_bw=0.1), 2 * n)
+    late, _, _ = _run(gait, dataclasses.replace(FsmConfig(), ste_to_swf_bw=0.01), 2 * n)
     assert np.sum(late == STE) > np.sum(base == STE)
     assert np.sum(late == SWF) < np.sum(base == SWF)
     # a swing angle above the swing peak (~68 deg): SWF ends only by its timeout (forced)
