@@ -13,11 +13,13 @@ from osl_agent.knee import GaitRecording, ReplayKnee
 from osl_agent.units import angle_deg, load_n_from_fz, velocity_deg_s
 
 
-def _run(gait: GaitRecording, cfg: FsmConfig, n: int) -> tuple[np.ndarray, list[int], GaitFsm]:
-    """Phases the FSM gives the replayed readings (through the SDK-unit path)."""
+def _run(gait: GaitRecording, cfg: FsmConfig, n: int) -> tuple[np.ndarray, list[int], GaitFsm, int]:
+    """Phases the FSM gives the replayed readings (through the SDK-unit path), heel-strike
+    ticks, the FSM, and the most timeouts counted in any cycle."""
     knee = ReplayKnee(HardwareConfig(), 200.0, gait)
     fsm = GaitFsm(gait.body_weight_n, cfg)
     phases, strikes = [], []
+    forced = 0
     for i in range(n):
         r = knee.read()
         s = Sample(i / 200.0, angle_deg(r.knee_angle_rad), velocity_deg_s(r.knee_velocity_rad_s),
@@ -25,12 +27,14 @@ def _run(gait: GaitRecording, cfg: FsmConfig, n: int) -> tuple[np.ndarray, list[
         phases.append(fsm.update(s))
         if fsm.heel_strike:
             strikes.append(i)
-    return np.array(phases), strikes, fsm
+        forced = max(forced, fsm.forced)
+    return np.array(phases), strikes, fsm, forced
 
 
 def test_phases_follow_the_recorded_gait(gait: GaitRecording) -> None:
     n = len(gait.t_s)
-    phases, strikes, _ = _run(gait, FsmConfig(), 2 * n)  # twice round the loop
+    phases, strikes, _, forced = _run(gait, FsmConfig(), 2 * n)  # twice round the loop
+    assert forced == 0  # no timeout in any cycle
     # the recording starts at a heel strike; the FSM starts in SWE and sees it at sample 10
     # (swe_min_s), then one heel strike per recorded cycle, twice
     rec_strikes = np.flatnonzero((gait.phase == STF) & (np.roll(gait.phase, 1) == SWE))
@@ -48,14 +52,14 @@ def test_phases_follow_the_recorded_gait(gait: GaitRecording) -> None:
 
 def test_thresholds_are_configurable(gait: GaitRecording) -> None:
     n = len(gait.t_s)
-    base, _, _ = _run(gait, FsmConfig(), 2 * n)
+    base, _, _, _ = _run(gait, FsmConfig(), 2 * n)
     # a later toe-off threshold (less load) moves STE -> SWF later in every cycle
-    late, _, _ = _run(gait, dataclasses.replace(FsmConfig(), ste_to_swf_bw=0.01), 2 * n)
+    late, _, _, _ = _run(gait, dataclasses.replace(FsmConfig(), ste_to_swf_bw=0.01), 2 * n)
     assert np.sum(late == STE) > np.sum(base == STE)
     assert np.sum(late == SWF) < np.sum(base == SWF)
     # a swing angle above the swing peak (~68 deg): SWF ends only by its timeout (forced)
     cfg = dataclasses.replace(FsmConfig(), swf_min_angle_deg=80.0)
-    forced, _, _ = _run(gait, cfg, 2 * n)
+    forced, _, _, _ = _run(gait, cfg, 2 * n)
     runs = _run_lengths(forced, SWF)
     assert max(_run_lengths(base, SWF)) < 100
     limit = int(cfg.swf_max_s * 200)  # 0.6 s of samples, then forced (+1 for float rounding)
