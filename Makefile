@@ -55,8 +55,8 @@ $(OSL_STAMP): $(OSL_DIR)/requirements.lock
 
 osl-venv: $(OSL_STAMP) ## create agents/osl/.venv from agents/osl/requirements.lock when missing or stale
 
-osl-agent: $(OSL_STAMP) ## start the OSL agent offline (replayed gait) on ws://127.0.0.1:8765, key osl-offline-key
-	cd $(OSL_DIR) && .venv/bin/python -m osl_agent --offline --port $(OSL_PORT) --pairing-key $(OSL_KEY)
+osl-agent: $(OSL_STAMP) ## start the OSL agent offline (replayed gait) on ws://127.0.0.1:8765, key osl-offline-key; audit log in agents/osl/var/log/audit.jsonl
+	cd $(OSL_DIR) && .venv/bin/python -m osl_agent --offline --port $(OSL_PORT) --pairing-key $(OSL_KEY) --audit-log var/log/audit.jsonl
 
 osl-test: $(OSL_STAMP) ## the OSL agent's own tests and type check, in its venv
 	cd $(OSL_DIR) && .venv/bin/python -m pytest -q

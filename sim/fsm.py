@@ -2,30 +2,28 @@
 
 These are the rules a device would run at 200 Hz; thresholds are configuration (fractions
 of body weight, deg, deg/s, s). The OSL agent (agents/osl/osl_agent/gait_fsm.py) runs the
-same rules with the same defaults; tests/agents/test_fsm_rules.py holds the two equal.
-Transitions, in gait order:
+same rules; tests/agents/test_fsm_rules.py holds the two equal (same phase and timeout count
+on every sample, under the sim's defaults and under the agent's). Transitions, in gait order:
 
 - SWE -> STF (heel strike, a new cycle): load > heel_strike_bw * BW after swe_min_s in SWE.
 - STF -> STE: knee velocity < -stf_to_ste_vel_deg_s after stf_min_s in STF (flexion peaked).
 - STE -> SWF (toe-off): load < ste_to_swf_bw * BW and >= ste_min_since_hs_s since heel
-  strike. The toe-off threshold is below the heel-strike one (hysteresis): a load that
-  hovers near one threshold cannot flip stance and swing.
+  strike.
 - SWF -> SWE: angle > swf_min_angle_deg and velocity < -swf_to_swe_vel_deg_s after swf_min_s.
 
-Stance is left only when the load falls, never on a timeout: a person standing still (or
-at partial weight bearing) stays in stance however long. STF past stf_max_s goes on to STE
-(still stance); STE past ste_max_s stays in STE. Swing has timeouts: SWF past swf_max_s
-goes on to SWE; SWE past swe_max_s marks the cycle incomplete (no heel strike came).
-Every timeout is counted in `forced` (once per phase visit), which flags the cycle.
+Stance is left only when the load falls, never on a timeout: STF past stf_max_s goes on to
+STE (still stance); STE past ste_max_s stays in STE. Swing has timeouts: SWF past swf_max_s
+goes on to SWE; SWE past swe_max_s marks the cycle incomplete (no heel strike came). Every
+timeout is counted in `forced` (once per phase visit), which flags the cycle.
 
-Why these numbers (docs/osl-agent.md, "Phase rules", measured on `python -m sim record`
-gaits of every preset and a ramp): the walker's load jumps from 0 to >= 0.25 BW on the
-heel-strike sample and falls to a few hundredths of BW within 1 to 3 samples of toe-off, so
-0.2 BW in detects every heel strike on the same sample, 0.1 BW out detects toe-off 5 to 15
-ms after the load starts to vanish, the 0.1 BW between them (74 N for 735 N) is the
-hysteresis against load-cell noise, and partial weight bearing at 0.3 BW enters and holds
-stance. The minimum times only debounce: each is below the shortest phase measured (STF
-70 ms, SWF 165 ms, SWE 305 ms, stance 0.65 s against ste_min_since_hs_s 0.25 s).
+The defaults differ from the agent's in the two load thresholds only. The walker's foot
+leaves the ground within one 5 ms sample (its load falls from >= 0.34 BW to <= 0.08 BW), so
+its toe-off at 0.4 BW comes 1 to 3 samples before the one a device's 0.1 BW finds; the walker's
+tuning problem (which phase's parameters move which peak, tests/sim/test_response.py) and
+every cohort figure were measured with it. A device needs the hysteresis of the agent's
+0.2 BW in / 0.1 BW out (docs/osl-agent.md, "Phase rules"): a person standing at partial
+weight bearing, or a noisy load near a threshold, must not flip stance and swing. The
+walker never stands still.
 """
 
 from __future__ import annotations
@@ -43,11 +41,11 @@ SWE: Final[int] = 3
 class FSMConfig:
     """Transition thresholds of the phase detector (units in the names)."""
 
-    heel_strike_bw: float = 0.2
+    heel_strike_bw: float = 0.15
     swe_min_s: float = 0.05
     stf_min_s: float = 0.05
     stf_to_ste_vel_deg_s: float = 0.0
-    ste_to_swf_bw: float = 0.1
+    ste_to_swf_bw: float = 0.4
     ste_min_since_hs_s: float = 0.25
     swf_min_angle_deg: float = 20.0
     swf_to_swe_vel_deg_s: float = 0.0
@@ -56,13 +54,6 @@ class FSMConfig:
     ste_max_s: float = 1.0
     swf_max_s: float = 0.6
     swe_max_s: float = 0.8
-
-    def __post_init__(self) -> None:
-        if not self.ste_to_swf_bw < self.heel_strike_bw:
-            raise ValueError(
-                f"ste_to_swf_bw={self.ste_to_swf_bw:g} must be below heel_strike_bw="
-                f"{self.heel_strike_bw:g} (toe-off below heel strike: hysteresis)"
-            )
 
 
 class PhaseDetector:

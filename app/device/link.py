@@ -91,6 +91,7 @@ class Link:
         self._acked: _Desired | None = None
         self._device_applied = 0
         self._latched = False
+        self._not_ready = ""  # the device's optional `not_ready` reason ("" when ready)
         # (latch value, monotonic deadline in s) of the last explicit latch transition (stop_ack,
         # release ack, ESTOP fault) until a heartbeat or status confirms it: the device answers
         # urgent frames first, so a snapshot queued before the ack may arrive after it.
@@ -127,6 +128,11 @@ class Link:
         with self._cond:
             self._cond.wait_for(lambda: self._linked or self.auth_error is not None, timeout_s)
             return self._linked
+
+    def not_ready(self) -> str:
+        """Why the device says it cannot walk (its optional `not_ready`), "" when ready."""
+        with self._cond:
+            return self._not_ready
 
     def description(self) -> PlantDescription:
         with self._cond:
@@ -391,6 +397,7 @@ class Link:
             self._seq = max(self._seq, w["last_seq"])
             self._inbox.reconnected()  # the device replays from resume_from first
             self._device_applied, self._latched = w["applied_seq"], w["latched"]
+            self._not_ready = str(w.get("not_ready", ""))
             self._latch_hold = None
             d = self._desired
             if d is not None and (d.ack is None or w["applied_seq"] != d.seq):
@@ -462,6 +469,8 @@ class Link:
                 self._device_applied = 0  # the device runs its own safe set now
             elif t in ("heartbeat", "status"):
                 self._device_applied = msg.get("applied_seq", self._device_applied)
+                if t == "status":
+                    self._not_ready = str(msg.get("not_ready", ""))
                 if "latched" in msg:
                     self._snapshot_latch(bool(msg["latched"]))
                 resend_to = msg.get("next_cycle", 0)

@@ -74,6 +74,10 @@ class DeviceLinkPlant:
                 f"no device answered at {address} within {timeout_s:g} s: check that the "
                 "device (or `kneetune device-emulator`) is running and the address is right"
             )
+        not_ready = self.link.not_ready()
+        if not_ready:  # the device must be fixed at the device: no session can walk it
+            self.link.close()
+            raise PlantFaultError(f"device at {address} is not ready: {not_ready}")
 
     # ---- Plant protocol -------------------------------------------------------------------
     def describe(self) -> PlantDescription:

@@ -1,8 +1,9 @@
 """The OSL agent runs the phase rules of kneetune's simulated controller: sim/fsm.py and
-agents/osl/osl_agent/gait_fsm.py (which cannot import kneetune) have the same thresholds and
-give the same phase and the same timeout count on every sample of the same streams: walking
-gaits of several presets, standing, partial weight bearing, sitting, and a load hovering
-between the two thresholds. The agent side runs in its own venv (a subprocess)."""
+agents/osl/osl_agent/gait_fsm.py (which cannot import kneetune) give the same phase and the
+same timeout count on every sample of the same streams (walking gaits of several presets,
+standing, partial weight bearing, sitting, a load hovering between the two thresholds)
+under the same thresholds, and their defaults are equal but for the two load thresholds,
+whose difference sim/fsm.py explains. The agent side runs in its own venv (a subprocess)."""
 
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ import numpy as np
 import pytest
 
 from sim.fsm import FSMConfig, PhaseDetector
+from sim.params import START_PARAMS
 from sim.patients import get_patient
 from sim.plant import SimPlant
-from sim.params import START_PARAMS
 from tests.agents.test_osl_agent import AGENT_DIR, AGENT_PY
 
 pytestmark = pytest.mark.skipif(
@@ -52,8 +53,12 @@ def _agent(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+DEVICE_LOADS = {"heel_strike_bw": 0.2, "ste_to_swf_bw": 0.1}
+"""The agent's load thresholds (hysteresis); the sim's are 0.15 and 0.4 (sim/fsm.py)."""
+
+
 def _sim(run: dict[str, Any]) -> list[tuple[int, int]]:
-    d = PhaseDetector(run["bw"], FSMConfig())
+    d = PhaseDetector(run["bw"], FSMConfig(**DEVICE_LOADS))
     return [(d.update(*s), d.forced) for s in run["samples"]]
 
 
@@ -61,12 +66,9 @@ def _walk(preset: str, mode: str) -> dict[str, Any]:
     plant = SimPlant(get_patient(preset), mode=mode, seed=0)
     plant.apply(START_PARAMS)
     cycles = plant.walk(4)
-    samples = [
-        [float(t), float(a), float(v), float(ld)]
-        for c in cycles
-        for t, a, v, ld in zip(c.t_s, c.knee_angle_deg, c.knee_velocity_deg_s, c.load_n,
-                               strict=True)  # fmt: skip
-    ]
+    cols = [np.concatenate([getattr(c, k) for c in cycles]) for k in
+            ("t_s", "knee_angle_deg", "knee_velocity_deg_s", "load_n")]  # fmt: skip
+    samples = np.column_stack(cols).astype(float).tolist()
     return {"name": f"{preset} {mode}", "bw": cycles[0].body_weight_n, "samples": samples}
 
 
@@ -89,7 +91,10 @@ def test_sim_and_agent_fsm_are_the_same_rules(tmp_path: Path) -> None:
         _posture("hovering", bw, 3.0 + rng.normal(0, 1, n), bw * rng.uniform(0.05, 0.35, n)),
     ]  # fmt: skip
     got = _agent(runs)
-    assert got["config"] == asdict(FSMConfig())
+    assert got["config"] == asdict(FSMConfig(**DEVICE_LOADS))
+    sim_defaults = asdict(FSMConfig())
+    assert {k: sim_defaults[k] for k in DEVICE_LOADS} == {"heel_strike_bw": 0.15,
+                                                          "ste_to_swf_bw": 0.4}  # fmt: skip
     for run, agent in zip(runs, got["runs"], strict=True):
         sim = _sim(run)
         same = [tuple(a) == s for a, s in zip(agent, sim, strict=True)]

@@ -9,6 +9,7 @@ received (--audit-log); the test checks them against the bounds the agent declar
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -61,13 +62,20 @@ def _wait(pred: Any, timeout_s: float, what: str) -> None:
 
 @pytest.fixture
 def agent(tmp_path: Path) -> Iterator[AgentProc]:
+    with _run_agent(tmp_path, "--offline", "--speed", str(SPEED)) as a:
+        yield a
+
+
+@contextlib.contextmanager
+def _run_agent(tmp_path: Path, *mode: str) -> Iterator[AgentProc]:
+    """The agent in a subprocess (`mode`: its knee arguments), until it listens."""
     ready, log = tmp_path / "ready.json", tmp_path / "agent.log"
     a = AgentProc(None, "", tmp_path / "audit.jsonl", tmp_path / "stats.json", log)  # type: ignore[arg-type]
     # the agent's own environment: kneetune's PYTHONPATH would let it import kneetune
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     cmd = [
-        str(AGENT_PY), "-m", "osl_agent", "--offline", "--port", "0", "--speed", str(SPEED),
-        "--pairing-key", KEY, "--audit-log", str(a.audit), "--ready-file", str(ready),
+        str(AGENT_PY), "-m", "osl_agent", *mode, "--port", "0", "--pairing-key", KEY,
+        "--audit-log", str(a.audit), "--ready-file", str(ready),
         "--stats-file", str(a.stats), "--log-dir", str(tmp_path / "sdk-logs"),
     ]  # fmt: skip
     with log.open("wb") as out:
@@ -202,3 +210,18 @@ def test_device_link_plant_on_the_agent_conforms(agent: AgentProc) -> None:
     sets = agent.events("param_set")
     assert [e["code"] for e in sets if not e["accepted"]] == []  # refused by the client first
     assert agent.proc.poll() is None
+
+
+def test_a_not_ready_agent_tells_kneetune_why(tmp_path: Path) -> None:
+    """The hardware path on the SDK's offline devices, without a calibration file: kneetune
+    refuses to build a plant on it and says what to fix at the device."""
+    eye = [[1.0 if i == j else 0.0 for j in range(6)] for i in range(6)]
+    cfg = tmp_path / "config.json"
+    cfg.write_text(json.dumps({"hardware": {"loadcell_calibration": eye}}))
+    missing = tmp_path / "calibration.json"
+    with _run_agent(tmp_path, "--sdk-offline", "--config", str(cfg), "--calibration",
+                    str(missing)) as agent:  # fmt: skip
+        with pytest.raises(PlantFaultError, match="is not ready: no calibration file") as e:
+            DeviceLinkPlant(agent.address, KEY)
+        assert "osl_agent calibrate" in str(e.value)
+        assert agent.events("hello")[0]["state"] == "idle"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from sim.fsm import STE, STF, SWE, SWF, FSMConfig, PhaseDetector
 
@@ -26,7 +25,7 @@ def test_phases_follow_the_gait_events() -> None:
     ph = np.array([fsm.update(ti, a, v, f) for ti, a, v, f in zip(t, ang, vel, load, strict=True)])
     z = t % 1.0
     second = (t >= 1.0) & (t < 2.0)
-    # heel strike (load rises past 20 % BW at z = 0.01) starts STF
+    # heel strike (load rises past 15 % BW at z = 0.0075) starts STF
     assert np.all(ph[second & (z > 0.02) & (z < 0.12)] == STF)
     assert np.all(ph[second & (z > 0.16) & (z < 0.5)] == STE)  # after the flexion peak
     assert np.all(ph[second & (z > 0.6) & (z < 0.71)] == SWF)  # unloaded, flexing
@@ -50,24 +49,22 @@ def test_timeouts_force_progress_and_flag_missing_heel_strike() -> None:
 
 
 def test_stance_is_never_left_on_a_timeout() -> None:
-    """Standing still (full weight, then 0.3 BW): stance held for 30 s, flagged once."""
-    for load_n in (BW, 0.3 * BW):
-        fsm = PhaseDetector(BW, FSMConfig())
+    """Standing still: stance held for 30 s, flagged once per timeout. Full weight under the
+    sim's defaults; 0.3 BW (partial weight bearing) under a device's hysteresis (the OSL
+    agent's 0.2 BW in, 0.1 BW out)."""
+    device = FSMConfig(heel_strike_bw=0.2, ste_to_swf_bw=0.1)
+    for load_n, cfg in ((BW, FSMConfig()), (BW, device), (0.3 * BW, device)):
+        fsm = PhaseDetector(BW, cfg)
         phases = {fsm.update(0.005 * k, 3.0, 0.0, load_n) for k in range(6000)}
         assert phases == {SWE, STF, STE} and fsm.phase == STE
         assert fsm.forced == 2  # STF timed out into STE, STE held past ste_max_s: both flagged
-    # the load hovering between the two thresholds does not flip stance and swing
-    fsm = PhaseDetector(BW, FSMConfig())
+    # with hysteresis, a load hovering between the two thresholds does not flip stance/swing
+    fsm = PhaseDetector(BW, device)
     loads = [0.25 * BW] * 40 + [0.15 * BW, 0.19 * BW, 0.11 * BW] * 200
     seen = [fsm.update(0.005 * k, 3.0, 0.0, f) for k, f in enumerate(loads)]
     assert seen[-1] == STE and SWF not in seen
     fsm.update(0.005 * len(loads), 3.0, 0.0, 0.09 * BW)  # below the toe-off threshold
     assert fsm.phase == SWF
-
-
-def test_hysteresis_is_required() -> None:
-    with pytest.raises(ValueError, match="ste_to_swf_bw=0.3 must be below heel_strike_bw=0.2"):
-        FSMConfig(ste_to_swf_bw=0.3)
 
 
 def test_minimum_times_reject_chatter() -> None:

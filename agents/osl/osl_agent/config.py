@@ -47,8 +47,9 @@ DEFAULT_SAFE = {
 
 @dataclass(frozen=True)
 class FsmConfig:
-    """Phase transition thresholds: the rules of kneetune's sim FSM (sim/fsm.py), same
-    defaults (kneetune's tests/agents/test_fsm_rules.py holds the two equal).
+    """Phase transition thresholds: the rules of kneetune's sim FSM (sim/fsm.py), its
+    defaults but for the load thresholds, which need hysteresis on a device (kneetune's
+    tests/agents/test_fsm_rules.py holds the two equal).
 
     SWE -> STF (heel strike): load > heel_strike_bw x BW after swe_min_s in SWE.
     STF -> STE: knee velocity < -stf_to_ste_vel_deg_s after stf_min_s (flexion peaked).
@@ -86,7 +87,7 @@ class FsmConfig:
 class SitConfig:
     """The passive sit mode (gait_fsm.SitDetector): an unloaded (below the toe-off load),
     flexed, still knee. Walking never meets it: in the recorded gaits the knee is above
-    45 deg and slower than 30 deg/s for at most 10 ms at a time (at the swing peak)."""
+    45 deg and slower than 30 deg/s for at most 20 ms at a time (at the swing peak)."""
 
     sit_min_angle_deg: float = 45.0
     sit_max_vel_deg_s: float = 30.0

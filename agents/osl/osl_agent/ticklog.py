@@ -7,9 +7,9 @@ cmd_k_nm_per_deg, cmd_theta_e_deg (after the torque clamp), cmd_c_nms_per_deg,
 cmd_torque_nm (the commanded impedance torque K (theta_e - theta) - C omega, flexion +),
 current_ma, winding_c, latched (1 while an emergency stop is latched).
 
-Rows are buffered and flushed once per second of ticks (a crash loses at most that) and at
-close; a write never raises into the control loop: after an I/O error the log stops and
-says so once.
+The file is appended to (the header is written once, when it is empty). Rows are buffered
+and flushed once per second of ticks (a crash loses at most that) and at close; a write
+never raises into the control loop: after an I/O error the log stops and says so once.
 """
 
 from __future__ import annotations
@@ -30,9 +30,12 @@ COLUMNS = (
 class TickLog:
     def __init__(self, path: str | Path, flush_every: int) -> None:
         self.path = Path(path)
-        self._f: TextIO | None = self.path.open("w", encoding="utf-8", buffering=1 << 16)
-        self._f.write(",".join(COLUMNS) + "\n")
-        self._f.flush()
+        # appended, never truncated: a restart of the service keeps the earlier rows (t_s
+        # restarts at 0; the audit log's hello lines tell the wall-clock times)
+        self._f: TextIO | None = self.path.open("a", encoding="utf-8", buffering=1 << 16)
+        if self._f.tell() == 0:
+            self._f.write(",".join(COLUMNS) + "\n")
+            self._f.flush()
         self._every, self._n = max(1, flush_every), 0
         self.rows = 0
 

@@ -97,3 +97,7 @@ def test_tick_log_of_a_static_file_from_the_readme_format(tmp_path: Path) -> Non
     rows = run_controller(gait, tmp_path / "ticks.csv", 1.0)
     assert [r["phase"] for r in rows[-5:]] == ["STE"] * 5
     assert read_log(tmp_path / "ticks.csv") == rows
+    # a restart appends (one header, the earlier rows kept)
+    again = run_controller(gait, tmp_path / "ticks.csv", 0.5)
+    assert again[: len(rows)] == rows and len(again) == len(rows) + 100
+    assert (tmp_path / "ticks.csv").read_text().count("t_s,phase") == 1
