@@ -125,8 +125,11 @@ class SitDetector:
 
     Entered when the knee has been unloaded (load below the toe-off threshold), flexed
     beyond sit_min_angle_deg and still (|velocity| below sit_max_vel_deg_s) for sit_enter_s
-    while the FSM is in swing; left when the FSM enters stance (the heel-strike rule: the
-    leg is loaded). It starts active: at power-up the knee is passive until it is loaded.
+    while the FSM is in swing; left when the leg is loaded (the FSM in stance) *and* the
+    knee is straighter than sit_min_angle_deg: a seated person resting weight on the foot,
+    or rising from the chair, is not given the stance spring's pull toward extension at a
+    flexed knee (1.73 Nm/deg toward 5 deg is 100 Nm and more beyond 63 deg). It
+    starts active: at power-up the knee is passive until it is loaded and extended.
     """
 
     def __init__(self, body_weight_n: float, fsm: FsmConfig, cfg: SitConfig) -> None:
@@ -139,8 +142,10 @@ class SitDetector:
         """True while the knee is in sit mode (call after GaitFsm.update with its phase)."""
         c = self.cfg
         if phase in (STF, STE):
-            self.sitting, self._since_s = False, None
-            return False
+            self._since_s = None
+            if s.knee_angle_deg < c.sit_min_angle_deg:
+                self.sitting = False
+            return self.sitting
         still = (
             s.load_n < self._unloaded_n
             and s.knee_angle_deg > c.sit_min_angle_deg

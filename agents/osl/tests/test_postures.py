@@ -34,9 +34,11 @@ def test_standing_holds_stance_without_swing_targets(tmp_path: Path, fraction: f
     print(f"\nstanding at {fraction:g} BW: |torque| max {np.abs(torque).max():.2f} Nm")
 
 
-def test_sitting_is_passive(tmp_path: Path) -> None:
-    """Seated, knee at 90 deg, 20 N through the leg: the sit mode's damping only."""
-    ang, load = posture(2.0, 90.0, 20.0)
+@pytest.mark.parametrize("load_n", [20.0, 0.3 * BW])
+def test_sitting_is_passive(tmp_path: Path, load_n: float) -> None:
+    """Seated, knee at 90 deg, 20 N through the leg (or 0.3 BW: the foot resting on the
+    floor): the sit mode's damping only."""
+    ang, load = posture(2.0, 90.0, load_n)
     gait = write_gait(tmp_path / "sit.csv", ang, load, BW)
     rows = run_controller(gait, tmp_path / "ticks.csv", 30.0)
     assert {r["phase"] for r in rows} == {"SIT"}
@@ -67,9 +69,12 @@ def test_walk_sit_down_lift_the_leg_stand_up(tmp_path: Path, gait: GaitRecording
     assert set(phases[seated]) == {"SIT"}
     assert max(abs(r["cmd_torque_nm"]) for r in rows[seated]) <= 8.0
     runs = [p for p, _ in itertools.groupby(phases[n:])]
-    # sitting down ends the swing it started in, then sit until the leg is loaded
-    assert "SIT" in runs and runs[-2:] == ["STF", "STE"]
-    assert runs.index("STF") > runs.index("SIT")
+    # sitting down ends the swing it started in, then sit until the leg is loaded and the
+    # knee straighter than 45 deg (rising from the chair is passive), then stance
+    assert runs[-2:] == ["SIT", "STE"]
+    up = phases.index("STE", n + 200 + 600 + 200 + 400 + 200)
+    assert rows[up]["knee_deg"] < 45.0 and rows[up - 1]["knee_deg"] >= 45.0
+    assert rows[up]["load_n"] > 0.2 * BW
 
 
 def test_tick_log_columns(tmp_path: Path, gait: GaitRecording) -> None:
