@@ -19,6 +19,7 @@ import pytest
 
 from osl_agent import calibration
 from osl_agent.config import load_config
+from osl_agent.knee import OslKnee
 from tests.client import KEY, RawClient
 from tests.postures import read_log
 from tests.test_protocol import _set
@@ -158,3 +159,31 @@ def test_hardware_config_is_honest() -> None:
         load_config(None, hardware={"joint_encoder": "magic"})
     with pytest.raises(ValueError, match="hysteresis"):
         load_config(None, fsm={"ste_to_swf_bw": 0.3})
+
+
+def test_joint_encoder_calibration_on_the_sdk_offline_devices() -> None:
+    """With a joint encoder, `calibrate` records the encoder's angle at full extension and
+    the service sets the actuator's motor zero from it (SDK offline devices: the encoder
+    reads 0 rad, the motor 0 rad)."""
+    eye = [[1.0 if i == j else 0.0 for j in range(6)] for i in range(6)]
+    cfg = load_config(None, hardware={"loadcell_calibration": eye, "joint_encoder": "as5048b"})
+    prompts: list[str] = []
+    knee = OslKnee(cfg.hardware, cfg.rate_hz, offline=True)
+    try:
+        offset, source, zero_rad = knee.calibrate(prompts.append)
+    finally:
+        knee.stop()
+    assert source == "joint_encoder" and zero_rad == 0.0 and offset == [0.0] * 6
+    assert len(prompts) == 2 and "full extension" in prompts[1]
+    # a zero 0.3 rad away: the knee reads -0.3 rad, so the motor zero moves by 0.3 x gear
+    knee = OslKnee(cfg.hardware, cfg.rate_hz, offline=True)
+    knee.calibration = calibration.Calibration(
+        created_utc=calibration.now_utc(), device_id=cfg.device_id, loadcell_offset=[1.0] * 6,
+        joint_zero_source="joint_encoder", joint_zero_rad=0.3, boot_id="",
+    )  # fmt: skip
+    try:
+        knee.start()
+        assert knee.actuator.motor_zero_position == pytest.approx(0.3 * cfg.hardware.gear_ratio)
+        assert knee.loadcell.is_calibrated
+    finally:
+        knee.stop()
