@@ -29,7 +29,6 @@ from typing import Any
 from osl_agent.config import AgentConfig
 
 BOOT_ID_PATH = Path("/proc/sys/kernel/random/boot_id")
-SOURCES = ("joint_encoder", "homing")
 
 
 def boot_id() -> str:

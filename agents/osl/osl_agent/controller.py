@@ -124,12 +124,10 @@ class Controller:
         self.fsm = GaitFsm(cfg.body_weight_n, cfg.fsm)
         self.sit = SitDetector(cfg.body_weight_n, cfg.fsm, cfg.sit)
         self.passive, self.hold = cfg.passive(), cfg.hold()
-        self.mode = "PASSIVE"
-        """What the last tick commanded: a phase name, SIT, HOLD or PASSIVE."""
         self.tick_log: TickLog | None = None
         self.last_command: tuple[str, tuple[float, float, float], float] = ("PASSIVE", (0, 0, 0), 0)
-        """(mode, (K Nm/deg, theta_e deg, C Nm s/deg) after the clamp, torque Nm) of the last
-        tick."""
+        """(mode: a phase name, SIT, HOLD or PASSIVE; (K Nm/deg, theta_e deg, C Nm s/deg)
+        after the clamp; torque Nm) of the last tick."""
         self.on_cycle: CycleSink = lambda _c: None
         self.on_fault: FaultSink = lambda _c, _d, _f: None
         self.active_seq, self.active = 0, state.safe
@@ -200,6 +198,7 @@ class Controller:
         if fault is not None:  # no trustworthy reading this tick: hold set on the last one
             self._fatal(*fault)
             self._command(self.hold, self.fsm.phase, self.checked.r, "HOLD")
+            self._log(t_s, self.checked.r)
             return
         self.checked.r = r
         s = Sample(
@@ -242,10 +241,20 @@ class Controller:
             self._record(s, phase, clamped)
         else:
             self._buf = None
-        if self.tick_log is not None:
-            m, cmd, tau = self.last_command
-            self.tick_log.write(t_s, m, s.knee_angle_deg, s.knee_velocity_deg_s, s.load_n, cmd,
-                                tau, r.motor_current_ma, r.winding_temperature_c, held)  # fmt: skip
+        self._log(t_s, r)
+
+    def _log(self, t_s: float, r: Reading) -> None:
+        """One tick-log row: the reading in protocol units and the last command."""
+        if self.tick_log is None:
+            return
+        with self.state.lock:
+            latched = self.state.latched
+        m, cmd, tau = self.last_command
+        self.tick_log.write(
+            t_s, m, angle_deg(r.knee_angle_rad), velocity_deg_s(r.knee_velocity_rad_s),
+            load_n_from_fz(r.fz_n), cmd, tau, r.motor_current_ma, r.winding_temperature_c,
+            latched,
+        )  # fmt: skip
 
     def _command(self, params: Params, phase: int, r: Reading, mode: str) -> bool:
         """Impedance of `phase`; theta_e clamped to the torque limit. True when clamped."""
@@ -262,7 +271,6 @@ class Controller:
             )
             tau = target
         self.knee.command(imp, theta_e)
-        self.mode = mode
         sent = SdkImpedance(imp.k_nm_per_rad, theta_e, imp.b_nms_per_rad)
         self.last_command = (mode, from_sdk(sent), tau)
         if isinstance(self.knee, ReplayKnee):
