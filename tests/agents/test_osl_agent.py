@@ -23,6 +23,7 @@ import pytest
 
 from app.bus import Bus
 from app.device.plant import DeviceLinkPlant
+from app.errors import ConflictError
 from app.session.manager import SessionManager
 from app.storage.store import Store
 from plant.conformance import check_plant
@@ -225,3 +226,12 @@ def test_a_not_ready_agent_tells_kneetune_why(tmp_path: Path) -> None:
             DeviceLinkPlant(agent.address, KEY)
         assert "osl_agent calibrate" in str(e.value)
         assert agent.events("hello")[0]["state"] == "idle"
+        # a session on it does not start, and the clinician is told why
+        store = Store(tmp_path / "osl.db")
+        mgr = SessionManager(store, Bus())
+        try:
+            with pytest.raises(ConflictError, match="not ready: no calibration file"):
+                _start_session(agent, store, mgr, max_updates=2)
+        finally:
+            mgr.shutdown()
+            store.close()
