@@ -48,7 +48,7 @@ class TickLog:
             return
         line = (
             f"{t_s:.6f},{phase},{knee_deg:.4f},{knee_vel_deg_s:.3f},{load_n:.2f},"
-            f"{cmd[0]:.5g},{cmd[1]:.4f},{cmd[2]:.5g},{torque_nm:.4f},{current_ma:.1f},"
+            f"{cmd[0]:.5g},{cmd[1]:.4f},{cmd[2]:.5g},{torque_nm + 0.0:.4f},{current_ma:.1f},"
             f"{winding_c:.2f},{int(latched)}\n"
         )
         try:
