@@ -48,6 +48,25 @@ def test_timeouts_force_progress_and_flag_missing_heel_strike() -> None:
     assert fsm.timed_out
 
 
+def test_stance_is_never_left_on_a_timeout() -> None:
+    """Standing still: stance held for 30 s, flagged once per timeout. Full weight under the
+    sim's defaults; 0.3 BW (partial weight bearing) under a device's hysteresis (the OSL
+    agent's 0.2 BW in, 0.1 BW out)."""
+    device = FSMConfig(heel_strike_bw=0.2, ste_to_swf_bw=0.1)
+    for load_n, cfg in ((BW, FSMConfig()), (BW, device), (0.3 * BW, device)):
+        fsm = PhaseDetector(BW, cfg)
+        phases = {fsm.update(0.005 * k, 3.0, 0.0, load_n) for k in range(6000)}
+        assert phases == {SWE, STF, STE} and fsm.phase == STE
+        assert fsm.forced == 2  # STF timed out into STE, STE held past ste_max_s: both flagged
+    # with hysteresis, a load hovering between the two thresholds does not flip stance/swing
+    fsm = PhaseDetector(BW, device)
+    loads = [0.25 * BW] * 40 + [0.15 * BW, 0.19 * BW, 0.11 * BW] * 200
+    seen = [fsm.update(0.005 * k, 3.0, 0.0, f) for k, f in enumerate(loads)]
+    assert seen[-1] == STE and SWF not in seen
+    fsm.update(0.005 * len(loads), 3.0, 0.0, 0.09 * BW)  # below the toe-off threshold
+    assert fsm.phase == SWF
+
+
 def test_minimum_times_reject_chatter() -> None:
     fsm = PhaseDetector(BW, FSMConfig())
     fsm.reset(0.0, phase=SWE)
