@@ -41,6 +41,46 @@ TIME_MARGIN = (1.0, 0.02)
 a margin for the stride-to-stride noise of a 4-cycle update."""
 
 
+class Evaluator:
+    """The score of one parameter set (v: the 12 parameters as fractions of their ranges):
+    apply it and walk 1 + CYCLES cycles on one continuous sim plant (PLANT_SEED), the first
+    discarded; a fall scores FALL_SCORE. `n` counts the evaluations."""
+
+    def __init__(self, patient: str, score: Callable[[Sequence[Any]], float]) -> None:
+        from sim.params import DEFAULT_BOUNDS, START_PARAMS
+        from sim.plant import SimPlant
+
+        self.lo, self.hi = (a.ravel() for a in DEFAULT_BOUNDS.arrays())
+        self.v_start = (START_PARAMS.to_array().ravel() - self.lo) / (self.hi - self.lo)
+        self.plant = SimPlant(patient, seed=PLANT_SEED)
+        self.score = score
+        self.n = 0
+
+    def params_of(self, v: np.ndarray) -> np.ndarray:
+        """Parameters (4, 3) in their units (rounded as a session stores them) of v."""
+        p = np.clip(self.lo + np.asarray(v) * (self.hi - self.lo), self.lo, self.hi)
+        return np.asarray(p.reshape(4, 3).round(4))
+
+    def v_of(self, params: np.ndarray) -> np.ndarray:
+        """The fractions of the ranges (12,) of parameters (4, 3)."""
+        return np.asarray((np.asarray(params).ravel() - self.lo) / (self.hi - self.lo))
+
+    def __call__(self, v: np.ndarray) -> float:
+        from plant.types import ImpedanceParams, PlantFaultError
+
+        self.n += 1
+        self.plant.apply(ImpedanceParams.from_array(self.params_of(v)))
+        try:
+            cs = self.plant.walk(1 + CYCLES)[1:]
+        except PlantFaultError:  # fell: far outside any target
+            return FALL_SCORE
+        return self.score([c for c in cs if c.ok] or cs)
+
+
+FALL_SCORE = 100.0
+"""The score of a set the patient falls with, or whose cycles give no observation."""
+
+
 def _search(
     patient: str, score: Callable[[Sequence[Any]], float], max_evals: int
 ) -> tuple[float, float, np.ndarray, int]:
@@ -48,89 +88,96 @@ def _search(
     START_PARAMS. Returns (score at START, best score, best parameters (4, 3), evaluations)."""
     from scipy.optimize import minimize
 
-    from plant.types import ImpedanceParams, PlantFaultError
-    from sim.params import DEFAULT_BOUNDS, START_PARAMS
-    from sim.plant import SimPlant
-
-    lo, hi = (a.ravel() for a in DEFAULT_BOUNDS.arrays())
-    plant = SimPlant(patient, seed=PLANT_SEED)
-    n = 0
-
-    def params_of(v: np.ndarray) -> np.ndarray:
-        return np.asarray(np.clip(lo + v * (hi - lo), lo, hi).reshape(4, 3).round(4))
-
-    def f(v: np.ndarray) -> float:
-        nonlocal n
-        n += 1
-        plant.apply(ImpedanceParams.from_array(params_of(v)))
-        try:
-            cs = plant.walk(1 + CYCLES)[1:]
-        except PlantFaultError:  # fell: far outside any target
-            return 100.0
-        return score([c for c in cs if c.ok] or cs)
-
-    v0 = (START_PARAMS.to_array().ravel() - lo) / (hi - lo)
-    start = f(v0)
-    res = minimize(f, v0, method="Powell", bounds=[(0.0, 1.0)] * 12,
+    f = Evaluator(patient, score)
+    start = f(f.v_start)
+    res = minimize(f, f.v_start, method="Powell", bounds=[(0.0, 1.0)] * 12,
                    options={"maxfev": max_evals, "xtol": 1e-2, "ftol": 1e-3})  # fmt: skip
-    return start, float(res.fun), params_of(res.x), n
+    return start, float(res.fun), f.params_of(res.x), f.n
 
 
 def reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, float | int]:
     """{"start_rms_z", "best_rms_z", "evaluations"} for one patient (RMS z, 1 = band edge)."""
+    start, best, _, n = _search(patient, rms_z_score, max_evals)
+    return {"start_rms_z": round(start, 3), "best_rms_z": round(best, 3), "evaluations": n}
+
+
+def rms_z_score(cs: Sequence[Any]) -> float:
+    """The whole-cycle RMS z-score of the mean knee profile of cycles (1 = band edge)."""
     from tuner.harmonic import mean_profile, profile_band_error
     from tuner.normative import load_curve
 
-    curve = load_curve("adult_natural")
+    prof = mean_profile([(c.knee_angle_deg, c.t_s, c.duration_s) for c in cs])
+    return float(profile_band_error(prof, load_curve("adult_natural"))["rms_z"])
 
-    def rms_z(cs: Sequence[Any]) -> float:
-        prof = mean_profile([(c.knee_angle_deg, c.t_s, c.duration_s) for c in cs])
-        return float(profile_band_error(prof, curve)["rms_z"])
 
-    start, best, _, n = _search(patient, rms_z, max_evals)
-    return {"start_rms_z": round(start, 3), "best_rms_z": round(best, 3), "evaluations": n}
+def time_errors(cs: Sequence[Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Per-phase (peak error deg, timing error as a cycle fraction) of cycles as a session
+    observes them (stance/swing-normalised timing), None when they give no observation."""
+    from app.session.observe import Targets, observe
+    from tuner.normative import load_curve
+
+    obs = observe(cs, Targets.of(load_curve("adult_natural")), timing="stance_swing")
+    return None if obs is None else (obs.peak_error_deg, obs.time_error_frac)
+
+
+def time_score(cs: Sequence[Any]) -> float:
+    """Summed squared excess of each phase's errors over TIME_MARGIN, in target-set units
+    (1.5 deg, 3 %); 0 inside the margin, FALL_SCORE without an observation."""
+    e = time_errors(cs)
+    if e is None:
+        return FALL_SCORE
+    pe = np.maximum(np.abs(e[0]) - TIME_MARGIN[0], 0.0) / 1.5
+    te = np.maximum(np.abs(e[1]) - TIME_MARGIN[1], 0.0) / 0.03
+    return float(np.sum(pe**2 + te**2))
+
+
+def fresh_errors(patient: str, params: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """time_errors of the set params (4, 3) walked again afresh: a new plant (seed
+    PLANT_SEED + 1), 1 + 2 CYCLES cycles, the first discarded."""
+    from plant.types import ImpedanceParams, PlantFaultError
+    from sim.plant import SimPlant
+
+    plant = SimPlant(patient, seed=PLANT_SEED + 1)
+    plant.apply(ImpedanceParams.from_array(params))
+    try:
+        return time_errors([c for c in plant.walk(1 + 2 * CYCLES)[1:] if c.ok])
+    except PlantFaultError:
+        return None
+
+
+def in_target(e: tuple[np.ndarray, np.ndarray]) -> bool:
+    """Every phase in the sessions' target set: |peak| <= 1.5 deg and |timing| <= 3 %."""
+    return bool(np.all(np.abs(e[0]) <= 1.5) and np.all(np.abs(e[1]) <= 0.03))
+
+
+def errors_row(e: tuple[np.ndarray, np.ndarray]) -> list[list[float]]:
+    """Per phase [peak error deg, timing error %], rounded for a report."""
+    return [[round(float(p), 2), round(100 * float(t), 2)] for p, t in zip(*e, strict=True)]
+
+
+def at_bounds(params: np.ndarray) -> list[str]:
+    """Names ("SWE.theta_e") of the parameters within 1 % of their range of a bound."""
+    from plant.types import PHASES
+    from sim.params import DEFAULT_BOUNDS
+
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    edge = (params - lo <= 0.01 * (hi - lo)) | (hi - params <= 0.01 * (hi - lo))
+    names = ("K", "theta_e", "C")
+    return [f"{ph}.{names[j]}" for i, ph in enumerate(PHASES) for j in range(3) if edge[i, j]]
 
 
 def time_reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, Any]:
     """The time-domain target set: score at START and at the best set found, that set's
     per-phase [peak error deg, timing error %] and whether every phase is in target there."""
-    from app.session.observe import Targets, observe
-    from plant.types import PHASES, ImpedanceParams
-    from sim.params import DEFAULT_BOUNDS
-    from sim.plant import SimPlant
-    from tuner.normative import load_curve
-
-    targets = Targets.of(load_curve("adult_natural"))
-
-    def errors(cs: Sequence[Any]) -> tuple[np.ndarray, np.ndarray] | None:
-        obs = observe(cs, targets, timing="stance_swing")
-        return None if obs is None else (obs.peak_error_deg, obs.time_error_frac)
-
-    def score(cs: Sequence[Any]) -> float:
-        e = errors(cs)
-        if e is None:
-            return 100.0
-        pe = np.maximum(np.abs(e[0]) - TIME_MARGIN[0], 0.0) / 1.5
-        te = np.maximum(np.abs(e[1]) - TIME_MARGIN[1], 0.0) / 0.03
-        return float(np.sum(pe**2 + te**2))
-
-    start, best, params, n = _search(patient, score, max_evals)
-    plant = SimPlant(patient, seed=PLANT_SEED + 1)  # the best set, walked again afresh
-    plant.apply(ImpedanceParams.from_array(params))
-    e = errors([c for c in plant.walk(1 + 2 * CYCLES)[1:] if c.ok])
+    start, best, params, n = _search(patient, time_score, max_evals)
+    e = fresh_errors(patient, params)
     if e is None:
         return {"start_score": round(start, 3), "best_score": round(best, 3), "evaluations": n}
-    ok = bool(np.all(np.abs(e[0]) <= 1.5) and np.all(np.abs(e[1]) <= 0.03))
-    lo, hi = DEFAULT_BOUNDS.arrays()
-    edge = (params - lo <= 0.01 * (hi - lo)) | (hi - params <= 0.01 * (hi - lo))
-    names = ("K", "theta_e", "C")
-    pairs = zip(e[0], e[1], strict=True)
     return {
-        "at_bounds": [f"{ph}.{names[j]}" for i, ph in enumerate(PHASES) for j in range(3)
-                      if edge[i, j]],
+        "at_bounds": at_bounds(params),
         "start_score": round(start, 3), "best_score": round(best, 3), "evaluations": n,
-        "best_errors": [[round(float(p), 2), round(100 * float(t), 2)] for p, t in pairs],
-        "in_target_at_best": ok,
+        "best_errors": errors_row(e),
+        "in_target_at_best": in_target(e),
     }  # fmt: skip
 
 

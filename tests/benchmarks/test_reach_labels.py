@@ -1,0 +1,62 @@
+"""The CMA-ES reachability labels of benchmarks.reach_labels, on a tiny budget (docs/tuning.md)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks.reach_labels import POPSIZE, RANDOM_RESTARTS, label, load_labels, main
+from sim.params import DEFAULT_BOUNDS
+
+BUDGET = POPSIZE + 1  # the start set and one generation per restart
+
+
+def test_a_tiny_budget_labels_within_bounds_and_budget_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "labels.jsonl"
+    assert main(["--budget", str(BUDGET), "--out", str(out), "gen0_35"]) == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["patient"] for r in rows] == ["gen0_35"]
+    row = rows[0]
+    assert row["target"] == "time" and row["budget"] == BUDGET
+    rs = row["restarts"]
+    assert [r["start"] for r in rs][:1] == ["start"]
+    # restarts run until one passes the fresh check, at most 1 + RANDOM_RESTARTS
+    assert [r["fresh_ok"] for r in rs] == [False] * (len(rs) - 1) + [row["reachable"]]
+    assert len(rs) == 1 + RANDOM_RESTARTS or row["reachable"]
+    assert all(1 <= r["evaluations"] <= BUDGET for r in rs)
+    assert row["evaluations"] == sum(r["evaluations"] for r in rs)
+    assert row["reachable"] == any(r["fresh_ok"] for r in rs)
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    p = np.array(row["best_params"])
+    assert p.shape == (4, 3) and np.all(p >= lo) and np.all(p <= hi)
+    # the errors reported are those of the fresh check of the best set: they decide the label
+    err = np.array(row["best_errors"])
+    in_target = bool(np.all(np.abs(err[:, 0]) <= 1.5) and np.all(np.abs(err[:, 1]) <= 3.0))
+    assert in_target == row["reachable"]
+    if not row["reachable"]:  # the best of the restarts that all failed
+        assert row["best_score"] == min(r["best_score"] for r in rs)
+    # a rerun skips a labelled patient: the file is unchanged
+    before = out.read_text()
+    assert main(["--budget", str(BUDGET), "--out", str(out), "gen0_35"]) == 0
+    assert out.read_text() == before
+    assert load_labels(out) == {"gen0_35": row["reachable"]}
+
+
+def test_labels_are_deterministic_given_the_seed() -> None:
+    a = label("gen0_4", BUDGET, seed=1)
+    b = label("gen0_4", BUDGET, seed=1)
+    assert a == b
+
+
+def test_bad_arguments_and_rows_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="budget 3"):
+        label("gen0_4", 3)
+    with pytest.raises(ValueError, match="target 'x'"):
+        label("gen0_4", BUDGET, target="x")
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"patient": "gen0_1", "reachable": true}\n{"patient": "gen0_2"}\n')
+    with pytest.raises(ValueError, match=r"bad.jsonl:2: .*reachable"):
+        load_labels(bad)
