@@ -84,8 +84,8 @@ test-fast: $(STAMP) ## the suite without slow and browser tests
 docker-check: ## as root: build the Dockerfile on a local Debian base and run the image
 	$(PYTHON) .ci/docker_check.py --json test-artifacts/docker-check.json
 
-bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json and .md
-	$(PY) -m benchmarks
+bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json and .md (LABELS=FILE: reachable/unreachable apart)
+	$(PY) -m benchmarks $(if $(LABELS),--labels $(LABELS))
 
 clean: ## remove the virtual environment and caches
 	rm -rf $(VENV) $(OSL_VENV) .mypy_cache .ruff_cache .pytest_cache

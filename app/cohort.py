@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from app.cohort_labels import GROUPS, load_labels, split_summaries
 from app.pretrain import pretrain, train_phases
 from app.session.manager import SessionManager
 from plant.types import PHASES
@@ -458,6 +459,9 @@ class CohortConfig:
     validation_cycles: int = 20
     progress: bool = True
     spec_options: dict[str, Any] = field(default_factory=dict)
+    labels: str | None = None
+    """A reachability labels file (app.cohort_labels): the report splits reachable and
+    unreachable patients (report["by_reach"])."""
 
     def __post_init__(self) -> None:
         bad = [a for a in self.arms if a not in ARMS]
@@ -469,6 +473,8 @@ class CohortConfig:
             raise ValueError("features must be time or harmonic")
         if self.patients < 2:
             raise ValueError("a cohort needs at least 2 patients (leave-one-out)")
+        if self.labels is not None:
+            load_labels(Path(self.labels))  # a bad file fails before any trial runs
 
 
 @dataclass
@@ -605,6 +611,7 @@ class CohortRun:
             "refused_policies": refused,
             "trials": all_trials,
             "summary": {arm: summarise(ts, c.max_updates) for arm, ts in trials.items()},
+            **self._by_reach(trials),
             "table2": table2(trials),
             "fig4b": fig4b_summary(fig4b),
             "fig4b_trials": [_public(t) for t in fig4b],
@@ -615,6 +622,16 @@ class CohortRun:
                 60.0 * (sum(len(v) for v in trials.values()) + len(fig4b) + len(fig8)) / wall, 2
             ),
         }
+
+    def _by_reach(self, trials: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+        """{"by_reach": split summaries} with a labels file, else {}."""
+        c = self.cfg
+        if c.labels is None:
+            return {}
+        split = split_summaries(
+            trials, load_labels(Path(c.labels)), lambda ts: summarise(ts, c.max_updates)
+        )
+        return {"by_reach": split}
 
     def _fig4b(
         self, patients: list[dict[str, Any]], initials: list[dict[str, Any]],
@@ -767,20 +784,17 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         "## Summary",
         "",
-        "| arm | n | success | median updates | mean updates | phases needing policy "
-        "updates | success w/o policy updates | final RMS, deg (median) | final RMS z "
-        "(median) | final cycle outside +/- 1 SD (median) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        *SUMMARY_HEAD,
     ]
-    for a in arms:
-        s = report["summary"][a]
-        lines.append(f"| {a} | {s['n']} | {100 * s['success_rate']:.1f} % | "
-                     f"{s['median_updates']:g} | {s['mean_updates']:g} | "
-                     f"{s['phases_needing_policy_updates']:g} | "
-                     f"{s['success_without_policy_updates']} | "
-                     f"{_fmt(s.get('final_rms_deg_median'), '.2f')} | "
-                     f"{_fmt(s.get('final_rms_z_median'), '.3f')} | "
-                     f"{_fmt(s.get('final_out_of_band_frac_median'), '.1%')} |")  # fmt: skip
+    lines += [_summary_row(a, report["summary"][a]) for a in arms]
+    by = report.get("by_reach")
+    if by:
+        lines += ["", f"## By reachability (labels {cfg['labels']})", "",
+                  *SUMMARY_HEAD]  # fmt: skip
+        lines += [_summary_row(f"{a}, {g}", by["summary"][a][g]) for a in arms for g in GROUPS]
+        for g in GROUPS:
+            lines.append(f"- {g}: {', '.join(by['patients'][g]) or '-'}")
+        lines.append(f"- unlabelled (in neither row): {', '.join(by['unlabelled']) or '-'}")
     lines += ["", "## Table II (per block; phases 1-4 = STF, STE, SWF, SWE; * = no success)", ""]
     head = "| block | patient | " + " | ".join(f"{a} phases | {a} updates" for a in arms) + " |"
     lines += [head, "|" + "---|" * (2 + 2 * len(arms))]
@@ -810,6 +824,27 @@ def markdown(report: dict[str, Any]) -> str:
     if rej:
         lines += ["", "## Rejected draws", ""] + [f"- {v['name']}: {v['reason']}" for v in rej]
     return "\n".join(lines) + "\n"
+
+
+SUMMARY_HEAD = (
+    "| arm | n | success | median updates | mean updates | phases needing policy "
+    "updates | success w/o policy updates | final RMS, deg (median) | final RMS z "
+    "(median) | final cycle outside +/- 1 SD (median) |",
+    "|---|---|---|---|---|---|---|---|---|---|",
+)
+
+
+def _summary_row(label: str, s: dict[str, Any]) -> str:
+    """One row of the summary table (a group without trials shows dashes)."""
+    if not s["n"]:
+        return f"| {label} | 0 |" + " - |" * 8
+    return (f"| {label} | {s['n']} | {100 * s['success_rate']:.1f} % | "
+            f"{s['median_updates']:g} | {s['mean_updates']:g} | "
+            f"{s['phases_needing_policy_updates']:g} | "
+            f"{s['success_without_policy_updates']} | "
+            f"{_fmt(s.get('final_rms_deg_median'), '.2f')} | "
+            f"{_fmt(s.get('final_rms_z_median'), '.3f')} | "
+            f"{_fmt(s.get('final_out_of_band_frac_median'), '.1%')} |")  # fmt: skip
 
 
 def _fmt(v: float | None, spec: str) -> str:
@@ -899,6 +934,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--fig8", type=int, default=0, help="patients for the Fig. 8 protocol")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
+        "--labels",
+        type=Path,
+        default=None,
+        help="reachability labels (python -m benchmarks.reach_labels): report reachable and "
+        "unreachable patients apart",
+    )
+    p.add_argument(
         "--spec",
         action="append",
         default=[],
@@ -924,6 +966,7 @@ def config_from_args(args: argparse.Namespace) -> CohortConfig:
         fig4b=args.fig4b,
         fig8=args.fig8,
         progress=not args.quiet,
+        labels=None if args.labels is None else str(args.labels),
         spec_options={k: _spec_value(v) for k, v in (kv.split("=", 1) for kv in args.spec)},
     )
 
@@ -951,6 +994,12 @@ def main(args: argparse.Namespace) -> int:
               f"RMS {_fmt(s.get('final_rms_deg_median'), '.2f')} deg, RMS z "
               f"{_fmt(s.get('final_rms_z_median'), '.3f')}, outside the band "
               f"{_fmt(s.get('final_out_of_band_frac_median'), '.1%')} (medians)")  # fmt: skip
+    by = report.get("by_reach", {}).get("summary", {})
+    for arm, groups in by.items():
+        for g, s in groups.items():
+            if s["n"]:
+                print(f"{arm:>7}, {g}: success {100 * s['success_rate']:.1f} % of {s['n']}, "
+                      f"median {s['median_updates']:g} updates")  # fmt: skip
     if args.json:
         print(f"wrote {args.json} (+ .md, .png)")
     return 0

@@ -5,6 +5,9 @@ own, so that each section's peak memory (`_max_rss_mib`, the section process's r
 wall time (`_wall_s`) are its own and not those of a shared process. `python -m benchmarks
 tuner sim` runs only the sections whose names contain one of the words and keeps the other
 sections' figures from the previous run. Paths in the figures are relative to the repository.
+`--labels FILE` (`make bench LABELS=FILE`) hands a reachability labels file (`python -m
+benchmarks.reach_labels`) to the sections, in the environment variable LABELS_ENV: the cohort
+sections then report reachable and unreachable patients apart.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import time
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
+LABELS_ENV = "KNEETUNE_BENCH_LABELS"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -72,6 +76,14 @@ def write_markdown(doc: dict[str, object]) -> None:
 
 
 def main(argv: list[str]) -> int:
+    if "--labels" in argv:
+        i = argv.index("--labels")
+        if i + 1 >= len(argv) or not Path(argv[i + 1]).is_file():
+            print("benchmarks: --labels needs an existing labels file (python -m "
+                  "benchmarks.reach_labels writes one)")  # fmt: skip
+            return 2
+        os.environ[LABELS_ENV] = str(Path(argv[i + 1]).resolve())
+        argv = argv[:i] + argv[i + 2 :]
     RESULTS.mkdir(exist_ok=True)
     out_json = RESULTS / "latest.json"
     figures: dict[str, object] = {}

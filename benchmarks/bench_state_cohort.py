@@ -16,6 +16,8 @@ state kind (prefix time_ or harmonic_):
   final_peaks_in_target: trials whose final peaks are all in the time state's target set
   (|peak error| <= 1.5 deg, |timing error| <= 3 %): each state measured by the other's rule;
 - success_rms_deg_median: median final RMS (deg) of the successful trials.
+- with a labels file (`--labels FILE`): {time|harmonic}_random_{reachable|unreachable}_*
+  (benchmarks.bench_cohort.reach_figures).
 
 The 48-patient protocol of the cohort issue (seed 0, arms random and loo) takes about 10
 minutes per state kind and is run by hand (docs/harmonic.md gives the command).
@@ -23,6 +25,7 @@ minutes per state kind and is run by hand (docs/harmonic.md gives the command).
 
 from __future__ import annotations
 
+import os
 import statistics
 import tempfile
 from pathlib import Path
@@ -55,13 +58,16 @@ def cross_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
 
 def run() -> dict[str, object]:
     from app.cohort import CohortConfig, run_cohort
+    from benchmarks.__main__ import LABELS_ENV
+    from benchmarks.bench_cohort import reach_figures
 
     out: dict[str, object] = {"patients": PATIENTS, "seed": SEED}
     with tempfile.TemporaryDirectory() as tmp:
         for features in ("time", "harmonic"):
             cfg = CohortConfig(patients=PATIENTS, seed=SEED, arms=("random",),
                                initial_impedance="random", workers=WORKERS,
-                               features=features, progress=False)  # fmt: skip
+                               features=features, progress=False,
+                               labels=os.environ.get(LABELS_ENV))  # fmt: skip
             rep = run_cohort(cfg, Path(tmp) / f"{features}.json")
             s = rep["summary"]["random"]
             keys = ("success_rate", "median_updates", "mean_updates", "safety_resets_mean",
@@ -72,6 +78,7 @@ def run() -> dict[str, object]:
             for k, v in cross_check(rep["trials"]).items():
                 out[f"{features}_{k}"] = v
             out[f"{features}_n"] = s["n"]
+            out.update(reach_figures(rep, f"{features}_"))
             out[f"{features}_wall_s"] = rep["wall_s"]
     return out
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from app.cohort_labels import load_labels
 from benchmarks.harmonic_reachable import (
     CYCLES,
     PLANT_SEED,
@@ -146,19 +147,6 @@ def label(
         row["at_bounds"] = at_bounds(params)
     row["restarts"] = restarts
     return row
-
-
-def load_labels(path: Path) -> dict[str, bool]:
-    """{patient: reachable} of a labels file (the last row of a patient wins)."""
-    out: dict[str, bool] = {}
-    for n, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        row = json.loads(line)
-        if "patient" not in row or not isinstance(row.get("reachable"), bool):
-            raise ValueError(f"{path}:{n}: a label row needs patient and reachable (true/false)")
-        out[str(row["patient"])] = row["reachable"]
-    return out
 
 
 def _patients(names: Sequence[str], cohort: Path | None) -> list[str]:

@@ -11,6 +11,7 @@ from typing import Any
 import pytest
 
 from app.cohort import CohortConfig, markdown, run_cohort, summarise
+from app.cohort_labels import LabelsError, split_summaries
 from server.cli import build_parser
 
 
@@ -27,8 +28,13 @@ def _strip(rep: dict[str, Any]) -> dict[str, Any]:
 
 
 @pytest.fixture(scope="module")
-def serial(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return run_cohort(_cfg(workers=1), tmp_path_factory.mktemp("c1") / "r.json")
+def serial_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("c1") / "r.json"
+
+
+@pytest.fixture(scope="module")
+def serial(serial_path: Path) -> dict[str, Any]:
+    return run_cohort(_cfg(workers=1), serial_path)
 
 
 @pytest.mark.slow
@@ -124,3 +130,56 @@ def test_a_trial_whose_policy_changed_is_not_taken_from_the_checkpoint() -> None
     assert _key(a) == _key(json.loads(json.dumps(a))) and _key(a) != _key(b)
     assert _key(task) == json.dumps(task, sort_keys=True)  # no policy: the key as before
     assert "policy_sha256" in json.loads(_key(a)) and "H" not in _key(a)
+
+
+@pytest.mark.slow
+def test_labels_split_reachable_and_unreachable_patients(
+    serial: dict[str, Any], serial_path: Path, tmp_path: Path
+) -> None:
+    a, b = (p["name"] for p in serial["cohort"]["patients"])
+    labels = tmp_path / "labels.jsonl"
+    labels.write_text(
+        json.dumps({"patient": a, "reachable": True, "evaluations": 40}) + "\n"
+        + json.dumps({"patient": b, "reachable": True}) + "\n"
+        + json.dumps({"patient": b, "reachable": False}) + "\n"  # a later row wins
+        + json.dumps({"patient": "gen9_9", "reachable": True}) + "\n"  # not in the cohort
+    )  # fmt: skip
+    path = tmp_path / "l.json"  # the same trials, resumed from the serial run's checkpoint
+    ckpt = serial_path.with_name(serial_path.name + ".partial.jsonl")
+    path.with_name(path.name + ".partial.jsonl").write_text(ckpt.read_text())
+    rep = run_cohort(_cfg(labels=str(labels)), path)
+    assert rep["summary"] == serial["summary"]  # labels change no trial
+    by = rep["by_reach"]
+    assert by["patients"] == {"reachable": [a], "unreachable": [b]} and by["unlabelled"] == []
+    for arm in ("random", "loo"):
+        for group, name in (("reachable", a), ("unreachable", b)):
+            (t,) = [t for t in serial["trials"] if t["arm"] == arm and t["patient"] == name]
+            s = by["summary"][arm][group]
+            assert s["n"] == 1 and s["success_rate"] == float(t["success"])
+            assert s["median_updates"] == (t["updates"] if t["success"] else 16)
+    md = markdown(rep)
+    assert f"By reachability (labels {labels})" in md
+    assert "| loo, unreachable | 1 |" in md and f"- reachable: {a}" in md
+    args = build_parser().parse_args(["cohort", "--labels", str(labels)])
+    from app.cohort import config_from_args
+
+    assert config_from_args(args).labels == str(labels)
+
+
+def test_unlabelled_patients_are_in_neither_group_and_bad_labels_are_refused(
+    tmp_path: Path,
+) -> None:
+    row = {"success": True, "updates": 20, "phases_policy_updated": [], "policy_updates": 0,
+           "safety_resets": 0, "final_profile": None}  # fmt: skip
+    trials = {"random": [row | {"patient": "p1"}, row | {"patient": "p2", "success": False}]}
+    split = split_summaries(trials, {"p2": False}, lambda ts: summarise(ts, 135))
+    assert split["patients"] == {"reachable": [], "unreachable": ["p2"]}
+    assert split["unlabelled"] == ["p1"]
+    assert split["summary"]["random"]["reachable"]["n"] == 0
+    assert split["summary"]["random"]["unreachable"]["median_updates"] == 135
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"patient": "p1", "reachable": true}\n{"patient": "p2", "reachable": 1}\n')
+    with pytest.raises(LabelsError, match=r"bad.jsonl:2: .*reachable \(true/false\)"):
+        CohortConfig(labels=str(bad))
+    with pytest.raises(LabelsError, match="give an existing labels file"):
+        CohortConfig(labels=str(tmp_path / "missing.jsonl"))

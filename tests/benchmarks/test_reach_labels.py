@@ -60,3 +60,21 @@ def test_bad_arguments_and_rows_are_refused(tmp_path: Path) -> None:
     bad.write_text('{"patient": "gen0_1", "reachable": true}\n{"patient": "gen0_2"}\n')
     with pytest.raises(ValueError, match=r"bad.jsonl:2: .*reachable"):
         load_labels(bad)
+
+
+def test_bench_figures_split_by_the_labels_and_refuse_a_missing_file(tmp_path: Path) -> None:
+    from app.cohort import summarise
+    from app.cohort_labels import split_summaries
+    from benchmarks.__main__ import main as bench_main
+    from benchmarks.bench_cohort import reach_figures
+
+    row = {"updates": 30, "phases_policy_updated": [], "policy_updates": 0, "safety_resets": 0}
+    trials = {"random": [row | {"patient": "a", "success": True},
+                         row | {"patient": "b", "success": False}]}  # fmt: skip
+    by = split_summaries(trials, {"a": True, "b": False}, lambda ts: summarise(ts, 135))
+    figs = reach_figures({"by_reach": by, "config": {"labels": "l.jsonl"}}, "table2_")
+    assert figs["table2_random_reachable_success_rate"] == 1.0
+    assert figs["table2_random_unreachable_median_updates"] == 135.0
+    assert figs["table2_random_unreachable_n"] == 1 and figs["reach_unlabelled"] == 0
+    assert reach_figures({"config": {"labels": None}}, "table2_") == {}
+    assert bench_main(["--labels", str(tmp_path / "none.jsonl"), "tuner"]) == 2
