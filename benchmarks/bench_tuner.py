@@ -3,12 +3,16 @@
 Problem: the discounted linear-quadratic system of tests/tuner/lq.py (n = 2, m = 3, the
 paper's costs, discount 0.9). Offline: 135 off-policy samples (uniform behaviour policy),
 trained to ||r_i - r_(i-1)|| <= 1e-4 with every evaluation certified to a relative natural
-residual <= 1e-8 (eval_tol). Online: batches of 15 on-policy samples (exploration std 0.3,
+residual <= 1e-8 (eval_tol), over H >= blkdiag(Rs, Ra) (the product's floor); timed against
+lean_offline, the same iteration in lean numpy, in the same run (ratio_to_lean_median,
+goal <= 3), which must give the same H (lean_max_rel_diff_H).
+Online: batches of 15 on-policy samples (exploration std 0.3,
 process noise std 0.05), timing the observe() call that evaluates and improves.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -58,12 +62,122 @@ def _off_policy(n: int, seed: int, noise: float) -> Transitions:
     return Transitions(x, u, _cost(x, u), xn)
 
 
+OFFLINE_CONFIG = PICEConfig(offline_tol=1e-4, eval_tol=1e-8, q_floor=stage_floor())
+"""The product's offline settings (app.pretrain: the stage cost's floor) at eval_tol 1e-8."""
+
+
+def lean_offline(data: Transitions, cfg: PICEConfig) -> tuple[np.ndarray, int]:
+    """The same iteration as tuner.pice.policy_iteration (Newton solver, the floor, the
+    constant feature, the trust ball, the exact greedy policy), written as lean numpy: one
+    LSTD system per evaluation, a semismooth Newton run on the natural map from the previous
+    Q (the first from the least-squares solution) with step halving, and the greedy gain
+    (tuner.boxqp only for the states whose unconstrained action leaves the box). No solver
+    portfolio, no certificate object. Returns (H, evaluations): the reference of the
+    "offline vs lean" figures."""
+    from tuner.boxqp import BoxQPPolicy
+
+    k, n, nx = cfg.k, cfg.n_state, len(data)
+    iu, ju = np.triu_indices(k)
+    w = np.where(iu == ju, 1.0, np.sqrt(2.0))
+    nb = iu.shape[0]
+    use_c = cfg.uses_constant(nx)
+    d = nb + int(use_c)
+    sm = np.zeros((k * k, nb))  # vec(smat(r)) = sm @ r; svec(X) = sv @ vec(X)
+    sm[iu * k + ju, np.arange(nb)] = sm[ju * k + iu, np.arange(nb)] = 1.0 / w
+    sv = np.zeros((nb, k * k))
+    sv[np.arange(nb), iu * k + ju] = w
+
+    def feats(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        z = np.hstack([x, u])
+        phi = z[:, iu] * z[:, ju] * w
+        return np.hstack([phi, np.ones((nx, 1))]) if use_c else phi
+
+    def smat(r: np.ndarray) -> np.ndarray:
+        return (sm @ r[:nb]).reshape(k, k)
+
+    def proj(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        lam, q = np.linalg.eigh(smat(y))
+        p = np.zeros(d)
+        p[:nb] = sv @ ((q * np.maximum(lam, 0.0)) @ q.T).ravel()
+        if use_c:
+            p[nb] = max(y[nb], 0.0)
+        nrm = math.sqrt(p @ p)
+        return (p * (cfg.ball_radius / nrm) if nrm > cfg.ball_radius else p), lam, q, nrm
+
+    def jac(y: np.ndarray, p: np.ndarray, lam: np.ndarray, q: np.ndarray, nrm: float) -> np.ndarray:
+        lp = np.maximum(lam, 0.0)
+        dl = lam[:, None] - lam[None, :]
+        same = np.abs(dl) <= 1e-12 * max(1.0, float(np.abs(lam).max()))
+        om = np.where(same, (lam[:, None] + lam[None, :] > 0.0) * 1.0,
+                      (lp[:, None] - lp[None, :]) / np.where(same, 1.0, dl))  # fmt: skip
+        qq = np.kron(q, q)  # vec(Q X Q') = kron(Q, Q) vec(X)
+        jm = np.zeros((d, d))
+        jm[:nb, :nb] = sv @ qq @ (om.ravel()[:, None] * (qq.T @ sm))
+        if use_c:
+            jm[nb, nb] = float(y[nb] > 0.0)
+        if nrm > cfg.ball_radius:
+            ph = p / cfg.ball_radius
+            jm = (cfg.ball_radius / nrm) * (jm - np.outer(ph, ph @ jm))
+        return jm
+
+    floor = np.zeros(d)
+    floor[:nb][iu == ju] = cfg.q_floor or 0.0
+    phi = feats(data.x, data.u)
+    b0 = phi.T @ data.g / nx
+    h = np.zeros((k, k))
+    r_prev: np.ndarray | None = None
+    eye = np.eye(d)
+    for it in range(1, cfg.max_policy_iterations + 1):
+        if r_prev is None:
+            un = np.zeros((nx, cfg.n_action))
+        else:
+            un = -np.linalg.solve(h[n:, n:], h[n:, :n] @ data.x_next.T).T
+            out = np.abs(un).max(axis=1) > 1.0
+            if out.any():
+                un[out] = BoxQPPolicy(h, n)(data.x_next[out])
+        a = phi.T @ (phi - cfg.discount * feats(data.x_next, un)) / nx
+        b = b0 - a @ floor
+        r = np.linalg.lstsq(a, b, rcond=None)[0] if r_prev is None else r_prev - floor
+        gam = 1.0 / float(np.linalg.norm(a))
+        m_gam = eye - gam * a
+        scale = cfg.eval_tol * max(float(np.linalg.norm(b)), 1e-300) / max(1.0, 1.0 / gam)
+        r = proj(r)[0]
+        y = m_gam @ r + gam * b
+        p, lam, q, nrm = proj(y)
+        f = r - p
+        bn = max(math.sqrt(b @ b), 1e-300)
+        fn = math.sqrt(f @ f)
+        for _ in range(60):
+            if fn <= scale * max(1.0, math.sqrt(r @ r) / bn):
+                break
+            step = np.linalg.solve(eye - jac(y, p, lam, q, nrm) @ m_gam, -f)
+            t = 1.0
+            for _ in range(20):
+                rn = r + t * step
+                yn = m_gam @ rn + gam * b
+                pn, lamn, qn, nrmn = proj(yn)
+                fnew = rn - pn
+                fnn = math.sqrt(fnew @ fnew)
+                if fnn < fn or t < 1e-5:
+                    break
+                t *= 0.5
+            r, y, p, lam, q, nrm, f, fn = rn, yn, pn, lamn, qn, nrmn, fnew, fnn
+        r_full = proj(r)[0] + floor
+        h = smat(r_full)
+        if r_prev is not None and float(np.linalg.norm(r_full - r_prev)) <= cfg.offline_tol:
+            return h, it
+        r_prev = r_full
+    return h, cfg.max_policy_iterations
+
+
 def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, object]:
     """Per data set: the best of `repeats` timed runs (filters load spikes of a shared
-    machine); the figures are the median and p90 over data sets."""
-    cfg = PICEConfig(offline_tol=1e-4, eval_tol=1e-8)
-    times, iters, certified, worst, converged = [], [], 0, 0.0, 0
+    machine) of train_offline and of lean_offline, interleaved; the figures are the median
+    and p90 over data sets, and the median of the per-set ratios."""
+    cfg = OFFLINE_CONFIG
+    times, lean_times, iters, certified, worst, converged = [], [], [], 0, 0.0, 0
     total_evals = 0
+    diff = 0.0
     for seed in range(n_sets):
         data = _off_policy(135, seed, noise)
         res = train_offline(data, cfg)  # warm-up and checks
@@ -72,16 +186,25 @@ def _offline(noise: float, n_sets: int = 20, repeats: int = 5) -> dict[str, obje
         worst = max(worst, max(e.rel_residual for e in res.evaluations))
         converged += int(res.converged)
         iters.append(res.iterations)
-        best = np.inf
+        h_lean, _ = lean_offline(data, cfg)
+        diff = max(diff, float(np.abs(h_lean - res.H).max() / np.abs(res.H).max()))
+        best, best_lean = np.inf, np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
             train_offline(data, cfg)
-            best = min(best, time.perf_counter() - t0)
+            t1 = time.perf_counter()
+            lean_offline(data, cfg)
+            t2 = time.perf_counter()
+            best, best_lean = min(best, t1 - t0), min(best_lean, t2 - t1)
         times.append(best)
-    ms = np.array(times) * 1e3
+        lean_times.append(best_lean)
+    ms, lean_ms = np.array(times) * 1e3, np.array(lean_times) * 1e3
     return {
         "median_ms": round(float(np.median(ms)), 3),
         "p90_ms": round(float(np.percentile(ms, 90)), 3),
+        "lean_median_ms": round(float(np.median(lean_ms)), 3),
+        "ratio_to_lean_median": round(float(np.median(ms / lean_ms)), 2),
+        "lean_max_rel_diff_H": float(f"{diff:.3g}"),
         "evaluations_certified": f"{certified}/{total_evals}",
         "max_rel_natural_residual": float(f"{worst:.3g}"),
         "converged_sets": f"{converged}/{n_sets}",
@@ -207,6 +330,7 @@ def _accuracy() -> dict[str, object]:
     ev = evaluate(data, lambda x: np.clip(-np.atleast_2d(x) @ k0.T, -1, 1), cfg)
     exact = _q_of_gain(k0)
     res = train_offline(data, cfg)
+    floored = train_offline(data, PICEConfig(q_floor=stage_floor()))
     k = np.linalg.solve(res.H[2:, 2:], res.H[2:, :2])
     return {
         "lq_eval_rel_err_H_vs_lyapunov": float(
@@ -217,6 +341,9 @@ def _accuracy() -> dict[str, object]:
         ),
         "lq_offline_gain_err_B(K-K*)": float(f"{np.abs(B @ (k - k_opt)).max():.3g}"),
         "lq_offline_evaluations": res.iterations,
+        "lq_offline_floor_rel_err_H_vs_riccati": float(
+            f"{np.abs(floored.H - h_opt).max() / np.abs(h_opt).max():.3g}"
+        ),
     }
 
 

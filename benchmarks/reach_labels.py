@@ -64,8 +64,8 @@ def _cma_search(f: Evaluator, v0: np.ndarray, budget: int, seed: int) -> tuple[f
     opts = {"bounds": [0.0, 1.0], "popsize": POPSIZE, "maxfevals": budget, "seed": seed,
             "ftarget": 0.0, "verbose": -9, "tolfun": 1e-6}  # fmt: skip
     es = cma.CMAEvolutionStrategy(np.clip(v0, 0.0, 1.0), SIGMA0, opts)
-    best, best_v = f(v0), np.asarray(v0, dtype=np.float64)
     n0 = f.n
+    best, best_v = f(v0), np.asarray(v0, dtype=np.float64)
     while best > 0.0 and not es.stop() and f.n - n0 + POPSIZE <= budget:
         xs = es.ask()
         ys = [f(np.asarray(x)) for x in xs]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -229,7 +230,7 @@ def evaluate(
         a = a + mu * np.eye(a.shape[0])
         b = b + mu * r0
     if config.q_floor and kind != "lstsq":  # solve over L + E: r = floor + r', r' in E
-        floor = r_of(np.diag(np.asarray(config.q_floor, dtype=np.float64)), 0.0, use_c)
+        floor = _floor_r(config.q_floor, use_c)
         b = b - a @ floor
         r0 = None if r0 is None else r0 - floor
         ev = _solve(a, b, config, kind, use_c, r0, max_steps)
@@ -237,6 +238,15 @@ def evaluate(
         h, c = split_r(r, config.k, use_c)
         return replace(ev, r=r, H=h, constant=c, floor=floor)
     return _solve(a, b, config, kind, use_c, r0, max_steps)
+
+
+@lru_cache(maxsize=32)
+def _floor_r(q_floor: tuple[float, ...], use_c: bool) -> FloatArray:
+    """The basis vector of the floor diag(q_floor) (read-only; once per floor and layout, not
+    once per evaluation)."""
+    r = r_of(np.diag(np.asarray(q_floor, dtype=np.float64)), 0.0, use_c)
+    r.setflags(write=False)
+    return r
 
 
 def _solve(
