@@ -1,7 +1,7 @@
 """Cohort benchmark (issue 10): the paper's protocols on a validated virtual cohort.
 
-Run alone with `python -m benchmarks bench_cohort` (about 15 min on 2 cores; it is a bench,
-not a test). Figures:
+Run alone with `python -m benchmarks bench_cohort` (about 30 min on 2 cores with the
+harmonic run; it is a bench, not a test). Figures:
 
 - table2_*: 48 generated patients (population seed 0), one block each with a random
   feasible initial impedance; arms random (random initial policy) and loo (pre-trained
