@@ -629,7 +629,7 @@ class CohortRun:
         if c.labels is None:
             return {}
         split = split_summaries(
-            trials, load_labels(Path(c.labels)), lambda ts: summarise(ts, c.max_updates)
+            trials, load_labels(Path(c.labels), c.features), lambda ts: summarise(ts, c.max_updates)
         )
         return {"by_reach": split}
 

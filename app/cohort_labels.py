@@ -1,10 +1,13 @@
 """Reachability labels in cohort reports: reachable and unreachable patients apart.
 
-A labels file is JSON lines, one row per patient with at least "patient" (a sim patient name)
-and "reachable" (true when a global search found a set in the target set: `python -m
-benchmarks.reach_labels`, docs/tuning.md "Reachability labels"). `python -m app cohort
---labels FILE` then reports each arm's summary over the reachable patients, over the
-unreachable ones, and names the patients the file does not label (counted in neither).
+A labels file is JSON lines, one row per patient and target with at least "patient" (a sim
+patient name) and "reachable" (true when a global search found a set in the target set:
+`python -m benchmarks.reach_labels`, docs/tuning.md "Reachability labels"), and "target":
+"time" (the sessions' peak and timing target set; the default when absent) or "harmonic"
+(the whole-cycle band, RMS z <= 1). `python -m app cohort --labels FILE` then reports each
+arm's summary over the reachable patients, over the unreachable ones, and names the patients
+the file does not label (counted in neither), by the labels of the run's own state kind:
+the harmonic state's success rule is the band, so its split uses the harmonic rows.
 """
 
 from __future__ import annotations
@@ -21,8 +24,9 @@ class LabelsError(ValueError):
     """A labels file that cannot be read; the message names the line and the fix."""
 
 
-def load_labels(path: Path) -> dict[str, bool]:
-    """{patient: reachable} of a labels file (a later row of the same patient wins)."""
+def load_labels(path: Path, target: str | None = None) -> dict[str, bool]:
+    """{patient: reachable} of a labels file (a later row of the same patient wins); with
+    target, only the rows of that target ("time" for a row without one)."""
     out: dict[str, bool] = {}
     try:
         text = path.read_text()
@@ -39,7 +43,8 @@ def load_labels(path: Path) -> dict[str, bool]:
             raise LabelsError(f"{path}:{n}: a label row needs patient and reachable (true/false)")
         if not isinstance(row.get("patient"), str):
             raise LabelsError(f"{path}:{n}: a label row needs patient and reachable (true/false)")
-        out[row["patient"]] = row["reachable"]
+        if target is None or row.get("target", "time") == target:
+            out[row["patient"]] = row["reachable"]
     return out
 
 

@@ -4,7 +4,8 @@
 [--target time|harmonic] [NAME ...]` labels each patient (any sim.patients.get_patient name;
 --cohort adds the patients of a `python -m app cohort` JSON report) and appends one JSON line
 per patient to FILE (default benchmarks/results/reach_labels.jsonl); a patient already in
-FILE is skipped, so an interrupted run resumes.
+FILE for the same target is skipped, so an interrupted run resumes (one file may hold both
+targets' rows).
 
 The search is CMA-ES (the `cma` package) on the score, the evaluation and the fresh check of
 benchmarks.harmonic_reachable, unchanged: the 12 parameters as fractions [0, 1] of their
@@ -170,7 +171,7 @@ def main(argv: list[str]) -> int:
     names = _patients(a.names, a.cohort)
     if not names:
         p.error("name at least one patient, or give --cohort REPORT")
-    done = load_labels(a.out) if a.out.exists() else {}
+    done = load_labels(a.out, a.target) if a.out.exists() else {}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     for name in names:
         if name in done:

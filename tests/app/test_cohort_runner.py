@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from app.cohort import CohortConfig, markdown, run_cohort, summarise
-from app.cohort_labels import LabelsError, split_summaries
+from app.cohort_labels import LabelsError, load_labels, split_summaries
 from server.cli import build_parser
 
 
@@ -177,6 +177,14 @@ def test_unlabelled_patients_are_in_neither_group_and_bad_labels_are_refused(
     assert split["unlabelled"] == ["p1"]
     assert split["summary"]["random"]["reachable"]["n"] == 0
     assert split["summary"]["random"]["unreachable"]["median_updates"] == 135
+    both = tmp_path / "both.jsonl"  # one file, both targets: each state reads its own rows
+    both.write_text(
+        '{"patient": "p1", "reachable": false}\n'
+        '{"patient": "p1", "reachable": true, "target": "harmonic"}\n'
+        '{"patient": "p2", "reachable": true, "target": "time"}\n'
+    )  # fmt: skip
+    assert load_labels(both, "time") == {"p1": False, "p2": True}
+    assert load_labels(both, "harmonic") == {"p1": True}
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"patient": "p1", "reachable": true}\n{"patient": "p2", "reachable": 1}\n')
     with pytest.raises(LabelsError, match=r"bad.jsonl:2: .*reachable \(true/false\)"):
