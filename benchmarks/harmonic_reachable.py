@@ -131,18 +131,24 @@ def time_score(cs: Sequence[Any]) -> float:
     return float(np.sum(pe**2 + te**2))
 
 
-def fresh_errors(patient: str, params: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """time_errors of the set params (4, 3) walked again afresh: a new plant (seed
-    PLANT_SEED + 1), 1 + 2 CYCLES cycles, the first discarded."""
+def fresh_cycles(patient: str, params: np.ndarray) -> list[Any] | None:
+    """The usable cycles of the set params (4, 3) walked again afresh: a new plant (seed
+    PLANT_SEED + 1), 1 + 2 CYCLES cycles, the first discarded; None after a fall."""
     from plant.types import ImpedanceParams, PlantFaultError
     from sim.plant import SimPlant
 
     plant = SimPlant(patient, seed=PLANT_SEED + 1)
     plant.apply(ImpedanceParams.from_array(params))
     try:
-        return time_errors([c for c in plant.walk(1 + 2 * CYCLES)[1:] if c.ok])
+        return [c for c in plant.walk(1 + 2 * CYCLES)[1:] if c.ok]
     except PlantFaultError:
         return None
+
+
+def fresh_errors(patient: str, params: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """time_errors of the fresh walk of params (fresh_cycles)."""
+    cs = fresh_cycles(patient, params)
+    return None if cs is None else time_errors(cs)
 
 
 def in_target(e: tuple[np.ndarray, np.ndarray]) -> bool:

@@ -8,16 +8,18 @@ FILE for the same target is skipped, so an interrupted run resumes (one file may
 targets' rows).
 
 The search is CMA-ES (the `cma` package) on the score, the evaluation and the fresh check of
-benchmarks.harmonic_reachable, unchanged: the 12 parameters as fractions [0, 1] of their
-ranges, each evaluation walks 1 + CYCLES cycles on one continuous sim plant. Restarts: one
+benchmarks.harmonic_reachable (the functions its Powell search uses): the 12 parameters as
+fractions [0, 1] of their ranges, each evaluation walks 1 + CYCLES cycles on one continuous
+sim plant. Restarts: one
 from START_PARAMS, then two from random walkable sets (app.cohort.random_feasible_impedance,
 seeded by --seed and the restart); popsize POPSIZE, sigma0 SIGMA0, at most --budget
 evaluations per restart. A restart stops at score 0 (every phase inside the margin); its best
 set is then walked afresh (a new plant seed, 2 CYCLES cycles) and the patient is labelled
 reachable when every phase is in the target set there (time: |peak| <= 1.5 deg,
-|timing| <= 3 %; harmonic: RMS z <= 1); the remaining restarts are skipped. Unreachable means
-no restart's best set passed: an upper bound on what is out of reach, since the search is
-finite. Deterministic given --seed.
+|timing| <= 3 %; harmonic: RMS z <= 1, its score 0 below HARMONIC_MARGIN); the remaining
+restarts are skipped. Unreachable means no restart's best set passed: the count of
+unreachable patients is an upper bound, since the search is finite. Deterministic given
+--seed.
 
 Row fields: patient, target, reachable, best_score, evaluations (all restarts), budget, seed,
 best_params (4 x 3, the phases' K Nm/deg, theta_e deg, C Nm s/deg) and, for the time target,
@@ -38,11 +40,10 @@ import numpy as np
 
 from app.cohort_labels import load_labels
 from benchmarks.harmonic_reachable import (
-    CYCLES,
-    PLANT_SEED,
     Evaluator,
     at_bounds,
     errors_row,
+    fresh_cycles,
     fresh_errors,
     in_target,
     rms_z_score,
@@ -56,6 +57,14 @@ SIGMA0 = 0.2
 BUDGET = 900
 """Default evaluations per restart (three restarts: at most 2,700 per patient)."""
 RANDOM_RESTARTS = 2
+HARMONIC_MARGIN = 0.9
+"""RMS z below which the harmonic score is 0: inside the band (RMS z <= 1) with a margin for
+the stride-to-stride noise of a 4-cycle evaluation (as harmonic_reachable.TIME_MARGIN)."""
+
+
+def harmonic_score(cs: Sequence[Any]) -> float:
+    """The band's score: RMS z of the mean profile above HARMONIC_MARGIN (0 inside it)."""
+    return max(rms_z_score(cs) - HARMONIC_MARGIN, 0.0)
 
 
 def _cma_search(f: Evaluator, v0: np.ndarray, budget: int, seed: int) -> tuple[float, np.ndarray]:
@@ -75,19 +84,6 @@ def _cma_search(f: Evaluator, v0: np.ndarray, budget: int, seed: int) -> tuple[f
         if ys[i] < best:
             best, best_v = float(ys[i]), np.asarray(xs[i], dtype=np.float64)
     return best, best_v
-
-
-def _fresh_rms_z(patient: str, params: np.ndarray) -> float | None:
-    from plant.types import ImpedanceParams, PlantFaultError
-    from sim.plant import SimPlant
-
-    plant = SimPlant(patient, seed=PLANT_SEED + 1)
-    plant.apply(ImpedanceParams.from_array(params))
-    try:
-        cs = [c for c in plant.walk(1 + 2 * CYCLES)[1:] if c.ok]
-    except PlantFaultError:
-        return None
-    return rms_z_score(cs) if cs else None
 
 
 def _starts(patient: str, f: Evaluator, seed: int) -> list[tuple[str, Callable[[], np.ndarray]]]:
@@ -112,10 +108,11 @@ def label(
     """The reachability label of one patient (see the module docstring)."""
     if target not in ("time", "harmonic"):
         raise ValueError(f"target {target!r}: use time or harmonic")
-    if budget < POPSIZE:
-        raise ValueError(f"budget {budget}: use at least the population size {POPSIZE}")
-    score = time_score if target == "time" else (lambda cs: max(rms_z_score(cs) - 1.0, 0.0))
-    f = Evaluator(patient, score)
+    if budget < POPSIZE + 1:
+        raise ValueError(
+            f"budget {budget}: use at least {POPSIZE + 1} (the start set and one generation)"
+        )
+    f = Evaluator(patient, time_score if target == "time" else harmonic_score)
     best: tuple[float, np.ndarray] = (np.inf, f.v_start)
     restarts: list[dict[str, Any]] = []
     reached = False
@@ -127,8 +124,8 @@ def label(
             e = fresh_errors(patient, params)
             ok = e is not None and in_target(e)
         else:
-            z = _fresh_rms_z(patient, params)
-            ok = z is not None and z <= 1.0
+            cs = fresh_cycles(patient, params)
+            ok = bool(cs) and rms_z_score(cs or []) <= 1.0
         restarts.append({"start": name, "best_score": round(s, 4), "evaluations": f.n - n0,
                          "fresh_ok": ok})  # fmt: skip
         if ok or s < best[0]:

@@ -51,6 +51,13 @@ def test_labels_are_deterministic_given_the_seed() -> None:
     assert a == b
 
 
+def test_the_harmonic_target_is_labelled_by_the_band() -> None:
+    row = label("gen0_4", BUDGET, target="harmonic")
+    assert row["target"] == "harmonic" and "best_errors" not in row
+    assert row["reachable"] == any(r["fresh_ok"] for r in row["restarts"])
+    assert all(1 <= r["evaluations"] <= BUDGET for r in row["restarts"])
+
+
 def test_bad_arguments_and_rows_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="budget 3"):
         label("gen0_4", 3)
