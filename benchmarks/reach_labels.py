@@ -21,10 +21,12 @@ restarts are skipped. Unreachable means no restart's best set passed: the count 
 unreachable patients is an upper bound, since the search is finite. Deterministic given
 --seed.
 
-Row fields: patient, target, reachable, best_score, evaluations (all restarts), budget, seed,
-best_params (4 x 3, the phases' K Nm/deg, theta_e deg, C Nm s/deg) and, for the time target,
-best_errors (per phase [peak error deg, timing error %] on the fresh walk) and at_bounds; and
-restarts (per restart: start, best_score, evaluations, fresh_ok).
+Row fields: patient, target, reachable, borderline (reachable by the fresh check although the
+search's best score stayed above 0, outside the margin: a noisy pass, near the target set's
+edge), best_score, evaluations (all restarts), budget, seed, best_params (4 x 3, the phases'
+K Nm/deg, theta_e deg, C Nm s/deg) and, for the time target, best_errors (per phase [peak
+error deg, timing error %] on the fresh walk) and at_bounds; and restarts (per restart:
+start, best_score, evaluations, fresh_ok).
 """
 
 from __future__ import annotations
@@ -136,7 +138,8 @@ def label(
     params = f.params_of(best[1])
     row: dict[str, Any] = {
         "patient": patient, "target": target, "reachable": reached,
-        "best_score": round(best[0], 4), "evaluations": f.n, "budget": budget, "seed": seed,
+        "borderline": reached and best[0] > 0.0, "best_score": round(best[0], 4),
+        "evaluations": f.n, "budget": budget, "seed": seed,
         "best_params": params.tolist(),
     }  # fmt: skip
     if target == "time":

@@ -29,6 +29,7 @@ def test_a_tiny_budget_labels_within_bounds_and_budget_and_resumes(tmp_path: Pat
     assert all(1 <= r["evaluations"] <= BUDGET for r in rs)
     assert row["evaluations"] == sum(r["evaluations"] for r in rs)
     assert row["reachable"] == any(r["fresh_ok"] for r in rs)
+    assert row["borderline"] == (row["reachable"] and row["best_score"] > 0.0)
     lo, hi = DEFAULT_BOUNDS.arrays()
     p = np.array(row["best_params"])
     assert p.shape == (4, 3) and np.all(p >= lo) and np.all(p <= hi)
