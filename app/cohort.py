@@ -331,6 +331,7 @@ def _trial_result(store: Any, t: Trial, task: Task, starts: dict[str, str]) -> d
             for p, v in (ups[-1]["phases"].items() if ups else ())
         },
     }
+    out.update(trial_outcome(t.success, events))
     out["final_profile"] = final_profile_error(store, t.session_id)
     tail = ups[-30:]
     out["last30_out_of_target"] = {
@@ -350,6 +351,32 @@ def _trial_result(store: Any, t: Trial, task: Task, starts: dict[str, str]) -> d
             for p in PHASES
         }
     return out
+
+
+def trial_outcome(success: bool, events: list[dict[str, Any]]) -> dict[str, Any]:
+    """`outcome` of a trial: "succeeded", "unreachable" (not succeeded, and the session said
+    which target feature is out of reach: app.session.reach) or "failed". An unreachable
+    trial also gets `diagnosed_at_update` and `unreachable` ({phase, feature, target,
+    achievable}: timing in % of the cycle, peaks in deg). A trial that succeeded after an
+    out-of-reach diagnosis keeps "succeeded" and gets `false_unreachable_at_update`: the
+    diagnosis was wrong, and the cohort summary counts it."""
+    found = next((e for e in events if e["kind"] == "out_of_reach"), None)
+    if success:
+        out: dict[str, Any] = {"outcome": "succeeded"}
+        if found is not None:
+            out["false_unreachable_at_update"] = int(found["update_index"])
+        return out
+    if found is None:
+        return {"outcome": "failed"}
+    d = found["details"]
+    return {
+        "outcome": "unreachable",
+        "diagnosed_at_update": int(d["diagnosed_at_update"]),
+        "unreachable": [
+            {k: b[k] for k in ("phase", "feature", "target", "achievable")}
+            for b in d["unreachable"]
+        ],
+    }
 
 
 def final_profile_error(store: Any, session_id: str) -> dict[str, Any] | None:
@@ -695,6 +722,9 @@ def summarise(trials: list[dict[str, Any]], limit: int = 135) -> dict[str, Any]:
         ),
         "policy_updates_mean": round(statistics.fmean(t["policy_updates"] for t in trials), 2),
         "safety_resets_mean": round(statistics.fmean(t["safety_resets"] for t in trials), 2),
+        # out of reach said (app.session.reach), and said wrongly (the trial then succeeded)
+        "unreachable": sum(t.get("outcome") == "unreachable" for t in trials),
+        "false_unreachable": sum("false_unreachable_at_update" in t for t in trials),
         **_profile_medians(trials),
     }
 

@@ -31,6 +31,7 @@ def decide(
     safety_bound_deg: float,
     approve_mode: bool,
     safety_reset: str = "phase",
+    peak_offset_deg: Sequence[float] | None = None,
 ) -> records.Step:
     """Transitions, learning, success, next action and clamped parameters.
 
@@ -38,12 +39,16 @@ def decide(
     next, or, when approve_mode holds back a change, params again with step.proposed the change.
     safety_reset "phase" resets only a violating phase to the safe set (all phases when one
     violates again right after its own reset: coupling), "all" resets every phase.
+    peak_offset_deg: (4,) the session target's peak offsets from the normative peaks in deg
+    (tuner.target): obs's peak errors are from the target, the safety bound is measured from
+    the normative peak, so a moved target never widens what the safety reset tolerates.
     """
+    off = [0.0] * len(PHASES) if peak_offset_deg is None else [float(v) for v in peak_offset_deg]
     step = records.Step(obs=obs)
     bad = [
         p
         for i, p in enumerate(PHASES)
-        if safety_violation(float(obs.peak_error_deg[i]), safety_bound_deg)
+        if safety_violation(float(obs.peak_error_deg[i]) + off[i], safety_bound_deg)
     ]
     # A phase reset on the previous update that violates again: its own parameters were not
     # the cause (coupling), so every phase is reset.
@@ -56,7 +61,9 @@ def decide(
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
         x = t.state(pe, te, obs.harmonic_state_sd[i], obs.harmonic_cycle_cost)
         xs[t.name] = x
-        step.policy_updated[t.name] = learn(t, x, step, reset_of[t.name], in_target(pe, te))
+        step.policy_updated[t.name] = learn(
+            t, x, step, reset_of[t.name], in_target(pe, te, t.tolerance)
+        )
         if t.record_errors(pe, te):
             step.events.append(
                 ("phase_success", t.name, f"{t.name} in target in 8 of the last 10 updates")
@@ -91,7 +98,7 @@ def decide(
             new[i] = reflect(new[i], lo[i], hi[i])
     new = np.clip(new, lo, hi)
     for p in bad:
-        e = float(obs.peak_error_deg[PHASES.index(p)])
+        e = float(obs.peak_error_deg[PHASES.index(p)]) + off[PHASES.index(p)]
         step.events.append(
             (
                 "safety_reset",

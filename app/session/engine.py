@@ -27,14 +27,16 @@ import numpy as np
 
 from app.bus import Bus
 from app.errors import StorageError, StorageFullError
-from app.session import records
+from app.session import reach, records
 from app.session.control import Control
 from app.session.decide import decide
 from app.session.learners import make_learners, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
+from app.session.reach import ReachWatch
 from app.session.specs import SessionSpec
 from app.storage.store import Store
+from app.storage.targets import current as stored_target
 from plant.plausibility import IMPLAUSIBLE_IN_A_ROW, GateContext, check_cycle
 from plant.protocol import Plant, is_linked, take_faults
 from plant.types import (
@@ -46,6 +48,7 @@ from plant.types import (
     PlantFaultError,
 )
 from tuner.normative import load_curve
+from tuner.target import Target
 
 log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
@@ -83,6 +86,8 @@ class SessionEngine:
         self.safe = spec.initial() or desc.safe_params
         self.bounds.check(self.safe)
         self.targets = Targets.of(load_curve(spec.target_curve))
+        self.normative = self.targets.time  # the curve's extrema; the target is offset from it
+        self.target, self.target_revision = Target(), 0
         self.patient_id = store.get_session(session_id)["patient_id"]
         self.approve_mode = spec.approve_mode
         # held while an `approval` message is computed and published (publish_approval)
@@ -103,6 +108,8 @@ class SessionEngine:
             self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
             self.tuners = restore_learners(spec, resume["phases"], self.bounds)
             self.bad_walks = int(resume.get("bad_walks", 0))
+        self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
+        self._sync_target(announce=False)
 
     # -- state helpers ----------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -463,7 +470,27 @@ class SessionEngine:
         return self._apply(self.params) if reapply else True
 
     # -- one impedance update ---------------------------------------------------------------
+    def _sync_target(self, announce: bool = True) -> None:
+        """Take the session's latest target revision (app.storage.targets): the features
+        are compared with it and the phases' tolerances are its own from this update on."""
+        target, rev = stored_target(self.store, self.sid)
+        if rev == self.target_revision:
+            return
+        self.target, self.target_revision = target, rev
+        self.targets = Targets(target.absolute(self.normative), self.targets.curve)
+        for t, tol in zip(self.tuners, target.tolerances(), strict=True):
+            t.tolerance = tol
+        if announce:
+            self._event(
+                "target_changed",
+                f"target revision {rev} in force from update {self.k + 1}",
+                actor="system",
+                details={"revision": rev, "target": target.to_mapping()},
+            )
+
     def _update(self, cycles: list[GaitCycle], ends: list[float]) -> str | None:
+        self._sync_target()
+        walked = self.params
         obs = observe(cycles, self.targets, self.spec.timing)
         if obs is None:
             self.bad_walks += 1
@@ -487,6 +514,10 @@ class SessionEngine:
         if self.control.approve_mode is not None:  # a change that came during the walk
             self.approve_mode, self.control.approve_mode = bool(self.control.approve_mode), None
         step = self._decide(obs)
+        step.target_revision = self.target_revision
+        found = self.reach.observe(walked, obs, self.target, self.target_revision, self.tuners)
+        if found is not None:
+            step.reach = (reach.message(found), reach.details(found, self.k, self.target_revision))
         snapshot = self.snapshot()
         end = self._commit(
             lambda: records.commit_update(
@@ -549,6 +580,7 @@ class SessionEngine:
             safety_bound_deg=self.spec.safety_bound_deg,
             approve_mode=self.approve_mode,
             safety_reset=self.spec.safety_reset,
+            peak_offset_deg=[p.peak_offset_deg for p in self.target.phases],
         )
         assert step.params is not None
         self.params = step.params

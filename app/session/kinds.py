@@ -58,6 +58,8 @@ class EventKind(StrEnum):
     STORAGE_FULL = "storage_full"  # a commit failed for a full disk: paused, retried on resume
     INTERRUPTED = "interrupted"
     RESUMED_AFTER_CRASH = "resumed_after_crash"
+    OUT_OF_REACH = "out_of_reach"  # a target feature the session's evidence says cannot be met
+    TARGET_CHANGED = "target_changed"  # a new revision of the session's target took effect
 
 
 def session_state(value: str) -> SessionState:

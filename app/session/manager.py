@@ -44,6 +44,7 @@ from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
+from app.storage.targets import carry_forward
 from plant.protocol import Plant, is_linked
 from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
 
@@ -230,6 +231,8 @@ class SessionManager(ApprovalControls):
                     "updated_at": now,
                 },
             )
+            # the patient's last target carries to the next visit (app.storage.targets)
+            carry_forward(self.store, db, sid, s.patient_id, actor)
         self._audit(actor, "create", sid)
         self.bus.publish(
             sid, {"type": "status", "state": "created", "update_index": 0, "reason": None}

@@ -23,7 +23,7 @@ from tuner.costs import (
     stage_cost,
 )
 from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
-from tuner.rules import in_target, is_success
+from tuner.rules import TargetSet, in_target, is_success
 
 FloatArray = NDArray[np.float64]
 STALL_UPDATES = 15
@@ -99,6 +99,8 @@ class PhaseTuner:
     last_reset: bool = False
     stall: int = 0  # consecutive updates deployed and outside the target set
     last_cycle_cost: float | None = None  # the latest whole-cycle band cost (harmonic rule)
+    # the session target's tolerances of this phase (tuner.target); set by the engine
+    tolerance: TargetSet = field(default_factory=TargetSet)
 
     @classmethod
     def build(
@@ -167,7 +169,7 @@ class PhaseTuner:
             assert self.last_cycle_cost is not None, "state() with the cycle cost first"
             hit = self.last_cycle_cost <= BAND_EDGE_COST
         else:
-            hit = in_target(peak_error_deg, time_error_frac)
+            hit = in_target(peak_error_deg, time_error_frac, self.tolerance)
         self.history.append(hit)
         deployed = self.learner is not None and not self.learner.learning_active
         self.stall = self.stall + 1 if (deployed and not hit) else 0

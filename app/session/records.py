@@ -44,6 +44,8 @@ class Step:
     params: ImpedanceParams | None = None
     proposed: ImpedanceParams | None = None
     tuners: Sequence[PhaseTuner] = ()
+    target_revision: int = 0  # the session target's revision the update was measured against
+    reach: tuple[str, dict[str, Any]] | None = None  # an out_of_reach event: message, details
 
 
 def event(
@@ -270,6 +272,9 @@ def commit_update(
             store.insert(db, "gait_cycles", _cycle_row(sid, k, c, t_end))
         for kind, phase, message in step.events:
             store.add_event(db, event(sid, k, kind, message, "tuner", phase))
+        if step.reach is not None:
+            text, found = step.reach
+            store.add_event(db, event(sid, k, "out_of_reach", text, "tuner", None, found))
         store.set_session(db, sid, update_index=k, engine=snapshot)
 
 
@@ -337,8 +342,12 @@ def publish_update(bus: Bus, sid: str, k: int, step: Step) -> None:
             "phases": {t.name: phase_payload(step, i) for i, t in enumerate(step.tuners)},
             "params": step.params.to_mapping(),
             "proposed": None if step.proposed is None else step.proposed.to_mapping(),
+            "target_revision": step.target_revision,
         },
     )
+    if step.reach is not None:
+        text, found = step.reach
+        publish_event(bus, event(sid, k, "out_of_reach", text, "tuner", None, found))
     for kind, phase, message in step.events:
         bus.publish(
             sid,

@@ -1,0 +1,245 @@
+"""Out of reach: evidence from a session's own samples that a phase's target cannot be met.
+
+A false "out of reach" on a patient whose target can be met is a failure (the clinician may
+stop the session or give up a target), so the test is conservative: a (phase, feature) is
+called out of reach only when all of these hold (docs/tuning.md "Out of reach"):
+
+1. at least MIN_SAMPLES updates were walked and the phase was never in its target set;
+2. the feature never came within its tolerance on the side of the target it misses: every
+   sample lies on one side outside the tolerance, or, when the feature did come in, every
+   sample whose *other* feature was in tolerance lies on that side (the peak-and-timing
+   coupling: where the timing comes in, the peak leaves);
+3. a linear model of the phase's peak and timing errors in all 12 parameters, fitted to the
+   samples, says that the feature cannot come within its tolerance (plus twice the model's
+   residual SD) anywhere in the explored box widened by TRUST_WIDEN of each parameter's
+   range (clipped to the plant's bounds) while the other feature stays within its tolerance
+   (plus twice its residual SD): a linear program.
+
+The nearest achievable value is the nearer to the target of the model's optimum and the
+best sample. The likely cause names what a clinician can act on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linprog
+
+from tuner.features import PHASES
+from tuner.rules import TargetSet
+
+FloatArray = NDArray[np.float64]
+MIN_SAMPLES = 20
+"""Updates walked before any diagnosis: at fewer the 13-coefficient model is not determined
+well enough to speak of a whole box of parameters."""
+MIN_CONDITIONED = 5
+"""Samples with the other feature in tolerance that criterion 2's conditional form needs."""
+TRUST_WIDEN = 0.2
+"""Fraction of each parameter's range by which the explored box is widened for the model."""
+RIDGE = 1e-3
+"""Ridge weight of the linear model on parameters normalised to [0, 1] by their range."""
+MARGIN_SD = 2.0
+"""Residual SDs of slack given to the model before it may call a feature out of reach."""
+PARAM_NAMES = ("K", "theta_e", "C")
+
+
+@dataclass(frozen=True)
+class Blocked:
+    """One feature of one phase out of reach.
+
+    Attributes:
+        phase: STF, STE, SWF or SWE.
+        feature: "peak" (deg) or "timing" (fraction of the cycle).
+        target: the target value (deg, or cycle fraction).
+        achievable: the nearest value the session's evidence says can be reached (same unit).
+        tolerance: the tolerance it misses by more than (same unit).
+        at_bound: parameters of the phase at the plant's bound at the model's optimum.
+    """
+
+    phase: str
+    feature: str
+    target: float
+    achievable: float
+    tolerance: float
+    at_bound: tuple[str, ...] = ()
+
+    @property
+    def direction(self) -> str:
+        if self.feature == "timing":
+            return "early" if self.achievable < self.target else "late"
+        return "low" if self.achievable < self.target else "high"
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What is out of reach, and the likely cause (kind and a clinician's sentence)."""
+
+    blocked: tuple[Blocked, ...]
+    cause: str  # "timing_shift" | "bounds" | "coupling"
+    explanation: str
+
+
+def _fit(x: FloatArray, y: FloatArray) -> tuple[FloatArray, float]:
+    """Ridge fit y ~ w0 + x w (intercept not penalised); returns (w (13,), residual SD)."""
+    n, d = x.shape
+    a = np.hstack([np.ones((n, 1)), x])
+    reg = RIDGE * np.eye(d + 1)
+    reg[0, 0] = 0.0
+    w = np.asarray(np.linalg.solve(a.T @ a + reg, a.T @ y), dtype=np.float64)
+    r = y - a @ w
+    dof = max(n - (d + 1), 1)
+    return w, float(np.sqrt(float(r @ r) / dof))
+
+
+def _best_in_box(
+    wf: FloatArray,
+    sign: float,
+    wg: FloatArray,
+    g_tol: float,
+    box: tuple[FloatArray, FloatArray],
+) -> tuple[float, FloatArray] | None:
+    """max over p in box of sign * f(p) subject to |g(p)| <= g_tol, f and g linear
+    (w0 + p w); None when the constraint cannot be met in the box."""
+    lo, hi = box
+    c = -sign * wf[1:]
+    a_ub = np.vstack([wg[1:], -wg[1:]])
+    b_ub = np.array([g_tol - wg[0], g_tol + wg[0]])
+    res = linprog(c, A_ub=a_ub, b_ub=b_ub, bounds=list(zip(lo, hi, strict=True)), method="highs")
+    if res.status != 0:
+        return None
+    p = np.asarray(res.x, dtype=np.float64)
+    return float(wf[0] + p @ wf[1:]), p
+
+
+def _one_sided(e: FloatArray, tol: float) -> float:
+    """+1 when every error is above +tol, -1 when every one is below -tol, else 0."""
+    if e.size and bool(np.all(e > tol)):
+        return 1.0
+    if e.size and bool(np.all(e < -tol)):
+        return -1.0
+    return 0.0
+
+
+def _phase_blocked(
+    i: int,
+    xn: FloatArray,
+    err_peak: FloatArray,
+    err_time: FloatArray,
+    target: tuple[float, float],
+    tol: TargetSet,
+    box: tuple[FloatArray, FloatArray],
+) -> list[Blocked]:
+    ep, et = err_peak[:, i], err_time[:, i]
+    hit = (np.abs(ep) <= tol.peak_deg) & (np.abs(et) <= tol.duration_frac)
+    if bool(hit.any()):
+        return []
+    wp, sp = _fit(xn, ep)
+    wt, st = _fit(xn, et)
+    out = []
+    feats = (
+        ("timing", et, tol.duration_frac, wt, st, ep, tol.peak_deg, wp, sp, target[1]),
+        ("peak", ep, tol.peak_deg, wp, sp, et, tol.duration_frac, wt, st, target[0]),
+    )
+    for name, e, f_tol, wf, sf, e_other, g_tol, wg, sg, tgt in feats:
+        sign = _one_sided(e, f_tol)
+        pool = e
+        if sign == 0.0:
+            cond = e[np.abs(e_other) <= g_tol]
+            if cond.size < MIN_CONDITIONED:
+                continue
+            sign, pool = _one_sided(cond, f_tol), cond
+            if sign == 0.0:
+                continue
+        # toward the target: maximise -sign * f (f above the target when sign = +1)
+        best = _best_in_box(wf, -sign, wg, g_tol + MARGIN_SD * sg, box)
+        if best is not None and sign * best[0] - MARGIN_SD * sf <= f_tol:
+            continue  # the model finds a way in: not out of reach
+        sample_best = float(pool[np.argmin(sign * pool)])
+        model_best = sample_best if best is None else best[0]
+        near = min(sample_best, model_best, key=lambda v: abs(v))
+        at_bound: tuple[str, ...] = ()
+        if best is not None:
+            p = best[1][3 * i : 3 * i + 3]
+            edge = (np.abs(p) < 1e-6) | (np.abs(p - 1.0) < 1e-6)
+            at_bound = tuple(n for n, b in zip(PARAM_NAMES, edge, strict=True) if b)
+        out.append(Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound))
+    return out
+
+
+def _cause(blocked: Sequence[Blocked], err_time: FloatArray) -> tuple[str, str]:
+    recent = np.median(err_time[-10:], axis=0)
+    timing = [b for b in blocked if b.feature == "timing"]
+    if timing and len(timing) == len(blocked) and len({b.direction for b in timing}) == 1:
+        d = timing[0].direction
+        sign = -1.0 if d == "early" else 1.0
+        same = [PHASES[j] for j in range(4) if sign * recent[j] > 0.0]
+        if len(same) >= 3:
+            return (
+                "timing_shift",
+                f"the peaks of {', '.join(same)} all come {d} while the peaks' angles can be "
+                "met: the gait's timing is set by the whole body (alignment, posture, socket, "
+                "foot) more than by the knee's impedance; a matter for the prosthetist",
+            )
+    bound = [b for b in blocked if b.at_bound]
+    if bound:
+        b = bound[0]
+        return (
+            "bounds",
+            f"{b.phase} {b.feature}: its {', '.join(b.at_bound)} sits at the knee's bound "
+            "at the nearest achievable set; the knee's impedance range limits it",
+        )
+    names = ", ".join(f"{b.phase} {b.feature}" for b in blocked)
+    return (
+        "coupling",
+        f"{names}: the peak and the timing cannot be met together with this knee's "
+        "impedance (where one comes into range the other leaves it)",
+    )
+
+
+def diagnose(
+    params: FloatArray,
+    peak_deg: FloatArray,
+    time_frac: FloatArray,
+    target_peak_deg: FloatArray,
+    target_time_frac: FloatArray,
+    tolerances: Sequence[TargetSet],
+    lower: FloatArray,
+    upper: FloatArray,
+    phases: Sequence[int] = (0, 1, 2, 3),
+) -> Diagnosis | None:
+    """The out-of-reach diagnosis of a session's samples, or None when the evidence does not
+    show one (see the module docstring).
+
+    Args:
+        params: (n, 12) the parameters each update was walked under (K Nm/deg, theta_e deg,
+            C Nm s/deg per phase, STF..SWE).
+        peak_deg, time_frac: (n, 4) the measured peak angles (deg) and times (cycle
+            fraction) of those updates.
+        target_peak_deg, target_time_frac: (4,) the target (tuner.target.Target.absolute).
+        tolerances: (4,) the target's tolerances.
+        lower, upper: (12,) the plant's bounds in the units of params.
+        phases: indices of the phases to examine (tuned ones, time features).
+    """
+    x = np.asarray(params, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 12 or x.shape[0] < MIN_SAMPLES:
+        return None
+    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    xn = (x - lo) / span
+    box = (
+        np.clip(xn.min(axis=0) - TRUST_WIDEN, 0.0, 1.0),
+        np.clip(xn.max(axis=0) + TRUST_WIDEN, 0.0, 1.0),
+    )
+    ep = np.asarray(peak_deg, dtype=np.float64) - np.asarray(target_peak_deg, dtype=np.float64)
+    et = np.asarray(time_frac, dtype=np.float64) - np.asarray(target_time_frac, dtype=np.float64)
+    blocked: list[Blocked] = []
+    for i in phases:
+        tgt = (float(target_peak_deg[i]), float(target_time_frac[i]))
+        blocked += _phase_blocked(i, xn, ep, et, tgt, tolerances[i], box)
+    if not blocked:
+        return None
+    cause, text = _cause(blocked, et)
+    return Diagnosis(tuple(blocked), cause, text)
