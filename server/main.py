@@ -40,6 +40,7 @@ from server.routes import (
     pretrain,
     sessions,
     stream,
+    targets,
     users,
 )
 from server.schemas import HealthOut
@@ -155,7 +156,18 @@ def create_app(
         body = {"ok": ok, "storage": {k: v for k, v in storage.items() if k != "path"}}
         return JSONResponse(body, status_code=200 if ok else 503)
 
-    for module in (auth, users, patients, catalog, policies, pretrain, sessions, clinic, stream):
+    for module in (
+        auth,
+        users,
+        patients,
+        catalog,
+        policies,
+        pretrain,
+        sessions,
+        clinic,
+        targets,
+        stream,
+    ):
         app.include_router(module.router)
 
     static_dir = server_settings.static_dir

@@ -138,15 +138,15 @@ def _phase_blocked(
         return []
     wp, sp = _fit(xn, ep)
     wt, st = _fit(xn, et)
-    out = []
+    out: list[tuple[Blocked, bool]] = []
     feats = (
         ("timing", et, tol.duration_frac, wt, st, ep, tol.peak_deg, wp, sp, target[1]),
         ("peak", ep, tol.peak_deg, wp, sp, et, tol.duration_frac, wt, st, target[0]),
     )
     for name, e, f_tol, wf, sf, e_other, g_tol, wg, sg, tgt in feats:
         sign = _one_sided(e, f_tol)
-        pool = e
-        if sign == 0.0:
+        pool, conditional = e, sign == 0.0
+        if conditional:
             cond = e[np.abs(e_other) <= g_tol]
             if cond.size < MIN_CONDITIONED:
                 continue
@@ -165,17 +165,24 @@ def _phase_blocked(
             p = best[1][3 * i : 3 * i + 3]
             edge = (np.abs(p) < 1e-6) | (np.abs(p - 1.0) < 1e-6)
             at_bound = tuple(n for n, b in zip(PARAM_NAMES, edge, strict=True) if b)
-        out.append(Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound))
-    return out
+        out.append((Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound), conditional))
+    if len(out) == 2 and any(c for _, c in out):
+        # met together they are not, each alone they are: moving the one that misses by the
+        # smaller part of its tolerance is enough
+        return [min((b for b, _ in out), key=lambda b: abs(b.achievable - b.target) / b.tolerance)]
+    return [b for b, _ in out]
 
 
-def _cause(blocked: Sequence[Blocked], err_time: FloatArray) -> tuple[str, str]:
+def _cause(
+    blocked: Sequence[Blocked], err_time: FloatArray, tols: Sequence[TargetSet]
+) -> tuple[str, str]:
     recent = np.median(err_time[-10:], axis=0)
     timing = [b for b in blocked if b.feature == "timing"]
     if timing and len(timing) == len(blocked) and len({b.direction for b in timing}) == 1:
         d = timing[0].direction
         sign = -1.0 if d == "early" else 1.0
-        same = [PHASES[j] for j in range(4) if sign * recent[j] > 0.0]
+        # early (late) by at least a third of the phase's tolerance: more than the noise
+        same = [PHASES[j] for j in range(4) if sign * recent[j] > tols[j].duration_frac / 3]
         if len(same) >= 3:
             return (
                 "timing_shift",
@@ -241,5 +248,5 @@ def diagnose(
         blocked += _phase_blocked(i, xn, ep, et, tgt, tolerances[i], box)
     if not blocked:
         return None
-    cause, text = _cause(blocked, et)
+    cause, text = _cause(blocked, et, tolerances)
     return Diagnosis(tuple(blocked), cause, text)

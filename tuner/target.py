@@ -106,7 +106,7 @@ class Target:
                     raise TargetError(
                         f"{name}.{f} is not a finite number",
                         field=f"{name}.{f}",
-                        fix=f"give a number in {lim.unit}",
+                        fix=f"give a number from {lim.low:g} to {lim.high:g} {lim.unit}",
                     )
                 if not lim.low <= v <= lim.high:
                     raise TargetError(

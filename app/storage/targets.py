@@ -171,6 +171,18 @@ def set_target(
                 field="state",
                 fix="start a new session of the patient; it starts from this target",
             )
+        harmonic = [
+            name
+            for name, opt in (row["spec"].get("phases") or {}).items()
+            if opt.get("features") == "harmonic"
+        ]
+        if harmonic and not target.is_default:
+            raise InvalidInputError(
+                f"{', '.join(harmonic)} tune the harmonic state against the whole normative "
+                "curve: a peak or timing target does not apply to them",
+                field="target",
+                fix="use time features for a phase whose peak or timing target you set",
+            )
         old, _ = current(store, session_id)
         rev = _insert(
             store,

@@ -1,0 +1,118 @@
+"""The clinician's target of a session (docs/app.md "The clinician's target"): read it with
+its revisions and the clinical limits, change it (audited: who, when, why, the patient's own
+words), and accept the achievable values of an out-of-reach diagnosis (docs/tuning.md "Out of
+reach"). A change takes effect at the session's next update."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+from pydantic import Field
+
+from app.session import reach
+from app.storage import targets
+from server.deps import Ctx, CurrentUser
+from server.schemas import NAME_PATTERN, PROBLEMS, Strict
+from tuner.normative import load_curve, target_time_features
+from tuner.target import CLINICAL_LIMITS, FIELDS
+
+router = APIRouter(prefix="/api/sessions", tags=["targets"], responses=PROBLEMS)
+
+
+class PhaseTargetIn(Strict):
+    peak_offset_deg: float = Field(0.0, description="target peak - normative peak, deg")
+    timing_offset_frac: float = Field(
+        0.0, description="target time - normative time, fraction of the cycle"
+    )
+    peak_tol_deg: float = Field(1.5, description="tolerated |peak error|, deg")
+    timing_tol_frac: float = Field(0.03, description="tolerated |timing error|, cycle fraction")
+
+
+class TargetIn(Strict):
+    target: dict[str, PhaseTargetIn] = Field(
+        description="per phase (STF, STE, SWF, SWE) its target; a phase left out keeps the "
+        "normative default"
+    )
+    reason: str = Field(
+        min_length=1,
+        max_length=targets.MAX_REASON_CHARS,
+        pattern=NAME_PATTERN,
+        description="why the target changes",
+    )
+    preference: str | None = Field(
+        None,
+        max_length=targets.MAX_REASON_CHARS,
+        description="the patient's own words, when the change follows them",
+    )
+
+
+class ReasonIn(Strict):
+    reason: str = Field(
+        min_length=1,
+        max_length=targets.MAX_REASON_CHARS,
+        pattern=NAME_PATTERN,
+        description="why the achievable values become the target",
+    )
+
+
+def _view(ctx: Any, session_id: str) -> dict[str, Any]:
+    target, rev = targets.current(ctx.store, session_id)
+    spec = ctx.store.get_session(session_id)["spec"]
+    normative = target_time_features(load_curve(spec.get("target_curve") or "adult_natural"))
+    return {
+        "session_id": session_id,
+        "revision": rev,
+        "is_default": target.is_default,
+        "target": target.to_mapping(),
+        "phases": targets.describe(target, normative),
+        "limits": {
+            f: {
+                "low": CLINICAL_LIMITS[f].low,
+                "high": CLINICAL_LIMITS[f].high,
+                "unit": CLINICAL_LIMITS[f].unit,
+            }
+            for f in FIELDS
+        },
+        "history": targets.history(ctx.store, session_id),
+        "out_of_reach": reach.latest(ctx.store, session_id),
+    }
+
+
+def _publish(ctx: Any, session_id: str, row: dict[str, Any]) -> None:
+    ctx.bus.publish(
+        session_id,
+        {"type": "target", "revision": row["revision"], "source": row["source"]},
+    )
+
+
+@router.get("/{session_id}/target")
+def get_target(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """The session's target (revision 0: the normative default), per phase as drawn on the
+    live plot, the clinical limits, every revision (who, when, why) and the latest
+    out-of-reach diagnosis (null when none)."""
+    return _view(ctx, session_id)
+
+
+@router.put("/{session_id}/target")
+def put_target(session_id: str, body: TargetIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Set the session's target (a new revision, audited; in force from the next update).
+    Values outside the clinical limits are refused with the field and the allowed range."""
+    mapping = {p: v.model_dump() for p, v in body.target.items()}
+    target = targets.parse_target(mapping)
+    row = targets.set_target(
+        ctx.store, session_id, target, user.username, body.reason, body.preference
+    )
+    _publish(ctx, session_id, row)
+    return _view(ctx, session_id)
+
+
+@router.post("/{session_id}/target/accept-achievable")
+def accept_achievable(
+    session_id: str, body: ReasonIn, user: CurrentUser, ctx: Ctx
+) -> dict[str, Any]:
+    """Make the nearest achievable values of the latest out-of-reach diagnosis the target
+    (a new revision, source "achievable"; the other choice is to stop the session)."""
+    row = reach.accept_achievable(ctx.store, session_id, user.username, body.reason)
+    _publish(ctx, session_id, row)
+    return _view(ctx, session_id)

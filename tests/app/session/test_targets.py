@@ -1,0 +1,124 @@
+"""The clinician's target in a running session (app.storage.targets, the engine): the tuner
+measures against the session's target from the update after a change, every change is
+audited, an ended session's target is its record, and the next visit starts from it."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.errors import ConflictError, InvalidInputError
+from app.storage import targets
+from tests.waiting import wait_for
+from tuner.normative import load_curve, target_time_features
+from tuner.target import Target
+
+NORMATIVE = target_time_features(load_curve("adult_natural"))
+
+
+def _errors_against(row: dict[str, Any], target: Target) -> tuple[np.ndarray, np.ndarray]:
+    """Expected (peak error deg, timing error %) of a stored update against target."""
+    a = target.absolute(NORMATIVE)
+    ph = row["phases"]
+    names = ("STF", "STE", "SWF", "SWE")
+    peak = np.array([ph[p]["peak_angle_deg"] for p in names]) - a.peak_angle_deg
+    time = np.array([ph[p]["peak_time_pct"] for p in names]) - 100.0 * a.peak_time_frac
+    return peak, time
+
+
+def test_a_target_set_before_start_is_what_every_update_is_measured_against(
+    harness: Callable[..., Any],
+) -> None:
+    h = harness()
+    s = h.manager.create(h.spec(max_updates=4, seed=2, timing="cycle"), "tester")
+    t = Target().with_phase("SWE", timing_offset_frac=-0.04).with_phase("STF", peak_tol_deg=3.0)
+    row = targets.set_target(h.store, s["id"], t, "clin", "swing feels slow", "swing feels slow")
+    assert row["revision"] == 1 and row["preference"] == "swing feels slow"
+    h.manager.start(s["id"], "tester")
+    h.manager.wait(s["id"], 120)
+    ups = h.store.list_updates(s["id"])
+    assert len(ups) == 4
+    for u in ups:
+        peak, time = _errors_against(u, t)
+        got_peak = [u["phases"][p]["peak_error_deg"] for p in ("STF", "STE", "SWF", "SWE")]
+        got_time = [u["phases"][p]["time_error_pct"] for p in ("STF", "STE", "SWF", "SWE")]
+        np.testing.assert_allclose(got_peak, peak, atol=1e-9)
+        np.testing.assert_allclose(got_time, time, atol=1e-9)
+        stf = u["phases"]["STF"]
+        assert stf["in_target"] == (
+            abs(stf["peak_error_deg"]) <= 3.0 and abs(stf["time_error_pct"]) <= 3.0 + 1e-9
+        )
+    audit = [a for a in h.store.list_audit(s["id"]) if a["action"] == "session.target_set"]
+    assert len(audit) == 1 and audit[0]["actor"] == "clin"
+    assert audit[0]["details"]["new"]["SWE"]["timing_offset_frac"] == -0.04
+    assert audit[0]["details"]["reason"] == "swing feels slow"
+    # ended: the target is the session's record
+    with pytest.raises(ConflictError) as e:
+        targets.set_target(h.store, s["id"], Target(), "clin", "too late")
+    assert "new session" in e.value.fix
+
+
+def test_a_change_while_running_takes_effect_at_the_next_update(
+    harness: Callable[..., Any],
+) -> None:
+    h = harness()
+    s = h.manager.create(h.spec(max_updates=3, seed=4, timing="cycle", approve_mode=True), "t")
+    sid = s["id"]
+    h.manager.start(sid, "t")
+    wait_for(lambda: h.manager.get(sid)["proposal"] is not None, timeout_s=60)
+    t = Target().with_phase("SWF", peak_offset_deg=2.0, peak_tol_deg=2.5)
+    targets.set_target(h.store, sid, t, "clin", "knee clears the floor better")
+    h.manager.approve(sid, "t")
+    wait_for(lambda: h.store.get_session(sid)["update_index"] >= 2, timeout_s=60)
+    ups = h.store.list_updates(sid)
+    first, second = ups[0], ups[1]
+    np.testing.assert_allclose(
+        first["phases"]["SWF"]["peak_error_deg"], _errors_against(first, Target())[0][2]
+    )
+    np.testing.assert_allclose(
+        second["phases"]["SWF"]["peak_error_deg"], _errors_against(second, t)[0][2]
+    )
+    ev = [e for e in h.store.list_events(sid) if e["kind"] == "target_changed"]
+    assert len(ev) == 1 and ev[0]["update_index"] == 1 and ev[0]["details"]["revision"] == 1
+    h.manager.stop(sid, "t")
+
+
+def test_the_next_visit_starts_from_the_last_target_and_others_from_the_default(
+    harness: Callable[..., Any],
+) -> None:
+    h = harness()
+    first = h.manager.create(h.spec(max_updates=2), "tester")["id"]
+    t1 = Target().with_phase("SWE", timing_offset_frac=-0.04)
+    t2 = t1.with_phase("SWE", timing_tol_frac=0.04)
+    targets.set_target(h.store, first, t1, "clin", "first try")
+    targets.set_target(h.store, first, t2, "clin", "wider")
+    second = h.manager.create(h.spec(max_updates=2), "tester")["id"]
+    got, rev = targets.current(h.store, second)
+    assert got == t2 and rev == 1
+    (row,) = targets.history(h.store, second)
+    assert row["source"] == "carried" and first in row["reason"]
+    other = h.store.create_patient({"name": "Other Patient"})
+    third = h.manager.create({**h.spec(max_updates=2), "patient_id": other["id"]}, "t")["id"]
+    assert targets.current(h.store, third) == (Target(), 0)
+    assert targets.history(h.store, third) == []
+
+
+def test_bad_changes_name_the_field(harness: Callable[..., Any]) -> None:
+    h = harness()
+    sid = h.manager.create(h.spec(max_updates=2), "tester")["id"]
+    with pytest.raises(InvalidInputError) as e:
+        targets.parse_target({"SWE": {"timing_offset_frac": -0.2}})
+    assert e.value.field == "SWE.timing_offset_frac" and "-0.06" in e.value.fix
+    with pytest.raises(InvalidInputError) as e:
+        targets.set_target(h.store, sid, Target(), "clin", "   ")
+    assert e.value.field == "reason"
+    harm = h.manager.create(
+        h.spec(max_updates=2, phases={"SWE": {"features": "harmonic"}}), "tester"
+    )["id"]
+    with pytest.raises(InvalidInputError) as e:
+        targets.set_target(h.store, harm, Target().with_phase("SWE", peak_tol_deg=2.0), "c", "x")
+    assert e.value.field == "target" and "SWE" in e.value.message
+    assert targets.history(h.store, harm) == [] and targets.history(h.store, sid) == []

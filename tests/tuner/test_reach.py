@@ -1,0 +1,87 @@
+"""The out-of-reach diagnosis (tuner.reach) on synthetic linear plants whose reachable set is
+known in closed form: it names the blocked feature, its nearest achievable value and the
+cause, and it stays silent where the target can be met, even when no sample reached it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tuner.reach import MIN_SAMPLES, diagnose
+from tuner.rules import TargetSet
+
+LO, HI = np.zeros(12), np.ones(12)  # parameters already in [0, 1]
+TOL = (TargetSet(),) * 4
+TARGET_PEAK = np.array([20.0, 5.0, 60.0, 3.0])
+TARGET_TIME = np.array([0.15, 0.40, 0.72, 0.97])
+
+
+def _samples(
+    n: int, c_swe: np.ndarray, seed: int = 0, other_time_err: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n updates; every phase's peak on target (noise 0.05 deg), the other phases' timing
+    off by other_time_err; SWE's C (parameter 11) is c_swe, the rest random in [0.3, 0.7]."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0.3, 0.7, (n, 12))
+    p[:, 11] = c_swe
+    peaks = TARGET_PEAK + rng.normal(0.0, 0.05, (n, 4))
+    times = TARGET_TIME + other_time_err + rng.normal(0.0, 0.0005, (n, 4))
+    return p, peaks, times
+
+
+def _run(p: np.ndarray, peaks: np.ndarray, times: np.ndarray):  # type: ignore[no-untyped-def]
+    return diagnose(p, peaks, times, TARGET_PEAK, TARGET_TIME, TOL, LO, HI)
+
+
+def test_a_timing_the_whole_box_cannot_reach_is_named_with_its_nearest_value() -> None:
+    c = np.linspace(0.2, 0.8, 30)
+    p, peaks, times = _samples(30, c)
+    times[:, 3] = 0.90 + 0.03 * c + np.random.default_rng(1).normal(0.0, 0.0005, 30)
+    d = _run(p, peaks, times)
+    assert d is not None
+    (b,) = d.blocked
+    assert (b.phase, b.feature, b.direction) == ("SWE", "timing", "early")
+    assert abs(b.achievable - 0.93) < 0.002  # the model's best at C's upper bound
+    assert b.at_bound == ("C",) and d.cause == "bounds"
+    assert b.target == TARGET_TIME[3] and b.tolerance == 0.03
+
+
+def test_every_phase_early_with_peaks_in_target_points_at_alignment() -> None:
+    c = np.linspace(0.2, 0.8, 30)
+    p, peaks, times = _samples(30, c, other_time_err=-0.02)
+    times[:, 3] = 0.90 + 0.03 * c
+    d = _run(p, peaks, times)
+    assert d is not None and d.cause == "timing_shift"
+    assert "prosthetist" in d.explanation and "early" in d.explanation
+
+
+def test_never_in_tolerance_but_reachable_beyond_the_explored_range_is_not_diagnosed() -> None:
+    # the samples stay 0.5-2 % outside the tolerance, but C's trend brings SWE in within
+    # the widened explored box: no diagnosis (a false "out of reach" is a failure)
+    c = np.linspace(0.2, 0.35, 30)
+    p, peaks, times = _samples(30, c)
+    times[:, 3] = 0.90 + 0.10 * c
+    assert np.all(np.abs(times[:, 3] - TARGET_TIME[3]) > 0.03)
+    assert _run(p, peaks, times) is None
+
+
+def test_peak_and_timing_that_cannot_be_met_together_are_coupling() -> None:
+    # SWE's C brings the timing in only where the peak leaves its tolerance
+    c = np.linspace(0.0, 1.0, 40)
+    p, peaks, times = _samples(40, c)
+    times[:, 3] = 0.90 + 0.10 * c
+    peaks[:, 3] = TARGET_PEAK[3] + 20.0 * (c - 0.3)
+    d = _run(p, peaks, times)
+    assert d is not None and d.cause == "coupling"
+    assert [(b.phase, b.feature) for b in d.blocked] == [("SWE", "timing")]
+
+
+def test_too_few_samples_or_a_sample_in_target_say_nothing() -> None:
+    c = np.linspace(0.2, 0.8, MIN_SAMPLES - 1)
+    p, peaks, times = _samples(MIN_SAMPLES - 1, c)
+    times[:, 3] = 0.90
+    assert _run(p, peaks, times) is None
+    c = np.linspace(0.2, 0.8, 30)
+    p, peaks, times = _samples(30, c)
+    times[:, 3] = 0.90
+    times[7, 3] = TARGET_TIME[3]  # one update was in the target set: reachable
+    assert _run(p, peaks, times) is None
