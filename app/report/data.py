@@ -13,11 +13,12 @@ from typing import Any
 
 from app.plain import PHASE_NAMES, clinician_text, target_text
 from app.session.visits import final_params, mean_profile
+from app.storage import targets as stored_targets
 from app.storage.notes import list_notes
 from app.storage.store import Store
 from plant.types import PHASES
 from tuner.normative import CITATION, load_curve, target_time_features
-from tuner.rules import TargetSet
+from tuner.target import Target
 
 ACTION_EVENTS = (
     "estop",
@@ -31,6 +32,7 @@ ACTION_EVENTS = (
     "stopped",
     "paused",
     "resumed",
+    "out_of_reach",
 )
 ACTION_AUDIT = (
     "session.approve_mode",
@@ -38,29 +40,15 @@ ACTION_AUDIT = (
     "session.note_edit",
     "session.export",
     "session.report",
+    "session.target_set",
 )
 """Audit actions listed beside the events (the others are events already)."""
 
 
 def target_boxes(curve_name: str) -> list[dict[str, Any]]:
-    """Per phase: the normative peak (deg, % of cycle) and its target box
-    (peak +/- TargetSet.peak_deg, time +/- TargetSet.duration_frac)."""
-    feats = target_time_features(load_curve(curve_name))
-    t = TargetSet()
-    out = []
-    for i, phase in enumerate(PHASES):
-        deg = float(feats.peak_angle_deg[i])
-        pct = 100.0 * float(feats.peak_time_frac[i])
-        out.append(
-            {
-                "phase": phase,
-                "peak_angle_deg": deg,
-                "peak_time_pct": pct,
-                "deg_range": [deg - t.peak_deg, deg + t.peak_deg],
-                "pct_range": [pct - 100.0 * t.duration_frac, pct + 100.0 * t.duration_frac],
-            }
-        )
-    return out
+    """Per phase: the normative peak (deg, % of cycle) and its target box (peak +/-
+    1.5 deg, time +/- 3 % of the cycle): the default target's (tuner.target) boxes."""
+    return stored_targets.describe(Target(), target_time_features(load_curve(curve_name)))
 
 
 def _profile(store: Store, sid: str, k: int) -> list[float] | None:
@@ -103,7 +91,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
     end = s["ended_at"] or (updates[-1]["created_at"] if updates else None)
     started = s["started_at"]
     duration_s = (end - started) if (end and started) else None
-    t = TargetSet()
+    target = stored_targets.current(store, sid)[0]  # the one the tuner used last
     success_at: dict[str, int | None] = dict.fromkeys(PHASES)
     for e in events:
         if e["kind"] == "phase_success" and e["phase"] in success_at:
@@ -127,8 +115,8 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
                 "target_text": target_text(
                     lp.get("peak_error_deg"),
                     lp.get("time_error_pct"),
-                    t.peak_deg,
-                    100.0 * t.duration_frac,
+                    target.phase(p).peak_tol_deg,
+                    100.0 * target.phase(p).timing_tol_frac,
                 ),
                 "status": lp.get("status"),
                 "in_target_count": lp.get("in_target_count"),
@@ -176,7 +164,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
             "pct": nc.pct.tolist(),
             "mean_deg": nc.mean_deg.tolist(),
             "sd_deg": nc.sd_deg.tolist(),
-            "targets": target_boxes(curve),
+            "targets": stored_targets.describe(target, target_time_features(nc)),
             "citation": CITATION,
         },
         "profile_start": _profile(store, sid, updates[0]["update_index"]) if updates else None,
@@ -196,6 +184,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         },
         "actions": actions,
         "notes": list_notes(store, sid),
+        "target_history": stored_targets.history(store, sid),
     }
 
 
@@ -211,6 +200,12 @@ AUDIT_TEXT = {
 def _audit_text(a: dict[str, Any]) -> str:
     d = a.get("details") or {}
     act = a["action"].removeprefix("session.")
+    if act == "target_set":
+        pref = f' (patient: "{d["preference"]}")' if d.get("preference") else ""
+        return (
+            f"set the target, revision {d.get('revision')} ({d.get('source')}): "
+            f"{d.get('reason')}{pref}"
+        )
     if act == "approve_mode":
         on = "on" if d.get("on") else "off"
         pend = d.get("pending")

@@ -123,3 +123,31 @@ def action_rows(r: dict[str, Any]) -> list[list[str]]:
     if len(rows) == 1:
         rows.append(["–", "–", "no clinician action recorded"])
     return rows
+
+
+def target_rows(r: dict[str, Any]) -> list[list[str]]:
+    """The session's target per phase (as the tuner used it last) and who set it."""
+    rows = [["Phase", "Peak (deg)", "Timing (% of cycle)", "From the normative"]]
+    for t in r["curve"]["targets"]:
+        rows.append(
+            [
+                t["phase"],
+                f"{t['peak_angle_deg']:.1f} ± {t['peak_tol_deg']:.1f}",
+                f"{t['peak_time_pct']:.1f} ± {t['time_tol_pct']:.1f}",
+                f"{t['peak_offset_deg']:+.1f} deg, {t['timing_offset_pct']:+.1f} %",
+            ]
+        )
+    return rows
+
+
+def target_source(r: dict[str, Any]) -> str:
+    """One sentence: the normative target, or the latest revision with who set it and why."""
+    h = r.get("target_history") or []
+    if not h:
+        return "The normative target (no change during this session)."
+    last = h[-1]
+    pref = f' Patient: "{last["preference"]}".' if last.get("preference") else ""
+    return (
+        f"Revision {last['revision']} ({last['source']}), set by {last['author']} "
+        f"{when(last['created_at'])}: {last['reason']}.{pref}"
+    )

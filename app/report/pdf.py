@@ -24,6 +24,8 @@ from app.report.fmt import (
     param_rows,
     params_text,
     phase_rows,
+    target_rows,
+    target_source,
     when,
 )
 
@@ -97,6 +99,11 @@ def render_pdf(r: dict[str, Any]) -> bytes:
     pdf.image(io.BytesIO(knee_figure(r)), w=170)
     pdf.set_font(FONT, size=6.5)
     pdf.multi_cell(0, 3.2, f"Normative curve: {r['curve']['name']} — {r['curve']['citation']}")
+
+    _heading(pdf, "Target")
+    _table(pdf, target_rows(r), (30, 40, 50, 62))
+    pdf.set_font(FONT, size=7)
+    pdf.multi_cell(0, 3.6, target_source(r))
 
     _heading(pdf, "Per phase")
     _table(pdf, phase_rows(r), (30, 34, 34, 44, 22, 18))

@@ -10,6 +10,7 @@ import { safetyPanel } from "./safety.js";
 import { proposalPanel } from "./proposal.js";
 import { adjustPanel } from "./adjust.js";
 import { notesPanel } from "./notes.js";
+import { targetPanel } from "./target.js";
 
 export const ESTOP_SHORTCUT = { key: "s", altKey: true, label: "Alt+S" };
 
@@ -164,6 +165,8 @@ export async function liveView(root, sid) {
     h("a", { class: "button ghost", id: "report-html", href: `/api/sessions/${sid}/report.html`, target: "_blank" }, "Print view"),
   ];
   const notes = notesPanel(sid);
+  const harmonicPhases = PHASES.filter((p) => ((spec.phases || {})[p] || {}).features === "harmonic");
+  const target = targetPanel(sid, harmonicPhases);
   const adjust = adjustPanel(sid, catalog);
   const plant = spec.plant || {};
   const body = plant.body;
@@ -195,10 +198,10 @@ export async function liveView(root, sid) {
       h("div", { class: "area-side" },
         h("div", { class: "card log-card" }, h("div", { class: "tabs" }, tabEvents, tabAudit),
           eventList, auditList),
-        adjust.el, override, notes.el, viewer))));
+        target.el, adjust.el, override, notes.el, viewer))));
 
-  const harmonicPhases = PHASES.filter((p) => ((spec.phases || {})[p] || {}).features === "harmonic");
   const knee = kneePlot(kneeEl, normative, harmonicPhases);
+  target.bind(knee);
   const cost = costPlot(costEl);
   const params = catalog.param_names.map((n, i) => paramPlot(paramEls[i], n, PARAM_LABELS[n]));
   const maxUpdates = spec.max_updates || catalog.max_updates_default;
@@ -249,6 +252,7 @@ export async function liveView(root, sid) {
     if (seenEvents.has(key)) return; // stored events and the bus replay overlap
     seenEvents.add(key);
     safety.onEvent(e);
+    if (e.kind === "out_of_reach" || e.kind === "target_changed") target.refresh();
     const li = h("li", { class: `ev-${e.kind}`, title: `${e.kind}: ${e.message}` },
       h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
       " ", e.text || e.message,
@@ -292,6 +296,7 @@ export async function liveView(root, sid) {
       else if (msg.type === "event") onEvent(msg);
       else if (msg.type === "approval") onApproval(msg);
       else if (msg.type === "note") notes.refresh();
+      else if (msg.type === "target") target.refresh();
     };
     ws.onclose = (ev) => {
       if (!closed && ev.code === 4401) window.dispatchEvent(new CustomEvent("kneetune:unauthenticated"));
@@ -301,6 +306,7 @@ export async function liveView(root, sid) {
   }
   connect();
   notes.refresh();
+  target.refresh();
   const onResize = () => { knee.resize(); cost.resize(); params.forEach((p) => p.resize()); };
   window.addEventListener("resize", onResize);
   return () => {

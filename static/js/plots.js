@@ -20,7 +20,7 @@ export function kneePlot(el, normative, harmonicPhases = []) {
   const hi = harm ? normative.harmonic.band_hi_deg : normative.mean_deg.map((m, i) => m + normative.sd_deg[i]);
   const empty = pct.map(() => null);
   const data = [pct, lo, hi, mean, empty];
-  const targets = normative.targets.filter((t) => !harmonicPhases.includes(t.phase));
+  let targets = normative.targets.filter((t) => !harmonicPhases.includes(t.phase));
   const drawBoxes = (u) => {
     const { ctx } = u;
     ctx.save();
@@ -68,6 +68,12 @@ export function kneePlot(el, normative, harmonicPhases = []) {
       u.setData(data);
     },
     resize() { u.setSize(size(el, 250)); },
+    // the session's target (GET /api/sessions/{id}/target phases): the boxes the tuner uses
+    setTargets(boxes) {
+      targets = boxes.filter((t) => !harmonicPhases.includes(t.phase));
+      el.drawnTarget = { ...el.drawnTarget, boxes: targets.map((t) => t.phase), targets };
+      u.redraw();
+    },
   };
 }
 
