@@ -5,15 +5,18 @@ stop the session or give up a target), so the test is conservative: a (phase, fe
 called out of reach only when all of these hold (docs/tuning.md "Out of reach"):
 
 1. at least MIN_SAMPLES updates were walked and the phase was never in its target set;
-2. the feature never came within its tolerance on the side of the target it misses: every
+2. each of the phase's own three parameters was walked over at least MIN_COVER of its
+   declared range (a narrow exploration says nothing of the rest of the range);
+3. the feature never came within its tolerance on the side of the target it misses: every
    sample lies on one side outside the tolerance, or, when the feature did come in, every
    sample whose *other* feature was in tolerance lies on that side (the peak-and-timing
    coupling: where the timing comes in, the peak leaves);
-3. a linear model of the phase's peak and timing errors in all 12 parameters, fitted to the
-   samples, says that the feature cannot come within its tolerance (plus twice the model's
-   residual SD) anywhere in the explored box widened by TRUST_WIDEN of each parameter's
-   range (clipped to the plant's bounds) while the other feature stays within its tolerance
-   (plus twice its residual SD): a linear program.
+4. a linear model of the phase's peak and timing errors in its own three parameters, fitted
+   to the samples, says that the feature cannot come within its tolerance (plus MARGIN_SD
+   SDs of a new measurement there, the fit's own uncertainty included) anywhere in the
+   explored box widened by TRUST_WIDEN of each parameter's range (clipped to the plant's
+   bounds) while the other feature stays within its tolerance (plus MARGIN_SD residual
+   SDs): a linear program.
 
 The nearest achievable value is the nearer to the target of the model's optimum and the
 best sample. The likely cause names what a clinician can act on.
@@ -32,13 +35,17 @@ from tuner.features import PHASES
 from tuner.rules import TargetSet
 
 FloatArray = NDArray[np.float64]
-MIN_SAMPLES = 20
-"""Updates walked before any diagnosis: at fewer the 13-coefficient model is not determined
-well enough to speak of a whole box of parameters."""
+MIN_SAMPLES = 30
+"""Updates walked before any diagnosis (docs/tuning.md "Out of reach": at 20 most diagnoses
+on the sim cohort were refuted later in the same session)."""
+MIN_COVER = 0.3
+"""Fraction of its declared range each of the phase's own parameters must have been walked
+over before the phase is examined: a narrower exploration says nothing of the rest of the
+range (below 0.3, 5 to 9 of 7 to 15 diagnoses on 24 sim patients were refuted later)."""
+TRUST_WIDEN = 0.1
+"""Fraction of each parameter's range by which the explored box is widened for the model."""
 MIN_CONDITIONED = 5
 """Samples with the other feature in tolerance that criterion 2's conditional form needs."""
-TRUST_WIDEN = 0.2
-"""Fraction of each parameter's range by which the explored box is widened for the model."""
 RIDGE = 1e-3
 """Ridge weight of the linear model on parameters normalised to [0, 1] by their range."""
 MARGIN_SD = 2.0
@@ -57,6 +64,7 @@ class Blocked:
         achievable: the nearest value the session's evidence says can be reached (same unit).
         tolerance: the tolerance it misses by more than (same unit).
         at_bound: parameters of the phase at the plant's bound at the model's optimum.
+        coupled: the feature did come within its tolerance, but never with the other one.
     """
 
     phase: str
@@ -65,6 +73,7 @@ class Blocked:
     achievable: float
     tolerance: float
     at_bound: tuple[str, ...] = ()
+    coupled: bool = False
 
     @property
     def direction(self) -> str:
@@ -78,20 +87,29 @@ class Diagnosis:
     """What is out of reach, and the likely cause (kind and a clinician's sentence)."""
 
     blocked: tuple[Blocked, ...]
-    cause: str  # "timing_shift" | "bounds" | "coupling"
+    cause: str  # "timing_shift" | "bounds" | "coupling" | "impedance"
     explanation: str
 
 
-def _fit(x: FloatArray, y: FloatArray) -> tuple[FloatArray, float]:
-    """Ridge fit y ~ w0 + x w (intercept not penalised); returns (w (13,), residual SD)."""
+def _fit(x: FloatArray, y: FloatArray) -> tuple[FloatArray, float, FloatArray]:
+    """Ridge fit y ~ w0 + x w (intercept not penalised); returns (w, residual SD, the
+    inverse normal matrix used for the standard error of a prediction)."""
     n, d = x.shape
     a = np.hstack([np.ones((n, 1)), x])
     reg = RIDGE * np.eye(d + 1)
     reg[0, 0] = 0.0
-    w = np.asarray(np.linalg.solve(a.T @ a + reg, a.T @ y), dtype=np.float64)
+    inv = np.linalg.inv(a.T @ a + reg)
+    w = np.asarray(inv @ (a.T @ y), dtype=np.float64)
     r = y - a @ w
     dof = max(n - (d + 1), 1)
-    return w, float(np.sqrt(float(r @ r) / dof))
+    return w, float(np.sqrt(float(r @ r) / dof)), inv
+
+
+def _pred_sd(sd: float, inv: FloatArray, p: FloatArray) -> float:
+    """SD of a new measurement at p: the residual SD and the fit's own uncertainty there
+    (large far from the explored parameters, which keeps extrapolation conservative)."""
+    a = np.concatenate(([1.0], p))
+    return float(sd * np.sqrt(1.0 + float(a @ inv @ a)))
 
 
 def _best_in_box(
@@ -130,20 +148,26 @@ def _phase_blocked(
     err_time: FloatArray,
     target: tuple[float, float],
     tol: TargetSet,
-    box: tuple[FloatArray, FloatArray],
 ) -> list[Blocked]:
+    """The features of phase i out of reach. The model is in the phase's own three
+    parameters (what the phase's learner moves; the other phases' moves are in the
+    residual and widen the margin), over the explored box widened by TRUST_WIDEN."""
     ep, et = err_peak[:, i], err_time[:, i]
     hit = (np.abs(ep) <= tol.peak_deg) & (np.abs(et) <= tol.duration_frac)
     if bool(hit.any()):
         return []
-    wp, sp = _fit(xn, ep)
-    wt, st = _fit(xn, et)
-    out: list[tuple[Blocked, bool]] = []
+    own = xn[:, 3 * i : 3 * i + 3]
+    lo, hi = own.min(axis=0), own.max(axis=0)
+    if bool(np.any(hi - lo < MIN_COVER)):
+        return []
+    box = (np.clip(lo - TRUST_WIDEN, 0.0, 1.0), np.clip(hi + TRUST_WIDEN, 0.0, 1.0))
+    fit_p, fit_t = _fit(own, ep), _fit(own, et)
+    out: list[Blocked] = []
     feats = (
-        ("timing", et, tol.duration_frac, wt, st, ep, tol.peak_deg, wp, sp, target[1]),
-        ("peak", ep, tol.peak_deg, wp, sp, et, tol.duration_frac, wt, st, target[0]),
+        ("timing", et, tol.duration_frac, fit_t, ep, tol.peak_deg, fit_p, target[1]),
+        ("peak", ep, tol.peak_deg, fit_p, et, tol.duration_frac, fit_t, target[0]),
     )
-    for name, e, f_tol, wf, sf, e_other, g_tol, wg, sg, tgt in feats:
+    for name, e, f_tol, (wf, sf, inv_f), e_other, g_tol, (wg, sg, _), tgt in feats:
         sign = _one_sided(e, f_tol)
         pool, conditional = e, sign == 0.0
         if conditional:
@@ -155,22 +179,20 @@ def _phase_blocked(
                 continue
         # toward the target: maximise -sign * f (f above the target when sign = +1)
         best = _best_in_box(wf, -sign, wg, g_tol + MARGIN_SD * sg, box)
-        if best is not None and sign * best[0] - MARGIN_SD * sf <= f_tol:
+        if best is None:
+            continue  # the other feature is what the model cannot meet: its own check
+        if sign * best[0] - MARGIN_SD * _pred_sd(sf, inv_f, best[1]) <= f_tol:
             continue  # the model finds a way in: not out of reach
         sample_best = float(pool[np.argmin(sign * pool)])
-        model_best = sample_best if best is None else best[0]
-        near = min(sample_best, model_best, key=lambda v: abs(v))
-        at_bound: tuple[str, ...] = ()
-        if best is not None:
-            p = best[1][3 * i : 3 * i + 3]
-            edge = (np.abs(p) < 1e-6) | (np.abs(p - 1.0) < 1e-6)
-            at_bound = tuple(n for n, b in zip(PARAM_NAMES, edge, strict=True) if b)
-        out.append((Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound), conditional))
-    if len(out) == 2 and any(c for _, c in out):
+        near = min(sample_best, best[0], key=lambda v: abs(v))
+        edge = (np.abs(best[1]) < 1e-6) | (np.abs(best[1] - 1.0) < 1e-6)
+        at_bound = tuple(n for n, b in zip(PARAM_NAMES, edge, strict=True) if b)
+        out.append(Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound, conditional))
+    if len(out) == 2 and any(b.coupled for b in out):
         # met together they are not, each alone they are: moving the one that misses by the
         # smaller part of its tolerance is enough
-        return [min((b for b, _ in out), key=lambda b: abs(b.achievable - b.target) / b.tolerance)]
-    return [b for b, _ in out]
+        return [min(out, key=lambda b: abs(b.achievable - b.target) / b.tolerance)]
+    return out
 
 
 def _cause(
@@ -199,10 +221,16 @@ def _cause(
             "at the nearest achievable set; the knee's impedance range limits it",
         )
     names = ", ".join(f"{b.phase} {b.feature}" for b in blocked)
+    if any(b.coupled for b in blocked):
+        return (
+            "coupling",
+            f"{names}: the peak and the timing cannot be met together with this knee's "
+            "impedance (where one comes into range the other leaves it)",
+        )
     return (
-        "coupling",
-        f"{names}: the peak and the timing cannot be met together with this knee's "
-        "impedance (where one comes into range the other leaves it)",
+        "impedance",
+        f"{names}: no impedance of the phase in or near the range tried brings it in; "
+        "the rest of the gait (alignment, the other phases) sets it",
     )
 
 
@@ -236,16 +264,12 @@ def diagnose(
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
     span = np.where(hi > lo, hi - lo, 1.0)
     xn = (x - lo) / span
-    box = (
-        np.clip(xn.min(axis=0) - TRUST_WIDEN, 0.0, 1.0),
-        np.clip(xn.max(axis=0) + TRUST_WIDEN, 0.0, 1.0),
-    )
     ep = np.asarray(peak_deg, dtype=np.float64) - np.asarray(target_peak_deg, dtype=np.float64)
     et = np.asarray(time_frac, dtype=np.float64) - np.asarray(target_time_frac, dtype=np.float64)
     blocked: list[Blocked] = []
     for i in phases:
         tgt = (float(target_peak_deg[i]), float(target_time_frac[i]))
-        blocked += _phase_blocked(i, xn, ep, et, tgt, tolerances[i], box)
+        blocked += _phase_blocked(i, xn, ep, et, tgt, tolerances[i])
     if not blocked:
         return None
     cause, text = _cause(blocked, et, tolerances)

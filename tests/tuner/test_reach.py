@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tuner.reach import MIN_SAMPLES, diagnose
+from tuner.reach import MIN_COVER, MIN_SAMPLES, diagnose
 from tuner.rules import TargetSet
 
 LO, HI = np.zeros(12), np.ones(12)  # parameters already in [0, 1]
@@ -32,7 +32,7 @@ def _run(p: np.ndarray, peaks: np.ndarray, times: np.ndarray):  # type: ignore[n
     return diagnose(p, peaks, times, TARGET_PEAK, TARGET_TIME, TOL, LO, HI)
 
 
-def test_a_timing_the_whole_box_cannot_reach_is_named_with_its_nearest_value() -> None:
+def test_a_timing_the_explored_box_cannot_reach_is_named_with_its_nearest_value() -> None:
     c = np.linspace(0.2, 0.8, 30)
     p, peaks, times = _samples(30, c)
     times[:, 3] = 0.90 + 0.03 * c + np.random.default_rng(1).normal(0.0, 0.0005, 30)
@@ -40,9 +40,20 @@ def test_a_timing_the_whole_box_cannot_reach_is_named_with_its_nearest_value() -
     assert d is not None
     (b,) = d.blocked
     assert (b.phase, b.feature, b.direction) == ("SWE", "timing", "early")
-    assert abs(b.achievable - 0.93) < 0.002  # the model's best at C's upper bound
-    assert b.at_bound == ("C",) and d.cause == "bounds"
+    # the model's best at C's upper end of the explored box widened by 0.1 (0.9)
+    assert abs(b.achievable - (0.90 + 0.03 * 0.9)) < 0.002
+    assert d.cause == "impedance" and b.at_bound == () and not b.coupled
     assert b.target == TARGET_TIME[3] and b.tolerance == 0.03
+
+
+def test_a_parameter_at_its_bound_is_named() -> None:
+    c = np.linspace(0.2, 1.0, 30)
+    p, peaks, times = _samples(30, c)
+    times[:, 3] = 0.90 + 0.03 * c
+    d = _run(p, peaks, times)
+    assert d is not None and d.cause == "bounds" and d.blocked[0].at_bound == ("C",)
+    assert abs(d.blocked[0].achievable - 0.93) < 0.002
+    assert "C" in d.explanation
 
 
 def test_every_phase_early_with_peaks_in_target_points_at_alignment() -> None:
@@ -55,13 +66,22 @@ def test_every_phase_early_with_peaks_in_target_points_at_alignment() -> None:
 
 
 def test_never_in_tolerance_but_reachable_beyond_the_explored_range_is_not_diagnosed() -> None:
-    # the samples stay 0.5-2 % outside the tolerance, but C's trend brings SWE in within
+    # the samples stay 1-4 % outside the tolerance, but C's trend brings SWE in within
     # the widened explored box: no diagnosis (a false "out of reach" is a failure)
-    c = np.linspace(0.2, 0.35, 30)
+    c = np.linspace(0.2, 0.5, 30)
     p, peaks, times = _samples(30, c)
-    times[:, 3] = 0.90 + 0.10 * c
+    times[:, 3] = 0.88 + 0.10 * c
     assert np.all(np.abs(times[:, 3] - TARGET_TIME[3]) > 0.03)
     assert _run(p, peaks, times) is None
+
+
+def test_a_narrow_exploration_says_nothing() -> None:
+    # out of reach over the whole range, but C was only walked over a fifth of it
+    c = np.linspace(0.4, 0.4 + 0.2, 30)
+    p, peaks, times = _samples(30, c)
+    times[:, 3] = 0.90 + 0.03 * c
+    assert _run(p, peaks, times) is None
+    assert MIN_COVER > 0.2
 
 
 def test_peak_and_timing_that_cannot_be_met_together_are_coupling() -> None:
@@ -72,7 +92,7 @@ def test_peak_and_timing_that_cannot_be_met_together_are_coupling() -> None:
     peaks[:, 3] = TARGET_PEAK[3] + 20.0 * (c - 0.3)
     d = _run(p, peaks, times)
     assert d is not None and d.cause == "coupling"
-    assert [(b.phase, b.feature) for b in d.blocked] == [("SWE", "timing")]
+    assert [(b.phase, b.feature, b.coupled) for b in d.blocked] == [("SWE", "timing", True)]
 
 
 def test_too_few_samples_or_a_sample_in_target_say_nothing() -> None:

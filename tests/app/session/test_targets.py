@@ -10,8 +10,15 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
+from app.session import reach
+from app.session.manager import SessionManager
+from app.settings import Settings
 from app.storage import targets
+from app.storage.store import Store
+from plant.types import ImpedanceParams
+from tests.fakes import START, FakePlant
 from tests.waiting import wait_for
 from tuner.normative import load_curve, target_time_features
 from tuner.target import Target
@@ -122,3 +129,70 @@ def test_bad_changes_name_the_field(harness: Callable[..., Any]) -> None:
         targets.set_target(h.store, harm, Target().with_phase("SWE", peak_tol_deg=2.0), "c", "x")
     assert e.value.field == "target" and "SWE" in e.value.message
     assert targets.history(h.store, harm) == [] and targets.history(h.store, sid) == []
+
+
+class EarlySwingEnd(FakePlant):
+    """The fake knee whose SWE minimum comes at 94.2-95.8 % of the cycle whatever its
+    impedance (damping moves it by 1.6 %), its angle held between 0 and 7 deg."""
+
+    def peaks(self, params: ImpedanceParams) -> tuple[np.ndarray, np.ndarray]:
+        peak, tfrac = super().peaks(params)
+        swe = params["SWE"]
+        tfrac[3] = 0.95 + 0.2 * (swe.c_nms_per_deg - 0.04)
+        peak[3] = float(np.clip(3.8 + 0.3 * (swe.theta_e_deg - 4.0), 0.0, 7.0))
+        return peak, tfrac
+
+
+def test_an_unreachable_timing_is_said_within_40_updates_and_can_be_accepted(
+    store: Store,
+) -> None:
+    # a target at normative - 6 % +/- 2 % (90.7 %) is out of reach of EarlySwingEnd, late.
+    # Only SWE is tuned, from a random policy with wide steps, so that within 40 updates
+    # its parameters are walked over the share of their ranges the diagnosis asks for.
+    m = SessionManager(
+        store,
+        Bus(history=100),
+        Settings(link_poll_s=0.02),
+        plant_factory=lambda spec, patient, mode, seed, sid: EarlySwingEnd(seed=seed),
+    )
+    patient = store.create_patient({"name": "Test Patient"})
+    phases: dict[str, Any] = {p: {"tune": False} for p in ("STF", "STE", "SWF")}
+    phases["SWE"] = {"initial_policy": "random", "action_scale": [0.5, 10.0, 0.03]}
+    spec = {"patient_id": patient["id"], "initial_params": START.to_mapping(),
+            "max_updates": 135, "seed": 1, "timing": "cycle", "phases": phases}  # fmt: skip
+    try:
+        _unreachable_then_accepted(m, store, m.create(spec, "t")["id"])
+    finally:
+        m.shutdown()
+
+
+def _unreachable_then_accepted(m: SessionManager, store: Store, sid: str) -> None:
+    t = Target().with_phase("SWE", timing_offset_frac=-0.06, timing_tol_frac=0.02)
+    targets.set_target(store, sid, t, "clin", "try an earlier swing end")
+    m.start(sid, "t")
+
+    def found() -> dict[str, Any] | None:
+        ev = [e for e in store.list_events(sid) if e["kind"] == "out_of_reach"]
+        return ev[0] if ev else None
+
+    ev = wait_for(found, timeout_s=90, what="an out_of_reach event")
+    assert ev["update_index"] <= 40
+    d = ev["details"]
+    assert d["diagnosed_at_update"] == ev["update_index"] and d["target_revision"] == 1
+    (swe,) = d["unreachable"]
+    assert (swe["phase"], swe["feature"], swe["direction"]) == ("SWE", "timing", "late")
+    assert swe["target"] == pytest.approx(100.0 * (NORMATIVE.peak_time_frac[3] - 0.06))
+    assert 93.0 <= swe["achievable"] <= 95.8  # the knee's earliest is 94.2 %
+    assert d["choices"] == ["accept_achievable", "stop"] and d["explanation"]
+    assert "Accept the achievable value" in ev["message"]
+    row = reach.accept_achievable(store, sid, "clin", "accept what the knee can do")
+    assert row["source"] == "achievable" and row["revision"] == 2
+    new, _ = targets.current(store, sid)
+    got = 100.0 * (NORMATIVE.peak_time_frac[3] + new.phase("SWE").timing_offset_frac)
+    assert got == pytest.approx(swe["achievable"])
+    assert new.phase("SWE").timing_tol_frac == 0.02  # the tolerance stays the clinician's
+    with pytest.raises(ConflictError):  # the diagnosis spoke of revision 1
+        reach.accept_achievable(store, sid, "clin", "again")
+    audit = [a for a in store.list_audit(sid) if a["action"] == "session.target_set"]
+    assert [a["details"]["source"] for a in audit] == ["clinician", "achievable"]
+    m.stop(sid, "t")
