@@ -98,7 +98,7 @@ def _fit(x: FloatArray, y: FloatArray) -> tuple[FloatArray, float, FloatArray]:
     a = np.hstack([np.ones((n, 1)), x])
     reg = RIDGE * np.eye(d + 1)
     reg[0, 0] = 0.0
-    inv = np.linalg.inv(a.T @ a + reg)
+    inv = np.asarray(np.linalg.inv(a.T @ a + reg), dtype=np.float64)
     w = np.asarray(inv @ (a.T @ y), dtype=np.float64)
     r = y - a @ w
     dof = max(n - (d + 1), 1)
