@@ -38,9 +38,25 @@ from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.store import PATIENT_FIELDS, Store, new_id
 
 FORMAT, VERSION = "kneetune-session", 1
-TABLES = ("impedance_updates", "samples", "gait_cycles", "policies", "events", "audit")
+TABLES = (
+    "impedance_updates",
+    "samples",
+    "gait_cycles",
+    "policies",
+    "events",
+    "audit",
+    "session_targets",
+)
 _ORDER = {"impedance_updates": "update_index", "policies": "rowid"}
-_DROP = {"samples": ("id",), "gait_cycles": ("id",), "events": ("id",), "audit": ("id",)}
+_DROP = {
+    "samples": ("id",),
+    "gait_cycles": ("id",),
+    "events": ("id",),
+    "audit": ("id",),
+    "session_targets": ("id",),
+}
+OPTIONAL = frozenset({"session_targets"})
+"""Sections an older export lacks (before migration 0006): imported as empty."""
 NULL = "\\N"
 
 
@@ -120,7 +136,7 @@ MAX_IMPORT_BYTES = 64 << 20
 """Default limit of an import in bytes: the JSON file, or the zip's members uncompressed."""
 _MANIFEST_MAX_BYTES = 1 << 20
 _SECTIONS = (("session", "sessions"), ("patient", "patients"), *[(t, t) for t in TABLES])
-_RENUMBERED = ("samples", "gait_cycles", "events", "audit")  # autoincrement ids: new ones
+_RENUMBERED = ("samples", "gait_cycles", "events", "audit", "session_targets")  # new ids
 SESSION_STATES = ("created", "running", "paused", "succeeded", "stopped", "failed", "interrupted")
 _JSON_KIND: dict[tuple[str, str], tuple[type, ...]] = {
     ("patients", "data_json"): (dict,),
@@ -132,6 +148,7 @@ _JSON_KIND: dict[tuple[str, str], tuple[type, ...]] = {
     ("policies", "data_json"): (dict,),
     ("events", "details_json"): (dict,),
     ("audit", "details_json"): (dict,),
+    ("session_targets", "target_json"): (dict,),
 }
 """Kind of the decoded value of each JSON column (lists for the rest: arrays of samples)."""
 
@@ -217,7 +234,8 @@ def _from_zip(f: IO[bytes], budget: _Budget) -> dict[str, Any]:
             raise _corrupt("manifest.json is too large", "manifest")
         manifest = orjson.loads(z.read(info))
         tables = manifest["tables"]
-        if not isinstance(tables, dict) or set(tables) != {n for n, _ in _SECTIONS}:
+        names = {n for n, _ in _SECTIONS}
+        if not isinstance(tables, dict) or not names - OPTIONAL <= set(tables) <= names:
             raise _corrupt("the manifest does not list the session's tables", "manifest")
         out: dict[str, Any] = {}
         for name, meta in tables.items():
@@ -232,6 +250,8 @@ def _from_zip(f: IO[bytes], budget: _Budget) -> dict[str, Any]:
     except (KeyError, ValueError, TypeError, StopIteration, zipfile.BadZipFile, OSError,
             csv.Error, EOFError, RuntimeError) as e:  # fmt: skip
         raise _corrupt(f"unreadable zip export ({type(e).__name__}: {e})") from None
+    for name in OPTIONAL:
+        out.setdefault(name, [])
     out["format"], out["version"] = manifest.get("format"), manifest.get("version")
     return out
 
@@ -246,7 +266,7 @@ def _from_json(data: bytes) -> dict[str, Any]:
     out: dict[str, Any] = {"format": doc.get("format"), "version": doc.get("version")}
     try:
         for name, _ in _SECTIONS:
-            value = doc[name]
+            value = doc.get(name, []) if name in OPTIONAL else doc[name]
             rows = [value] if name in ("session", "patient") else value
             if not isinstance(rows, list):
                 raise _corrupt(f"section {name} is not a list", name)

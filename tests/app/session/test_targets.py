@@ -196,3 +196,25 @@ def _unreachable_then_accepted(m: SessionManager, store: Store, sid: str) -> Non
     audit = [a for a in store.list_audit(sid) if a["action"] == "session.target_set"]
     assert [a["details"]["source"] for a in audit] == ["clinician", "achievable"]
     m.stop(sid, "t")
+
+
+def test_the_target_survives_export_and_import_and_older_exports_still_import(
+    harness: Callable[..., Any],
+) -> None:
+    import orjson
+
+    from app.storage.export import export_json, export_zip, import_session
+
+    h = harness()
+    sid = h.manager.create(h.spec(max_updates=2), "tester")["id"]
+    t = Target().with_phase("SWF", peak_offset_deg=-2.0, peak_tol_deg=2.0)
+    targets.set_target(h.store, sid, t, "clin", "less knee flexion in swing", "trips less")
+    for data in (export_json(h.store, sid), export_zip(h.store, sid)):
+        new = import_session(h.store, data)
+        assert targets.current(h.store, new) == (t, 1)
+        (row,) = targets.history(h.store, new)
+        assert (row["author"], row["preference"]) == ("clin", "trips less")
+    old = orjson.loads(export_json(h.store, sid))
+    del old["session_targets"]  # an export from before the target existed
+    new = import_session(h.store, orjson.dumps(old))
+    assert targets.current(h.store, new) == (Target(), 0)
