@@ -218,3 +218,24 @@ def test_the_target_survives_export_and_import_and_older_exports_still_import(
     del old["session_targets"]  # an export from before the target existed
     new = import_session(h.store, orjson.dumps(old))
     assert targets.current(h.store, new) == (Target(), 0)
+
+
+def test_the_report_shows_the_target_the_tuner_used_and_who_set_it(
+    harness: Callable[..., Any],
+) -> None:
+    from app.report.data import gather
+    from app.report.html import render_html
+
+    h = harness()
+    s = h.manager.create(h.spec(max_updates=3, seed=2, timing="cycle"), "tester")
+    t = Target().with_phase("SWE", timing_offset_frac=-0.04, timing_tol_frac=0.04)
+    targets.set_target(h.store, s["id"], t, "clin", "accept an earlier swing end", "slow swing")
+    h.manager.start(s["id"], "tester")
+    h.manager.wait(s["id"], 120)
+    r = gather(h.store, s["id"])
+    swe = next(b for b in r["curve"]["targets"] if b["phase"] == "SWE")
+    assert swe["peak_time_pct"] == pytest.approx(100.0 * (NORMATIVE.peak_time_frac[3] - 0.04))
+    assert swe["time_tol_pct"] == pytest.approx(4.0)
+    html = render_html(r)
+    assert "<h2>Target</h2>" in html and "accept an earlier swing end" in html
+    assert "slow swing" in html and "set the target, revision 1 (clinician)" in html
