@@ -27,7 +27,7 @@ from app.session.observe import Observation
 from app.session.phase_tuner import PhaseTuner
 from app.storage import targets as stored_targets
 from app.storage.store import Store
-from plant.types import ImpedanceParams, ParamBounds
+from plant.types import PHASES, ImpedanceParams, ParamBounds
 from tuner.normative import load_curve, target_time_features
 from tuner.reach import Diagnosis, diagnose
 from tuner.target import CLINICAL_LIMITS, Target
@@ -89,6 +89,7 @@ class ReachWatch:
     peaks: list[np.ndarray] = field(default_factory=list)
     times: list[np.ndarray] = field(default_factory=list)
     streak: dict[tuple[str, str], int] = field(default_factory=dict)
+    streak_revision: int = 0  # the target revision the streak counts for
     reported_revision: int | None = None
 
     @classmethod
@@ -104,17 +105,13 @@ class ReachWatch:
             ph = r["phases"]
             w._add(
                 walked,
-                [ph[p]["peak_angle_deg"] for p in ph],
-                [ph[p]["peak_time_pct"] / 100.0 for p in ph],
+                [ph[p]["peak_angle_deg"] for p in PHASES],
+                [ph[p]["peak_time_pct"] / 100.0 for p in PHASES],
             )
             walked = ImpedanceParams.from_mapping(r["params"]).to_array().ravel()
-        done = store.rows(
-            "SELECT details_json FROM events WHERE session_id = ? AND kind = 'out_of_reach' "
-            "ORDER BY id DESC LIMIT 1",
-            (sid,),
-        )
-        if done:
-            w.reported_revision = int(done[0]["details"].get("target_revision", 0))
+        done = latest(store, sid)
+        if done is not None:
+            w.reported_revision = int(done.get("target_revision", 0))
         return w
 
     def _add(
@@ -162,6 +159,8 @@ class ReachWatch:
             phases,
         )
         keys = set() if d is None else {(b.phase, b.feature) for b in d.blocked}
+        if revision != self.streak_revision:  # a new target: its own confirmation
+            self.streak, self.streak_revision = {}, revision
         self.streak = {key: self.streak.get(key, 0) + 1 for key in keys}
         if d is None or min(self.streak.values()) < CONFIRM_UPDATES:
             return None
@@ -201,7 +200,7 @@ def accept_achievable(store: Store, sid: str, author: str, reason: str) -> dict[
     normative = target_time_features(load_curve(spec.get("target_curve") or "adult_natural"))
     notes = []
     for b in found["unreachable"]:
-        i = ("STF", "STE", "SWF", "SWE").index(b["phase"])
+        i = PHASES.index(b["phase"])
         if b["feature"] == "timing":
             name, base = "timing_offset_frac", float(normative.peak_time_frac[i])
             want = b["achievable"] / 100.0 - base

@@ -239,3 +239,23 @@ def test_the_report_shows_the_target_the_tuner_used_and_who_set_it(
     html = render_html(r)
     assert "<h2>Target</h2>" in html and "accept an earlier swing end" in html
     assert "slow swing" in html and "set the target, revision 1 (clinician)" in html
+
+
+def test_the_watch_rebuilds_the_walked_samples_from_the_stored_updates(
+    harness: Callable[..., Any],
+) -> None:
+    # what a resumed session's diagnosis starts from: the parameters each update was walked
+    # under (the fake knee records them) and its measured peaks
+    from app.session.reach import ReachWatch
+    from tests.fakes import BOUNDS
+
+    h = harness()
+    out = h.run(max_updates=6, seed=3, timing="cycle")
+    w = ReachWatch.of(h.store, out["id"], BOUNDS, START)
+    walked = h.plants[0].walked
+    per = len(walked) // 6
+    assert len(w.params) == 6
+    for k, u in enumerate(h.store.list_updates(out["id"])):
+        np.testing.assert_array_equal(w.params[k], walked[k * per].to_array().ravel())
+        assert w.peaks[k][3] == u["phases"]["SWE"]["peak_angle_deg"]
+    assert w.reported_revision is None
