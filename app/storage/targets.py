@@ -22,6 +22,7 @@ from app.errors import ConflictError, InvalidInputError
 from app.storage.jsoncol import dumps
 from app.storage.store import Store
 from tuner.features import PHASES, TimeFeatures
+from tuner.normative import load_curve, target_time_features
 from tuner.target import Target, TargetError
 
 MAX_REASON_CHARS = 500
@@ -183,6 +184,15 @@ def set_target(
                 field="target",
                 fix="use time features for a phase whose peak or timing target you set",
             )
+        curve = row["spec"].get("target_curve") or "adult_natural"
+        times = target.absolute(target_time_features(load_curve(curve))).peak_time_frac
+        for name, t in zip(PHASES, times, strict=True):
+            if not 0.0 < t < 1.0:
+                raise InvalidInputError(
+                    f"{name}'s target time would be {100 * t:.1f} % of the cycle",
+                    field=f"{name}.timing_offset_frac",
+                    fix="keep the target time inside the cycle (0-100 %)",
+                )
         old, _ = current(store, session_id)
         rev = _insert(
             store,

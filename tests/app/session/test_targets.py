@@ -122,6 +122,10 @@ def test_bad_changes_name_the_field(harness: Callable[..., Any]) -> None:
     with pytest.raises(InvalidInputError) as e:
         targets.set_target(h.store, sid, Target(), "clin", "   ")
     assert e.value.field == "reason"
+    late = Target().with_phase("SWE", timing_offset_frac=0.05)  # 96.7 % + 5 %: past the cycle
+    with pytest.raises(InvalidInputError) as e:
+        targets.set_target(h.store, sid, late, "clin", "later swing end")
+    assert e.value.field == "SWE.timing_offset_frac" and "inside the cycle" in e.value.fix
     harm = h.manager.create(
         h.spec(max_updates=2, phases={"SWE": {"features": "harmonic"}}), "tester"
     )["id"]
