@@ -357,7 +357,8 @@ def trial_outcome(success: bool, events: list[dict[str, Any]]) -> dict[str, Any]
     """`outcome` of a trial: "succeeded", "unreachable" (not succeeded, and the session said
     which target feature is out of reach: app.session.reach) or "failed". An unreachable
     trial also gets `diagnosed_at_update` and `unreachable` ({phase, feature, target,
-    achievable}: timing in % of the cycle, peaks in deg). A trial that succeeded after an
+    achievable}: timing in % of the cycle, peaks in deg) and `unreachable_cause` (tuner.reach's
+    cause kind). A trial that succeeded after an
     out-of-reach diagnosis keeps "succeeded" and gets `false_unreachable_at_update`: the
     diagnosis was wrong, and the cohort summary counts it."""
     found = next((e for e in events if e["kind"] == "out_of_reach"), None)
@@ -372,6 +373,7 @@ def trial_outcome(success: bool, events: list[dict[str, Any]]) -> dict[str, Any]
     return {
         "outcome": "unreachable",
         "diagnosed_at_update": int(d["diagnosed_at_update"]),
+        "unreachable_cause": d["cause"],
         "unreachable": [
             {k: b[k] for k in ("phase", "feature", "target", "achievable")}
             for b in d["unreachable"]
