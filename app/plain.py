@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import re
 
+from app.paramtext import values_part
+
 PHASE_NAMES = {
     "STF": "stance flexion",
     "STE": "stance extension",
@@ -45,7 +47,7 @@ STATUS_TEXT = {
     "learning": "learning: the tuner explores and improves its policy",
     "deployed": "deployed: learning paused, the learned policy acts",
     "success": "in target 8 of the last 10 updates: parameters held",
-    "reset": "safety reset: parameters back to the safe set",
+    "reset": "safety reset: this phase's parameters back to the safe set",
     "fixed": "not tuned: parameters fixed",
 }
 
@@ -100,9 +102,10 @@ def _reason(decision: str) -> str:
 
 EVENT_TEXT = {
     "phase_success": "{ph} is in target in 8 of the last 10 updates",
-    "safety_reset": "{ph}: safety limit passed, parameters back to the safe set",
+    "safety_reset": "{ph}: safety limit passed, {detail}",
     "estop": "EMERGENCY STOP{who}: the knee holds its safe parameters and does not walk until "
     "a clinician releases it; the session has ended",
+    "deployed": "{message}{who}",
     "estop_confirmed": "the knee confirmed the emergency stop: it is latched on its safe "
     "parameters",
     "estop_released": "emergency stop released{who}: the knee is on its safe parameters again",
@@ -137,20 +140,29 @@ def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") 
     if kind == "policy_update":
         m = re.search(r"(\d+)\s*$", message)
         return f"{ph}: the tuner improved its policy" + (f" (#{m.group(1)})" if m else "")
+    values = values_part(message)
     if kind == "safety_reset":
-        m = re.search(r"peak error ([+-][\d.]+) deg beyond the ([\d.]+) deg", message)
+        m = re.search(
+            r"peak error ([+-][\d.]+) deg beyond the ([\d.]+) deg safety bound: (.+?) went back",
+            message,
+        )
         if m:
             return (
                 f"{ph} bent {m.group(1)} deg off target, beyond the {m.group(2)} deg safety "
-                "limit: all parameters went back to the safe set"
+                f"limit: {m.group(3)} went back to the safe set"
+                + (f" ({values})" if values else " (no value changed)")
             )
     if kind == "approved":
         return (
             f"proposal approved{who}"
             + (" with edits" if "edited" in message else "")
             + (" (approve mode turned off)" if "turned off" in message else "")
+            + (f": {values}" if values else "")
         )
     text = EVENT_TEXT.get(kind)
     if text is None:
         return message
-    return text.format(ph=ph, who=who, message=message, detail=message.split(": ", 1)[-1])
+    out = text.format(ph=ph, who=who, message=message, detail=message.split(": ", 1)[-1])
+    if values and values not in out:
+        out += f": {values}"
+    return out

@@ -8,6 +8,9 @@ Stop semantics (docs/device-protocol.md section 7, docs/app.md "Stops"):
 - release_emergency_stop(): the clinician's explicit release, the only call that clears a
   latch. Nothing automatic (failure cleanup, reconnection, a new session) calls it.
 - reset_to_safe(): apply describe().safe_params; it never clears a latch.
+- hold(params) (optional): end of a successful or stopped session that leaves the knee walking
+  on `params` (not latched, not the safe set); returns what the plant reports it holds. A plant
+  without it gets stop() (its safe set). holds() (optional): what the plant reports it holds now.
 """
 
 from __future__ import annotations
@@ -15,6 +18,10 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 from plant.types import GaitCycle, ImpedanceParams, PlantDescription
+
+EVERYDAY_SET = "everyday_set"
+"""Capability of a plant that stores an everyday parameter set across power cycles
+(docs/device-protocol.md section 11): store_everyday(params) writes it."""
 
 
 @runtime_checkable
@@ -62,3 +69,25 @@ def take_faults(plant: Plant) -> list[dict[str, object]]:
     fatal), for plants that expose take_faults(); [] otherwise."""
     probe = getattr(plant, "take_faults", None)
     return list(probe()) if callable(probe) else []
+
+
+def hold(plant: Plant, params: ImpedanceParams) -> ImpedanceParams:
+    """End a session leaving the knee walking on `params` (docs/app.md "Deploying the
+    result"): the plant's own hold(), which returns what the plant then reports it holds; a
+    plant without one gets a plain stop() and holds its safe set."""
+    probe = getattr(plant, "hold", None)
+    if callable(probe):
+        held: ImpedanceParams = probe(params)
+        return held
+    plant.stop()
+    return plant.describe().safe_params
+
+
+def holds(plant: Plant) -> ImpedanceParams | None:
+    """What the plant reports it holds now (its applied set), for plants that expose
+    holds(); None otherwise."""
+    probe = getattr(plant, "holds", None)
+    if not callable(probe):
+        return None
+    held: ImpedanceParams = probe()
+    return held

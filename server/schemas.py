@@ -305,6 +305,33 @@ class ReleaseIn(Strict):
     params: ParamsIn
 
 
+class DeployIn(Strict):
+    """What the knee keeps after a succeeded or stopped session: the choice and its values as
+    the review showed them (they must equal the choice's, else nothing is deployed)."""
+
+    choice: Literal["tuned", "best", "start"] = Field(
+        description="tuned: the set in force at the end; best: the set of the best update "
+        "seen; start: the set the session started on"
+    )
+    params: ParamsIn
+
+
+class DeployOut(Open):
+    session_id: str
+    state: str
+    deployable: bool = Field(description="the session ended succeeded or stopped")
+    choices: dict[str, Any] = Field(
+        description="tuned | best | start -> {label, params, update_index, text}"
+    )
+    knee_params: dict[str, dict[str, float]] | None = Field(
+        description="what the plant reports it holds now"
+    )
+    deployed: dict[str, Any] | None = Field(
+        description="the last deployment: choice, knee_params, lasts (everyday | "
+        "until_power_off | simulation), everyday_params, message"
+    )
+
+
 class AuditOut(Open):
     id: int
     ts: float = Field(description="Unix s")

@@ -86,6 +86,7 @@ class SimPlant:
         self._latched = False
         self._lock = threading.Lock()  # apply and the latch never interleave
         self.commands: list[str] = []  # what the knee was told, in order (the sim's "wire")
+        self.received: list[ImpedanceParams] = []  # every set it took, in order (any command)
         self._faults: list[dict[str, object]] = []
         self._fatal: str | None = None
 
@@ -122,6 +123,7 @@ class SimPlant:
             self._walker.set_impedance(params.to_array())
             self._params = params
             self.commands.append("apply")
+            self.received.append(params)
 
     def walk(self, n_cycles: int) -> list[GaitCycle]:
         """Walk n_cycles gait cycles; flagged cycles (fall, incomplete) are included.
@@ -175,6 +177,28 @@ class SimPlant:
             self._params = self._desc.safe_params
             self._stopped = True
             self.commands.append("stop")
+            self.received.append(self._params)
+
+    def hold(self, params: ImpedanceParams) -> ImpedanceParams:
+        """End of a session keeping `params` (bounds-checked): the simulated knee holds them
+        (what was applied last), walk() refuses afterwards; returns what it holds. While
+        latched the safe set stays (EmergencyStopLatchedError)."""
+        self._desc.bounds.check(params)
+        with self._lock:
+            if self._latched:
+                raise EmergencyStopLatchedError(
+                    "the simulated knee is latched in emergency stop: release it first"
+                )
+            self._walker.set_impedance(params.to_array())
+            self._params = params
+            self._stopped = True
+            self.commands.append("hold")
+            self.received.append(params)
+            return self._params
+
+    def holds(self) -> ImpedanceParams:
+        """What the simulated knee holds: the set applied last."""
+        return self._params
 
     def emergency_stop(self, reason: str = "emergency stop") -> bool:
         """Latch at once (any thread): the safe set from the walker's next tick, no further
@@ -184,6 +208,7 @@ class SimPlant:
             self._walker.set_impedance(self._desc.safe_params.to_array())
             self._params = self._desc.safe_params
             self.commands.append("emergency_stop")
+            self.received.append(self._params)
         return True
 
     def release_emergency_stop(self) -> None:
@@ -193,6 +218,7 @@ class SimPlant:
             self._walker.set_impedance(self._desc.safe_params.to_array())
             self._params = self._desc.safe_params
             self.commands.append("release_emergency_stop")
+            self.received.append(self._params)
 
     def is_latched(self) -> bool:
         return self._latched

@@ -37,6 +37,12 @@ def add_command(subparsers: Any) -> None:
     p.add_argument("--mode", default="level", help="level, ramp_up or ramp_down")
     p.add_argument("--seed", type=int, default=0, help="simulation seed")
     p.add_argument("--device-id", default="kneetune-emulator", help="device id in the handshake")
+    p.add_argument(
+        "--everyday-file",
+        default=None,
+        help="file that stores the knee's everyday set across restarts (capability "
+        "everyday_set); default: none, a deployed set lasts until the emulator stops",
+    )
     p.set_defaults(func=run)
 
 
@@ -57,8 +63,9 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     plant = make_sim_plant(args.patient, args.mode, args.seed, args.speed)
     emu = DeviceEmulator(
-        plant, args.pairing_key, host=args.host, port=args.port, device_id=args.device_id
-    ).start()
+        plant, args.pairing_key, host=args.host, port=args.port, device_id=args.device_id,
+        everyday_path=args.everyday_file,
+    ).start()  # fmt: skip
     print(f"device emulator listening on {emu.address} (speed x{args.speed:g})", flush=True)
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ from websockets.exceptions import ConnectionClosed
 
 from app.device import messages as m
 from app.device.errors import ErrorCode, ProtocolError
+from app.device.everyday import EverydayFile
 from app.device.loopthread import LoopThread
 from app.device.protocol import (
     HANDSHAKE_TIMEOUT_S,
@@ -43,7 +45,7 @@ from app.device.protocol import (
     unseal,
 )
 from app.device.walker import Walker
-from plant.protocol import Plant
+from plant.protocol import EVERYDAY_SET, Plant
 
 log = logging.getLogger(__name__)
 
@@ -93,13 +95,20 @@ class DeviceEmulator:
         port: int = 0,
         device_id: str = "kneetune-emulator",
         firmware: str = "emulator-1.0",
+        everyday_path: str | os.PathLike[str] | None = None,
     ) -> None:
+        """everyday_path: a file that stores the everyday set across restarts (capability
+        everyday_set; the knee walks on it after power-up); None: no such capability."""
         self._key = pairing_key_bytes(pairing_key)
         self.host, self.port = host, port
         self.device_id, self.firmware = device_id, firmware
         self.boot_id = uuid.uuid4().hex
         self.log = EmulatorLog()
-        self.walker = Walker(plant, self._on_cycle, self._on_fault)
+        self.everyday = (
+            None if everyday_path is None else EverydayFile(everyday_path, plant.describe().bounds)
+        )
+        boot = None if self.everyday is None else self.everyday.load()
+        self.walker = Walker(plant, self._on_cycle, self._on_fault, boot_params=boot)
         self.desc = self.walker.desc
         self._lt = LoopThread("device-emulator")
         self._loop = self._lt.loop
@@ -214,7 +223,7 @@ class DeviceEmulator:
                 firmware=self.firmware, boot_id=self.boot_id, client_nonce=hello["client_nonce"],
                 device_nonce=device_nonce.hex(), bounds=self.desc.bounds.to_mapping(),
                 safe_params=self.desc.safe_params.to_mapping(), units=dict(self.desc.units),
-                capabilities=[*self.desc.capabilities, "resend", "estop_latch"],
+                capabilities=self._capabilities(), **self._everyday_field(),
                 sample_rate_hz=self.desc.sample_rate_hz,
                 heartbeat_interval_ms=int(HEARTBEAT_INTERVAL_S * 1000),
                 heartbeat_timeout_ms=int(HEARTBEAT_TIMEOUT_S * 1000),
@@ -222,6 +231,39 @@ class DeviceEmulator:
             )
         )  # fmt: skip
         return _Conn(ws, derive_session_key(self._key, client_nonce, device_nonce)), hello
+
+    def _capabilities(self) -> list[str]:
+        caps = [*self.desc.capabilities, "resend", "estop_latch"]
+        return caps if self.everyday is None else [*caps, EVERYDAY_SET]
+
+    def _everyday_field(self) -> dict[str, Any]:
+        """The welcome's everyday_params (only with capability everyday_set)."""
+        if self.everyday is None:
+            return {}
+        held = self.everyday.load()
+        return {"everyday_params": None if held is None else held.to_mapping()}
+
+    def _everyday_reply(self, msg: dict[str, Any]) -> dict[str, Any] | None:
+        """The `everyday` answer to everyday_store / everyday_get; None without the
+        capability (the frame is then an unknown type for this device)."""
+        if self.everyday is None:
+            return None
+        n = msg["n"]
+        if msg["type"] == "everyday_get":
+            held = self.everyday.load()
+            return {"ref_n": n, "accepted": True,
+                    "params": None if held is None else held.to_mapping()}  # fmt: skip
+        params = m.params_from_wire(msg["params"])
+        bad = self.desc.bounds.violations(params)
+        if bad:
+            return {"ref_n": n, "accepted": False, "code": ErrorCode.OUT_OF_BOUNDS.value,
+                    "detail": "; ".join(bad), "params": None}  # fmt: skip
+        try:
+            stored = self.everyday.store(params)
+        except OSError as e:
+            return {"ref_n": n, "accepted": False, "code": ErrorCode.INTERNAL.value,
+                    "detail": f"everyday set not stored: {e}", "params": None}  # fmt: skip
+        return {"ref_n": n, "accepted": True, "params": stored.to_mapping()}
 
     async def _proof(self, ws: ServerConnection, conn: _Conn) -> bytes | None:
         """The peer's first frame after the welcome, if it is tagged with the session key
@@ -326,6 +368,13 @@ class DeviceEmulator:
                 conn.post("cycle", c)
         elif type_ == "get_status":
             conn.post("status", self.walker.snapshot())
+        elif type_ in ("everyday_store", "everyday_get"):
+            reply = self._everyday_reply(msg)
+            if reply is None:
+                detail = f"{type_}: this device has no capability {EVERYDAY_SET}"
+                conn.post("error", {"code": "UNKNOWN_TYPE", "detail": detail, "ref_n": n})
+            else:
+                conn.post("everyday", reply)
         elif type_ == "error":
             log.warning("client reported %s: %s", msg["code"], msg["detail"])
 

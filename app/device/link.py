@@ -97,6 +97,7 @@ class Link:
         self._latch_hold: tuple[bool, float] | None = None
         self._estop_pending: str | None = None  # reason of an unconfirmed emergency stop
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
+        self._everyday: list[dict[str, Any]] = []  # `everyday` replies (capability everyday_set)
         self._fatal: dict[str, Any] | None = None
         self._faults: deque[dict[str, Any]] = deque(maxlen=256)  # every fault, for the engine
         self._stats: Counter[str] = Counter()
@@ -244,6 +245,21 @@ class Link:
             if not self._cond.wait_for(lambda: len(self._stop_acks) > before, timeout_s):
                 raise LinkLostError(f"stop not acknowledged by {self.address} in {timeout_s} s")
             return self._stop_acks[before][0] - t0
+
+    def everyday_request(
+        self, type_: str, fields: dict[str, Any], timeout_s: float
+    ) -> dict[str, Any]:
+        """Send everyday_store / everyday_get and wait for the device's `everyday` reply
+        (docs/device-protocol.md section 11); LinkLostError without one in timeout_s."""
+        with self._cond:
+            if not self._linked:
+                raise LinkLostError(f"device link to {self.address} is down")
+            before = len(self._everyday)
+        self._lt.call(self._post, type_, fields, False)
+        with self._cond:
+            if not self._cond.wait_for(lambda: len(self._everyday) > before, timeout_s):
+                raise LinkLostError(f"{type_} not answered by {self.address} in {timeout_s} s")
+            return self._everyday[before]
 
     def count(self, name: str, k: int = 1) -> None:
         with self._cond:
@@ -476,6 +492,8 @@ class Link:
                 if msg["fatal"]:
                     self._fatal = msg
                 log.warning("device fault %s: %s", msg["code"], msg["detail"])
+            elif t == "everyday":
+                self._everyday.append(msg)
             elif t == "error":
                 self._stats[f"device_error_{msg['code']}"] += 1
                 log.warning("device rejected a frame: %s %s", msg["code"], msg["detail"])

@@ -39,6 +39,9 @@ MESSAGE_TYPES: Final[dict[str, dict[str, str]]] = {
     "stop": {"emergency": _BOOL, "reason": _STR},
     "resend": {"from_cycle": _INT, "to_cycle": _INT},
     "get_status": {},
+    # capability everyday_set (section 11)
+    "everyday_store": {"params": _PARAMS},
+    "everyday_get": {},
     # device -> client
     "welcome": {
         "version": _INT, "device_id": _STR, "firmware": _STR, "boot_id": _STR,
@@ -60,6 +63,7 @@ MESSAGE_TYPES: Final[dict[str, dict[str, str]]] = {
         "next_cycle": _INT,
     },
     "fault": {"code": _STR, "detail": _STR, "fatal": _BOOL},
+    "everyday": {"ref_n": _INT, "accepted": _BOOL},  # + params (or null); code, detail
     # both directions
     "heartbeat": {"t_ms": _INT},
     "error": {"code": _STR, "detail": _STR, "ref_n": _INT},
@@ -67,11 +71,15 @@ MESSAGE_TYPES: Final[dict[str, dict[str, str]]] = {
 
 DEVICE_STATES: Final[tuple[str, ...]] = ("idle", "walking", "stopped", "estopped")
 CLIENT_TYPES: Final[frozenset[str]] = frozenset(
-    {"hello", "param_set", "reset_to_safe", "stop", "resend", "get_status", "heartbeat", "error"}
-)
+    {"hello", "param_set", "reset_to_safe", "stop", "resend", "get_status", "heartbeat", "error",
+     "everyday_store", "everyday_get"}
+)  # fmt: skip
 DEVICE_TYPES: Final[frozenset[str]] = frozenset(
-    {"welcome", "param_ack", "stop_ack", "cycle", "status", "fault", "heartbeat", "error"}
-)
+    {"welcome", "param_ack", "stop_ack", "cycle", "status", "fault", "heartbeat", "error",
+     "everyday"}
+)  # fmt: skip
+OPTIONAL_PARAMS: Final[dict[str, str]] = {"welcome": "everyday_params", "everyday": "params"}
+"""Fields of capability everyday_set that are a params object or null when present."""
 
 
 def _bad(field: str, why: str) -> ProtocolError:
@@ -99,6 +107,11 @@ def _check_table(
         for k in PARAM_NAMES:
             if not valid(row[k]):
                 raise _bad(f"{field}.{p}.{k}", why(row[k]))
+
+
+def validate_params(field: str, v: Any) -> None:
+    """Raise ProtocolError(BAD_FIELD) unless v is a params object (4 phases x 3 numbers)."""
+    _check_params(field, v)
 
 
 def _check_params(field: str, v: Any) -> None:
@@ -174,6 +187,9 @@ def validate(msg: dict[str, Any], allowed: frozenset[str] | None = None) -> dict
         _check_kind(field, kind, msg[field])
     if type_ == "cycle":
         _check_cycle(msg)
+    opt = OPTIONAL_PARAMS.get(type_)
+    if opt is not None and msg.get(opt) is not None:
+        _check_params(opt, msg[opt])
     if type_ in ("welcome", "status", "heartbeat") and "state" in msg:
         if msg["state"] not in DEVICE_STATES:
             raise _bad("state", f"{msg['state']!r}; use one of {', '.join(DEVICE_STATES)}")

@@ -17,8 +17,9 @@ import uuid
 from typing import Any
 
 from app.device.link import DeviceAuthError, Link
-from app.device.messages import cycle_from_wire
+from app.device.messages import cycle_from_wire, params_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
+from plant.protocol import EVERYDAY_SET
 from plant.types import (
     EmergencyStopLatchedError,
     GaitCycle,
@@ -26,6 +27,7 @@ from plant.types import (
     LinkLostError,
     OutOfBoundsError,
     PlantDescription,
+    PlantError,
     PlantFaultError,
 )
 
@@ -173,6 +175,54 @@ class DeviceLinkPlant:
             except LinkLostError as e:
                 log.warning("stop not acknowledged: %s", e)
         self.link.close()
+
+    def hold(self, params: ImpedanceParams) -> ImpedanceParams:
+        """End of a session keeping `params`: apply them (acknowledged), then close the link
+        without a stop, so the device keeps walking on its last applied set (section 7, link
+        loss). Returns what the device then holds: the last set it acknowledged (the set
+        before, when this one could not be confirmed)."""
+        if not self._stopped:
+            try:
+                self.apply(params)
+            except (LinkLostError, PlantFaultError, OutOfBoundsError) as e:
+                log.warning("keeping %s on the knee failed: %s", params, e)
+            self.close()
+        return self.params
+
+    def holds(self) -> ImpedanceParams:
+        """What the device holds: its last acknowledged set, else what its welcome said."""
+        return self.params
+
+    def store_everyday(self, params: ImpedanceParams) -> ImpedanceParams | None:
+        """Write `params` as the device's everyday set (capability everyday_set: it walks on
+        them after every power-up; docs/device-protocol.md section 11) and return the set the
+        device reports it stored. None when the device has no such capability (the set then
+        lasts until it is switched off). Raises OutOfBoundsError (nothing sent) or PlantError
+        when the device refuses or does not answer."""
+        self._check_open()
+        desc = self.describe()
+        if EVERYDAY_SET not in desc.capabilities:
+            return None
+        desc.bounds.check(params)
+        reply = self.link.everyday_request(
+            "everyday_store", {"params": params.to_mapping()}, timeout_s=2.0
+        )
+        if not reply["accepted"] or reply.get("params") is None:
+            raise PlantError(
+                f"device did not store the everyday set: {reply.get('code', 'REFUSED')} "
+                f"{reply.get('detail', '')}"
+            )
+        return params_from_wire(reply["params"])
+
+    def everyday(self) -> ImpedanceParams | None:
+        """The everyday set the device reports it stores (None: none stored, or no such
+        capability)."""
+        self._check_open()
+        if EVERYDAY_SET not in self.describe().capabilities:
+            return None
+        reply = self.link.everyday_request("everyday_get", {}, timeout_s=2.0)
+        got = reply.get("params")
+        return None if got is None else params_from_wire(got)
 
     def emergency_stop(self, reason: str = "clinician emergency stop") -> bool:
         """Send the latched stop (`stop`, emergency true) and wait up to 1 s for stop_ack.

@@ -33,16 +33,24 @@ class Walker:
     connected or a parameter set was accepted) -> stopped / estopped (stop message).
     """
 
-    def __init__(self, plant: Plant, on_cycle: CycleSink, on_fault: FaultSink) -> None:
+    def __init__(
+        self,
+        plant: Plant,
+        on_cycle: CycleSink,
+        on_fault: FaultSink,
+        boot_params: ImpedanceParams | None = None,
+    ) -> None:
+        """boot_params: the set walked after power-up (the everyday set), default the safe set."""
         self.plant = plant
         self.desc = plant.describe()
         self._on_cycle, self._on_fault = on_cycle, on_fault
         self._cond = threading.Condition()
         self.state = "idle"
         self.latched = False
-        self.applied_seq = 0  # 0: the device's own safe set (boot, stop)
-        self.params: ImpedanceParams = self.desc.safe_params
-        self._pending: tuple[int, ImpedanceParams] | None = (0, self.desc.safe_params)
+        self.applied_seq = 0  # 0: the device's own set (boot: everyday or safe; stop: safe)
+        boot = boot_params or self.desc.safe_params
+        self.params: ImpedanceParams = boot
+        self._pending: tuple[int, ImpedanceParams] | None = (0, boot)
         self.next_cycle = 0
         self.buffer: deque[dict[str, Any]] = deque(maxlen=CYCLE_BUFFER)
         self._closing = False

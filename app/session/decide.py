@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from app.paramtext import changes_text
 from app.session import records
 from app.session.observe import Observation
 from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
@@ -90,14 +91,17 @@ def decide(
         if t.learner is not None and t.learner.learning_active and not t.success:
             new[i] = reflect(new[i], lo[i], hi[i])
     new = np.clip(new, lo, hi)
+    nxt = ImpedanceParams.from_array(new)
+    was_reset = [p for p in PHASES if reset_of[p]]
     for p in bad:
         e = float(obs.peak_error_deg[PHASES.index(p)])
         step.events.append(
             (
                 "safety_reset",
                 p,
-                f"{p} peak error {e:+.1f} deg beyond the "
-                f"{safety_bound_deg:g} deg safety bound: reset to safe set",
+                f"{p} peak error {e:+.1f} deg beyond the {safety_bound_deg:g} deg safety "
+                f"bound: {reset_phrase(was_reset)} the safe set: "
+                + changes_text(params, nxt, was_reset),
             )
         )
     for i, t in enumerate(tuners):
@@ -111,13 +115,19 @@ def decide(
             sample["u_next"] = u.tolist()
         t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not r, on_policy)
         step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
-    nxt = ImpedanceParams.from_array(new)
     if approve_mode and not reset and nxt != params:
         step.params, step.proposed = params, nxt
     else:
         step.params = nxt
     step.tuners = tuners
     return step
+
+
+def reset_phrase(phases: list[str]) -> str:
+    """'STF went back to' or 'all 4 phases went back to' (the phases a safety reset reset)."""
+    if len(phases) == len(PHASES):
+        return "all 4 phases went back to"
+    return f"{' and '.join(phases)} went back to"
 
 
 def reflect(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -27,6 +27,7 @@ import numpy as np
 
 from app.bus import Bus
 from app.errors import StorageError, StorageFullError
+from app.paramtext import changes_map, changes_text, params_text
 from app.session import records
 from app.session.control import Control
 from app.session.decide import decide
@@ -36,7 +37,7 @@ from app.session.proposal import approval_message
 from app.session.specs import SessionSpec
 from app.storage.store import Store
 from plant.plausibility import IMPLAUSIBLE_IN_A_ROW, GateContext, check_cycle
-from plant.protocol import Plant, is_linked, take_faults
+from plant.protocol import Plant, hold, holds, is_linked, take_faults
 from plant.types import (
     IMPLAUSIBLE,
     EmergencyStopLatchedError,
@@ -49,6 +50,8 @@ from tuner.normative import load_curve
 
 log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
+KEEPS_WALKING = ("succeeded", "stopped")
+"""End states that leave the knee walking on the parameters in force (not its safe set)."""
 
 
 class ImplausibleRunError(Exception):
@@ -77,10 +80,12 @@ class SessionEngine:
         self.decisions = 0  # approve / reject decisions recorded (the manager waits on it)
         desc = plant.describe()
         self.bounds = desc.bounds
-        self.knee_safe = desc.safe_params  # what every stop leaves the knee on
+        self.knee_safe = desc.safe_params  # what a failure or an e-stop leaves the knee on
+        self.knee_held = self.knee_safe  # what the plant reports it holds after the end
         self.gate = GateContext(period_s=period_s, sample_rate_hz=desc.sample_rate_hz)
         self.implausible_row = 0
-        self.safe = spec.initial() or desc.safe_params
+        # the next visit starts from what the knee holds (a device's deployed or everyday set)
+        self.safe = spec.initial() or holds(plant) or desc.safe_params
         self.bounds.check(self.safe)
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.patient_id = store.get_session(session_id)["patient_id"]
@@ -158,19 +163,37 @@ class SessionEngine:
         msg: dict[str, Any] = {
             "type": "status", "state": state, "update_index": self.k, "reason": reason
         }  # fmt: skip
-        if extra.get("ended"):  # every stop leaves the knee on the plant's safe set
-            msg["knee_params"] = self.knee_safe.to_mapping()
+        if extra.get("ended"):  # what the plant reports it holds after the end
+            msg["knee_params"] = self.knee_held.to_mapping()
         self.bus.publish(self.sid, msg)
 
     def _finish(self, state: str, reason: str, kind: str, message: str, actor: str) -> str:
-        """End the session: event (with the parameters now at the knee), state, plain stop."""
-        self._event(kind, message, actor=actor, details={"knee_params": self._knee()})
+        """End the session. Success and the clinician's stop leave the knee walking on the
+        parameters in force (plant.protocol.hold: the clinician then chooses what it keeps,
+        app.session.deploy); a failure gets the plain stop (the safe set). The event names
+        what the plant reports it holds."""
+        if state in KEEPS_WALKING:
+            try:
+                self.knee_held = hold(self.plant, self.params)
+            except Exception:  # the plant may be gone: it holds what it held
+                log.exception("hold failed for session %s", self.sid)
+                self.knee_held = holds(self.plant) or self.knee_safe
+            keeps = "the knee keeps walking on"
+        else:
+            self._plain_stop()
+            self.knee_held = self.knee_safe
+            keeps = "the knee is on its safe set"
+        self._event(
+            kind,
+            f"{message}; {keeps}: {params_text(self.knee_held)}",
+            actor=actor,
+            details={"knee_params": self._knee()},
+        )
         self._state(state, reason, ended=True)
-        self._plain_stop()
         return state
 
     def _knee(self) -> dict[str, dict[str, float]]:
-        return self.knee_safe.to_mapping()
+        return self.knee_held.to_mapping()
 
     def _plain_stop(self) -> None:
         try:
@@ -200,10 +223,13 @@ class SessionEngine:
         except Exception:
             log.exception("emergency_stop failed for session %s", self.sid)
             confirmed = False
+        self.knee_held = self.knee_safe
         self._event(
             "estop",
             f"{reason}: {error}; the knee is latched on its safe set until a clinician "
-            "releases it" + ("" if confirmed else " (latch NOT YET CONFIRMED by the plant)"),
+            "releases it"
+            + ("" if confirmed else " (latch NOT YET CONFIRMED by the plant)")
+            + f"; safe set: {params_text(self.knee_safe)}",
             actor="plant",
             details={"knee_params": self._knee(), "confirmed": confirmed, "source": reason},
         )
@@ -294,8 +320,10 @@ class SessionEngine:
         records.publish_safety(self.bus, self.sid, is_linked(self.plant), False, None)
         self._event(
             "resumed_after_crash" if resumed else "started",
-            f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'}",
+            f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'} on "
+            + params_text(self.params),
             actor=self.started_by,
+            details={"knee_params": self.params.to_mapping()},
         )
         if not self._apply(self.params):
             return self._end()
@@ -429,6 +457,7 @@ class SessionEngine:
 
     def _override(self, params: ImpedanceParams, actor: str, replaced: bool = False) -> None:
         self.bounds.check(params)
+        before = self.params
         if not self._apply(params):
             return
         self.params = params
@@ -438,9 +467,10 @@ class SessionEngine:
         self._event(
             "override",
             "parameters set by clinician"
-            + (" (replaces the proposal that was waiting)" if replaced else ""),
+            + (" (replaces the proposal that was waiting)" if replaced else "")
+            + f": {changes_text(before, params)}",
             actor=actor,
-            details={"params": params.to_mapping()},
+            details={"params": params.to_mapping(), "changed": changes_map(before, params)},
         )
         records.save_engine(self.store, self.sid, self.snapshot())
 
@@ -598,6 +628,7 @@ class SessionEngine:
             self.approve_mode = bool(mode)
         assert self.proposed is not None
         if decision == "approve":
+            before = self.params
             approved = self.proposed if edited is None else edited
             if edited is not None:
                 self._mark_off_policy(approved)
@@ -614,14 +645,20 @@ class SessionEngine:
                 msg = "proposed parameters applied as edited by the clinician"
             else:
                 msg = "proposed parameters applied"
-            details = {"params": approved.to_mapping()} if edited is not None else None
-            self._event("approved", msg, actor=c.actor, details=details)
+            details = {"params": approved.to_mapping(), "changed": changes_map(before, approved)}
+            self._event(
+                "approved", f"{msg}: {changes_text(before, approved)}", actor=c.actor,
+                details=details,
+            )  # fmt: skip
             if not self._apply(approved):
                 return self._end()
         else:
             self._mark_off_policy(self.params)
             self._event(
-                "rejected", "proposed parameters rejected; kept the current ones", actor=c.actor
+                "rejected",
+                "proposed parameters rejected; no value changed, the knee keeps "
+                + params_text(self.params),
+                actor=c.actor,
             )
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())

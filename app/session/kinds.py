@@ -40,6 +40,7 @@ class EventKind(StrEnum):
     ESTOP = "estop"
     ESTOP_CONFIRMED = "estop_confirmed"
     ESTOP_RELEASED = "estop_released"
+    DEPLOYED = "deployed"  # the clinician chose what the knee keeps after the end
     SAFETY_RESET = "safety_reset"
     POLICY_UPDATE = "policy_update"
     EARLY_STOP = "early_stop"

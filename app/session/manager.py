@@ -24,7 +24,8 @@ from typing import Any
 
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
-from app.session import records
+from app.paramtext import params_text
+from app.session import deploy, records
 from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
@@ -183,6 +184,11 @@ class SessionManager(ApprovalControls):
         state created."""
         s = parse_spec(apply_settings(spec, self.settings))
         s = with_patient_body(s, self.store.get_patient(s.patient_id))
+        if s.initial_params is None and isinstance(s.plant, SimPlantSpec):
+            # the simulated knee "holds" the set last deployed to this patient's sim knee
+            held = deploy.last_deployed_sim(self.store, s.patient_id)
+            if held is not None:
+                s = s.model_copy(update={"initial_params": held})
         if s.initial_params is not None:
             init = s.initial()
             assert init is not None
@@ -457,13 +463,14 @@ class SessionManager(ApprovalControls):
         row = row if row is not None else self.store.get_session(sid)
         if plant is not None and w is None:
             self._park(sid, plant)
-        knee = plant.describe().safe_params.to_mapping() if plant is not None else None
+        safe = plant.describe().safe_params if plant is not None else None
+        knee = None if safe is None else safe.to_mapping()
         message = (
             "emergency stop: the knee is latched on its safe set until a clinician releases it"
             if confirmed
             else "emergency stop sent but NOT YET CONFIRMED by the plant (link down); it is "
             "re-sent on reconnection before anything else"
-        )
+        ) + ("" if safe is None else f"; safe set: {params_text(safe)}")
         ev = records.event(
             sid, row["update_index"], "estop", message, actor, None,
             {"knee_params": knee, "confirmed": confirmed, "source": "clinician",
@@ -583,7 +590,8 @@ class SessionManager(ApprovalControls):
             log.exception("stop after release failed for session %s", sid)
         ev = records.event(
             sid, row["update_index"], "estop_released",
-            "emergency stop released by the clinician: the knee is on its safe set",
+            f"emergency stop released by the clinician: the knee is on its safe set: "
+            f"{params_text(safe)}",
             actor, None, {"knee_params": safe.to_mapping()},
         )  # fmt: skip
         with self.store.transaction() as db:
@@ -592,6 +600,68 @@ class SessionManager(ApprovalControls):
         records.publish_event(self.bus, ev)
         records.publish_safety(self.bus, sid, True, False, None)
         self._audit(actor, "release_estop", sid, params=safe.to_mapping())
+        return self.get(sid)
+
+    def deploy_options(self, sid: str) -> dict[str, Any]:
+        """The choices of what the knee keeps (app.session.deploy), what it reports it holds
+        now and the last deployment, for the review dialog."""
+        row = self.store.get_session(sid)
+        last = self.store.rows(
+            "SELECT details_json, message FROM events WHERE session_id = ? AND kind = "
+            "'deployed' ORDER BY id DESC LIMIT 1",
+            (sid,),
+        )
+        return {
+            "session_id": sid,
+            "state": row["state"],
+            "deployable": row["state"] in deploy.DEPLOYABLE,
+            "choices": deploy.options(self.store, sid),
+            "knee_params": self._knee_params(sid, self._worker(sid)),
+            "deployed": None if not last else {**(last[0].get("details") or {}),
+                                                "message": last[0]["message"]},
+        }  # fmt: skip
+
+    def deploy(self, sid: str, choice: str, shown: ImpedanceParams, actor: str) -> SessionView:
+        """Leave the knee on the chosen set (`shown`: the values the review showed; they
+        must equal the choice's, else nothing is deployed), written as its everyday set where
+        the device can store one; event `deployed` (audited)."""
+        w = self._worker(sid)
+        if w is not None:
+            w.thread.join(10.0)  # the engine is ending
+        chosen = deploy.chosen_set(self.store, sid, choice, shown)
+        plant = self._open_plant(sid)
+        if plant is None:
+            raise ConflictError(
+                "the knee cannot be reached: nothing deployed",
+                field="plant",
+                fix="check the device (switched on, in range) and deploy again",
+            )
+        try:
+            held, lasts, stored = deploy.put_on_knee(plant, chosen)
+        except PlantError as e:
+            close = getattr(plant, "close", None)
+            if callable(close):
+                close()
+            raise ConflictError(
+                f"the knee did not take the set: {e}",
+                field="plant",
+                fix="check the device link and deploy again",
+            ) from None
+        label = deploy.CHOICES[choice]
+        row = self.store.get_session(sid)
+        ev = records.event(
+            sid, row["update_index"], "deployed",
+            deploy.deployed_message(label, chosen, held, lasts), actor, None,
+            {"choice": choice, "knee_params": held.to_mapping(), "lasts": lasts,
+             "everyday_params": None if stored is None else stored.to_mapping()},
+        )  # fmt: skip
+        with self.store.transaction() as db:
+            self.store.add_event(db, ev)
+        records.publish_event(self.bus, ev)
+        self.bus.publish(sid, {"type": "status", "state": row["state"],
+                               "update_index": row["update_index"], "reason": row["reason"],
+                               "knee_params": held.to_mapping()})  # fmt: skip
+        self._audit(actor, "deploy", sid, choice=choice, params=held.to_mapping(), lasts=lasts)
         return self.get(sid)
 
     def override(self, sid: str, params: ImpedanceParams, actor: str) -> SessionView:
@@ -638,13 +708,14 @@ class SessionManager(ApprovalControls):
         )
 
     def _knee_params(self, sid: str, w: _Worker | None) -> dict[str, Any] | None:
-        """The parameters in force at the knee: the engine's while it runs, else the safe
-        set every stop left it on (from the last ending event)."""
+        """The parameters in force at the knee: the engine's while it runs, else what the
+        plant reported it holds at the last ending, e-stop, release or deployment event."""
         if w is not None and not w.control.ending:
             return w.engine.params.to_mapping()
         rows = self.store.rows(
             "SELECT details_json FROM events WHERE session_id = ? AND kind IN ('stopped', "
-            "'failed', 'succeeded', 'estop', 'estop_released') ORDER BY id DESC LIMIT 1",
+            "'failed', 'succeeded', 'estop', 'estop_released', 'deployed') "
+            "ORDER BY id DESC LIMIT 1",
             (sid,),
         )
         if not rows:

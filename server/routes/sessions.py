@@ -26,6 +26,8 @@ from server.schemas import (
     ApproveIn,
     ApproveModeIn,
     AuditOut,
+    DeployIn,
+    DeployOut,
     EventOut,
     OverrideIn,
     ReleaseIn,
@@ -105,6 +107,23 @@ def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx)
     plant's safe set). Refused (409) while the plant cannot confirm the release."""
     shown = ImpedanceParams.from_mapping(body.params.model_dump())
     return ctx.manager.release_estop(session_id, shown, user.username)
+
+
+@router.get("/{session_id}/deploy", response_model=DeployOut)
+def deploy_options(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """What the knee can keep after the end (the tuned set, the best set seen, the starting
+    set) with their values, what the plant reports it holds now and the last deployment."""
+    return ctx.manager.deploy_options(session_id)
+
+
+@router.post("/{session_id}/deploy", response_model=SessionDetail)
+def deploy_set(session_id: str, body: DeployIn, user: CurrentUser, ctx: Ctx) -> SessionView:
+    """Put the chosen set on the knee (audited; event `deployed`): `params` must be the values
+    the review showed for `choice`. Where the device stores an everyday set it is written
+    there; otherwise it lasts until the knee is switched off. 409 unless the session ended
+    succeeded or stopped, or when the knee cannot be reached."""
+    shown = ImpedanceParams.from_mapping(body.params.model_dump())
+    return ctx.manager.deploy(session_id, body.choice, shown, user.username)
 
 
 @router.post("/{session_id}/approve", response_model=SessionDetail, name="approve")

@@ -10,6 +10,7 @@ import { safetyPanel } from "./safety.js";
 import { proposalPanel } from "./proposal.js";
 import { adjustPanel } from "./adjust.js";
 import { notesPanel } from "./notes.js";
+import { deployPanel } from "./deploy.js";
 
 export const ESTOP_SHORTCUT = { key: "s", altKey: true, label: "Alt+S" };
 
@@ -118,6 +119,7 @@ export async function liveView(root, sid) {
       } catch (e) { approveToggle.checked = !on; toast(describe(e)); }
     } });
   const proposedBox = proposal.el;
+  const deploy = deployPanel(sid, (knee) => showKnee(knee));
 
   const kneeEl = h("div", { class: "plot", id: "knee-plot" });
   const costEl = h("div", { class: "plot", id: "cost-plot" });
@@ -183,7 +185,7 @@ export async function liveView(root, sid) {
         h("label", { class: "check", title: "each proposed change waits for your approval" }, approveToggle, "Approve mode"),
         h("span", { class: "exports" }, ...reportLinks, h("span", { class: "muted small" }, "Export:"), ...exportLinks)),
       safety.el),
-    safety.banners, safety.releaseBox,
+    safety.banners, safety.releaseBox, deploy.el,
     proposedBox,
     h("div", { class: "live-grid" },
       h("div", { class: "card area-knee" }, h("div", { class: "card-head" }, h("h2", {}, "Knee profile"), cycleInfo), kneeEl),
@@ -204,6 +206,7 @@ export async function liveView(root, sid) {
   const maxUpdates = spec.max_updates || catalog.max_updates_default;
 
   function setState(st, why) {
+    if ((st === "succeeded" || st === "stopped") && st !== state) deploy.offer();
     state = st;
     stateBadge.textContent = state;
     stateBadge.className = `badge state-${state}`;
@@ -232,12 +235,14 @@ export async function liveView(root, sid) {
     setProgress(u.update_index);
     if (u.params) editor.setLive(u.params);
   }
-  // After any stop the cards show what is in force at the knee: the plant's safe set.
+  // After any stop the cards show what the plant reports it holds: the set in force at a
+  // success or stop (then what the clinician deploys), the safe set after a failure or e-stop.
   let kneeShown = false;
   function showKnee(knee) {
     kneeShown = true;
+    const status = state === "succeeded" || state === "stopped" ? "at knee" : "at knee (safe set)";
     for (const p of PHASES) {
-      if (knee[p]) cards[p].render({ ...(lastPhase[p] || {}), params: knee[p], status: "at knee (safe set)" });
+      if (knee[p]) cards[p].render({ ...(lastPhase[p] || {}), params: knee[p], status });
     }
     editor.setLive(knee);
     proposedBox.hidden = true;
@@ -264,6 +269,7 @@ export async function liveView(root, sid) {
     for (const u of ups) onUpdate({ update_index: u.update_index, phases: u.phases || {}, params: u.params, proposed: null });
     for (const e of evs) onEvent(e);
     if (TERMINAL.has(session.state) && session.knee_params) showKnee(session.knee_params);
+    if (session.state === "succeeded" || session.state === "stopped") deploy.offer();
   } catch (e) { toast(describe(e)); }
 
   let lastSeq = 0;
