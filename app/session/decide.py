@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from app.paramtext import changes_text
+from app.paramtext import changes, changes_text
 from app.session import records
 from app.session.observe import Observation
 from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
@@ -101,7 +101,11 @@ def decide(
                 p,
                 f"{p} peak error {e:+.1f} deg beyond the {safety_bound_deg:g} deg safety "
                 f"bound: {reset_phrase(was_reset)} the safe set: "
-                + changes_text(params, nxt, was_reset),
+                + (
+                    changes_text(params, nxt, was_reset)
+                    if changes(params, nxt, was_reset)
+                    else "no value changed (already on it)"
+                ),
             )
         )
     for i, t in enumerate(tuners):
