@@ -9,6 +9,7 @@ from pathlib import Path
 
 from osl_agent.config import AgentConfig
 from osl_agent.controller import Controller
+from osl_agent.everyday import Everyday
 from osl_agent.knee import Knee
 from osl_agent.rtloop import PhaseLockedLoop
 from osl_agent.server import AgentServer, Audit
@@ -26,13 +27,19 @@ class Agent:
         host: str = "127.0.0.1",
         port: int = 8765,
         audit_path: str | Path | None = None,
+        everyday_path: str | Path | None = None,
     ) -> None:
+        """everyday_path: the file of the knee's everyday set (capability everyday_set: it
+        walks on it after power-up); None: no such capability."""
         self.cfg, self.knee = cfg, knee
         self.state = DeviceState(cfg.safe())
+        everyday = None if everyday_path is None else Everyday(everyday_path, cfg.declared_bounds())
+        if everyday is not None:
+            everyday.boot(self.state)
         self.controller = Controller(cfg, knee, self.state)
         self.server = AgentServer(
             self.state, cfg.declared_bounds(), pairing_key, cfg.device_id, cfg.rate_hz,
-            host=host, port=port, audit=Audit(audit_path),
+            host=host, port=port, audit=Audit(audit_path), everyday=everyday,
         )  # fmt: skip
         self.controller.on_cycle = self.server.post_cycle
         self.controller.on_fault = self.server.post_fault

@@ -39,6 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pairing key (>= 8 characters; env OSL_AGENT_PAIRING_KEY); "
                    "a fresh one is printed when neither is given")  # fmt: skip
     p.add_argument("--audit-log", default=None, help="JSON lines of received sets, stops, faults")
+    p.add_argument(
+        "--everyday-file",
+        default=None,
+        help="file of the knee's everyday set, kept across power cycles (capability "
+        "everyday_set); default: none",
+    )
     p.add_argument("--log-dir", default=str(HERE / "var" / "log"), help="opensourceleg log files")
     p.add_argument(
         "--ready-file", default=None, help="write {address, boot_id, pid} here once listening"
@@ -94,7 +100,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not key:
         key = secrets.token_urlsafe(9)
         print(f"pairing key: {key}  (type it into kneetune's device dialog)", flush=True)
-    agent = Agent(cfg, knee, key, host=args.host, port=args.port, audit_path=args.audit_log).start()
+    agent = Agent(
+        cfg, knee, key, host=args.host, port=args.port, audit_path=args.audit_log,
+        everyday_path=args.everyday_file,
+    ).start()  # fmt: skip
     mode = (
         f"offline replay of {Path(args.gait or DEFAULT_GAIT).name} at x{args.speed:g}"
         if args.offline

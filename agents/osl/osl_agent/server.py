@@ -26,6 +26,8 @@ from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 
 from osl_agent import wire as w
+from osl_agent.everyday import TYPES as EVERYDAY_TYPES
+from osl_agent.everyday import Everyday, reply, welcome_fields
 from osl_agent.params import Bounds, Params
 from osl_agent.state import DeviceState
 
@@ -95,8 +97,10 @@ class AgentServer:
         host: str = "127.0.0.1",
         port: int = 8765,
         audit: Audit | None = None,
+        everyday: Everyday | None = None,
     ) -> None:
         self.state, self.bounds = state, bounds
+        self.everyday = everyday  # capability everyday_set (osl_agent.everyday)
         self._key = w.pairing_key_bytes(pairing_key)
         self.device_id, self.sample_rate_hz = device_id, sample_rate_hz
         self.host, self.port = host, port
@@ -209,7 +213,7 @@ class AgentServer:
             "boot_id": self.boot_id, "client_nonce": hello["client_nonce"],
             "device_nonce": device_nonce.hex(), "bounds": self.bounds.to_wire(),
             "safe_params": self.state.safe.to_wire(), "units": dict(w.UNITS),
-            "capabilities": ["resend", "estop_latch"], "sample_rate_hz": self.sample_rate_hz,
+            **welcome_fields(self.everyday), "sample_rate_hz": self.sample_rate_hz,
             "heartbeat_interval_ms": int(w.HEARTBEAT_INTERVAL_S * 1000),
             "heartbeat_timeout_ms": int(w.HEARTBEAT_TIMEOUT_S * 1000),
             "last_seq": self._last_ack["seq"] if self._last_ack else 0, **snap,
@@ -303,6 +307,8 @@ class AgentServer:
                 conn.post("cycle", c)
         elif t == "get_status":
             conn.post("status", self.state.snapshot())
+        elif t in EVERYDAY_TYPES:
+            conn.post(*reply(self.everyday, msg))
         elif t == "error":
             log.warning("client reported %s: %s", msg["code"], msg["detail"])
 

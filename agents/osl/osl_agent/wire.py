@@ -97,12 +97,15 @@ CLIENT_MESSAGES: Final[dict[str, dict[str, str]]] = {
     "stop": {"emergency": "bool", "reason": "str"},
     "resend": {"from_cycle": "int", "to_cycle": "int"},
     "get_status": {},
+    "everyday_store": {"params": "params"},  # capability everyday_set (osl_agent.everyday)
+    "everyday_get": {},
     "heartbeat": {"t_ms": "int"},
     "error": {"code": "str", "detail": "str", "ref_n": "int"},
 }
 DEVICE_MESSAGES: Final[frozenset[str]] = frozenset(
-    {"welcome", "param_ack", "stop_ack", "cycle", "status", "fault", "heartbeat", "error"}
-)
+    {"welcome", "param_ack", "stop_ack", "cycle", "status", "fault", "heartbeat", "error",
+     "everyday"}
+)  # fmt: skip
 KNOWN_TYPES: Final[frozenset[str]] = frozenset(CLIENT_MESSAGES) | DEVICE_MESSAGES
 
 
