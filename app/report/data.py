@@ -3,7 +3,8 @@
 Sections (issue 13): identity (patient, session, dates, duration, plant, mode, who ran it),
 the knee profile at the start (first update) and at the end (last update) beside the
 normative band and the target boxes, per phase the errors, updates to success, policy
-updates and the initial and final parameters, the cost curves, the clinician actions
+updates and the initial and final parameters, what the plant reports the knee was left on
+(app.session.deploy.knee_record), the cost curves, the clinician actions
 (emergency stops, overrides, approvals, approve-mode changes: who and when) and the notes.
 """
 
@@ -12,6 +13,8 @@ from __future__ import annotations
 from typing import Any
 
 from app.plain import PHASE_NAMES, clinician_text, target_text
+from app.session.deploy import start_set
+from app.session.knee import knee_record
 from app.session.visits import final_params, mean_profile
 from app.storage.notes import list_notes
 from app.storage.store import Store
@@ -31,6 +34,10 @@ ACTION_EVENTS = (
     "stopped",
     "paused",
     "resumed",
+    "succeeded",
+    "failed",
+    "deployed",
+    "estop_released",
 )
 ACTION_AUDIT = (
     "session.approve_mode",
@@ -72,7 +79,12 @@ def _profile(store: Store, sid: str, k: int) -> list[float] | None:
     return mean_profile(rows)
 
 
-def _initial_params(spec: dict[str, Any]) -> dict[str, dict[str, float]] | None:
+def _initial_params(
+    store: Store, sid: str, spec: dict[str, Any]
+) -> dict[str, dict[str, float]] | None:
+    started = start_set(store, sid)  # what the plant took at the start
+    if started is not None:
+        return started
     if spec.get("initial_params"):
         return spec["initial_params"]
     if (spec.get("plant") or {}).get("kind") == "sim":
@@ -110,7 +122,8 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
             success_at[e["phase"]] = success_at[e["phase"]] or e["update_index"]
     last = updates[-1]["phases"] if updates else {}
     first = updates[0]["phases"] if updates else {}
-    init = _initial_params(spec)
+    init = _initial_params(store, sid, spec)
+    knee = knee_record(store, sid)
     fin = final_params(store, sid)
     phases = []
     for p in PHASES:
@@ -182,6 +195,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "profile_start": _profile(store, sid, updates[0]["update_index"]) if updates else None,
         "profile_end": _profile(store, sid, updates[-1]["update_index"]) if updates else None,
         "phases": phases,
+        "knee": knee,
         "costs": {
             p: [(u["update_index"], (u["phases"].get(p) or {}).get("cost")) for u in updates]
             for p in PHASES

@@ -71,6 +71,7 @@ def identity_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
             + (f": {s['reason']}" if s.get("reason") else "")
             + f" after {r['n_updates']} impedance updates",
         ),
+        ("Left on the knee", (r.get("knee") or {}).get("text") or "not reported"),
     ]
 
 

@@ -20,26 +20,13 @@ from typing import Any, Final
 
 from app.errors import ConflictError, InvalidInputError
 from app.paramtext import params_text
+from app.session.knee import CHOICES, LASTS
 from app.session.visits import final_params
 from app.storage.store import Store
 from plant.protocol import EVERYDAY_SET, Plant, hold
 from plant.types import ImpedanceParams
 
-CHOICES: Final[dict[str, str]] = {
-    "tuned": "tuned set",
-    "best": "best set seen",
-    "start": "starting set",
-}
-"""Choice -> how the clinician reads it."""
 DEPLOYABLE: Final[tuple[str, ...]] = ("succeeded", "stopped")
-LASTS: Final[dict[str, str]] = {
-    "everyday": "stored on the knee as its everyday set: it walks on it after every power-up",
-    "until_power_off": "this knee cannot store an everyday set: the set lasts until the knee "
-    "is switched off (it then starts on its safe set)",
-    "simulation": "the simulated knee holds it; the next simulated visit of this patient "
-    "starts from it",
-}
-"""How long a deployed set lasts, by what the plant can do."""
 
 
 def start_set(store: Store, sid: str) -> dict[str, dict[str, float]] | None:

@@ -30,6 +30,7 @@ from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.kinds import ACTIVE_STATES, ENDED_STATES
+from app.session.knee import knee_record
 from app.session.learners import pretrained_h
 from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
 from app.session.proposal import proposal_view
@@ -712,16 +713,8 @@ class SessionManager(ApprovalControls):
         plant reported it holds at the last ending, e-stop, release or deployment event."""
         if w is not None and not w.control.ending:
             return w.engine.params.to_mapping()
-        rows = self.store.rows(
-            "SELECT details_json FROM events WHERE session_id = ? AND kind IN ('stopped', "
-            "'failed', 'succeeded', 'estop', 'estop_released', 'deployed') "
-            "ORDER BY id DESC LIMIT 1",
-            (sid,),
-        )
-        if not rows:
-            return None
-        knee = (rows[0].get("details") or {}).get("knee_params")
-        return knee if isinstance(knee, dict) else None
+        rec = knee_record(self.store, sid)
+        return None if rec is None else rec["knee_params"]
 
     def _safety(self, sid: str, w: _Worker | None) -> SafetyView:
         """The link / latch indicator: link linked | lost | null (no plant in this process),

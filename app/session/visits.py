@@ -7,7 +7,8 @@ carry_policy() stores the session's learned Q of every tuned phase as a policy s
 "session" (same shape as an offline pre-trained set: data.phases[phase] = {H, constant,
 features}), so a new session can start from it with initial_policy "pretrained".
 compare_visits() gives, per session of a patient: date, state, updates needed, final
-parameters and the mean knee profile of its last update (101 points, % of the cycle).
+parameters, what the plant reported the knee was left on (`knee`: app.session.knee) and the
+mean knee profile of its last update (101 points, % of the cycle).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from app.errors import ConflictError
+from app.session.knee import knee_record
 from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES
@@ -150,6 +152,8 @@ def compare_visits(store: Store, patient_id: str) -> dict[str, Any]:
                 "updates": s["update_index"],
                 "succeeded": s["state"] == "succeeded",
                 "final_params": final_params(store, sid),
+                # what the plant reported the knee was left on (deployed, kept, or safe)
+                "knee": knee_record(store, sid),
                 "peak_error_deg": {p: (last.get(p) or {}).get("peak_error_deg") for p in PHASES},
                 "profile_deg": last_profile(store, sid),
             }

@@ -1,5 +1,5 @@
 // The patient's visits compared: final knee profiles overlaid on the normative band, the
-// final parameters of each visit and the impedance updates each needed.
+// parameters each visit left on the knee (as the plant reported them) and the updates each needed.
 /* global uPlot */
 import { api } from "./api.js";
 import { h, fmt, when, PHASES } from "./dom.js";
@@ -14,7 +14,7 @@ export async function visitsCard(pid) {
   if (!v.visits.length) { card.append(h("p", { class: "muted" }, "No visits yet.")); return card; }
   const plotEl = h("div", { class: "plot band-legend", id: "visits-plot" });
   const head = ["Visit", "Mode", "Outcome", "Updates needed",
-    ...PHASES.map((p) => `${p} K · θe · C`)];
+    ...PHASES.map((p) => `${p} on the knee: K · θe · C`)];
   const rows = v.visits.map((x, i) => h("tr", {},
     h("td", {}, h("span", { class: "swatch", style: `background:${VISIT_COLORS[i % VISIT_COLORS.length]}` }),
       ` ${i + 1}: ${when(x.created_at)}`),
@@ -22,7 +22,8 @@ export async function visitsCard(pid) {
     h("td", {}, h("span", { class: `badge state-${x.state}` }, x.state)),
     h("td", { class: "updates-needed" }, x.succeeded ? String(x.updates) : `${x.updates} (not reached)`),
     ...PHASES.map((p) => {
-      const f = (x.final_params || {})[p];
+      // what the plant reported the knee was left on (deployed, kept or its safe set)
+      const f = ((x.knee && x.knee.knee_params) || x.final_params || {})[p];
       return h("td", { class: "small" }, f ? `${fmt(f.k_nm_per_deg, 2)} · ${fmt(f.theta_e_deg, 1)} · ${fmt(f.c_nms_per_deg, 3)}` : "–");
     })));
   card.append(plotEl, h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "visits-table" },
