@@ -53,12 +53,6 @@ def changes(
     return out
 
 
-def changed_phases(before: ImpedanceParams, after: ImpedanceParams) -> list[str]:
-    """Phases with at least one changed value, in PHASES order."""
-    seen = {p for p, *_ in changes(before, after)}
-    return [p for p in PHASES if p in seen]
-
-
 def changes_text(
     before: ImpedanceParams, after: ImpedanceParams, phases: tuple[str, ...] | list[str] = PHASES
 ) -> str:
