@@ -170,9 +170,9 @@ class SessionEngine:
     def _finish(self, state: str, reason: str, kind: str, message: str, actor: str) -> str:
         """End the session. Success and the clinician's stop leave the knee walking on the
         parameters in force (plant.protocol.hold: the clinician then chooses what it keeps,
-        app.session.deploy); a failure gets the plain stop (the safe set). The event names
-        what the plant reports it holds."""
-        if state in KEEPS_WALKING:
+        app.session.deploy); a failure, or a plant that cannot hold a set, gets the plain stop
+        (the safe set). The event names what the plant reports it holds."""
+        if state in KEEPS_WALKING and callable(getattr(self.plant, "hold", None)):
             try:
                 self.knee_held = hold(self.plant, self.params)
             except Exception:  # the plant may be gone: it holds what it held
