@@ -36,6 +36,7 @@ from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for,
 from app.session.proposal import proposal_view
 from app.session.simbody import with_patient_body
 from app.session.specs import (
+    DevicePlantSpec,
     SessionSpec,
     SimPlantSpec,
     apply_settings,
@@ -630,6 +631,7 @@ class SessionManager(ApprovalControls):
         if w is not None:
             w.thread.join(10.0)  # the engine is ending
         chosen = deploy.chosen_set(self.store, sid, choice, shown)
+        self._refuse_if_knee_busy(sid)
         plant = self._open_plant(sid)
         if plant is None:
             raise ConflictError(
@@ -664,6 +666,25 @@ class SessionManager(ApprovalControls):
                                "knee_params": held.to_mapping()})  # fmt: skip
         self._audit(actor, "deploy", sid, choice=choice, params=held.to_mapping(), lasts=lasts)
         return self.get(sid)
+
+    def _refuse_if_knee_busy(self, sid: str) -> None:
+        """A deployment connects to the knee: never while another session of this process
+        holds a link to the same device (its connection would be replaced)."""
+        plant = self._spec(sid).plant
+        if not isinstance(plant, DevicePlantSpec):
+            return
+        with self._lock:
+            others = [o for o, w in self._workers.items() if o != sid and w.thread.is_alive()]
+            others += [o for o in self._latched if o != sid]
+        for o in others:
+            p = self._spec(o).plant
+            if isinstance(p, DevicePlantSpec) and p.address == plant.address:
+                raise ConflictError(
+                    f"session {o!r} holds the link to the knee at {plant.address}: nothing "
+                    "deployed",
+                    field="plant",
+                    fix="end (or release) that session first, then deploy",
+                )
 
     def override(self, sid: str, params: ImpedanceParams, actor: str) -> SessionView:
         """Clinician parameters: bounds-checked here, applied by the engine between updates."""

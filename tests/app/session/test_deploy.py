@@ -193,6 +193,16 @@ def test_a_device_without_an_everyday_set_keeps_it_until_power_off(tmp_path: Pat
     try:
         r = Rig(tmp_path)
         sid = r.run_and_stop(_device(emu), updates=1, initial_params=START_PARAMS.to_mapping())
+        # never while another session holds the link to the same knee
+        spec = {"patient_id": r.patient, "plant": _device(emu), "max_updates": 200}
+        busy = r.mgr.create(spec, "tester")["id"]
+        r.mgr.start(busy, "tester")
+        until(lambda: r.store.get_session(busy)["update_index"] >= 1, "the other session")
+        links = emu.log.connections
+        with pytest.raises(ConflictError) as e:
+            r.mgr.deploy(sid, "start", START_PARAMS, "clin")
+        assert e.value.field == "plant" and emu.log.connections == links
+        r.mgr.stop(busy, "tester")
         r.mgr.deploy(sid, "start", START_PARAMS, "clin")
         until(lambda: emu.walker.snapshot()["params"] == START_PARAMS.to_mapping(), "start set")
         ev = r.event(sid, "deployed")
