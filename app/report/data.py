@@ -124,7 +124,9 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
     first = updates[0]["phases"] if updates else {}
     init = _initial_params(store, sid, spec)
     knee = knee_record(store, sid)
-    fin = final_params(store, sid)
+    # what the plant reported the knee was left on (a deployment, the set kept at a stop or
+    # success, the safe set after a failure or an e-stop); the tuner's last set before any end
+    fin = knee["knee_params"] if knee is not None else final_params(store, sid)
     phases = []
     for p in PHASES:
         lp, fp = last.get(p) or {}, first.get(p) or {}

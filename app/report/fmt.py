@@ -106,8 +106,9 @@ def phase_rows(r: dict[str, Any]) -> list[list[str]]:
 
 
 def param_rows(r: dict[str, Any]) -> list[list[str]]:
-    """Initial -> final K, θe, C per phase, units in the heading."""
-    rows = [["Phase", *[f"{sym} initial → final ({u})" for _, sym, u, _ in PARAM_COLUMNS]]]
+    """Initial -> on the knee (what the plant reported it was left on) K, θe, C per phase,
+    units in the heading."""
+    rows = [["Phase", *[f"{sym} initial → on the knee ({u})" for _, sym, u, _ in PARAM_COLUMNS]]]
     for ph in r["phases"]:
         cells = [f"{ph['phase']} ({ph['name']})"]
         for f, _, _, d in PARAM_COLUMNS:

@@ -128,7 +128,7 @@ def render_pdf(r: dict[str, Any]) -> bytes:
     pdf.multi_cell(
         0,
         3.2,
-        "Final parameters per phase: "
+        "Left on the knee per phase: "
         + "; ".join(f"{ph['phase']}: {params_text(ph['final'])}" for ph in r["phases"]),
     )
     return bytes(pdf.output())

@@ -82,9 +82,15 @@ def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
     assert pdf.startswith(b"%PDF-")
     assert page_count(pdf) >= 2
     words = text(pdf)
-    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked", "θe initial → final",
-                   "STF (stance flexion)", "parameters set by hand by clin", sid):  # fmt: skip
+    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked",
+                   "θe initial → on the knee", "STF (stance flexion)",
+                   "parameters set by hand by clin", "Left on the knee",
+                   "its safe set, latched by the emergency stop", sid):  # fmt: skip
         assert needle in words, needle
+    # the report's "on the knee" is the safe set the e-stop latched, not the override
+    safe = client.get(f"/api/sessions/{sid}").json()["knee_params"]
+    assert safe != ov
+    assert f"θe {safe['STF']['theta_e_deg']:.2f} deg" in words
     html = client.get(f"/api/sessions/{sid}/report.html")
     assert html.status_code == 200 and html.headers["content-type"].startswith("text/html")
     page = html.text
