@@ -326,6 +326,12 @@ class DeployOut(Open):
     knee_params: dict[str, dict[str, float]] | None = Field(
         description="what the plant reports it holds now"
     )
+    lasts: Literal["everyday", "until_power_off", "simulation"] | None = Field(
+        None,
+        description="how long a deployed set will last on this knee (from what the plant "
+        "declared at the start): stored as its everyday set, until power-off, or a simulation",
+    )
+    lasts_text: str | None = Field(None, description="the same in words, for the clinician")
     deployed: dict[str, Any] | None = Field(
         description="the last deployment: choice, knee_params, lasts (everyday | "
         "until_power_off | simulation), everyday_params, message"

@@ -178,3 +178,20 @@ def last_deployed_sim(store: Store, patient_id: str) -> dict[str, dict[str, floa
             knee: dict[str, dict[str, float]] = d["knee_params"]
             return knee
     return None
+
+
+def expected_lasts(store: Store, sid: str) -> str | None:
+    """How long a deployed set will last on this session's knee (a LASTS key), from what the
+    plant declared when the session started; None when unknown."""
+    rows = store.rows(
+        "SELECT details_json FROM events WHERE session_id = ? AND kind = 'started' "
+        "ORDER BY id DESC LIMIT 1",
+        (sid,),
+    )
+    d = (rows[0].get("details") or {}) if rows else {}
+    kind, caps = d.get("plant_kind"), d.get("capabilities")
+    if kind is None or not isinstance(caps, list):
+        return None
+    if EVERYDAY_SET in caps:
+        return "everyday"
+    return "simulation" if kind == "sim" else "until_power_off"

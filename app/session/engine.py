@@ -78,7 +78,7 @@ class SessionEngine:
         self.started_by = control.actor  # who pressed start (or resume after a crash)
         self.awaiting = False  # a committed proposal waits for approve / reject
         self.decisions = 0  # approve / reject decisions recorded (the manager waits on it)
-        desc = plant.describe()
+        desc = self.desc = plant.describe()
         self.bounds = desc.bounds
         self.knee_safe = desc.safe_params  # what a failure or an e-stop leaves the knee on
         self.knee_held = self.knee_safe  # what the plant reports it holds after the end
@@ -323,8 +323,9 @@ class SessionEngine:
             f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'} on "
             + params_text(self.params),
             actor=self.started_by,
-            details={"knee_params": self.params.to_mapping()},
-        )
+            details={"knee_params": self.params.to_mapping(), "plant_kind": self.desc.kind,
+                     "capabilities": list(self.desc.capabilities)},
+        )  # fmt: skip
         if not self._apply(self.params):
             return self._end()
         if self.proposed is not None:

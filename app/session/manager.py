@@ -30,7 +30,7 @@ from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.kinds import ACTIVE_STATES, ENDED_STATES
-from app.session.knee import knee_record
+from app.session.knee import LASTS, knee_record
 from app.session.learners import pretrained_h
 from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
 from app.session.proposal import proposal_view
@@ -608,6 +608,7 @@ class SessionManager(ApprovalControls):
         """The choices of what the knee keeps (app.session.deploy), what it reports it holds
         now and the last deployment, for the review dialog."""
         row = self.store.get_session(sid)
+        lasts = deploy.expected_lasts(self.store, sid)
         last = self.store.rows(
             "SELECT details_json, message FROM events WHERE session_id = ? AND kind = "
             "'deployed' ORDER BY id DESC LIMIT 1",
@@ -619,6 +620,8 @@ class SessionManager(ApprovalControls):
             "deployable": row["state"] in deploy.DEPLOYABLE,
             "choices": deploy.options(self.store, sid),
             "knee_params": self._knee_params(sid, self._worker(sid)),
+            "lasts": lasts,
+            "lasts_text": None if lasts is None else LASTS[lasts],
             "deployed": None if not last else {**(last[0].get("details") or {}),
                                                 "message": last[0]["message"]},
         }  # fmt: skip

@@ -42,6 +42,8 @@ export function deployPanel(sid, onKnee) {
       ` ${choices[k].label}` + (k === "best" && choices[k].update_index ? ` (update ${choices[k].update_index})` : "")));
     const status = h("p", { class: "small", id: "deploy-status" },
       opts.deployed ? opts.deployed.message : "The knee keeps walking on the tuned set until you choose.");
+    const lasts = h("p", { class: "muted small", id: "deploy-lasts" },
+      opts.lasts_text ? `Once put on the knee: ${opts.lasts_text}.` : "");
     const button = h("button", { class: "primary", id: "btn-deploy", onclick: async () => {
       button.disabled = true;
       try {
@@ -51,7 +53,7 @@ export function deployPanel(sid, onKnee) {
     } }, "Put on the knee");
     el.replaceChildren(h("h2", {}, "What should the knee keep?"),
       h("p", { class: "muted small" }, "Review the values (changed from what the knee holds now are marked), then put them on the knee."),
-      h("div", { class: "deploy-choices" }, ...radios), review, button, status);
+      h("div", { class: "deploy-choices" }, ...radios), review, lasts, button, status);
     showReview();
   }
 

@@ -47,6 +47,7 @@ def test_the_clinician_puts_the_starting_set_on_the_knee(server: Any, browser: A
     expect(page.locator("#card-STF .badge")).to_have_text("at knee")
     k_tuned = f"{tuned['STF']['k_nm_per_deg']:.3f}"
     expect(page.locator("#card-STF dd").first).to_have_text(f"{k_tuned} Nm/deg")
+    expect(page.locator("#deploy-lasts")).to_contain_text("the simulated knee holds it")
     for choice in ("tuned", "best", "start"):
         expect(page.locator(f"#deploy-{choice}")).to_have_count(1)
     # the tuned set is what the knee holds: nothing marked; the start set differs somewhere

@@ -90,6 +90,7 @@ def test_a_stop_leaves_the_sim_knee_on_the_tuned_set_then_the_chosen_set(tmp_pat
     assert opts["choices"]["tuned"]["params"] == MINE.to_mapping()
     assert opts["choices"]["start"]["params"] == START_PARAMS.to_mapping()
     assert opts["knee_params"] == MINE.to_mapping()
+    assert opts["lasts"] == "simulation" and "simulated knee" in opts["lasts_text"]
 
     with pytest.raises(InvalidInputError):  # the review must show exactly what is deployed
         r.mgr.deploy(sid, "start", MINE, "clin")
@@ -157,6 +158,7 @@ def test_a_device_with_an_everyday_set_keeps_it_across_a_restart(tmp_path: Path)
         # no stop frame at the end: the device keeps walking on the set in force
         assert [t for t, _ in emu.log.received][-1] != "stop"
         until(lambda: emu.walker.snapshot()["params"] == MINE.to_mapping(), "MINE on the knee")
+        assert r.mgr.deploy_options(sid)["lasts"] == "everyday"  # told before deploying
         r.mgr.deploy(sid, "tuned", MINE, "clin")
         ev = r.event(sid, "deployed")
         assert ev["details"]["lasts"] == "everyday"
@@ -203,6 +205,8 @@ def test_a_device_without_an_everyday_set_keeps_it_until_power_off(tmp_path: Pat
             r.mgr.deploy(sid, "start", START_PARAMS, "clin")
         assert e.value.field == "plant" and emu.log.connections == links
         r.mgr.stop(busy, "tester")
+        opts = r.mgr.deploy_options(sid)
+        assert opts["lasts"] == "until_power_off" and "switched off" in opts["lasts_text"]
         r.mgr.deploy(sid, "start", START_PARAMS, "clin")
         until(lambda: emu.walker.snapshot()["params"] == START_PARAMS.to_mapping(), "start set")
         ev = r.event(sid, "deployed")
