@@ -13,6 +13,7 @@ from app.cohort import compare_starts
 from app.demo import create_virtual_patient, demo_spec
 from app.session.manager import SessionManager
 from app.storage.store import Store
+from sim.params import START_PARAMS
 
 
 @pytest.fixture
@@ -39,6 +40,14 @@ def test_demo_session_reaches_success(manager: SessionManager) -> None:
     for p, v in last["phases"].items():
         assert v["status"] == "success", (p, v)
         assert v["in_target_count"] >= 8
+    # the tuned result reaches the patient: the knee keeps walking on the set in force at
+    # the success (what the sim plant reports it holds), not on its safe set
+    assert end["knee_params"] == last["params"] != START_PARAMS.to_mapping()
+    ev = [e for e in manager.store.list_events(s["id"]) if e["kind"] == "succeeded"][-1]
+    assert ev["details"]["knee_params"] == last["params"]
+    assert "the knee keeps walking on: STF K" in ev["message"]
+    opts = manager.deploy_options(s["id"])
+    assert opts["deployable"] and opts["choices"]["tuned"]["params"] == last["params"]
 
 
 @pytest.mark.slow
