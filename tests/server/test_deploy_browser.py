@@ -78,6 +78,19 @@ def test_the_clinician_puts_the_starting_set_on_the_knee(server: Any, browser: A
     opts = call(page, "GET", f"{base}/api/sessions/{sid}/deploy")
     assert opts["deployed"]["choice"] == "start" and opts["deployed"]["lasts"] == "simulation"
 
+    # on a phone the panel fits the screen: no value is cut off or scrolled sideways
+    phone = login_page(browser("phone"), base)
+    phone.goto(f"{base}/#/sessions/{sid}")
+    expect(phone.locator("#deploy")).to_be_visible(timeout=15_000)
+    expect(phone.locator("#deploy-status")).to_contain_text("the knee keeps the starting set")
+    fits = phone.evaluate(
+        "() => { const e = document.getElementById('deploy');"
+        " return e.scrollWidth <= e.clientWidth && e.getBoundingClientRect().right"
+        " <= window.innerWidth; }"
+    )
+    assert fits
+    phone.screenshot(path=str(ARTIFACTS / "deploy-phone.png"), full_page=False)
+
     # a review that is not the chosen set deploys nothing (422); an e-stopped session: 409
     start = START_PARAMS.to_mapping()
     r = page.request.post(
