@@ -33,7 +33,8 @@ export function deployPanel(sid, onKnee) {
   function render() {
     const choices = opts.choices || {};
     const keys = ["tuned", "best", "start"].filter((k) => choices[k]);
-    let picked = keys[0];
+    const last = opts.deployed && opts.deployed.choice;
+    let picked = keys.includes(last) ? last : keys[0]; // what the knee was given, else tuned
     const review = h("div", { id: "deploy-review" });
     const showReview = () => review.replaceChildren(valuesTable(choices[picked].params, opts.knee_params));
     const radios = keys.map((k) => h("label", { class: "check" },
