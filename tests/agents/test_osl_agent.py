@@ -9,6 +9,7 @@ received (--audit-log); the test checks them against the bounds the agent declar
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -59,8 +60,10 @@ def _wait(pred: Any, timeout_s: float, what: str) -> None:
     wait_for(pred, timeout_s, interval_s=0.02, what=what)
 
 
-@pytest.fixture
-def agent(tmp_path: Path) -> Iterator[AgentProc]:
+@contextlib.contextmanager
+def spawn_agent(tmp_path: Path, *extra: str) -> Iterator[AgentProc]:
+    """The agent process (offline, replayed gait) with `extra` command-line options."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
     ready, log = tmp_path / "ready.json", tmp_path / "agent.log"
     a = AgentProc(None, "", tmp_path / "audit.jsonl", tmp_path / "stats.json", log)  # type: ignore[arg-type]
     # the agent's own environment: kneetune's PYTHONPATH would let it import kneetune
@@ -68,7 +71,7 @@ def agent(tmp_path: Path) -> Iterator[AgentProc]:
     cmd = [
         str(AGENT_PY), "-m", "osl_agent", "--offline", "--port", "0", "--speed", str(SPEED),
         "--pairing-key", KEY, "--audit-log", str(a.audit), "--ready-file", str(ready),
-        "--stats-file", str(a.stats), "--log-dir", str(tmp_path / "sdk-logs"),
+        "--stats-file", str(a.stats), "--log-dir", str(tmp_path / "sdk-logs"), *extra,
     ]  # fmt: skip
     with log.open("wb") as out:
         a.proc = subprocess.Popen(cmd, cwd=AGENT_DIR, env=env, stdout=out, stderr=subprocess.STDOUT)
@@ -91,6 +94,12 @@ def agent(tmp_path: Path) -> Iterator[AgentProc]:
             *[ln for ln in tail if "control loop" in ln or "cycles at" in ln],
             sep="\n  ",
         )
+
+
+@pytest.fixture
+def agent(tmp_path: Path) -> Iterator[AgentProc]:
+    with spawn_agent(tmp_path) as a:
+        yield a
 
 
 def _bounds_violations(bounds: dict[str, Any], params: dict[str, Any]) -> list[str]:
@@ -202,3 +211,38 @@ def test_device_link_plant_on_the_agent_conforms(agent: AgentProc) -> None:
     sets = agent.events("param_set")
     assert [e["code"] for e in sets if not e["accepted"]] == []  # refused by the client first
     assert agent.proc.poll() is None
+
+
+def test_a_deployed_set_is_the_agents_everyday_set_after_a_restart(tmp_path: Path) -> None:
+    """Stop a session on the agent, deploy the tuned set: the agent (--everyday-file) stores
+    it; after a restart of the agent process it walks on it, and the next session starts
+    from it."""
+    everyday = tmp_path / "everyday.json"
+    store = Store(tmp_path / "osl.db")
+    mgr = SessionManager(store, Bus())
+    try:
+        with spawn_agent(tmp_path / "first", "--everyday-file", str(everyday)) as a:
+            s = _start_session(a, store, mgr, max_updates=50)
+            _wait(lambda: store.get_session(s["id"])["update_index"] >= 2, 120, "2 updates")
+            mgr.stop(s["id"], "clin")
+            opts = mgr.deploy_options(s["id"])
+            assert opts["lasts"] == "everyday"
+            tuned = ImpedanceParams.from_mapping(opts["choices"]["tuned"]["params"])
+            mgr.deploy(s["id"], "tuned", tuned, "clin")
+            ev = [e for e in store.list_events(s["id"]) if e["kind"] == "deployed"][-1]
+            assert ev["details"]["lasts"] == "everyday"
+            assert ev["details"]["everyday_params"] == tuned.to_mapping()
+            assert "stop" not in [e["event"] for e in a.events()][-3:]  # it keeps walking
+        with spawn_agent(tmp_path / "second", "--everyday-file", str(everyday)) as b:
+            probe = DeviceLinkPlant(b.address, KEY)
+            try:
+                assert probe.holds() == tuned and probe.everyday() == tuned
+            finally:
+                probe.close()
+            nxt = _start_session(b, store, mgr, max_updates=1)
+            mgr.wait(nxt["id"], 120)
+            started = next(e for e in store.list_events(nxt["id"]) if e["kind"] == "started")
+            assert started["details"]["knee_params"] == tuned.to_mapping()
+    finally:
+        mgr.shutdown()
+        store.close()
