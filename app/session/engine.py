@@ -488,7 +488,11 @@ class SessionEngine:
         if self.plant.is_latched():  # latched on the knee while the link was down
             raise EmergencyStopLatchedError("the knee was latched while the link was down")
         self.gate = GateContext(self.gate.period_s, self.gate.sample_rate_hz, None)  # may reboot
-        self._event("link_restored", "link restored; parameters re-applied", actor="plant")
+        self._event(
+            "link_restored",
+            f"link restored; parameters re-applied: {params_text(self.params)}",
+            actor="plant",
+        )
         self._state("running", None)
         records.publish_safety(self.bus, self.sid, True, False, None)
         return self._apply(self.params) if reapply else True

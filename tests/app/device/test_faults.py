@@ -17,6 +17,7 @@ from app.device.emulator import DeviceEmulator
 from app.device.plant import DeviceLinkPlant
 from app.device.proxy import FaultProxy
 from app.errors import ConflictError
+from app.paramtext import parse_values
 from app.session.manager import SessionManager
 from app.session.plants import make_plant
 from app.settings import Settings
@@ -24,6 +25,7 @@ from app.storage.store import Store
 from plant.protocol import Plant
 from plant.types import ImpedanceParams, PhaseParams
 from tests.app.device.conftest import CYCLE_DELAY_S, KEY
+from tests.app.session.test_words_equal_state import matches
 from tests.fakes import BOUNDS, START, FakePlant
 from tests.waiting import wait_for
 
@@ -123,6 +125,13 @@ def test_session_survives_link_faults(tmp_path: Path) -> None:
         assert not [r for r in e.log.refused if r[1] == "OUT_OF_BOUNDS"]
     for f in fakes:
         assert f.applied and all(BOUNDS.violations(p) == [] for p in f.applied)
+    # each "parameters re-applied" names the set the knees then took (words equal state)
+    taken = [p for f in fakes for p in f.applied]
+    for e in store_events(tmp_path, sid):
+        if e["kind"] == "link_restored":
+            named = parse_values(e["message"])
+            assert set(named) == {"STF", "STE", "SWF", "SWE"}, e["message"]
+            assert any(matches(named, p) for p in taken), e["message"]
     # the faults really happened and were rejected by the receivers
     c = proxy.log.counts
     for kind in ("dropped", "duplicated", "corrupted", "delayed"):

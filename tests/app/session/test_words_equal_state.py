@@ -22,7 +22,7 @@ BAD_SWF = START_PARAMS.replace_phase("SWF", PhaseParams(0.55, 68.0, 0.005)).repl
 )  # swing flexes far too much: SWF passes the bound; STF's new K does not
 
 
-def _matches(named: dict[str, dict[str, float]], got: ImpedanceParams) -> bool:
+def matches(named: dict[str, dict[str, float]], got: ImpedanceParams) -> bool:
     return all(
         abs(getattr(got[p], n) - v) <= 0.5 * 10.0 ** -DECIMALS[n] + 1e-12
         for p, vals in named.items()
@@ -40,7 +40,7 @@ def _check_session(r: Rig, sid: str, received: list[ImpedanceParams]) -> list[st
         assert said == named, (e["kind"], e["message"])
         if not named:
             continue
-        hit = next((i for i in range(at, len(received)) if _matches(named, received[i])), None)
+        hit = next((i for i in range(at, len(received)) if matches(named, received[i])), None)
         assert hit is not None, (e["kind"], e["message"], received[at:])
         at = hit
         checked.append(e["kind"])
@@ -117,4 +117,4 @@ def test_the_texts_of_a_failure_an_estop_and_its_release_name_the_safe_set(
     for e in r.store.list_events(sid):
         if e["kind"] in ("estop", "estop_released"):
             named = parse_values(e["message"])
-            assert set(named) == set(PHASES) and _matches(named, START_PARAMS)
+            assert set(named) == set(PHASES) and matches(named, START_PARAMS)
