@@ -447,13 +447,15 @@ class SessionManager(ApprovalControls):
                 row = self.store.get_session(sid)
                 if row["state"] in ACTIVE:
                     raise self._not_here(sid, row, "emergency-stop")
-                if row["state"] in ("succeeded", "stopped", "failed"):
+                if row["state"] == "failed":  # failure cleanup left it stopped on its safe set
                     raise ConflictError(
                         f"session {sid!r} already ended ({row['state']})",
                         field="state",
                         fix="nothing to stop",
                     )
-                plant = self._open_plant(sid)  # created, interrupted or after a restart
+                # created, interrupted, after a restart, or a knee that a success or a stop
+                # left walking on a set (deploying the result): it is reached again and latched
+                plant = self._open_plant(sid)
         confirmed = False
         if plant is not None:
             try:

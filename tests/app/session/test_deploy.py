@@ -216,6 +216,14 @@ def test_a_device_without_an_everyday_set_keeps_it_until_power_off(tmp_path: Pat
         received = [t for t, _ in emu.log.received]
         assert "everyday_store" not in received and received[-1] == "param_set"
         assert emu.walker.snapshot()["state"] == "walking"  # no stop: it keeps walking
+        # the knee walks on the deployed set, so the emergency stop still reaches and latches it
+        out = r.mgr.estop(sid, "clin")
+        assert out["state"] == "estopped" and out["estop"]["confirmed"] is True
+        snap = emu.walker.snapshot()
+        assert snap["latched"] and snap["params"] == emu.desc.safe_params.to_mapping()
+        assert r.mgr.get(sid)["knee_params"] == emu.desc.safe_params.to_mapping()
+        with pytest.raises(ConflictError):  # latched: nothing is deployed over the e-stop
+            r.mgr.deploy(sid, "start", START_PARAMS, "clin")
     finally:
         emu.close()
 
