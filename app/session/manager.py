@@ -657,6 +657,13 @@ class SessionManager(ApprovalControls):
             ) from None
         label = deploy.CHOICES[choice]
         row = self.store.get_session(sid)
+        if row["state"] not in deploy.DEPLOYABLE:  # an emergency stop came first: it rules
+            raise ConflictError(
+                f"session {sid!r} became {row['state']} during the deployment: the emergency "
+                "stop's latch holds the safe set",
+                field="state",
+                fix="release the emergency stop first if the knee should walk again",
+            )
         ev = records.event(
             sid, row["update_index"], "deployed",
             deploy.deployed_message(label, chosen, held, lasts), actor, None,
