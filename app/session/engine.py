@@ -84,8 +84,15 @@ class SessionEngine:
         self.knee_held = self.knee_safe  # what the plant reports it holds after the end
         self.gate = GateContext(period_s=period_s, sample_rate_hz=desc.sample_rate_hz)
         self.implausible_row = 0
-        # the next visit starts from what the knee holds (a device's deployed or everyday set)
-        self.safe = spec.initial() or holds(plant) or desc.safe_params
+        # the next visit starts from what the knee holds (a device's deployed or everyday set);
+        # a resumed session keeps the initial set it started on (its snapshot's)
+        kept = None if resume is None else resume.get("safe")
+        self.safe = (
+            spec.initial()
+            or (None if kept is None else ImpedanceParams.from_mapping(kept))
+            or (holds(plant) if resume is None else None)
+            or desc.safe_params
+        )
         self.bounds.check(self.safe)
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.patient_id = store.get_session(session_id)["patient_id"]
@@ -118,6 +125,7 @@ class SessionEngine:
             "proposed": None if self.proposed is None else self.proposed.to_mapping(),
             "approve_mode": self.approve_mode,
             "bad_walks": self.bad_walks,
+            "safe": self.safe.to_mapping(),  # the initial (known-safe) set of the session
             "phases": {t.name: t.to_state() for t in self.tuners},
         }
 

@@ -184,6 +184,8 @@ def test_a_device_with_an_everyday_set_keeps_it_across_a_restart(tmp_path: Path)
         r2.mgr.start(nxt, "tester")
         r2.mgr.wait(nxt, 60)
         assert r2.event(nxt, "started")["details"]["knee_params"] == MINE.to_mapping()
+        # its safety resets go back to that set, also after a resume (the snapshot keeps it)
+        assert (r2.store.engine_state(nxt) or {})["safe"] == MINE.to_mapping()
         sets = [f["params"] for t, f in emu.log.received if t == "param_set"]
         assert sets and sets[0] == MINE.to_mapping()
     finally:
