@@ -87,7 +87,7 @@ export async function liveView(root, sid) {
   buttons.stop = h("button", { id: "btn-stop", onclick: async () => {
     const ok = await ask("Stop this session?", "Stopping is final: the session cannot be "
       + "resumed afterwards (you can start a new session from its final parameters). "
-      + "The knee keeps its current parameters.",
+      + "The knee keeps walking on its current parameters; you then choose what it keeps.",
     [{ value: "stop", label: "Stop for good", cls: "danger" }, { value: null, label: "Keep running" }]);
     if (ok === "stop") act("stop");
   } }, "Stop");
