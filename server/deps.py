@@ -21,11 +21,18 @@ def get_ctx(conn: HTTPConnection) -> Context:
 Ctx = Annotated[Context, Depends(get_ctx)]
 
 
+def _bearer(conn: HTTPConnection) -> str | None:
+    """The credentials of an `Authorization: Bearer` header (possibly empty); None when the
+    request has no such header, or one of another scheme (`Basic`, ...), which is ignored."""
+    auth = conn.headers.get("authorization", "")
+    return auth[7:].strip() if auth[:7].lower() == "bearer " else None
+
+
 def request_token(conn: HTTPConnection, cookie_name: str) -> str | None:
     """The login token of a request: an `Authorization: Bearer` header, else the cookie."""
-    auth = conn.headers.get("authorization", "")
-    if auth[:7].lower() == "bearer ":
-        return auth[7:].strip() or None
+    bearer = _bearer(conn)
+    if bearer is not None:
+        return bearer or None
     return conn.cookies.get(cookie_name) or None
 
 
@@ -57,8 +64,10 @@ async def fast_user(conn: HTTPConnection, ctx: FastCtx) -> User:
 def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
     """The logged-in user; 401 problem for an anonymous or expired request. A cookie-borne
     request that changes something must come from this site's own pages (Origin check, on top
-    of the SameSite=Lax cookie); bearer-token clients are not affected."""
-    cookie_auth = not conn.headers.get("authorization")
+    of the SameSite=Lax cookie). The check follows where request_token takes the token from:
+    only a `Bearer` header skips it; any other `Authorization` header leaves the cookie in
+    use, so the request is checked as a cookie request."""
+    cookie_auth = _bearer(conn) is None
     if cookie_auth and conn.scope.get("method") not in (None, "GET", "HEAD", "OPTIONS"):
         if _foreign_origin(conn):
             raise ApiError(

@@ -191,6 +191,34 @@ def test_other_users_streams_survive_a_revocation(sapp: FastAPI) -> None:
     admin.post(f"/api/sessions/{sid}/stop")
 
 
+# -- the Origin check follows the token's source ----------------------------------------------
+
+
+@pytest.mark.parametrize("auth", ["Basic Y2xpbjp4", "Token abc", "Bearer"])
+def test_a_cookie_request_with_another_authorization_scheme_is_origin_checked(
+    clinician: TestClient, auth: str
+) -> None:
+    """Only a Bearer header replaces the cookie; with any other scheme the cookie
+    authenticates, so a foreign Origin is refused as for any cookie request."""
+    evil = {"Origin": "http://evil.example", "Authorization": auth}
+    r = clinician.post("/api/patients", json={"name": "X"}, headers=evil)
+    body = assert_problem(r, 403)
+    assert body["code"] == "foreign_origin" and "bearer token" in str(body["fix"])
+    assert clinician.get("/api/patients").json() == []
+
+
+def test_a_bearer_request_from_another_origin_is_a_rest_client(clinician: TestClient) -> None:
+    tok = clinician.post(
+        "/api/auth/token", json={"username": CLINICIAN[0], "password": CLINICIAN[1]}
+    ).json()["token"]
+    evil = {"Origin": "http://evil.example", "Authorization": f"Bearer {tok}"}
+    assert clinician.post("/api/patients", json={"name": "X"}, headers=evil).status_code == 201
+    # a bearer header that names no valid token never falls back to the cookie
+    bad = {"Origin": "http://evil.example", "Authorization": "Bearer not-a-token"}
+    assert_problem(clinician.post("/api/patients", json={"name": "Y"}, headers=bad), 401)
+    assert [p["name"] for p in clinician.get("/api/patients").json()] == ["X"]
+
+
 # -- passwords -------------------------------------------------------------------------------
 
 
