@@ -29,7 +29,7 @@ from typing import Any, Final
 
 import numpy as np
 
-from plant.types import PHASES, SAMPLE_RATE_HZ, GaitCycle
+from plant.types import PHASES, SAMPLE_RATE_HZ, GaitCycle, distinct_g, outside
 
 MIN_SAMPLES: Final[int] = 40
 """Fewest samples in a cycle (0.2 s at 200 Hz; a real stride lasts 0.8-2 s)."""
@@ -73,7 +73,8 @@ def _range(name: str, a: np.ndarray, lo: float, hi: float, unit: str) -> list[st
     if not np.all(np.isfinite(a)):
         return [f"{name} holds NaN or inf"]
     if a.size and (a.min() < lo or a.max() > hi):
-        return [f"{name} {a.min():.4g}..{a.max():.4g} {unit} outside [{lo:g}, {hi:g}] {unit}"]
+        low, high, a_lo, a_hi = distinct_g(a.min(), a.max(), lo, hi)
+        return [f"{name} {low}..{high} {unit} outside [{a_lo}, {a_hi}] {unit}"]
     return []
 
 
@@ -143,7 +144,7 @@ def _check(c: GaitCycle, ctx: GateContext) -> list[str]:
         else:
             lo, hi = MIN_DURATION_S, MAX_DURATION_S
         if not lo <= d <= hi:
-            out.append(f"duration {d:.4g} s outside [{lo:.3g}, {hi:.3g}] s for this patient")
+            out.append(f"duration {outside(d, lo, hi)} s for this patient")
     if labels_ok:
         seq = ph.astype(np.int64)
         if seq[0] != 0:

@@ -157,6 +157,30 @@ class ImpedanceParams:
         return ImpedanceParams.from_array(arr)
 
 
+def distinct_g(*values: float) -> tuple[str, ...]:
+    """The values in %g form with the fewest significant digits (at least 6) at which any two
+    that differ also print differently, so that a violation stays visible next to its bound:
+    (56.000001, 40, 56) gives ("56.000001", "40", "56"), not "56 outside [40, 56]"."""
+    floats = [float(v) for v in values]
+    differ = [
+        (i, j)
+        for i in range(len(floats))
+        for j in range(i + 1, len(floats))
+        if floats[i] != floats[j] and not (np.isnan(floats[i]) and np.isnan(floats[j]))
+    ]
+    for digits in range(6, 17):
+        texts = tuple(f"{v:.{digits}g}" for v in floats)
+        if all(texts[i] != texts[j] for i, j in differ):
+            return texts
+    return tuple(repr(v) for v in floats)  # shortest round-trip: distinct doubles differ
+
+
+def outside(value: float, lo: float, hi: float) -> str:
+    """ "value outside [lo, hi]" with the digits that show the violation (distinct_g)."""
+    v, a, b = distinct_g(value, lo, hi)
+    return f"{v} outside [{a}, {b}]"
+
+
 @dataclass(frozen=True, slots=True)
 class ParamBounds:
     """Inclusive lower and upper bounds, (4, 3) arrays in PHASES x PARAM_NAMES order."""
@@ -176,7 +200,7 @@ class ParamBounds:
             for j, n in enumerate(PARAM_NAMES):
                 v = a[i, j]
                 if not (lo[i, j] <= v <= hi[i, j]):
-                    out.append(f"{p}.{n}={v:g} outside [{lo[i, j]:g}, {hi[i, j]:g}]")
+                    out.append(f"{p}.{n}={outside(v, lo[i, j], hi[i, j])}")
         return out
 
     def check(self, params: ImpedanceParams) -> None:

@@ -27,6 +27,8 @@ from typing import Final, Literal
 
 import numpy as np
 
+from plant.types import outside
+
 MAX_OFFSET_DEG: Final[float] = 0.5
 """Largest per-cycle offset (deg) of an intact joint reference at variability 1."""
 MAX_PERIOD_JITTER: Final[float] = 0.02
@@ -110,9 +112,7 @@ class Patient:
                 continue
             v = float(getattr(self, field))
             if not (lo <= v <= hi) or not np.isfinite(v):
-                raise PatientError(
-                    f"Patient.{field}={v:g} outside [{lo:g}, {hi:g}]: choose a value inside"
-                )
+                raise PatientError(f"Patient.{field}={outside(v, lo, hi)}: choose a value inside")
         if self.side not in ("left", "right"):
             raise PatientError(f"Patient.side={self.side!r}: use 'left' or 'right'")
 

@@ -13,7 +13,10 @@ from plant.types import (
     PHASES,
     ImpedanceParams,
     OutOfBoundsError,
+    ParamBounds,
     UnknownPhaseError,
+    distinct_g,
+    outside,
     phase_index,
 )
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
@@ -43,6 +46,34 @@ def test_bounds_are_inclusive_and_refuse_just_outside(i: int, j: int, edge: str)
     with pytest.raises(OutOfBoundsError) as e:
         DEFAULT_BOUNDS.check(ImpedanceParams.from_array(a))
     assert PHASES[i] in str(e.value) and "Choose values inside" in str(e.value)
+
+
+def test_a_violation_prints_with_the_digits_that_show_it() -> None:
+    box = ((1.0, 40.0, 0.1),) * 4, ((2.0, 56.0, 0.2),) * 4
+    bounds = ParamBounds(lower=box[0], upper=box[1])
+    a = np.array(bounds.lower) + 0.01
+    a[2, 1] = 56.000001
+    assert bounds.violations(ImpedanceParams.from_array(a)) == [
+        "SWF.theta_e_deg=56.000001 outside [40, 56]"
+    ]
+    assert outside(1e6, 40, 56) == "1e+06 outside [40, 56]"
+    assert outside(0.1 + 0.2, 0.0, 0.3) == "0.30000000000000004 outside [0.0, 0.3]"
+    assert distinct_g(float("nan"), float("nan"), 1.0) == ("nan", "nan", "1")
+
+
+@given(
+    st.floats(-1e12, 1e12, allow_nan=False),
+    st.floats(0, 1e6, allow_nan=False),
+    st.integers(1, 10**6),
+)
+def test_a_value_just_outside_never_prints_as_its_bound(lo: float, width: float, ulps: int) -> None:
+    """Up to a million ulps past either bound, the printed value reads back outside the
+    printed range."""
+    hi = lo + width
+    for v in (hi + ulps * abs(float(np.spacing(hi))), lo - ulps * abs(float(np.spacing(lo)))):
+        assert not lo <= v <= hi
+        text, lo_text, hi_text = distinct_g(v, lo, hi)
+        assert not float(lo_text) <= float(text) <= float(hi_text), (v, lo, hi, text)
 
 
 def test_non_finite_parameters_are_refused() -> None:
