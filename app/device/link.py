@@ -57,6 +57,11 @@ class DeviceAuthError(PlantFaultError):
     """The device rejected the pairing key (or its reply failed authentication)."""
 
 
+class DeviceAddressError(PlantFaultError):
+    """The address can never be connected to as written (a host name the resolver refuses, a
+    port out of range): reported once, never retried (app.device.address checks it first)."""
+
+
 @dataclass
 class _Desired:
     seq: int
@@ -83,6 +88,7 @@ class Link:
         self._cond = threading.Condition()
         self._linked = False
         self.auth_error: str | None = None
+        self.address_error: str | None = None
         self._desc: PlantDescription | None = None
         self._welcome_params: ImpedanceParams | None = None
         self._boot_id = ""
@@ -124,8 +130,12 @@ class Link:
             return self._linked
 
     def wait_linked(self, timeout_s: float) -> bool:
+        """True once linked; False after timeout_s (s) or once the key or address is refused."""
         with self._cond:
-            self._cond.wait_for(lambda: self._linked or self.auth_error is not None, timeout_s)
+            self._cond.wait_for(
+                lambda: self._linked or (self.auth_error or self.address_error) is not None,
+                timeout_s,
+            )
             return self._linked
 
     def description(self) -> PlantDescription:
@@ -273,10 +283,17 @@ class Link:
 
     async def _manager(self) -> None:
         backoff = 0.1
+        last_failure = ""
         while not self._closing:
             try:
                 await self._session()
                 backoff = 0.1
+            except DeviceAddressError as e:  # no later attempt can succeed: stop trying
+                with self._cond:
+                    self.address_error = str(e)
+                    self._cond.notify_all()
+                log.warning("%s", e)
+                return
             except DeviceAuthError as e:
                 with self._cond:
                     self.auth_error = str(e)
@@ -287,8 +304,12 @@ class Link:
                 log.debug("connect to %s failed: %r", self.address, e)
             except ProtocolError as e:
                 log.warning("handshake with %s failed: %s", self.address, e)
-            except Exception:  # never let a bad device reply end the reconnection loop
-                log.exception("device link to %s failed", self.address)
+            except Exception as e:  # never let a bad device reply end the reconnection loop
+                if repr(e) != last_failure:  # the traceback once, not on every reconnection
+                    log.exception("device link to %s failed", self.address)
+                else:
+                    log.debug("device link to %s failed again: %r", self.address, e)
+                last_failure = repr(e)
             finally:
                 with self._cond:
                     if self._linked:
@@ -300,11 +321,17 @@ class Link:
             backoff = min(backoff * 2, 1.0)
 
     async def _session(self) -> None:
-        ws = await connect(
-            self.address, subprotocols=[SUBPROTOCOL], compression=None, ping_interval=None,  # type: ignore[list-item]
-            proxy=None, open_timeout=HANDSHAKE_TIMEOUT_S, max_size=MAX_FRAME_BYTES,
-            close_timeout=0.5,
-        )  # fmt: skip
+        try:
+            ws = await connect(
+                self.address, subprotocols=[SUBPROTOCOL], compression=None, ping_interval=None,  # type: ignore[list-item]
+                proxy=None, open_timeout=HANDSHAKE_TIMEOUT_S, max_size=MAX_FRAME_BYTES,
+                close_timeout=0.5,
+            )  # fmt: skip
+        except (InvalidURI, ValueError) as e:  # UnicodeError: a host name IDNA cannot encode
+            raise DeviceAddressError(
+                f"device address {self.address[:80]!r} cannot be connected to ({e}): correct "
+                "the session's plant.address"
+            ) from None
         try:
             conn = await self._handshake(ws)
             self._conn = conn

@@ -16,7 +16,8 @@ import time
 import uuid
 from typing import Any
 
-from app.device.link import DeviceAuthError, Link
+from app.device.address import address_problem
+from app.device.link import DeviceAddressError, DeviceAuthError, Link
 from app.device.messages import cycle_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
 from plant.types import (
@@ -31,7 +32,7 @@ from plant.types import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DeviceAuthError", "DeviceLinkPlant"]
+__all__ = ["DeviceAddressError", "DeviceAuthError", "DeviceLinkPlant"]
 
 
 class DeviceLinkPlant:
@@ -45,7 +46,9 @@ class DeviceLinkPlant:
             usable gait cycle for this long (s) (patient not walking).
 
     Raises (constructor): LinkLostError when no device answers within timeout_s;
-    DeviceAuthError when the device rejects the pairing key (or it is under 8 characters).
+    DeviceAuthError when the device rejects the pairing key (or it is under 8 characters);
+    DeviceAddressError, before anything is opened, when the address is malformed
+    (app.device.address) or the resolver refuses its host name.
     """
 
     def __init__(
@@ -57,6 +60,9 @@ class DeviceLinkPlant:
     ) -> None:
         self.address = address
         self.cycle_timeout_s = cycle_timeout_s
+        problem = address_problem(address)
+        if problem is not None:
+            raise DeviceAddressError(f"address: {problem}")
         try:
             self.link = Link(address, pairing_key, client_id=f"kneetune-{uuid.uuid4().hex[:12]}")
         except ValueError as e:  # pairing key too short: nothing was opened
@@ -66,10 +72,12 @@ class DeviceLinkPlant:
         self.last_estop_latency_s: float | None = None
         self.link.start()
         if not self.link.wait_linked(timeout_s):
-            err = self.link.auth_error
+            err, bad_address = self.link.auth_error, self.link.address_error
             self.link.close()
             if err is not None:
                 raise DeviceAuthError(err)
+            if bad_address is not None:
+                raise DeviceAddressError(bad_address)
             raise LinkLostError(
                 f"no device answered at {address} within {timeout_s:g} s: check that the "
                 "device (or `kneetune device-emulator`) is running and the address is right"

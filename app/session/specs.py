@@ -20,6 +20,7 @@ from pydantic import (
 )
 from pydantic.json_schema import JsonDict
 
+from app.device.address import DEVICE_ADDRESS, address_problem
 from app.errors import ConflictError, InvalidInputError
 from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
 from sim.patients import PRESETS
@@ -48,9 +49,6 @@ GENERATED_PATIENT = r"^gen[0-9]{1,9}_[0-9]{1,6}$"
 """Name of a generated cohort patient (sim.population: population seed, index)."""
 MIN_PACE, MAX_PACE = 0.05, 1000.0
 """Pace factors of a simulated plant (multiples of real time) a session may ask for."""
-DEVICE_ADDRESS = r"^wss?://[A-Za-z0-9.\-]+(:[0-9]{1,5})?(/[A-Za-z0-9._~\-/]*)?$"
-"""A device link address: ws:// or wss://, a host name or IPv4 address, optional port and
-path (docs/device-protocol.md section 1). file://, http:// and anything else are refused."""
 
 
 def one_of(value: str, names: tuple[str, ...], what: str) -> str:
@@ -114,7 +112,14 @@ class DevicePlantSpec(BaseModel):
         extra="forbid", strict=True, json_schema_extra={"required": ["kind", "pairing_key"]}
     )
     kind: Literal["device"] = "device"
-    address: str = Field(default="ws://127.0.0.1:8765", max_length=300, pattern=DEVICE_ADDRESS)
+    address: str = Field(
+        default="ws://127.0.0.1:8765",
+        max_length=300,
+        description="ws:// or wss://, a host name (DNS labels of at most 63 characters, 253 "
+        "in all), an IPv4 address or a bracketed IPv6 address, optional port 1-65535 and path "
+        "(app.device.address); file://, http:// and anything else are refused",
+        json_schema_extra={"pattern": DEVICE_ADDRESS},
+    )
     pairing_key: str = Field(
         min_length=PAIRING_KEY_MIN_CHARS,
         max_length=256,
@@ -125,6 +130,14 @@ class DevicePlantSpec(BaseModel):
     timeout_s: float = Field(
         default=5.0, gt=0, le=30, allow_inf_nan=False, description="connect timeout in s"
     )
+
+    @field_validator("address")
+    @classmethod
+    def _well_formed_address(cls, v: str) -> str:
+        problem = address_problem(v)
+        if problem is not None:
+            raise ValueError(problem)
+        return v
 
 
 PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind")]

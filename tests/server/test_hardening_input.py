@@ -134,6 +134,20 @@ def test_largest_user_id_is_a_404(admin: TestClient) -> None:
                     "pairing_key": "pairing-key-1"}}, "address"),
         ({"plant": {"kind": "device", "address": "ws://evil host/",
                     "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": f"ws://{'k' * 64}.local:8765",
+                    "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": "ws://" + ".".join(["k" * 63] * 4) + "/",
+                    "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": "ws://knee..local",
+                    "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": "ws://-knee.local",
+                    "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": "ws://192.168.1.300:8765",
+                    "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": "ws://knee:99999",
+                    "pairing_key": "pairing-key-1"}}, "address"),
+        ({"plant": {"kind": "device", "address": "ws://[::g]:8765",
+                    "pairing_key": "pairing-key-1"}}, "address"),
         ({"plant": {"kind": "device", "address": "ws://127.0.0.1:8765",
                     "pairing_key": "short"}}, "pairing_key"),
         ({"plant": {"kind": "sim", "pace": 1e-300}}, "pace"),
@@ -143,7 +157,9 @@ def test_largest_user_id_is_a_404(admin: TestClient) -> None:
         ({"phases": {"XYZ": {}}}, "phases"),
         ({"phases": {"STF": {"action_scale": [0, 1, 1]}}}, "action_scale"),
     ],
-    ids=["traversal", "file-name", "file-url", "http-url", "space-host", "short-key",
+    ids=["traversal", "file-name", "file-url", "http-url", "space-host", "label-64",
+         "host-255", "empty-label", "hyphen-label", "ipv4-300", "port-99999", "ipv6-bad",
+         "short-key",
          "pace-1e-300", "pace-0", "pace-huge", "preset-empty", "unknown-phase", "scale-zero"],
 )  # fmt: skip
 def test_session_specs_are_validated_at_create(
@@ -157,7 +173,14 @@ def test_session_specs_are_validated_at_create(
 
 def test_wss_device_addresses_are_accepted(clinician: TestClient) -> None:
     pid = clinician.post("/api/patients", json={"name": "Ann"}).json()["id"]
-    for address in ("ws://127.0.0.1:8765", "wss://knee-0042.local:443/link", "ws://knee"):
+    for address in (
+        "ws://127.0.0.1:8765",
+        "wss://knee-0042.local:443/link",
+        "ws://knee",
+        "ws://[::1]:8765/",
+        f"ws://{'k' * 63}.local.",
+        "ws://" + ".".join(["k" * 63] * 3 + ["k" * 61]),  # 253 characters
+    ):
         plant = {"kind": "device", "address": address, "pairing_key": "pairing-key-1"}
         r = clinician.post("/api/sessions", json={"patient_id": pid, "plant": plant})
         assert r.status_code == 201, r.text

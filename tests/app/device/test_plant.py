@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import asyncio
+import logging
+import threading
 import time
 from collections.abc import Callable
 
@@ -9,7 +12,8 @@ import pytest
 from websockets.sync.client import connect
 
 from app.device.emulator import DeviceEmulator
-from app.device.plant import DeviceAuthError, DeviceLinkPlant
+from app.device.link import Link
+from app.device.plant import DeviceAddressError, DeviceAuthError, DeviceLinkPlant
 from app.device.protocol import SUBPROTOCOL, Sender, derive_session_key, unseal
 from app.device.proxy import FaultProxy
 from plant.conformance import check_plant
@@ -39,6 +43,41 @@ def test_wrong_key_and_missing_device_are_typed_errors(emulator: DeviceEmulator)
         DeviceLinkPlant(emulator.address, "short")
     with pytest.raises(LinkLostError, match="no device answered"):
         DeviceLinkPlant("ws://127.0.0.1:9", KEY, timeout_s=0.5)
+
+
+BAD_HOST = f"ws://{'k' * 64}.local:8765"  # a DNS label of 64 characters: no resolver takes it
+
+
+def test_a_malformed_address_is_refused_before_anything_opens() -> None:
+    threads = threading.active_count()
+    with pytest.raises(DeviceAddressError, match=r"64 characters long \(at most 63"):
+        DeviceLinkPlant(BAD_HOST, KEY, timeout_s=30)
+    with pytest.raises(DeviceAddressError, match="port 0 is not a TCP port"):
+        DeviceLinkPlant("ws://127.0.0.1:0", KEY, timeout_s=30)
+    assert threading.active_count() == threads  # no link thread was started
+
+
+def test_a_host_the_resolver_refuses_fails_once_without_a_traceback(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The link itself (past the address check) gives up on a host name the resolver refuses
+    on its first attempt, with one warning that names the field, and never reconnects."""
+    link = Link(BAD_HOST, KEY, client_id="kneetune-test")
+
+    async def other_tasks() -> int:
+        return len(asyncio.all_tasks()) - 1
+
+    with caplog.at_level(logging.DEBUG, logger="app.device.link"):
+        link.start()
+        try:
+            assert not link.wait_linked(30)
+            assert link.address_error is not None and "plant.address" in link.address_error
+            wait_for(lambda: link._lt.run(other_tasks()) == 0, 10, what="the loop to end")
+        finally:
+            link.close()
+    records = [r for r in caplog.records if r.name == "app.device.link"]
+    assert [(r.levelno, r.exc_info) for r in records] == [(logging.WARNING, None)]
+    assert "idna" in records[0].getMessage()
 
 
 def test_describe_carries_the_device_declaration(emulator: DeviceEmulator) -> None:
