@@ -123,33 +123,27 @@ def test_largest_user_id_is_a_404(admin: TestClient) -> None:
     assert_problem(admin.patch(f"/api/users/{2**53 - 1}", json={"display_name": "x"}), 404)
 
 
+def _device(address: str, pairing_key: str = "pairing-key-1") -> dict[str, object]:
+    """A session spec change to a device plant at address."""
+    return {"plant": {"kind": "device", "address": address, "pairing_key": pairing_key}}
+
+
 @pytest.mark.parametrize(
     ("change", "field"),
     [
         ({"target_curve": "../../etc/passwd"}, "target_curve"),
         ({"target_curve": "adult_natural.csv"}, "target_curve"),
-        ({"plant": {"kind": "device", "address": "file:///etc/passwd",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "http://127.0.0.1:8765",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://evil host/",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": f"ws://{'k' * 64}.local:8765",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://" + ".".join(["k" * 63] * 4) + "/",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://knee..local",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://-knee.local",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://192.168.1.300:8765",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://knee:99999",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://[::g]:8765",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://127.0.0.1:8765",
-                    "pairing_key": "short"}}, "pairing_key"),
+        (_device("file:///etc/passwd"), "address"),
+        (_device("http://127.0.0.1:8765"), "address"),
+        (_device("ws://evil host/"), "address"),
+        (_device(f"ws://{'k' * 64}.local:8765"), "address"),
+        (_device("ws://" + ".".join(["k" * 63] * 4) + "/"), "address"),
+        (_device("ws://knee..local"), "address"),
+        (_device("ws://-knee.local"), "address"),
+        (_device("ws://192.168.1.300:8765"), "address"),
+        (_device("ws://knee:99999"), "address"),
+        (_device("ws://[::g]:8765"), "address"),
+        (_device("ws://127.0.0.1:8765", "short"), "pairing_key"),
         ({"plant": {"kind": "sim", "pace": 1e-300}}, "pace"),
         ({"plant": {"kind": "sim", "pace": 0}}, "pace"),
         ({"plant": {"kind": "sim", "pace": 1e300}}, "pace"),
@@ -181,6 +175,5 @@ def test_wss_device_addresses_are_accepted(clinician: TestClient) -> None:
         f"ws://{'k' * 63}.local.",
         "ws://" + ".".join(["k" * 63] * 3 + ["k" * 61]),  # 253 characters
     ):
-        plant = {"kind": "device", "address": address, "pairing_key": "pairing-key-1"}
-        r = clinician.post("/api/sessions", json={"patient_id": pid, "plant": plant})
+        r = clinician.post("/api/sessions", json={"patient_id": pid, **_device(address)})
         assert r.status_code == 201, r.text
