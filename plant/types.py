@@ -175,10 +175,17 @@ def distinct_g(*values: float) -> tuple[str, ...]:
     return tuple(repr(v) for v in floats)  # shortest round-trip: distinct doubles differ
 
 
+def shortest(value: float) -> str:
+    """value in shortest round-trip form (the digits that read back as exactly this double),
+    without a trailing ".0": 56.000001, 1000000, 0.30000000000000004, 1e+300, nan."""
+    text = repr(float(value))
+    return text.removesuffix(".0")
+
+
 def outside(value: float, lo: float, hi: float) -> str:
-    """ "value outside [lo, hi]" with the digits that show the violation (distinct_g)."""
-    v, a, b = distinct_g(value, lo, hi)
-    return f"{v} outside [{a}, {b}]"
+    """ "value outside [lo, hi]" with the real values (shortest), so a violation is never
+    hidden by rounding: "56.000001 outside [40, 56]", not "56 outside [40, 56]"."""
+    return f"{shortest(value)} outside [{shortest(lo)}, {shortest(hi)}]"
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,6 +230,14 @@ class ParamBounds:
             p: {n: [float(lo[i, j]), float(hi[i, j])] for j, n in enumerate(PARAM_NAMES)}
             for i, p in enumerate(PHASES)
         }
+
+
+ENVELOPE: Final[ParamBounds] = ParamBounds(
+    lower=tuple((k[0], t[0], c[0]) for k, t, c in [PARAM_LIMITS] * len(PHASES)),
+    upper=tuple((k[1], t[1], c[1]) for k, t, c in [PARAM_LIMITS] * len(PHASES)),
+)
+"""PARAM_LIMITS in every phase as bounds: what any knee plant's parameters stay inside, for
+parameters judged without their plant (an imported session, app.storage.export)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -36,12 +36,17 @@ import orjson
 from app.errors import InvalidInputError
 from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.store import PATIENT_FIELDS, Store, new_id
+from plant.plausibility import GateContext, check_cycle
+from plant.types import CYCLE_FLAGS, IMPLAUSIBLE, SAMPLE_RATE_HZ, GaitCycle
 
 FORMAT, VERSION = "kneetune-session", 1
 TABLES = ("impedance_updates", "samples", "gait_cycles", "policies", "events", "audit")
 _ORDER = {"impedance_updates": "update_index", "policies": "rowid"}
 _DROP = {"samples": ("id",), "gait_cycles": ("id",), "events": ("id",), "audit": ("id",)}
 NULL = "\\N"
+# csv's default cell limit (128 KiB, process-wide) is below a long cycle's array; every cell
+# is bounded by the import's byte budget (max_bytes) instead
+csv.field_size_limit(1 << 30)
 
 
 def _columns(store: Store, table: str) -> dict[str, str]:
@@ -422,7 +427,7 @@ def _validate(store: Store, doc: dict[str, Any]) -> None:
 
 def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
     from app.session.specs import MODES, SessionSpec
-    from plant.types import PHASES, ImpedanceParams, PlantError
+    from plant.types import PHASES
 
     s, p = doc["session"], doc["patient"]
     if s.get("state") not in SESSION_STATES:
@@ -443,16 +448,28 @@ def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
             )
         except InvalidInputError as e:
             raise _corrupt(f"patient: {e.message}", f"patient.{e.field}") from None
+    _validate_update_indices(doc)
     seen: set[Any] = set()
-    for u in doc["impedance_updates"]:
+    for i, u in enumerate(doc["impedance_updates"]):
         if u["update_index"] in seen:
             raise _corrupt(f"update_index {u['update_index']} appears twice", "impedance_updates")
         seen.add(u["update_index"])
-        try:
-            ImpedanceParams.from_mapping(loads(u["params_json"]))
-        except (PlantError, ValueError, TypeError, KeyError, AttributeError) as e:
-            raise _corrupt(f"update {u['update_index']}: parameters invalid ({e})",
-                           "impedance_updates.params") from None  # fmt: skip
+        for col in ("params_json", "proposed_json"):
+            _in_envelope(u.get(col), f"impedance_updates[{i}].{col[:-5]}", col == "params_json")
+    engine = loads(s.get("engine_json")) or {}
+    for part in ("params", "proposed"):
+        if engine.get(part) is not None:
+            _in_envelope(dumps(engine[part]), f"session.engine.{part}", True)
+    initial = spec.initial()
+    if initial is not None:
+        _in_envelope(dumps(initial.to_mapping()), "session.spec.initial_params", True)
+    from app.session.manager import patient_period_s
+
+    gate = GateContext(
+        period_s=patient_period_s(spec, decode_row(p)),
+        sample_rate_hz=SAMPLE_RATE_HZ if spec.plant.kind == "sim" else float("nan"),
+    )
+    _validate_cycles(doc, gate)
     keys: set[tuple[Any, Any]] = set()
     for r in doc["samples"]:
         if r["phase"] not in PHASES or r["features"] not in ("time", "harmonic"):
@@ -464,3 +481,124 @@ def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
     for r in doc["policies"]:
         if r["kind"] not in ("online", "offline"):
             raise _corrupt(f"policy kind {r['kind']!r}", "policies.kind")
+
+
+def _in_envelope(text: str | None, where: str, required: bool) -> None:
+    """A stored parameter set: all 12 finite values, inside the envelope of every knee plant
+    (plant.types.ENVELOPE; the session's own plant is not known on import)."""
+    from plant.types import ENVELOPE, ImpedanceParams, PlantError
+
+    if text is None and not required:
+        return
+    try:
+        params = ImpedanceParams.from_mapping(loads(text))
+    except (PlantError, ValueError, TypeError, KeyError, AttributeError) as e:
+        raise _corrupt(f"{where}: parameters invalid ({e})", where) from None
+    bad = ENVELOPE.violations(params)
+    if bad:
+        raise _corrupt(
+            f"{where}: parameters outside what any knee plant accepts: {'; '.join(bad)}", where
+        )
+
+
+_FIRST_INDEX = {"session": 0, "impedance_updates": 1, "samples": 0, "gait_cycles": 0,
+                "policies": 0, "events": 0}  # fmt: skip
+"""Lowest update_index a live session writes per section (its first committed update is 1;
+cycles, samples, events and policies name the update they belong to, 0 before the first)."""
+
+
+def _validate_update_indices(doc: dict[str, Any]) -> None:
+    for name, first in _FIRST_INDEX.items():
+        rows = [doc[name]] if name == "session" else doc[name]
+        for i, r in enumerate(rows):
+            k = r.get("update_index")
+            if k is not None and k < first:
+                where = name if name == "session" else f"{name}[{i}]"
+                raise _corrupt(
+                    f"{where}.update_index={k}: a session numbers its updates from 1 (0 before "
+                    "the first), never below",
+                    f"{where}.update_index",
+                )
+
+
+KEPT_MAX_SAMPLES = 1 << 17
+"""Most samples of a cycle kept flagged `implausible`: a device frame (1 MiB) cannot carry
+more (each sample is 5 numbers), and the simulation never walks one as long."""
+
+
+def _cycle_of(r: dict[str, Any], flags: list[Any]) -> GaitCycle:
+    import numpy as np
+
+    def arr(col: str, dtype: type) -> Any:
+        return np.asarray(loads(r[col]), dtype=dtype)
+
+    return GaitCycle(
+        index=r["cycle_index"],
+        t_s=arr("t_s_json", float),
+        knee_angle_deg=arr("knee_angle_deg_json", float),
+        knee_velocity_deg_s=arr("knee_velocity_deg_s_json", float),
+        load_n=arr("load_n_json", float),
+        phase=arr("phase_json", float),
+        duration_s=r["duration_s"],
+        flags=frozenset(str(f) for f in flags),
+        body_weight_n=r["body_weight_n"],
+    )
+
+
+def _session_rate_hz(cycles: list[GaitCycle]) -> float:
+    """The sample rate (Hz) a device session's cycles share: the median sample interval of
+    all of them (a device declares one rate per connection; it is not stored)."""
+    import numpy as np
+
+    steps = [float(np.median(np.diff(c.t_s))) for c in cycles if c.t_s.size > 1]
+    step = float(np.median(steps)) if steps else float("nan")
+    return 1.0 / step if np.isfinite(step) and step > 0 else SAMPLE_RATE_HZ
+
+
+def _validate_cycles(doc: dict[str, Any], gate: GateContext) -> None:
+    """Every gait cycle by the live gate's rules (plant.plausibility, docs/device-protocol.md
+    section 6.1), each judged on its own: a cycle the session used must pass them in the
+    gate's context (the patient's stride period, as the session engine has it; the sample
+    rate, or when it is not finite the rate the session's cycles share); one flagged
+    `implausible` was refused live and is kept as a record (never used), so only its size is
+    bounded. A cycle (update, index) stored twice is refused."""
+    seen: dict[tuple[Any, Any], int] = {}
+    used: list[tuple[int, GaitCycle]] = []
+    for i, r in enumerate(doc["gait_cycles"]):
+        where = f"gait_cycles[{i}]"
+        key = (r["update_index"], r["cycle_index"])
+        if key in seen:
+            raise _corrupt(
+                f"{where}: cycle {key[1]} of update {key[0]} appears twice (also "
+                f"gait_cycles[{seen[key]}])",
+                f"{where}.cycle_index",
+            )
+        seen[key] = i
+        flags = loads(r["flags_json"])
+        unknown = [f for f in flags if f not in CYCLE_FLAGS]
+        if unknown:
+            raise _corrupt(f"{where}.flags: unknown {unknown}; a cycle carries a subset of "
+                           f"{list(CYCLE_FLAGS)}", f"{where}.flags")  # fmt: skip
+        n = max(len(loads(r[c])) for c in _CYCLE_ARRAYS)
+        if n > KEPT_MAX_SAMPLES:
+            raise _corrupt(f"{where}: {n} samples, more than any plant sends", f"{where}.t_s")
+        if IMPLAUSIBLE in flags:
+            continue
+        try:
+            used.append((i, _cycle_of(r, flags)))
+        except (TypeError, ValueError) as e:
+            raise _corrupt(f"{where}: samples are not numbers ({e})", f"{where}.t_s") from None
+    if not math.isfinite(gate.sample_rate_hz):
+        gate = GateContext(gate.period_s, _session_rate_hz([c for _, c in used]))
+    for i, c in used:
+        reasons = check_cycle(c, gate)
+        if reasons:
+            raise _corrupt(
+                f"gait_cycles[{i}] (cycle {c.index}) breaks the rules every used cycle meets "
+                f"(docs/device-protocol.md section 6.1): {'; '.join(reasons)}",
+                f"gait_cycles[{i}]",
+            )
+
+
+_CYCLE_ARRAYS = ("t_s_json", "knee_angle_deg_json", "knee_velocity_deg_s_json", "load_n_json",
+                 "phase_json")  # fmt: skip

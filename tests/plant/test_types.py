@@ -56,9 +56,12 @@ def test_a_violation_prints_with_the_digits_that_show_it() -> None:
     assert bounds.violations(ImpedanceParams.from_array(a)) == [
         "SWF.theta_e_deg=56.000001 outside [40, 56]"
     ]
-    assert outside(1e6, 40, 56) == "1e+06 outside [40, 56]"
-    assert outside(0.1 + 0.2, 0.0, 0.3) == "0.30000000000000004 outside [0.0, 0.3]"
+    assert outside(1e6, 40, 56) == "1000000 outside [40, 56]"
+    assert outside(20.000001, 0.0, 1.0) == "20.000001 outside [0, 1]"  # its value, not "20"
+    assert outside(0.1 + 0.2, 0.0, 0.3) == "0.30000000000000004 outside [0, 0.3]"
+    assert outside(float("nan"), -1e300, 1e300) == "nan outside [-1e+300, 1e+300]"
     assert distinct_g(float("nan"), float("nan"), 1.0) == ("nan", "nan", "1")
+    assert distinct_g(150.00000001, 0.0, 150.0) == ("150.00000001", "0", "150")
 
 
 @given(
@@ -68,12 +71,14 @@ def test_a_violation_prints_with_the_digits_that_show_it() -> None:
 )
 def test_a_value_just_outside_never_prints_as_its_bound(lo: float, width: float, ulps: int) -> None:
     """Up to a million ulps past either bound, the printed value reads back outside the
-    printed range."""
+    printed range (distinct_g) and as itself (outside)."""
     hi = lo + width
     for v in (hi + ulps * abs(float(np.spacing(hi))), lo - ulps * abs(float(np.spacing(lo)))):
         assert not lo <= v <= hi
         text, lo_text, hi_text = distinct_g(v, lo, hi)
         assert not float(lo_text) <= float(text) <= float(hi_text), (v, lo, hi, text)
+        shown, _, rest = outside(v, lo, hi).partition(" outside [")
+        assert float(shown) == v and [float(x) for x in rest[:-1].split(", ")] == [lo, hi]
 
 
 def test_non_finite_parameters_are_refused() -> None:

@@ -2,8 +2,8 @@
 whole session, in process (the sim path: the engine with a plant that reports them) and over
 the device link (the emulator serving that plant, DeviceLinkPlant, the engine). The session
 never fails or crashes on them, and no such cycle reaches features or a learner: each is
-stored flagged implausible (or refused at the protocol already), and every cycle kept in an
-update passes the gate."""
+stored flagged implausible (or refused at the protocol already), every cycle kept in an
+update passes the gate, and the stored session exports and imports again."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from app.bus import Bus
 from app.device.emulator import DeviceEmulator
 from app.session.manager import SessionManager
 from app.settings import Settings
+from app.storage.export import export_json, export_zip, import_session
 from app.storage.store import Store
 from plant.plausibility import GateContext, check_cycle
 from plant.types import IMPLAUSIBLE, GaitCycle
@@ -149,6 +150,10 @@ def _check_store(store: Store, sid: str, n_crafted: int | None) -> None:
                           r["duration_s"])  # fmt: skip
             assert check_cycle(c, GateContext()) == [], r["cycle_index"]
             assert r["body_weight_n"] != SENTINEL_BW_N
+    # what the live path stored passes the import's checks, which are the same rules
+    for export in (export_json, export_zip):
+        new = import_session(store, export(store, sid))
+        assert len(store.list_cycles(new)) == len(rows)
 
 
 def _session(

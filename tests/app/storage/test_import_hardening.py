@@ -59,6 +59,17 @@ FORGED = [
     ("impedance_updates.0.params", {"STF": {}}, "parameters invalid"),
     ("audit.0.ts", "yesterday", "audit[0].ts"),
     ("policies.0.kind", "stolen", "policy kind"),
+    ("impedance_updates.0.update_index", -5, "impedance_updates[0].update_index=-5"),
+    ("gait_cycles.0.update_index", -5, "gait_cycles[0].update_index=-5"),
+    ("samples.0.update_index", -1, "samples[0].update_index=-1"),
+    ("session.update_index", -5, "session.update_index=-5"),
+    ("impedance_updates.0.params.STF.k_nm_per_deg", 1e6, "k_nm_per_deg=1000000 outside [0, 20]"),
+    ("impedance_updates.0.proposed", {"STF": {}}, "impedance_updates[0].proposed"),
+    ("session.engine.params.SWF.c_nms_per_deg", 20.000001, "=20.000001 outside [0, 1]"),
+    ("gait_cycles.0.flags", ["forged"], "gait_cycles[0].flags: unknown"),
+    ("gait_cycles.0.knee_angle_deg.3", 500.0, "gait_cycles[0] (cycle 1) breaks the rules"),
+    ("gait_cycles.1.t_s.5", -1.0, "t_s not strictly increasing"),
+    ("gait_cycles.2.duration_s", 9.0, "do not match duration 9"),
 ]
 
 
@@ -109,6 +120,59 @@ def test_duplicates_are_clear_messages(finished: tuple[Harness, str]) -> None:
     with pytest.raises(InvalidInputError) as e:
         import_session(h.store, orjson.dumps(dup))
     assert "appears twice" in e.value.message
+    assert _counts(h.store) == before
+
+
+_ARRAYS = ("t_s", "knee_angle_deg", "knee_velocity_deg_s", "load_n", "phase")
+
+
+def _stretched(cycle: dict[str, Any], n: int, **changes: Any) -> dict[str, Any]:
+    """The cycle with every array repeated to n samples (t_s continuing at 200 Hz)."""
+    out = {k: (cycle[k] * (n // len(cycle[k]) + 1))[:n] for k in _ARRAYS}
+    out["t_s"] = [cycle["t_s"][0] + i / 200.0 for i in range(n)]
+    return {**cycle, **out, "duration_s": n / 200.0, **changes}
+
+
+def test_imported_cycles_meet_the_rules_of_live_cycles(finished: tuple[Harness, str]) -> None:
+    """The gate of every live cycle (plant.plausibility) judges each imported one; a cycle
+    stored twice and one larger than any plant sends are refused, naming the row."""
+    h, sid = finished
+    doc = orjson.loads(export_json(h.store, sid))
+    cycles = doc["gait_cycles"]
+    before = _counts(h.store)
+    cases = [
+        ([*cycles, cycles[0]], "cycle 1 of update 1 appears twice (also gait_cycles[0])",
+         f"gait_cycles[{len(cycles)}].cycle_index"),
+        ([_stretched(cycles[0], 502_000), *cycles[1:]], "502000 samples, more than any",
+         "gait_cycles[0].t_s"),
+        ([_stretched(cycles[0], 502_000, flags=["implausible"]), *cycles[1:]],
+         "502000 samples", "gait_cycles[0].t_s"),
+        ([*cycles[:3], _stretched(cycles[3], 2001), *cycles[4:]],
+         "2001 samples: more than 2000", "gait_cycles[3]"),
+    ]  # fmt: skip
+    for rows, message, field in cases:
+        with pytest.raises(InvalidInputError) as e:
+            import_session(h.store, orjson.dumps({**doc, "gait_cycles": rows}))
+        assert message in e.value.message and e.value.field == field, e.value.message
+        assert "import the unmodified file" in str(e.value.fix)
+    assert _counts(h.store) == before
+    # a long cycle the live gate refused is kept flagged, as the engine stored it
+    kept = _stretched(cycles[3], 5000, flags=["implausible"])
+    new = import_session(h.store, orjson.dumps({**doc, "gait_cycles": [*cycles[:3], kept]}))
+    assert [len(c["t_s"]) for c in h.store.list_cycles(new)] == [220, 220, 220, 5000]
+
+
+def test_imported_parameters_stay_inside_every_plants_envelope(
+    finished: tuple[Harness, str],
+) -> None:
+    h, sid = finished
+    doc = orjson.loads(export_json(h.store, sid))
+    before = _counts(h.store)
+    bad = _forge(doc, "impedance_updates.2.params.SWE.k_nm_per_deg", 1e6)
+    with pytest.raises(InvalidInputError) as e:
+        import_session(h.store, orjson.dumps(bad))
+    assert e.value.field == "impedance_updates[2].params"
+    assert "SWE.k_nm_per_deg=1000000 outside [0, 20]" in e.value.message
     assert _counts(h.store) == before
 
 
