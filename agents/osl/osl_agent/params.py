@@ -73,5 +73,11 @@ class Bounds:
             for j, k in enumerate(PARAM_NAMES):
                 v, lo, hi = params.rows[i][j], self.lower.rows[i][j], self.upper.rows[i][j]
                 if not (math.isfinite(v) and lo <= v <= hi):
-                    out.append(f"{p}.{k}={v:g} outside [{lo:g}, {hi:g}]")
+                    out.append(f"{p}.{k}={_real(v)} outside [{_real(lo)}, {_real(hi)}]")
         return out
+
+
+def _real(x: float) -> str:
+    """x in shortest round-trip form without a trailing ".0" (56.000001 stays visible next to a
+    bound of 56, which `:g` would print as 56 too)."""
+    return repr(float(x)).removesuffix(".0")

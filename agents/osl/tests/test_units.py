@@ -9,7 +9,7 @@ from opensourceleg.utilities import units as sdk_units
 
 from osl_agent import units as u
 from osl_agent.config import load_config
-from osl_agent.params import Params
+from osl_agent.params import Bounds, Params
 
 
 def test_stiffness_and_damping_scale_by_180_over_pi() -> None:
@@ -89,3 +89,13 @@ def test_the_hardware_path_wires_up_on_the_sdks_offline_devices() -> None:
     knee.stop()
     with pytest.raises(ValueError, match="6x6 calibration"):
         OslKnee(HardwareConfig(), 200.0, offline=True)
+
+
+def test_a_bound_violation_prints_the_real_value() -> None:
+    row = (1.0, 40.0, 0.1)
+    lower = Params(rows=(row, row, row, row))
+    upper = Params(rows=((2.0, 56.0, 0.2),) * 4)
+    bad = Params(rows=(row, (1.0, 56.000001, 0.1), row, row))
+    assert Bounds(lower=lower, upper=upper).violations(bad) == [
+        "STE.theta_e_deg=56.000001 outside [40, 56]"  # not "56 outside [40, 56]"
+    ]
