@@ -14,10 +14,14 @@ OSL_PY := $(OSL_VENV)/bin/python
 OSL_STAMP := $(OSL_VENV)/.installed
 OSL_PORT ?= 8765
 OSL_KEY ?= osl-offline-key
+# The front end's static check: the TypeScript compiler pinned by .ci/js/package-lock.json,
+# installed into .ci/js/node_modules (Debian's nodejs and npm when node is missing).
+JS_DIR := .ci/js
+JS_STAMP := $(JS_DIR)/node_modules/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv run demo test test-fast lint format typecheck bench chromium clean device-emulator \
-	osl-venv osl-agent osl-test docker-check
+.PHONY: help venv run demo test test-fast lint format typecheck jscheck bench chromium clean \
+	device-emulator osl-venv osl-agent osl-test docker-check
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
@@ -62,11 +66,21 @@ osl-test: $(OSL_STAMP) ## the OSL agent's own tests and type check, in its venv
 	cd $(OSL_DIR) && .venv/bin/python -m pytest -q
 	cd $(OSL_DIR) && .venv/bin/python -m mypy
 
-lint: $(STAMP) ## ruff lint and format check, vulture (dead code), hadolint on the Dockerfile
+lint: $(STAMP) jscheck ## ruff lint and format check, vulture (dead code), hadolint on the Dockerfile, jscheck
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m vulture
 	$(VENV)/bin/hadolint Dockerfile
+
+$(JS_STAMP): $(JS_DIR)/package.json $(JS_DIR)/package-lock.json
+	@command -v node >/dev/null 2>&1 && command -v npm >/dev/null 2>&1 || { apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm >/dev/null; }
+	@node --version
+	cd $(JS_DIR) && npm ci --no-audit --no-fund --ignore-scripts --loglevel=error
+	@touch $(JS_STAMP)
+
+jscheck: $(JS_STAMP) ## type-check static/js (JSDoc types, // @ts-check) with the pinned TypeScript compiler; emits nothing
+	$(JS_DIR)/node_modules/.bin/tsc --project $(JS_DIR)/tsconfig.json
 
 format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .
@@ -88,4 +102,4 @@ bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json 
 	$(PY) -m benchmarks
 
 clean: ## remove the virtual environment and caches
-	rm -rf $(VENV) $(OSL_VENV) .mypy_cache .ruff_cache .pytest_cache
+	rm -rf $(VENV) $(OSL_VENV) $(JS_DIR)/node_modules .mypy_cache .ruff_cache .pytest_cache

@@ -1,3 +1,4 @@
+// @ts-check
 // Adjustments in clinical terms (app/session/adjust.py): pick one (more stance flexion, a
 // stiffer stance, ...), preview the 12 parameters it gives inside the bounds, then apply them
 // through the ordinary override (PUT /api/sessions/{id}/override). Kept apart from the raw
@@ -7,6 +8,7 @@ import { h, fmt, toast, PARAM_LABELS } from "./dom.js";
 
 const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
 
+/** @param {string} sid @param {Record<string, any>} catalog */
 export function adjustPanel(sid, catalog) {
   const choice = h("select", { id: "adjust-name", name: "adjustment" },
     catalog.adjustments.map((a) => h("option", { value: a.name, title: a.explanation }, a.label)));

@@ -1,5 +1,7 @@
+// @ts-check
 // Thin fetch wrapper: JSON in and out, the API's problem shape turned into an Error.
 
+/** The API's problem+json answer as an Error (docs/app.md). */
 export class ApiError extends Error {
   constructor(problem) {
     super(problem.detail || problem.title || "request failed");
@@ -16,7 +18,14 @@ let login = 0;
 export function dropPending() { login += 1; }
 const NEVER = () => new Promise(() => {});
 
+/**
+ * @param {string} method
+ * @param {string} path
+ * @param {unknown} [body] sent as JSON when given
+ * @returns {Promise<any>} the decoded answer (null for 204)
+ */
 export async function api(method, path, body) {
+  /** @type {RequestInit & {headers: Record<string, string>}} */
   const init = { method, headers: {}, credentials: "same-origin" };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
@@ -44,6 +53,7 @@ export async function api(method, path, body) {
   return data;
 }
 
+/** @param {any} err an ApiError, an Error or anything thrown @returns {string} */
 export function describe(err) {
   if (err instanceof ApiError) {
     const p = err.problem;

@@ -1,5 +1,14 @@
+// @ts-check
 // Small DOM helpers: element builder, escaping, number formatting, toasts.
 
+/**
+ * An element with attributes (class, dataset, on<event> handlers, booleans) and children.
+ * @template {keyof HTMLElementTagNameMap} K
+ * @param {K} tag
+ * @param {Record<string, any> | null} [attrs]
+ * @param {...any} children nodes, text, arrays of them; null, undefined and false are skipped
+ * @returns {HTMLElementTagNameMap[K]}
+ */
 export function h(tag, attrs = {}, ...children) {
   const el = document.createElement(tag);
   for (const [k, v] of Object.entries(attrs || {})) {
@@ -17,6 +26,11 @@ export function h(tag, attrs = {}, ...children) {
   return el;
 }
 
+/**
+ * @param {unknown} v a number (anything else is shown as text, missing as a dash)
+ * @param {number} [digits] decimals
+ * @returns {string}
+ */
 export function fmt(v, digits = 2) {
   if (v === null || v === undefined || Number.isNaN(v)) return "–";
   if (typeof v !== "number") return String(v);
@@ -25,12 +39,20 @@ export function fmt(v, digits = 2) {
   return v.toFixed(digits);
 }
 
+/**
+ * @param {number | null | undefined} unixS a time in Unix seconds
+ * @returns {string}
+ */
 export function when(unixS) {
   if (!unixS) return "–";
   return new Date(unixS * 1000).toLocaleString();
 }
 
 let toastTimer = null;
+/**
+ * @param {string} message
+ * @param {string} [kind] "error" (shown longer) or "ok"
+ */
 export function toast(message, kind = "error") {
   const el = document.getElementById("toast");
   el.textContent = message;
@@ -58,13 +80,20 @@ export const TERMS = {
   phase_names: { STF: "stance flexion", STE: "stance extension", SWF: "swing flexion", SWE: "swing extension" },
   option_text: {}, status_text: {}, target: { peak_deg: 1.5, duration_pct: 3 },
 };
+/** @param {Record<string, any>} catalog GET /api/catalog */
 export function setTerms(catalog) {
   Object.assign(TERMS, { phase_names: catalog.phase_names, option_text: catalog.option_text,
     status_text: catalog.status_text, target: catalog.target });
 }
+/** @param {string} code a phase (STF, STE, SWF, SWE) @returns {string} */
 export function phaseLabel(code) { return `${code} · ${TERMS.phase_names[code] || ""}`; }
 
 // "in target", or how far out: the plain reading of a phase's errors (app/plain.py target_text).
+/**
+ * @param {unknown} peakErrDeg peak error in deg
+ * @param {unknown} timeErrPct peak-time error in % of the cycle
+ * @returns {string}
+ */
 export function targetText(peakErrDeg, timeErrPct) {
   if (typeof peakErrDeg !== "number" || typeof timeErrPct !== "number") return "no data yet";
   const parts = [];
@@ -76,6 +105,12 @@ export function targetText(peakErrDeg, timeErrPct) {
 }
 
 // A modal question with buttons [{value, label, cls}]; resolves to the chosen value (null: Esc).
+/**
+ * @param {string} title
+ * @param {string} text
+ * @param {{value: string, label: string, cls?: string}[]} buttons
+ * @returns {Promise<string | null>}
+ */
 export function ask(title, text, buttons) {
   return new Promise((resolve) => {
     const dlg = h("dialog", { class: "ask", id: "ask" });

@@ -1,9 +1,10 @@
+// @ts-check
 // Live session view: knee profile, per-phase cards, cost and parameter plots, event log,
 // audit log, controls (start, pause, resume, stop, emergency stop, override, approve mode),
 // the explained proposal (proposal.js), clinical-terms adjustments (adjust.js) and notes
 // (notes.js). Keyboard: Alt+S presses the EMERGENCY STOP (docs/app.md).
 import { api, describe } from "./api.js";
-import { h, fmt, when, toast, ask, phaseLabel, targetText, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
+import { h, fmt, when, toast, ask, targetText, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
 import { kneePlot, costPlot, paramPlot } from "./plots.js";
 import { overrideEditor } from "./override.js";
 import { safetyPanel } from "./safety.js";
@@ -49,6 +50,7 @@ function phaseCard(phase) {
   return { el, render };
 }
 
+/** @param {HTMLElement} root @param {string} sid */
 export async function liveView(root, sid) {
   const [session, catalog] = await Promise.all([
     api("GET", `/api/sessions/${sid}`), api("GET", "/api/catalog")]);

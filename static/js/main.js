@@ -1,3 +1,4 @@
+// @ts-check
 // Hash router and the simple views: login, patient list, patient page (edit, visits compared,
 // history with reports, new session), users. Logging out in one tab logs out every tab.
 import { api, describe, dropPending } from "./api.js";

@@ -1,3 +1,4 @@
+// @ts-check
 // New-session form: plant, mode, target curve, initial parameters (bounds shown), per-phase
 // options and initial policy, each option explained in a line. Produces an
 // app.session.specs.SessionSpec body. prefill(from) starts it from an earlier session's final
@@ -14,6 +15,11 @@ function optionSelect(name, values, kind, labels = {}) {
     title: (TERMS.option_text[kind] || {})[v] || "" }, labels[v] || v)));
 }
 
+/**
+ * @param {Record<string, any>} patient
+ * @param {Record<string, any>} catalog
+ * @param {(session: Record<string, any>) => void} onCreate
+ */
 export function newSessionForm(patient, catalog, onCreate) {
   const plantKind = h("select", { name: "plant_kind" },
     h("option", { value: "sim" }, "Simulated walker"), h("option", { value: "device" }, "Device"));

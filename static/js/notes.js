@@ -1,8 +1,10 @@
+// @ts-check
 // Session notes: list, add, edit (each change audited on the server). refresh() is called on
 // load and on every `note` stream message, so every open tab shows the same notes.
 import { api, describe } from "./api.js";
 import { h, when, toast } from "./dom.js";
 
+/** @param {string} sid */
 export function notesPanel(sid) {
   const list = h("ol", { class: "notes", id: "notes-list" });
   const text = h("textarea", { id: "note-text", rows: 2, maxlength: 4000,

@@ -1,3 +1,4 @@
+// @ts-check
 // Manual override of the 12 parameters. Live updates refresh only the fields the clinician
 // has not edited; an empty or non-numeric field is an error on that field (never 0); Apply
 // first shows current -> new with the change and the bounds, and asks for an explicit
@@ -8,6 +9,12 @@ import { readNumber, markField } from "./fields.js";
 
 export const LARGE_FRACTION = 0.25;
 
+/**
+ * @param {string} sid
+ * @param {Record<string, any>} catalog
+ * @param {Record<string, any> | null | undefined} initial the parameters shown first
+ * @param {{onApplied?: (params: Record<string, any>) => void}} [options]
+ */
 export function overrideEditor(sid, catalog, initial, { onApplied } = {}) {
   const inputs = {};
   const nowNotes = {};

@@ -1,7 +1,12 @@
+// @ts-check
 // Patient fields shared by "New patient" and "Edit patient": name, sim preset (gait style),
 // side, mass, height, cadence, notes. value() gives a PatientIn / PatientPatch body.
 import { h } from "./dom.js";
 
+/**
+ * @param {Record<string, any>} catalog
+ * @param {Record<string, any>} [p] the patient shown (empty for a new one)
+ */
 export function patientFields(catalog, p = {}) {
   const num = (name, min, max, step, ph, v) => h("input", { name, type: "number", min, max, step,
     placeholder: ph, value: v ?? "" });
@@ -30,8 +35,8 @@ export function patientFields(catalog, p = {}) {
     value(patch = false) {
       const body = { name: f.name.value.trim(), preset: f.preset.value, side: f.side.value,
         notes: f.notes.value };
-      for (const [k, el] of [["body_mass_kg", f.mass], ["height_m", f.height],
-        ["cadence_steps_per_min", f.cadence]]) {
+      for (const [k, el] of /** @type {[string, HTMLInputElement][]} */ ([["body_mass_kg", f.mass],
+        ["height_m", f.height], ["cadence_steps_per_min", f.cadence]])) {
         if (el.value !== "") body[k] = Number(el.value);
         else if (patch) body[k] = null;
       }

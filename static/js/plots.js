@@ -1,3 +1,4 @@
+// @ts-check
 // uPlot charts of the live view: knee profile over the normative band with target boxes,
 // stage cost per phase with policy-update marks, and the evolution of one parameter.
 /* global uPlot */
@@ -12,6 +13,11 @@ function size(el, height) {
 // harmonicPhases: phases tuned on the harmonic state. Their target is the one the tuner uses,
 // normative.harmonic (the curve whose harmonic state is zero and its +/- 1 SD band), and no
 // peak box is drawn for them; time-domain phases keep their peak boxes.
+/**
+ * @param {HTMLElement & {drawnTarget?: object}} el drawnTarget: what was drawn (for tests)
+ * @param {Record<string, any>} normative the target curve and band (GET /api/catalog)
+ * @param {string[]} [harmonicPhases] phases tuned on the harmonic state
+ */
 export function kneePlot(el, normative, harmonicPhases = []) {
   const pct = normative.pct;
   const harm = harmonicPhases.length > 0 && normative.harmonic;
@@ -71,6 +77,7 @@ export function kneePlot(el, normative, harmonicPhases = []) {
   };
 }
 
+/** @param {HTMLElement} el */
 export function costPlot(el) {
   // x: update index; one series per phase; policy updates drawn as triangles on the curve.
   const data = [[], ...PHASES.map(() => [])];
@@ -119,6 +126,12 @@ export function costPlot(el) {
   };
 }
 
+/**
+ * @param {HTMLElement} el
+ * @param {string} name a parameter (k_nm_per_deg, theta_e_deg, c_nms_per_deg)
+ * @param {string} label
+ * @param {Record<string, number[]> | null} [boundsByPhase] [lower, upper] per phase
+ */
 export function paramPlot(el, name, label, boundsByPhase) {
   const data = [[], ...PHASES.map(() => [])];
   const opts = {

@@ -1,3 +1,4 @@
+// @ts-check
 // The proposal of approve mode, explained (app/session/explain.py): per phase the current and
 // proposed K / θe / C with the change and units, the error that drives it (peak or timing),
 // the learned Q's predicted decrease of the cost-to-go, and whether the phase is learning or
@@ -9,6 +10,7 @@ const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
 
 function signed(v, d) { return (v > 0 ? "+" : v < 0 ? "−" : "±") + Math.abs(v).toFixed(d); }
 
+/** @param {string} sid @param {Record<string, any>} catalog */
 export function proposalPanel(sid, catalog) {
   const el = h("section", { class: "proposed", id: "proposed", hidden: true,
     "aria-live": "polite" });

@@ -1,3 +1,4 @@
+// @ts-check
 // Emergency stop, the permanent link / safety indicator beside it, the release of a latch
 // (after showing what the knee will be set to) and the banners of faults and stops.
 import { api, describe } from "./api.js";
@@ -6,6 +7,11 @@ import { h, fmt, toast, PHASES, PARAM_LABELS } from "./dom.js";
 const BANNER_KINDS = new Set(["device_fault", "estop", "estop_confirmed", "estop_released",
   "implausible_cycle", "link_lost", "link_restored"]);
 
+/**
+ * @param {string} sid
+ * @param {Record<string, any>} session the session view (GET /api/sessions/{id})
+ * @param {{onStatus?: (status: Record<string, any>) => void}} [options]
+ */
 export function safetyPanel(sid, session, { onStatus } = {}) {
   let state = { ...(session.safety || {}), state: session.state };
   const indicator = h("span", { id: "safety-indicator", class: "indicator", role: "status" });

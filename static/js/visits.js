@@ -1,3 +1,4 @@
+// @ts-check
 // The patient's visits compared: final knee profiles overlaid on the normative band, the
 // final parameters of each visit and the impedance updates each needed.
 /* global uPlot */
@@ -6,6 +7,7 @@ import { h, fmt, when, PHASES } from "./dom.js";
 
 const VISIT_COLORS = ["#1f6fb4", "#e07b00", "#2a9d3a", "#8b4fc4", "#c4161c", "#17212e", "#b86e00"];
 
+/** @param {string} pid a patient id */
 export async function visitsCard(pid) {
   const [v, norm] = await Promise.all([api("GET", `/api/patients/${pid}/visits`),
     api("GET", "/api/normative/adult_natural")]);
