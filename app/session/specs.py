@@ -116,8 +116,8 @@ class DevicePlantSpec(BaseModel):
         default="ws://127.0.0.1:8765",
         max_length=300,
         description="ws:// or wss://, a host name (DNS labels of at most 63 characters, 253 "
-        "in all), an IPv4 address or a bracketed IPv6 address, optional port 1-65535 and path "
-        "(app.device.address); file://, http:// and anything else are refused",
+        "in all) or an IPv4 address, optional port 1-65535 and path (app.device.address); "
+        "file://, http:// and anything else are refused",
         json_schema_extra={"pattern": DEVICE_ADDRESS},
     )
     pairing_key: str = Field(

@@ -142,7 +142,7 @@ def _device(address: str, pairing_key: str = "pairing-key-1") -> dict[str, objec
         (_device("ws://-knee.local"), "address"),
         (_device("ws://192.168.1.300:8765"), "address"),
         (_device("ws://knee:99999"), "address"),
-        (_device("ws://[::g]:8765"), "address"),
+        (_device("ws://[::1]:8765"), "address"),
         (_device("ws://127.0.0.1:8765", "short"), "pairing_key"),
         ({"plant": {"kind": "sim", "pace": 1e-300}}, "pace"),
         ({"plant": {"kind": "sim", "pace": 0}}, "pace"),
@@ -152,7 +152,7 @@ def _device(address: str, pairing_key: str = "pairing-key-1") -> dict[str, objec
         ({"phases": {"STF": {"action_scale": [0, 1, 1]}}}, "action_scale"),
     ],
     ids=["traversal", "file-name", "file-url", "http-url", "space-host", "label-64",
-         "host-255", "empty-label", "hyphen-label", "ipv4-300", "port-99999", "ipv6-bad",
+         "host-255", "empty-label", "hyphen-label", "ipv4-300", "port-99999", "ipv6",
          "short-key",
          "pace-1e-300", "pace-0", "pace-huge", "preset-empty", "unknown-phase", "scale-zero"],
 )  # fmt: skip
@@ -171,7 +171,7 @@ def test_wss_device_addresses_are_accepted(clinician: TestClient) -> None:
         "ws://127.0.0.1:8765",
         "wss://knee-0042.local:443/link",
         "ws://knee",
-        "ws://[::1]:8765/",
+        "ws://knee:65535/",
         f"ws://{'k' * 63}.local.",
         "ws://" + ".".join(["k" * 63] * 3 + ["k" * 61]),  # 253 characters
     ):
