@@ -59,7 +59,8 @@ class DeviceAuthError(PlantFaultError):
 
 class DeviceAddressError(PlantFaultError):
     """The address can never be connected to as written (a host name the resolver refuses, a
-    port out of range): reported once, never retried (app.device.address checks it first)."""
+    port out of range): reported once, never retried (a new session's address is checked
+    when it is created, app.device.address)."""
 
 
 @dataclass

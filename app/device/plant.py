@@ -16,7 +16,6 @@ import time
 import uuid
 from typing import Any
 
-from app.device.address import address_problem
 from app.device.link import DeviceAddressError, DeviceAuthError, Link
 from app.device.messages import cycle_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
@@ -47,8 +46,9 @@ class DeviceLinkPlant:
 
     Raises (constructor): LinkLostError when no device answers within timeout_s;
     DeviceAuthError when the device rejects the pairing key (or it is under 8 characters);
-    DeviceAddressError, before anything is opened, when the address is malformed
-    (app.device.address) or the resolver refuses its host name.
+    DeviceAddressError at the first attempt when the address can never be connected to (a
+    host name the resolver refuses, a port out of range; new sessions are checked earlier,
+    app.device.address).
     """
 
     def __init__(
@@ -60,9 +60,6 @@ class DeviceLinkPlant:
     ) -> None:
         self.address = address
         self.cycle_timeout_s = cycle_timeout_s
-        problem = address_problem(address)
-        if problem is not None:
-            raise DeviceAddressError(f"address: {problem}")
         try:
             self.link = Link(address, pairing_key, client_id=f"kneetune-{uuid.uuid4().hex[:12]}")
         except ValueError as e:  # pairing key too short: nothing was opened

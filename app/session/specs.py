@@ -131,14 +131,6 @@ class DevicePlantSpec(BaseModel):
         default=5.0, gt=0, le=30, allow_inf_nan=False, description="connect timeout in s"
     )
 
-    @field_validator("address")
-    @classmethod
-    def _well_formed_address(cls, v: str) -> str:
-        problem = address_problem(v)
-        if problem is not None:
-            raise ValueError(problem)
-        return v
-
 
 PlantSpec = Annotated[SimPlantSpec | DevicePlantSpec, Field(discriminator="kind")]
 
@@ -376,4 +368,14 @@ def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:
         raise InvalidInputError(
             "no phase is tuned", field="phases", fix="set tune: true for at least one phase"
         )
+    if isinstance(spec.plant, DevicePlantSpec):
+        # checked when a session is created, not each time a stored spec is read: a session
+        # stored under older rules stays readable, and its e-stop still reaches the plant
+        problem = address_problem(spec.plant.address)
+        if problem is not None:
+            raise InvalidInputError(
+                f"invalid session spec: plant.address: {problem}",
+                field="plant.address",
+                fix="give the address the device shows, e.g. ws://192.168.1.20:8765",
+            )
     return spec

@@ -165,6 +165,27 @@ def test_session_specs_are_validated_at_create(
     assert clinician.get("/api/sessions").json() == []
 
 
+def test_a_session_stored_under_older_address_rules_stays_readable(
+    app: FastAPI, clinician: TestClient
+) -> None:
+    """The address rule applies when a session is created; one stored before it (a label of
+    64 characters) is listed and shown, and starting it is one clear 409, not a retry loop."""
+    pid = clinician.post("/api/patients", json={"name": "Ann"}).json()["id"]
+    sid = clinician.post("/api/sessions", json={"patient_id": pid, **_device("ws://knee")}).json()[
+        "id"
+    ]
+    store = app.state.ctx.store
+    spec = json.loads(store.raw_rows("sessions", "id = ?", (sid,), "id")[0]["spec_json"])
+    spec["plant"]["address"] = f"ws://{'k' * 64}.local:8765"
+    with store.transaction() as db:
+        db.execute("UPDATE sessions SET spec_json = ? WHERE id = ?", (json.dumps(spec), sid))
+    assert [s["id"] for s in clinician.get("/api/sessions").json()] == [sid]
+    assert clinician.get(f"/api/sessions/{sid}").status_code == 200
+    body = assert_problem(clinician.post(f"/api/sessions/{sid}/start"), 409)
+    assert "plant.address" in body["detail"], body
+    assert clinician.get(f"/api/sessions/{sid}").json()["state"] == "created"
+
+
 def test_wss_device_addresses_are_accepted(clinician: TestClient) -> None:
     pid = clinician.post("/api/patients", json={"name": "Ann"}).json()["id"]
     for address in (

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import threading
 import time
 from collections.abc import Callable
 
@@ -48,13 +47,10 @@ def test_wrong_key_and_missing_device_are_typed_errors(emulator: DeviceEmulator)
 BAD_HOST = f"ws://{'k' * 64}.local:8765"  # a DNS label of 64 characters: no resolver takes it
 
 
-def test_a_malformed_address_is_refused_before_anything_opens() -> None:
-    threads = threading.active_count()
-    with pytest.raises(DeviceAddressError, match=r"64 characters long \(at most 63"):
-        DeviceLinkPlant(BAD_HOST, KEY, timeout_s=30)
-    with pytest.raises(DeviceAddressError, match="port 0 is not a TCP port"):
-        DeviceLinkPlant("ws://127.0.0.1:0", KEY, timeout_s=30)
-    assert threading.active_count() == threads  # no link thread was started
+@pytest.mark.parametrize("address", [BAD_HOST, "ws://127.0.0.1:99999"])
+def test_an_address_that_can_never_connect_is_a_typed_error_at_once(address: str) -> None:
+    with pytest.raises(DeviceAddressError, match=r"correct the session's plant\.address"):
+        DeviceLinkPlant(address, KEY, timeout_s=60)  # returns at the first attempt
 
 
 def test_a_host_the_resolver_refuses_fails_once_without_a_traceback(
