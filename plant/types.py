@@ -157,6 +157,37 @@ class ImpedanceParams:
         return ImpedanceParams.from_array(arr)
 
 
+def distinct_g(*values: float) -> tuple[str, ...]:
+    """The values in %g form with the fewest significant digits (at least 6) at which any two
+    that differ also print differently, so that a violation stays visible next to its bound:
+    (56.000001, 40, 56) gives ("56.000001", "40", "56"), not "56 outside [40, 56]"."""
+    floats = [float(v) for v in values]
+    differ = [
+        (i, j)
+        for i in range(len(floats))
+        for j in range(i + 1, len(floats))
+        if floats[i] != floats[j] and not (np.isnan(floats[i]) and np.isnan(floats[j]))
+    ]
+    for digits in range(6, 17):
+        texts = tuple(f"{v:.{digits}g}" for v in floats)
+        if all(texts[i] != texts[j] for i, j in differ):
+            return texts
+    return tuple(repr(v) for v in floats)  # shortest round-trip: distinct doubles differ
+
+
+def shortest(value: float) -> str:
+    """value in shortest round-trip form (the digits that read back as exactly this double),
+    without a trailing ".0": 56.000001, 1000000, 0.30000000000000004, 1e+300, nan."""
+    text = repr(float(value))
+    return text.removesuffix(".0")
+
+
+def outside(value: float, lo: float, hi: float) -> str:
+    """ "value outside [lo, hi]" with the real values (shortest), so a violation is never
+    hidden by rounding: "56.000001 outside [40, 56]", not "56 outside [40, 56]"."""
+    return f"{shortest(value)} outside [{shortest(lo)}, {shortest(hi)}]"
+
+
 @dataclass(frozen=True, slots=True)
 class ParamBounds:
     """Inclusive lower and upper bounds, (4, 3) arrays in PHASES x PARAM_NAMES order."""
@@ -176,7 +207,7 @@ class ParamBounds:
             for j, n in enumerate(PARAM_NAMES):
                 v = a[i, j]
                 if not (lo[i, j] <= v <= hi[i, j]):
-                    out.append(f"{p}.{n}={v:g} outside [{lo[i, j]:g}, {hi[i, j]:g}]")
+                    out.append(f"{p}.{n}={outside(v, lo[i, j], hi[i, j])}")
         return out
 
     def check(self, params: ImpedanceParams) -> None:
@@ -199,6 +230,14 @@ class ParamBounds:
             p: {n: [float(lo[i, j]), float(hi[i, j])] for j, n in enumerate(PARAM_NAMES)}
             for i, p in enumerate(PHASES)
         }
+
+
+ENVELOPE: Final[ParamBounds] = ParamBounds(
+    lower=tuple((k[0], t[0], c[0]) for k, t, c in [PARAM_LIMITS] * len(PHASES)),
+    upper=tuple((k[1], t[1], c[1]) for k, t, c in [PARAM_LIMITS] * len(PHASES)),
+)
+"""PARAM_LIMITS in every phase as bounds: what any knee plant's parameters stay inside, for
+parameters judged without their plant (an imported session, app.storage.export)."""
 
 
 @dataclass(frozen=True, slots=True)

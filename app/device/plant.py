@@ -16,7 +16,7 @@ import time
 import uuid
 from typing import Any
 
-from app.device.link import DeviceAuthError, Link
+from app.device.link import DeviceAddressError, DeviceAuthError, Link
 from app.device.messages import cycle_from_wire, params_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
 from plant.protocol import EVERYDAY_SET
@@ -33,7 +33,7 @@ from plant.types import (
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DeviceAuthError", "DeviceLinkPlant"]
+__all__ = ["DeviceAddressError", "DeviceAuthError", "DeviceLinkPlant"]
 
 
 class DeviceLinkPlant:
@@ -47,7 +47,10 @@ class DeviceLinkPlant:
             usable gait cycle for this long (s) (patient not walking).
 
     Raises (constructor): LinkLostError when no device answers within timeout_s;
-    DeviceAuthError when the device rejects the pairing key (or it is under 8 characters).
+    DeviceAuthError when the device rejects the pairing key (or it is under 8 characters);
+    DeviceAddressError at the first attempt when the address can never be connected to (a
+    host name the resolver refuses, a port out of range; new sessions are checked earlier,
+    app.device.address).
     """
 
     def __init__(
@@ -68,10 +71,12 @@ class DeviceLinkPlant:
         self.last_estop_latency_s: float | None = None
         self.link.start()
         if not self.link.wait_linked(timeout_s):
-            err = self.link.auth_error
+            err, bad_address = self.link.auth_error, self.link.address_error
             self.link.close()
             if err is not None:
                 raise DeviceAuthError(err)
+            if bad_address is not None:
+                raise DeviceAddressError(bad_address)
             raise LinkLostError(
                 f"no device answered at {address} within {timeout_s:g} s: check that the "
                 "device (or `kneetune device-emulator`) is running and the address is right"

@@ -123,19 +123,27 @@ def test_largest_user_id_is_a_404(admin: TestClient) -> None:
     assert_problem(admin.patch(f"/api/users/{2**53 - 1}", json={"display_name": "x"}), 404)
 
 
+def _device(address: str, pairing_key: str = "pairing-key-1") -> dict[str, object]:
+    """A session spec change to a device plant at address."""
+    return {"plant": {"kind": "device", "address": address, "pairing_key": pairing_key}}
+
+
 @pytest.mark.parametrize(
     ("change", "field"),
     [
         ({"target_curve": "../../etc/passwd"}, "target_curve"),
         ({"target_curve": "adult_natural.csv"}, "target_curve"),
-        ({"plant": {"kind": "device", "address": "file:///etc/passwd",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "http://127.0.0.1:8765",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://evil host/",
-                    "pairing_key": "pairing-key-1"}}, "address"),
-        ({"plant": {"kind": "device", "address": "ws://127.0.0.1:8765",
-                    "pairing_key": "short"}}, "pairing_key"),
+        (_device("file:///etc/passwd"), "address"),
+        (_device("http://127.0.0.1:8765"), "address"),
+        (_device("ws://evil host/"), "address"),
+        (_device(f"ws://{'k' * 64}.local:8765"), "address"),
+        (_device("ws://" + ".".join(["k" * 63] * 4) + "/"), "address"),
+        (_device("ws://knee..local"), "address"),
+        (_device("ws://-knee.local"), "address"),
+        (_device("ws://192.168.1.300:8765"), "address"),
+        (_device("ws://knee:99999"), "address"),
+        (_device("ws://[::1]:8765"), "address"),
+        (_device("ws://127.0.0.1:8765", "short"), "pairing_key"),
         ({"plant": {"kind": "sim", "pace": 1e-300}}, "pace"),
         ({"plant": {"kind": "sim", "pace": 0}}, "pace"),
         ({"plant": {"kind": "sim", "pace": 1e300}}, "pace"),
@@ -143,7 +151,9 @@ def test_largest_user_id_is_a_404(admin: TestClient) -> None:
         ({"phases": {"XYZ": {}}}, "phases"),
         ({"phases": {"STF": {"action_scale": [0, 1, 1]}}}, "action_scale"),
     ],
-    ids=["traversal", "file-name", "file-url", "http-url", "space-host", "short-key",
+    ids=["traversal", "file-name", "file-url", "http-url", "space-host", "label-64",
+         "host-255", "empty-label", "hyphen-label", "ipv4-300", "port-99999", "ipv6",
+         "short-key",
          "pace-1e-300", "pace-0", "pace-huge", "preset-empty", "unknown-phase", "scale-zero"],
 )  # fmt: skip
 def test_session_specs_are_validated_at_create(
@@ -155,9 +165,36 @@ def test_session_specs_are_validated_at_create(
     assert clinician.get("/api/sessions").json() == []
 
 
+def test_a_session_stored_under_older_address_rules_stays_readable(
+    app: FastAPI, clinician: TestClient
+) -> None:
+    """The address rule applies when a session is created; one stored before it (a label of
+    64 characters) is listed and shown, and starting it is one clear 409, not a retry loop."""
+    pid = clinician.post("/api/patients", json={"name": "Ann"}).json()["id"]
+    sid = clinician.post("/api/sessions", json={"patient_id": pid, **_device("ws://knee")}).json()[
+        "id"
+    ]
+    store = app.state.ctx.store
+    spec = json.loads(store.raw_rows("sessions", "id = ?", (sid,), "id")[0]["spec_json"])
+    spec["plant"]["address"] = f"ws://{'k' * 64}.local:8765"
+    with store.transaction() as db:
+        db.execute("UPDATE sessions SET spec_json = ? WHERE id = ?", (json.dumps(spec), sid))
+    assert [s["id"] for s in clinician.get("/api/sessions").json()] == [sid]
+    assert clinician.get(f"/api/sessions/{sid}").status_code == 200
+    body = assert_problem(clinician.post(f"/api/sessions/{sid}/start"), 409)
+    assert "plant.address" in body["detail"], body
+    assert clinician.get(f"/api/sessions/{sid}").json()["state"] == "created"
+
+
 def test_wss_device_addresses_are_accepted(clinician: TestClient) -> None:
     pid = clinician.post("/api/patients", json={"name": "Ann"}).json()["id"]
-    for address in ("ws://127.0.0.1:8765", "wss://knee-0042.local:443/link", "ws://knee"):
-        plant = {"kind": "device", "address": address, "pairing_key": "pairing-key-1"}
-        r = clinician.post("/api/sessions", json={"patient_id": pid, "plant": plant})
+    for address in (
+        "ws://127.0.0.1:8765",
+        "wss://knee-0042.local:443/link",
+        "ws://knee",
+        "ws://knee:65535/",
+        f"ws://{'k' * 63}.local.",
+        "ws://" + ".".join(["k" * 63] * 3 + ["k" * 61]),  # 253 characters
+    ):
+        r = clinician.post("/api/sessions", json={"patient_id": pid, **_device(address)})
         assert r.status_code == 201, r.text
