@@ -1,3 +1,4 @@
+// @ts-check
 // The clinician's target of a session (docs/app.md "The clinician's target"): per phase the
 // peak and timing the tuner aims at, with their tolerances, editable within the clinical
 // limits with a reason (and the patient's own words), every revision listed (who, when, why);
@@ -9,6 +10,7 @@ import { api, describe } from "./api.js";
 import { h, fmt, when, toast, ask, PHASES } from "./dom.js";
 
 // editable fields: [key in the API, label, factor from the API unit to the one shown, unit]
+/** @type {Array<[string, string, number, string]>} field, label, display factor, unit */
 const FIELDS = [
   ["peak_offset_deg", "peak offset", 1, "deg"],
   ["timing_offset_frac", "timing offset", 100, "% of cycle"],
