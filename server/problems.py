@@ -99,31 +99,119 @@ def status_of(exc: KneetuneError) -> int:
     return 400
 
 
-def _loc(loc: tuple[Any, ...] | list[Any]) -> str:
-    return ".".join(str(p) for p in loc)
+_SOURCES = {"body", "query", "path", "header", "cookie"}
+_SECRET_PARTS = ("password", "pairing_key", "token", "secret")
+_LABELS = {
+    "body_mass_kg": "body mass (kg)",
+    "height_m": "height (m)",
+    "cadence_steps_per_min": "cadence (steps/min)",
+    "k_nm_per_deg": "K (Nm/deg)",
+    "theta_e_deg": "θe (deg)",
+    "c_nms_per_deg": "C (Nm s/deg)",
+    "max_updates": "most tuning steps",
+    "initial_params": "initial parameters",
+}
+_UNITS = {"kg": "kg", "m": "m", "deg": "deg", "s": "s", "pct": "%", "ms": "ms", "n": "N"}
+
+
+def _field(loc: tuple[Any, ...] | list[Any]) -> str:
+    """The field's path inside what was sent, without FastAPI's 'body' / 'query' prefix."""
+    parts = [str(p) for p in loc]
+    if len(parts) > 1 and parts[0] in _SOURCES:
+        parts = parts[1:]
+    return ".".join(parts)
+
+
+def field_label(field: str) -> str:
+    """A field path in words: 'initial_params.STF.k_nm_per_deg' -> 'initial parameters, STF,
+    K (Nm/deg)'; 'pace_x' -> 'pace x'; a unit suffix in brackets ('step_length_m' -> 'step
+    length (m)')."""
+    words = []
+    for part in field.split("."):
+        if part in _LABELS:
+            words.append(_LABELS[part])
+            continue
+        head, _, unit = part.rpartition("_")
+        if head and unit in _UNITS:
+            words.append(f"{head.replace('_', ' ')} ({_UNITS[unit]})")
+        else:
+            words.append(part.replace("_", " "))
+    return ", ".join(w for w in words if w)
+
+
+def _secret(field: str) -> bool:
+    return any(s in field.lower() for s in _SECRET_PARTS)
+
+
+def _message(e: Any) -> str:
+    """A pydantic error in words for a person (its limit from ctx), never its raw template."""
+    kind = str(e.get("type", ""))
+    ctx = e.get("ctx") or {}
+    words = {
+        "missing": "is required",
+        "string_too_short": f"needs at least {ctx.get('min_length')} characters",
+        "string_too_long": f"can have at most {ctx.get('max_length')} characters",
+        "too_short": f"needs at least {ctx.get('min_length')} entries",
+        "too_long": f"can have at most {ctx.get('max_length')} entries",
+        "greater_than_equal": f"must be at least {ctx.get('ge')}",
+        "greater_than": f"must be more than {ctx.get('gt')}",
+        "less_than_equal": f"must be at most {ctx.get('le')}",
+        "less_than": f"must be less than {ctx.get('lt')}",
+        "finite_number": "must be a finite number",
+        "float_parsing": "must be a number",
+        "float_type": "must be a number",
+        "int_parsing": "must be a whole number",
+        "int_type": "must be a whole number",
+        "int_from_float": "must be a whole number",
+        "bool_parsing": "must be true or false",
+        "bool_type": "must be true or false",
+        "string_type": "must be text",
+        "literal_error": f"must be one of {ctx.get('expected')}",
+        "enum": f"must be one of {ctx.get('expected')}",
+        "extra_forbidden": "is not a known field: remove it or check its spelling",
+        "json_invalid": "the request is not valid JSON",
+        "dict_type": "must be an object of named fields",
+        "list_type": "must be a list",
+    }
+    if kind in words:
+        return words[kind]
+    msg = str(e.get("msg", "invalid"))
+    for prefix in ("Value error, ", "Assertion failed, "):
+        msg = msg.removeprefix(prefix)
+    return msg[:1].lower() + msg[1:]
 
 
 def _validation_errors(errs: list[Any]) -> list[dict[str, Any]]:
     out = []
     for e in errs:
-        message = str(e.get("msg", ""))
+        field = _field(e.get("loc", ()))
+        message = _message(e)
         given = e.get("input")
-        if isinstance(given, (str, int, float)) and not isinstance(given, bool):
+        if (
+            isinstance(given, (str, int, float))
+            and not isinstance(given, bool)
+            and not _secret(field)
+            and e.get("type") != "missing"
+        ):
             message += f" (got {str(given)[:40]!r})"  # a scalar input is named, cut short
-        out.append(
-            {"field": _loc(e.get("loc", ())), "message": message, "type": str(e.get("type", ""))}
-        )
+        out.append({"field": field, "message": message, "type": str(e.get("type", ""))})
     return out
 
 
 def _validation_problem(errs: list[dict[str, Any]]) -> JSONResponse:
     first = errs[0] if errs else {"field": None, "message": "invalid input"}
-    detail = "; ".join(f"{e['field']}: {e['message']}" for e in errs[:5]) or "invalid input"
+    detail = (
+        "; ".join(
+            f"{field_label(e['field'])} {e['message']}" if e["field"] else e["message"]
+            for e in errs[:5]
+        )
+        or "invalid input"
+    )
     return problem(
         422,
         "validation_error",
         detail,
-        field=first["field"],
+        field=first["field"] or None,
         fix="correct the named field(s) and send the request again",
         errors=errs,
     )

@@ -3,9 +3,7 @@
 // through the ordinary override (PUT /api/sessions/{id}/override). Kept apart from the raw
 // override editor, which the clinician can still use for exact values.
 import { api, describe } from "./api.js";
-import { h, fmt, toast, PARAM_LABELS } from "./dom.js";
-
-const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
+import { h, fmt, toast, PARAM_LABELS, DIGITS } from "./dom.js";
 
 export function adjustPanel(sid, catalog) {
   const choice = h("select", { id: "adjust-name", name: "adjustment" },

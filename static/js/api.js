@@ -46,10 +46,11 @@ export async function api(method, path, body) {
 
 export function describe(err) {
   if (err instanceof ApiError) {
+    // the detail names the field in words (server/problems.py); its path is for programs
     const p = err.problem;
-    const field = p.field ? ` [${p.field}]` : "";
     const fix = p.fix ? ` Fix: ${p.fix}` : "";
-    return `${p.detail}${field}.${fix}`;
+    const detail = String(p.detail || p.title || "request failed");
+    return `${detail[0].toUpperCase()}${detail.slice(1)}.${fix}`;
   }
   return String(err && err.message ? err.message : err);
 }

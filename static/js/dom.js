@@ -64,27 +64,97 @@ export function setTerms(catalog) {
 }
 export function phaseLabel(code) { return `${code} · ${TERMS.phase_names[code] || ""}`; }
 
+// Display resolution of each parameter (digits after the point): K 0.001 Nm/deg, θe 0.01 deg,
+// C 0.0001 Nm s/deg. Every value shown or put in an edit box is rounded to it (docs/app.md).
+export const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
+export function paramText(name, v) { return typeof v === "number" ? v.toFixed(DIGITS[name] ?? 4) : fmt(v); }
+export function plainName(code) { return String(code).replace(/_/g, " "); }
+
+// A value at or within NEAR_LIMIT_FRACTION of its range from a bound: "at the upper limit",
+// "near the lower limit", or null (flagged in the phase cards, the end banner and the review).
+export const NEAR_LIMIT_FRACTION = 0.02;
+export function limitText(v, [lo, hi]) {
+  if (typeof v !== "number" || !(hi > lo)) return null;
+  const tol = 1e-9 * (hi - lo);
+  if (v >= hi - tol) return "at the upper limit";
+  if (v <= lo + tol) return "at the lower limit";
+  if (hi - v <= NEAR_LIMIT_FRACTION * (hi - lo)) return "near the upper limit";
+  if (v - lo <= NEAR_LIMIT_FRACTION * (hi - lo)) return "near the lower limit";
+  return null;
+}
+
+// The extremum each phase is judged by: STF and SWF a flexion peak, STE and SWE the point of
+// fullest extension (tuner/features.py EXTREMUM_KIND), so a positive error of STE or SWE means
+// the knee stays more bent than the target, never "too much flexion" at a flexion peak.
+const EXTENSION_PHASES = new Set(["STE", "SWE"]);
+export function peakText(phase, peakErrDeg, overDeg) {
+  if (EXTENSION_PHASES.has(phase)) {
+    return peakErrDeg > 0 ? `does not straighten enough: ${overDeg.toFixed(1)} deg more bent than the target`
+      : `straightens too far: ${overDeg.toFixed(1)} deg beyond the target`;
+  }
+  return `${peakErrDeg > 0 ? "too much" : "too little"} flexion: out by ${overDeg.toFixed(1)} deg`;
+}
+export function timingText(phase, timeErrPct, lateByPct) {
+  const what = EXTENSION_PHASES.has(phase) ? "fullest extension" : "flexion peak";
+  return `${what} ${timeErrPct > 0 ? "late" : "early"} by ${lateByPct.toFixed(1)} % of the cycle`;
+}
+
 // "in target", or how far out: the plain reading of a phase's errors (app/plain.py target_text).
-export function targetText(peakErrDeg, timeErrPct) {
+export function targetText(phase, peakErrDeg, timeErrPct) {
   if (typeof peakErrDeg !== "number" || typeof timeErrPct !== "number") return "no data yet";
   const parts = [];
   const over = Math.abs(peakErrDeg) - TERMS.target.peak_deg;
-  if (over > 0) parts.push(`${peakErrDeg > 0 ? "too much" : "too little"} flexion: out by ${over.toFixed(1)} deg`);
+  if (over > 0) parts.push(peakText(phase, peakErrDeg, over));
   const late = Math.abs(timeErrPct) - TERMS.target.duration_pct;
-  if (late > 0) parts.push(`peak ${timeErrPct > 0 ? "late" : "early"} by ${late.toFixed(1)} % of the cycle`);
+  if (late > 0) parts.push(timingText(phase, timeErrPct, late));
   return parts.length ? parts.join("; ") : "in target";
 }
 
-// A modal question with buttons [{value, label, cls}]; resolves to the chosen value (null: Esc).
-export function ask(title, text, buttons) {
+// A question with buttons [{value, label, cls}]; resolves to the chosen value (null: Esc, or
+// an emergency stop pressed meanwhile). It never covers the EMERGENCY STOP: the dialog is
+// non-modal over its own backdrop, the rest of the page is made inert except the element
+// marked data-above-dialogs (the e-stop bar) and its ancestors, which stack above the
+// backdrop and the dialog (app.css "dialogs"). body: a string or nodes (a review table).
+// Focus starts on the safe choice (value null) so Enter never takes the drastic one.
+export function ask(title, body, buttons) {
   return new Promise((resolve) => {
-    const dlg = h("dialog", { class: "ask", id: "ask" });
-    const done = (v) => { dlg.close(); dlg.remove(); resolve(v); };
-    dlg.append(h("h2", {}, title), h("p", {}, text), h("div", { class: "form-actions" },
-      buttons.map((b) => h("button", { class: b.cls || "", dataset: { value: b.value },
-        onclick: () => done(b.value) }, b.label))));
-    dlg.addEventListener("cancel", (ev) => { ev.preventDefault(); ev.stopPropagation(); done(null); });
-    document.body.append(dlg);
-    dlg.showModal();
+    const keep = document.querySelector("[data-above-dialogs]");
+    const inerted = [];
+    const spare = (node) => {
+      for (let n = node; n && n.parentElement; n = n.parentElement) {
+        for (const sib of n.parentElement.children) {
+          if (sib !== n && !sib.inert) { sib.inert = true; inerted.push(sib); }
+        }
+        if (n.parentElement === document.body) break;
+      }
+    };
+    if (keep) spare(keep);
+    else for (const el of document.body.children) if (!el.inert) { el.inert = true; inerted.push(el); }
+    const backdrop = h("div", { class: "ask-backdrop", id: "ask-backdrop" });
+    const dlg = h("dialog", { class: "ask", id: "ask", "aria-modal": "true", "aria-labelledby": "ask-title" });
+    let open = true;
+    const onKey = (ev) => { if (ev.key === "Escape") { ev.preventDefault(); done(null); } };
+    const onStop = () => done(null);
+    function done(v) {
+      if (!open) return;
+      open = false;
+      for (const el of inerted) el.inert = false;
+      document.body.classList.remove("asking");
+      document.removeEventListener("keydown", onKey, true);
+      window.removeEventListener("kneetune:estop", onStop);
+      dlg.close(); dlg.remove(); backdrop.remove();
+      resolve(v);
+    }
+    const btns = buttons.map((b) => h("button", { class: b.cls || "", dataset: { value: b.value },
+      onclick: () => done(b.value) }, b.label));
+    dlg.append(h("h2", { id: "ask-title" }, title),
+      typeof body === "string" ? h("p", {}, body) : h("div", {}, body),
+      h("div", { class: "form-actions" }, btns));
+    document.addEventListener("keydown", onKey, true);
+    window.addEventListener("kneetune:estop", onStop);
+    document.body.classList.add("asking");
+    document.body.append(backdrop, dlg);
+    dlg.show();
+    (btns[buttons.findIndex((b) => b.value === null)] || btns[0]).focus();
   });
 }

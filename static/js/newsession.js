@@ -1,9 +1,10 @@
-// New-session form: plant, mode, target curve, initial parameters (bounds shown), per-phase
-// options and initial policy, each option explained in a line. Produces an
+// New-session form: plant, walking task, target curve, the phases to tune and the initial
+// parameters (bounds shown) first; the tuner's internals (seed, state kind, algorithm, initial
+// policy) behind the "Engineering" disclosure with clinic defaults, each option explained. Produces an
 // app.session.specs.SessionSpec body. prefill(from) starts it from an earlier session's final
 // parameters (GET /api/sessions/{id}/start-from), optionally with its learned policy.
 import { api, describe } from "./api.js";
-import { h, toast, PHASES, PARAM_LABELS, TERMS, phaseLabel } from "./dom.js";
+import { h, toast, PHASES, PARAM_LABELS, TERMS, phaseLabel, plainName } from "./dom.js";
 import { readNumber } from "./fields.js";
 
 const FIELD_NAMES = { body_mass_kg: "mass", height_m: "height", side: "side",
@@ -18,7 +19,7 @@ export function newSessionForm(patient, catalog, onCreate) {
   const plantKind = h("select", { name: "plant_kind" },
     h("option", { value: "sim" }, "Simulated walker"), h("option", { value: "device" }, "Device"));
   const preset = h("select", { name: "preset" }, Object.keys(catalog.presets).map((p) =>
-    h("option", { value: p, selected: p === (patient.preset || "default") }, p)));
+    h("option", { value: p, selected: p === (patient.preset || "default") }, plainName(p))));
   const pace = h("select", { name: "pace" },
     h("option", { value: "1" }, "real time"), h("option", { value: "2" }, "2× real time"),
     h("option", { value: "4" }, "4× real time"), h("option", { value: "0" }, "as fast as possible"));
@@ -53,13 +54,13 @@ export function newSessionForm(patient, catalog, onCreate) {
     simFields.hidden = plantKind.value !== "sim";
     devFields.hidden = plantKind.value !== "device";
   });
-  const mode = optionSelect("mode", catalog.modes, "mode");
+  const mode = optionSelect("mode", catalog.modes, "mode", TERMS.option_text.mode || {});
   const modeHint = h("span", { class: "muted small" });
   const showMode = () => { modeHint.textContent = (TERMS.option_text.mode || {})[mode.value] || ""; };
   mode.addEventListener("change", showMode);
   showMode();
   const curve = h("select", { name: "target_curve" }, catalog.curves.map((c) =>
-    h("option", { value: c, selected: c === "adult_natural" }, c)));
+    h("option", { value: c, selected: c === "adult_natural" }, plainName(c))));
   const maxUpdates = h("input", { name: "max_updates", type: "number", min: 1, max: 10000,
     value: catalog.max_updates_default });
   const seed = h("input", { name: "seed", type: "number", min: 0, value: 0 });
@@ -81,6 +82,7 @@ export function newSessionForm(patient, catalog, onCreate) {
 
   // Per-phase options, each value explained.
   const policySelects = [];
+  const tunes = [];
   const opts = {};
   const optRows = PHASES.map((ph) => {
     const tune = h("input", { type: "checkbox", checked: true, name: `${ph}.tune` });
@@ -93,12 +95,15 @@ export function newSessionForm(patient, catalog, onCreate) {
     init.addEventListener("change", () => { policy.disabled = init.value !== "pretrained"; });
     policySelects.push(policy);
     opts[ph] = { tune, features, algorithm, init, policy };
-    return h("tr", {}, h("th", {}, phaseLabel(ph)), h("td", {}, tune), h("td", {}, features),
-      h("td", {}, algorithm), h("td", {}, init), h("td", {}, policy));
+    tunes.push(h("label", { class: "check" }, tune, phaseLabel(ph)));
+    return h("tr", {}, h("th", {}, phaseLabel(ph)), h("td", { dataset: { label: "State kind" } }, features),
+      h("td", { dataset: { label: "Algorithm" } }, algorithm),
+      h("td", { dataset: { label: "Initial policy" } }, init),
+      h("td", { dataset: { label: "Pre-trained policy" } }, policy));
   });
-  const optTable = h("div", { class: "scroll-x" }, h("table", { class: "grid compact" }, h("thead", {}, h("tr", {},
-    ...["Phase", "Tune", "Features", "Algorithm", "Initial policy", "Pre-trained policy"].map(
-      (t) => h("th", {}, t)))), h("tbody", {}, optRows)));
+  const optTable = h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "phase-options" },
+    h("thead", {}, h("tr", {}, ...["Phase", "State kind", "Algorithm", "Initial policy",
+      "Pre-trained policy"].map((t) => h("th", {}, t)))), h("tbody", {}, optRows)));
   const legend = h("dl", { class: "legend small", id: "option-legend" },
     ...["features", "algorithm", "initial_policy"].flatMap((kind) =>
       Object.entries(TERMS.option_text[kind] || {}).flatMap(([k, text]) => [
@@ -136,9 +141,10 @@ export function newSessionForm(patient, catalog, onCreate) {
       }
     }
     const maxU = readNumber(maxUpdates, { min: 1, max: 10000, integer: true });
-    if (!maxU.ok) bad.push(`Max updates: ${maxU.error}`);
+    if (!maxU.ok) bad.push(`Most tuning steps: ${maxU.error}`);
     const seedV = readNumber(seed, { min: 0, integer: true });
     if (!seedV.ok) bad.push(`Seed: ${seedV.error}`);
+    if (!seedV.ok) form.querySelector("#session-engineering").open = true;
     if (bad.length) {
       err.textContent = `Not created: ${bad.join("; ")}`;
       err.hidden = false;
@@ -171,13 +177,17 @@ export function newSessionForm(patient, catalog, onCreate) {
     }
   } },
   h("h2", {}, "New tuning session"), fromBox,
-  h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Mode", mode, modeHint),
-    h("label", {}, "Target curve", curve), h("label", {}, "Max updates", maxUpdates),
-    h("label", {}, "Seed", seed), h("label", { class: "check" }, approve, "Approve mode (each change waits for you)")),
+  h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Walking task", mode, modeHint),
+    h("label", {}, "Target curve", curve), h("label", {}, "Most tuning steps", maxUpdates),
+    h("label", { class: "check" }, approve, "Approve mode (each change waits for you)")),
   simFields, devFields,
+  h("h3", {}, "Phases to tune"), h("div", { class: "fields", id: "phases-to-tune" }, tunes),
   h("h3", {}, "Initial parameters ", h("span", { class: "muted small" }, "(allowed range below each)")),
   h("div", { class: "scroll-x" }, paramTable),
-  h("h3", {}, "Per-phase options"), optTable, legend, err,
+  h("details", { class: "eng", id: "session-engineering" },
+    h("summary", {}, "Engineering ", h("span", { class: "muted small" }, "(tuner internals: the defaults suit a clinic)")),
+    h("div", { class: "fields" }, h("label", {}, "Seed (random generator)", seed)),
+    optTable, legend), err,
   h("div", { class: "form-actions" },
     h("button", { type: "submit", class: "primary" }, "Create session")));
 

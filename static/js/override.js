@@ -1,9 +1,11 @@
 // Manual override of the 12 parameters. Live updates refresh only the fields the clinician
 // has not edited; an empty or non-numeric field is an error on that field (never 0); Apply
 // first shows current -> new with the change and the bounds, and asks for an explicit
-// confirmation when a change exceeds LARGE_FRACTION of its allowed range.
+// confirmation when a change exceeds LARGE_FRACTION of its allowed range. Values are shown at
+// display resolution (dom.js DIGITS); a field the clinician has not edited sends the exact
+// value in force, so an untouched field is never a change.
 import { api, describe } from "./api.js";
-import { h, fmt, toast, PHASES, PARAM_LABELS } from "./dom.js";
+import { h, fmt, toast, paramText, limitText, PHASES, PARAM_LABELS } from "./dom.js";
 import { readNumber, markField } from "./fields.js";
 
 export const LARGE_FRACTION = 0.25;
@@ -18,10 +20,10 @@ export function overrideEditor(sid, catalog, initial, { onApplied } = {}) {
     const [lo, hi] = catalog.bounds[ph][n];
     const inp = h("input", { type: "text", inputmode: "decimal", class: "num",
       name: `ov.${ph}.${n}`, title: `allowed [${lo}, ${hi}]`, autocomplete: "off",
-      value: String(current[ph][n]) });
+      value: paramText(n, current[ph][n]) });
     inp.addEventListener("input", () => { dirty.add(key(ph, n)); inp.classList.add("edited"); markField(inp, null); });
     inputs[key(ph, n)] = inp;
-    nowNotes[key(ph, n)] = h("span", { class: "now" }, `now ${current[ph][n]}`);
+    nowNotes[key(ph, n)] = h("span", { class: "now" }, `now ${paramText(n, current[ph][n])}`);
     return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}] · `, nowNotes[key(ph, n)]));
   })));
   const table = h("table", { class: "grid compact" }, h("thead", {}, h("tr", {}, h("th", {}, ""),
@@ -42,8 +44,8 @@ export function overrideEditor(sid, catalog, initial, { onApplied } = {}) {
     for (const ph of PHASES) for (const n of catalog.param_names) {
       if (!params[ph]) continue;
       const k = key(ph, n);
-      nowNotes[k].textContent = `now ${params[ph][n]}`;
-      if (!dirty.has(k)) { inputs[k].value = String(params[ph][n]); inputs[k].classList.remove("edited"); }
+      nowNotes[k].textContent = `now ${paramText(n, params[ph][n])}`;
+      if (!dirty.has(k)) { inputs[k].value = paramText(n, params[ph][n]); inputs[k].classList.remove("edited"); }
     }
   }
 
@@ -54,6 +56,7 @@ export function overrideEditor(sid, catalog, initial, { onApplied } = {}) {
       out[ph] = {};
       for (const n of catalog.param_names) {
         const [lo, hi] = catalog.bounds[ph][n];
+        if (!dirty.has(key(ph, n)) && current[ph]) { out[ph][n] = current[ph][n]; continue; }
         const r = readNumber(inputs[key(ph, n)], { min: lo, max: hi });
         if (r.ok) out[ph][n] = r.value; else bad.push(`${ph} ${PARAM_LABELS[n]}: ${r.error}`);
       }
@@ -81,9 +84,10 @@ export function overrideEditor(sid, catalog, initial, { onApplied } = {}) {
       const isLarge = frac > LARGE_FRACTION;
       large = large || isLarge;
       changes.push(h("tr", { class: isLarge ? "large" : "" }, h("td", {}, ph), h("td", {}, PARAM_LABELS[n]),
-        h("td", {}, String(was)), h("td", {}, "→"), h("td", { class: "new" }, String(next)),
+        h("td", {}, paramText(n, was)), h("td", {}, "→"), h("td", { class: "new" }, String(next)),
         h("td", {}, `${next - was > 0 ? "+" : ""}${fmt(next - was, 4)} (${fmt(100 * frac, 1)} % of range)`),
-        h("td", { class: "bounds" }, `[${lo}, ${hi}]`)));
+        h("td", { class: "bounds" }, `[${lo}, ${hi}]`, limitText(next, [lo, hi])
+          ? h("div", { class: "limit-flag" }, limitText(next, [lo, hi])) : null)));
     }
     if (!changes.length) { toast("Nothing changed: every field equals the parameters in force", "ok"); return; }
     const ok = h("input", { type: "checkbox", id: "override-large-ok" });

@@ -1,11 +1,10 @@
 // The proposal of approve mode, explained (app/session/explain.py): per phase the current and
-// proposed K / θe / C with the change and units, the error that drives it (peak or timing),
-// the learned Q's predicted decrease of the cost-to-go, and whether the phase is learning or
-// deployed. The clinician approves, rejects or edits it before it is applied.
+// proposed K / θe / C with the change and units and the error that drives it (peak or
+// timing). The tuner's internals (the learned Q's predicted decrease of the cost-to-go,
+// learning or deployed) sit behind the "Engineering" disclosure. The clinician approves,
+// rejects or edits it before it is applied; the edit boxes hold the values at display resolution.
 import { api, describe } from "./api.js";
-import { h, fmt, toast, phaseLabel, PHASES, PARAM_LABELS, TERMS } from "./dom.js";
-
-const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
+import { h, fmt, toast, phaseLabel, paramText, PHASES, PARAM_LABELS, TERMS, DIGITS } from "./dom.js";
 
 function signed(v, d) { return (v > 0 ? "+" : v < 0 ? "−" : "±") + Math.abs(v).toFixed(d); }
 
@@ -44,7 +43,7 @@ export function proposalPanel(sid, catalog) {
     const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph), ...catalog.param_names.map((n) => {
       const [lo, hi] = catalog.bounds[ph][n];
       const inp = h("input", { type: "number", step: "any", min: lo, max: hi, class: "num",
-        name: `edit.${ph}.${n}`, value: prop.params[ph][n], title: `allowed [${lo}, ${hi}]` });
+        name: `edit.${ph}.${n}`, value: paramText(n, prop.params[ph][n]), title: `allowed [${lo}, ${hi}]` });
       inputs[`${ph}.${n}`] = inp;
       return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}]`));
     })));
@@ -55,7 +54,9 @@ export function proposalPanel(sid, catalog) {
         for (const n of catalog.param_names) {
           const raw = inputs[`${ph}.${n}`].value;
           if (raw === "") { toast(`${ph} ${PARAM_LABELS[n]}: enter a value`); return; }
-          params[ph][n] = Number(raw);
+          // a box left as shown (rounded) keeps the proposal's own value
+          const exact = prop.params[ph][n];
+          params[ph][n] = raw === paramText(n, exact) ? exact : Number(raw);
         }
       }
       decide("approve", { params });
@@ -75,9 +76,13 @@ export function proposalPanel(sid, catalog) {
         `${fmt(p.current, DIGITS[p.name])} → ${fmt(p.proposed, DIGITS[p.name])}`,
         h("div", { class: "muted small" }, p.change ? `${signed(p.change, DIGITS[p.name])} ${p.unit}` : "unchanged")));
       return h("tr", { id: `prop-${ph}` }, h("th", {}, phaseLabel(ph)),
-        h("td", { dataset: { label: "Status" } }, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
-        h("td", { class: "driver", dataset: { label: "Driven by" } }, ...driverText(e)), ...cells,
-        h("td", { class: "effect", dataset: { label: "Expected effect" } }, effectText(e)));
+        h("td", { class: "driver", dataset: { label: "Driven by" } }, ...driverText(e)), ...cells);
+    });
+    const engRows = PHASES.map((ph) => {
+      const e = prop.explanation[ph];
+      return h("tr", {}, h("th", {}, ph),
+        h("td", {}, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
+        h("td", { class: "effect" }, effectText(e)));
     });
     el.replaceChildren(
       h("div", { class: "prop-head" }, h("h2", {}, `Proposed change after update ${prop.update_index}: waiting for you`),
@@ -89,12 +94,15 @@ export function proposalPanel(sid, catalog) {
             el.append(editor(prop));
           } }, "Edit…"))),
       h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "proposal-table" },
-        h("thead", {}, h("tr", {}, ...["Phase", "Status", "Driven by", "K (Nm/deg)", "θe (deg)",
-          "C (Nm s/deg)", "Expected effect (learned Q)"].map((t) => h("th", {}, t)))),
+        h("thead", {}, h("tr", {}, ...["Phase", "Driven by", "K (Nm/deg)", "θe (deg)",
+          "C (Nm s/deg)"].map((t) => h("th", {}, t)))),
         h("tbody", {}, rows))),
-      h("p", { class: "muted small" }, "Expected effect: how much lower the learned Q rates the cost-to-go of "
-        + "this change than keeping the current parameters (Q(x, 0) − Q(x, u)). Learning: the tuner "
-        + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts."));
+      h("details", { class: "eng", id: "proposal-engineering" }, h("summary", {}, "Engineering"),
+        h("table", { class: "grid compact" }, h("thead", {}, h("tr", {}, ...["Phase", "Tuner status",
+          "Expected effect (learned Q)"].map((t) => h("th", {}, t)))), h("tbody", {}, engRows)),
+        h("p", { class: "muted small" }, "Expected effect: how much lower the learned Q rates the cost-to-go of "
+          + "this change than keeping the current parameters (Q(x, 0) − Q(x, u)). Learning: the tuner "
+          + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts.")));
     el.hidden = false;
   }
   return { el, show, get current() { return current; } };

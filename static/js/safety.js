@@ -12,9 +12,11 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   const releaseBox = h("div", { class: "confirm-box", id: "release-confirm", hidden: true });
   const releaseBtn = h("button", { id: "btn-release", hidden: true, onclick: () => showRelease() },
     "Release emergency stop…");
+  // the button's own face says LATCHED once the knee is latched (a distinct look, app.css)
+  const estopLabel = h("span", { class: "estop-label" }, "EMERGENCY STOP");
   const estop = h("button", { id: "btn-estop", class: "estop",
     title: "Emergency stop: the knee latches on its safe parameters and stops walking until released",
-    onclick: () => press() }, "EMERGENCY STOP");
+    onclick: () => press() }, estopLabel);
   const banners = h("div", { id: "banners" });
   const el = h("div", { class: "estop-box" }, estop, indicator, releaseBtn);
 
@@ -29,6 +31,8 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     indicator.textContent = text;
     indicator.className = `indicator ${cls}`;
     releaseBtn.hidden = !state.latched;
+    estop.classList.toggle("latched", !!state.latched);
+    estopLabel.textContent = state.latched ? "LATCHED" : "EMERGENCY STOP";
   }
 
   function banner(kind, message, sticky) {
@@ -40,6 +44,7 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   }
 
   async function press() {
+    window.dispatchEvent(new CustomEvent("kneetune:estop")); // an open question closes
     const before = state.state;
     try {
       const s = await api("POST", `/api/sessions/${sid}/estop`);
@@ -89,7 +94,11 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     banner(e.kind, e.message, sticky);
     if (e.kind === "estop") update({ latched: true });
     if (e.kind === "estop_confirmed") update({ latched: true, confirmed: true });
-    if (e.kind === "estop_released") update({ latched: false });
+    if (e.kind === "estop_released") {
+      // the latch is gone: its banners would now say something untrue
+      for (const b of banners.querySelectorAll(".banner-estop, .banner-estop_confirmed")) b.remove();
+      update({ latched: false });
+    }
   }
 
   render();

@@ -20,7 +20,8 @@ def test_unknown_route_and_method(clinician: TestClient, anon: TestClient) -> No
 
 def test_validation_names_the_field(clinician: TestClient) -> None:
     body = assert_problem(clinician.post("/api/patients", json={"name": "A", "height_m": 9}), 422)
-    assert body["field"] == "body.height_m" and body["fix"]
+    assert body["field"] == "height_m" and body["fix"]
+    assert "body." not in body["detail"] and "height (m) must be at most" in body["detail"]
     body = assert_problem(clinician.post("/api/patients", json={"nme": "typo"}), 422)
     assert "nme" in body["detail"] or any("nme" in e["field"] for e in body["errors"])
     body = assert_problem(clinician.post("/api/patients", json={"name": "A", "preset": "zz"}), 422)
@@ -145,3 +146,15 @@ def test_session_and_override_fuzz_never_500(
     )
     assert r.status_code in (404, 422), r.text
     assert clinician.get("/api/sessions").json() == []
+
+
+def test_validation_messages_are_for_people(admin: TestClient) -> None:
+    """No echo of a password, no `body.` prefix, the limit in words."""
+    secret = "short-pw"
+    body = assert_problem(
+        admin.post("/api/users", json={"username": "newbie", "password": secret}), 422
+    )
+    assert secret not in json.dumps(body)
+    assert "body." not in json.dumps(body)
+    assert body["field"] == "password"
+    assert body["detail"].startswith("password needs at least")
