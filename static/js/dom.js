@@ -68,6 +68,12 @@ export function phaseLabel(code) { return `${code} · ${TERMS.phase_names[code] 
 // C 0.0001 Nm s/deg. Every value shown or put in an edit box is rounded to it (docs/app.md).
 export const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
 export function paramText(name, v) { return typeof v === "number" ? v.toFixed(DIGITS[name] ?? 4) : fmt(v); }
+// Two parameter sets equal at display resolution (a set shown as "the safe set" is one).
+export function sameParams(a, b) {
+  if (!a || !b) return false;
+  return PHASES.every((ph) => a[ph] && b[ph] && Object.keys(PARAM_LABELS).every(
+    (n) => paramText(n, a[ph][n]) === paramText(n, b[ph][n])));
+}
 export function plainName(code) { return String(code).replace(/_/g, " "); }
 
 // A value at or within NEAR_LIMIT_FRACTION of its range from a bound: "at the upper limit",

@@ -1,9 +1,12 @@
 // Live session view: knee profile, per-phase cards, cost and parameter plots, event log,
 // audit log, controls (start, pause, resume, stop, emergency stop, override, approve mode),
 // the explained proposal (proposal.js), clinical-terms adjustments (adjust.js) and notes
-// (notes.js). Keyboard: Alt+S presses the EMERGENCY STOP (docs/app.md).
+// (notes.js), the end-state banner (endstate.js) and, behind "Engineering", the tuner's
+// internals (cost plot, policy updates, learning/deployed, seed). Keyboard: Alt+S presses the
+// EMERGENCY STOP (docs/app.md); it sits in a bar no dialog covers (dom.js ask).
 import { api, describe } from "./api.js";
-import { h, fmt, when, toast, ask, phaseLabel, targetText, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
+import { h, fmt, when, toast, ask, phaseLabel, targetText, paramText, limitText, sameParams, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
+import { endStateBox } from "./endstate.js";
 import { kneePlot, costPlot, paramPlot } from "./plots.js";
 import { overrideEditor } from "./override.js";
 import { safetyPanel } from "./safety.js";
@@ -21,29 +24,39 @@ const ENABLED = {
   stop: (s) => !TERMINAL.has(s) && s !== "created",
 };
 
-function phaseCard(phase) {
+// The tuner's status of a phase in clinical words (the raw one is under "Engineering").
+const CLINICAL_STATUS = { learning: "tuning", deployed: "tuning", success: "in target",
+  reset: "safety reset", fixed: "not tuned" };
+
+function phaseCard(phase, bounds) {
   const el = h("div", { class: "phase-card", id: `card-${phase}`,
     style: `border-top-color:${PHASE_COLORS[phase]}` });
+  const value = (par, name, unit) => {
+    const flag = limitText(par[name], bounds[name]);
+    return h("dd", { class: flag ? "at-limit" : "", dataset: { param: name },
+      title: flag ? `${flag} of its range [${bounds[name].join(", ")}]` : "" },
+    typeof par[name] === "number" ? paramText(name, par[name]) : "–", h("small", {}, ` ${unit}`),
+    flag ? h("div", { class: "limit-flag" }, flag) : null);
+  };
   const render = (p) => {
     p = p || {};
     const par = p.params || {};
+    const status = CLINICAL_STATUS[p.status] || p.status;
     el.replaceChildren(
       h("div", { class: "phase-head" }, h("b", {}, phase, h("span", { class: "phase-name" }, ` ${TERMS.phase_names[phase] || ""}`)),
-        h("span", { class: `badge status-${p.status || "none"}`, title: TERMS.status_text[p.status] || "" }, p.status || "waiting")),
+        h("span", { class: `badge status-${p.status || "none"}`, title: TERMS.status_text[p.status] || "" }, status || "waiting")),
       h("div", { class: `target-text ${p.in_target ? "in" : p.status ? "out" : ""}` },
-        p.status ? targetText(p.peak_error_deg, p.time_error_pct) : "no update yet"),
+        p.status ? targetText(phase, p.peak_error_deg, p.time_error_pct) : "no update yet"),
       h("dl", {},
-        h("dt", {}, "K"), h("dd", {}, fmt(par.k_nm_per_deg, 3), h("small", {}, " Nm/deg")),
-        h("dt", {}, "θe"), h("dd", {}, fmt(par.theta_e_deg, 2), h("small", {}, " deg")),
-        h("dt", {}, "C"), h("dd", {}, fmt(par.c_nms_per_deg, 4), h("small", {}, " Nm s/deg")),
+        h("dt", {}, "K"), value(par, "k_nm_per_deg", "Nm/deg"),
+        h("dt", {}, "θe"), value(par, "theta_e_deg", "deg"),
+        h("dt", {}, "C"), value(par, "c_nms_per_deg", "Nm s/deg"),
         h("dt", {}, "peak err"), h("dd", {}, fmt(p.peak_error_deg, 2), h("small", {}, " deg")),
         h("dt", {}, "time err"), h("dd", {}, fmt(p.time_error_pct, 2), h("small", {}, " %")),
         h("dt", { title: p.features === "harmonic"
           ? "updates with the cycle's RMS z-score within the ±1 SD band" : "updates in the target set" },
         p.features === "harmonic" ? "in band" : "in target"),
-        h("dd", { class: "count" }, `${p.in_target_count ?? 0}/${p.window ?? 10}`),
-        h("dt", {}, "cost"), h("dd", {}, fmt(p.cost, 4)),
-        h("dt", {}, "policy upd."), h("dd", {}, String(p.policy_updates ?? 0))));
+        h("dd", { class: "count" }, `${p.in_target_count ?? 0}/${p.window ?? 10}`)));
   };
   render(null);
   return { el, render };
@@ -79,6 +92,12 @@ export async function liveView(root, sid) {
     if (s.knee_params) showKnee(s.knee_params);
   } });
   const estop = safety.estop;
+  // the e-stop bar: on a phone fixed at the bottom with the state, the update and the latch
+  // next to the button; data-above-dialogs keeps it above every dialog (dom.js ask)
+  const barState = h("span", { class: "badge", id: "bar-state" }, session.state);
+  const barUpdate = h("span", { class: "bar-update", id: "bar-update" });
+  const estopBar = h("div", { class: "estop-bar", id: "estop-bar", dataset: { aboveDialogs: "" } },
+    h("div", { class: "bar-status" }, barState, " ", barUpdate), safety.el);
   // the e-stop's keyboard shortcut (documented in docs/app.md): Alt+S presses it
   estop.title = `${estop.title} (${ESTOP_SHORTCUT.label})`;
   estop.setAttribute("aria-keyshortcuts", ESTOP_SHORTCUT.label);
@@ -86,7 +105,7 @@ export async function liveView(root, sid) {
   buttons.stop = h("button", { id: "btn-stop", onclick: async () => {
     const ok = await ask("Stop this session?", "Stopping is final: the session cannot be "
       + "resumed afterwards (you can start a new session from its final parameters). "
-      + "The knee keeps its current parameters.",
+      + "After the stop this page shows the parameters the knee holds.",
     [{ value: "stop", label: "Stop for good", cls: "danger" }, { value: null, label: "Keep running" }]);
     if (ok === "stop") act("stop");
   } }, "Stop");
@@ -109,21 +128,42 @@ export async function liveView(root, sid) {
           + "every later proposal at once. What should happen to the one waiting now?",
         [{ value: "approve", label: "Apply it", cls: "primary" }, { value: "reject", label: "Reject it" },
           { value: null, label: "Keep approve mode on" }]);
-        if (!choice) { approveToggle.checked = true; return; }
+        if (!choice) { approveToggle.checked = true; renderEnd(); return; }
         body.pending = choice;
       }
       try {
         await api("PUT", `/api/sessions/${sid}/approve-mode`, body);
         if (body.pending) proposal.show(null);
       } catch (e) { approveToggle.checked = !on; toast(describe(e)); }
+      renderEnd();
     } });
   const proposedBox = proposal.el;
 
   const kneeEl = h("div", { class: "plot", id: "knee-plot" });
   const costEl = h("div", { class: "plot", id: "cost-plot" });
   const paramEls = catalog.param_names.map((n) => h("div", { class: "plot small-plot", id: `param-${n}` }));
-  const cards = Object.fromEntries(PHASES.map((p) => [p, phaseCard(p)]));
+  const cards = Object.fromEntries(PHASES.map((p) => [p, phaseCard(p, catalog.bounds[p])]));
+  // the tuner's internals per phase, behind the "Engineering" disclosure
+  const engCells = Object.fromEntries(PHASES.map((p) => [p, h("tr", { id: `eng-${p}` })]));
+  const phaseOpts = (p) => (spec.phases || {})[p] || {};
+  const renderEng = (p, u) => {
+    const o = phaseOpts(p);
+    engCells[p].replaceChildren(h("th", {}, p), h("td", {}, u ? u.status : "–"), h("td", {}, u ? fmt(u.cost, 4) : "–"),
+      h("td", {}, String(u ? u.policy_updates ?? 0 : 0)), h("td", {}, o.tune === false ? "not tuned" : o.features || "time"),
+      h("td", {}, (o.algorithm || "pice").toUpperCase()), h("td", {}, o.initial_policy || "zero"));
+  };
+  PHASES.forEach((p) => renderEng(p, null));
   const eventList = h("ol", { class: "log", id: "event-log" });
+  const endBox = endStateBox(catalog.bounds);
+  // approve mode off: what the clinician watches for, and when to step in
+  const watchBox = h("section", { class: "watch", id: "watch-box", hidden: true },
+    h("b", {}, "Approve mode is off: each change goes to the knee at once. Watch the patient for "),
+    "a knee that gives way or buckles in stance, a toe that catches or a hesitant swing, a hard knock "
+    + "when the knee straightens at the end of swing, a change of the walking pattern, pain or fear. ",
+    h("b", {}, "Step in: "), "EMERGENCY STOP (Alt+S) at any danger; Pause to rest or talk; "
+    + "turn approve mode on to check each change before it reaches the knee.");
+  // a tab whose stream is closed shows old data: it says so until the stream is back
+  const staleBox = h("div", { class: "banner banner-stale", id: "stale", role: "alert", hidden: true });
   const auditList = h("ol", { class: "log", id: "audit-log", hidden: true });
   const cycleInfo = h("span", { class: "muted small", id: "cycle-info" }, "waiting for the first gait cycle");
   // an override while a proposal waits replaces it at once (the engine drops the proposal)
@@ -182,14 +222,20 @@ export async function liveView(root, sid) {
       h("div", { class: "controls" }, buttons.start, buttons.pause, buttons.resume, buttons.stop,
         h("label", { class: "check", title: "each proposed change waits for your approval" }, approveToggle, "Approve mode"),
         h("span", { class: "exports" }, ...reportLinks, h("span", { class: "muted small" }, "Export:"), ...exportLinks)),
-      safety.el),
-    safety.banners, safety.releaseBox,
+      estopBar),
+    staleBox, endBox.el, safety.banners, safety.releaseBox, watchBox,
     proposedBox,
     h("div", { class: "live-grid" },
       h("div", { class: "card area-knee" }, h("div", { class: "card-head" }, h("h2", {}, "Knee profile"), cycleInfo), kneeEl),
       h("div", { class: "phase-cards area-cards" }, PHASES.map((p) => cards[p].el)),
-      h("div", { class: "card area-cost" }, h("h2", {}, "Stage cost per phase ",
-        h("span", { class: "muted small" }, "▼ marks a policy update; lower is closer to target")), costEl),
+      h("details", { class: "card area-cost eng", id: "engineering", ontoggle: () => cost.resize() },
+        h("summary", {}, "Engineering ", h("span", { class: "muted small" }, "(the tuner's internals)")),
+        h("p", { class: "muted small" }, `Seed ${spec.seed ?? 0} · at most ${spec.max_updates || catalog.max_updates_default} updates`),
+        h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "engineering-table" },
+          h("thead", {}, h("tr", {}, ...["Phase", "Tuner status", "Stage cost", "Policy updates", "State kind",
+            "Algorithm", "Initial policy"].map((t) => h("th", {}, t)))), h("tbody", {}, PHASES.map((p) => engCells[p])))),
+        h("h3", {}, "Stage cost per phase ",
+          h("span", { class: "muted small" }, "▼ marks a policy update; lower is closer to target")), costEl),
       h("div", { class: "card area-params" }, h("h2", {}, "Parameter evolution"),
         h("div", { class: "param-plots" }, paramEls)),
       h("div", { class: "area-side" },
@@ -203,23 +249,40 @@ export async function liveView(root, sid) {
   const params = catalog.param_names.map((n, i) => paramPlot(paramEls[i], n, PARAM_LABELS[n]));
   const maxUpdates = spec.max_updates || catalog.max_updates_default;
 
+  let updateIndex = session.update_index || 0;
+  const lastPhase = {}; // the last update's result per phase
+  let tuned = session.params || null; // the parameters the tuner last applied
+  let kneeHeld = session.knee_params || null; // what the plant reports it holds
+  const safeSet = (session.safety || {}).release_params || catalog.start_params;
+  function renderEnd() {
+    endBox.render({ state, reason: reason.textContent, updateIndex, phases: lastPhase, tuned,
+      knee: TERMINAL.has(state) ? kneeHeld : null, safeSet, latched: safety.latched, patientId: session.patient_id });
+    watchBox.hidden = approveToggle.checked || TERMINAL.has(state) || state === "created";
+  }
   function setState(st, why) {
     state = st;
-    stateBadge.textContent = state;
-    stateBadge.className = `badge state-${state}`;
+    for (const badge of [stateBadge, barState]) {
+      badge.textContent = state;
+      badge.className = `badge state-${state}`;
+    }
     reason.textContent = why ? `(${why})` : "";
     for (const [name, ok] of Object.entries(ENABLED)) buttons[name].disabled = !ok(state);
     estop.disabled = false; // the emergency stop is never disabled
+    renderEnd();
   }
-  function setProgress(i) { progress.textContent = `update ${i} / ${maxUpdates}`; }
+  function setProgress(i) {
+    updateIndex = i;
+    progress.textContent = `update ${i} / ${maxUpdates}`;
+    barUpdate.textContent = `update ${i}/${maxUpdates}`;
+  }
   setState(session.state, session.reason);
   setProgress(session.update_index || 0);
 
   function onApproval(msg) {
     approveToggle.checked = !!msg.approve_mode;
+    renderEnd();
     proposal.show(msg.proposal || null);
   }
-  const lastPhase = {};
   proposal.show(session.proposal || null);
   function onUpdate(u) {
     cost.add(u);
@@ -228,20 +291,27 @@ export async function liveView(root, sid) {
     for (const p of PHASES) {
       lastPhase[p] = u.phases[p] || lastPhase[p] || null;
       cards[p].render(u.phases[p] ? { ...u.phases[p], params: (u.params || {})[p] || u.phases[p].params } : null);
+      if (u.phases[p]) renderEng(p, u.phases[p]);
     }
+    if (u.params) tuned = u.params;
     setProgress(u.update_index);
     if (u.params) editor.setLive(u.params);
+    renderEnd();
   }
-  // After any stop the cards show what is in force at the knee: the plant's safe set.
+  // After any stop the cards show what the plant reports it holds (the safe set, or the set
+  // it keeps walking on), named as such.
   let kneeShown = false;
   function showKnee(knee) {
     kneeShown = true;
+    kneeHeld = knee;
+    const onSafe = sameParams(knee, safeSet);
     for (const p of PHASES) {
-      if (knee[p]) cards[p].render({ ...(lastPhase[p] || {}), params: knee[p], status: "at knee (safe set)" });
+      if (knee[p]) cards[p].render({ ...(lastPhase[p] || {}), params: knee[p], status: onSafe ? "at knee (safe set)" : "at knee" });
     }
     editor.setLive(knee);
     proposedBox.hidden = true;
     root.dataset.knee = "shown";
+    renderEnd();
   }
   const seenEvents = new Set();
   function onEvent(e) {
@@ -249,6 +319,7 @@ export async function liveView(root, sid) {
     if (seenEvents.has(key)) return; // stored events and the bus replay overlap
     seenEvents.add(key);
     safety.onEvent(e);
+    if (e.kind === "estop_released") renderEnd();
     const li = h("li", { class: `ev-${e.kind}`, title: `${e.kind}: ${e.message}` },
       h("time", {}, new Date((e.t_wall_s || e.created_at || Date.now() / 1000) * 1000).toLocaleTimeString()),
       " ", e.text || e.message,
@@ -275,6 +346,7 @@ export async function liveView(root, sid) {
     const proto = location.protocol === "https:" ? "wss" : "ws";
     ws = new WebSocket(`${proto}://${location.host}/api/sessions/${sid}/stream`);
     ws.binaryType = "arraybuffer";
+    ws.onopen = () => { staleBox.hidden = true; delete root.dataset.stale; };
     ws.onmessage = (ev) => {
       const msg = JSON.parse(typeof ev.data === "string" ? ev.data : decoder.decode(ev.data));
       if (msg.stream_id !== lastStream) { lastStream = msg.stream_id; lastSeq = 0; }
@@ -288,7 +360,7 @@ export async function liveView(root, sid) {
       else if (msg.type === "status") {
         setState(msg.state, msg.reason); setProgress(msg.update_index);
         if (msg.knee_params) showKnee(msg.knee_params);
-      } else if (msg.type === "safety") safety.update(msg);
+      } else if (msg.type === "safety") { safety.update(msg); renderEnd(); }
       else if (msg.type === "event") onEvent(msg);
       else if (msg.type === "approval") onApproval(msg);
       else if (msg.type === "note") notes.refresh();
@@ -296,6 +368,13 @@ export async function liveView(root, sid) {
     ws.onclose = (ev) => {
       if (!closed && ev.code === 4401) window.dispatchEvent(new CustomEvent("kneetune:unauthenticated"));
       if (closed || [4401, 4403, 4404].includes(ev.code)) return;
+      if (staleBox.hidden) {
+        staleBox.replaceChildren(h("b", {}, "Not live: "), `the connection to the server closed at `
+          + `${new Date().toLocaleTimeString()}. What this tab shows may be out of date; it reconnects by itself. `,
+        h("button", { class: "small-btn", onclick: () => location.reload() }, "Reload"));
+        staleBox.hidden = false;
+        root.dataset.stale = "1";
+      }
       setTimeout(() => { if (!closed) connect(); }, 1000);
     };
   }

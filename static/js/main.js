@@ -1,7 +1,8 @@
 // Hash router and the simple views: login, patient list, patient page (edit, visits compared,
-// history with reports, new session), users. Logging out in one tab logs out every tab.
+// history with reports, new session), users. Logging out in one tab logs out every tab; it
+// asks first while a session runs. The patient list starts with the sessions running now.
 import { api, describe, dropPending } from "./api.js";
-import { h, fmt, when, toast, clearToast, setTerms } from "./dom.js";
+import { h, fmt, when, toast, ask, clearToast, setTerms } from "./dom.js";
 import { newSessionForm } from "./newsession.js";
 import { liveView } from "./live.js";
 import { patientFields } from "./patientform.js";
@@ -107,9 +108,25 @@ async function patientsView() {
     if (!patients.length) list.append(h("tr", {}, h("td", { colspan: 7, class: "muted" },
       "No patients yet: create one below.")));
   }
-  show(h("section", { class: "page" }, h("h1", {}, "Patients"),
+  const running = h("section", { class: "card", id: "running-sessions" }, h("h2", {}, "Running sessions"),
+    h("p", { class: "muted" }, "loading…"));
+  show(h("section", { class: "page" }, h("h1", {}, "Patients"), running,
     h("div", { class: "card scroll-x" }, table), form));
   await refresh();
+  const [live, patients] = await Promise.all([runningSessions(), api("GET", "/api/patients")]);
+  const names = new Map(patients.map((p) => [p.id, p.name]));
+  running.replaceChildren(h("h2", {}, "Running sessions"), live.length
+    ? h("ul", { class: "running-list" }, live.map((s) => h("li", { dataset: { sessionId: s.id } },
+      h("a", { href: `#/sessions/${s.id}` }, names.get(s.patient_id) || "patient"),
+      " ", h("span", { class: `badge state-${s.state}` }, s.state),
+      h("span", { class: "muted small" }, ` update ${s.update_index} · started by ${s.created_by} ${when(s.started_at || s.created_at)}`))))
+    : h("p", { class: "muted" }, "No session is running."));
+}
+
+// Sessions that are not over (running, paused, or interrupted by a server stop).
+const ACTIVE = new Set(["running", "paused", "interrupted"]);
+async function runningSessions() {
+  return (await api("GET", "/api/sessions")).filter((s) => ACTIVE.has(s.state));
 }
 
 const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"]];
@@ -277,6 +294,16 @@ authChannel?.addEventListener("message", (ev) => {
   if (ev.data && ev.data.type === "logout") loggedOut("You were logged out in another tab.");
 });
 document.getElementById("logout").addEventListener("click", async () => {
+  let live = [];
+  try { live = await runningSessions(); } catch { /* logged out already: nothing to warn of */ }
+  if (live.length) {
+    const choice = await ask("A session is still running", `${live.length === 1 ? "A tuning session is"
+      : `${live.length} tuning sessions are`} still running. Logging out does not stop ${live.length === 1 ? "it" : "them"}: `
+      + "the knee keeps walking under the tuner with nobody watching this screen. Stop or pause it first, "
+      + "or stay logged in.", [{ value: "logout", label: "Log out anyway", cls: "danger" },
+      { value: null, label: "Stay logged in" }]);
+    if (choice !== "logout") return;
+  }
   if (teardown) { teardown(); teardown = null; } // stop streaming before the token goes
   try { await api("POST", "/api/auth/logout"); } catch { /* already logged out */ }
   authChannel?.postMessage({ type: "logout" });

@@ -102,5 +102,5 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   }
 
   render();
-  return { el, banners, releaseBox, update, onEvent, estop };
+  return { el, banners, releaseBox, update, onEvent, estop, get latched() { return !!state.latched; } };
 }
