@@ -141,3 +141,13 @@ def live_session(page: Any, base: str) -> str:
     call(page, "POST", f"{base}/api/sessions/{sid}/start")
     wait_api(page, f"{base}/api/sessions/{sid}", lambda s: s["proposal"] is not None)
     return sid
+
+
+def log_out(page: Any) -> None:
+    """Press Log out; when it asks because a session still runs, log out anyway."""
+    page.click("#logout")
+    page.locator("dialog#ask, form.login").first.wait_for()
+    ask = page.locator("dialog#ask")
+    if ask.count():
+        ask.locator("button:has-text('Log out anyway')").click()
+    page.locator("form.login").wait_for()

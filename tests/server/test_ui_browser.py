@@ -20,6 +20,7 @@ from tests.server.clinic_browser import (
     browser,
     call,
     live_session,
+    log_out,
     login_page,
     new_patient,
     new_session,
@@ -75,8 +76,11 @@ def test_two_tabs_stay_in_sync(server: Any, browser: Any) -> None:
     b.fill("#note-text", "seen in both tabs")
     b.click("#btn-note-add")
     expect(a.locator("#notes-list")).to_contain_text("seen in both tabs")
-    # logging out in one tab stops the other's stream and shows it the login
+    # logging out in one tab stops the other's stream and shows it the login; with the
+    # session still running it asks first
     a.click("#logout")
+    expect(a.locator("dialog#ask")).to_contain_text("still running")
+    a.click("dialog#ask button:has-text('Log out anyway')")
     expect(b.locator("#login-message")).to_contain_text("logged out in another tab")
     cycles = b.evaluate("Number(document.getElementById('live-root')?.dataset.cycles || -1)")
     assert cycles == -1  # the live view is gone, and the server has closed both streams:
@@ -103,7 +107,7 @@ def test_last_admin_guard_in_the_users_page(server: Any, browser: Any) -> None:
     expect(page.locator(f"input[name='active-{ADMIN[0]}']")).to_be_checked()
     assert call(page, "GET", f"{base}/api/auth/me")["role"] == "admin"
     # the error toast does not survive into the next user's screen
-    page.click("#logout")
+    log_out(page)
     expect(page.locator("#toast")).to_be_hidden()
     page.fill("input[name=username]", CLINICIAN[0])
     page.fill("input[name=password]", CLINICIAN[1])
