@@ -77,10 +77,10 @@ function paramsTable(id, params, bounds) {
   })))));
 }
 
-function limitList(params, bounds) {
+function limitList(id, lead, params, bounds) {
   const hits = limitsReached(params, bounds);
   if (!hits.length) return null;
-  return h("p", { class: "warn-text", id: "end-limits" }, "At or near a limit: ", hits.map((x) =>
+  return h("p", { class: "warn-text", id }, lead, hits.map((x) =>
     `${x.phase} ${PARAM_LABELS[x.name]} ${paramText(x.name, x.value)} (${x.text} of [${x.range.join(", ")}])`).join("; "),
   ". The tuner cannot go further there: a change outside the knee (alignment, foot, socket) may be needed.");
 }
@@ -101,7 +101,7 @@ export function endStateBox(bounds) {
     let title;
     let lines = [];
     if (s.state === "succeeded") {
-      title = sameParams(knee, s.tuned) && !onSafe ? "Tuning done: these settings are now on the knee"
+      title = sameParams(knee, s.tuned) ? "Tuning done: these settings are now on the knee"
         : "Tuning done, but the knee is not on the tuned settings";
       lines = [h("p", {}, `Every tuned phase reached its target after ${s.updateIndex} updates. ${kneeLine}`)];
     } else if (s.state === "stopped") {
@@ -116,6 +116,8 @@ export function endStateBox(bounds) {
         h("b", {}, `${b.phase} (${TERMS.phase_names[b.phase] || ""}), ${b.feature}: `),
         b.text ? `${b.text}. ` : "",
         `Likely cause: ${b.cause}. Try: ${b.tryText}.`))),
+      h("p", {}, "Next: apply the suggested adjustment in a new session that starts from this one "
+        + "(the patient page, “Start from this”), or allow more tuning steps."),
       h("p", {}, kneeLine)];
     } else if (s.latched) {
       cls = "end-fail";
@@ -128,8 +130,11 @@ export function endStateBox(bounds) {
       lines = [h("p", {}, `${kneeLine} To tune again, start a new session (it can start from this one's parameters).`)];
     }
     el.className = `end-state ${cls}`;
-    el.replaceChildren(h("h2", {}, title), ...lines, holds, knee ? limitList(knee, bounds) : null,
-      s.latched ? null : h("div", { class: "form-actions" }, next));
+    const tunedLimits = s.tuned ? limitList("end-limits", "The tuned set ends at or near a limit: ", s.tuned, bounds) : null;
+    const kneeLimits = knee && !sameParams(knee, s.tuned)
+      ? limitList("end-knee-limits", "What the knee holds is at or near a limit: ", knee, bounds) : null;
+    el.replaceChildren(...[h("h2", {}, title), ...lines, holds, tunedLimits, kneeLimits,
+      s.latched ? null : h("div", { class: "form-actions" }, next)].filter(Boolean));
     el.dataset.state = s.state;
     el.hidden = false;
   }

@@ -56,9 +56,7 @@ def _press_estop_through(page: Any, base: str, sid: str, size: str) -> None:
 
 @pytest.mark.browser
 @pytest.mark.parametrize("size", ["desktop", "phone"])
-def test_the_estop_is_clickable_with_each_dialog_open(
-    server: Any, browser: Any, size: str
-) -> None:
+def test_the_estop_is_clickable_with_each_dialog_open(server: Any, browser: Any, size: str) -> None:
     from playwright.sync_api import expect
 
     base, _ = server
