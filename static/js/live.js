@@ -346,7 +346,7 @@ export async function liveView(root, sid) {
     const proto = location.protocol === "https:" ? "wss" : "ws";
     ws = new WebSocket(`${proto}://${location.host}/api/sessions/${sid}/stream`);
     ws.binaryType = "arraybuffer";
-    ws.onopen = () => { staleBox.hidden = true; delete root.dataset.stale; };
+    ws.onopen = () => { staleBox.hidden = true; root.dataset.stream = "open"; };
     ws.onmessage = (ev) => {
       const msg = JSON.parse(typeof ev.data === "string" ? ev.data : decoder.decode(ev.data));
       if (msg.stream_id !== lastStream) { lastStream = msg.stream_id; lastSeq = 0; }
@@ -367,13 +367,13 @@ export async function liveView(root, sid) {
     };
     ws.onclose = (ev) => {
       if (!closed && ev.code === 4401) window.dispatchEvent(new CustomEvent("kneetune:unauthenticated"));
+      root.dataset.stream = "closed";
       if (closed || [4401, 4403, 4404].includes(ev.code)) return;
       if (staleBox.hidden) {
         staleBox.replaceChildren(h("b", {}, "Not live: "), `the connection to the server closed at `
           + `${new Date().toLocaleTimeString()}. What this tab shows may be out of date; it reconnects by itself. `,
         h("button", { class: "small-btn", onclick: () => location.reload() }, "Reload"));
         staleBox.hidden = false;
-        root.dataset.stale = "1";
       }
       setTimeout(() => { if (!closed) connect(); }, 1000);
     };

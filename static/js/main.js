@@ -78,6 +78,7 @@ function loginView(message) {
 }
 
 async function patientsView() {
+  const seq = routeSeq;
   const show = guard();
   const list = h("tbody");
   const table = h("table", { class: "grid" },
@@ -113,18 +114,26 @@ async function patientsView() {
   show(h("section", { class: "page" }, h("h1", {}, "Patients"), running,
     h("div", { class: "card scroll-x" }, table), form));
   await refresh();
-  const [live, patients] = await Promise.all([runningSessions(), api("GET", "/api/patients")]);
-  const names = new Map(patients.map((p) => [p.id, p.name]));
-  running.replaceChildren(h("h2", {}, "Running sessions"), live.length
-    ? h("ul", { class: "running-list" }, live.map((s) => h("li", { dataset: { sessionId: s.id } },
-      h("a", { href: `#/sessions/${s.id}` }, names.get(s.patient_id) || "patient"),
-      " ", h("span", { class: `badge state-${s.state}` }, s.state),
-      h("span", { class: "muted small" }, ` update ${s.update_index} · started by ${s.created_by} ${when(s.started_at || s.created_at)}`))))
-    : h("p", { class: "muted" }, "No session is running."));
+  async function showRunning() {
+    const [live, patients] = await Promise.all([runningSessions(), api("GET", "/api/patients")]);
+    const names = new Map(patients.map((p) => [p.id, p.name]));
+    running.replaceChildren(h("h2", {}, "Running sessions"), live.length
+      ? h("ul", { class: "running-list" }, live.map((s) => h("li", { dataset: { sessionId: s.id } },
+        h("a", { href: `#/sessions/${s.id}` }, names.get(s.patient_id) || "patient"),
+        " ", h("span", { class: `badge state-${s.state}` }, s.state),
+        h("span", { class: "muted small" }, ` update ${s.update_index} · started by ${s.created_by} ${when(s.started_at || s.created_at)}`))))
+      : h("p", { class: "muted" }, "No session is running."));
+  }
+  await showRunning();
+  if (seq !== routeSeq) return; // a newer page is shown: its teardown stays
+  // kept current while the list is shown (sessions started or ended in other tabs)
+  const timer = setInterval(() => showRunning().catch(() => {}), RUNNING_REFRESH_MS);
+  teardown = () => clearInterval(timer);
 }
 
 // Sessions that are not over (running, paused, or interrupted by a server stop).
 const ACTIVE = new Set(["running", "paused", "interrupted"]);
+const RUNNING_REFRESH_MS = 5000; // how often the patient list re-reads the running sessions
 async function runningSessions() {
   return (await api("GET", "/api/sessions")).filter((s) => ACTIVE.has(s.state));
 }

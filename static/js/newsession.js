@@ -4,7 +4,7 @@
 // app.session.specs.SessionSpec body. prefill(from) starts it from an earlier session's final
 // parameters (GET /api/sessions/{id}/start-from), optionally with its learned policy.
 import { api, describe } from "./api.js";
-import { h, toast, PHASES, PARAM_LABELS, TERMS, phaseLabel, plainName } from "./dom.js";
+import { h, toast, paramText, PHASES, PARAM_LABELS, TERMS, phaseLabel, plainName } from "./dom.js";
 import { readNumber } from "./fields.js";
 
 const FIELD_NAMES = { body_mass_kg: "mass", height_m: "height", side: "side",
@@ -66,14 +66,17 @@ export function newSessionForm(patient, catalog, onCreate) {
   const seed = h("input", { name: "seed", type: "number", min: 0, value: 0 });
   const approve = h("input", { name: "approve_mode", type: "checkbox" });
 
-  // Initial parameters with their bounds.
+  // Initial parameters with their bounds, shown at display resolution; exact: the unrounded
+  // values they were filled in from (the start set, or an earlier session's final set).
   const inputs = {};
+  const exact = {};
   const paramRows = PHASES.map((ph) => h("tr", {}, h("th", { title: TERMS.phase_names[ph] }, ph),
     ...catalog.param_names.map((n) => {
       const [lo, hi] = catalog.bounds[ph][n];
       const inp = h("input", { type: "text", inputmode: "decimal", title: `allowed [${lo}, ${hi}]`,
-        value: String(catalog.start_params[ph][n]), name: `${ph}.${n}`, class: "num", autocomplete: "off" });
+        value: paramText(n, catalog.start_params[ph][n]), name: `${ph}.${n}`, class: "num", autocomplete: "off" });
       inputs[`${ph}.${n}`] = inp;
+      exact[`${ph}.${n}`] = catalog.start_params[ph][n];
       return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}]`));
     })));
   const paramTable = h("table", { class: "grid compact" }, h("thead", {}, h("tr", {},
@@ -137,7 +140,9 @@ export function newSessionForm(patient, catalog, onCreate) {
       for (const n of catalog.param_names) {
         const [lo, hi] = catalog.bounds[ph][n];
         const r = readNumber(inputs[`${ph}.${n}`], { min: lo, max: hi });
-        if (r.ok) initial[ph][n] = r.value; else bad.push(`${ph} ${PARAM_LABELS[n]}: ${r.error}`);
+        // a box left as filled in (rounded for display) starts from the exact value
+        const given = exact[`${ph}.${n}`];
+        if (r.ok) initial[ph][n] = given !== undefined && inputs[`${ph}.${n}`].value === paramText(n, given) ? given : r.value; else bad.push(`${ph} ${PARAM_LABELS[n]}: ${r.error}`);
       }
     }
     const maxU = readNumber(maxUpdates, { min: 1, max: 10000, integer: true });
@@ -194,7 +199,10 @@ export function newSessionForm(patient, catalog, onCreate) {
   form.prefill = (data) => {
     from = data;
     for (const ph of PHASES) for (const n of catalog.param_names) {
-      if (data.initial_params && data.initial_params[ph]) inputs[`${ph}.${n}`].value = data.initial_params[ph][n];
+      if (data.initial_params && data.initial_params[ph]) {
+        exact[`${ph}.${n}`] = data.initial_params[ph][n];
+        inputs[`${ph}.${n}`].value = paramText(n, data.initial_params[ph][n]);
+      }
     }
     if (data.mode) mode.value = data.mode;
     if (data.target_curve) curve.value = data.target_curve;

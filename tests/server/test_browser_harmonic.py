@@ -39,6 +39,7 @@ def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa
             page.on("pageerror", lambda e: errors.append(str(e)))
             open_new_patient(page, base_url, "Harmonic Example")
             form = page.locator("#new-session")
+            form.locator("#session-engineering summary").click()  # the state kind
             for ph in ("STF", "STE", "SWF"):  # SWE stays on the time state
                 form.locator(f"select[name='{ph}.features']").select_option("harmonic")
             form.locator("button[type=submit]").click()

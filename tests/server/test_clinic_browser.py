@@ -86,9 +86,9 @@ def test_start_from_previous_session(server: Any, browser: Any) -> None:
     page.click(f"#history tr[data-session-id='{first}'] button.start-from")
     expect(page.locator("#start-from-box")).to_contain_text(first[:8])
     form = page.locator("#new-session")
-    assert float(form.locator("input[name='SWF.theta_e_deg']").input_value()) == pytest.approx(
-        final["SWF"]["theta_e_deg"]
-    )
+    # shown at display resolution (0.01 deg); the spec gets the exact value (below)
+    shown = form.locator("input[name='SWF.theta_e_deg']").input_value()
+    assert shown == f"{final['SWF']['theta_e_deg']:.2f}"
     page.check("#carry-policy")
     form.locator("select[name=pace]").select_option("0")
     form.locator("button[type=submit]").click()
@@ -142,7 +142,12 @@ def test_approve_with_explanation(server: Any, browser: Any) -> None:
     row = box.locator("#prop-SWF")
     expect(row).to_contain_text("swing flexion")
     expect(row.locator(".driver")).to_contain_text("error")
-    expect(row.locator(".badge")).to_have_text("learning")
+    # the tuner's status sits behind "Engineering"
+    expect(box.locator("#proposal-engineering .badge").first).to_be_hidden()
+    box.locator("#proposal-engineering summary").click()
+    expect(box.locator("#proposal-engineering tbody tr").nth(2).locator(".badge")).to_have_text(
+        "learning"
+    )
     expect(box).to_contain_text("→")
     page.screenshot(path=str(ARTIFACTS / "approve-explained-desktop.png"))
     k = call(page, "GET", f"{base}/api/sessions/{sid}")["update_index"]
