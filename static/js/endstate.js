@@ -127,7 +127,8 @@ export function endStateBox(bounds) {
     } else {
       cls = "end-info";
       title = "Emergency stop released: this session has ended";
-      lines = [h("p", {}, `${kneeLine} To tune again, start a new session (it can start from this one's parameters).`)];
+      lines = [h("p", {}, "To tune again, start a new session (it can start from this one's parameters)."),
+        h("p", {}, kneeLine)];
     }
     el.className = `end-state ${cls}`;
     const tunedLimits = s.tuned ? limitList("end-limits", "The tuned set ends at or near a limit: ", s.tuned, bounds) : null;

@@ -1,7 +1,7 @@
 // Emergency stop, the permanent link / safety indicator beside it, the release of a latch
 // (after showing what the knee will be set to) and the banners of faults and stops.
 import { api, describe } from "./api.js";
-import { h, fmt, toast, PHASES, PARAM_LABELS } from "./dom.js";
+import { h, toast, paramText, PHASES, PARAM_LABELS } from "./dom.js";
 
 const BANNER_KINDS = new Set(["device_fault", "estop", "estop_confirmed", "estop_released",
   "implausible_cycle", "link_lost", "link_restored"]);
@@ -68,7 +68,7 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     const params = s.safety && s.safety.release_params;
     if (!params) { toast("What the knee will be set to is unknown here: reload the page"); return; }
     const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph),
-      ...Object.keys(PARAM_LABELS).map((n) => h("td", {}, fmt(params[ph][n], 4)))));
+      ...Object.keys(PARAM_LABELS).map((n) => h("td", {}, paramText(n, params[ph][n])))));
     releaseBox.replaceChildren(
       h("b", {}, "Release the emergency stop? The knee will be set to its safe parameters:"),
       h("table", { class: "grid compact", id: "release-params" }, h("thead", {}, h("tr", {}, h("th", {}, ""),

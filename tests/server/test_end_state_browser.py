@@ -16,6 +16,7 @@ import pytest
 from tests.server.clinic_browser import (
     ARTIFACTS,
     PACED,
+    SIZES,
     browser,
     call,
     login_page,
@@ -184,3 +185,22 @@ def test_clinical_language_first(server: Any, browser: Any) -> None:
     expect(page.locator("#watch-box")).to_be_visible()
     expect(page.locator("#watch-box")).to_contain_text("Step in")
     call(page, "POST", f"{base}/api/sessions/{sid}/stop")
+
+
+def test_the_phone_shows_the_phase_options_whole(server: Any, browser: Any) -> None:
+    """On a 390 px phone the per-phase options stack one block per phase: every select is
+    inside the screen, with no sideways scroll of the page or of the table."""
+    from playwright.sync_api import expect
+
+    base, _ = server
+    page = login_page(browser("phone"), base)
+    page.goto(f"{base}/#/patients/{new_patient(page, base, 'Pip Phone')}")
+    page.click("#session-engineering summary")
+    table = page.locator("#phase-options")
+    expect(table).to_be_visible()
+    width = SIZES["phone"][0]
+    for box in [s.bounding_box() for s in table.locator("select").all()]:
+        assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= width, box
+    assert table.evaluate("t => t.parentElement.scrollWidth <= t.parentElement.clientWidth")
+    assert page.evaluate("document.documentElement.scrollWidth") <= width
+    page.screenshot(path=str(ARTIFACTS / "phase-options-phone.png"), full_page=True)
