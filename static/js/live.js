@@ -239,7 +239,10 @@ export async function liveView(root, sid) {
       h("div", { class: "card area-params" }, h("h2", {}, "Parameter evolution"),
         h("div", { class: "param-plots" }, paramEls)),
       h("div", { class: "area-side" },
-        h("div", { class: "card log-card" }, h("div", { class: "tabs" }, tabEvents, tabAudit),
+        h("div", { class: "card log-card" }, h("div", { class: "tabs" }, tabEvents, tabAudit,
+          h("label", { class: "check small tuner-toggle", title: "policy updates and learning paused / resumed" },
+            h("input", { type: "checkbox", id: "show-tuner-events",
+              onchange: (ev) => eventList.classList.toggle("show-tuner", ev.target.checked) }), "tuner events")),
           eventList, auditList),
         adjust.el, override, notes.el, viewer))));
 

@@ -180,6 +180,11 @@ def test_plain_language_and_form_checks(server: Any, browser: Any) -> None:
     expect(page.locator("#session-title")).to_contain_text("simulated walker 'default'")
     expect(page.locator("#session-title")).to_contain_text("left side")
     expect(page.locator("#card-STF")).to_contain_text("stance flexion")
+    # the tuner's own events show on request only
+    tuner_event = page.locator("#event-log li.ev-policy_update").first
+    expect(tuner_event).to_be_hidden()
+    page.check("#show-tuner-events")
+    expect(tuner_event).to_be_visible()
     expect(page.locator("#event-log")).to_contain_text("the tuner improved its policy")
     assert "deactivated: deactivated" not in page.locator("#event-log").inner_text()
     page.goto(f"{base}/#/patients/{pid}")
