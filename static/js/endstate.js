@@ -102,7 +102,8 @@ export function endStateBox(bounds) {
     let lines = [];
     if (s.state === "succeeded") {
       title = sameParams(knee, s.tuned) ? "Tuning done: these settings are now on the knee"
-        : "Tuning done, but the knee is not on the tuned settings";
+        : onSafe ? "Tuning done, but the knee is on its safe set, not on the tuned settings"
+          : "Tuning done: the knee holds the settings below";
       lines = [h("p", {}, `Every tuned phase reached its target after ${s.updateIndex} updates. ${kneeLine}`)];
     } else if (s.state === "stopped") {
       cls = "end-info";

@@ -10,6 +10,19 @@ import { readNumber } from "./fields.js";
 const FIELD_NAMES = { body_mass_kg: "mass", height_m: "height", side: "side",
   cadence_steps_per_min: "cadence" };
 
+// The target curves in clinical words (Bovi et al. 2011; docs/normative/PROVENANCE.md); the
+// speed classes are walking speed over body height.
+const CURVE_LABELS = {
+  adult_natural: "adult, own walking speed",
+  adult_speed_XS: "adult, very slow walk (under 0.6 heights/s)",
+  adult_speed_S: "adult, slow walk (0.6-0.8 heights/s)",
+  adult_speed_M: "adult, moderate walk (0.8-1.0 heights/s)",
+  adult_speed_L: "adult, fast walk (1.0 heights/s or more)",
+  adult_step_ascent: "adult, stairs up",
+  adult_step_descent: "adult, stairs down",
+  young_natural: "young (6-17 y), own walking speed",
+};
+
 function optionSelect(name, values, kind, labels = {}) {
   return h("select", { name }, values.map((v) => h("option", { value: v,
     title: (TERMS.option_text[kind] || {})[v] || "" }, labels[v] || v)));
@@ -60,7 +73,7 @@ export function newSessionForm(patient, catalog, onCreate) {
   mode.addEventListener("change", showMode);
   showMode();
   const curve = h("select", { name: "target_curve" }, catalog.curves.map((c) =>
-    h("option", { value: c, selected: c === "adult_natural" }, plainName(c))));
+    h("option", { value: c, selected: c === "adult_natural" }, CURVE_LABELS[c] || plainName(c))));
   const maxUpdates = h("input", { name: "max_updates", type: "number", min: 1, max: 10000,
     value: catalog.max_updates_default });
   const seed = h("input", { name: "seed", type: "number", min: 0, value: 0 });

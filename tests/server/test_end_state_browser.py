@@ -65,12 +65,14 @@ def test_success_names_what_the_knee_holds(server: Any, browser: Any) -> None:
     assert _table(page, "#end-params") == _rounded(knee)  # what the plant reports
     tuned = call(page, "GET", f"{base}/api/sessions/{sid}/updates")[-1]["params"]
     page.screenshot(path=str(ARTIFACTS / "end-success.png"))
+    safe = (s["safety"] or {}).get("release_params") or cat["start_params"]  # the sim's safe set
     if _rounded(knee) == _rounded(tuned):
-        expect(end.locator("h2")).to_have_text("Tuning done: these settings are now on the knee")
-    else:  # the plant holds another set: the banner does not claim the tuned one
-        expect(end.locator("h2")).to_have_text(
-            "Tuning done, but the knee is not on the tuned settings"
-        )
+        title = "Tuning done: these settings are now on the knee"
+    elif _rounded(knee) == _rounded(safe):  # the banner does not claim the tuned set
+        title = "Tuning done, but the knee is on its safe set, not on the tuned settings"
+    else:
+        title = "Tuning done: the knee holds the settings below"
+    expect(end.locator("h2")).to_have_text(title)
     expect(end).to_contain_text(f"after {s['update_index']} updates")
 
 
