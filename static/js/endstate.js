@@ -135,7 +135,11 @@ export function endStateBox(bounds) {
     const tunedLimits = s.tuned ? limitList("end-limits", "The tuned set ends at or near a limit: ", s.tuned, bounds) : null;
     const kneeLimits = knee && !sameParams(knee, s.tuned)
       ? limitList("end-knee-limits", "What the knee holds is at or near a limit: ", knee, bounds) : null;
-    el.replaceChildren(...[h("h2", {}, title), ...lines, holds, tunedLimits, kneeLimits,
+    // the set the tuner reached, beside what the knee holds when they differ
+    const tunedTable = knee && s.tuned && !sameParams(knee, s.tuned) && s.state !== "estopped"
+      ? h("div", { class: "scroll-x" }, h("p", {}, "The tuner's last settings (not on the knee):"),
+        paramsTable("end-tuned", s.tuned, bounds)) : null;
+    el.replaceChildren(...[h("h2", {}, title), ...lines, holds, tunedTable, tunedLimits, kneeLimits,
       s.latched ? null : h("div", { class: "form-actions" }, next)].filter(Boolean));
     el.dataset.state = s.state;
     el.hidden = false;

@@ -73,6 +73,8 @@ def test_success_names_what_the_knee_holds(server: Any, browser: Any) -> None:
     else:
         title = "Tuning done: the knee holds the settings below"
     expect(end.locator("h2")).to_have_text(title)
+    if _rounded(knee) != _rounded(tuned):  # the tuned set is shown beside it, named as such
+        assert _table(page, "#end-tuned") == _rounded(tuned)
     expect(end).to_contain_text(f"after {s['update_index']} updates")
 
 
