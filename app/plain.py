@@ -58,25 +58,40 @@ def phase_label(code: str | None) -> str:
     return f"{code} ({name})" if name else code
 
 
+EXTENSION_PHASES = ("STE", "SWE")
+"""Phases judged at their fullest extension (tuner.features.EXTREMUM_KIND 'min'): a positive
+error there means the knee stays more bent than the target, not "too much flexion"."""
+
+
 def target_text(
     peak_error_deg: float | None,
     time_error_pct: float | None,
     peak_tol_deg: float,
     time_tol_pct: float,
+    phase: str | None = None,
 ) -> str:
-    """'in target', or 'out by X deg' / 'late by X % of the cycle' beyond the target box."""
+    """'in target', or 'out by X deg' / 'late by X % of the cycle' beyond the target box, in
+    the words of the phase's extremum (static/js/dom.js targetText says the same)."""
     if peak_error_deg is None or time_error_pct is None:
         return "no data yet"
     parts = []
+    extension = phase in EXTENSION_PHASES
     over = abs(peak_error_deg) - peak_tol_deg
     if over > 0:
-        parts.append(
-            f"{'too much' if peak_error_deg > 0 else 'too little'} flexion: out by {over:.1f} deg"
-        )
+        if extension:
+            parts.append(
+                f"does not straighten enough: {over:.1f} deg more bent than the target"
+                if peak_error_deg > 0
+                else f"straightens too far: {over:.1f} deg beyond the target"
+            )
+        else:
+            more = "too much" if peak_error_deg > 0 else "too little"
+            parts.append(f"{more} flexion: out by {over:.1f} deg")
     late = abs(time_error_pct) - time_tol_pct
     if late > 0:
+        what = "fullest extension" if extension else ("flexion peak" if phase else "peak")
         parts.append(
-            f"peak {'late' if time_error_pct > 0 else 'early'} by {late:.1f} % of the cycle"
+            f"{what} {'late' if time_error_pct > 0 else 'early'} by {late:.1f} % of the cycle"
         )
     return "in target" if not parts else "; ".join(parts)
 

@@ -129,6 +129,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
                     lp.get("time_error_pct"),
                     t.peak_deg,
                     100.0 * t.duration_frac,
+                    p,
                 ),
                 "status": lp.get("status"),
                 "in_target_count": lp.get("in_target_count"),

@@ -87,6 +87,17 @@ def test_plain_language() -> None:
     assert target_text(0.4, 1.0, 1.5, 3.0) == "in target"
     assert target_text(-3.5, 1.0, 1.5, 3.0) == "too little flexion: out by 2.0 deg"
     assert "late by 2.0 %" in target_text(0.0, 5.0, 1.5, 3.0)
+    # extension phases are judged at their fullest extension: no "flexion" there
+    assert (
+        target_text(-3.5, 1.0, 1.5, 3.0, "SWE") == "straightens too far: 2.0 deg beyond the target"
+    )
+    assert target_text(3.5, 1.0, 1.5, 3.0, "STE") == (
+        "does not straighten enough: 2.0 deg more bent than the target"
+    )
+    assert (
+        target_text(0.0, -5.0, 1.5, 3.0, "SWE") == "fullest extension early by 2.0 % of the cycle"
+    )
+    assert target_text(0.0, 5.0, 1.5, 3.0, "SWF") == "flexion peak late by 2.0 % of the cycle"
     assert clinician_text("estop", None, "x", "clin").startswith("EMERGENCY STOP by clin")
 
 
