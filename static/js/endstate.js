@@ -85,7 +85,7 @@ function limitList(id, lead, params, bounds) {
   ". The tuner cannot go further there: a change outside the knee (alignment, foot, socket) may be needed.");
 }
 
-// The end-state box. render(s) with s = {state, reason, updateIndex, phases (last update),
+// The end-state box. render(s) with s = {state, updateIndex, phases (last update),
 // tuned (last tuned parameters), knee (the plant's report of what it holds), safeSet,
 // latched, patientId}; nothing is shown while the session runs.
 export function endStateBox(bounds) {

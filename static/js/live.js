@@ -258,7 +258,7 @@ export async function liveView(root, sid) {
   let kneeHeld = session.knee_params || null; // what the plant reports it holds
   const safeSet = (session.safety || {}).release_params || catalog.start_params;
   function renderEnd() {
-    endBox.render({ state, reason: reason.textContent, updateIndex, phases: lastPhase, tuned,
+    endBox.render({ state, updateIndex, phases: lastPhase, tuned,
       knee: TERMINAL.has(state) ? kneeHeld : null, safeSet, latched: safety.latched, patientId: session.patient_id });
     watchBox.hidden = approveToggle.checked || TERMINAL.has(state) || state === "created";
   }
