@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.plain import PHASE_NAMES, clinician_text, target_text
+from app.plain import PHASE_NAMES, clinician_text, limit_text, target_text
 from app.session.visits import final_params, mean_profile
 from app.storage.notes import list_notes
 from app.storage.store import Store
-from plant.types import PHASES
+from plant.types import PARAM_NAMES, PHASES
 from tuner.normative import CITATION, load_curve, target_time_features
 from tuner.rules import TargetSet
 
@@ -40,6 +40,31 @@ ACTION_AUDIT = (
     "session.report",
 )
 """Audit actions listed beside the events (the others are events already)."""
+
+
+_SYMBOLS = {"k_nm_per_deg": ("K", "Nm/deg", 3), "theta_e_deg": ("θe", "deg", 2),
+            "c_nms_per_deg": ("C", "Nm s/deg", 4)}  # fmt: skip
+
+
+def limits_reached(params: dict[str, dict[str, float]] | None, spec: dict[str, Any]) -> list[str]:
+    """Every final parameter at or near its bound, as 'STF K 12.000 Nm/deg: at the upper
+    limit of [2, 12]'. The bounds are the sim's (a sim plant); a device declares its own
+    only once linked and they are not stored, so a device session lists none."""
+    if not params or ((spec.get("plant") or {}).get("kind", "sim")) != "sim":
+        return []
+    from sim.params import DEFAULT_BOUNDS
+
+    bounds = DEFAULT_BOUNDS.to_mapping()
+    out = []
+    for p in PHASES:
+        for n in PARAM_NAMES:
+            v = (params.get(p) or {}).get(n)
+            lo, hi = bounds[p][n]
+            text = None if v is None else limit_text(v, lo, hi)
+            if text:
+                sym, unit, d = _SYMBOLS[n]
+                out.append(f"{p} {sym} {v:.{d}f} {unit}: {text} of [{lo:g}, {hi:g}]")
+    return out
 
 
 def target_boxes(curve_name: str) -> list[dict[str, Any]]:
@@ -183,6 +208,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "profile_start": _profile(store, sid, updates[0]["update_index"]) if updates else None,
         "profile_end": _profile(store, sid, updates[-1]["update_index"]) if updates else None,
         "phases": phases,
+        "limits": limits_reached(fin, spec),
         "costs": {
             p: [(u["update_index"], (u["phases"].get(p) or {}).get("cost")) for u in updates]
             for p in PHASES

@@ -123,3 +123,12 @@ def action_rows(r: dict[str, Any]) -> list[list[str]]:
     if len(rows) == 1:
         rows.append(["–", "–", "no clinician action recorded"])
     return rows
+
+
+def limits_line(r: dict[str, Any]) -> str:
+    """The final parameters at or near a bound, in one line (the tuner could go no further
+    there), or that none is."""
+    lim = r.get("limits") or []
+    if not lim:
+        return "Limits reached: none (every final parameter is inside its range)."
+    return "Limits reached: " + "; ".join(lim) + "."

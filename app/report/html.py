@@ -9,7 +9,14 @@ from html import escape
 from typing import Any
 
 from app.report.figures import cost_figure, knee_figure
-from app.report.fmt import action_rows, identity_rows, param_rows, phase_rows, when
+from app.report.fmt import (
+    action_rows,
+    identity_rows,
+    limits_line,
+    param_rows,
+    phase_rows,
+    when,
+)
 
 REPORT_CSP = "default-src 'none'; style-src 'unsafe-inline'; img-src data:; base-uri 'none'"
 """No script at all; only the inline style and the embedded figures."""
@@ -61,6 +68,7 @@ def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
 {_img(knee_figure(r), "knee profile at the start and at the end")}
 <p class="muted">Normative curve: {escape(r["curve"]["name"])}: {escape(r["curve"]["citation"])}</p>
 <h2>Per phase</h2>{_table(phase_rows(r))}<p></p>{_table(param_rows(r))}
+<p id="limits">{escape(limits_line(r))}</p>
 <h2>Cost per phase over the session</h2>{_img(cost_figure(r), "stage cost per phase")}
 <h2>Emergency stops, overrides, approvals and other actions</h2>{_table(action_rows(r))}
 <h2>Clinician's notes</h2>{notes_html}

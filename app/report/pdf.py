@@ -21,6 +21,7 @@ from app.report.figures import cost_figure, knee_figure
 from app.report.fmt import (
     action_rows,
     identity_rows,
+    limits_line,
     param_rows,
     params_text,
     phase_rows,
@@ -101,6 +102,8 @@ def render_pdf(r: dict[str, Any]) -> bytes:
     _heading(pdf, "Per phase")
     _table(pdf, phase_rows(r), (30, 34, 34, 44, 22, 18))
     _table(pdf, param_rows(r), (36, 48, 48, 50))
+    pdf.set_font(FONT, size=8)
+    pdf.multi_cell(0, 4, limits_line(r), new_x="LMARGIN", new_y="NEXT")
 
     if pdf.will_page_break(72):  # keep the heading with its figure
         pdf.add_page()

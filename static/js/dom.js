@@ -82,6 +82,7 @@ export const NEAR_LIMIT_FRACTION = 0.02;
 export function limitText(v, [lo, hi]) {
   if (typeof v !== "number" || !(hi > lo)) return null;
   const tol = 1e-9 * (hi - lo);
+  if (v < lo - tol || v > hi + tol) return null; // not the bounds its plant enforced
   if (v >= hi - tol) return "at the upper limit";
   if (v <= lo + tol) return "at the lower limit";
   if (hi - v <= NEAR_LIMIT_FRACTION * (hi - lo)) return "near the upper limit";
