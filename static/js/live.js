@@ -125,7 +125,8 @@ export async function liveView(root, sid) {
       const body = { on };
       if (!on && proposal.current) {
         const choice = await ask("A proposal is waiting", "Turning approve mode off applies "
-          + "every later proposal at once. What should happen to the one waiting now?",
+          + "every later proposal at once: watch the patient (the page lists what for). "
+          + "What should happen to the one waiting now?",
         [{ value: "approve", label: "Apply it", cls: "primary" }, { value: "reject", label: "Reject it" },
           { value: null, label: "Keep approve mode on" }]);
         if (!choice) { approveToggle.checked = true; renderEnd(); return; }
