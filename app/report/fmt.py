@@ -153,3 +153,12 @@ def target_source(r: dict[str, Any]) -> str:
         f"Revision {last['revision']} ({last['source']}), set by {last['author']} "
         f"{when(last['created_at'])}: {last['reason']}.{pref}"
     )
+
+
+def limits_line(r: dict[str, Any]) -> str:
+    """The final parameters at or near a bound, in one line (the tuner could go no further
+    there), or that none is."""
+    lim = r.get("limits") or []
+    if not lim:
+        return "Limits reached: none (every final parameter is inside its range)."
+    return "Limits reached: " + "; ".join(lim) + "."

@@ -12,6 +12,7 @@ from app.report.figures import cost_figure, knee_figure
 from app.report.fmt import (
     action_rows,
     identity_rows,
+    limits_line,
     param_rows,
     phase_rows,
     target_rows,
@@ -70,6 +71,7 @@ def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
 <p class="muted">Normative curve: {escape(r["curve"]["name"])}: {escape(r["curve"]["citation"])}</p>
 <h2>Target</h2>{_table(target_rows(r))}<p class="muted">{escape(target_source(r))}</p>
 <h2>Per phase</h2>{_table(phase_rows(r))}<p></p>{_table(param_rows(r))}
+<p id="limits">{escape(limits_line(r))}</p>
 <h2>Cost per phase over the session</h2>{_img(cost_figure(r), "stage cost per phase")}
 <h2>Emergency stops, overrides, approvals and other actions</h2>{_table(action_rows(r))}
 <h2>Clinician's notes</h2>{notes_html}

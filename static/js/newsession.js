@@ -1,14 +1,28 @@
 // @ts-check
-// New-session form: plant, mode, target curve, initial parameters (bounds shown), per-phase
-// options and initial policy, each option explained in a line. Produces an
+// New-session form: plant, walking task, target curve, the phases to tune and the initial
+// parameters (bounds shown) first; the tuner's internals (seed, state kind, algorithm, initial
+// policy) behind the "Engineering" disclosure with clinic defaults, each option explained. Produces an
 // app.session.specs.SessionSpec body. prefill(from) starts it from an earlier session's final
 // parameters (GET /api/sessions/{id}/start-from), optionally with its learned policy.
 import { api, describe } from "./api.js";
-import { h, toast, PHASES, PARAM_LABELS, TERMS, phaseLabel } from "./dom.js";
+import { h, toast, paramText, PHASES, PARAM_LABELS, TERMS, phaseLabel, plainName } from "./dom.js";
 import { readNumber } from "./fields.js";
 
 const FIELD_NAMES = { body_mass_kg: "mass", height_m: "height", side: "side",
   cadence_steps_per_min: "cadence" };
+
+// The target curves in clinical words (Bovi et al. 2011; docs/normative/PROVENANCE.md); the
+// speed classes are walking speed over body height.
+const CURVE_LABELS = {
+  adult_natural: "adult, own walking speed",
+  adult_speed_XS: "adult, very slow walk (under 0.6 heights/s)",
+  adult_speed_S: "adult, slow walk (0.6-0.8 heights/s)",
+  adult_speed_M: "adult, moderate walk (0.8-1.0 heights/s)",
+  adult_speed_L: "adult, fast walk (1.0 heights/s or more)",
+  adult_step_ascent: "adult, stairs up",
+  adult_step_descent: "adult, stairs down",
+  young_natural: "young (6-17 y), own walking speed",
+};
 
 function optionSelect(name, values, kind, labels = {}) {
   return h("select", { name }, values.map((v) => h("option", { value: v,
@@ -24,7 +38,7 @@ export function newSessionForm(patient, catalog, onCreate) {
   const plantKind = h("select", { name: "plant_kind" },
     h("option", { value: "sim" }, "Simulated walker"), h("option", { value: "device" }, "Device"));
   const preset = h("select", { name: "preset" }, Object.keys(catalog.presets).map((p) =>
-    h("option", { value: p, selected: p === (patient.preset || "default") }, p)));
+    h("option", { value: p, selected: p === (patient.preset || "default") }, plainName(p))));
   const pace = h("select", { name: "pace" },
     h("option", { value: "1" }, "real time"), h("option", { value: "2" }, "2× real time"),
     h("option", { value: "4" }, "4× real time"), h("option", { value: "0" }, "as fast as possible"));
@@ -59,26 +73,29 @@ export function newSessionForm(patient, catalog, onCreate) {
     simFields.hidden = plantKind.value !== "sim";
     devFields.hidden = plantKind.value !== "device";
   });
-  const mode = optionSelect("mode", catalog.modes, "mode");
+  const mode = optionSelect("mode", catalog.modes, "mode", TERMS.option_text.mode || {});
   const modeHint = h("span", { class: "muted small" });
   const showMode = () => { modeHint.textContent = (TERMS.option_text.mode || {})[mode.value] || ""; };
   mode.addEventListener("change", showMode);
   showMode();
   const curve = h("select", { name: "target_curve" }, catalog.curves.map((c) =>
-    h("option", { value: c, selected: c === "adult_natural" }, c)));
+    h("option", { value: c, selected: c === "adult_natural" }, CURVE_LABELS[c] || plainName(c))));
   const maxUpdates = h("input", { name: "max_updates", type: "number", min: 1, max: 10000,
     value: catalog.max_updates_default });
   const seed = h("input", { name: "seed", type: "number", min: 0, value: 0 });
   const approve = h("input", { name: "approve_mode", type: "checkbox" });
 
-  // Initial parameters with their bounds.
+  // Initial parameters with their bounds, shown at display resolution; exact: the unrounded
+  // values they were filled in from (the start set, or an earlier session's final set).
   const inputs = {};
+  const exact = {};
   const paramRows = PHASES.map((ph) => h("tr", {}, h("th", { title: TERMS.phase_names[ph] }, ph),
     ...catalog.param_names.map((n) => {
       const [lo, hi] = catalog.bounds[ph][n];
       const inp = h("input", { type: "text", inputmode: "decimal", title: `allowed [${lo}, ${hi}]`,
-        value: String(catalog.start_params[ph][n]), name: `${ph}.${n}`, class: "num", autocomplete: "off" });
+        value: paramText(n, catalog.start_params[ph][n]), name: `${ph}.${n}`, class: "num", autocomplete: "off" });
       inputs[`${ph}.${n}`] = inp;
+      exact[`${ph}.${n}`] = catalog.start_params[ph][n];
       return h("td", {}, inp, h("div", { class: "bounds" }, `[${lo}, ${hi}]`));
     })));
   const paramTable = h("table", { class: "grid compact" }, h("thead", {}, h("tr", {},
@@ -87,6 +104,7 @@ export function newSessionForm(patient, catalog, onCreate) {
 
   // Per-phase options, each value explained.
   const policySelects = [];
+  const tunes = [];
   const opts = {};
   const optRows = PHASES.map((ph) => {
     const tune = h("input", { type: "checkbox", checked: true, name: `${ph}.tune` });
@@ -99,12 +117,15 @@ export function newSessionForm(patient, catalog, onCreate) {
     init.addEventListener("change", () => { policy.disabled = init.value !== "pretrained"; });
     policySelects.push(policy);
     opts[ph] = { tune, features, algorithm, init, policy };
-    return h("tr", {}, h("th", {}, phaseLabel(ph)), h("td", {}, tune), h("td", {}, features),
-      h("td", {}, algorithm), h("td", {}, init), h("td", {}, policy));
+    tunes.push(h("label", { class: "check" }, tune, phaseLabel(ph)));
+    return h("tr", {}, h("th", {}, phaseLabel(ph)), h("td", { dataset: { label: "State kind" } }, features),
+      h("td", { dataset: { label: "Algorithm" } }, algorithm),
+      h("td", { dataset: { label: "Initial policy" } }, init),
+      h("td", { dataset: { label: "Pre-trained policy" } }, policy));
   });
-  const optTable = h("div", { class: "scroll-x" }, h("table", { class: "grid compact" }, h("thead", {}, h("tr", {},
-    ...["Phase", "Tune", "Features", "Algorithm", "Initial policy", "Pre-trained policy"].map(
-      (t) => h("th", {}, t)))), h("tbody", {}, optRows)));
+  const optTable = h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "phase-options" },
+    h("thead", {}, h("tr", {}, ...["Phase", "State kind", "Algorithm", "Initial policy",
+      "Pre-trained policy"].map((t) => h("th", {}, t)))), h("tbody", {}, optRows)));
   const legend = h("dl", { class: "legend small", id: "option-legend" },
     ...["features", "algorithm", "initial_policy"].flatMap((kind) =>
       Object.entries(TERMS.option_text[kind] || {}).flatMap(([k, text]) => [
@@ -138,13 +159,16 @@ export function newSessionForm(patient, catalog, onCreate) {
       for (const n of catalog.param_names) {
         const [lo, hi] = catalog.bounds[ph][n];
         const r = readNumber(inputs[`${ph}.${n}`], { min: lo, max: hi });
-        if (r.ok) initial[ph][n] = r.value; else bad.push(`${ph} ${PARAM_LABELS[n]}: ${r.error}`);
+        // a box left as filled in (rounded for display) starts from the exact value
+        const given = exact[`${ph}.${n}`];
+        if (r.ok) initial[ph][n] = given !== undefined && inputs[`${ph}.${n}`].value === paramText(n, given) ? given : r.value; else bad.push(`${ph} ${PARAM_LABELS[n]}: ${r.error}`);
       }
     }
     const maxU = readNumber(maxUpdates, { min: 1, max: 10000, integer: true });
-    if (!maxU.ok) bad.push(`Max updates: ${maxU.error}`);
+    if (!maxU.ok) bad.push(`Most tuning steps: ${maxU.error}`);
     const seedV = readNumber(seed, { min: 0, integer: true });
     if (!seedV.ok) bad.push(`Seed: ${seedV.error}`);
+    if (!seedV.ok) /** @type {HTMLDetailsElement} */ (form.querySelector("#session-engineering")).open = true;
     if (bad.length) {
       err.textContent = `Not created: ${bad.join("; ")}`;
       err.hidden = false;
@@ -177,20 +201,28 @@ export function newSessionForm(patient, catalog, onCreate) {
     }
   } },
   h("h2", {}, "New tuning session"), fromBox,
-  h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Mode", mode, modeHint),
-    h("label", {}, "Target curve", curve), h("label", {}, "Max updates", maxUpdates),
-    h("label", {}, "Seed", seed), h("label", { class: "check" }, approve, "Approve mode (each change waits for you)")),
+  h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Walking task", mode, modeHint),
+    h("label", {}, "Target curve", curve), h("label", {}, "Most tuning steps", maxUpdates),
+    h("label", { class: "check", title: "off: each change goes to the knee at once; the live view then lists what to watch for" },
+      approve, "Approve mode (each change waits for you)")),
   simFields, devFields,
+  h("h3", {}, "Phases to tune"), h("div", { class: "fields", id: "phases-to-tune" }, tunes),
   h("h3", {}, "Initial parameters ", h("span", { class: "muted small" }, "(allowed range below each)")),
   h("div", { class: "scroll-x" }, paramTable),
-  h("h3", {}, "Per-phase options"), optTable, legend, err,
+  h("details", { class: "eng", id: "session-engineering" },
+    h("summary", {}, "Engineering ", h("span", { class: "muted small" }, "(tuner internals: the defaults suit a clinic)")),
+    h("div", { class: "fields" }, h("label", {}, "Seed (random generator)", seed)),
+    optTable, legend), err,
   h("div", { class: "form-actions" },
     h("button", { type: "submit", class: "primary" }, "Create session")));
 
   form.prefill = (data) => {
     from = data;
     for (const ph of PHASES) for (const n of catalog.param_names) {
-      if (data.initial_params && data.initial_params[ph]) inputs[`${ph}.${n}`].value = data.initial_params[ph][n];
+      if (data.initial_params && data.initial_params[ph]) {
+        exact[`${ph}.${n}`] = data.initial_params[ph][n];
+        inputs[`${ph}.${n}`].value = paramText(n, data.initial_params[ph][n]);
+      }
     }
     if (data.mode) mode.value = data.mode;
     if (data.target_curve) curve.value = data.target_curve;

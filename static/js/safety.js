@@ -2,7 +2,7 @@
 // Emergency stop, the permanent link / safety indicator beside it, the release of a latch
 // (after showing what the knee will be set to) and the banners of faults and stops.
 import { api, describe } from "./api.js";
-import { h, fmt, toast, PHASES, PARAM_LABELS } from "./dom.js";
+import { h, toast, paramText, PHASES, PARAM_LABELS } from "./dom.js";
 
 const BANNER_KINDS = new Set(["device_fault", "estop", "estop_confirmed", "estop_released",
   "implausible_cycle", "link_lost", "link_restored"]);
@@ -18,9 +18,11 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   const releaseBox = h("div", { class: "confirm-box", id: "release-confirm", hidden: true });
   const releaseBtn = h("button", { id: "btn-release", hidden: true, onclick: () => showRelease() },
     "Release emergency stop…");
+  // the button's own face says LATCHED once the knee is latched (a distinct look, app.css)
+  const estopLabel = h("span", { class: "estop-label" }, "EMERGENCY STOP");
   const estop = h("button", { id: "btn-estop", class: "estop",
     title: "Emergency stop: the knee latches on its safe parameters and stops walking until released",
-    onclick: () => press() }, "EMERGENCY STOP");
+    onclick: () => press() }, estopLabel);
   const banners = h("div", { id: "banners" });
   const el = h("div", { class: "estop-box" }, estop, indicator, releaseBtn);
 
@@ -35,6 +37,8 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     indicator.textContent = text;
     indicator.className = `indicator ${cls}`;
     releaseBtn.hidden = !state.latched;
+    estop.classList.toggle("latched", !!state.latched);
+    estopLabel.textContent = state.latched ? "LATCHED" : "EMERGENCY STOP";
   }
 
   function banner(kind, message, sticky) {
@@ -46,6 +50,7 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   }
 
   async function press() {
+    window.dispatchEvent(new CustomEvent("kneetune:estop")); // an open question closes
     const before = state.state;
     try {
       const s = await api("POST", `/api/sessions/${sid}/estop`);
@@ -69,7 +74,7 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     const params = s.safety && s.safety.release_params;
     if (!params) { toast("What the knee will be set to is unknown here: reload the page"); return; }
     const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph),
-      ...Object.keys(PARAM_LABELS).map((n) => h("td", {}, fmt(params[ph][n], 4)))));
+      ...Object.keys(PARAM_LABELS).map((n) => h("td", {}, paramText(n, params[ph][n])))));
     releaseBox.replaceChildren(
       h("b", {}, "Release the emergency stop? The knee will be set to its safe parameters:"),
       h("table", { class: "grid compact", id: "release-params" }, h("thead", {}, h("tr", {}, h("th", {}, ""),
@@ -95,9 +100,13 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     banner(e.kind, e.message, sticky);
     if (e.kind === "estop") update({ latched: true });
     if (e.kind === "estop_confirmed") update({ latched: true, confirmed: true });
-    if (e.kind === "estop_released") update({ latched: false });
+    if (e.kind === "estop_released") {
+      // the latch is gone: its banners would now say something untrue
+      for (const b of banners.querySelectorAll(".banner-estop, .banner-estop_confirmed")) b.remove();
+      update({ latched: false });
+    }
   }
 
   render();
-  return { el, banners, releaseBox, update, onEvent, estop };
+  return { el, banners, releaseBox, update, onEvent, estop, get latched() { return !!state.latched; } };
 }
