@@ -18,7 +18,13 @@ from app.session.observe import Observation
 from app.session.phase_tuner import STALL_UPDATES, Pending, PhaseTuner
 from plant.types import PHASES, ImpedanceParams, ParamBounds
 from tuner.costs import action_to_delta, delta_to_action
-from tuner.rules import in_target, safety_violation
+from tuner.rules import TargetSet, in_target, safety_violation
+from tuner.session_model import ModelStep, SessionModel
+
+MODEL_HOLD_WEIGHT = 10.0
+"""How much more the session model's proximal penalty weighs on a successful phase's
+parameters than on a phase still out of target: it may move them (the phases are coupled)
+but prefers the others."""
 
 
 def decide(
@@ -31,6 +37,8 @@ def decide(
     safety_bound_deg: float,
     approve_mode: bool,
     safety_reset: str = "phase",
+    model: SessionModel | None = None,
+    model_every: int = 0,
 ) -> records.Step:
     """Transitions, learning, success, next action and clamped parameters.
 
@@ -38,6 +46,11 @@ def decide(
     next, or, when approve_mode holds back a change, params again with step.proposed the change.
     safety_reset "phase" resets only a violating phase to the safe set (all phases when one
     violates again right after its own reset: coupling), "all" resets every phase.
+    model (with model_every > 0): the session's own linear model of every phase's errors over
+    all 12 parameters (tuner.session_model); it learns from every update, and on every
+    model_every-th update with no reset and a phase out of success it proposes the whole set
+    in place of the phase policies, when it promises a gain. Such a step is no learner's
+    action (recorded off-policy, never fed back online).
     """
     step = records.Step(obs=obs)
     bad = [
@@ -81,8 +94,14 @@ def decide(
         else:
             us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
     lo, hi = bounds.arrays()
+    mstep = None
+    if model is not None:
+        mstep = model_step(model, model_every, obs, tuners, cur, lo, hi, reset)
     new = cur.copy()
     for i, t in enumerate(tuners):
+        if mstep is not None:
+            new[i] = cur[i] + mstep.dz.reshape(cur.shape)[i] * (hi[i] - lo[i])
+            continue
         if reset_of[t.name]:
             new[i] = safe.to_array()[i]
             continue
@@ -103,6 +122,7 @@ def decide(
     for i, t in enumerate(tuners):
         r = reset_of[t.name]
         on_policy = not r and t.tune and t.learner is not None and not t.success
+        on_policy = on_policy and mstep is None
         u = np.zeros(3) if r else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
         g = t.cost(xs[t.name], u)
         t.costs.append(g)
@@ -111,6 +131,10 @@ def decide(
             sample["u_next"] = u.tolist()
         t.pending = Pending(xs[t.name].tolist(), u.tolist(), g, not r, on_policy)
         step.x[t.name], step.u[t.name], step.g[t.name] = xs[t.name], u, g
+    if mstep is not None:
+        assert model is not None
+        model.taken(mstep)
+        step.model = model_record(mstep, obs, tuners)
     nxt = ImpedanceParams.from_array(new)
     if approve_mode and not reset and nxt != params:
         step.params, step.proposed = params, nxt
@@ -118,6 +142,81 @@ def decide(
         step.params = nxt
     step.tuners = tuners
     return step
+
+
+def model_errors(obs: Observation, tuners: Sequence[PhaseTuner]) -> np.ndarray:
+    """The session model's outputs: per phase, time state: peak error / its tolerance and
+    timing error / its tolerance (|y| <= 1 is the target set); harmonic state: the window's
+    state in normative-SD units."""
+    tol = TargetSet()
+    out: list[float] = []
+    for i, t in enumerate(tuners):
+        if t.features == "time":
+            out += [obs.peak_error_deg[i] / tol.peak_deg, obs.time_error_frac[i] / tol.duration_frac]
+        else:
+            out += [float(v) for v in obs.harmonic_sd[i]]
+    return np.asarray(out, dtype=np.float64)
+
+
+def model_step(
+    model: SessionModel,
+    every: int,
+    obs: Observation,
+    tuners: Sequence[PhaseTuner],
+    cur: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    reset: bool,
+) -> ModelStep | None:
+    """Add this update to the model; the model's step when this update is one of its turns."""
+    span = hi - lo
+    y = model_errors(obs, tuners)
+    if not np.all(np.isfinite(y)):
+        return None
+    model.add(((cur - lo) / span).ravel(), y)
+    tuned = [t for t in tuners if t.tune]
+    if every <= 0 or reset or model.seen % every or all(t.success for t in tuned):
+        return None
+    weight = np.repeat(
+        [1e6 if not t.tune else MODEL_HOLD_WEIGHT if t.success else 1.0 for t in tuners], 3
+    )
+    return model.propose(np.zeros(cur.size), np.ones(cur.size), weight)
+
+
+def model_record(
+    m: ModelStep, obs: Observation, tuners: Sequence[PhaseTuner]
+) -> dict[str, object]:
+    """What the proposal panel shows of a model step (app.session.explain): the errors the
+    model fits at the current set and those it predicts after the step, per phase."""
+    tol = TargetSet()
+    per: dict[str, dict[str, float]] = {}
+    j = 0
+    for i, t in enumerate(tuners):
+        if t.features == "time":
+            f, p = m.fitted[j : j + 2], m.predicted[j : j + 2]
+            per[t.name] = {
+                "fitted_peak_error_deg": float(f[0]) * tol.peak_deg,
+                "fitted_time_error_pct": 100.0 * float(f[1]) * tol.duration_frac,
+                "predicted_peak_error_deg": float(p[0]) * tol.peak_deg,
+                "predicted_time_error_pct": 100.0 * float(p[1]) * tol.duration_frac,
+            }
+            j += 2
+        else:
+            n = len(obs.harmonic_sd[i])
+            f, p = m.fitted[j : j + n], m.predicted[j : j + n]
+            per[t.name] = {
+                "fitted_rms_z": float(np.sqrt(np.mean(f**2))),
+                "predicted_rms_z": float(np.sqrt(np.mean(p**2))),
+            }
+            j += n
+    return {
+        "kind": "session_model",
+        "samples": m.n_samples,
+        "trust_radius_pct": 100.0 * m.radius,
+        "fitted_cost": float(m.fitted @ m.fitted),
+        "predicted_cost": float(m.predicted @ m.predicted),
+        "phases": per,
+    }
 
 
 def reflect(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

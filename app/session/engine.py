@@ -46,6 +46,7 @@ from plant.types import (
     PlantFaultError,
 )
 from tuner.normative import load_curve
+from tuner.session_model import SessionModel
 
 log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
@@ -95,6 +96,7 @@ class SessionEngine:
             self.proposed: ImpedanceParams | None = None
             self.tuners = make_learners(store, spec, self.bounds)
             self.bad_walks = 0
+            self.model = SessionModel()
         else:
             self.k = int(resume["k"])
             self.params = ImpedanceParams.from_mapping(resume["params"])
@@ -103,6 +105,8 @@ class SessionEngine:
             self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
             self.tuners = restore_learners(spec, resume["phases"], self.bounds)
             self.bad_walks = int(resume.get("bad_walks", 0))
+            m = resume.get("model")
+            self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
 
     # -- state helpers ----------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -114,6 +118,7 @@ class SessionEngine:
             "approve_mode": self.approve_mode,
             "bad_walks": self.bad_walks,
             "phases": {t.name: t.to_state() for t in self.tuners},
+            "model": self.model.state_dict(),
         }
 
     @property
@@ -549,6 +554,8 @@ class SessionEngine:
             safety_bound_deg=self.spec.safety_bound_deg,
             approve_mode=self.approve_mode,
             safety_reset=self.spec.safety_reset,
+            model=self.model,
+            model_every=self.spec.session_model_every,
         )
         assert step.params is not None
         self.params = step.params

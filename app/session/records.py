@@ -44,6 +44,7 @@ class Step:
     params: ImpedanceParams | None = None
     proposed: ImpedanceParams | None = None
     tuners: Sequence[PhaseTuner] = ()
+    model: dict[str, Any] | None = None  # the session model's step, when it proposed this one
 
 
 def event(
@@ -149,7 +150,31 @@ def phase_payload(step: Step, i: int) -> dict[str, Any]:
         "policy_updated": bool(step.policy_updated.get(name, False)),
         "learning_active": None if learner is None else bool(learner.learning_active),
         "features": t.features,
+        "proposer": proposer(step, t),
+        "model": model_payload(step.model, name),
     }
+
+
+def model_payload(model: dict[str, Any] | None, phase: str) -> dict[str, Any] | None:
+    """The session model's step as one phase's row shows it: the step's figures and the
+    phase's fitted and predicted errors."""
+    if model is None:
+        return None
+    common = {k: v for k, v in model.items() if k != "phases"}
+    return {**common, **model["phases"].get(phase, {})}
+
+
+def proposer(step: Step, t: PhaseTuner) -> str:
+    """What chose this phase's next parameters: "safety_reset", "session_model" (all 12
+    parameters, tuner.session_model), "hold" (successful, or not tuned) or "policy" (its
+    PICE learner)."""
+    if t.last_reset:
+        return "safety_reset"
+    if step.model is not None:
+        return "session_model"
+    if not t.tune or t.success or t.learner is None:
+        return "hold"
+    return "policy"
 
 
 def cycle_end_wall_s(cycles: Sequence[GaitCycle], walk_end_wall_s: float) -> list[float]:

@@ -237,6 +237,14 @@ class SessionSpec(BaseModel):
         "0.24 as in the paper. 0.113 makes a 3 % timing error cost as much as a 1.5 deg peak "
         "error; the early-stop cost follows the target-set corner.",
     )
+    session_model_every: Integer = Field(
+        default=2,
+        ge=0,
+        le=100,
+        description="every n-th update the session's own linear model of all phases' errors "
+        "over the 12 parameters proposes the whole set (a trust-region step, "
+        "tuner.session_model) in place of the phase policies; 0: never (docs/tuning.md).",
+    )
     timing: Literal["stance_swing", "cycle"] = Field(
         default="stance_swing",
         description="stance_swing: peak times normalised to the reference stance/swing split "

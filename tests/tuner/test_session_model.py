@@ -1,0 +1,92 @@
+"""The session model (tuner.session_model): its fit, its bounded trust-region step, its resume."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tuner.session_model import ModelConfig, SessionModel, fit_local, trust_step
+
+
+def _plant(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A coupled linear plant y = A z + b: 8 errors over 12 parameters, every error moved by
+    every phase's parameters (dense A), in target (|y| <= 1) near an interior z*."""
+    a = rng.normal(0.0, 4.0, (8, 12))
+    z_star = rng.uniform(0.3, 0.7, 12)
+    return a, -a @ z_star
+
+
+def test_fit_recovers_a_linear_map_and_its_value_at_the_latest_set() -> None:
+    rng = np.random.default_rng(1)
+    a, b = _plant(rng)
+    z = rng.uniform(0, 1, (30, 12))
+    y = z @ a.T + b
+    a0, jac = fit_local(z, y, ridge=1e-9)
+    np.testing.assert_allclose(jac, a, atol=1e-6)
+    np.testing.assert_allclose(a0, a @ z[-1] + b, atol=1e-6)
+
+
+def test_trust_step_stays_inside_its_box_and_lowers_the_predicted_cost() -> None:
+    rng = np.random.default_rng(2)
+    a, b = _plant(rng)
+    y0 = a @ np.full(12, 0.5) + b + 5.0
+    lo, hi = np.full(12, -0.05), np.full(12, 0.05)
+    lo[3] = 0.0  # a parameter on its lower bound may only rise
+    d = trust_step(y0, a, lo, hi, np.full(12, 0.5))
+    assert np.all(d >= lo) and np.all(d <= hi)
+    assert float(np.sum((y0 + a @ d) ** 2)) < float(np.sum(y0**2))
+
+
+def test_steps_reach_the_target_of_a_coupled_noisy_plant_from_exploration() -> None:
+    """Sixteen exploratory updates, then only model steps: every error ends inside the target
+    set (|y| <= 1), no parameter leaves [0, 1], and the trust box stays within its limits."""
+    rng = np.random.default_rng(3)
+    a, b = _plant(rng)
+    m = SessionModel(ModelConfig())
+    z = np.full(12, 0.5) + rng.uniform(-0.3, 0.3, 12)
+    for _ in range(16):
+        m.add(z, a @ z + b + rng.normal(0.0, 0.1, 8))
+        z = np.clip(z + rng.normal(0.0, 0.03, 12), 0.0, 1.0)
+    for _ in range(40):
+        y = a @ z + b + rng.normal(0.0, 0.1, 8)
+        m.add(z, y)
+        step = m.propose(np.zeros(12), np.ones(12))
+        if step is None:
+            continue
+        m.taken(step)
+        z = z + step.dz
+        assert np.all(z >= 0.0) and np.all(z <= 1.0)
+        assert m.cfg.radius_min <= m.trust_radius <= m.cfg.radius_max
+    assert np.all(np.abs(a @ z + b) <= 1.0), a @ z + b
+
+
+def test_no_step_before_enough_samples_and_none_at_the_optimum() -> None:
+    m = SessionModel(ModelConfig(min_samples=4))
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        m.add(rng.uniform(0, 1, 12), np.ones(8))
+    assert m.propose(np.zeros(12), np.ones(12)) is None  # 3 < 4 samples
+    z = rng.uniform(0, 1, (10, 12))
+    m2 = SessionModel(ModelConfig(min_samples=4))
+    for row in z:
+        m2.add(row, np.zeros(8))  # every error zero: nothing to gain
+    assert m2.propose(np.zeros(12), np.ones(12)) is None
+
+
+def test_state_dict_round_trip_gives_the_same_step() -> None:
+    rng = np.random.default_rng(5)
+    a, b = _plant(rng)
+    m = SessionModel()
+    for _ in range(20):
+        z = rng.uniform(0.2, 0.8, 12)
+        m.add(z, a @ z + b)
+    s1 = m.propose(np.zeros(12), np.ones(12))
+    assert s1 is not None
+    m.taken(s1)
+    m2 = SessionModel.from_state_dict(m.state_dict())
+    zn = np.asarray(m.z[-1]) + s1.dz
+    m.add(zn, a @ zn + b)
+    m2.add(zn, a @ zn + b)
+    assert m.trust_radius == m2.trust_radius and m.seen == m2.seen == 21
+    s_a, s_b = m.propose(np.zeros(12), np.ones(12)), m2.propose(np.zeros(12), np.ones(12))
+    assert s_a is not None and s_b is not None
+    np.testing.assert_array_equal(s_a.dz, s_b.dz)

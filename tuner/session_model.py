@@ -1,0 +1,161 @@
+"""A local linear model of every phase's errors over all 12 parameters, and its trust-region step.
+
+Per-phase PICE treats each phase's three parameters as acting on that phase alone, but a
+phase's peak and timing also move with its neighbours' parameters (docs/tuning.md: what
+blocks is the coupling of peaks and timing across phases). This model is fitted on the
+session's own updates: the parameters walked, z (12,) as fractions of their ranges, and the
+errors they gave, y (2 per phase for the time state: peak / 1.5 deg and timing / 3 %, so the
+target set is |y| <= 1), as y ~ a + J (z - z0) around the latest set z0, by ridge least
+squares on the latest samples. Its step minimises the predicted ||y||^2 plus a proximal
+penalty inside the parameters' bounds and a trust box (in fractions of the ranges) whose size
+follows how well the model predicted its previous step.
+
+Pure: numpy and scipy, deterministic (no random draws).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import lsq_linear
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Settings of the session model (fractions are of each parameter's declared range)."""
+
+    window: int = 40  # latest samples the model is fitted on
+    min_samples: int = 16  # no model step before this many samples
+    ridge: float = 1e-3  # ridge weight on J (squared range fractions): keeps a flat direction finite
+    prox: float = 0.5  # proximal weight on the step (per range fraction, squared)
+    radius0: float = 0.08  # initial trust box half-width, fraction of the range
+    radius_min: float = 0.02
+    radius_max: float = 0.25
+    min_gain: float = 0.1  # a step must promise this fraction of ||y||^2 to be proposed
+
+
+@dataclass
+class ModelStep:
+    """A proposed change of all 12 parameters and why."""
+
+    dz: FloatArray  # (12,) change in range fractions
+    fitted: FloatArray  # (n_y,) errors the model fits at the current set
+    predicted: FloatArray  # (n_y,) errors it predicts after the step
+    radius: float  # trust box half-width used (range fraction)
+    n_samples: int
+
+
+@dataclass
+class SessionModel:
+    """The session's samples (z, y) and the trust region; state_dict() for crash resume."""
+
+    cfg: ModelConfig = field(default_factory=ModelConfig)
+    z: list[list[float]] = field(default_factory=list)
+    y: list[list[float]] = field(default_factory=list)
+    radius: float = -1.0  # < 0: cfg.radius0
+    seen: int = 0  # samples added over the session (the window keeps the latest)
+    pending: dict[str, Any] | None = None  # the last step taken: its y before and predicted
+
+    def add(self, z: FloatArray, y: FloatArray) -> None:
+        """Record the errors y measured under the parameters z (range fractions); when it
+        ends a model step, grow or shrink the trust box by how well the step was predicted."""
+        self.z.append([float(v) for v in z])
+        self.y.append([float(v) for v in y])
+        self.seen += 1
+        del self.z[: -self.cfg.window], self.y[: -self.cfg.window]
+        p, self.pending = self.pending, None
+        if p is None:
+            return
+        before, pred = float(p["before"]), float(p["predicted"])
+        actual = float(np.sum(np.square(y)))
+        promised = before - pred
+        ratio = (before - actual) / promised if promised > 0 else 0.0
+        r = self.trust_radius
+        if ratio > 0.5:
+            r = min(self.cfg.radius_max, 1.5 * r)
+        elif ratio < 0.1:
+            r = max(self.cfg.radius_min, 0.5 * r)
+        self.radius = r
+
+    @property
+    def trust_radius(self) -> float:
+        return self.cfg.radius0 if self.radius < 0 else self.radius
+
+    def fit(self) -> tuple[FloatArray, FloatArray] | None:
+        """(a, J): fitted errors at the latest set and their Jacobian over the range
+        fractions, or None with too few samples."""
+        if len(self.z) < self.cfg.min_samples:
+            return None
+        return fit_local(np.asarray(self.z), np.asarray(self.y), self.cfg.ridge)
+
+    def propose(
+        self, lo: FloatArray, hi: FloatArray, move_weight: FloatArray | None = None
+    ) -> ModelStep | None:
+        """The step from the latest set, inside [lo, hi] (range fractions) and the trust box;
+        None when there is no model yet or the step promises less than cfg.min_gain of the
+        fitted ||y||^2. move_weight (12,) scales the proximal penalty per parameter."""
+        got = self.fit()
+        if got is None:
+            return None
+        a, jac = got
+        z0 = np.asarray(self.z[-1])
+        r = self.trust_radius
+        w = np.ones(z0.size) if move_weight is None else np.asarray(move_weight)
+        dz = trust_step(a, jac, np.maximum(lo - z0, -r), np.minimum(hi - z0, r), self.cfg.prox * w)
+        pred = a + jac @ dz
+        before, after = float(a @ a), float(pred @ pred)
+        if before <= 0.0 or before - after < self.cfg.min_gain * before:
+            return None
+        return ModelStep(dz, a, pred, r, len(self.z))
+
+    def taken(self, step: ModelStep) -> None:
+        """The step was applied: judge it by the next measurement (add)."""
+        self.pending = {
+            "before": float(step.fitted @ step.fitted),
+            "predicted": float(step.predicted @ step.predicted),
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "z": self.z, "y": self.y, "radius": self.radius, "seen": self.seen,
+            "pending": self.pending,
+        }  # fmt: skip
+
+    @classmethod
+    def from_state_dict(cls, d: dict[str, Any], cfg: ModelConfig | None = None) -> SessionModel:
+        return cls(
+            cfg or ModelConfig(),
+            [list(map(float, r)) for r in d["z"]],
+            [list(map(float, r)) for r in d["y"]],
+            float(d["radius"]),
+            int(d["seen"]),
+            d.get("pending"),
+        )
+
+
+def fit_local(z: FloatArray, y: FloatArray, ridge: float) -> tuple[FloatArray, FloatArray]:
+    """Ridge fit y_j ~ a + J (z_j - z_last) over the samples (rows); returns (a, J) with J of
+    shape (n_y, n_z). The intercept is not penalised, so a is the denoised error at the
+    latest set."""
+    d = z - z[-1]
+    n, m = d.shape
+    x = np.hstack([np.ones((n, 1)), d])
+    reg = np.diag(np.r_[0.0, np.full(m, ridge)])
+    coef = np.linalg.solve(x.T @ x + reg, x.T @ y)
+    return coef[0], coef[1:].T
+
+
+def trust_step(
+    a: FloatArray, jac: FloatArray, lo: FloatArray, hi: FloatArray, prox: FloatArray
+) -> FloatArray:
+    """argmin ||a + J d||^2 + sum(prox * d^2) over lo <= d <= hi (bounded least squares)."""
+    mat = np.vstack([jac, np.diag(np.sqrt(prox))])
+    rhs = np.concatenate([-a, np.zeros(jac.shape[1])])
+    hi = np.maximum(hi, lo + 1e-12)  # lsq_linear needs lo < hi (a set on its bound: lo = 0)
+    res = lsq_linear(mat, rhs, bounds=(lo, hi), method="bvls")
+    return np.asarray(np.clip(res.x, lo, hi), dtype=np.float64)
