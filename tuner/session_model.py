@@ -31,7 +31,9 @@ class ModelConfig:
 
     window: int = 40  # latest samples the model is fitted on
     min_samples: int = 16  # no model step before this many samples
-    ridge: float = 1e-3  # ridge weight on J (squared range fractions): keeps a flat direction finite
+    ridge: float = (
+        1e-3  # ridge weight on J (squared range fractions): keeps a flat direction finite
+    )
     prox: float = 0.5  # proximal weight on the step (per range fraction, squared)
     radius0: float = 0.08  # initial trust box half-width, fraction of the range
     radius_min: float = 0.02

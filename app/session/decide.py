@@ -152,9 +152,12 @@ def model_errors(obs: Observation, tuners: Sequence[PhaseTuner]) -> np.ndarray:
     out: list[float] = []
     for i, t in enumerate(tuners):
         if t.features == "time":
-            out += [obs.peak_error_deg[i] / tol.peak_deg, obs.time_error_frac[i] / tol.duration_frac]
+            out += [
+                obs.peak_error_deg[i] / tol.peak_deg,
+                obs.time_error_frac[i] / tol.duration_frac,
+            ]
         else:
-            out += [float(v) for v in obs.harmonic_sd[i]]
+            out += [float(v) for v in obs.harmonic_state_sd[i]]
     return np.asarray(out, dtype=np.float64)
 
 
@@ -183,9 +186,7 @@ def model_step(
     return model.propose(np.zeros(cur.size), np.ones(cur.size), weight)
 
 
-def model_record(
-    m: ModelStep, obs: Observation, tuners: Sequence[PhaseTuner]
-) -> dict[str, object]:
+def model_record(m: ModelStep, obs: Observation, tuners: Sequence[PhaseTuner]) -> dict[str, object]:
     """What the proposal panel shows of a model step (app.session.explain): the errors the
     model fits at the current set and those it predicts after the step, per phase."""
     tol = TargetSet()
@@ -202,7 +203,7 @@ def model_record(
             }
             j += 2
         else:
-            n = len(obs.harmonic_sd[i])
+            n = len(obs.harmonic_state_sd[i])
             f, p = m.fitted[j : j + n], m.predicted[j : j + n]
             per[t.name] = {
                 "fitted_rms_z": float(np.sqrt(np.mean(f**2))),

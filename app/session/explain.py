@@ -9,7 +9,13 @@ phase's learned Q matrix H:
   Q(x, 0) - Q(x, u) with Q(x, u) = [x; u]' H [x; u] (the constant term cancels), i.e. how much
   better the learned Q rates the proposed change than keeping the current parameters;
 - whether the phase is learning (exploring, policy still updated) or deployed (learning
-  stopped, the greedy policy acts).
+  stopped, the greedy policy acts);
+- which model proposed the step and why (proposer, proposer_text): the phase's PICE policy,
+  or the session model (tuner.session_model), a linear model of every phase's peak and
+  timing errors over all 12 parameters fitted on the session's own updates, which proposes
+  the whole set when it predicts the errors lower; then the errors it fits now and predicts
+  after the step. A session-model step has no learned-Q effect (predicted_cost_decrease
+  null): the Q rates only the phase's own action.
 Pure: numpy only, no engine access, so it is tested directly.
 """
 
@@ -27,6 +33,34 @@ DRIVER_TEXT = {
     "timing": "timing error",
     "none": "in target: no error to correct",
 }
+
+
+def proposer_text(row: Mapping[str, Any]) -> str:
+    """Which model proposed the phase's next parameters, and why, in plain words."""
+    who = str(row.get("proposer") or "policy")
+    if who == "safety_reset":
+        return "safety reset: a peak passed the safety bound, back to the safe set"
+    if who == "hold":
+        return "held: the phase is in target (or not tuned)"
+    m = row.get("model")
+    if who != "session_model" or not isinstance(m, Mapping):
+        return "this phase's learned policy (PICE)"
+    head = (
+        f"session model: a linear model of all phases' errors over the 12 parameters, fitted "
+        f"on the latest {int(m['samples'])} updates, moves the whole set (at most "
+        f"{float(m['trust_radius_pct']):.0f} % of each range) because the phases are coupled"
+    )
+    if "predicted_peak_error_deg" in m:
+        return (
+            f"{head}; it predicts peak {float(m['fitted_peak_error_deg']):+.1f} -> "
+            f"{float(m['predicted_peak_error_deg']):+.1f} deg, timing "
+            f"{float(m['fitted_time_error_pct']):+.1f} -> "
+            f"{float(m['predicted_time_error_pct']):+.1f} %"
+        )
+    return (
+        f"{head}; it predicts RMS z {float(m['fitted_rms_z']):.2f} -> "
+        f"{float(m['predicted_rms_z']):.2f}"
+    )
 
 
 def q_value(h: np.ndarray, x: np.ndarray, u: np.ndarray) -> float:
@@ -62,7 +96,14 @@ def explain_phase(
         )
     changed = any(abs(float(p["change"])) > 1e-12 for p in params)
     decrease: float | None = None
-    if h is not None and x and len(u) == 3 and np.shape(h) == (len(x) + 3, len(x) + 3):
+    by_model = row.get("proposer") == "session_model"
+    if (
+        h is not None
+        and not by_model
+        and x
+        and len(u) == 3
+        and np.shape(h) == (len(x) + 3, len(x) + 3)
+    ):
         hx, xa, ua = np.asarray(h, dtype=np.float64), np.asarray(x), np.asarray(u)
         decrease = q_value(hx, xa, np.zeros(3)) - q_value(hx, xa, ua)
     status = str(row.get("status") or "")
@@ -78,6 +119,9 @@ def explain_phase(
         "driver_text": DRIVER_TEXT[driver],
         "predicted_cost_decrease": decrease,
         "learned": h is not None and bool(np.any(np.asarray(h) != 0.0)),
+        "proposer": str(row.get("proposer") or "policy"),
+        "proposer_text": proposer_text(row),
+        "model": row.get("model"),
     }
 
 

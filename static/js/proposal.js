@@ -33,6 +33,7 @@ export function proposalPanel(sid, catalog) {
   }
   function effectText(e) {
     if (!e.changed) return "no change";
+    if (e.proposer === "session_model") return e.proposer_text;
     if (e.predicted_cost_decrease === null || e.predicted_cost_decrease === undefined) return "–";
     if (!e.learned) return "not learned yet: an exploring step";
     const d = e.predicted_cost_decrease;
@@ -77,7 +78,8 @@ export function proposalPanel(sid, catalog) {
       return h("tr", { id: `prop-${ph}` }, h("th", {}, phaseLabel(ph)),
         h("td", { dataset: { label: "Status" } }, h("span", { class: `badge status-${e.status}`, title: TERMS.status_text[e.status] || "" }, e.status)),
         h("td", { class: "driver", dataset: { label: "Driven by" } }, ...driverText(e)), ...cells,
-        h("td", { class: "effect", dataset: { label: "Expected effect" } }, effectText(e)));
+        h("td", { class: "effect", dataset: { label: "Expected effect" } }, effectText(e),
+          h("div", { class: "muted small proposer" }, e.proposer_text || "")));
     });
     el.replaceChildren(
       h("div", { class: "prop-head" }, h("h2", {}, `Proposed change after update ${prop.update_index}: waiting for you`),
@@ -90,11 +92,13 @@ export function proposalPanel(sid, catalog) {
           } }, "Edit…"))),
       h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "proposal-table" },
         h("thead", {}, h("tr", {}, ...["Phase", "Status", "Driven by", "K (Nm/deg)", "θe (deg)",
-          "C (Nm s/deg)", "Expected effect (learned Q)"].map((t) => h("th", {}, t)))),
+          "C (Nm s/deg)", "Expected effect, proposed by"].map((t) => h("th", {}, t)))),
         h("tbody", {}, rows))),
       h("p", { class: "muted small" }, "Expected effect: how much lower the learned Q rates the cost-to-go of "
         + "this change than keeping the current parameters (Q(x, 0) − Q(x, u)). Learning: the tuner "
-        + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts."));
+        + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts. "
+        + "Session model: a linear model of all four phases' peak and timing errors over the 12 parameters, "
+        + "fitted on this session's own updates, proposes the whole set when it predicts the errors lower."));
     el.hidden = false;
   }
   return { el, show, get current() { return current; } };

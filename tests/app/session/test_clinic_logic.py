@@ -48,6 +48,27 @@ def test_predicted_cost_decrease_is_q_at_zero_minus_q_at_u() -> None:
     assert hit["driver"] == "none" and hit["predicted_cost_decrease"] is None
 
 
+def test_a_session_model_step_names_its_model_and_its_predicted_errors() -> None:
+    """The proposal panel says which model proposed a step: a session-model step (all 12
+    parameters, tuner.session_model) shows the errors it fits and predicts, not the phase
+    Q's effect, which rates only the phase's own action."""
+    h = np.eye(5)
+    model = {"kind": "session_model", "samples": 40, "trust_radius_pct": 8.0,
+             "fitted_peak_error_deg": 2.25, "fitted_time_error_pct": -4.5,
+             "predicted_peak_error_deg": 0.6, "predicted_time_error_pct": -2.1}  # fmt: skip
+    row = {"x": [0.4, -0.2], "u": [0.3, -0.5, 0.1], "status": "learning", "features": "time",
+           "peak_error_deg": 2.3, "time_error_pct": -4.4, "in_target": False,
+           "proposer": "session_model", "model": model}  # fmt: skip
+    cur = _m("SWE")
+    e = explain_phase("SWE", row, cur, {**cur, "c_nms_per_deg": cur["c_nms_per_deg"] + 0.01}, h)
+    assert e["proposer"] == "session_model" and e["predicted_cost_decrease"] is None
+    assert "latest 40 updates" in e["proposer_text"]
+    assert "+2.2 -> +0.6 deg" in e["proposer_text"] and "-4.5 -> -2.1 %" in e["proposer_text"]
+    own = explain_phase("SWE", {**row, "proposer": "policy", "model": None}, cur, cur, h)
+    assert own["proposer_text"] == "this phase's learned policy (PICE)"
+    assert own["predicted_cost_decrease"] == pytest.approx(-(0.09 + 0.25 + 0.01))
+
+
 @pytest.mark.parametrize("name", sorted(ADJUSTMENTS))
 def test_each_adjustment_changes_only_its_documented_values(name: str) -> None:
     adj = ADJUSTMENTS[name]

@@ -185,3 +185,48 @@ def test_timing_scale_and_range_scaled_actions_reach_the_phase_tuners() -> None:
     assert swe.action[0] == 0.05 and abs(swe.action[2] - 0.13 / 30) < 1e-12  # C: range / 30
     paper = parse_spec({"patient_id": "p", "action_scaling": "paper"})
     assert make_learners(None, paper, DEFAULT_BOUNDS)[3].scaling.action == (0.05, 0.5, 0.0005)  # type: ignore[arg-type]
+
+
+def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> None:
+    """With the session model (the default, every 2nd update once it has 16 samples) some
+    updates are proposed by it: each names its proposer in every phase's row with the errors
+    it fitted and predicted, stays inside the bounds, and its transition is kept as a usable
+    sample; off (session_model_every=0), the session model never proposes. In approve mode
+    such a step waits like any other, explained as the model's."""
+    from tests.fakes import BOUNDS
+
+    h = harness()
+    s = h.run(max_updates=40, seed=2)
+    ups = h.store.list_updates(s["id"])
+    by_model = [u for u in ups if u["phases"]["STF"]["proposer"] == "session_model"]
+    assert by_model and ups.index(by_model[0]) >= 15  # 16 samples first
+    for u in by_model:
+        assert {p["proposer"] for p in u["phases"].values()} == {"session_model"}
+        m = u["phases"]["SWE"]["model"]
+        assert m["kind"] == "session_model" and m["predicted_cost"] < m["fitted_cost"]
+        assert BOUNDS.violations(ImpedanceParams.from_mapping(u["params"])) == []
+    model_k = {u["update_index"] + 1 for u in by_model}  # the transition each step opened
+    for x in h.store.list_samples(s["id"]):
+        if x["update_index"] in model_k:
+            assert x["usable"] == 1  # a real, applied action: usable offline
+    off = harness()
+    s_off = off.run(max_updates=40, seed=2, session_model_every=0)
+    assert all(
+        p["proposer"] != "session_model"
+        for u in off.store.list_updates(s_off["id"])
+        for p in u["phases"].values()
+    )
+    a = harness()
+    sa = a.manager.create(a.spec(approve_mode=True, max_updates=30, seed=2), "tester")
+    sid = sa["id"]
+    a.manager.start(sid, "tester")
+    for _ in range(30):
+        wait_for(lambda: _awaiting(a, sid), 10, what="a proposal")
+        view = a.manager.get(sid)["proposal"]
+        if view["explanation"]["STF"]["proposer"] == "session_model":
+            break
+        a.manager.approve(sid, "clin")
+    e = view["explanation"]["SWE"]
+    assert e["proposer"] == "session_model" and e["predicted_cost_decrease"] is None
+    assert e["proposer_text"].startswith("session model: a linear model of all phases")
+    a.manager.stop(sid, "clin")
