@@ -437,6 +437,7 @@ class SessionEngine:
         if not self._apply(params):
             return
         self.params = params
+        self.model.pending = None  # a proposed model step, if any, was not walked
         for t in self.tuners:
             if t.pending is not None:  # the next transition is not the learner's action
                 t.pending.usable = t.pending.on_policy = False
@@ -643,6 +644,7 @@ class SessionEngine:
         the learner's own (never fed back online)."""
         from tuner.costs import delta_to_action
 
+        self.model.pending = None  # the model's step was not walked as proposed: not judged
         cur, new = self.params.to_array(), applied.to_array()
         for i, t in enumerate(self.tuners):
             if t.pending is not None:

@@ -209,6 +209,11 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
     for x in h.store.list_samples(s["id"]):
         if x["update_index"] in model_k:
             assert x["usable"] == 1  # a real, applied action: usable offline
+    again = harness()  # deterministic given the seed, model steps included
+    s_again = again.run(max_updates=40, seed=2)
+    assert [u["phases"] for u in again.store.list_updates(s_again["id"])] == [
+        u["phases"] for u in ups
+    ]
     off = harness()
     s_off = off.run(max_updates=40, seed=2, session_model_every=0)
     assert all(
