@@ -19,7 +19,7 @@ from tuner.pice import Transitions, train_offline
 
 def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
     h = harness()
-    h.run(max_updates=40, seed=1)
+    first_run = h.run(max_updates=40, seed=1)
     pid = pretrain(h.store, {"patient_ids": [h.patient["id"]], "mode": "level"})
     pol = h.store.get_policy(pid)
     stored, refused = set(pol["data"]["phases"]), set(pol["data"]["refused"])
@@ -28,7 +28,7 @@ def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
     for why in pol["data"]["refused"].values():  # never deployed: ball edge or uncertified
         assert "ball edge" in why or "uncertified" in why
     for entry in pol["data"]["phases"].values():
-        assert entry["n_samples"] == 39
+        assert entry["n_samples"] == first_run["update_index"] - 1  # every transition
         assert np.linalg.eigvalsh(np.array(entry["H"])).min() >= -1e-9  # PSD
         assert np.linalg.norm(np.array(entry["H"])) < 100.0 * (1 - 1e-6)
     for p in refused:  # a session cannot start from a refused phase
@@ -88,7 +88,9 @@ def test_pretrain_job(harness: Callable[..., Harness]) -> None:
 
 def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
     h = harness()
-    h.run(max_updates=30, phases={"STF": {"features": "harmonic"}})
+    # the phase policies' own samples (no session-model steps, whose larger moves of all
+    # phases change what a 29-sample pool can determine)
+    h.run(max_updates=30, phases={"STF": {"features": "harmonic"}}, session_model_every=0)
     # 29 fake-plant samples cannot determine the 37 harmonic unknowns: PICE's answer lies on
     # the ball edge and is refused; the LSPI baseline is stored as trained.
     with pytest.raises(InvalidInputError, match="not deployable"):
