@@ -143,6 +143,9 @@ def test_approve_with_explanation(server: Any, browser: Any) -> None:
     expect(row).to_contain_text("swing flexion")
     expect(row.locator(".driver")).to_contain_text("error")
     expect(row.locator(".badge")).to_have_text("learning")
+    # what proposed it: the first updates are the phase policies' (the session model needs
+    # 16 updates of the session's own first)
+    expect(row.locator(".proposer")).to_have_text("this phase's learned policy (PICE)")
     expect(box).to_contain_text("→")
     page.screenshot(path=str(ARTIFACTS / "approve-explained-desktop.png"))
     k = call(page, "GET", f"{base}/api/sessions/{sid}")["update_index"]
