@@ -96,11 +96,16 @@ class SessionModel:
         return fit_local(np.asarray(self.z), np.asarray(self.y), self.cfg.ridge)
 
     def propose(
-        self, lo: FloatArray, hi: FloatArray, move_weight: FloatArray | None = None
+        self,
+        lo: FloatArray,
+        hi: FloatArray,
+        move_weight: FloatArray | None = None,
+        free: NDArray[np.bool_] | None = None,
     ) -> ModelStep | None:
         """The step from the latest set, inside [lo, hi] (range fractions) and the trust box;
         None when there is no model yet or the step promises less than cfg.min_gain of the
-        fitted ||y||^2. move_weight (12,) scales the proximal penalty per parameter."""
+        fitted ||y||^2. move_weight (12,) scales the proximal penalty per parameter; free
+        (12,) marks the parameters it may move (the others keep their value exactly)."""
         got = self.fit()
         if got is None:
             return None
@@ -108,7 +113,12 @@ class SessionModel:
         z0 = np.asarray(self.z[-1])
         r = self.trust_radius
         w = np.ones(z0.size) if move_weight is None else np.asarray(move_weight)
-        dz = trust_step(a, jac, np.maximum(lo - z0, -r), np.minimum(hi - z0, r), self.cfg.prox * w)
+        f = np.ones(z0.size, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+        dz = np.zeros(z0.size)
+        if not f.any():
+            return None
+        lo_d, hi_d = np.maximum(lo - z0, -r), np.minimum(hi - z0, r)
+        dz[f] = trust_step(a, jac[:, f], lo_d[f], hi_d[f], self.cfg.prox * w[f])
         pred = a + jac @ dz
         before, after = float(a @ a), float(pred @ pred)
         if before <= 0.0 or before - after < self.cfg.min_gain * before:

@@ -180,10 +180,9 @@ def model_step(
     tuned = [t for t in tuners if t.tune]
     if every <= 0 or reset or model.seen % every or all(t.success for t in tuned):
         return None
-    weight = np.repeat(
-        [1e6 if not t.tune else MODEL_HOLD_WEIGHT if t.success else 1.0 for t in tuners], 3
-    )
-    return model.propose(np.zeros(cur.size), np.ones(cur.size), weight)
+    weight = np.repeat([MODEL_HOLD_WEIGHT if t.success else 1.0 for t in tuners], 3)
+    free = np.repeat([t.tune for t in tuners], 3)  # a phase not tuned keeps its parameters
+    return model.propose(np.zeros(cur.size), np.ones(cur.size), weight, free)
 
 
 def model_record(m: ModelStep, obs: Observation, tuners: Sequence[PhaseTuner]) -> dict[str, object]:

@@ -90,3 +90,18 @@ def test_state_dict_round_trip_gives_the_same_step() -> None:
     s_a, s_b = m.propose(np.zeros(12), np.ones(12)), m2.propose(np.zeros(12), np.ones(12))
     assert s_a is not None and s_b is not None
     np.testing.assert_array_equal(s_a.dz, s_b.dz)
+
+
+def test_parameters_not_free_keep_their_value_exactly() -> None:
+    """A phase that is not tuned (its three parameters not free) is never moved by a step,
+    not even by rounding, while the others are."""
+    rng = np.random.default_rng(6)
+    a, b = _plant(rng)
+    m = SessionModel()
+    for _ in range(20):
+        z = rng.uniform(0.2, 0.8, 12)
+        m.add(z, a @ z + b)
+    free = np.repeat([True, True, False, True], 3)
+    step = m.propose(np.zeros(12), np.ones(12), free=free)
+    assert step is not None
+    assert np.all(step.dz[6:9] == 0.0) and np.any(step.dz[free] != 0.0)

@@ -27,13 +27,14 @@ def test_phase_options_run(harness: H) -> None:
         "SWF": {"tune": False},
         "SWE": {"initial_policy": "random", "action_scale": [0.05, 2.0, 0.002]},
     }
-    s = h.run(max_updates=35, phases=phases, seed=4)
+    s = h.run(max_updates=35, phases=phases, seed=4)  # session-model steps after 16
     ups = h.store.list_updates(s["id"])
     assert len(ups) == s["update_index"] and (len(ups) == 35 or s["state"] == "succeeded")
     assert len(ups[0]["phases"]["STF"]["x"]) == 4  # harmonic: 1 harmonic + tail per window
     assert len(ups[0]["phases"]["STE"]["x"]) == 2
     assert all(u["phases"]["SWF"]["status"] == "fixed" for u in ups)
     assert all(u["params"]["SWF"] == START.to_mapping()["SWF"] for u in ups)
+    assert any(u["phases"]["STE"]["proposer"] == "session_model" for u in ups)  # SWF kept even so
     assert ups[0]["phases"]["SWE"]["u"] != [0.0, 0.0, 0.0]  # random policy acts at once
     assert {x["features"] for x in h.store.list_samples(s["id"], phase="STF")} == {"harmonic"}
 
