@@ -15,6 +15,17 @@ def _plant(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return a, -a @ z_star
 
 
+def _fitted(seed: int) -> tuple[SessionModel, np.ndarray, np.ndarray]:
+    """A model with 20 noise-free samples of a coupled plant, and that plant (A, b)."""
+    rng = np.random.default_rng(seed)
+    a, b = _plant(rng)
+    m = SessionModel()
+    for _ in range(20):
+        z = rng.uniform(0.2, 0.8, 12)
+        m.add(z, a @ z + b)
+    return m, a, b
+
+
 def test_fit_recovers_a_linear_map_and_its_value_at_the_latest_set() -> None:
     rng = np.random.default_rng(1)
     a, b = _plant(rng)
@@ -73,12 +84,7 @@ def test_no_step_before_enough_samples_and_none_at_the_optimum() -> None:
 
 
 def test_state_dict_round_trip_gives_the_same_step() -> None:
-    rng = np.random.default_rng(5)
-    a, b = _plant(rng)
-    m = SessionModel()
-    for _ in range(20):
-        z = rng.uniform(0.2, 0.8, 12)
-        m.add(z, a @ z + b)
+    m, a, b = _fitted(5)
     s1 = m.propose(np.zeros(12), np.ones(12))
     assert s1 is not None
     m.taken(s1)
@@ -95,12 +101,7 @@ def test_state_dict_round_trip_gives_the_same_step() -> None:
 def test_parameters_not_free_keep_their_value_exactly() -> None:
     """A phase that is not tuned (its three parameters not free) is never moved by a step,
     not even by rounding, while the others are."""
-    rng = np.random.default_rng(6)
-    a, b = _plant(rng)
-    m = SessionModel()
-    for _ in range(20):
-        z = rng.uniform(0.2, 0.8, 12)
-        m.add(z, a @ z + b)
+    m, _, _ = _fitted(6)
     free = np.repeat([True, True, False, True], 3)
     step = m.propose(np.zeros(12), np.ones(12), free=free)
     assert step is not None
