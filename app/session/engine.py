@@ -49,6 +49,7 @@ from plant.types import (
     PlantFaultError,
 )
 from tuner.normative import load_curve
+from tuner.session_model import SessionModel
 from tuner.target import Target
 
 log = logging.getLogger(__name__)
@@ -112,6 +113,7 @@ class SessionEngine:
             self.proposed: ImpedanceParams | None = None
             self.tuners = make_learners(store, spec, self.bounds)
             self.bad_walks = 0
+            self.model = SessionModel()
         else:
             self.k = int(resume["k"])
             self.params = ImpedanceParams.from_mapping(resume["params"])
@@ -120,6 +122,8 @@ class SessionEngine:
             self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
             self.tuners = restore_learners(spec, resume["phases"], self.bounds)
             self.bad_walks = int(resume.get("bad_walks", 0))
+            m = resume.get("model")
+            self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
 
@@ -134,6 +138,7 @@ class SessionEngine:
             "bad_walks": self.bad_walks,
             "safe": self.safe.to_mapping(),  # the initial (known-safe) set of the session
             "phases": {t.name: t.to_state() for t in self.tuners},
+            "model": self.model.state_dict(),
         }
 
     @property
@@ -477,6 +482,7 @@ class SessionEngine:
         if not self._apply(params):
             return
         self.params = params
+        self.model.pending = None  # a proposed model step, if any, was not walked
         for t in self.tuners:
             if t.pending is not None:  # the next transition is not the learner's action
                 t.pending.usable = t.pending.on_policy = False
@@ -624,6 +630,8 @@ class SessionEngine:
             approve_mode=self.approve_mode,
             safety_reset=self.spec.safety_reset,
             peak_offset_deg=[p.peak_offset_deg for p in self.target.phases],
+            model=self.model,
+            model_every=self.spec.session_model_every,
         )
         assert step.params is not None
         self.params = step.params
@@ -718,6 +726,7 @@ class SessionEngine:
         the learner's own (never fed back online)."""
         from tuner.costs import delta_to_action
 
+        self.model.pending = None  # the model's step was not walked as proposed: not judged
         cur, new = self.params.to_array(), applied.to_array()
         for i, t in enumerate(self.tuners):
             if t.pending is not None:

@@ -34,6 +34,7 @@ export function proposalPanel(sid, catalog) {
   }
   function effectText(e) {
     if (!e.changed) return "no change";
+    if (e.proposer === "session_model") return e.proposer_text;
     if (e.predicted_cost_decrease === null || e.predicted_cost_decrease === undefined) return "–";
     if (!e.learned) return "not learned yet: an exploring step";
     const d = e.predicted_cost_decrease;
@@ -78,7 +79,8 @@ export function proposalPanel(sid, catalog) {
         `${fmt(p.current, DIGITS[p.name])} → ${fmt(p.proposed, DIGITS[p.name])}`,
         h("div", { class: "muted small" }, p.change ? `${signed(p.change, DIGITS[p.name])} ${p.unit}` : "unchanged")));
       return h("tr", { id: `prop-${ph}` }, h("th", {}, phaseLabel(ph)),
-        h("td", { class: "driver", dataset: { label: "Driven by" } }, ...driverText(e)), ...cells);
+        h("td", { class: "driver", dataset: { label: "Driven by" } }, ...driverText(e),
+          h("div", { class: "muted small proposer" }, e.proposer_text || "")), ...cells);
     });
     const engRows = PHASES.map((ph) => {
       const e = prop.explanation[ph];
@@ -104,7 +106,9 @@ export function proposalPanel(sid, catalog) {
           "Expected effect (learned Q)"].map((t) => h("th", {}, t)))), h("tbody", {}, engRows)),
         h("p", { class: "muted small" }, "Expected effect: how much lower the learned Q rates the cost-to-go of "
           + "this change than keeping the current parameters (Q(x, 0) − Q(x, u)). Learning: the tuner "
-          + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts.")));
+          + "still explores and updates its policy; deployed: learning has stopped and the learned policy acts. "
+          + "Session model: a linear model of all four phases' peak and timing errors over the 12 parameters, "
+          + "fitted on this session's own updates, proposes the whole set when it predicts the errors lower.")));
     el.hidden = false;
   }
   return { el, show, get current() { return current; } };
