@@ -51,7 +51,9 @@ from app.session.manager import SessionManager
 from plant.types import PHASES
 from tuner.pice import Transitions
 
-ARMS = ("random", "loo", "pooled")
+ARMS = ("random", "loo", "pooled", "twin")
+TWIN_EVALUATIONS = 360
+"""Twin walks per `twin` trial (app.session.twin; the product default)."""
 FIG4B_SAMPLES = (15, 45, 75, 105, 135)
 RANDOM_START_FRACTION = 0.25
 """Half-width of the random initial impedance around START, as a fraction of each range."""
@@ -90,16 +92,21 @@ def run_trial(
     online: bool = True,
     phase_starts: dict[str, str] | None = None,
     spec_options: dict[str, Any] | None = None,
+    record: dict[str, Any] | None = None,
 ) -> Trial:
     """Run one full sim session on a fresh virtual patient `preset` (any get_patient name).
 
     start is the initial policy of every phase ("zero", "random", "pretrained"), unless
-    phase_starts names it per phase; online False deploys the initial policy only.
+    phase_starts names it per phase; online False deploys the initial policy only. record
+    adds fields to the patient record (body_mass_kg, ...); a spec with `twin` starts once
+    its twin search ended.
     """
     from sim.params import START_PARAMS
 
     store = manager.store
-    patient = store.create_patient({"name": f"Virtual patient ({preset})", "preset": preset})
+    patient = store.create_patient(
+        {"name": f"Virtual patient ({preset})", "preset": preset, **(record or {})}
+    )
     starts = phase_starts or dict.fromkeys(PHASES, start)
     phases = {
         p: {
@@ -123,6 +130,7 @@ def run_trial(
         },
         "cohort",
     )
+    manager.wait_twin(s["id"])
     manager.start(s["id"], "cohort")
     end = manager.wait(s["id"])
     ups = store.list_updates(s["id"])
@@ -290,6 +298,7 @@ def _trial_task(task: Task) -> dict[str, Any]:
                 task.get("online", True),
                 starts,
                 task.get("spec_options"),
+                task.get("record"),
             )
             return _trial_result(store, t, task, starts)
         finally:
@@ -592,7 +601,13 @@ class CohortRun:
                 policies["pooled"] = [ph] * len(rnd)
                 refused["pooled"] = [rf] * len(rnd)
             trials = {"random": rnd}
-            for arm in [a for a in c.arms if a != "random"]:
+            if "twin" in c.arms:
+                trials["twin"] = self._run(
+                    [self._twin_trial(p, ini["params"]) for p, ini in zip(patients, initials,
+                                                                         strict=True)],
+                    "twin arm",
+                )  # fmt: skip
+            for arm in [a for a in c.arms if a not in ("random", "twin")]:
                 trials[arm] = self._run(
                     [self._trial(p, arm, "table2", ini["params"], policy=pol)
                      for p, ini, pol in zip(patients, initials, policies[arm], strict=True)],
@@ -622,6 +637,16 @@ class CohortRun:
                 60.0 * (sum(len(v) for v in trials.values()) + len(fig4b) + len(fig8)) / wall, 2
             ),
         }
+
+    def _twin_trial(self, p: dict[str, Any], initial: Any) -> Task:
+        """The `twin` arm: a random initial policy from the block's initial impedance, the
+        session created with a virtual twin (app.session.twin) that knows only the record
+        fields (mass, height, side, cadence), never the hidden ones."""
+        from app.session.simbody import BODY_FIELDS
+
+        record = {k: p["patient"][k] for k in BODY_FIELDS}
+        opts = {**self.cfg.spec_options, "twin": {"evaluations": TWIN_EVALUATIONS}}
+        return self._trial(p, "twin", "table2", initial, record=record, spec_options=opts)
 
     def _by_reach(self, trials: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         """{"by_reach": split summaries} with a labels file, else {}."""
@@ -911,7 +936,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p = sub.add_parser("cohort", help="PICE protocols over a virtual cohort, in parallel")
     p.add_argument("--patients", type=int, default=48, help="cohort size (validated draws)")
     p.add_argument("--seed", type=int, default=0, help="population and session seed")
-    p.add_argument("--arms", default="random,loo", help="random plus any of loo, pooled")
+    p.add_argument("--arms", default="random,loo", help="random plus any of loo, pooled, twin")
     p.add_argument(
         "--initial-impedance",
         choices=("start", "random"),

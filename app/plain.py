@@ -118,7 +118,8 @@ EVENT_TEXT = {
     "failed": "session ended without success: {detail}",
     "interrupted": "the server stopped during the session: press Resume to continue",
     **dict.fromkeys(
-        ("started", "resumed", "paused", "stopped", "resumed_after_crash"), "{message}{who}"
+        ("started", "resumed", "paused", "stopped", "resumed_after_crash", "twin_ready"),
+        "{message}{who}",
     ),
 }
 """The sentence for an event kind: {ph} its phase ('STF (stance flexion)'), {who} ' by <user>'

@@ -58,6 +58,7 @@ class EventKind(StrEnum):
     STORAGE_FULL = "storage_full"  # a commit failed for a full disk: paused, retried on resume
     INTERRUPTED = "interrupted"
     RESUMED_AFTER_CRASH = "resumed_after_crash"
+    TWIN_READY = "twin_ready"  # the virtual twin search ended (app.session.twin)
 
 
 def session_state(value: str) -> SessionState:

@@ -40,6 +40,7 @@ from app.session.specs import (
     parse_spec,
     redact_spec,
 )
+from app.session.twin import TwinJobs, TwinProgress, TwinResult, tune_twin
 from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
@@ -48,6 +49,11 @@ from plant.protocol import Plant, is_linked
 from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
 
 log = logging.getLogger(__name__)
+
+
+def _progress_json(p: TwinProgress) -> dict[str, Any]:
+    best = None if p.best_score == float("inf") else round(p.best_score, 4)
+    return {"evaluations": p.evaluations, "budget": p.budget, "best_score": best}
 
 
 def _owner_alive(row: dict[str, Any]) -> bool:
@@ -126,6 +132,7 @@ class SessionManager(ApprovalControls):
         self._workers: dict[str, _Worker] = {}
         self._latched: dict[str, Plant] = {}  # estopped sessions' plants, until released
         self._closing = threading.Event()
+        self._twins = TwinJobs()
         self._mark_interrupted()
 
     # -- bookkeeping ----------------------------------------------------------------------
@@ -234,10 +241,75 @@ class SessionManager(ApprovalControls):
         self.bus.publish(
             sid, {"type": "status", "state": "created", "update_index": 0, "reason": None}
         )
+        if s.twin is not None:
+            self._start_twin(sid, s)
         return self.get(sid)
+
+    # -- virtual twin warm start (app.session.twin) -----------------------------------------
+    def _start_twin(self, sid: str, s: SessionSpec) -> None:
+        """Tune the patient's twin in the background; its result is stored as a twin_ready
+        event (details: TwinResult.to_json, or error) and published as a `twin` message."""
+        from sim.params import DEFAULT_BOUNDS, START_PARAMS
+
+        assert s.twin is not None
+        record = dict(self.store.get_patient(s.patient_id))
+        bounds = self._bounds(s.plant) or DEFAULT_BOUNDS  # a device checks its own at start
+        initial = s.initial() or START_PARAMS
+        budget = s.twin.evaluations
+
+        def run(progress: Any, should_stop: Any) -> TwinResult:
+            return tune_twin(
+                record, initial, bounds, budget=budget, seed=s.seed,
+                safety_bound_deg=s.safety_bound_deg, target_curve=s.target_curve,
+                timing=s.timing, mode=s.mode, on_progress=progress, should_stop=should_stop,
+            )  # fmt: skip
+
+        def progress(p: TwinProgress) -> None:
+            self.bus.publish(sid, {"type": "twin", "state": "tuning", **_progress_json(p)})
+
+        def done(res: TwinResult | None, err: str) -> None:
+            if res is None:
+                msg, details = f"virtual twin failed ({err}): the session keeps its start", {}
+            elif res.accepted:
+                msg = (
+                    f"virtual twin tuned in {res.evaluations} walks: score "
+                    f"{res.start_score:.2f} -> {res.score:.2f}; the session starts from it"
+                )
+            else:
+                msg = f"virtual twin set not used ({res.reason}): the session keeps its start"
+            details = {"error": err} if res is None else res.to_json()
+            ev = records.event(sid, 0, "twin_ready", msg, "system", None, details)
+            with self.store.transaction() as db:
+                self.store.add_event(db, ev)
+            records.publish_event(self.bus, ev)
+            self.bus.publish(sid, {"type": "twin", "state": "done", **details})
+
+        self._twins.start(sid, run, progress, done, budget)
+
+    def twin_of(self, sid: str) -> dict[str, Any] | None:
+        """The session's twin: {"state": "tuning", evaluations, budget, best_score} while
+        its search runs, {"state": "done", **result} once it ended, {"state": "lost"} when
+        the process that ran it ended first; None for a session without twin."""
+        if self._spec(sid).twin is None:
+            return None
+        p = self._twins.progress(sid)
+        if p is not None:
+            return {"state": "tuning", **_progress_json(p)}
+        ready = [e for e in self.store.list_events(sid) if e["kind"] == "twin_ready"]
+        if ready:
+            return {"state": "done", **ready[-1]["details"]}
+        return {"state": "lost"}
+
+    def wait_twin(self, sid: str, timeout_s: float | None = None) -> dict[str, Any] | None:
+        """Block until the session's twin search ended (or timeout_s); twin_of afterwards."""
+        self._twins.join(sid, timeout_s)
+        return self.twin_of(sid)
 
     def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
         spec = self._spec(sid)
+        twin = self.twin_of(sid)
+        if twin is not None and twin.get("accepted"):  # passed the gate of app.session.twin
+            spec = spec.model_copy(update={"initial_params": twin["params"]})
         patient = self.store.get_patient(spec.patient_id)
         try:
             plant = self._factory(spec.plant, patient, spec.mode, spec.seed, sid)
@@ -357,6 +429,17 @@ class SessionManager(ApprovalControls):
                 f"session {sid!r} is {state}, not created",
                 field="state",
                 fix=_fix_for(state),
+            )
+        twin = self.twin_of(sid)
+        if twin is not None and twin["state"] != "done":
+            if twin["state"] == "lost":  # the process that tuned it ended: tune again
+                self._start_twin(sid, self._spec(sid))
+                twin = self.twin_of(sid) or twin
+            raise ConflictError(
+                f"the virtual twin is still tuning ({twin.get('evaluations', 0)} of "
+                f"{twin.get('budget', '?')} walks)",
+                field="twin",
+                fix="wait until the twin's start set is shown, then start",
             )
         self._launch(sid, actor, None)
         self._audit(actor, "start", sid)
@@ -635,6 +718,7 @@ class SessionManager(ApprovalControls):
             proposal=view,
             approve_mode=approve_mode,
             params=None if w is None else w.engine.params.to_mapping(),
+            twin=self.twin_of(sid),
         )
 
     def _knee_params(self, sid: str, w: _Worker | None) -> dict[str, Any] | None:
@@ -709,6 +793,7 @@ class SessionManager(ApprovalControls):
     def shutdown(self, timeout_s: float = 30.0) -> None:
         """End every worker; running sessions become interrupted (resumable). Latched plants
         are closed without any stop (the knee keeps its latch)."""
+        self._twins.stop_all(timeout_s)
         with self._lock:
             workers = list(self._workers.items())
         for _, w in workers:

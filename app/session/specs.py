@@ -173,6 +173,21 @@ class PhaseOptions(BaseModel):
         return v
 
 
+class TwinOptions(BaseModel):
+    """Start from a virtual twin (app.session.twin): before the session starts, a sim copy of
+    the patient built from the record's mass, height, side and cadence is tuned in the
+    background, and the session starts from its best set when that passes the safety gate."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    evaluations: Integer = Field(
+        default=360,
+        ge=13,
+        le=3000,
+        description="twin walks (each 5 gait cycles) the CMA-ES search may use; 360 take "
+        "about 1-3 min of compute",
+    )
+
+
 def _params_schema(bounds: dict[str, dict[str, list[float]]] | None) -> JsonDict:
     """JSON schema of 12 impedance parameters (all phases, all three values), inside bounds
     ({phase: {name: [lo, hi]}}) when given."""
@@ -236,6 +251,12 @@ class SessionSpec(BaseModel):
         description="timing error (fraction of the cycle) that maps to a normalised state of 1; "
         "0.24 as in the paper. 0.113 makes a 3 % timing error cost as much as a 1.5 deg peak "
         "error; the early-stop cost follows the target-set corner.",
+    )
+    twin: TwinOptions | None = Field(
+        default=None,
+        description="start from a virtual twin: tune a sim twin of the patient record first "
+        "and start from its set (docs/app.md, 'Virtual twin warm start'); null: the "
+        "initial_params as given.",
     )
     timing: Literal["stance_swing", "cycle"] = Field(
         default="stance_swing",

@@ -100,6 +100,7 @@ class SessionView(SessionRow):
     proposal: dict[str, Any] | None  # the proposal with its explanation (app.session.proposal)
     approve_mode: bool
     params: ParamMapping | None  # the engine's parameters, while it runs
+    twin: dict[str, Any] | None  # the virtual twin warm start (SessionManager.twin_of)
 
 
 class EstopReply(SessionView):

@@ -1,0 +1,336 @@
+"""A virtual twin warm start: tune a simulated copy of the patient before the patient walks.
+
+The twin is a sim walker (sim.patients.Patient) built from what the clinician entered in the
+patient record only: body mass, height, prosthetic side and cadence (app.session.simbody
+BODY_FIELDS). Everything the record cannot say (posture and hip strategy, socket alignment,
+foot stiffness, intact knee and ankle, prosthesis mass, stride variability) takes the centre
+of the documented population's range (sim.patients.POPULATION), since the twin knows nothing
+better about this person; a record field left empty takes the population centre as well.
+
+tune_twin searches the 12 impedance parameters on the twin with CMA-ES (the `cma` package):
+the parameters as fractions [0, 1] of the plant's bounds (so no candidate leaves the bounds),
+each evaluation applies a set and walks 1 + EVAL_CYCLES cycles on one continuous twin plant,
+the first discarded, and scores the session's own observation of those cycles (the session's
+target curve and timing normalisation, app.session.observe): the summed squared excess of
+every phase's peak and timing errors over a margin inside the target set (MARGIN: 1.0 deg,
+2 % of the cycle, against the target set's 1.5 deg and 3 %), in target-set units, so the
+twin aims at the middle of the target set and leaves room for the person's differences. A
+fall, or cycles without an observation, score FALL_SCORE. The search starts from the
+session's initial impedance (sigma SIGMA0 of each range, population POPSIZE) and stops at
+score 0 or after the evaluation budget. Deterministic given the seed.
+
+The result goes through the same gate as any initial impedance before a session may use it
+(TwinResult.accepted): inside the plant's bounds, walked by the twin without a fall and with
+every phase's peak within the session's safety bound; otherwise the session keeps its own
+initial impedance and says why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+import numpy as np
+
+from app.session.simbody import BODY_FIELDS
+from plant.types import ImpedanceParams, ParamBounds
+
+HIDDEN_FIELDS: Final[tuple[str, ...]] = (
+    "variability",
+    "hip_offset_deg",
+    "hip_scale",
+    "knee_scale",
+    "ankle_offset_deg",
+    "prosthesis_mass_scale",
+    "foot_stiffness_scale",
+    "socket_flexion_deg",
+    "p_hip_swing_flexion_deg",
+)
+"""Walker fields no patient record holds: the twin takes the centre of their population range."""
+EVAL_CYCLES: Final[int] = 4
+"""Cycles scored per evaluation (after one discarded settling cycle)."""
+MARGIN: Final[tuple[float, float]] = (1.0, 0.02)
+"""Peak (deg) and timing (cycle fraction) errors below which a phase scores 0."""
+TARGET_SET: Final[tuple[float, float]] = (1.5, 0.03)
+"""The sessions' target set: |peak error| <= 1.5 deg, |timing error| <= 3 % of the cycle."""
+FALL_SCORE: Final[float] = 100.0
+POPSIZE: Final[int] = 12
+SIGMA0: Final[float] = 0.2
+"""Initial CMA-ES step, as a fraction of every parameter's range."""
+TWIN_SEED: Final[int] = 17
+"""Stride-to-stride seed of the twin walker (its randomness is its own, not the patient's)."""
+
+
+def twin_patient(patient: dict[str, Any]) -> Any:
+    """The twin walker (sim.patients.Patient named "twin") of a patient record: the record's
+    BODY_FIELDS where given, the population centre for every other field. PatientError
+    (naming the field) when a record value is outside what the sim walks."""
+    from sim.patients import POPULATION, Patient
+
+    centre = {k: round((POPULATION[k].lo + POPULATION[k].hi) / 2.0, 3) for k in POPULATION}
+    body: dict[str, Any] = {k: centre[k] for k in BODY_FIELDS if k in centre}
+    body.update({k: patient[k] for k in BODY_FIELDS if patient.get(k) is not None})
+    if "side" not in body:
+        body["side"] = "right"
+    return Patient(name="twin", seed=TWIN_SEED, **body, **{k: centre[k] for k in HIDDEN_FIELDS})
+
+
+@dataclass
+class TwinProgress:
+    """Where a twin search is: evaluations done of the budget, best score so far (0 = every
+    phase inside the margin)."""
+
+    evaluations: int
+    budget: int
+    best_score: float
+
+
+@dataclass
+class TwinResult:
+    """What a twin search found.
+
+    params: the best set (phase -> {"K" Nm/deg, "theta_e" deg, "C" Nm s/deg}).
+    score: its score (0 = every phase inside the margin on the twin).
+    start_score: the score of the start set on the twin.
+    errors: per phase [peak error deg, timing error % of the cycle] of the best set on the
+        twin (None when it gave no observation).
+    accepted: True when the set passed the gate (module docstring); reason says why not.
+    """
+
+    params: dict[str, dict[str, float]]
+    score: float
+    start_score: float
+    evaluations: int
+    budget: int
+    errors: dict[str, list[float]] | None
+    accepted: bool
+    reason: str = ""
+    twin: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "params": self.params,
+            "score": round(self.score, 4),
+            "start_score": round(self.start_score, 4),
+            "evaluations": self.evaluations,
+            "budget": self.budget,
+            "errors": self.errors,
+            "accepted": self.accepted,
+            "reason": self.reason,
+            "twin": self.twin,
+        }
+
+
+class _TwinEvaluator:
+    """Score of one parameter set on the twin (see the module docstring); keeps the errors
+    and largest absolute peak error (deg) of every set it walked."""
+
+    def __init__(
+        self, twin: Any, bounds: ParamBounds, target_curve: str, timing: str, mode: str
+    ) -> None:
+        from app.session.observe import Targets
+        from sim.plant import SimPlant
+        from tuner.normative import load_curve
+
+        self.lo, self.hi = (a.ravel() for a in bounds.arrays())
+        self.plant = SimPlant(twin, mode=mode, seed=TWIN_SEED)
+        self.targets = Targets.of(load_curve(target_curve))
+        self.timing = timing
+        self.n = 0
+        self.seen: dict[bytes, tuple[np.ndarray, np.ndarray] | None] = {}
+
+    def params_of(self, v: np.ndarray) -> np.ndarray:
+        """Parameters (4, 3) in their units, rounded as a session stores them."""
+        p = np.clip(self.lo + np.asarray(v) * (self.hi - self.lo), self.lo, self.hi)
+        return np.asarray(p.reshape(4, 3).round(4))
+
+    def v_of(self, params: np.ndarray) -> np.ndarray:
+        return np.asarray((np.asarray(params).ravel() - self.lo) / (self.hi - self.lo))
+
+    def __call__(self, v: np.ndarray) -> float:
+        from app.session.observe import observe
+        from plant.types import PlantFaultError
+
+        self.n += 1
+        p = self.params_of(v)
+        self.plant.apply(ImpedanceParams.from_array(p))
+        try:
+            cs = self.plant.walk(1 + EVAL_CYCLES)[1:]
+        except PlantFaultError:  # fell
+            self.seen[p.tobytes()] = None
+            return FALL_SCORE
+        obs = observe([c for c in cs if c.ok] or cs, self.targets, timing=self.timing)
+        if obs is None or self.plant.falls:
+            self.seen[p.tobytes()] = None
+            return FALL_SCORE
+        e = (np.asarray(obs.peak_error_deg), np.asarray(obs.time_error_frac))
+        self.seen[p.tobytes()] = e
+        pe = np.maximum(np.abs(e[0]) - MARGIN[0], 0.0) / TARGET_SET[0]
+        te = np.maximum(np.abs(e[1]) - MARGIN[1], 0.0) / TARGET_SET[1]
+        return float(np.sum(pe**2 + te**2))
+
+
+def tune_twin(
+    patient: dict[str, Any],
+    initial: ImpedanceParams,
+    bounds: ParamBounds,
+    *,
+    budget: int,
+    seed: int,
+    safety_bound_deg: float,
+    target_curve: str = "adult_natural",
+    timing: str = "stance_swing",
+    mode: str = "level",
+    on_progress: Callable[[TwinProgress], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> TwinResult:
+    """Tune the twin of the patient record from `initial` with at most `budget` evaluations
+    (module docstring); on_progress is called after every CMA-ES generation, should_stop
+    (checked between generations) ends the search early with the best set so far."""
+    import cma
+
+    from plant.types import PHASES
+
+    if budget < POPSIZE + 1:
+        raise ValueError(f"twin budget {budget}: use at least {POPSIZE + 1} evaluations")
+    twin = twin_patient(patient)
+    f = _TwinEvaluator(twin, bounds, target_curve, timing, mode)
+    v0 = np.clip(f.v_of(initial.to_array()), 0.0, 1.0)
+    start = best = f(v0)
+    best_v = v0
+    opts = {"bounds": [0.0, 1.0], "popsize": POPSIZE, "maxfevals": budget, "seed": seed + 1,
+            "ftarget": 0.0, "verbose": -9, "tolfun": 1e-6}  # fmt: skip
+    es = cma.CMAEvolutionStrategy(v0, SIGMA0, opts)
+    while best > 0.0 and not es.stop() and f.n + POPSIZE <= budget:
+        if should_stop is not None and should_stop():
+            break
+        xs = es.ask()
+        ys = [f(np.asarray(x)) for x in xs]
+        es.tell(xs, ys)
+        i = int(np.argmin(ys))
+        if ys[i] < best:
+            best, best_v = float(ys[i]), np.asarray(xs[i], dtype=np.float64)
+        if on_progress is not None:
+            on_progress(TwinProgress(f.n, budget, best))
+    p = f.params_of(best_v)
+    e = f.seen.get(p.tobytes())
+    errors = (
+        None
+        if e is None
+        else {
+            ph: [round(float(e[0][i]), 2), round(100.0 * float(e[1][i]), 2)]
+            for i, ph in enumerate(PHASES)
+        }
+    )
+    params = ImpedanceParams.from_array(p)
+    accepted, reason = _gate(params, bounds, e, safety_bound_deg, best < start)
+    return TwinResult(
+        params=params.to_mapping(),
+        score=best,
+        start_score=start,
+        evaluations=f.n,
+        budget=budget,
+        errors=errors,
+        accepted=accepted,
+        reason=reason,
+        twin={k: getattr(twin, k) for k in (*BODY_FIELDS, *HIDDEN_FIELDS)},
+    )
+
+
+def _gate(
+    params: ImpedanceParams,
+    bounds: ParamBounds,
+    errors: tuple[np.ndarray, np.ndarray] | None,
+    safety_bound_deg: float,
+    improved: bool,
+) -> tuple[bool, str]:
+    """(accepted, reason): the twin's set may start the session (module docstring)."""
+    bad = bounds.violations(params)
+    if bad:
+        return False, "outside the plant's bounds: " + "; ".join(bad)
+    if errors is None:
+        return False, "the twin fell or gave no usable cycle with this set"
+    worst = float(np.max(np.abs(errors[0])))
+    if worst > safety_bound_deg:
+        return False, f"a peak error of {worst:.1f} deg on the twin exceeds the safety bound"
+    if not improved:
+        return False, "the twin found nothing better than the session's initial impedance"
+    return True, ""
+
+
+@dataclass
+class _Job:
+    thread: Any
+    stop: Any
+    progress: TwinProgress
+
+
+class TwinJobs:
+    """The twin searches this process runs, one background thread per session (the server's
+    event loop never waits on one). start() launches a search; on_done receives its result
+    (or the error text) in that thread once it ends; progress() reads where it is."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self._lock = threading.Lock()
+        self._jobs: dict[str, _Job] = {}
+
+    def start(
+        self,
+        sid: str,
+        run: Callable[[Callable[[TwinProgress], None], Callable[[], bool]], TwinResult],
+        on_progress: Callable[[TwinProgress], None],
+        on_done: Callable[[TwinResult | None, str], None],
+        budget: int,
+    ) -> None:
+        """Run run(progress, should_stop) in a thread named twin-<sid>."""
+        import threading
+
+        stop = threading.Event()
+
+        def progress(p: TwinProgress) -> None:
+            with self._lock:
+                job = self._jobs.get(sid)
+                if job is not None:
+                    job.progress = p
+            on_progress(p)
+
+        def body() -> None:
+            try:
+                res: TwinResult | None = run(progress, stop.is_set)
+                err = ""
+            except Exception as e:  # reported to the clinician; the session keeps its start
+                res, err = None, f"{type(e).__name__}: {e}"
+            try:
+                on_done(res, err)
+            finally:
+                with self._lock:
+                    self._jobs.pop(sid, None)
+
+        t = threading.Thread(target=body, name=f"twin-{sid[:8]}", daemon=True)
+        with self._lock:
+            self._jobs[sid] = _Job(t, stop, TwinProgress(0, budget, float("inf")))
+        t.start()
+
+    def progress(self, sid: str) -> TwinProgress | None:
+        """Where the running search of sid is; None when none runs."""
+        with self._lock:
+            job = self._jobs.get(sid)
+            return None if job is None else job.progress
+
+    def join(self, sid: str, timeout_s: float | None) -> None:
+        with self._lock:
+            job = self._jobs.get(sid)
+        if job is not None:
+            job.thread.join(timeout_s)
+
+    def stop_all(self, timeout_s: float) -> None:
+        """Ask every search to end (it returns its best so far) and wait for them."""
+        with self._lock:
+            jobs = list(self._jobs.values())
+        for j in jobs:
+            j.stop.set()
+        for j in jobs:
+            j.thread.join(timeout_s)
