@@ -52,8 +52,8 @@ from plant.types import PHASES
 from tuner.pice import Transitions
 
 ARMS = ("random", "loo", "pooled", "twin")
-TWIN_EVALUATIONS = 360
-"""Twin walks per `twin` trial (app.session.twin; the product default)."""
+TWIN = {"evaluations": 360, "ensemble": 3}
+"""The twin search of a `twin` trial (app.session.twin; the product defaults)."""
 FIG4B_SAMPLES = (15, 45, 75, 105, 135)
 RANDOM_START_FRACTION = 0.25
 """Half-width of the random initial impedance around START, as a fraction of each range."""
@@ -645,7 +645,7 @@ class CohortRun:
         from app.session.simbody import BODY_FIELDS
 
         record = {k: p["patient"][k] for k in BODY_FIELDS}
-        opts = {**self.cfg.spec_options, "twin": {"evaluations": TWIN_EVALUATIONS}}
+        opts = {**self.cfg.spec_options, "twin": dict(TWIN)}
         return self._trial(p, "twin", "table2", initial, record=record, spec_options=opts)
 
     def _by_reach(self, trials: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:

@@ -255,13 +255,15 @@ class SessionManager(ApprovalControls):
         record = dict(self.store.get_patient(s.patient_id))
         bounds = self._bounds(s.plant) or DEFAULT_BOUNDS  # a device checks its own at start
         initial = s.initial() or START_PARAMS
-        budget = s.twin.evaluations
+        twin = s.twin
+        budget = twin.evaluations
 
         def run(progress: Any, should_stop: Any) -> TwinResult:
             return tune_twin(
                 record, initial, bounds, budget=budget, seed=s.seed,
                 safety_bound_deg=s.safety_bound_deg, target_curve=s.target_curve,
-                timing=s.timing, mode=s.mode, on_progress=progress, should_stop=should_stop,
+                timing=s.timing, mode=s.mode, ensemble=twin.ensemble, on_progress=progress,
+                should_stop=should_stop,
             )  # fmt: skip
 
         def progress(p: TwinProgress) -> None:

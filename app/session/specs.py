@@ -183,8 +183,15 @@ class TwinOptions(BaseModel):
         default=360,
         ge=13,
         le=3000,
-        description="twin walks (each 5 gait cycles) the CMA-ES search may use; 360 take "
-        "about 1-3 min of compute",
+        description="parameter sets the CMA-ES search may try; each is walked 5 gait "
+        "cycles by every twin of the ensemble",
+    )
+    ensemble: Integer = Field(
+        default=3,
+        ge=1,
+        le=5,
+        description="twins scored per set: the population-centre twin and ensemble - 1 "
+        "variants whose unrecorded fields are drawn from the population (app.session.twin)",
     )
 
 

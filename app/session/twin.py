@@ -123,22 +123,23 @@ class TwinResult:
 
 
 class _TwinEvaluator:
-    """Score of one parameter set on the twin (see the module docstring); keeps the errors
-    and largest absolute peak error (deg) of every set it walked."""
+    """Score of one parameter set on the twins (see the module docstring): the mean of the
+    members' scores. Keeps, per set walked, the first member's errors and the largest
+    absolute peak error (deg) over all members (None after any fall)."""
 
     def __init__(
-        self, twin: Any, bounds: ParamBounds, target_curve: str, timing: str, mode: str
+        self, twins: list[Any], bounds: ParamBounds, target_curve: str, timing: str, mode: str
     ) -> None:
         from app.session.observe import Targets
         from sim.plant import SimPlant
         from tuner.normative import load_curve
 
         self.lo, self.hi = (a.ravel() for a in bounds.arrays())
-        self.plant = SimPlant(twin, mode=mode, seed=TWIN_SEED)
+        self.plants = [SimPlant(t, mode=mode, seed=TWIN_SEED) for t in twins]
         self.targets = Targets.of(load_curve(target_curve))
         self.timing = timing
         self.n = 0
-        self.seen: dict[bytes, tuple[np.ndarray, np.ndarray] | None] = {}
+        self.seen: dict[bytes, tuple[tuple[np.ndarray, np.ndarray], float] | None] = {}
 
     def params_of(self, v: np.ndarray) -> np.ndarray:
         """Parameters (4, 3) in their units, rounded as a session stores them."""
@@ -148,27 +149,58 @@ class _TwinEvaluator:
     def v_of(self, params: np.ndarray) -> np.ndarray:
         return np.asarray((np.asarray(params).ravel() - self.lo) / (self.hi - self.lo))
 
-    def __call__(self, v: np.ndarray) -> float:
+    def _errors(self, plant: Any) -> tuple[np.ndarray, np.ndarray] | None:
         from app.session.observe import observe
         from plant.types import PlantFaultError
 
+        falls = plant.falls
+        try:
+            cs = plant.walk(1 + EVAL_CYCLES)[1:]
+        except PlantFaultError:  # fell
+            return None
+        obs = observe([c for c in cs if c.ok] or cs, self.targets, timing=self.timing)
+        if obs is None or plant.falls > falls:
+            return None
+        return np.asarray(obs.peak_error_deg), np.asarray(obs.time_error_frac)
+
+    def __call__(self, v: np.ndarray) -> float:
         self.n += 1
         p = self.params_of(v)
-        self.plant.apply(ImpedanceParams.from_array(p))
-        try:
-            cs = self.plant.walk(1 + EVAL_CYCLES)[1:]
-        except PlantFaultError:  # fell
-            self.seen[p.tobytes()] = None
-            return FALL_SCORE
-        obs = observe([c for c in cs if c.ok] or cs, self.targets, timing=self.timing)
-        if obs is None or self.plant.falls:
-            self.seen[p.tobytes()] = None
-            return FALL_SCORE
-        e = (np.asarray(obs.peak_error_deg), np.asarray(obs.time_error_frac))
-        self.seen[p.tobytes()] = e
-        pe = np.maximum(np.abs(e[0]) - MARGIN[0], 0.0) / TARGET_SET[0]
-        te = np.maximum(np.abs(e[1]) - MARGIN[1], 0.0) / TARGET_SET[1]
-        return float(np.sum(pe**2 + te**2))
+        scores, first, worst = [], None, 0.0
+        for plant in self.plants:
+            plant.apply(ImpedanceParams.from_array(p))
+            e = self._errors(plant)
+            if e is None:
+                self.seen[p.tobytes()] = None
+                return FALL_SCORE
+            first = e if first is None else first
+            worst = max(worst, float(np.max(np.abs(e[0]))))
+            pe = np.maximum(np.abs(e[0]) - MARGIN[0], 0.0) / TARGET_SET[0]
+            te = np.maximum(np.abs(e[1]) - MARGIN[1], 0.0) / TARGET_SET[1]
+            scores.append(float(np.sum(pe**2 + te**2)))
+        assert first is not None
+        self.seen[p.tobytes()] = (first, worst)
+        return float(np.mean(scores))
+
+
+def twin_members(patient: dict[str, Any], ensemble: int) -> list[Any]:
+    """The twin (population centre) and ensemble - 1 variants of it whose hidden fields are
+    drawn from the population (np.random.default_rng([TWIN_SEED, k])), the same for every
+    patient: a set good for all of them does not hang on the centre being right."""
+    from dataclasses import replace
+
+    from sim.patients import POPULATION
+
+    centre = twin_patient(patient)
+    out = [centre]
+    for k in range(1, ensemble):
+        rng = np.random.default_rng([TWIN_SEED, k])
+        hidden = {
+            f: round(float(rng.uniform(POPULATION[f].lo, POPULATION[f].hi)), 3)
+            for f in HIDDEN_FIELDS
+        }
+        out.append(replace(centre, name=f"twin_{k}", seed=TWIN_SEED + k, **hidden))
+    return out
 
 
 def tune_twin(
@@ -182,6 +214,7 @@ def tune_twin(
     target_curve: str = "adult_natural",
     timing: str = "stance_swing",
     mode: str = "level",
+    ensemble: int = 1,
     on_progress: Callable[[TwinProgress], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> TwinResult:
@@ -194,8 +227,9 @@ def tune_twin(
 
     if budget < POPSIZE + 1:
         raise ValueError(f"twin budget {budget}: use at least {POPSIZE + 1} evaluations")
-    twin = twin_patient(patient)
-    f = _TwinEvaluator(twin, bounds, target_curve, timing, mode)
+    twins = twin_members(patient, ensemble)
+    twin = twins[0]
+    f = _TwinEvaluator(twins, bounds, target_curve, timing, mode)
     v0 = np.clip(f.v_of(initial.to_array()), 0.0, 1.0)
     start = best = f(v0)
     best_v = v0
@@ -214,7 +248,8 @@ def tune_twin(
         if on_progress is not None:
             on_progress(TwinProgress(f.n, budget, best))
     p = f.params_of(best_v)
-    e = f.seen.get(p.tobytes())
+    seen = f.seen.get(p.tobytes())
+    e = None if seen is None else seen[0]
     errors = (
         None
         if e is None
@@ -224,7 +259,8 @@ def tune_twin(
         }
     )
     params = ImpedanceParams.from_array(p)
-    accepted, reason = _gate(params, bounds, e, safety_bound_deg, best < start)
+    worst = None if seen is None else seen[1]
+    accepted, reason = _gate(params, bounds, worst, safety_bound_deg, best < start)
     return TwinResult(
         params=params.to_mapping(),
         score=best,
@@ -241,17 +277,18 @@ def tune_twin(
 def _gate(
     params: ImpedanceParams,
     bounds: ParamBounds,
-    errors: tuple[np.ndarray, np.ndarray] | None,
+    worst_peak_deg: float | None,
     safety_bound_deg: float,
     improved: bool,
 ) -> tuple[bool, str]:
-    """(accepted, reason): the twin's set may start the session (module docstring)."""
+    """(accepted, reason): the twin's set may start the session (module docstring);
+    worst_peak_deg is the largest absolute peak error over the twins, None after a fall."""
     bad = bounds.violations(params)
     if bad:
         return False, "outside the plant's bounds: " + "; ".join(bad)
-    if errors is None:
-        return False, "the twin fell or gave no usable cycle with this set"
-    worst = float(np.max(np.abs(errors[0])))
+    if worst_peak_deg is None:
+        return False, "a twin fell or gave no usable cycle with this set"
+    worst = worst_peak_deg
     if worst > safety_bound_deg:
         return False, f"a peak error of {worst:.1f} deg on the twin exceeds the safety bound"
     if not improved:

@@ -1,0 +1,133 @@
+"""The virtual twin warm start (app.session.twin): a twin built from the record only, a
+bounded and deterministic search, its gate, and sessions that start from its set."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.bus import Bus
+from app.errors import ConflictError
+from app.session.manager import SessionManager
+from app.session.simbody import BODY_FIELDS
+from app.session.twin import HIDDEN_FIELDS, _gate, tune_twin, twin_patient
+from app.storage.store import Store
+from plant.types import ImpedanceParams
+from sim.params import DEFAULT_BOUNDS, START_PARAMS
+from sim.patients import POPULATION, PatientError, get_patient
+from tests.waiting import wait_for
+
+
+def _record(name: str) -> dict[str, object]:
+    p = asdict(get_patient(name))
+    return {k: p[k] for k in BODY_FIELDS}
+
+
+def test_the_twin_knows_the_record_and_nothing_hidden() -> None:
+    a, b = twin_patient(_record("gen3_0")), twin_patient(_record("gen3_2"))
+    real = get_patient("gen3_0")
+    for k in BODY_FIELDS:
+        assert getattr(a, k) == getattr(real, k)
+    for k in HIDDEN_FIELDS:  # the same for every person: the population centre
+        assert getattr(a, k) == getattr(b, k)
+        assert getattr(a, k) == pytest.approx((POPULATION[k].lo + POPULATION[k].hi) / 2, abs=1e-3)
+    assert any(getattr(a, k) != getattr(real, k) for k in HIDDEN_FIELDS)
+    empty = twin_patient({"body_mass_kg": None})
+    assert empty.side == "right" and empty.height_m == pytest.approx(1.725)
+
+
+def test_a_body_the_sim_cannot_walk_is_refused_by_name() -> None:
+    with pytest.raises(PatientError, match="body_mass_kg"):
+        twin_patient({"body_mass_kg": 140.0})
+
+
+def test_the_search_stays_in_bounds_improves_and_repeats_bit_for_bit() -> None:
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    far = ImpedanceParams.from_array(np.round(lo + 0.85 * (hi - lo), 4))
+    runs = [
+        tune_twin(_record("gen3_3"), far, DEFAULT_BOUNDS, budget=25, seed=4, safety_bound_deg=30.0)
+        for _ in range(2)
+    ]
+    a, b = runs
+    assert a.params == b.params and a.score == b.score
+    assert a.evaluations <= 25
+    assert a.score < a.start_score
+    assert not DEFAULT_BOUNDS.violations(ImpedanceParams.from_mapping(a.params))
+    with pytest.raises(ValueError, match="budget"):
+        tune_twin(_record("gen3_3"), far, DEFAULT_BOUNDS, budget=5, seed=4, safety_bound_deg=12)
+
+
+def test_the_gate_refuses_what_no_session_may_start_from() -> None:
+    ok = 0.0
+    lo, _ = DEFAULT_BOUNDS.arrays()
+    below = ImpedanceParams.from_array(lo - 0.5)
+    assert _gate(START_PARAMS, DEFAULT_BOUNDS, ok, 12.0, True) == (True, "")
+    refused = _gate(below, DEFAULT_BOUNDS, ok, 12.0, True)
+    assert not refused[0] and "outside the plant's bounds" in refused[1]
+    assert "fell" in _gate(START_PARAMS, DEFAULT_BOUNDS, None, 12.0, True)[1]
+    assert "safety bound" in _gate(START_PARAMS, DEFAULT_BOUNDS, 13.0, 12.0, True)[1]
+    assert "nothing better" in _gate(START_PARAMS, DEFAULT_BOUNDS, ok, 12.0, False)[1]
+
+
+@pytest.fixture
+def manager(tmp_path: Path) -> Iterator[SessionManager]:
+    store = Store(tmp_path / "twin.db")
+    m = SessionManager(store, Bus(history=5000))
+    yield m
+    m.shutdown()
+    store.close()
+
+
+def _session(
+    m: SessionManager, evaluations: int, initial: ImpedanceParams, approve: bool = False
+) -> str:
+    patient = m.store.create_patient({"name": "Twin Patient", **_record("gen3_3")})
+    s = m.create(
+        {
+            "patient_id": patient["id"],
+            "plant": {"kind": "sim", "preset": "gen3_3", "pace": None},
+            "initial_params": initial.to_mapping(),
+            "max_updates": 3,
+            "approve_mode": approve,
+            "seed": 2,
+            "twin": {"evaluations": evaluations},
+        },
+        "tester",
+    )
+    return str(s["id"])
+
+
+def test_a_session_starts_from_the_twin_set(manager: SessionManager) -> None:
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    far = ImpedanceParams.from_array(np.round(lo + 0.8 * (hi - lo), 4))
+    sid = _session(manager, 25, far, approve=True)
+    twin = manager.wait_twin(sid, 300)
+    assert twin is not None and twin["state"] == "done" and twin["accepted"], twin
+    assert twin["params"] != far.to_mapping()
+    ready = [e for e in manager.store.list_events(sid) if e["kind"] == "twin_ready"]
+    assert len(ready) == 1 and ready[0]["details"]["params"] == twin["params"]
+    assert manager.get(sid)["twin"] == twin
+    manager.start(sid, "tester")
+    # approve mode holds the first proposal: the knee still walks the set the session began on
+    view = wait_for(
+        lambda: (v := manager.get(sid))["proposal"] is not None and v, 300, what="a proposal"
+    )
+    assert view["knee_params"] == twin["params"]
+    manager.stop(sid, "tester")
+
+
+def test_start_waits_for_the_twin_and_shutdown_ends_its_search(
+    manager: SessionManager,
+) -> None:
+    sid = _session(manager, 3000, START_PARAMS)
+    with pytest.raises(ConflictError, match="still tuning") as e:
+        manager.start(sid, "tester")
+    assert e.value.field == "twin"
+    assert manager.store.get_session(sid)["state"] == "created"
+    manager.shutdown()  # asks the search to end with its best so far
+    twin = manager.twin_of(sid)
+    assert twin is not None and twin["state"] == "done" and twin["evaluations"] < 3000
