@@ -52,7 +52,7 @@ from plant.types import PHASES
 from tuner.pice import Transitions
 
 ARMS = ("random", "loo", "pooled", "twin")
-TWIN = {"evaluations": 360, "ensemble": 3}
+TWIN = {"evaluations": 360, "ensemble": 3, "pretrain": True}
 """The twin search of a `twin` trial (app.session.twin; the product defaults)."""
 FIG4B_SAMPLES = (15, 45, 75, 105, 135)
 RANDOM_START_FRACTION = 0.25

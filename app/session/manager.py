@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import builtins
 import logging
+import math
 import os
 import socket
 import threading
@@ -40,7 +41,7 @@ from app.session.specs import (
     parse_spec,
     redact_spec,
 )
-from app.session.twin import TwinJobs, TwinProgress, TwinResult, tune_twin
+from app.session.twin import TwinJobs, TwinProgress, TwinResult, pretrain_on_twins, tune_twin
 from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
@@ -51,9 +52,23 @@ from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantErr
 log = logging.getLogger(__name__)
 
 
+def _with_twin(
+    spec: SessionSpec, params: dict[str, Any], policy_id: str | None, policy: dict[str, Any]
+) -> SessionSpec:
+    """The spec starting from the twin's set and, for every phase the twin policy trained
+    that does not name a pre-trained policy of the clinician's, from that policy."""
+    phases: dict[str, Any] = {str(k): v for k, v in spec.phases.items()}
+    for p in policy if policy_id else ():
+        if spec.phase(p).initial_policy != "pretrained":
+            phases[p] = spec.phase(p).model_copy(
+                update={"initial_policy": "pretrained", "policy_id": policy_id}
+            )
+    return spec.model_copy(update={"initial_params": params, "phases": phases})
+
+
 def _progress_json(p: TwinProgress) -> dict[str, Any]:
-    best = None if p.best_score == float("inf") else round(p.best_score, 4)
-    return {"evaluations": p.evaluations, "budget": p.budget, "best_score": best}
+    best = round(p.best_score, 4) if math.isfinite(p.best_score) else None
+    return {"stage": p.stage, "evaluations": p.evaluations, "budget": p.budget, "best_score": best}
 
 
 def _owner_alive(row: dict[str, Any]) -> bool:
@@ -259,30 +274,49 @@ class SessionManager(ApprovalControls):
         budget = twin.evaluations
 
         def run(progress: Any, should_stop: Any) -> TwinResult:
-            return tune_twin(
+            res = tune_twin(
                 record, initial, bounds, budget=budget, seed=s.seed,
                 safety_bound_deg=s.safety_bound_deg, target_curve=s.target_curve,
                 timing=s.timing, mode=s.mode, ensemble=twin.ensemble, on_progress=progress,
                 should_stop=should_stop,
             )  # fmt: skip
+            if twin.pretrain and res.accepted and not should_stop():
+                res.policy, res.policy_refused = pretrain_on_twins(
+                    record, s, ImpedanceParams.from_mapping(res.params), bounds,
+                    ensemble=twin.ensemble, seed=s.seed, on_progress=progress,
+                    should_stop=should_stop,
+                )  # fmt: skip
+            return res
 
         def progress(p: TwinProgress) -> None:
             self.bus.publish(sid, {"type": "twin", "state": "tuning", **_progress_json(p)})
 
         def done(res: TwinResult | None, err: str) -> None:
             if res is None:
-                msg, details = f"virtual twin failed ({err}): the session keeps its start", {}
+                msg = f"virtual twin failed ({err}): the session keeps its start"
             elif res.accepted:
                 msg = (
-                    f"virtual twin tuned in {res.evaluations} walks: score "
+                    f"virtual twin tuned with {res.evaluations} sets tried: score "
                     f"{res.start_score:.2f} -> {res.score:.2f}; the session starts from it"
                 )
             else:
                 msg = f"virtual twin set not used ({res.reason}): the session keeps its start"
-            details = {"error": err} if res is None else res.to_json()
+            details: dict[str, Any] = {"error": err} if res is None else res.to_json()
+            spec_now, new = self._spec(sid), None
+            if res is not None and res.accepted:
+                if res.policy:
+                    from app.pretrain import store_policy
+
+                    meta = {"name": "virtual twin", "algorithm": "pice",
+                            "refused": res.policy_refused, "session_id": sid}  # fmt: skip
+                    details["policy_id"] = store_policy(self.store, res.policy, meta)
+                new = _with_twin(spec_now, res.params, details.get("policy_id"), res.policy)
+                details["entered_params"] = spec_now.initial_params
             ev = records.event(sid, 0, "twin_ready", msg, "system", None, details)
             with self.store.transaction() as db:
                 self.store.add_event(db, ev)
+                if new is not None:  # the session now starts (and resumes) from the twin's
+                    self.store.set_session(db, sid, spec_json=new.model_dump_json())
             records.publish_event(self.bus, ev)
             self.bus.publish(sid, {"type": "twin", "state": "done", **details})
 
@@ -309,9 +343,6 @@ class SessionManager(ApprovalControls):
 
     def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
         spec = self._spec(sid)
-        twin = self.twin_of(sid)
-        if twin is not None and twin.get("accepted"):  # passed the gate of app.session.twin
-            spec = spec.model_copy(update={"initial_params": twin["params"]})
         patient = self.store.get_patient(spec.patient_id)
         try:
             plant = self._factory(spec.plant, patient, spec.mode, spec.seed, sid)

@@ -193,6 +193,11 @@ class TwinOptions(BaseModel):
         description="twins scored per set: the population-centre twin and ensemble - 1 "
         "variants whose unrecorded fields are drawn from the population (app.session.twin)",
     )
+    pretrain: bool = Field(
+        default=True,
+        description="also run one session per twin and start the phases that do not name a "
+        "pre-trained policy from the offline PICE policy of those samples",
+    )
 
 
 def _params_schema(bounds: dict[str, dict[str, list[float]]] | None) -> JsonDict:

@@ -73,7 +73,8 @@ def twin_patient(patient: dict[str, Any]) -> Any:
     body.update({k: patient[k] for k in BODY_FIELDS if patient.get(k) is not None})
     if "side" not in body:
         body["side"] = "right"
-    return Patient(name="twin", seed=TWIN_SEED, **body, **{k: centre[k] for k in HIDDEN_FIELDS})
+    fields: dict[str, Any] = {**body, **{k: centre[k] for k in HIDDEN_FIELDS}}
+    return Patient(name="twin", seed=TWIN_SEED, **fields)
 
 
 @dataclass
@@ -84,6 +85,8 @@ class TwinProgress:
     evaluations: int
     budget: int
     best_score: float
+    stage: str = "search"
+    """search (the CMA-ES search), then pretrain (twin sessions for the policy)."""
 
 
 @dataclass
@@ -107,6 +110,10 @@ class TwinResult:
     accepted: bool
     reason: str = ""
     twin: dict[str, Any] = field(default_factory=dict)
+    policy: dict[str, Any] = field(default_factory=dict)
+    """Per phase the offline PICE policy trained on the twin sessions' samples
+    (app.pretrain.train_phases entries; empty without pre-training)."""
+    policy_refused: dict[str, str] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -119,6 +126,8 @@ class TwinResult:
             "accepted": self.accepted,
             "reason": self.reason,
             "twin": self.twin,
+            "policy_phases": sorted(self.policy),
+            "policy_refused": self.policy_refused,
         }
 
 
@@ -371,3 +380,100 @@ class TwinJobs:
             j.stop.set()
         for j in jobs:
             j.thread.join(timeout_s)
+
+
+PRETRAIN_UPDATES: Final[int] = 135
+"""Update limit of each twin session whose samples train the twin policy."""
+PRETRAIN_SPREAD: Final[float] = 0.25
+"""Half-width of the start sets of the twin sessions around the twin's set, as a fraction of
+each parameter's range (the random initial impedance of the cohort protocol)."""
+
+
+def pretrain_on_twins(
+    patient: dict[str, Any],
+    spec: Any,
+    start: ImpedanceParams,
+    bounds: ParamBounds,
+    *,
+    ensemble: int,
+    seed: int,
+    on_progress: Callable[[TwinProgress], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """Offline PICE policies from sessions on the twins: one session per twin (a random
+    initial policy, at most PRETRAIN_UPDATES updates, the spec's phase options, timing and
+    scaling) from a set drawn within PRETRAIN_SPREAD of `start` in a temporary store, then
+    app.pretrain.train_phases on every tuned phase's samples. Returns (phases, refused) as
+    train_phases does. Deterministic given the seed."""
+    import tempfile
+    from pathlib import Path
+
+    from app.bus import Bus
+    from app.pretrain import Selection, train_phases, transitions
+    from app.session.manager import SessionManager
+    from app.storage.store import Store
+    from sim.plant import SimPlant
+
+    twins = twin_members(patient, ensemble)
+    lo, hi = bounds.arrays()
+    rng = np.random.default_rng([seed, TWIN_SEED, 3])
+    walking: dict[str, Any] = {}
+
+    def factory(plant: Any, record: Any, mode: str, seed_: int, sid: str) -> Any:
+        return SimPlant(walking["twin"], mode=mode, seed=seed_)
+
+    phases_opts = {
+        p: {**spec.phase(p).model_dump(), "initial_policy": "random", "policy_id": None}
+        for p in spec.tuned_phases()
+    }
+    with tempfile.TemporaryDirectory(prefix="kneetune-twin-") as d:
+        store = Store(Path(d) / "twin.db")
+        m = SessionManager(store, Bus(history=10), plant_factory=factory,
+                           plant_bounds=lambda _plant: bounds)  # fmt: skip
+        try:
+            pid = store.create_patient({"name": "virtual twin"})["id"]
+            sids = []
+            for k, t in enumerate(twins):
+                if should_stop is not None and should_stop():
+                    break
+                walking["twin"] = t
+                u = rng.uniform(-1.0, 1.0, lo.shape) * PRETRAIN_SPREAD * (hi - lo)
+                init = np.asarray(np.round(np.clip(start.to_array() + u, lo, hi), 4), np.float64)
+                s = m.create(
+                    {
+                        "patient_id": pid,
+                        "plant": {"kind": "sim", "preset": "default", "pace": None,
+                                  "use_patient_body": False},
+                        "mode": spec.mode, "target_curve": spec.target_curve,
+                        "initial_params": ImpedanceParams.from_array(init).to_mapping(),
+                        "phases": phases_opts,
+                        "max_updates": PRETRAIN_UPDATES, "seed": seed + k,
+                        "cycles_per_update": spec.cycles_per_update,
+                        "action_scaling": spec.action_scaling,
+                        "duration_scale_frac": spec.duration_scale_frac, "timing": spec.timing,
+                        "safety_bound_deg": spec.safety_bound_deg,
+                    },
+                    "twin",
+                )  # fmt: skip
+                m.start(s["id"], "twin")
+                m.wait(s["id"])
+                sids.append(s["id"])
+                if on_progress is not None:
+                    on_progress(TwinProgress(k + 1, len(twins), float("nan"), "pretrain"))
+            out: dict[str, Any] = {}
+            refused: dict[str, str] = {}
+            for p in spec.tuned_phases():
+                opt = spec.phase(p)
+                sel = Selection(session_ids=sids, mode=spec.mode, phases=[p],
+                                features=opt.features, name="virtual twin")  # fmt: skip
+                data = transitions(store, sel, p)
+                if data is None:
+                    refused[p] = "too few samples on the twins"
+                    continue
+                ph, rf = train_phases({p: data}, opt.features, opt.algorithm)
+                out.update(ph)
+                refused.update(rf)
+            return out, refused
+        finally:
+            m.shutdown()
+            store.close()

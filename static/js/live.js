@@ -126,6 +126,22 @@ export async function liveView(root, sid) {
   const eventList = h("ol", { class: "log", id: "event-log" });
   const auditList = h("ol", { class: "log", id: "audit-log", hidden: true });
   const cycleInfo = h("span", { class: "muted small", id: "cycle-info" }, "waiting for the first gait cycle");
+  // the virtual twin warm start: its search progress, then its result (docs/app.md)
+  const twinInfo = h("div", { class: "muted small", id: "twin-info", hidden: !session.twin });
+  function showTwin(t) {
+    if (!t) return;
+    twinInfo.hidden = false;
+    if (t.state === "tuning") {
+      twinInfo.textContent = `Virtual twin tuning: ${t.evaluations} of ${t.budget} sets tried` +
+        (t.best_score == null ? "" : `, best score ${fmt(t.best_score, 3)} (0 = all phases well inside the target)`) +
+        ". Start is possible once it is done.";
+    } else if (t.state === "done") {
+      twinInfo.textContent = t.accepted
+        ? `Virtual twin done: score ${fmt(t.start_score, 2)} → ${fmt(t.score, 2)} in ${t.evaluations} sets; the session starts from its parameters.`
+        : `Virtual twin done, its parameters not used: ${t.reason || t.error || "no result"}; the session starts from its initial parameters.`;
+    } else twinInfo.textContent = "Virtual twin search was interrupted: press Start to tune it again.";
+  }
+  showTwin(session.twin);
   // an override while a proposal waits replaces it at once (the engine drops the proposal)
   const editor = overrideEditor(sid, catalog, session.knee_params || spec.initial_params, {
     onApplied: () => { proposedBox.hidden = true; } });
@@ -183,7 +199,7 @@ export async function liveView(root, sid) {
         h("label", { class: "check", title: "each proposed change waits for your approval" }, approveToggle, "Approve mode"),
         h("span", { class: "exports" }, ...reportLinks, h("span", { class: "muted small" }, "Export:"), ...exportLinks)),
       safety.el),
-    safety.banners, safety.releaseBox,
+    safety.banners, safety.releaseBox, twinInfo,
     proposedBox,
     h("div", { class: "live-grid" },
       h("div", { class: "card area-knee" }, h("div", { class: "card-head" }, h("h2", {}, "Knee profile"), cycleInfo), kneeEl),
@@ -292,6 +308,7 @@ export async function liveView(root, sid) {
       else if (msg.type === "event") onEvent(msg);
       else if (msg.type === "approval") onApproval(msg);
       else if (msg.type === "note") notes.refresh();
+      else if (msg.type === "twin") showTwin(msg);
     };
     ws.onclose = (ev) => {
       if (!closed && ev.code === 4401) window.dispatchEvent(new CustomEvent("kneetune:unauthenticated"));

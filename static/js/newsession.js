@@ -64,6 +64,8 @@ export function newSessionForm(patient, catalog, onCreate) {
     value: catalog.max_updates_default });
   const seed = h("input", { name: "seed", type: "number", min: 0, value: 0 });
   const approve = h("input", { name: "approve_mode", type: "checkbox" });
+  // virtual twin warm start (docs/app.md): tune a sim twin of the patient record first
+  const twin = h("input", { name: "twin", type: "checkbox" });
 
   // Initial parameters with their bounds.
   const inputs = {};
@@ -164,7 +166,8 @@ export function newSessionForm(patient, catalog, onCreate) {
       }
       const spec = { patient_id: patient.id, plant, mode: mode.value, target_curve: curve.value,
         initial_params: initial, phases, max_updates: maxU.value,
-        approve_mode: approve.checked, seed: seedV.value };
+        approve_mode: approve.checked, seed: seedV.value,
+        twin: twin.checked ? {} : null };
       await onCreate(spec);
     } catch (e) {
       err.textContent = describe(e); err.hidden = false; toast(describe(e));
@@ -173,7 +176,9 @@ export function newSessionForm(patient, catalog, onCreate) {
   h("h2", {}, "New tuning session"), fromBox,
   h("div", { class: "fields" }, h("label", {}, "Plant", plantKind), h("label", {}, "Mode", mode, modeHint),
     h("label", {}, "Target curve", curve), h("label", {}, "Max updates", maxUpdates),
-    h("label", {}, "Seed", seed), h("label", { class: "check" }, approve, "Approve mode (each change waits for you)")),
+    h("label", {}, "Seed", seed), h("label", { class: "check" }, approve, "Approve mode (each change waits for you)"),
+    h("label", { class: "check", title: "before the patient walks, tune a simulated twin built from the patient's mass, height, side and cadence, and start from its parameters (a few minutes)" },
+      twin, "Start from a virtual twin")),
   simFields, devFields,
   h("h3", {}, "Initial parameters ", h("span", { class: "muted small" }, "(allowed range below each)")),
   h("div", { class: "scroll-x" }, paramTable),

@@ -83,7 +83,11 @@ def manager(tmp_path: Path) -> Iterator[SessionManager]:
 
 
 def _session(
-    m: SessionManager, evaluations: int, initial: ImpedanceParams, approve: bool = False
+    m: SessionManager,
+    evaluations: int,
+    initial: ImpedanceParams,
+    approve: bool = False,
+    pretrain: bool = False,
 ) -> str:
     patient = m.store.create_patient({"name": "Twin Patient", **_record("gen3_3")})
     s = m.create(
@@ -94,7 +98,7 @@ def _session(
             "max_updates": 3,
             "approve_mode": approve,
             "seed": 2,
-            "twin": {"evaluations": evaluations},
+            "twin": {"evaluations": evaluations, "ensemble": 1, "pretrain": pretrain},
         },
         "tester",
     )
@@ -131,3 +135,33 @@ def test_start_waits_for_the_twin_and_shutdown_ends_its_search(
     manager.shutdown()  # asks the search to end with its best so far
     twin = manager.twin_of(sid)
     assert twin is not None and twin["state"] == "done" and twin["evaluations"] < 3000
+
+
+def test_the_twin_policy_starts_the_phases_that_name_none(manager: SessionManager) -> None:
+    lo, hi = DEFAULT_BOUNDS.arrays()
+    far = ImpedanceParams.from_array(np.round(lo + 0.7 * (hi - lo), 4))
+    sid = _session(manager, 13, far, approve=True, pretrain=True)
+    twin = manager.wait_twin(sid, 600)
+    assert twin is not None and twin["state"] == "done" and twin["accepted"], twin
+    trained = twin["policy_phases"]
+    assert trained and set(trained) | set(twin["policy_refused"]) == {"STF", "STE", "SWF", "SWE"}
+    policy = manager.store.get_policy(twin["policy_id"])["data"]
+    assert sorted(policy["phases"]) == trained and policy["name"] == "virtual twin"
+    spec = manager.store.get_session(sid)["spec"]
+    assert spec["initial_params"] == twin["params"]
+    assert ready_entered(manager, sid) == far.to_mapping()
+    for p in ("STF", "STE", "SWF", "SWE"):
+        opt = spec["phases"][p]
+        if p in trained:
+            assert (opt["initial_policy"], opt["policy_id"]) == ("pretrained", twin["policy_id"])
+        else:
+            assert opt["initial_policy"] == "zero"
+    manager.start(sid, "tester")  # the learners load the twin policy (or refuse to start)
+    wait_for(lambda: manager.get(sid)["proposal"] is not None, 300, what="a proposal")
+    manager.stop(sid, "tester")
+
+
+def ready_entered(m: SessionManager, sid: str) -> object:
+    """The initial parameters the clinician entered, kept with the twin result."""
+    ev = [e for e in m.store.list_events(sid) if e["kind"] == "twin_ready"]
+    return ev[-1]["details"]["entered_params"]
