@@ -10,8 +10,12 @@ Protocols (Li et al. 2022; docs/tuning.md):
   when an 8-cycle level walk has no fall, at most one flagged cycle and every peak error
   within 10 deg) and runs every arm from it with the same session seed:
   ``random`` (random initial policy), ``loo`` (policy pre-trained offline on the random-arm
-  samples of every *other* patient: a patient's own data never trains their own test) and
-  ``pooled`` (pre-trained on all patients, own data included: the optimistic baseline).
+  samples of every *other* patient: a patient's own data never trains their own test),
+  ``pooled`` (pre-trained on all patients, own data included: the optimistic baseline) and
+  ``twin`` (the session option "start from a virtual twin", app.session.twin: the patient
+  record holds only mass, height, side and cadence, so the twin never sees the hidden
+  fields; it starts from the block's initial impedance and random initial policies, which
+  the twin's set and policy then replace).
 - **Fig. 4b** (--fig4b P): offline-only policies (no online update ever) trained on 15, 45,
   75, 105 or 135 samples drawn from the other patients' data, deployed on the first P
   patients; reported: phases that reached success, and session success.

@@ -6,11 +6,14 @@ BODY_FIELDS). Everything the record cannot say (posture and hip strategy, socket
 foot stiffness, intact knee and ankle, prosthesis mass, stride variability) takes the centre
 of the documented population's range (sim.patients.POPULATION), since the twin knows nothing
 better about this person; a record field left empty takes the population centre as well.
+An ensemble adds variants of the twin whose unrecorded fields are drawn from the population
+(twin_members); a set's score is then the mean over the twins, so that it does not hang on
+the centre being right.
 
 tune_twin searches the 12 impedance parameters on the twin with CMA-ES (the `cma` package):
 the parameters as fractions [0, 1] of the plant's bounds (so no candidate leaves the bounds),
-each evaluation applies a set and walks 1 + EVAL_CYCLES cycles on one continuous twin plant,
-the first discarded, and scores the session's own observation of those cycles (the session's
+each evaluation applies a set and walks 1 + EVAL_CYCLES cycles on one continuous plant per
+twin, the first discarded, and scores the session's own observation of those cycles (the session's
 target curve and timing normalisation, app.session.observe): the summed squared excess of
 every phase's peak and timing errors over a margin inside the target set (MARGIN: 1.0 deg,
 2 % of the cycle, against the target set's 1.5 deg and 3 %), in target-set units, so the
@@ -22,7 +25,9 @@ score 0 or after the evaluation budget. Deterministic given the seed.
 The result goes through the same gate as any initial impedance before a session may use it
 (TwinResult.accepted): inside the plant's bounds, walked by the twin without a fall and with
 every phase's peak within the session's safety bound; otherwise the session keeps its own
-initial impedance and says why.
+initial impedance and says why. pretrain_on_twins then runs one session per twin from sets
+around the twin's and trains offline PICE policies on their samples (docs/app.md, "Virtual
+twin warm start"); SessionManager writes both into the session's stored spec.
 """
 
 from __future__ import annotations

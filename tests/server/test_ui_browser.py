@@ -234,3 +234,25 @@ def test_3d_view_hides_the_viser_developer_panels(tmp_path: Path, browser: Any) 
         page.click("dialog#ask button:has-text('Stop for good')")
         expect(page.locator("#state")).to_have_text("stopped", timeout=30_000)
     app.state.ctx.store.close()
+
+
+def test_the_virtual_twin_is_offered_and_its_result_shown(server: Any, browser: Any) -> None:
+    """The form offers the twin start; the live view shows the twin's result once its
+    background search ended, and the session starts from the twin's set."""
+    from playwright.sync_api import expect
+
+    base, _ = server
+    page = login_page(browser(), base)
+    pid = new_patient(page, base, "Tom Twin", body_mass_kg=82.0, height_m=1.80, side="right",
+                      cadence_steps_per_min=104)  # fmt: skip
+    twin = {"evaluations": 13, "ensemble": 1, "pretrain": False}
+    sid = new_session(page, base, pid, max_updates=3, approve_mode=True, twin=twin)
+    page.goto(f"{base}/#/sessions/{sid}")
+    expect(page.locator("#twin-info")).to_be_visible()
+    expect(page.locator("#twin-info")).to_contain_text("Virtual twin done", timeout=120_000)
+    s = wait_api(page, f"{base}/api/sessions/{sid}", lambda s: s["twin"]["state"] == "done")
+    assert s["twin"]["accepted"], s["twin"]
+    assert s["spec"]["initial_params"] == s["twin"]["params"]
+    expect(page.locator("#event-log")).to_contain_text("virtual twin")
+    page.goto(f"{base}/#/patients/{pid}")  # the new-session form offers it
+    expect(page.locator("label:has(input[name=twin])")).to_contain_text("virtual twin")

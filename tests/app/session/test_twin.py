@@ -165,3 +165,16 @@ def ready_entered(m: SessionManager, sid: str) -> object:
     """The initial parameters the clinician entered, kept with the twin result."""
     ev = [e for e in m.store.list_events(sid) if e["kind"] == "twin_ready"]
     return ev[-1]["details"]["entered_params"]
+
+
+def test_the_cohort_twin_arm_gives_the_twin_only_the_record() -> None:
+    from app.cohort import ARMS, CohortConfig, CohortRun
+
+    assert "twin" in ARMS
+    run = CohortRun(CohortConfig(patients=2, seed=3, arms=("random", "twin"), progress=False))
+    real = asdict(get_patient("gen3_4"))
+    task = run._twin_trial({"name": "gen3_4", "index": 4, "patient": real}, {"x": 1})
+    assert task["record"] == {k: real[k] for k in BODY_FIELDS}
+    assert not set(task["record"]) & set(HIDDEN_FIELDS)
+    assert task["spec_options"]["twin"]["evaluations"] >= 13
+    assert (task["arm"], task["initial"], task.get("policy")) == ("twin", {"x": 1}, None)
