@@ -23,9 +23,10 @@ session's initial impedance (sigma SIGMA0 of each range, population POPSIZE) and
 score 0 or after the evaluation budget. Deterministic given the seed.
 
 The result goes through the same gate as any initial impedance before a session may use it
-(TwinResult.accepted): inside the plant's bounds, walked by the twin without a fall and with
-every phase's peak within the session's safety bound; otherwise the session keeps its own
-initial impedance and says why. pretrain_on_twins then runs one session per twin from sets
+(TwinResult.accepted): inside the plant's bounds, walked by every twin without a fall and
+with every phase's peak within the session's safety bound, and better than the start (or
+the start already at score 0); otherwise the session keeps its own initial impedance and
+says why. pretrain_on_twins then runs PRETRAIN_SESSIONS_PER_TWIN sessions per twin from sets
 around the twin's and trains offline PICE policies on their samples (docs/app.md, "Virtual
 twin warm start"); SessionManager writes both into the session's stored spec.
 """
@@ -274,7 +275,8 @@ def tune_twin(
     )
     params = ImpedanceParams.from_array(p)
     worst = None if seen is None else seen[1]
-    accepted, reason = _gate(params, bounds, worst, safety_bound_deg, best < start)
+    # a start already inside the margin on every twin is as good as the search gets
+    accepted, reason = _gate(params, bounds, worst, safety_bound_deg, best < start or best <= 0)
     return TwinResult(
         params=params.to_mapping(),
         score=best,
@@ -389,6 +391,8 @@ class TwinJobs:
 
 PRETRAIN_UPDATES: Final[int] = 135
 """Update limit of each twin session whose samples train the twin policy."""
+PRETRAIN_SESSIONS_PER_TWIN: Final[int] = 2
+"""Twin sessions per twin of the ensemble (each from its own start set)."""
 PRETRAIN_SPREAD: Final[float] = 0.25
 """Half-width of the start sets of the twin sessions around the twin's set, as a fraction of
 each parameter's range (the random initial impedance of the cohort protocol)."""
@@ -405,7 +409,8 @@ def pretrain_on_twins(
     on_progress: Callable[[TwinProgress], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> tuple[dict[str, Any], dict[str, str]]:
-    """Offline PICE policies from sessions on the twins: one session per twin (a random
+    """Offline PICE policies from sessions on the twins: PRETRAIN_SESSIONS_PER_TWIN
+    sessions per twin (a random
     initial policy, at most PRETRAIN_UPDATES updates, the spec's phase options, timing and
     scaling) from a set drawn within PRETRAIN_SPREAD of `start` in a temporary store, then
     app.pretrain.train_phases on every tuned phase's samples. Returns (phases, refused) as
@@ -438,7 +443,8 @@ def pretrain_on_twins(
         try:
             pid = store.create_patient({"name": "virtual twin"})["id"]
             sids = []
-            for k, t in enumerate(twins):
+            runs = [t for t in twins for _ in range(PRETRAIN_SESSIONS_PER_TWIN)]
+            for k, t in enumerate(runs):
                 if should_stop is not None and should_stop():
                     break
                 walking["twin"] = t
@@ -464,7 +470,7 @@ def pretrain_on_twins(
                 m.wait(s["id"])
                 sids.append(s["id"])
                 if on_progress is not None:
-                    on_progress(TwinProgress(k + 1, len(twins), float("nan"), "pretrain"))
+                    on_progress(TwinProgress(k + 1, len(runs), float("nan"), "pretrain"))
             out: dict[str, Any] = {}
             refused: dict[str, str] = {}
             for p in spec.tuned_phases():
