@@ -283,8 +283,8 @@ class SessionManager(ApprovalControls):
             if twin.pretrain and res.accepted and not should_stop():
                 res.policy, res.policy_refused = pretrain_on_twins(
                     record, s, ImpedanceParams.from_mapping(res.params), bounds,
-                    ensemble=twin.ensemble, seed=s.seed, on_progress=progress,
-                    should_stop=should_stop,
+                    ensemble=twin.ensemble, seed=s.seed, manager_cls=SessionManager,
+                    on_progress=progress, should_stop=should_stop,
                 )  # fmt: skip
             return res
 

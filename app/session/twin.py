@@ -406,6 +406,7 @@ def pretrain_on_twins(
     *,
     ensemble: int,
     seed: int,
+    manager_cls: Callable[..., Any],
     on_progress: Callable[[TwinProgress], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> tuple[dict[str, Any], dict[str, str]]:
@@ -414,13 +415,13 @@ def pretrain_on_twins(
     initial policy, at most PRETRAIN_UPDATES updates, the spec's phase options, timing and
     scaling) from a set drawn within PRETRAIN_SPREAD of `start` in a temporary store, then
     app.pretrain.train_phases on every tuned phase's samples. Returns (phases, refused) as
-    train_phases does. Deterministic given the seed."""
+    train_phases does. manager_cls is app.session.manager.SessionManager (passed in: the
+    manager imports this module). Deterministic given the seed."""
     import tempfile
     from pathlib import Path
 
     from app.bus import Bus
     from app.pretrain import Selection, train_phases, transitions
-    from app.session.manager import SessionManager
     from app.storage.store import Store
     from sim.plant import SimPlant
 
@@ -438,8 +439,8 @@ def pretrain_on_twins(
     }
     with tempfile.TemporaryDirectory(prefix="kneetune-twin-") as d:
         store = Store(Path(d) / "twin.db")
-        m = SessionManager(store, Bus(history=10), plant_factory=factory,
-                           plant_bounds=lambda _plant: bounds)  # fmt: skip
+        m = manager_cls(store, Bus(history=10), plant_factory=factory,
+                        plant_bounds=lambda _plant: bounds)  # fmt: skip
         try:
             pid = store.create_patient({"name": "virtual twin"})["id"]
             sids = []
