@@ -91,6 +91,24 @@ def _plant_text(plant: dict[str, Any]) -> str:
     return "simulated walker: " + describe_walker(SimPlantSpec.model_validate(plant))
 
 
+def _start_text(events: list[Any]) -> str | None:
+    """How the session's start was chosen when a virtual twin chose it (app.session.twin),
+    from its twin_ready event; None for a session without twin."""
+    ready = [e for e in events if e["kind"] == "twin_ready"]
+    if not ready:
+        return None
+    d = ready[-1]["details"] or {}
+    if not d.get("accepted"):
+        why = d.get("reason") or d.get("error") or "no result"
+        return f"virtual twin not used ({why}): the entered initial parameters"
+    pol = ", ".join(d.get("policy_phases") or []) or "none"
+    return (
+        f"virtual twin of the patient record: {d.get('evaluations')} parameter sets tried, "
+        f"score {d.get('start_score')} -> {d.get('score')} (0 = in target with margin); "
+        f"its set is the initial one; pre-trained on the twin: {pol}"
+    )
+
+
 def gather(store: Store, sid: str) -> dict[str, Any]:
     """The report's content (see the module docstring)."""
     s = store.get_session(sid)
@@ -167,6 +185,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "patient": patient,
         "session": s,
         "plant_text": _plant_text(spec.get("plant") or {}),
+        "start_text": _start_text(events),
         "mode": spec.get("mode", s["mode"]),
         "started_by": started_by,
         "duration_s": duration_s,

@@ -63,6 +63,7 @@ def identity_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         ("Date", when(s.get("started_at") or s["created_at"])),
         ("Duration", duration(r["duration_s"])),
         ("Plant", r["plant_text"]),
+        *([("Start", r["start_text"])] if r.get("start_text") else []),
         ("Mode", str(r["mode"]).replace("_", " ")),
         ("Run by", f"{r['started_by']} (created by {s['created_by']})"),
         (

@@ -159,6 +159,12 @@ def test_the_twin_policy_starts_the_phases_that_name_none(manager: SessionManage
     manager.start(sid, "tester")  # the learners load the twin policy (or refuse to start)
     wait_for(lambda: manager.get(sid)["proposal"] is not None, 300, what="a proposal")
     manager.stop(sid, "tester")
+    from app.report.data import gather
+    from app.report.fmt import identity_rows
+
+    rows = dict(identity_rows(gather(manager.store, sid)))
+    assert rows["Start"].startswith("virtual twin of the patient record: 13 parameter sets")
+    assert ", ".join(trained) in rows["Start"]
 
 
 def ready_entered(m: SessionManager, sid: str) -> object:
