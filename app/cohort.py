@@ -649,7 +649,8 @@ class CohortRun:
         from app.session.simbody import BODY_FIELDS
 
         record = {k: p["patient"][k] for k in BODY_FIELDS}
-        opts = {**self.cfg.spec_options, "twin": dict(TWIN)}
+        given = self.cfg.spec_options.get("twin") or {}  # --spec twin={...} overrides TWIN
+        opts = {**self.cfg.spec_options, "twin": {**TWIN, **given}}
         return self._trial(p, "twin", "table2", initial, record=record, spec_options=opts)
 
     def _by_reach(self, trials: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:

@@ -184,3 +184,6 @@ def test_the_cohort_twin_arm_gives_the_twin_only_the_record() -> None:
     assert not set(task["record"]) & set(HIDDEN_FIELDS)
     assert task["spec_options"]["twin"]["evaluations"] >= 13
     assert (task["arm"], task["initial"], task.get("policy")) == ("twin", {"x": 1}, None)
+    cfg = CohortConfig(patients=2, arms=("random", "twin"), spec_options={"twin": {"ensemble": 1}})
+    ablated = CohortRun(cfg)._twin_trial({"name": "gen3_4", "index": 4, "patient": real}, {})
+    assert ablated["spec_options"]["twin"] == {**task["spec_options"]["twin"], "ensemble": 1}
