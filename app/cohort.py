@@ -571,7 +571,8 @@ class CohortRun:
             "initial": initial,
             "max_updates": c.max_updates,
             "features": c.features,
-            **({"spec_options": c.spec_options} if c.spec_options else {}),
+            # twin={...} is the twin arm's (_twin_trial), never the other arms' option
+            **({"spec_options": opts} if (opts := _without_twin(c.spec_options)) else {}),
             **kw,
         }
 
@@ -687,6 +688,10 @@ class CohortRun:
             for mode in ("ramp_up", "ramp_down")
         ]
         return self._run(tasks, "fig8 ramps")
+
+
+def _without_twin(options: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in options.items() if k != "twin"}
 
 
 def _transitions(samples: dict[str, list[Any]]) -> dict[str, Transitions]:

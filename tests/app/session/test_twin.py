@@ -187,3 +187,5 @@ def test_the_cohort_twin_arm_gives_the_twin_only_the_record() -> None:
     cfg = CohortConfig(patients=2, arms=("random", "twin"), spec_options={"twin": {"ensemble": 1}})
     ablated = CohortRun(cfg)._twin_trial({"name": "gen3_4", "index": 4, "patient": real}, {})
     assert ablated["spec_options"]["twin"] == {**task["spec_options"]["twin"], "ensemble": 1}
+    other = CohortRun(cfg)._trial({"name": "gen3_4", "index": 4}, "random", "table2", {})
+    assert "spec_options" not in other  # the other arms never start from a twin
