@@ -61,6 +61,7 @@ class EventKind(StrEnum):
     RESUMED_AFTER_CRASH = "resumed_after_crash"
     OUT_OF_REACH = "out_of_reach"  # a target feature the session's evidence says cannot be met
     TARGET_CHANGED = "target_changed"  # a new revision of the session's target took effect
+    TWIN_READY = "twin_ready"  # the virtual twin search ended (app.session.twin)
 
 
 def session_state(value: str) -> SessionState:

@@ -178,6 +178,33 @@ class PhaseOptions(BaseModel):
         return v
 
 
+class TwinOptions(BaseModel):
+    """Start from a virtual twin (app.session.twin): before the session starts, a sim copy of
+    the patient built from the record's mass, height, side and cadence is tuned in the
+    background, and the session starts from its best set when that passes the safety gate."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    evaluations: Integer = Field(
+        default=360,
+        ge=13,
+        le=3000,
+        description="parameter sets the CMA-ES search may try; each is walked 5 gait "
+        "cycles by every twin of the ensemble",
+    )
+    ensemble: Integer = Field(
+        default=3,
+        ge=1,
+        le=5,
+        description="twins scored per set: the population-centre twin and ensemble - 1 "
+        "variants whose unrecorded fields are drawn from the population (app.session.twin)",
+    )
+    pretrain: bool = Field(
+        default=True,
+        description="also run one session per twin and start the phases that do not name a "
+        "pre-trained policy from the offline PICE policy of those samples",
+    )
+
+
 def _params_schema(bounds: dict[str, dict[str, list[float]]] | None) -> JsonDict:
     """JSON schema of 12 impedance parameters (all phases, all three values), inside bounds
     ({phase: {name: [lo, hi]}}) when given."""
@@ -249,6 +276,12 @@ class SessionSpec(BaseModel):
         description="every n-th update the session's own linear model of all phases' errors "
         "over the 12 parameters proposes the whole set (a trust-region step, "
         "tuner.session_model) in place of the phase policies; 0: never (docs/tuning.md).",
+    )
+    twin: TwinOptions | None = Field(
+        default=None,
+        description="start from a virtual twin: tune a sim twin of the patient record first "
+        "and start from its set (docs/app.md, 'Virtual twin warm start'); null: the "
+        "initial_params as given.",
     )
     timing: Literal["stance_swing", "cycle"] = Field(
         default="stance_swing",
