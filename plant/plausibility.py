@@ -8,8 +8,12 @@ docs/device-protocol.md section 6.1, so that a device maker can meet them:
 1. structure: every array 1-D with the same length, at least MIN_SAMPLES samples, at most
    MAX_SAMPLES; phase labels integers 0..3;
 2. time: t_s finite and strictly increasing, sample interval within [0.5, 2] x
-   1/sample_rate_hz, and not before the end of the previous plausible cycle (no out-of-order
-   cycles);
+   1/sample_rate_hz, not before the end of the previous plausible cycle (no out-of-order
+   cycles), and not later after it than the plant's clock can have advanced: PACE_MARGIN x
+   its pace (plant s per host s, at least 1, measured over plausible cycles only) x the host
+   time since that cycle arrived, plus CLOCK_SLACK_S. A clock jump forward is that cycle's
+   fault alone: the next cycles are judged against the last plausible one, never the jumped
+   one;
 3. duration: duration_s finite and consistent with the samples (|n - duration_s x rate| <=
    max(3, 5 % of n)); within [DURATION_MIN_FRACTION, DURATION_MAX_FRACTION] x the patient's
    stride period when it is known, else within [MIN_DURATION_S, MAX_DURATION_S];
@@ -47,6 +51,10 @@ KNEE_VELOCITY_RANGE_DEG_S: Final[tuple[float, float]] = (-2000.0, 2000.0)
 """Physical range of the knee angular velocity (deg/s)."""
 LOAD_RANGE_N: Final[tuple[float, float]] = (-1000.0, 10000.0)
 """Physical range of the axial load under the prosthetic foot (N)."""
+CLOCK_SLACK_S: Final[float] = 5.0
+"""How much more (s) the plant's clock may advance between two cycles than its pace allows."""
+PACE_MARGIN: Final[float] = 2.0
+"""Factor on the plant's measured pace in the forward-jump rule."""
 IMPLAUSIBLE_IN_A_ROW: Final[int] = 3
 """Implausible cycles in a row after which the session engine pauses the session."""
 
@@ -54,11 +62,16 @@ IMPLAUSIBLE_IN_A_ROW: Final[int] = 3
 @dataclass(frozen=True, slots=True)
 class GateContext:
     """What the gate knows besides the cycle: the stride period (s) of the patient (None when
-    unknown), the plant's sample rate (Hz) and the end time (s) of the previous cycle."""
+    unknown), the plant's sample rate (Hz), the end time (s, plant clock) of the previous
+    plausible cycle, the host time (s) elapsed since that cycle arrived and the plant's pace
+    (plant s per host s; a sim may walk faster than real time). Either None: unknown, the
+    forward-jump rule is skipped."""
 
     period_s: float | None = None
     sample_rate_hz: float = SAMPLE_RATE_HZ
     prev_end_s: float | None = None
+    elapsed_s: float | None = None
+    pace: float | None = None
 
 
 def _array(x: Any) -> np.ndarray | None:
@@ -74,6 +87,26 @@ def _range(name: str, a: np.ndarray, lo: float, hi: float, unit: str) -> list[st
         return [f"{name} holds NaN or inf"]
     if a.size and (a.min() < lo or a.max() > hi):
         return [f"{name} {a.min():.4g}..{a.max():.4g} {unit} outside [{lo:g}, {hi:g}] {unit}"]
+    return []
+
+
+def _gap(t0_s: float, ctx: GateContext) -> list[str]:
+    """Rule 2's link to the previous plausible cycle: after its end, and not further after it
+    than the plant's clock can have advanced since (its pace x the host time elapsed)."""
+    prev = ctx.prev_end_s
+    if prev is None or not np.isfinite(prev):
+        return []
+    if t0_s <= prev:
+        return [f"starts at {t0_s:.4g} s, before the previous cycle ended"]
+    elapsed, pace = ctx.elapsed_s, ctx.pace
+    if elapsed is None or pace is None or not (np.isfinite(elapsed) and np.isfinite(pace)):
+        return []
+    allowed = PACE_MARGIN * max(pace, 1.0) * max(elapsed, 0.0) + CLOCK_SLACK_S
+    if t0_s - prev > allowed:
+        return [
+            f"starts {t0_s - prev:.4g} s after the previous cycle ended, more than the "
+            f"{allowed:.3g} s its clock can have advanced since (plant clock jumped forward)"
+        ]
     return []
 
 
@@ -120,8 +153,7 @@ def _check(c: GaitCycle, ctx: GateContext) -> list[str]:
                 f"sample interval {dt.min() * 1e3:.3g}..{dt.max() * 1e3:.3g} ms, expected "
                 f"{1e3 / rate:.3g} ms"
             )
-        if ctx.prev_end_s is not None and np.isfinite(ctx.prev_end_s) and t[0] <= ctx.prev_end_s:
-            out.append(f"starts at {t[0]:.4g} s, before the previous cycle ended")
+        out += _gap(float(t[0]), ctx)
     out += _range("knee_angle_deg", ang, *KNEE_ANGLE_RANGE_DEG, "deg")
     out += _range("knee_velocity_deg_s", vel, *KNEE_VELOCITY_RANGE_DEG_S, "deg/s")
     out += _range("load_n", load, *LOAD_RANGE_N, "N")

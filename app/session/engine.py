@@ -21,6 +21,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,29 @@ log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
 
 
+class PlantClock:
+    """The plant's clock against the host's, from plausible cycles only: the host monotonic
+    time (s) of the first and last plausible cycle, and the plant time (s) they span."""
+
+    def __init__(self) -> None:
+        self.first: tuple[float, float] | None = None  # (plant start s, host s)
+        self.last: tuple[float, float] | None = None  # (plant end s, host s)
+
+    def accepted(self, start_s: float, end_s: float, host_s: float) -> None:
+        if self.first is None:
+            self.first = (start_s, host_s)
+        self.last = (end_s, host_s)
+
+    def context(self, gate: GateContext, host_s: float) -> GateContext:
+        """The gate's context with the host time since the last plausible cycle and the pace
+        (plant s per host s) measured since the first; both None until two plausible cycles
+        arrived far enough apart to measure."""
+        if self.first is None or self.last is None or self.last[1] - self.first[1] <= 0.05:
+            return gate
+        pace = (self.last[0] - self.first[0]) / (self.last[1] - self.first[1])
+        return replace(gate, elapsed_s=host_s - self.last[1], pace=pace)
+
+
 class ImplausibleRunError(Exception):
     """IMPLAUSIBLE_IN_A_ROW implausible cycles in a row: the session pauses with the reason."""
 
@@ -79,6 +103,7 @@ class SessionEngine:
         self.bounds = desc.bounds
         self.knee_safe = desc.safe_params  # what every stop leaves the knee on
         self.gate = GateContext(period_s=period_s, sample_rate_hz=desc.sample_rate_hz)
+        self._clock = PlantClock()
         self.implausible_row = 0
         self.safe = spec.initial() or desc.safe_params
         self.bounds.check(self.safe)
@@ -356,10 +381,12 @@ class SessionEngine:
         """The plausibility gate: True when c may be used. An implausible cycle is stored at
         once, flagged, with an event giving the reasons; it never reaches features or a
         learner. IMPLAUSIBLE_IN_A_ROW of them in a row raise ImplausibleRunError."""
-        reasons = check_cycle(c, self.gate)
-        if not reasons:
+        now_s = time.monotonic()
+        reasons = check_cycle(c, self._clock.context(self.gate, now_s))
+        if not reasons:  # only a plausible cycle becomes the next one's reference
             self.implausible_row = 0
-            self.gate = GateContext(self.gate.period_s, self.gate.sample_rate_hz, float(c.t_s[-1]))
+            self.gate = replace(self.gate, prev_end_s=float(c.t_s[-1]))
+            self._clock.accepted(float(c.t_s[0]), float(c.t_s[-1]), now_s)
             return True
         self.implausible_row += 1
         flagged = records.flag_cycle(c, IMPLAUSIBLE)
@@ -456,7 +483,8 @@ class SessionEngine:
         self._drain_faults()
         if self.plant.is_latched():  # latched on the knee while the link was down
             raise EmergencyStopLatchedError("the knee was latched while the link was down")
-        self.gate = GateContext(self.gate.period_s, self.gate.sample_rate_hz, None)  # may reboot
+        self.gate = replace(self.gate, prev_end_s=None)  # the device may have rebooted
+        self._clock = PlantClock()
         self._event("link_restored", "link restored; parameters re-applied", actor="plant")
         self._state("running", None)
         records.publish_safety(self.bus, self.sid, True, False, None)

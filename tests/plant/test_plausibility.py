@@ -112,3 +112,30 @@ def test_the_gate_never_raises_and_refuses_garbage(
     assert isinstance(reasons, list) and all(isinstance(r, str) for r in reasons)
     if n < MIN_SAMPLES:
         assert reasons
+
+
+def _shifted(c: GaitCycle, dt_s: float) -> GaitCycle:
+    return _with(c, t_s=c.t_s + dt_s)
+
+
+def test_a_forward_clock_jump_is_one_rejected_cycle_and_the_next_ones_pass() -> None:
+    """A cycle whose clock jumped 1e6 s ahead is refused on its own (more plant time passed
+    than the plant's pace allows); judged against the last plausible cycle, the correct ones
+    after it pass, so one glitch costs one cycle."""
+    from sim.plant import SimPlant
+
+    cycles = SimPlant("default", seed=3).walk(4)
+    ctx = GateContext(prev_end_s=float(cycles[0].t_s[-1]), elapsed_s=1.2, pace=1.0)
+    jumped = _shifted(cycles[1], 1e6)
+    reasons = check_cycle(jumped, ctx)
+    assert len(reasons) == 1 and "jumped forward" in reasons[0], reasons
+    # the engine keeps the last plausible reference: the next correct cycle passes
+    ctx_after = dataclasses.replace(ctx, elapsed_s=2.4)
+    assert check_cycle(cycles[2], ctx_after) == []
+    # a real pause (host time passed too) is no jump, nor a fast sim's stride (pace 50)
+    paused = _shifted(cycles[1], 30.0)
+    assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=32.0)) == []
+    assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=0.4, pace=50.0)) == []
+    assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=0.4)) != []
+    # an unknown pace skips the rule
+    assert check_cycle(jumped, dataclasses.replace(ctx, pace=None)) == []

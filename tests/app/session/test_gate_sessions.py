@@ -191,3 +191,43 @@ def test_bad_cycles_over_the_device_link_never_fail_a_session(
         _session(tmp_path_factory.mktemp("gate-dev"), plant, spec, None, None)
     finally:
         emu.close()
+
+
+def _forward(jump_s: float) -> Craft:
+    def f(c: GaitCycle) -> GaitCycle:
+        return _mark(c, t_s=c.t_s + jump_s)
+
+    return f
+
+
+def test_one_forward_clock_jump_costs_one_cycle_and_the_session_never_pauses(
+    tmp_path: Path,
+) -> None:
+    """A cycle with t_s jumped 1e6 s ahead is rejected on its own; the correct cycles after it
+    are judged against the last plausible one, so the session tunes on without a pause."""
+    plant = CraftedPlant([_forward(1e6)], skip=6, seed=1, delay_s=0.02)
+    store = Store(tmp_path / "k.db")
+    mgr = SessionManager(store, Bus(history=2000), Settings(link_poll_s=0.02), lambda *_: plant)
+    try:
+        pid = store.create_patient({"name": "Glitch"})["id"]
+        spec = {"patient_id": pid, "max_updates": 500, "initial_params": START.to_mapping()}
+        sid = mgr.create(spec, "tester")["id"]
+        mgr.start(sid, "tester")
+        k0: list[int] = []
+
+        def two_updates_after_the_jump() -> bool:
+            s = store.get_session(sid)
+            assert s["state"] in ("created", "running"), s
+            if plant.remaining() == 0 and not k0:
+                k0.append(s["update_index"])
+            return bool(k0) and s["update_index"] >= k0[0] + 2
+
+        wait_for(two_updates_after_the_jump, 120, interval_s=0.02, what="updates after the jump")
+        mgr.stop(sid, "tester")
+        events = [e for e in store.list_events(sid) if e["kind"] == "implausible_cycle"]
+        assert len(events) == 1, events
+        assert "jumped forward" in events[0]["message"]
+        _check_store(store, sid, 1)
+    finally:
+        mgr.shutdown()
+        store.close()
