@@ -107,8 +107,9 @@ def _session_estops(n: int = 5) -> list[float]:
                 out.append(time.perf_counter() - t0)
                 mgr.wait(sid, 30)
                 # the knee stays latched for the next session until the explicit release
-                shown = mgr.get(sid)["safety"]["release_params"]
-                mgr.release_estop(sid, ImpedanceParams.from_mapping(shown), "bench")
+                safety = mgr.get(sid)["safety"]
+                shown = ImpedanceParams.from_mapping(safety["release_params"])
+                mgr.release_estop(sid, shown, safety["latch"], "bench")
         finally:
             mgr.shutdown()
             store.close()

@@ -62,3 +62,21 @@ def take_faults(plant: Plant) -> list[dict[str, object]]:
     fatal), for plants that expose take_faults(); [] otherwise."""
     probe = getattr(plant, "take_faults", None)
     return list(probe()) if callable(probe) else []
+
+
+def latch_epoch(plant: Plant) -> int | None:
+    """How many emergency stops the plant got (counted before each is sent), for plants that
+    expose latch_epoch(); None otherwise."""
+    probe = getattr(plant, "latch_epoch", None)
+    return int(probe()) if callable(probe) else None
+
+
+def release_latch(plant: Plant, epoch: int | None) -> None:
+    """Release the latch of `epoch` emergency stops: a plant that counts them (release_latch)
+    refuses with EmergencyStopLatchedError when one came since, so that a release in flight
+    never undoes a later stop; any other plant gets release_emergency_stop()."""
+    probe = getattr(plant, "release_latch", None)
+    if callable(probe):
+        probe(epoch)
+    else:
+        plant.release_emergency_stop()

@@ -300,9 +300,15 @@ class SessionDetail(SessionOut):
 
 class ReleaseIn(Strict):
     """The release of an emergency-stop latch: the parameters the clinician was shown as what
-    the knee will be set to (they must equal the plant's safe set)."""
+    the knee will be set to (they must equal the plant's safe set) and the latch shown
+    (`safety.latch`; an older one, because an e-stop came since, is refused with 409)."""
 
     params: ParamsIn
+    latch: str = Field(
+        min_length=1,
+        max_length=64,
+        description="safety.latch of the session as shown with release_params",
+    )
 
 
 class AuditOut(Open):

@@ -188,7 +188,19 @@ class SimPlant:
 
     def release_emergency_stop(self) -> None:
         """Clear the latch (the clinician's explicit release); the safe set stays applied."""
+        self.release_latch(None)
+
+    def latch_epoch(self) -> int:
+        """Emergency stops received so far."""
         with self._lock:
+            return self.commands.count("emergency_stop")
+
+    def release_latch(self, epoch: int | None) -> None:
+        """release_emergency_stop() for the latch of `epoch` e-stops (None: whatever latch);
+        EmergencyStopLatchedError, the latch kept, when an emergency stop came since."""
+        with self._lock:
+            if epoch is not None and epoch != self.commands.count("emergency_stop"):
+                raise EmergencyStopLatchedError("an emergency stop came after this release")
             self._latched = False
             self._walker.set_impedance(self._desc.safe_params.to_array())
             self._params = self._desc.safe_params

@@ -63,6 +63,7 @@ class _Desired:
     params: ImpedanceParams
     reset: bool
     ack: dict[str, Any] | None = None
+    estops: int | None = None  # a release: the e-stop count it clears (a later one wins)
 
 
 class _Conn:
@@ -96,6 +97,10 @@ class Link:
         # urgent frames first, so a snapshot queued before the ack may arrive after it.
         self._latch_hold: tuple[bool, float] | None = None
         self._estop_pending: str | None = None  # reason of an unconfirmed emergency stop
+        # emergency stops requested, counted before each is sent: a release made for an older
+        # count is never sent (docs/device-protocol.md section 7, "Stop and release")
+        self._estops = 0
+        self.device_id: str | None = None  # from the last welcome
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
         self._fatal: dict[str, Any] | None = None
         self._faults: deque[dict[str, Any]] = deque(maxlen=256)  # every fault, for the engine
@@ -143,11 +148,17 @@ class Link:
                 and self._device_applied == d.seq
             )  # fmt: skip
 
-    def set_desired(self, params: ImpedanceParams, reset: bool) -> None:
+    def set_desired(self, params: ImpedanceParams, reset: bool, estops: int | None = None) -> None:
+        """Send a set (or, reset, the release of the latch made for `estops` e-stops)."""
         with self._cond:
             self._seq += 1
-            self._desired = _Desired(self._seq, params, reset)
+            self._desired = _Desired(self._seq, params, reset, estops=estops)
         self._lt.call(self._send_desired)
+
+    def estop_count(self) -> int:
+        """Emergency stops requested on this link so far (counted before each is sent)."""
+        with self._cond:
+            return self._estops
 
     def acked_params(self) -> ImpedanceParams:
         with self._cond:
@@ -217,6 +228,7 @@ class Link:
         stop_ack. Returns the latency in s, or None when unconfirmed (link down or no ack in
         timeout_s): then it stays pending and is sent first after the next handshake."""
         with self._cond:
+            self._estops += 1
             self._estop_pending = reason
             self._desired = None  # nothing queued for the knee survives an emergency stop
             linked = self._linked
@@ -259,9 +271,18 @@ class Link:
             self._conn.outbox.post(type_, fields, urgent)
 
     def _send_desired(self) -> None:
+        """Post the desired set (loop thread). Checked and posted in one step of the loop,
+        which also posts every stop: a release made before a later e-stop is never sent (or,
+        sent first, is followed by that stop), and no param_set goes to a latched knee."""
         with self._cond:
             d = self._desired
             if d is None or self._conn is None:
+                return
+            refusal = self._refusal(d)
+            if refusal is not None:
+                self._stats[f"withheld_{refusal['code']}"] += 1
+                d.ack = refusal
+                self._cond.notify_all()
                 return
             if d.reset:
                 self.sent.append(("reset_to_safe", d.seq, None))
@@ -270,6 +291,16 @@ class Link:
                 self.sent.append(("param_set", d.seq, d.params.to_mapping()))
                 fields = {"seq": d.seq, "params": d.params.to_mapping()}
         self._post("reset_to_safe" if d.reset else "param_set", fields, True)
+
+    def _refusal(self, d: _Desired) -> dict[str, Any] | None:
+        """Why `d` must not be sent now (under the lock), as a refused ack; None: send it."""
+        if d.reset and d.estops is not None and d.estops != self._estops:
+            detail = "an emergency stop came after the latch this release was for"
+            return {"seq": d.seq, "accepted": False, "code": "SUPERSEDED", "detail": detail}
+        if not d.reset and (self._latched or self._estop_pending is not None):
+            return {"seq": d.seq, "accepted": False, "code": "ESTOPPED",
+                    "detail": "the knee is latched: only the latched stop is sent"}  # fmt: skip
+        return None
 
     async def _manager(self) -> None:
         backoff = 0.1
@@ -381,6 +412,7 @@ class Link:
                 capabilities=tuple(w["capabilities"]), units=dict(w["units"]),
             )  # fmt: skip
             self._welcome_params = m.params_from_wire(w["params"])
+            self.device_id = str(w["device_id"])
             rebooted = w["boot_id"] != self._boot_id
             if rebooted:
                 if self._boot_id:

@@ -193,12 +193,22 @@ class DeviceLinkPlant:
         cleared, walking resumes), acknowledged before this returns. Raises LinkLostError
         while the link is down or unacknowledged (nothing stays pending: a release is never
         sent by itself after a reconnection)."""
+        self.release_latch(None)
+
+    def latch_epoch(self) -> int:
+        """Emergency stops sent so far (counted before each is sent)."""
+        return self.link.estop_count()
+
+    def release_latch(self, epoch: int | None) -> None:
+        """release_emergency_stop() for the latch of `epoch` e-stops (None: whatever latch):
+        refused with EmergencyStopLatchedError, nothing sent or the stop sent after it, when
+        an emergency stop came since."""
         self._check_open()
         if not self.link.linked:
             raise LinkLostError(f"device link to {self.address} is down: cannot release yet")
         if self.link.estop_pending():
             raise LinkLostError("the emergency stop is not confirmed by the device yet")
-        self.link.set_desired(self.describe().safe_params, reset=True)
+        self.link.set_desired(self.describe().safe_params, reset=True, estops=epoch)
         try:
             self._confirm(raise_link=True)
         except BaseException:
@@ -218,6 +228,11 @@ class DeviceLinkPlant:
         """Close the link without sending anything (a latched knee keeps its latch)."""
         self._stopped = True
         self.link.close()
+
+    @property
+    def device_id(self) -> str | None:
+        """The device's id from its last welcome."""
+        return self.link.device_id
 
     def stats(self) -> dict[str, Any]:
         """Counters of the link: rejected frames by code, retries, losses, reconnects, ..."""
@@ -254,6 +269,8 @@ class DeviceLinkPlant:
             self.link.clear_desired()
             if code == "OUT_OF_BOUNDS":
                 raise OutOfBoundsError(f"device refused the parameters: {detail}")
+            if code == "SUPERSEDED":
+                raise EmergencyStopLatchedError(f"release not sent: {detail}")
             if code == "ESTOPPED":
                 raise EmergencyStopLatchedError(
                     "device is emergency-stopped (latched); only release_emergency_stop() clears it"

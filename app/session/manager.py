@@ -44,8 +44,14 @@ from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
-from plant.protocol import Plant, is_linked
-from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
+from plant.protocol import Plant, is_linked, latch_epoch, release_latch
+from plant.types import (
+    EmergencyStopLatchedError,
+    ImpedanceParams,
+    OutOfBoundsError,
+    ParamBounds,
+    PlantError,
+)
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +103,29 @@ def patient_period_s(spec: SessionSpec, patient: dict[str, Any]) -> float | None
     return None
 
 
+def _new_latch() -> str:
+    """A fresh opaque latch id (`safety.latch`)."""
+    return new_id()[:16]
+
+
+def _newer_latch() -> ConflictError:
+    return ConflictError(
+        "an emergency stop came after the one shown: nothing released, the knee stays latched",
+        field="latch",
+        fix="reload the session, review the new emergency stop, and release it if safe",
+    )
+
+
+def _close(plant: Plant) -> None:
+    """Close a plant's link without sending anything (plants without close(): nothing)."""
+    close = getattr(plant, "close", None)
+    try:
+        if callable(close):
+            close()
+    except Exception:
+        log.exception("closing a plant failed")
+
+
 def _unknown_bounds(plant: PlantSpec) -> None:
     """Bounds of a custom factory's plants are not known before one is built."""
     return None
@@ -125,6 +154,11 @@ class SessionManager(ApprovalControls):
         self._lock = threading.Lock()
         self._workers: dict[str, _Worker] = {}
         self._latched: dict[str, Plant] = {}  # estopped sessions' plants, until released
+        # the latch in force per session (opaque id, `safety.latch`), set by every e-stop under
+        # _lock with the plant it goes to, cleared by the release it was shown to
+        self._latch_ids: dict[str, str] = {}
+        self._release_locks: dict[str, threading.Lock] = {}  # one release at a time
+        self._claims: dict[str, str] = {}  # device address or id -> the session that owns it
         self._closing = threading.Event()
         self._mark_interrupted()
 
@@ -236,8 +270,34 @@ class SessionManager(ApprovalControls):
         )
         return self.get(sid)
 
-    def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
-        spec = self._spec(sid)
+    def _claim(self, sid: str, keys: builtins.list[str]) -> None:
+        """Make `sid` the one controller of the device known by `keys` (its address, its id
+        from welcome); ConflictError (409) naming the session that owns it already."""
+        with self._lock:
+            for key in keys:
+                owner = self._claims.get(key)
+                if owner is not None and owner != sid:
+                    raise ConflictError(
+                        f"the knee {key.split(':', 1)[1]!r} is controlled by session {owner!r}: "
+                        "one knee has one controller",
+                        field="plant",
+                        fix=f"stop (or emergency-stop and release) session {owner} first",
+                    )
+            for key in keys:
+                self._claims[key] = sid
+
+    def _unclaim(self, sid: str) -> None:
+        """The session no longer holds a device (ended and not latched, or released)."""
+        with self._lock:
+            for key in [k for k, v in self._claims.items() if v == sid]:
+                del self._claims[key]
+
+    def _build_plant(self, sid: str, spec: SessionSpec) -> Plant:
+        """The session's plant, once the device it names is claimed for it (by address, then
+        by the id its welcome gave); ConflictError when it is unavailable or owned."""
+        address = getattr(spec.plant, "address", None)
+        if isinstance(address, str):
+            self._claim(sid, [f"address:{address.rstrip('/').lower()}"])
         patient = self.store.get_patient(spec.patient_id)
         try:
             plant = self._factory(spec.plant, patient, spec.mode, spec.seed, sid)
@@ -247,6 +307,38 @@ class SessionManager(ApprovalControls):
                 field="plant",
                 fix="check the plant (device switched on and paired?)",
             ) from None
+        device_id = getattr(plant, "device_id", None)
+        if isinstance(device_id, str):
+            try:
+                self._claim(sid, [f"device:{device_id}"])
+            except ConflictError:
+                _close(plant)
+                raise
+        return plant
+
+    def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
+        spec = self._spec(sid)
+        try:
+            plant = self._build_plant(sid, spec)
+        except ConflictError as e:
+            if e.field == "plant" and "controlled by session" not in str(e):
+                self._unclaim(sid)
+            raise
+        try:
+            self._start_worker(sid, actor, resume, spec, plant)
+        except BaseException:
+            self._unclaim(sid)
+            raise
+
+    def _start_worker(
+        self,
+        sid: str,
+        actor: str,
+        resume: dict[str, Any] | None,
+        spec: SessionSpec,
+        plant: Plant,
+    ) -> None:
+        patient = self.store.get_patient(spec.patient_id)
         with self.store.transaction() as db:
             self.store.set_session(db, sid, owner_pid=os.getpid(), owner_host=socket.gethostname())
         control = Control(actor=actor)
@@ -276,22 +368,38 @@ class SessionManager(ApprovalControls):
             target=self._run_worker, args=(sid, engine, plant), name=f"session-{sid[:8]}",
             daemon=True,
         )  # fmt: skip
-        with self._lock:
-            self._workers[sid] = _Worker(thread, control, plant, engine)
+        with self._lock:  # an e-stop before this point found no worker: it latched alone
+            estopped = sid in self._latch_ids
+            if not estopped:
+                self._workers[sid] = _Worker(thread, control, plant, engine)
+        if estopped:
+            plant.emergency_stop("clinician emergency stop")  # nothing else reaches it
+            self._park(sid, plant)
+            raise ConflictError(
+                f"session {sid!r} was emergency-stopped while it started: nothing was applied",
+                field="state",
+                fix="release the emergency stop, then create a new session",
+            )
         thread.start()
 
     def _run_worker(self, sid: str, engine: SessionEngine, plant: Plant) -> None:
         """Worker thread: run the engine (a latched plant is kept until its release), then
         release everything else the session held (its worker entry: thread, plant and
         engine, and its bus history), so memory stays flat however many sessions run."""
+        parked = False
         try:
             if engine.run() == "estopped":
+                with self._lock:  # a latch of the engine's own (a fault, the knee's button)
+                    self._latch_ids.setdefault(sid, _new_latch())
                 self._park(sid, plant)
+                parked = True
         finally:
             with self._lock:
                 w = self._workers.get(sid)
                 if w is not None and w.engine is engine:
                     del self._workers[sid]
+            if not parked:
+                self._unclaim(sid)
             self.bus.retire(sid)
 
     def _park(self, sid: str, plant: Plant) -> None:
@@ -310,16 +418,12 @@ class SessionManager(ApprovalControls):
             self_latching = "estop_latch" in plant.describe().capabilities
         except PlantError:
             return
-        close = getattr(plant, "close", None)
-        if not self_latching or not callable(close):
+        if not self_latching or not callable(getattr(plant, "close", None)):
             return
         with self._lock:
             if self._latched.get(sid) is plant:
                 del self._latched[sid]
-        try:
-            close()
-        except Exception:
-            log.exception("closing the latched plant of session %s failed", sid)
+        _close(plant)
 
     def _watch_confirmation(self, sid: str, plant: Plant) -> None:
         """Record the plant's confirmation of an e-stop that could not be confirmed at once
@@ -426,25 +530,26 @@ class SessionManager(ApprovalControls):
         is re-sent on reconnection and an estop_confirmed event follows.
         """
         t0 = time.perf_counter()  # the plant first: no database access before its latch
-        w = self._worker(sid)
         plant: Plant | None
         row: SessionRow | None = None
+        with self._lock:  # the new latch and the plant it goes to, in one step (release_estop)
+            latch = _new_latch()
+            self._latch_ids[sid] = latch
+            w = self._workers.get(sid)
+            w = w if w is not None and w.thread.is_alive() else None
+            plant = w.plant if w is not None else self._latched.get(sid)
         if w is not None:
             w.control.set(estop=True, actor=actor)  # seen by the engine before any apply
-            plant = w.plant
         else:
-            with self._lock:
-                plant = self._latched.get(sid)
             if plant is None:
                 row = self.store.get_session(sid)
-                if row["state"] in ACTIVE:
-                    raise self._not_here(sid, row, "emergency-stop")
-                if row["state"] in ("succeeded", "stopped", "failed"):
-                    raise ConflictError(
-                        f"session {sid!r} already ended ({row['state']})",
-                        field="state",
-                        fix="nothing to stop",
-                    )
+                try:
+                    self._stoppable(sid, row)
+                except ConflictError:
+                    with self._lock:  # no latch came of it
+                        if self._latch_ids.get(sid) == latch:
+                            del self._latch_ids[sid]
+                    raise
                 plant = self._open_plant(sid)  # created, interrupted or after a restart
         confirmed = False
         if plant is not None:
@@ -467,7 +572,7 @@ class SessionManager(ApprovalControls):
         ev = records.event(
             sid, row["update_index"], "estop", message, actor, None,
             {"knee_params": knee, "confirmed": confirmed, "source": "clinician",
-             "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
+             "plant_ack_ms": round(ack_ms, 3) if confirmed else None, "latch": latch},
         )  # fmt: skip
         reason = "emergency stop" if confirmed else "emergency stop (not yet confirmed)"
         with self.store.transaction() as db:
@@ -487,6 +592,17 @@ class SessionManager(ApprovalControls):
             estop={"confirmed": confirmed, "acked_at_wall_s": acked_at if confirmed else None,
                    "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
         )  # fmt: skip
+
+    def _stoppable(self, sid: str, row: SessionRow) -> None:
+        """ConflictError when a session without a plant here cannot be e-stopped from here."""
+        if row["state"] in ACTIVE:
+            raise self._not_here(sid, row, "emergency-stop")
+        if row["state"] in ("succeeded", "stopped", "failed"):
+            raise ConflictError(
+                f"session {sid!r} already ended ({row['state']})",
+                field="state",
+                fix="nothing to stop",
+            )
 
     def _open_plant(self, sid: str) -> Plant | None:
         """A plant for a session that has none in this process (never started, interrupted,
@@ -508,8 +624,33 @@ class SessionManager(ApprovalControls):
         with self._lock:
             return self._latched.get(sid)
 
+    def latch_id(self, sid: str) -> str | None:
+        """The opaque id of the latch in force (`safety.latch`), None when none is: this
+        process's, else the last stored e-stop's (its `latch`, or one named after its event)."""
+        with self._lock:
+            if sid in self._latch_ids:
+                return self._latch_ids[sid]
+        if not self._stored_latched(sid):
+            return None
+        rows = self.store.rows(
+            "SELECT id, details_json FROM events WHERE session_id = ? AND kind = 'estop' "
+            "ORDER BY id DESC LIMIT 1",
+            (sid,),
+        )
+        if not rows:
+            return None
+        stored = (rows[0].get("details") or {}).get("latch")
+        return stored if isinstance(stored, str) else f"event-{rows[0]['id']}"
+
     def latched(self, sid: str) -> bool:
-        """True when the session ended estopped and no release followed its last e-stop."""
+        """True while a latch is in force: an e-stop in this process not yet released, else
+        the session ended estopped and no release followed its last stored e-stop."""
+        with self._lock:
+            if sid in self._latch_ids:
+                return True
+        return self._stored_latched(sid)
+
+    def _stored_latched(self, sid: str) -> bool:
         rows = self.store.rows(
             "SELECT kind FROM events WHERE session_id = ? AND kind IN ('estop', "
             "'estop_released') ORDER BY id DESC LIMIT 1",
@@ -532,14 +673,27 @@ class SessionManager(ApprovalControls):
         knee = (rows[0].get("details") or {}).get("knee_params") if rows else None
         return None if knee is None else ImpedanceParams.from_mapping(knee)
 
-    def release_estop(self, sid: str, shown: ImpedanceParams, actor: str) -> SessionView:
+    def release_estop(
+        self, sid: str, shown: ImpedanceParams, latch: str, actor: str
+    ) -> SessionView:
         """The clinician's explicit release of the emergency-stop latch (audited).
 
         `shown` are the parameters the UI showed as what the knee will be set to; they must
-        equal the plant's safe set, else nothing is released (ConflictError). The plant then
-        gets its release (a device: the wire reset_to_safe, acknowledged) and a plain stop:
-        the session stays estopped, with an estop_released event.
+        equal the plant's safe set, else nothing is released (InvalidInputError). `latch` is
+        the `safety.latch` the clinician saw: a release for an older latch (an e-stop came
+        after the one shown) is refused (ConflictError) and the knee stays latched, also
+        when that e-stop comes while the release is on its way (the plant refuses a release
+        made before its last e-stop). The plant then gets its release (a device: the wire
+        reset_to_safe, acknowledged) and a plain stop that closes its link: the session
+        stays estopped, with an estop_released event. Releases of one session run one at a
+        time; an e-stop never waits for one.
         """
+        with self._lock:
+            gate = self._release_locks.setdefault(sid, threading.Lock())
+        with gate:
+            return self._release(sid, shown, latch, actor)
+
+    def _release(self, sid: str, shown: ImpedanceParams, latch: str, actor: str) -> SessionView:
         row = self.store.get_session(sid)
         if row["state"] != "estopped" or not self.latched(sid):
             raise ConflictError(
@@ -547,40 +701,49 @@ class SessionManager(ApprovalControls):
                 field="state",
                 fix="only an estopped session can be released",
             )
+        self._check_latch_shown(sid, latch)
         w = self._worker(sid)
         if w is not None:
             w.thread.join(10.0)  # the engine is standing down
-        with self._lock:
-            plant = self._latched.get(sid)
-        if plant is None:
-            plant = self._open_plant(sid)
-            if plant is None:
-                raise ConflictError(
-                    "the plant cannot be reached: the latch stays",
-                    field="plant",
-                    fix="check the device (switched on, in range) and try again",
-                )
+        plant = self._latched_plant(sid)
         safe = plant.describe().safe_params
-        if shown != safe:
-            raise InvalidInputError(
-                "the parameters shown are not the knee's safe set: nothing released",
-                field="params",
-                fix="reload the session, review what the knee will be set to, confirm again",
-            )
         try:
-            plant.release_emergency_stop()
+            if shown != safe:
+                raise InvalidInputError(
+                    "the parameters shown are not the knee's safe set: nothing released",
+                    field="params",
+                    fix="reload the session, review what the knee will be set to, confirm again",
+                )
+            with self._lock:  # the latch shown and the plant's e-stop count, in one step
+                self._check_latch_shown(sid, latch)
+                epoch = latch_epoch(plant)
+            release_latch(plant, epoch)
+        except EmergencyStopLatchedError:
+            self._park(sid, plant)
+            raise _newer_latch() from None
         except PlantError as e:
+            self._park(sid, plant)  # a link this request opened is closed (or kept to latch)
             raise ConflictError(
                 f"the plant did not confirm the release: {e}; the latch stays",
                 field="plant",
                 fix="wait until the link is back (indicator: linked) and release again",
             ) from None
+        except BaseException:
+            self._park(sid, plant)
+            raise
         with self._lock:
-            self._latched.pop(sid, None)
+            superseded = self._latch_ids.get(sid) != latch
+            if not superseded:  # an e-stop that came meanwhile was sent after the release
+                self._latch_ids.pop(sid, None)
+                self._latched.pop(sid, None)
+        if superseded:
+            self._audit(actor, "release_estop", sid, superseded=True, latch=latch)
+            raise _newer_latch()
         try:
-            plant.stop()
+            plant.stop()  # a plain stop; the link closes for good
         except Exception:
             log.exception("stop after release failed for session %s", sid)
+        self._unclaim(sid)
         ev = records.event(
             sid, row["update_index"], "estop_released",
             "emergency stop released by the clinician: the knee is on its safe set",
@@ -591,8 +754,38 @@ class SessionManager(ApprovalControls):
             self.store.set_session(db, sid, reason="emergency stop released")
         records.publish_event(self.bus, ev)
         records.publish_safety(self.bus, sid, True, False, None)
-        self._audit(actor, "release_estop", sid, params=safe.to_mapping())
+        self._audit(actor, "release_estop", sid, params=safe.to_mapping(), latch=latch)
         return self.get(sid)
+
+    def _check_latch_shown(self, sid: str, latch: str) -> None:
+        """ConflictError unless `latch` is the latch in force (an older one: a newer e-stop)."""
+        current = self.latch_id(sid)
+        if current is None:
+            raise ConflictError(
+                f"session {sid!r} has no emergency-stop latch to release",
+                field="state",
+                fix="only an estopped session can be released",
+            )
+        if latch != current:
+            raise _newer_latch()
+
+    def _latched_plant(self, sid: str) -> Plant:
+        """The plant to release: the one kept since the e-stop, else a new one, registered
+        at once so that an e-stop during this release goes to it."""
+        with self._lock:
+            plant = self._latched.get(sid)
+        if plant is not None:
+            return plant
+        opened = self._open_plant(sid)
+        if opened is None:
+            raise ConflictError(
+                "the plant cannot be reached: the latch stays",
+                field="plant",
+                fix="check the device (switched on, in range) and try again",
+            )
+        with self._lock:
+            self._latched[sid] = opened
+        return opened
 
     def override(self, sid: str, params: ImpedanceParams, actor: str) -> SessionView:
         """Clinician parameters: bounds-checked here, applied by the engine between updates."""
@@ -667,6 +860,7 @@ class SessionManager(ApprovalControls):
             "latched": latched,
             "confirmed": confirmed,
             "release_params": None if release is None else release.to_mapping(),
+            "latch": self.latch_id(sid) if latched else None,
         }
 
     def _confirmed(self, sid: str) -> bool:

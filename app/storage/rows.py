@@ -87,6 +87,7 @@ class SafetyView(TypedDict):
     latched: bool
     confirmed: bool | None  # whether the plant confirmed the latch (None when not latched)
     release_params: ParamMapping | None  # what a release sets the knee to
+    latch: str | None  # opaque id of the latch in force; a release must name it
 
 
 class SessionView(SessionRow):

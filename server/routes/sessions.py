@@ -102,9 +102,11 @@ async def estop_session(session_id: str, user: FastUser, ctx: FastCtx) -> EstopR
 def release_estop(session_id: str, body: ReleaseIn, user: CurrentUser, ctx: Ctx) -> SessionView:
     """Release the emergency-stop latch (audited): `params` must be the parameters the
     clinician was shown as what the knee will be set to (`safety.release_params`, the
-    plant's safe set). Refused (409) while the plant cannot confirm the release."""
+    plant's safe set) and `latch` the latch shown (`safety.latch`). Refused (409) for an
+    older latch (an e-stop came after the one shown: the knee stays latched) and while the
+    plant cannot confirm the release."""
     shown = ImpedanceParams.from_mapping(body.params.model_dump())
-    return ctx.manager.release_estop(session_id, shown, user.username)
+    return ctx.manager.release_estop(session_id, shown, body.latch, user.username)
 
 
 @router.post("/{session_id}/approve", response_model=SessionDetail, name="approve")

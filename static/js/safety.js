@@ -61,7 +61,8 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     let s;
     try { s = await api("GET", `/api/sessions/${sid}`); } catch (e) { toast(describe(e)); return; }
     const params = s.safety && s.safety.release_params;
-    if (!params) { toast("What the knee will be set to is unknown here: reload the page"); return; }
+    const latch = s.safety && s.safety.latch;  // the latch shown: a newer e-stop refuses this release
+    if (!params || !latch) { toast("What the knee will be set to is unknown here: reload the page"); return; }
     const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph),
       ...Object.keys(PARAM_LABELS).map((n) => h("td", {}, fmt(params[ph][n], 4)))));
     releaseBox.replaceChildren(
@@ -71,7 +72,7 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
       h("div", { class: "form-actions" },
         h("button", { class: "primary", id: "btn-release-confirm", onclick: async () => {
           try {
-            const r = await api("POST", `/api/sessions/${sid}/release-estop`, { params });
+            const r = await api("POST", `/api/sessions/${sid}/release-estop`, { params, latch });
             releaseBox.hidden = true;
             update({ ...(r.safety || {}), state: r.state });
             toast("Emergency stop released: the knee is on its safe set", "ok");

@@ -33,14 +33,24 @@ def test_estop_then_the_audited_release_showing_the_knees_safe_set(client: TestC
     assert shown == START.to_mapping() == s["knee_params"]
     wrong = {p: dict(v) for p, v in shown.items()}
     wrong["STF"]["k_nm_per_deg"] += 1.0
-    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json={"params": wrong}), 422)
+    assert_problem(
+        client.post(
+            f"/api/sessions/{sid}/release-estop",
+            json={"params": wrong, "latch": s["safety"]["latch"]},
+        ),
+        422,
+    )
     assert client.get(f"/api/sessions/{sid}").json()["safety"]["latched"]
-    r = client.post(f"/api/sessions/{sid}/release-estop", json={"params": shown})
+    latch = s["safety"]["latch"]
+    assert isinstance(latch, str) and latch
+    body = {"params": shown, "latch": latch}
+    r = client.post(f"/api/sessions/{sid}/release-estop", json=body)
     assert r.status_code == 200, r.text
+    assert r.json()["safety"]["latch"] is None
     assert not r.json()["safety"]["latched"] and r.json()["state"] == "estopped"
     actions = [a["action"] for a in client.get(f"/api/sessions/{sid}/audit").json()]
     assert "session.estop" in actions and "session.release_estop" in actions
-    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json={"params": shown}), 409)
+    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json=body), 409)
 
 
 def test_control_of_a_session_this_process_does_not_run_is_never_2xx(

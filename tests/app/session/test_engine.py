@@ -188,16 +188,20 @@ def test_estop_latches_the_plant_at_once_until_released(harness: H) -> None:
     assert got["safety"]["release_params"] == START.to_mapping()
     assert got["knee_params"] == START.to_mapping()
     assert [e["kind"] for e in h.store.list_events(s["id"])][-1] == "estop"
+    latch = got["safety"]["latch"]
     with pytest.raises(InvalidInputError):  # must confirm exactly what the knee gets
-        h.manager.release_estop(s["id"], IDEAL, "clin")
+        h.manager.release_estop(s["id"], IDEAL, latch, "clin")
     assert plant.latched
-    h.manager.release_estop(s["id"], START, "clin")
+    with pytest.raises(ConflictError):  # and the latch it saw
+        h.manager.release_estop(s["id"], START, "an-older-latch", "clin")
+    assert plant.latched
+    h.manager.release_estop(s["id"], START, latch, "clin")
     assert not plant.latched and plant.releases == 1 and plant.stops == 1
     got = h.manager.get(s["id"])
     assert got["state"] == "estopped" and not got["safety"]["latched"]
     assert "session.release_estop" in [a["action"] for a in h.store.list_audit(s["id"])]
     with pytest.raises(ConflictError):
-        h.manager.release_estop(s["id"], START, "clin")
+        h.manager.release_estop(s["id"], START, latch, "clin")
 
 
 def test_link_loss_pauses_and_recovers(harness: H) -> None:

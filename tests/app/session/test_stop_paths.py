@@ -102,7 +102,7 @@ def _release(rig: Rig, sid: str) -> None:
     from plant.types import ImpedanceParams
 
     shown = ImpedanceParams.from_mapping(s["safety"]["release_params"])
-    rig.mgr.release_estop(sid, shown, "clin")
+    rig.mgr.release_estop(sid, shown, s["safety"]["latch"], "clin")
     after = rig.mgr.get(sid)
     assert not after["safety"]["latched"] and "estop_released" in rig.kinds(sid)
 
