@@ -289,7 +289,8 @@ class SessionDetail(SessionOut):
         default=None,
         description="link: linked | lost | null (no plant here); latched (emergency-stop "
         "latch not yet released); confirmed (the plant confirmed the latch); release_params "
-        "(what a release sets the knee to)",
+        "(what a release sets the knee to); latch (opaque id of the latch in force, which a "
+        "release must name; null when none is)",
     )
     estop: dict[str, Any] | None = Field(
         default=None,

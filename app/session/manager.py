@@ -701,7 +701,7 @@ class SessionManager(ApprovalControls):
                 field="state",
                 fix="only an estopped session can be released",
             )
-        self._check_latch_shown(sid, latch)
+        stored = self._check_latch_shown(sid, latch)
         w = self._worker(sid)
         if w is not None:
             w.thread.join(10.0)  # the engine is standing down
@@ -715,7 +715,8 @@ class SessionManager(ApprovalControls):
                     fix="reload the session, review what the knee will be set to, confirm again",
                 )
             with self._lock:  # the latch shown and the plant's e-stop count, in one step
-                self._check_latch_shown(sid, latch)
+                if self._latch_ids.get(sid, stored) != latch:
+                    raise EmergencyStopLatchedError("an e-stop came after the latch shown")
                 epoch = latch_epoch(plant)
             release_latch(plant, epoch)
         except EmergencyStopLatchedError:
@@ -757,8 +758,9 @@ class SessionManager(ApprovalControls):
         self._audit(actor, "release_estop", sid, params=safe.to_mapping(), latch=latch)
         return self.get(sid)
 
-    def _check_latch_shown(self, sid: str, latch: str) -> None:
-        """ConflictError unless `latch` is the latch in force (an older one: a newer e-stop)."""
+    def _check_latch_shown(self, sid: str, latch: str) -> str:
+        """ConflictError unless `latch` is the latch in force (an older one: a newer e-stop);
+        returns it."""
         current = self.latch_id(sid)
         if current is None:
             raise ConflictError(
@@ -768,6 +770,7 @@ class SessionManager(ApprovalControls):
             )
         if latch != current:
             raise _newer_latch()
+        return current
 
     def _latched_plant(self, sid: str) -> Plant:
         """The plant to release: the one kept since the e-stop, else a new one, registered

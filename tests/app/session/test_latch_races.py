@@ -10,7 +10,6 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -128,8 +127,7 @@ def _expect_latched(done: list[tuple[str, float, float, str]]) -> bool:
     succeeded and started after the last e-stop had answered."""
     last_estop_end = max((end for name, _, end, _ in done if name == "estop"), default=-1.0)
     return not any(
-        name == "release" and out == "ok" and start > last_estop_end
-        for name, start, _, out in done
+        name == "release" and out == "ok" and start > last_estop_end for name, start, _, out in done
     )
 
 
@@ -166,9 +164,7 @@ def test_stop_and_release_in_any_interleaving_leave_the_knee_as_the_last_action_
     s = rig.mgr.get(sid)
     assert s["safety"]["latched"] == expect and s["state"] == "estopped", (s, rig.done)
     if expect:  # the latch now in force can be released, and only by its own id
-        assert s["safety"]["latch"] != shown[1] or not any(
-            n == "estop" for n, *_ in rig.done[1:]
-        )
+        assert s["safety"]["latch"] != shown[1] or not any(n == "estop" for n, *_ in rig.done[1:])
         params, latch = _latch_shown(rig, sid)
         rig.mgr.release_estop(sid, params, latch, "clin")
         assert not rig.knee_latched()
@@ -230,3 +226,33 @@ def test_one_knee_has_one_controller(rig_factory: Callable[[], Rig]) -> None:
     wait_for(lambda: rig.store.get_session(second)["update_index"] >= 1, 30, what="update 1")
     assert rig.mgr.stop(second, "clin")["state"] == "stopped"
     wait_for(lambda: not rig.emu.has_client, 10, what="the stopped session's link closed")
+
+
+def test_a_release_made_before_a_later_estop_is_never_sent(rig_factory: Callable[[], Rig]) -> None:
+    """The plant-level serialisation, deterministic: a release made for the e-stop count read
+    before another e-stop is refused by the link (nothing sent) and the knee stays latched."""
+    from app.device.plant import DeviceLinkPlant
+    from plant.types import EmergencyStopLatchedError
+    from sim.plant import SimPlant
+
+    rig = rig_factory()
+    plant = DeviceLinkPlant(rig.emu.address, KEY)
+    try:
+        assert plant.emergency_stop("first")
+        epoch = plant.latch_epoch()
+        assert plant.emergency_stop("second, after the release was made")
+        with pytest.raises(EmergencyStopLatchedError):
+            plant.release_latch(epoch)
+        assert rig.knee_latched() and plant.is_latched()
+        assert not any(t == "reset_to_safe" for t, _ in rig.emu.log.received)
+        plant.release_latch(plant.latch_epoch())
+        assert not rig.knee_latched()
+    finally:
+        plant.close()
+    sim = SimPlant("default", seed=1)
+    sim.emergency_stop()
+    epoch = sim.latch_epoch()
+    sim.emergency_stop()
+    with pytest.raises(EmergencyStopLatchedError):
+        sim.release_latch(epoch)
+    assert sim.is_latched()
