@@ -149,8 +149,12 @@ def create_app(
     def health() -> Response:
         """Liveness and storage probe (public): 200 with ok true when the database can be
         read and written, 503 with ok false and the storage state (read_only, full,
-        unavailable) otherwise."""
+        unavailable, delayed: e-stop or release rows waiting over 1 s) otherwise."""
         storage = ctx.store.health()
+        journal = ctx.manager.storage_status()
+        storage["journal"] = journal
+        if storage["state"] == "ok" and journal["stalled"]:  # e.g. locked by another process
+            storage["state"] = "delayed"
         ok = storage["state"] == "ok"
         body = {"ok": ok, "storage": {k: v for k, v in storage.items() if k != "path"}}
         return JSONResponse(body, status_code=200 if ok else 503)

@@ -372,9 +372,14 @@ PROBLEMS: dict[int | str, dict[str, Any]] = {
 
 
 class StorageState(Open):
-    state: Literal["ok", "read_only", "full", "unavailable"]
+    state: Literal["ok", "read_only", "full", "unavailable", "delayed"]
     free_bytes: int | None = Field(None, description="free space of the database's disk, bytes")
     last_write_error: str | None = None
+    journal: dict[str, Any] | None = Field(
+        None,
+        description="safety-path rows (e-stop, release) waiting for storage: pending, oldest_s "
+        "(s), stalled, last_error; state is delayed while one waits longer than 1 s",
+    )
 
 
 class HealthOut(BaseModel):

@@ -28,6 +28,7 @@ from app.session import records
 from app.session.approvals import ApprovalControls
 from app.session.control import Control
 from app.session.engine import SessionEngine
+from app.session.journal import Journal
 from app.session.kinds import ACTIVE_STATES, ENDED_STATES
 from app.session.learners import pretrained_h
 from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
@@ -84,6 +85,9 @@ def _fix_for(state: str) -> str:
 
 ACTIVE = tuple(sorted(ACTIVE_STATES))
 ENDED = tuple(sorted(ENDED_STATES))
+ESTOP_WRITE_WAIT_S = 0.2
+"""How long (s) the e-stop reply waits for its rows to be stored; after that it answers from
+the plant's acknowledgment and the journal writes them when storage allows."""
 CONFIRM_POLL_S = 0.05
 """Interval (s) at which an unconfirmed emergency stop is checked for the plant's latch."""
 
@@ -159,6 +163,9 @@ class SessionManager(ApprovalControls):
         self._latch_ids: dict[str, str] = {}
         self._release_locks: dict[str, threading.Lock] = {}  # one release at a time
         self._claims: dict[str, str] = {}  # device address or id -> the session that owns it
+        self._journal = Journal(on_thread_end=store.release)
+        # session fields the journal has not stored yet (state, reason, ended_at)
+        self._overlay: dict[str, dict[str, Any]] = {}
         self._closing = threading.Event()
         self._mark_interrupted()
 
@@ -442,9 +449,7 @@ class SessionManager(ApprovalControls):
                         sid, row["update_index"], "estop_confirmed",
                         "emergency stop confirmed by the plant: the knee is latched", "plant",
                     )  # fmt: skip
-                    with self.store.transaction() as db:
-                        self.store.add_event(db, ev)
-                        self.store.set_session(db, sid, reason="emergency stop")
+                    self._record(sid, ev, {"reason": "emergency stop"})
                     records.publish_event(self.bus, ev)
                     records.publish_safety(self.bus, sid, is_linked(plant), True, True)
                     self._close_if_self_latching(sid, plant)
@@ -575,9 +580,7 @@ class SessionManager(ApprovalControls):
              "plant_ack_ms": round(ack_ms, 3) if confirmed else None, "latch": latch},
         )  # fmt: skip
         reason = "emergency stop" if confirmed else "emergency stop (not yet confirmed)"
-        with self.store.transaction() as db:
-            self.store.add_event(db, ev)
-            self.store.set_session(db, sid, state="estopped", reason=reason, ended_at=time.time())
+        self._record(sid, ev, {"state": "estopped", "reason": reason, "ended_at": time.time()})
         records.publish_event(self.bus, ev)
         status: dict[str, Any] = {
             "type": "status", "state": "estopped", "update_index": row["update_index"],
@@ -586,12 +589,45 @@ class SessionManager(ApprovalControls):
         self.bus.publish(sid, status)
         linked = is_linked(plant) if plant is not None else False
         records.publish_safety(self.bus, sid, linked, True, confirmed)
-        self._audit(actor, "estop", sid, confirmed=confirmed)
+        self._journal.submit(
+            "estop audit", sid, lambda: self._audit(actor, "estop", sid, confirmed=confirmed)
+        )
+        self._journal.wait_written(ESTOP_WRITE_WAIT_S)  # else answered from the plant's ack
         return EstopReply(
             **self.get(sid),
             estop={"confirmed": confirmed, "acked_at_wall_s": acked_at if confirmed else None,
                    "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
         )  # fmt: skip
+
+    def _record(self, sid: str, ev: Any, fields: dict[str, Any]) -> None:
+        """Store an event and session fields through the journal (the safety path never waits
+        on storage); until stored, get() shows the fields from memory."""
+        overlay = dict(fields)
+        with self._lock:
+            self._overlay[sid] = overlay
+
+        def write() -> None:
+            with self.store.transaction() as db:
+                self.store.add_event(db, ev)
+                if fields:
+                    self.store.set_session(db, sid, **fields)
+            with self._lock:
+                if self._overlay.get(sid) is overlay:
+                    del self._overlay[sid]
+
+        self._journal.submit(f"{ev['kind']} event", sid, write)
+
+    def storage_status(self) -> dict[str, Any]:
+        """The journal's writes waiting for storage (for /api/health)."""
+        return self._journal.status()
+
+    def _row(self, sid: str) -> SessionRow:
+        """The stored session with the fields the journal has not stored yet."""
+        row = self.store.get_session(sid)
+        with self._lock:
+            overlay = dict(self._overlay.get(sid, {}))
+        row.update(overlay)  # type: ignore[typeddict-item]
+        return row
 
     def _stoppable(self, sid: str, row: SessionRow) -> None:
         """ConflictError when a session without a plant here cannot be e-stopped from here."""
@@ -656,7 +692,7 @@ class SessionManager(ApprovalControls):
             "'estop_released') ORDER BY id DESC LIMIT 1",
             (sid,),
         )
-        state = self.store.get_session(sid)["state"]
+        state = self._row(sid)["state"]
         return state == "estopped" and bool(rows) and rows[0]["kind"] == "estop"
 
     def release_params(self, sid: str) -> ImpedanceParams | None:
@@ -694,7 +730,7 @@ class SessionManager(ApprovalControls):
             return self._release(sid, shown, latch, actor)
 
     def _release(self, sid: str, shown: ImpedanceParams, latch: str, actor: str) -> SessionView:
-        row = self.store.get_session(sid)
+        row = self._row(sid)
         if row["state"] != "estopped" or not self.latched(sid):
             raise ConflictError(
                 f"session {sid!r} has no emergency-stop latch to release ({row['state']})",
@@ -750,12 +786,14 @@ class SessionManager(ApprovalControls):
             "emergency stop released by the clinician: the knee is on its safe set",
             actor, None, {"knee_params": safe.to_mapping()},
         )  # fmt: skip
-        with self.store.transaction() as db:
-            self.store.add_event(db, ev)
-            self.store.set_session(db, sid, reason="emergency stop released")
+        self._record(sid, ev, {"reason": "emergency stop released"})
         records.publish_event(self.bus, ev)
         records.publish_safety(self.bus, sid, True, False, None)
-        self._audit(actor, "release_estop", sid, params=safe.to_mapping(), latch=latch)
+        self._journal.submit(
+            "release audit", sid,
+            lambda: self._audit(actor, "release_estop", sid, params=safe.to_mapping(), latch=latch),
+        )  # fmt: skip
+        self._journal.wait_written(ESTOP_WRITE_WAIT_S)
         return self.get(sid)
 
     def _check_latch_shown(self, sid: str, latch: str) -> str:
@@ -812,7 +850,7 @@ class SessionManager(ApprovalControls):
 
     def get(self, sid: str) -> SessionView:
         """The stored session (spec redacted) joined with what this process knows live."""
-        row = self.store.get_session(sid)
+        row = self._row(sid)
         row["spec"] = redact_spec(row["spec"])
         w = self._worker(sid)
         view = None if w is None else proposal_view(w.engine)
@@ -864,7 +902,13 @@ class SessionManager(ApprovalControls):
             "confirmed": confirmed,
             "release_params": None if release is None else release.to_mapping(),
             "latch": self.latch_id(sid) if latched else None,
+            "storage": self._storage_view(sid),
         }
+
+    def _storage_view(self, sid: str) -> dict[str, Any] | None:
+        """This session's rows waiting for storage (None when none wait)."""
+        status = self._journal.status(sid)
+        return status if status["pending"] else None
 
     def _confirmed(self, sid: str) -> bool:
         """From the events: the last e-stop was confirmed at once or by estop_confirmed."""
@@ -913,6 +957,7 @@ class SessionManager(ApprovalControls):
         for _, w in workers:
             w.thread.join(timeout_s)
         self._closing.set()
+        self._journal.close(5.0)
         with self._lock:
             latched, self._latched = list(self._latched.values()), {}
         for plant in latched:

@@ -88,6 +88,7 @@ class SafetyView(TypedDict):
     confirmed: bool | None  # whether the plant confirmed the latch (None when not latched)
     release_params: ParamMapping | None  # what a release sets the knee to
     latch: str | None  # opaque id of the latch in force; a release must name it
+    storage: dict[str, Any] | None  # rows waiting for storage (app.session.journal), or None
 
 
 class SessionView(SessionRow):
