@@ -48,6 +48,8 @@ RESEND_INTERVAL_S = 0.1
 """At most one resend request per this interval (s) while a gap is open."""
 HANDSHAKE_TIMEOUT_S = 1.5
 """The client gives up on a connection whose welcome does not arrive within this time (s)."""
+ESTOP_RESENDS = 5
+"""How many times an emergency stop the device refused (`error` naming its n) is sent again."""
 LATCH_HOLD_S = 2.0
 """How long (s) an acknowledged latch transition outranks heartbeats and statuses that
 contradict it (frames the device had queued before it sent the urgent ack)."""
@@ -100,6 +102,7 @@ class Link:
         # emergency stops requested, counted before each is sent: a release made for an older
         # count is never sent (docs/device-protocol.md section 7, "Stop and release")
         self._estops = 0
+        self._estop_resends = 0  # re-sends of the current e-stop after a device's refusal
         self.device_id: str | None = None  # from the last welcome
         self._stop_acks: list[tuple[float, dict[str, Any]]] = []
         self._fatal: dict[str, Any] | None = None
@@ -229,6 +232,7 @@ class Link:
         timeout_s): then it stays pending and is sent first after the next handshake."""
         with self._cond:
             self._estops += 1
+            self._estop_resends = 0
             self._estop_pending = reason
             self._desired = None  # nothing queued for the knee survives an emergency stop
             linked = self._linked
@@ -511,6 +515,9 @@ class Link:
             elif t == "error":
                 self._stats[f"device_error_{msg['code']}"] += 1
                 log.warning("device rejected a frame: %s %s", msg["code"], msg["detail"])
+                refused = conn.outbox.sent_as(int(msg.get("ref_n") or 0))
+                if refused is not None and refused[0] == "stop" and refused[1].get("emergency"):
+                    self._estop_refused(conn, refused[1], msg)
             resend_from = self._inbox.next_rx
             self._cond.notify_all()
         now = time.monotonic()
@@ -518,6 +525,21 @@ class Link:
             conn.last_resend = now
             self.count("resend_requests")
             conn.outbox.post("resend", {"from_cycle": resend_from, "to_cycle": resend_to})
+
+    def _estop_refused(self, conn: _Conn, fields: dict[str, Any], err: dict[str, Any]) -> None:
+        """The device refused an emergency-stop frame (an `error` naming its n): send it again
+        at once, under a fresh n, and raise the ESTOP_REFUSED alarm (a fault event). Under the
+        lock; posting only queues."""
+        self._stats["estops_refused"] += 1
+        if self._estop_resends >= ESTOP_RESENDS:
+            log.error("device refused the emergency stop %d times: %s", ESTOP_RESENDS, err)
+            return
+        self._estop_resends += 1
+        self._faults.append({"code": "ESTOP_REFUSED", "fatal": False,
+                             "detail": f"the device refused the emergency stop ({err['code']}: "
+                                       f"{err['detail']}); sent again"})  # fmt: skip
+        log.error("device refused the emergency stop (%s); re-sending it", err["code"])
+        conn.outbox.post("stop", dict(fields), True)
 
     async def _heartbeat(self, conn: _Conn) -> None:
         while True:

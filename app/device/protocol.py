@@ -170,6 +170,15 @@ class Outbox:
             asyncio.PriorityQueue()
         )
         self._order = 0
+        self.sent: deque[tuple[int, str, dict[str, Any]]] = deque(maxlen=64)
+        """(n, type, fields) of the last frames sent, so that an `error` (ref_n) names one."""
+
+    def sent_as(self, n: int) -> tuple[str, dict[str, Any]] | None:
+        """The type and fields of the recent frame sent with counter n, if any."""
+        for m, type_, fields in self.sent:
+            if m == n:
+                return type_, fields
+        return None
 
     def post(self, type_: str, fields: dict[str, Any], urgent: bool = False) -> None:
         """Queue a message (call on the connection's event loop)."""
@@ -180,4 +189,6 @@ class Outbox:
         """Send queued messages until cancelled or the connection fails."""
         while True:
             _, _, type_, fields = await self._queue.get()
-            await self._send(self.sender.frame(type_, **fields))
+            frame = self.sender.frame(type_, **fields)
+            self.sent.append((self.sender.n, type_, fields))
+            await self._send(frame)

@@ -256,3 +256,38 @@ def test_a_release_made_before_a_later_estop_is_never_sent(rig_factory: Callable
     with pytest.raises(EmergencyStopLatchedError):
         sim.release_latch(epoch)
     assert sim.is_latched()
+
+
+class _RefusesFirstEstop(DeviceEmulator):
+    """The emulator with one fault: it answers its first emergency stop with `error`
+    (ref_n = that frame's n) instead of acting on it."""
+
+    refused = 0
+
+    def _receive(self, conn: Any, frame: bytes) -> None:
+        from app.device.protocol import unseal
+
+        msg = unseal(conn.key, frame)
+        if msg["type"] == "stop" and msg.get("emergency") and not self.refused:
+            self.refused += 1
+            conn.counter.check(msg["n"])
+            conn.post("error", {"code": "INTERNAL", "detail": "busy", "ref_n": msg["n"]}, True)
+            return
+        super()._receive(conn, frame)
+
+
+def test_an_estop_the_device_refused_is_sent_again_under_a_fresh_n_with_an_alarm() -> None:
+    from app.device.plant import DeviceLinkPlant
+
+    emu = _RefusesFirstEstop(FakePlant(seed=5, delay_s=0.01), KEY).start()
+    plant = DeviceLinkPlant(emu.address, KEY)
+    try:
+        plant.emergency_stop("clinician emergency stop")
+        wait_for(lambda: bool(emu.walker.snapshot()["latched"]), 10, what="the knee latched")
+        assert emu.refused == 1 and plant.stats()["estops_refused"] == 1
+        wait_for(plant.is_latched, 5, what="the latch confirmed")
+        faults = plant.take_faults()
+        assert [f["code"] for f in faults] == ["ESTOP_REFUSED"], faults
+    finally:
+        plant.close()
+        emu.close()

@@ -15,6 +15,7 @@ import pytest
 from app.bus import Bus
 from app.device.emulator import DeviceEmulator
 from app.device.proxy import FaultProxy
+from app.errors import ConflictError
 from app.session.manager import SessionManager
 from app.settings import Settings
 from app.storage.store import Store
@@ -123,8 +124,9 @@ def _latch_holds(rig: Rig, sid: str, sim: SimPlant | None) -> None:
         assert snap["latched"] and snap["state"] == "estopped"
         assert snap["params"] == rig.emu.desc.safe_params.to_mapping()
         assert "reset_to_safe" not in [t for t, _ in rig.wire()]
-        other = rig.session()  # a new session on the latched knee: estopped at once
-        until(lambda: rig.store.get_session(other)["state"] == "estopped", what="new estop")
+        # a new session on the knee is refused: the latched session holds it until its release
+        with pytest.raises(ConflictError, match="one knee has one controller"):
+            rig.session()
         assert rig.emu.walker.snapshot()["latched"]
         assert "reset_to_safe" not in [t for t, _ in rig.wire()]
 
