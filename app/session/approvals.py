@@ -17,6 +17,15 @@ from app.storage.store import Store
 from plant.types import ImpedanceParams
 
 
+def estopped_first(sid: str, action: str) -> ConflictError:
+    """The true answer to an action that an emergency stop overtook: nothing was applied."""
+    return ConflictError(
+        f"cannot {action} session {sid!r}: an emergency stop came first, nothing was applied",
+        field="state",
+        fix="the knee is latched on its safe set; review the emergency stop",
+    )
+
+
 class ApprovalControls:
     """Mixed into app.session.manager.SessionManager (which provides the members below)."""
 
@@ -92,9 +101,11 @@ class ApprovalControls:
         self._audit(actor, decision, sid, update_index=w.engine.k, **extra)
         end = time.monotonic() + timeout_s
         while w.engine.decisions == done and w.thread.is_alive() and time.monotonic() < end:
-            if self.store.get_session(sid)["state"] == "paused":
+            if w.control.estop or self.store.get_session(sid)["state"] == "paused":
                 break
             time.sleep(0.02)
+        if w.control.estop and w.engine.decisions == done:
+            raise estopped_first(sid, decision)
         return self.get(sid)
 
     def approve(self, sid: str, actor: str, params: ImpedanceParams | None = None) -> SessionView:

@@ -15,8 +15,10 @@ stop is re-sent first, and the release needs the plant.
 from __future__ import annotations
 
 import builtins
+import hmac
 import logging
 import os
+import secrets
 import socket
 import threading
 import time
@@ -25,7 +27,7 @@ from typing import Any
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.session import records
-from app.session.approvals import ApprovalControls
+from app.session.approvals import ApprovalControls, estopped_first
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.journal import Journal
@@ -164,6 +166,7 @@ class SessionManager(ApprovalControls):
         self._release_locks: dict[str, threading.Lock] = {}  # one release at a time
         self._claims: dict[str, str] = {}  # device address or id -> the session that owns it
         self._journal = Journal(on_thread_end=store.release)
+        self._stop_caps: dict[str, str] = {}  # session id -> its stop capability (e-stop only)
         # session fields the journal has not stored yet (state, reason, ended_at)
         self._overlay: dict[str, dict[str, Any]] = {}
         self._closing = threading.Event()
@@ -200,9 +203,13 @@ class SessionManager(ApprovalControls):
         return w if w is not None and w.thread.is_alive() else None
 
     def _require_worker(self, sid: str, action: str) -> _Worker:
+        """The running worker of the session; ConflictError when there is none, or when an
+        emergency stop came (the engine applies nothing more: the answer says so)."""
         w = self._worker(sid)
+        if w is not None and w.control.estop:
+            raise estopped_first(sid, action)
         if w is None:
-            row = self.store.get_session(sid)
+            row = self._row(sid)
             if row["state"] in ACTIVE:
                 raise self._not_here(sid, row, action)
             state = row["state"]
@@ -839,6 +846,8 @@ class SessionManager(ApprovalControls):
                 fix="choose values inside the ranges shown",
             )
         w.control.set(override=params, actor=actor)
+        if w.control.estop:  # the e-stop came meanwhile: the engine never applies it
+            raise estopped_first(sid, "override")
         self._audit(actor, "override", sid, params=params.to_mapping())
         return self.get(sid)
 
@@ -903,7 +912,21 @@ class SessionManager(ApprovalControls):
             "release_params": None if release is None else release.to_mapping(),
             "latch": self.latch_id(sid) if latched else None,
             "storage": self._storage_view(sid),
+            "stop_capability": self.stop_capability(sid),
         }
+
+    def stop_capability(self, sid: str) -> str:
+        """The session's stop capability: a secret that lets a page showing the session send
+        its emergency stop, and nothing else, even once the login expired (kept in memory for
+        the life of this process)."""
+        with self._lock:
+            return self._stop_caps.setdefault(sid, secrets.token_urlsafe(24))
+
+    def stop_capability_valid(self, sid: str, token: str) -> bool:
+        """True when `token` is this session's stop capability."""
+        with self._lock:
+            cap = self._stop_caps.get(sid)
+        return cap is not None and hmac.compare_digest(cap.encode(), token.encode())
 
     def _storage_view(self, sid: str) -> dict[str, Any] | None:
         """This session's rows waiting for storage (None when none wait)."""

@@ -89,6 +89,7 @@ class SafetyView(TypedDict):
     release_params: ParamMapping | None  # what a release sets the knee to
     latch: str | None  # opaque id of the latch in force; a release must name it
     storage: dict[str, Any] | None  # rows waiting for storage (app.session.journal), or None
+    stop_capability: str  # sends this session's e-stop (header X-Kneetune-Stop), nothing else
 
 
 class SessionView(SessionRow):

@@ -12,14 +12,16 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
+from starlette.requests import HTTPConnection
 
 from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
 from app.storage.rows import EstopReply, SessionView, UpdateRow
 from plant.types import ImpedanceParams
-from server.deps import Ctx, CurrentUser, FastCtx, FastUser
+from server.deps import Ctx, CurrentUser, FastCtx, current_user, user_of
+from server.problems import ApiError
 from server.rows import valid_row, valid_rows
 from server.schemas import (
     PROBLEMS,
@@ -84,16 +86,42 @@ for _name in ("start", "pause", "resume", "stop", "reject"):
     _action(_name)
 
 
+STOP_HEADER = "X-Kneetune-Stop"
+"""Header carrying a session's stop capability (`safety.stop_capability`)."""
+
+
+async def estop_actor(session_id: str, conn: HTTPConnection, ctx: FastCtx) -> str:
+    """Who sends the e-stop: the holder of the session's stop capability (header
+    X-Kneetune-Stop: it works when the login expired, and for this session's e-stop only),
+    else the logged-in user. A wrong capability is refused (403), never ignored."""
+    cap = conn.headers.get(STOP_HEADER)
+    if cap is None:
+        return current_user(conn, ctx).username
+    if not ctx.manager.stop_capability_valid(session_id, cap):
+        raise ApiError(
+            403,
+            "bad_stop_capability",
+            f"{STOP_HEADER} is not this session's stop capability",
+            fix="reload the session page (its stop capability comes with the session)",
+        )
+    user = user_of(conn, ctx)
+    return f"{user.username if user is not None else 'page'} (stop capability)"
+
+
 @router.post("/{session_id}/estop", response_model=SessionDetail, name="estop")
-async def estop_session(session_id: str, user: FastUser, ctx: FastCtx) -> EstopReply:
+async def estop_session(
+    session_id: str, ctx: FastCtx, actor: str = Depends(estop_actor)
+) -> EstopReply:
     """Emergency stop: the latched stop to the plant at once (it holds its safe set and stops
     walking until a clinician releases it); the session ends `estopped`. The fast lane: this
     route runs on the event loop and in its own small thread pool, never behind other
     requests or password hashing. `estop.confirmed` false means the plant could not confirm
-    yet (device link down): the stop is re-sent on reconnection before anything else."""
+    yet (device link down): the stop is re-sent on reconnection before anything else. With
+    the header X-Kneetune-Stop set to the session's `safety.stop_capability` it needs no
+    login (audited as sent by that capability)."""
     loop = asyncio.get_running_loop()
     out: EstopReply = await loop.run_in_executor(
-        ctx.estop_pool, ctx.manager.estop, session_id, user.username
+        ctx.estop_pool, ctx.manager.estop, session_id, actor
     )
     return out
 

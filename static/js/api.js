@@ -16,8 +16,8 @@ let login = 0;
 export function dropPending() { login += 1; }
 const NEVER = () => new Promise(() => {});
 
-export async function api(method, path, body) {
-  const init = { method, headers: {}, credentials: "same-origin" };
+export async function api(method, path, body, headers = {}) {
+  const init = { method, headers: { ...headers }, credentials: "same-origin" };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);

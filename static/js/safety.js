@@ -42,7 +42,9 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
   async function press() {
     const before = state.state;
     try {
-      const s = await api("POST", `/api/sessions/${sid}/estop`);
+      // the session's stop capability: the e-stop goes through even when the login expired
+      const cap = state.stop_capability ? { "X-Kneetune-Stop": state.stop_capability } : {};
+      const s = await api("POST", `/api/sessions/${sid}/estop`, undefined, cap);
       if (before === "estopped") {
         toast("The session has already stopped: the knee holds its safe parameters (latched stop sent again).", "info");
       }

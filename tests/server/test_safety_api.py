@@ -106,3 +106,31 @@ def test_spec_numbers_have_upper_bounds(client: TestClient) -> None:
         assert_problem(client.post("/api/sessions", json=_spec(pid, plant=plant)), 422)
     # looser than the installation's bound: a valid spec in conflict with the setting (409)
     assert_problem(client.post("/api/sessions", json=_spec(pid, safety_bound_deg=30.0)), 409)
+
+
+def test_the_stop_capability_sends_the_estop_without_a_login_and_nothing_else(
+    client: TestClient, sapp: Any
+) -> None:
+    """A page showing a live session keeps its e-stop when the login expired: the session's
+    stop capability (header X-Kneetune-Stop) sends that session's e-stop, audited, and can do
+    nothing else; a wrong one is refused."""
+    sid = _new_session(client)["id"]
+    other = _new_session(client)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    _wait(client, sid, lambda s: s["update_index"] >= 1)
+    cap = client.get(f"/api/sessions/{sid}").json()["safety"]["stop_capability"]
+    assert isinstance(cap, str) and len(cap) >= 24
+    with TestClient(sapp) as expired:  # no cookie, no token: as after the login expired
+        header = {"X-Kneetune-Stop": cap}
+        assert_problem(expired.post(f"/api/sessions/{sid}/pause", headers=header), 401)
+        assert_problem(expired.get(f"/api/sessions/{sid}", headers=header), 401)
+        assert_problem(expired.post(f"/api/sessions/{other}/estop", headers=header), 403)
+        bad = {"X-Kneetune-Stop": cap[:-2] + "xx"}
+        assert_problem(expired.post(f"/api/sessions/{sid}/estop", headers=bad), 403)
+        r = expired.post(f"/api/sessions/{sid}/estop", headers=header)
+        assert r.status_code == 200, r.text
+        assert r.json()["state"] == "estopped" and r.json()["estop"]["confirmed"] is True
+    audit = client.get(f"/api/sessions/{sid}/audit").json()
+    stops = [a for a in audit if a["action"] == "session.estop"]
+    assert stops and stops[-1]["actor"].endswith("(stop capability)")
+    assert client.get(f"/api/sessions/{other}").json()["state"] == "created"

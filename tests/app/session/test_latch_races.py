@@ -159,6 +159,8 @@ def test_stop_and_release_in_any_interleaving_leave_the_knee_as_the_last_action_
     shown = _latch_shown(rig, sid)
     _run_together(rig, sid, plan, shown)
     assert all(out != "unconfirmed" for name, _, _, out in rig.done if name == "estop")
+    # true answers: on a latched session nothing else succeeds (nothing was applied)
+    assert all(out != "ok" for name, _, _, out in rig.done if name not in ("estop", "release"))
     expect = _expect_latched(rig.done)
     assert rig.knee_latched() == expect, rig.done
     s = rig.mgr.get(sid)
