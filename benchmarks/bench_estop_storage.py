@@ -3,7 +3,7 @@ process (`BEGIN EXCLUSIVE` held in a subprocess), against a free database.
 
 Each trial runs a simulated session (MuJoCo, SessionManager in process), e-stops it once it
 committed its first update, and times SessionManager.estop() (call -> reply, ms). Under the
-lock the reply answers from the plant's acknowledgment after at most ESTOP_WRITE_WAIT_S of
+lock the reply answers from the plant's acknowledgment after at most ESTOP_WRITE_WAIT_S (s) of
 waiting for its rows (app.session.journal keeps them); the figure `locked_rows_written_s` is
 how long after the lock ended the e-stop's event and audit row were stored.
 `python -m benchmarks estop_storage`.

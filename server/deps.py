@@ -79,7 +79,6 @@ def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
 
 
 CurrentUser = Annotated[User, Depends(current_user)]
-FastUser = Annotated[User, Depends(fast_user)]
 
 
 def admin_user(user: CurrentUser) -> User:

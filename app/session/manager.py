@@ -87,7 +87,7 @@ def _fix_for(state: str) -> str:
 
 ACTIVE = tuple(sorted(ACTIVE_STATES))
 ENDED = tuple(sorted(ENDED_STATES))
-ESTOP_WRITE_WAIT_S = 0.2
+ESTOP_WRITE_WAIT_S = 0.05
 """How long (s) the e-stop reply waits for its rows to be stored; after that it answers from
 the plant's acknowledgment and the journal writes them when storage allows."""
 CONFIRM_POLL_S = 0.05
@@ -332,16 +332,14 @@ class SessionManager(ApprovalControls):
 
     def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
         spec = self._spec(sid)
-        try:
+        try:  # a failed start holds no device (a refused claim took none)
             plant = self._build_plant(sid, spec)
-        except ConflictError as e:
-            if e.field == "plant" and "controlled by session" not in str(e):
-                self._unclaim(sid)
-            raise
-        try:
             self._start_worker(sid, actor, resume, spec, plant)
         except BaseException:
-            self._unclaim(sid)
+            with self._lock:
+                latched = sid in self._latch_ids  # an e-stop during the start: still held
+            if not latched:
+                self._unclaim(sid)
             raise
 
     def _start_worker(

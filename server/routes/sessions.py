@@ -20,7 +20,7 @@ from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
 from app.storage.rows import EstopReply, SessionView, UpdateRow
 from plant.types import ImpedanceParams
-from server.deps import Ctx, CurrentUser, FastCtx, current_user, user_of
+from server.deps import Ctx, CurrentUser, FastCtx, fast_user, user_of
 from server.problems import ApiError
 from server.rows import valid_row, valid_rows
 from server.schemas import (
@@ -96,7 +96,7 @@ async def estop_actor(session_id: str, conn: HTTPConnection, ctx: FastCtx) -> st
     else the logged-in user. A wrong capability is refused (403), never ignored."""
     cap = conn.headers.get(STOP_HEADER)
     if cap is None:
-        return current_user(conn, ctx).username
+        return (await fast_user(conn, ctx)).username
     if not ctx.manager.stop_capability_valid(session_id, cap):
         raise ApiError(
             403,
