@@ -31,6 +31,12 @@ from plant.types import (
 
 log = logging.getLogger(__name__)
 
+ACK_WINDOW_MAX_S = 4.0
+"""The longest acknowledgment window (s) per attempt that a slow device can earn."""
+ACK_WINDOW_FACTOR = 3.0
+"""The window is this many times the last acknowledgment's latency (s), at least
+ACK_TIMEOUT_S; each attempt that times out doubles it for the next."""
+
 __all__ = ["DeviceAuthError", "DeviceLinkPlant"]
 
 
@@ -64,6 +70,7 @@ class DeviceLinkPlant:
         self._returned = 0
         self._stopped = False
         self.last_estop_latency_s: float | None = None
+        self.ack_window_s = ACK_TIMEOUT_S  # adaptive per attempt (parameter sets only)
         self.link.start()
         if not self.link.wait_linked(timeout_s):
             err = self.link.auth_error
@@ -257,12 +264,17 @@ class DeviceLinkPlant:
 
     def _confirm(self, raise_link: bool) -> None:
         """Make sure the desired set is acknowledged (retrying), or raise/leave pending."""
+        t0 = time.monotonic()
         for attempt in range(PARAM_ATTEMPTS):
-            ack = self.link.wait_ack(ACK_TIMEOUT_S, resend=attempt > 0)
+            ack = self.link.wait_ack(self.ack_window_s, resend=attempt > 0)
             if ack is None:
                 if not self.link.linked:
                     break
+                self.ack_window_s = min(2 * self.ack_window_s, ACK_WINDOW_MAX_S)
                 continue
+            latency_s = time.monotonic() - t0
+            self.ack_window_s = min(max(ACK_TIMEOUT_S, ACK_WINDOW_FACTOR * latency_s),
+                                    ACK_WINDOW_MAX_S)  # fmt: skip
             if ack["accepted"]:
                 return
             code, detail = ack.get("code", "REFUSED"), ack.get("detail", "")
