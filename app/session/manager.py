@@ -22,6 +22,7 @@ import secrets
 import socket
 import threading
 import time
+from collections import Counter
 from typing import Any
 
 from app.bus import Bus
@@ -164,8 +165,11 @@ class SessionManager(ApprovalControls):
         # _lock with the plant it goes to, cleared by the release it was shown to
         self._latch_ids: dict[str, str] = {}
         self._release_locks: dict[str, threading.Lock] = {}  # one release at a time
+        self._open_locks: dict[str, threading.Lock] = {}  # one plant opened at a time
         self._claims: dict[str, str] = {}  # device address or id -> the session that owns it
         self._journal = Journal(on_thread_end=store.release)
+        self._safe_sets: dict[str, ImpedanceParams] = {}  # what a release sets the knee to
+        self._estopping: Counter[str] = Counter()  # e-stops under way: their plant stays open
         self._stop_caps: dict[str, str] = {}  # session id -> its stop capability (e-stop only)
         # session fields the journal has not stored yet (state, reason, ended_at)
         self._overlay: dict[str, dict[str, Any]] = {}
@@ -418,8 +422,23 @@ class SessionManager(ApprovalControls):
         """Keep a latched plant until the release. A device that holds its latch by itself
         (capability estop_latch) is closed once it confirmed the latch (the release connects
         again); until then it stays open so that the stop is re-sent on reconnection."""
-        with self._lock:
-            self._latched[sid] = plant
+        try:
+            safe: ImpedanceParams | None = plant.describe().safe_params
+        except PlantError:
+            safe = None
+        with self._lock:  # one link per knee: a plant parked before this one is closed
+            old = self._latched.get(sid)
+            drop = old if old is not plant else None
+            if drop is not None and self._estopping[sid]:
+                drop = plant  # an e-stop is sending through the parked one: keep it
+            else:
+                self._latched[sid] = plant
+            if safe is not None:
+                self._safe_sets[sid] = safe
+        if drop is not None:
+            _close(drop)
+            if drop is plant:
+                return
         if plant.is_latched():
             self._close_if_self_latching(sid, plant)
         else:
@@ -433,6 +452,8 @@ class SessionManager(ApprovalControls):
         if not self_latching or not callable(getattr(plant, "close", None)):
             return
         with self._lock:
+            if self._estopping[sid]:
+                return  # an e-stop is sending through it; it parks the plant when done
             if self._latched.get(sid) is plant:
                 del self._latched[sid]
         _close(plant)
@@ -541,13 +562,39 @@ class SessionManager(ApprovalControls):
         """
         t0 = time.perf_counter()  # the plant first: no database access before its latch
         plant: Plant | None
-        row: SessionRow | None = None
         with self._lock:  # the new latch and the plant it goes to, in one step (release_estop)
             latch = _new_latch()
             self._latch_ids[sid] = latch
             w = self._workers.get(sid)
             w = w if w is not None and w.thread.is_alive() else None
             plant = w.plant if w is not None else self._latched.get(sid)
+            self._estopping[sid] += 1
+        sent = [False]
+
+        def stop_sent() -> None:  # the plant may be closed (parked) from now on
+            with self._lock:
+                if not sent[0]:
+                    sent[0] = True
+                    self._estopping[sid] -= 1
+                    if not self._estopping[sid]:
+                        del self._estopping[sid]
+
+        try:
+            return self._estop(sid, actor, t0, latch, w, plant, stop_sent)
+        finally:
+            stop_sent()
+
+    def _estop(
+        self,
+        sid: str,
+        actor: str,
+        t0: float,
+        latch: str,
+        w: _Worker | None,
+        plant: Plant | None,
+        stop_sent: Any,
+    ) -> EstopReply:
+        row: SessionRow | None = None
         if w is not None:
             w.control.set(estop=True, actor=actor)  # seen by the engine before any apply
         else:
@@ -560,7 +607,7 @@ class SessionManager(ApprovalControls):
                         if self._latch_ids.get(sid) == latch:
                             del self._latch_ids[sid]
                     raise
-                plant = self._open_plant(sid)  # created, interrupted or after a restart
+                plant = self._shared_plant(sid)  # created, interrupted or after a restart
         confirmed = False
         if plant is not None:
             try:
@@ -569,6 +616,7 @@ class SessionManager(ApprovalControls):
                 log.exception("emergency_stop failed for session %s", sid)
         acked_at = time.time()
         ack_ms = (time.perf_counter() - t0) * 1e3
+        stop_sent()
         row = row if row is not None else self.store.get_session(sid)
         if plant is not None and w is None:
             self._park(sid, plant)
@@ -704,8 +752,11 @@ class SessionManager(ApprovalControls):
         """What the knee will be set to by a release (its safe set), when known here."""
         with self._lock:
             plant = self._latched.get(sid)
+            known = self._safe_sets.get(sid)
         if plant is not None:
             return plant.describe().safe_params
+        if known is not None:  # the latched knee's, kept when its link was closed
+            return known
         rows = self.store.rows(
             "SELECT details_json FROM events WHERE session_id = ? AND kind = 'estop' "
             "ORDER BY id DESC LIMIT 1",
@@ -778,6 +829,7 @@ class SessionManager(ApprovalControls):
             if not superseded:  # an e-stop that came meanwhile was sent after the release
                 self._latch_ids.pop(sid, None)
                 self._latched.pop(sid, None)
+                self._safe_sets.pop(sid, None)
         if superseded:
             self._audit(actor, "release_estop", sid, superseded=True, latch=latch)
             raise _newer_latch()
@@ -816,22 +868,33 @@ class SessionManager(ApprovalControls):
         return current
 
     def _latched_plant(self, sid: str) -> Plant:
-        """The plant to release: the one kept since the e-stop, else a new one, registered
-        at once so that an e-stop during this release goes to it."""
-        with self._lock:
-            plant = self._latched.get(sid)
-        if plant is not None:
-            return plant
-        opened = self._open_plant(sid)
-        if opened is None:
+        """The plant to release: the one kept since the e-stop, else a new one (registered
+        at once, so that an e-stop during this release goes through the same link)."""
+        plant = self._shared_plant(sid)
+        if plant is None:
             raise ConflictError(
                 "the plant cannot be reached: the latch stays",
                 field="plant",
                 fix="check the device (switched on, in range) and try again",
             )
+        return plant
+
+    def _shared_plant(self, sid: str) -> Plant | None:
+        """The session's one latched plant: the kept one, else one opened now and kept. One
+        opening at a time per session, so that an e-stop and a release never reach the knee
+        over two links (a device may act on frames of an old connection after a new one)."""
         with self._lock:
-            self._latched[sid] = opened
-        return opened
+            gate = self._open_locks.setdefault(sid, threading.Lock())
+        with gate:
+            with self._lock:
+                plant = self._latched.get(sid)
+            if plant is not None:
+                return plant
+            opened = self._open_plant(sid)
+            if opened is not None:
+                with self._lock:
+                    self._latched[sid] = opened
+            return opened
 
     def override(self, sid: str, params: ImpedanceParams, actor: str) -> SessionView:
         """Clinician parameters: bounds-checked here, applied by the engine between updates."""

@@ -293,3 +293,29 @@ def test_an_estop_the_device_refused_is_sent_again_under_a_fresh_n_with_an_alarm
     finally:
         plant.close()
         emu.close()
+
+
+def test_a_refused_release_closes_the_link_it_opened(rig_factory: Callable[[], Rig]) -> None:
+    """The knee holds its own latch (estop_latch): once confirmed, the session keeps no link.
+    A release refused for stale parameters or an older latch opens one and closes it again;
+    no client reconnects afterwards."""
+    from app.errors import InvalidInputError
+
+    rig = rig_factory()
+    sid = _running(rig)
+    rig.mgr.estop(sid, "clin")
+    rig.mgr.wait(sid, 30)
+    wait_for(lambda: not rig.emu.has_client, 10, what="the latched session's link closed")
+    params, latch = _latch_shown(rig, sid)
+    stale = ImpedanceParams.from_mapping(IDEAL.to_mapping())
+    connections = rig.emu.log.connections
+    with pytest.raises(InvalidInputError):
+        rig.mgr.release_estop(sid, stale, latch, "clin")
+    assert rig.emu.log.connections == connections + 1  # the release connected once
+    wait_for(lambda: not rig.emu.has_client, 10, what="the refused release's link closed")
+    with pytest.raises(ConflictError):  # refused before anything is opened
+        rig.mgr.release_estop(sid, params, "an-older-latch", "clin")
+    assert rig.emu.log.connections == connections + 1 and rig.knee_latched()
+    rig.mgr.release_estop(sid, params, latch, "clin")
+    wait_for(lambda: not rig.emu.has_client, 10, what="the release's link closed")
+    assert rig.mgr.plant_of(sid) is None  # nothing kept that could reconnect
