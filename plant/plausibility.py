@@ -9,11 +9,12 @@ docs/device-protocol.md section 6.1, so that a device maker can meet them:
    MAX_SAMPLES; phase labels integers 0..3;
 2. time: t_s finite and strictly increasing, sample interval within [0.5, 2] x
    1/sample_rate_hz, not before the end of the previous plausible cycle (no out-of-order
-   cycles), and not later after it than the plant's clock can have advanced: PACE_MARGIN x
-   its pace (plant s per host s, at least 1, measured over plausible cycles only) x the host
-   time since that cycle arrived, plus CLOCK_SLACK_S. A clock jump forward is that cycle's
-   fault alone: the next cycles are judged against the last plausible one, never the jumped
-   one;
+   cycles), and not later than the plant's clock can have reached: the start of the first
+   plausible cycle (the anchor) plus PACE_MARGIN x its pace (plant s per host s, at least 1,
+   measured over plausible cycles only) x the host time since that cycle arrived, plus
+   CLOCK_SLACK_S (cycles the plant buffered and sends late are no jump). A clock jump forward
+   is that cycle's fault alone: the next cycles are judged against the plausible ones, never
+   the jumped one;
 3. duration: duration_s finite and consistent with the samples (|n - duration_s x rate| <=
    max(3, 5 % of n)); within [DURATION_MIN_FRACTION, DURATION_MAX_FRACTION] x the patient's
    stride period when it is known, else within [MIN_DURATION_S, MAX_DURATION_S];
@@ -63,13 +64,15 @@ IMPLAUSIBLE_IN_A_ROW: Final[int] = 3
 class GateContext:
     """What the gate knows besides the cycle: the stride period (s) of the patient (None when
     unknown), the plant's sample rate (Hz), the end time (s, plant clock) of the previous
-    plausible cycle, the host time (s) elapsed since that cycle arrived and the plant's pace
-    (plant s per host s; a sim may walk faster than real time). Either None: unknown, the
-    forward-jump rule is skipped."""
+    plausible cycle, and for the forward-jump rule the anchor (s, plant clock: the start of
+    the first plausible cycle), the host time (s) elapsed since that cycle arrived and the
+    plant's pace (plant s per host s; a sim may walk faster than real time). Any of these
+    None: the forward-jump rule is skipped."""
 
     period_s: float | None = None
     sample_rate_hz: float = SAMPLE_RATE_HZ
     prev_end_s: float | None = None
+    anchor_s: float | None = None
     elapsed_s: float | None = None
     pace: float | None = None
 
@@ -91,21 +94,23 @@ def _range(name: str, a: np.ndarray, lo: float, hi: float, unit: str) -> list[st
 
 
 def _gap(t0_s: float, ctx: GateContext) -> list[str]:
-    """Rule 2's link to the previous plausible cycle: after its end, and not further after it
-    than the plant's clock can have advanced since (its pace x the host time elapsed)."""
+    """Rule 2's link to the plausible cycles: after the previous one's end, and not after
+    where the plant's clock can have reached since the anchor (its pace x the host time)."""
     prev = ctx.prev_end_s
     if prev is None or not np.isfinite(prev):
         return []
     if t0_s <= prev:
         return [f"starts at {t0_s:.4g} s, before the previous cycle ended"]
-    elapsed, pace = ctx.elapsed_s, ctx.pace
-    if elapsed is None or pace is None or not (np.isfinite(elapsed) and np.isfinite(pace)):
+    anchor, elapsed, pace = ctx.anchor_s, ctx.elapsed_s, ctx.pace
+    if anchor is None or elapsed is None or pace is None:
         return []
-    allowed = PACE_MARGIN * max(pace, 1.0) * max(elapsed, 0.0) + CLOCK_SLACK_S
-    if t0_s - prev > allowed:
+    if not (np.isfinite(anchor) and np.isfinite(elapsed) and np.isfinite(pace)):
+        return []
+    reach = anchor + PACE_MARGIN * max(pace, 1.0) * max(elapsed, 0.0) + CLOCK_SLACK_S
+    if t0_s > reach:
         return [
-            f"starts {t0_s - prev:.4g} s after the previous cycle ended, more than the "
-            f"{allowed:.3g} s its clock can have advanced since (plant clock jumped forward)"
+            f"starts at {t0_s:.4g} s, after the {reach:.4g} s the plant's clock can have "
+            "reached (plant clock jumped forward)"
         ]
     return []
 

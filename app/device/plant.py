@@ -34,8 +34,8 @@ log = logging.getLogger(__name__)
 ACK_WINDOW_MAX_S = 4.0
 """The longest acknowledgment window (s) per attempt that a slow device can earn."""
 ACK_WINDOW_FACTOR = 3.0
-"""The window is this many times the last acknowledgment's latency (s), at least
-ACK_TIMEOUT_S; each attempt that times out doubles it for the next."""
+"""The first attempt's window is this many times the last acknowledgment's latency (s, from
+the (re)send it answered), at least ACK_TIMEOUT_S; each further attempt doubles it."""
 
 __all__ = ["DeviceAuthError", "DeviceLinkPlant"]
 
@@ -264,15 +264,15 @@ class DeviceLinkPlant:
 
     def _confirm(self, raise_link: bool) -> None:
         """Make sure the desired set is acknowledged (retrying), or raise/leave pending."""
-        t0 = time.monotonic()
         for attempt in range(PARAM_ATTEMPTS):
-            ack = self.link.wait_ack(self.ack_window_s, resend=attempt > 0)
+            sent_at = time.monotonic()  # the (re)send this attempt waits for
+            window_s = min(self.ack_window_s * 2**attempt, ACK_WINDOW_MAX_S)
+            ack = self.link.wait_ack(window_s, resend=attempt > 0)
             if ack is None:
                 if not self.link.linked:
                     break
-                self.ack_window_s = min(2 * self.ack_window_s, ACK_WINDOW_MAX_S)
                 continue
-            latency_s = time.monotonic() - t0
+            latency_s = time.monotonic() - sent_at
             self.ack_window_s = min(max(ACK_TIMEOUT_S, ACK_WINDOW_FACTOR * latency_s),
                                     ACK_WINDOW_MAX_S)  # fmt: skip
             if ack["accepted"]:

@@ -66,13 +66,13 @@ class PlantClock:
         self.last = (end_s, host_s)
 
     def context(self, gate: GateContext, host_s: float) -> GateContext:
-        """The gate's context with the host time since the last plausible cycle and the pace
-        (plant s per host s) measured since the first; both None until two plausible cycles
-        arrived far enough apart to measure."""
+        """The gate's context with the anchor (the first plausible cycle's start), the host
+        time since it arrived and the pace (plant s per host s) measured since; None until two
+        plausible cycles arrived far enough apart to measure."""
         if self.first is None or self.last is None or self.last[1] - self.first[1] <= 0.05:
             return gate
         pace = (self.last[0] - self.first[0]) / (self.last[1] - self.first[1])
-        return replace(gate, elapsed_s=host_s - self.last[1], pace=pace)
+        return replace(gate, anchor_s=self.first[0], elapsed_s=host_s - self.first[1], pace=pace)
 
 
 class ImplausibleRunError(Exception):

@@ -573,11 +573,15 @@ class SessionManager(ApprovalControls):
 
         def stop_sent() -> None:  # the plant may be closed (parked) from now on
             with self._lock:
-                if not sent[0]:
-                    sent[0] = True
-                    self._estopping[sid] -= 1
-                    if not self._estopping[sid]:
-                        del self._estopping[sid]
+                if sent[0]:
+                    return
+                sent[0] = True
+                self._estopping[sid] -= 1
+                if not self._estopping[sid]:
+                    del self._estopping[sid]
+                parked = plant is not None and self._latched.get(sid) is plant
+            if w is not None and parked and plant is not None and plant.is_latched():
+                self._close_if_self_latching(sid, plant)  # the worker parked it meanwhile
 
         try:
             return self._estop(sid, actor, t0, latch, w, plant, stop_sent)

@@ -125,14 +125,16 @@ def test_a_forward_clock_jump_is_one_rejected_cycle_and_the_next_ones_pass() -> 
     from sim.plant import SimPlant
 
     cycles = SimPlant("default", seed=3).walk(4)
-    ctx = GateContext(prev_end_s=float(cycles[0].t_s[-1]), elapsed_s=1.2, pace=1.0)
+    t0 = float(cycles[0].t_s[0])
+    ctx = GateContext(prev_end_s=float(cycles[0].t_s[-1]), anchor_s=t0, elapsed_s=1.2, pace=1.0)
     jumped = _shifted(cycles[1], 1e6)
     reasons = check_cycle(jumped, ctx)
     assert len(reasons) == 1 and "jumped forward" in reasons[0], reasons
     # the engine keeps the last plausible reference: the next correct cycle passes
     ctx_after = dataclasses.replace(ctx, elapsed_s=2.4)
     assert check_cycle(cycles[2], ctx_after) == []
-    # a real pause (host time passed too) is no jump, nor a fast sim's stride (pace 50)
+    # a real pause (host time passed too) is no jump, nor a fast sim's stride (pace 50), nor
+    # cycles the plant buffered and sends in a burst (judged from the anchor, not the last)
     paused = _shifted(cycles[1], 30.0)
     assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=32.0)) == []
     assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=0.4, pace=50.0)) == []
