@@ -52,9 +52,9 @@ KNEE_VELOCITY_RANGE_DEG_S: Final[tuple[float, float]] = (-2000.0, 2000.0)
 """Physical range of the knee angular velocity (deg/s)."""
 LOAD_RANGE_N: Final[tuple[float, float]] = (-1000.0, 10000.0)
 """Physical range of the axial load under the prosthetic foot (N)."""
-CLOCK_SLACK_S: Final[float] = 5.0
+CLOCK_SLACK_S: Final[float] = 60.0
 """How much more (s) the plant's clock may advance between two cycles than its pace allows."""
-PACE_MARGIN: Final[float] = 2.0
+PACE_MARGIN: Final[float] = 4.0
 """Factor on the plant's measured pace in the forward-jump rule."""
 IMPLAUSIBLE_IN_A_ROW: Final[int] = 3
 """Implausible cycles in a row after which the session engine pauses the session."""

@@ -135,7 +135,7 @@ def test_a_forward_clock_jump_is_one_rejected_cycle_and_the_next_ones_pass() -> 
     assert check_cycle(cycles[2], ctx_after) == []
     # a real pause (host time passed too) is no jump, nor a fast sim's stride (pace 50), nor
     # cycles the plant buffered and sends in a burst (judged from the anchor, not the last)
-    paused = _shifted(cycles[1], 30.0)
+    paused = _shifted(cycles[1], 100.0)
     assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=32.0)) == []
     assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=0.4, pace=50.0)) == []
     assert check_cycle(paused, dataclasses.replace(ctx, elapsed_s=0.4)) != []
