@@ -289,7 +289,8 @@ class SessionDetail(SessionOut):
         default=None,
         description="link: linked | lost | null (no plant here); latched (emergency-stop "
         "latch not yet released); confirmed (the plant confirmed the latch); release_params "
-        "(what a release sets the knee to)",
+        "(what a release sets the knee to); latch (opaque id of the latch in force, which a "
+        "release must name; null when none is)",
     )
     estop: dict[str, Any] | None = Field(
         default=None,
@@ -300,9 +301,15 @@ class SessionDetail(SessionOut):
 
 class ReleaseIn(Strict):
     """The release of an emergency-stop latch: the parameters the clinician was shown as what
-    the knee will be set to (they must equal the plant's safe set)."""
+    the knee will be set to (they must equal the plant's safe set) and the latch shown
+    (`safety.latch`; an older one, because an e-stop came since, is refused with 409)."""
 
     params: ParamsIn
+    latch: str = Field(
+        min_length=1,
+        max_length=64,
+        description="safety.latch of the session as shown with release_params",
+    )
 
 
 class DeployIn(Strict):
@@ -398,9 +405,14 @@ PROBLEMS: dict[int | str, dict[str, Any]] = {
 
 
 class StorageState(Open):
-    state: Literal["ok", "read_only", "full", "unavailable"]
+    state: Literal["ok", "read_only", "full", "unavailable", "delayed"]
     free_bytes: int | None = Field(None, description="free space of the database's disk, bytes")
     last_write_error: str | None = None
+    journal: dict[str, Any] | None = Field(
+        None,
+        description="safety-path rows (e-stop, release) waiting for storage: pending, oldest_s "
+        "(s), stalled, last_error; state is delayed while one waits longer than 1 s",
+    )
 
 
 class HealthOut(BaseModel):

@@ -33,6 +33,12 @@ from plant.types import (
 
 log = logging.getLogger(__name__)
 
+ACK_WINDOW_MAX_S = 4.0
+"""The longest acknowledgment window (s) per attempt that a slow device can earn."""
+ACK_WINDOW_FACTOR = 3.0
+"""The first attempt's window is this many times the last acknowledgment's latency (s, from
+the (re)send it answered), at least ACK_TIMEOUT_S; each further attempt doubles it."""
+
 __all__ = ["DeviceAddressError", "DeviceAuthError", "DeviceLinkPlant"]
 
 
@@ -69,6 +75,7 @@ class DeviceLinkPlant:
         self._returned = 0
         self._stopped = False
         self.last_estop_latency_s: float | None = None
+        self.ack_window_s = ACK_TIMEOUT_S  # adaptive per attempt (parameter sets only)
         self.link.start()
         if not self.link.wait_linked(timeout_s):
             err, bad_address = self.link.auth_error, self.link.address_error
@@ -252,12 +259,22 @@ class DeviceLinkPlant:
         cleared, walking resumes), acknowledged before this returns. Raises LinkLostError
         while the link is down or unacknowledged (nothing stays pending: a release is never
         sent by itself after a reconnection)."""
+        self.release_latch(None)
+
+    def latch_epoch(self) -> int:
+        """Emergency stops sent so far (counted before each is sent)."""
+        return self.link.estop_count()
+
+    def release_latch(self, epoch: int | None) -> None:
+        """release_emergency_stop() for the latch of `epoch` e-stops (None: whatever latch):
+        refused with EmergencyStopLatchedError, nothing sent or the stop sent after it, when
+        an emergency stop came since."""
         self._check_open()
         if not self.link.linked:
             raise LinkLostError(f"device link to {self.address} is down: cannot release yet")
         if self.link.estop_pending():
             raise LinkLostError("the emergency stop is not confirmed by the device yet")
-        self.link.set_desired(self.describe().safe_params, reset=True)
+        self.link.set_desired(self.describe().safe_params, reset=True, estops=epoch)
         try:
             self._confirm(raise_link=True)
         except BaseException:
@@ -277,6 +294,11 @@ class DeviceLinkPlant:
         """Close the link without sending anything (a latched knee keeps its latch)."""
         self._stopped = True
         self.link.close()
+
+    @property
+    def device_id(self) -> str | None:
+        """The device's id from its last welcome."""
+        return self.link.device_id
 
     def stats(self) -> dict[str, Any]:
         """Counters of the link: rejected frames by code, retries, losses, reconnects, ..."""
@@ -302,17 +324,24 @@ class DeviceLinkPlant:
     def _confirm(self, raise_link: bool) -> None:
         """Make sure the desired set is acknowledged (retrying), or raise/leave pending."""
         for attempt in range(PARAM_ATTEMPTS):
-            ack = self.link.wait_ack(ACK_TIMEOUT_S, resend=attempt > 0)
+            sent_at = time.monotonic()  # the (re)send this attempt waits for
+            window_s = min(self.ack_window_s * 2**attempt, ACK_WINDOW_MAX_S)
+            ack = self.link.wait_ack(window_s, resend=attempt > 0)
             if ack is None:
                 if not self.link.linked:
                     break
                 continue
+            latency_s = time.monotonic() - sent_at
+            self.ack_window_s = min(max(ACK_TIMEOUT_S, ACK_WINDOW_FACTOR * latency_s),
+                                    ACK_WINDOW_MAX_S)  # fmt: skip
             if ack["accepted"]:
                 return
             code, detail = ack.get("code", "REFUSED"), ack.get("detail", "")
             self.link.clear_desired()
             if code == "OUT_OF_BOUNDS":
                 raise OutOfBoundsError(f"device refused the parameters: {detail}")
+            if code == "SUPERSEDED":
+                raise EmergencyStopLatchedError(f"release not sent: {detail}")
             if code == "ESTOPPED":
                 raise EmergencyStopLatchedError(
                     "device is emergency-stopped (latched); only release_emergency_stop() clears it"

@@ -15,21 +15,25 @@ stop is re-sent first, and the release needs the plant.
 from __future__ import annotations
 
 import builtins
+import hmac
 import logging
 import math
 import os
+import secrets
 import socket
 import threading
 import time
+from collections import Counter
 from typing import Any
 
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.paramtext import params_text
 from app.session import deploy, records
-from app.session.approvals import ApprovalControls
+from app.session.approvals import ApprovalControls, estopped_first
 from app.session.control import Control
 from app.session.engine import SessionEngine
+from app.session.journal import Journal
 from app.session.kinds import ACTIVE_STATES, ENDED_STATES
 from app.session.knee import LASTS, knee_record
 from app.session.learners import pretrained_h
@@ -50,8 +54,14 @@ from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
 from app.storage.targets import carry_forward
-from plant.protocol import Plant, is_linked
-from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
+from plant.protocol import Plant, is_linked, latch_epoch, release_latch
+from plant.types import (
+    EmergencyStopLatchedError,
+    ImpedanceParams,
+    OutOfBoundsError,
+    ParamBounds,
+    PlantError,
+)
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +113,9 @@ def _fix_for(state: str) -> str:
 
 ACTIVE = tuple(sorted(ACTIVE_STATES))
 ENDED = tuple(sorted(ENDED_STATES))
+ESTOP_WRITE_WAIT_S = 0.05
+"""How long (s) the e-stop reply waits for its rows to be stored; after that it answers from
+the plant's acknowledgment and the journal writes them when storage allows."""
 CONFIRM_POLL_S = 0.05
 """Interval (s) at which an unconfirmed emergency stop is checked for the plant's latch."""
 
@@ -120,6 +133,29 @@ def patient_period_s(spec: SessionSpec, patient: dict[str, Any]) -> float | None
     if isinstance(cadence, int | float) and 30 <= cadence <= 200:
         return 120.0 / float(cadence)
     return None
+
+
+def _new_latch() -> str:
+    """A fresh opaque latch id (`safety.latch`)."""
+    return new_id()[:16]
+
+
+def _newer_latch() -> ConflictError:
+    return ConflictError(
+        "an emergency stop came after the one shown: nothing released, the knee stays latched",
+        field="latch",
+        fix="reload the session, review the new emergency stop, and release it if safe",
+    )
+
+
+def _close(plant: Plant) -> None:
+    """Close a plant's link without sending anything (plants without close(): nothing)."""
+    close = getattr(plant, "close", None)
+    try:
+        if callable(close):
+            close()
+    except Exception:
+        log.exception("closing a plant failed")
 
 
 def _unknown_bounds(plant: PlantSpec) -> None:
@@ -150,6 +186,18 @@ class SessionManager(ApprovalControls):
         self._lock = threading.Lock()
         self._workers: dict[str, _Worker] = {}
         self._latched: dict[str, Plant] = {}  # estopped sessions' plants, until released
+        # the latch in force per session (opaque id, `safety.latch`), set by every e-stop under
+        # _lock with the plant it goes to, cleared by the release it was shown to
+        self._latch_ids: dict[str, str] = {}
+        self._release_locks: dict[str, threading.Lock] = {}  # one release at a time
+        self._open_locks: dict[str, threading.Lock] = {}  # one plant opened at a time
+        self._claims: dict[str, str] = {}  # device address or id -> the session that owns it
+        self._journal = Journal(on_thread_end=store.release)
+        self._safe_sets: dict[str, ImpedanceParams] = {}  # what a release sets the knee to
+        self._estopping: Counter[str] = Counter()  # e-stops under way: their plant stays open
+        self._stop_caps: dict[str, str] = {}  # session id -> its stop capability (e-stop only)
+        # session fields the journal has not stored yet (state, reason, ended_at)
+        self._overlay: dict[str, dict[str, Any]] = {}
         self._closing = threading.Event()
         self._twins = TwinJobs()
         self._mark_interrupted()
@@ -185,9 +233,13 @@ class SessionManager(ApprovalControls):
         return w if w is not None and w.thread.is_alive() else None
 
     def _require_worker(self, sid: str, action: str) -> _Worker:
+        """The running worker of the session; ConflictError when there is none, or when an
+        emergency stop came (the engine applies nothing more: the answer says so)."""
         w = self._worker(sid)
+        if w is not None and w.control.estop:
+            raise estopped_first(sid, action)
         if w is None:
-            row = self.store.get_session(sid)
+            row = self._row(sid)
             if row["state"] in ACTIVE:
                 raise self._not_here(sid, row, action)
             state = row["state"]
@@ -352,8 +404,34 @@ class SessionManager(ApprovalControls):
         self._twins.join(sid, timeout_s)
         return self.twin_of(sid)
 
-    def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
-        spec = self._spec(sid)
+    def _claim(self, sid: str, keys: builtins.list[str]) -> None:
+        """Make `sid` the one controller of the device known by `keys` (its address, its id
+        from welcome); ConflictError (409) naming the session that owns it already."""
+        with self._lock:
+            for key in keys:
+                owner = self._claims.get(key)
+                if owner is not None and owner != sid:
+                    raise ConflictError(
+                        f"the knee {key.split(':', 1)[1]!r} is controlled by session {owner!r}: "
+                        "one knee has one controller",
+                        field="plant",
+                        fix=f"stop (or emergency-stop and release) session {owner} first",
+                    )
+            for key in keys:
+                self._claims[key] = sid
+
+    def _unclaim(self, sid: str) -> None:
+        """The session no longer holds a device (ended and not latched, or released)."""
+        with self._lock:
+            for key in [k for k, v in self._claims.items() if v == sid]:
+                del self._claims[key]
+
+    def _build_plant(self, sid: str, spec: SessionSpec) -> Plant:
+        """The session's plant, once the device it names is claimed for it (by address, then
+        by the id its welcome gave); ConflictError when it is unavailable or owned."""
+        address = getattr(spec.plant, "address", None)
+        if isinstance(address, str):
+            self._claim(sid, [f"address:{address.rstrip('/').lower()}"])
         patient = self.store.get_patient(spec.patient_id)
         try:
             plant = self._factory(spec.plant, patient, spec.mode, spec.seed, sid)
@@ -363,6 +441,36 @@ class SessionManager(ApprovalControls):
                 field="plant",
                 fix="check the plant (device switched on and paired?)",
             ) from None
+        device_id = getattr(plant, "device_id", None)
+        if isinstance(device_id, str):
+            try:
+                self._claim(sid, [f"device:{device_id}"])
+            except ConflictError:
+                _close(plant)
+                raise
+        return plant
+
+    def _launch(self, sid: str, actor: str, resume: dict[str, Any] | None) -> None:
+        spec = self._spec(sid)
+        try:  # a failed start holds no device (a refused claim took none)
+            plant = self._build_plant(sid, spec)
+            self._start_worker(sid, actor, resume, spec, plant)
+        except BaseException:
+            with self._lock:
+                latched = sid in self._latch_ids  # an e-stop during the start: still held
+            if not latched:
+                self._unclaim(sid)
+            raise
+
+    def _start_worker(
+        self,
+        sid: str,
+        actor: str,
+        resume: dict[str, Any] | None,
+        spec: SessionSpec,
+        plant: Plant,
+    ) -> None:
+        patient = self.store.get_patient(spec.patient_id)
         with self.store.transaction() as db:
             self.store.set_session(db, sid, owner_pid=os.getpid(), owner_host=socket.gethostname())
         control = Control(actor=actor)
@@ -392,30 +500,61 @@ class SessionManager(ApprovalControls):
             target=self._run_worker, args=(sid, engine, plant), name=f"session-{sid[:8]}",
             daemon=True,
         )  # fmt: skip
-        with self._lock:
-            self._workers[sid] = _Worker(thread, control, plant, engine)
+        with self._lock:  # an e-stop before this point found no worker: it latched alone
+            estopped = sid in self._latch_ids
+            if not estopped:
+                self._workers[sid] = _Worker(thread, control, plant, engine)
+        if estopped:
+            plant.emergency_stop("clinician emergency stop")  # nothing else reaches it
+            self._park(sid, plant)
+            raise ConflictError(
+                f"session {sid!r} was emergency-stopped while it started: nothing was applied",
+                field="state",
+                fix="release the emergency stop, then create a new session",
+            )
         thread.start()
 
     def _run_worker(self, sid: str, engine: SessionEngine, plant: Plant) -> None:
         """Worker thread: run the engine (a latched plant is kept until its release), then
         release everything else the session held (its worker entry: thread, plant and
         engine, and its bus history), so memory stays flat however many sessions run."""
+        parked = False
         try:
             if engine.run() == "estopped":
+                with self._lock:  # a latch of the engine's own (a fault, the knee's button)
+                    self._latch_ids.setdefault(sid, _new_latch())
                 self._park(sid, plant)
+                parked = True
         finally:
             with self._lock:
                 w = self._workers.get(sid)
                 if w is not None and w.engine is engine:
                     del self._workers[sid]
+            if not parked:
+                self._unclaim(sid)
             self.bus.retire(sid)
 
     def _park(self, sid: str, plant: Plant) -> None:
         """Keep a latched plant until the release. A device that holds its latch by itself
         (capability estop_latch) is closed once it confirmed the latch (the release connects
         again); until then it stays open so that the stop is re-sent on reconnection."""
-        with self._lock:
-            self._latched[sid] = plant
+        try:
+            safe: ImpedanceParams | None = plant.describe().safe_params
+        except PlantError:
+            safe = None
+        with self._lock:  # one link per knee: a plant parked before this one is closed
+            old = self._latched.get(sid)
+            drop = old if old is not plant else None
+            if drop is not None and self._estopping[sid]:
+                drop = plant  # an e-stop is sending through the parked one: keep it
+            else:
+                self._latched[sid] = plant
+            if safe is not None:
+                self._safe_sets[sid] = safe
+        if drop is not None:
+            _close(drop)
+            if drop is plant:
+                return
         if plant.is_latched():
             self._close_if_self_latching(sid, plant)
         else:
@@ -426,16 +565,14 @@ class SessionManager(ApprovalControls):
             self_latching = "estop_latch" in plant.describe().capabilities
         except PlantError:
             return
-        close = getattr(plant, "close", None)
-        if not self_latching or not callable(close):
+        if not self_latching or not callable(getattr(plant, "close", None)):
             return
         with self._lock:
+            if self._estopping[sid]:
+                return  # an e-stop is sending through it; it parks the plant when done
             if self._latched.get(sid) is plant:
                 del self._latched[sid]
-        try:
-            close()
-        except Exception:
-            log.exception("closing the latched plant of session %s failed", sid)
+        _close(plant)
 
     def _watch_confirmation(self, sid: str, plant: Plant) -> None:
         """Record the plant's confirmation of an e-stop that could not be confirmed at once
@@ -454,9 +591,7 @@ class SessionManager(ApprovalControls):
                         sid, row["update_index"], "estop_confirmed",
                         "emergency stop confirmed by the plant: the knee is latched", "plant",
                     )  # fmt: skip
-                    with self.store.transaction() as db:
-                        self.store.add_event(db, ev)
-                        self.store.set_session(db, sid, reason="emergency stop")
+                    self._record(sid, ev, {"reason": "emergency stop"})
                     records.publish_event(self.bus, ev)
                     records.publish_safety(self.bus, sid, is_linked(plant), True, True)
                     self._close_if_self_latching(sid, plant)
@@ -553,28 +688,57 @@ class SessionManager(ApprovalControls):
         is re-sent on reconnection and an estop_confirmed event follows.
         """
         t0 = time.perf_counter()  # the plant first: no database access before its latch
-        w = self._worker(sid)
         plant: Plant | None
+        with self._lock:  # the new latch and the plant it goes to, in one step (release_estop)
+            latch = _new_latch()
+            self._latch_ids[sid] = latch
+            w = self._workers.get(sid)
+            w = w if w is not None and w.thread.is_alive() else None
+            plant = w.plant if w is not None else self._latched.get(sid)
+            self._estopping[sid] += 1
+        sent = [False]
+
+        def stop_sent() -> None:  # the plant may be closed (parked) from now on
+            with self._lock:
+                if sent[0]:
+                    return
+                sent[0] = True
+                self._estopping[sid] -= 1
+                if not self._estopping[sid]:
+                    del self._estopping[sid]
+                parked = plant is not None and self._latched.get(sid) is plant
+            if w is not None and parked and plant is not None and plant.is_latched():
+                self._close_if_self_latching(sid, plant)  # the worker parked it meanwhile
+
+        try:
+            return self._estop(sid, actor, t0, latch, w, plant, stop_sent)
+        finally:
+            stop_sent()
+
+    def _estop(
+        self,
+        sid: str,
+        actor: str,
+        t0: float,
+        latch: str,
+        w: _Worker | None,
+        plant: Plant | None,
+        stop_sent: Any,
+    ) -> EstopReply:
         row: SessionRow | None = None
         if w is not None:
             w.control.set(estop=True, actor=actor)  # seen by the engine before any apply
-            plant = w.plant
         else:
-            with self._lock:
-                plant = self._latched.get(sid)
             if plant is None:
                 row = self.store.get_session(sid)
-                if row["state"] in ACTIVE:
-                    raise self._not_here(sid, row, "emergency-stop")
-                if row["state"] == "failed":  # failure cleanup left it stopped on its safe set
-                    raise ConflictError(
-                        f"session {sid!r} already ended ({row['state']})",
-                        field="state",
-                        fix="nothing to stop",
-                    )
-                # created, interrupted, after a restart, or a knee that a success or a stop
-                # left walking on a set (deploying the result): it is reached again and latched
-                plant = self._open_plant(sid)
+                try:
+                    self._stoppable(sid, row)
+                except ConflictError:
+                    with self._lock:  # no latch came of it
+                        if self._latch_ids.get(sid) == latch:
+                            del self._latch_ids[sid]
+                    raise
+                plant = self._shared_plant(sid)  # created, interrupted or after a restart
         confirmed = False
         if plant is not None:
             try:
@@ -583,6 +747,7 @@ class SessionManager(ApprovalControls):
                 log.exception("emergency_stop failed for session %s", sid)
         acked_at = time.time()
         ack_ms = (time.perf_counter() - t0) * 1e3
+        stop_sent()
         row = row if row is not None else self.store.get_session(sid)
         if plant is not None and w is None:
             self._park(sid, plant)
@@ -597,12 +762,10 @@ class SessionManager(ApprovalControls):
         ev = records.event(
             sid, row["update_index"], "estop", message, actor, None,
             {"knee_params": knee, "confirmed": confirmed, "source": "clinician",
-             "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
+             "plant_ack_ms": round(ack_ms, 3) if confirmed else None, "latch": latch},
         )  # fmt: skip
         reason = "emergency stop" if confirmed else "emergency stop (not yet confirmed)"
-        with self.store.transaction() as db:
-            self.store.add_event(db, ev)
-            self.store.set_session(db, sid, state="estopped", reason=reason, ended_at=time.time())
+        self._record(sid, ev, {"state": "estopped", "reason": reason, "ended_at": time.time()})
         records.publish_event(self.bus, ev)
         status: dict[str, Any] = {
             "type": "status", "state": "estopped", "update_index": row["update_index"],
@@ -611,12 +774,58 @@ class SessionManager(ApprovalControls):
         self.bus.publish(sid, status)
         linked = is_linked(plant) if plant is not None else False
         records.publish_safety(self.bus, sid, linked, True, confirmed)
-        self._audit(actor, "estop", sid, confirmed=confirmed)
+        self._journal.submit(
+            "estop audit", sid, lambda: self._audit(actor, "estop", sid, confirmed=confirmed)
+        )
+        self._journal.wait_written(ESTOP_WRITE_WAIT_S)  # else answered from the plant's ack
         return EstopReply(
             **self.get(sid),
             estop={"confirmed": confirmed, "acked_at_wall_s": acked_at if confirmed else None,
                    "plant_ack_ms": round(ack_ms, 3) if confirmed else None},
         )  # fmt: skip
+
+    def _record(self, sid: str, ev: Any, fields: dict[str, Any]) -> None:
+        """Store an event and session fields through the journal (the safety path never waits
+        on storage); until stored, get() shows the fields from memory."""
+        overlay = dict(fields)
+        with self._lock:
+            self._overlay[sid] = overlay
+
+        def write() -> None:
+            with self.store.transaction() as db:
+                self.store.add_event(db, ev)
+                if fields:
+                    self.store.set_session(db, sid, **fields)
+            with self._lock:
+                if self._overlay.get(sid) is overlay:
+                    del self._overlay[sid]
+
+        self._journal.submit(f"{ev['kind']} event", sid, write)
+
+    def storage_status(self) -> dict[str, Any]:
+        """The journal's writes waiting for storage (for /api/health)."""
+        return self._journal.status()
+
+    def _row(self, sid: str) -> SessionRow:
+        """The stored session with the fields the journal has not stored yet."""
+        row = self.store.get_session(sid)
+        with self._lock:
+            overlay = dict(self._overlay.get(sid, {}))
+        row.update(overlay)  # type: ignore[typeddict-item]
+        return row
+
+    def _stoppable(self, sid: str, row: SessionRow) -> None:
+        """ConflictError when a session without a plant here cannot be e-stopped from here."""
+        if row["state"] in ACTIVE:
+            raise self._not_here(sid, row, "emergency-stop")
+        # a knee that a success or a stop left walking on a set (deploying the result) is
+        # reached again and latched; a failure's cleanup left it stopped on its safe set
+        if row["state"] == "failed":
+            raise ConflictError(
+                f"session {sid!r} already ended ({row['state']})",
+                field="state",
+                fix="nothing to stop",
+            )
 
     def _open_plant(self, sid: str) -> Plant | None:
         """A plant for a session that has none in this process (never started, interrupted,
@@ -638,22 +847,50 @@ class SessionManager(ApprovalControls):
         with self._lock:
             return self._latched.get(sid)
 
+    def latch_id(self, sid: str) -> str | None:
+        """The opaque id of the latch in force (`safety.latch`), None when none is: this
+        process's, else the last stored e-stop's (its `latch`, or one named after its event)."""
+        with self._lock:
+            if sid in self._latch_ids:
+                return self._latch_ids[sid]
+        if not self._stored_latched(sid):
+            return None
+        rows = self.store.rows(
+            "SELECT id, details_json FROM events WHERE session_id = ? AND kind = 'estop' "
+            "ORDER BY id DESC LIMIT 1",
+            (sid,),
+        )
+        if not rows:
+            return None
+        stored = (rows[0].get("details") or {}).get("latch")
+        return stored if isinstance(stored, str) else f"event-{rows[0]['id']}"
+
     def latched(self, sid: str) -> bool:
-        """True when the session ended estopped and no release followed its last e-stop."""
+        """True while a latch is in force: an e-stop in this process not yet released, else
+        the session ended estopped and no release followed its last stored e-stop."""
+        with self._lock:
+            if sid in self._latch_ids:
+                return True
+        return self._stored_latched(sid)
+
+    def _stored_latched(self, sid: str) -> bool:
         rows = self.store.rows(
             "SELECT kind FROM events WHERE session_id = ? AND kind IN ('estop', "
             "'estop_released') ORDER BY id DESC LIMIT 1",
             (sid,),
         )
-        state = self.store.get_session(sid)["state"]
+        state = self._row(sid)["state"]
         return state == "estopped" and bool(rows) and rows[0]["kind"] == "estop"
 
     def release_params(self, sid: str) -> ImpedanceParams | None:
         """What the knee will be set to by a release (its safe set), when known here."""
         with self._lock:
             plant = self._latched.get(sid)
+            known = self._safe_sets.get(sid)
         if plant is not None:
             return plant.describe().safe_params
+        if known is not None:  # the latched knee's, kept when its link was closed
+            return known
         rows = self.store.rows(
             "SELECT details_json FROM events WHERE session_id = ? AND kind = 'estop' "
             "ORDER BY id DESC LIMIT 1",
@@ -662,67 +899,93 @@ class SessionManager(ApprovalControls):
         knee = (rows[0].get("details") or {}).get("knee_params") if rows else None
         return None if knee is None else ImpedanceParams.from_mapping(knee)
 
-    def release_estop(self, sid: str, shown: ImpedanceParams, actor: str) -> SessionView:
+    def release_estop(
+        self, sid: str, shown: ImpedanceParams, latch: str, actor: str
+    ) -> SessionView:
         """The clinician's explicit release of the emergency-stop latch (audited).
 
         `shown` are the parameters the UI showed as what the knee will be set to; they must
-        equal the plant's safe set, else nothing is released (ConflictError). The plant then
-        gets its release (a device: the wire reset_to_safe, acknowledged) and a plain stop:
-        the session stays estopped, with an estop_released event.
+        equal the plant's safe set, else nothing is released (InvalidInputError). `latch` is
+        the `safety.latch` the clinician saw: a release for an older latch (an e-stop came
+        after the one shown) is refused (ConflictError) and the knee stays latched, also
+        when that e-stop comes while the release is on its way (the plant refuses a release
+        made before its last e-stop). The plant then gets its release (a device: the wire
+        reset_to_safe, acknowledged) and a plain stop that closes its link: the session
+        stays estopped, with an estop_released event. Releases of one session run one at a
+        time; an e-stop never waits for one.
         """
-        row = self.store.get_session(sid)
+        with self._lock:
+            gate = self._release_locks.setdefault(sid, threading.Lock())
+        with gate:
+            return self._release(sid, shown, latch, actor)
+
+    def _release(self, sid: str, shown: ImpedanceParams, latch: str, actor: str) -> SessionView:
+        row = self._row(sid)
         if row["state"] != "estopped" or not self.latched(sid):
             raise ConflictError(
                 f"session {sid!r} has no emergency-stop latch to release ({row['state']})",
                 field="state",
                 fix="only an estopped session can be released",
             )
+        stored = self._check_latch_shown(sid, latch)
         w = self._worker(sid)
         if w is not None:
             w.thread.join(10.0)  # the engine is standing down
-        with self._lock:
-            plant = self._latched.get(sid)
-        if plant is None:
-            plant = self._open_plant(sid)
-            if plant is None:
-                raise ConflictError(
-                    "the plant cannot be reached: the latch stays",
-                    field="plant",
-                    fix="check the device (switched on, in range) and try again",
-                )
+        plant = self._latched_plant(sid)
         safe = plant.describe().safe_params
-        if shown != safe:
-            raise InvalidInputError(
-                "the parameters shown are not the knee's safe set: nothing released",
-                field="params",
-                fix="reload the session, review what the knee will be set to, confirm again",
-            )
         try:
-            plant.release_emergency_stop()
+            if shown != safe:
+                raise InvalidInputError(
+                    "the parameters shown are not the knee's safe set: nothing released",
+                    field="params",
+                    fix="reload the session, review what the knee will be set to, confirm again",
+                )
+            with self._lock:  # the latch shown and the plant's e-stop count, in one step
+                if self._latch_ids.get(sid, stored) != latch:
+                    raise EmergencyStopLatchedError("an e-stop came after the latch shown")
+                epoch = latch_epoch(plant)
+            release_latch(plant, epoch)
+        except EmergencyStopLatchedError:
+            self._park(sid, plant)
+            raise _newer_latch() from None
         except PlantError as e:
+            self._park(sid, plant)  # a link this request opened is closed (or kept to latch)
             raise ConflictError(
                 f"the plant did not confirm the release: {e}; the latch stays",
                 field="plant",
                 fix="wait until the link is back (indicator: linked) and release again",
             ) from None
+        except BaseException:
+            self._park(sid, plant)
+            raise
         with self._lock:
-            self._latched.pop(sid, None)
+            superseded = self._latch_ids.get(sid) != latch
+            if not superseded:  # an e-stop that came meanwhile was sent after the release
+                self._latch_ids.pop(sid, None)
+                self._latched.pop(sid, None)
+                self._safe_sets.pop(sid, None)
+        if superseded:
+            self._audit(actor, "release_estop", sid, superseded=True, latch=latch)
+            raise _newer_latch()
         try:
-            plant.stop()
+            plant.stop()  # a plain stop; the link closes for good
         except Exception:
             log.exception("stop after release failed for session %s", sid)
+        self._unclaim(sid)
         ev = records.event(
             sid, row["update_index"], "estop_released",
             f"emergency stop released by the clinician: the knee is on its safe set: "
             f"{params_text(safe)}",
             actor, None, {"knee_params": safe.to_mapping()},
         )  # fmt: skip
-        with self.store.transaction() as db:
-            self.store.add_event(db, ev)
-            self.store.set_session(db, sid, reason="emergency stop released")
+        self._record(sid, ev, {"reason": "emergency stop released"})
         records.publish_event(self.bus, ev)
         records.publish_safety(self.bus, sid, True, False, None)
-        self._audit(actor, "release_estop", sid, params=safe.to_mapping())
+        self._journal.submit(
+            "release audit", sid,
+            lambda: self._audit(actor, "release_estop", sid, params=safe.to_mapping(), latch=latch),
+        )  # fmt: skip
+        self._journal.wait_written(ESTOP_WRITE_WAIT_S)
         return self.get(sid)
 
     def deploy_options(self, sid: str) -> dict[str, Any]:
@@ -750,7 +1013,21 @@ class SessionManager(ApprovalControls):
     def deploy(self, sid: str, choice: str, shown: ImpedanceParams, actor: str) -> SessionView:
         """Leave the knee on the chosen set (`shown`: the values the review showed; they
         must equal the choice's, else nothing is deployed), written as its everyday set where
-        the device can store one; event `deployed` (audited)."""
+        the device can store one; event `deployed` (audited). The knee is claimed for the
+        deployment (one knee, one controller): ConflictError when another session owns it."""
+        address = getattr(self._spec(sid).plant, "address", None)
+        self._claim(
+            sid, [f"address:{address.rstrip('/').lower()}"] if isinstance(address, str) else []
+        )
+        try:
+            return self._deploy(sid, choice, shown, actor)
+        finally:
+            with self._lock:
+                latched = sid in self._latch_ids  # an e-stop during the deployment holds it
+            if not latched:
+                self._unclaim(sid)
+
+    def _deploy(self, sid: str, choice: str, shown: ImpedanceParams, actor: str) -> SessionView:
         w = self._worker(sid)
         if w is not None:
             w.thread.join(10.0)  # the engine is ending
@@ -817,6 +1094,49 @@ class SessionManager(ApprovalControls):
                     fix="end (or release) that session first, then deploy",
                 )
 
+    def _check_latch_shown(self, sid: str, latch: str) -> str:
+        """ConflictError unless `latch` is the latch in force (an older one: a newer e-stop);
+        returns it."""
+        current = self.latch_id(sid)
+        if current is None:
+            raise ConflictError(
+                f"session {sid!r} has no emergency-stop latch to release",
+                field="state",
+                fix="only an estopped session can be released",
+            )
+        if latch != current:
+            raise _newer_latch()
+        return current
+
+    def _latched_plant(self, sid: str) -> Plant:
+        """The plant to release: the one kept since the e-stop, else a new one (registered
+        at once, so that an e-stop during this release goes through the same link)."""
+        plant = self._shared_plant(sid)
+        if plant is None:
+            raise ConflictError(
+                "the plant cannot be reached: the latch stays",
+                field="plant",
+                fix="check the device (switched on, in range) and try again",
+            )
+        return plant
+
+    def _shared_plant(self, sid: str) -> Plant | None:
+        """The session's one latched plant: the kept one, else one opened now and kept. One
+        opening at a time per session, so that an e-stop and a release never reach the knee
+        over two links (a device may act on frames of an old connection after a new one)."""
+        with self._lock:
+            gate = self._open_locks.setdefault(sid, threading.Lock())
+        with gate:
+            with self._lock:
+                plant = self._latched.get(sid)
+            if plant is not None:
+                return plant
+            opened = self._open_plant(sid)
+            if opened is not None:
+                with self._lock:
+                    self._latched[sid] = opened
+            return opened
+
     def override(self, sid: str, params: ImpedanceParams, actor: str) -> SessionView:
         """Clinician parameters: bounds-checked here, applied by the engine between updates."""
         w = self._require_worker(sid, "override")
@@ -828,6 +1148,8 @@ class SessionManager(ApprovalControls):
                 fix="choose values inside the ranges shown",
             )
         w.control.set(override=params, actor=actor)
+        if w.control.estop:  # the e-stop came meanwhile: the engine never applies it
+            raise estopped_first(sid, "override")
         self._audit(actor, "override", sid, params=params.to_mapping())
         return self.get(sid)
 
@@ -839,7 +1161,7 @@ class SessionManager(ApprovalControls):
 
     def get(self, sid: str) -> SessionView:
         """The stored session (spec redacted) joined with what this process knows live."""
-        row = self.store.get_session(sid)
+        row = self._row(sid)
         row["spec"] = redact_spec(row["spec"])
         w = self._worker(sid)
         view = None if w is None else proposal_view(w.engine)
@@ -884,7 +1206,28 @@ class SessionManager(ApprovalControls):
             "latched": latched,
             "confirmed": confirmed,
             "release_params": None if release is None else release.to_mapping(),
+            "latch": self.latch_id(sid) if latched else None,
+            "storage": self._storage_view(sid),
+            "stop_capability": self.stop_capability(sid),
         }
+
+    def stop_capability(self, sid: str) -> str:
+        """The session's stop capability: a secret that lets a page showing the session send
+        its emergency stop, and nothing else, even once the login expired (kept in memory for
+        the life of this process)."""
+        with self._lock:
+            return self._stop_caps.setdefault(sid, secrets.token_urlsafe(24))
+
+    def stop_capability_valid(self, sid: str, token: str) -> bool:
+        """True when `token` is this session's stop capability."""
+        with self._lock:
+            cap = self._stop_caps.get(sid)
+        return cap is not None and hmac.compare_digest(cap.encode(), token.encode())
+
+    def _storage_view(self, sid: str) -> dict[str, Any] | None:
+        """This session's rows waiting for storage (None when none wait)."""
+        status = self._journal.status(sid)
+        return status if status["pending"] else None
 
     def _confirmed(self, sid: str) -> bool:
         """From the events: the last e-stop was confirmed at once or by estop_confirmed."""
@@ -934,6 +1277,7 @@ class SessionManager(ApprovalControls):
         for _, w in workers:
             w.thread.join(timeout_s)
         self._closing.set()
+        self._journal.close(5.0)
         with self._lock:
             latched, self._latched = list(self._latched.values()), {}
         for plant in latched:

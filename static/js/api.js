@@ -22,11 +22,12 @@ const NEVER = () => new Promise(() => {});
  * @param {string} method
  * @param {string} path
  * @param {unknown} [body] sent as JSON when given
+ * @param {Record<string, string>} [headers] extra request headers (the stop capability)
  * @returns {Promise<any>} the decoded answer (null for 204)
  */
-export async function api(method, path, body) {
+export async function api(method, path, body, headers = {}) {
   /** @type {RequestInit & {headers: Record<string, string>}} */
-  const init = { method, headers: {}, credentials: "same-origin" };
+  const init = { method, headers: { ...headers }, credentials: "same-origin" };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);

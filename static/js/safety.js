@@ -53,7 +53,9 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     window.dispatchEvent(new CustomEvent("kneetune:estop")); // an open question closes
     const before = state.state;
     try {
-      const s = await api("POST", `/api/sessions/${sid}/estop`);
+      // the session's stop capability: the e-stop goes through even when the login expired
+      const cap = state.stop_capability ? { "X-Kneetune-Stop": state.stop_capability } : {};
+      const s = await api("POST", `/api/sessions/${sid}/estop`, undefined, cap);
       if (before === "estopped") {
         toast("The session has already stopped: the knee holds its safe parameters (latched stop sent again).", "info");
       }
@@ -72,7 +74,8 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
     let s;
     try { s = await api("GET", `/api/sessions/${sid}`); } catch (e) { toast(describe(e)); return; }
     const params = s.safety && s.safety.release_params;
-    if (!params) { toast("What the knee will be set to is unknown here: reload the page"); return; }
+    const latch = s.safety && s.safety.latch;  // the latch shown: a newer e-stop refuses this release
+    if (!params || !latch) { toast("What the knee will be set to is unknown here: reload the page"); return; }
     const rows = PHASES.map((ph) => h("tr", {}, h("th", {}, ph),
       ...Object.keys(PARAM_LABELS).map((n) => h("td", {}, paramText(n, params[ph][n])))));
     releaseBox.replaceChildren(
@@ -82,7 +85,7 @@ export function safetyPanel(sid, session, { onStatus } = {}) {
       h("div", { class: "form-actions" },
         h("button", { class: "primary", id: "btn-release-confirm", onclick: async () => {
           try {
-            const r = await api("POST", `/api/sessions/${sid}/release-estop`, { params });
+            const r = await api("POST", `/api/sessions/${sid}/release-estop`, { params, latch });
             releaseBox.hidden = true;
             update({ ...(r.safety || {}), state: r.state });
             toast("Emergency stop released: the knee is on its safe set", "ok");

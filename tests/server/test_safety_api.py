@@ -33,14 +33,24 @@ def test_estop_then_the_audited_release_showing_the_knees_safe_set(client: TestC
     assert shown == START.to_mapping() == s["knee_params"]
     wrong = {p: dict(v) for p, v in shown.items()}
     wrong["STF"]["k_nm_per_deg"] += 1.0
-    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json={"params": wrong}), 422)
+    assert_problem(
+        client.post(
+            f"/api/sessions/{sid}/release-estop",
+            json={"params": wrong, "latch": s["safety"]["latch"]},
+        ),
+        422,
+    )
     assert client.get(f"/api/sessions/{sid}").json()["safety"]["latched"]
-    r = client.post(f"/api/sessions/{sid}/release-estop", json={"params": shown})
+    latch = s["safety"]["latch"]
+    assert isinstance(latch, str) and latch
+    body = {"params": shown, "latch": latch}
+    r = client.post(f"/api/sessions/{sid}/release-estop", json=body)
     assert r.status_code == 200, r.text
+    assert r.json()["safety"]["latch"] is None
     assert not r.json()["safety"]["latched"] and r.json()["state"] == "estopped"
     actions = [a["action"] for a in client.get(f"/api/sessions/{sid}/audit").json()]
     assert "session.estop" in actions and "session.release_estop" in actions
-    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json={"params": shown}), 409)
+    assert_problem(client.post(f"/api/sessions/{sid}/release-estop", json=body), 409)
 
 
 def test_control_of_a_session_this_process_does_not_run_is_never_2xx(
@@ -96,3 +106,31 @@ def test_spec_numbers_have_upper_bounds(client: TestClient) -> None:
         assert_problem(client.post("/api/sessions", json=_spec(pid, plant=plant)), 422)
     # looser than the installation's bound: a valid spec in conflict with the setting (409)
     assert_problem(client.post("/api/sessions", json=_spec(pid, safety_bound_deg=30.0)), 409)
+
+
+def test_the_stop_capability_sends_the_estop_without_a_login_and_nothing_else(
+    client: TestClient, sapp: Any
+) -> None:
+    """A page showing a live session keeps its e-stop when the login expired: the session's
+    stop capability (header X-Kneetune-Stop) sends that session's e-stop, audited, and can do
+    nothing else; a wrong one is refused."""
+    sid = _new_session(client)["id"]
+    other = _new_session(client)["id"]
+    client.post(f"/api/sessions/{sid}/start")
+    _wait(client, sid, lambda s: s["update_index"] >= 1)
+    cap = client.get(f"/api/sessions/{sid}").json()["safety"]["stop_capability"]
+    assert isinstance(cap, str) and len(cap) >= 24
+    with TestClient(sapp) as expired:  # no cookie, no token: as after the login expired
+        header = {"X-Kneetune-Stop": cap}
+        assert_problem(expired.post(f"/api/sessions/{sid}/pause", headers=header), 401)
+        assert_problem(expired.get(f"/api/sessions/{sid}", headers=header), 401)
+        assert_problem(expired.post(f"/api/sessions/{other}/estop", headers=header), 403)
+        bad = {"X-Kneetune-Stop": cap[:-2] + "xx"}
+        assert_problem(expired.post(f"/api/sessions/{sid}/estop", headers=bad), 403)
+        r = expired.post(f"/api/sessions/{sid}/estop", headers=header)
+        assert r.status_code == 200, r.text
+        assert r.json()["state"] == "estopped" and r.json()["estop"]["confirmed"] is True
+    audit = client.get(f"/api/sessions/{sid}/audit").json()
+    stops = [a for a in audit if a["action"] == "session.estop"]
+    assert stops and stops[-1]["actor"].endswith("(stop capability)")
+    assert client.get(f"/api/sessions/{other}").json()["state"] == "created"
