@@ -109,7 +109,9 @@ def test_the_texts_of_a_failure_an_estop_and_its_release_name_the_safe_set(
     until(lambda: r.store.get_session(sid)["update_index"] >= 1, "an update")
     r.mgr.estop(sid, "clin")
     r.mgr.wait(sid, 30)
-    r.mgr.release_estop(sid, START_PARAMS, "clin")
+    latch = r.mgr.get(sid)["safety"]["latch"]
+    assert latch is not None
+    r.mgr.release_estop(sid, START_PARAMS, latch, "clin")
     plant = r.plants[-1]
     assert isinstance(plant, SimPlant)
     kinds = _check_session(r, sid, plant.received)
