@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.json_schema import JsonDict
 
 from app.accounts import common_passwords, validate_password
+from app.clinical import ClinicalRecord, check_data_keys
 from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
 from plant.types import PARAM_LIMITS, PARAM_NAMES
@@ -15,9 +16,14 @@ from sim.patients import PRESETS
 
 NAME_PATTERN = r"\S"
 """A name must hold at least one character that is not white space."""
+CLINICAL_DESCRIPTION = (
+    "the clinical record: age, sex, amputation level, etiology, K-level (MFCL), time since "
+    "amputation, residual-limb length, socket, suspension, knee and foot components, notes"
+)
 DATA_DESCRIPTION = (
     f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
-    f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only)"
+    f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only; no key that names "
+    "a checked field such as mass_kg, height_m, cadence or age: send those as their fields)"
 )
 
 
@@ -25,6 +31,7 @@ def _check_data(v: dict[str, Any] | None) -> dict[str, Any] | None:
     if v is not None:
         try:
             check_free_json(v, field="data")
+            check_data_keys(v)
         except InvalidInputError as e:
             raise ValueError(e.message) from None
     return v
@@ -142,6 +149,7 @@ class PatientIn(Strict):
     )
     notes: str = Field("", max_length=4000)
     data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
+    clinical: ClinicalRecord | None = Field(None, description=CLINICAL_DESCRIPTION)
 
     @field_validator("preset")
     @classmethod
@@ -168,6 +176,9 @@ class PatientPatch(Strict):
     cadence_steps_per_min: float | None = Field(None, ge=40.0, le=160.0, allow_inf_nan=False)
     notes: str | None = Field(None, max_length=4000)
     data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
+    clinical: ClinicalRecord | None = Field(
+        None, description=CLINICAL_DESCRIPTION + "; replaces the whole record"
+    )
 
     @field_validator("preset")
     @classmethod
@@ -244,6 +255,9 @@ class PatientOut(Open):
     cadence_steps_per_min: float | None = None
     notes: str
     data: dict[str, Any]
+    clinical: dict[str, Any] = Field(
+        default_factory=dict, description="the clinical record (app.clinical)"
+    )
     created_at: float = Field(description="Unix s")
     updated_at: float = Field(description="Unix s")
 
@@ -251,6 +265,7 @@ class PatientOut(Open):
 class SessionOut(Open):
     id: str
     patient_id: str
+    visit_id: str | None = Field(None, description="the visit (appointment) it belongs to")
     mode: str
     state: Literal[
         "created", "running", "paused", "succeeded", "stopped", "failed", "interrupted",

@@ -597,6 +597,7 @@ class SessionEngine:
         if mode is not None:
             self.approve_mode = bool(mode)
         assert self.proposed is not None
+        proposed = self.proposed
         if decision == "approve":
             approved = self.proposed if edited is None else edited
             if edited is not None:
@@ -614,14 +615,19 @@ class SessionEngine:
                 msg = "proposed parameters applied as edited by the clinician"
             else:
                 msg = "proposed parameters applied"
-            details = {"params": approved.to_mapping()} if edited is not None else None
+            details: dict[str, Any] = {"params": approved.to_mapping()}
+            if edited is not None:
+                details["proposed"] = proposed.to_mapping()
             self._event("approved", msg, actor=c.actor, details=details)
             if not self._apply(approved):
                 return self._end()
         else:
             self._mark_off_policy(self.params)
             self._event(
-                "rejected", "proposed parameters rejected; kept the current ones", actor=c.actor
+                "rejected",
+                "proposed parameters rejected; kept the current ones",
+                actor=c.actor,
+                details={"params": self.params.to_mapping(), "proposed": proposed.to_mapping()},
             )
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())

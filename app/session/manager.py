@@ -44,6 +44,7 @@ from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
+from app.storage.visitstore import session_visit
 from plant.protocol import Plant, is_linked
 from plant.types import ImpedanceParams, OutOfBoundsError, ParamBounds, PlantError
 
@@ -219,6 +220,7 @@ class SessionManager(ApprovalControls):
                 {
                     "id": sid,
                     "patient_id": s.patient_id,
+                    "visit_id": session_visit(self.store, db, s.patient_id, actor, now),
                     "mode": s.mode,
                     "state": "created",
                     "reason": None,

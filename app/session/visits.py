@@ -6,22 +6,29 @@ edited proposal included; a waiting one not), else the session's initial paramet
 carry_policy() stores the session's learned Q of every tuned phase as a policy set of kind
 "session" (same shape as an offline pre-trained set: data.phases[phase] = {H, constant,
 features}), so a new session can start from it with initial_policy "pretrained".
-compare_visits() gives, per session of a patient: date, state, updates needed, final
-parameters and the mean knee profile of its last update (101 points, % of the cycle).
+compare_visits() gives the patient's visits (appointments, app.storage.visitstore) oldest
+first; per visit its date, clinician, reason and sessions (each: state, updates needed, final
+parameters, what the knee was left on, the mean knee profile of its last update, 101 points
+over the cycle, and its knee Gait Variable Score, tuner.gvs), and what the visit carries
+forward: its target and knee set, and the profile and GVS of its result.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from app.errors import ConflictError
 from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
+from app.storage.visitstore import list_visits
 from plant.types import PHASES
 from tuner.features import resample_cycle
+from tuner.gvs import CITATION as GVS_CITATION
+from tuner.gvs import band_gvs_deg, knee_gvs_deg
+from tuner.normative import load_curve
 
 PROFILE_POINTS = 101
 
@@ -128,34 +135,109 @@ def mean_profile(rows: list[dict[str, Any]]) -> list[float] | None:
     return [float(v) for v in np.mean(curves, axis=0)]
 
 
+DEPLOYED_KEYS = ("deployed_params", "deployed")
+"""Session-row keys a deployed set may be stored under (the set the clinician chose for the
+knee to keep); a row without them is read through its events (knee_left_on)."""
+
+
+def knee_left_on(store: Store, session: dict[str, Any]) -> dict[str, Any]:
+    """What the knee holds after the session, as the plant reported it: a deployed set on the
+    session row when there is one, else the knee_params of its last event that carries them
+    (an end, an e-stop, a release), else the parameters in force while it has not ended.
+    Returns {"params": mapping or None, "source": "deployed" | "event:<kind>" | "in force"}."""
+    for key in DEPLOYED_KEYS:
+        d = session.get(key)
+        if isinstance(d, dict) and d:
+            params = d.get("params") if isinstance(d.get("params"), dict) else d
+            return {"params": params, "source": "deployed"}
+    for e in reversed(store.list_events(session["id"])):
+        knee = (e.get("details") or {}).get("knee_params")
+        if knee:
+            return {"params": knee, "source": f"event:{e['kind']}"}
+    return {"params": final_params(store, session["id"]), "source": "in force"}
+
+
+def target_of(session: dict[str, Any]) -> str:
+    """The session's target curve: a per-session target on the row when there is one (a
+    curve name or an object with "curve"), else its spec's target_curve."""
+    t = session.get("target")
+    if isinstance(t, str) and t:
+        return t
+    if isinstance(t, dict) and isinstance(t.get("curve"), str):
+        return str(t["curve"])
+    return str((session.get("spec") or {}).get("target_curve") or "adult_natural")
+
+
+def _session_summary(store: Store, sid: str) -> dict[str, Any]:
+    s = store.get_session(sid)
+    ups = store.rows(
+        "SELECT update_index, phases_json FROM impedance_updates WHERE session_id = ? "
+        "ORDER BY update_index DESC LIMIT 1",
+        (sid,),
+    )
+    last = ups[0]["phases"] if ups else {}
+    curve = target_of(cast(dict[str, Any], s))
+    profile = last_profile(store, sid)
+    left = knee_left_on(store, cast(dict[str, Any], s))
+    return {
+        "session_id": sid,
+        "created_at": s["created_at"],
+        "mode": s["mode"],
+        "state": s["state"],
+        "reason": s["reason"],
+        "updates": s["update_index"],
+        "succeeded": s["state"] == "succeeded",
+        "target_curve": curve,
+        "final_params": final_params(store, sid),
+        "knee_params": left["params"],
+        "knee_source": left["source"],
+        "peak_error_deg": {p: (last.get(p) or {}).get("peak_error_deg") for p in PHASES},
+        "profile_deg": profile,
+        "gvs_deg": None if profile is None else knee_gvs_deg(profile, load_curve(curve)),
+    }
+
+
 def compare_visits(store: Store, patient_id: str) -> dict[str, Any]:
-    """Every session of the patient, oldest first, with what the visit page compares."""
+    """The patient's visits (appointments), oldest first, each with its sessions and what
+    it carries forward: the result is its last session that walked at least one update
+    (else its last session); the visit's target, knee set, profile and knee GVS are the
+    result's, and a visit without a walked session carries the previous visit's target and
+    knee set forward (carried_forward true)."""
     store.get_patient(patient_id)
-    visits = []
+    by_visit: dict[str, list[dict[str, Any]]] = {}
     for s in store.list_sessions(patient_id):
-        sid = s["id"]
-        ups = store.rows(
-            "SELECT update_index, phases_json FROM impedance_updates WHERE session_id = ? "
-            "ORDER BY update_index DESC LIMIT 1",
-            (sid,),
-        )
-        last = ups[0]["phases"] if ups else {}
-        visits.append(
-            {
-                "session_id": sid,
-                "created_at": s["created_at"],
-                "mode": s["mode"],
-                "state": s["state"],
-                "reason": s["reason"],
-                "updates": s["update_index"],
-                "succeeded": s["state"] == "succeeded",
-                "final_params": final_params(store, sid),
-                "peak_error_deg": {p: (last.get(p) or {}).get("peak_error_deg") for p in PHASES},
-                "profile_deg": last_profile(store, sid),
-            }
-        )
+        by_visit.setdefault(str(s["visit_id"]), []).append(_session_summary(store, s["id"]))
+    out: list[dict[str, Any]] = []
+    prev: dict[str, Any] | None = None
+    for v in list_visits(store, patient_id):
+        sessions = by_visit.get(v["id"], [])
+        walked = [x for x in sessions if x["updates"] > 0]
+        result = walked[-1] if walked else (sessions[-1] if sessions else None)
+        carried = not walked and prev is not None
+        source = prev if carried else result
+        curve = source["target_curve"] if source else None
+        visit = {
+            "visit_id": v["id"],
+            "visit_date": v["visit_date"],
+            "clinician": v["clinician"],
+            "reason": v["reason"],
+            "sessions": sessions,
+            "result_session_id": None if result is None else result["session_id"],
+            "updates": sum(x["updates"] for x in sessions),
+            "succeeded": any(x["succeeded"] for x in sessions),
+            "carried_forward": carried,
+            "target_curve": curve,
+            "knee_params": source["knee_params"] if source else None,
+            "profile_deg": walked[-1]["profile_deg"] if walked else None,
+            "gvs_deg": walked[-1]["gvs_deg"] if walked else None,
+            "band_gvs_deg": band_gvs_deg(load_curve(curve)) if curve else None,
+        }
+        out.append(visit)
+        if walked:
+            prev = walked[-1]
     return {
         "patient_id": patient_id,
         "pct": np.linspace(0, 100, PROFILE_POINTS).tolist(),
-        "visits": visits,
+        "gvs_citation": GVS_CITATION,
+        "visits": out,
     }

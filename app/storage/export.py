@@ -36,6 +36,7 @@ import orjson
 from app.errors import InvalidInputError
 from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.store import PATIENT_FIELDS, Store, new_id
+from app.storage.visitstore import imported_visit
 
 FORMAT, VERSION = "kneetune-session", 1
 TABLES = ("impedance_updates", "samples", "gait_cycles", "policies", "events", "audit")
@@ -339,6 +340,7 @@ def import_session(
             session = {**doc["session"], "id": sid, "owner_pid": None, "owner_host": None}
             if session.get("state") in ("running", "paused"):  # no live worker here
                 session["state"], session["reason"] = "interrupted", "imported"
+            session["visit_id"] = imported_visit(store, db, session)
             store.insert(db, "sessions", session)
             for t in TABLES:
                 for r in doc[t]:

@@ -17,6 +17,7 @@ class SessionSummary(TypedDict):
 
     id: str
     patient_id: str
+    visit_id: str | None  # the visit (appointment) it belongs to, app.storage.visitstore
     mode: str
     state: str  # an app.session.kinds.SessionState value
     reason: str | None

@@ -24,6 +24,7 @@ from typing import Any, cast
 
 import sqlite_utils
 
+from app.clinical import check_clinical, check_data_keys
 from app.errors import (
     InvalidInputError,
     NotFoundError,
@@ -45,6 +46,7 @@ PATIENT_FIELDS = (
     "side",
     "notes",
     "data",
+    "clinical",
 )
 SIDES = ("left", "right")
 log = logging.getLogger("kneetune.storage")
@@ -377,11 +379,14 @@ class Store:
                 raise InvalidInputError(
                     f"{key}={v!r} is out of range", field=key, fix=f"give a number in [{lo}, {hi}]"
                 )
-        row = {k: data[k] for k in PATIENT_FIELDS if k in data and k != "data"}
+        row = {k: data[k] for k in PATIENT_FIELDS if k in data and k not in ("data", "clinical")}
         if "data" in data:
             if not isinstance(data["data"], dict):
                 raise InvalidInputError("data must be an object", field="data", fix="send {}")
+            check_data_keys(data["data"])
             row["data_json"] = dumps(check_free_json(data["data"], field="data"))
+        if data.get("clinical") is not None:
+            row["clinical_json"] = dumps(check_clinical(data["clinical"]))
         return row
 
     def create_patient(self, data: dict[str, Any]) -> dict[str, Any]:
@@ -391,6 +396,7 @@ class Store:
         row |= {"id": data.get("id") or new_id(), "created_at": now, "updated_at": now}
         row.setdefault("notes", "")
         row.setdefault("data_json", "{}")
+        row.setdefault("clinical_json", "{}")
         with self.transaction() as db:
             self.insert(db, "patients", row)
         return self.get_patient(row["id"])
@@ -477,8 +483,8 @@ class Store:
         return cast(SessionRow, row)
 
     def list_sessions(self, patient_id: str | None = None) -> list[SessionSummary]:
-        cols = "id, patient_id, mode, state, reason, update_index, created_by, created_at, "
-        cols += "updated_at, started_at, ended_at"
+        cols = "id, patient_id, visit_id, mode, state, reason, update_index, created_by, "
+        cols += "created_at, updated_at, started_at, ended_at"
         if patient_id is None:
             rows = self.rows(f"SELECT {cols} FROM sessions ORDER BY created_at, id")
         else:

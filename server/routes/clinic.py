@@ -1,5 +1,6 @@
-"""The clinic visit (issue 13): session notes, the session report (PDF and HTML), starting a
-new session from an earlier one, adjustments in clinical terms and the visit comparison."""
+"""The clinic visit: session notes, the session report (PDF and HTML), starting a new
+session from an earlier one, adjustments in clinical terms, visits (appointments that group
+sessions) and their comparison over time."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pydantic import Field
 
 from app.session import adjust, visits
 from app.session.specs import Integer
-from app.storage import notes
+from app.storage import notes, visitstore
 from server.deps import Ctx, CurrentUser
 from server.schemas import NAME_PATTERN, PROBLEMS, Strict
 
@@ -33,6 +34,32 @@ class AdjustIn(Strict):
         json_schema_extra={"enum": list(sorted(adjust.ADJUSTMENTS))},
     )
     steps: Integer = Field(1, ge=1, le=adjust.MAX_STEPS, description="how many steps of it")
+
+
+class VisitIn(Strict):
+    visit_date: str | None = Field(
+        None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$", description="YYYY-MM-DD; default today"
+    )
+    clinician: str | None = Field(
+        None,
+        min_length=1,
+        max_length=visitstore.MAX_CLINICIAN_CHARS,
+        pattern=NAME_PATTERN,
+        description="who sees the patient; default the signed-in user",
+    )
+    reason: str = Field("", max_length=visitstore.MAX_REASON_CHARS, description="why they came")
+
+
+class VisitPatch(Strict):
+    visit_date: str | None = Field(None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$")
+    clinician: str | None = Field(
+        None, min_length=1, max_length=visitstore.MAX_CLINICIAN_CHARS, pattern=NAME_PATTERN
+    )
+    reason: str | None = Field(None, max_length=visitstore.MAX_REASON_CHARS)
+
+
+class SessionVisitIn(Strict):
+    visit_id: str = Field(min_length=1, max_length=64, description="a visit of the same patient")
 
 
 NoteId = Annotated[int, Path(ge=1, le=2**53 - 1, description="the note's id")]
@@ -127,6 +154,35 @@ def preview_adjustment(
 
 @router.get("/patients/{patient_id}/visits")
 def patient_visits(patient_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
-    """The patient's sessions compared: final knee profile (101 points), final parameters,
-    updates needed, final peak errors."""
+    """The patient's visits compared over time: per visit its date, clinician, reason and
+    sessions, the target and knee set it carries forward, the final knee profile (101
+    points) and the knee Gait Variable Score against the normative band."""
     return visits.compare_visits(ctx.store, patient_id)
+
+
+@router.get("/patients/{patient_id}/visit-list")
+def list_patient_visits(patient_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
+    """The patient's visits (appointments: date, clinician, reason), oldest first."""
+    return visitstore.list_visits(ctx.store, patient_id)
+
+
+@router.post("/patients/{patient_id}/visits", status_code=201)
+def create_visit(patient_id: str, body: VisitIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Open a visit (an appointment); the patient's later sessions of that day join it."""
+    fields = body.model_dump(exclude_none=True)
+    return visitstore.create_visit(ctx.store, patient_id, fields, user.username)
+
+
+@router.patch("/visits/{visit_id}")
+def update_visit(visit_id: str, body: VisitPatch, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
+    """Change a visit's date, clinician or reason (audited with the old and new values)."""
+    fields = body.model_dump(exclude_none=True)
+    return visitstore.update_visit(ctx.store, visit_id, fields, user.username)
+
+
+@router.put("/sessions/{session_id}/visit")
+def move_session(
+    session_id: str, body: SessionVisitIn, user: CurrentUser, ctx: Ctx
+) -> dict[str, Any]:
+    """Put the session into another visit of its patient (audited)."""
+    return visitstore.move_session(ctx.store, session_id, body.visit_id, user.username)

@@ -36,7 +36,8 @@ def get_patient(patient_id: str, user: CurrentUser, ctx: Ctx) -> PatientOut:
 def update_patient(patient_id: str, body: PatientPatch, user: CurrentUser, ctx: Ctx) -> PatientOut:
     """Change the given fields only."""
     data = body.model_dump(exclude_unset=True)
-    for required in ("name", "notes", "data"):  # not nullable: an explicit null means no change
+    # not nullable: an explicit null means no change ({} clears data or the clinical record)
+    for required in ("name", "notes", "data", "clinical"):
         if data.get(required, "") is None:
             del data[required]
     p = ctx.store.update_patient(patient_id, data)

@@ -135,22 +135,78 @@ def test_start_from_previous_session_and_its_learned_policy(
 
 
 def test_visit_comparison(client: TestClient) -> None:
+    """Sessions of one day share a visit (a 1-update check is not a visit of its own); an
+    explicitly opened visit takes the later sessions; each visit carries its result's
+    target, knee set, profile and knee GVS, and one without a walked session carries the
+    previous visit's target and knee set forward."""
+    from tuner.gvs import band_gvs_deg, knee_gvs_deg
+    from tuner.normative import load_curve
+
     a = _session(client)
     pid = a["patient_id"]
-    _run_until(client, a["id"], 2)
+    _run_until(client, a["id"], 1)
     client.post(f"/api/sessions/{a['id']}/stop")
     b = client.post("/api/sessions", json=_spec(pid, mode="ramp_up")).json()
     _run_until(client, b["id"], 3)
     client.post(f"/api/sessions/{b['id']}/stop")
+    assert a["visit_id"] == b["visit_id"]
+    r = client.post(
+        f"/api/patients/{pid}/visits", json={"clinician": "Dr Okafor", "reason": "socket refit"}
+    )
+    assert r.status_code == 201, r.text
+    second = r.json()
+    c = client.post("/api/sessions", json=_spec(pid, target_curve="adult_speed_S")).json()
+    assert c["visit_id"] == second["id"]
+    _run_until(client, c["id"], 2)
+    client.post(f"/api/sessions/{c['id']}/stop")
+    third = client.post(f"/api/patients/{pid}/visits", json={"reason": "review"}).json()
+    assert third["clinician"] == CLINICIAN[0]
+    d = client.post("/api/sessions", json=_spec(pid)).json()  # never walked
     v = client.get(f"/api/patients/{pid}/visits").json()
     assert len(v["pct"]) == 101
-    assert [x["session_id"] for x in v["visits"]] == [a["id"], b["id"]]
-    for x in v["visits"]:
-        assert len(x["profile_deg"]) == 101 and x["updates"] >= 2
-        ups = client.get(f"/api/sessions/{x['session_id']}/updates").json()
-        assert x["final_params"] == ups[-1]["params"]
-        assert x["peak_error_deg"]["SWF"] == ups[-1]["phases"]["SWF"]["peak_error_deg"]
+    assert [x["visit_id"] for x in v["visits"]] == [a["visit_id"], second["id"], third["id"]]
+    first, two, last = v["visits"]
+    assert [x["session_id"] for x in first["sessions"]] == [a["id"], b["id"]]
+    assert first["result_session_id"] == b["id"] and first["updates"] >= 4
+    assert two["clinician"] == "Dr Okafor" and two["reason"] == "socket refit"
+    assert two["target_curve"] == "adult_speed_S" and first["target_curve"] == "adult_natural"
+    for x in (first, two):
+        res = next(s for s in x["sessions"] if s["session_id"] == x["result_session_id"])
+        ups = client.get(f"/api/sessions/{res['session_id']}/updates").json()
+        assert res["final_params"] == ups[-1]["params"]
+        assert res["peak_error_deg"]["SWF"] == ups[-1]["phases"]["SWF"]["peak_error_deg"]
+        events = client.get(f"/api/sessions/{res['session_id']}/events").json()
+        knee = [e["details"]["knee_params"] for e in events if "knee_params" in e["details"]]
+        assert x["knee_params"] == knee[-1]  # what the plant reported at the end
+        assert len(x["profile_deg"]) == 101
+        curve = load_curve(x["target_curve"])
+        assert x["gvs_deg"] == pytest.approx(knee_gvs_deg(x["profile_deg"], curve))
+        assert x["band_gvs_deg"] == pytest.approx(band_gvs_deg(curve))
+        assert x["gvs_deg"] > 0
+    assert last["carried_forward"] and last["sessions"][0]["session_id"] == d["id"]
+    assert last["target_curve"] == two["target_curve"] and last["knee_params"] == two["knee_params"]
+    assert last["gvs_deg"] is None and last["profile_deg"] is None
+    # a session moves between visits of its patient only
+    assert (
+        client.put(f"/api/sessions/{d['id']}/visit", json={"visit_id": second["id"]}).json()["id"]
+        == second["id"]
+    )
+    other = _session(client, name="Other")
+    assert_problem(
+        client.put(f"/api/sessions/{other['id']}/visit", json={"visit_id": second["id"]}), 409
+    )
+    edited = client.patch(f"/api/visits/{third['id']}", json={"reason": "gait review"}).json()
+    assert edited["reason"] == "gait review"
+    assert_problem(client.post(f"/api/patients/{pid}/visits", json={"visit_date": "2026-13-40"}),
+                   422)  # fmt: skip
+    audit = [a["action"] for a in capp_audit(client)]
+    assert {"visit.create", "visit.update", "session.visit"} <= set(audit)
     assert_problem(client.get("/api/patients/nope/visits"), 404)
+
+
+def capp_audit(client: TestClient) -> list[dict[str, Any]]:
+    app = client.app
+    return app.state.ctx.store.list_audit()  # type: ignore[attr-defined,no-any-return]
 
 
 def test_proposal_explained_edited_and_approve_mode_turned_off(client: TestClient) -> None:
