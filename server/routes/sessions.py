@@ -200,6 +200,17 @@ def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
     return _download(data, "application/octet-stream", f"kneetune-{session_id}.rrd")
 
 
+@router.get("/{session_id}/export.c3d", response_class=Response)
+def export_c3d(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
+    """The session's gait cycles as C3D for gait-lab software: knee angle, velocity, load and
+    phase, with Foot Strike / Foot Off events (app.storage.c3d)."""
+    from app.storage.c3d import export_c3d as to_c3d
+
+    data = to_c3d(ctx.store, session_id)
+    ctx.store.audit(user.username, "session.export", session_id, {"format": "c3d"})
+    return _download(data, "application/octet-stream", f"kneetune-{session_id}.c3d")
+
+
 @router.get("/{session_id}/viewer")
 def viewer(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """URL of the 3D walker view (viser, 127.0.0.1) now following this session, carrying a

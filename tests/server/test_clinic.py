@@ -374,3 +374,86 @@ def test_events_carry_clinician_text(client: TestClient) -> None:
                 break
     assert msg["text"]
     client.post(f"/api/sessions/{sid}/stop")
+
+
+CLINICAL = {
+    "age_years": 71,
+    "sex": "female",
+    "amputation_level": "knee_disarticulation",
+    "etiology": "vascular",
+    "k_level": "K2",
+    "time_since_amputation_years": 2.5,
+    "residual_limb_length_cm": 38.0,
+    "socket": "ischial containment, carbon",
+    "suspension": "elevated_vacuum",
+    "knee_component": "microprocessor knee",
+    "foot_component": "energy-storing foot",
+    "notes": "walks with a cane outdoors",
+}
+
+
+def test_clinical_record_is_validated_and_editable(client: TestClient) -> None:
+    r = client.post("/api/patients", json={"name": "Rosa", "clinical": CLINICAL})
+    assert r.status_code == 201, r.text
+    p = r.json()
+    assert p["clinical"] == CLINICAL
+    assert client.get(f"/api/patients/{p['id']}").json()["clinical"] == CLINICAL
+    for bad, field in (
+        ({"age_years": 0}, "age_years"),
+        ({"age_years": 200}, "age_years"),
+        ({"k_level": "K5"}, "k_level"),
+        ({"amputation_level": "below_knee"}, "amputation_level"),
+        ({"residual_limb_length_cm": -3}, "residual_limb_length_cm"),
+        ({"suspension": "glue"}, "suspension"),
+        ({"shoe_size": 9}, "shoe_size"),
+    ):
+        body = assert_problem(
+            client.post("/api/patients", json={"name": "X", "clinical": bad}), 422
+        )
+        assert field in str(body), (bad, body)
+    body = assert_problem(
+        client.post(
+            "/api/patients",
+            json={"name": "X", "clinical": {"age_years": 30, "time_since_amputation_years": 31}},
+        ),
+        422,
+    )
+    assert "predate birth" in str(body)
+    # the free-form data no longer holds unchecked body values
+    for key in ("mass_kg", "height_m", "age"):
+        body = assert_problem(
+            client.post("/api/patients", json={"name": "X", "data": {key: -5}}), 422
+        )
+        assert key in str(body)
+    body = assert_problem(client.post("/api/patients", json={"name": "X", "height_m": 9}), 422)
+    assert "height_m" in str(body)
+    # PATCH replaces the whole record; null leaves it; {} clears it
+    r = client.patch(f"/api/patients/{p['id']}", json={"clinical": {"k_level": "K3"}})
+    assert r.status_code == 200 and r.json()["clinical"] == {"k_level": "K3"}
+    r = client.patch(f"/api/patients/{p['id']}", json={"clinical": None, "notes": "x"})
+    assert r.json()["clinical"] == {"k_level": "K3"}
+    assert client.patch(f"/api/patients/{p['id']}", json={"clinical": {}}).json()["clinical"] == {}
+    assert client.get(f"/api/patients/{p['id']}").json()["clinical"] == {}
+
+
+def test_c3d_export_route_reads_back(client: TestClient, tmp_path: Path) -> None:
+    import ezc3d
+
+    sid = _session(client)["id"]
+    assert_problem(client.get(f"/api/sessions/{sid}/export.c3d"), 409)  # nothing walked yet
+    _run_until(client, sid, 2)
+    client.post(f"/api/sessions/{sid}/stop")
+    r = client.get(f"/api/sessions/{sid}/export.c3d")
+    assert r.status_code == 200 and r.headers["content-disposition"].endswith('.c3d"')
+    path = tmp_path / "s.c3d"
+    path.write_bytes(r.content)
+    c = ezc3d.c3d(str(path))
+    cycles = client.get(f"/api/sessions/{sid}/cycles").json()
+    assert len(c["parameters"]["KNEETUNE"]["CYCLE_FRAME"]["value"]) == len(cycles)
+    assert "Foot Strike" in list(c["parameters"]["EVENT"]["LABELS"]["value"])
+    formats = [
+        a["details"]["format"]
+        for a in client.get(f"/api/sessions/{sid}/audit").json()
+        if a["action"] == "session.export"
+    ]
+    assert formats == ["c3d"]
