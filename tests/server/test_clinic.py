@@ -251,8 +251,23 @@ def test_proposal_explained_edited_and_approve_mode_turned_off(client: TestClien
     assert r.status_code == 200
     s = _wait(client, sid, lambda s: s["update_index"] >= k + 1)
     assert client.get(f"/api/sessions/{sid}/updates").json()[k - 1]["params"] == before
-    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    events = client.get(f"/api/sessions/{sid}/events").json()
+    kinds = [e["kind"] for e in events]
     assert kinds.count("approved") >= 2 and "rejected" in kinds
+    # every decision records the values: approved and edited ones as applied, a rejected
+    # proposal with the values kept and the values refused
+    applied = {
+        u["update_index"]: u["params"] for u in client.get(f"/api/sessions/{sid}/updates").json()
+    }
+    decided = [e for e in events if e["kind"] in ("approved", "rejected")]
+    for e in decided:
+        assert e["details"]["params"] == applied[e["update_index"]], e
+    edits = [e for e in decided if "as edited" in e["message"]]
+    assert len(edits) == 1 and edits[0]["details"]["params"] == edited
+    assert edits[0]["details"]["proposed"] != edited
+    rejected = [e for e in decided if e["kind"] == "rejected"]
+    assert rejected[0]["details"]["params"] == before
+    assert rejected[0]["details"]["proposed"] != before
     client.post(f"/api/sessions/{sid}/stop")
 
 
@@ -448,7 +463,8 @@ def test_c3d_export_route_reads_back(client: TestClient, tmp_path: Path) -> None
     path = tmp_path / "s.c3d"
     path.write_bytes(r.content)
     c = ezc3d.c3d(str(path))
-    cycles = client.get(f"/api/sessions/{sid}/cycles").json()
+    cycles = client.app.state.ctx.store.list_cycles(sid)  # type: ignore[attr-defined]
+    assert len(cycles) >= 2
     assert len(c["parameters"]["KNEETUNE"]["CYCLE_FRAME"]["value"]) == len(cycles)
     assert "Foot Strike" in list(c["parameters"]["EVENT"]["LABELS"]["value"])
     formats = [
