@@ -1,21 +1,28 @@
 """Everything the session report shows, gathered from storage into one plain dict.
 
-Sections (issue 13): identity (patient, session, dates, duration, plant, mode, who ran it),
+Sections: identity (patient, session, visit, dates, duration, plant, mode, who ran it), the
+patient's clinical record (app.clinical) and which of it the simulated walker does not model,
 the knee profile at the start (first update) and at the end (last update) beside the
 normative band and the target boxes, per phase the errors, updates to success, policy
-updates and the initial and final parameters, the cost curves, the clinician actions
-(emergency stops, overrides, approvals, approve-mode changes: who and when) and the notes.
+updates and the initial and final parameters, what the knee was left on (as the plant
+reported it), the parameters that reached or came near a bound of the plant, the cost curves,
+the clinician actions (emergency stops, overrides, approvals, approve-mode changes: who and
+when), every set of values approved, edited, typed or rejected, the notes, and the patient's
+visits over time with the knee Gait Variable Score of each (tuner.gvs).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from app.clinical import describe_unmodelled, display_rows
 from app.plain import PHASE_NAMES, clinician_text, target_text
-from app.session.visits import final_params, mean_profile
+from app.session.visits import compare_visits, final_params, knee_left_on, mean_profile
 from app.storage.notes import list_notes
 from app.storage.store import Store
-from plant.types import PHASES
+from plant.types import PARAM_NAMES, PHASES, ParamBounds
+from tuner.gvs import CITATION as GVS_CITATION
+from tuner.gvs import band_gvs_deg, knee_gvs_deg
 from tuner.normative import CITATION, load_curve, target_time_features
 from tuner.rules import TargetSet
 
@@ -40,6 +47,20 @@ ACTION_AUDIT = (
     "session.report",
 )
 """Audit actions listed beside the events (the others are events already)."""
+VALUE_EVENTS = {
+    "approved": "approved",
+    "rejected": "rejected",
+    "override": "typed (override)",
+}
+"""Events that carry the 12 values a clinician decided on (details.params), and what the
+report calls the decision ("approved" becomes "edited" when the values differ from the
+proposal, details.proposed)."""
+NEAR_LIMIT_FRAC = 0.02
+"""A parameter within this fraction of its range from a bound counts as near the bound."""
+KNEE_SOURCE_TEXT = {
+    "deployed": "the set deployed at the end of the session",
+    "in force": "the parameters in force (the session has not ended)",
+}
 
 
 def target_boxes(curve_name: str) -> list[dict[str, Any]]:
@@ -89,6 +110,95 @@ def _plant_text(plant: dict[str, Any]) -> str:
     from app.session.specs import SimPlantSpec
 
     return "simulated walker: " + describe_walker(SimPlantSpec.model_validate(plant))
+
+
+def _bounds(plant: dict[str, Any]) -> ParamBounds | None:
+    """The plant's bounds when known after the fact (a sim plant's; a device declares its
+    own only while connected, and they are not stored with the session)."""
+    if plant.get("kind") != "sim":
+        return None
+    from app.session.plants import bounds_for
+    from app.session.specs import SimPlantSpec
+
+    return bounds_for(SimPlantSpec.model_validate(plant))
+
+
+def limits_reached(
+    bounds: ParamBounds | None, history: list[tuple[int, dict[str, Any]]]
+) -> list[dict[str, Any]] | None:
+    """Per phase and parameter that reached ("at") or came within NEAR_LIMIT_FRAC of its
+    range ("near") a bound in any parameter set of history ((update index, mapping) pairs,
+    in order): the bound, how many sets and the first update, and the last set's value and
+    whether it ends there. None when the bounds are not known."""
+    if bounds is None:
+        return None
+    lo, hi = bounds.arrays()
+    out = []
+    for i, p in enumerate(PHASES):
+        for j, name in enumerate(PARAM_NAMES):
+            span = float(hi[i, j] - lo[i, j])
+            for side, bound in (("lower", float(lo[i, j])), ("upper", float(hi[i, j]))):
+                hits = []
+                for k, params in history:
+                    v = float(((params or {}).get(p) or {}).get(name, float("nan")))
+                    gap = abs(v - bound)
+                    if gap <= NEAR_LIMIT_FRAC * span:
+                        hits.append((k, v, "at" if gap <= 1e-9 * max(span, 1.0) else "near"))
+                if not hits:
+                    continue
+                last_v = float(((history[-1][1] or {}).get(p) or {}).get(name, float("nan")))
+                out.append(
+                    {
+                        "phase": p,
+                        "param": name,
+                        "side": side,
+                        "bound": bound,
+                        "range": [float(lo[i, j]), float(hi[i, j])],
+                        "sets": len(hits),
+                        "first_update": hits[0][0],
+                        "reached": any(h[2] == "at" for h in hits),
+                        "final_value": last_v,
+                        "ends_there": abs(last_v - bound) <= NEAR_LIMIT_FRAC * span,
+                    }
+                )
+    return out
+
+
+def decisions(events: list[Any]) -> list[dict[str, Any]]:
+    """Every set of values a clinician approved, edited, typed or rejected, with the values
+    applied (or kept, for a rejection) and the proposal's values where there was one."""
+    out = []
+    for e in events:
+        what = VALUE_EVENTS.get(e["kind"])
+        d = e.get("details") or {}
+        if what is None or not d.get("params"):
+            continue
+        if e["kind"] == "approved" and d.get("proposed") and d["proposed"] != d["params"]:
+            what = "edited and approved"
+        out.append(
+            {
+                "when": e["created_at"],
+                "who": e["actor"],
+                "what": what,
+                "update_index": e["update_index"],
+                "params": d["params"],
+                "proposed": d.get("proposed"),
+            }
+        )
+    return out
+
+
+def visits_over_time(store: Store, patient_id: str) -> list[dict[str, Any]]:
+    """The patient's visits for the report: date, clinician, reason, sessions, updates,
+    outcome and the knee GVS with its band (compare_visits without the curves)."""
+    keep = ("visit_id", "visit_date", "clinician", "reason", "updates", "succeeded")
+    keep += ("carried_forward", "target_curve", "gvs_deg", "band_gvs_deg", "knee_params")
+    rows = []
+    for v in compare_visits(store, patient_id)["visits"]:
+        row = {k: v[k] for k in keep}
+        row["sessions"] = [x["session_id"] for x in v["sessions"]]
+        rows.append(row)
+    return rows
 
 
 def gather(store: Store, sid: str) -> dict[str, Any]:
@@ -163,9 +273,41 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
     actions.sort(key=lambda r: r["when"])
     curve = spec.get("target_curve", "adult_natural")
     nc = load_curve(curve)
+    plant = spec.get("plant") or {}
+    left = knee_left_on(store, dict(s))
+    history: list[tuple[int, dict[str, Any]]] = [(0, init)] if init else []
+    history += [(u["update_index"], u["params"]) for u in updates]
+    history += [(e["update_index"], e["details"]["params"]) for e in events
+                if e["kind"] == "override" and (e.get("details") or {}).get("params")]  # fmt: skip
+    history.sort(key=lambda h: h[0])
+    if left["params"] and left["source"] == "deployed":  # a safe set is the plant's own
+        history.append((len(updates), left["params"]))
+    profile_end = _profile(store, sid, updates[-1]["update_index"]) if updates else None
+    visit = store.rows("SELECT * FROM visits WHERE id = ?", (s["visit_id"],))
+    record = patient.get("clinical") or {}
     return {
         "patient": patient,
         "session": s,
+        "visit": visit[0] if visit else None,
+        "clinical": display_rows(record),
+        "not_modelled": describe_unmodelled(record) if plant.get("kind") == "sim" else [],
+        "knee_left_on": {
+            "params": left["params"],
+            "source": left["source"],
+            "text": KNEE_SOURCE_TEXT.get(
+                left["source"],
+                "what the plant reported holding at the session's last "
+                + left["source"].removeprefix("event:").replace("_", " "),
+            ),
+        },
+        "limits": limits_reached(_bounds(plant), history),
+        "decisions": decisions(events),
+        "gvs": {
+            "gvs_deg": None if profile_end is None else knee_gvs_deg(profile_end, nc),
+            "band_gvs_deg": band_gvs_deg(nc),
+            "citation": GVS_CITATION,
+        },
+        "visits": visits_over_time(store, s["patient_id"]),
         "plant_text": _plant_text(spec.get("plant") or {}),
         "mode": spec.get("mode", s["mode"]),
         "started_by": started_by,
@@ -180,7 +322,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
             "citation": CITATION,
         },
         "profile_start": _profile(store, sid, updates[0]["update_index"]) if updates else None,
-        "profile_end": _profile(store, sid, updates[-1]["update_index"]) if updates else None,
+        "profile_end": profile_end,
         "phases": phases,
         "costs": {
             p: [(u["update_index"], (u["phases"].get(p) or {}).get("cost")) for u in updates]

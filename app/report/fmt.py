@@ -57,8 +57,11 @@ def identity_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         )
         if x
     )
+    v = r.get("visit")
+    visit = " · ".join(x for x in (v["visit_date"], v["clinician"], v["reason"]) if x) if v else "–"
     return [
         ("Patient", f"{p['name']}" + (f" ({body})" if body else "")),
+        ("Visit", visit),
         ("Session", s["id"]),
         ("Date", when(s.get("started_at") or s["created_at"])),
         ("Duration", duration(r["duration_s"])),
@@ -122,4 +125,111 @@ def action_rows(r: dict[str, Any]) -> list[list[str]]:
     ]
     if len(rows) == 1:
         rows.append(["–", "–", "no clinician action recorded"])
+    return rows
+
+
+def clinical_rows(r: dict[str, Any]) -> list[list[str]]:
+    """The clinical record (label, value), or one row saying none is recorded."""
+    rows = [[a, b] for a, b in r["clinical"]]
+    return rows or [["Clinical record", "not recorded: add it under Edit patient"]]
+
+
+def not_modelled_text(r: dict[str, Any]) -> str:
+    """Which recorded clinical fields the simulated walker does not model ('' if none)."""
+    if not r["not_modelled"]:
+        return ""
+    return (
+        "The simulated walker uses body mass, height, side and cadence; it does not model "
+        + ", ".join(r["not_modelled"])
+        + "."
+    )
+
+
+def left_on_rows(r: dict[str, Any]) -> list[list[str]]:
+    """Per phase the parameters the knee was left on (units in the heading)."""
+    knee = r["knee_left_on"]["params"] or {}
+    rows = [["Phase", *[f"{sym} ({u})" for _, sym, u, _ in PARAM_COLUMNS]]]
+    for ph in r["phases"]:
+        values = knee.get(ph["phase"]) or {}
+        rows.append(
+            [f"{ph['phase']} ({ph['name']})"]
+            + [num(values.get(f), d) for f, _, _, d in PARAM_COLUMNS]
+        )
+    return rows
+
+
+_SYMBOL = {f: (sym, u, d) for f, sym, u, d in PARAM_COLUMNS}
+
+
+def limit_rows(r: dict[str, Any]) -> list[list[str]]:
+    """Parameters that reached or came near a bound of the plant."""
+    if r["limits"] is None:
+        return [["Limits", "the device's bounds are not stored with the session: not checked"]]
+    rows = [["Phase", "Parameter", "Bound", "Reached", "First at update", "Final value"]]
+    for x in r["limits"]:
+        sym, u, d = _SYMBOL[x["param"]]
+        lo, hi = x["range"]
+        rows.append(
+            [
+                x["phase"],
+                f"{sym} ({u})",
+                f"{x['side']} {num(x['bound'], d)} of [{num(lo, d)}, {num(hi, d)}]",
+                ("at the bound" if x["reached"] else "near it") + f" in {x['sets']} set(s)",
+                str(x["first_update"]),
+                num(x["final_value"], d)
+                + (" (ends at or near the bound)" if x["ends_there"] else ""),
+            ]
+        )
+    if len(rows) == 1:
+        return [["Limits", "no parameter reached or came near a bound of the plant"]]
+    return rows
+
+
+def decision_rows(r: dict[str, Any]) -> list[list[str]]:
+    """Every set of values approved, edited, typed or rejected, with the values."""
+    rows = [["When", "Who", "Decision", "Values (K Nm/deg · θe deg · C Nm s/deg)"]]
+    for x in r["decisions"]:
+        lines = [f"{p}: {params_text(v)}" for p, v in x["params"].items()]
+        if x["what"] in ("edited and approved", "rejected") and x["proposed"]:
+            verb = "proposed" if x["what"] == "edited and approved" else "refused"
+            lines += [f"{verb} {p}: {params_text(v)}" for p, v in x["proposed"].items()]
+        rows.append([when(x["when"]), x["who"], f"{x['what']} (update {x['update_index']})",
+                     "\n".join(lines)])  # fmt: skip
+    if len(rows) == 1:
+        rows.append(["–", "–", "–", "no values approved, edited, typed or rejected"])
+    return rows
+
+
+def gvs_text(r: dict[str, Any]) -> str:
+    """The session's knee GVS against the band, one sentence."""
+    g = r["gvs"]
+    if g["gvs_deg"] is None:
+        return "Knee Gait Variable Score: no cycle walked."
+    inside = "inside" if g["gvs_deg"] <= g["band_gvs_deg"] else "outside"
+    return (
+        f"Knee Gait Variable Score at the end: {num(g['gvs_deg'], 1, 'deg')} "
+        f"({inside} the normative band, {num(g['band_gvs_deg'], 1, 'deg')})."
+    )
+
+
+def visit_rows(r: dict[str, Any]) -> list[list[str]]:
+    """The patient's visits over time with the knee GVS of each."""
+    rows = [["Visit", "Clinician · reason", "Sessions", "Updates", "Outcome", "Knee GVS (band)"]]
+    for i, v in enumerate(r["visits"], 1):
+        here = " (this session)" if r["session"]["id"] in v["sessions"] else ""
+        outcome = "success" if v["succeeded"] else "not reached"
+        if v["carried_forward"]:
+            outcome = "nothing walked: previous settings carried forward"
+        gvs = num(v["gvs_deg"], 1, "deg")
+        band = num(v["band_gvs_deg"], 1, "deg")
+        rows.append(
+            [
+                f"{i}: {v['visit_date']}{here}",
+                " · ".join(x for x in (v["clinician"], v["reason"]) if x),
+                str(len(v["sessions"])),
+                str(v["updates"]),
+                outcome,
+                f"{gvs} ({band})",
+            ]
+        )
     return rows

@@ -20,10 +20,17 @@ from fpdf.fonts import FontFace
 from app.report.figures import cost_figure, knee_figure
 from app.report.fmt import (
     action_rows,
+    clinical_rows,
+    decision_rows,
+    gvs_text,
     identity_rows,
+    left_on_rows,
+    limit_rows,
+    not_modelled_text,
     param_rows,
     params_text,
     phase_rows,
+    visit_rows,
     when,
 )
 
@@ -67,6 +74,13 @@ def _table(pdf: FPDF, rows: list[list[str]], widths: tuple[float, ...], head: bo
     pdf.ln(1)
 
 
+def _small(pdf: FPDF, text: str) -> None:
+    if text:
+        pdf.set_font(FONT, size=6.5)
+        pdf.multi_cell(0, 3.2, text, align="L", new_x="LMARGIN", new_y="NEXT")
+        pdf.set_font(FONT, size=8)
+
+
 def render_pdf(r: dict[str, Any]) -> bytes:
     """The PDF bytes of a gathered report (app.report.data.gather)."""
     pdf = _Report(orientation="P", unit="mm", format="A4")
@@ -92,15 +106,32 @@ def render_pdf(r: dict[str, Any]) -> bytes:
     )
     pdf.set_text_color(20)
     _table(pdf, [[a, b] for a, b in identity_rows(r)], (30, 152), head=False)
+    _heading(pdf, "Clinical record")
+    _table(pdf, clinical_rows(r), (50, 132), head=False)
+    _small(pdf, not_modelled_text(r))
 
     _heading(pdf, "Knee profile: start and end against the normative band and target boxes")
     pdf.image(io.BytesIO(knee_figure(r)), w=170)
     pdf.set_font(FONT, size=6.5)
-    pdf.multi_cell(0, 3.2, f"Normative curve: {r['curve']['name']} — {r['curve']['citation']}")
+    _small(pdf, f"Normative curve: {r['curve']['name']} — {r['curve']['citation']}")
+
+    pdf.set_font(FONT, size=8)
+    pdf.multi_cell(0, 4, gvs_text(r), new_x="LMARGIN", new_y="NEXT")
+    _small(pdf, r["gvs"]["citation"])
 
     _heading(pdf, "Per phase")
     _table(pdf, phase_rows(r), (30, 34, 34, 44, 22, 18))
     _table(pdf, param_rows(r), (36, 48, 48, 50))
+
+    _heading(pdf, "What the knee was left on")
+    pdf.multi_cell(0, 4, r["knee_left_on"]["text"], new_x="LMARGIN", new_y="NEXT")
+    _table(pdf, left_on_rows(r), (36, 48, 48, 50))
+    _heading(pdf, "Limits reached")
+    limits = limit_rows(r)
+    if len(limits[0]) == 2:
+        _table(pdf, limits, (30, 152), head=False)
+    else:
+        _table(pdf, limits, (14, 30, 50, 36, 18, 34))
 
     if pdf.will_page_break(72):  # keep the heading with its figure
         pdf.add_page()
@@ -109,6 +140,9 @@ def render_pdf(r: dict[str, Any]) -> bytes:
 
     _heading(pdf, "Emergency stops, overrides, approvals and other actions")
     _table(pdf, action_rows(r), (38, 26, 118))
+
+    _heading(pdf, "Values approved, edited, typed or rejected")
+    _table(pdf, decision_rows(r), (30, 22, 32, 98))
 
     _heading(pdf, "Clinician's notes")
     if not r["notes"]:
@@ -122,6 +156,14 @@ def render_pdf(r: dict[str, Any]) -> bytes:
         pdf.set_font(FONT, size=8)
         pdf.multi_cell(0, 4, n["text"])
         pdf.ln(1)
+    _heading(pdf, "Visits over time")
+    _table(pdf, visit_rows(r), (36, 44, 16, 16, 40, 30))
+    _small(
+        pdf,
+        "Knee GVS: RMS difference (deg) between the mean knee-flexion curve of the visit's last "
+        "update and the normative mean at 2 % steps; the band is the GVS of a curve one "
+        "normative SD from the mean.",
+    )
     pdf.ln(2)
     pdf.set_font(FONT, size=6.5)
     pdf.set_text_color(110)

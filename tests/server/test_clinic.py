@@ -66,7 +66,16 @@ def test_notes_are_editable_and_audited(client: TestClient) -> None:
 
 
 def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
-    s = _session(client, name="Zoë Report")
+    from sim.params import DEFAULT_BOUNDS, START_PARAMS
+
+    pid = client.post(
+        "/api/patients", json={"name": "Zoë Report", "side": "left", "clinical": CLINICAL}
+    ).json()["id"]
+    client.post(f"/api/patients/{pid}/visits", json={"clinician": "Dr Mensah", "reason": "refit"})
+    start = START_PARAMS.to_mapping()
+    top_k = DEFAULT_BOUNDS.to_mapping()["STF"]["k_nm_per_deg"][1]
+    start["STF"]["k_nm_per_deg"] = top_k  # starts at the top of its range
+    s = client.post("/api/sessions", json=_spec(pid, initial_params=start)).json()
     sid = s["id"]
     _run_until(client, sid, 3)
     client.post(f"/api/sessions/{sid}/notes", json={"text": "socket fit checked"})
@@ -76,19 +85,31 @@ def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
     assert client.put(f"/api/sessions/{sid}/override", json={"params": ov}).status_code == 200
     _wait(client, sid, lambda x: x["params"] == ov)
     assert client.post(f"/api/sessions/{sid}/estop").json()["state"] == "estopped"
+    events = client.get(f"/api/sessions/{sid}/events").json()
+    safe = [e["details"]["knee_params"] for e in events if e["kind"] == "estop"][-1]
     r = client.get(f"/api/sessions/{sid}/report.pdf")
     assert r.status_code == 200 and r.headers["content-type"] == "application/pdf"
     pdf = r.content
     assert pdf.startswith(b"%PDF-")
     assert page_count(pdf) >= 2
-    words = text(pdf)
-    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked", "θe initial → final",
-                   "STF (stance flexion)", "parameters set by hand by clin", sid):  # fmt: skip
-        assert needle in words, needle
+    words = " ".join(text(pdf).split())
     html = client.get(f"/api/sessions/{sid}/report.html")
     assert html.status_code == 200 and html.headers["content-type"].startswith("text/html")
     page = html.text
-    assert "Zoë Report" in page and "socket fit checked" in page
+    typed = f"STF: K {ov['STF']['k_nm_per_deg']:.3f} Nm/deg · θe {ov['STF']['theta_e_deg']:.2f} deg"
+    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked", "θe initial → final",
+                   "STF (stance flexion)", "parameters set by hand by clin", sid,
+                   "Clinical record", "knee disarticulation", "K2: walks with low-level",
+                   "ischial containment, carbon", "it does not model age (years)",
+                   "Dr Mensah", "refit", "typed (override)", typed,
+                   "What the knee was left on", "Limits reached", "at the bound",
+                   "Visits over time", "Knee Gait Variable Score at the end",
+                   "Baker R."):  # fmt: skip
+        assert needle in words, needle
+        assert needle.replace("&", "&amp;") in page.replace("&#x27;", "'"), needle
+    assert f"upper {top_k:.3f}" in words  # the bound the STF stiffness sat on
+    for ph, v in safe.items():  # left on the safe set the e-stop latched
+        assert f"{v['k_nm_per_deg']:.3f}" in words, ph
     assert page.count("data:image/png;base64,") == 2 and "@media print" in page
     formats = [
         a["details"]["format"]
