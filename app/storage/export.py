@@ -125,6 +125,7 @@ _RENUMBERED = ("samples", "gait_cycles", "events", "audit")  # autoincrement ids
 SESSION_STATES = ("created", "running", "paused", "succeeded", "stopped", "failed", "interrupted")
 _JSON_KIND: dict[tuple[str, str], tuple[type, ...]] = {
     ("patients", "data_json"): (dict,),
+    ("patients", "clinical_json"): (dict,),
     ("sessions", "spec_json"): (dict,),
     ("sessions", "engine_json"): (dict,),
     ("impedance_updates", "phases_json"): (dict,),
