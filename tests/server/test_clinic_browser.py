@@ -108,21 +108,51 @@ def test_visit_comparison(server: Any, browser: Any) -> None:
     base, _ = server
     page = login_page(browser(), base)
     pid = new_patient(page, base, "Vera Visits", height_m=1.62, cadence_steps_per_min=100)
-    for n in (3, 6):
-        run_session(page, base, new_session(page, base, pid), n)
+    run_session(page, base, new_session(page, base, pid), 3)
     page.goto(f"{base}/#/patients/{pid}")
+    expect(page.locator("#visits-table tbody tr")).to_have_count(1)
+    # a second appointment: opened in the UI, the next session joins it
+    page.fill("#new-visit input[name=clinician]", "Dr Brandt")
+    page.fill("#new-visit input[name=reason]", "new foot")
+    page.click("#btn-new-visit")
+    expect(page.locator("#visits-table tbody tr")).to_have_count(2)
+    run_session(page, base, new_session(page, base, pid), 6)
+    page.reload()  # the same address: a reload renders the card again
     expect(page.locator("#visits-table tbody tr")).to_have_count(2)
     expect(page.locator("#visits-plot canvas")).to_have_count(1)
+    expect(page.locator("#visits-gvs canvas")).to_have_count(1)
     assert page.locator("#visits").get_attribute("data-visits") == "2"
     expect(page.locator("#visits-table")).to_contain_text("K · θe · C")
+    second = page.locator("#visits-table tbody tr").nth(1)
+    expect(second).to_contain_text("Dr Brandt · new foot")
+    v = call(page, "GET", f"{base}/api/patients/{pid}/visits")["visits"]
+    expect(second.locator("td.gvs")).to_contain_text(f"{v[1]['gvs_deg']:.1f} deg")
     # edit the patient in the UI
     page.click("#patient-edit summary")
     page.fill("#edit-patient input[name=body_mass_kg]", "71.5")
     page.select_option("#edit-patient select[name=side]", "left")
+    form = page.locator("#edit-patient")
+    form.locator("input[name='clinical.age_years']").fill("71")
+    form.locator("select[name='clinical.amputation_level']").select_option("transfemoral")
+    form.locator("select[name='clinical.k_level']").select_option("K2")
+    form.locator("input[name='clinical.time_since_amputation_years']").fill("80")
+    page.click("#btn-save-patient")  # more years since the amputation than of age: refused
+    expect(page.locator(".toast.error")).to_contain_text("predate birth")
+    form.locator("input[name='clinical.time_since_amputation_years']").fill("4.5")
+    form.locator("input[name='clinical.knee_component']").fill("microprocessor knee")
     page.click("#btn-save-patient")
     expect(page.locator("h1")).to_contain_text("71.5 kg")
     p = call(page, "GET", f"{base}/api/patients/{pid}")
     assert p["body_mass_kg"] == 71.5 and p["side"] == "left" and p["height_m"] == 1.62
+    assert p["clinical"] == {
+        "age_years": 71,
+        "amputation_level": "transfemoral",
+        "k_level": "K2",
+        "time_since_amputation_years": 4.5,
+        "knee_component": "microprocessor knee",
+    }
+    page.click("#patient-edit summary")  # the saved record is shown back in the form
+    expect(page.locator("#edit-patient select[name='clinical.k_level']")).to_have_value("K2")
     expect(page.locator("#walks")).to_contain_text("71.5 kg")
     expect(page.locator("#walks")).to_contain_text("left side")
     for size, (w, hgt) in SIZES.items():
