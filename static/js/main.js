@@ -112,7 +112,8 @@ async function patientsView() {
   await refresh();
 }
 
-const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"]];
+const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"],
+  ["export.c3d", "C3D"]];
 
 function editPatientCard(patient, cat, pid) {
   const pf = patientFields(cat, patient);
