@@ -11,6 +11,7 @@ from app.accounts import common_passwords, validate_password
 from app.clinical import ClinicalRecord, check_data_keys
 from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
+from app.storage.visitstore import MAX_CLINICIAN_CHARS, MAX_REASON_CHARS
 from plant.types import PARAM_LIMITS, PARAM_NAMES
 from sim.patients import PRESETS
 
@@ -165,6 +166,32 @@ class PatientIn(Strict):
     @classmethod
     def _plain_data(cls, v: dict[str, Any] | None) -> dict[str, Any] | None:
         return _check_data(v)
+
+
+class VisitIn(Strict):
+    visit_date: str | None = Field(
+        None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$", description="YYYY-MM-DD; default today"
+    )
+    clinician: str | None = Field(
+        None,
+        min_length=1,
+        max_length=MAX_CLINICIAN_CHARS,
+        pattern=NAME_PATTERN,
+        description="who sees the patient; default the signed-in user",
+    )
+    reason: str = Field("", max_length=MAX_REASON_CHARS, description="why they came")
+
+
+class VisitPatch(Strict):
+    visit_date: str | None = Field(None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$")
+    clinician: str | None = Field(
+        None, min_length=1, max_length=MAX_CLINICIAN_CHARS, pattern=NAME_PATTERN
+    )
+    reason: str | None = Field(None, max_length=MAX_REASON_CHARS)
+
+
+class SessionVisitIn(Strict):
+    visit_id: str = Field(min_length=1, max_length=64, description="a visit of the same patient")
 
 
 class PatientPatch(Strict):

@@ -191,8 +191,10 @@ def decisions(events: list[Any]) -> list[dict[str, Any]]:
 def visits_over_time(store: Store, patient_id: str) -> list[dict[str, Any]]:
     """The patient's visits for the report: date, clinician, reason, sessions, updates,
     outcome and the knee GVS with its band (compare_visits without the curves)."""
-    keep = ("visit_id", "visit_date", "clinician", "reason", "updates", "succeeded")
-    keep += ("carried_forward", "target_curve", "gvs_deg", "band_gvs_deg", "knee_params")
+    keep = [
+        *("visit_id", "visit_date", "clinician", "reason", "updates", "succeeded"),
+        *("carried_forward", "target_curve", "gvs_deg", "band_gvs_deg", "knee_params"),
+    ]
     rows = []
     for v in compare_visits(store, patient_id)["visits"]:
         row = {k: v[k] for k in keep}

@@ -14,7 +14,7 @@ from app.session import adjust, visits
 from app.session.specs import Integer
 from app.storage import notes, visitstore
 from server.deps import Ctx, CurrentUser
-from server.schemas import NAME_PATTERN, PROBLEMS, Strict
+from server.schemas import NAME_PATTERN, PROBLEMS, SessionVisitIn, Strict, VisitIn, VisitPatch
 
 router = APIRouter(prefix="/api", tags=["clinic"], responses=PROBLEMS)
 
@@ -34,32 +34,6 @@ class AdjustIn(Strict):
         json_schema_extra={"enum": list(sorted(adjust.ADJUSTMENTS))},
     )
     steps: Integer = Field(1, ge=1, le=adjust.MAX_STEPS, description="how many steps of it")
-
-
-class VisitIn(Strict):
-    visit_date: str | None = Field(
-        None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$", description="YYYY-MM-DD; default today"
-    )
-    clinician: str | None = Field(
-        None,
-        min_length=1,
-        max_length=visitstore.MAX_CLINICIAN_CHARS,
-        pattern=NAME_PATTERN,
-        description="who sees the patient; default the signed-in user",
-    )
-    reason: str = Field("", max_length=visitstore.MAX_REASON_CHARS, description="why they came")
-
-
-class VisitPatch(Strict):
-    visit_date: str | None = Field(None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$")
-    clinician: str | None = Field(
-        None, min_length=1, max_length=visitstore.MAX_CLINICIAN_CHARS, pattern=NAME_PATTERN
-    )
-    reason: str | None = Field(None, max_length=visitstore.MAX_REASON_CHARS)
-
-
-class SessionVisitIn(Strict):
-    visit_id: str = Field(min_length=1, max_length=64, description="a visit of the same patient")
 
 
 NoteId = Annotated[int, Path(ge=1, le=2**53 - 1, description="the note's id")]

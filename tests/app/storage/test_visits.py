@@ -138,3 +138,21 @@ def test_an_imported_session_joins_the_visit_on_its_date(
     assert v["id"] != s["visit_id"] and v["reason"] == "imported session"
     assert v["visit_date"] == local_date(earlier["session"]["created_at"])
     assert v["clinician"] == "tester"
+
+
+def test_the_clinical_record_keeps_each_value_it_validated() -> None:
+    from app.clinical import ClinicalRecord, check_clinical, display_rows
+    from tests.server.test_clinic import CLINICAL
+
+    r = ClinicalRecord.model_validate(CLINICAL)
+    got = (r.age_years, r.sex, r.amputation_level, r.etiology, r.k_level,
+           r.time_since_amputation_years, r.residual_limb_length_cm, r.socket, r.suspension,
+           r.knee_component, r.foot_component, r.notes)  # fmt: skip
+    assert got == tuple(CLINICAL.values())
+    assert check_clinical({**CLINICAL, "socket": "   "}) == {
+        k: v for k, v in CLINICAL.items() if k != "socket"
+    }  # blank text is not recorded
+    rows = dict(display_rows(CLINICAL))
+    assert rows["amputation level"] == "knee disarticulation"
+    assert rows["K-level (MFCL)"].startswith("K2: walks with low-level barriers")
+    assert rows["residual-limb length (cm)"] == "38"
