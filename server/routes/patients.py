@@ -40,10 +40,12 @@ def update_patient(patient_id: str, body: PatientPatch, user: CurrentUser, ctx: 
     for required in ("name", "notes", "data", "clinical"):
         if data.get(required, "") is None:
             del data[required]
+    before = ctx.store.get_patient(patient_id).get("clinical") if "clinical" in data else None
     p = ctx.store.update_patient(patient_id, data)
-    ctx.store.audit(
-        user.username, "patient.update", f"patient:{patient_id}", {"changed": sorted(data)}
-    )
+    details: dict[str, Any] = {"changed": sorted(data)}
+    if "clinical" in data:  # the chart keeps what the record said before and after
+        details["clinical"] = {"old": before, "new": p.get("clinical")}
+    ctx.store.audit(user.username, "patient.update", f"patient:{patient_id}", details)
     return valid_row(PatientOut, p, "patient")
 
 

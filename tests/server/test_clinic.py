@@ -470,6 +470,10 @@ def test_clinical_record_is_validated_and_editable(client: TestClient) -> None:
     assert r.json()["clinical"] == {"k_level": "K3"}
     assert client.patch(f"/api/patients/{p['id']}", json={"clinical": {}}).json()["clinical"] == {}
     assert client.get(f"/api/patients/{p['id']}").json()["clinical"] == {}
+    store = client.app.state.ctx.store  # type: ignore[attr-defined]
+    changes = [a["details"]["clinical"] for a in store.list_audit() if "clinical" in a["details"]]
+    assert changes[0] == {"old": CLINICAL, "new": {"k_level": "K3"}}
+    assert changes[-1] == {"old": {"k_level": "K3"}, "new": {}}
 
 
 def test_c3d_export_route_reads_back(client: TestClient, tmp_path: Path) -> None:
