@@ -3,7 +3,8 @@
 knee_figure(): mean knee profile of the first and of the last update over the normative mean
 +/- 1 SD band, with each phase's target box (peak angle +/- 1.5 deg, peak time +/- 3 % of the
 cycle). cost_figure(): stage cost per phase and update (log scale), triangles at policy
-updates.
+updates. gvs_figure(): the knee Gait Variable Score of each of the patient's visits against
+the normative band's GVS.
 """
 
 from __future__ import annotations
@@ -91,4 +92,25 @@ def cost_figure(report: dict[str, Any], width_in: float = 7.0, height_in: float 
     ax.set_xlabel("impedance update")
     ax.set_ylabel("stage cost (▼ policy update)")
     ax.grid(alpha=0.3)
+    return _png(fig)
+
+
+def gvs_figure(report: dict[str, Any], width_in: float = 7.0, height_in: float = 2.2) -> bytes:
+    visits = report["visits"]
+    fig, ax = plt.subplots(figsize=(width_in, height_in))
+    n = list(range(1, len(visits) + 1))
+    gvs = [v["gvs_deg"] if v["gvs_deg"] is not None else float("nan") for v in visits]
+    band = [v["band_gvs_deg"] if v["band_gvs_deg"] is not None else float("nan") for v in visits]
+    ax.plot(n, band, color="#6b7785", ls="--", lw=1.2, label="normative band (GVS of 1 SD)")
+    ax.plot(n, gvs, color="#1f6fb4", lw=1.8, marker="o", label="knee GVS")
+    here = [i for i, v in enumerate(visits, 1) if report["session"]["id"] in v["sessions"]]
+    for i in here:
+        ax.axvline(i, color="#111827", lw=0.8, alpha=0.4)
+    ax.set_xlim(0.5, len(visits) + 0.5)
+    ax.set_ylim(bottom=0)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("visit (grey line: this session's)")
+    ax.set_ylabel("knee GVS (deg)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
     return _png(fig)

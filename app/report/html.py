@@ -8,7 +8,7 @@ import base64
 from html import escape
 from typing import Any
 
-from app.report.figures import cost_figure, knee_figure
+from app.report.figures import cost_figure, gvs_figure, knee_figure
 from app.report.fmt import (
     action_rows,
     clinical_rows,
@@ -85,7 +85,8 @@ def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
 <h2>Emergency stops, overrides, approvals and other actions</h2>{_table(action_rows(r))}
 <h2 id="decisions">Values approved, edited, typed or rejected</h2>{_table(decision_rows(r))}
 <h2>Clinician's notes</h2>{notes_html}
-<h2 id="visits">Visits over time</h2>{_table(visit_rows(r))}
+<h2 id="visits">Visits over time</h2>{_img(gvs_figure(r), "knee GVS per visit")}
+{_table(visit_rows(r))}
 <p class="muted">Knee GVS: RMS difference (deg) between the mean knee-flexion curve of the
 visit's last update and the normative mean at 2 % steps; the band is the GVS of a curve one
 normative SD from the mean.</p>

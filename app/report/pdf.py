@@ -17,7 +17,7 @@ import matplotlib
 from fpdf import FPDF
 from fpdf.fonts import FontFace
 
-from app.report.figures import cost_figure, knee_figure
+from app.report.figures import cost_figure, gvs_figure, knee_figure
 from app.report.fmt import (
     action_rows,
     clinical_rows,
@@ -156,7 +156,10 @@ def render_pdf(r: dict[str, Any]) -> bytes:
         pdf.set_font(FONT, size=8)
         pdf.multi_cell(0, 4, n["text"])
         pdf.ln(1)
+    if pdf.will_page_break(60):  # keep the heading with its figure
+        pdf.add_page()
     _heading(pdf, "Visits over time")
+    pdf.image(io.BytesIO(gvs_figure(r)), w=170)
     _table(pdf, visit_rows(r), (36, 44, 16, 16, 40, 30))
     _small(
         pdf,

@@ -110,7 +110,7 @@ def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
     assert f"upper {top_k:.3f}" in words  # the bound the STF stiffness sat on
     for ph, v in safe.items():  # left on the safe set the e-stop latched
         assert f"{v['k_nm_per_deg']:.3f}" in words, ph
-    assert page.count("data:image/png;base64,") == 2 and "@media print" in page
+    assert page.count("data:image/png;base64,") == 3 and "@media print" in page
     formats = [
         a["details"]["format"]
         for a in client.get(f"/api/sessions/{sid}/audit").json()

@@ -50,7 +50,7 @@ def test_report_download_is_a_pdf_with_the_patient(server: Any, browser: Any) ->
     html = pop.value
     html.wait_for_load_state()
     assert "Ann Report" in html.locator("h1").inner_text()
-    assert html.locator("img").count() == 2
+    assert html.locator("img").count() == 3  # knee profile, cost, knee GVS over visits
     html.screenshot(path=str(ARTIFACTS / "report-html-desktop.png"), full_page=True)
 
 
