@@ -135,7 +135,7 @@ def mean_profile(rows: list[dict[str, Any]]) -> list[float] | None:
     return [float(v) for v in np.mean(curves, axis=0)]
 
 
-DEPLOYED_KEYS = ("deployed_params", "deployed")
+DEPLOYED_KEYS = ("deployed_params", "deployed", "deployed_set")
 """Session-row keys a deployed set may be stored under (the set the clinician chose for the
 knee to keep); a row without them is read through its events (knee_left_on)."""
 
@@ -159,12 +159,14 @@ def knee_left_on(store: Store, session: dict[str, Any]) -> dict[str, Any]:
 
 def target_of(session: dict[str, Any]) -> str:
     """The session's target curve: a per-session target on the row when there is one (a
-    curve name or an object with "curve"), else its spec's target_curve."""
+    curve name, or an object with "curve", "name" or "target_curve"), else its spec's
+    target_curve."""
     t = session.get("target")
     if isinstance(t, str) and t:
         return t
-    if isinstance(t, dict) and isinstance(t.get("curve"), str):
-        return str(t["curve"])
+    for key in ("curve", "name", "target_curve"):
+        if isinstance(t, dict) and isinstance(t.get(key), str):
+            return str(t[key])
     return str((session.get("spec") or {}).get("target_curve") or "adult_natural")
 
 

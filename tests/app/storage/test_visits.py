@@ -156,3 +156,34 @@ def test_the_clinical_record_keeps_each_value_it_validated() -> None:
     assert rows["amputation level"] == "knee disarticulation"
     assert rows["K-level (MFCL)"].startswith("K2: walks with low-level barriers")
     assert rows["residual-limb length (cm)"] == "38"
+
+
+def test_knee_left_on_reads_what_the_plant_reported(harness: Callable[..., Harness]) -> None:
+    """A deployed set on the session row wins (under any of its keys); without one, the last
+    event that carries knee_params (here the end of the session: the plant's safe set); a
+    session that has not ended holds the parameters in force."""
+    from app.session.visits import final_params, knee_left_on, target_of
+
+    h = harness()
+    s = dict(h.run(max_updates=2, seed=5))
+    row = dict(h.store.get_session(s["id"]))
+    ends = [e for e in h.store.list_events(s["id"]) if "knee_params" in e["details"]]
+    assert knee_left_on(h.store, row) == {
+        "params": ends[-1]["details"]["knee_params"],
+        "source": f"event:{ends[-1]['kind']}",
+    }
+    tuned = final_params(h.store, s["id"])
+    for extra in (
+        {"deployed_params": tuned},
+        {"deployed": {"params": tuned, "choice": "tuned"}},
+        {"deployed_set": tuned},
+    ):
+        assert knee_left_on(h.store, {**row, **extra}) == {"params": tuned, "source": "deployed"}
+    fresh = dict(h.manager.create(h.spec(), "tester"))
+    assert knee_left_on(h.store, fresh) == {
+        "params": h.spec()["initial_params"],
+        "source": "in force",
+    }
+    assert target_of(row) == "adult_natural"
+    for t in ("adult_speed_S", {"curve": "adult_speed_S"}, {"name": "adult_speed_S"}):
+        assert target_of({**row, "target": t}) == "adult_speed_S"
