@@ -435,6 +435,8 @@ class Store:
                     field="patient_id",
                     fix="export and delete the sessions first, or keep the patient",
                 )
+            # its visits hold no session (a session blocks the deletion): opened, never used
+            db.execute("DELETE FROM visits WHERE patient_id = ?", (patient_id,))
             db.execute("DELETE FROM patients WHERE id = ?", (patient_id,))
 
     # -- audit and events -------------------------------------------------------------

@@ -187,3 +187,12 @@ def test_knee_left_on_reads_what_the_plant_reported(harness: Callable[..., Harne
     assert target_of(row) == "adult_natural"
     for t in ("adult_speed_S", {"curve": "adult_speed_S"}, {"name": "adult_speed_S"}):
         assert target_of({**row, "target": t}) == "adult_speed_S"
+
+
+def test_a_patient_with_an_unused_visit_can_be_deleted(store: Store) -> None:
+    pid = store.create_patient({"name": "Gone"})["id"]
+    create_visit(store, pid, {"reason": "booked, never came"}, "ann")
+    store.delete_patient(pid)
+    assert store.rows("SELECT * FROM visits WHERE patient_id = ?", (pid,)) == []
+    with pytest.raises(NotFoundError):
+        store.get_patient(pid)
