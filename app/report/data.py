@@ -298,8 +298,9 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
             "source": left["source"],
             "text": KNEE_SOURCE_TEXT.get(
                 left["source"],
-                "what the plant reported holding at the session's last "
-                + left["source"].removeprefix("event:").replace("_", " "),
+                "as the plant reported it at the session's last event that names it ("
+                + left["source"].removeprefix("event:").replace("_", " ")
+                + ")",
             ),
         },
         "limits": limits_reached(_bounds(plant), history),

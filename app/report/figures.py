@@ -101,14 +101,16 @@ def gvs_figure(report: dict[str, Any], width_in: float = 7.0, height_in: float =
     n = list(range(1, len(visits) + 1))
     gvs = [v["gvs_deg"] if v["gvs_deg"] is not None else float("nan") for v in visits]
     band = [v["band_gvs_deg"] if v["band_gvs_deg"] is not None else float("nan") for v in visits]
-    ax.plot(n, band, color="#6b7785", ls="--", lw=1.2, label="normative band (GVS of 1 SD)")
+    ax.plot(n, band, color="#6b7785", ls="--", lw=1.2, marker="_", ms=18,
+            label="normative band (GVS of 1 SD)")  # fmt: skip
     ax.plot(n, gvs, color="#1f6fb4", lw=1.8, marker="o", label="knee GVS")
     here = [i for i, v in enumerate(visits, 1) if report["session"]["id"] in v["sessions"]]
     for i in here:
         ax.axvline(i, color="#111827", lw=0.8, alpha=0.4)
+    top = max([x for x in gvs + band if x == x] or [5.0])  # NaN != NaN: visits not walked
     ax.set_xlim(0.5, len(visits) + 0.5)
-    ax.set_ylim(bottom=0)
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylim(0, 1.3 * top + 0.5)
+    ax.set_xticks(n)
     ax.set_xlabel("visit (grey line: this session's)")
     ax.set_ylabel("knee GVS (deg)")
     ax.grid(alpha=0.3)
