@@ -17,7 +17,9 @@ The record is one object per patient (stored as ``patients.clinical_json``, migr
 | notes | free clinical text, at most 4000 characters |
 
 Every field is optional; an unknown field, a value outside its range or of the wrong kind is
-refused with InvalidInputError naming the field (``clinical.<name>``) and the fix.
+refused with InvalidInputError (422) naming the field (``clinical.<name>``) and the fix. A
+record that contradicts itself (more years since the amputation than of age) is refused
+with ConflictError (409), since no schema of a single field can say so.
 
 The patient's free-form ``data`` object never holds what the record or the patient's own
 fields hold: a key naming body mass, height, cadence or a clinical field (``mass_kg``,
@@ -34,9 +36,9 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from app.errors import InvalidInputError
+from app.errors import ConflictError, InvalidInputError
 
 AMPUTATION_LEVELS = ("transfemoral", "knee_disarticulation", "hip_disarticulation")
 SEXES = ("female", "male", "intersex", "not_stated")
@@ -113,13 +115,6 @@ class ClinicalRecord(BaseModel):
     foot_component: str | None = Text
     notes: str | None = Field(None, max_length=4000)
 
-    @model_validator(mode="after")
-    def _amputation_after_birth(self) -> ClinicalRecord:
-        age, since = self.age_years, self.time_since_amputation_years
-        if age is not None and since is not None and since > age:
-            raise ValueError(f"more than age_years={age}: the amputation cannot predate birth")
-        return self
-
 
 _FIXES = {
     "age_years": "give whole years from 1 to 120",
@@ -154,7 +149,8 @@ DATA_ALIASES = {
     "amputation_level": "clinical.amputation_level",
     **{name: f"clinical.{name}" for name in LABELS},
 }
-"""Keys of the free-form data object that name a validated field, and that field."""
+"""Keys of the free-form data object that name a validated field, and that field (the
+OpenAPI schema lists them as names the object refuses)."""
 
 
 def check_clinical(value: Any) -> dict[str, Any]:
@@ -169,7 +165,7 @@ def check_clinical(value: Any) -> dict[str, Any]:
     except ValidationError as e:
         err = e.errors()[0]
         loc = [str(p) for p in err["loc"]]
-        name = loc[0] if loc else "time_since_amputation_years"
+        name = loc[0] if loc else "clinical"
         if err["type"] == "extra_forbidden":
             raise InvalidInputError(
                 f"the clinical record has no field {name!r}",
@@ -183,6 +179,14 @@ def check_clinical(value: Any) -> dict[str, Any]:
             field=f"clinical.{name}",
             fix=_FIXES.get(name, "correct the value"),
         ) from None
+    age, since = record.age_years, record.time_since_amputation_years
+    if age is not None and since is not None and since > age:
+        raise ConflictError(
+            f"clinical.time_since_amputation_years={since:g} is more than "
+            f"age_years={age}: the amputation cannot predate birth",
+            field="clinical.time_since_amputation_years",
+            fix="correct the age or the time since amputation",
+        )
     out = record.model_dump(exclude_none=True)
     for key in ("socket", "knee_component", "foot_component", "notes"):
         if key in out:
@@ -195,7 +199,7 @@ def check_clinical(value: Any) -> dict[str, Any]:
 def check_data_keys(data: dict[str, Any]) -> None:
     """Refuse top-level keys of the free-form data object that duplicate a validated field."""
     for key in data:
-        target = DATA_ALIASES.get(str(key).strip().lower())
+        target = DATA_ALIASES.get(key)
         if target is not None:
             raise InvalidInputError(
                 f"data.{key} duplicates the patient's field {target}, where it is checked "

@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.json_schema import JsonDict
 
 from app.accounts import common_passwords, validate_password
-from app.clinical import ClinicalRecord, check_data_keys
+from app.clinical import DATA_ALIASES, ClinicalRecord, check_data_keys
 from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
 from app.storage.visitstore import MAX_CLINICIAN_CHARS, MAX_REASON_CHARS
@@ -21,6 +21,8 @@ CLINICAL_DESCRIPTION = (
     "the clinical record: age, sex, amputation level, etiology, K-level (MFCL), time since "
     "amputation, residual-limb length, socket, suspension, knee and foot components, notes"
 )
+DATA_KEYS: JsonDict = {"propertyNames": {"not": {"enum": sorted(DATA_ALIASES)}}}
+"""The data object refuses the names of checked fields (app.clinical.DATA_ALIASES)."""
 DATA_DESCRIPTION = (
     f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
     f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only; no key that names "
@@ -149,7 +151,9 @@ class PatientIn(Strict):
         None, ge=40.0, le=160.0, allow_inf_nan=False, description="walking cadence, steps/min"
     )
     notes: str = Field("", max_length=4000)
-    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
+    data: dict[str, Any] | None = Field(
+        None, description=DATA_DESCRIPTION, json_schema_extra=DATA_KEYS
+    )
     clinical: ClinicalRecord | None = Field(None, description=CLINICAL_DESCRIPTION)
 
     @field_validator("preset")
@@ -168,9 +172,16 @@ class PatientIn(Strict):
         return _check_data(v)
 
 
+DATE_FIELD: JsonDict = {"format": "date"}
+
+
 class VisitIn(Strict):
     visit_date: str | None = Field(
-        None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$", description="YYYY-MM-DD; default today"
+        None,
+        min_length=10,
+        max_length=10,
+        description="YYYY-MM-DD (a calendar date); default today",
+        json_schema_extra=DATE_FIELD,
     )
     clinician: str | None = Field(
         None,
@@ -183,7 +194,7 @@ class VisitIn(Strict):
 
 
 class VisitPatch(Strict):
-    visit_date: str | None = Field(None, pattern=r"^[0-9]{4}-[0-9]{2}-[0-9]{2}$")
+    visit_date: str | None = Field(None, min_length=10, max_length=10, json_schema_extra=DATE_FIELD)
     clinician: str | None = Field(
         None, min_length=1, max_length=MAX_CLINICIAN_CHARS, pattern=NAME_PATTERN
     )
@@ -202,7 +213,9 @@ class PatientPatch(Strict):
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
     cadence_steps_per_min: float | None = Field(None, ge=40.0, le=160.0, allow_inf_nan=False)
     notes: str | None = Field(None, max_length=4000)
-    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
+    data: dict[str, Any] | None = Field(
+        None, description=DATA_DESCRIPTION, json_schema_extra=DATA_KEYS
+    )
     clinical: ClinicalRecord | None = Field(
         None, description=CLINICAL_DESCRIPTION + "; replaces the whole record"
     )

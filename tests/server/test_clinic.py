@@ -452,9 +452,10 @@ def test_clinical_record_is_validated_and_editable(client: TestClient) -> None:
             "/api/patients",
             json={"name": "X", "clinical": {"age_years": 30, "time_since_amputation_years": 31}},
         ),
-        422,
+        409,  # each field is valid; together they contradict each other
     )
-    assert "predate birth" in str(body)
+    assert "predate birth" in body["detail"]
+    assert body["field"] == "clinical.time_since_amputation_years"
     # the free-form data no longer holds unchecked body values
     for key in ("mass_kg", "height_m", "age"):
         body = assert_problem(
