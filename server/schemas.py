@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from pydantic.json_schema import JsonDict
+from pydantic.json_schema import JsonDict, JsonValue
 
 from app.accounts import common_passwords, validate_password
 from app.clinical import DATA_ALIASES, ClinicalRecord, check_data_keys
@@ -21,7 +21,8 @@ CLINICAL_DESCRIPTION = (
     "the clinical record: age, sex, amputation level, etiology, K-level (MFCL), time since "
     "amputation, residual-limb length, socket, suspension, knee and foot components, notes"
 )
-DATA_KEYS: JsonDict = {"propertyNames": {"not": {"enum": sorted(DATA_ALIASES)}}}
+_REFUSED: list[JsonValue] = list(sorted(DATA_ALIASES))
+DATA_KEYS: JsonDict = {"propertyNames": {"not": {"enum": _REFUSED}}}
 """The data object refuses the names of checked fields (app.clinical.DATA_ALIASES)."""
 DATA_DESCRIPTION = (
     f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
