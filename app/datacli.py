@@ -39,13 +39,11 @@ def _guard(
 
 
 def _export(args: argparse.Namespace, store: Store) -> int:
+    from app.storage.c3d import export_c3d, export_c3d_zip
     from app.storage.export import export_json, export_zip
 
-    data = (
-        export_zip(store, args.session_id)
-        if args.format == "zip"
-        else export_json(store, args.session_id)
-    )
+    writers = {"json": export_json, "zip": export_zip, "c3d": export_c3d, "c3d.zip": export_c3d_zip}
+    data = writers[args.format](store, args.session_id)
     out = Path(args.out or f"session-{args.session_id}.{args.format}")
     out.write_bytes(data)
     print(out)
@@ -86,13 +84,18 @@ def _pretrain(args: argparse.Namespace, store: Store) -> int:
 
 
 def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = sub.add_parser("export", help="export a session as JSON or as CSV tables in a zip")
+    p = sub.add_parser(
+        "export", help="export a session as JSON, as CSV tables in a zip, or its cycles as C3D"
+    )
     p.add_argument("session_id", help="id of the session to export (see GET /api/sessions)")
     p.add_argument(
         "--format",
-        choices=("json", "zip"),
+        choices=("json", "zip", "c3d", "c3d.zip"),
         default="json",
-        help="json: one document; zip: one CSV file per table (default json)",
+        help="json: one document; zip: one CSV file per table; c3d: the gait cycles for "
+        "gait-lab software (knee angle, velocity, load, phase, gait events; not importable); "
+        "c3d.zip: one C3D file per impedance update, for sessions longer than one C3D file "
+        "holds (default json)",
     )
     p.add_argument("--out", default=None, help="file to write (default session-<id>.<format>)")
     p.set_defaults(func=_guard(_export))

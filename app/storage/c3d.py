@@ -1,10 +1,11 @@
-"""A session's gait cycles as a C3D file (written with ezc3d), for gait-lab software.
+"""A session's gait cycles as C3D files (written with ezc3d), for gait-lab software.
 
-The file holds every stored cycle of the session, in storage order, back to back on one time
-axis at the plant's sample rate (plant.types.SAMPLE_RATE_HZ, 200 Hz): cycle k starts at frame
-sum(n_0 .. n_{k-1}), n_i = round(duration_i x rate). Each cycle's samples are interpolated
-linearly onto its frames (the FSM phase is the phase of the last sample at or before the
-frame). Time between stored cycles (while an update was being decided) is not in the file;
+A C3D file holds the selected stored cycles (all of the session's, or those of one impedance
+update), in storage order, back to back on one time axis at the plant's sample rate
+(plant.types.SAMPLE_RATE_HZ, 200 Hz): cycle k starts at frame sum(n_0 .. n_{k-1}),
+n_i = round(duration_i x rate). Each cycle's samples are interpolated linearly onto its
+frames (the FSM phase is the phase of the last sample at or before the frame). Time between
+stored cycles (while an update was being decided) is not in the file;
 KNEETUNE:CYCLE_START_S gives each cycle's start on the plant's own clock.
 
 Contents:
@@ -13,18 +14,25 @@ Contents:
   labs store joint angles: x = knee flexion (deg, flexion positive), y = z = 0;
 - ANALOG channels, one sample per frame: ``KneeAngle`` (deg), ``KneeVelocity`` (deg/s),
   ``KneeLoad`` (N, axial load under the prosthetic foot), ``KneePhase`` (FSM phase index 0
-  STF, 1 STE, 2 SWF, 3 SWE);
+  STF, 1 STE, 2 SWF, 3 SWE: every phase start is where it changes);
 - EVENT: ``Foot Strike`` at the start of every cycle (heel strike, STF begins) and
-  ``Foot Off`` where SWF begins, context Right or Left; the other phase starts as events
-  ``STE start`` and ``SWE start`` (context General);
+  ``Foot Off`` where SWF begins, context Right or Left;
 - group KNEETUNE: SESSION_ID, PATIENT_ID, the per-cycle UPDATE_INDEX, CYCLE_INDEX,
   CYCLE_START_S, CYCLE_FRAME (first frame) and CYCLE_FLAGGED (1 when the cycle carries a
   flag such as fall or incomplete and was not used for tuning).
+
+The format caps what one file holds: at most MAX_EVENTS events and MAX_ARRAY values per
+parameter (so at most MAX_EVENTS / 2 cycles) and MAX_FRAMES frames (about 5.5 min at
+200 Hz). A selection beyond that is refused (ConflictError naming the fix) rather than cut
+short; export_c3d_zip() writes one file per impedance update (a trial of a few cycles), which
+always fits.
 """
 
 from __future__ import annotations
 
+import io
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +44,12 @@ from plant.types import SAMPLE_RATE_HZ
 
 ANALOG_LABELS = ("KneeAngle", "KneeVelocity", "KneeLoad", "KneePhase")
 ANALOG_UNITS = ("deg", "deg/s", "N", "")
-PHASE_EVENTS = {1: ("STE start", "General"), 2: ("Foot Off", None), 3: ("SWE start", "General")}
-"""Phase index -> (event label, context; None: the prosthetic side)."""
+SWF = 2
+"""The FSM phase whose start is the foot off (plant.types.PHASES)."""
+MAX_EVENTS = MAX_ARRAY = 255
+"""C3D parameter dimensions are single bytes: at most 255 events, 255 values per array."""
+MAX_FRAMES = 65535
+"""C3D frame counts are 16-bit."""
 
 
 def _frames(c: dict[str, Any], rate_hz: float) -> dict[str, np.ndarray]:
@@ -55,25 +67,46 @@ def _frames(c: dict[str, Any], rate_hz: float) -> dict[str, np.ndarray]:
     }
 
 
-def export_c3d(store: Store, sid: str, rate_hz: float = SAMPLE_RATE_HZ) -> bytes:
-    """The session's cycles as C3D bytes (see the module docstring); ConflictError when the
-    session has no stored cycle yet."""
+def _select(store: Store, sid: str, update_index: int | None) -> list[Any]:
+    cycles = store.list_cycles(sid)
+    if update_index is not None:
+        cycles = [c for c in cycles if c["update_index"] == update_index]
+    if not cycles:
+        where = "" if update_index is None else f" in update {update_index}"
+        raise ConflictError(
+            f"session {sid!r} has no gait cycles{where}",
+            field="session_id" if update_index is None else "update",
+            fix="walk at least one impedance update before exporting C3D"
+            if update_index is None
+            else "choose an update that walked (GET /api/sessions/{id}/updates)",
+        )
+    return cycles
+
+
+def export_c3d(
+    store: Store, sid: str, update_index: int | None = None, rate_hz: float = SAMPLE_RATE_HZ
+) -> bytes:
+    """The session's cycles (or one update's) as C3D bytes (see the module docstring);
+    ConflictError when there is no cycle or the selection exceeds what one file holds."""
     import ezc3d
 
     session = store.get_session(sid)
     patient = store.get_patient(session["patient_id"])
-    cycles = store.list_cycles(sid)
-    if not cycles:
-        raise ConflictError(
-            f"session {sid!r} has no gait cycles yet",
-            field="session_id",
-            fix="walk at least one impedance update before exporting C3D",
-        )
+    cycles = _select(store, sid, update_index)
     side = "Left" if patient.get("side") == "left" else "Right"
     per = [_frames(dict(c), rate_hz) for c in cycles]
+    offs = [np.flatnonzero((p["phase"][1:] == SWF) & (p["phase"][:-1] != SWF)) + 1 for p in per]
+    n = sum(len(p["angle"]) for p in per)
+    n_events = len(per) + sum(len(o) for o in offs)
+    if n > MAX_FRAMES or n_events > MAX_EVENTS or len(per) > MAX_ARRAY:
+        raise ConflictError(
+            f"{len(per)} cycles ({n} frames, {n_events} gait events) are more than one C3D "
+            f"file holds ({MAX_FRAMES} frames, {MAX_EVENTS} events)",
+            field="update",
+            fix="export one update at a time, or all updates as one file each (export.c3d.zip)",
+        )
     starts = np.cumsum([0] + [len(p["angle"]) for p in per[:-1]])
     cat = {k: np.concatenate([p[k] for p in per]) for k in per[0]}
-    n = len(cat["angle"])
 
     c3d = ezc3d.c3d()
     c3d["parameters"]["POINT"]["RATE"]["value"] = [rate_hz]
@@ -98,14 +131,11 @@ def export_c3d(store: Store, sid: str, rate_hz: float = SAMPLE_RATE_HZ) -> bytes
     c3d["data"]["analogs"] = analogs[np.newaxis, :, :]
     c3d.add_parameter("POINT", "ANGLES", [label])
     c3d.add_parameter("POINT", "ANGLE_UNITS", ["deg"])
-    for k, p in enumerate(per):
+    for k, off in enumerate(offs):
         t0 = float(starts[k]) / rate_hz
         c3d.add_event(_clock(t0), side, "Foot Strike", "heel strike: STF begins")
-        changes = np.flatnonzero(np.diff(p["phase"]) != 0) + 1
-        for j in changes:
-            ev = PHASE_EVENTS.get(int(p["phase"][j]))
-            if ev is not None:
-                c3d.add_event(_clock(t0 + j / rate_hz), ev[1] or side, ev[0])
+        for j in off:
+            c3d.add_event(_clock(t0 + j / rate_hz), side, "Foot Off", "toe off: SWF begins")
     c3d.add_parameter("SUBJECTS", "NAMES", [str(patient["id"])])
     c3d.add_parameter("KNEETUNE", "SESSION_ID", [sid])
     c3d.add_parameter("KNEETUNE", "PATIENT_ID", [str(patient["id"])])
@@ -121,6 +151,16 @@ def export_c3d(store: Store, sid: str, rate_hz: float = SAMPLE_RATE_HZ) -> bytes
         path = Path(tmp) / f"{sid}.c3d"
         c3d.write(str(path))
         return path.read_bytes()
+
+
+def export_c3d_zip(store: Store, sid: str) -> bytes:
+    """One C3D file per impedance update that walked, in a zip (update-NNNN.c3d)."""
+    updates = sorted({int(c["update_index"]) for c in _select(store, sid, None)})
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for k in updates:
+            z.writestr(f"update-{k:04d}.c3d", export_c3d(store, sid, k))
+    return buf.getvalue()
 
 
 def _clock(t_s: float) -> list[float]:

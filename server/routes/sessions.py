@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
@@ -201,14 +201,36 @@ def export_rrd(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
 
 
 @router.get("/{session_id}/export.c3d", response_class=Response)
-def export_c3d(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
-    """The session's gait cycles as C3D for gait-lab software: knee angle, velocity, load and
-    phase, with Foot Strike / Foot Off events (app.storage.c3d)."""
+def export_c3d(
+    session_id: str,
+    user: CurrentUser,
+    ctx: Ctx,
+    update: Annotated[
+        int | None,
+        Query(ge=0, le=2**31 - 1, description="one impedance update's cycles only (a trial)"),
+    ] = None,
+) -> Response:
+    """The session's gait cycles (or one update's) as one C3D file for gait-lab software:
+    knee angle, velocity, load and phase, with Foot Strike / Foot Off events
+    (app.storage.c3d). 409 when there is no cycle, or more than one file holds."""
     from app.storage.c3d import export_c3d as to_c3d
 
-    data = to_c3d(ctx.store, session_id)
-    ctx.store.audit(user.username, "session.export", session_id, {"format": "c3d"})
-    return _download(data, "application/octet-stream", f"kneetune-{session_id}.c3d")
+    data = to_c3d(ctx.store, session_id, update)
+    ctx.store.audit(
+        user.username, "session.export", session_id, {"format": "c3d", "update": update}
+    )
+    tail = "" if update is None else f"-update-{update:04d}"
+    return _download(data, "application/octet-stream", f"kneetune-{session_id}{tail}.c3d")
+
+
+@router.get("/{session_id}/export.c3d.zip", response_class=Response)
+def export_c3d_zip(session_id: str, user: CurrentUser, ctx: Ctx) -> Response:
+    """Every impedance update's cycles as one C3D file each (update-NNNN.c3d) in a zip."""
+    from app.storage.c3d import export_c3d_zip as to_zip
+
+    data = to_zip(ctx.store, session_id)
+    ctx.store.audit(user.username, "session.export", session_id, {"format": "c3d.zip"})
+    return _download(data, "application/zip", f"kneetune-{session_id}-c3d.zip")
 
 
 @router.get("/{session_id}/viewer")

@@ -113,7 +113,7 @@ async function patientsView() {
 }
 
 const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"],
-  ["export.c3d", "C3D"]];
+  ["export.c3d.zip", "C3D"]];
 
 function editPatientCard(patient, cat, pid) {
   const pf = patientFields(cat, patient);

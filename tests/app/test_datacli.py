@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -28,6 +29,15 @@ def test_data_commands(
         assert main(["import", str(out)]) == 0
         new = capsys.readouterr().out.split()[-1]
         assert len(h.store.list_samples(new)) == len(h.store.list_samples(sid)) == 19 * 4
+        assert main(["export", sid, "--format", "c3d", "--out", str(tmp_path / "s.c3d")]) == 0
+        import ezc3d
+
+        c3d = ezc3d.c3d(str(tmp_path / "s.c3d"))
+        frames = c3d["parameters"]["KNEETUNE"]["CYCLE_FRAME"]["value"]
+        assert len(frames) == len(h.store.list_cycles(sid))
+        assert main(["export", sid, "--format", "c3d.zip", "--out", str(tmp_path / "c.zip")]) == 0
+        with zipfile.ZipFile(tmp_path / "c.zip") as z:
+            assert len(z.namelist()) == len({c["update_index"] for c in h.store.list_cycles(sid)})
         assert main(["record", sid, "--out", str(tmp_path / "s.rrd")]) == 0
         assert (tmp_path / "s.rrd").stat().st_size > 0
         assert main(["pretrain", "--session", sid]) == 0

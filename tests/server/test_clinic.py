@@ -493,9 +493,22 @@ def test_c3d_export_route_reads_back(client: TestClient, tmp_path: Path) -> None
     assert len(cycles) >= 2
     assert len(c["parameters"]["KNEETUNE"]["CYCLE_FRAME"]["value"]) == len(cycles)
     assert "Foot Strike" in list(c["parameters"]["EVENT"]["LABELS"]["value"])
+    one = client.get(f"/api/sessions/{sid}/export.c3d", params={"update": 1})
+    assert one.status_code == 200 and "-update-0001.c3d" in one.headers["content-disposition"]
+    path.write_bytes(one.content)
+    frames = ezc3d.c3d(str(path))["parameters"]["KNEETUNE"]["UPDATE_INDEX"]["value"]
+    assert set(frames) == {1}
+    assert_problem(client.get(f"/api/sessions/{sid}/export.c3d", params={"update": 99}), 409)
+    z = client.get(f"/api/sessions/{sid}/export.c3d.zip")
+    assert z.status_code == 200 and z.headers["content-type"] == "application/zip"
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(z.content)) as zf:
+        assert zf.namelist()[:2] == ["update-0001.c3d", "update-0002.c3d"]
     formats = [
         a["details"]["format"]
         for a in client.get(f"/api/sessions/{sid}/audit").json()
         if a["action"] == "session.export"
     ]
-    assert formats == ["c3d"]
+    assert formats == ["c3d", "c3d", "c3d.zip"]

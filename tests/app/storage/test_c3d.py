@@ -84,3 +84,39 @@ def test_c3d_of_a_session_without_cycles_is_refused(harness: Callable[..., Harne
     with pytest.raises(ConflictError) as e:
         export_c3d(h.store, sid)
     assert e.value.field == "session_id" and "walk" in e.value.fix
+
+
+def test_one_update_per_file_and_a_session_too_long_for_one(
+    harness: Callable[..., Harness], tmp_path: Path
+) -> None:
+    """C3D holds at most 255 events: a session of 35 updates (140 cycles, 280 gait events)
+    is refused as one file, naming the fix, and exported as one file per update, each read
+    back with exactly that update's cycles."""
+    import io
+    import zipfile
+
+    from app.storage.c3d import MAX_EVENTS, export_c3d_zip
+
+    h = harness()
+    s = h.run(max_updates=35, seed=6)
+    cycles = h.store.list_cycles(s["id"])
+    assert 2 * len(cycles) > MAX_EVENTS
+    with pytest.raises(ConflictError) as e:
+        export_c3d(h.store, s["id"])
+    assert "export.c3d.zip" in e.value.fix and "events" in e.value.message
+    with zipfile.ZipFile(io.BytesIO(export_c3d_zip(h.store, s["id"]))) as z:
+        names = z.namelist()
+        updates = sorted({c["update_index"] for c in cycles})
+        assert names == [f"update-{k:04d}.c3d" for k in updates]
+        for k, name in zip(updates, names, strict=True):
+            c = _read(z.read(name), tmp_path)
+            mine = [x for x in cycles if x["update_index"] == k]
+            assert [int(v) for v in _value(c, "KNEETUNE", "UPDATE_INDEX")] == [k] * len(mine)
+            assert [int(v) for v in _value(c, "KNEETUNE", "CYCLE_INDEX")] == [
+                x["cycle_index"] for x in mine
+            ]
+            first = np.asarray(mine[0]["knee_angle_deg"])
+            np.testing.assert_allclose(c["data"]["analogs"][0][0, 0], first[0], atol=1e-4)
+    with pytest.raises(ConflictError) as e:
+        export_c3d(h.store, s["id"], update_index=10_000)
+    assert e.value.field == "update"
