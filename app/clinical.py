@@ -39,6 +39,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app.errors import ConflictError, InvalidInputError
+from app.session.specs import Integer
 
 AMPUTATION_LEVELS = ("transfemoral", "knee_disarticulation", "hip_disarticulation")
 SEXES = ("female", "male", "intersex", "not_stated")
@@ -86,7 +87,7 @@ class ClinicalRecord(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True)
 
-    age_years: int | None = Field(None, ge=1, le=120, description="age in whole years")
+    age_years: Integer | None = Field(None, ge=1, le=120, description="age in whole years")
     sex: Literal["female", "male", "intersex", "not_stated"] | None = None
     amputation_level: (
         Literal["transfemoral", "knee_disarticulation", "hip_disarticulation"] | None

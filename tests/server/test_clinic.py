@@ -464,6 +464,13 @@ def test_clinical_record_is_validated_and_editable(client: TestClient) -> None:
         assert key in str(body)
     body = assert_problem(client.post("/api/patients", json={"name": "X", "height_m": 9}), 422)
     assert "height_m" in str(body)
+    # JSON Schema's integer: 50.0 is a whole number of years, 50.5 is not
+    r = client.post("/api/patients", json={"name": "W", "clinical": {"age_years": 50.0}})
+    assert r.status_code == 201 and r.json()["clinical"] == {"age_years": 50}
+    body = assert_problem(
+        client.post("/api/patients", json={"name": "W", "clinical": {"age_years": 50.5}}), 422
+    )
+    assert "age_years" in str(body)
     # PATCH replaces the whole record; null leaves it; {} clears it
     r = client.patch(f"/api/patients/{p['id']}", json={"clinical": {"k_level": "K3"}})
     assert r.status_code == 200 and r.json()["clinical"] == {"k_level": "K3"}
