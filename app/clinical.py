@@ -34,12 +34,12 @@ describe_unmodelled() names the recorded ones, so that the form and the report s
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from app.errors import ConflictError, InvalidInputError
-from app.session.specs import Integer
+from app.session.specs import integral
 
 AMPUTATION_LEVELS = ("transfemoral", "knee_disarticulation", "hip_disarticulation")
 SEXES = ("female", "male", "intersex", "not_stated")
@@ -87,7 +87,10 @@ class ClinicalRecord(BaseModel):
 
     model_config = ConfigDict(extra="forbid", strict=True)
 
-    age_years: Integer | None = Field(None, ge=1, le=120, description="age in whole years")
+    # the bounds before the validator, or the schema says "ge"/"le" for minimum/maximum
+    age_years: Annotated[int, Field(ge=1, le=120), BeforeValidator(integral)] | None = Field(
+        None, description="age in whole years"
+    )
     sex: Literal["female", "male", "intersex", "not_stated"] | None = None
     amputation_level: (
         Literal["transfemoral", "knee_disarticulation", "hip_disarticulation"] | None

@@ -60,7 +60,7 @@ def one_of(value: str, names: tuple[str, ...], what: str) -> str:
     return value
 
 
-def _integral(v: Any) -> Any:
+def integral(v: Any) -> Any:
     """JSON Schema's integer: a number without a fractional part (1.0 counts, 1.5 and "1"
     do not), so that the schema's integers are exactly the accepted ones."""
     if isinstance(v, float) and v.is_integer():
@@ -68,7 +68,7 @@ def _integral(v: Any) -> Any:
     return v
 
 
-Integer = Annotated[int, BeforeValidator(_integral)]
+Integer = Annotated[int, BeforeValidator(integral)]
 ScaleFactor = Annotated[float, Field(gt=0, lt=100, allow_inf_nan=False)]
 
 
