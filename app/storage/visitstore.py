@@ -33,6 +33,11 @@ from app.storage.store import Store, new_id
 MAX_CLINICIAN_CHARS = 120
 MAX_REASON_CHARS = 500
 VISIT_FIELDS = ("visit_date", "clinician", "reason")
+BLANK = " \t\n\v\f\r\u00a0\u1680\u2028\u2029\u202f\u205f\u3000\ufeff" + "".join(
+    chr(c) for c in range(0x2000, 0x200B)
+)
+"""White space as the API schema's pattern \\S counts it (ECMAScript): only these are
+stripped, so that a name the schema accepts is never refused as blank here."""
 
 
 def local_date(unix_s: float) -> str:
@@ -70,7 +75,7 @@ def _checked(data: dict[str, Any]) -> dict[str, Any]:
         v = data[key]
         if not isinstance(v, str):
             raise InvalidInputError(f"{key} must be text", field=key, fix=fix)
-        text = check_free_json(v.strip(), field=key)
+        text = check_free_json(v.strip(BLANK), field=key)
         if len(text) > most:
             raise InvalidInputError(
                 f"{key} has {len(text)} characters", field=key, fix=f"keep it under {most}"
