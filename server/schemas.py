@@ -5,19 +5,29 @@ from __future__ import annotations
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from pydantic.json_schema import JsonDict
+from pydantic.json_schema import JsonDict, JsonValue
 
 from app.accounts import common_passwords, validate_password
+from app.clinical import DATA_ALIASES, ClinicalRecord, check_data_keys
 from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
+from app.storage.visitstore import MAX_CLINICIAN_CHARS, MAX_REASON_CHARS
 from plant.types import PARAM_LIMITS, PARAM_NAMES
 from sim.patients import PRESETS
 
 NAME_PATTERN = r"\S"
 """A name must hold at least one character that is not white space."""
+CLINICAL_DESCRIPTION = (
+    "the clinical record: age, sex, amputation level, etiology, K-level (MFCL), time since "
+    "amputation, residual-limb length, socket, suspension, knee and foot components, notes"
+)
+_REFUSED: list[JsonValue] = list(sorted(DATA_ALIASES))
+DATA_KEYS: JsonDict = {"propertyNames": {"not": {"enum": _REFUSED}}}
+"""The data object refuses the names of checked fields (app.clinical.DATA_ALIASES)."""
 DATA_DESCRIPTION = (
     f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
-    f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only)"
+    f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only; no key that names "
+    "a checked field such as mass_kg, height_m, cadence or age: send those as their fields)"
 )
 
 
@@ -25,6 +35,7 @@ def _check_data(v: dict[str, Any] | None) -> dict[str, Any] | None:
     if v is not None:
         try:
             check_free_json(v, field="data")
+            check_data_keys(v)
         except InvalidInputError as e:
             raise ValueError(e.message) from None
     return v
@@ -141,7 +152,10 @@ class PatientIn(Strict):
         None, ge=40.0, le=160.0, allow_inf_nan=False, description="walking cadence, steps/min"
     )
     notes: str = Field("", max_length=4000)
-    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
+    data: dict[str, Any] | None = Field(
+        None, description=DATA_DESCRIPTION, json_schema_extra=DATA_KEYS
+    )
+    clinical: ClinicalRecord | None = Field(None, description=CLINICAL_DESCRIPTION)
 
     @field_validator("preset")
     @classmethod
@@ -159,6 +173,39 @@ class PatientIn(Strict):
         return _check_data(v)
 
 
+DATE_FIELD: JsonDict = {"format": "date"}
+
+
+class VisitIn(Strict):
+    visit_date: str | None = Field(
+        None,
+        min_length=10,
+        max_length=10,
+        description="YYYY-MM-DD (a calendar date); default today",
+        json_schema_extra=DATE_FIELD,
+    )
+    clinician: str | None = Field(
+        None,
+        min_length=1,
+        max_length=MAX_CLINICIAN_CHARS,
+        pattern=NAME_PATTERN,
+        description="who sees the patient; default the signed-in user",
+    )
+    reason: str = Field("", max_length=MAX_REASON_CHARS, description="why they came")
+
+
+class VisitPatch(Strict):
+    visit_date: str | None = Field(None, min_length=10, max_length=10, json_schema_extra=DATE_FIELD)
+    clinician: str | None = Field(
+        None, min_length=1, max_length=MAX_CLINICIAN_CHARS, pattern=NAME_PATTERN
+    )
+    reason: str | None = Field(None, max_length=MAX_REASON_CHARS)
+
+
+class SessionVisitIn(Strict):
+    visit_id: str = Field(min_length=1, max_length=64, description="a visit of the same patient")
+
+
 class PatientPatch(Strict):
     name: str | None = Field(None, min_length=1, max_length=120, pattern=NAME_PATTERN)
     preset: str | None = Field(None, max_length=64, json_schema_extra=PRESET_FIELD)
@@ -167,7 +214,12 @@ class PatientPatch(Strict):
     height_m: float | None = Field(None, ge=1.0, le=2.3, allow_inf_nan=False)
     cadence_steps_per_min: float | None = Field(None, ge=40.0, le=160.0, allow_inf_nan=False)
     notes: str | None = Field(None, max_length=4000)
-    data: dict[str, Any] | None = Field(None, description=DATA_DESCRIPTION)
+    data: dict[str, Any] | None = Field(
+        None, description=DATA_DESCRIPTION, json_schema_extra=DATA_KEYS
+    )
+    clinical: ClinicalRecord | None = Field(
+        None, description=CLINICAL_DESCRIPTION + "; replaces the whole record"
+    )
 
     @field_validator("preset")
     @classmethod
@@ -244,6 +296,9 @@ class PatientOut(Open):
     cadence_steps_per_min: float | None = None
     notes: str
     data: dict[str, Any]
+    clinical: dict[str, Any] = Field(
+        default_factory=dict, description="the clinical record (app.clinical)"
+    )
     created_at: float = Field(description="Unix s")
     updated_at: float = Field(description="Unix s")
 
@@ -251,6 +306,7 @@ class PatientOut(Open):
 class SessionOut(Open):
     id: str
     patient_id: str
+    visit_id: str | None = Field(None, description="the visit (appointment) it belongs to")
     mode: str
     state: Literal[
         "created", "running", "paused", "succeeded", "stopped", "failed", "interrupted",

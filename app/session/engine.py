@@ -708,6 +708,7 @@ class SessionEngine:
         if mode is not None:
             self.approve_mode = bool(mode)
         assert self.proposed is not None
+        proposed = self.proposed
         if decision == "approve":
             before = self.params
             approved = self.proposed if edited is None else edited
@@ -726,7 +727,12 @@ class SessionEngine:
                 msg = "proposed parameters applied as edited by the clinician"
             else:
                 msg = "proposed parameters applied"
-            details = {"params": approved.to_mapping(), "changed": changes_map(before, approved)}
+            details: dict[str, Any] = {
+                "params": approved.to_mapping(),
+                "changed": changes_map(before, approved),
+            }
+            if edited is not None:
+                details["proposed"] = proposed.to_mapping()
             self._event(
                 "approved", f"{msg}: {changes_text(before, approved)}", actor=c.actor,
                 details=details,
@@ -740,6 +746,7 @@ class SessionEngine:
                 "proposed parameters rejected; no value changed, the knee keeps "
                 + params_text(self.params),
                 actor=c.actor,
+                details={"params": self.params.to_mapping(), "proposed": proposed.to_mapping()},
             )
         self.proposed = None
         records.save_engine(self.store, self.sid, self.snapshot())

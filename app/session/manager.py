@@ -54,6 +54,7 @@ from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
 from app.storage.targets import carry_forward
+from app.storage.visitstore import session_visit
 from plant.protocol import Plant, is_linked, latch_epoch, release_latch
 from plant.types import (
     EmergencyStopLatchedError,
@@ -302,6 +303,7 @@ class SessionManager(ApprovalControls):
                 {
                     "id": sid,
                     "patient_id": s.patient_id,
+                    "visit_id": session_visit(self.store, db, s.patient_id, actor, now),
                     "mode": s.mode,
                     "state": "created",
                     "reason": None,

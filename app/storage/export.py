@@ -36,6 +36,7 @@ import orjson
 from app.errors import InvalidInputError
 from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.store import PATIENT_FIELDS, Store, new_id
+from app.storage.visitstore import imported_visit
 from plant.plausibility import GateContext, check_cycle
 from plant.types import CYCLE_FLAGS, IMPLAUSIBLE, SAMPLE_RATE_HZ, GaitCycle
 
@@ -145,6 +146,7 @@ _RENUMBERED = ("samples", "gait_cycles", "events", "audit", "session_targets")  
 SESSION_STATES = ("created", "running", "paused", "succeeded", "stopped", "failed", "interrupted")
 _JSON_KIND: dict[tuple[str, str], tuple[type, ...]] = {
     ("patients", "data_json"): (dict,),
+    ("patients", "clinical_json"): (dict,),
     ("sessions", "spec_json"): (dict,),
     ("sessions", "engine_json"): (dict,),
     ("impedance_updates", "phases_json"): (dict,),
@@ -364,6 +366,7 @@ def import_session(
             session = {**doc["session"], "id": sid, "owner_pid": None, "owner_host": None}
             if session.get("state") in ("running", "paused"):  # no live worker here
                 session["state"], session["reason"] = "interrupted", "imported"
+            session["visit_id"] = imported_visit(store, db, session)
             store.insert(db, "sessions", session)
             for t in TABLES:
                 for r in doc[t]:

@@ -139,7 +139,8 @@ async function runningSessions() {
   return (await api("GET", "/api/sessions")).filter((s) => ACTIVE.has(s.state));
 }
 
-const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"]];
+const EXPORTS = [["export.json", "JSON"], ["export.zip", "CSV zip"], ["export.rrd", ".rrd"],
+  ["export.c3d.zip", "C3D"]];
 
 function editPatientCard(patient, cat, pid) {
   const pf = patientFields(cat, patient);

@@ -85,7 +85,16 @@ def test_notes_are_editable_and_audited(client: TestClient) -> None:
 
 
 def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
-    s = _session(client, name="Zoë Report")
+    from sim.params import DEFAULT_BOUNDS, START_PARAMS
+
+    pid = client.post(
+        "/api/patients", json={"name": "Zoë Report", "side": "left", "clinical": CLINICAL}
+    ).json()["id"]
+    client.post(f"/api/patients/{pid}/visits", json={"clinician": "Dr Mensah", "reason": "refit"})
+    start = START_PARAMS.to_mapping()
+    top_k = DEFAULT_BOUNDS.to_mapping()["STF"]["k_nm_per_deg"][1]
+    start["STF"]["k_nm_per_deg"] = top_k  # starts at the top of its range
+    s = client.post("/api/sessions", json=_spec(pid, initial_params=start)).json()
     sid = s["id"]
     _run_until(client, sid, 3)
     client.post(f"/api/sessions/{sid}/notes", json={"text": "socket fit checked"})
@@ -95,26 +104,37 @@ def test_report_pdf_and_html_show_the_visit(client: TestClient) -> None:
     assert client.put(f"/api/sessions/{sid}/override", json={"params": ov}).status_code == 200
     _wait(client, sid, lambda x: x["params"] == ov)
     assert client.post(f"/api/sessions/{sid}/estop").json()["state"] == "estopped"
+    events = client.get(f"/api/sessions/{sid}/events").json()
+    safe = [e["details"]["knee_params"] for e in events if e["kind"] == "estop"][-1]
     r = client.get(f"/api/sessions/{sid}/report.pdf")
     assert r.status_code == 200 and r.headers["content-type"] == "application/pdf"
     pdf = r.content
     assert pdf.startswith(b"%PDF-")
     assert page_count(pdf) >= 2
-    words = text(pdf)
-    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked",
-                   "θe initial → on the knee", "STF (stance flexion)",
-                   "parameters set by hand by clin", "Left on the knee",
-                   "its safe set, latched by the emergency stop", sid):  # fmt: skip
+    words = " ".join(text(pdf).split())
+    for needle in ("θe initial → on the knee", "Left on the knee",
+                   "its safe set, latched by the emergency stop"):  # fmt: skip
         assert needle in words, needle
     # the report's "on the knee" is the safe set the e-stop latched, not the override
-    safe = client.get(f"/api/sessions/{sid}").json()["knee_params"]
-    assert safe != ov
-    assert f"θe {safe['STF']['theta_e_deg']:.2f} deg" in words
+    assert client.get(f"/api/sessions/{sid}").json()["knee_params"] == safe != ov
     html = client.get(f"/api/sessions/{sid}/report.html")
     assert html.status_code == 200 and html.headers["content-type"].startswith("text/html")
     page = html.text
-    assert "Zoë Report" in page and "socket fit checked" in page
-    assert page.count("data:image/png;base64,") == 2 and "@media print" in page
+    typed = f"STF: K {ov['STF']['k_nm_per_deg']:.3f} Nm/deg · θe {ov['STF']['theta_e_deg']:.2f} deg"
+    for needle in ("Zoë Report", "EMERGENCY STOP", "socket fit checked",
+                   "STF (stance flexion)", "parameters set by hand by clin", sid,
+                   "Clinical record", "knee disarticulation", "K2: walks with low-level",
+                   "ischial containment, carbon", "it does not model age (years)",
+                   "Dr Mensah", "refit", "typed (override)", typed,
+                   "What the knee was left on", "Limits reached", "at the bound",
+                   "Visits over time", "Knee Gait Variable Score at the end",
+                   "Baker R."):  # fmt: skip
+        assert needle in words, needle
+        assert needle.replace("&", "&amp;") in page.replace("&#x27;", "'"), needle
+    assert f"upper {top_k:.3f}" in words  # the bound the STF stiffness sat on
+    for ph, v in safe.items():  # left on the safe set the e-stop latched
+        assert f"{v['k_nm_per_deg']:.3f}" in words, ph
+    assert page.count("data:image/png;base64,") == 3 and "@media print" in page
     formats = [
         a["details"]["format"]
         for a in client.get(f"/api/sessions/{sid}/audit").json()
@@ -160,22 +180,78 @@ def test_start_from_previous_session_and_its_learned_policy(
 
 
 def test_visit_comparison(client: TestClient) -> None:
+    """Sessions of one day share a visit (a 1-update check is not a visit of its own); an
+    explicitly opened visit takes the later sessions; each visit carries its result's
+    target, knee set, profile and knee GVS, and one without a walked session carries the
+    previous visit's target and knee set forward."""
+    from tuner.gvs import band_gvs_deg, knee_gvs_deg
+    from tuner.normative import load_curve
+
     a = _session(client)
     pid = a["patient_id"]
-    _run_until(client, a["id"], 2)
+    _run_until(client, a["id"], 1)
     client.post(f"/api/sessions/{a['id']}/stop")
     b = client.post("/api/sessions", json=_spec(pid, mode="ramp_up")).json()
     _run_until(client, b["id"], 3)
     client.post(f"/api/sessions/{b['id']}/stop")
+    assert a["visit_id"] == b["visit_id"]
+    r = client.post(
+        f"/api/patients/{pid}/visits", json={"clinician": "Dr Okafor", "reason": "socket refit"}
+    )
+    assert r.status_code == 201, r.text
+    second = r.json()
+    c = client.post("/api/sessions", json=_spec(pid, target_curve="adult_speed_S")).json()
+    assert c["visit_id"] == second["id"]
+    _run_until(client, c["id"], 2)
+    client.post(f"/api/sessions/{c['id']}/stop")
+    third = client.post(f"/api/patients/{pid}/visits", json={"reason": "review"}).json()
+    assert third["clinician"] == CLINICIAN[0]
+    d = client.post("/api/sessions", json=_spec(pid)).json()  # never walked
     v = client.get(f"/api/patients/{pid}/visits").json()
     assert len(v["pct"]) == 101
-    assert [x["session_id"] for x in v["visits"]] == [a["id"], b["id"]]
-    for x in v["visits"]:
-        assert len(x["profile_deg"]) == 101 and x["updates"] >= 2
-        ups = client.get(f"/api/sessions/{x['session_id']}/updates").json()
-        assert x["final_params"] == ups[-1]["params"]
-        assert x["peak_error_deg"]["SWF"] == ups[-1]["phases"]["SWF"]["peak_error_deg"]
+    assert [x["visit_id"] for x in v["visits"]] == [a["visit_id"], second["id"], third["id"]]
+    first, two, last = v["visits"]
+    assert [x["session_id"] for x in first["sessions"]] == [a["id"], b["id"]]
+    assert first["result_session_id"] == b["id"] and first["updates"] >= 4
+    assert two["clinician"] == "Dr Okafor" and two["reason"] == "socket refit"
+    assert two["target_curve"] == "adult_speed_S" and first["target_curve"] == "adult_natural"
+    for x in (first, two):
+        res = next(s for s in x["sessions"] if s["session_id"] == x["result_session_id"])
+        ups = client.get(f"/api/sessions/{res['session_id']}/updates").json()
+        assert res["final_params"] == ups[-1]["params"]
+        assert res["peak_error_deg"]["SWF"] == ups[-1]["phases"]["SWF"]["peak_error_deg"]
+        events = client.get(f"/api/sessions/{res['session_id']}/events").json()
+        knee = [e["details"]["knee_params"] for e in events if "knee_params" in e["details"]]
+        assert x["knee_params"] == knee[-1]  # what the plant reported at the end
+        assert len(x["profile_deg"]) == 101
+        curve = load_curve(x["target_curve"])
+        assert x["gvs_deg"] == pytest.approx(knee_gvs_deg(x["profile_deg"], curve))
+        assert x["band_gvs_deg"] == pytest.approx(band_gvs_deg(curve))
+        assert x["gvs_deg"] > 0
+    assert last["carried_forward"] and last["sessions"][0]["session_id"] == d["id"]
+    assert last["target_curve"] == two["target_curve"] and last["knee_params"] == two["knee_params"]
+    assert last["gvs_deg"] is None and last["profile_deg"] is None
+    # a session moves between visits of its patient only
+    assert (
+        client.put(f"/api/sessions/{d['id']}/visit", json={"visit_id": second["id"]}).json()["id"]
+        == second["id"]
+    )
+    other = _session(client, name="Other")
+    assert_problem(
+        client.put(f"/api/sessions/{other['id']}/visit", json={"visit_id": second["id"]}), 409
+    )
+    edited = client.patch(f"/api/visits/{third['id']}", json={"reason": "gait review"}).json()
+    assert edited["reason"] == "gait review"
+    assert_problem(client.post(f"/api/patients/{pid}/visits", json={"visit_date": "2026-13-40"}),
+                   422)  # fmt: skip
+    audit = [a["action"] for a in capp_audit(client)]
+    assert {"visit.create", "visit.update", "session.visit"} <= set(audit)
     assert_problem(client.get("/api/patients/nope/visits"), 404)
+
+
+def capp_audit(client: TestClient) -> list[dict[str, Any]]:
+    app = client.app
+    return app.state.ctx.store.list_audit()  # type: ignore[attr-defined,no-any-return]
 
 
 def test_proposal_explained_edited_and_approve_mode_turned_off(client: TestClient) -> None:
@@ -220,8 +296,23 @@ def test_proposal_explained_edited_and_approve_mode_turned_off(client: TestClien
     assert r.status_code == 200
     s = _wait(client, sid, lambda s: s["update_index"] >= k + 1)
     assert client.get(f"/api/sessions/{sid}/updates").json()[k - 1]["params"] == before
-    kinds = [e["kind"] for e in client.get(f"/api/sessions/{sid}/events").json()]
+    events = client.get(f"/api/sessions/{sid}/events").json()
+    kinds = [e["kind"] for e in events]
     assert kinds.count("approved") >= 2 and "rejected" in kinds
+    # every decision records the values: approved and edited ones as applied, a rejected
+    # proposal with the values kept and the values refused
+    applied = {
+        u["update_index"]: u["params"] for u in client.get(f"/api/sessions/{sid}/updates").json()
+    }
+    decided = [e for e in events if e["kind"] in ("approved", "rejected")]
+    for e in decided:
+        assert e["details"]["params"] == applied[e["update_index"]], e
+    edits = [e for e in decided if "as edited" in e["message"]]
+    assert len(edits) == 1 and edits[0]["details"]["params"] == edited
+    assert edits[0]["details"]["proposed"] != edited
+    rejected = [e for e in decided if e["kind"] == "rejected"]
+    assert rejected[0]["details"]["params"] == before
+    assert rejected[0]["details"]["proposed"] != before
     client.post(f"/api/sessions/{sid}/stop")
 
 
@@ -343,3 +434,112 @@ def test_events_carry_clinician_text(client: TestClient) -> None:
                 break
     assert msg["text"]
     client.post(f"/api/sessions/{sid}/stop")
+
+
+CLINICAL = {
+    "age_years": 71,
+    "sex": "female",
+    "amputation_level": "knee_disarticulation",
+    "etiology": "vascular",
+    "k_level": "K2",
+    "time_since_amputation_years": 2.5,
+    "residual_limb_length_cm": 38.0,
+    "socket": "ischial containment, carbon",
+    "suspension": "elevated_vacuum",
+    "knee_component": "microprocessor knee",
+    "foot_component": "energy-storing foot",
+    "notes": "walks with a cane outdoors",
+}
+
+
+def test_clinical_record_is_validated_and_editable(client: TestClient) -> None:
+    r = client.post("/api/patients", json={"name": "Rosa", "clinical": CLINICAL})
+    assert r.status_code == 201, r.text
+    p = r.json()
+    assert p["clinical"] == CLINICAL
+    assert client.get(f"/api/patients/{p['id']}").json()["clinical"] == CLINICAL
+    for bad, field in (
+        ({"age_years": 0}, "age_years"),
+        ({"age_years": 200}, "age_years"),
+        ({"k_level": "K5"}, "k_level"),
+        ({"amputation_level": "below_knee"}, "amputation_level"),
+        ({"residual_limb_length_cm": -3}, "residual_limb_length_cm"),
+        ({"suspension": "glue"}, "suspension"),
+        ({"shoe_size": 9}, "shoe_size"),
+    ):
+        body = assert_problem(
+            client.post("/api/patients", json={"name": "X", "clinical": bad}), 422
+        )
+        assert field in str(body), (bad, body)
+    body = assert_problem(
+        client.post(
+            "/api/patients",
+            json={"name": "X", "clinical": {"age_years": 30, "time_since_amputation_years": 31}},
+        ),
+        409,  # each field is valid; together they contradict each other
+    )
+    assert "predate birth" in body["detail"]
+    assert body["field"] == "clinical.time_since_amputation_years"
+    # the free-form data no longer holds unchecked body values
+    for key in ("mass_kg", "height_m", "age"):
+        body = assert_problem(
+            client.post("/api/patients", json={"name": "X", "data": {key: -5}}), 422
+        )
+        assert key in str(body)
+    body = assert_problem(client.post("/api/patients", json={"name": "X", "height_m": 9}), 422)
+    assert "height_m" in str(body)
+    # JSON Schema's integer: 50.0 is a whole number of years, 50.5 is not
+    r = client.post("/api/patients", json={"name": "W", "clinical": {"age_years": 50.0}})
+    assert r.status_code == 201 and r.json()["clinical"] == {"age_years": 50}
+    body = assert_problem(
+        client.post("/api/patients", json={"name": "W", "clinical": {"age_years": 50.5}}), 422
+    )
+    assert "age_years" in str(body)
+    # PATCH replaces the whole record; null leaves it; {} clears it
+    r = client.patch(f"/api/patients/{p['id']}", json={"clinical": {"k_level": "K3"}})
+    assert r.status_code == 200 and r.json()["clinical"] == {"k_level": "K3"}
+    r = client.patch(f"/api/patients/{p['id']}", json={"clinical": None, "notes": "x"})
+    assert r.json()["clinical"] == {"k_level": "K3"}
+    assert client.patch(f"/api/patients/{p['id']}", json={"clinical": {}}).json()["clinical"] == {}
+    assert client.get(f"/api/patients/{p['id']}").json()["clinical"] == {}
+    store = client.app.state.ctx.store  # type: ignore[attr-defined]
+    changes = [a["details"]["clinical"] for a in store.list_audit() if "clinical" in a["details"]]
+    assert changes[0] == {"old": CLINICAL, "new": {"k_level": "K3"}}
+    assert changes[-1] == {"old": {"k_level": "K3"}, "new": {}}
+
+
+def test_c3d_export_route_reads_back(client: TestClient, tmp_path: Path) -> None:
+    import ezc3d
+
+    sid = _session(client)["id"]
+    assert_problem(client.get(f"/api/sessions/{sid}/export.c3d"), 409)  # nothing walked yet
+    _run_until(client, sid, 2)
+    client.post(f"/api/sessions/{sid}/stop")
+    r = client.get(f"/api/sessions/{sid}/export.c3d")
+    assert r.status_code == 200 and r.headers["content-disposition"].endswith('.c3d"')
+    path = tmp_path / "s.c3d"
+    path.write_bytes(r.content)
+    c = ezc3d.c3d(str(path))
+    cycles = client.app.state.ctx.store.list_cycles(sid)  # type: ignore[attr-defined]
+    assert len(cycles) >= 2
+    assert len(c["parameters"]["KNEETUNE"]["CYCLE_FRAME"]["value"]) == len(cycles)
+    assert "Foot Strike" in list(c["parameters"]["EVENT"]["LABELS"]["value"])
+    one = client.get(f"/api/sessions/{sid}/export.c3d", params={"update": 1})
+    assert one.status_code == 200 and "-update-0001.c3d" in one.headers["content-disposition"]
+    path.write_bytes(one.content)
+    frames = ezc3d.c3d(str(path))["parameters"]["KNEETUNE"]["UPDATE_INDEX"]["value"]
+    assert set(frames) == {1}
+    assert_problem(client.get(f"/api/sessions/{sid}/export.c3d", params={"update": 99}), 409)
+    z = client.get(f"/api/sessions/{sid}/export.c3d.zip")
+    assert z.status_code == 200 and z.headers["content-type"] == "application/zip"
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(z.content)) as zf:
+        assert zf.namelist()[:2] == ["update-0001.c3d", "update-0002.c3d"]
+    formats = [
+        a["details"]["format"]
+        for a in client.get(f"/api/sessions/{sid}/audit").json()
+        if a["action"] == "session.export"
+    ]
+    assert formats == ["c3d", "c3d", "c3d.zip"]
