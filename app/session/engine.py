@@ -105,6 +105,8 @@ class SessionEngine:
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
         self.started_by = control.actor  # who pressed start (or resume after a crash)
         self.awaiting = False  # a committed proposal waits for approve / reject
+        # the state and reason storage refused (a full disk): the manager's view shows them
+        self.unstored: dict[str, Any] | None = None
         self.decisions = 0  # approve / reject decisions recorded (the manager waits on it)
         desc = self.desc = plant.describe()
         self.bounds = desc.bounds
@@ -203,8 +205,10 @@ class SessionEngine:
             return
         try:
             records.set_state(self.store, self.sid, state, reason, **extra)
+            self.unstored = None
         except StorageError as e:
             log.error("session %s: state %s not stored: %s", self.sid, state, e)
+            self.unstored = {"state": state, "reason": reason}  # the session view shows it
         msg: dict[str, Any] = {
             "type": "status", "state": state, "update_index": self.k, "reason": reason
         }  # fmt: skip

@@ -813,6 +813,10 @@ class SessionManager(ApprovalControls):
         row = self.store.get_session(sid)
         with self._lock:
             overlay = dict(self._overlay.get(sid, {}))
+            w = self._workers.get(sid)
+        unstored = None if w is None else w.engine.unstored
+        if unstored and not overlay:  # the engine's state that storage refused (a full disk)
+            overlay = dict(unstored)
         row.update(overlay)  # type: ignore[typeddict-item]
         return row
 

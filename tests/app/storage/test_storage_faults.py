@@ -169,8 +169,9 @@ def test_a_full_disk_pauses_the_session_and_resume_loses_nothing(
     h.manager.start(sid, "tester")
     _wait(lambda: h.store.get_session(sid)["update_index"] >= 2)
     h.store.set_max_bytes(h.store.path.stat().st_size)  # the disk is full from now on
-    _wait(lambda: h.store.get_session(sid)["reason"] == "storage full")
-    row = h.store.get_session(sid)
+    # the session view says so even where storage refused the state row itself
+    _wait(lambda: h.manager.get(sid)["reason"] == "storage full")
+    row = h.manager.get(sid)
     assert row["state"] == "paused"
     stuck = row["update_index"]
     assert h.store.health()["state"] == "full"
@@ -179,9 +180,9 @@ def test_a_full_disk_pauses_the_session_and_resume_loses_nothing(
     waited = w.control.waits  # the engine looks at its mailbox again and again, and waits on
     _wait(lambda: w.control.waits >= waited + 3)  # (nothing walks on, nothing is marked failed)
     assert h.store.get_session(sid)["update_index"] == stuck
-    assert h.store.get_session(sid)["state"] == "paused"
+    assert h.manager.get(sid)["state"] == "paused"
     h.manager.resume(sid, "tester")  # still full: it pauses again, keeping the update
-    _wait(lambda: h.store.get_session(sid)["reason"] == "storage full")
+    _wait(lambda: h.manager.get(sid)["reason"] == "storage full")
     h.store.set_max_bytes(None)  # space is back
     h.manager.resume(sid, "tester")
     end = h.manager.wait(sid, 120)
