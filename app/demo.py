@@ -60,7 +60,7 @@ def create_virtual_patient(store: Store, preset: str) -> dict[str, Any]:
             "body_mass_kg": person.body_mass_kg,
             "height_m": person.height_m,
             "side": person.side,
-            "data": {"cadence_steps_per_min": person.cadence_steps_per_min},
+            "cadence_steps_per_min": person.cadence_steps_per_min,
         }
     )
 

@@ -376,7 +376,8 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "profile_end": profile_end,
         "phases": phases,
         "knee": knee,
-        "limits": limits_reached(fin, spec),
+        # the tuner could go no further there: its last set, whatever the knee was left on
+        "limits": limits_reached(final_params(store, sid), spec),
         "costs": {
             p: [(u["update_index"], (u["phases"].get(p) or {}).get("cost")) for u in updates]
             for p in PHASES

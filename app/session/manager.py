@@ -391,8 +391,8 @@ class SessionManager(ApprovalControls):
         """The session's twin: {"state": "tuning", evaluations, budget, best_score} while
         its search runs, {"state": "done", **result} once it ended, {"state": "lost"} when
         the process that ran it ended first; None for a session without twin."""
-        if self._spec(sid).twin is None:
-            return None
+        if not (self.store.get_session(sid)["spec"] or {}).get("twin"):  # as stored: never
+            return None  # a spec parse here (a row that no longer fits its schema is a 409)
         p = self._twins.progress(sid)
         if p is not None:
             return {"state": "tuning", **_progress_json(p)}

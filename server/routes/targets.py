@@ -29,8 +29,17 @@ class PhaseTargetIn(Strict):
     timing_tol_frac: float = Field(0.03, description="tolerated |timing error|, cycle fraction")
 
 
+class PhasesTargetIn(Strict):
+    """Per phase its target; a phase left out keeps the normative default."""
+
+    STF: PhaseTargetIn | None = None
+    STE: PhaseTargetIn | None = None
+    SWF: PhaseTargetIn | None = None
+    SWE: PhaseTargetIn | None = None
+
+
 class TargetIn(Strict):
-    target: dict[str, PhaseTargetIn] = Field(
+    target: PhasesTargetIn = Field(
         description="per phase (STF, STE, SWF, SWE) its target; a phase left out keeps the "
         "normative default"
     )
@@ -98,7 +107,7 @@ def get_target(session_id: str, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
 def put_target(session_id: str, body: TargetIn, user: CurrentUser, ctx: Ctx) -> dict[str, Any]:
     """Set the session's target (a new revision, audited; in force from the next update).
     Values outside the clinical limits are refused with the field and the allowed range."""
-    mapping = {p: v.model_dump() for p, v in body.target.items()}
+    mapping = {p: v.model_dump() for p, v in body.target if v is not None}
     target = targets.parse_target(mapping)
     row = targets.set_target(
         ctx.store, session_id, target, user.username, body.reason, body.preference

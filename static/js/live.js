@@ -268,7 +268,7 @@ export async function liveView(root, sid) {
             h("input", { type: "checkbox", id: "show-tuner-events",
               onchange: (ev) => eventList.classList.toggle("show-tuner", ev.target.checked) }), "tuner events")),
           eventList, auditList),
-        target.el, adjust.el, override, notes.el, viewer))));
+        viewer, target.el, adjust.el, override, notes.el))));
 
   const knee = kneePlot(kneeEl, normative, harmonicPhases);
   target.bind(knee);

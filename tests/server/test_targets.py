@@ -78,7 +78,7 @@ def test_out_of_limits_and_missing_reasons_are_problems(client: TestClient) -> N
     r = client.put(f"/api/sessions/{sid}/target", json={"target": {}, "reason": " "})
     assert_problem(r, 422)
     r = client.put(f"/api/sessions/{sid}/target", json={"target": {"XYZ": {}}, "reason": "typo"})
-    assert assert_problem(r, 422)["field"] == "phase"
+    assert assert_problem(r, 422)["field"] == "target.XYZ"  # the schema names the unknown phase
     r = client.post(f"/api/sessions/{sid}/target/accept-achievable", json={"reason": "ok"})
     assert_problem(r, 409)
     assert client.get(f"/api/sessions/{sid}/target").json()["history"] == []

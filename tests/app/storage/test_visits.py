@@ -61,7 +61,7 @@ def test_migration_0005_groups_existing_sessions_by_patient_and_day(tmp_path: Pa
     conn.close()
     store = Store(tmp_path / "k.db")
     try:
-        assert store.applied == ["0005_clinical_record_visits.sql"]
+        assert store.applied[0] == "0005_clinical_record_visits.sql"  # then the later ones
         visit_of = {s["id"]: s["visit_id"] for s in store.list_sessions()}
         assert visit_of["a"] == visit_of["b"] != visit_of["c"]
         assert visit_of["d"] not in (visit_of["a"], visit_of["c"])
