@@ -20,7 +20,7 @@ JS_DIR := .ci/js
 JS_STAMP := $(JS_DIR)/node_modules/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help venv run demo test test-fast lint format typecheck jscheck bench chromium clean \
+.PHONY: help venv run demo test test-fast lint format typecheck jscheck bench chromium screenshots clean \
 	device-emulator osl-venv osl-agent osl-test docker-check
 
 help: ## list the targets
@@ -81,6 +81,9 @@ $(JS_STAMP): $(JS_DIR)/package.json $(JS_DIR)/package-lock.json
 
 jscheck: $(JS_STAMP) ## type-check static/js (JSDoc types, // @ts-check) with the pinned TypeScript compiler; emits nothing
 	$(JS_DIR)/node_modules/.bin/tsc --project $(JS_DIR)/tsconfig.json
+
+screenshots: $(STAMP) chromium ## regenerate the clinician's guide's screenshots (docs/img/*.png) from the real dashboard
+	$(PY) docs/screenshots.py
 
 format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .
