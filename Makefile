@@ -89,7 +89,7 @@ format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-typecheck: $(STAMP) ## mypy on tuner, plant, sim, app, server and .ci
+typecheck: $(STAMP) ## mypy on tuner, plant, sim, app, server, .ci and docs/screenshots.py
 	$(PY) -m mypy
 
 test: $(STAMP) chromium lint typecheck osl-test $(if $(filter 1,$(DOCKER_CHECK)),docker-check) ## lint, typecheck, the agent's tests, the image (DOCKER_CHECK=0 skips it), the whole suite
