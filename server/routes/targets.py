@@ -20,13 +20,22 @@ from tuner.target import CLINICAL_LIMITS, FIELDS
 router = APIRouter(prefix="/api/sessions", tags=["targets"], responses=PROBLEMS)
 
 
+def _limited(default: float, name: str, description: str) -> Any:
+    """A target field whose schema carries its clinical limits (tuner.target), so a value
+    the schema allows is one the route accepts."""
+    lim = CLINICAL_LIMITS[name]
+    return Field(default, ge=lim.low, le=lim.high, description=description)
+
+
 class PhaseTargetIn(Strict):
-    peak_offset_deg: float = Field(0.0, description="target peak - normative peak, deg")
-    timing_offset_frac: float = Field(
-        0.0, description="target time - normative time, fraction of the cycle"
+    peak_offset_deg: float = _limited(0.0, "peak_offset_deg", "target peak - normative peak, deg")
+    timing_offset_frac: float = _limited(
+        0.0, "timing_offset_frac", "target time - normative time, fraction of the cycle"
     )
-    peak_tol_deg: float = Field(1.5, description="tolerated |peak error|, deg")
-    timing_tol_frac: float = Field(0.03, description="tolerated |timing error|, cycle fraction")
+    peak_tol_deg: float = _limited(1.5, "peak_tol_deg", "tolerated |peak error|, deg")
+    timing_tol_frac: float = _limited(
+        0.03, "timing_tol_frac", "tolerated |timing error|, cycle fraction"
+    )
 
 
 class PhasesTargetIn(Strict):

@@ -74,7 +74,8 @@ def test_out_of_limits_and_missing_reasons_are_problems(client: TestClient) -> N
         json={"target": {"STF": {"peak_tol_deg": 9.0}}, "reason": "wider"},
     )
     body = assert_problem(r, 422)
-    assert body["field"] == "STF.peak_tol_deg" and "3" in str(body["fix"])
+    # the schema carries the clinical limits: the field and the limit are named
+    assert body["field"] == "target.STF.peak_tol_deg" and "3" in str(body["detail"]), body
     r = client.put(f"/api/sessions/{sid}/target", json={"target": {}, "reason": " "})
     assert_problem(r, 422)
     r = client.put(f"/api/sessions/{sid}/target", json={"target": {"XYZ": {}}, "reason": "typo"})
