@@ -121,9 +121,18 @@ def wait_true(page: Any, pred: Callable[[], bool], what: str, timeout_ms: int = 
 
 
 def run_session(page: Any, base: str, sid: str, updates: int) -> None:
+    """Start the session, let it walk `updates` updates, then stop it; a session that
+    succeeded first has ended by itself (its stop answers 409 "already ended")."""
     call(page, "POST", f"{base}/api/sessions/{sid}/start")
-    wait_api(page, f"{base}/api/sessions/{sid}", lambda s: s["update_index"] >= updates)
-    call(page, "POST", f"{base}/api/sessions/{sid}/stop")
+    ended = ("succeeded", "stopped", "failed", "estopped")
+    wait_api(
+        page,
+        f"{base}/api/sessions/{sid}",
+        lambda s: s["update_index"] >= updates or s["state"] in ended,
+    )
+    r = page.request.fetch(f"{base}/api/sessions/{sid}/stop", method="POST")
+    if not r.ok:
+        assert r.status == 409 and "already ended" in r.text(), r.text()
 
 
 def approve_session(page: Any, base: str, name: str, **spec: Any) -> str:
