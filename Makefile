@@ -82,14 +82,14 @@ $(JS_STAMP): $(JS_DIR)/package.json $(JS_DIR)/package-lock.json
 jscheck: $(JS_STAMP) ## type-check static/js (JSDoc types, // @ts-check) with the pinned TypeScript compiler; emits nothing
 	$(JS_DIR)/node_modules/.bin/tsc --project $(JS_DIR)/tsconfig.json
 
-screenshots: $(STAMP) chromium ## regenerate the clinician's guide's screenshots (docs/img/*.png) from the real dashboard
-	$(PY) docs/screenshots.py
+screenshots: $(STAMP) chromium ## regenerate the clinician's guide's screenshots (docs/user/img/*.png) from the real dashboard
+	$(PY) docs/user/screenshots.py
 
 format: $(STAMP) ## apply ruff formatting and autofixes
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-typecheck: $(STAMP) ## mypy on tuner, plant, sim, app, server, .ci and docs/screenshots.py
+typecheck: $(STAMP) ## mypy on tuner, plant, sim, app, server, .ci and docs/user/screenshots.py
 	$(PY) -m mypy
 
 test: $(STAMP) chromium lint typecheck osl-test $(if $(filter 1,$(DOCKER_CHECK)),docker-check) ## lint, typecheck, the agent's tests, the image (DOCKER_CHECK=0 skips it), the whole suite

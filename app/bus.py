@@ -12,7 +12,7 @@ history per session lets a late viewer catch up. Memory stays bounded for the li
 process: the session manager retires a session's channel when its worker ends (its history
 is cut to the last `retired_history` messages), and at most `max_channels` channels are
 kept (the least recently used one without subscribers is dropped first). Message shapes:
-docs/stream-messages.md.
+docs/dev/stream-messages.md.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 `python -m app cohort --patients N --seed S --arms random,loo[,pooled]
 --initial-impedance start|random --workers W --json FILE [--ray ADDRESS] [--features F]`
 
-Protocols (Li et al. 2022; docs/tuning.md):
+Protocols (Li et al. 2022; docs/research/tuning.md):
 
 - **Table II** (always): one block per patient. Each block has one initial impedance
   (START_PARAMS, or a random feasible one: START +- 25 % of each parameter's range, accepted

@@ -2,7 +2,7 @@
 
 A labels file is JSON lines, one row per patient and target with at least "patient" (a sim
 patient name) and "reachable" (true when a global search found a set in the target set:
-`python -m benchmarks.reach_labels`, docs/tuning.md "Reachability labels"), and "target":
+`python -m benchmarks.reach_labels`, docs/research/tuning.md "Reachability labels"), and "target":
 "time" (the sessions' peak and timing target set; the default when absent) or "harmonic"
 (the whole-cycle band, RMS z <= 1). `python -m app cohort --labels FILE` then reports each
 arm's summary over the reachable patients, over the unreachable ones, and names the patients

@@ -1,5 +1,5 @@
 """Parameter values in words: every event or message that names parameters lists the phases and
-values it changed (docs/app.md "Words equal state").
+values it changed (docs/dev/app.md "Words equal state").
 
 A change reads `STF K 11.870 -> 5.000 Nm/deg, θe 15.00 -> 11.00 deg; SWE C 0.0550 -> 0.0400
 Nm s/deg`; a whole set reads `STF K 4.000 Nm/deg, θe 11.00 deg, C 0.0600 Nm s/deg; STE ...`.

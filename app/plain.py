@@ -170,7 +170,7 @@ clinician_text() words the kinds whose sentence depends on the message itself.""
 
 
 def clinician_text(kind: str, phase: str | None, message: str, actor: str = "") -> str:
-    """The sentence a clinician reads for one event (kinds of docs/stream-messages.md)."""
+    """The sentence a clinician reads for one event (kinds of docs/dev/stream-messages.md)."""
     ph = phase_label(phase)
     who = f" by {actor}" if actor and actor not in ("tuner", "system", "plant") else ""
     if kind == "early_stop":

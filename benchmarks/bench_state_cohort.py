@@ -20,7 +20,7 @@ state kind (prefix time_ or harmonic_):
   (benchmarks.bench_cohort.reach_figures).
 
 The 48-patient protocol of the cohort issue (seed 0, arms random and loo) takes about 10
-minutes per state kind and is run by hand (docs/harmonic.md gives the command).
+minutes per state kind and is run by hand (docs/research/harmonic.md gives the command).
 """
 
 from __future__ import annotations

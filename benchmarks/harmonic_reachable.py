@@ -1,5 +1,5 @@
-"""How close to its target a patient's knee can be tuned at all (docs/harmonic.md,
-docs/tuning.md).
+"""How close to its target a patient's knee can be tuned at all (docs/research/harmonic.md,
+docs/research/tuning.md).
 
 `python -m benchmarks.harmonic_reachable gen1_0 gen1_2 ...` prints, per patient (any
 sim.patients.get_patient name), the whole-cycle RMS z-score of the mean knee profile
@@ -188,7 +188,7 @@ def time_reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, Any]:
 
 
 PREDICTOR_FIELDS = tuple(k for k in POPULATION if k in {f.name for f in fields(Patient)})
-"""The drawn fields of sim.patients.POPULATION that a Patient carries (docs/tuning.md, "The
+"""The drawn fields of sim.patients.POPULATION that a Patient carries (docs/research/tuning.md, "The
 cohort"; BMI is drawn but stored as body_mass_kg)."""
 
 

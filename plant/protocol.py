@@ -1,6 +1,6 @@
 """The Plant interface: the only way the session engine talks to a prosthesis or a simulation.
 
-Stop semantics (docs/device-protocol.md section 7, docs/app.md "Stops"):
+Stop semantics (docs/device-protocol.md section 7, docs/dev/app.md "Stops"):
 - stop(): end of a session. The knee goes to its safe set and stops walking (reporting
   cycles); not latched. Failure cleanup uses it too.
 - emergency_stop(): the latched stop. The knee holds its safe set and stops walking; apply()
@@ -72,7 +72,7 @@ def take_faults(plant: Plant) -> list[dict[str, object]]:
 
 
 def hold(plant: Plant, params: ImpedanceParams) -> ImpedanceParams:
-    """End a session leaving the knee walking on `params` (docs/app.md "Deploying the
+    """End a session leaving the knee walking on `params` (docs/dev/app.md "Deploying the
     result"): the plant's own hold(), which returns what the plant then reports it holds; a
     plant without one gets a plain stop() and holds its safe set."""
     probe = getattr(plant, "hold", None)

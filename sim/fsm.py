@@ -21,7 +21,7 @@ leaves the ground within one 5 ms sample (its load falls from >= 0.34 BW to <= 0
 its toe-off at 0.4 BW comes 1 to 3 samples before the one a device's 0.1 BW finds; the walker's
 tuning problem (which phase's parameters move which peak, tests/sim/test_response.py) and
 every cohort figure were measured with it. A device needs the hysteresis of the agent's
-0.2 BW in / 0.1 BW out (docs/osl-agent.md, "Phase rules"): a person standing at partial
+0.2 BW in / 0.1 BW out (docs/dev/osl-agent.md, "Phase rules"): a person standing at partial
 weight bearing, or a noisy load near a threshold, must not flip stance and swing. The
 walker never stands still.
 """

@@ -1,7 +1,7 @@
 """Declared parameter bounds of the simulated knee, its start set and a near-target set.
 
 Units: K in Nm/deg, theta_e in deg, C in Nm s/deg. The bounds are ranges that walked
-(docs/sim.md: each parameter swept alone, and random sets drawn inside the box); the start
+(docs/dev/sim.md: each parameter swept alone, and random sets drawn inside the box); the start
 set walks with peak errors of several degrees (about -4, -4, +4, -3 deg on the default
 patient); the near-target set puts every peak within 0.5 deg and every peak time within
 2 % of the cycle of the Bovi 2011 targets on the default patient, showing that the tuning
@@ -25,7 +25,7 @@ START_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(
 )
 """Known-safe start set (also the plant's safe_params). STF K is 5, not 6: with a stiffer
 STF spring and theta_e below about 7 deg the heel-strike bump becomes the stance maximum and
-the STF peak time jumps from about 13 % to 5.5 % of the cycle (docs/sim.md); at K 5 that
+the STF peak time jumps from about 13 % to 5.5 % of the cycle (docs/dev/sim.md); at K 5 that
 edge lies at theta_e 5-6, about 2 deg below the start."""
 
 NEAR_TARGET_PARAMS: Final[ImpedanceParams] = ImpedanceParams.from_array(

@@ -56,7 +56,7 @@ class Patient:
         height_m: standing height (1.45-2.05 m); segment lengths scale with it (Winter).
         cadence_steps_per_min: cadence of the gait clock in steps per minute (85-125); the
             clock period is 120 / cadence s. The walked stride is about 10 % longer, since
-            terminal swing waits for foot contact (measured per preset in docs/sim.md).
+            terminal swing waits for foot contact (measured per preset in docs/dev/sim.md).
         side: prosthetic side, "left" or "right" (mirrors the 3D view; the sim is planar).
         variability: stride-to-stride variability, 0 (none) to 2; 1 gives reference offsets
             up to MAX_OFFSET_DEG and period jitter up to MAX_PERIOD_JITTER, 2 twice that.

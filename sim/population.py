@@ -16,7 +16,7 @@ plant's warm-up. A draw is rejected, with the first failing rule as its reason, 
 - ``speed``: the walked speed lies outside SPEED_RANGE_M_S (not a plausible walk).
 
 Rejections are returned with the cohort (validated_cohort), never silently dropped, and
-docs/tuning.md lists what a standard cohort rejects. The validation also reports what the
+docs/research/tuning.md lists what a standard cohort rejects. The validation also reports what the
 walk measured: speed (m/s), walked cadence (steps/min), stride-time CV and start errors.
 """
 

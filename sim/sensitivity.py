@@ -4,7 +4,7 @@ For each parameter, walk n cycles at value x (1 - rel) and x (1 + rel) (clamped 
 bounds), average the per-phase peaks of the unflagged cycles and report the change against
 the base set. The authority of a phase is the largest |change| of its own peak over its own
 three parameters; coupling is the change of the other phases' peaks. `python -m sim
-sensitivity` prints the table used in docs/sim.md.
+sensitivity` prints the table used in docs/dev/sim.md.
 """
 
 from __future__ import annotations

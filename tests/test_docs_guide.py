@@ -1,12 +1,13 @@
 """The clinician's guide and its screenshots stay in step: every image the guide links exists
-in docs/img, and every PNG there is linked (docs/screenshots.py regenerates them)."""
+in docs/user/img, and every PNG there is linked (docs/user/screenshots.py regenerates them)."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-DOCS = Path(__file__).resolve().parent.parent / "docs"
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs" / "user"
 GUIDE = DOCS / "clinician-guide.md"
 IMAGE_LINK = re.compile(r"!\[[^\]]*\]\(([^)\s]+)\)")
 SIZE_LIMIT_BYTES = 300 * 1024
@@ -26,14 +27,15 @@ def test_every_linked_image_exists() -> None:
 
 def test_every_screenshot_is_linked_and_small() -> None:
     pngs = sorted(p.relative_to(DOCS).as_posix() for p in (DOCS / "img").glob("*.png"))
-    assert pngs, "docs/img holds no screenshot; run make screenshots"
+    assert pngs, "docs/user/img holds no screenshot; run make screenshots"
     unlinked = sorted(set(pngs) - set(linked_images()))
-    assert not unlinked, f"docs/img PNGs the guide does not link: {unlinked}"
+    assert not unlinked, f"docs/user/img PNGs the guide does not link: {unlinked}"
     big = [p for p in pngs if (DOCS / p).stat().st_size > SIZE_LIMIT_BYTES]
     assert not big, f"screenshots over {SIZE_LIMIT_BYTES} bytes: {big}"
 
 
 def test_the_guide_is_linked_from_the_documents() -> None:
-    root = DOCS.parent
-    assert "docs/clinician-guide.md" in (root / "README.md").read_text(encoding="utf-8")
-    assert "docs/clinician-guide.md" in (DOCS / "app.md").read_text(encoding="utf-8")
+    assert "docs/user/clinician-guide.md" in (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "user/clinician-guide.md" in (ROOT / "docs" / "README.md").read_text(encoding="utf-8")
+    app_doc = ROOT / "docs" / "dev" / "app.md"
+    assert "docs/user/clinician-guide.md" in app_doc.read_text(encoding="utf-8")

@@ -1,4 +1,4 @@
-"""Layers import downward only (docs/architecture.md): a static walk of every import."""
+"""Layers import downward only (docs/dev/architecture.md): a static walk of every import."""
 
 from __future__ import annotations
 

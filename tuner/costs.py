@@ -61,7 +61,7 @@ def range_scaling(
     """The paper's scaling, with the K and C steps widened to (upper - lower) / steps where
     that is larger (theta_e keeps the paper's step).
 
-    Why (docs/tuning.md): with the paper's 0.05 Nm/deg and 0.0005 Nm s/deg, crossing the
+    Why (docs/research/tuning.md): with the paper's 0.05 Nm/deg and 0.0005 Nm s/deg, crossing the
     sim's declared K and C ranges takes 80-380 full steps, so within 135 updates only
     theta_e moves; theta_e shifts peak angles but not peak times, and the timing errors
     that only K and C can move (SWE: damping delays the minimum) were out of reach.

@@ -1,6 +1,6 @@
 """The harmonic (Fourier) state in normative-SD units: state, cost, band rule, target.
 
-Design (docs/harmonic.md): the knee curve's deviation from the normative mean is divided by
+Design (docs/research/harmonic.md): the knee curve's deviation from the normative mean is divided by
 the normative SD sample by sample, e(z) = (theta(z) - mean(z)) / sd(z) (z = fraction of the
 cycle), and the Fourier coefficients of e are the state. Every coefficient is then a multiple
 of the normative SD, and by Parseval the harmonic stage cost

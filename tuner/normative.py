@@ -6,7 +6,7 @@ Gait & Posture 33 (2011) 6-13. doi:10.1016/j.gaitpost.2010.08.009.
 
 The curves ship as package data, tuner/data/bovi2011_<name>.csv (pct, mean_deg, sd_deg; 101
 rows each), read once per curve and cached: a read-only resource of this package, the same
-bytes every run. Their provenance is docs/normative/PROVENANCE.md.
+bytes every run. Their provenance is docs/research/normative/PROVENANCE.md.
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ class PICEConfig:
             Offline training has none.
         online_prox: proximal weight of an online evaluation towards the current Q (see
             evaluate). On the sim's 15-sample batches without it, 8 of 8 STF and STE
-            evaluations of a session ended on the ball edge; with 0.01, none (docs/tuning.md).
+            evaluations of a session ended on the ball edge; with 0.01, none (docs/research/tuning.md).
         offline_prox: the same in offline policy iteration, towards the previous iterate
             (none at the first): at a fixed point r_i = r_(i-1) the term vanishes, so a
             converged result solves the paper's inequality exactly. Default 0: offline
@@ -74,7 +74,7 @@ class PICEConfig:
             online_prox_growth, at most online_prox_retries times; the first solve may take
             half of online_step_budget, the retries what is left (tuner.online). 1.0: no
             retry (the evaluation is refused). On 32 cohort patients the retries cut refused
-            evaluations from 186 to 27 (docs/tuning.md, fix 8).
+            evaluations from 186 to 27 (docs/research/tuning.md, fix 8).
         q_floor: the diagonal of a floor L (length n + m) that H must stay above, H - L
             PSD, instead of H PSD; the ball then bounds ||H - L||. With L = blkdiag(Rs, Ra),
             the stage cost's weights, this is exact for the model PICE assumes: with linear

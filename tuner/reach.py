@@ -2,7 +2,7 @@
 
 A false "out of reach" on a patient whose target can be met is a failure (the clinician may
 stop the session or give up a target), so the test is conservative: a (phase, feature) is
-called out of reach only when all of these hold (docs/tuning.md "Out of reach"):
+called out of reach only when all of these hold (docs/research/tuning.md "Out of reach"):
 
 1. at least MIN_SAMPLES updates were walked and the phase was never in its target set;
 2. each of the phase's own three parameters was walked over at least MIN_COVER of its
@@ -36,7 +36,7 @@ from tuner.rules import TargetSet
 
 FloatArray = NDArray[np.float64]
 MIN_SAMPLES = 30
-"""Updates walked before any diagnosis (docs/tuning.md "Out of reach": at 20 most diagnoses
+"""Updates walked before any diagnosis (docs/research/tuning.md "Out of reach": at 20 most diagnoses
 on the sim cohort were refuted later in the same session)."""
 MIN_COVER = 0.3
 """Fraction of its declared range each of the phase's own parameters must have been walked

@@ -1,7 +1,7 @@
 """A local linear model of every phase's errors over all 12 parameters, and its trust-region step.
 
 Per-phase PICE treats each phase's three parameters as acting on that phase alone, but a
-phase's peak and timing also move with its neighbours' parameters (docs/tuning.md: what
+phase's peak and timing also move with its neighbours' parameters (docs/research/tuning.md: what
 blocks is the coupling of peaks and timing across phases). This model is fitted on the
 session's own updates: the parameters walked, z (12,) as fractions of their ranges, and the
 errors they gave, y (2 per phase for the time state: peak / 1.5 deg and timing / 3 %, so the

@@ -1,6 +1,6 @@
 """The clinician's target of one session: per phase a peak and a timing, each with a tolerance.
 
-The default is the normative target (docs/tuning.md): each phase's extremum of the normative
+The default is the normative target (docs/research/tuning.md): each phase's extremum of the normative
 curve (tuner.normative.target_time_features), peak +/- 1.5 deg, timing +/- 3 % of the cycle
 (tuner.rules.TargetSet). A clinician may move a phase's peak or timing away from the normative
 value (the patient's preference: "swing feels slow") or widen or narrow a tolerance, within
@@ -44,7 +44,7 @@ CLINICAL_LIMITS: Mapping[str, Limit] = {
     # safety bound (12 deg) stays measured from the normative peak (app.session.decide).
     "peak_offset_deg": Limit(-5.0, 5.0, "deg"),
     # 6 % of the cycle is twice the normative tolerance: timing a prosthetist can still call
-    # a normal gait (docs/tuning.md "The clinician's target").
+    # a normal gait (docs/research/tuning.md "The clinician's target").
     "timing_offset_frac": Limit(-0.06, 0.06, "fraction of the cycle"),
     # Narrower than the repeatability of 4 averaged cycles is not measurable; wider than
     # twice the normative tolerance is no longer a target.

@@ -5,7 +5,7 @@ of one phase's impedance parameters.
 The knee torque of a phase is tau = -K (theta - theta_e) - C dtheta/dt (flexion positive), so
 in stance a larger theta_e lets the knee flex further under load and a larger K resists it; in
 swing, theta_e is where the swing spring pulls the knee, K how hard, and C how much the motion
-is damped. The step sizes come from the sensitivity table in docs/sim.md (one step moves the
+is damped. The step sizes come from the sensitivity table in docs/dev/sim.md (one step moves the
 phase's own peak by roughly 1 to 3 deg on the default walker):
 
 | adjustment | phase | change per step |

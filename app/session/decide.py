@@ -246,7 +246,7 @@ def reflect(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
     Used for phases still learning: a clamped step is recorded as "no change" for that
     parameter, and exploration noise (SD 0.3) almost never reverses a saturated action, so
-    a clamped policy stays parked at the bound (docs/tuning.md). A reflected step is a real
+    a clamped policy stays parked at the bound (docs/research/tuning.md). A reflected step is a real
     move, recorded as the action actually taken.
     """
     out = np.where(v > hi, 2.0 * hi - v, v)

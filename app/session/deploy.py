@@ -1,4 +1,4 @@
-"""Deploying the result (docs/app.md "Deploying the result"): after a successful or stopped
+"""Deploying the result (docs/dev/app.md "Deploying the result"): after a successful or stopped
 session the clinician chooses what the knee keeps, reviewing the values first.
 
 The choices (options()):

@@ -1,4 +1,4 @@
-"""The tuning loop of one session (docs/architecture.md, data flow of one impedance update).
+"""The tuning loop of one session (docs/dev/architecture.md, data flow of one impedance update).
 
 Per update: walk n cycles under the current 12 parameters; average features per phase;
 safety reset when a peak error passes the bound; per phase complete the transition
@@ -9,7 +9,7 @@ in one transaction (app.session.records); publish; only then apply the new param
 The engine is the single writer of its session's state, except the clinician's emergency
 stop, which the manager writes at once (app.session.manager) while the engine only stands down.
 
-Stops (docs/app.md "Stops"): a plant fault or the knee's own emergency stop latches the plant
+Stops (docs/dev/app.md "Stops"): a plant fault or the knee's own emergency stop latches the plant
 (plant.emergency_stop()) and ends the session `estopped`; a failure (a bug, max updates, no
 usable cycles) ends it `failed` with a plain plant.stop(); nothing here clears a latch. Every
 cycle passes the plausibility gate (plant.plausibility) before features are computed.

@@ -1,5 +1,5 @@
 """What the plant reports the knee holds after a session, from the session's events (the
-session view, the report and the visit comparison read it here; docs/app.md "Deploying the
+session view, the report and the visit comparison read it here; docs/dev/app.md "Deploying the
 result")."""
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ HARMONIC_EXPLORATION_STD = 0.5
 fixed parameters a window state's update-to-update std is 0.03-0.06 against a sensitivity of
 0.1-0.2 per unit action (time state: 0.004-0.015 against 0.06-0.15), and the neighbouring
 phases' actions move a window too; with 0.3 the swing learners often learned the wrong sign
-(docs/harmonic.md)."""
+(docs/research/harmonic.md)."""
 
 
 def n_state(features: str) -> int:
@@ -42,7 +42,7 @@ def n_state(features: str) -> int:
 FLOORED_FEATURES: tuple[str, ...] = ("time", "harmonic")
 """State kinds whose evaluations keep H above the stage cost's floor, H - blkdiag(Rs, Ra)
 PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Measured
-on the 48-patient cohort (docs/tuning.md, fix 10): with H PSD the pre-trained Q's action
+on the 48-patient cohort (docs/research/tuning.md, fix 10): with H PSD the pre-trained Q's action
 curvature fell to 0-0.001 (below Ra = 0.01), greedy gains reached 98 per unit state and the
 leave-one-out arm's outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of
 48 trials alike on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and
@@ -145,9 +145,9 @@ def make_learners(
                 # strongly anchored 15-sample update. A random or zero Q carries no
                 # information, so there the retried update is kept. On 48 patients (seed 0)
                 # retries everywhere gave leave-one-out 50.0 % success, this 56.2 %
-                # (docs/tuning.md). Harmonic phases do retry: without, 6.8 of their online
+                # (docs/research/tuning.md). Harmonic phases do retry: without, 6.8 of their online
                 # evaluations per leave-one-out session were refused and 13 of 48 succeeded;
-                # with, 2.2 and 15 of 48 (docs/harmonic.md).
+                # with, 2.2 and 15 of 48 (docs/research/harmonic.md).
                 if opt.features != "harmonic":
                     cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)

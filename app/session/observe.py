@@ -13,7 +13,7 @@ stance keeps its fraction of stance, a peak in swing its fraction of swing. The
 stance/swing split is set by the person (hip strategy, step length, body), not by the knee
 impedance: it varied from 53 % to 64 % of the cycle over 16 generated patients at the same
 parameters, and shifted the STE and SWF peak times by as much as the +-3 % target, so those
-timing targets could not be met by tuning (docs/tuning.md).
+timing targets could not be met by tuning (docs/research/tuning.md).
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ the engine reactivates online learning. The paper's cost rule alone cannot: a ph
 it there is never reactivated although the phase never succeeds."""
 N_HARMONICS = WINDOW_HARMONICS
 """Harmonics per FSM phase window for harmonic features; with the norm of the higher
-harmonics the state has 2 * 1 + 2 = 4 numbers (tuner.harmonic; docs/harmonic.md)."""
+harmonics the state has 2 * 1 + 2 = 4 numbers (tuner.harmonic; docs/research/harmonic.md)."""
 
 
 class Learner(Protocol):
@@ -163,7 +163,7 @@ class PhaseTuner:
         weighted mean of the four windows' costs, each the phase's own stage cost at u = 0)
         is at most the band edge 1: RMS z-score of the knee curve against the normative
         mean <= 1 over the cycle. A window rule alone cannot be met on the sim: the SWF
-        window's start is set by the STE parameters (docs/harmonic.md).
+        window's start is set by the STE parameters (docs/research/harmonic.md).
         """
         if self.features == "harmonic":  # the band rule, in the cost's own space
             assert self.last_cycle_cost is not None, "state() with the cycle cost first"

@@ -2,7 +2,7 @@
 
 proposal_view() joins the engine's waiting proposal with the committed update that made it
 (its per-phase errors, state x and action u) and each phase's learned Q (app.session.explain);
-approval_message() is the `approval` stream message (docs/stream-messages.md) that keeps every
+approval_message() is the `approval` stream message (docs/dev/stream-messages.md) that keeps every
 open tab's approve checkbox and proposal box in step.
 """
 

@@ -304,7 +304,7 @@ def commit_update(
 
 
 def cycle_message(k: int, c: GaitCycle, t_end_wall_s: float) -> dict[str, Any]:
-    """The `cycle` message of docs/stream-messages.md (profile resampled to 101 points)."""
+    """The `cycle` message of docs/dev/stream-messages.md (profile resampled to 101 points)."""
     pct = np.linspace(0.0, 100.0, 101)
     z = np.linspace(0.0, 1.0, c.n_samples)
     ph = np.asarray(c.phase)[np.clip(np.searchsorted(z, pct / 100.0), 0, c.n_samples - 1)]
@@ -344,7 +344,7 @@ def store_cycle(store: Store, sid: str, k: int, c: GaitCycle, t_end_wall_s: floa
 
 
 def publish_safety(bus: Bus, sid: str, linked: bool, latched: bool, confirmed: bool | None) -> None:
-    """The `safety` message of docs/stream-messages.md: the link / latch indicator."""
+    """The `safety` message of docs/dev/stream-messages.md: the link / latch indicator."""
     bus.publish(
         sid,
         {

@@ -254,7 +254,7 @@ class SessionSpec(BaseModel):
     action_scaling: Literal["range", "paper"] = Field(
         default="range",
         description="range: K and C steps widened to 1/30 of the plant's range "
-        "(tuner.costs.range_scaling); paper: the paper's fixed steps (docs/tuning.md).",
+        "(tuner.costs.range_scaling); paper: the paper's fixed steps (docs/research/tuning.md).",
     )
     safety_reset: Literal["phase", "all"] = Field(
         default="phase",
@@ -275,12 +275,12 @@ class SessionSpec(BaseModel):
         le=100,
         description="every n-th update the session's own linear model of all phases' errors "
         "over the 12 parameters proposes the whole set (a trust-region step, "
-        "tuner.session_model) in place of the phase policies; 0: never (docs/tuning.md).",
+        "tuner.session_model) in place of the phase policies; 0: never (docs/research/tuning.md).",
     )
     twin: TwinOptions | None = Field(
         default=None,
         description="start from a virtual twin: tune a sim twin of the patient record first "
-        "and start from its set (docs/app.md, 'Virtual twin warm start'); null: the "
+        "and start from its set (docs/dev/app.md, 'Virtual twin warm start'); null: the "
         "initial_params as given.",
     )
     timing: Literal["stance_swing", "cycle"] = Field(

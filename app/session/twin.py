@@ -27,7 +27,7 @@ The result goes through the same gate as any initial impedance before a session 
 with every phase's peak within the session's safety bound, and better than the start (or
 the start already at score 0); otherwise the session keeps its own initial impedance and
 says why. pretrain_on_twins then runs PRETRAIN_SESSIONS_PER_TWIN sessions per twin from sets
-around the twin's and trains offline PICE policies on their samples (docs/app.md, "Virtual
+around the twin's and trains offline PICE policies on their samples (docs/dev/app.md, "Virtual
 twin warm start"); SessionManager writes both into the session's stored spec.
 """
 

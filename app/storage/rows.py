@@ -82,7 +82,7 @@ class EventRow(TypedDict):
 
 
 class SafetyView(TypedDict):
-    """The link / latch indicator of a session (docs/stream-messages.md `safety`)."""
+    """The link / latch indicator of a session (docs/dev/stream-messages.md `safety`)."""
 
     link: str | None  # "linked" | "lost" | None (no plant in this process)
     latched: bool

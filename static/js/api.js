@@ -1,7 +1,7 @@
 // @ts-check
 // Thin fetch wrapper: JSON in and out, the API's problem shape turned into an Error.
 
-/** The API's problem+json answer as an Error (docs/app.md). */
+/** The API's problem+json answer as an Error (docs/dev/app.md). */
 export class ApiError extends Error {
   constructor(problem) {
     super(problem.detail || problem.title || "request failed");

@@ -1,5 +1,5 @@
 // @ts-check
-// What the knee keeps after a succeeded or stopped session (docs/app.md "Deploying the
+// What the knee keeps after a succeeded or stopped session (docs/dev/app.md "Deploying the
 // result"): the tuned set, the best set seen or the starting set, each reviewed value by value
 // before "Put on the knee". A panel in the page, never a modal: nothing covers the EMERGENCY STOP.
 import { api, describe } from "./api.js";

@@ -89,7 +89,7 @@ export function setTerms(catalog) {
 export function phaseLabel(code) { return `${code} · ${TERMS.phase_names[code] || ""}`; }
 
 // Display resolution of each parameter (digits after the point): K 0.001 Nm/deg, θe 0.01 deg,
-// C 0.0001 Nm s/deg. Every value shown or put in an edit box is rounded to it (docs/app.md).
+// C 0.0001 Nm s/deg. Every value shown or put in an edit box is rounded to it (docs/dev/app.md).
 export const DIGITS = { k_nm_per_deg: 3, theta_e_deg: 2, c_nms_per_deg: 4 };
 export function paramText(name, v) { return typeof v === "number" ? v.toFixed(DIGITS[name] ?? 4) : fmt(v); }
 // Two parameter sets equal at display resolution (a set shown as "the safe set" is one).

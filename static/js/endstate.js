@@ -1,5 +1,5 @@
 // @ts-check
-// The end of a session said plainly (docs/app.md "End states"): a banner naming what the knee
+// The end of a session said plainly (docs/dev/app.md "End states"): a banner naming what the knee
 // holds now (the plant's report: knee_params), for success, a stop, a failure (the phase and
 // feature that blocked it, the likely cause, what to try) and an emergency stop (before and
 // after its release), with every parameter at or near its limit flagged.

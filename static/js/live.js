@@ -4,7 +4,7 @@
 // the explained proposal (proposal.js), clinical-terms adjustments (adjust.js) and notes
 // (notes.js), the end-state banner (endstate.js) and, behind "Engineering", the tuner's
 // internals (cost plot, policy updates, learning/deployed, seed). Keyboard: Alt+S presses the
-// EMERGENCY STOP (docs/app.md); it sits in a bar no dialog covers (dom.js ask).
+// EMERGENCY STOP (docs/dev/app.md); it sits in a bar no dialog covers (dom.js ask).
 import { api, describe } from "./api.js";
 import { h, fmt, when, toast, ask, targetText, paramText, limitText, sameParams, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
 import { endStateBox } from "./endstate.js";
@@ -102,7 +102,7 @@ export async function liveView(root, sid) {
   const barUpdate = h("span", { class: "bar-update", id: "bar-update" });
   const estopBar = h("div", { class: "estop-bar", id: "estop-bar", dataset: { aboveDialogs: "" } },
     h("div", { class: "bar-status" }, barState, " ", barUpdate), safety.el);
-  // the e-stop's keyboard shortcut (documented in docs/app.md): Alt+S presses it
+  // the e-stop's keyboard shortcut (documented in docs/dev/app.md): Alt+S presses it
   estop.title = `${estop.title} (${ESTOP_SHORTCUT.label})`;
   estop.setAttribute("aria-keyshortcuts", ESTOP_SHORTCUT.label);
   estop.append(h("span", { class: "kbd" }, ESTOP_SHORTCUT.label));
@@ -172,7 +172,7 @@ export async function liveView(root, sid) {
   const staleBox = h("div", { class: "banner banner-stale", id: "stale", role: "alert", hidden: true });
   const auditList = h("ol", { class: "log", id: "audit-log", hidden: true });
   const cycleInfo = h("span", { class: "muted small", id: "cycle-info" }, "waiting for the first gait cycle");
-  // the virtual twin warm start: its search progress, then its result (docs/app.md)
+  // the virtual twin warm start: its search progress, then its result (docs/dev/app.md)
   const twinInfo = h("div", { class: "muted small", id: "twin-info", hidden: !session.twin });
   function showTwin(t) {
     if (!t) return;

@@ -11,7 +11,7 @@ import { readNumber } from "./fields.js";
 const FIELD_NAMES = { body_mass_kg: "mass", height_m: "height", side: "side",
   cadence_steps_per_min: "cadence" };
 
-// The target curves in clinical words (Bovi et al. 2011; docs/normative/PROVENANCE.md); the
+// The target curves in clinical words (Bovi et al. 2011; docs/research/normative/PROVENANCE.md); the
 // speed classes are walking speed over body height.
 const CURVE_LABELS = {
   adult_natural: "adult, own walking speed",
@@ -84,7 +84,7 @@ export function newSessionForm(patient, catalog, onCreate) {
     value: catalog.max_updates_default });
   const seed = h("input", { name: "seed", type: "number", min: 0, value: 0 });
   const approve = h("input", { name: "approve_mode", type: "checkbox" });
-  // virtual twin warm start (docs/app.md): tune a sim twin of the patient record first
+  // virtual twin warm start (docs/dev/app.md): tune a sim twin of the patient record first
   const twin = h("input", { name: "twin", type: "checkbox" });
 
   // Initial parameters with their bounds, shown at display resolution; exact: the unrounded

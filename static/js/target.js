@@ -1,8 +1,8 @@
 // @ts-check
-// The clinician's target of a session (docs/app.md "The clinician's target"): per phase the
+// The clinician's target of a session (docs/dev/app.md "The clinician's target"): per phase the
 // peak and timing the tuner aims at, with their tolerances, editable within the clinical
 // limits with a reason (and the patient's own words), every revision listed (who, when, why);
-// and the out-of-reach diagnosis (docs/tuning.md "Out of reach") with its two choices: accept
+// and the out-of-reach diagnosis (docs/research/tuning.md "Out of reach") with its two choices: accept
 // the achievable value as the target, or stop the session. refresh() is called on load and on
 // every `target` message and `out_of_reach` event, so every open tab shows the same target,
 // and it redraws the knee plot's boxes from the same numbers the tuner uses.

@@ -1,4 +1,4 @@
-"""The reachability predictor fit of benchmarks.harmonic_reachable (docs/tuning.md)."""
+"""The reachability predictor fit of benchmarks.harmonic_reachable (docs/research/tuning.md)."""
 
 from __future__ import annotations
 

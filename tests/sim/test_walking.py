@@ -43,7 +43,7 @@ def test_default_patient_walks_ramps_quickly() -> None:
 
 @pytest.mark.slow
 def test_random_sets_inside_the_bounds_walk() -> None:
-    """No falls anywhere in the box; irregular strides (flagged) stay rare (docs/sim.md)."""
+    """No falls anywhere in the box; irregular strides (flagged) stay rare (docs/dev/sim.md)."""
     lo, hi = DEFAULT_BOUNDS.arrays()
     rng = np.random.default_rng(2)
     irregular_sets, flagged = 0, 0

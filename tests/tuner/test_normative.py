@@ -18,7 +18,7 @@ from tuner.normative import (
 )
 
 ROOT = Path(__file__).resolve().parents[2]
-DOCS = ROOT / "docs" / "normative"
+DOCS = ROOT / "docs" / "research" / "normative"
 DATA = ROOT / "tuner" / "data"
 
 

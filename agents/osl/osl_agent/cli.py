@@ -1,4 +1,4 @@
-"""`python -m osl_agent`: run the OSL device agent (docs/osl-agent.md).
+"""`python -m osl_agent`: run the OSL device agent (docs/dev/osl-agent.md).
 
 python -m osl_agent --offline [--gait gait/default_start.csv] [--speed 1] [--port 8765]
 python -m osl_agent calibrate --config /etc/osl-agent/config.json --calibration FILE
@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the hardware path on the SDK's offline devices (constant readings): "
                    "a wiring check without a leg")  # fmt: skip
     p.add_argument(
-        "--tick-log", default=None, help="CSV, one row per control tick (docs/osl-agent.md)"
+        "--tick-log", default=None, help="CSV, one row per control tick (docs/dev/osl-agent.md)"
     )
     p.add_argument(
         "--offline", action="store_true", help="no hardware: SDK offline actuator, replayed gait"

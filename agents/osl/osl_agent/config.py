@@ -2,7 +2,7 @@
 
 Every quantity carries its unit in its name. Defaults suit a first bring-up of an OSL knee
 (safe set from the OSL's own FSM example, converted to protocol units); a lab overrides any
-field with a JSON file (`--config`, same keys, nested objects merged). docs/osl-agent.md
+field with a JSON file (`--config`, same keys, nested objects merged). docs/dev/osl-agent.md
 lists the fields.
 """
 
@@ -58,7 +58,7 @@ class FsmConfig:
     SWF -> SWE: angle > swf_min_angle_deg and velocity < -swf_to_swe_vel_deg_s after swf_min_s.
     Stance is never left on a timeout: STF past stf_max_s goes on to STE, STE past
     ste_max_s is flagged and held. SWF past swf_max_s goes on to SWE; SWE past swe_max_s is
-    flagged. The reasons for each number: docs/osl-agent.md, "Phase rules".
+    flagged. The reasons for each number: docs/dev/osl-agent.md, "Phase rules".
     """
 
     heel_strike_bw: float = 0.2

@@ -2,7 +2,7 @@
 
 Transitions come from the load cell and the knee angle and velocity (FsmConfig): the rules
 of kneetune's simulated controller (sim/fsm.py), with its defaults but for the two load
-thresholds (docs/osl-agent.md, "Phase rules"); kneetune's tests/agents/test_fsm_rules.py
+thresholds (docs/dev/osl-agent.md, "Phase rules"); kneetune's tests/agents/test_fsm_rules.py
 drives both with the same samples and holds them equal.
 Times in state are measured on the agent's sample clock (`t_s` passed to update), not the
 wall clock, so the same rules hold when a recorded gait is replayed faster than real time;

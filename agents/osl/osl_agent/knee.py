@@ -189,7 +189,7 @@ def _make_loadcell(hw: HardwareConfig, offline: bool) -> Any:
     if cal.shape != (6, 6):
         raise ValueError(
             "hardware.loadcell_calibration must be the load cell's 6x6 calibration matrix "
-            "(from its certificate); see docs/osl-agent.md"
+            "(from its certificate); see docs/dev/osl-agent.md"
         )
     if hw.loadcell == "dephy":
         from opensourceleg.sensors.loadcell import DephyLoadcellAmplifier

@@ -1,4 +1,4 @@
-"""Deploying the result (docs/app.md "Deploying the result"), end to end on the MuJoCo sim in
+"""Deploying the result (docs/dev/app.md "Deploying the result"), end to end on the MuJoCo sim in
 process and on the device emulator over the device link: a success or a stop leaves the knee
 walking on the set in force (not its safe set); the clinician then puts the tuned, best or
 starting set on the knee after reviewing its values; a device that stores an everyday set

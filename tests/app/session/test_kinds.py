@@ -13,7 +13,7 @@ from app.session import records
 from app.session.kinds import ENDED_STATES, EventKind, SessionState, event_kind, session_state
 
 ROOT = Path(__file__).resolve().parents[3]
-DOC = (ROOT / "docs" / "stream-messages.md").read_text()
+DOC = (ROOT / "docs" / "dev" / "stream-messages.md").read_text()
 
 
 def _doc_list(pattern: str) -> set[str]:

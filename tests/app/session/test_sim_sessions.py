@@ -58,7 +58,7 @@ def test_pretrained_start_needs_fewer_updates(manager: SessionManager) -> None:
     rnd = [u for r in runs for u in r["random"]["updates"]]
     assert sum(pre) < sum(rnd), runs
     # Successes: pre-trained at most one session behind random. Since refused online
-    # evaluations are retried (docs/tuning.md, fix 8) random succeeds in 6 of these 6
+    # evaluations are retried (docs/research/tuning.md, fix 8) random succeeds in 6 of these 6
     # sessions; pre-trained in 5 (steady, seed 0: its STF peak flips to the heel-strike
     # bump at update ~40 and the pooled policy of two sessions does not bring it back).
     ok = [t for r in runs for t in r["pretrained"]["success"]]

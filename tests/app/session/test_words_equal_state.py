@@ -1,4 +1,4 @@
-"""Words equal state (docs/app.md "Words equal state"): every event whose text names
+"""Words equal state (docs/dev/app.md "Words equal state"): every event whose text names
 parameters lists the phases and values that the plant really received, both the stored
 message and the clinician's sentence (app.plain.clinician_text). Real MuJoCo plants
 (SimPlant.received: every set the simulated knee took, in order) driven by the real manager:

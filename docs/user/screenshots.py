@@ -1,10 +1,10 @@
-"""Regenerate the clinician's guide's screenshots (docs/clinician-guide.md) from the real UI.
+"""Regenerate the clinician's guide's screenshots (docs/user/clinician-guide.md) from the real UI.
 
-Run as ``python docs/screenshots.py`` (or ``make screenshots``). It starts the real dashboard
+Run as ``python docs/user/screenshots.py`` (or ``make screenshots``). It starts the real dashboard
 (``python -m server serve`` on 127.0.0.1 and a free port) on a temporary data directory with an
 admin and a clinician account, runs simulated-patient sessions through the HTTP API, drives
 Debian's /usr/bin/chromium with playwright (with the browser tests' launch arguments,
-tests/server/test_browser.py) and writes PNGs to docs/img/. Desktop shots use a
+tests/server/test_browser.py) and writes PNGs to docs/user/img/. Desktop shots use a
 1366x768 viewport, phone shots 390x844. Every wait is on a condition with a deadline.
 """
 
@@ -22,8 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
-IMG = ROOT / "docs" / "img"
+ROOT = Path(__file__).resolve().parents[2]
+IMG = ROOT / "docs" / "user" / "img"
 DESKTOP = {"width": 1366, "height": 768}
 PHONE = {"width": 390, "height": 844}
 ADMIN = ("admin", "guide-admin-password-7")
