@@ -10,8 +10,8 @@ harmonic run; it is a bench, not a test). Figures:
 - fig4b_*: offline-only policies from 15-135 samples on the first 6 patients.
 - fig8_*: the level-trained leave-one-out policy on 5 deg ramps for the first 6 patients.
 - harmonic_table2_*: the same Table II protocol (the same 48 patients, impedances, seeds and
-  arms) with the harmonic state (`--features harmonic`), its own success rule (docs/research/harmonic.md);
-  report benchmarks/results/cohort_harmonic.{json,md,png}.
+  arms) with the harmonic state (`--features harmonic`), its own success rule
+  (docs/research/harmonic.md); report benchmarks/results/cohort_harmonic.{json,md,png}.
 - With a labels file (`python -m benchmarks bench_cohort --labels FILE`, see
   benchmarks.reach_labels): [harmonic_]table2_{arm}_{reachable|unreachable}_{success_rate,
   median_updates, mean_updates, n} over the patients the file labels reachable or unreachable,

@@ -19,8 +19,8 @@ state kind (prefix time_ or harmonic_):
 - with a labels file (`--labels FILE`): {time|harmonic}_random_{reachable|unreachable}_*
   (benchmarks.bench_cohort.reach_figures).
 
-The 48-patient protocol of the cohort issue (seed 0, arms random and loo) takes about 10
-minutes per state kind and is run by hand (docs/research/harmonic.md gives the command).
+The 48-patient cohort protocol of docs/research/tuning.md (seed 0, arms random and loo) takes
+about 10 minutes per state kind and is run by hand (docs/research/harmonic.md gives the command).
 """
 
 from __future__ import annotations

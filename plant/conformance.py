@@ -5,8 +5,8 @@ Usage in a test module:
     def test_my_plant_conforms() -> None:
         check_plant(lambda: MyPlant(...))
 
-It checks the contract of plant.protocol.Plant and docs/dev/architecture.md: describe() is well formed;
-out-of-bounds parameters are refused with OutOfBoundsError naming the field (and nothing is
+It checks the contract of plant.protocol.Plant and docs/dev/architecture.md: describe() is well
+formed; out-of-bounds parameters are refused with OutOfBoundsError naming the field (and nothing is
 applied); walk(n) returns n well-formed GaitCycles; reset_to_safe() applies
 describe().safe_params; emergency_stop() latches (apply and walk refuse with
 EmergencyStopLatchedError, reset_to_safe does not clear it) until release_emergency_stop();

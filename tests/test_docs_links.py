@@ -27,7 +27,7 @@ EXTERNAL = ("http://", "https://", "mailto:", "#")
 
 def _text_files() -> Iterator[Path]:
     for folder, dirs, files in os.walk(ROOT):
-        dirs[:] = [d for d in dirs if d not in SKIPPED_DIRS and (d == ".ci" or not d.startswith("."))]
+        dirs[:] = [d for d in dirs if d not in SKIPPED_DIRS and (d == ".ci" or d[0] != ".")]
         for name in files:
             path = Path(folder, name)
             if path.suffix in TEXT_SUFFIXES or name in TEXT_NAMES:

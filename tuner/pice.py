@@ -64,7 +64,8 @@ class PICEConfig:
             Offline training has none.
         online_prox: proximal weight of an online evaluation towards the current Q (see
             evaluate). On the sim's 15-sample batches without it, 8 of 8 STF and STE
-            evaluations of a session ended on the ball edge; with 0.01, none (docs/research/tuning.md).
+            evaluations of a session ended on the ball edge; with 0.01, none
+            (docs/research/tuning.md).
         offline_prox: the same in offline policy iteration, towards the previous iterate
             (none at the first): at a fixed point r_i = r_(i-1) the term vanishes, so a
             converged result solves the paper's inequality exactly. Default 0: offline

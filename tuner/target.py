@@ -1,8 +1,8 @@
 """The clinician's target of one session: per phase a peak and a timing, each with a tolerance.
 
-The default is the normative target (docs/research/tuning.md): each phase's extremum of the normative
-curve (tuner.normative.target_time_features), peak +/- 1.5 deg, timing +/- 3 % of the cycle
-(tuner.rules.TargetSet). A clinician may move a phase's peak or timing away from the normative
+The default is the normative target (docs/research/tuning.md): each phase's extremum of the
+normative curve (tuner.normative.target_time_features), peak +/- 1.5 deg, timing +/- 3 % of the
+cycle (tuner.rules.TargetSet). A clinician may move a phase's peak or timing away from the normative
 value (the patient's preference: "swing feels slow") or widen or narrow a tolerance, within
 CLINICAL_LIMITS. The target is a value: the tuner reads it, never stores or edits it.
 

@@ -1,4 +1,5 @@
-"""The session side of the out-of-reach diagnosis (tuner.reach; docs/research/tuning.md "Out of reach").
+"""The session side of the out-of-reach diagnosis (tuner.reach; docs/research/tuning.md, "Out of
+reach").
 
 The engine hands every update to ReachWatch.observe: the parameters the update was walked
 under and its measured peak angles and times. After each update from tuner.reach.MIN_SAMPLES

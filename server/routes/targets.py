@@ -1,7 +1,7 @@
 """The clinician's target of a session (docs/dev/app.md "The clinician's target"): read it with
 its revisions and the clinical limits, change it (audited: who, when, why, the patient's own
-words), and accept the achievable values of an out-of-reach diagnosis (docs/research/tuning.md "Out of
-reach"). A change takes effect at the session's next update."""
+words), and accept the achievable values of an out-of-reach diagnosis
+(docs/research/tuning.md "Out of reach"). A change takes effect at the session's next update."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The CMA-ES reachability labels of benchmarks.reach_labels, on a tiny budget (docs/research/tuning.md)."""
+"""The CMA-ES reachability labels of benchmarks.reach_labels, on a tiny budget
+(docs/research/tuning.md)."""
 
 from __future__ import annotations
 

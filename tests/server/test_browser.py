@@ -224,7 +224,7 @@ def test_an_override_typed_while_updates_stream_is_applied_exactly(base_url: str
 
 
 def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
-    """Issue 14: the security headers (CSP, frame-ancestors) and the viewer's token must not
+    """The security headers (CSP, frame-ancestors) and the viewer's token must not
     break the viser iframe: its page loads, its WebSocket connects, no CSP violation."""
     if not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")

@@ -1,4 +1,4 @@
-"""Issue 14, authentication: the login throttle, streams outliving their credentials, common
+"""Authentication hardening: the login throttle, streams outliving their credentials, common
 passwords and the security headers, each attack reproduced against the real app."""
 
 from __future__ import annotations

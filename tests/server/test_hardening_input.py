@@ -1,4 +1,4 @@
-"""Issue 14, availability and integrity: each attack the probe found, reproduced against the
+"""Availability and integrity: each attack a hostile client can make, reproduced against the
 real app, then the fix (a 4xx problem at the edge, nothing stored; bad rows skipped)."""
 
 from __future__ import annotations

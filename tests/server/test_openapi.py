@@ -1,4 +1,4 @@
-"""Issue 14, an honest schema: problem+json errors and statuses documented, securitySchemes,
+"""An honest schema: problem+json errors and statuses documented, securitySchemes,
 links to the state-changing session routes, and a correct Allow header on 405 (the full
 schemathesis run is tests/server/test_fuzz.py)."""
 

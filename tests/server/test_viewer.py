@@ -75,7 +75,7 @@ def test_pose_tap_streams_each_cycle_while_it_is_walked() -> None:
 
 
 def test_viewer_refuses_without_a_token_or_from_a_foreign_origin(tmp_path: Path) -> None:
-    """Issue 14: the view on its own port had no auth and accepted a cross-origin WebSocket."""
+    """The view on its own port needs the session's token and refuses a cross-origin WebSocket."""
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
 

@@ -1,4 +1,4 @@
-"""Issue 14, device link: a replayed hello changes nothing and displaces nobody until the peer
+"""Device link hardening: a replayed hello changes nothing and displaces nobody until the peer
 proves the key; frames above 1 MiB close with 1009; the documented key-derivation vectors
 and conventions hold for the reference implementation."""
 

@@ -1,4 +1,4 @@
-"""Issue 14, memory: an ended session's worker (thread, plant, engine) and its bus history are
+"""Memory: an ended session's worker (thread, plant, engine) and its bus history are
 released, and the bus keeps a bounded number of channels (the soak figures are measured by
 benchmarks/bench_soak.py, not asserted here)."""
 

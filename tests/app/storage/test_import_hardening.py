@@ -1,4 +1,4 @@
-"""Issue 14, `kneetune import`: forged rows, duplicates, id collisions and zip bombs are
+"""`kneetune import` hardening: forged rows, duplicates, id collisions and zip bombs are
 refused with one clear message and nothing stored; imported audit rows are marked."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 14, storage faults: empty and corrupt database files, a read-only data directory, a
+"""Storage faults: empty and corrupt database files, a read-only data directory, a
 full disk during a session, and the mode of new database files.
 
 The full disk is simulated honestly on the real database file: SQLite's max_page_count
