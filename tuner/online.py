@@ -21,9 +21,9 @@ PICEConfig.online_step_budget (over all its solves), which bounds its worst case
 
 An early stop can be vetoed: observe(..., in_target=False) says the phase's latest update is
 outside the target set; a rule that fires then is ignored for this batch (recorded in
-last_decision) and the batch is evaluated and the policy improved. Measured on the sim
-(docs/research/tuning.md): 41 of 51 early stops fired while the phase was out of target, leaving a
-policy that pushes the wrong way deployed.
+last_decision) and the batch is evaluated and the policy improved. Why: on the sim most
+early stops of the failing sessions fired while the phase was out of target, leaving a policy
+that pushes the wrong way deployed (docs/research/tuning.md, fix 4).
 
 allow_learning=False gives an offline-only learner: greedy actions, no policy update and no
 reactivation ever (PICE Fig. 4b: deploying offline policies alone).

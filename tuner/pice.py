@@ -74,8 +74,8 @@ class PICEConfig:
             ball edge or uncertified is solved again with the proximal weight times
             online_prox_growth, at most online_prox_retries times; the first solve may take
             half of online_step_budget, the retries what is left (tuner.online). 1.0: no
-            retry (the evaluation is refused). On 32 cohort patients the retries cut refused
-            evaluations from 186 to 27 (docs/research/tuning.md, fix 8).
+            retry (the evaluation is refused). The retries turn most refused evaluations
+            into deployed ones (measured in docs/research/tuning.md, fix 8).
         q_floor: the diagonal of a floor L (length n + m) that H must stay above, H - L
             PSD, instead of H PSD; the ball then bounds ||H - L||. With L = blkdiag(Rs, Ra),
             the stage cost's weights, this is exact for the model PICE assumes: with linear
@@ -284,9 +284,9 @@ BALL_EDGE_REL: float = 1e-6
 def on_ball_edge(r: ArrayLike, radius: float) -> bool:
     """Whether a solution r lies on the boundary ||r|| = delta of the trust ball.
 
-    There the ball constraint, not the data, fixed the answer: 40 of 360 online benchmark
-    evaluations ended there with ||H|| = 100 where a typical ||H|| is 3-5, and
-    their greedy policies push actions to the box corners. Such Q matrices are not deployed.
+    There the ball constraint, not the data, fixed the answer: such an evaluation has
+    ||H|| = 100 where a typical ||H|| is 3-5 (docs/research/tuning.md, fix 1), and its greedy
+    policy pushes actions to the box corners. Such Q matrices are not deployed.
     """
     return bool(np.linalg.norm(np.asarray(r, dtype=np.float64)) >= (1.0 - BALL_EDGE_REL) * radius)
 

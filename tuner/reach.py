@@ -36,12 +36,13 @@ from tuner.rules import TargetSet
 
 FloatArray = NDArray[np.float64]
 MIN_SAMPLES = 30
-"""Updates walked before any diagnosis (docs/research/tuning.md "Out of reach": at 20 most diagnoses
-on the sim cohort were refuted later in the same session)."""
+"""Updates walked before any diagnosis (docs/research/tuning.md "Out of reach": from 20 on, most
+diagnoses on the sim cohort were refuted later in the same session)."""
 MIN_COVER = 0.3
 """Fraction of its declared range each of the phase's own parameters must have been walked
 over before the phase is examined: a narrower exploration says nothing of the rest of the
-range (below 0.3, 5 to 9 of 7 to 15 diagnoses on 24 sim patients were refuted later)."""
+range (below 0.3, most diagnoses on the sim cohort were refuted later in the same session;
+docs/research/tuning.md "Out of reach")."""
 TRUST_WIDEN = 0.1
 """Fraction of each parameter's range by which the explored box is widened for the model."""
 MIN_CONDITIONED = 5

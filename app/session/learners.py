@@ -41,12 +41,11 @@ def n_state(features: str) -> int:
 
 FLOORED_FEATURES: tuple[str, ...] = ("time", "harmonic")
 """State kinds whose evaluations keep H above the stage cost's floor, H - blkdiag(Rs, Ra)
-PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Measured
-on the 48-patient cohort (docs/research/tuning.md, fix 10): with H PSD the pre-trained Q's action
-curvature fell to 0-0.001 (below Ra = 0.01), greedy gains reached 98 per unit state and the
-leave-one-out arm's outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of
-48 trials alike on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and
-leave-one-out success 44 % for both state kinds."""
+PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Why: with
+H PSD a pre-trained Q's action curvature can fall below the stage cost's Ra, its greedy gains
+grow large and a session's outcome then depends on the BLAS kernel's rounding; the floor
+keeps the curvature at least the stage cost's, which bounds the gains (measured in
+docs/research/tuning.md, fix 10)."""
 
 
 def features_config(features: str, solver: str = "newton") -> PICEConfig:
@@ -143,11 +142,10 @@ def make_learners(
                 # was fit offline on hundreds to thousands of samples; when a 15-sample
                 # batch cannot be solved certified and off the ball edge, keeping it beats a
                 # strongly anchored 15-sample update. A random or zero Q carries no
-                # information, so there the retried update is kept. On 48 patients (seed 0)
-                # retries everywhere gave leave-one-out 50.0 % success, this 56.2 %
-                # (docs/research/tuning.md). Harmonic phases do retry: without, 6.8 of their online
-                # evaluations per leave-one-out session were refused and 13 of 48 succeeded;
-                # with, 2.2 and 15 of 48 (docs/research/harmonic.md).
+                # information, so there the retried update is kept; retrying here too
+                # lowered leave-one-out success on the cohort (docs/research/tuning.md).
+                # Harmonic phases do retry: without, far more of their online evaluations
+                # were refused (docs/research/harmonic.md).
                 if opt.features != "harmonic":
                     cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
