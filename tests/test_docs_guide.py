@@ -1,5 +1,6 @@
-"""The clinician's guide and its screenshots stay in step: every image the guide links exists
-in docs/user/img, and every PNG there is linked (docs/user/screenshots.py regenerates them)."""
+"""The user documents stay true: every image the clinician's guide links exists in
+docs/user/img, and every PNG there is linked (docs/user/screenshots.py regenerates them); the
+installation guide lists every KNEETUNE_* setting with its real default."""
 
 from __future__ import annotations
 
@@ -39,3 +40,37 @@ def test_the_guide_is_linked_from_the_documents() -> None:
     assert "user/clinician-guide.md" in (ROOT / "docs" / "README.md").read_text(encoding="utf-8")
     app_doc = ROOT / "docs" / "dev" / "app.md"
     assert "docs/user/clinician-guide.md" in app_doc.read_text(encoding="utf-8")
+
+
+SETTING_ROW = re.compile(r"^\| `(KNEETUNE_\w+)` \| `([^`]+)`", re.M)
+
+
+def _documented_default(default: object) -> str | float | None:
+    """A field's default as the installation guide writes it (None: not a plain value)."""
+    if isinstance(default, bool):
+        return str(default).lower()
+    if isinstance(default, int | float):
+        return float(default)
+    if isinstance(default, Path) and not default.is_absolute():
+        return default.as_posix()
+    return default if isinstance(default, str) else None
+
+
+def test_the_installation_guide_lists_every_setting_with_its_default() -> None:
+    from app.settings import Settings
+    from server.config import ServerSettings
+
+    fields = {**Settings.model_fields, **ServerSettings.model_fields}
+    rows = dict(SETTING_ROW.findall((DOCS / "installation.md").read_text(encoding="utf-8")))
+    names = {f"KNEETUNE_{name.upper()}": info.default for name, info in fields.items()}
+    assert sorted(set(names) - set(rows)) == [], "settings the installation guide leaves out"
+    assert sorted(set(rows) - set(names)) == [], "rows of the guide that name no setting"
+    wrong = []
+    for name, default in names.items():
+        expected = _documented_default(default)
+        written: str | float = rows[name]
+        if isinstance(expected, float):
+            written = float(written)
+        if expected is not None and written != expected:
+            wrong.append(f"{name}: guide {rows[name]!r}, default {default!r}")
+    assert not wrong, f"defaults the installation guide gets wrong: {wrong}"
