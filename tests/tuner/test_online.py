@@ -243,7 +243,8 @@ def test_a_ball_edge_evaluation_is_solved_again_nearer_the_current_q() -> None:
     """A batch recorded from a cohort session: at the proximal weight 0.01 its evaluation
     ends on the ||H|| = 100 edge and, refused, wastes 15 updates (the most common refusal on
     the cohort, docs/research/tuning.md, fix 8). The default retries with the weight x10: the
-    solution is certified, inside the ball, and deployed. Without retries (growth 1) it is refused."""
+    solution is certified, inside the ball, and deployed. Without retries (growth 1) it is
+    refused."""
     h0, batch = _sim_batch()
     base = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
     refused = OnlinePICE(dataclasses.replace(base, online_prox_growth=1.0), H=h0)
