@@ -38,6 +38,12 @@ def _where(path: Path, text: str, index: int) -> str:
     return f"{path.relative_to(ROOT)}:{text.count(chr(10), 0, index) + 1}"
 
 
+def _moved(named: str) -> str:
+    """Where a document of that name is now, for the failure message ("" when none is)."""
+    now = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "docs").rglob(Path(named).name))
+    return f" (now {', '.join(now)}?)" if now and "*" not in named else ""
+
+
 def test_every_relative_markdown_link_resolves() -> None:
     broken = []
     checked = 0
@@ -66,7 +72,7 @@ def test_every_docs_path_named_in_the_repository_exists() -> None:
             checked += 1
             exists = any(ROOT.glob(named)) if "*" in named else (ROOT / named).exists()
             if not exists:
-                missing.append(f"{_where(path, text, match.start())}: {named}")
+                missing.append(f"{_where(path, text, match.start())}: {named}{_moved(named)}")
     assert checked, "no docs/ path found: the scan itself is broken"
     assert not missing, f"docs paths that name nothing in the repository: {missing}"
 
