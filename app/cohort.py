@@ -54,6 +54,7 @@ from app.pretrain import pretrain, train_phases
 from app.session.manager import SessionManager
 from plant.types import PHASES
 from tuner.pice import Transitions
+from tuner.state_registry import STATE_KINDS
 
 ARMS = ("random", "loo", "pooled", "twin")
 TWIN = {"evaluations": 360, "ensemble": 3, "pretrain": True}
@@ -511,8 +512,8 @@ class CohortConfig:
             raise ValueError(f"arms {self.arms}: use random plus any of {ARMS[1:]}")
         if self.initial_impedance not in ("start", "random"):
             raise ValueError("initial_impedance must be start or random")
-        if self.features not in ("time", "harmonic"):
-            raise ValueError("features must be time or harmonic")
+        if self.features not in STATE_KINDS:
+            raise ValueError(f"features must be one of {', '.join(STATE_KINDS)}")
         if self.patients < 2:
             raise ValueError("a cohort needs at least 2 patients (leave-one-out)")
         if self.labels is not None:
@@ -990,7 +991,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--ray", default=None, help="Ray address, or 'local' (needs extra 'ray')")
     p.add_argument(
         "--features",
-        choices=("time", "harmonic"),
+        choices=tuple(STATE_KINDS),
         default="time",
         help="state: time (peak errors) or harmonic (Fourier coefficients) (default time)",
     )

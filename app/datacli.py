@@ -14,6 +14,7 @@ from pathlib import Path
 from app.errors import KneetuneError
 from app.settings import get_settings
 from app.storage.store import Store
+from tuner.state_registry import STATE_KINDS
 
 
 def _guard(
@@ -114,7 +115,7 @@ def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     )
     p.add_argument(
         "--features",
-        choices=("time", "harmonic"),
+        choices=tuple(STATE_KINDS),
         default="time",
         help="state: time (peak errors) or harmonic (Fourier coefficients) (default time)",
     )

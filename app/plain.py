@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 
 from app.paramtext import values_part
+from tuner.state_registry import STATE_KINDS
 
 PHASE_NAMES = {
     "STF": "stance flexion",
@@ -22,10 +23,7 @@ PHASE_NAMES = {
 """The four FSM phases by their codes."""
 
 OPTION_TEXT = {
-    "features": {
-        "time": "peak angle and its timing: the paper's 2-number state of each phase",
-        "harmonic": "shape of the phase's curve (2 harmonics): follows the whole curve",
-    },
+    "features": {name: kind.plain for name, kind in STATE_KINDS.items()},
     "algorithm": {
         "pice": "PICE (Li et al. 2022): learns a policy with safe, constrained changes",
         "lspi": "LSPI: plain least-squares policy iteration (a baseline for comparison)",

@@ -15,12 +15,12 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from app.errors import InvalidInputError
-from app.session.learners import features_config
 from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES
 from tuner.baselines import train_lspi
 from tuner.pice import OfflineResult, PICEConfig, Transitions, on_ball_edge, train_offline
+from tuner.state_registry import DEFAULT_STATE_KIND, STATE_KINDS, state_kind
 
 MIN_SAMPLES = 15
 """Fewest samples a time-state phase needs to be trained (one online batch); a harmonic
@@ -29,7 +29,7 @@ phase needs its own batch (28, the unknowns of its Q): min_samples()."""
 
 def min_samples(features: str) -> int:
     """Fewest samples one phase of this state kind needs: one online batch."""
-    return max(MIN_SAMPLES, features_config(features).batch_size)
+    return max(MIN_SAMPLES, state_kind(features).config().batch_size)
 
 
 class Selection(BaseModel):
@@ -42,7 +42,7 @@ class Selection(BaseModel):
     phases: list[Literal["STF", "STE", "SWF", "SWE"]] = Field(
         default=["STF", "STE", "SWF", "SWE"], min_length=1
     )
-    features: Literal["time", "harmonic"] = "time"
+    features: str = Field(default=DEFAULT_STATE_KIND, json_schema_extra={"enum": [*STATE_KINDS]})
     algorithm: Literal["pice", "lspi"] = "pice"
     name: str = Field("", max_length=200)
 
@@ -66,10 +66,10 @@ def _selection(sel: Selection | dict[str, Any]) -> Selection:
             raise InvalidInputError(
                 f"unknown phase {p!r}", field="phases", fix=f"use one of {', '.join(PHASES)}"
             )
-    if s.features not in ("time", "harmonic") or s.algorithm not in ("pice", "lspi"):
+    if s.features not in STATE_KINDS or s.algorithm not in ("pice", "lspi"):
         raise InvalidInputError(
-            "features must be time|harmonic and algorithm pice|lspi",
-            field="features" if s.features not in ("time", "harmonic") else "algorithm",
+            f"features must be {'|'.join(STATE_KINDS)} and algorithm pice|lspi",
+            field="features" if s.features not in STATE_KINDS else "algorithm",
             fix="use one of the listed values",
         )
     return s
@@ -156,7 +156,7 @@ def train_phases(
     iterations, ...); refused maps a phase whose result may not be deployed (see
     deployable) to the reason. LSPI results are stored as trained (a baseline).
     """
-    cfg = features_config(features)
+    cfg = state_kind(features).config()
     phases: dict[str, Any] = {}
     refused: dict[str, str] = {}
     for p, d in data.items():

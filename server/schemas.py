@@ -348,6 +348,12 @@ class SessionDetail(SessionOut):
         "(what a release sets the knee to); latch (opaque id of the latch in force, which a "
         "release must name; null when none is)",
     )
+    state_kinds: dict[str, dict[str, Any]] | None = Field(
+        default=None,
+        description="per phase, its state kind (tuner.statekind.StateKind.describe): name, "
+        "draws (what the knee plot draws for the phase: peak_box, band) and the in-target "
+        "counter's label and title",
+    )
     estop: dict[str, Any] | None = Field(
         default=None,
         description="only in the reply of estop: confirmed, acked_at_wall_s (Unix s of the "

@@ -74,7 +74,7 @@ def decide(
     xs, us = {}, {}
     for i, t in enumerate(tuners):
         pe, te = float(obs.peak_error_deg[i]), float(obs.time_error_frac[i])
-        x = t.state(pe, te, obs.harmonic_state_sd[i], obs.harmonic_cycle_cost)
+        x = t.state(obs.reading(i))
         xs[t.name] = x
         step.policy_updated[t.name] = learn(
             t, x, step, reset_of[t.name], in_target(pe, te, t.tolerance)
@@ -150,7 +150,7 @@ def decide(
     if mstep is not None:
         assert model is not None
         model.taken(mstep)
-        step.model = model_record(mstep, obs, tuners)
+        step.model = model_record(mstep, tuners)
     if approve_mode and not reset and nxt != params:
         step.params, step.proposed = params, nxt
     else:
@@ -172,14 +172,7 @@ def model_errors(obs: Observation, tuners: Sequence[PhaseTuner]) -> np.ndarray:
     window's state in normative-SD units."""
     out: list[float] = []
     for i, t in enumerate(tuners):
-        tol = t.tolerance
-        if t.features == "time":
-            out += [
-                obs.peak_error_deg[i] / tol.peak_deg,
-                obs.time_error_frac[i] / tol.duration_frac,
-            ]
-        else:
-            out += [float(v) for v in obs.harmonic_state_sd[i]]
+        out += t.kind.model_errors(obs.reading(i), t.tolerance)
     return np.asarray(out, dtype=np.float64)
 
 
@@ -207,30 +200,15 @@ def model_step(
     return model.propose(np.zeros(cur.size), np.ones(cur.size), weight, free)
 
 
-def model_record(m: ModelStep, obs: Observation, tuners: Sequence[PhaseTuner]) -> dict[str, object]:
+def model_record(m: ModelStep, tuners: Sequence[PhaseTuner]) -> dict[str, object]:
     """What the proposal panel shows of a model step (app.session.explain): the errors the
     model fits at the current set and those it predicts after the step, per phase."""
     per: dict[str, dict[str, float]] = {}
     j = 0
-    for i, t in enumerate(tuners):
-        tol = t.tolerance
-        if t.features == "time":
-            f, p = m.fitted[j : j + 2], m.predicted[j : j + 2]
-            per[t.name] = {
-                "fitted_peak_error_deg": float(f[0]) * tol.peak_deg,
-                "fitted_time_error_pct": 100.0 * float(f[1]) * tol.duration_frac,
-                "predicted_peak_error_deg": float(p[0]) * tol.peak_deg,
-                "predicted_time_error_pct": 100.0 * float(p[1]) * tol.duration_frac,
-            }
-            j += 2
-        else:
-            n = len(obs.harmonic_state_sd[i])
-            f, p = m.fitted[j : j + n], m.predicted[j : j + n]
-            per[t.name] = {
-                "fitted_rms_z": float(np.sqrt(np.mean(f**2))),
-                "predicted_rms_z": float(np.sqrt(np.mean(p**2))),
-            }
-            j += n
+    for t in tuners:
+        n = t.kind.n_state
+        per[t.name] = t.kind.model_text(m.fitted[j : j + n], m.predicted[j : j + n], t.tolerance)
+        j += n
     return {
         "kind": "session_model",
         "samples": m.n_samples,

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from plant.types import PARAM_NAMES, PARAM_UNITS, PHASES
+from tuner.state_registry import DEFAULT_STATE_KIND, state_kind
 
 DRIVER_TEXT = {
     "peak": "peak angle error",
@@ -72,7 +73,7 @@ def q_value(h: np.ndarray, x: np.ndarray, u: np.ndarray) -> float:
 def _driver(x: list[float], features: str, in_target: bool) -> str:
     if in_target:
         return "none"
-    if features != "time" or len(x) < 2:
+    if not state_kind(features).peak_timing or len(x) < 2:
         return "peak"
     return "peak" if abs(x[0]) >= abs(x[1]) else "timing"
 
@@ -107,7 +108,7 @@ def explain_phase(
         hx, xa, ua = np.asarray(h, dtype=np.float64), np.asarray(x), np.asarray(u)
         decrease = q_value(hx, xa, np.zeros(3)) - q_value(hx, xa, ua)
     status = str(row.get("status") or "")
-    driver = _driver(x, str(row.get("features") or "time"), bool(row.get("in_target")))
+    driver = _driver(x, str(row.get("features") or DEFAULT_STATE_KIND), bool(row.get("in_target")))
     return {
         "phase": phase,
         "status": status,

@@ -13,73 +13,24 @@ from typing import Any
 import numpy as np
 
 from app.errors import InvalidInputError
-from app.session.phase_tuner import N_HARMONICS, PhaseTuner, stage_weights
+from app.session.phase_tuner import PhaseTuner
 from app.session.specs import PhaseOptions, SessionSpec
 from app.storage.store import Store
 from plant.types import PHASES, ParamBounds
-from tuner.costs import PhaseScaling, stage_floor, tolerance_edge_cost
-from tuner.harmonic import BAND_EDGE_COST, state_dim
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
-from tuner.quadratic import n_basis
+from tuner.state_registry import DEFAULT_STATE_KIND, state_kind
 
 RANDOM_GAIN_STD = 0.5
 """Std of the entries of a random initial feedback gain (normalised units)."""
 
 
-HARMONIC_EXPLORATION_STD = 0.5
-"""Exploration std of a harmonic phase (0.3 for time). Measured on the default patient: at
-fixed parameters a window state's update-to-update std is 0.03-0.06 against a sensitivity of
-0.1-0.2 per unit action (time state: 0.004-0.015 against 0.06-0.15), and the neighbouring
-phases' actions move a window too; with 0.3 the swing learners often learned the wrong sign
-(docs/harmonic.md)."""
-
-
-def n_state(features: str) -> int:
-    return 2 if features == "time" else state_dim(N_HARMONICS, tail=True)
-
-
-FLOORED_FEATURES: tuple[str, ...] = ("time", "harmonic")
-"""State kinds whose evaluations keep H above the stage cost's floor, H - blkdiag(Rs, Ra)
-PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Measured
-on the 48-patient cohort (docs/tuning.md, fix 10): with H PSD the pre-trained Q's action
-curvature fell to 0-0.001 (below Ra = 0.01), greedy gains reached 98 per unit state and the
-leave-one-out arm's outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of
-48 trials alike on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and
-leave-one-out success 44 % for both state kinds."""
-
-
-def features_config(features: str, solver: str = "newton") -> PICEConfig:
-    """PICE settings for a state kind. Time: the paper's (batch 15 = the 15 unknowns of a
-    quadratic Q in 2 + 3 variables, early stop below 0.043). Harmonic (4 numbers per phase,
-    tuner.harmonic): a batch of 28 = the unknowns of a quadratic Q in 4 + 3 variables, early
-    stop below the band-edge cost 1.0 (the quantity of its success rule), exploration
-    HARMONIC_EXPLORATION_STD. A kind in FLOORED_FEATURES evaluates over H >= blkdiag(Rs,
-    Ra) of its stage cost."""
-    n = n_state(features)
-    floor = stage_floor(stage_weights(features)) if features in FLOORED_FEATURES else ()
-    if features == "time":
-        return PICEConfig(n_state=n, n_action=3, solver=solver, q_floor=floor)
-    return PICEConfig(
-        n_state=n,
-        n_action=3,
-        solver=solver,
-        batch_size=n_basis(n + 3, False),
-        early_stop_cost=BAND_EDGE_COST,
-        exploration_std=HARMONIC_EXPLORATION_STD,
-        q_floor=floor,
-    )
-
-
 def config_for(opt: PhaseOptions, duration_frac: float = 0.24) -> PICEConfig:
-    """PICE settings of a phase: dimensions from its features, solver from its algorithm; for
-    the time state, the early-stop cost of the target-set corner under the state scaling
-    (0.043 with the paper's 0.24)."""
-    cfg = features_config(opt.features, "lstsq" if opt.algorithm == "lspi" else "newton")
-    if opt.features == "time" and duration_frac != 0.24:
-        edge = tolerance_edge_cost(scaling=PhaseScaling(duration_frac=duration_frac))
-        cfg = dataclasses.replace(cfg, early_stop_cost=round(edge, 4))
-    return cfg
+    """PICE settings of a phase: from its state kind (tuner.statekind.StateKind.config),
+    solver from its algorithm, duration_frac the timing error's scale (fraction of the
+    cycle)."""
+    solver = "lstsq" if opt.algorithm == "lspi" else "newton"
+    return state_kind(opt.features).config(solver, duration_frac)
 
 
 def random_h(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
@@ -102,7 +53,7 @@ def pretrained_h(store: Store, policy_id: str, phase: str, features: str) -> tup
             field=f"phases.{phase}.policy_id",
             fix="pre-train with samples of this phase or choose another policy",
         )
-    if entry.get("features", "time") != features:
+    if entry.get("features", DEFAULT_STATE_KIND) != features:
         raise InvalidInputError(
             f"policy {policy_id!r} was trained on {entry.get('features')} features, not {features}",
             field=f"phases.{phase}.features",
@@ -148,7 +99,7 @@ def make_learners(
                 # (docs/tuning.md). Harmonic phases do retry: without, 6.8 of their online
                 # evaluations per leave-one-out session were refused and 13 of 48 succeeded;
                 # with, 2.2 and 15 of 48 (docs/harmonic.md).
-                if opt.features != "harmonic":
+                if not state_kind(opt.features).retry_pretrained:
                     cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
         tuners.append(

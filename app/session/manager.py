@@ -47,6 +47,7 @@ from app.session.specs import (
     apply_settings,
     parse_spec,
     redact_spec,
+    spec_kind,
 )
 from app.session.twin import TwinJobs, TwinProgress, TwinResult, pretrain_on_twins, tune_twin
 from app.session.worker import Worker as _Worker
@@ -57,6 +58,7 @@ from app.storage.targets import carry_forward
 from app.storage.visitstore import session_visit
 from plant.protocol import Plant, is_linked, latch_epoch, release_latch
 from plant.types import (
+    PHASES,
     EmergencyStopLatchedError,
     ImpedanceParams,
     OutOfBoundsError,
@@ -1187,6 +1189,7 @@ class SessionManager(ApprovalControls):
             approve_mode=approve_mode,
             params=None if w is None else w.engine.params.to_mapping(),
             twin=self.twin_of(sid),
+            state_kinds={p: spec_kind(row["spec"], p).describe() for p in PHASES},
         )
 
     def _knee_params(self, sid: str, w: _Worker | None) -> dict[str, Any] | None:

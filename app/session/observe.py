@@ -33,6 +33,7 @@ from tuner.features import (
 )
 from tuner.harmonic import band_cost, window_fractions, window_states
 from tuner.normative import NormativeCurve, target_time_features
+from tuner.statekind import PhaseReading
 
 FloatArray = NDArray[np.float64]
 REFERENCE_TOE_OFF_FRAC = 0.583
@@ -67,6 +68,15 @@ class Observation:
     n_cycles: int
     window_frac: FloatArray
     harmonic_cycle_cost: float
+
+    def reading(self, i: int) -> PhaseReading:
+        """What this update measured of phase i (tuner.statekind.PhaseReading)."""
+        return PhaseReading(
+            float(self.peak_error_deg[i]),
+            float(self.time_error_frac[i]),
+            self.harmonic_state_sd[i],
+            self.harmonic_cycle_cost,
+        )
 
 
 def stance_swing_times(

@@ -14,26 +14,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.errors import InvalidInputError
-from tuner.costs import (
-    CostWeights,
-    PhaseScaling,
-    default_scaling,
-    normalised_state,
-    range_scaling,
-    stage_cost,
-)
-from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
-from tuner.rules import TargetSet, in_target, is_success
+from tuner.costs import CostWeights, PhaseScaling, default_scaling, range_scaling, stage_cost
+from tuner.rules import TargetSet, is_success
+from tuner.state_registry import DEFAULT_STATE_KIND, STATE_KINDS, UnknownStateKindError, state_kind
+from tuner.statekind import PhaseReading, StateKind
 
 FloatArray = NDArray[np.float64]
+_NO_WINDOW: FloatArray = np.zeros(0)  # the in-target rules read the errors and the cycle cost
 STALL_UPDATES = 15
 """Updates a deployed (not learning) policy may keep its phase outside the target set before
 the engine reactivates online learning. The paper's cost rule alone cannot: a phase with a
 1.6 deg peak error and no timing error costs 0.035 < 0.043, so a deployed policy that holds
 it there is never reactivated although the phase never succeeds."""
-N_HARMONICS = WINDOW_HARMONICS
-"""Harmonics per FSM phase window for harmonic features; with the norm of the higher
-harmonics the state has 2 * 1 + 2 = 4 numbers (tuner.harmonic; docs/harmonic.md)."""
 
 
 class Learner(Protocol):
@@ -60,15 +52,6 @@ class Learner(Protocol):
     def reactivate(self, reason: str) -> None: ...
 
     def state_dict(self) -> dict[str, Any]: ...
-
-
-def stage_weights(features: str) -> CostWeights:
-    """The stage cost's weights of a phase with this state kind: time, the paper's
-    Rs = diag(1, 0.5), Ra = 0.01 I; harmonic, g = 1/2 ||s||^2 + u'Ra u, the mean squared
-    z-score of the window (Rs = I / 2)."""
-    if features == "time":
-        return CostWeights()
-    return CostWeights(rs=0.5 * np.eye(state_dim(N_HARMONICS, tail=True)))
 
 
 @dataclass
@@ -101,6 +84,8 @@ class PhaseTuner:
     last_cycle_cost: float | None = None  # the latest whole-cycle band cost (harmonic rule)
     # the session target's tolerances of this phase (tuner.target); set by the engine
     tolerance: TargetSet = field(default_factory=TargetSet)
+    # the phase's state kind, the one named by features (tuner.statekind)
+    kind: StateKind = field(default_factory=lambda: state_kind(DEFAULT_STATE_KIND))
 
     @classmethod
     def build(
@@ -115,37 +100,28 @@ class PhaseTuner:
     ) -> PhaseTuner:
         """bounds: (lower, upper) of this phase's (K, theta_e, C); given, the action scale
         is tuner.costs.range_scaling of them (unless action_scale names one)."""
-        if features not in ("time", "harmonic"):
+        try:
+            kind = state_kind(features)
+        except UnknownStateKindError:
             raise InvalidInputError(
                 f"{name}: unknown features {features!r}",
                 field="features",
-                fix="use time or harmonic",
-            )
-        weights = stage_weights(features)
+                fix=f"use one of {', '.join(STATE_KINDS)}",
+            ) from None
         scaling = default_scaling(name) if bounds is None else range_scaling(name, *bounds)
         if action_scale is not None:
             scaling = PhaseScaling(scaling.peak_deg, scaling.duration_frac, tuple(action_scale))
         if duration_frac is not None:
             scaling = PhaseScaling(scaling.peak_deg, duration_frac, scaling.action)
-        return cls(name, tune, features, learner, scaling, weights)
+        return cls(name, tune, features, learner, scaling, kind.stage_weights(), kind=kind)
 
     # -- state and cost -------------------------------------------------------------
-    def state(
-        self,
-        peak_error_deg: float,
-        time_error_frac: float,
-        harmonic_sd: FloatArray | None,
-        cycle_cost: float | None = None,
-    ) -> FloatArray:
-        """Normalised state x: time features (2,) or the window's harmonic state in
-        normative-SD units (4,), already normalised (tuner.harmonic)."""
-        self.last_cycle_cost = cycle_cost
-        if self.features == "time":
-            return np.asarray(
-                normalised_state(peak_error_deg, time_error_frac, self.scaling), dtype=np.float64
-            )
-        assert harmonic_sd is not None
-        return np.asarray(harmonic_sd, dtype=np.float64)
+    def state(self, r: PhaseReading) -> FloatArray:
+        """Normalised state x of the phase's kind (StateKind.state): time features (2,) or
+        the window's harmonic state in normative-SD units (4,); cycle_cost is kept for the
+        in-target rule (StateKind.in_target)."""
+        self.last_cycle_cost = r.cycle_cost
+        return self.kind.state(r, self.scaling)
 
     def cost(self, x: FloatArray, u: FloatArray) -> float:
         return float(stage_cost(x, u, self.weights))
@@ -159,17 +135,11 @@ class PhaseTuner:
         parameters (the engine applies u = 0); if it drops below 8 of 10 it is tuned again.
         The session succeeds when every tuned phase is successful at the same update.
 
-        A harmonic phase is in target when the whole cycle's band cost (the window-length-
-        weighted mean of the four windows' costs, each the phase's own stage cost at u = 0)
-        is at most the band edge 1: RMS z-score of the knee curve against the normative
-        mean <= 1 over the cycle. A window rule alone cannot be met on the sim: the SWF
-        window's start is set by the STE parameters (docs/harmonic.md).
+        Whether an update is in target is the state kind's rule (StateKind.in_target: the
+        target box for the time state, the whole cycle's band cost for the harmonic state).
         """
-        if self.features == "harmonic":  # the band rule, in the cost's own space
-            assert self.last_cycle_cost is not None, "state() with the cycle cost first"
-            hit = self.last_cycle_cost <= BAND_EDGE_COST
-        else:
-            hit = in_target(peak_error_deg, time_error_frac, self.tolerance)
+        r = PhaseReading(peak_error_deg, time_error_frac, _NO_WINDOW, self.last_cycle_cost)
+        hit = self.kind.in_target(r, self.tolerance)
         self.history.append(hit)
         deployed = self.learner is not None and not self.learner.learning_active
         self.stall = self.stall + 1 if (deployed and not hit) else 0

@@ -139,7 +139,7 @@ class ReachWatch:
         if self.reported_revision == revision:
             return None
         phases = [
-            i for i, t in enumerate(tuners) if t.tune and t.features == "time" and not t.success
+            i for i, t in enumerate(tuners) if t.tune and t.kind.peak_timing and not t.success
         ]
         if not phases:
             return None

@@ -8,6 +8,7 @@ validation failure into an InvalidInputError that names the field and the fix.
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from typing import Annotated, Any, Literal, Protocol, cast
 
 from pydantic import (
@@ -25,6 +26,8 @@ from app.errors import ConflictError, InvalidInputError
 from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
 from sim.patients import PRESETS
 from tuner.normative import CURVE_NAMES
+from tuner.state_registry import DEFAULT_STATE_KIND, STATE_KINDS, state_kind
+from tuner.statekind import StateKind
 
 MODES = ("level", "ramp_up", "ramp_down")
 PAIRING_KEY_MIN_CHARS = 8
@@ -153,7 +156,7 @@ class PhaseOptions(BaseModel):
         },
     )
     tune: bool = True
-    features: Literal["time", "harmonic"] = "time"
+    features: str = Field(default=DEFAULT_STATE_KIND, json_schema_extra={"enum": [*STATE_KINDS]})
     algorithm: Literal["pice", "lspi"] = "pice"
     initial_policy: Literal["zero", "random", "pretrained"] = "zero"
     policy_id: str | None = Field(default=None, max_length=64)
@@ -169,6 +172,11 @@ class PhaseOptions(BaseModel):
         description="Parameter change per unit normalised action (dK Nm/deg, dtheta_e deg, "
         "dC Nm s/deg); None: the paper's scaling (tuner.costs.default_scaling).",
     )
+
+    @field_validator("features")
+    @classmethod
+    def _known_kind(cls, v: str) -> str:
+        return one_of(v, tuple(STATE_KINDS), "state kind")
 
     @field_validator("action_scale")
     @classmethod
@@ -420,3 +428,9 @@ def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:
                 fix="give the address the device shows, e.g. ws://192.168.1.20:8765",
             )
     return spec
+
+
+def spec_kind(spec: Mapping[str, Any], phase: str) -> StateKind:
+    """The state kind of a phase of a stored spec (a SessionSpec's JSON)."""
+    opt = (spec.get("phases") or {}).get(phase) or {}
+    return state_kind(opt.get("features", DEFAULT_STATE_KIND))

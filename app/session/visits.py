@@ -30,6 +30,7 @@ from tuner.features import resample_cycle
 from tuner.gvs import CITATION as GVS_CITATION
 from tuner.gvs import band_gvs_deg, knee_gvs_deg
 from tuner.normative import load_curve
+from tuner.state_registry import DEFAULT_STATE_KIND
 
 PROFILE_POINTS = 101
 
@@ -77,7 +78,7 @@ def carry_policy(store: Store, sid: str, actor: str) -> str:
         learner = d.get("learner")
         if not learner:
             continue
-        features = (s["spec"].get("phases") or {}).get(p, {}).get("features", "time")
+        features = (s["spec"].get("phases") or {}).get(p, {}).get("features", DEFAULT_STATE_KIND)
         phases[p] = {
             "H": learner["H"],
             "constant": float(learner.get("constant", 0.0)),

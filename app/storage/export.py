@@ -39,6 +39,7 @@ from app.storage.store import PATIENT_FIELDS, Store, new_id
 from app.storage.visitstore import imported_visit
 from plant.plausibility import GateContext, check_cycle
 from plant.types import CYCLE_FLAGS, IMPLAUSIBLE, SAMPLE_RATE_HZ, GaitCycle
+from tuner.state_registry import STATE_KINDS
 
 FORMAT, VERSION = "kneetune-session", 1
 TABLES = (
@@ -495,7 +496,7 @@ def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
     _validate_cycles(doc, gate)
     keys: set[tuple[Any, Any]] = set()
     for r in doc["samples"]:
-        if r["phase"] not in PHASES or r["features"] not in ("time", "harmonic"):
+        if r["phase"] not in PHASES or r["features"] not in STATE_KINDS:
             raise _corrupt(f"sample phase {r['phase']!r} / features {r['features']!r}", "samples")
         key = (r["phase"], r["update_index"])
         if key in keys:

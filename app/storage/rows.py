@@ -105,6 +105,7 @@ class SessionView(SessionRow):
     approve_mode: bool
     params: ParamMapping | None  # the engine's parameters, while it runs
     twin: dict[str, Any] | None  # the virtual twin warm start (SessionManager.twin_of)
+    state_kinds: dict[str, dict[str, Any]]  # per phase, StateKind.describe (what the UI draws)
 
 
 class EstopReply(SessionView):

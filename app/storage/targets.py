@@ -23,6 +23,7 @@ from app.storage.jsoncol import dumps
 from app.storage.store import Store
 from tuner.features import PHASES, TimeFeatures
 from tuner.normative import load_curve, target_time_features
+from tuner.state_registry import DEFAULT_STATE_KIND, state_kind
 from tuner.target import Target, TargetError
 
 MAX_REASON_CHARS = 500
@@ -175,7 +176,7 @@ def set_target(
         harmonic = [
             name
             for name, opt in (row["spec"].get("phases") or {}).items()
-            if opt.get("features") == "harmonic"
+            if not state_kind(opt.get("features", DEFAULT_STATE_KIND)).peak_timing
         ]
         if harmonic and not target.is_default:
             raise InvalidInputError(

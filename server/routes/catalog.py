@@ -20,6 +20,7 @@ from sim.patients import PRESETS
 from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, band_target
 from tuner.normative import CITATION, CURVE_NAMES, load_curve
 from tuner.rules import TargetSet
+from tuner.state_registry import STATE_KINDS
 
 router = APIRouter(prefix="/api", tags=["catalog"], responses=PROBLEMS)
 
@@ -48,7 +49,8 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
         "bounds": DEFAULT_BOUNDS.to_mapping(),
         "start_params": START_PARAMS.to_mapping(),
         "near_target_params": NEAR_TARGET_PARAMS.to_mapping(),
-        "features": ["time", "harmonic"],
+        "features": list(STATE_KINDS),
+        "state_kinds": {name: kind.describe() for name, kind in STATE_KINDS.items()},
         "algorithms": ["pice", "lspi"],
         "initial_policies": ["zero", "random", "pretrained"],
         "target": {"peak_deg": target.peak_deg, "duration_pct": 100.0 * target.duration_frac},

@@ -8,7 +8,7 @@
 import { api, describe } from "./api.js";
 import { h, fmt, when, toast, ask, targetText, paramText, limitText, sameParams, TERMS, PHASES, PHASE_COLORS, PARAM_LABELS } from "./dom.js";
 import { endStateBox } from "./endstate.js";
-import { kneePlot, costPlot, paramPlot } from "./plots.js";
+import { kneePlot, costPlot, paramPlot, drawsOf } from "./plots.js";
 import { overrideEditor } from "./override.js";
 import { safetyPanel } from "./safety.js";
 import { proposalPanel } from "./proposal.js";
@@ -31,7 +31,7 @@ const ENABLED = {
 const CLINICAL_STATUS = { learning: "tuning", deployed: "tuning", success: "in target",
   reset: "safety reset", fixed: "not tuned" };
 
-function phaseCard(phase, bounds) {
+function phaseCard(phase, bounds, kind) {
   const el = h("div", { class: "phase-card", id: `card-${phase}`,
     style: `border-top-color:${PHASE_COLORS[phase]}` });
   const value = (par, name, unit) => {
@@ -56,9 +56,7 @@ function phaseCard(phase, bounds) {
         h("dt", {}, "C"), value(par, "c_nms_per_deg", "Nm s/deg"),
         h("dt", {}, "peak err"), h("dd", {}, fmt(p.peak_error_deg, 2), h("small", {}, " deg")),
         h("dt", {}, "time err"), h("dd", {}, fmt(p.time_error_pct, 2), h("small", {}, " %")),
-        h("dt", { title: p.features === "harmonic"
-          ? "updates with the cycle's RMS z-score within the ±1 SD band" : "updates in the target set" },
-        p.features === "harmonic" ? "in band" : "in target"),
+        h("dt", { title: kind.in_target_title || "" }, kind.in_target_label || "in target"),
         h("dd", { class: "count" }, `${p.in_target_count ?? 0}/${p.window ?? 10}`)));
   };
   render(null);
@@ -148,7 +146,8 @@ export async function liveView(root, sid) {
   const kneeEl = h("div", { class: "plot", id: "knee-plot" });
   const costEl = h("div", { class: "plot", id: "cost-plot" });
   const paramEls = catalog.param_names.map((n) => h("div", { class: "plot small-plot", id: `param-${n}` }));
-  const cards = Object.fromEntries(PHASES.map((p) => [p, phaseCard(p, catalog.bounds[p])]));
+  const kinds = session.state_kinds || {};
+  const cards = Object.fromEntries(PHASES.map((p) => [p, phaseCard(p, catalog.bounds[p], kinds[p] || {})]));
   // the tuner's internals per phase, behind the "Engineering" disclosure
   const engCells = Object.fromEntries(PHASES.map((p) => [p, h("tr", { id: `eng-${p}` })]));
   const phaseOpts = (p) => (spec.phases || {})[p] || {};
@@ -226,8 +225,8 @@ export async function liveView(root, sid) {
     h("a", { class: "button ghost", id: "report-html", href: `/api/sessions/${sid}/report.html`, target: "_blank" }, "Print view"),
   ];
   const notes = notesPanel(sid);
-  const harmonicPhases = PHASES.filter((p) => ((spec.phases || {})[p] || {}).features === "harmonic");
-  const target = targetPanel(sid, harmonicPhases);
+  // a phase whose state kind draws no peak box has no peak or timing target to set
+  const target = targetPanel(sid, PHASES.filter((p) => !drawsOf(kinds, p).includes("peak_box")));
   const adjust = adjustPanel(sid, catalog);
   const plant = spec.plant || {};
   const body = plant.body;
@@ -270,7 +269,7 @@ export async function liveView(root, sid) {
           eventList, auditList),
         viewer, target.el, adjust.el, override, notes.el))));
 
-  const knee = kneePlot(kneeEl, normative, harmonicPhases);
+  const knee = kneePlot(kneeEl, normative, kinds);
   target.bind(knee);
   const cost = costPlot(costEl);
   const params = catalog.param_names.map((n, i) => paramPlot(paramEls[i], n, PARAM_LABELS[n]));

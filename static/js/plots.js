@@ -10,23 +10,35 @@ function size(el, height) {
   return { width: Math.max(240, Math.floor(el.clientWidth || 600)), height };
 }
 
-// harmonicPhases: phases tuned on the harmonic state. Their target is the one the tuner uses,
-// normative.harmonic (the curve whose harmonic state is zero and its +/- 1 SD band), and no
-// peak box is drawn for them; time-domain phases keep their peak boxes.
+/**
+ * What the knee plot draws for a phase: its state kind's draws (GET /api/sessions/{id}
+ * state_kinds, tuner.statekind.StateKind.describe), the peak box when the session names none.
+ * @param {Record<string, {draws?: string[]}> | undefined} kinds state kind per phase
+ * @param {string} phase
+ * @returns {string[]}
+ */
+export function drawsOf(kinds, phase) {
+  return ((kinds || {})[phase] || {}).draws || ["peak_box"];
+}
+
+// A phase whose state kind draws "band" is tuned against normative.harmonic (the curve whose
+// harmonic state is zero and its +/- 1 SD band): with one, the plot draws that band. A phase
+// whose kind draws "peak_box" keeps its peak box; the others get none.
 /**
  * @param {HTMLElement & {drawnTarget?: object}} el drawnTarget: what was drawn (for tests)
  * @param {Record<string, any>} normative the target curve and band (GET /api/catalog)
- * @param {string[]} [harmonicPhases] phases tuned on the harmonic state
+ * @param {Record<string, {draws?: string[]}>} [kinds] state kind per phase (drawsOf)
  */
-export function kneePlot(el, normative, harmonicPhases = []) {
+export function kneePlot(el, normative, kinds = {}) {
   const pct = normative.pct;
-  const harm = harmonicPhases.length > 0 && normative.harmonic;
+  const noBox = PHASES.filter((p) => !drawsOf(kinds, p).includes("peak_box"));
+  const harm = PHASES.some((p) => drawsOf(kinds, p).includes("band")) && normative.harmonic;
   const mean = harm ? normative.harmonic.target_deg : normative.mean_deg;
   const lo = harm ? normative.harmonic.band_lo_deg : normative.mean_deg.map((m, i) => m - normative.sd_deg[i]);
   const hi = harm ? normative.harmonic.band_hi_deg : normative.mean_deg.map((m, i) => m + normative.sd_deg[i]);
   const empty = pct.map(() => null);
   const data = [pct, lo, hi, mean, empty];
-  let targets = normative.targets.filter((t) => !harmonicPhases.includes(t.phase));
+  let targets = normative.targets.filter((t) => !noBox.includes(t.phase));
   const drawBoxes = (u) => {
     const { ctx } = u;
     ctx.save();
@@ -76,7 +88,7 @@ export function kneePlot(el, normative, harmonicPhases = []) {
     resize() { u.setSize(size(el, 250)); },
     // the session's target (GET /api/sessions/{id}/target phases): the boxes the tuner uses
     setTargets(boxes) {
-      targets = boxes.filter((t) => !harmonicPhases.includes(t.phase));
+      targets = boxes.filter((t) => !noBox.includes(t.phase));
       el.drawnTarget = { ...el.drawnTarget, boxes: targets.map((t) => t.phase), targets };
       u.redraw();
     },

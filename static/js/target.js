@@ -18,7 +18,7 @@ const FIELDS = [
   ["timing_tol_frac", "timing ±", 100, "% of cycle"],
 ];
 
-export function targetPanel(sid, harmonicPhases = []) {
+export function targetPanel(sid, fixedPhases = []) {
   let knee = null; // the knee plot, bound once drawn
   const table = h("tbody", { id: "target-rows" });
   const history = h("ol", { class: "notes", id: "target-history" });
@@ -55,7 +55,7 @@ export function targetPanel(sid, harmonicPhases = []) {
     h("h3", {}, "Changes"), history);
 
   function row(p) {
-    const fixed = harmonicPhases.includes(p.phase);
+    const fixed = fixedPhases.includes(p.phase);
     inputs[p.phase] = {};
     const cells = FIELDS.map(([k, , f]) => {
       const lim = view.limits[k];

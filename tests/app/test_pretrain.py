@@ -9,12 +9,13 @@ import pytest
 
 from app.errors import InvalidInputError, NotFoundError
 from app.pretrain import PretrainJobs, deployable, pretrain, train_phases, train_trimmed
-from app.session.learners import config_for, features_config
+from app.session.learners import config_for
 from app.session.specs import PhaseOptions
 from plant.types import PHASES
 from tests.app.conftest import Harness
 from tuner.online import OnlinePICE
 from tuner.pice import Transitions, train_offline
+from tuner.state_registry import state_kind
 
 
 def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
@@ -118,7 +119,7 @@ def test_far_out_samples_are_trimmed_until_the_result_is_deployable() -> None:
     b = np.array([[0.3, 0.1, 0.0], [0.0, 0.2, 0.1]])
     xn = 0.8 * x + u @ b.T + rng.normal(0.0, 0.05, (n, 2))
     g = 0.5 * (x**2).sum(axis=1) + 0.01 * (u**2).sum(axis=1)
-    cfg = features_config("time")
+    cfg = state_kind("time").config()
     clean = Transitions(x, u, g, xn)
     result, frac, why = train_trimmed(clean, cfg, 15)
     assert (frac, why) == (0.0, None) and deployable(result, cfg.ball_radius) is None

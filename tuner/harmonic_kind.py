@@ -1,0 +1,93 @@
+"""The harmonic state kind (Cetindag et al. 2024, per FSM phase window; docs/harmonic.md).
+
+x is the window's harmonic state in normative-SD units (tuner.harmonic: 2 numbers per
+harmonic and the norm of the higher ones), and an update is in target when the whole cycle's
+band cost is at most the band edge: RMS z-score of the knee curve against the normative mean
+<= 1 over the cycle.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuner.costs import CostWeights, PhaseScaling, stage_floor
+from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
+from tuner.pice import PICEConfig
+from tuner.quadratic import n_basis
+from tuner.rules import TargetSet
+from tuner.statekind import PhaseReading
+
+FloatArray = NDArray[np.float64]
+
+HARMONIC_EXPLORATION_STD = 0.5
+"""Exploration std of a harmonic phase (0.3 for time). Measured on the default patient: at
+fixed parameters a window state's update-to-update std is 0.03-0.06 against a sensitivity of
+0.1-0.2 per unit action (time state: 0.004-0.015 against 0.06-0.15), and the neighbouring
+phases' actions move a window too; with 0.3 the swing learners often learned the wrong sign
+(docs/harmonic.md)."""
+
+
+class HarmonicKind:
+    """The window's harmonic state, WINDOW_HARMONICS harmonics with the tail norm
+    (tuner.statekind.StateKind)."""
+
+    name = "harmonic"
+    n_state = state_dim(WINDOW_HARMONICS, tail=True)
+    peak_timing = False
+    retry_pretrained = True
+    plain = "shape of the phase's curve (2 harmonics): follows the whole curve"
+
+    def config(self, solver: str = "newton", duration_frac: float = 0.24) -> PICEConfig:
+        """A batch of 28 = the unknowns of a quadratic Q in 4 + 3 variables, early stop
+        below the band-edge cost 1.0 (the quantity of its success rule), exploration
+        HARMONIC_EXPLORATION_STD, evaluated over H >= blkdiag(Rs, Ra) of its stage cost;
+        duration_frac does not enter the harmonic state."""
+        n = self.n_state
+        return PICEConfig(
+            n_state=n,
+            n_action=3,
+            solver=solver,
+            batch_size=n_basis(n + 3, False),
+            early_stop_cost=BAND_EDGE_COST,
+            exploration_std=HARMONIC_EXPLORATION_STD,
+            q_floor=stage_floor(self.stage_weights()),
+        )
+
+    def stage_weights(self) -> CostWeights:
+        """g = 1/2 ||s||^2 + u'Ra u: the mean squared z-score of the window (Rs = I / 2)."""
+        return CostWeights(rs=0.5 * np.eye(self.n_state))
+
+    def state(self, r: PhaseReading, scaling: PhaseScaling) -> FloatArray:
+        return np.asarray(r.harmonic_sd, dtype=np.float64)
+
+    def in_target(self, r: PhaseReading, tolerance: TargetSet) -> bool:
+        """The band rule, in the cost's own space: the whole cycle's band cost (the
+        window-length-weighted mean of the four windows' costs, each the phase's own stage
+        cost at u = 0) at most the band edge 1. A window rule alone cannot be met on the
+        sim: the SWF window's start is set by the STE parameters (docs/harmonic.md)."""
+        assert r.cycle_cost is not None, "the cycle's band cost is part of a harmonic update"
+        return r.cycle_cost <= BAND_EDGE_COST
+
+    def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
+        """The window's state in normative-SD units."""
+        return [float(v) for v in r.harmonic_sd]
+
+    def model_text(
+        self, fitted: FloatArray, predicted: FloatArray, tolerance: TargetSet
+    ) -> dict[str, float]:
+        """The RMS z-score of the window, fitted and predicted."""
+        return {
+            "fitted_rms_z": float(np.sqrt(np.mean(fitted**2))),
+            "predicted_rms_z": float(np.sqrt(np.mean(predicted**2))),
+        }
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "draws": ["band"],
+            "in_target_label": "in band",
+            "in_target_title": "updates with the cycle's RMS z-score within the ±1 SD band",
+        }
