@@ -220,7 +220,7 @@ def _online_run(
     which other processes on a shared machine do not inflate)."""
     # The early-stopping rules are disabled (cost 0, confidence ~1): every 15th call
     # completes a batch and evaluates + improves. The floor is the product's for the time
-    # state (app.session.learners.features_config): H >= blkdiag(Rs, Ra).
+    # state (tuner.statekind.StateKind.config): H >= blkdiag(Rs, Ra).
     cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, q_floor=stage_floor())
     learner = OnlinePICE(cfg, rng=np.random.default_rng(seed))
     rng = np.random.default_rng(1000 + seed)
