@@ -154,7 +154,7 @@ export async function liveView(root, sid) {
   const renderEng = (p, u) => {
     const o = phaseOpts(p);
     engCells[p].replaceChildren(h("th", {}, p), h("td", {}, u ? u.status : "–"), h("td", {}, u ? fmt(u.cost, 4) : "–"),
-      h("td", {}, String(u ? u.policy_updates ?? 0 : 0)), h("td", {}, o.tune === false ? "not tuned" : o.features || "time"),
+      h("td", {}, String(u ? u.policy_updates ?? 0 : 0)), h("td", {}, o.tune === false ? "not tuned" : (kinds[p] || {}).name || "–"),
       h("td", {}, (o.algorithm || "pice").toUpperCase()), h("td", {}, o.initial_policy || "zero"));
   };
   PHASES.forEach((p) => renderEng(p, null));

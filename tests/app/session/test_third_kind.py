@@ -4,20 +4,17 @@ records, and serves it to the dashboard with no other module changed."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from app.bus import Bus
 from app.demo import create_virtual_patient
 from app.errors import InvalidInputError
 from app.session.learners import config_for
 from app.session.manager import SessionManager
 from app.session.specs import PhaseOptions, parse_spec
-from app.storage.store import Store
+from tests.app.session.test_sim_sessions import manager  # noqa: F401  (the fixture)
 from tuner.costs import CostWeights, PhaseScaling, stage_floor
 from tuner.pice import PICEConfig
 from tuner.quadratic import n_basis
@@ -77,15 +74,6 @@ def peak_kind(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(STATE_KINDS, "peak", PeakKind())  # the one registry line
 
 
-@pytest.fixture
-def manager(tmp_path: Path) -> Iterator[SessionManager]:
-    store = Store(tmp_path / "third.db")
-    m = SessionManager(store, Bus())
-    yield m
-    m.shutdown()
-    store.close()
-
-
 def test_an_unregistered_kind_is_refused_by_name() -> None:
     with pytest.raises(InvalidInputError) as e:
         parse_spec({"patient_id": "p", "phases": {"STF": {"features": "peak"}}})
@@ -94,7 +82,7 @@ def test_an_unregistered_kind_is_refused_by_name() -> None:
 
 
 @pytest.mark.usefixtures("peak_kind")
-def test_a_registered_third_kind_runs_a_sim_session(manager: SessionManager) -> None:
+def test_a_registered_third_kind_runs_a_sim_session(manager: SessionManager) -> None:  # noqa: F811
     assert config_for(PhaseOptions(features="peak")).n_state == 1
     patient = create_virtual_patient(manager.store, "default")
     spec = {
