@@ -1,6 +1,7 @@
 """Browser test: the knee plot of a session on the harmonic state draws exactly the harmonic
 state's target (tuner.harmonic.band_target: the curve whose state is 0, its +/- 1 SD band)
-and no peak boxes for the harmonic phases; a time-state phase keeps its box."""
+and no peak boxes for the harmonic phases; a time-state phase keeps its box. The dashboard
+takes both from the session's state_kinds (tuner.statekind.StateKind.describe)."""
 
 from __future__ import annotations
 
@@ -49,6 +50,9 @@ def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa
                 timeout=30_000,
             )
             drawn = page.evaluate("document.getElementById('knee-plot').drawnTarget")
+            # each card labels its counter as its phase's state kind says (state_kinds)
+            labels = {ph: page.locator(f"#card-{ph} dl").inner_text() for ph in ("STF", "SWE")}
+            kinds = page.locator("#engineering-table tbody").text_content() or ""
             ctx.close()
     finally:
         shutil.rmtree(profile, ignore_errors=True)
@@ -61,3 +65,6 @@ def test_the_knee_plot_draws_the_harmonic_target(base_url: str) -> None:  # noqa
     np.testing.assert_array_equal(drawn["hi"], want["band_hi_deg"])
     np.testing.assert_allclose(cycle_state(np.asarray(drawn["mean"]), curve), 0.0, atol=1e-12)
     assert drawn["boxes"] == ["SWE"]
+    assert "in band" in labels["STF"] and "in target" not in labels["STF"], labels
+    assert "in target" in labels["SWE"] and "in band" not in labels["SWE"], labels
+    assert kinds.count("harmonic") == 3 and kinds.count("time") == 1, kinds
