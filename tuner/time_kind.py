@@ -44,8 +44,10 @@ class TimeKind:
     ) -> PICEConfig:
         """The paper's settings (batch 15 = the 15 unknowns of a quadratic Q in 2 + 3
         variables, early stop below 0.043), evaluated over H >= blkdiag(Rs, Ra) of the stage
-        cost (PICEConfig.q_floor; docs/tuning.md); with another timing scale, the early-stop
-        cost of the target-set corner under it."""
+        cost (PICEConfig.q_floor) instead of the paper's H PSD, which let a pre-trained Q's
+        action curvature fall below Ra and its greedy gains grow without bound
+        (docs/tuning.md); with another timing scale, the early-stop cost of the target-set
+        corner under it."""
         floor = stage_floor(self.stage_weights())
         cfg = PICEConfig(n_state=self.n_state, n_action=3, solver=solver, q_floor=floor)
         if duration_frac != PAPER_DURATION_FRAC:
