@@ -81,6 +81,7 @@ def test_an_unregistered_kind_is_refused_by_name() -> None:
     assert "use one of time, harmonic" in str(e.value)
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("peak_kind")
 def test_a_registered_third_kind_runs_a_sim_session(manager: SessionManager) -> None:  # noqa: F811
     assert config_for(PhaseOptions(features="peak")).n_state == 1
