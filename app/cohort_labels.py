@@ -17,10 +17,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from app.errors import InvalidInputError
+
 GROUPS = ("reachable", "unreachable")
 
 
-class LabelsError(ValueError):
+class LabelsError(InvalidInputError, ValueError):
     """A labels file that cannot be read; the message names the line and the fix."""
 
 

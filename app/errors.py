@@ -3,8 +3,13 @@
 Every error carries a machine-readable ``code``, the offending ``field`` (or None) and a
 ``fix`` that tells the user what to do. server/ maps the classes to HTTP statuses
 (NotFoundError 404, InvalidInputError 422, ConflictError 409, AuthError 401,
-ForbiddenError 403, StoredRowError 409, StorageError 503); nothing else in app/ knows about
-HTTP.
+ForbiddenError 403, StoredRowError 409, StorageError 503, any other KneetuneError 400);
+nothing else in app/ knows about HTTP.
+
+KneetuneError is one of the two roots of every error the product raises; the other is
+plant.types.PlantError, for what a plant (the sim, the device link) raises. The pure layers
+below app/ raise ValueError or KeyError subclasses for bad input (docs/architecture.md
+"Errors").
 """
 
 from __future__ import annotations
@@ -54,6 +59,20 @@ class AuthError(KneetuneError):
     """Missing or wrong credentials."""
 
     code = "unauthorized"
+
+
+class ForbiddenError(KneetuneError):
+    """Known credentials that do not allow this request (a clinician on an admin route, a
+    write from another site's page, another session's stop capability)."""
+
+    code = "forbidden"
+
+
+class ImplausibleRunError(KneetuneError):
+    """The plausibility gate refused IMPLAUSIBLE_IN_A_ROW gait cycles in a row
+    (plant.plausibility): the session pauses with the reason."""
+
+    code = "implausible_run"
 
 
 class StoredRowError(KneetuneError):

@@ -10,7 +10,11 @@ out-of-bounds parameters are refused with OutOfBoundsError naming the field (and
 applied); walk(n) returns n well-formed GaitCycles; reset_to_safe() applies
 describe().safe_params; emergency_stop() latches (apply and walk refuse with
 EmergencyStopLatchedError, reset_to_safe does not clear it) until release_emergency_stop();
-stop() is idempotent.
+stop() is idempotent. The members with a default (plant.protocol) are checked too: holds()
+reports what was applied (when the plant reports it), is_linked() and take_faults() answer
+in their types, latch_epoch() counts every emergency stop and release_latch() refuses the
+latch of an older count, hold() keeps the set it was given (when the plant can keep one),
+and close() is idempotent.
 """
 
 from __future__ import annotations
@@ -79,7 +83,9 @@ def check_plant(make_plant: Callable[[], Plant], n_cycles: int = 3) -> None:
     d = plant.describe()
     check_description(d)
 
-    current = getattr(plant, "params", None)
+    assert plant.is_linked() is True, "a plant just built is linked"
+    assert plant.device_id is None or isinstance(plant.device_id, str)
+    current = plant.holds()
     for phase, param, above in ((0, 0, True), (2, 1, False), (3, 2, True)):
         bad = _outside(d, phase, param, above)
         try:
@@ -89,13 +95,13 @@ def check_plant(make_plant: Callable[[], Plant], n_cycles: int = 3) -> None:
         else:
             raise AssertionError(f"{PHASES[phase]}: an out-of-bounds set was accepted")
         if current is not None:
-            assert plant.params == current, "a refused parameter set must not be applied"  # type: ignore[attr-defined]
+            assert plant.holds() == current, "a refused parameter set must not be applied"
 
     lo, hi = d.bounds.arrays()
     inside = ImpedanceParams.from_array(0.9 * d.safe_params.to_array() + 0.1 * (lo + hi) / 2)
     plant.apply(inside)
     if current is not None:
-        assert plant.params == inside  # type: ignore[attr-defined]
+        assert plant.holds() == inside
     assert plant.walk(0) == []
     cycles = plant.walk(n_cycles)
     assert len(cycles) == n_cycles
@@ -107,16 +113,29 @@ def check_plant(make_plant: Callable[[], Plant], n_cycles: int = 3) -> None:
 
     plant.reset_to_safe()
     if current is not None:
-        assert plant.params == d.safe_params  # type: ignore[attr-defined]
+        assert plant.holds() == d.safe_params
     after = plant.walk(1)
     assert len(after) == 1 and after[0].index > cycles[-1].index
 
     check_latch(plant, inside)
     again = plant.walk(1)
     assert len(again) == 1 and again[0].index > after[-1].index
+    check_faults(plant)
 
+    held = plant.hold(inside)
+    if held is not None:
+        assert held == inside, "hold() keeps the set it was given"
+        assert plant.holds() in (None, inside)
     plant.stop()
     plant.stop()
+    plant.close()
+    plant.close()
+
+
+def check_faults(plant: Plant) -> None:
+    """take_faults() is a list of {code, detail, fatal} records."""
+    for fault in plant.take_faults():
+        assert {"code", "detail", "fatal"} <= set(fault), f"a fault record lacks a key: {fault}"
 
 
 def check_latch(plant: Plant, params: ImpedanceParams) -> None:
@@ -124,9 +143,20 @@ def check_latch(plant: Plant, params: ImpedanceParams) -> None:
     else (apply, walk, reset_to_safe) gets through or clears it."""
     d = plant.describe()
     assert not plant.is_latched()
+    before = plant.latch_epoch()
     assert plant.emergency_stop("conformance check") is True, "a linked plant confirms at once"
     assert plant.is_latched()
+    epoch = plant.latch_epoch()
     assert plant.emergency_stop("conformance check") is True, "emergency_stop is idempotent"
+    if before is not None:
+        assert epoch == before + 1, "latch_epoch() counts every emergency stop"
+        try:
+            plant.release_latch(epoch)  # a second stop came after this count
+        except EmergencyStopLatchedError:
+            pass
+        else:
+            raise AssertionError("release_latch() released the latch of an older count")
+        assert plant.is_latched(), "a refused release keeps the latch"
     for attempt in (lambda: plant.apply(params), lambda: plant.walk(1)):
         try:
             attempt()
@@ -136,7 +166,7 @@ def check_latch(plant: Plant, params: ImpedanceParams) -> None:
             raise AssertionError("a latched plant accepted apply() or walk()")
     plant.reset_to_safe()
     assert plant.is_latched(), "reset_to_safe() must not clear the latch"
-    if getattr(plant, "params", None) is not None:
-        assert plant.params == d.safe_params  # type: ignore[attr-defined]
+    if plant.holds() is not None:
+        assert plant.holds() == d.safe_params
     plant.release_emergency_stop()
     assert not plant.is_latched()

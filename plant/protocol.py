@@ -8,9 +8,16 @@ Stop semantics (docs/device-protocol.md section 7, docs/app.md "Stops"):
 - release_emergency_stop(): the clinician's explicit release, the only call that clears a
   latch. Nothing automatic (failure cleanup, reconnection, a new session) calls it.
 - reset_to_safe(): apply describe().safe_params; it never clears a latch.
-- hold(params) (optional): end of a successful or stopped session that leaves the knee walking
-  on `params` (not latched, not the safe set); returns what the plant reports it holds. A plant
-  without it gets stop() (its safe set). holds() (optional): what the plant reports it holds now.
+- hold(params): end of a successful or stopped session that leaves the knee walking on
+  `params` (not latched, not the safe set); returns what the plant reports it holds, or None
+  when the plant cannot keep a set (the caller then stops it: its safe set). holds(): what the
+  plant reports it holds now.
+
+The eight methods describe() .. is_latched() have no default: every plant implements them.
+The other members have a default here, for a plant that has nothing more to say (the way
+Gymnasium's Env has a close() that does nothing): a plant inherits them by subclassing Plant
+explicitly (class SimPlant(Plant)), and overrides what it supports. Callers call them
+plainly, never probe for them; plant.conformance checks them on every implementation.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from plant.types import GaitCycle, ImpedanceParams, PlantDescription
 
 EVERYDAY_SET = "everyday_set"
 """Capability of a plant that stores an everyday parameter set across power cycles
-(docs/device-protocol.md section 11): store_everyday(params) writes it."""
+(docs/device-protocol.md section 11): Plant.store_everyday(params) writes it."""
 
 
 @runtime_checkable
@@ -57,55 +64,66 @@ class Plant(Protocol):
         """True while the plant confirms an emergency-stop latch."""
         ...
 
+    # ---- members with a default (override what the plant supports) ----------------------
+    def is_linked(self) -> bool:
+        """False while the link to the knee is down (tuning pauses; the engine polls it
+        until it comes back). Default: True (a plant without a link never loses it)."""
+        return True
 
-def is_linked(plant: Plant) -> bool:
-    """True unless the plant exposes is_linked() and it says the link is down."""
-    probe = getattr(plant, "is_linked", None)
-    return bool(probe()) if callable(probe) else True
+    def take_faults(self) -> list[dict[str, object]]:
+        """The faults, fatal and not, the plant reported since the last call (code, detail,
+        fatal), each returned once. Default: [] (a plant that reports none)."""
+        return []
 
+    def hold(self, params: ImpedanceParams) -> ImpedanceParams | None:
+        """End of a session leaving the knee walking on `params` (bounds-checked; raises
+        EmergencyStopLatchedError while latched); returns what the plant then reports it
+        holds. Default: None, nothing done: the plant cannot keep a set, and the caller
+        stops it instead (plant.protocol.hold)."""
+        return None
 
-def take_faults(plant: Plant) -> list[dict[str, object]]:
-    """Non-fatal and fatal faults the plant reported since the last call (code, detail,
-    fatal), for plants that expose take_faults(); [] otherwise."""
-    probe = getattr(plant, "take_faults", None)
-    return list(probe()) if callable(probe) else []
+    def holds(self) -> ImpedanceParams | None:
+        """What the plant reports it holds now (its applied set). Default: None (not
+        reported)."""
+        return None
+
+    def latch_epoch(self) -> int | None:
+        """How many emergency stops the plant got so far (counted before each is sent).
+        Default: None (not counted)."""
+        return None
+
+    def release_latch(self, epoch: int | None) -> None:
+        """release_emergency_stop() for the latch of `epoch` emergency stops (None: whatever
+        latch). A plant that counts them refuses with EmergencyStopLatchedError when one came
+        since, so that a release in flight never undoes a later stop. Default: a plain
+        release_emergency_stop() (a plant that overrides that one by calling release_latch
+        overrides this one too)."""
+        self.release_emergency_stop()
+
+    def store_everyday(self, params: ImpedanceParams) -> ImpedanceParams | None:
+        """Write `params` as the everyday set the knee walks on after every power-up
+        (capability EVERYDAY_SET) and return the set it reports it stored. Default: None
+        (no such store: the set lasts until the knee is switched off)."""
+        return None
+
+    @property
+    def device_id(self) -> str | None:
+        """The id of the physical knee behind the plant (one session per knee). Default:
+        None (not a device)."""
+        return None
+
+    def close(self) -> None:
+        """Release what the plant holds (a link) without sending anything to the knee: a
+        latched knee keeps its latch. Idempotent. Default: nothing to release."""
+        return None
 
 
 def hold(plant: Plant, params: ImpedanceParams) -> ImpedanceParams:
     """End a session leaving the knee walking on `params` (docs/app.md "Deploying the
-    result"): the plant's own hold(), which returns what the plant then reports it holds; a
-    plant without one gets a plain stop() and holds its safe set."""
-    probe = getattr(plant, "hold", None)
-    if callable(probe):
-        held: ImpedanceParams = probe(params)
+    result"): the plant's hold(), which returns what the plant then reports it holds; a
+    plant that cannot keep a set gets a plain stop() and holds its safe set."""
+    held = plant.hold(params)
+    if held is not None:
         return held
     plant.stop()
     return plant.describe().safe_params
-
-
-def holds(plant: Plant) -> ImpedanceParams | None:
-    """What the plant reports it holds now (its applied set), for plants that expose
-    holds(); None otherwise."""
-    probe = getattr(plant, "holds", None)
-    if not callable(probe):
-        return None
-    held: ImpedanceParams = probe()
-    return held
-
-
-def latch_epoch(plant: Plant) -> int | None:
-    """How many emergency stops the plant got (counted before each is sent), for plants that
-    expose latch_epoch(); None otherwise."""
-    probe = getattr(plant, "latch_epoch", None)
-    return int(probe()) if callable(probe) else None
-
-
-def release_latch(plant: Plant, epoch: int | None) -> None:
-    """Release the latch of `epoch` emergency stops: a plant that counts them (release_latch)
-    refuses with EmergencyStopLatchedError when one came since, so that a release in flight
-    never undoes a later stop; any other plant gets release_emergency_stop()."""
-    probe = getattr(plant, "release_latch", None)
-    if callable(probe):
-        probe(epoch)
-    else:
-        plant.release_emergency_stop()

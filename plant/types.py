@@ -55,7 +55,7 @@ class OutOfBoundsError(PlantError, ValueError):
 
 class LinkLostError(PlantError):
     """The plant stopped answering (heartbeat lost, connection dropped). Tuning must pause;
-    a plant that can recover exposes is_linked() -> bool, polled by the session engine."""
+    a plant that can recover reports it by Plant.is_linked(), polled by the session engine."""
 
 
 class PlantFaultError(PlantError):

@@ -9,6 +9,7 @@ from fastapi import Depends
 from starlette.requests import HTTPConnection
 
 from app.accounts import User
+from app.errors import ForbiddenError
 from server.context import Context
 from server.problems import ApiError
 
@@ -70,11 +71,10 @@ def current_user(conn: HTTPConnection, ctx: Ctx) -> User:
     cookie_auth = _bearer(conn) is None
     if cookie_auth and conn.scope.get("method") not in (None, "GET", "HEAD", "OPTIONS"):
         if _foreign_origin(conn):
-            raise ApiError(
-                403,
-                "foreign_origin",
+            raise ForbiddenError(
                 "request from another site refused",
                 fix="use the dashboard's own pages or a bearer token",
+                code="foreign_origin",
             )
     user = user_of(conn, ctx)
     if user is None:
@@ -93,9 +93,7 @@ CurrentUser = Annotated[User, Depends(current_user)]
 def admin_user(user: CurrentUser) -> User:
     """The logged-in user if an admin; 403 problem otherwise."""
     if not user.is_admin:
-        raise ApiError(
-            403,
-            "forbidden",
+        raise ForbiddenError(
             f"user {user.username!r} is a clinician; this route needs an admin",
             fix="ask an administrator",
         )

@@ -30,7 +30,7 @@ class PoseSink(Protocol):
     def offer(self, session_id: str, bodies: list[str], frames: Any, rate_hz: float) -> None: ...
 
 
-class PoseTap:
+class PoseTap(Plant):
     """A Plant that delegates to a pose-recording, unpaced SimPlant, offers each cycle's poses
     to a sink and paces the walk itself (pace: multiple of real time; None: unpaced)."""
 
@@ -80,6 +80,22 @@ class PoseTap:
 
     def take_faults(self) -> list[dict[str, object]]:
         return list(self._plant.take_faults())
+
+    def hold(self, params: ImpedanceParams) -> ImpedanceParams | None:
+        self._stopped.set()
+        held: ImpedanceParams | None = self._plant.hold(params)
+        return held
+
+    def holds(self) -> ImpedanceParams | None:
+        held: ImpedanceParams | None = self._plant.holds()
+        return held
+
+    def latch_epoch(self) -> int | None:
+        epoch: int | None = self._plant.latch_epoch()
+        return epoch
+
+    def release_latch(self, epoch: int | None) -> None:
+        self._plant.release_latch(epoch)
 
     def geometry(self) -> list[dict[str, object]]:
         return self._plant.geometry()

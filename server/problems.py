@@ -44,6 +44,7 @@ _STATUS_BY_CLASS = {
     "InvalidInputError": 422,
     "ConflictError": 409,
     "AuthError": 401,
+    "ForbiddenError": 403,
     "StoredRowError": 409,
     "StorageError": 503,
 }

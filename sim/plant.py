@@ -14,6 +14,7 @@ from typing import Final
 
 import numpy as np
 
+from plant.protocol import Plant
 from plant.types import (
     EmergencyStopLatchedError,
     GaitCycle,
@@ -32,7 +33,7 @@ MODES: Final[dict[str, float]] = {"level": 0.0, "ramp_up": 5.0, "ramp_down": -5.
 MAX_FALLS_IN_A_ROW: Final[int] = 5
 
 
-class SimPlant:
+class SimPlant(Plant):
     """A simulated patient walking with the FSM-IC knee.
 
     Args:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from plant.protocol import Plant
 from plant.types import (
     PHASES,
     SAMPLE_RATE_HZ,
@@ -49,7 +50,7 @@ GAIN = np.array([[-1.0, 0.8, -20.0], [0.8, 0.9, 10.0], [-10.0, 1.0, -100.0], [1.
 TIME_GAIN_PER_C = np.array([0.4, 0.2, 0.8, 0.4])  # d peak time fraction / d C (per Nm s/deg)
 
 
-class FakePlant:
+class FakePlant(Plant):
     """Scripted Plant: deterministic given seed; thread-safe apply/reset_to_safe."""
 
     def __init__(
@@ -132,6 +133,9 @@ class FakePlant:
 
     def is_linked(self) -> bool:
         return self.linked
+
+    def holds(self) -> ImpedanceParams:
+        return self.params
 
     def relink(self) -> None:
         self.linked = True

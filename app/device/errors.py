@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from plant.types import PlantError
+
 
 class ErrorCode(StrEnum):
     """Machine-readable codes carried by `error` frames and refused `param_ack` frames."""
@@ -28,8 +30,10 @@ class ErrorCode(StrEnum):
     INTERNAL = "INTERNAL"  # device-side failure; see the detail text
 
 
-class ProtocolError(Exception):
-    """A frame or message was rejected; `code` is an ErrorCode, `field` the bad field."""
+class ProtocolError(PlantError):
+    """A frame or message was rejected; `code` is an ErrorCode, `field` the bad field.
+
+    A PlantError: the device link is a plant, and what it cannot read is a plant's error."""
 
     def __init__(self, code: ErrorCode, detail: str, field: str | None = None) -> None:
         super().__init__(f"{code.value}: {detail}")

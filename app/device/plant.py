@@ -19,7 +19,7 @@ from typing import Any
 from app.device.link import DeviceAddressError, DeviceAuthError, Link
 from app.device.messages import cycle_from_wire, params_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
-from plant.protocol import EVERYDAY_SET
+from plant.protocol import EVERYDAY_SET, Plant
 from plant.types import (
     EmergencyStopLatchedError,
     GaitCycle,
@@ -42,7 +42,7 @@ the (re)send it answered), at least ACK_TIMEOUT_S; each further attempt doubles 
 __all__ = ["DeviceAddressError", "DeviceAuthError", "DeviceLinkPlant"]
 
 
-class DeviceLinkPlant:
+class DeviceLinkPlant(Plant):
     """A prosthesis (or the emulator) reached at `address` (ws://host:port).
 
     Args:

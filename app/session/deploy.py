@@ -142,8 +142,7 @@ def put_on_knee(plant: Plant, params: ImpedanceParams) -> tuple[ImpedanceParams,
     desc = plant.describe()
     stored = None
     if EVERYDAY_SET in desc.capabilities:
-        store_everyday = getattr(plant, "store_everyday", None)
-        stored = store_everyday(params) if callable(store_everyday) else None
+        stored = plant.store_everyday(params)
     held = hold(plant, params)
     if stored is not None:
         lasts = "everyday"

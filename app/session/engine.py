@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from app.bus import Bus
-from app.errors import StorageError, StorageFullError
+from app.errors import ImplausibleRunError, StorageError, StorageFullError
 from app.paramtext import changes_map, changes_text, params_text
 from app.session import reach, records
 from app.session.control import Control
@@ -40,7 +40,7 @@ from app.session.specs import SessionSpec
 from app.storage.store import Store
 from app.storage.targets import current as stored_target
 from plant.plausibility import IMPLAUSIBLE_IN_A_ROW, GateContext, check_cycle
-from plant.protocol import Plant, hold, holds, is_linked, take_faults
+from plant.protocol import Plant
 from plant.types import (
     IMPLAUSIBLE,
     EmergencyStopLatchedError,
@@ -82,10 +82,6 @@ class PlantClock:
         return replace(gate, anchor_s=self.first[0], elapsed_s=host_s - self.first[1], pace=pace)
 
 
-class ImplausibleRunError(Exception):
-    """IMPLAUSIBLE_IN_A_ROW implausible cycles in a row: the session pauses with the reason."""
-
-
 class SessionEngine:
     """Runs one session on one plant until success, the update limit, stop or failure."""
 
@@ -121,7 +117,7 @@ class SessionEngine:
         self.safe = (
             spec.initial()
             or (None if kept is None else ImpedanceParams.from_mapping(kept))
-            or (holds(plant) if resume is None else None)
+            or (plant.holds() if resume is None else None)
             or desc.safe_params
         )
         self.bounds.check(self.safe)
@@ -218,15 +214,18 @@ class SessionEngine:
 
     def _finish(self, state: str, reason: str, kind: str, message: str, actor: str) -> str:
         """End the session. Success and the clinician's stop leave the knee walking on the
-        parameters in force (plant.protocol.hold: the clinician then chooses what it keeps,
+        parameters in force (Plant.hold: the clinician then chooses what it keeps,
         app.session.deploy); a failure, or a plant that cannot hold a set, gets the plain stop
         (the safe set). The event names what the plant reports it holds."""
-        if state in KEEPS_WALKING and callable(getattr(self.plant, "hold", None)):
+        held: ImpedanceParams | None = None
+        if state in KEEPS_WALKING:
             try:
-                self.knee_held = hold(self.plant, self.params)
+                held = self.plant.hold(self.params)  # None: the plant cannot keep a set
             except Exception:  # the plant may be gone: it holds what it held
                 log.exception("hold failed for session %s", self.sid)
-                self.knee_held = holds(self.plant) or self.knee_safe
+                held = self.plant.holds() or self.knee_safe
+        if held is not None:
+            self.knee_held = held
             keeps = "the knee keeps walking on"
         else:
             self._plain_stop()
@@ -252,7 +251,7 @@ class SessionEngine:
 
     def _drain_faults(self) -> None:
         """Every fault the plant reported (non-fatal ones too) becomes an event."""
-        for f in take_faults(self.plant):
+        for f in self.plant.take_faults():
             code, detail, fatal = f.get("code"), f.get("detail"), bool(f.get("fatal"))
             self._event(
                 "device_fault",
@@ -283,7 +282,7 @@ class SessionEngine:
             details={"knee_params": self._knee(), "confirmed": confirmed, "source": reason},
         )
         self._state("estopped", reason, ended=True)
-        records.publish_safety(self.bus, self.sid, is_linked(self.plant), True, confirmed)
+        records.publish_safety(self.bus, self.sid, self.plant.is_linked(), True, confirmed)
         return "estopped"
 
     def _event(
@@ -366,7 +365,7 @@ class SessionEngine:
                 "the knee was already latched in emergency stop when the session started"
             )
         self._state("running", None, started=True)
-        records.publish_safety(self.bus, self.sid, is_linked(self.plant), False, None)
+        records.publish_safety(self.bus, self.sid, self.plant.is_linked(), False, None)
         self._event(
             "resumed_after_crash" if resumed else "started",
             f"tuning {'resumed at update ' + str(self.k) if resumed else 'started'} on "
@@ -399,7 +398,7 @@ class SessionEngine:
                 self._link_lost(str(e))
                 continue
             except ImplausibleRunError as e:
-                end = self._hold_pause(None, reason=str(e))
+                end = self._hold_pause(None, reason=e.message)
                 if end:
                     return end
                 continue
@@ -532,7 +531,7 @@ class SessionEngine:
         self._event("link_lost", f"link lost: {message}", actor="plant")
         self._state("paused", "link lost")
         records.publish_safety(self.bus, self.sid, False, self.plant.is_latched(), None)
-        while not self.control.ending and not is_linked(self.plant):
+        while not self.control.ending and not self.plant.is_linked():
             self.control.wait(self.link_poll_s)
         if self.control.ending:
             return False

@@ -55,7 +55,7 @@ from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary,
 from app.storage.store import Store, new_id
 from app.storage.targets import carry_forward
 from app.storage.visitstore import session_visit
-from plant.protocol import Plant, is_linked, latch_epoch, release_latch
+from plant.protocol import Plant
 from plant.types import (
     EmergencyStopLatchedError,
     ImpedanceParams,
@@ -150,11 +150,9 @@ def _newer_latch() -> ConflictError:
 
 
 def _close(plant: Plant) -> None:
-    """Close a plant's link without sending anything (plants without close(): nothing)."""
-    close = getattr(plant, "close", None)
+    """Close a plant's link without sending anything (Plant.close)."""
     try:
-        if callable(close):
-            close()
+        plant.close()
     except Exception:
         log.exception("closing a plant failed")
 
@@ -443,8 +441,8 @@ class SessionManager(ApprovalControls):
                 field="plant",
                 fix="check the plant (device switched on and paired?)",
             ) from None
-        device_id = getattr(plant, "device_id", None)
-        if isinstance(device_id, str):
+        device_id = plant.device_id
+        if device_id is not None:
             try:
                 self._claim(sid, [f"device:{device_id}"])
             except ConflictError:
@@ -567,7 +565,7 @@ class SessionManager(ApprovalControls):
             self_latching = "estop_latch" in plant.describe().capabilities
         except PlantError:
             return
-        if not self_latching or not callable(getattr(plant, "close", None)):
+        if not self_latching:
             return
         with self._lock:
             if self._estopping[sid]:
@@ -595,7 +593,7 @@ class SessionManager(ApprovalControls):
                     )  # fmt: skip
                     self._record(sid, ev, {"reason": "emergency stop"})
                     records.publish_event(self.bus, ev)
-                    records.publish_safety(self.bus, sid, is_linked(plant), True, True)
+                    records.publish_safety(self.bus, sid, plant.is_linked(), True, True)
                     self._close_if_self_latching(sid, plant)
                     return
                 self._closing.wait(CONFIRM_POLL_S)
@@ -774,7 +772,7 @@ class SessionManager(ApprovalControls):
             "reason": reason, "knee_params": knee,
         }  # fmt: skip
         self.bus.publish(sid, status)
-        linked = is_linked(plant) if plant is not None else False
+        linked = plant.is_linked() if plant is not None else False
         records.publish_safety(self.bus, sid, linked, True, confirmed)
         self._journal.submit(
             "estop audit", sid, lambda: self._audit(actor, "estop", sid, confirmed=confirmed)
@@ -949,8 +947,8 @@ class SessionManager(ApprovalControls):
             with self._lock:  # the latch shown and the plant's e-stop count, in one step
                 if self._latch_ids.get(sid, stored) != latch:
                     raise EmergencyStopLatchedError("an e-stop came after the latch shown")
-                epoch = latch_epoch(plant)
-            release_latch(plant, epoch)
+                epoch = plant.latch_epoch()
+            plant.release_latch(epoch)
         except EmergencyStopLatchedError:
             self._park(sid, plant)
             raise _newer_latch() from None
@@ -1049,9 +1047,7 @@ class SessionManager(ApprovalControls):
         try:
             held, lasts, stored = deploy.put_on_knee(plant, chosen)
         except PlantError as e:
-            close = getattr(plant, "close", None)
-            if callable(close):
-                close()
+            plant.close()
             raise ConflictError(
                 f"the knee did not take the set: {e}",
                 field="plant",
@@ -1208,7 +1204,7 @@ class SessionManager(ApprovalControls):
         if latched:
             confirmed = plant.is_latched() if plant is not None else self._confirmed(sid)
         return {
-            "link": None if plant is None else ("linked" if is_linked(plant) else "lost"),
+            "link": None if plant is None else ("linked" if plant.is_linked() else "lost"),
             "latched": latched,
             "confirmed": confirmed,
             "release_params": None if release is None else release.to_mapping(),
@@ -1287,9 +1283,7 @@ class SessionManager(ApprovalControls):
         with self._lock:
             latched, self._latched = list(self._latched.values()), {}
         for plant in latched:
-            close = getattr(plant, "close", None)
             try:
-                if callable(close):
-                    close()
+                plant.close()
             except Exception:
                 log.exception("closing a latched plant failed")

@@ -16,12 +16,12 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 from starlette.requests import HTTPConnection
 
+from app.errors import ForbiddenError
 from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
 from app.storage.rows import EstopReply, SessionView, UpdateRow
 from plant.types import ImpedanceParams
 from server.deps import Ctx, CurrentUser, FastCtx, fast_user, user_of
-from server.problems import ApiError
 from server.rows import valid_row, valid_rows
 from server.schemas import (
     PROBLEMS,
@@ -100,11 +100,10 @@ async def estop_actor(session_id: str, conn: HTTPConnection, ctx: FastCtx) -> st
     if cap is None:
         return (await fast_user(conn, ctx)).username
     if not ctx.manager.stop_capability_valid(session_id, cap):
-        raise ApiError(
-            403,
-            "bad_stop_capability",
+        raise ForbiddenError(
             f"{STOP_HEADER} is not this session's stop capability",
             fix="reload the session page (its stop capability comes with the session)",
+            code="bad_stop_capability",
         )
     user = user_of(conn, ctx)
     return f"{user.username if user is not None else 'page'} (stop capability)"

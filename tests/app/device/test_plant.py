@@ -16,7 +16,6 @@ from app.device.plant import DeviceAddressError, DeviceAuthError, DeviceLinkPlan
 from app.device.protocol import SUBPROTOCOL, Sender, derive_session_key, unseal
 from app.device.proxy import FaultProxy
 from plant.conformance import check_plant
-from plant.protocol import is_linked
 from plant.types import (
     EmergencyStopLatchedError,
     LinkLostError,
@@ -212,7 +211,7 @@ def test_heartbeat_loss_raises_link_lost_and_the_link_heals(proxy: FaultProxy) -
     proxy.set(blackhole=True)
     with pytest.raises(LinkLostError, match="lost"):
         p.walk(500)  # far more than the device walks before the heartbeat timeout
-    assert not is_linked(p)
+    assert not p.is_linked()
     proxy.set()
     wait_for(p.is_linked, 10, interval_s=0.05, what="the link healed")
     p.apply(IDEAL)  # same set, already applied: nothing re-sent
