@@ -43,6 +43,8 @@ SD_DEG: Final = np.array(
     ]
 )  # fmt: skip
 TARGET_PEAK_DEG: Final = np.array([19.44, 7.19, 63.38, 3.81])
-"""Per-phase extremum of the mean curve (STF max, STE min, SWF max, SWE min), deg."""
+"""Per-phase extremum of the mean curve (STF max, STE min, SWF max, SWE min), deg: the
+extremum sample at whole percent, to 0.01 deg (tuner.normative.target_time_features refines
+it below the sample; tests/tuner/test_normative.py holds the two equal at the sample)."""
 TARGET_PEAK_FRAC: Final = np.array([0.12, 0.39, 0.72, 0.97])
-"""Per-phase extremum time as a fraction of the cycle."""
+"""Per-phase extremum time as a fraction of the cycle (whole percent, as TARGET_PEAK_DEG)."""

@@ -1,7 +1,8 @@
 """Per-phase peak features of a gait cycle, with sub-sample (parabolic) peak timing.
 
 A small, self-contained peak finder for the sim's own CLI, tests and sensitivity study (the
-tuner has its own feature extraction; sim/ must not import tuner/). STF and SWF peaks are
+tuner has its own feature extraction, tuner.features; sim/ does not import tuner/, and
+tests/sim/test_peaks.py holds the two to the same extrema on walked cycles). STF and SWF peaks are
 maxima, STE and SWE minima, each searched among the samples labelled with that phase;
 the peak time is refined by a parabola through the extreme sample and its neighbours
 (neighbours may belong to the adjacent phase), so it is not quantised to 5 ms samples.

@@ -42,7 +42,9 @@ FORBIDDEN = {
         "viser",
         "rerun",
     },
-    "sim": {"app", "server", "fastapi", "starlette", "uvicorn", "sqlite3", "sqlite_utils"},
+    # sim/ keeps its own normative copy and peak finder rather than import tuner/ (both
+    # held to tuner's by tests/tuner/test_normative.py and tests/sim/test_peaks.py)
+    "sim": {"app", "server", "tuner", "fastapi", "starlette", "uvicorn", "sqlite3", "sqlite_utils"},
     "app": {"server", "fastapi", "starlette"},
 }
 ONLY_SIM_MAY_IMPORT = {"mujoco"}

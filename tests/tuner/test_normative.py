@@ -15,6 +15,7 @@ from tuner.normative import (
     UnknownCurveError,
     load_curve,
     target_harmonics,
+    target_time_features,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -39,6 +40,17 @@ def test_sim_copy_equals_the_shipped_curve() -> None:
     np.testing.assert_array_equal(simnorm.PCT, c.pct)
     np.testing.assert_array_equal(simnorm.MEAN_DEG, c.mean_deg)
     np.testing.assert_array_equal(simnorm.SD_DEG, c.sd_deg)
+
+
+def test_sim_target_peaks_are_the_shipped_curves_extremum_samples() -> None:
+    """sim.normative's per-phase targets are the mean curve's extremum at whole percent of
+    the cycle (the sample nearest target_time_features' sub-sample extremum), in deg to 0.01."""
+    from sim import normative as simnorm
+
+    c = load_curve("adult_natural")
+    at = np.rint(target_time_features(c).peak_time_frac * 100).astype(int)
+    np.testing.assert_array_equal(simnorm.TARGET_PEAK_FRAC, at / 100)
+    np.testing.assert_array_equal(simnorm.TARGET_PEAK_DEG, np.round(c.mean_deg[at], 2))
 
 
 def test_names_citation_and_errors() -> None:
