@@ -99,27 +99,8 @@ def target_text(
 
 
 NEAR_LIMIT_FRACTION = 0.02
-"""A value within this fraction of its range from a bound is 'near' it (static/js/dom.js
-limitText uses the same)."""
-
-
-def limit_text(value: float, lo: float, hi: float) -> str | None:
-    """'at the upper limit', 'near the lower limit', ... or None inside the range (and for
-    a value outside it: those are not the bounds its plant enforced)."""
-    if not hi > lo:
-        return None
-    tol = 1e-9 * (hi - lo)
-    if not lo - tol <= value <= hi + tol:
-        return None
-    if value >= hi - tol:
-        return "at the upper limit"
-    if value <= lo + tol:
-        return "at the lower limit"
-    if hi - value <= NEAR_LIMIT_FRACTION * (hi - lo):
-        return "near the upper limit"
-    if value - lo <= NEAR_LIMIT_FRACTION * (hi - lo):
-        return "near the lower limit"
-    return None
+"""A value within this fraction of its range from a bound is 'near' it (the report's limit
+table, app.report.data.limit_history; static/js/dom.js limitText uses the same)."""
 
 
 def _reason(decision: str) -> str:

@@ -17,7 +17,7 @@ from __future__ import annotations
 from typing import Any
 
 from app.clinical import describe_unmodelled, display_rows
-from app.plain import PHASE_NAMES, clinician_text, limit_text, target_text
+from app.plain import NEAR_LIMIT_FRACTION, PHASE_NAMES, clinician_text, target_text
 from app.session.deploy import start_set
 from app.session.knee import knee_record
 from app.session.visits import compare_visits, final_params, knee_left_on, mean_profile
@@ -65,37 +65,8 @@ VALUE_EVENTS = {
 """Events that carry the 12 values a clinician decided on (details.params), and what the
 report calls the decision ("approved" becomes "edited" when the values differ from the
 proposal, details.proposed)."""
-NEAR_LIMIT_FRAC = 0.02
-"""A parameter within this fraction of its range from a bound counts as near the bound."""
-KNEE_SOURCE_TEXT = {
-    "deployed": "the set deployed at the end of the session",
-    "in force": "the parameters in force (the session has not ended)",
-}
-
-
-_SYMBOLS = {"k_nm_per_deg": ("K", "Nm/deg", 3), "theta_e_deg": ("θe", "deg", 2),
-            "c_nms_per_deg": ("C", "Nm s/deg", 4)}  # fmt: skip
-
-
-def limits_reached(params: dict[str, dict[str, float]] | None, spec: dict[str, Any]) -> list[str]:
-    """Every final parameter at or near its bound, as 'STF K 12.000 Nm/deg: at the upper
-    limit of [2, 12]'. The bounds are the sim's (a sim plant); a device declares its own
-    only once linked and they are not stored, so a device session lists none."""
-    if not params or ((spec.get("plant") or {}).get("kind", "sim")) != "sim":
-        return []
-    from sim.params import DEFAULT_BOUNDS
-
-    bounds = DEFAULT_BOUNDS.to_mapping()
-    out = []
-    for p in PHASES:
-        for n in PARAM_NAMES:
-            v = (params.get(p) or {}).get(n)
-            lo, hi = bounds[p][n]
-            text = None if v is None else limit_text(v, lo, hi)
-            if text:
-                sym, unit, d = _SYMBOLS[n]
-                out.append(f"{p} {sym} {v:.{d}f} {unit}: {text} of [{lo:g}, {hi:g}]")
-    return out
+IN_FORCE_TEXT = "the parameters in force (the session has not ended)"
+"""What the knee is on before the plant reported anything at an end (app.session.knee)."""
 
 
 def target_boxes(curve_name: str) -> list[dict[str, Any]]:
@@ -169,7 +140,7 @@ def _bounds(plant: dict[str, Any]) -> ParamBounds | None:
 def limit_history(
     bounds: ParamBounds | None, history: list[tuple[int, dict[str, Any]]]
 ) -> list[dict[str, Any]] | None:
-    """Per phase and parameter that reached ("at") or came within NEAR_LIMIT_FRAC of its
+    """Per phase and parameter that reached ("at") or came within NEAR_LIMIT_FRACTION of its
     range ("near") a bound in any parameter set of history ((update index, mapping) pairs,
     in order): the bound, how many sets and the first update, and the last set's value and
     whether it ends there. None when the bounds are not known."""
@@ -185,7 +156,7 @@ def limit_history(
                 for k, params in history:
                     v = float(((params or {}).get(p) or {}).get(name, float("nan")))
                     gap = abs(v - bound)
-                    if gap <= NEAR_LIMIT_FRAC * span:
+                    if gap <= NEAR_LIMIT_FRACTION * span:
                         hits.append((k, v, "at" if gap <= 1e-9 * max(span, 1.0) else "near"))
                 if not hits:
                     continue
@@ -201,7 +172,7 @@ def limit_history(
                         "first_update": hits[0][0],
                         "reached": any(h[2] == "at" for h in hits),
                         "final_value": last_v,
-                        "ends_there": abs(last_v - bound) <= NEAR_LIMIT_FRAC * span,
+                        "ends_there": abs(last_v - bound) <= NEAR_LIMIT_FRACTION * span,
                     }
                 )
     return out
@@ -340,15 +311,12 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "visit": visit[0] if visit else None,
         "clinical": display_rows(record),
         "not_modelled": describe_unmodelled(record) if plant.get("kind") == "sim" else [],
+        # one record of what the knee holds: the plant's report (app.session.knee) with its
+        # words, or the parameters in force while the session has not ended
         "knee_left_on": {
             "params": left["params"],
             "source": left["source"],
-            "text": KNEE_SOURCE_TEXT.get(
-                left["source"],
-                "as the plant reported it at the session's last event that names it ("
-                + left["source"].removeprefix("event:").replace("_", " ")
-                + ")",
-            ),
+            "text": IN_FORCE_TEXT if knee is None else knee["text"],
         },
         "limit_history": limit_history(_bounds(plant), history),
         "decisions": decisions(events),
@@ -375,9 +343,6 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "profile_start": _profile(store, sid, updates[0]["update_index"]) if updates else None,
         "profile_end": profile_end,
         "phases": phases,
-        "knee": knee,
-        # the tuner could go no further there: its last set, whatever the knee was left on
-        "limits": limits_reached(final_params(store, sid), spec),
         "costs": {
             p: [(u["update_index"], (u["phases"].get(p) or {}).get("cost")) for u in updates]
             for p in PHASES

@@ -75,7 +75,7 @@ def identity_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
             + (f": {s['reason']}" if s.get("reason") else "")
             + f" after {r['n_updates']} impedance updates",
         ),
-        ("Left on the knee", (r.get("knee") or {}).get("text") or "not reported"),
+        ("Left on the knee", r["knee_left_on"]["text"]),
     ]
 
 
@@ -187,15 +187,6 @@ def target_source(r: dict[str, Any]) -> str:
         f"Revision {last['revision']} ({last['source']}), set by {last['author']} "
         f"{when(last['created_at'])}: {last['reason']}.{pref}"
     )
-
-
-def limits_line(r: dict[str, Any]) -> str:
-    """The final parameters at or near a bound, in one line (the tuner could go no further
-    there), or that none is."""
-    lim = r.get("limits") or []
-    if not lim:
-        return "Limits reached: none (every final parameter is inside its range)."
-    return "Limits reached: " + "; ".join(lim) + "."
 
 
 _SYMBOL = {f: (sym, u, d) for f, sym, u, d in PARAM_COLUMNS}

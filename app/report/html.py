@@ -17,7 +17,6 @@ from app.report.fmt import (
     identity_rows,
     left_on_rows,
     limit_rows,
-    limits_line,
     not_modelled_text,
     param_rows,
     phase_rows,
@@ -82,7 +81,6 @@ def render_html(r: dict[str, Any], pdf_href: str = "report.pdf") -> str:
 <h2>Target</h2>{_table(target_rows(r))}<p class="muted">{escape(target_source(r))}</p>
 <p>{escape(gvs_text(r))} <span class="muted">{escape(r["gvs"]["citation"])}</span></p>
 <h2>Per phase</h2>{_table(phase_rows(r))}<p></p>{_table(param_rows(r))}
-<p id="final-limits">{escape(limits_line(r))}</p>
 <h2 id="knee-left-on">What the knee was left on</h2>
 <p>{escape(r["knee_left_on"]["text"])}</p>{_table(left_on_rows(r))}
 <h2 id="limits">Limits reached</h2>{_table(limit_rows(r), head=len(limit_rows(r)[0]) > 2)}

@@ -26,7 +26,6 @@ from app.report.fmt import (
     identity_rows,
     left_on_rows,
     limit_rows,
-    limits_line,
     not_modelled_text,
     param_rows,
     params_text,
@@ -130,8 +129,6 @@ def render_pdf(r: dict[str, Any]) -> bytes:
     _heading(pdf, "Per phase")
     _table(pdf, phase_rows(r), (30, 34, 34, 44, 22, 18))
     _table(pdf, param_rows(r), (36, 48, 48, 50))
-    pdf.set_font(FONT, size=8)
-    pdf.multi_cell(0, 4, limits_line(r), new_x="LMARGIN", new_y="NEXT")
 
     _heading(pdf, "What the knee was left on")
     pdf.multi_cell(0, 4, r["knee_left_on"]["text"], new_x="LMARGIN", new_y="NEXT")

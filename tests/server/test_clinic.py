@@ -48,8 +48,10 @@ def _run_until(client: TestClient, sid: str, updates: int) -> dict[str, Any]:
     return _wait(client, sid, lambda s: s["update_index"] >= updates or not s["live"])
 
 
-def test_the_report_flags_a_final_parameter_at_its_limit(client: TestClient) -> None:
-    from app.report.data import limits_reached
+def test_the_report_flags_a_parameter_at_its_limit(client: TestClient) -> None:
+    from app.report.data import limit_history
+    from app.session.plants import bounds_for
+    from app.session.specs import SimPlantSpec
     from sim.params import DEFAULT_BOUNDS, START_PARAMS
 
     lo, hi = DEFAULT_BOUNDS.to_mapping()["STF"]["k_nm_per_deg"]
@@ -58,13 +60,16 @@ def test_the_report_flags_a_final_parameter_at_its_limit(client: TestClient) -> 
     s = _session(client, initial_params=start, max_updates=2, phases={"STF": {"tune": False}})
     _run_until(client, s["id"], 2)
     _wait(client, s["id"], lambda x: not x["live"])
-    want = f"STF K {hi:.3f} Nm/deg: at the upper limit of [{lo:g}, {hi:g}]"
-    page = client.get(f"/api/sessions/{s['id']}/report.html").text
-    assert want in page.replace("&#x27;", "'")
-    assert want in text(client.get(f"/api/sessions/{s['id']}/report.pdf").content)
-    # the start set is inside its ranges; a device's bounds are not stored: nothing listed
-    assert limits_reached(START_PARAMS.to_mapping(), {"plant": {"kind": "sim"}}) == []
-    assert limits_reached(start, {"plant": {"kind": "device"}}) == []
+    page = client.get(f"/api/sessions/{s['id']}/report.html").text.replace("&#x27;", "'")
+    words = " ".join(text(client.get(f"/api/sessions/{s['id']}/report.pdf").content).split())
+    row = (f"upper {hi:.3f} of [{lo:.3f}, {hi:.3f}]", "at the bound in",
+           f"{hi:.3f} (ends at or near the bound)")  # fmt: skip
+    for needle in row:
+        assert needle in page, needle
+        assert needle in words, needle
+    # the start set is inside its ranges; a device's bounds are not stored: not checked
+    assert limit_history(bounds_for(SimPlantSpec()), [(0, START_PARAMS.to_mapping())]) == []
+    assert limit_history(None, [(0, start)]) is None
 
 
 def test_notes_are_editable_and_audited(client: TestClient) -> None:

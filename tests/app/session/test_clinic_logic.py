@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from app.errors import ConflictError, InvalidInputError
-from app.plain import clinician_text, limit_text, phase_label, target_text
+from app.plain import clinician_text, phase_label, target_text
 from app.session.adjust import ADJUSTMENTS, preview
 from app.session.explain import explain_phase
 from app.session.plants import make_plant
@@ -119,10 +119,6 @@ def test_plain_language() -> None:
         target_text(0.0, -5.0, 1.5, 3.0, "SWE") == "fullest extension early by 2.0 % of the cycle"
     )
     assert target_text(0.0, 5.0, 1.5, 3.0, "SWF") == "flexion peak late by 2.0 % of the cycle"
-    assert limit_text(12.0, 2.0, 12.0) == "at the upper limit"
-    assert limit_text(2.1, 2.0, 12.0) == "near the lower limit"  # within 2 % of the range
-    assert limit_text(2.3, 2.0, 12.0) is None
-    assert limit_text(1.5, 2.0, 12.0) is None  # outside: not the bounds its plant enforced
     assert clinician_text("estop", None, "x", "clin").startswith("EMERGENCY STOP by clin")
 
 
