@@ -289,7 +289,7 @@ class DeviceLinkPlant(Plant):
         """Every fault the device reported since the last call (code, detail, fatal)."""
         return self.link.take_faults()
 
-    # ---- beyond the Plant protocol --------------------------------------------------------
+    # ---- close and device_id (Plant members with a default), then the link's own ------------
     def close(self) -> None:
         """Close the link without sending anything (a latched knee keeps its latch)."""
         self._stopped = True

@@ -15,7 +15,7 @@ import pytest
 
 from osl_agent import wire as w
 from osl_agent.everyday import Everyday
-from osl_agent.params import Bounds
+from osl_agent.params import Bounds, Params
 
 VECTORS: dict[str, Any] = json.loads(
     (Path(__file__).resolve().parents[3] / "docs" / "device-protocol-vectors.json").read_text(
@@ -117,3 +117,15 @@ def test_everyday_file_loads_as_the_vector_says(case: dict[str, Any], tmp_path: 
     path.write_text(case["text"], encoding="utf-8")
     held = Everyday(path, Bounds.from_wire(VECTORS["everyday"]["bounds"])).load()
     assert (None if held is None else held.to_wire()) == case["loads"]
+
+
+def test_a_stored_everyday_set_is_a_file_every_implementation_loads(tmp_path: Path) -> None:
+    """store() writes the keys of the vector file; its first case's set reads back equal."""
+    path = tmp_path / "everyday.json"
+    params = VECTORS["everyday"]["files"][0]["loads"]
+    stored = Everyday(path, Bounds.from_wire(VECTORS["everyday"]["bounds"])).store(
+        Params.from_wire(params)
+    )
+    written = json.loads(path.read_text(encoding="utf-8"))
+    assert sorted(written) == VECTORS["everyday"]["stored_keys"]
+    assert written["params"] == params == stored.to_wire()

@@ -17,6 +17,7 @@ from app.device import protocol as p
 from app.device.errors import ProtocolError
 from app.device.everyday import EverydayFile
 from app.device.messages import CLIENT_TYPES, bounds_from_wire, validate
+from plant.types import ImpedanceParams
 
 DOCS = Path(__file__).resolve().parents[3] / "docs"
 DOC = DOCS / "device-protocol.md"
@@ -133,3 +134,15 @@ def test_the_key_derivation_blocks_of_the_protocol_doc_are_vectors_here() -> Non
         for c in VECTORS["kdf"]
     }
     assert len(shown) == 2 and set(shown) <= cases
+
+
+def test_a_stored_everyday_set_is_a_file_every_implementation_loads(tmp_path: Path) -> None:
+    """store() writes the keys of the vector file; its first case's set reads back equal."""
+    path = tmp_path / "everyday.json"
+    params = VECTORS["everyday"]["files"][0]["loads"]
+    stored = EverydayFile(path, bounds_from_wire(VECTORS["everyday"]["bounds"])).store(
+        ImpedanceParams.from_mapping(params)
+    )
+    written = json.loads(path.read_text(encoding="utf-8"))
+    assert sorted(written) == VECTORS["everyday"]["stored_keys"]
+    assert written["params"] == params == stored.to_mapping()
