@@ -19,7 +19,7 @@ from typing import Any
 from app.device.link import DeviceAddressError, DeviceAuthError, Link
 from app.device.messages import cycle_from_wire, params_from_wire
 from app.device.protocol import ACK_TIMEOUT_S, PARAM_ATTEMPTS
-from plant.protocol import EVERYDAY_SET
+from plant.protocol import EVERYDAY_SET, Plant
 from plant.types import (
     EmergencyStopLatchedError,
     GaitCycle,
@@ -42,7 +42,7 @@ the (re)send it answered), at least ACK_TIMEOUT_S; each further attempt doubles 
 __all__ = ["DeviceAddressError", "DeviceAuthError", "DeviceLinkPlant"]
 
 
-class DeviceLinkPlant:
+class DeviceLinkPlant(Plant):
     """A prosthesis (or the emulator) reached at `address` (ws://host:port).
 
     Args:
@@ -289,7 +289,7 @@ class DeviceLinkPlant:
         """Every fault the device reported since the last call (code, detail, fatal)."""
         return self.link.take_faults()
 
-    # ---- beyond the Plant protocol --------------------------------------------------------
+    # ---- close and device_id (Plant members with a default), then the link's own ------------
     def close(self) -> None:
         """Close the link without sending anything (a latched knee keeps its latch)."""
         self._stopped = True
