@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +48,83 @@ def add_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> Non
     p.add_argument("--data-dir", type=Path, default=None, help="override KNEETUNE_DATA_DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+
+
+@dataclass(frozen=True)
+class Trial:
+    """Outcome of one full sim session (run_trial; the demo's warm-up and the research cohort
+    runner, benchmarks/research/cohort.py, run them)."""
+
+    session_id: str
+    preset: str
+    start: str
+    seed: int
+    state: str
+    updates: int
+    policy_updates: int
+
+    @property
+    def success(self) -> bool:
+        return self.state == "succeeded"
+
+
+def run_trial(
+    manager: SessionManager,
+    preset: str,
+    seed: int,
+    start: str,
+    policy_id: str | None = None,
+    max_updates: int = 135,
+    mode: str = "level",
+    initial_params: dict[str, dict[str, float]] | None = None,
+    features: str = "time",
+    online: bool = True,
+    phase_starts: dict[str, str] | None = None,
+    spec_options: dict[str, Any] | None = None,
+    record: dict[str, Any] | None = None,
+) -> Trial:
+    """Run one full sim session on a fresh virtual patient `preset` (any get_patient name).
+
+    start is the initial policy of every phase ("zero", "random", "pretrained"), unless
+    phase_starts names it per phase; online False deploys the initial policy only. record
+    adds fields to the patient record (body_mass_kg, ...); a spec with `twin` starts once
+    its twin search ended.
+    """
+    from sim.params import START_PARAMS
+
+    store = manager.store
+    patient = store.create_patient(
+        {"name": f"Virtual patient ({preset})", "preset": preset, **(record or {})}
+    )
+    starts = phase_starts or dict.fromkeys(PHASES, start)
+    phases = {
+        p: {
+            "initial_policy": starts[p],
+            "policy_id": policy_id if starts[p] == "pretrained" else None,
+            "features": features,
+            "online": online,
+        }
+        for p in PHASES
+    }
+    s = manager.create(
+        {
+            "patient_id": patient["id"],
+            "plant": {"kind": "sim", "preset": preset, "pace": None},
+            "mode": mode,
+            "initial_params": initial_params or START_PARAMS.to_mapping(),
+            "phases": phases,
+            "max_updates": max_updates,
+            "seed": seed,
+            **(spec_options or {}),
+        },
+        "cohort",
+    )
+    manager.wait_twin(s["id"])
+    manager.start(s["id"], "cohort")
+    end = manager.wait(s["id"])
+    ups = store.list_updates(s["id"])
+    pol = sum(v["policy_updates"] for v in ups[-1]["phases"].values()) if ups else 0
+    return Trial(s["id"], preset, start, seed, end["state"], int(end["update_index"]), pol)
 
 
 def create_virtual_patient(store: Store, preset: str) -> dict[str, Any]:
@@ -120,7 +198,6 @@ def summary(store: Store, sid: str) -> list[str]:
 
 def warm_up(manager: SessionManager, patient: str, seed: int, max_updates: int) -> str:
     """Pre-train from "previous sessions": random-start sessions on the other presets."""
-    from app.cohort import run_trial
     from app.pretrain import pretrain
     from sim.patients import PRESETS
 

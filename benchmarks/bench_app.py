@@ -6,7 +6,7 @@
   update (update row, samples, 4 gait cycles, events, engine snapshot), measured on every
   update of the demo session (SQLite WAL, synchronous=FULL, file in a temporary directory).
 - cohort_*: updates to success over the 6 sim presets, random vs pre-trained start
-  (app.cohort protocol), for two data collections (seeds 0 and 1); failed sessions count as
+  (research.cohort protocol), for two data collections (seeds 0 and 1); failed sessions count as
   the 135-update limit. Plot:
   benchmarks/results/app_cohort.png.
 """
@@ -110,9 +110,9 @@ def _pool(outs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _cohort(tmp: Path) -> dict[str, Any]:
     from app.bus import Bus
-    from app.cohort import compare_starts
     from app.session.manager import SessionManager
     from app.storage.store import Store
+    from benchmarks.research.cohort import compare_starts
     from sim.patients import PRESETS
 
     store = Store(tmp / "cohort.db")

@@ -53,7 +53,7 @@ def reach_figures(rep: dict[str, Any], prefix: str) -> dict[str, object]:
 
 
 def run() -> dict[str, object]:
-    from app.cohort import CohortConfig, run_cohort
+    from benchmarks.research.cohort import CohortConfig, run_cohort
 
     RESULTS.mkdir(exist_ok=True)
     labels = os.environ.get(LABELS_ENV)

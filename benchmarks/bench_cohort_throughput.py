@@ -21,7 +21,7 @@ THROUGHPUT_TRIALS = 16
 
 
 def _throughput() -> dict[str, Any]:
-    from app.cohort import CohortConfig, CohortRun
+    from benchmarks.research.cohort import CohortConfig, CohortRun
 
     out: dict[str, Any] = {}
     results = {}

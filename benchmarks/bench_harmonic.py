@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from tuner.baselines import MomentumQConfig, momentum_q_step
+from benchmarks.research.momentum_q import MomentumQConfig, momentum_q_step
 from tuner.boxqp import BoxQPPolicy
 from tuner.pice import PICEConfig, Transitions, evaluate, r_of
 from tuner.quadratic import n_basis, quad_features, split_r, svec

@@ -11,7 +11,7 @@ state kind (prefix time_ or harmonic_):
   each state by its own success rule (time: every peak in its target set; harmonic: the
   cycle's RMS z-score against the normative mean <= 1; 8 of the last 10 updates);
 - final_rms_deg_median, final_rms_z_median, final_out_of_band_frac_median: the normative-band
-  error of the final knee profile (app.cohort.final_profile_error), whatever the state;
+  error of the final knee profile (research.cohort.final_profile_error), whatever the state;
 - final_in_band: trials whose final profile has RMS z <= 1 (the harmonic rule's edge);
   final_peaks_in_target: trials whose final peaks are all in the time state's target set
   (|peak error| <= 1.5 deg, |timing error| <= 3 %): each state measured by the other's rule;
@@ -57,9 +57,9 @@ def cross_check(trials: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def run() -> dict[str, object]:
-    from app.cohort import CohortConfig, run_cohort
     from benchmarks.__main__ import LABELS_ENV
     from benchmarks.bench_cohort import reach_figures
+    from benchmarks.research.cohort import CohortConfig, run_cohort
 
     out: dict[str, object] = {"patients": PATIENTS, "seed": SEED}
     with tempfile.TemporaryDirectory() as tmp:

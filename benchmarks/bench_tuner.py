@@ -20,8 +20,9 @@ import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 import tuner.online as online_mod
-from tuner import Evaluation, OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
+from tuner import OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
 from tuner.costs import stage_floor
+from tuner.evaluation import Evaluation
 from tuner.features import extract_time_features, harmonic_coefficients
 from tuner.normative import load_curve, reference_phase_labels
 from tuner.pice import evaluate

@@ -1,6 +1,6 @@
 """Harmonic against time-domain state in full online sessions on the sim presets.
 
-Protocol (the same as app.cohort.run_trial, with the state kind as the one difference):
+Protocol (the same as app.demo.run_trial, with the state kind as the one difference):
 zero initial policy, start set sim.params.START_PARAMS, 135 updates at most, 4 cycles per
 update, every phase tuned, seeds SEEDS, on the default patient and every preset of
 sim.patients.PRESETS. Per session: success, updates, and the normative-band error of the

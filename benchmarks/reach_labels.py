@@ -11,7 +11,7 @@ The search is CMA-ES (the `cma` package) on the score, the evaluation and the fr
 benchmarks.harmonic_reachable (the functions its Powell search uses): the 12 parameters as
 fractions [0, 1] of their ranges, each evaluation walks 1 + CYCLES cycles on one continuous
 sim plant. Restarts: one
-from START_PARAMS, then two from random walkable sets (app.cohort.random_feasible_impedance,
+from START_PARAMS, then two from random walkable sets (research.cohort.random_feasible_impedance,
 seeded by --seed and the restart); popsize POPSIZE, sigma0 SIGMA0, at most --budget
 evaluations per restart. A restart stops at score 0 (every phase inside the margin); its best
 set is then walked afresh (a new plant seed, 2 CYCLES cycles) and the patient is labelled
@@ -40,7 +40,6 @@ from typing import Any
 
 import numpy as np
 
-from app.cohort_labels import load_labels
 from benchmarks.harmonic_reachable import (
     Evaluator,
     at_bounds,
@@ -51,6 +50,7 @@ from benchmarks.harmonic_reachable import (
     rms_z_score,
     time_score,
 )
+from benchmarks.research.cohort_labels import load_labels
 
 RESULTS = Path(__file__).parent / "results"
 POPSIZE = 12
@@ -90,7 +90,7 @@ def _cma_search(f: Evaluator, v0: np.ndarray, budget: int, seed: int) -> tuple[f
 
 def _starts(patient: str, f: Evaluator, seed: int) -> list[tuple[str, Callable[[], np.ndarray]]]:
     """(label, lazy start point) per restart: START, then random walkable sets."""
-    from app.cohort import random_feasible_impedance
+    from benchmarks.research.cohort import random_feasible_impedance
     from plant.types import ImpedanceParams
 
     def walkable(k: int) -> np.ndarray:

@@ -20,7 +20,7 @@ COMMANDS: tuple[str, ...] = (
     "app.demo",  # kneetune demo
     "app.datacli",  # kneetune export / import / record / pretrain
     "app.device.cli",  # kneetune device-emulator
-    "app.cohort",  # kneetune cohort
+    "server.cmd_cohort",  # kneetune cohort (research harness: benchmarks/research)
 )
 
 

@@ -9,7 +9,11 @@ targets), costs (scaling, stage cost), rules (target set, success, safety, early
 stopping), quadratic (svec basis r <-> H), projection (PSD cone, ball, Dykstra), boxqp
 (exact greedy policy over [-1, 1]^m), evaluation / vi / newton / projected (the PICE
 variational inequality and its solvers), pice (PICEConfig, Transitions, offline
-Algorithm 1), online (OnlinePICE, Algorithm 2), baselines (LSPI, momentum Q-learning).
+Algorithm 1), online (OnlinePICE, Algorithm 2), baselines (LSPI).
+
+`__all__` is the API the product (app/, server/, sim/) uses, with the errors it raises. The
+solvers' internals are imported from their modules; the research variants (momentum
+Q-learning, the whole-cycle harmonic state) live in benchmarks/research.
 
 Example: offline PICE on a small linear system, then an online learner started from it.
 
@@ -36,35 +40,23 @@ False
 
 from __future__ import annotations
 
-from tuner.baselines import (
-    LSPIResult,
-    MomentumQConfig,
-    MomentumQResult,
-    train_lspi,
-    train_momentum_q,
-)
-from tuner.boxqp import BoxQPPolicy
+from tuner.baselines import train_lspi
 from tuner.costs import (
     CostWeights,
     PhaseScaling,
     action_to_delta,
     default_scaling,
     delta_to_action,
-    harmonic_weights,
     normalised_state,
     stage_cost,
     tolerance_edge_cost,
 )
-from tuner.evaluation import Evaluation, lstd_system, natural_residual
 from tuner.features import (
     PHASES,
     FeatureError,
     TimeFeatures,
     average_time_features,
     extract_time_features,
-    harmonic_coefficients,
-    harmonic_series,
-    harmonic_state,
     resample_cycle,
 )
 from tuner.normative import (
@@ -73,15 +65,12 @@ from tuner.normative import (
     NormativeCurve,
     UnknownCurveError,
     load_curve,
-    reference_phase_labels,
-    target_harmonics,
     target_time_features,
 )
 from tuner.online import OnlinePICE
 from tuner.pice import OfflineResult, PICEConfig, Transitions, TunerInputError, train_offline
-from tuner.quadratic import q_value, quad_features, smat, svec
+from tuner.quadratic import q_value
 from tuner.rules import (
-    EarlyStop,
     TargetSet,
     early_stop,
     in_target,
@@ -93,14 +82,8 @@ __all__ = [
     "CITATION",
     "CURVE_NAMES",
     "PHASES",
-    "BoxQPPolicy",
     "CostWeights",
-    "EarlyStop",
-    "Evaluation",
     "FeatureError",
-    "LSPIResult",
-    "MomentumQConfig",
-    "MomentumQResult",
     "NormativeCurve",
     "OfflineResult",
     "OnlinePICE",
@@ -117,28 +100,16 @@ __all__ = [
     "delta_to_action",
     "early_stop",
     "extract_time_features",
-    "harmonic_coefficients",
-    "harmonic_series",
-    "harmonic_state",
-    "harmonic_weights",
     "in_target",
     "is_success",
     "load_curve",
-    "lstd_system",
-    "natural_residual",
     "normalised_state",
     "q_value",
-    "quad_features",
-    "reference_phase_labels",
     "resample_cycle",
     "safety_violation",
-    "smat",
     "stage_cost",
-    "svec",
-    "target_harmonics",
     "target_time_features",
     "tolerance_edge_cost",
     "train_lspi",
-    "train_momentum_q",
     "train_offline",
 ]

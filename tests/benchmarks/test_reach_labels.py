@@ -71,10 +71,10 @@ def test_bad_arguments_and_rows_are_refused(tmp_path: Path) -> None:
 
 
 def test_bench_figures_split_by_the_labels_and_refuse_a_missing_file(tmp_path: Path) -> None:
-    from app.cohort import summarise
-    from app.cohort_labels import split_summaries
     from benchmarks.__main__ import main as bench_main
     from benchmarks.bench_cohort import reach_figures
+    from benchmarks.research.cohort import summarise
+    from benchmarks.research.cohort_labels import split_summaries
 
     row = {"updates": 30, "phases_policy_updated": [], "policy_updates": 0, "safety_resets": 0}
     trials = {"random": [row | {"patient": "a", "success": True},

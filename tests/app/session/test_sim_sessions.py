@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from app.bus import Bus
-from app.cohort import compare_starts
 from app.demo import create_virtual_patient, demo_spec
 from app.session.manager import SessionManager
 from app.storage.store import Store
+from benchmarks.research.cohort import compare_starts
 from sim.params import START_PARAMS
 
 
@@ -67,7 +67,7 @@ def test_pretrained_start_needs_fewer_updates(manager: SessionManager) -> None:
 
 @pytest.mark.slow
 def test_same_seed_same_sim_session(manager: SessionManager) -> None:
-    from app.cohort import run_trial
+    from app.demo import run_trial
 
     a = run_trial(manager, "default", 5, "zero", max_updates=8)
     b = run_trial(manager, "default", 5, "zero", max_updates=8)

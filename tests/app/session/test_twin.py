@@ -174,7 +174,7 @@ def ready_entered(m: SessionManager, sid: str) -> object:
 
 
 def test_the_cohort_twin_arm_gives_the_twin_only_the_record() -> None:
-    from app.cohort import ARMS, CohortConfig, CohortRun
+    from benchmarks.research.cohort import ARMS, CohortConfig, CohortRun
 
     assert "twin" in ARMS
     run = CohortRun(CohortConfig(patients=2, seed=3, arms=("random", "twin"), progress=False))

@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from app.cohort import CohortConfig, markdown, run_cohort, summarise
-from app.cohort_labels import LabelsError, load_labels, split_summaries
+from benchmarks.research.cohort import CohortConfig, markdown, run_cohort, summarise
+from benchmarks.research.cohort_labels import LabelsError, load_labels, split_summaries
 from server.cli import build_parser
 
 
@@ -89,7 +89,7 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
          "--initial-impedance", "random", "--workers", "2", "--json", str(tmp_path / "x.json"),
          "--ray", "local", "--features", "harmonic"]
     )  # fmt: skip
-    from app.cohort import config_from_args
+    from benchmarks.research.cohort import config_from_args
 
     cfg = config_from_args(args)
     assert cfg.arms == ("random", "loo", "pooled") and cfg.workers == 2 and cfg.ray == "local"
@@ -122,7 +122,7 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
 def test_a_trial_whose_policy_changed_is_not_taken_from_the_checkpoint() -> None:
     """The checkpoint key of a task names its policy by digest: the same task with another
     pre-trained policy (the pre-training changed since the checkpoint) is a new task."""
-    from app.cohort import _key
+    from benchmarks.research.cohort import _key
 
     task: dict[str, Any] = {"kind": "trial", "patient": "gen0_1", "arm": "loo", "seed": 3}
     a = {**task, "policy": {"SWE": {"H": [[1.0, 0.0], [0.0, 1.0]], "constant": 0.0}}}
@@ -161,7 +161,7 @@ def test_labels_split_reachable_and_unreachable_patients(
     assert f"By reachability (labels {labels})" in md
     assert "| loo, unreachable | 1 |" in md and f"- reachable: {a}" in md
     args = build_parser().parse_args(["cohort", "--labels", str(labels)])
-    from app.cohort import config_from_args
+    from benchmarks.research.cohort import config_from_args
 
     assert config_from_args(args).labels == str(labels)
 

@@ -49,9 +49,10 @@ from typing import Any
 
 import numpy as np
 
-from app.cohort_labels import GROUPS, load_labels, split_summaries
+from app.demo import Trial, run_trial
 from app.pretrain import pretrain, train_phases
 from app.session.manager import SessionManager
+from benchmarks.research.cohort_labels import GROUPS, load_labels, split_summaries
 from plant.types import PHASES
 from tuner.pice import Transitions
 
@@ -66,82 +67,6 @@ Task = dict[str, Any]
 
 
 # -------------------------------------------------------------------- the session API
-@dataclass(frozen=True)
-class Trial:
-    """Outcome of one session (the single-process API kept for tests and scripts)."""
-
-    session_id: str
-    preset: str
-    start: str
-    seed: int
-    state: str
-    updates: int
-    policy_updates: int
-
-    @property
-    def success(self) -> bool:
-        return self.state == "succeeded"
-
-
-def run_trial(
-    manager: SessionManager,
-    preset: str,
-    seed: int,
-    start: str,
-    policy_id: str | None = None,
-    max_updates: int = 135,
-    mode: str = "level",
-    initial_params: dict[str, dict[str, float]] | None = None,
-    features: str = "time",
-    online: bool = True,
-    phase_starts: dict[str, str] | None = None,
-    spec_options: dict[str, Any] | None = None,
-    record: dict[str, Any] | None = None,
-) -> Trial:
-    """Run one full sim session on a fresh virtual patient `preset` (any get_patient name).
-
-    start is the initial policy of every phase ("zero", "random", "pretrained"), unless
-    phase_starts names it per phase; online False deploys the initial policy only. record
-    adds fields to the patient record (body_mass_kg, ...); a spec with `twin` starts once
-    its twin search ended.
-    """
-    from sim.params import START_PARAMS
-
-    store = manager.store
-    patient = store.create_patient(
-        {"name": f"Virtual patient ({preset})", "preset": preset, **(record or {})}
-    )
-    starts = phase_starts or dict.fromkeys(PHASES, start)
-    phases = {
-        p: {
-            "initial_policy": starts[p],
-            "policy_id": policy_id if starts[p] == "pretrained" else None,
-            "features": features,
-            "online": online,
-        }
-        for p in PHASES
-    }
-    s = manager.create(
-        {
-            "patient_id": patient["id"],
-            "plant": {"kind": "sim", "preset": preset, "pace": None},
-            "mode": mode,
-            "initial_params": initial_params or START_PARAMS.to_mapping(),
-            "phases": phases,
-            "max_updates": max_updates,
-            "seed": seed,
-            **(spec_options or {}),
-        },
-        "cohort",
-    )
-    manager.wait_twin(s["id"])
-    manager.start(s["id"], "cohort")
-    end = manager.wait(s["id"])
-    ups = store.list_updates(s["id"])
-    pol = sum(v["policy_updates"] for v in ups[-1]["phases"].values()) if ups else 0
-    return Trial(s["id"], preset, start, seed, end["state"], int(end["update_index"]), pol)
-
-
 def compare_starts(
     manager: SessionManager,
     presets: list[str],
@@ -502,7 +427,7 @@ class CohortConfig:
     progress: bool = True
     spec_options: dict[str, Any] = field(default_factory=dict)
     labels: str | None = None
-    """A reachability labels file (app.cohort_labels): the report splits reachable and
+    """A reachability labels file (research.cohort_labels): the report splits reachable and
     unreachable patients (report["by_reach"])."""
 
     def __post_init__(self) -> None:

@@ -1,10 +1,10 @@
-"""The cohort's per-trial `outcome` (app.cohort.trial_outcome) from a session's events."""
+"""The cohort's per-trial `outcome` (research.cohort.trial_outcome) from a session's events."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from app.cohort import summarise, trial_outcome
+from benchmarks.research.cohort import summarise, trial_outcome
 
 FOUND = {
     "kind": "out_of_reach",
