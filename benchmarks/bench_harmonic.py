@@ -12,7 +12,7 @@ than cached.
 States of each cycle, the same cycles for both:
 - time: the paper's eq. 6, the four extrema [dP_i / 8 deg, dD_i / 0.24] (PICE scaling),
   cost g = sum dP^2 + 0.5 dD^2 (Rs of Li et al. 2022) + 0.01 |u|^2;
-- harmonic: the whole-cycle state with N = 6 (tuner.harmonic.cycle_state: z-scores against
+- harmonic: the whole-cycle state with N = 6 (research.whole_cycle.cycle_state: z-scores against
   the normative mean / SD), cost g = 1/2 |s|^2 + 0.01 |u|^2 (eq. 9).
 
 Learners on each, from the paper's "naive" initial weights (Q = the stage cost's quadratic,
@@ -61,10 +61,10 @@ normalised by feature_scale (the same eta then means the same for both states), 
 
 def _dataset(n: int = N_SAMPLES, seed: int = DATA_SEED) -> dict[str, Any]:
     """Walk n + 1 cycles with the SWE random walk; states, actions and costs of both kinds."""
+    from benchmarks.research.whole_cycle import cycle_state
     from sim.params import DEFAULT_BOUNDS, START_PARAMS
     from sim.plant import SimPlant
     from tuner.features import extract_time_features
-    from tuner.harmonic import cycle_state
     from tuner.normative import load_curve, target_time_features
 
     curve = load_curve("adult_natural")

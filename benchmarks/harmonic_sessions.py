@@ -5,7 +5,7 @@ zero initial policy, start set sim.params.START_PARAMS, 135 updates at most, 4 c
 update, every phase tuned, seeds SEEDS, on the default patient and every preset of
 sim.patients.PRESETS. Per session: success, updates, and the normative-band error of the
 final knee profile (the cycles of the last update): the RMS z-score (knee - mean) / SD over
-the whole cycle and over each FSM phase window (tuner.harmonic.band_rms; 1 = the edge of the
+the whole cycle and over each FSM phase window (research.whole_cycle.band_rms; 1 = the edge of the
 +/- 1 SD band), and the RMS error in deg against the normative mean.
 
 Run alone: `python -m benchmarks.harmonic_sessions` (prints JSON), or as part of
@@ -31,7 +31,7 @@ def final_profile_error(
     store: Any, sid: str, curve_name: str, update: int | None = None
 ) -> dict[str, Any]:
     """Band errors of one update's usable cycles (means over them); the last by default."""
-    from tuner.harmonic import band_rms
+    from benchmarks.research.whole_cycle import band_rms
     from tuner.normative import load_curve
 
     curve = load_curve(curve_name)

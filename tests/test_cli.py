@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -53,3 +54,29 @@ def test_python_m_app_and_server_are_the_same_cli() -> None:
     assert outs[0].stdout == outs[1].stdout
     for name in EXPECTED:
         assert name in outs[0].stdout
+
+
+def test_cohort_without_the_research_harness_is_one_clear_line(tmp_path: Path) -> None:
+    """The image ships the product layers only (Dockerfile: no benchmarks/): there `kneetune
+    cohort` exits 2 with one line naming what is missing, not a traceback."""
+    for layer in ("app", "server", "sim", "tuner", "plant", "migrations", "static"):
+        (tmp_path / layer).symlink_to(ROOT / layer)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run(
+        [sys.executable, "-m", "server", "cohort", "--patients", "1"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
+    assert "benchmarks/research" in out.stderr and out.stdout == ""
+
+
+def test_cohort_help_is_the_research_runners() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "app", "cohort", "--help"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    assert "--initial-impedance" in out.stdout and "--patients" in out.stdout

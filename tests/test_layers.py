@@ -45,6 +45,15 @@ FORBIDDEN = {
     "sim": {"app", "server", "fastapi", "starlette", "uvicorn", "sqlite3", "sqlite_utils"},
     "app": {"server", "fastapi", "starlette"},
 }
+PRODUCT = ("tuner", "plant", "sim", "app", "server")
+"""The product layers: what the image ships (Dockerfile). None of them imports benchmarks/,
+where the research harness lives (benchmarks/research); benchmarks/ may import every product
+layer, and is held to the mujoco and fastapi rules and the cycle check below."""
+for _layer in PRODUCT:
+    FORBIDDEN.setdefault(_layer, set()).add("benchmarks")
+RESEARCH_BY_NAME = {Path("server/cmd_cohort.py")}
+"""`kneetune cohort` imports the research harness by name when it runs (importlib), the one
+product module that names it."""
 ONLY_SIM_MAY_IMPORT = {"mujoco"}
 
 
@@ -76,10 +85,28 @@ def test_layer_imports_point_downward(layer: str) -> None:
     assert not bad, f"{layer}/ reaches upward or outside its layer: {bad}"
 
 
+def test_no_product_module_names_the_research_harness() -> None:
+    """A dynamic import (importlib, __import__) hides from the walk above: no product module
+    holds the name of a benchmarks module as a string, but the cohort command's."""
+    named = {
+        str(f.relative_to(ROOT))
+        for layer in PRODUCT
+        for f in _files(layer)
+        if f.relative_to(ROOT) not in RESEARCH_BY_NAME
+        for node in ast.walk(ast.parse(f.read_text(), filename=str(f)))
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and node.value.startswith("benchmarks.")
+    }
+    assert not named, f"product modules that name benchmarks: {sorted(named)}"
+    (allowed,) = RESEARCH_BY_NAME
+    assert "benchmarks.research.cohort" in (ROOT / allowed).read_text()
+
+
 def test_only_sim_imports_mujoco() -> None:
     offenders = [
         str(f.relative_to(ROOT))
-        for layer in ("tuner", "plant", "app", "server")
+        for layer in ("tuner", "plant", "app", "server", "benchmarks")
         for f in _files(layer)
         if _imports(f) & ONLY_SIM_MAY_IMPORT
     ]
@@ -89,7 +116,7 @@ def test_only_sim_imports_mujoco() -> None:
 def test_only_server_imports_fastapi() -> None:
     offenders = [
         str(f.relative_to(ROOT))
-        for layer in ("tuner", "plant", "sim", "app")
+        for layer in ("tuner", "plant", "sim", "app", "benchmarks")
         for f in _files(layer)
         if _imports(f) & {"fastapi", "starlette"}
     ]
@@ -123,7 +150,7 @@ def _module_name(f: Path) -> str:
 def _module_graph() -> dict[str, set[str]]:
     """Module -> the kneetune modules it imports anywhere in its body (deferred imports in a
     function count: a deferred import is how a cycle usually hides)."""
-    files = [f for layer in ("tuner", "plant", "sim", "app", "server") for f in _files(layer)]
+    files = [f for layer in (*PRODUCT, "benchmarks") for f in _files(layer)]
     mods = {_module_name(f): f for f in files}
     graph: dict[str, set[str]] = {}
     for name, f in mods.items():

@@ -20,9 +20,9 @@ Two windows:
   WINDOW_HARMONICS = 1 harmonic each plus the norm of the higher ones (tail=True): 4 numbers
   per phase, 28 unknowns in the quadratic Q with 3 actions, so an online batch of 28
   determines an evaluation;
-- cycle_state: the whole cycle, N = 6 (Cetindag et al. 2024, Table I), 13 numbers; used
-  offline (the paper's experiment, benchmarks/bench_harmonic.py), where 8000 samples cover
-  the 136 unknowns.
+- the whole cycle, N = 6 (Cetindag et al. 2024, Table I), 13 numbers: the paper's offline
+  experiment, where 8000 samples cover the 136 unknowns; research, not product
+  (benchmarks/research/whole_cycle.py, benchmarks/bench_harmonic.py).
 
 The target a clinician sees for both is the normative mean with its +/- 1 SD band
 (band_target); a cycle equal to the mean has state exactly zero.
@@ -44,8 +44,6 @@ from tuner.normative import NormativeCurve
 FloatArray = NDArray[np.float64]
 WINDOW_HARMONICS = 1
 """Harmonics per FSM phase window (state dimension 2 * 1 + 1 = 3, 4 with the tail norm)."""
-CYCLE_HARMONICS = 6
-"""Harmonics of the whole-cycle state (Cetindag et al. 2024, Table I)."""
 BAND_EDGE_COST = 1.0
 """band_cost at the edge of the +/- 1 SD band (RMS z-score 1): the success and
 early-stop threshold of the harmonic state."""
@@ -97,23 +95,6 @@ def band_cost(s: ArrayLike) -> float:
     """1/2 ||s||^2: mean squared z-score of the reconstruction (BAND_EDGE_COST = band edge)."""
     v = np.asarray(s, dtype=np.float64)
     return 0.5 * float(v @ v)
-
-
-def in_band(s: ArrayLike, edge: float = BAND_EDGE_COST) -> bool:
-    """True when the state's RMS z-score is within the +/- 1 SD band (edge included)."""
-    return band_cost(s) <= edge
-
-
-def reconstruct(s: ArrayLike, z: ArrayLike) -> FloatArray:
-    """The z-score curve e_N(z) of a state (inverse of sd_state on its span, z in 0..1)."""
-    v = np.array(s, dtype=np.float64)
-    v[0] *= _SQRT2
-    zz = np.asarray(z, dtype=np.float64)
-    out = np.full(zz.shape, v[0] / 2.0)
-    for k in range(1, (v.shape[0] - 1) // 2 + 1):
-        w = 2.0 * np.pi * k * zz
-        out = out + v[2 * k - 1] * np.cos(w) + v[2 * k] * np.sin(w)
-    return out
 
 
 def _phase_windows(phase: NDArray[np.integer]) -> list[tuple[int, int]]:
@@ -169,22 +150,6 @@ def window_fractions(
     return np.array([z[hi] - z[lo] for lo, hi in _phase_windows(ph.astype(np.int64))])
 
 
-def cycle_state(
-    knee_angle_deg: ArrayLike,
-    curve: NormativeCurve,
-    t_s: ArrayLike | None = None,
-    duration_s: float | None = None,
-    n_harmonics: int = CYCLE_HARMONICS,
-) -> FloatArray:
-    """Whole-cycle state (2N+1,): harmonics of the z-score over one period (N = 6)."""
-    y = _as_signal(knee_angle_deg)
-    z = _cycle_fraction(y.shape[0], t_s, duration_s)
-    e = z_score(y, z, curve)
-    if z[-1] < 1.0:  # close the period through the first sample (next heel strike)
-        z, e = np.append(z, 1.0), np.append(e, e[0])
-    return sd_state(e, n_harmonics, z)
-
-
 def band_target(curve: NormativeCurve) -> dict[str, list[float]]:
     """What the clinician is shown as the harmonic target: the normative mean (state 0) and
     the +/- 1 SD band (RMS edge of the success rule), per % of the cycle, in deg."""
@@ -194,24 +159,6 @@ def band_target(curve: NormativeCurve) -> dict[str, list[float]]:
         "band_lo_deg": (curve.mean_deg - curve.sd_deg).tolist(),
         "band_hi_deg": (curve.mean_deg + curve.sd_deg).tolist(),
     }
-
-
-def band_rms(
-    knee_angle_deg: ArrayLike,
-    curve: NormativeCurve,
-    t_s: ArrayLike | None = None,
-    duration_s: float | None = None,
-    phase: ArrayLike | None = None,
-) -> FloatArray:
-    """Measured RMS z-score (not truncated): of the whole cycle, shape (1,), or per FSM
-    phase window, shape (4,), when phase labels are given."""
-    y = _as_signal(knee_angle_deg)
-    z = _cycle_fraction(y.shape[0], t_s, duration_s)
-    e = z_score(y, z, curve)
-    if phase is None:
-        return np.array([float(np.sqrt(np.mean(e**2)))])
-    wins = _phase_windows(np.asarray(phase).astype(np.int64))
-    return np.array([float(np.sqrt(np.mean(e[lo:hi] ** 2))) for lo, hi in wins])
 
 
 def mean_profile(cycles: list[tuple[ArrayLike, ArrayLike, float]], n: int = 101) -> FloatArray:

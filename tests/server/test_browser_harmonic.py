@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks.research.whole_cycle import cycle_state
 from tests.server.test_browser import (  # noqa: F401  (base_url: the fixture)
     ARGS,
     CHROMIUM,
     base_url,
     open_new_patient,
 )
-from tuner.harmonic import band_target, cycle_state
+from tuner.harmonic import band_target
 from tuner.normative import load_curve
 
 pytestmark = pytest.mark.browser

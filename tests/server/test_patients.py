@@ -49,7 +49,8 @@ def test_harmonic_target_is_what_the_ui_draws(clinician: TestClient) -> None:
     the band rule's edge (RMS z-score 1), for every curve."""
     import numpy as np
 
-    from tuner.harmonic import band_rms, cycle_state, window_states
+    from benchmarks.research.whole_cycle import band_rms, cycle_state
+    from tuner.harmonic import window_states
     from tuner.normative import CURVE_NAMES, load_curve
 
     for name in CURVE_NAMES:

@@ -11,19 +11,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from benchmarks.research.whole_cycle import (
+    CYCLE_HARMONICS,
+    band_rms,
+    cycle_state,
+    in_band,
+    reconstruct,
+)
 from plant.types import SAMPLE_RATE_HZ, GaitCycle
 from tuner.features import FeatureError, harmonic_series
 from tuner.harmonic import (
     BAND_EDGE_COST,
-    CYCLE_HARMONICS,
     band_cost,
-    band_rms,
     band_target,
-    cycle_state,
-    in_band,
     mean_profile,
     profile_band_error,
-    reconstruct,
     sd_state,
     window_states,
 )
