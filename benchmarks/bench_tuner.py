@@ -20,11 +20,12 @@ import numpy as np
 from scipy.linalg import solve_discrete_are, solve_discrete_lyapunov
 
 import tuner.online as online_mod
+from benchmarks.research.curves import reference_phase_labels
 from tuner import OnlinePICE, PICEConfig, Transitions, train_lspi, train_offline
 from tuner.costs import stage_floor
 from tuner.evaluation import Evaluation
 from tuner.features import extract_time_features, harmonic_coefficients
-from tuner.normative import load_curve, reference_phase_labels
+from tuner.normative import load_curve
 from tuner.pice import evaluate
 
 A = np.array([[0.6, 0.2], [-0.1, 0.7]])

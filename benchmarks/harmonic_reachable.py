@@ -3,7 +3,7 @@ docs/tuning.md).
 
 `python -m benchmarks.harmonic_reachable gen1_0 gen1_2 ...` prints, per patient (any
 sim.patients.get_patient name), the whole-cycle RMS z-score of the mean knee profile
-(tuner.harmonic.profile_band_error) at START_PARAMS and the lowest one a bounded Powell search
+(research.whole_cycle.profile_band_error) at START_PARAMS and the lowest one a bounded Powell search
 over the 12 impedance parameters found (at most MAX_EVALS evaluations; each applies the
 parameters and walks 1 + CYCLES cycles on one continuous sim plant, the first discarded).
 `--target time` does the same for the time-domain target set of the sessions (the peak and
@@ -103,7 +103,8 @@ def reachable(patient: str, max_evals: int = MAX_EVALS) -> dict[str, float | int
 
 def rms_z_score(cs: Sequence[Any]) -> float:
     """The whole-cycle RMS z-score of the mean knee profile of cycles (1 = band edge)."""
-    from tuner.harmonic import mean_profile, profile_band_error
+    from benchmarks.research.whole_cycle import profile_band_error
+    from tuner.harmonic import mean_profile
     from tuner.normative import load_curve
 
     prof = mean_profile([(c.knee_angle_deg, c.t_s, c.duration_s) for c in cs])

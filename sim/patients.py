@@ -15,8 +15,8 @@ Three kinds of patients:
   population (POPULATION) from its own generator seeded by (seed, index), so patient i is the
   same whatever the cohort size. Its name is ``gen<seed>_<index>`` and get_patient resolves
   such names, so a session spec can name a generated patient like a preset.
-  sim.population.validated_cohort walks every draw and rejects those that do not walk
-  (rules in sim/population.py); reject reasons are reported, never hidden.
+  The research harness (benchmarks.research.population.validated_cohort) walks every draw
+  and rejects those that do not walk; reject reasons are reported, never hidden.
 """
 
 from __future__ import annotations
@@ -208,7 +208,7 @@ POPULATION: Final[dict[str, Range]] = {
 """The generated population: every field drawn independently and uniformly from its range
 (mass through BMI, so that height and mass stay plausible together). Walking speed is not
 drawn: it follows from cadence x step length (hip_scale, height) and is measured by the
-validation walk (sim.population), which also rejects draws that do not walk."""
+validation walk (benchmarks.research.population), which also rejects draws that do not walk."""
 
 
 def _draw(rng: np.random.Generator, key: str, digits: int = 3) -> float:
@@ -242,33 +242,6 @@ def generate_patient(seed: int, index: int) -> Patient:
         socket_flexion_deg=_draw(rng, "socket_flexion_deg", 2),
         p_hip_swing_flexion_deg=_draw(rng, "p_hip_swing_flexion_deg", 2),
     )
-
-
-def random_patient(rng: np.random.Generator, name: str | None = None) -> Patient:
-    """A random patient from narrow sub-ranges of the fields (the first cohort, kept for
-    reproducibility of its results; generate_patient draws the documented population)."""
-    height = float(rng.uniform(1.55, 1.95))
-    bmi = float(rng.uniform(19.0, 30.0))
-    mass = float(np.clip(bmi * height**2, 48.0, 120.0))
-    return Patient(
-        name=name or f"random_{int(rng.integers(1_000_000)):06d}",
-        body_mass_kg=round(mass, 1),
-        height_m=round(height, 3),
-        cadence_steps_per_min=round(float(rng.uniform(96.0, 118.0)), 1),
-        side="left" if rng.random() < 0.5 else "right",
-        variability=round(float(rng.uniform(0.2, 0.8)), 2),
-        seed=int(rng.integers(2**31)),
-        hip_offset_deg=round(float(rng.uniform(-1.5, 1.5)), 2),
-        hip_scale=round(float(rng.uniform(0.92, 1.08)), 3),
-        knee_scale=round(float(rng.uniform(0.92, 1.08)), 3),
-        ankle_offset_deg=round(float(rng.uniform(-2.0, 2.0)), 2),
-    )
-
-
-def cohort(n: int, seed: int) -> list[Patient]:
-    """n reproducible random patients named cohort<seed>_<i>."""
-    rng = np.random.default_rng(seed)
-    return [random_patient(rng, name=f"cohort{seed}_{i:03d}") for i in range(n)]
 
 
 def with_changes(p: Patient, **changes: object) -> Patient:

@@ -116,15 +116,6 @@ def stage_floor(weights: CostWeights | None = None) -> tuple[float, ...]:
     return tuple(out)
 
 
-def harmonic_weights(n_harmonics: int = 6, n_action: int = 3, ra: float = 0.01) -> CostWeights:
-    """Weights of the harmonic stage cost g = 1/2 ||s||^2 + u'Ra u (Cetindag et al. eq. 9).
-
-    s is the harmonic state in deg (tuner.features.harmonic_state); scale it before use
-    if another normalisation is wanted.
-    """
-    return CostWeights(rs=0.5 * np.eye(2 * n_harmonics + 1), ra=ra * np.eye(n_action))
-
-
 def stage_cost(x: ArrayLike, u: ArrayLike, weights: CostWeights | None = None) -> float:
     """g = x'Rs x + u'Ra u for normalised state x and action u (dimensionless)."""
     w = weights if weights is not None else CostWeights()

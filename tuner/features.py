@@ -215,31 +215,3 @@ def harmonic_coefficients(
         out[2 * k - 1] = 2.0 * np.mean(theta * np.cos(w))
         out[2 * k] = 2.0 * np.mean(theta * np.sin(w))
     return out
-
-
-def harmonic_state(
-    knee_angle_deg: ArrayLike,
-    target_coefficients: ArrayLike,
-    t_s: ArrayLike | None = None,
-) -> FloatArray:
-    """Harmonic state s = coefficients of the cycle - target coefficients, (2N+1,) in deg.
-
-    N follows the target's length (target_harmonics(curve, N)). By Parseval,
-    mean over the cycle of (theta_N - target_N)^2 = s0^2 / 4 + 1/2 sum_{i>0} s_i^2, which is
-    the 1/2 ||s||^2 of Cetindag et al. eq. 9 up to the mean term.
-    """
-    target = np.asarray(target_coefficients, dtype=np.float64)
-    if target.ndim != 1 or target.shape[0] % 2 != 1 or not np.all(np.isfinite(target)):
-        raise FeatureError("target_coefficients must be finite [a0, a1, b1, ..., aN, bN]")
-    return harmonic_coefficients(knee_angle_deg, (target.shape[0] - 1) // 2, t_s) - target
-
-
-def harmonic_series(coefficients: ArrayLike, z: ArrayLike) -> FloatArray:
-    """Evaluate theta(z) = a0/2 + sum a_n cos(2 pi n z) + b_n sin(2 pi n z) in deg."""
-    c = np.asarray(coefficients, dtype=np.float64)
-    zz = np.asarray(z, dtype=np.float64)
-    out = np.full(zz.shape, c[0] / 2.0)
-    for k in range(1, (c.shape[0] - 1) // 2 + 1):
-        w = 2.0 * np.pi * k * zz
-        out = out + c[2 * k - 1] * np.cos(w) + c[2 * k] * np.sin(w)
-    return out

@@ -175,19 +175,3 @@ def mean_profile(cycles: list[tuple[ArrayLike, ArrayLike, float]], n: int = 101)
         a = _as_signal(y)
         out.append(np.interp(grid, _cycle_fraction(a.shape[0], t, dur), a, period=1.0))
     return np.mean(out, axis=0)
-
-
-def profile_band_error(profile_deg: ArrayLike, curve: NormativeCurve) -> dict[str, float]:
-    """Normative-band error of a knee profile sampled on the curve's grid (curve.pct), over
-    the whole cycle: rms_deg (RMS error in deg against the normative mean), rms_z (RMS z-score,
-    1 = the edge of the +/- 1 SD band in the RMS sense) and out_of_band_frac (fraction of the
-    grid's points, 0..1, where the profile is outside mean +/- 1 SD)."""
-    y = np.asarray(profile_deg, dtype=np.float64)
-    if y.shape != curve.mean_deg.shape:
-        raise FeatureError(f"profile has shape {y.shape}; the curve's grid is {curve.pct.shape}")
-    d = y - curve.mean_deg
-    return {
-        "rms_deg": float(np.sqrt(np.mean(d**2))),
-        "rms_z": float(np.sqrt(np.mean((d / curve.sd_deg) ** 2))),
-        "out_of_band_frac": float(np.mean(np.abs(d) > curve.sd_deg)),
-    }

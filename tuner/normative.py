@@ -18,7 +18,7 @@ from importlib import resources
 import numpy as np
 from numpy.typing import NDArray
 
-from tuner.features import EXTREMUM_KIND, TimeFeatures, extremum, harmonic_coefficients
+from tuner.features import EXTREMUM_KIND, TimeFeatures, extremum
 
 CITATION = (
     "Bovi G., Rabuffetti M., Mazzoleni P., Ferrarin M. A multiple-task gait analysis approach: "
@@ -105,19 +105,3 @@ def target_time_features(curve: NormativeCurve) -> TimeFeatures:
         angles[k], times[k] = extremum(y, z, lo, hi, EXTREMUM_KIND[k])
         prev = times[k]
     return TimeFeatures(angles, times)
-
-
-def reference_phase_labels(curve: NormativeCurve) -> NDArray[np.int8]:
-    """Phase labels (0..3) for the curve's samples, boundaries halfway between extrema.
-
-    Useful to run extract_time_features on a normative curve (or a shifted copy) as if it
-    were a recorded cycle.
-    """
-    t = target_time_features(curve).peak_time_frac
-    bounds = (t[:-1] + t[1:]) / 2.0
-    return np.searchsorted(bounds, curve.pct / 100.0).astype(np.int8)
-
-
-def target_harmonics(curve: NormativeCurve, n_harmonics: int = 6) -> NDArray[np.float64]:
-    """Fourier coefficients [a0, a1, b1, ..., aN, bN] of the curve's mean, in deg."""
-    return harmonic_coefficients(curve.mean_deg, n_harmonics)

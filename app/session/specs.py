@@ -46,7 +46,7 @@ class SimBody(BaseModel):
 
 PhaseName = Literal["STF", "STE", "SWF", "SWE"]
 GENERATED_PATIENT = r"^gen[0-9]{1,9}_[0-9]{1,6}$"
-"""Name of a generated cohort patient (sim.population: population seed, index)."""
+"""Name of a generated cohort patient (benchmarks.research.population: population seed, index)."""
 MIN_PACE, MAX_PACE = 0.05, 1000.0
 """Pace factors of a simulated plant (multiples of real time) a session may ask for."""
 
@@ -83,7 +83,7 @@ class SimPlantSpec(BaseModel):
     preset: str = Field(
         default="default",
         description="a listed preset (the cohort runner may also name a generated patient "
-        "gen<seed>_<index>, sim.population, whose plant walks a validation first)",
+        "gen<seed>_<index>, research.population, whose plant walks a validation first)",
         json_schema_extra={"enum": [*sorted(PRESETS)]},
     )
     pace: float | None = Field(

@@ -135,8 +135,8 @@ def run_task(task: Task) -> dict[str, Any]:
 
 
 def _validate_task(task: Task) -> dict[str, Any]:
+    from benchmarks.research.population import validate
     from sim.patients import generate_patient
-    from sim.population import validate
 
     v = validate(generate_patient(task["seed"], task["index"]), cycles=task["cycles"])
     return {
@@ -323,9 +323,10 @@ def trial_outcome(success: bool, events: list[dict[str, Any]]) -> dict[str, Any]
 def final_profile_error(store: Any, session_id: str) -> dict[str, Any] | None:
     """Normative-band error of the final knee profile: the mean of the last update's
     unflagged cycles (all its cycles when every one is flagged) on 0..100 % of the cycle,
-    against the session's target curve (tuner.harmonic.profile_band_error: rms_deg,
+    against the session's target curve (research.whole_cycle.profile_band_error: rms_deg,
     rms_z, out_of_band_frac), whatever the state kind; None without cycles."""
-    from tuner.harmonic import mean_profile, profile_band_error
+    from benchmarks.research.whole_cycle import profile_band_error
+    from tuner.harmonic import mean_profile
     from tuner.normative import load_curve
 
     rows = store.list_cycles(session_id)

@@ -1,8 +1,7 @@
-"""Virtual patients: presets, validation, random cohorts."""
+"""Virtual patients: presets, validation, generated patients."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from sim.patients import (
@@ -10,9 +9,7 @@ from sim.patients import (
     Patient,
     PatientError,
     UnknownPatientError,
-    cohort,
     get_patient,
-    random_patient,
 )
 
 
@@ -40,12 +37,3 @@ def test_unknown_preset_lists_the_presets() -> None:
 def test_out_of_range_fields_are_refused_by_name(field: str, value: float) -> None:
     with pytest.raises(PatientError, match=f"Patient.{field}="):
         Patient("x", **{field: value})  # type: ignore[arg-type]
-
-
-def test_cohort_is_reproducible_and_valid() -> None:
-    a, b = cohort(8, seed=5), cohort(8, seed=5)
-    assert a == b
-    assert len({p.name for p in a}) == 8
-    assert cohort(8, seed=6) != a
-    p = random_patient(np.random.default_rng(1))
-    assert 1.45 <= p.height_m <= 2.05 and 0.0 <= p.variability <= 2.0

@@ -7,15 +7,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from benchmarks.research.curves import reference_phase_labels
+from benchmarks.research.whole_cycle import harmonic_series
 from tuner.features import (
     FeatureError,
     average_time_features,
     extract_time_features,
     harmonic_coefficients,
-    harmonic_series,
     resample_cycle,
 )
-from tuner.normative import load_curve, reference_phase_labels, target_time_features
+from tuner.normative import load_curve, target_time_features
 
 CURVE = load_curve("adult_natural")
 LABELS = reference_phase_labels(CURVE)
@@ -152,9 +153,8 @@ def test_determinism() -> None:
 
 
 def test_harmonic_state_and_weights() -> None:
-    from tuner.costs import harmonic_weights, stage_cost
-    from tuner.features import harmonic_state
-    from tuner.normative import target_harmonics
+    from benchmarks.research.whole_cycle import harmonic_state, harmonic_weights, target_harmonics
+    from tuner.costs import stage_cost
 
     target = target_harmonics(CURVE, 6)
     s0 = harmonic_state(CURVE.mean_deg, target)

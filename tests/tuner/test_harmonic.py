@@ -15,17 +15,18 @@ from benchmarks.research.whole_cycle import (
     CYCLE_HARMONICS,
     band_rms,
     cycle_state,
+    harmonic_series,
     in_band,
+    profile_band_error,
     reconstruct,
 )
 from plant.types import SAMPLE_RATE_HZ, GaitCycle
-from tuner.features import FeatureError, harmonic_series
+from tuner.features import FeatureError
 from tuner.harmonic import (
     BAND_EDGE_COST,
     band_cost,
     band_target,
     mean_profile,
-    profile_band_error,
     sd_state,
     window_states,
 )

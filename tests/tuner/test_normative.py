@@ -9,13 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tuner.normative import (
-    CITATION,
-    CURVE_NAMES,
-    UnknownCurveError,
-    load_curve,
-    target_harmonics,
-)
+from benchmarks.research.whole_cycle import target_harmonics
+from tuner.normative import CITATION, CURVE_NAMES, UnknownCurveError, load_curve
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs" / "normative"
@@ -51,7 +46,7 @@ def test_names_citation_and_errors() -> None:
 
 def test_target_harmonics_fit_error_matches_provenance() -> None:
     # PROVENANCE.md: RMS error of the N = 6 fit of the natural-speed mean is 0.32 deg.
-    from tuner.features import harmonic_series
+    from benchmarks.research.whole_cycle import harmonic_series
 
     c = load_curve()
     coef = target_harmonics(c, 6)

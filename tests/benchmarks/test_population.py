@@ -6,6 +6,7 @@ import dataclasses
 
 import pytest
 
+from benchmarks.research.population import validate, validated_cohort
 from sim.patients import (
     HARD_CASES,
     POPULATION,
@@ -15,7 +16,6 @@ from sim.patients import (
     get_patient,
 )
 from sim.plant import SimPlant
-from sim.population import validate, validated_cohort
 
 
 def test_generated_patients_are_reproducible_named_and_inside_the_documented_ranges() -> None:
