@@ -34,7 +34,7 @@ from websockets.asyncio.client import connect
 
 from app.accounts import Accounts
 from app.storage.store import Store
-from server.background import free_port
+from tests.serving import free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 USER, PASSWORD = "bench", "bench-password-123"

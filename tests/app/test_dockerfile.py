@@ -12,8 +12,8 @@ import sys
 import tomllib
 from pathlib import Path
 
-from server.background import free_port, serve_in_thread
 from tests.server.conftest import make_app
+from tests.serving import free_port, serve_in_thread
 
 ROOT = Path(__file__).resolve().parents[2]
 TEXT = (ROOT / "Dockerfile").read_text()

@@ -14,9 +14,9 @@ from typing import Any
 import pytest
 from fastapi import FastAPI
 
-from server.background import serve_in_thread
 from tests.server.conftest import CLINICIAN, make_app
 from tests.server.test_browser import ARGS, ARTIFACTS, CHROMIUM
+from tests.serving import serve_in_thread
 
 __all__ = ["ARTIFACTS"]
 SIZES = {"desktop": (1440, 900), "tablet": (1024, 768), "phone": (390, 844)}

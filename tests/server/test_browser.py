@@ -15,8 +15,8 @@ from typing import Any
 import pytest
 from fastapi import FastAPI
 
-from server.background import serve_in_thread
 from tests.server.conftest import CLINICIAN, make_app
+from tests.serving import serve_in_thread
 from tests.waiting import wait_for
 
 pytestmark = pytest.mark.browser
@@ -230,7 +230,7 @@ def test_the_3d_view_works_in_its_iframe_under_the_csp(tmp_path: Path) -> None:
         pytest.fail(f"{CHROMIUM} missing: run `make chromium` (apt-get install chromium)")
     from playwright.sync_api import sync_playwright
 
-    from server.background import free_port
+    from tests.serving import free_port
 
     app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
     profile = tempfile.mkdtemp(prefix="kneetune-chromium-")

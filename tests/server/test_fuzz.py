@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from server.background import serve_in_thread
 from server.throttle import LoginThrottle
 from tests.server.conftest import make_app
+from tests.serving import serve_in_thread
 from tests.waiting import wait_for
 
 pytest.importorskip("schemathesis", reason="schemathesis (test extra) is not installed")

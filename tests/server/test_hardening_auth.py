@@ -16,11 +16,11 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.accounts import Accounts, common_passwords, validate_password
 from app.errors import InvalidInputError
-from server.background import serve_in_thread
 from server.problems import ApiError
 from server.throttle import LoginThrottle
 from tests.fakes import FakePlant
 from tests.server.conftest import ADMIN, CLINICIAN, assert_problem, login, make_app
+from tests.serving import serve_in_thread
 
 # -- the login throttle ---------------------------------------------------------------------
 
@@ -285,7 +285,7 @@ def test_docs_inline_script_is_allowed_by_its_hash_only(anon: TestClient) -> Non
 
 
 def test_the_viewer_origin_may_be_framed_while_it_runs(tmp_path: Path) -> None:
-    from server.background import free_port
+    from tests.serving import free_port
 
     app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
     with TestClient(app) as c:

@@ -10,7 +10,6 @@ from typing import Any
 
 import pytest
 
-from server.background import serve_in_thread
 from tests.server.clinic_browser import (
     PACED,
     browser,
@@ -22,6 +21,7 @@ from tests.server.clinic_browser import (
     wait_api,
 )
 from tests.server.conftest import make_app
+from tests.serving import serve_in_thread
 
 FIXTURES = (browser, server)  # used by the tests below as fixtures
 ROOT = Path(__file__).resolve().parents[2]

@@ -11,7 +11,6 @@ from typing import Any
 
 import pytest
 
-from server.background import serve_in_thread
 from tests.server.clinic_browser import (
     ARTIFACTS,
     PACED,
@@ -30,6 +29,7 @@ from tests.server.clinic_browser import (
     wait_true,
 )
 from tests.server.conftest import ADMIN, CLINICIAN, make_app
+from tests.serving import serve_in_thread
 
 pytestmark = pytest.mark.browser
 FIXTURES = (browser, server)  # used by the tests below as fixtures
@@ -220,7 +220,7 @@ def test_plain_language_and_form_checks(server: Any, browser: Any) -> None:
 def test_3d_view_hides_the_viser_developer_panels(tmp_path: Path, browser: Any) -> None:
     from playwright.sync_api import expect
 
-    from server.background import free_port
+    from tests.serving import free_port
 
     app = make_app(tmp_path, viewer_enabled=True, viewer_port=free_port())
     with serve_in_thread(app) as base:

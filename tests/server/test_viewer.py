@@ -9,8 +9,8 @@ import httpx
 import viser
 from fastapi.testclient import TestClient
 
-from server.background import free_port
 from tests.server.conftest import CLINICIAN, login, make_app
+from tests.serving import free_port
 from tests.waiting import wait_for
 
 

@@ -17,7 +17,6 @@ from app.device.emulator import DeviceEmulator
 from app.device.plant import DeviceLinkPlant
 from app.device.proxy import FaultProxy
 from app.errors import ConflictError
-from app.paramtext import parse_values
 from app.session.manager import SessionManager
 from app.session.plants import make_plant
 from app.settings import Settings
@@ -27,6 +26,7 @@ from plant.types import ImpedanceParams, PhaseParams
 from tests.app.device.conftest import CYCLE_DELAY_S, KEY
 from tests.app.session.test_words_equal_state import matches
 from tests.fakes import BOUNDS, START, FakePlant
+from tests.paramwords import parse_values
 from tests.waiting import wait_for
 
 NOISE = {"drop_p": 0.06, "duplicate_p": 0.06, "corrupt_p": 0.06, "delay_p": 0.06, "delay_s": 0.03}

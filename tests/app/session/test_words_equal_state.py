@@ -10,12 +10,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from app.paramtext import DECIMALS, parse_values
+from app.paramtext import DECIMALS
 from app.plain import clinician_text
 from plant.types import PHASES, ImpedanceParams, PhaseParams
 from sim.params import START_PARAMS
 from sim.plant import SimPlant
 from tests.app.session.test_deploy import Rig, _sim, until
+from tests.paramwords import parse_values
 
 BAD_SWF = START_PARAMS.replace_phase("SWF", PhaseParams(0.55, 68.0, 0.005)).replace_phase(
     "STF", PhaseParams(6.0, 7.5, 0.06)

@@ -13,7 +13,7 @@ import pytest
 
 from app.storage.lock import DatabaseLockedError
 from app.storage.store import Store
-from server.background import free_port
+from tests.serving import free_port
 from tests.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parents[3]
