@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import os
@@ -10,9 +11,21 @@ from typing import Any
 
 import pytest
 
-from benchmarks.research.cohort import CohortConfig, markdown, run_cohort, summarise
+from benchmarks.research.cohort import (
+    CohortConfig,
+    add_command,
+    markdown,
+    run_cohort,
+    summarise,
+)
 from benchmarks.research.cohort_labels import LabelsError, load_labels, split_summaries
-from server.cli import build_parser
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    """argv as `kneetune cohort` hands it to the runner's own parser (server/cmd_cohort.py)."""
+    parser = argparse.ArgumentParser(prog="kneetune")
+    add_command(parser.add_subparsers(dest="command", required=True))
+    return parser.parse_args(["cohort", *argv])
 
 
 def _cfg(**kw: Any) -> CohortConfig:
@@ -84,8 +97,8 @@ def test_ray_local_gives_the_serial_results(serial: dict[str, Any], tmp_path: Pa
 
 
 def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
-    args = build_parser().parse_args(
-        ["cohort", "--patients", "4", "--seed", "2", "--arms", "random,loo,pooled",
+    args = _parse(
+        ["--patients", "4", "--seed", "2", "--arms", "random,loo,pooled",
          "--initial-impedance", "random", "--workers", "2", "--json", str(tmp_path / "x.json"),
          "--ray", "local", "--features", "harmonic"]
     )  # fmt: skip
@@ -94,9 +107,7 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
     cfg = config_from_args(args)
     assert cfg.arms == ("random", "loo", "pooled") and cfg.workers == 2 and cfg.ray == "local"
     # --spec values are JSON when they parse (a strict spec refuses "0.113" for a float)
-    spec = build_parser().parse_args(
-        ["cohort", "--spec", "duration_scale_frac=0.113", "--spec", "timing=cycle"]
-    )
+    spec = _parse(["--spec", "duration_scale_frac=0.113", "--spec", "timing=cycle"])
     assert config_from_args(spec).spec_options == {"duration_scale_frac": 0.113, "timing": "cycle"}
     assert cfg.features == "harmonic" and cfg.initial_impedance == "random"
     with pytest.raises(ValueError, match="arms"):
@@ -160,7 +171,7 @@ def test_labels_split_reachable_and_unreachable_patients(
     md = markdown(rep)
     assert f"By reachability (labels {labels})" in md
     assert "| loo, unreachable | 1 |" in md and f"- reachable: {a}" in md
-    args = build_parser().parse_args(["cohort", "--labels", str(labels)])
+    args = _parse(["--labels", str(labels)])
     from benchmarks.research.cohort import config_from_args
 
     assert config_from_args(args).labels == str(labels)
