@@ -71,7 +71,14 @@ def _cli(module: str) -> dict[str, argparse.ArgumentParser]:
         return _subparsers(sim_parser())
     from server.cli import build_parser
 
-    return _subparsers(build_parser())
+    parsers = _subparsers(build_parser())
+    # `cohort` passes its arguments verbatim to the research harness's own parser
+    from benchmarks.research import cohort
+
+    research = argparse.ArgumentParser(prog="kneetune")
+    cohort.add_command(research.add_subparsers(dest="command", required=True))
+    parsers["cohort"] = _subparsers(research)["cohort"]
+    return parsers
 
 
 @cache

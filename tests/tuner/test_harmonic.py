@@ -11,19 +11,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant.types import SAMPLE_RATE_HZ, GaitCycle
-from tuner.features import FeatureError, harmonic_series
-from tuner.harmonic import (
-    BAND_EDGE_COST,
+from benchmarks.research.whole_cycle import (
     CYCLE_HARMONICS,
-    band_cost,
     band_rms,
-    band_target,
     cycle_state,
+    harmonic_series,
     in_band,
-    mean_profile,
     profile_band_error,
     reconstruct,
+)
+from plant.types import SAMPLE_RATE_HZ, GaitCycle
+from tuner.features import FeatureError
+from tuner.harmonic import (
+    BAND_EDGE_COST,
+    band_cost,
+    band_target,
+    mean_profile,
     sd_state,
     window_states,
 )

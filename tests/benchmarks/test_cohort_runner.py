@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import os
@@ -10,9 +11,21 @@ from typing import Any
 
 import pytest
 
-from app.cohort import CohortConfig, markdown, run_cohort, summarise
-from app.cohort_labels import LabelsError, load_labels, split_summaries
-from server.cli import build_parser
+from benchmarks.research.cohort import (
+    CohortConfig,
+    add_command,
+    markdown,
+    run_cohort,
+    summarise,
+)
+from benchmarks.research.cohort_labels import LabelsError, load_labels, split_summaries
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    """argv as `kneetune cohort` hands it to the runner's own parser (server/cmd_cohort.py)."""
+    parser = argparse.ArgumentParser(prog="kneetune")
+    add_command(parser.add_subparsers(dest="command", required=True))
+    return parser.parse_args(["cohort", *argv])
 
 
 def _cfg(**kw: Any) -> CohortConfig:
@@ -84,19 +97,17 @@ def test_ray_local_gives_the_serial_results(serial: dict[str, Any], tmp_path: Pa
 
 
 def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
-    args = build_parser().parse_args(
-        ["cohort", "--patients", "4", "--seed", "2", "--arms", "random,loo,pooled",
+    args = _parse(
+        ["--patients", "4", "--seed", "2", "--arms", "random,loo,pooled",
          "--initial-impedance", "random", "--workers", "2", "--json", str(tmp_path / "x.json"),
          "--ray", "local", "--features", "harmonic"]
     )  # fmt: skip
-    from app.cohort import config_from_args
+    from benchmarks.research.cohort import config_from_args
 
     cfg = config_from_args(args)
     assert cfg.arms == ("random", "loo", "pooled") and cfg.workers == 2 and cfg.ray == "local"
     # --spec values are JSON when they parse (a strict spec refuses "0.113" for a float)
-    spec = build_parser().parse_args(
-        ["cohort", "--spec", "duration_scale_frac=0.113", "--spec", "timing=cycle"]
-    )
+    spec = _parse(["--spec", "duration_scale_frac=0.113", "--spec", "timing=cycle"])
     assert config_from_args(spec).spec_options == {"duration_scale_frac": 0.113, "timing": "cycle"}
     assert cfg.features == "harmonic" and cfg.initial_impedance == "random"
     with pytest.raises(ValueError, match="arms"):
@@ -122,7 +133,7 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
 def test_a_trial_whose_policy_changed_is_not_taken_from_the_checkpoint() -> None:
     """The checkpoint key of a task names its policy by digest: the same task with another
     pre-trained policy (the pre-training changed since the checkpoint) is a new task."""
-    from app.cohort import _key
+    from benchmarks.research.cohort import _key
 
     task: dict[str, Any] = {"kind": "trial", "patient": "gen0_1", "arm": "loo", "seed": 3}
     a = {**task, "policy": {"SWE": {"H": [[1.0, 0.0], [0.0, 1.0]], "constant": 0.0}}}
@@ -160,8 +171,8 @@ def test_labels_split_reachable_and_unreachable_patients(
     md = markdown(rep)
     assert f"By reachability (labels {labels})" in md
     assert "| loo, unreachable | 1 |" in md and f"- reachable: {a}" in md
-    args = build_parser().parse_args(["cohort", "--labels", str(labels)])
-    from app.cohort import config_from_args
+    args = _parse(["--labels", str(labels)])
+    from benchmarks.research.cohort import config_from_args
 
     assert config_from_args(args).labels == str(labels)
 
