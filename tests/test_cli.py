@@ -64,10 +64,10 @@ def test_cohort_without_the_research_harness_is_one_clear_line(tmp_path: Path) -
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     # an editable install puts the checkout (with benchmarks/) on sys.path: take it off
     run = (
-        "import runpy, sys; sys.path = [p for p in sys.path if p != %r]; "
+        f"import runpy, sys; sys.path = [p for p in sys.path if p != {str(ROOT)!r}]; "
         "sys.argv = ['kneetune', 'cohort', '--patients', '1']; "
         "runpy.run_module('server', run_name='__main__')"
-    ) % str(ROOT)
+    )
     out = subprocess.run(
         [sys.executable, "-c", run],
         cwd=tmp_path,

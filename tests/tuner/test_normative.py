@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from benchmarks.research.whole_cycle import target_harmonics
-from tuner.normative import CITATION, CURVE_NAMES, UnknownCurveError, load_curve
+from tuner.normative import (
+    CITATION,
+    CURVE_NAMES,
+    UnknownCurveError,
+    load_curve,
+    target_time_features,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs" / "research" / "normative"
