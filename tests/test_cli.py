@@ -62,9 +62,10 @@ def test_cohort_without_the_research_harness_is_one_clear_line(tmp_path: Path) -
     for layer in ("app", "server", "sim", "tuner", "plant", "migrations", "static"):
         (tmp_path / layer).symlink_to(ROOT / layer)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    # an editable install puts the checkout (with benchmarks/) on sys.path: take it off
+    # an editable install puts a checkout (with benchmarks/) on sys.path: take it off
     run = (
-        f"import runpy, sys; sys.path = [p for p in sys.path if p != {str(ROOT)!r}]; "
+        "import os, runpy, sys; "
+        "sys.path = [p for p in sys.path if not os.path.isdir(os.path.join(p, 'benchmarks'))]; "
         "sys.argv = ['kneetune', 'cohort', '--patients', '1']; "
         "runpy.run_module('server', run_name='__main__')"
     )
