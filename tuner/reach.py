@@ -16,10 +16,13 @@ called out of reach only when all of these hold (docs/tuning.md "Out of reach"):
    SDs of a new measurement there, the fit's own uncertainty included) anywhere in the
    explored box widened by TRUST_WIDEN of each parameter's range (clipped to the plant's
    bounds) while the other feature stays within its tolerance (plus MARGIN_SD residual
-   SDs): a linear program.
+   SDs): a linear program;
+5. a linear model of the same errors in all twelve parameters says the same over the
+   twelve-parameter explored box widened likewise: a neighbour's parameters move a phase's
+   peak and timing too (SWF's swing sets SWE's start), and a way in through them is a way in.
 
-The nearest achievable value is the nearer to the target of the model's optimum and the
-best sample. The likely cause names what a clinician can act on.
+The nearest achievable value is the nearest to the target of the two models' optima and
+the best sample. The likely cause names what a clinician can act on.
 """
 
 from __future__ import annotations
@@ -141,6 +144,38 @@ def _one_sided(e: FloatArray, tol: float) -> float:
     return 0.0
 
 
+def _model_best(
+    x: FloatArray,
+    e: FloatArray,
+    sign: float,
+    e_other: FloatArray,
+    g_tol: float,
+    box: tuple[FloatArray, FloatArray],
+) -> tuple[float, float, FloatArray] | None:
+    """The linear model's nearest value of the feature to the target in the box while the
+    other feature stays within g_tol (plus MARGIN_SD residual SDs): (value, SD of a new
+    measurement there, parameters); None when the other feature cannot be met there."""
+    wf, sf, inv_f = _fit(x, e)
+    wg, sg, _ = _fit(x, e_other)
+    # toward the target: maximise -sign * f (f above the target when sign = +1)
+    best = _best_in_box(wf, -sign, wg, g_tol + MARGIN_SD * sg, box)
+    if best is None:
+        return None
+    return best[0], _pred_sd(sf, inv_f, best[1]), best[1]
+
+
+def _widened(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The box the samples x (range fractions) explored, widened by TRUST_WIDEN of each
+    range and clipped to the declared range."""
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    return np.clip(lo - TRUST_WIDEN, 0.0, 1.0), np.clip(hi + TRUST_WIDEN, 0.0, 1.0)
+
+
+def _at_bound(p: FloatArray) -> tuple[str, ...]:
+    edge = (np.abs(p) < 1e-6) | (np.abs(p - 1.0) < 1e-6)
+    return tuple(n for n, b in zip(PARAM_NAMES, edge, strict=True) if b)
+
+
 def _phase_blocked(
     i: int,
     xn: FloatArray,
@@ -149,25 +184,25 @@ def _phase_blocked(
     target: tuple[float, float],
     tol: TargetSet,
 ) -> list[Blocked]:
-    """The features of phase i out of reach. The model is in the phase's own three
+    """The features of phase i out of reach. The first model is in the phase's own three
     parameters (what the phase's learner moves; the other phases' moves are in the
-    residual and widen the margin), over the explored box widened by TRUST_WIDEN."""
+    residual and widen the margin), the second in all twelve (a neighbour's parameters
+    move the phase's peak and timing too), each over the explored box widened by
+    TRUST_WIDEN."""
     ep, et = err_peak[:, i], err_time[:, i]
     hit = (np.abs(ep) <= tol.peak_deg) & (np.abs(et) <= tol.duration_frac)
     if bool(hit.any()):
         return []
     own = xn[:, 3 * i : 3 * i + 3]
-    lo, hi = own.min(axis=0), own.max(axis=0)
-    if bool(np.any(hi - lo < MIN_COVER)):
+    if bool(np.any(np.ptp(own, axis=0) < MIN_COVER)):
         return []
-    box = (np.clip(lo - TRUST_WIDEN, 0.0, 1.0), np.clip(hi + TRUST_WIDEN, 0.0, 1.0))
-    fit_p, fit_t = _fit(own, ep), _fit(own, et)
+    box = _widened(own)
     out: list[Blocked] = []
     feats = (
-        ("timing", et, tol.duration_frac, fit_t, ep, tol.peak_deg, fit_p, target[1]),
-        ("peak", ep, tol.peak_deg, fit_p, et, tol.duration_frac, fit_t, target[0]),
+        ("timing", et, tol.duration_frac, ep, tol.peak_deg, target[1]),
+        ("peak", ep, tol.peak_deg, et, tol.duration_frac, target[0]),
     )
-    for name, e, f_tol, (wf, sf, inv_f), e_other, g_tol, (wg, sg, _), tgt in feats:
+    for name, e, f_tol, e_other, g_tol, tgt in feats:
         sign = _one_sided(e, f_tol)
         pool, conditional = e, sign == 0.0
         if conditional:
@@ -177,16 +212,17 @@ def _phase_blocked(
             sign, pool = _one_sided(cond, f_tol), cond
             if sign == 0.0:
                 continue
-        # toward the target: maximise -sign * f (f above the target when sign = +1)
-        best = _best_in_box(wf, -sign, wg, g_tol + MARGIN_SD * sg, box)
+        best = _model_best(own, e, sign, e_other, g_tol, box)
         if best is None:
             continue  # the other feature is what the model cannot meet: its own check
-        if sign * best[0] - MARGIN_SD * _pred_sd(sf, inv_f, best[1]) <= f_tol:
+        if sign * best[0] - MARGIN_SD * best[1] <= f_tol:
             continue  # the model finds a way in: not out of reach
+        wide = _model_best(xn, e, sign, e_other, g_tol, _widened(xn))
+        if wide is None or sign * wide[0] - MARGIN_SD * wide[1] <= f_tol:
+            continue  # moving the other phases' parameters too finds a way in
         sample_best = float(pool[np.argmin(sign * pool)])
-        near = min(sample_best, best[0], key=lambda v: abs(v))
-        edge = (np.abs(best[1]) < 1e-6) | (np.abs(best[1] - 1.0) < 1e-6)
-        at_bound = tuple(n for n, b in zip(PARAM_NAMES, edge, strict=True) if b)
+        near = min(sample_best, best[0], wide[0], key=abs)
+        at_bound = _at_bound(best[2])
         out.append(Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound, conditional))
     if len(out) == 2 and any(b.coupled for b in out):
         # met together they are not, each alone they are: moving the one that misses by the

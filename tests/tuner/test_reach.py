@@ -105,3 +105,56 @@ def test_too_few_samples_or_a_sample_in_target_say_nothing() -> None:
     times[:, 3] = 0.90
     times[7, 3] = TARGET_TIME[3]  # one update was in the target set: reachable
     assert _run(p, peaks, times) is None
+
+
+def _other_phase_plant(gain: float, n: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SWE's timing moves with its own C (parameter 11) and with SWF's C (parameter 8, gain
+    per range fraction); the samples walk SWF's C over [0.2, 0.5] only, so none is in."""
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0.2, 0.8, (n, 12))
+    p[:, 8] = rng.uniform(0.2, 0.5, n)
+    peaks = TARGET_PEAK + rng.normal(0.0, 0.05, (n, 4))
+    times = TARGET_TIME + rng.normal(0.0, 0.0005, (n, 4))
+    times[:, 3] = TARGET_TIME[3] - 0.10 + gain * p[:, 8] + 0.02 * p[:, 11]
+    return p, peaks, times
+
+
+def test_a_way_in_through_another_phases_parameters_is_not_out_of_reach() -> None:
+    # SWE's own parameters cannot bring its timing in, SWF's C can (just past the samples,
+    # inside the explored box widened by TRUST_WIDEN): the twelve-parameter model sees it
+    p, peaks, times = _other_phase_plant(gain=0.1)
+    assert np.all(times[:, 3] - TARGET_TIME[3] < -0.03)
+    assert _run(p, peaks, times) is None
+    # the same samples where SWF's C does nothing for SWE: out of reach
+    p, peaks, times = _other_phase_plant(gain=0.0)
+    d = _run(p, peaks, times)
+    assert d is not None and [(b.phase, b.feature) for b in d.blocked] == [("SWE", "timing")]
+
+
+def _session(offset: float, gain: float, updates: int = 60) -> int | None:
+    """A session walked update by update on a linear plant (every parameter drawn anew each
+    update in [0.1, 0.9]; SWE's timing = target + offset + gain C_SWE): the update at which
+    the same (phase, feature) has been out of reach three updates in a row (the session's
+    report, app.session.reach), or None."""
+    rng = np.random.default_rng(11)
+    p = rng.uniform(0.1, 0.9, (updates, 12))
+    peaks = TARGET_PEAK + rng.normal(0.0, 0.05, (updates, 4))
+    times = TARGET_TIME + rng.normal(0.0, 0.0005, (updates, 4))
+    times[:, 3] = TARGET_TIME[3] + offset + gain * p[:, 11] + rng.normal(0.0, 0.001, updates)
+    streak: dict[tuple[str, str], int] = {}
+    for k in range(1, updates + 1):
+        d = _run(p[:k], peaks[:k], times[:k])
+        keys = set() if d is None else {(b.phase, b.feature) for b in d.blocked}
+        streak = {key: streak.get(key, 0) + 1 for key in keys}
+        if streak and min(streak.values()) >= 3:
+            return k
+    return None
+
+
+def test_a_box_that_cannot_reach_is_reported_within_40_updates_and_one_that_can_never() -> None:
+    # out of reach: the best C leaves SWE's timing 5.2 % early (tolerance 3 %)
+    at = _session(offset=-0.07, gain=0.02)
+    assert at is not None and MIN_SAMPLES <= at <= 40
+    # reachable: every sample 3.5-11.5 % early, but C's trend brings it to 2.5 % early at
+    # C = 1, inside the explored box widened by TRUST_WIDEN: never reported in 60 updates
+    assert _session(offset=-0.125, gain=0.1) is None
