@@ -17,9 +17,13 @@ called out of reach only when all of these hold (docs/tuning.md "Out of reach"):
    explored box widened by TRUST_WIDEN of each parameter's range (clipped to the plant's
    bounds) while the other feature stays within its tolerance (plus MARGIN_SD residual
    SDs): a linear program;
-5. a linear model of the same errors in all twelve parameters says the same over the
-   twelve-parameter explored box widened likewise: a neighbour's parameters move a phase's
-   peak and timing too (SWF's swing sets SWE's start), and a way in through them is a way in.
+5. for a peak, a linear model of the same errors in all twelve parameters says the same over
+   the twelve-parameter explored box widened likewise. A knee's peak angle saturates (held
+   by a hard stop, the foot or the other joints) and a neighbour's parameters move it, so a
+   flat response in the phase's own parameters says little. Replayed on the sim's sessions
+   the one diagnosis refuted later in its session was a peak, which this criterion removes;
+   asked of timings too, it also removed the three timing diagnoses of patients no search
+   brings in (docs/tuning.md "Out of reach"), so timings do without it.
 
 The nearest achievable value is the nearest to the target of the two models' optima and
 the best sample. The likely cause names what a clinician can act on.
@@ -184,11 +188,10 @@ def _phase_blocked(
     target: tuple[float, float],
     tol: TargetSet,
 ) -> list[Blocked]:
-    """The features of phase i out of reach. The first model is in the phase's own three
+    """The features of phase i out of reach. The model is in the phase's own three
     parameters (what the phase's learner moves; the other phases' moves are in the
-    residual and widen the margin), the second in all twelve (a neighbour's parameters
-    move the phase's peak and timing too), each over the explored box widened by
-    TRUST_WIDEN."""
+    residual and widen the margin), over the explored box widened by TRUST_WIDEN; a peak
+    also needs the model in all twelve (criterion 5)."""
     ep, et = err_peak[:, i], err_time[:, i]
     hit = (np.abs(ep) <= tol.peak_deg) & (np.abs(et) <= tol.duration_frac)
     if bool(hit.any()):
@@ -217,11 +220,12 @@ def _phase_blocked(
             continue  # the other feature is what the model cannot meet: its own check
         if sign * best[0] - MARGIN_SD * best[1] <= f_tol:
             continue  # the model finds a way in: not out of reach
-        wide = _model_best(xn, e, sign, e_other, g_tol, _widened(xn))
-        if wide is None or sign * wide[0] - MARGIN_SD * wide[1] <= f_tol:
-            continue  # moving the other phases' parameters too finds a way in
-        sample_best = float(pool[np.argmin(sign * pool)])
-        near = min(sample_best, best[0], wide[0], key=abs)
+        near = min(float(pool[np.argmin(sign * pool)]), best[0], key=abs)
+        if name == "peak":  # criterion 5
+            wide = _model_best(xn, e, sign, e_other, g_tol, _widened(xn))
+            if wide is None or sign * wide[0] - MARGIN_SD * wide[1] <= f_tol:
+                continue  # moving the other phases' parameters too finds a way in
+            near = min(near, wide[0], key=abs)
         at_bound = _at_bound(best[2])
         out.append(Blocked(PHASES[i], name, tgt, tgt + near, f_tol, at_bound, conditional))
     if len(out) == 2 and any(b.coupled for b in out):

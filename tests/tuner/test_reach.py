@@ -108,27 +108,29 @@ def test_too_few_samples_or_a_sample_in_target_say_nothing() -> None:
 
 
 def _other_phase_plant(gain: float, n: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """SWE's timing moves with its own C (parameter 11) and with SWF's C (parameter 8, gain
-    per range fraction); the samples walk SWF's C over [0.2, 0.5] only, so none is in."""
+    """SWE's peak (deg) moves with its own C (parameter 11) and with SWF's C (parameter 8,
+    gain deg per range fraction); the samples walk SWF's C over [0.40, 0.45] only, so the
+    phase's own model sees SWF's moves as noise and no sample is in."""
     rng = np.random.default_rng(3)
     p = rng.uniform(0.2, 0.8, (n, 12))
-    p[:, 8] = rng.uniform(0.2, 0.5, n)
+    p[:, 8] = rng.uniform(0.40, 0.45, n)
     peaks = TARGET_PEAK + rng.normal(0.0, 0.05, (n, 4))
+    peaks[:, 3] = TARGET_PEAK[3] + 5.0 + gain * (0.4 - p[:, 8]) - p[:, 11]
     times = TARGET_TIME + rng.normal(0.0, 0.0005, (n, 4))
-    times[:, 3] = TARGET_TIME[3] - 0.10 + gain * p[:, 8] + 0.02 * p[:, 11]
     return p, peaks, times
 
 
-def test_a_way_in_through_another_phases_parameters_is_not_out_of_reach() -> None:
-    # SWE's own parameters cannot bring its timing in, SWF's C can (just past the samples,
-    # inside the explored box widened by TRUST_WIDEN): the twelve-parameter model sees it
-    p, peaks, times = _other_phase_plant(gain=0.1)
-    assert np.all(times[:, 3] - TARGET_TIME[3] < -0.03)
+def test_a_peak_with_a_way_in_through_another_phases_parameters_is_not_out_of_reach() -> None:
+    # SWE's own parameters cannot bring its peak in, SWF's C can (past the samples, inside
+    # the explored box widened by TRUST_WIDEN): the twelve-parameter model sees it
+    p, peaks, times = _other_phase_plant(gain=30.0)
+    assert np.all(peaks[:, 3] - TARGET_PEAK[3] > 1.5)
     assert _run(p, peaks, times) is None
     # the same samples where SWF's C does nothing for SWE: out of reach
     p, peaks, times = _other_phase_plant(gain=0.0)
     d = _run(p, peaks, times)
-    assert d is not None and [(b.phase, b.feature) for b in d.blocked] == [("SWE", "timing")]
+    assert d is not None and [(b.phase, b.feature) for b in d.blocked] == [("SWE", "peak")]
+    assert d.blocked[0].direction == "high"
 
 
 def _session(offset: float, gain: float, updates: int = 60) -> int | None:
