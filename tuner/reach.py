@@ -23,7 +23,7 @@ called out of reach only when all of these hold (docs/research/tuning.md "Out of
    flat response in the phase's own parameters says little. Replayed on the sim's sessions
    the one diagnosis refuted later in its session was a peak, which this criterion removes;
    asked of timings too, it also removed the three timing diagnoses of patients no search
-   brings in (docs/tuning.md "Out of reach"), so timings do without it.
+   brings in (docs/research/tuning.md "Out of reach"), so timings do without it.
 
 The nearest achievable value is the nearest to the target of the two models' optima and
 the best sample. The likely cause names what a clinician can act on.
