@@ -43,7 +43,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,7 @@ import numpy as np
 from app.cohort_labels import GROUPS, load_labels, split_summaries
 from app.pretrain import pretrain, train_phases
 from app.session.manager import SessionManager
+from app.session.variant import PRODUCT, TuningVariant
 from plant.types import PHASES
 from tuner.pice import Transitions
 
@@ -97,13 +98,16 @@ def run_trial(
     phase_starts: dict[str, str] | None = None,
     spec_options: dict[str, Any] | None = None,
     record: dict[str, Any] | None = None,
+    variant: TuningVariant = PRODUCT,
 ) -> Trial:
     """Run one full sim session on a fresh virtual patient `preset` (any get_patient name).
 
     start is the initial policy of every phase ("zero", "random", "pretrained"), unless
     phase_starts names it per phase; online False deploys the initial policy only. record
     adds fields to the patient record (body_mass_kg, ...); a spec with `twin` starts once
-    its twin search ended.
+    its twin search ended. variant is the tuning variant (a preset of
+    benchmarks.research.variants); a "random" start is its random initial Q, and the trial
+    may walk a generated cohort patient.
     """
     from sim.params import START_PARAMS
 
@@ -114,7 +118,7 @@ def run_trial(
     starts = phase_starts or dict.fromkeys(PHASES, start)
     phases = {
         p: {
-            "initial_policy": starts[p],
+            "initial_policy": "pretrained" if starts[p] == "pretrained" else "zero",
             "policy_id": policy_id if starts[p] == "pretrained" else None,
             "features": features,
             "online": online,
@@ -133,6 +137,11 @@ def run_trial(
             **(spec_options or {}),
         },
         "cohort",
+        replace(
+            variant,
+            random_policy=tuple(p for p in PHASES if starts[p] == "random"),
+            generated_patients=True,
+        ),
     )
     manager.wait_twin(s["id"])
     manager.start(s["id"], "cohort")
@@ -303,6 +312,7 @@ def _trial_task(task: Task) -> dict[str, Any]:
                 starts,
                 task.get("spec_options"),
                 task.get("record"),
+                _variant(task.get("variant", "product")),
             )
             return _trial_result(store, t, task, starts)
         finally:
@@ -483,6 +493,17 @@ class Executor:
                 yield i, run_task(t)
 
 
+def _variant(name: str) -> TuningVariant:
+    """The named tuning variant (benchmarks.research.variants; "product" needs no lookup)."""
+    if name == PRODUCT.name:
+        return PRODUCT
+    from benchmarks.research.variants import VARIANTS
+
+    if name not in VARIANTS:
+        raise ValueError(f"variant {name!r}: use one of {', '.join(VARIANTS)}")
+    return VARIANTS[name]
+
+
 # --------------------------------------------------------------------------- runner
 @dataclass
 class CohortConfig:
@@ -501,6 +522,8 @@ class CohortConfig:
     validation_cycles: int = 20
     progress: bool = True
     spec_options: dict[str, Any] = field(default_factory=dict)
+    variant: str = "product"
+    """The tuning variant of every trial (benchmarks.research.variants)."""
     labels: str | None = None
     """A reachability labels file (app.cohort_labels): the report splits reachable and
     unreachable patients (report["by_reach"])."""
@@ -517,6 +540,7 @@ class CohortConfig:
             raise ValueError("a cohort needs at least 2 patients (leave-one-out)")
         if self.labels is not None:
             load_labels(Path(self.labels))  # a bad file fails before any trial runs
+        _variant(self.variant)  # an unknown name fails before any trial runs
 
 
 @dataclass
@@ -602,6 +626,7 @@ class CohortRun:
             "features": c.features,
             # twin={...} is the twin arm's (_twin_trial), never the other arms' option
             **({"spec_options": opts} if (opts := _without_twin(c.spec_options)) else {}),
+            **({"variant": c.variant} if c.variant != "product" else {}),
             **kw,
         }
 
@@ -1012,7 +1037,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="extra session spec field for every trial (e.g. timing=cycle)",
+        help="extra session spec field for every trial (e.g. session_model_every=0)",
+    )
+    p.add_argument(
+        "--variant",
+        default="product",
+        help="named tuning variant of every trial (benchmarks.research.variants: product, "
+        "paper_scaling, whole_cycle, paper, reset_all, timing_weighted, lspi, random_policy)",
     )
     p.set_defaults(func=main)
 
@@ -1035,6 +1066,7 @@ def config_from_args(args: argparse.Namespace) -> CohortConfig:
         progress=not args.quiet,
         labels=None if args.labels is None else str(args.labels),
         spec_options={k: _spec_value(v) for k, v in (kv.split("=", 1) for kv in args.spec)},
+        variant=args.variant,
     )
 
 

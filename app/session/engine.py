@@ -37,6 +37,7 @@ from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
 from app.session.reach import ReachWatch
 from app.session.specs import SessionSpec
+from app.session.variant import PRODUCT, TuningVariant
 from app.storage.store import Store
 from app.storage.targets import current as stored_target
 from plant.plausibility import IMPLAUSIBLE_IN_A_ROW, GateContext, check_cycle
@@ -100,8 +101,10 @@ class SessionEngine:
         link_poll_s: float = 0.5,
         resume: dict[str, Any] | None = None,
         period_s: float | None = None,
+        variant: TuningVariant = PRODUCT,
     ) -> None:
         self.store, self.bus, self.sid, self.spec = store, bus, session_id, spec
+        self.variant = variant  # the research harness's preset; PRODUCT for every clinical session
         self.plant, self.control, self.link_poll_s = plant, control, link_poll_s
         self.started_by = control.actor  # who pressed start (or resume after a crash)
         self.awaiting = False  # a committed proposal waits for approve / reject
@@ -138,7 +141,7 @@ class SessionEngine:
             self.k = 0
             self.params = self.safe
             self.proposed: ImpedanceParams | None = None
-            self.tuners = make_learners(store, spec, self.bounds)
+            self.tuners = make_learners(store, spec, self.bounds, variant)
             self.bad_walks = 0
             self.model = SessionModel()
         else:
@@ -147,7 +150,7 @@ class SessionEngine:
             prop = resume.get("proposed")
             self.proposed = None if prop is None else ImpedanceParams.from_mapping(prop)
             self.approve_mode = bool(resume.get("approve_mode", spec.approve_mode))
-            self.tuners = restore_learners(spec, resume["phases"], self.bounds)
+            self.tuners = restore_learners(spec, resume["phases"], self.bounds, variant)
             self.bad_walks = int(resume.get("bad_walks", 0))
             m = resume.get("model")
             self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
@@ -166,6 +169,7 @@ class SessionEngine:
             "safe": self.safe.to_mapping(),  # the initial (known-safe) set of the session
             "phases": {t.name: t.to_state() for t in self.tuners},
             "model": self.model.state_dict(),
+            "variant": self.variant.to_json(),
         }
 
     @property
@@ -572,7 +576,7 @@ class SessionEngine:
     def _update(self, cycles: list[GaitCycle], ends: list[float]) -> str | None:
         self._sync_target()
         walked = self.params
-        obs = observe(cycles, self.targets, self.spec.timing)
+        obs = observe(cycles, self.targets, self.variant.timing)
         if obs is None:
             self.bad_walks += 1
             self._event(
@@ -660,7 +664,7 @@ class SessionEngine:
             bounds=self.bounds,
             safety_bound_deg=self.spec.safety_bound_deg,
             approve_mode=self.approve_mode,
-            safety_reset=self.spec.safety_reset,
+            safety_reset=self.variant.safety_reset,
             peak_offset_deg=[p.peak_offset_deg for p in self.target.phases],
             model=self.model,
             model_every=self.spec.session_model_every,

@@ -1,4 +1,5 @@
-"""Per-phase learners of a session: online PICE (or LSPI) from a zero, random or pre-trained Q.
+"""Per-phase learners of a session: online PICE from a zero or pre-trained Q (the research
+harness's variants, app.session.variant: LSPI, a random Q).
 
 Each phase gets its own generator, seeded from (session seed, phase index), so a session is
 reproducible bit for bit and a phase's exploration does not depend on the others'. A
@@ -15,6 +16,7 @@ import numpy as np
 from app.errors import InvalidInputError
 from app.session.phase_tuner import N_HARMONICS, PhaseTuner, stage_weights
 from app.session.specs import PhaseOptions, SessionSpec
+from app.session.variant import PAPER_DURATION_SCALE_FRAC, PRODUCT, TuningVariant
 from app.storage.store import Store
 from plant.types import PHASES, ParamBounds
 from tuner.costs import PhaseScaling, stage_floor, tolerance_edge_cost
@@ -71,12 +73,13 @@ def features_config(features: str, solver: str = "newton") -> PICEConfig:
     )
 
 
-def config_for(opt: PhaseOptions, duration_frac: float = 0.24) -> PICEConfig:
-    """PICE settings of a phase: dimensions from its features, solver from its algorithm; for
-    the time state, the early-stop cost of the target-set corner under the state scaling
-    (0.043 with the paper's 0.24)."""
-    cfg = features_config(opt.features, "lstsq" if opt.algorithm == "lspi" else "newton")
-    if opt.features == "time" and duration_frac != 0.24:
+def config_for(opt: PhaseOptions, variant: TuningVariant = PRODUCT) -> PICEConfig:
+    """PICE settings of a phase: dimensions from its features, solver from the variant's
+    algorithm; for the time state, the early-stop cost of the target-set corner under the
+    variant's state scaling (0.043 with the paper's 0.24)."""
+    cfg = features_config(opt.features, "lstsq" if variant.algorithm == "lspi" else "newton")
+    duration_frac = variant.duration_scale_frac
+    if opt.features == "time" and duration_frac != PAPER_DURATION_SCALE_FRAC:
         edge = tolerance_edge_cost(scaling=PhaseScaling(duration_frac=duration_frac))
         cfg = dataclasses.replace(cfg, early_stop_cost=round(edge, 4))
     return cfg
@@ -111,32 +114,35 @@ def pretrained_h(store: Store, policy_id: str, phase: str, features: str) -> tup
     return entry["H"], float(entry.get("constant", 0.0))
 
 
-def phase_bounds(spec: SessionSpec, bounds: ParamBounds | None, i: int) -> tuple[Any, Any] | None:
-    """(lower, upper) of phase i when the spec scales actions to the plant's ranges."""
-    if bounds is None or spec.action_scaling != "range":
+def phase_bounds(
+    variant: TuningVariant, bounds: ParamBounds | None, i: int
+) -> tuple[Any, Any] | None:
+    """(lower, upper) of phase i when the variant scales actions to the plant's ranges."""
+    if bounds is None or variant.action_scaling != "range":
         return None
     lo, hi = bounds.arrays()
     return lo[i], hi[i]
 
 
 def make_learners(
-    store: Store, spec: SessionSpec, bounds: ParamBounds | None = None
+    store: Store,
+    spec: SessionSpec,
+    bounds: ParamBounds | None = None,
+    variant: TuningVariant = PRODUCT,
 ) -> list[PhaseTuner]:
     """Fresh phase tuners for a new session (learner per tuned phase); bounds are the
-    plant's (used for range-scaled actions, SessionSpec.action_scaling); each learner carries
-    its own exploration generator, seeded from the session seed and the phase index."""
+    plant's (used for range-scaled actions, TuningVariant.action_scaling); each learner
+    carries its own exploration generator, seeded from the session seed and the phase index."""
     tuners = []
     for i, name in enumerate(PHASES):
         opt = spec.phase(name)
         learner = None
         if opt.tune:
-            cfg = config_for(opt, spec.duration_scale_frac)
+            cfg = config_for(opt, variant)
             rng = np.random.default_rng([spec.seed, i])
             h: Any = None
             const = 0.0
-            if opt.initial_policy == "random":
-                h = random_h(np.random.default_rng([spec.seed, i, 1]), cfg.n_state, 3)
-            elif opt.initial_policy == "pretrained":
+            if opt.initial_policy == "pretrained":
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
                 # No retried evaluations (tuner.pice.PICEConfig.online_prox_growth): this Q
@@ -150,18 +156,23 @@ def make_learners(
                 # with, 2.2 and 15 of 48 (docs/harmonic.md).
                 if opt.features != "harmonic":
                     cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
+            elif name in variant.random_policy:
+                h = random_h(np.random.default_rng([spec.seed, i, 1]), cfg.n_state, 3)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)
         tuners.append(
             PhaseTuner.build(
                 name, opt.tune, opt.features, learner, _scale(opt.action_scale),
-                phase_bounds(spec, bounds, i), spec.duration_scale_frac,
+                phase_bounds(variant, bounds, i), variant.duration_scale_frac,
             )
         )  # fmt: skip
     return tuners
 
 
 def restore_learners(
-    spec: SessionSpec, phases: dict[str, Any], bounds: ParamBounds | None = None
+    spec: SessionSpec,
+    phases: dict[str, Any],
+    bounds: ParamBounds | None = None,
+    variant: TuningVariant = PRODUCT,
 ) -> list[PhaseTuner]:
     """Phase tuners rebuilt from a stored engine snapshot (crash resume)."""
     tuners = []
@@ -171,7 +182,7 @@ def restore_learners(
         learner = None if d["learner"] is None else OnlinePICE.from_state_dict(d["learner"])
         t = PhaseTuner.build(
             name, opt.tune, opt.features, learner, _scale(opt.action_scale),
-            phase_bounds(spec, bounds, i), spec.duration_scale_frac,
+            phase_bounds(variant, bounds, i), variant.duration_scale_frac,
         )  # fmt: skip
         t.load_state(d)
         tuners.append(t)

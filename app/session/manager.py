@@ -47,8 +47,10 @@ from app.session.specs import (
     apply_settings,
     parse_spec,
     redact_spec,
+    stored_spec,
 )
 from app.session.twin import TwinJobs, TwinProgress, TwinResult, pretrain_on_twins, tune_twin
+from app.session.variant import PRODUCT, TuningVariant
 from app.session.worker import Worker as _Worker
 from app.settings import Settings
 from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
@@ -193,6 +195,8 @@ class SessionManager(ApprovalControls):
         self._release_locks: dict[str, threading.Lock] = {}  # one release at a time
         self._open_locks: dict[str, threading.Lock] = {}  # one plant opened at a time
         self._claims: dict[str, str] = {}  # device address or id -> the session that owns it
+        # the tuning variant of a session created with one other than PRODUCT, until it starts
+        self._variants: dict[str, TuningVariant] = {}
         self._journal = Journal(on_thread_end=store.release)
         self._safe_sets: dict[str, ImpedanceParams] = {}  # what a release sets the knee to
         self._estopping: Counter[str] = Counter()  # e-stops under way: their plant stays open
@@ -226,7 +230,7 @@ class SessionManager(ApprovalControls):
                     self.store.add_event(db, ev)
 
     def _spec(self, sid: str) -> SessionSpec:
-        return SessionSpec.model_validate(self.store.get_session(sid)["spec"])
+        return stored_spec(self.store.get_session(sid)["spec"])
 
     def _worker(self, sid: str) -> _Worker | None:
         with self._lock:
@@ -255,12 +259,20 @@ class SessionManager(ApprovalControls):
         self.store.audit(actor, f"session.{action}", sid, {"session_id": sid, **details})
 
     # -- lifecycle ------------------------------------------------------------------------
-    def create(self, spec: SessionSpec | dict[str, Any], actor: str) -> SessionView:
+    def create(
+        self, spec: SessionSpec | dict[str, Any], actor: str, variant: TuningVariant = PRODUCT
+    ) -> SessionView:
         """Validate the spec (settings fill what it leaves out: max_updates,
         cycles_per_update, safety_bound_deg, the sim pace), check the patient (a sim session
         walks with the patient's body unless the spec says otherwise), store the session in
-        state created."""
-        s = parse_spec(apply_settings(spec, self.settings))
+        state created.
+
+        variant: how the tuner runs (app.session.variant); the HTTP API always runs PRODUCT,
+        the research harness and the twin's pre-training pass their own. It is kept with the
+        session's engine snapshot from its first update on."""
+        s = parse_spec(
+            apply_settings(spec, self.settings), generated_patients=variant.generated_patients
+        )
         s = with_patient_body(s, self.store.get_patient(s.patient_id))
         if s.initial_params is None and isinstance(s.plant, SimPlantSpec):
             # the simulated knee "holds" the set last deployed to this patient's sim knee
@@ -317,16 +329,19 @@ class SessionManager(ApprovalControls):
             )
             # the patient's last target carries to the next visit (app.storage.targets)
             carry_forward(self.store, db, sid, s.patient_id, actor)
+        if variant != PRODUCT:
+            with self._lock:
+                self._variants[sid] = variant
         self._audit(actor, "create", sid)
         self.bus.publish(
             sid, {"type": "status", "state": "created", "update_index": 0, "reason": None}
         )
         if s.twin is not None:
-            self._start_twin(sid, s)
+            self._start_twin(sid, s, variant)
         return self.get(sid)
 
     # -- virtual twin warm start (app.session.twin) -----------------------------------------
-    def _start_twin(self, sid: str, s: SessionSpec) -> None:
+    def _start_twin(self, sid: str, s: SessionSpec, variant: TuningVariant) -> None:
         """Tune the patient's twin in the background; its result is stored as a twin_ready
         event (details: TwinResult.to_json, or error) and published as a `twin` message."""
         from sim.params import DEFAULT_BOUNDS, START_PARAMS
@@ -342,12 +357,13 @@ class SessionManager(ApprovalControls):
             res = tune_twin(
                 record, initial, bounds, budget=budget, seed=s.seed,
                 safety_bound_deg=s.safety_bound_deg, target_curve=s.target_curve,
-                timing=s.timing, mode=s.mode, ensemble=twin.ensemble, on_progress=progress,
+                timing=variant.timing, mode=s.mode, ensemble=twin.ensemble,
+                on_progress=progress,
                 should_stop=should_stop,
             )  # fmt: skip
             if twin.pretrain and res.accepted and not should_stop():
                 res.policy, res.policy_refused = pretrain_on_twins(
-                    record, s, ImpedanceParams.from_mapping(res.params), bounds,
+                    record, s, variant, ImpedanceParams.from_mapping(res.params), bounds,
                     ensemble=twin.ensemble, seed=s.seed, manager_cls=SessionManager,
                     on_progress=progress, should_stop=should_stop,
                 )  # fmt: skip
@@ -477,6 +493,10 @@ class SessionManager(ApprovalControls):
             self.store.set_session(db, sid, owner_pid=os.getpid(), owner_host=socket.gethostname())
         control = Control(actor=actor)
         try:
+            with self._lock:
+                variant = self._variants.pop(sid, None)
+            if variant is None:  # a resumed session runs the variant it ran before
+                variant = TuningVariant.from_json(None if resume is None else resume.get("variant"))
             engine = SessionEngine(
                 self.store,
                 self.bus,
@@ -487,6 +507,7 @@ class SessionManager(ApprovalControls):
                 link_poll_s=self.settings.link_poll_s,
                 resume=resume,
                 period_s=patient_period_s(spec, patient),
+                variant=variant,
             )
         except OutOfBoundsError as e:
             plant.stop()
@@ -614,7 +635,9 @@ class SessionManager(ApprovalControls):
         twin = self.twin_of(sid)
         if twin is not None and twin["state"] != "done":
             if twin["state"] == "lost":  # the process that tuned it ended: tune again
-                self._start_twin(sid, self._spec(sid))
+                with self._lock:
+                    variant = self._variants.get(sid, PRODUCT)
+                self._start_twin(sid, self._spec(sid), variant)
                 twin = self.twin_of(sid) or twin
             raise ConflictError(
                 f"the virtual twin is still tuning ({twin.get('evaluations', 0)} of "

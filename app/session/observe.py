@@ -6,14 +6,14 @@ tuner.harmonic) are the Fourier coefficients of each FSM phase window's z-score 
 target curve, on the windows the FSM produced in that cycle; averaged likewise. Cycles with
 flags, or whose features cannot be computed, are left out.
 
-Timing (SessionSpec.timing): "cycle" measures each peak time as a fraction of the cycle,
-as the paper does. "stance_swing" (default) first maps the cycle piecewise linearly so that
-the cycle's own toe-off (its first SWF sample) falls at REFERENCE_TOE_OFF_FRAC: a peak in
-stance keeps its fraction of stance, a peak in swing its fraction of swing. The
-stance/swing split is set by the person (hip strategy, step length, body), not by the knee
-impedance: it varied from 53 % to 64 % of the cycle over 16 generated patients at the same
-parameters, and shifted the STE and SWF peak times by as much as the +-3 % target, so those
-timing targets could not be met by tuning (docs/tuning.md).
+Timing (app.session.variant.TuningVariant.timing): "cycle" measures each peak time as a
+fraction of the cycle, as the paper does. "stance_swing" (the product's, the default) first
+maps the cycle piecewise linearly so that the cycle's own toe-off (its first SWF sample)
+falls at REFERENCE_TOE_OFF_FRAC: a peak in stance keeps its fraction of stance, a peak in
+swing its fraction of swing. The stance/swing split is set by the person (hip strategy, step
+length, body), not by the knee impedance: it varied from 53 % to 64 % of the cycle over 16
+generated patients at the same parameters, and shifted the STE and SWF peak times by as much
+as the +-3 % target, so those timing targets could not be met by tuning (docs/tuning.md).
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ def _toe_off_frac(c: GaitCycle) -> float:
 
 
 def observe(
-    cycles: Sequence[GaitCycle], targets: Targets, timing: str = "cycle"
+    cycles: Sequence[GaitCycle], targets: Targets, timing: str = "stance_swing"
 ) -> Observation | None:
     """Averaged features of the usable cycles, or None when no cycle is usable.
 

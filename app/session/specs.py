@@ -82,8 +82,7 @@ class SimPlantSpec(BaseModel):
     kind: Literal["sim"] = "sim"
     preset: str = Field(
         default="default",
-        description="a listed preset (the cohort runner may also name a generated patient "
-        "gen<seed>_<index>, sim.population, whose plant walks a validation first)",
+        description="a listed preset",
         json_schema_extra={"enum": [*sorted(PRESETS)]},
     )
     pace: float | None = Field(
@@ -100,7 +99,9 @@ class SimPlantSpec(BaseModel):
     @field_validator("preset")
     @classmethod
     def _known_preset(cls, v: str) -> str:
-        if re.fullmatch(GENERATED_PATIENT, v):  # resolved (and walked) when the plant is built
+        if re.fullmatch(GENERATED_PATIENT, v):
+            # the research harness's own path (parse_spec with generated_patients, from a
+            # TuningVariant): resolved and walked when the plant is built
             return v
         return one_of(v, tuple(PRESETS), "sim patient preset")
 
@@ -154,8 +155,7 @@ class PhaseOptions(BaseModel):
     )
     tune: bool = True
     features: Literal["time", "harmonic"] = "time"
-    algorithm: Literal["pice", "lspi"] = "pice"
-    initial_policy: Literal["zero", "random", "pretrained"] = "zero"
+    initial_policy: Literal["zero", "pretrained"] = "zero"
     policy_id: str | None = Field(default=None, max_length=64)
     online: bool = Field(
         default=True,
@@ -251,24 +251,6 @@ class SessionSpec(BaseModel):
     seed: Integer = Field(default=0, ge=0, le=2**32 - 1, description="random seed (32 bits)")
     cycles_per_update: Integer = Field(default=4, ge=1, le=20)
     safety_bound_deg: float = Field(default=12.0, gt=0, le=90)
-    action_scaling: Literal["range", "paper"] = Field(
-        default="range",
-        description="range: K and C steps widened to 1/30 of the plant's range "
-        "(tuner.costs.range_scaling); paper: the paper's fixed steps (docs/tuning.md).",
-    )
-    safety_reset: Literal["phase", "all"] = Field(
-        default="phase",
-        description="phase: a peak beyond the safety bound resets that phase's parameters "
-        "(all phases if it violates again right after its reset); all: every phase.",
-    )
-    duration_scale_frac: float = Field(
-        default=0.24,
-        gt=0.0,
-        le=1.0,
-        description="timing error (fraction of the cycle) that maps to a normalised state of 1; "
-        "0.24 as in the paper. 0.113 makes a 3 % timing error cost as much as a 1.5 deg peak "
-        "error; the early-stop cost follows the target-set corner.",
-    )
     session_model_every: Integer = Field(
         default=2,
         ge=0,
@@ -282,11 +264,6 @@ class SessionSpec(BaseModel):
         description="start from a virtual twin: tune a sim twin of the patient record first "
         "and start from its set (docs/app.md, 'Virtual twin warm start'); null: the "
         "initial_params as given.",
-    )
-    timing: Literal["stance_swing", "cycle"] = Field(
-        default="stance_swing",
-        description="stance_swing: peak times normalised to the reference stance/swing split "
-        "(app.session.observe); cycle: plain fractions of the cycle, as in the paper.",
     )
 
     @field_validator("target_curve")
@@ -383,12 +360,67 @@ def apply_settings(data: dict[str, Any] | SessionSpec, settings: _SettingsLike) 
     return out
 
 
-def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:
-    """Validate a session spec; raises InvalidInputError naming the first bad field."""
+LEGACY_FIELDS = ("action_scaling", "safety_reset", "duration_scale_frac", "timing")
+"""Fields a session spec stored before the tuning variant (app.session.variant) held."""
+
+
+def stored_spec(data: dict[str, Any]) -> SessionSpec:
+    """The spec of a stored session. One stored before the tuning variant held its fields
+    (LEGACY_FIELDS, a phase's algorithm, initial_policy "random") stays readable: those
+    are dropped (the random start reads as zero), what a clinician chose is kept."""
+    out = {k: v for k, v in data.items() if k not in LEGACY_FIELDS}
+    phases = out.get("phases")
+    if isinstance(phases, dict):
+        out["phases"] = {
+            name: _stored_phase(opt) if isinstance(opt, dict) else opt
+            for name, opt in phases.items()
+        }
+    return SessionSpec.model_validate(out)
+
+
+def _stored_phase(opt: dict[str, Any]) -> dict[str, Any]:
+    out = {k: v for k, v in opt.items() if k != "algorithm"}
+    if out.get("initial_policy") == "random":
+        out["initial_policy"] = "zero"
+    return out
+
+
+def _research_field(data: dict[str, Any]) -> str | None:
+    """The first field of data that asks for a research variant (LEGACY_FIELDS, a phase's
+    algorithm, initial_policy "random"), or None."""
+    for name in LEGACY_FIELDS:
+        if name in data:
+            return name
+    phases = data.get("phases")
+    for phase, opt in phases.items() if isinstance(phases, dict) else ():
+        if isinstance(opt, dict) and "algorithm" in opt:
+            return f"phases.{phase}.algorithm"
+        if isinstance(opt, dict) and opt.get("initial_policy") == "random":
+            return f"phases.{phase}.initial_policy"
+    return None
+
+
+def parse_spec(
+    data: dict[str, Any] | SessionSpec, *, generated_patients: bool = False
+) -> SessionSpec:
+    """Validate a session spec; raises InvalidInputError naming the first bad field.
+
+    generated_patients: a sim plant may name a generated cohort patient gen<seed>_<index>
+    (the research harness, TuningVariant.generated_patients); refused otherwise (the HTTP API).
+    """
     if isinstance(data, SessionSpec):
         data = data.model_dump()
     if not isinstance(data, dict):
         raise InvalidInputError("session spec must be an object", fix="send a JSON object")
+    research = _research_field(data)
+    if research is not None:
+        raise InvalidInputError(
+            f"invalid session spec: {research}: a research variant, not a session option "
+            "(app.session.variant)",
+            field=research,
+            fix="leave it out: clinical sessions run the product's tuning; the research "
+            "harness runs the variants (kneetune cohort --variant)",
+        )
     try:
         spec = SessionSpec.model_validate(data)
     except ValidationError as e:
@@ -405,6 +437,17 @@ def parse_spec(data: dict[str, Any] | SessionSpec) -> SessionSpec:
             field=loc or None,
             fix="correct this field (see the SessionSpec documentation in app/session/specs.py)",
         ) from None
+    if (
+        isinstance(spec.plant, SimPlantSpec)
+        and re.fullmatch(GENERATED_PATIENT, spec.plant.preset)
+        and not generated_patients
+    ):
+        raise InvalidInputError(
+            f"invalid session spec: plant.preset: {spec.plant.preset!r} is a generated cohort "
+            "patient, which only the research harness runs",
+            field="plant.preset",
+            fix=f"use one of {', '.join(PRESETS)} (run generated patients with kneetune cohort)",
+        )
     if not spec.tuned_phases():
         raise InvalidInputError(
             "no phase is tuned", field="phases", fix="set tune: true for at least one phase"

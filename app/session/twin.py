@@ -34,12 +34,13 @@ twin warm start"); SessionManager writes both into the session's stored spec.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Final
 
 import numpy as np
 
 from app.session.simbody import BODY_FIELDS
+from app.session.variant import TuningVariant
 from plant.types import ImpedanceParams, ParamBounds
 
 HIDDEN_FIELDS: Final[tuple[str, ...]] = (
@@ -401,6 +402,7 @@ each parameter's range (the random initial impedance of the cohort protocol)."""
 def pretrain_on_twins(
     patient: dict[str, Any],
     spec: Any,
+    variant: TuningVariant,
     start: ImpedanceParams,
     bounds: ParamBounds,
     *,
@@ -412,8 +414,8 @@ def pretrain_on_twins(
 ) -> tuple[dict[str, Any], dict[str, str]]:
     """Offline PICE policies from sessions on the twins: PRETRAIN_SESSIONS_PER_TWIN
     sessions per twin (a random
-    initial policy, at most PRETRAIN_UPDATES updates, the spec's phase options, timing and
-    scaling) from a set drawn within PRETRAIN_SPREAD of `start` in a temporary store, then
+    initial policy, at most PRETRAIN_UPDATES updates, the spec's phase options, the session's
+    tuning variant) from a set drawn within PRETRAIN_SPREAD of `start` in a temporary store, then
     app.pretrain.train_phases on every tuned phase's samples. Returns (phases, refused) as
     train_phases does. manager_cls is app.session.manager.SessionManager (passed in: the
     manager imports this module). Deterministic given the seed."""
@@ -434,9 +436,10 @@ def pretrain_on_twins(
         return SimPlant(walking["twin"], mode=mode, seed=seed_)
 
     phases_opts = {
-        p: {**spec.phase(p).model_dump(), "initial_policy": "random", "policy_id": None}
+        p: {**spec.phase(p).model_dump(), "initial_policy": "zero", "policy_id": None}
         for p in spec.tuned_phases()
     }
+    sampling = replace(variant, random_policy=tuple(spec.tuned_phases()))
     with tempfile.TemporaryDirectory(prefix="kneetune-twin-") as d:
         store = Store(Path(d) / "twin.db")
         m = manager_cls(store, Bus(history=10), plant_factory=factory,
@@ -461,11 +464,10 @@ def pretrain_on_twins(
                         "phases": phases_opts,
                         "max_updates": PRETRAIN_UPDATES, "seed": seed + k,
                         "cycles_per_update": spec.cycles_per_update,
-                        "action_scaling": spec.action_scaling,
-                        "duration_scale_frac": spec.duration_scale_frac, "timing": spec.timing,
                         "safety_bound_deg": spec.safety_bound_deg,
                     },
                     "twin",
+                    sampling,
                 )  # fmt: skip
                 m.start(s["id"], "twin")
                 m.wait(s["id"])

@@ -449,7 +449,7 @@ def _validate(store: Store, doc: dict[str, Any]) -> None:
 
 
 def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
-    from app.session.specs import MODES, SessionSpec
+    from app.session.specs import MODES, stored_spec
     from plant.types import PHASES
 
     s, p = doc["session"], doc["patient"]
@@ -459,7 +459,7 @@ def _validate_meaning(store: Store, doc: dict[str, Any]) -> None:
     if s.get("mode") not in MODES:
         raise _corrupt(f"session.mode {str(s.get('mode'))[:40]!r} is not a mode", "session.mode")
     try:
-        spec = SessionSpec.model_validate(loads(s["spec_json"]))
+        spec = stored_spec(loads(s["spec_json"]))
     except Exception as e:
         raise _corrupt(f"session spec invalid ({type(e).__name__})", "session.spec") from None
     if s.get("patient_id") != p.get("id") or spec.patient_id != p.get("id"):
