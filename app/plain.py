@@ -26,13 +26,8 @@ OPTION_TEXT = {
         "time": "peak angle and its timing: the paper's 2-number state of each phase",
         "harmonic": "shape of the phase's curve (2 harmonics): follows the whole curve",
     },
-    "algorithm": {
-        "pice": "PICE (Li et al. 2022): learns a policy with safe, constrained changes",
-        "lspi": "LSPI: plain least-squares policy iteration (a baseline for comparison)",
-    },
     "initial_policy": {
         "zero": "start with no knowledge: the first changes are exploration",
-        "random": "start from a random admissible policy (for experiments)",
         "pretrained": "start from a policy learned offline from earlier sessions",
     },
     "mode": {

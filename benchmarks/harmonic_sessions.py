@@ -18,6 +18,7 @@ import json
 import statistics
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -69,9 +70,13 @@ def session(
     pretrained with policy_id); its outcome and final profile. With start "pretrained",
     the phases not in pretrained_phases (those the pre-training refused) start random, as
     in the cohort runner."""
+    from benchmarks.research.variants import VARIANTS
     from plant.types import PHASES
     from sim.params import START_PARAMS
 
+    given = PHASES if pretrained_phases is None else pretrained_phases
+    pretrained = given if start == "pretrained" else ()  # the others start random
+    random = tuple(p for p in PHASES if start != "zero" and p not in pretrained)
     store = manager.store
     patient = store.create_patient({"name": f"Virtual patient ({preset})", "preset": preset})
     s = manager.create(
@@ -80,15 +85,16 @@ def session(
             "plant": {"kind": "sim", "preset": preset, "pace": None},
             "initial_params": START_PARAMS.to_mapping(),
             "phases": {
-                p: {"features": features, "initial_policy": start, "policy_id": policy_id}
-                if start != "pretrained" or pretrained_phases is None or p in pretrained_phases
-                else {"features": features, "initial_policy": "random"}
+                p: {"features": features, "initial_policy": "pretrained", "policy_id": policy_id}
+                if p in pretrained
+                else {"features": features}
                 for p in PHASES
             },
             "max_updates": MAX_UPDATES,
             "seed": seed,
         },
         "bench",
+        replace(VARIANTS["product"], random_policy=random),
     )
     manager.start(s["id"], "bench")
     end = manager.wait(s["id"], 900)

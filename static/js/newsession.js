@@ -1,6 +1,6 @@
 // @ts-check
 // New-session form: plant, walking task, target curve, the phases to tune and the initial
-// parameters (bounds shown) first; the tuner's internals (seed, state kind, algorithm, initial
+// parameters (bounds shown) first; the tuner's internals (seed, state kind, initial
 // policy) behind the "Engineering" disclosure with clinic defaults, each option explained. Produces an
 // app.session.specs.SessionSpec body. prefill(from) starts it from an earlier session's final
 // parameters (GET /api/sessions/{id}/start-from), optionally with its learned policy.
@@ -111,27 +111,24 @@ export function newSessionForm(patient, catalog, onCreate) {
   const optRows = PHASES.map((ph) => {
     const tune = h("input", { type: "checkbox", checked: true, name: `${ph}.tune` });
     const features = optionSelect(`${ph}.features`, catalog.features, "features");
-    const algorithm = optionSelect(`${ph}.algorithm`, catalog.algorithms, "algorithm",
-      { pice: "PICE", lspi: "LSPI" });
     const init = optionSelect(`${ph}.initial_policy`, catalog.initial_policies, "initial_policy");
     const policy = h("select", { name: `${ph}.policy_id`, disabled: true },
       h("option", { value: "" }, "–"));
     init.addEventListener("change", () => { policy.disabled = init.value !== "pretrained"; });
     policySelects.push(policy);
-    opts[ph] = { tune, features, algorithm, init, policy };
+    opts[ph] = { tune, features, init, policy };
     tunes.push(h("label", { class: "check" }, tune, phaseLabel(ph)));
     return h("tr", {}, h("th", {}, phaseLabel(ph)), h("td", { dataset: { label: "State kind" } }, features),
-      h("td", { dataset: { label: "Algorithm" } }, algorithm),
       h("td", { dataset: { label: "Initial policy" } }, init),
       h("td", { dataset: { label: "Pre-trained policy" } }, policy));
   });
   const optTable = h("div", { class: "scroll-x" }, h("table", { class: "grid compact", id: "phase-options" },
-    h("thead", {}, h("tr", {}, ...["Phase", "State kind", "Algorithm", "Initial policy",
+    h("thead", {}, h("tr", {}, ...["Phase", "State kind", "Initial policy",
       "Pre-trained policy"].map((t) => h("th", {}, t)))), h("tbody", {}, optRows)));
   const legend = h("dl", { class: "legend small", id: "option-legend" },
-    ...["features", "algorithm", "initial_policy"].flatMap((kind) =>
+    ...["features", "initial_policy"].flatMap((kind) =>
       Object.entries(TERMS.option_text[kind] || {}).flatMap(([k, text]) => [
-        h("dt", {}, k === "pice" || k === "lspi" ? k.toUpperCase() : k), h("dd", {}, text)])));
+        h("dt", {}, k), h("dd", {}, text)])));
   api("GET", "/api/policies").then((list) => {
     for (const sel of policySelects) {
       for (const p of list) sel.append(h("option", { value: p.id }, p.label || p.id.slice(0, 8)));
@@ -180,7 +177,7 @@ export function newSessionForm(patient, catalog, onCreate) {
     for (const ph of PHASES) {
       const o = opts[ph];
       phases[ph] = { tune: o.tune.checked, features: o.features.value,
-        algorithm: o.algorithm.value, initial_policy: o.init.value,
+        initial_policy: o.init.value,
         policy_id: o.init.value === "pretrained" ? (o.policy.value || null) : null };
     }
     const plant = plantKind.value === "sim"
@@ -238,7 +235,7 @@ export function newSessionForm(patient, catalog, onCreate) {
     }
     for (const ph of PHASES) {
       const o = (data.phases || {})[ph];
-      if (o) { opts[ph].tune.checked = o.tune; opts[ph].features.value = o.features; opts[ph].algorithm.value = o.algorithm; }
+      if (o) { opts[ph].tune.checked = o.tune; opts[ph].features.value = o.features; }
     }
     carry.checked = false;
     carry.disabled = !(data.policy_phases || []).length;

@@ -10,6 +10,7 @@ import pytest
 
 from app.bus import Bus
 from app.session.manager import SessionManager
+from app.session.variant import PRODUCT, TuningVariant
 from app.settings import Settings
 from app.storage.store import Store
 from tests.fakes import START, FakePlant
@@ -42,8 +43,9 @@ class Harness:
     def spec(self, **kw: Any) -> dict[str, Any]:
         return {"patient_id": self.patient["id"], "initial_params": START.to_mapping(), **kw}
 
-    def run(self, **kw: Any) -> dict[str, Any]:
-        s = self.manager.create(self.spec(**kw), "tester")
+    def run(self, variant: TuningVariant = PRODUCT, **kw: Any) -> dict[str, Any]:
+        """Create (with variant: app.session.variant), start and wait for one session."""
+        s = self.manager.create(self.spec(**kw), "tester", variant)
         self.manager.start(s["id"], "tester")
         return self.manager.wait(s["id"], 120)
 

@@ -95,9 +95,14 @@ def test_cli_contract_and_summary_of_censored_failures(tmp_path: Path) -> None:
     assert cfg.arms == ("random", "loo", "pooled") and cfg.workers == 2 and cfg.ray == "local"
     # --spec values are JSON when they parse (a strict spec refuses "0.113" for a float)
     spec = build_parser().parse_args(
-        ["cohort", "--spec", "duration_scale_frac=0.113", "--spec", "timing=cycle"]
+        ["cohort", "--spec", "session_model_every=0", "--spec", "mode=level"]
     )
-    assert config_from_args(spec).spec_options == {"duration_scale_frac": 0.113, "timing": "cycle"}
+    assert config_from_args(spec).spec_options == {"session_model_every": 0, "mode": "level"}
+    # the research variants are named presets (benchmarks.research.variants), not spec fields
+    named = build_parser().parse_args(["cohort", "--variant", "whole_cycle"])
+    assert config_from_args(named).variant == "whole_cycle"
+    with pytest.raises(ValueError, match="paper_scaling"):
+        config_from_args(build_parser().parse_args(["cohort", "--variant", "cycle"]))
     assert cfg.features == "harmonic" and cfg.initial_impedance == "random"
     with pytest.raises(ValueError, match="arms"):
         CohortConfig(arms=("loo",))

@@ -157,7 +157,7 @@ def test_clinical_language_first(server: Any, browser: Any) -> None:
     pid = new_patient(page, base, "Cleo Clinic")
     page.goto(f"{base}/#/patients/{pid}")
     form = page.locator("#new-session")
-    engineering = ("seed", "STF.features", "STF.algorithm", "STF.initial_policy")
+    engineering = ("seed", "STF.features", "STF.initial_policy")
     for hidden in [f"[name='{n}']" for n in engineering]:
         expect(form.locator(hidden)).to_be_hidden()
     expect(form.locator("select[name=mode] option[value=ramp_up]")).to_have_text(
@@ -165,6 +165,9 @@ def test_clinical_language_first(server: Any, browser: Any) -> None:
     )
     form.locator("#session-engineering summary").click()
     expect(form.locator("select[name='STF.features']")).to_be_visible()
+    # research baselines (LSPI, a random initial policy) are not the clinician's to choose
+    expect(form.locator("[name='STF.algorithm']")).to_have_count(0)
+    expect(form.locator("select[name='STF.initial_policy'] option[value=random]")).to_have_count(0)
     # the live view: no cost, Q or policy updates outside "Engineering"
     sid = new_session(page, base, pid, plant=PACED, max_updates=500, approve_mode=True)
     call(page, "POST", f"{base}/api/sessions/{sid}/start")

@@ -10,6 +10,7 @@ import orjson
 import pytest
 
 from app.errors import ConflictError, InvalidInputError
+from benchmarks.research.variants import VARIANTS
 from plant.types import PHASES, ImpedanceParams, PhaseParams
 from tests.app.conftest import Harness
 from tests.fakes import BOUNDS, IDEAL, START
@@ -90,7 +91,7 @@ def test_a_tunable_plant_is_tuned_to_success(harness: H) -> None:
 def test_safety_reset_restores_initial_params(harness: H) -> None:
     """scope "all": every phase goes back to the safe (initial) set."""
     h = harness(script={3: {"peak_offset_deg": {"SWF": 15.0}}})
-    s = h.run(max_updates=5, safety_reset="all")
+    s = h.run(VARIANTS["reset_all"], max_updates=5)
     ev = [e for e in h.store.list_events(s["id"]) if e["kind"] == "safety_reset"]
     assert len(ev) == 1 and ev[0]["phase"] == "SWF" and ev[0]["update_index"] == 3
     u3 = h.store.list_updates(s["id"])[2]

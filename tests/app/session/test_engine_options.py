@@ -1,9 +1,11 @@
-"""Per-phase options (harmonic features, LSPI, random start, fixed phases), approve mode,
-clinician override, concurrent sessions and settings from the environment."""
+"""Per-phase options (harmonic features, fixed phases), the research harness's tuning
+variants (LSPI, random start), approve mode, clinician override, concurrent sessions and
+settings from the environment."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +13,7 @@ import pytest
 
 from app.errors import ConflictError
 from app.settings import Settings
+from benchmarks.research.variants import VARIANTS
 from plant.types import ImpedanceParams
 from tests.app.conftest import Harness
 from tests.fakes import START
@@ -23,11 +26,11 @@ def test_phase_options_run(harness: H) -> None:
     h = harness()
     phases = {
         "STF": {"features": "harmonic"},
-        "STE": {"algorithm": "lspi", "initial_policy": "random"},
         "SWF": {"tune": False},
-        "SWE": {"initial_policy": "random", "action_scale": [0.05, 2.0, 0.002]},
+        "SWE": {"action_scale": [0.05, 2.0, 0.002]},
     }
-    s = h.run(max_updates=35, phases=phases, seed=4)  # session-model steps after 16
+    lspi = replace(VARIANTS["lspi"], random_policy=("STE", "SWE"))
+    s = h.run(lspi, max_updates=35, phases=phases, seed=4)  # session-model steps after 16
     ups = h.store.list_updates(s["id"])
     assert len(ups) == s["update_index"] and (len(ups) == 35 or s["state"] == "succeeded")
     assert len(ups[0]["phases"]["STF"]["x"]) == 4  # harmonic: 1 harmonic + tail per window
@@ -37,6 +40,31 @@ def test_phase_options_run(harness: H) -> None:
     assert any(u["phases"]["STE"]["proposer"] == "session_model" for u in ups)  # SWF kept even so
     assert ups[0]["phases"]["SWE"]["u"] != [0.0, 0.0, 0.0]  # random policy acts at once
     assert {x["features"] for x in h.store.list_samples(s["id"], phase="STF")} == {"harmonic"}
+    snap = h.store.get_session(s["id"], with_engine=True)["engine"]
+    assert snap["variant"]["name"] == "lspi" and snap["variant"]["random_policy"] == ["STE", "SWE"]
+    assert snap["phases"]["STE"]["learner"]["config"]["solver"] == "lstsq"
+
+
+def test_the_api_spec_refuses_research_variants_by_field() -> None:
+    """What only the research harness may choose is refused by name in a session spec."""
+    from app.errors import InvalidInputError
+    from app.session.specs import parse_spec
+
+    research = [
+        ({"timing": "cycle"}, "timing"),
+        ({"action_scaling": "paper"}, "action_scaling"),
+        ({"safety_reset": "all"}, "safety_reset"),
+        ({"duration_scale_frac": 0.113}, "duration_scale_frac"),
+        ({"phases": {"STE": {"algorithm": "lspi"}}}, "phases.STE.algorithm"),
+        ({"phases": {"SWE": {"initial_policy": "random"}}}, "phases.SWE.initial_policy"),
+        ({"plant": {"kind": "sim", "preset": "gen0_1"}}, "plant.preset"),
+    ]
+    for extra, field in research:
+        with pytest.raises(InvalidInputError) as e:
+            parse_spec({"patient_id": "p", **extra})
+        assert e.value.field == field and "kneetune cohort" in (e.value.fix or "")
+    gen = {"patient_id": "p", "plant": {"kind": "sim", "preset": "gen0_1"}}
+    assert parse_spec(gen, generated_patients=True).plant.preset == "gen0_1"  # type: ignore[union-attr]
 
 
 def test_approve_mode_holds_until_approved(harness: H) -> None:
@@ -176,16 +204,17 @@ def test_timing_scale_and_range_scaled_actions_reach_the_phase_tuners() -> None:
     from app.session.specs import PhaseOptions, parse_spec
     from sim.params import DEFAULT_BOUNDS
 
+    weighted = VARIANTS["timing_weighted"]
     assert config_for(PhaseOptions()).early_stop_cost == 0.043
     corner = (1.5 / 8) ** 2 + 0.5 * (0.03 / 0.113) ** 2  # the target-set corner, 0.0704
-    assert abs(config_for(PhaseOptions(), 0.113).early_stop_cost - corner) < 1e-4
-    spec = parse_spec({"patient_id": "p", "duration_scale_frac": 0.113})
-    tuners = make_learners(None, spec, DEFAULT_BOUNDS)  # type: ignore[arg-type]
+    assert abs(config_for(PhaseOptions(), weighted).early_stop_cost - corner) < 1e-4
+    spec = parse_spec({"patient_id": "p"})
+    tuners = make_learners(None, spec, DEFAULT_BOUNDS, weighted)  # type: ignore[arg-type]
     swe = tuners[3].scaling
     assert swe.duration_frac == 0.113
     assert swe.action[0] == 0.05 and abs(swe.action[2] - 0.13 / 30) < 1e-12  # C: range / 30
-    paper = parse_spec({"patient_id": "p", "action_scaling": "paper"})
-    assert make_learners(None, paper, DEFAULT_BOUNDS)[3].scaling.action == (0.05, 0.5, 0.0005)  # type: ignore[arg-type]
+    paper = make_learners(None, spec, DEFAULT_BOUNDS, VARIANTS["paper_scaling"])  # type: ignore[arg-type]
+    assert paper[3].scaling.action == (0.05, 0.5, 0.0005)
 
 
 def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> None:

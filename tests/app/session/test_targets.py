@@ -5,6 +5,7 @@ audited, an ended session's target is its record, and the next visit starts from
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -17,11 +18,15 @@ from app.session.manager import SessionManager
 from app.settings import Settings
 from app.storage import targets
 from app.storage.store import Store
+from benchmarks.research.variants import VARIANTS
 from plant.types import ImpedanceParams
 from tests.fakes import START, FakePlant
 from tests.waiting import wait_for
 from tuner.normative import load_curve, target_time_features
 from tuner.target import Target
+
+WHOLE_CYCLE = VARIANTS["whole_cycle"]
+"""These tests measure peak times as plain fractions of the cycle (_errors_against)."""
 
 NORMATIVE = target_time_features(load_curve("adult_natural"))
 
@@ -40,7 +45,7 @@ def test_a_target_set_before_start_is_what_every_update_is_measured_against(
     harness: Callable[..., Any],
 ) -> None:
     h = harness()
-    s = h.manager.create(h.spec(max_updates=4, seed=2, timing="cycle"), "tester")
+    s = h.manager.create(h.spec(max_updates=4, seed=2), "tester", WHOLE_CYCLE)
     t = Target().with_phase("SWE", timing_offset_frac=-0.04).with_phase("STF", peak_tol_deg=3.0)
     row = targets.set_target(h.store, s["id"], t, "clin", "swing feels slow", "swing feels slow")
     assert row["revision"] == 1 and row["preference"] == "swing feels slow"
@@ -72,7 +77,7 @@ def test_a_change_while_running_takes_effect_at_the_next_update(
     harness: Callable[..., Any],
 ) -> None:
     h = harness()
-    s = h.manager.create(h.spec(max_updates=3, seed=4, timing="cycle", approve_mode=True), "t")
+    s = h.manager.create(h.spec(max_updates=3, seed=4, approve_mode=True), "t", WHOLE_CYCLE)
     sid = s["id"]
     h.manager.start(sid, "t")
     wait_for(lambda: h.manager.get(sid)["proposal"] is not None, timeout_s=60)
@@ -161,11 +166,12 @@ def test_an_unreachable_timing_is_said_within_40_updates_and_can_be_accepted(
     )
     patient = store.create_patient({"name": "Test Patient"})
     phases: dict[str, Any] = {p: {"tune": False} for p in ("STF", "STE", "SWF")}
-    phases["SWE"] = {"initial_policy": "random", "action_scale": [0.5, 10.0, 0.03]}
+    phases["SWE"] = {"action_scale": [0.5, 10.0, 0.03]}
     spec = {"patient_id": patient["id"], "initial_params": START.to_mapping(),
-            "max_updates": 135, "seed": 1, "timing": "cycle", "phases": phases}  # fmt: skip
+            "max_updates": 135, "seed": 1, "phases": phases}  # fmt: skip
+    variant = replace(WHOLE_CYCLE, random_policy=("SWE",))
     try:
-        _unreachable_then_accepted(m, store, m.create(spec, "t")["id"])
+        _unreachable_then_accepted(m, store, m.create(spec, "t", variant)["id"])
     finally:
         m.shutdown()
 
@@ -231,7 +237,7 @@ def test_the_report_shows_the_target_the_tuner_used_and_who_set_it(
     from app.report.html import render_html
 
     h = harness()
-    s = h.manager.create(h.spec(max_updates=3, seed=2, timing="cycle"), "tester")
+    s = h.manager.create(h.spec(max_updates=3, seed=2), "tester", WHOLE_CYCLE)
     t = Target().with_phase("SWE", timing_offset_frac=-0.04, timing_tol_frac=0.04)
     targets.set_target(h.store, s["id"], t, "clin", "accept an earlier swing end", "slow swing")
     h.manager.start(s["id"], "tester")
@@ -254,7 +260,7 @@ def test_the_watch_rebuilds_the_walked_samples_from_the_stored_updates(
     from tests.fakes import BOUNDS
 
     h = harness()
-    out = h.run(max_updates=6, seed=3, timing="cycle")
+    out = h.run(WHOLE_CYCLE, max_updates=6, seed=3)
     w = ReachWatch.of(h.store, out["id"], BOUNDS, START)
     walked = h.plants[0].walked
     per = len(walked) // 6
