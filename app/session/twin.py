@@ -484,7 +484,7 @@ def pretrain_on_twins(
                 if data is None:
                     refused[p] = "too few samples on the twins"
                     continue
-                ph, rf = train_phases({p: data}, opt.features, opt.algorithm)
+                ph, rf = train_phases({p: data}, opt.features, variant.algorithm)
                 out.update(ph)
                 refused.update(rf)
             return out, refused

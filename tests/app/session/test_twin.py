@@ -16,6 +16,7 @@ from app.session.manager import SessionManager
 from app.session.simbody import BODY_FIELDS
 from app.session.twin import HIDDEN_FIELDS, _gate, tune_twin, twin_patient
 from app.storage.store import Store
+from benchmarks.research.variants import VARIANTS
 from plant.types import ImpedanceParams
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import POPULATION, PatientError, get_patient
@@ -101,6 +102,7 @@ def _session(
             "twin": {"evaluations": evaluations, "ensemble": 1, "pretrain": pretrain},
         },
         "tester",
+        VARIANTS["product"],  # the research harness's path: a generated patient
     )
     return str(s["id"])
 
