@@ -17,6 +17,7 @@ from pydantic import (
     Field,
     ValidationError,
     field_validator,
+    model_validator,
 )
 from pydantic.json_schema import JsonDict
 
@@ -266,6 +267,22 @@ class SessionSpec(BaseModel):
         "initial_params as given.",
     )
 
+    @model_validator(mode="before")
+    @classmethod
+    def _no_research_field(cls, data: Any) -> Any:
+        """A research variant asked for by a field is refused by name (InvalidInputError,
+        raised through pydantic so the HTTP body check gives the same 422)."""
+        research = _research_field(data) if isinstance(data, dict) else None
+        if research is not None:
+            raise InvalidInputError(
+                f"invalid session spec: {research}: a research variant, not a session option "
+                "(app.session.variant)",
+                field=research,
+                fix="leave it out: clinical sessions run the product's tuning; the research "
+                "harness runs the variants (kneetune cohort --variant)",
+            )
+        return data
+
     @field_validator("target_curve")
     @classmethod
     def _known_curve(cls, v: str) -> str:
@@ -412,15 +429,6 @@ def parse_spec(
         data = data.model_dump()
     if not isinstance(data, dict):
         raise InvalidInputError("session spec must be an object", fix="send a JSON object")
-    research = _research_field(data)
-    if research is not None:
-        raise InvalidInputError(
-            f"invalid session spec: {research}: a research variant, not a session option "
-            "(app.session.variant)",
-            field=research,
-            fix="leave it out: clinical sessions run the product's tuning; the research "
-            "harness runs the variants (kneetune cohort --variant)",
-        )
     try:
         spec = SessionSpec.model_validate(data)
     except ValidationError as e:

@@ -80,6 +80,24 @@ def test_bad_session_spec_is_422_and_stores_nothing(client: TestClient) -> None:
     assert client.get("/api/sessions").json() == []
 
 
+def test_the_api_refuses_research_variants_naming_the_field(client: TestClient) -> None:
+    """A generated cohort patient, LSPI, a random initial policy and the experiment fields
+    are the research harness's (benchmarks.research.variants), never a session option."""
+    pid = client.post("/api/patients", json={"name": "Ann"}).json()["id"]
+    for spec, field in (
+        (_spec(pid, plant={"kind": "sim", "preset": "gen0_3", "pace": None}), "plant.preset"),
+        (_spec(pid, phases={"STE": {"algorithm": "lspi"}}), "phases.STE.algorithm"),
+        (_spec(pid, phases={"SWF": {"initial_policy": "random"}}), "phases.SWF.initial_policy"),
+        (_spec(pid, timing="cycle"), "timing"),
+        (_spec(pid, action_scaling="paper"), "action_scaling"),
+    ):
+        body = assert_problem(client.post("/api/sessions", json=spec), 422)
+        assert body["field"] == field and "kneetune cohort" in body["fix"], body
+    assert client.get("/api/sessions").json() == []
+    catalog = client.get("/api/catalog").json()
+    assert "algorithms" not in catalog and catalog["initial_policies"] == ["zero", "pretrained"]
+
+
 def test_session_lifecycle_stream_and_audit(sapp: FastAPI, client: TestClient) -> None:
     s = _new_session(client)
     sid = s["id"]
