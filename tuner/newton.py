@@ -83,7 +83,7 @@ def solve_newton(
     the plan and the multistart had missed, yet cost ~1000 steps, 20-60 ms, per failure).
     max_steps is a budget of Newton steps over all runs (None: no budget). Each step costs
     at most one Jacobian and MAX_LINE_SEARCH + 1 projections, so the budget bounds the worst
-    case (online updates: PICEConfig.online_step_budget); when it runs out the best point
+    case (online updates: PICEConfig.online.step_budget); when it runs out the best point
     so far is reported, uncertified unless it already was certified.
     """
     d = a.shape[0]
@@ -91,7 +91,7 @@ def solve_newton(
     offline = max_steps is None
     if d <= 40 and offline:
         # Without a budget (offline policy iteration; an online config with
-        # online_step_budget None too) one full run from the warm start - the previous
+        # online.step_budget None too) one full run from the warm start - the previous
         # policy's Q, or the projected LSTD solution - comes first. Over the floor the
         # warm start (H - L = alpha [A B]'P[A B]) has rank <= n, where the capped 2-step
         # run stopped short and the plan restarted from zero: on the 20 noisy offline sets

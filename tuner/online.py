@@ -14,10 +14,10 @@ explicit reactivate(reason).
 Two guards on what is deployed: an evaluation that is uncertified, or whose
 solution lies on the ||r|| = delta ball edge (tuner.pice.on_ball_edge), does not replace the
 current Q (the batch is discarded, learning stays active). Before refusing, the evaluation
-is solved again with a larger proximal weight (PICEConfig.online_prox_growth, up to
-online_prox_retries times): nearer the current Q, strongly monotone, so usually certified
+is solved again with a larger proximal weight (PICEConfig.online.prox_growth, up to
+online.prox_retries times): nearer the current Q, strongly monotone, so usually certified
 and inside the ball. Each online update runs under the Newton step budget
-PICEConfig.online_step_budget (over all its solves), which bounds its worst case.
+PICEConfig.online.step_budget (over all its solves), which bounds its worst case.
 
 An early stop can be vetoed: observe(..., in_target=False) says the phase's latest update is
 outside the target set; a rule that fires then is ignored for this batch (recorded in
@@ -212,9 +212,9 @@ class OnlinePICE:
     def _evaluate(self, batch: Transitions) -> Evaluation:
         """Online evaluation of the current policy on batch, under the step budget.
 
-        With PICEConfig.online_prox_growth > 1, an evaluation that ends on the ball edge or
+        With PICEConfig.online.prox_growth > 1, an evaluation that ends on the ball edge or
         is not certified is solved again with the proximal weight multiplied by the growth
-        factor, at most online_prox_retries times: the first solve may take half of the
+        factor, at most online.prox_retries times: the first solve may take half of the
         step budget, each retry what is left. A larger weight keeps the solution nearer the
         current Q (the inequality becomes strongly monotone, and Newton converges in fewer
         steps): the smallest weight of the sequence whose solution is certified and decided
@@ -222,8 +222,9 @@ class OnlinePICE:
         """
         cfg = self.config
         r0 = r_of(self.H, self.constant, True)
-        budget, prox = cfg.online_step_budget, cfg.online_prox
-        retries = cfg.online_prox_retries if cfg.online_prox_growth > 1.0 and prox > 0 else 0
+        solve = cfg.online
+        budget, prox = solve.step_budget, solve.prox
+        retries = solve.prox_retries if solve.prox_growth > 1.0 and prox > 0 else 0
         first = budget if budget is None or retries == 0 else max(1, budget // 2)
         ev = evaluate(batch, self._policy, cfg, r0=r0, max_steps=first, prox=prox)
         used = ev.iterations
@@ -233,7 +234,7 @@ class OnlinePICE:
             left = None if budget is None else budget - used
             if left is not None and left < 1:
                 break
-            prox *= cfg.online_prox_growth
+            prox *= solve.prox_growth
             ev = evaluate(batch, self._policy, cfg, r0=r0, max_steps=left, prox=prox)
             used += ev.iterations
         return ev
@@ -282,7 +283,7 @@ class OnlinePICE:
             bitgen.state = d["rng"]
             rng = np.random.Generator(bitgen)
         obj = cls(
-            PICEConfig(**d["config"]),
+            PICEConfig.from_dict(d["config"]),
             rng=rng,
             H=d["H"],
             constant=float(d["constant"]),

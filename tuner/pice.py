@@ -29,6 +29,56 @@ class TunerInputError(ValueError):
     """Bad input to a trainer; the message names the field and the fix."""
 
 
+PROJECTED_MAX_ITER = 200_000
+"""Iteration cap of the projected solver (the paper's iteration, solver "projected")."""
+
+
+@dataclass(frozen=True)
+class OnlineSolve:
+    """How one online evaluation is solved (tuner.online.OnlinePICE).
+
+    Attributes:
+        step_budget: Newton steps (over all runs of tuner.newton.solve_newton, and over the
+            retried solves) one online update may take; bounds its worst case (32 steps:
+            2.2 ms CPU, benchmarks/bench_tuner.py). An evaluation that runs out is
+            uncertified and not deployed. None: no budget. Offline training has none.
+        prox: proximal weight of an online evaluation towards the current Q (see
+            evaluate). On the sim's 15-sample batches without it, 8 of 8 STF and STE
+            evaluations of a session ended on the ball edge; with 0.01, none (docs/tuning.md).
+        prox_growth, prox_retries: an online evaluation that ends on the ball edge or
+            uncertified is solved again with the proximal weight times prox_growth, at
+            most prox_retries times; the first solve may take half of step_budget, the
+            retries what is left. 1.0: no retry (the evaluation is refused). On 32 cohort
+            patients the retries cut refused evaluations from 186 to 27 (docs/tuning.md,
+            fix 8).
+    """
+
+    step_budget: int | None = 32
+    prox: float = 0.01
+    prox_growth: float = 10.0
+    prox_retries: int = 2
+
+    def __post_init__(self) -> None:
+        for name, ok, fix in (
+            ("prox", self.prox >= 0.0, "use a weight >= 0"),
+            ("prox_growth", self.prox_growth >= 1.0, "use a factor >= 1"),
+            ("prox_retries", self.prox_retries >= 0, "use a count >= 0"),
+        ):
+            if not ok:
+                raise TunerInputError(f"PICEConfig.online.{name}={getattr(self, name)!r}: {fix}")
+
+
+LEGACY_ONLINE_KEYS = {
+    "online_step_budget": "step_budget",
+    "online_prox": "prox",
+    "online_prox_growth": "prox_growth",
+    "online_prox_retries": "prox_retries",
+}
+"""Flat keys of a PICEConfig dict stored before OnlineSolve: their OnlineSolve field."""
+LEGACY_FIXED_KEYS = ("offline_prox", "projected_max_iter")
+"""Keys of a stored PICEConfig dict that no caller ever set (always 0 and PROJECTED_MAX_ITER)."""
+
+
 @dataclass(frozen=True)
 class PICEConfig:
     """Settings of PICE (defaults of the paper where it gives one).
@@ -56,30 +106,14 @@ class PICEConfig:
             where 16 unknowns would be underdetermined. True/False force it.
         early_stop_cost: mean stage cost below which online learning stops (0.043).
         early_stop_confidence: confidence level of the slope interval (0.95).
-        projected_max_iter: iteration cap of the projected solver.
-        online_step_budget: Newton steps (over all runs of tuner.newton.solve_newton, and
-            over the retried solves) one online update may take; bounds its worst case (32
-            steps: 2.2 ms CPU on the benchmark machine, benchmarks/bench_tuner.py). An
-            evaluation that runs out is uncertified and not deployed. None: no budget.
-            Offline training has none.
-        online_prox: proximal weight of an online evaluation towards the current Q (see
-            evaluate). On the sim's 15-sample batches without it, 8 of 8 STF and STE
-            evaluations of a session ended on the ball edge; with 0.01, none (docs/tuning.md).
-        offline_prox: the same in offline policy iteration, towards the previous iterate
-            (none at the first): at a fixed point r_i = r_(i-1) the term vanishes, so a
-            converged result solves the paper's inequality exactly. Default 0: offline
-            buffers of the cohort (thousands of samples) did not end on the ball edge.
-        online_prox_growth, online_prox_retries: an online evaluation that ends on the
-            ball edge or uncertified is solved again with the proximal weight times
-            online_prox_growth, at most online_prox_retries times; the first solve may take
-            half of online_step_budget, the retries what is left (tuner.online). 1.0: no
-            retry (the evaluation is refused). On 32 cohort patients the retries cut refused
-            evaluations from 186 to 27 (docs/tuning.md, fix 8).
+        online: how an online evaluation is solved (OnlineSolve: step budget, proximal
+            weight and its retries).
         q_floor: the diagonal of a floor L (length n + m) that H must stay above, H - L
             PSD, instead of H PSD; the ball then bounds ||H - L||. With L = blkdiag(Rs, Ra),
             the stage cost's weights, this is exact for the model PICE assumes: with linear
             dynamics and a PSD quadratic value V, Q = g + alpha V(x') has
-            H = blkdiag(Rs, Ra) + alpha M with M PSD. () (default): the paper's H PSD.
+            H = blkdiag(Rs, Ra) + alpha M with M PSD. () here: the paper's H PSD; every
+            session learner is floored (app.session.learners.features_config).
     """
 
     n_state: int = 2
@@ -95,12 +129,7 @@ class PICEConfig:
     constant_feature: bool | None = None
     early_stop_cost: float = 0.043
     early_stop_confidence: float = 0.95
-    projected_max_iter: int = 200_000
-    online_step_budget: int | None = 32
-    online_prox: float = 0.01
-    offline_prox: float = 0.0
-    online_prox_growth: float = 10.0
-    online_prox_retries: int = 2
+    online: OnlineSolve = OnlineSolve()
     q_floor: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
@@ -126,8 +155,6 @@ class PICEConfig:
                 "use () or n_state + n_action values >= 0",
             ),
             ("early_stop_confidence", 0.0 < self.early_stop_confidence < 1.0, "use (0, 1)"),
-            ("online_prox_growth", self.online_prox_growth >= 1.0, "use a factor >= 1"),
-            ("online_prox_retries", self.online_prox_retries >= 0, "use a count >= 0"),
         ]
         for name, ok, fix in checks:
             if not ok:
@@ -149,6 +176,17 @@ class PICEConfig:
         d = asdict(self)
         d["q_floor"] = list(self.q_floor)
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PICEConfig:
+        """The settings of to_dict; a dict stored before OnlineSolve (flat online_* keys,
+        offline_prox and projected_max_iter at their only values) reads the same."""
+        d = {k: v for k, v in d.items() if k not in LEGACY_FIXED_KEYS}
+        online = dict(d.pop("online", None) or {})
+        for old, new in LEGACY_ONLINE_KEYS.items():
+            if old in d:
+                online[new] = d.pop(old)
+        return cls(**d, online=OnlineSolve(**online))
 
 
 @dataclass(frozen=True)
@@ -216,7 +254,7 @@ def evaluate(
     prox: weight of a proximal term towards r0 (relative to ||A_hat||): the inequality is
         solved for A_hat + mu I and b_hat + mu r0 with mu = prox ||A_hat||_2, so directions
         the batch does not determine stay at the previous Q instead of running to the ball
-        edge (see PICEConfig.online_prox). 0 (default) is the paper's evaluation.
+        edge (see OnlineSolve.prox). 0 (default) is the paper's evaluation.
     """
     use_c = config.uses_constant(len(data))
     a, b = lstd_system(
@@ -269,7 +307,7 @@ def _solve(
             use_c,
             r0,
             config.eval_tol,
-            config.projected_max_iter,
+            PROJECTED_MAX_ITER,
         )
     return solve_newton(
         a, b, config.k, config.ball_radius, use_c, r0, config.eval_tol, max_steps=max_steps
@@ -351,9 +389,8 @@ def policy_iteration(
     change = float("inf")
     h = np.zeros((config.k, config.k))
     const = 0.0
-    prox = config.offline_prox if (solver or config.solver) != "lstsq" else 0.0
     for _ in range(config.max_policy_iterations):
-        ev = evaluate(data, pol, config, r0=r_prev, solver=solver, prox=prox)
+        ev = evaluate(data, pol, config, r0=r_prev, solver=solver)
         evals.append(ev)
         h, const = ev.H, ev.constant
         pol = BoxQPPolicy(h, config.n_state)

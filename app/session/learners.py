@@ -41,25 +41,22 @@ def n_state(features: str) -> int:
     return 2 if features == "time" else state_dim(N_HARMONICS, tail=True)
 
 
-FLOORED_FEATURES: tuple[str, ...] = ("time", "harmonic")
-"""State kinds whose evaluations keep H above the stage cost's floor, H - blkdiag(Rs, Ra)
-PSD (PICEConfig.q_floor, tuner.costs.stage_floor), instead of the paper's H PSD. Measured
-on the 48-patient cohort (docs/tuning.md, fix 10): with H PSD the pre-trained Q's action
-curvature fell to 0-0.001 (below Ra = 0.01), greedy gains reached 98 per unit state and the
-leave-one-out arm's outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of
-48 trials alike on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and
-leave-one-out success 44 % for both state kinds."""
-
-
 def features_config(features: str, solver: str = "newton") -> PICEConfig:
     """PICE settings for a state kind. Time: the paper's (batch 15 = the 15 unknowns of a
     quadratic Q in 2 + 3 variables, early stop below 0.043). Harmonic (4 numbers per phase,
     tuner.harmonic): a batch of 28 = the unknowns of a quadratic Q in 4 + 3 variables, early
     stop below the band-edge cost 1.0 (the quantity of its success rule), exploration
-    HARMONIC_EXPLORATION_STD. A kind in FLOORED_FEATURES evaluates over H >= blkdiag(Rs,
-    Ra) of its stage cost."""
+    HARMONIC_EXPLORATION_STD.
+
+    Every state kind evaluates over H >= blkdiag(Rs, Ra) of its stage cost (PICEConfig.q_floor,
+    tuner.costs.stage_floor) instead of the paper's H PSD. Measured on the 48-patient cohort
+    (docs/tuning.md, fix 10): with H PSD the pre-trained Q's action curvature fell to 0-0.001
+    (below Ra = 0.01), greedy gains reached 98 per unit state and the leave-one-out arm's
+    outcome changed with the BLAS kernel's rounding (29-38 % success, 6 of 48 trials alike
+    on two kernels); with the floor, gains <= 12, 45 of 48 trials alike, and leave-one-out
+    success 44 % for both state kinds."""
     n = n_state(features)
-    floor = stage_floor(stage_weights(features)) if features in FLOORED_FEATURES else ()
+    floor = stage_floor(stage_weights(features))
     if features == "time":
         return PICEConfig(n_state=n, n_action=3, solver=solver, q_floor=floor)
     return PICEConfig(
@@ -145,7 +142,7 @@ def make_learners(
             if opt.initial_policy == "pretrained":
                 assert opt.policy_id is not None
                 h, const = pretrained_h(store, opt.policy_id, name, opt.features)
-                # No retried evaluations (tuner.pice.PICEConfig.online_prox_growth): this Q
+                # No retried evaluations (tuner.pice.OnlineSolve.prox_growth): this Q
                 # was fit offline on hundreds to thousands of samples; when a 15-sample
                 # batch cannot be solved certified and off the ball edge, keeping it beats a
                 # strongly anchored 15-sample update. A random or zero Q carries no
@@ -155,7 +152,9 @@ def make_learners(
                 # evaluations per leave-one-out session were refused and 13 of 48 succeeded;
                 # with, 2.2 and 15 of 48 (docs/harmonic.md).
                 if opt.features != "harmonic":
-                    cfg = dataclasses.replace(cfg, online_prox_growth=1.0)
+                    cfg = dataclasses.replace(
+                        cfg, online=dataclasses.replace(cfg.online, prox_growth=1.0)
+                    )
             elif name in variant.random_policy:
                 h = random_h(np.random.default_rng([spec.seed, i, 1]), cfg.n_state, 3)
             learner = OnlinePICE(cfg, rng=rng, H=h, constant=const, allow_learning=opt.online)

@@ -57,11 +57,11 @@ def test_pretrain_then_start_from_it(harness: Callable[..., Harness]) -> None:
             assert np.allclose(first[name]["u"], learner.act(first[name]["x"]))
             assert not np.allclose(first[name]["u"], first_zero[name]["u"])
             # a pre-trained Q is not replaced by a retried, strongly anchored evaluation
-            assert snap[name]["learner"]["config"]["online_prox_growth"] == 1.0
+            assert snap[name]["learner"]["config"]["online"]["prox_growth"] == 1.0
         else:  # the other phases start from zero, exactly as in the zero session
             assert not np.any(snap[name]["learner"]["H"])
             assert first[name]["u"] == first_zero[name]["u"]
-            assert snap[name]["learner"]["config"]["online_prox_growth"] == 10.0
+            assert snap[name]["learner"]["config"]["online"]["prox_growth"] == 10.0
 
 
 def test_pretrain_bad_selection(harness: Callable[..., Harness]) -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from tests.tuner.lq import LQ, gain_of
 from tuner.online import OnlinePICE
-from tuner.pice import PICEConfig, TunerInputError
+from tuner.pice import OnlineSolve, PICEConfig, TunerInputError
 
 SYS = LQ()
 
@@ -29,7 +29,9 @@ def test_noise_free_online_iteration_reaches_the_optimum() -> None:
     """On-policy batches of 15, evaluated and discarded: Algorithm 2 converges like PI
     (the paper's exact evaluation: no proximal term, which would bias each evaluation
     towards the previous Q)."""
-    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=0.999999, online_prox=0.0)
+    cfg = PICEConfig(
+        early_stop_cost=0.0, early_stop_confidence=0.999999, online=OnlineSolve(prox=0.0)
+    )
     learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
     rng = np.random.default_rng(1)
     x = np.array([0.3, -0.2])
@@ -134,9 +136,12 @@ def test_online_lspi_baseline_uses_the_same_interface() -> None:
     """LSPI (unconstrained LSTD-Q) in the online loop: on noise-free data every batch's update
     is the exact Q of the greedy policy it evaluated (discrete Lyapunov equation), so the
     updates are policy iteration and reach the Riccati optimum."""
-    # online_prox 0: the paper's evaluation, so each update is the exact Q of its policy
+    # online.prox 0: the paper's evaluation, so each update is the exact Q of its policy
     cfg = PICEConfig(
-        solver="lstsq", early_stop_cost=0.0, early_stop_confidence=0.999999, online_prox=0.0
+        solver="lstsq",
+        early_stop_cost=0.0,
+        early_stop_confidence=0.999999,
+        online=OnlineSolve(prox=0.0),
     )
     learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
     rng = np.random.default_rng(1)
@@ -184,8 +189,7 @@ def test_an_evaluation_on_the_ball_edge_is_never_deployed() -> None:
     cfg = PICEConfig(
         early_stop_cost=0.0,
         early_stop_confidence=1 - 1e-12,
-        online_prox=0.0,
-        online_step_budget=None,
+        online=OnlineSolve(step_budget=None, prox=0.0),
     )
     learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
     h0 = learner.H.copy()
@@ -202,7 +206,9 @@ def test_an_evaluation_on_the_ball_edge_is_never_deployed() -> None:
 
 def test_an_uncertified_evaluation_is_never_deployed() -> None:
     """With no solver steps left (budget 0) nothing is certified, so nothing is deployed."""
-    cfg = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, online_step_budget=0)
+    cfg = PICEConfig(
+        early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, online=OnlineSolve(step_budget=0)
+    )
     learner = OnlinePICE(cfg, rng=np.random.default_rng(0))
     rng = np.random.default_rng(4)
     assert not any(learner.observe(x, u, 0.01, x * 0.9) for x, u, _ in _batch(rng, 0.0))
@@ -246,7 +252,7 @@ def test_a_ball_edge_evaluation_is_solved_again_nearer_the_current_q() -> None:
     certified, inside the ball, and deployed. Without retries (growth 1) it is refused."""
     h0, batch = _sim_batch()
     base = PICEConfig(early_stop_cost=0.0, early_stop_confidence=1 - 1e-12)
-    refused = OnlinePICE(dataclasses.replace(base, online_prox_growth=1.0), H=h0)
+    refused = OnlinePICE(dataclasses.replace(base, online=OnlineSolve(prox_growth=1.0)), H=h0)
     assert not any(refused.observe(*s) for s in batch)
     assert refused.refused_updates == 1 and "ball edge" in str(refused.last_decision)
     learner = OnlinePICE(base, H=h0)
@@ -258,7 +264,7 @@ def test_a_ball_edge_evaluation_is_solved_again_nearer_the_current_q() -> None:
 
 def test_the_retries_stay_inside_the_step_budget() -> None:
     """The first solve gets half the budget and each retry what is left, so an online
-    update never takes more Newton steps than PICEConfig.online_step_budget."""
+    update never takes more Newton steps than PICEConfig.online.step_budget."""
     import tuner.online as online_mod
 
     h0, batch = _sim_batch()
@@ -273,7 +279,9 @@ def test_the_retries_stay_inside_the_step_budget() -> None:
     for budget in (2, 7, 32):
         steps.clear()
         cfg = PICEConfig(
-            early_stop_cost=0.0, early_stop_confidence=1 - 1e-12, online_step_budget=budget
+            early_stop_cost=0.0,
+            early_stop_confidence=1 - 1e-12,
+            online=OnlineSolve(step_budget=budget),
         )
         online_mod.evaluate = recording  # type: ignore[assignment]
         try:

@@ -8,6 +8,7 @@ import pytest
 from tests.tuner.lq import LQ, gain_of
 from tuner.boxqp import BoxQPPolicy
 from tuner.pice import (
+    OnlineSolve,
     PICEConfig,
     Policy,
     Transitions,
@@ -112,6 +113,28 @@ def test_iteration_cap_and_projected_solver_option() -> None:
 def test_config_errors_name_the_field(kwargs: dict[str, object], match: str) -> None:
     with pytest.raises(TunerInputError, match=match):
         PICEConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_online_solve_errors_name_the_field() -> None:
+    for kwargs, match in (
+        ({"prox_growth": 0.5}, "online.prox_growth"),
+        ({"prox_retries": -1}, "online.prox_retries"),
+        ({"prox": -0.1}, "online.prox"),
+    ):
+        with pytest.raises(TunerInputError, match=match):
+            OnlineSolve(**kwargs)  # type: ignore[arg-type]
+
+
+def test_a_config_stored_before_online_solve_reads_the_same() -> None:
+    """A learner snapshot stores its config (tuner.online.OnlinePICE.state_dict); one stored
+    with the flat online_* keys and the two fixed knobs reads as the same settings."""
+    cfg = PICEConfig(q_floor=(1.0, 0.5, 0.01, 0.01, 0.01), online=OnlineSolve(prox_growth=1.0))
+    assert PICEConfig.from_dict(cfg.to_dict()) == cfg
+    flat = {k: v for k, v in cfg.to_dict().items() if k != "online"}
+    flat |= {"online_step_budget": 32, "online_prox": 0.01, "online_prox_growth": 1.0,
+             "online_prox_retries": 2, "offline_prox": 0.0,
+             "projected_max_iter": 200_000}  # fmt: skip
+    assert PICEConfig.from_dict(flat) == cfg
 
 
 def test_transitions_errors_name_the_problem() -> None:
