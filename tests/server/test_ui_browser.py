@@ -189,7 +189,8 @@ def test_plain_language_and_form_checks(server: Any, browser: Any) -> None:
     assert "deactivated: deactivated" not in page.locator("#event-log").inner_text()
     page.goto(f"{base}/#/patients/{pid}")
     legend = page.locator("#option-legend")
-    expect(legend).to_contain_text("PICE")
+    expect(legend).to_contain_text("peak angle and its timing")
+    expect(legend).not_to_contain_text("LSPI")  # a research baseline, not offered
     expect(legend).to_contain_text("start from a policy learned offline")
     expect(page.locator("#walks")).to_contain_text("left side, 96 steps/min")
     # a too-short pairing key is refused at Create, not at Start
