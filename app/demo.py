@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from tqdm import tqdm
 
 from app.bus import Bus
 from app.session.manager import SessionManager
+from app.session.variant import PRODUCT, TuningVariant
 from app.settings import Settings, get_settings
 from app.storage.export import export_json, export_zip
 from app.storage.recording import write_rrd
@@ -68,7 +70,8 @@ def create_virtual_patient(store: Store, preset: str) -> dict[str, Any]:
 def demo_spec(patient_id: str, args: argparse.Namespace, max_updates: int) -> dict[str, Any]:
     from sim.params import START_PARAMS
 
-    phase = {"initial_policy": args.initial_policy, "policy_id": args.policy_id}
+    start = "pretrained" if args.initial_policy == "pretrained" else "zero"  # random: demo_variant
+    phase = {"initial_policy": start, "policy_id": args.policy_id}
     return {
         "patient_id": patient_id,
         "plant": {"kind": "sim", "preset": args.patient, "pace": None},
@@ -78,6 +81,14 @@ def demo_spec(patient_id: str, args: argparse.Namespace, max_updates: int) -> di
         "max_updates": max_updates,
         "seed": args.seed,
     }
+
+
+def demo_variant(args: argparse.Namespace) -> TuningVariant:
+    """The product's tuning; with --initial-policy random every phase starts from a random Q
+    (a research start, app.session.variant)."""
+    if args.initial_policy != "random":
+        return PRODUCT
+    return replace(PRODUCT, name="random_policy", random_policy=PHASES)
 
 
 def summary(store: Store, sid: str) -> list[str]:
@@ -160,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     if args.initial_policy == "pretrained" and not args.policy_id:
         args.policy_id = warm_up(manager, args.patient, args.seed, max_updates)
     patient = create_virtual_patient(store, args.patient)
-    s = manager.create(demo_spec(patient["id"], args, max_updates), "demo")
+    s = manager.create(demo_spec(patient["id"], args, max_updates), "demo", demo_variant(args))
     sid = s["id"]
     bar = tqdm(
         total=max_updates,
