@@ -44,3 +44,26 @@ def test_live_owner_keeps_its_sessions(harness: Callable[..., Harness]) -> None:
         h.store.set_session(db, s["id"], owner_pid=2**22 + 12345)
     SessionManager(h.store, Bus())
     assert h.store.get_session(s["id"])["state"] == "interrupted"
+
+
+def test_a_resumed_session_runs_the_tuning_variant_it_ran_before(
+    harness: Callable[..., Harness],
+) -> None:
+    """The variant is kept with the engine snapshot (app.session.variant): a session the
+    research harness created with one resumes with it, not with the product's."""
+    from benchmarks.research.variants import VARIANTS
+
+    h = harness(delay_s=0.01)
+    s = h.manager.create(h.spec(max_updates=12), "tester", VARIANTS["whole_cycle"])
+    h.manager.start(s["id"], "tester")
+    wait_for(lambda: h.store.get_session(s["id"])["update_index"] >= 3, 30, what="update 3")
+    h.manager.shutdown()
+    k = h.store.get_session(s["id"])["update_index"]
+    mgr = SessionManager(h.store, Bus(), plant_factory=lambda *a: FakePlant(seed=1))
+    mgr.resume(s["id"], "tester")
+    end = mgr.wait(s["id"], 30)
+    mgr.shutdown()
+    assert end["update_index"] == 12 > k
+    snap = h.store.get_session(s["id"], with_engine=True)["engine"]
+    assert snap is not None and snap["variant"]["timing"] == "cycle"  # written after the resume
+    assert snap["variant"]["name"] == "whole_cycle"

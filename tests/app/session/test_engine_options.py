@@ -199,6 +199,21 @@ def test_stalled_deployed_phase_is_reactivated() -> None:
     assert not t.stalled() and t.stall == 0
 
 
+def test_a_spec_stored_with_research_fields_stays_readable() -> None:
+    """Sessions stored before the tuning variant held the experiment fields keep reading
+    (app.session.specs.stored_spec): those fields are dropped, a random start reads as zero."""
+    from app.session.specs import stored_spec
+
+    old = {"patient_id": "p", "timing": "cycle", "action_scaling": "paper",
+           "safety_reset": "all", "duration_scale_frac": 0.113, "approve_mode": True,
+           "phases": {"STE": {"algorithm": "lspi", "initial_policy": "random"},
+                      "SWF": {"tune": False}}}  # fmt: skip
+    spec = stored_spec(old)
+    assert spec.approve_mode and not spec.phase("SWF").tune
+    assert spec.phase("STE").initial_policy == "zero"
+    assert "timing" not in spec.model_dump() and "algorithm" not in spec.phase("STE").model_dump()
+
+
 def test_timing_scale_and_range_scaled_actions_reach_the_phase_tuners() -> None:
     from app.session.learners import config_for, make_learners
     from app.session.specs import PhaseOptions, parse_spec
