@@ -1,7 +1,8 @@
 """The cohort runner: the PICE paper's protocols over a validated virtual cohort, in parallel.
 
 `python -m app cohort --patients N --seed S --arms random,loo[,pooled]
---initial-impedance start|random --workers W --json FILE [--ray ADDRESS] [--features F]`
+--initial-impedance start|random --workers W --json FILE [--ray ADDRESS] [--features F]
+[--variant NAME]` (a named tuning variant of benchmarks.research.variants; "product" by default)
 
 Protocols (Li et al. 2022; docs/tuning.md):
 

@@ -122,7 +122,7 @@ def test_online_solve_errors_name_the_field() -> None:
         ({"prox": -0.1}, "online.prox"),
     ):
         with pytest.raises(TunerInputError, match=match):
-            OnlineSolve(**kwargs)  # type: ignore[arg-type]
+            OnlineSolve(**kwargs)
 
 
 def test_a_config_stored_before_online_solve_reads_the_same() -> None:

@@ -41,6 +41,7 @@ def test_phase_options_run(harness: H) -> None:
     assert ups[0]["phases"]["SWE"]["u"] != [0.0, 0.0, 0.0]  # random policy acts at once
     assert {x["features"] for x in h.store.list_samples(s["id"], phase="STF")} == {"harmonic"}
     snap = h.store.get_session(s["id"], with_engine=True)["engine"]
+    assert snap is not None
     assert snap["variant"]["name"] == "lspi" and snap["variant"]["random_policy"] == ["STE", "SWE"]
     assert snap["phases"]["STE"]["learner"]["config"]["solver"] == "lstsq"
 
