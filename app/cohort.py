@@ -140,7 +140,9 @@ def run_trial(
         "cohort",
         replace(
             variant,
-            random_policy=tuple(p for p in PHASES if starts[p] == "random"),
+            random_policy=tuple(
+                p for p in PHASES if starts[p] == "random" or p in variant.random_policy
+            ),
             generated_patients=True,
         ),
     )
