@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from app.bus import Bus
 from app.session.manager import SessionManager
+from app.session.variant import PRODUCT, TuningVariant
 from app.settings import Settings, get_settings
 from app.storage.export import export_json, export_zip
 from app.storage.recording import write_rrd
@@ -82,13 +83,16 @@ def run_trial(
     phase_starts: dict[str, str] | None = None,
     spec_options: dict[str, Any] | None = None,
     record: dict[str, Any] | None = None,
+    variant: TuningVariant = PRODUCT,
 ) -> Trial:
     """Run one full sim session on a fresh virtual patient `preset` (any get_patient name).
 
     start is the initial policy of every phase ("zero", "random", "pretrained"), unless
     phase_starts names it per phase; online False deploys the initial policy only. record
     adds fields to the patient record (body_mass_kg, ...); a spec with `twin` starts once
-    its twin search ended.
+    its twin search ended. variant is the tuning variant (a preset of
+    benchmarks.research.variants); a "random" start is its random initial Q, and the trial
+    may walk a generated cohort patient.
     """
     from sim.params import START_PARAMS
 
@@ -99,7 +103,7 @@ def run_trial(
     starts = phase_starts or dict.fromkeys(PHASES, start)
     phases = {
         p: {
-            "initial_policy": starts[p],
+            "initial_policy": "pretrained" if starts[p] == "pretrained" else "zero",
             "policy_id": policy_id if starts[p] == "pretrained" else None,
             "features": features,
             "online": online,
@@ -118,6 +122,13 @@ def run_trial(
             **(spec_options or {}),
         },
         "cohort",
+        replace(
+            variant,
+            random_policy=tuple(
+                p for p in PHASES if starts[p] == "random" or p in variant.random_policy
+            ),
+            generated_patients=True,
+        ),
     )
     manager.wait_twin(s["id"])
     manager.start(s["id"], "cohort")
@@ -146,7 +157,8 @@ def create_virtual_patient(store: Store, preset: str) -> dict[str, Any]:
 def demo_spec(patient_id: str, args: argparse.Namespace, max_updates: int) -> dict[str, Any]:
     from sim.params import START_PARAMS
 
-    phase = {"initial_policy": args.initial_policy, "policy_id": args.policy_id}
+    start = "pretrained" if args.initial_policy == "pretrained" else "zero"  # random: demo_variant
+    phase = {"initial_policy": start, "policy_id": args.policy_id}
     return {
         "patient_id": patient_id,
         "plant": {"kind": "sim", "preset": args.patient, "pace": None},
@@ -156,6 +168,14 @@ def demo_spec(patient_id: str, args: argparse.Namespace, max_updates: int) -> di
         "max_updates": max_updates,
         "seed": args.seed,
     }
+
+
+def demo_variant(args: argparse.Namespace) -> TuningVariant:
+    """The product's tuning; with --initial-policy random every phase starts from a random Q
+    (a research start, app.session.variant)."""
+    if args.initial_policy != "random":
+        return PRODUCT
+    return replace(PRODUCT, name="random_policy", random_policy=PHASES)
 
 
 def summary(store: Store, sid: str) -> list[str]:
@@ -237,7 +257,7 @@ def run(args: argparse.Namespace) -> int:
     if args.initial_policy == "pretrained" and not args.policy_id:
         args.policy_id = warm_up(manager, args.patient, args.seed, max_updates)
     patient = create_virtual_patient(store, args.patient)
-    s = manager.create(demo_spec(patient["id"], args, max_updates), "demo")
+    s = manager.create(demo_spec(patient["id"], args, max_updates), "demo", demo_variant(args))
     sid = s["id"]
     bar = tqdm(
         total=max_updates,

@@ -24,13 +24,8 @@ PHASE_NAMES = {
 
 OPTION_TEXT = {
     "features": {name: kind.plain for name, kind in STATE_KINDS.items()},
-    "algorithm": {
-        "pice": "PICE (Li et al. 2022): learns a policy with safe, constrained changes",
-        "lspi": "LSPI: plain least-squares policy iteration (a baseline for comparison)",
-    },
     "initial_policy": {
         "zero": "start with no knowledge: the first changes are exploration",
-        "random": "start from a random admissible policy (for experiments)",
         "pretrained": "start from a policy learned offline from earlier sessions",
     },
     "mode": {

@@ -46,7 +46,7 @@ class StateKind(Protocol):
     """The state is the phase's (peak error, timing error): a peak or timing target set by
     the clinician applies, and the reach diagnosis (tuner.reach) examines the phase."""
     retry_pretrained: bool
-    """A pre-trained Q keeps the online retried evaluations (PICEConfig.online_prox_growth)."""
+    """A pre-trained Q keeps the online retried evaluations (OnlineSolve.prox_growth)."""
     plain: str
     """One line for the clinician's New Session form (app.plain.OPTION_TEXT)."""
 

@@ -1,7 +1,8 @@
 """The cohort runner: the PICE paper's protocols over a validated virtual cohort, in parallel.
 
 `python -m app cohort --patients N --seed S --arms random,loo[,pooled]
---initial-impedance start|random --workers W --json FILE [--ray ADDRESS] [--features F]`
+--initial-impedance start|random --workers W --json FILE [--ray ADDRESS] [--features F]
+[--variant NAME]` (a named tuning variant of benchmarks.research.variants; "product" by default)
 
 Protocols (Li et al. 2022; docs/research/tuning.md):
 
@@ -52,6 +53,7 @@ import numpy as np
 from app.demo import Trial, run_trial
 from app.pretrain import pretrain, train_phases
 from app.session.manager import SessionManager
+from app.session.variant import PRODUCT, TuningVariant
 from benchmarks.research.cohort_labels import GROUPS, load_labels, split_summaries
 from plant.types import PHASES
 from tuner.pice import Transitions
@@ -229,6 +231,7 @@ def _trial_task(task: Task) -> dict[str, Any]:
                 starts,
                 task.get("spec_options"),
                 task.get("record"),
+                _variant(task.get("variant", "product")),
             )
             return _trial_result(store, t, task, starts)
         finally:
@@ -410,6 +413,17 @@ class Executor:
                 yield i, run_task(t)
 
 
+def _variant(name: str) -> TuningVariant:
+    """The named tuning variant (benchmarks.research.variants; "product" needs no lookup)."""
+    if name == PRODUCT.name:
+        return PRODUCT
+    from benchmarks.research.variants import VARIANTS
+
+    if name not in VARIANTS:
+        raise ValueError(f"variant {name!r}: use one of {', '.join(VARIANTS)}")
+    return VARIANTS[name]
+
+
 # --------------------------------------------------------------------------- runner
 @dataclass
 class CohortConfig:
@@ -428,6 +442,8 @@ class CohortConfig:
     validation_cycles: int = 20
     progress: bool = True
     spec_options: dict[str, Any] = field(default_factory=dict)
+    variant: str = "product"
+    """The tuning variant of every trial (benchmarks.research.variants)."""
     labels: str | None = None
     """A reachability labels file (research.cohort_labels): the report splits reachable and
     unreachable patients (report["by_reach"])."""
@@ -444,6 +460,7 @@ class CohortConfig:
             raise ValueError("a cohort needs at least 2 patients (leave-one-out)")
         if self.labels is not None:
             load_labels(Path(self.labels))  # a bad file fails before any trial runs
+        _variant(self.variant)  # an unknown name fails before any trial runs
 
 
 @dataclass
@@ -529,6 +546,7 @@ class CohortRun:
             "features": c.features,
             # twin={...} is the twin arm's (_twin_trial), never the other arms' option
             **({"spec_options": opts} if (opts := _without_twin(c.spec_options)) else {}),
+            **({"variant": c.variant} if c.variant != "product" else {}),
             **kw,
         }
 
@@ -939,7 +957,13 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="extra session spec field for every trial (e.g. timing=cycle)",
+        help="extra session spec field for every trial (e.g. session_model_every=0)",
+    )
+    p.add_argument(
+        "--variant",
+        default="product",
+        help="named tuning variant of every trial (benchmarks.research.variants: product, "
+        "paper_scaling, whole_cycle, paper, reset_all, timing_weighted, lspi, random_policy)",
     )
     p.set_defaults(func=main)
 
@@ -962,6 +986,7 @@ def config_from_args(args: argparse.Namespace) -> CohortConfig:
         progress=not args.quiet,
         labels=None if args.labels is None else str(args.labels),
         spec_options={k: _spec_value(v) for k, v in (kv.split("=", 1) for kv in args.spec)},
+        variant=args.variant,
     )
 
 
