@@ -12,12 +12,12 @@ from app.pretrain import PretrainJobs
 from app.settings import Settings
 from app.storage.store import Store
 from server.config import ServerSettings
-from server.revocation import StreamRegistry
-from server.throttle import LoginThrottle
+from server.hardening.revocation import StreamRegistry
+from server.hardening.throttle import LoginThrottle
 
 if TYPE_CHECKING:
     from app.session.manager import SessionManager
-    from server.viewer import Viewer3D
+    from server.viewer.scene import Viewer3D
 
 
 @dataclass

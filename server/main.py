@@ -27,10 +27,9 @@ from app.storage.store import Store
 from server import openapi, problems
 from server.config import ServerSettings
 from server.context import Context
-from server.headers import SecurityHeaders, inline_script_hashes
-from server.jsonguard import JsonGuard
-from server.limits import BodyLimit
-from server.pose_tap import tapping_factory
+from server.hardening.headers import SecurityHeaders, inline_script_hashes
+from server.hardening.jsonguard import JsonGuard
+from server.hardening.limits import BodyLimit
 from server.routes import (
     auth,
     catalog,
@@ -44,6 +43,7 @@ from server.routes import (
     users,
 )
 from server.schemas import HealthOut
+from server.viewer.pose_feed import tapping_factory
 
 PUBLIC_PATHS = frozenset({"/api/auth/login", "/api/auth/token", "/api/health"})
 """The only /api routes served to anonymous requests."""
@@ -107,7 +107,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(_: FastAPI) -> AsyncIterator[None]:
         if server_settings.viewer_enabled and ctx.viewer is None:
-            from server.viewer import Viewer3D
+            from server.viewer.scene import Viewer3D
 
             ctx.viewer = Viewer3D(bus, port=server_settings.viewer_port)
         try:

@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.json_schema import JsonDict, JsonValue
 
 from app.accounts import common_passwords, validate_password
-from app.clinical import DATA_ALIASES, ClinicalRecord, check_data_keys
+from app.clinic.record import DATA_ALIASES, ClinicalRecord, check_data_keys
 from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
 from app.storage.visitstore import MAX_CLINICIAN_CHARS, MAX_REASON_CHARS
@@ -23,7 +23,7 @@ CLINICAL_DESCRIPTION = (
 )
 _REFUSED: list[JsonValue] = list(sorted(DATA_ALIASES))
 DATA_KEYS: JsonDict = {"propertyNames": {"not": {"enum": _REFUSED}}}
-"""The data object refuses the names of checked fields (app.clinical.DATA_ALIASES)."""
+"""The data object refuses the names of checked fields (app.clinic.record.DATA_ALIASES)."""
 DATA_DESCRIPTION = (
     f"free-form extra fields (a JSON object, at most {FREE_JSON_MAX_DEPTH} levels deep and "
     f"{FREE_JSON_MAX_BYTES} bytes; finite numbers and valid Unicode only; no key that names "
@@ -297,7 +297,7 @@ class PatientOut(Open):
     notes: str
     data: dict[str, Any]
     clinical: dict[str, Any] = Field(
-        default_factory=dict, description="the clinical record (app.clinical)"
+        default_factory=dict, description="the clinical record (app.clinic.record)"
     )
     created_at: float = Field(description="Unix s")
     updated_at: float = Field(description="Unix s")
@@ -330,7 +330,7 @@ class SessionDetail(SessionOut):
     proposal: dict[str, Any] | None = Field(
         None,
         description="the waiting proposal with its explanation per phase "
-        "(app.session.explain), or null",
+        "(app.clinic.explain), or null",
     )
     approve_mode: bool | None = Field(None, description="approve mode in force (or asked for)")
     params: dict[str, dict[str, float]] | None = Field(

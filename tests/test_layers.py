@@ -205,3 +205,24 @@ def test_no_import_cycles_between_modules() -> None:
         if v not in index:
             visit(v)
     assert not cycles, f"import cycles: {cycles}"
+
+
+def test_clinic_never_imports_the_session() -> None:
+    """app.clinic (the visit, the record, notes, wording) sits beside the tuning loop, not on
+    it: app.session may use the clinic's wording and records, the clinic never imports the
+    session (docs/dev/architecture.md "Rooms"), so the loop can be read without the clinic."""
+    bad = {}
+    for f in _files("app"):
+        if f.relative_to(ROOT).parts[:2] != ("app", "clinic"):
+            continue
+        tree = ast.parse(f.read_text(), filename=str(f))
+        found = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                found.add(node.module)
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+        found = {m for m in found if m == "app.session" or m.startswith("app.session.")}
+        if found:
+            bad[str(f.relative_to(ROOT))] = sorted(found)
+    assert not bad, f"app/clinic/ imports the session: {bad}"

@@ -48,7 +48,7 @@ class StateKind(Protocol):
     retry_pretrained: bool
     """A pre-trained Q keeps the online retried evaluations (OnlineSolve.prox_growth)."""
     plain: str
-    """One line for the clinician's New Session form (app.plain.OPTION_TEXT)."""
+    """One line for the clinician's New Session form (app.clinic.wording.OPTION_TEXT)."""
 
     def config(self, solver: str = "newton", duration_frac: float = 0.24) -> PICEConfig:
         """PICE settings of a phase of this kind (duration_frac: the timing error's scale,

@@ -1,7 +1,7 @@
 """Everything the session report shows, gathered from storage into one plain dict.
 
 Sections: identity (patient, session, visit, dates, duration, plant, mode, who ran it), the
-patient's clinical record (app.clinical) and which of it the simulated walker does not model,
+patient's clinical record (app.clinic.record) and which of it the simulated walker does not model,
 the knee profile at the start (first update) and at the end (last update) beside the
 normative band and the target boxes, per phase the errors, updates to success, policy
 updates and the initial and final parameters, what the knee was left on (as the plant
@@ -16,13 +16,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.clinical import describe_unmodelled, display_rows
-from app.plain import NEAR_LIMIT_FRACTION, PHASE_NAMES, clinician_text, target_text
-from app.session.deploy import start_set
-from app.session.knee import knee_record
-from app.session.visits import compare_visits, final_params, knee_left_on, mean_profile
+from app.clinic.deploy import start_set
+from app.clinic.knee import knee_record
+from app.clinic.notes import list_notes
+from app.clinic.record import describe_unmodelled, display_rows
+from app.clinic.visits import compare_visits, final_params, knee_left_on, mean_profile
+from app.clinic.wording import NEAR_LIMIT_FRACTION, PHASE_NAMES, clinician_text, target_text
 from app.storage import targets as stored_targets
-from app.storage.notes import list_notes
 from app.storage.store import Store
 from plant.types import PARAM_NAMES, PHASES, ParamBounds
 from tuner.gvs import CITATION as GVS_CITATION
@@ -66,7 +66,7 @@ VALUE_EVENTS = {
 report calls the decision ("approved" becomes "edited" when the values differ from the
 proposal, details.proposed)."""
 IN_FORCE_TEXT = "the parameters in force (the session has not ended)"
-"""What the knee is on before the plant reported anything at an end (app.session.knee)."""
+"""What the knee is on before the plant reported anything at an end (app.clinic.knee)."""
 
 
 def target_boxes(curve_name: str) -> list[dict[str, Any]]:
@@ -311,7 +311,7 @@ def gather(store: Store, sid: str) -> dict[str, Any]:
         "visit": visit[0] if visit else None,
         "clinical": display_rows(record),
         "not_modelled": describe_unmodelled(record) if plant.get("kind") == "sim" else [],
-        # one record of what the knee holds: the plant's report (app.session.knee) with its
+        # one record of what the knee holds: the plant's report (app.clinic.knee) with its
         # words, or the parameters in force while the session has not ended
         "knee_left_on": {
             "params": left["params"],

@@ -12,8 +12,8 @@ from typing import Any
 from app.bus import Bus
 from app.errors import ConflictError, InvalidInputError
 from app.session.worker import Worker
-from app.storage.rows import SessionView
 from app.storage.store import Store
+from app.storage.typed_rows import SessionView
 from plant.types import ImpedanceParams
 
 

@@ -201,7 +201,7 @@ def model_step(
 
 
 def model_record(m: ModelStep, tuners: Sequence[PhaseTuner]) -> dict[str, object]:
-    """What the proposal panel shows of a model step (app.session.explain): the errors the
+    """What the proposal panel shows of a model step (app.clinic.explain): the errors the
     model fits at the current set and those it predicts after the step, per phase."""
     per: dict[str, dict[str, float]] = {}
     j = 0

@@ -219,7 +219,7 @@ class SessionEngine:
     def _finish(self, state: str, reason: str, kind: str, message: str, actor: str) -> str:
         """End the session. Success and the clinician's stop leave the knee walking on the
         parameters in force (Plant.hold: the clinician then chooses what it keeps,
-        app.session.deploy); a failure, or a plant that cannot hold a set, gets the plain stop
+        app.clinic.deploy); a failure, or a plant that cannot hold a set, gets the plain stop
         (the safe set). The event names what the plant reports it holds."""
         held: ImpedanceParams | None = None
         if state in KEEPS_WALKING:

@@ -27,15 +27,15 @@ from collections import Counter
 from typing import Any
 
 from app.bus import Bus
+from app.clinic import deploy
+from app.clinic.knee import LASTS, knee_record
 from app.errors import ConflictError, InvalidInputError
 from app.paramtext import params_text
-from app.session import deploy, records
+from app.session import records
 from app.session.approvals import ApprovalControls, estopped_first
 from app.session.control import Control
 from app.session.engine import SessionEngine
 from app.session.journal import Journal
-from app.session.kinds import ACTIVE_STATES, ENDED_STATES
-from app.session.knee import LASTS, knee_record
 from app.session.learners import pretrained_h
 from app.session.plants import PlantBounds, PlantFactory, PlantSpec, bounds_for, make_plant
 from app.session.proposal import proposal_view
@@ -52,11 +52,12 @@ from app.session.specs import (
 )
 from app.session.twin import TwinJobs, TwinProgress, TwinResult, pretrain_on_twins, tune_twin
 from app.session.variant import PRODUCT, TuningVariant
+from app.session.vocabulary import ACTIVE_STATES, ENDED_STATES
 from app.session.worker import Worker as _Worker
 from app.settings import Settings
-from app.storage.rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.store import Store, new_id
 from app.storage.targets import carry_forward
+from app.storage.typed_rows import EstopReply, SafetyView, SessionRow, SessionSummary, SessionView
 from app.storage.visitstore import session_visit
 from plant.protocol import Plant
 from plant.types import (
@@ -1018,7 +1019,7 @@ class SessionManager(ApprovalControls):
         return self.get(sid)
 
     def deploy_options(self, sid: str) -> dict[str, Any]:
-        """The choices of what the knee keeps (app.session.deploy), what it reports it holds
+        """The choices of what the knee keeps (app.clinic.deploy), what it reports it holds
         now and the last deployment, for the review dialog."""
         row = self.store.get_session(sid)
         lasts = deploy.expected_lasts(self.store, sid)

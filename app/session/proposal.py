@@ -1,7 +1,7 @@
 """The proposal a session in approve mode waits on, as shown to the clinician.
 
 proposal_view() joins the engine's waiting proposal with the committed update that made it
-(its per-phase errors, state x and action u) and each phase's learned Q (app.session.explain);
+(its per-phase errors, state x and action u) and each phase's learned Q (app.clinic.explain);
 approval_message() is the `approval` stream message (docs/dev/stream-messages.md) that keeps every
 open tab's approve checkbox and proposal box in step.
 """
@@ -12,7 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from app.session.explain import explain
+from app.clinic.explain import explain
 from app.session.phase_tuner import PhaseTuner
 from app.storage.store import Store
 from plant.types import ImpedanceParams

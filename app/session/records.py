@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from app.bus import Bus
-from app.plain import clinician_text
-from app.session.kinds import event_kind, session_state
+from app.clinic.wording import clinician_text
 from app.session.observe import Observation
 from app.session.phase_tuner import PhaseTuner
 from app.session.specs import SessionSpec
+from app.session.vocabulary import event_kind, session_state
 from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from plant.types import PHASES, GaitCycle, ImpedanceParams

@@ -13,7 +13,6 @@ from typing import Annotated, Any, Literal, Protocol, cast
 
 from pydantic import (
     BaseModel,
-    BeforeValidator,
     ConfigDict,
     Field,
     ValidationError,
@@ -24,6 +23,7 @@ from pydantic.json_schema import JsonDict
 
 from app.device.address import DEVICE_ADDRESS, address_problem
 from app.errors import ConflictError, InvalidInputError
+from app.integers import Integer
 from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
 from sim.patients import PRESETS
 from tuner.normative import CURVE_NAMES
@@ -62,15 +62,6 @@ def one_of(value: str, names: tuple[str, ...], what: str) -> str:
     return value
 
 
-def integral(v: Any) -> Any:
-    """JSON Schema's integer: a number without a fractional part (1.0 counts, 1.5 and "1"
-    do not), so that the schema's integers are exactly the accepted ones."""
-    if isinstance(v, float) and v.is_integer():
-        return int(v)
-    return v
-
-
-Integer = Annotated[int, BeforeValidator(integral)]
 ScaleFactor = Annotated[float, Field(gt=0, lt=100, allow_inf_nan=False)]
 
 

@@ -24,7 +24,7 @@ from typing import Any, cast
 
 import sqlite_utils
 
-from app.clinical import check_clinical, check_data_keys
+from app.clinic.record import check_clinical, check_data_keys
 from app.errors import (
     InvalidInputError,
     NotFoundError,
@@ -35,7 +35,7 @@ from app.errors import (
 from app.storage.jsoncol import check_free_json, decode_row, dumps, loads
 from app.storage.lock import WriterLock
 from app.storage.migrate import migrate
-from app.storage.rows import CycleRow, EventRow, SessionRow, SessionSummary, UpdateRow
+from app.storage.typed_rows import CycleRow, EventRow, SessionRow, SessionSummary, UpdateRow
 
 PATIENT_FIELDS = (
     "name",

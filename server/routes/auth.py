@@ -19,7 +19,7 @@ router = APIRouter(prefix="/api/auth", tags=["auth"], responses=PROBLEMS)
 
 
 def _authenticate(ctx: Context, body: Credentials, request: Request) -> User:
-    """Check credentials under the login throttle (server.throttle: 429 with Retry-After
+    """Check credentials under the login throttle (server.hardening.throttle: 429 with Retry-After
     once the (username, address) pair or the address has failed too often; the attempt is
     reserved before the password hash is computed)."""
     address = request.client.host if request.client else "unknown"

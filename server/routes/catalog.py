@@ -7,9 +7,9 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path
 
-from app.plain import OPTION_TEXT, PHASE_NAMES, STATUS_TEXT
+from app.clinic.adjust import ADJUSTMENTS
+from app.clinic.wording import OPTION_TEXT, PHASE_NAMES, STATUS_TEXT
 from app.report.data import target_boxes
-from app.session.adjust import ADJUSTMENTS
 from app.session.specs import PAIRING_KEY_MIN_CHARS
 from plant.types import PARAM_NAMES, PARAM_UNITS, PHASES
 from server.deps import CurrentUser

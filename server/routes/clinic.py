@@ -10,9 +10,9 @@ from fastapi import APIRouter, Path
 from fastapi.responses import HTMLResponse, Response
 from pydantic import Field
 
-from app.session import adjust, visits
-from app.session.specs import Integer
-from app.storage import notes, visitstore
+from app.clinic import adjust, notes, visits
+from app.integers import Integer
+from app.storage import visitstore
 from server.deps import Ctx, CurrentUser
 from server.schemas import NAME_PATTERN, PROBLEMS, SessionVisitIn, Strict, VisitIn, VisitPatch
 

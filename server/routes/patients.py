@@ -6,8 +6,8 @@ from typing import Any
 
 from fastapi import APIRouter, Response
 
+from server.checked_rows import valid_row, valid_rows
 from server.deps import AdminUser, Ctx, CurrentUser
-from server.rows import valid_row, valid_rows
 from server.schemas import PROBLEMS, PatientIn, PatientOut, PatientPatch, SessionOut
 
 router = APIRouter(prefix="/api/patients", tags=["patients"], responses=PROBLEMS)

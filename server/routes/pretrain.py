@@ -7,8 +7,8 @@ from typing import Any
 from fastapi import APIRouter
 
 from app.pretrain import Selection
+from server.checked_rows import valid_row
 from server.deps import Ctx, CurrentUser
-from server.rows import valid_row
 from server.schemas import PROBLEMS, JobOut
 
 router = APIRouter(prefix="/api/pretrain", tags=["policies"], responses=PROBLEMS)

@@ -16,13 +16,13 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import Response
 from starlette.requests import HTTPConnection
 
+from app.clinic.wording import clinician_text
 from app.errors import ForbiddenError
-from app.plain import clinician_text
 from app.session.specs import SessionSpec, SimPlantSpec
-from app.storage.rows import EstopReply, SessionView, UpdateRow
+from app.storage.typed_rows import EstopReply, SessionView, UpdateRow
 from plant.types import ImpedanceParams
+from server.checked_rows import valid_row, valid_rows
 from server.deps import Ctx, CurrentUser, FastCtx, fast_user, user_of
-from server.rows import valid_row, valid_rows
 from server.schemas import (
     PROBLEMS,
     ApproveIn,
@@ -36,7 +36,7 @@ from server.schemas import (
     SessionDetail,
     SessionOut,
 )
-from server.viewer_geometry import walker_geometry
+from server.viewer.geometry import walker_geometry
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"], responses=PROBLEMS)
 
@@ -192,7 +192,8 @@ def updates(session_id: str, user: CurrentUser, ctx: Ctx) -> list[UpdateRow]:
 
 @router.get("/{session_id}/events", response_model=list[EventOut])
 def events(session_id: str, user: CurrentUser, ctx: Ctx) -> list[dict[str, Any]]:
-    """The session's events, oldest first; `text` is the clinician's wording (app.plain)."""
+    """The session's events, oldest first; `text` is the clinician's wording
+    (app.clinic.wording)."""
     rows = valid_rows(EventOut, ctx.store.list_events(session_id), "event")
     for e in rows:
         e["text"] = clinician_text(e["kind"], e["phase"], e["message"], e["actor"])

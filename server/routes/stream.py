@@ -6,7 +6,8 @@ bounded per-viewer queue. A send loop per viewer forwards them unchanged as bina
 viewer who joins late gets the bus's recent history first. A viewer too slow to keep up (queue
 full) is closed with code 1013 and reconnects; messages carry `seq`, so it can skip repeats.
 Close codes: 4401 not logged in, or the login was revoked while streaming (logout, password
-change, deactivation, expiry: server.revocation), 4403 foreign origin, 4404 unknown session.
+change, deactivation, expiry: server.hardening.revocation), 4403 foreign origin, 4404 unknown
+session.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from app.accounts import token_digest
 from app.errors import NotFoundError
 from server.deps import get_ctx, request_token, user_of
-from server.revocation import STREAM_RECHECK_S
+from server.hardening.revocation import STREAM_RECHECK_S
 
 router = APIRouter(tags=["stream"])
 

@@ -6,9 +6,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path
 
+from server.checked_rows import valid_rows
 from server.deps import AdminUser, Ctx
 from server.problems import ApiError
-from server.rows import valid_rows
 from server.schemas import PROBLEMS, UserIn, UserOut, UserPatch
 
 router = APIRouter(prefix="/api/users", tags=["users"], responses=PROBLEMS)

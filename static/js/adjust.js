@@ -1,5 +1,5 @@
 // @ts-check
-// Adjustments in clinical terms (app/session/adjust.py): pick one (more stance flexion, a
+// Adjustments in clinical terms (app/clinic/adjust.py): pick one (more stance flexion, a
 // stiffer stance, ...), preview the 12 parameters it gives inside the bounds, then apply them
 // through the ordinary override (PUT /api/sessions/{id}/override). Kept apart from the raw
 // override editor, which the clinician can still use for exact values.

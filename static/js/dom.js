@@ -75,7 +75,7 @@ export function clearToast() {
   el.textContent = "";
 }
 
-// Phase names and plain-language tables; replaced by the server's (GET /api/catalog, app/plain.py).
+// Phase names and plain-language tables; replaced by the server's (GET /api/catalog, app/clinic/wording.py).
 export const TERMS = {
   phase_names: { STF: "stance flexion", STE: "stance extension", SWF: "swing flexion", SWE: "swing extension" },
   option_text: {}, status_text: {}, target: { peak_deg: 1.5, duration_pct: 3 },
@@ -130,7 +130,7 @@ export function timingText(phase, timeErrPct, lateByPct) {
   return `${what} ${timeErrPct > 0 ? "late" : "early"} by ${lateByPct.toFixed(1)} % of the cycle`;
 }
 
-// "in target", or how far out: the plain reading of a phase's errors (app/plain.py target_text).
+// "in target", or how far out: the plain reading of a phase's errors (app/clinic/wording.py target_text).
 /**
  * @param {string} phase STF, STE, SWF or SWE (the words follow its extremum)
  * @param {unknown} peakErrDeg peak error in deg

@@ -7,7 +7,7 @@ import { h, sameParams, paramText, limitText, peakText, timingText, PHASES, PARA
 
 // What usually keeps a phase's feature out of target, and what to try; keyed by phase, the
 // feature (peak, timing) and the error's sign (+: above / late, -: below / early). The
-// adjustments named are those of "Adjust in clinical terms" (app/session/adjust.py).
+// adjustments named are those of "Adjust in clinical terms" (app/clinic/adjust.py).
 const HINTS = {
   "STF.peak.+": ["stance is too soft: the knee gives too much under load",
     "“Stiffer stance” or “Less stance flexion”; check the heel of the foot and the socket's flexion"],

@@ -1,6 +1,6 @@
 // @ts-check
 // Patient fields shared by "New patient" and "Edit patient": name, sim preset (gait style),
-// side, mass, height, cadence, notes, and the clinical record (app/clinical.py: age, sex,
+// side, mass, height, cadence, notes, and the clinical record (app/clinic/record.py: age, sex,
 // amputation level, etiology, K-level, time since amputation, residual-limb length, socket,
 // suspension, knee and foot components, clinical notes). value() gives a PatientIn /
 // PatientPatch body; the clinical record is sent whole (a PATCH replaces it).

@@ -1,5 +1,5 @@
 // @ts-check
-// The proposal of approve mode, explained (app/session/explain.py): per phase the current and
+// The proposal of approve mode, explained (app/clinic/explain.py): per phase the current and
 // proposed K / θe / C with the change and units and the error that drives it (peak or
 // timing). The tuner's internals (the learned Q's predicted decrease of the cost-to-go,
 // learning or deployed) sit behind the "Engineering" disclosure. The clinician approves,

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from server.throttle import LoginThrottle
+from server.hardening.throttle import LoginThrottle
 from tests.server.conftest import make_app
 from tests.serving import serve_in_thread
 from tests.waiting import wait_for

@@ -16,8 +16,8 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.accounts import Accounts, common_passwords, validate_password
 from app.errors import InvalidInputError
+from server.hardening.throttle import LoginThrottle
 from server.problems import ApiError
-from server.throttle import LoginThrottle
 from tests.fakes import FakePlant
 from tests.server.conftest import ADMIN, CLINICIAN, assert_problem, login, make_app
 from tests.serving import serve_in_thread

@@ -1,6 +1,6 @@
 """Words equal state (docs/dev/app.md "Words equal state"): every event whose text names
 parameters lists the phases and values that the plant really received, both the stored
-message and the clinician's sentence (app.plain.clinician_text). Real MuJoCo plants
+message and the clinician's sentence (app.clinic.wording.clinician_text). Real MuJoCo plants
 (SimPlant.received: every set the simulated knee took, in order) driven by the real manager:
 start, an edited approval, a rejection, an override that makes one phase violate the safety
 bound, its per-phase safety reset, stop, deployment, a failure, an e-stop and its release."""
@@ -10,12 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from app.clinic.wording import clinician_text
 from app.paramtext import DECIMALS
-from app.plain import clinician_text
 from plant.types import PHASES, ImpedanceParams, PhaseParams
 from sim.params import START_PARAMS
 from sim.plant import SimPlant
-from tests.app.session.test_deploy import Rig, _sim, until
+from tests.app.clinic.test_deploy import Rig, _sim, until
 from tests.paramwords import parse_values
 
 BAD_SWF = START_PARAMS.replace_phase("SWF", PhaseParams(0.55, 68.0, 0.005)).replace_phase(

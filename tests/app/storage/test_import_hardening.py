@@ -233,7 +233,7 @@ def test_a_zip_bomb_is_refused_after_reading_at_most_the_limit(
 def test_the_import_command_prints_one_line_and_stores_nothing(
     finished: tuple[Harness, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from app.datacli import _import
+    from app.data_commands import _import
 
     h, sid = finished
     doc = _forge(orjson.loads(export_json(h.store, sid)), "session.state", "hacked")

@@ -46,7 +46,7 @@ def test_pose_tap_streams_each_cycle_while_it_is_walked() -> None:
     import threading
 
     from app.session.specs import SimPlantSpec
-    from server.pose_tap import POSE_RATE_HZ, tapping_factory
+    from server.viewer.pose_feed import POSE_RATE_HZ, tapping_factory
 
     offers: list[tuple[int, float]] = []
     offered = threading.Event()

@@ -2,7 +2,7 @@
 decoded, the suffix dropped): a session, an impedance update, a gait cycle, an event.
 
 They are TypedDicts, so a row stays the plain JSON-ready mapping the API and the exports
-serve, while mypy checks every key a caller reads. tests/app/storage/test_rows.py checks
+serve, while mypy checks every key a caller reads. tests/app/storage/test_typed_rows.py checks
 each model against the migrated schema, so a column added in a migration must be added here.
 """
 
@@ -19,7 +19,7 @@ class SessionSummary(TypedDict):
     patient_id: str
     visit_id: str | None  # the visit (appointment) it belongs to, app.storage.visitstore
     mode: str
-    state: str  # an app.session.kinds.SessionState value
+    state: str  # an app.session.vocabulary.SessionState value
     reason: str | None
     update_index: int  # impedance updates committed so far
     created_by: str
@@ -73,7 +73,7 @@ class EventRow(TypedDict):
     id: int
     session_id: str
     update_index: int
-    kind: str  # an app.session.kinds.EventKind value
+    kind: str  # an app.session.vocabulary.EventKind value
     phase: str | None
     actor: str
     message: str

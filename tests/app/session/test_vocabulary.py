@@ -1,4 +1,4 @@
-"""Session states and event kinds: one StrEnum each (app.session.kinds), and the doc, the UI
+"""Session states and event kinds: one StrEnum each (app.session.vocabulary), and the doc, the UI
 and every event or state the code can record agree with them."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from app.session import records
-from app.session.kinds import ENDED_STATES, EventKind, SessionState, event_kind, session_state
+from app.session.vocabulary import ENDED_STATES, EventKind, SessionState, event_kind, session_state
 
 ROOT = Path(__file__).resolve().parents[3]
 DOC = (ROOT / "docs" / "dev" / "stream-messages.md").read_text()

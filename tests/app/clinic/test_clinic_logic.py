@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from app.clinic.adjust import ADJUSTMENTS, preview
+from app.clinic.explain import explain_phase
+from app.clinic.wording import clinician_text, phase_label, target_text
 from app.errors import ConflictError, InvalidInputError
-from app.plain import clinician_text, phase_label, target_text
-from app.session.adjust import ADJUSTMENTS, preview
-from app.session.explain import explain_phase
 from app.session.plants import make_plant
 from app.session.simbody import body_of, describe_walker, with_patient_body
 from app.session.specs import SessionSpec, SimPlantSpec

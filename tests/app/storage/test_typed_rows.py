@@ -1,4 +1,4 @@
-"""The typed row models (app.storage.rows) match the migrated schema and what the Store and
+"""The typed row models (app.storage.typed_rows) match the migrated schema and what the Store and
 the manager really return, key for key, so a new column or a renamed field cannot drift."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import get_type_hints
 
-from app.storage import rows
+from app.storage import typed_rows as rows
 from app.storage.store import Store
 from tests.app.conftest import Harness
 

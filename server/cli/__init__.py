@@ -15,10 +15,10 @@ import sys
 from collections.abc import Sequence
 
 COMMANDS: tuple[str, ...] = (
-    "server.cmd_serve",  # kneetune serve
-    "server.cmd_admin",  # kneetune create-admin
+    "server.cli.serve",  # kneetune serve
+    "server.cli.admin",  # kneetune create-admin
     "app.demo",  # kneetune demo
-    "app.datacli",  # kneetune export / import / record / pretrain
+    "app.data_commands",  # kneetune export / import / record / pretrain
     "app.device.cli",  # kneetune device-emulator
     "server.cmd_cohort",  # kneetune cohort (research harness: benchmarks/research)
 )

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 from typing import Any, Final
 
+from app.clinic.knee import CHOICES, LASTS
+from app.clinic.visits import final_params
 from app.errors import ConflictError, InvalidInputError
 from app.paramtext import params_text
-from app.session.knee import CHOICES, LASTS
-from app.session.visits import final_params
 from app.storage.store import Store
 from plant.protocol import EVERYDAY_SET, Plant, hold
 from plant.types import ImpedanceParams

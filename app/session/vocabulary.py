@@ -1,7 +1,7 @@
 """The vocabularies of a session: its states and the kinds of its events.
 
 One StrEnum each: the engine, the manager, the records and the stored rows use these values;
-docs/dev/stream-messages.md lists them and tests/app/session/test_kinds.py checks that the doc,
+docs/dev/stream-messages.md lists them and tests/app/session/test_vocabulary.py checks that the doc,
 the UI and every event the code can record agree with these enums. A StrEnum member is its
 string, so stored rows and JSON carry plain strings.
 """

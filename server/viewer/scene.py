@@ -1,6 +1,6 @@
 """3D walker view: a viser server on 127.0.0.1 showing the body poses of one sim session.
 
-The page embeds it in an iframe, at a URL carrying a per-session token (server.viewer_guard
+The page embeds it in an iframe, at a URL carrying a per-session token (server.viewer.guard
 checks it and the Origin of the WebSocket; nothing is served without one). The viewer
 follows one session at a time (the last one asked for by GET /api/sessions/{id}/viewer).
 It subscribes to that session's bus messages; its bus callback only drops the bytes into a
@@ -23,7 +23,7 @@ import orjson
 import viser
 
 from app.bus import Bus, Subscription
-from server.viewer_guard import ViewerGuard, install_guard
+from server.viewer.guard import ViewerGuard, install_guard
 
 log = logging.getLogger("kneetune.viewer")
 
@@ -74,7 +74,7 @@ class Viewer3D:
         return f"{self.origin}/"
 
     def url_for(self, session_id: str) -> str:
-        """A URL of the view carrying a fresh token for session_id (server.viewer_guard)."""
+        """A URL of the view carrying a fresh token for session_id (server.viewer.guard)."""
         return f"{self.origin}/t/{self.guard.issue(session_id)}/"
 
     def watch(self, session_id: str, geometry: list[dict[str, Any]] | None = None) -> None:

@@ -141,7 +141,7 @@ def test_an_imported_session_joins_the_visit_on_its_date(
 
 
 def test_the_clinical_record_keeps_each_value_it_validated() -> None:
-    from app.clinical import ClinicalRecord, check_clinical, display_rows
+    from app.clinic.record import ClinicalRecord, check_clinical, display_rows
     from tests.server.test_clinic import CLINICAL
 
     r = ClinicalRecord.model_validate(CLINICAL)
@@ -160,9 +160,9 @@ def test_the_clinical_record_keeps_each_value_it_validated() -> None:
 
 def test_knee_left_on_reads_what_the_plant_reported(harness: Callable[..., Harness]) -> None:
     """The last event that carries knee_params (here the end of the session: the plant's safe
-    set; a deployment is app.session.knee's, tests/app/session/test_deploy.py); a session that
+    set; a deployment is app.clinic.knee's, tests/app/clinic/test_deploy.py); a session that
     has not ended holds the parameters in force."""
-    from app.session.visits import knee_left_on, target_of
+    from app.clinic.visits import knee_left_on, target_of
 
     h = harness()
     s = dict(h.run(max_updates=2, seed=5))

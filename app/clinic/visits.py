@@ -20,8 +20,8 @@ from typing import Any, cast
 
 import numpy as np
 
+from app.clinic.knee import knee_record
 from app.errors import ConflictError
-from app.session.knee import knee_record
 from app.storage.jsoncol import dumps
 from app.storage.store import Store, new_id
 from app.storage.visitstore import list_visits
@@ -138,7 +138,7 @@ def mean_profile(rows: list[dict[str, Any]]) -> list[float] | None:
 
 
 def knee_left_on(store: Store, session: dict[str, Any]) -> dict[str, Any]:
-    """What the knee holds after the session, as the plant reported it (app.session.knee:
+    """What the knee holds after the session, as the plant reported it (app.clinic.knee:
     a deployment, an end, an e-stop, a release), else the parameters in force while it has
     not ended. Returns {"params": mapping or None, "source": "deployed" | "event:<kind>" |
     "in force"}."""

@@ -39,7 +39,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from app.errors import ConflictError, InvalidInputError
-from app.session.specs import integral
+from app.integers import integral
 
 AMPUTATION_LEVELS = ("transfemoral", "knee_disarticulation", "hip_disarticulation")
 SEXES = ("female", "male", "intersex", "not_stated")
