@@ -125,6 +125,17 @@ class SessionModel:
             return None
         return ModelStep(dz, a, pred, r, len(self.z))
 
+    def judge(self, dz: FloatArray) -> tuple[float, float] | None:
+        """(fitted ||y||^2 at the latest set, predicted ||y||^2 after the step dz (12,), in
+        range fractions), or None with no model yet: how the session's own evidence rates a
+        step it did not propose."""
+        got = self.fit()
+        if got is None:
+            return None
+        a, jac = got
+        pred = a + jac @ np.asarray(dz, dtype=np.float64)
+        return float(a @ a), float(pred @ pred)
+
     def taken(self, step: ModelStep) -> None:
         """The step was applied: judge it by the next measurement (add)."""
         self.pending = {

@@ -41,6 +41,7 @@ def decide(
     peak_offset_deg: Sequence[float] | None = None,
     model: SessionModel | None = None,
     model_every: int = 0,
+    model_gate: bool = False,
 ) -> records.Step:
     """Transitions, learning, success, next action and clamped parameters.
 
@@ -57,6 +58,11 @@ def decide(
     model_every-th update with no reset and a phase out of success it proposes the whole set
     in place of the phase policies, when it promises a gain. Such a step is no learner's
     action (recorded off-policy, never fed back online).
+
+    model_gate: on the other updates the model judges the phase policies' step too (the
+    pre-trained policy is a population's: the session's own evidence overrules it): when it
+    predicts that step worse than keeping the set in force and its own step better, its own
+    step is taken (gated_step).
     """
     off = [0.0] * len(PHASES) if peak_offset_deg is None else [float(v) for v in peak_offset_deg]
     step = records.Step(obs=obs)
@@ -104,19 +110,16 @@ def decide(
             us[t.name] = np.asarray(t.learner.act(x), dtype=np.float64)
     lo, hi = bounds.arrays()
     mstep = None
+    seen = -1 if model is None else model.seen
     if model is not None:
         mstep = model_step(model, model_every, obs, tuners, cur, lo, hi, reset)
-    new = cur.copy()
-    for i, t in enumerate(tuners):
-        if mstep is not None:
-            new[i] = cur[i] + mstep.dz.reshape(cur.shape)[i] * (hi[i] - lo[i])
-            continue
-        if reset_of[t.name]:
-            new[i] = safe.to_array()[i]
-            continue
-        new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
-        if t.learner is not None and t.learner.learning_active and not t.success:
-            new[i] = reflect(new[i], lo[i], hi[i])
+    new = policy_set(tuners, us, reset_of, cur, safe, lo, hi)
+    gate: dict[str, float] | None = None
+    judge = model_gate and model_every > 0 and not reset and mstep is None
+    if model is not None and judge and model.seen > seen:  # this update is in the model
+        mstep, gate = gated_step(model, tuners, cur, new, lo, hi)
+    if mstep is not None:
+        new = cur + mstep.dz.reshape(cur.shape) * (hi - lo)
     new = np.clip(new, lo, hi)
     nxt = ImpedanceParams.from_array(new)
     was_reset = [p for p in PHASES if reset_of[p]]
@@ -151,12 +154,61 @@ def decide(
         assert model is not None
         model.taken(mstep)
         step.model = model_record(mstep, obs, tuners)
+        if gate is not None:
+            step.model["policy_predicted_cost"] = gate["policy_predicted_cost"]
     if approve_mode and not reset and nxt != params:
         step.params, step.proposed = params, nxt
     else:
         step.params = nxt
     step.tuners = tuners
     return step
+
+
+def policy_set(
+    tuners: Sequence[PhaseTuner],
+    us: dict[str, np.ndarray],
+    reset_of: dict[str, bool],
+    cur: np.ndarray,
+    safe: ImpedanceParams,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> np.ndarray:
+    """The next set the phase policies (or a safety reset) give, before clamping: (4, 3)."""
+    new = cur.copy()
+    for i, t in enumerate(tuners):
+        if reset_of[t.name]:
+            new[i] = safe.to_array()[i]
+            continue
+        new[i] = cur[i] + action_to_delta(us[t.name], t.scaling)
+        if t.learner is not None and t.learner.learning_active and not t.success:
+            new[i] = reflect(new[i], lo[i], hi[i])
+    return new
+
+
+def gated_step(
+    model: SessionModel,
+    tuners: Sequence[PhaseTuner],
+    cur: np.ndarray,
+    proposed: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> tuple[ModelStep | None, dict[str, float] | None]:
+    """The model's own step in place of the phase policies' proposed set, when the model
+    predicts the policies' step to raise the fitted ||y||^2 (tuner.session_model
+    SessionModel.judge) and its own step to lower it; (None, None) otherwise."""
+    if all(t.success for t in tuners if t.tune):
+        return None, None
+    span = hi - lo
+    dz = ((np.clip(proposed, lo, hi) - cur) / span).ravel()
+    judged = model.judge(dz)
+    if judged is None or judged[1] <= judged[0]:
+        return None, None
+    weight = np.repeat([MODEL_HOLD_WEIGHT if t.success else 1.0 for t in tuners], 3)
+    free = np.repeat([t.tune for t in tuners], 3)
+    m = model.propose(np.zeros(cur.size), np.ones(cur.size), weight, free)
+    if m is None:
+        return None, None
+    return m, {"policy_predicted_cost": judged[1]}
 
 
 def reset_phrase(phases: list[str]) -> str:

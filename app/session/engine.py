@@ -664,6 +664,7 @@ class SessionEngine:
             peak_offset_deg=[p.peak_offset_deg for p in self.target.phases],
             model=self.model,
             model_every=self.spec.session_model_every,
+            model_gate=self.spec.session_model_gate,
         )
         assert step.params is not None
         self.params = step.params

@@ -13,7 +13,8 @@ phase's learned Q matrix H:
 - which model proposed the step and why (proposer, proposer_text): the phase's PICE policy,
   or the session model (tuner.session_model), a linear model of every phase's peak and
   timing errors over all 12 parameters fitted on the session's own updates, which proposes
-  the whole set when it predicts the errors lower; then the errors it fits now and predicts
+  the whole set when it predicts the errors lower (on its turn, or in place of the phase
+  policies' step when it predicts that step worse); then the errors it fits now and predicts
   after the step. A session-model step has no learned-Q effect (predicted_cost_decrease
   null): the Q rates only the phase's own action.
 Pure: numpy only, no engine access, so it is tested directly.
@@ -50,6 +51,12 @@ def proposer_text(row: Mapping[str, Any]) -> str:
         f"on the latest {int(m['samples'])} updates, moves the whole set (at most "
         f"{float(m['trust_radius_pct']):.0f} % of each range) because the phases are coupled"
     )
+    if m.get("policy_predicted_cost") is not None:
+        head += (
+            f", in place of the phase policies' step, which it predicts worse (cost "
+            f"{float(m['fitted_cost']):.2f} -> {float(m['policy_predicted_cost']):.2f}; its "
+            f"own step {float(m['predicted_cost']):.2f})"
+        )
     if "predicted_peak_error_deg" in m:
         return (
             f"{head}; it predicts peak {float(m['fitted_peak_error_deg']):+.1f} -> "

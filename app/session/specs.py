@@ -277,6 +277,12 @@ class SessionSpec(BaseModel):
         "over the 12 parameters proposes the whole set (a trust-region step, "
         "tuner.session_model) in place of the phase policies; 0: never (docs/tuning.md).",
     )
+    session_model_gate: bool = Field(
+        default=True,
+        description="on the other updates the session model judges the phase policies' step: "
+        "when it predicts that step worse than holding the set and its own step better, it "
+        "takes its own step (docs/tuning.md, fix 12); false: the policies always act there.",
+    )
     twin: TwinOptions | None = Field(
         default=None,
         description="start from a virtual twin: tune a sim twin of the patient record first "
