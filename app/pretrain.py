@@ -21,6 +21,7 @@ from app.storage.store import Store, new_id
 from plant.types import PHASES
 from tuner.baselines import train_lspi
 from tuner.pice import OfflineResult, PICEConfig, Transitions, on_ball_edge, train_offline
+from tuner.session_model import phase_response
 
 MIN_SAMPLES = 15
 """Fewest samples a time-state phase needs to be trained (one online batch); a harmonic
@@ -175,6 +176,8 @@ def train_phases(
             "r_change": float(result.r_change),
             "n_samples": len(d),
             "features": features,
+            # the phase's mean state response to its own action: the session model's prior
+            "response": phase_response(d.x, d.u, d.x_next).tolist(),
             **({"trimmed_frac": round(trimmed, 4)} if trimmed else {}),
         }
     return phases, refused

@@ -39,6 +39,10 @@ class ModelConfig:
     radius_min: float = 0.02
     radius_max: float = 0.25
     min_gain: float = 0.1  # a step must promise this fraction of ||y||^2 to be proposed
+    # with a prior map (pre-training): fewer samples first, and the fit is pulled toward
+    # the prior with this weight (squared range fractions) in place of the ridge toward 0
+    prior_min_samples: int = 6
+    prior_weight: float = 1e-2
 
 
 @dataclass
@@ -62,6 +66,7 @@ class SessionModel:
     radius: float = -1.0  # < 0: cfg.radius0
     seen: int = 0  # samples added over the session (the window keeps the latest)
     pending: dict[str, Any] | None = None  # the last step taken: its y before and predicted
+    prior: list[list[float]] | None = None  # (n_y, 12) prior J (pre-training), or none
 
     def add(self, z: FloatArray, y: FloatArray) -> None:
         """Record the errors y measured under the parameters z (range fractions); when it
@@ -91,9 +96,14 @@ class SessionModel:
     def fit(self) -> tuple[FloatArray, FloatArray] | None:
         """(a, J): fitted errors at the latest set and their Jacobian over the range
         fractions, or None with too few samples."""
-        if len(self.z) < self.cfg.min_samples:
+        if self.prior is None:
+            if len(self.z) < self.cfg.min_samples:
+                return None
+            return fit_local(np.asarray(self.z), np.asarray(self.y), self.cfg.ridge)
+        if len(self.z) < self.cfg.prior_min_samples:
             return None
-        return fit_local(np.asarray(self.z), np.asarray(self.y), self.cfg.ridge)
+        j0 = np.asarray(self.prior, dtype=np.float64)
+        return fit_local(np.asarray(self.z), np.asarray(self.y), self.cfg.prior_weight, j0)
 
     def propose(
         self,
@@ -146,7 +156,7 @@ class SessionModel:
     def state_dict(self) -> dict[str, Any]:
         return {
             "z": self.z, "y": self.y, "radius": self.radius, "seen": self.seen,
-            "pending": self.pending,
+            "pending": self.pending, "prior": self.prior,
         }  # fmt: skip
 
     @classmethod
@@ -158,19 +168,33 @@ class SessionModel:
             float(d["radius"]),
             int(d["seen"]),
             d.get("pending"),
+            d.get("prior"),
         )
 
 
-def fit_local(z: FloatArray, y: FloatArray, ridge: float) -> tuple[FloatArray, FloatArray]:
+def fit_local(
+    z: FloatArray, y: FloatArray, ridge: float, prior: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """Ridge fit y_j ~ a + J (z_j - z_last) over the samples (rows); returns (a, J) with J of
     shape (n_y, n_z). The intercept is not penalised, so a is the denoised error at the
-    latest set."""
+    latest set. prior (n_y, n_z): the ridge pulls J toward it instead of toward 0."""
     d = z - z[-1]
     n, m = d.shape
     x = np.hstack([np.ones((n, 1)), d])
     reg = np.diag(np.r_[0.0, np.full(m, ridge)])
-    coef = np.linalg.solve(x.T @ x + reg, x.T @ y)
+    rhs = x.T @ y
+    if prior is not None:
+        rhs = rhs + reg @ np.vstack([np.zeros((1, y.shape[1])), prior.T])
+    coef = np.linalg.solve(x.T @ x + reg, rhs)
     return coef[0], coef[1:].T
+
+
+def phase_response(x: FloatArray, u: FloatArray, x_next: FloatArray) -> FloatArray:
+    """B (n_x, n_u): least-squares x_next - x ~ c + B u over a phase's transitions (rows),
+    the mean response of the phase's state to its own action (pre-training samples)."""
+    a = np.hstack([np.ones((u.shape[0], 1)), u])
+    coef, *_ = np.linalg.lstsq(a, x_next - x, rcond=None)
+    return np.asarray(coef[1:].T, dtype=np.float64)
 
 
 def trust_step(

@@ -32,7 +32,7 @@ from app.paramtext import changes_map, changes_text, params_text
 from app.session import reach, records
 from app.session.control import Control
 from app.session.decide import decide
-from app.session.learners import make_learners, restore_learners
+from app.session.learners import make_learners, model_prior, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
 from app.session.reach import ReachWatch
@@ -153,6 +153,8 @@ class SessionEngine:
             self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
+        if resume is None and spec.session_model_prior:  # a resumed model keeps its own
+            self.model.prior = model_prior(store, spec, self.tuners, self.bounds)
 
     # -- state helpers ----------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

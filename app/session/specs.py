@@ -283,6 +283,12 @@ class SessionSpec(BaseModel):
         "when it predicts that step worse than holding the set and its own step better, it "
         "takes its own step (docs/tuning.md, fix 12); false: the policies always act there.",
     )
+    session_model_prior: bool = Field(
+        default=True,
+        description="phases started from a pre-trained policy give the session model their "
+        "population response as its prior, so it steps from 6 updates on (docs/tuning.md, "
+        "fix 12); false: it waits for 16 of the session's own.",
+    )
     twin: TwinOptions | None = Field(
         default=None,
         description="start from a virtual twin: tune a sim twin of the patient record first "
