@@ -154,6 +154,7 @@ def decide(
         assert model is not None
         model.taken(mstep)
         step.model = model_record(mstep, obs, tuners)
+        step.model["prior"] = model.prior is not None
         if gate is not None:
             step.model["policy_predicted_cost"] = gate["policy_predicted_cost"]
     if approve_mode and not reset and nxt != params:

@@ -48,7 +48,9 @@ def proposer_text(row: Mapping[str, Any]) -> str:
         return "this phase's learned policy (PICE)"
     head = (
         f"session model: a linear model of all phases' errors over the 12 parameters, fitted "
-        f"on the latest {int(m['samples'])} updates, moves the whole set (at most "
+        f"on the latest {int(m['samples'])} updates"
+        + (" and the pre-trained phases' population response" if m.get("prior") else "")
+        + f", moves the whole set (at most "
         f"{float(m['trust_radius_pct']):.0f} % of each range) because the phases are coupled"
     )
     if m.get("policy_predicted_cost") is not None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tuner.session_model import ModelConfig, SessionModel, fit_local, trust_step
+from tuner.session_model import ModelConfig, SessionModel, fit_local, phase_response, trust_step
 
 
 def _plant(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -106,3 +106,42 @@ def test_parameters_not_free_keep_their_value_exactly() -> None:
     step = m.propose(np.zeros(12), np.ones(12), free=free)
     assert step is not None
     assert np.all(step.dz[6:9] == 0.0) and np.any(step.dz[free] != 0.0)
+
+
+def test_phase_response_recovers_a_phases_own_action_map() -> None:
+    rng = np.random.default_rng(7)
+    b = rng.normal(0.0, 1.0, (2, 3))
+    x = rng.normal(0.0, 1.0, (200, 2))
+    u = rng.uniform(-1.0, 1.0, (200, 3))
+    x_next = x + 0.1 + u @ b.T + rng.normal(0.0, 0.01, (200, 2))
+    np.testing.assert_allclose(phase_response(x, u, x_next), b, atol=0.01)
+
+
+def test_a_prior_map_lets_the_model_step_early_and_the_data_overrule_it() -> None:
+    """With a prior J the model proposes from prior_min_samples on, a fit pulled toward the
+    prior; with many samples of a plant unlike the prior the data win; the prior survives a
+    round trip through the state dict."""
+    rng = np.random.default_rng(8)
+    a, b = _plant(rng)
+    cfg = ModelConfig()
+    with_prior, without = SessionModel(cfg, prior=a.tolist()), SessionModel(cfg)
+    for _ in range(cfg.prior_min_samples):
+        z = rng.uniform(0.3, 0.7, 12)
+        with_prior.add(z, a @ z + b)
+        without.add(z, a @ z + b)
+    assert without.propose(np.zeros(12), np.ones(12)) is None  # 6 < 16 samples
+    step = with_prior.propose(np.zeros(12), np.ones(12))
+    assert step is not None
+    z1 = np.asarray(with_prior.z[-1]) + step.dz
+    assert float(np.sum((a @ z1 + b) ** 2)) < float(
+        np.sum((a @ np.asarray(with_prior.z[-1]) + b) ** 2)
+    )
+    wrong = SessionModel(cfg, prior=(-a).tolist())  # a prior of the opposite sign
+    for _ in range(40):
+        z = rng.uniform(0.2, 0.8, 12)
+        wrong.add(z, a @ z + b)
+    fitted = wrong.fit()
+    assert fitted is not None
+    assert float(np.linalg.norm(fitted[1] - a)) < 0.1 * float(np.linalg.norm(a))
+    again = SessionModel.from_state_dict(with_prior.state_dict())
+    assert again.prior == with_prior.prior
