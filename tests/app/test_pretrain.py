@@ -135,3 +135,39 @@ def test_far_out_samples_are_trimmed_until_the_result_is_deployable() -> None:
     small = Transitions(x[:20], u[:20], g[:20], np.where(far[:20, None], 15.0 * x[:20], xn[:20]))
     _, frac, why = train_trimmed(small, cfg, 19)
     assert frac == 0.0 and (why is None or "ball edge" in why or "uncertified" in why)
+
+
+def test_a_pretrained_phase_gives_the_session_model_its_response_as_prior(
+    harness: Callable[..., Harness],
+) -> None:
+    """The stored policy carries each phase's mean response to its own action; a session
+    started from it gives that response to the session model as its prior on the phase's
+    own block (every other entry 0), so the model proposes before the 16 samples it needs
+    alone, and its steps say so; with session_model_prior false it has no prior."""
+    h = harness()
+    h.run(max_updates=40, seed=1)
+    pid = pretrain(h.store, {"patient_ids": [h.patient["id"]], "mode": "level"})
+    pol = h.store.get_policy(pid)["data"]["phases"]
+    name = sorted(pol)[0]
+    i = PHASES.index(name)
+    phases = {name: {"initial_policy": "pretrained", "policy_id": pid}}
+    s = h.run(max_updates=14, phases=phases, seed=3)
+    model = h.store.get_session(s["id"], with_engine=True)["engine"]["model"]
+    prior = np.array(model["prior"])
+    assert prior.shape == (8, 12)
+    block = prior[2 * i : 2 * i + 2, 3 * i : 3 * i + 3]
+    resp = np.array(pol[name]["response"])
+    assert resp.shape == (2, 3) and np.any(resp != 0.0)
+    assert np.array_equal(np.sign(block), np.sign(resp))  # positive unit factors
+    rest = np.ones(prior.shape, dtype=bool)
+    rest[2 * i : 2 * i + 2, 3 * i : 3 * i + 3] = False
+    assert np.all(prior[rest] == 0.0)
+    by_model = [
+        u for u in h.store.list_updates(s["id"]) if u["phases"][name]["proposer"] == "session_model"
+    ]
+    assert by_model and all(u["phases"][name]["model"]["prior"] for u in by_model)
+    off = h.run(max_updates=14, phases=phases, seed=3, session_model_prior=False)
+    assert h.store.get_session(off["id"], with_engine=True)["engine"]["model"]["prior"] is None
+    assert all(
+        u["phases"][name]["proposer"] != "session_model" for u in h.store.list_updates(off["id"])
+    )
