@@ -153,6 +153,11 @@ class SessionEngine:
             self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
+        # the session model judges the phase policies' steps where a population's policy
+        # acts (a random or zero one explores, which keeps the model's fit identifiable)
+        self.pretrained = any(
+            spec.phase(t.name).initial_policy == "pretrained" for t in self.tuners if t.tune
+        )
         if resume is None and spec.session_model_prior:  # a resumed model keeps its own
             self.model.prior = model_prior(store, spec, self.tuners, self.bounds)
 
@@ -666,7 +671,7 @@ class SessionEngine:
             peak_offset_deg=[p.peak_offset_deg for p in self.target.phases],
             model=self.model,
             model_every=self.spec.session_model_every,
-            model_gate=self.spec.session_model_gate,
+            model_gate=self.spec.session_model_gate and self.pretrained,
         )
         assert step.params is not None
         self.params = step.params

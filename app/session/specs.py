@@ -279,9 +279,10 @@ class SessionSpec(BaseModel):
     )
     session_model_gate: bool = Field(
         default=True,
-        description="on the other updates the session model judges the phase policies' step: "
-        "when it predicts that step worse than holding the set and its own step better, it "
-        "takes its own step (docs/tuning.md, fix 12); false: the policies always act there.",
+        description="in a session with a phase started from a pre-trained policy, on the "
+        "other updates the session model judges the phase policies' step: when it predicts "
+        "that step worse than holding the set and its own step better, it takes its own step "
+        "(docs/tuning.md, fix 12); false: the policies always act there.",
     )
     session_model_prior: bool = Field(
         default=True,
