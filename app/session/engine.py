@@ -154,9 +154,12 @@ class SessionEngine:
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
         # the session model judges the phase policies' steps where a population's policy
-        # acts (a random or zero one explores, which keeps the model's fit identifiable)
+        # acts (a random or zero one explores, which keeps the model's fit identifiable);
+        # time state only: on the harmonic state both rules measured worse (docs/tuning.md)
         self.pretrained = any(
-            spec.phase(t.name).initial_policy == "pretrained" for t in self.tuners if t.tune
+            spec.phase(t.name).initial_policy == "pretrained"
+            for t in self.tuners
+            if t.tune and t.features == "time"
         )
         if resume is None and spec.session_model_prior:  # a resumed model keeps its own
             self.model.prior = model_prior(store, spec, self.tuners, self.bounds)

@@ -117,27 +117,28 @@ def model_prior(
     """The session model's prior map (tuner.session_model): for each phase started from a
     pre-trained policy that stored its mean response to its own action (app.pretrain), that
     response in the model's units (the errors over the target's tolerances, per range
-    fraction of each parameter) on the phase's own block; every other entry 0. None when no
-    phase carries one (the model then starts on the session's own samples alone)."""
+    fraction of each parameter) on the phase's own block; every other entry 0. Time-state
+    phases only. None when no phase carries one (the model then starts on the session's own
+    samples alone)."""
     rows = [2 if t.features == "time" else state_dim(N_HARMONICS, tail=True) for t in tuners]
     j0 = np.zeros((sum(rows), 3 * len(tuners)))
     span = bounds.arrays()[1] - bounds.arrays()[0]
     found = False
     for i, t in enumerate(tuners):
         opt = spec.phase(t.name)
-        if not t.tune or opt.initial_policy != "pretrained" or opt.policy_id is None:
+        pretrained = opt.initial_policy == "pretrained" and opt.policy_id is not None
+        # time state only: on the harmonic state it measured worse (docs/tuning.md)
+        if not (t.tune and pretrained and t.features == "time"):
             continue
+        assert opt.policy_id is not None
         pol = store.get_policy(opt.policy_id)
         b = ((pol["data"].get("phases") or {}).get(t.name) or {}).get("response")
         if b is None:
             continue
-        resp = np.asarray(b, dtype=np.float64)
-        if t.features == "time":
-            s, tol = t.scaling, t.tolerance
-            resp = resp * np.array(
-                [[s.peak_deg / tol.peak_deg], [s.duration_frac / tol.duration_frac]]
-            )
-        resp = resp * (span[i] / np.asarray(t.scaling.action))[None, :]
+        s, tol = t.scaling, t.tolerance
+        rows_per_x = np.array([[s.peak_deg / tol.peak_deg], [s.duration_frac / tol.duration_frac]])
+        resp = np.asarray(b, dtype=np.float64) * rows_per_x
+        resp = resp * (span[i] / np.asarray(s.action))[None, :]
         r0 = sum(rows[:i])
         j0[r0 : r0 + rows[i], 3 * i : 3 * i + 3] = resp
         found = True

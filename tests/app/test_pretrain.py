@@ -106,6 +106,8 @@ def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
         phases={"STF": {"features": "harmonic", "initial_policy": "pretrained", "policy_id": pid}},
     )
     assert s["update_index"] == 3
+    # the session model takes no prior from a harmonic phase (fix 12 is time state only)
+    assert h.store.get_session(s["id"], with_engine=True)["engine"]["model"]["prior"] is None
 
 
 def test_far_out_samples_are_trimmed_until_the_result_is_deployable() -> None:
