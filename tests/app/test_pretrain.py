@@ -145,7 +145,8 @@ def test_a_pretrained_phase_gives_the_session_model_its_response_as_prior(
     """The stored policy carries each phase's mean response to its own action; a session
     started from it gives that response to the session model as its prior on the phase's
     own block (every other entry 0), so the model proposes before the 16 samples it needs
-    alone, and its steps say so; with session_model_prior false it has no prior."""
+    alone, and its steps say so (some in place of the pre-trained policy's step, which it
+    predicted worse); with session_model_prior false it has no prior."""
     h = harness()
     h.run(max_updates=40, seed=1)
     pid = pretrain(h.store, {"patient_ids": [h.patient["id"]], "mode": "level"})
@@ -168,6 +169,14 @@ def test_a_pretrained_phase_gives_the_session_model_its_response_as_prior(
         u for u in h.store.list_updates(s["id"]) if u["phases"][name]["proposer"] == "session_model"
     ]
     assert by_model and all(u["phases"][name]["model"]["prior"] for u in by_model)
+    # some replaced the pre-trained policy's step, which the model predicted worse (gate)
+    gated = [u["phases"][name]["model"] for u in by_model]
+    gated = [m for m in gated if m.get("policy_predicted_cost") is not None]
+    assert gated and all(m["policy_predicted_cost"] > m["fitted_cost"] for m in gated)
+    again = h.run(max_updates=14, phases=phases, seed=3)  # deterministic given the seed
+    assert [u["phases"] for u in h.store.list_updates(again["id"])] == [
+        u["phases"] for u in h.store.list_updates(s["id"])
+    ]
     off = h.run(max_updates=14, phases=phases, seed=3, session_model_prior=False)
     assert h.store.get_session(off["id"], with_engine=True)["engine"]["model"]["prior"] is None
     assert all(
