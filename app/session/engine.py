@@ -32,7 +32,7 @@ from app.paramtext import changes_map, changes_text, params_text
 from app.session import reach, records
 from app.session.control import Control
 from app.session.decide import decide
-from app.session.learners import make_learners, restore_learners
+from app.session.learners import make_learners, model_prior, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
 from app.session.reach import ReachWatch
@@ -152,6 +152,17 @@ class SessionEngine:
             self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
+        # the session model judges the phase policies' steps where a population's policy
+        # acts (a random or zero one explores, which keeps the model's fit identifiable);
+        # a (peak, timing) state only: on the harmonic state both rules measured worse
+        # (docs/research/tuning.md)
+        self.pretrained = any(
+            spec.phase(t.name).initial_policy == "pretrained"
+            for t in self.tuners
+            if t.tune and t.kind.peak_timing
+        )
+        if resume is None and spec.session_model_prior:  # a resumed model keeps its own
+            self.model.prior = model_prior(store, spec, self.tuners, self.bounds)
 
     # -- state helpers ----------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -667,6 +678,7 @@ class SessionEngine:
             peak_offset_deg=[p.peak_offset_deg for p in self.target.phases],
             model=self.model,
             model_every=self.spec.session_model_every,
+            model_gate=self.spec.session_model_gate and self.pretrained,
         )
         assert step.params is not None
         self.params = step.params

@@ -259,6 +259,19 @@ class SessionSpec(BaseModel):
         "over the 12 parameters proposes the whole set (a trust-region step, "
         "tuner.session_model) in place of the phase policies; 0: never (docs/research/tuning.md).",
     )
+    session_model_gate: bool = Field(
+        default=True,
+        description="in a session with a phase started from a pre-trained policy, on the "
+        "other updates the session model judges the phase policies' step: when it predicts "
+        "that step worse than holding the set and its own step better, it takes its own step "
+        "(docs/research/tuning.md, fix 12); false: the policies always act there.",
+    )
+    session_model_prior: bool = Field(
+        default=True,
+        description="phases started from a pre-trained policy give the session model their "
+        "population response as its prior, so it steps from 6 updates on (docs/research/tuning.md, "
+        "fix 12); false: it waits for 16 of the session's own.",
+    )
     twin: TwinOptions | None = Field(
         default=None,
         description="start from a virtual twin: tune a sim twin of the patient record first "
