@@ -47,6 +47,10 @@ WINDOW_HARMONICS = 1
 BAND_EDGE_COST = 1.0
 """band_cost at the edge of the +/- 1 SD band (RMS z-score 1): the success and
 early-stop threshold of the harmonic state."""
+NOMINAL_WINDOW_FRAC: tuple[float, float, float, float] = (0.13, 0.46, 0.14, 0.27)
+"""Fraction of the cycle in each FSM phase window (STF, STE, SWF, SWE) on the sim (module
+doc: windows from about 0/13/59/73 %); where no cycle was measured yet (the session model's
+prior from a stored response, app.session.learners.model_prior)."""
 _SQRT2 = float(np.sqrt(2.0))
 
 

@@ -37,6 +37,7 @@ class HarmonicKind:
     name = "harmonic"
     n_state = state_dim(WINDOW_HARMONICS, tail=True)
     peak_timing = False
+    model_judges_pretrained = True
     retry_pretrained = True
     plain = "shape of the phase's curve (2 harmonics): follows the whole curve"
 
@@ -72,16 +73,29 @@ class HarmonicKind:
         return r.cycle_cost <= BAND_EDGE_COST
 
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
-        """The window's state in normative-SD units."""
-        return [float(v) for v in r.harmonic_sd]
+        """The window's state in normative-SD units times sqrt(window fraction / (2 band
+        edge)): summed over the four phases, ||y||^2 is the cycle's band cost over the band
+        edge, the quantity of the success rule (in target: ||y||^2 <= 1). Unweighted, the
+        session model gave the 13 % STF window the weight of the 46 % STE window and steered
+        the wrong quantity (docs/research/harmonic.md)."""
+        frac = 1.0 if r.window_frac is None else r.window_frac
+        return [float(v) for v in self.model_scale(PhaseScaling(), tolerance, frac) * r.harmonic_sd]
+
+    def model_scale(
+        self, scaling: PhaseScaling, tolerance: TargetSet, window_frac: float
+    ) -> FloatArray:
+        """sqrt(window_frac / (2 band edge)) on every state number (model_errors)."""
+        return np.full(self.n_state, np.sqrt(max(window_frac, 0.0) / (2.0 * BAND_EDGE_COST)))
 
     def model_text(
         self, fitted: FloatArray, predicted: FloatArray, tolerance: TargetSet
     ) -> dict[str, float]:
-        """The RMS z-score of the window, fitted and predicted."""
+        """The window's share of the cycle's band cost, fitted and predicted (||y||^2 of its
+        outputs, model_errors; the four phases' shares sum to the cycle's cost, in target
+        at most 1)."""
         return {
-            "fitted_rms_z": float(np.sqrt(np.mean(fitted**2))),
-            "predicted_rms_z": float(np.sqrt(np.mean(predicted**2))),
+            "fitted_band_cost": float(fitted @ fitted),
+            "predicted_band_cost": float(predicted @ predicted),
         }
 
     def describe(self) -> dict[str, Any]:

@@ -34,6 +34,7 @@ class PhaseReading:
     time_error_frac: float  # fraction of the gait cycle
     harmonic_sd: FloatArray  # the window's harmonic state, normative-SD units
     cycle_cost: float | None = None  # the whole cycle's band cost (dimensionless)
+    window_frac: float | None = None  # fraction of the cycle in the phase's FSM window
 
 
 class StateKind(Protocol):
@@ -45,6 +46,10 @@ class StateKind(Protocol):
     peak_timing: bool
     """The state is the phase's (peak error, timing error): a peak or timing target set by
     the clinician applies, and the reach diagnosis (tuner.reach) examines the phase."""
+    model_judges_pretrained: bool
+    """In a session started from a pre-trained policy, the session model judges the phase
+    policies' steps (app.session.decide.gated_step) and starts from the policy's stored
+    response (app.session.learners.model_prior)."""
     retry_pretrained: bool
     """A pre-trained Q keeps the online retried evaluations (OnlineSolve.prox_growth)."""
     plain: str
@@ -68,8 +73,17 @@ class StateKind(Protocol):
         ...
 
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
-        """The session model's n_state outputs of the phase (dimensionless; |y| <= 1 within
-        the target)."""
+        """The session model's n_state outputs of the phase (dimensionless), scaled so that
+        the target is ||y||^2 <= 1 in the kind's own rule: |y| <= 1 per output for a box, the
+        sum of the squares over the phases for a cost summed over the cycle."""
+        ...
+
+    def model_scale(
+        self, scaling: PhaseScaling, tolerance: TargetSet, window_frac: float
+    ) -> FloatArray:
+        """(n_state,) factors from the state x to the session model's outputs (model_errors
+        = model_scale * state for a phase whose window spans window_frac of the cycle): how
+        a stored response of x converts to the model's prior (app.session.learners)."""
         ...
 
     def model_text(

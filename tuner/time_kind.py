@@ -36,6 +36,7 @@ class TimeKind:
     name = "time"
     n_state = 2
     peak_timing = True
+    model_judges_pretrained = True
     retry_pretrained = False
     plain = "peak angle and its timing: the paper's 2-number state of each phase"
 
@@ -70,6 +71,15 @@ class TimeKind:
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
         """Peak error / its tolerance and timing error / its tolerance."""
         return [r.peak_error_deg / tolerance.peak_deg, r.time_error_frac / tolerance.duration_frac]
+
+    def model_scale(
+        self, scaling: PhaseScaling, tolerance: TargetSet, window_frac: float
+    ) -> FloatArray:
+        """x = (peak / peak_deg, timing / duration_frac) to y = (peak, timing) over their
+        tolerances; the window does not enter."""
+        return np.array(
+            [scaling.peak_deg / tolerance.peak_deg, scaling.duration_frac / tolerance.duration_frac]
+        )
 
     def model_text(
         self, fitted: FloatArray, predicted: FloatArray, tolerance: TargetSet

@@ -68,8 +68,8 @@ def proposer_text(row: Mapping[str, Any]) -> str:
             f"{float(m['predicted_time_error_pct']):+.1f} %"
         )
     return (
-        f"{head}; it predicts RMS z {float(m['fitted_rms_z']):.2f} -> "
-        f"{float(m['predicted_rms_z']):.2f}"
+        f"{head}; it predicts this window's share of the cycle's band cost "
+        f"{float(m['fitted_band_cost']):.2f} -> {float(m['predicted_band_cost']):.2f}"
     )
 
 

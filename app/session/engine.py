@@ -153,13 +153,13 @@ class SessionEngine:
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
         # the session model judges the phase policies' steps where a population's policy
-        # acts (a random or zero one explores, which keeps the model's fit identifiable);
-        # a (peak, timing) state only: on the harmonic state both rules measured worse
-        # (docs/research/tuning.md)
+        # acts (a random or zero one explores, which keeps the model's fit identifiable),
+        # on the kinds whose model outputs measure their success rule
+        # (StateKind.model_judges_pretrained)
         self.pretrained = any(
             spec.phase(t.name).initial_policy == "pretrained"
             for t in self.tuners
-            if t.tune and t.kind.peak_timing
+            if t.tune and t.kind.model_judges_pretrained
         )
         if resume is None and spec.session_model_prior:  # a resumed model keeps its own
             self.model.prior = model_prior(store, spec, self.tuners, self.bounds)

@@ -21,6 +21,7 @@ from app.storage.store import Store
 from plant.types import PHASES, ParamBounds
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
+from tuner.harmonic import NOMINAL_WINDOW_FRAC
 from tuner.state_registry import DEFAULT_STATE_KIND, state_kind
 
 RANDOM_GAIN_STD = 0.5
@@ -70,8 +71,9 @@ def model_prior(
     """The session model's prior map (tuner.session_model): for each phase started from a
     pre-trained policy that stored its mean response to its own action (app.pretrain), that
     response in the model's units (the errors over the target's tolerances, per range
-    fraction of each parameter) on the phase's own block; every other entry 0. Time-state
-    phases only. None when no phase carries one (the model then starts on the session's own
+    fraction of each parameter, StateKind.model_scale, with the sim's nominal window
+    fractions where the kind weighs by them) on the phase's own block; every other entry 0.
+    Phases whose kind has model_judges_pretrained only. None when no phase carries one (the model then starts on the session's own
     samples alone)."""
     rows = [t.kind.n_state for t in tuners]
     j0 = np.zeros((sum(rows), 3 * len(tuners)))
@@ -80,17 +82,15 @@ def model_prior(
     for i, t in enumerate(tuners):
         opt = spec.phase(t.name)
         pretrained = opt.initial_policy == "pretrained" and opt.policy_id is not None
-        # a (peak, timing) state only: on the harmonic state it measured worse
-        # (docs/research/tuning.md)
-        if not (t.tune and pretrained and t.kind.peak_timing):
+        if not (t.tune and pretrained and t.kind.model_judges_pretrained):
             continue
         assert opt.policy_id is not None
         pol = store.get_policy(opt.policy_id)
         b = ((pol["data"].get("phases") or {}).get(t.name) or {}).get("response")
         if b is None:
             continue
-        s, tol = t.scaling, t.tolerance
-        rows_per_x = np.array([[s.peak_deg / tol.peak_deg], [s.duration_frac / tol.duration_frac]])
+        s = t.scaling
+        rows_per_x = t.kind.model_scale(s, t.tolerance, NOMINAL_WINDOW_FRAC[i])[:, None]
         resp = np.asarray(b, dtype=np.float64) * rows_per_x
         resp = resp * (span[i] / np.asarray(s.action))[None, :]
         r0 = sum(rows[:i])

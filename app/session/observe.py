@@ -76,6 +76,7 @@ class Observation:
             float(self.time_error_frac[i]),
             self.harmonic_state_sd[i],
             self.harmonic_cycle_cost,
+            float(self.window_frac[i]),
         )
 
 

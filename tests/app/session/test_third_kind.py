@@ -31,6 +31,7 @@ class PeakKind:
     name = "peak"
     n_state = 1
     peak_timing = False
+    model_judges_pretrained = False
     retry_pretrained = True
     plain = "peak angle only"
 
@@ -54,6 +55,11 @@ class PeakKind:
 
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
         return [r.peak_error_deg / tolerance.peak_deg]
+
+    def model_scale(
+        self, scaling: PhaseScaling, tolerance: TargetSet, window_frac: float
+    ) -> FloatArray:
+        return np.array([scaling.peak_deg / tolerance.peak_deg])
 
     def model_text(
         self, fitted: FloatArray, predicted: FloatArray, tolerance: TargetSet
