@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tuner.costs import CostWeights, PhaseScaling, stage_floor
-from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
+from tuner.harmonic import BAND_EDGE_COST, NOMINAL_WINDOW_FRAC, WINDOW_HARMONICS, state_dim
 from tuner.pice import PICEConfig
 from tuner.quadratic import n_basis
 from tuner.rules import TargetSet
@@ -28,6 +28,14 @@ fixed parameters a window state's update-to-update std is 0.03-0.06 against a se
 0.1-0.2 per unit action (time state: 0.004-0.015 against 0.06-0.15), and the neighbouring
 phases' actions move a window too; with 0.3 the swing learners often learned the wrong sign
 (docs/research/harmonic.md)."""
+
+MODEL_CYCLE_SHARE = 0.5
+"""Share of the cycle's band cost in the session model's cost (model_errors); the rest is
+the mean of the four windows' own costs. Measured on seed 3 (docs/research/harmonic.md,
+"The session model's outputs"): the band cost alone (share 1) steered the model past the
+short STF and SWF windows, where a random-start session then met the safety bound up to 11
+times; the windows' own costs alone (share 0, each window's state in SD units) made the
+gate and the prior of a pre-trained session slower than the random start."""
 
 
 class HarmonicKind:
@@ -73,29 +81,32 @@ class HarmonicKind:
         return r.cycle_cost <= BAND_EDGE_COST
 
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
-        """The window's state in normative-SD units times sqrt(window fraction / (2 band
-        edge)): summed over the four phases, ||y||^2 is the cycle's band cost over the band
-        edge, the quantity of the success rule (in target: ||y||^2 <= 1). Unweighted, the
-        session model gave the 13 % STF window the weight of the 46 % STE window and steered
-        the wrong quantity (docs/research/harmonic.md)."""
-        frac = 1.0 if r.window_frac is None else r.window_frac
-        return [float(v) for v in self.model_scale(PhaseScaling(), tolerance, frac) * r.harmonic_sd]
+        """The window's state in normative-SD units times sqrt(w / (2 band edge)) with the
+        window's weight w = MODEL_CYCLE_SHARE * window fraction + (1 - MODEL_CYCLE_SHARE) / 4
+        (model_scale): summed over the four phases, ||y||^2 is, over the band edge, that
+        share of the cycle's band cost (the success rule's quantity) plus the rest of the
+        mean of the four windows' own costs (what the phase policies minimise)."""
+        frac = NOMINAL_WINDOW_FRAC[0] if r.window_frac is None else r.window_frac
+        y = self.model_scale(PhaseScaling(), tolerance, frac) * r.harmonic_sd
+        return [float(v) for v in y]
 
     def model_scale(
         self, scaling: PhaseScaling, tolerance: TargetSet, window_frac: float
     ) -> FloatArray:
-        """sqrt(window_frac / (2 band edge)) on every state number (model_errors)."""
-        return np.full(self.n_state, np.sqrt(max(window_frac, 0.0) / (2.0 * BAND_EDGE_COST)))
+        """sqrt(w / (2 band edge)) on every state number, w the window's weight
+        (model_errors)."""
+        share = MODEL_CYCLE_SHARE
+        w = share * max(window_frac, 0.0) + (1.0 - share) / 4.0
+        return np.full(self.n_state, np.sqrt(w / (2.0 * BAND_EDGE_COST)))
 
     def model_text(
         self, fitted: FloatArray, predicted: FloatArray, tolerance: TargetSet
     ) -> dict[str, float]:
-        """The window's share of the cycle's band cost, fitted and predicted (||y||^2 of its
-        outputs, model_errors; the four phases' shares sum to the cycle's cost, in target
-        at most 1)."""
+        """The window's share of the model's cost, fitted and predicted (||y||^2 of its
+        outputs, model_errors; the four windows' shares sum to the model's cost)."""
         return {
-            "fitted_band_cost": float(fitted @ fitted),
-            "predicted_band_cost": float(predicted @ predicted),
+            "fitted_weighted_cost": float(fitted @ fitted),
+            "predicted_weighted_cost": float(predicted @ predicted),
         }
 
     def describe(self) -> dict[str, Any]:

@@ -68,8 +68,9 @@ def proposer_text(row: Mapping[str, Any]) -> str:
             f"{float(m['predicted_time_error_pct']):+.1f} %"
         )
     return (
-        f"{head}; it predicts this window's share of the cycle's band cost "
-        f"{float(m['fitted_band_cost']):.2f} -> {float(m['predicted_band_cost']):.2f}"
+        f"{head}; it predicts this window's share of its cost (the cycle's band cost "
+        f"and the windows' own) {float(m['fitted_weighted_cost']):.2f} -> "
+        f"{float(m['predicted_weighted_cost']):.2f}"
     )
 
 

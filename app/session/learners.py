@@ -19,9 +19,9 @@ from app.session.specs import PhaseOptions, SessionSpec
 from app.session.variant import PRODUCT, TuningVariant
 from app.storage.store import Store
 from plant.types import PHASES, ParamBounds
+from tuner.harmonic import NOMINAL_WINDOW_FRAC
 from tuner.online import OnlinePICE
 from tuner.pice import PICEConfig
-from tuner.harmonic import NOMINAL_WINDOW_FRAC
 from tuner.state_registry import DEFAULT_STATE_KIND, state_kind
 
 RANDOM_GAIN_STD = 0.5
@@ -73,8 +73,8 @@ def model_prior(
     response in the model's units (the errors over the target's tolerances, per range
     fraction of each parameter, StateKind.model_scale, with the sim's nominal window
     fractions where the kind weighs by them) on the phase's own block; every other entry 0.
-    Phases whose kind has model_judges_pretrained only. None when no phase carries one (the model then starts on the session's own
-    samples alone)."""
+    Phases whose kind has model_judges_pretrained only. None when no phase carries one (the
+    model then starts on the session's own samples alone)."""
     rows = [t.kind.n_state for t in tuners]
     j0 = np.zeros((sum(rows), 3 * len(tuners)))
     span = bounds.arrays()[1] - bounds.arrays()[0]

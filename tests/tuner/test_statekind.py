@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from tuner.costs import PhaseScaling, stage_floor
-from tuner.harmonic import BAND_EDGE_COST
+from tuner.harmonic import BAND_EDGE_COST, band_cost
+from tuner.harmonic_kind import MODEL_CYCLE_SHARE
 from tuner.quadratic import n_basis
 from tuner.rules import TargetSet
 from tuner.state_registry import STATE_KINDS, UnknownStateKindError, state_kind
@@ -75,6 +76,44 @@ def test_the_harmonic_kind_is_the_window_state_and_band_rule() -> None:
     assert not h.in_target(PhaseReading(0.0, 0.0, r.harmonic_sd, 1.01), TargetSet())
     assert h.config().early_stop_cost == BAND_EDGE_COST and h.config().batch_size == 28
     assert not h.peak_timing and state_kind("time").peak_timing
+
+
+@pytest.mark.parametrize("name", list(STATE_KINDS))
+def test_the_model_outputs_are_the_scaled_state(name: str) -> None:
+    """model_errors = model_scale * state: a response stored in state units converts to the
+    session model's prior by model_scale (app.session.learners.model_prior)."""
+    kind, tol = state_kind(name), TargetSet()
+    scaling = PhaseScaling(peak_deg=3.0, duration_frac=0.24)
+    r = PhaseReading(2.0, -0.05, np.array([0.3, -0.7, 1.1, 0.4]), 0.8, 0.46)
+    x = kind.state(r, scaling)
+    y = np.asarray(kind.model_errors(r, tol))
+    assert y.shape == (kind.n_state,)
+    assert np.allclose(y, kind.model_scale(scaling, tol, 0.46) * x)
+
+
+def test_the_harmonic_model_cost_mixes_the_band_cost_and_the_window_costs() -> None:
+    """Summed over the four windows, ||y||^2 is, over the band edge, MODEL_CYCLE_SHARE of the
+    cycle's band cost (the window-length-weighted mean of the windows' costs, the success
+    rule's quantity) plus the rest of the plain mean of the windows' own costs."""
+    h = state_kind("harmonic")
+    rng = np.random.default_rng(0)
+    frac = np.array([0.12, 0.47, 0.15, 0.26])
+    states = rng.normal(0.0, 1.0, (4, h.n_state))
+    costs = np.array([band_cost(s) for s in states])
+    cycle = float(frac @ costs)
+    ys = [
+        h.model_errors(PhaseReading(0.0, 0.0, s, cycle, float(f)), TargetSet())
+        for f, s in zip(frac, states, strict=True)
+    ]
+    total = float(np.sum(np.square(np.concatenate(ys))))
+    share = MODEL_CYCLE_SHARE
+    assert 0.0 < share < 1.0
+    want = (share * cycle + (1.0 - share) * float(np.mean(costs))) / BAND_EDGE_COST
+    assert total == pytest.approx(want)
+    # a longer window weighs more than a short one with the same state
+    short = h.model_errors(PhaseReading(0.0, 0.0, states[0], cycle, 0.1), TargetSet())
+    long = h.model_errors(PhaseReading(0.0, 0.0, states[0], cycle, 0.4), TargetSet())
+    assert np.sum(np.square(long)) > np.sum(np.square(short)) > 0.0
 
 
 PRODUCT = ("app", "server", "tuner", "sim", "plant", "static/js")

@@ -56,8 +56,8 @@ def test_a_policy_step_the_model_predicts_worse_is_replaced_by_the_models_own() 
                 "fitted_cost": fitted,
                 "predicted_cost": float(step.predicted @ step.predicted),
                 "policy_predicted_cost": gate["policy_predicted_cost"],
-                "fitted_band_cost": 0.3,
-                "predicted_band_cost": 0.1,
+                "fitted_weighted_cost": 0.3,
+                "predicted_weighted_cost": 0.1,
             },
         }
     )
