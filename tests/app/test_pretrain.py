@@ -107,8 +107,14 @@ def test_pretrain_harmonic_features(harness: Callable[..., Harness]) -> None:
         phases={"STF": {"features": "harmonic", "initial_policy": "pretrained", "policy_id": pid}},
     )
     assert s["update_index"] == 3
-    # the session model takes no prior from a harmonic phase (fix 12 is time state only)
-    assert h.store.get_session(s["id"], with_engine=True)["engine"]["model"]["prior"] is None
+    # the session model takes the harmonic phase's response as its prior, on STF's own
+    # 4 x 3 block of the 10 x 12 map (4 harmonic rows, 2 per time phase; the scale:
+    # tests/app/session/test_harmonic_prior.py)
+    prior = np.array(h.store.get_session(s["id"], with_engine=True)["engine"]["model"]["prior"])
+    assert prior.shape == (10, 12) and np.any(prior[:4, :3] != 0.0)
+    rest = np.ones(prior.shape, dtype=bool)
+    rest[:4, :3] = False
+    assert np.all(prior[rest] == 0.0)
 
 
 def test_far_out_samples_are_trimmed_until_the_result_is_deployable() -> None:
