@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tuner.costs import CostWeights, PhaseScaling, stage_floor
-from tuner.harmonic import BAND_EDGE_COST, NOMINAL_WINDOW_FRAC, WINDOW_HARMONICS, state_dim
+from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, state_dim
 from tuner.pice import PICEConfig
 from tuner.quadratic import n_basis
 from tuner.rules import TargetSet
@@ -32,10 +32,10 @@ phases' actions move a window too; with 0.3 the swing learners often learned the
 MODEL_CYCLE_SHARE = 0.5
 """Share of the cycle's band cost in the session model's cost (model_errors); the rest is
 the mean of the four windows' own costs. Measured on seed 3 (docs/research/harmonic.md,
-"The session model's outputs"): the band cost alone (share 1) steered the model past the
-short STF and SWF windows, where a random-start session then met the safety bound up to 11
-times; the windows' own costs alone (share 0, each window's state in SD units) made the
-gate and the prior of a pre-trained session slower than the random start."""
+"The session model's outputs, gate and prior on the harmonic state"): with the band cost
+alone (share 1) a random-start session failed with 11 safety resets (3 before); with the
+windows' own costs alone (share 0, each window's state in SD units) the gate and the prior
+made a pre-trained session fail where the random start succeeds."""
 
 
 class HarmonicKind:
@@ -86,7 +86,7 @@ class HarmonicKind:
         (model_scale): summed over the four phases, ||y||^2 is, over the band edge, that
         share of the cycle's band cost (the success rule's quantity) plus the rest of the
         mean of the four windows' own costs (what the phase policies minimise)."""
-        frac = NOMINAL_WINDOW_FRAC[0] if r.window_frac is None else r.window_frac
+        frac = 0.25 if r.window_frac is None else r.window_frac  # none measured: a quarter
         y = self.model_scale(PhaseScaling(), tolerance, frac) * r.harmonic_sd
         return [float(v) for v in y]
 

@@ -73,9 +73,10 @@ class StateKind(Protocol):
         ...
 
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
-        """The session model's n_state outputs of the phase (dimensionless), scaled so that
-        the target is ||y||^2 <= 1 in the kind's own rule: |y| <= 1 per output for a box, the
-        sum of the squares over the phases for a cost summed over the cycle."""
+        """The session model's n_state outputs of the phase (dimensionless); the model
+        minimises the sum of their squares over the phases, so the scale says what it
+        steers (time: |y| <= 1 is the target box; harmonic: the cycle's band cost mixed with
+        the windows' own costs)."""
         ...
 
     def model_scale(

@@ -154,8 +154,7 @@ class SessionEngine:
         self._sync_target(announce=False)
         # the session model judges the phase policies' steps where a population's policy
         # acts (a random or zero one explores, which keeps the model's fit identifiable),
-        # on the kinds whose model outputs measure their success rule
-        # (StateKind.model_judges_pretrained)
+        # on the kinds that say so (StateKind.model_judges_pretrained)
         self.pretrained = any(
             spec.phase(t.name).initial_policy == "pretrained"
             for t in self.tuners
