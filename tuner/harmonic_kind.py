@@ -29,6 +29,14 @@ fixed parameters a window state's update-to-update std is 0.03-0.06 against a se
 phases' actions move a window too; with 0.3 the swing learners often learned the wrong sign
 (docs/research/harmonic.md)."""
 
+MODEL_CYCLE_SHARE = 0.5
+"""Share of the cycle's band cost in the session model's cost (model_errors); the rest is
+the mean of the four windows' own costs. Measured on seed 3 (docs/research/harmonic.md,
+"The session model's outputs, gate and prior on the harmonic state"): with the band cost
+alone (share 1) a random-start session failed with 11 safety resets (3 before); with the
+windows' own costs alone (share 0, each window's state in SD units) the gate and the prior
+made a pre-trained session fail where the random start succeeds."""
+
 
 class HarmonicKind:
     """The window's harmonic state, WINDOW_HARMONICS harmonics with the tail norm
@@ -37,6 +45,7 @@ class HarmonicKind:
     name = "harmonic"
     n_state = state_dim(WINDOW_HARMONICS, tail=True)
     peak_timing = False
+    model_judges_pretrained = True
     retry_pretrained = True
     plain = "shape of the phase's curve (2 harmonics): follows the whole curve"
 
@@ -72,16 +81,32 @@ class HarmonicKind:
         return r.cycle_cost <= BAND_EDGE_COST
 
     def model_errors(self, r: PhaseReading, tolerance: TargetSet) -> list[float]:
-        """The window's state in normative-SD units."""
-        return [float(v) for v in r.harmonic_sd]
+        """The window's state in normative-SD units times sqrt(w / (2 band edge)) with the
+        window's weight w = MODEL_CYCLE_SHARE * window fraction + (1 - MODEL_CYCLE_SHARE) / 4
+        (model_scale): summed over the four phases, ||y||^2 is, over the band edge, that
+        share of the cycle's band cost (the success rule's quantity) plus the rest of the
+        mean of the four windows' own costs (what the phase policies minimise)."""
+        frac = 0.25 if r.window_frac is None else r.window_frac  # none measured: a quarter
+        y = self.model_scale(PhaseScaling(), tolerance, frac) * r.harmonic_sd
+        return [float(v) for v in y]
+
+    def model_scale(
+        self, scaling: PhaseScaling, tolerance: TargetSet, window_frac: float
+    ) -> FloatArray:
+        """sqrt(w / (2 band edge)) on every state number, w the window's weight
+        (model_errors)."""
+        share = MODEL_CYCLE_SHARE
+        w = share * max(window_frac, 0.0) + (1.0 - share) / 4.0
+        return np.full(self.n_state, np.sqrt(w / (2.0 * BAND_EDGE_COST)))
 
     def model_text(
         self, fitted: FloatArray, predicted: FloatArray, tolerance: TargetSet
     ) -> dict[str, float]:
-        """The RMS z-score of the window, fitted and predicted."""
+        """The window's share of the model's cost, fitted and predicted (||y||^2 of its
+        outputs, model_errors; the four windows' shares sum to the model's cost)."""
         return {
-            "fitted_rms_z": float(np.sqrt(np.mean(fitted**2))),
-            "predicted_rms_z": float(np.sqrt(np.mean(predicted**2))),
+            "fitted_weighted_cost": float(fitted @ fitted),
+            "predicted_weighted_cost": float(predicted @ predicted),
         }
 
     def describe(self) -> dict[str, Any]:
