@@ -6,9 +6,11 @@ blocks is the coupling of peaks and timing across phases). This model is fitted 
 session's own updates: the parameters walked, z (12,) as fractions of their ranges, and the
 errors they gave, y (2 per phase for the time state: peak / 1.5 deg and timing / 3 %, so the
 target set is |y| <= 1), as y ~ a + J (z - z0) around the latest set z0, by ridge least
-squares on the latest samples. Its step minimises the predicted ||y||^2 plus a proximal
-penalty inside the parameters' bounds and a trust box (in fractions of the ranges) whose size
-follows how well the model predicted its previous step.
+squares on the latest samples. Its step minimises the predicted cost (SessionModel.cost:
+||y||^2, plus, on the outputs marked as tolerance units, a squared hinge that weighs every
+error beyond an inner edge of its tolerance more) plus a proximal penalty inside the
+parameters' bounds and a trust box (in fractions of the ranges) whose size follows how well
+the model predicted its previous step.
 
 Pure: numpy and scipy, deterministic (no random draws).
 """
@@ -43,6 +45,12 @@ class ModelConfig:
     # the prior with this weight (squared range fractions) in place of the ridge toward 0
     prior_min_samples: int = 6
     prior_weight: float = 1e-2
+    # the hinge on the outputs marked by SessionModel.edge (errors in tolerance units): every
+    # |y| beyond hinge_edge (a fraction of the tolerance, inside it so that the noise of one
+    # update does not carry a set at the edge out) adds hinge_weight * (|y| - hinge_edge)^2
+    hinge_edge: float = 0.75
+    hinge_weight: float = 10.0
+    hinge_rounds: int = 8  # active-set rounds of the hinged step (each a bounded least squares)
 
 
 @dataclass
@@ -67,6 +75,20 @@ class SessionModel:
     seen: int = 0  # samples added over the session (the window keeps the latest)
     pending: dict[str, Any] | None = None  # the last step taken: its y before and predicted
     prior: list[list[float]] | None = None  # (n_y, 12) prior J (pre-training), or none
+    # (n_y,) True where the output is an error in tolerance units (|y| <= 1 is in target), so
+    # the hinge of cfg applies; None: no hinge (the cost is ||y||^2). Set by the session from
+    # its state kinds on every start and resume, so it is not part of state_dict().
+    edge: list[bool] | None = None
+
+    def cost(self, y: FloatArray) -> float:
+        """The model's objective at errors y (n_y,): ||y||^2 plus the hinge on the edge
+        outputs (cfg.hinge_weight * (|y| - cfg.hinge_edge)^2 where |y| > cfg.hinge_edge)."""
+        y = np.asarray(y, dtype=np.float64)
+        out = float(y @ y)
+        if self.edge is not None:
+            over = np.maximum(np.abs(y) - self.cfg.hinge_edge, 0.0)[np.asarray(self.edge)]
+            out += self.cfg.hinge_weight * float(over @ over)
+        return out
 
     def add(self, z: FloatArray, y: FloatArray) -> None:
         """Record the errors y measured under the parameters z (range fractions); when it
@@ -79,7 +101,8 @@ class SessionModel:
         if p is None:
             return
         before, pred = float(p["before"]), float(p["predicted"])
-        actual = float(np.sum(np.square(y)))
+        # without a hinge, the sum as it always was (bit for bit)
+        actual = float(np.sum(np.square(y))) if self.edge is None else self.cost(y)
         promised = before - pred
         ratio = (before - actual) / promised if promised > 0 else 0.0
         r = self.trust_radius
@@ -114,8 +137,9 @@ class SessionModel:
     ) -> ModelStep | None:
         """The step from the latest set, inside [lo, hi] (range fractions) and the trust box;
         None when there is no model yet or the step promises less than cfg.min_gain of the
-        fitted ||y||^2. move_weight (12,) scales the proximal penalty per parameter; free
-        (12,) marks the parameters it may move (the others keep their value exactly)."""
+        fitted cost (SessionModel.cost). move_weight (12,) scales the proximal penalty per
+        parameter; free (12,) marks the parameters it may move (the others keep their value
+        exactly)."""
         got = self.fit()
         if got is None:
             return None
@@ -128,29 +152,66 @@ class SessionModel:
         if not f.any():
             return None
         lo_d, hi_d = np.maximum(lo - z0, -r), np.minimum(hi - z0, r)
-        dz[f] = trust_step(a, jac[:, f], lo_d[f], hi_d[f], self.cfg.prox * w[f])
+        prox = self.cfg.prox * w[f]
+        if self.edge is None:
+            dz[f] = trust_step(a, jac[:, f], lo_d[f], hi_d[f], prox)
+        else:
+            dz[f] = self.hinged_step(a, jac[:, f], lo_d[f], hi_d[f], prox)
         pred = a + jac @ dz
-        before, after = float(a @ a), float(pred @ pred)
+        before, after = self.cost(a), self.cost(pred)
         if before <= 0.0 or before - after < self.cfg.min_gain * before:
             return None
         return ModelStep(dz, a, pred, r, len(self.z))
 
+    def hinged_step(
+        self, a: FloatArray, jac: FloatArray, lo: FloatArray, hi: FloatArray, prox: FloatArray
+    ) -> FloatArray:
+        """argmin cost(a + J d) + sum(prox * d^2) over lo <= d <= hi. The hinge is
+        quadratic on each side of its edge, so for a fixed set of outputs past it (and their
+        signs) the problem is a bounded least squares with those outputs pulled toward
+        +-hinge_edge too; the set is that of the previous round's prediction, starting from
+        the plain ||y||^2 step, and the best step found by the true objective is kept."""
+        edge = np.asarray(self.edge, dtype=bool)
+        c = self.cfg
+
+        def total(d: FloatArray) -> float:
+            return self.cost(a + jac @ d) + float(prox @ np.square(d))
+
+        best = trust_step(a, jac, lo, hi, prox)
+        best_f = total(best)
+        d = best
+        seen: set[bytes] = set()
+        for _ in range(c.hinge_rounds):
+            pred = a + jac @ d
+            act = edge & (np.abs(pred) > c.hinge_edge)
+            key = (act * np.sign(pred)).astype(np.int8).tobytes()
+            if key in seen:
+                break
+            seen.add(key)
+            g = np.sqrt(c.hinge_weight)
+            a2 = np.concatenate([a, g * (a[act] - c.hinge_edge * np.sign(pred[act]))])
+            d = trust_step(a2, np.vstack([jac, g * jac[act]]), lo, hi, prox)
+            f = total(d)
+            if f < best_f:
+                best, best_f = d, f
+        return best
+
     def judge(self, dz: FloatArray) -> tuple[float, float] | None:
-        """(fitted ||y||^2 at the latest set, predicted ||y||^2 after the step dz (12,), in
-        range fractions), or None with no model yet: how the session's own evidence rates a
-        step it did not propose."""
+        """(fitted cost at the latest set, predicted cost after the step dz (12,), in range
+        fractions; SessionModel.cost), or None with no model yet: how the session's own
+        evidence rates a step it did not propose."""
         got = self.fit()
         if got is None:
             return None
         a, jac = got
         pred = a + jac @ np.asarray(dz, dtype=np.float64)
-        return float(a @ a), float(pred @ pred)
+        return self.cost(a), self.cost(pred)
 
     def taken(self, step: ModelStep) -> None:
         """The step was applied: judge it by the next measurement (add)."""
         self.pending = {
-            "before": float(step.fitted @ step.fitted),
-            "predicted": float(step.predicted @ step.predicted),
+            "before": self.cost(step.fitted),
+            "predicted": self.cost(step.predicted),
         }
 
     def state_dict(self) -> dict[str, Any]:

@@ -54,6 +54,11 @@ def proposer_text(row: Mapping[str, Any]) -> str:
         + f", moves the whole set (at most "
         f"{float(m['trust_radius_pct']):.0f} % of each range) because the phases are coupled"
     )
+    if m.get("hinge"):
+        head += (
+            ", weighing every error beyond three quarters of its tolerance more so that the "
+            "last ones out of target come in"
+        )
     if m.get("policy_predicted_cost") is not None:
         head += (
             f", in place of the phase policies' step, which it predicts worse (cost "

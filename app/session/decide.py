@@ -153,7 +153,7 @@ def decide(
     if mstep is not None:
         assert model is not None
         model.taken(mstep)
-        step.model = model_record(mstep, tuners)
+        step.model = model_record(mstep, tuners, model)
         step.model["prior"] = model.prior is not None
         if gate is not None:
             step.model["policy_predicted_cost"] = gate["policy_predicted_cost"]
@@ -229,6 +229,16 @@ def model_errors(obs: Observation, tuners: Sequence[PhaseTuner]) -> np.ndarray:
     return np.asarray(out, dtype=np.float64)
 
 
+def model_edge(tuners: Sequence[PhaseTuner]) -> list[bool] | None:
+    """SessionModel.edge for these phases: the outputs that are errors in tolerance units (a
+    (peak, timing) state, tuner.time_kind), on which the model's cost hinges at the
+    tolerance's inner edge; None when no phase has such a state (the cost is ||y||^2, as it
+    always was on the harmonic state)."""
+    if not any(t.kind.peak_timing for t in tuners):
+        return None
+    return [bool(t.kind.peak_timing) for t in tuners for _ in range(t.kind.n_state)]
+
+
 def model_step(
     model: SessionModel,
     every: int,
@@ -253,9 +263,13 @@ def model_step(
     return model.propose(np.zeros(cur.size), np.ones(cur.size), weight, free)
 
 
-def model_record(m: ModelStep, tuners: Sequence[PhaseTuner]) -> dict[str, object]:
+def model_record(
+    m: ModelStep, tuners: Sequence[PhaseTuner], model: SessionModel
+) -> dict[str, object]:
     """What the proposal panel shows of a model step (app.clinic.explain): the errors the
-    model fits at the current set and those it predicts after the step, per phase."""
+    model fits at the current set and those it predicts after the step, per phase, and its
+    cost before and after (SessionModel.cost; `hinge`: whether errors near and past their
+    tolerance weigh more in it)."""
     per: dict[str, dict[str, float]] = {}
     j = 0
     for t in tuners:
@@ -266,8 +280,9 @@ def model_record(m: ModelStep, tuners: Sequence[PhaseTuner]) -> dict[str, object
         "kind": "session_model",
         "samples": m.n_samples,
         "trust_radius_pct": 100.0 * m.radius,
-        "fitted_cost": float(m.fitted @ m.fitted),
-        "predicted_cost": float(m.predicted @ m.predicted),
+        "fitted_cost": model.cost(m.fitted),
+        "predicted_cost": model.cost(m.predicted),
+        "hinge": model.edge is not None,
         "phases": per,
     }
 

@@ -31,7 +31,7 @@ from app.errors import ImplausibleRunError, StorageError, StorageFullError
 from app.paramtext import changes_map, changes_text, params_text
 from app.session import reach, records
 from app.session.control import Control
-from app.session.decide import decide
+from app.session.decide import decide, model_edge
 from app.session.learners import make_learners, model_prior, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
@@ -150,6 +150,7 @@ class SessionEngine:
             self.bad_walks = int(resume.get("bad_walks", 0))
             m = resume.get("model")
             self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
+        self.model.edge = model_edge(self.tuners)  # from the spec, on start and on resume
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
         # the session model judges the phase policies' steps where a population's policy

@@ -145,3 +145,90 @@ def test_a_prior_map_lets_the_model_step_early_and_the_data_overrule_it() -> Non
     assert float(np.linalg.norm(fitted[1] - a)) < 0.1 * float(np.linalg.norm(a))
     again = SessionModel.from_state_dict(with_prior.state_dict())
     assert again.prior == with_prior.prior
+
+
+def _last_one_out() -> tuple[np.ndarray, np.ndarray]:
+    """One error just outside its tolerance (1.2) that a parameter brings in only by moving
+    seven in-target errors (0) toward theirs: y = a + J d with J (8, 1)."""
+    a = np.r_[1.2, np.zeros(7)]
+    jac = np.r_[-1.0, np.ones(7)].reshape(8, 1)
+    return a, jac
+
+
+def test_the_hinge_brings_the_last_error_in_where_the_squared_sum_leaves_it_out() -> None:
+    """||y||^2 alone trades the one error a fifth past its tolerance against the seven in
+    target and leaves it out (1.2 -> about 1.06); with the hinge the step brings it in and
+    keeps the others in."""
+    a, jac = _last_one_out()
+    lo, hi, prox = np.full(1, -0.5), np.full(1, 0.5), np.full(1, 0.5)
+    plain = a + jac @ trust_step(a, jac, lo, hi, prox)
+    assert plain[0] > 1.0
+    m = SessionModel(edge=[True] * 8)
+    d = m.hinged_step(a, jac, lo, hi, prox)
+    assert np.all(np.abs(a + jac @ d) <= 1.0), a + jac @ d
+    assert lo[0] <= d[0] <= hi[0]
+    # without the edge mask on the first error it is left out as before
+    m.edge = [False] + [True] * 7
+    assert (a + jac @ m.hinged_step(a, jac, lo, hi, prox))[0] > 1.0
+
+
+def _total(
+    d: np.ndarray, m: SessionModel, a: np.ndarray, jac: np.ndarray, prox: np.ndarray
+) -> float:
+    """The hinged step's objective: the model's cost after d plus the proximal penalty."""
+    return m.cost(a + jac @ d) + float(prox @ d**2)
+
+
+def test_the_hinged_step_is_the_optimum_of_its_convex_objective() -> None:
+    """On random coupled problems inside random trust boxes, the active-set rounds reach the
+    objective a general bounded minimiser reaches (it is convex: a sum of squares and squared
+    hinges of affine maps), within 1e-6, and stay inside the box."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        jac = rng.normal(0.0, 4.0, (8, 12))
+        a = rng.normal(0.0, 1.5, 8)
+        r = rng.uniform(0.02, 0.25)
+        lo, hi = np.full(12, -r), np.full(12, r)
+        lo[rng.integers(12)] = 0.0  # a parameter on its bound
+        prox = np.full(12, 0.5)
+        m = SessionModel(edge=list(rng.uniform(size=8) < 0.8))
+        d = m.hinged_step(a, jac, lo, hi, prox)
+        assert np.all(d >= lo) and np.all(d <= hi)
+
+        box = list(zip(lo, hi, strict=True))
+        ref = minimize(_total, np.zeros(12), (m, a, jac, prox), method="L-BFGS-B", bounds=box)
+        assert _total(d, m, a, jac, prox) <= float(ref.fun) + 1e-6
+
+
+def test_cost_hinges_only_on_edge_outputs_beyond_the_inner_edge() -> None:
+    cfg = ModelConfig(hinge_edge=0.75, hinge_weight=10.0)
+    y = np.array([0.5, 1.25, -1.25, 2.0])
+    assert SessionModel(cfg).cost(y) == float(y @ y)  # no edge: ||y||^2
+    hinged = SessionModel(cfg, edge=[True, True, True, False]).cost(y)
+    assert hinged == float(y @ y) + 10.0 * (0.5**2 + 0.5**2)
+
+
+def test_a_model_with_an_edge_proposes_and_judges_by_its_hinged_cost() -> None:
+    """propose's fitted and predicted errors are rated by cost(); judge rates a step the same
+    way; a step is proposed where the plain cost alone promises too little."""
+    rng = np.random.default_rng(10)
+    jac = np.zeros((8, 12))
+    jac[:, 0] = np.r_[-5.0, np.full(7, 5.0)]
+    a0 = np.r_[1.2, np.zeros(7)]
+    cfg = ModelConfig(min_gain=0.3)
+    plain, hinged = SessionModel(cfg), SessionModel(cfg, edge=[True] * 8)
+    for i in range(20):
+        z = np.full(12, 0.5) if i == 19 else rng.uniform(0.4, 0.6, 12)  # the latest at 0.5
+        y = a0 + jac @ (z - 0.5)
+        plain.add(z, y)
+        hinged.add(z, y)
+    step = hinged.propose(np.zeros(12), np.ones(12))
+    assert step is not None
+    assert np.all(np.abs(step.predicted) <= 1.0)
+    judged = hinged.judge(step.dz)
+    assert judged is not None
+    assert judged == (hinged.cost(step.fitted), hinged.cost(step.predicted))
+    # the squared sum alone: the best step gains less than 30 % of ||a||^2, so none
+    assert plain.propose(np.zeros(12), np.ones(12)) is None
