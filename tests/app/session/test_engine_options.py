@@ -250,6 +250,7 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
         assert {p["proposer"] for p in u["phases"].values()} == {"session_model"}
         m = u["phases"]["SWE"]["model"]
         assert m["kind"] == "session_model" and m["predicted_cost"] < m["fitted_cost"]
+        assert m["hinge"] is True  # a time-state session: the cost hinges at the tolerance
         assert BOUNDS.violations(ImpedanceParams.from_mapping(u["params"])) == []
     model_k = {u["update_index"] + 1 for u in by_model}  # the transition each step opened
     for x in h.store.list_samples(s["id"]):
@@ -280,4 +281,5 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
     e = view["explanation"]["SWE"]
     assert e["proposer"] == "session_model" and e["predicted_cost_decrease"] is None
     assert e["proposer_text"].startswith("session model: a linear model of all phases")
+    assert "beyond three quarters of its tolerance more" in e["proposer_text"]
     a.manager.stop(sid, "clin")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.clinic.explain import proposer_text
-from app.session.decide import gated_step
+from app.session.decide import gated_step, model_edge
 from app.session.phase_tuner import PhaseTuner
 from plant.types import PHASES
 from tuner.session_model import SessionModel
@@ -87,3 +87,12 @@ def test_no_gate_without_a_model_or_when_every_tuned_phase_succeeded() -> None:
     for t in tuners:
         t.success = True
     assert gated_step(m, tuners, cur, proposed, lo, hi) == (None, None)
+
+
+def test_the_hinge_is_on_the_time_states_tolerance_outputs_only() -> None:
+    """The model's cost hinges on errors in tolerance units (the time state's peak and
+    timing); on the harmonic state (normative-SD units) it stays ||y||^2."""
+    time = [PhaseTuner.build(p, True, "time", None) for p in PHASES]
+    assert model_edge(time) == [True] * 8
+    harmonic = [PhaseTuner.build(p, True, "harmonic", None) for p in PHASES]
+    assert model_edge(harmonic) is None
