@@ -40,7 +40,7 @@ class ModelConfig:
     radius0: float = 0.08  # initial trust box half-width, fraction of the range
     radius_min: float = 0.02
     radius_max: float = 0.25
-    min_gain: float = 0.1  # a step must promise this fraction of ||y||^2 to be proposed
+    min_gain: float = 0.1  # a step must promise this fraction of its cost
     # with a prior map (pre-training): fewer samples first, and the fit is pulled toward
     # the prior with this weight (squared range fractions) in place of the ridge toward 0
     prior_min_samples: int = 6
