@@ -195,8 +195,8 @@ def gated_step(
     hi: np.ndarray,
 ) -> tuple[ModelStep | None, dict[str, float] | None]:
     """The model's own step in place of the phase policies' proposed set, when the model
-    predicts the policies' step to raise the fitted cost (SessionModel.cost) (tuner.session_model
-    SessionModel.judge) and its own step to lower it; (None, None) otherwise."""
+    predicts the policies' step to raise its fitted cost (tuner.session_model
+    SessionModel.judge, SessionModel.cost) and its own step to lower it; (None, None) otherwise."""
     if all(t.success for t in tuners if t.tune):
         return None, None
     span = hi - lo
