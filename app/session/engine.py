@@ -150,7 +150,8 @@ class SessionEngine:
             self.bad_walks = int(resume.get("bad_walks", 0))
             m = resume.get("model")
             self.model = SessionModel() if m is None else SessionModel.from_state_dict(m)
-        self.model.edge = model_edge(self.tuners)  # from the spec, on start and on resume
+        # from the spec, on start and on resume
+        self.model.edge = model_edge(self.tuners) if spec.session_model_hinge else None
         self.reach = ReachWatch.of(store, session_id, self.bounds, self.safe)
         self._sync_target(announce=False)
         # the session model judges the phase policies' steps where a population's policy

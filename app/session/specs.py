@@ -272,6 +272,13 @@ class SessionSpec(BaseModel):
         "population response as its prior, so it steps from 6 updates on (docs/research/tuning.md, "
         "fix 12); false: it waits for 16 of the session's own.",
     )
+    session_model_hinge: bool = Field(
+        default=True,
+        description="on time-state phases the session model's cost weighs every error "
+        "beyond three quarters of its tolerance more (a squared hinge), so that the last "
+        "errors out of target are not traded against those in it (docs/research/tuning.md, "
+        "fix 13); false: the squared errors only, as on the harmonic state.",
+    )
     twin: TwinOptions | None = Field(
         default=None,
         description="start from a virtual twin: tune a sim twin of the patient record first "

@@ -261,6 +261,14 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
     assert [u["phases"] for u in again.store.list_updates(s_again["id"])] == [
         u["phases"] for u in ups
     ]
+    plain = harness()  # the hinge off: the squared errors only, recorded as such
+    s_plain = plain.run(max_updates=40, seed=2, session_model_hinge=False)
+    plain_models = [
+        u["phases"]["SWE"]["model"]
+        for u in plain.store.list_updates(s_plain["id"])
+        if u["phases"]["SWE"]["proposer"] == "session_model"
+    ]
+    assert plain_models and all(m["hinge"] is False for m in plain_models)
     off = harness()
     s_off = off.run(max_updates=40, seed=2, session_model_every=0)
     assert all(
