@@ -80,21 +80,12 @@ class SessionModel:
     # its state kinds on every start and resume, so it is not part of state_dict().
     edge: list[bool] | None = None
 
-    @property
-    def hinged(self) -> bool:
-        """Whether the cost hinges now: with edge outputs, and with a prior only once the
-        session has given cfg.min_samples samples of its own (a fit that rests mostly on the
-        population's prior is too rough for the hinge's steeper pull)."""
-        if self.edge is None:
-            return False
-        return self.prior is None or self.seen >= self.cfg.min_samples
-
-    def cost(self, y: FloatArray, hinged: bool | None = None) -> float:
+    def cost(self, y: FloatArray) -> float:
         """The model's objective at errors y (n_y,): ||y||^2 plus the hinge on the edge
         outputs (cfg.hinge_weight * (|y| - cfg.hinge_edge)^2 where |y| > cfg.hinge_edge)."""
         y = np.asarray(y, dtype=np.float64)
         out = float(y @ y)
-        if self.hinged if hinged is None else hinged:
+        if self.edge is not None:
             over = np.maximum(np.abs(y) - self.cfg.hinge_edge, 0.0)[np.asarray(self.edge)]
             out += self.cfg.hinge_weight * float(over @ over)
         return out
@@ -102,8 +93,6 @@ class SessionModel:
     def add(self, z: FloatArray, y: FloatArray) -> None:
         """Record the errors y measured under the parameters z (range fractions); when it
         ends a model step, grow or shrink the trust box by how well the step was predicted."""
-        # judged by the cost the step was promised under (the hinge may start at this sample)
-        hinged = self.hinged
         self.z.append([float(v) for v in z])
         self.y.append([float(v) for v in y])
         self.seen += 1
@@ -113,7 +102,7 @@ class SessionModel:
             return
         before, pred = float(p["before"]), float(p["predicted"])
         # without a hinge, the sum as it always was (bit for bit)
-        actual = self.cost(y, hinged) if hinged else float(np.sum(np.square(y)))
+        actual = float(np.sum(np.square(y))) if self.edge is None else self.cost(y)
         promised = before - pred
         ratio = (before - actual) / promised if promised > 0 else 0.0
         r = self.trust_radius
@@ -164,7 +153,7 @@ class SessionModel:
             return None
         lo_d, hi_d = np.maximum(lo - z0, -r), np.minimum(hi - z0, r)
         prox = self.cfg.prox * w[f]
-        if not self.hinged:
+        if self.edge is None:
             dz[f] = trust_step(a, jac[:, f], lo_d[f], hi_d[f], prox)
         else:
             dz[f] = self.hinged_step(a, jac[:, f], lo_d[f], hi_d[f], prox)

@@ -282,7 +282,7 @@ def model_record(
         "trust_radius_pct": 100.0 * m.radius,
         "fitted_cost": model.cost(m.fitted),
         "predicted_cost": model.cost(m.predicted),
-        "hinge": model.hinged,
+        "hinge": model.edge is not None,
         "phases": per,
     }
 

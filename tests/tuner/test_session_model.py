@@ -232,30 +232,3 @@ def test_a_model_with_an_edge_proposes_and_judges_by_its_hinged_cost() -> None:
     assert judged == (hinged.cost(step.fitted), hinged.cost(step.predicted))
     # the squared sum alone: the best step gains less than 30 % of ||a||^2, so none
     assert plain.propose(np.zeros(12), np.ones(12)) is None
-
-
-def test_with_a_prior_the_hinge_waits_for_the_sessions_own_samples() -> None:
-    """Without a prior the hinge is on from the first sample; with a population prior it
-    starts at cfg.min_samples samples of the session's own, and until then the cost, the
-    step and the trust box are exactly those of the squared errors."""
-    cfg = ModelConfig()
-    rng = np.random.default_rng(11)
-    a, b = _plant(rng)
-    own = SessionModel(cfg, edge=[True] * 8)
-    pre = SessionModel(cfg, prior=a.tolist(), edge=[True] * 8)
-    plain = SessionModel(cfg, prior=a.tolist())
-    y = np.full(8, 1.2)
-    assert own.hinged and own.cost(y) > float(y @ y)
-    for i in range(cfg.min_samples):
-        assert not pre.hinged and pre.cost(y) == float(y @ y)
-        z = rng.uniform(0.3, 0.7, 12)
-        for m in (pre, plain):
-            m.add(z, a @ z + b + 3.0)
-        if i + 1 >= cfg.prior_min_samples and i + 1 < cfg.min_samples:
-            s_pre, s_plain = (m.propose(np.zeros(12), np.ones(12)) for m in (pre, plain))
-            assert s_pre is not None and s_plain is not None
-            np.testing.assert_array_equal(s_pre.dz, s_plain.dz)
-            pre.taken(s_pre)
-            plain.taken(s_plain)
-    assert pre.hinged and pre.cost(y) > float(y @ y)
-    assert pre.trust_radius == plain.trust_radius
