@@ -250,6 +250,7 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
         assert {p["proposer"] for p in u["phases"].values()} == {"session_model"}
         m = u["phases"]["SWE"]["model"]
         assert m["kind"] == "session_model" and m["predicted_cost"] < m["fitted_cost"]
+        assert m["hinge"] is True  # a time-state session: the cost hinges at the tolerance
         assert BOUNDS.violations(ImpedanceParams.from_mapping(u["params"])) == []
     model_k = {u["update_index"] + 1 for u in by_model}  # the transition each step opened
     for x in h.store.list_samples(s["id"]):
@@ -260,6 +261,14 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
     assert [u["phases"] for u in again.store.list_updates(s_again["id"])] == [
         u["phases"] for u in ups
     ]
+    plain = harness()  # the hinge off: the squared errors only, recorded as such
+    s_plain = plain.run(max_updates=40, seed=2, session_model_hinge=False)
+    plain_models = [
+        u["phases"]["SWE"]["model"]
+        for u in plain.store.list_updates(s_plain["id"])
+        if u["phases"]["SWE"]["proposer"] == "session_model"
+    ]
+    assert plain_models and all(m["hinge"] is False for m in plain_models)
     off = harness()
     s_off = off.run(max_updates=40, seed=2, session_model_every=0)
     assert all(
@@ -280,4 +289,5 @@ def test_session_model_steps_are_recorded_bounded_and_explained(harness: H) -> N
     e = view["explanation"]["SWE"]
     assert e["proposer"] == "session_model" and e["predicted_cost_decrease"] is None
     assert e["proposer_text"].startswith("session model: a linear model of all phases")
+    assert "beyond three quarters of its tolerance more" in e["proposer_text"]
     a.manager.stop(sid, "clin")
