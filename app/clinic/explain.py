@@ -50,7 +50,13 @@ def proposer_text(row: Mapping[str, Any]) -> str:
     head = (
         f"session model: a linear model of all phases' errors over the 12 parameters, fitted "
         f"on the latest {int(m['samples'])} updates"
-        + (" and the pre-trained phases' population response" if m.get("prior") else "")
+        + (
+            " and the virtual twin's map of every phase's errors over the 12 parameters"
+            if m.get("prior_source") == "twin"
+            else " and the pre-trained phases' population response"
+            if m.get("prior")
+            else ""
+        )
         + f", moves the whole set (at most "
         f"{float(m['trust_radius_pct']):.0f} % of each range) because the phases are coupled"
     )

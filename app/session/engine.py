@@ -37,6 +37,8 @@ from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
 from app.session.reach import ReachWatch
 from app.session.specs import SessionSpec
+from app.session.twin import MODEL_MIN_SAMPLES as TWIN_MODEL_MIN_SAMPLES
+from app.session.twin import twin_prior
 from app.session.variant import PRODUCT, TuningVariant
 from app.storage.store import Store
 from app.storage.targets import current as stored_target
@@ -161,8 +163,14 @@ class SessionEngine:
             for t in self.tuners
             if t.tune and t.kind.peak_timing
         )
+        # the virtual twin's map of every phase's errors over the 12 parameters
+        # (app.session.twin): the model fits and steps from the first updates
+        twin = twin_prior(store, spec, self.tuners) if spec.session_model_prior else None
+        self.prior_source = "none" if twin is None else "twin"
+        if twin is not None:
+            self.model.cfg = replace(self.model.cfg, prior_min_samples=TWIN_MODEL_MIN_SAMPLES)
         if resume is None and spec.session_model_prior:  # a resumed model keeps its own
-            self.model.prior = model_prior(store, spec, self.tuners, self.bounds)
+            self.model.prior = twin or model_prior(store, spec, self.tuners, self.bounds)
 
     # -- state helpers ----------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
@@ -681,6 +689,8 @@ class SessionEngine:
             model_gate=self.spec.session_model_gate and self.pretrained,
         )
         assert step.params is not None
+        if step.model is not None and self.prior_source == "twin":
+            step.model["prior_source"] = "twin"
         self.params = step.params
         if step.proposed is not None:
             self.proposed = step.proposed

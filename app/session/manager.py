@@ -390,7 +390,8 @@ class SessionManager(ApprovalControls):
                     from app.pretrain import store_policy
 
                     meta = {"name": "virtual twin", "algorithm": "pice",
-                            "refused": res.policy_refused, "session_id": sid}  # fmt: skip
+                            "refused": res.policy_refused, "session_id": sid,
+                            "model_map": res.model_map}  # fmt: skip
                     details["policy_id"] = store_policy(self.store, res.policy, meta)
                 new = _with_twin(spec_now, res.params, details.get("policy_id"), res.policy)
                 details["entered_params"] = spec_now.initial_params

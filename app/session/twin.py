@@ -65,6 +65,17 @@ FALL_SCORE: Final[float] = 100.0
 POPSIZE: Final[int] = 12
 SIGMA0: Final[float] = 0.2
 """Initial CMA-ES step, as a fraction of every parameter's range."""
+MAP_BANDWIDTH: Final[float] = 0.3
+"""Distance (Euclidean, over the 12 range fractions) at which a walked set weighs exp(-1/2)
+in the twin's linear map around its best set (fit_twin_map)."""
+MAP_RIDGE: Final[float] = 1e-5
+"""Ridge weight toward 0 on the twin map's slopes, per unit of sample weight (squared range
+fractions): keeps a direction the search never varied finite."""
+MAP_MIN_SETS: Final[int] = 26
+"""No twin map from fewer sets walked than this (twice the 13 coefficients per error)."""
+MODEL_MIN_SAMPLES: Final[int] = 1
+"""With the twin's map as its prior, the session model fits (and steps) from this many of the
+session's own updates (tuner.session_model.ModelConfig.prior_min_samples)."""
 TWIN_SEED: Final[int] = 17
 """Stride-to-stride seed of the twin walker (its randomness is its own, not the patient's)."""
 
@@ -121,6 +132,10 @@ class TwinResult:
     """Per phase the offline PICE policy trained on the twin sessions' samples
     (app.pretrain.train_phases entries; empty without pre-training)."""
     policy_refused: dict[str, str] = field(default_factory=dict)
+    model_map: list[list[float]] | None = None
+    """(8, 12) the twins' linear map around the best set (fit_twin_map): rows per phase the
+    peak error (deg) and timing error (cycle fraction), columns the 12 parameters as
+    fractions of their ranges; None with too few sets walked near it."""
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -135,6 +150,7 @@ class TwinResult:
             "twin": self.twin,
             "policy_phases": sorted(self.policy),
             "policy_refused": self.policy_refused,
+            "model_map": self.model_map,
         }
 
 
@@ -156,6 +172,9 @@ class _TwinEvaluator:
         self.timing = timing
         self.n = 0
         self.seen: dict[bytes, tuple[tuple[np.ndarray, np.ndarray], float] | None] = {}
+        self.walked: list[tuple[np.ndarray, np.ndarray]] = []
+        """Every set walked without a fall: (v (12,) range fractions, the twins' mean errors
+        (8,): per phase peak error deg then timing error cycle fraction)."""
 
     def params_of(self, v: np.ndarray) -> np.ndarray:
         """Parameters (4, 3) in their units, rounded as a session stores them."""
@@ -182,7 +201,7 @@ class _TwinEvaluator:
     def __call__(self, v: np.ndarray) -> float:
         self.n += 1
         p = self.params_of(v)
-        scores, first, worst = [], None, 0.0
+        scores, first, worst, errs = [], None, 0.0, []
         for plant in self.plants:
             plant.apply(ImpedanceParams.from_array(p))
             e = self._errors(plant)
@@ -190,12 +209,14 @@ class _TwinEvaluator:
                 self.seen[p.tobytes()] = None
                 return FALL_SCORE
             first = e if first is None else first
+            errs.append(np.column_stack(e).ravel())
             worst = max(worst, float(np.max(np.abs(e[0]))))
             pe = np.maximum(np.abs(e[0]) - MARGIN[0], 0.0) / TARGET_SET[0]
             te = np.maximum(np.abs(e[1]) - MARGIN[1], 0.0) / TARGET_SET[1]
             scores.append(float(np.sum(pe**2 + te**2)))
         assert first is not None
         self.seen[p.tobytes()] = (first, worst)
+        self.walked.append((self.v_of(p), np.mean(errs, axis=0)))
         return float(np.mean(scores))
 
 
@@ -275,6 +296,7 @@ def tune_twin(
         }
     )
     params = ImpedanceParams.from_array(p)
+    jac = fit_twin_map(f.walked, f.v_of(p))
     worst = None if seen is None else seen[1]
     # a start already inside the margin on every twin is as good as the search gets
     accepted, reason = _gate(params, bounds, worst, safety_bound_deg, best < start or best <= 0)
@@ -288,7 +310,49 @@ def tune_twin(
         accepted=accepted,
         reason=reason,
         twin={k: getattr(twin, k) for k in (*BODY_FIELDS, *HIDDEN_FIELDS)},
+        model_map=None if jac is None else np.round(jac, 6).tolist(),
     )
+
+
+def fit_twin_map(walked: list[tuple[np.ndarray, np.ndarray]], v0: np.ndarray) -> np.ndarray | None:
+    """J (n_y, 12): the slopes of e ~ a + J (v - v0) over the sets the search walked (v range
+    fractions, e the twins' mean errors), by least squares weighted by exp(-|v - v0|^2 /
+    (2 MAP_BANDWIDTH^2)) with a ridge of MAP_RIDGE per unit weight on J; None when the
+    search walked fewer than MAP_MIN_SETS sets without a fall. The session's errors are
+    taken to move with the parameters as the twins' do near the twins' best set, while the
+    errors themselves (the intercept) are measured on the person (the session model's fit)."""
+    if len(walked) < MAP_MIN_SETS:
+        return None
+    d = np.asarray([v for v, _ in walked]) - np.asarray(v0)[None, :]
+    e = np.asarray([y for _, y in walked])
+    w = np.exp(-0.5 * np.sum(d**2, axis=1) / MAP_BANDWIDTH**2)
+    x = np.hstack([np.ones((d.shape[0], 1)), d])
+    xw = x * w[:, None]
+    reg = np.diag(np.r_[0.0, np.full(d.shape[1], MAP_RIDGE * float(w.sum()))])
+    coef = np.linalg.solve(xw.T @ x + reg, xw.T @ e)
+    return np.asarray(coef[1:].T, dtype=np.float64)
+
+
+def twin_prior(store: Any, spec: Any, tuners: list[Any]) -> list[list[float]] | None:
+    """The session model's prior from the twin's map (fit_twin_map), in the model's units
+    (each row over its phase's tolerance): when every phase has a (peak, timing) state and a
+    tuned phase starts from a twin policy (app.session.manager stores the map with it). None
+    otherwise (app.session.learners.model_prior then gives the per-phase population prior)."""
+    if not tuners or not all(t.kind.peak_timing for t in tuners):
+        return None
+    for t in tuners:
+        opt = spec.phase(t.name)
+        if not (t.tune and opt.initial_policy == "pretrained" and opt.policy_id is not None):
+            continue
+        jac = store.get_policy(opt.policy_id)["data"].get("model_map")
+        if jac is None:
+            continue
+        jac = np.asarray(jac, dtype=np.float64)
+        tol = np.ravel([[u.tolerance.peak_deg, u.tolerance.duration_frac] for u in tuners])
+        if jac.shape != (tol.size, 3 * len(tuners)):
+            return None
+        return np.asarray(jac / tol[:, None]).tolist()
+    return None
 
 
 def _gate(

@@ -14,13 +14,22 @@ from app.bus import Bus
 from app.errors import ConflictError
 from app.session.manager import SessionManager
 from app.session.simbody import BODY_FIELDS
-from app.session.twin import HIDDEN_FIELDS, _gate, tune_twin, twin_patient
+from app.session.twin import (
+    HIDDEN_FIELDS,
+    MAP_MIN_SETS,
+    MODEL_MIN_SAMPLES,
+    _gate,
+    fit_twin_map,
+    tune_twin,
+    twin_patient,
+)
 from app.storage.store import Store
 from benchmarks.research.variants import VARIANTS
 from plant.types import ImpedanceParams
 from sim.params import DEFAULT_BOUNDS, START_PARAMS
 from sim.patients import POPULATION, PatientError, get_patient
 from tests.waiting import wait_for
+from tuner.session_model import ModelConfig, SessionModel
 
 
 def _record(name: str) -> dict[str, object]:
@@ -60,6 +69,53 @@ def test_the_search_stays_in_bounds_improves_and_repeats_bit_for_bit() -> None:
     assert not DEFAULT_BOUNDS.violations(ImpedanceParams.from_mapping(a.params))
     with pytest.raises(ValueError, match="budget"):
         tune_twin(_record("gen3_3"), far, DEFAULT_BOUNDS, budget=5, seed=4, safety_bound_deg=12)
+
+
+def _walked(
+    jac: np.ndarray, v0: np.ndarray, n: int, seed: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sets around v0 (range fractions) and their errors on a plant whose errors are
+    linear, e = 0.3 + jac (v - v0), plus a curvature far from v0 that a local map ignores."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        v = np.clip(v0 + rng.normal(0.0, 0.1, v0.size), 0.0, 1.0)
+        far = max(0.0, float(np.linalg.norm(v - v0)) - 0.6) ** 2
+        out.append((v, 0.3 + jac @ (v - v0) + far))
+    return out
+
+
+def test_the_twin_map_is_the_local_slope_of_the_errors_over_the_12_parameters() -> None:
+    rng = np.random.default_rng(0)
+    jac = rng.normal(0.0, 4.0, (8, 12))
+    v0 = np.full(12, 0.5)
+    got = fit_twin_map(_walked(jac, v0, 200, 1), v0)
+    assert got is not None and got.shape == (8, 12)
+    assert np.max(np.abs(got - jac)) < 0.05 * np.max(np.abs(jac))
+    assert fit_twin_map(_walked(jac, v0, MAP_MIN_SETS - 1, 1), v0) is None
+
+
+def test_with_the_twin_map_the_session_model_steps_from_its_first_update() -> None:
+    """On a linear person whose slopes are the twin's but whose errors are not, the model
+    with the twin's map as prior steps from the first update and brings every error in;
+    without a prior it has no model for its first 15 updates."""
+    rng = np.random.default_rng(2)
+    jac = rng.normal(0.0, 4.0, (8, 12))  # errors over the tolerances, per range fraction
+    z_in = np.full(12, 0.5)  # the person's in-target set
+    person = lambda z: jac @ (z - z_in)  # noqa: E731
+    z = z_in + 0.1 * rng.choice([-1.0, 1.0], 12)  # the twin's set: off for this person
+    twin = SessionModel(ModelConfig(prior_min_samples=MODEL_MIN_SAMPLES), prior=jac.tolist())
+    alone = SessionModel()
+    alone.add(z, person(z))
+    assert alone.propose(np.zeros(12), np.ones(12)) is None
+    before = float(np.sum(person(z) ** 2))
+    for _ in range(6):
+        twin.add(z, person(z))
+        step = twin.propose(np.zeros(12), np.ones(12))
+        assert step is not None
+        twin.taken(step)
+        z = np.clip(z + step.dz, 0.0, 1.0)
+    assert np.all(np.abs(person(z)) <= 1.0) and float(np.sum(person(z) ** 2)) < 0.01 * before
 
 
 def test_the_gate_refuses_what_no_session_may_start_from() -> None:
@@ -142,13 +198,16 @@ def test_start_waits_for_the_twin_and_shutdown_ends_its_search(
 def test_the_twin_policy_starts_the_phases_that_name_none(manager: SessionManager) -> None:
     lo, hi = DEFAULT_BOUNDS.arrays()
     far = ImpedanceParams.from_array(np.round(lo + 0.7 * (hi - lo), 4))
-    sid = _session(manager, 13, far, approve=True, pretrain=True)
+    sid = _session(manager, 13 + 2 * 12, far, approve=True, pretrain=True)
     twin = manager.wait_twin(sid, 600)
     assert twin is not None and twin["state"] == "done" and twin["accepted"], twin
     trained = twin["policy_phases"]
     assert trained and set(trained) | set(twin["policy_refused"]) == {"STF", "STE", "SWF", "SWE"}
     policy = manager.store.get_policy(twin["policy_id"])["data"]
     assert sorted(policy["phases"]) == trained and policy["name"] == "virtual twin"
+    # the twin's map over the 12 parameters goes with the policy (app.session.twin.fit_twin_map)
+    twin_map = np.asarray(policy["model_map"])
+    assert twin_map.shape == (8, 12) and np.all(np.isfinite(twin_map))
     spec = manager.store.get_session(sid)["spec"]
     assert spec["initial_params"] == twin["params"]
     assert ready_entered(manager, sid) == far.to_mapping()
@@ -161,11 +220,15 @@ def test_the_twin_policy_starts_the_phases_that_name_none(manager: SessionManage
     manager.start(sid, "tester")  # the learners load the twin policy (or refuse to start)
     wait_for(lambda: manager.get(sid)["proposal"] is not None, 300, what="a proposal")
     manager.stop(sid, "tester")
+    # the session model starts from it, in the model's units (each row over its tolerance)
+    prior = np.asarray(manager.store.engine_state(sid)["model"]["prior"])
+    tol = np.tile([1.5, 0.03], 4)[:, None]
+    np.testing.assert_allclose(prior, twin_map / tol, rtol=1e-9)
     from app.report.data import gather
     from app.report.fmt import identity_rows
 
     rows = dict(identity_rows(gather(manager.store, sid)))
-    assert rows["Start"].startswith("virtual twin of the patient record: 13 parameter sets")
+    assert rows["Start"].startswith("virtual twin of the patient record: 37 parameter sets")
     assert ", ".join(trained) in rows["Start"]
 
 
