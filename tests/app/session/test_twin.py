@@ -254,3 +254,15 @@ def test_the_cohort_twin_arm_gives_the_twin_only_the_record() -> None:
     assert ablated["spec_options"]["twin"] == {**task["spec_options"]["twin"], "ensemble": 1}
     other = CohortRun(cfg)._trial({"name": "gen3_4", "index": 4}, "random", "table2", {})
     assert "spec_options" not in other  # the other arms never start from a twin
+
+
+def test_the_proposal_panel_names_the_twin_map() -> None:
+    from app.clinic.explain import proposer_text
+
+    model = {"samples": 2, "trust_radius_pct": 8.0, "fitted_cost": 4.0, "predicted_cost": 1.0,
+             "fitted_rms_z": 1.0, "predicted_rms_z": 0.5, "prior": True}  # fmt: skip
+    row = {"proposer": "session_model", "model": model}
+    assert "population response" in proposer_text(row)
+    twin = proposer_text({**row, "model": {**model, "prior_source": "twin"}})
+    assert "virtual twin's map of every phase's errors over the 12 parameters" in twin
+    assert "population response" not in twin
