@@ -29,6 +29,11 @@ the start already at score 0); otherwise the session keeps its own initial imped
 says why. pretrain_on_twins then runs PRETRAIN_SESSIONS_PER_TWIN sessions per twin from sets
 around the twin's and trains offline PICE policies on their samples (docs/dev/app.md, "Virtual
 twin warm start"); SessionManager writes both into the session's stored spec.
+
+The sets the search walked also give the twins' linear map of every phase's errors over the
+12 parameters around the twin's set (fit_twin_map); it is stored with the twin policy, and a
+session started from that policy gives it to the session model as its prior (twin_prior),
+so that the model knows how the phases couple from the first update on.
 """
 
 from __future__ import annotations
