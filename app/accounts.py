@@ -253,9 +253,11 @@ class Accounts:
         password: str | None = None,
         display_name: str | None = None,
         active: bool | None = None,
+        actor_id: int | None = None,
     ) -> User:
         """Change role, password, display name or active flag; a password change or a
-        deactivation revokes the user's tokens."""
+        deactivation revokes the user's tokens. actor_id, the admin making the change, may
+        not demote or deactivate their own account (another admin can)."""
         self.get(user_id)
         sets: dict[str, Any] = {}
         if role is not None:
@@ -270,6 +272,13 @@ class Accounts:
             return self.get(user_id)
         with self._store.transaction() as db:
             self._guard_last_admin(db, user_id, sets)
+            if actor_id == user_id and _demotes(sets):
+                raise ConflictError(
+                    "you cannot demote or deactivate your own account here: it would end "
+                    "your own access to account management",
+                    field="role" if "role" in sets else "active",
+                    fix="ask another admin to change this account",
+                )
             cols = ", ".join(f"{k} = ?" for k in sets)
             db.execute(f"UPDATE users SET {cols} WHERE id = ?", [*sets.values(), user_id])
             if password is not None or active is False:
@@ -281,8 +290,7 @@ class Accounts:
     def _guard_last_admin(self, db: Any, user_id: int, sets: dict[str, Any]) -> None:
         """Refuse (inside the caller's transaction) to demote or deactivate the last active
         admin: without one, only the command line could manage accounts again."""
-        demote = sets.get("role", "admin") != "admin" or sets.get("active", 1) == 0
-        if not demote:
+        if not _demotes(sets):
             return
         row = db.execute("SELECT role, active FROM users WHERE id = ?", [user_id]).fetchone()
         if row is None or row[0] != "admin" or not row[1]:
@@ -370,3 +378,8 @@ class Accounts:
         if existing is None:
             return self.create_user(username, password, role="admin")
         return self.update_user(existing.id, role="admin", password=password, active=True)
+
+
+def _demotes(sets: dict[str, Any]) -> bool:
+    """The update takes the admin role away or deactivates the account."""
+    return bool(sets.get("role", "admin") != "admin" or sets.get("active", 1) == 0)

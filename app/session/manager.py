@@ -677,12 +677,18 @@ class SessionManager(ApprovalControls):
         return self.get(sid)
 
     def stop(self, sid: str, actor: str, timeout_s: float = 30.0) -> SessionView:
-        """Stop after the current walk (no sample from it); waits for the worker to end."""
+        """Stop after the current walk (no sample from it); waits for the worker to end. An
+        e-stopped session stays as it is (200: the knee stays latched)."""
         w = self._worker(sid)
         if w is None:
             row = self.store.get_session(sid)
             if row["state"] in ACTIVE:
                 raise self._not_here(sid, row, "stop")
+            if row["state"] == "estopped":
+                # a stop after an e-stop changes nothing (the knee stays latched), and answers
+                # the same whether or not the worker has ended yet
+                self._audit(actor, "stop", sid)
+                return self.get(sid)
             if row["state"] not in ("created", "interrupted"):
                 raise ConflictError(
                     f"session {sid!r} already ended ({row['state']})",

@@ -34,9 +34,9 @@ UserId = Annotated[int, Path(ge=1, le=2**53 - 1, description="the user's id")]
 
 @router.patch("/{user_id}", response_model=UserOut)
 def update_user(user_id: UserId, body: UserPatch, admin: AdminUser, ctx: Ctx) -> UserOut:
-    """Change an account. An admin cannot re-password their own account here, nor demote or
-    deactivate it while it is the last active admin (409), so that nobody locks the last admin
-    out by mistake."""
+    """Change an account. An admin cannot re-password, demote or deactivate their own account
+    here, nor demote or deactivate the last active admin (409), so that nobody locks
+    themselves or the last admin out by mistake."""
     if user_id == admin.id and body.password is not None:
         raise ApiError(
             409,
@@ -51,6 +51,7 @@ def update_user(user_id: UserId, body: UserPatch, admin: AdminUser, ctx: Ctx) ->
         password=body.password,
         display_name=body.display_name,
         active=body.active,
+        actor_id=admin.id,
     )
     changed = sorted(k for k, v in body.model_dump().items() if v is not None)
     ctx.store.audit(admin.username, "user_update", f"user:{u.id}", {"changed": changed})

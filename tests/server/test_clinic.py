@@ -386,10 +386,17 @@ def test_the_last_admin_cannot_demote_or_deactivate_themselves(capp: FastAPI) ->
     other = admin.post(
         "/api/users", json={"username": "boss2", "password": "boss-password-2", "role": "admin"}
     ).json()
-    r = admin.patch(f"/api/users/{me['id']}", json={"role": "clinician"})
-    assert r.status_code == 200 and r.json()["role"] == "clinician"
+    # with another admin, one's own account is still not demoted or deactivated here ...
+    for change in ({"role": "clinician"}, {"active": False}):
+        body = assert_problem(admin.patch(f"/api/users/{me['id']}", json=change), 409)
+        assert "your own account" in body["detail"] and body["field"] in change
+    assert admin.get("/api/auth/me").json()["role"] == "admin"
+    # ... the other admin does it
     admin2 = login(TestClient(capp), ("boss2", "boss-password-2"))
-    assert_problem(admin2.patch(f"/api/users/{other['id']}", json={"active": False}), 409)
+    r = admin2.patch(f"/api/users/{me['id']}", json={"role": "clinician"})
+    assert r.status_code == 200 and r.json()["role"] == "clinician"
+    body = assert_problem(admin2.patch(f"/api/users/{other['id']}", json={"active": False}), 409)
+    assert "last active admin" in body["detail"]
 
 
 def test_short_pairing_key_is_refused_at_create(client: TestClient) -> None:

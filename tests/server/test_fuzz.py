@@ -125,10 +125,12 @@ def test_every_session_operation_passes_every_check_on_a_live_session(tmp_path: 
         assert call(f"{base}/override", "PUT", body={"params": START_PARAMS.to_mapping()}) == 200
         assert call(f"{base}/pause", "POST") == 200
         assert call(f"{base}/resume", "POST") == 200
+        # stopped at once: a session left walking free can reach its target (and end)
+        # during the reads below on a loaded machine
+        assert call(f"{base}/estop", "POST") == 200
         for sub in ("", "/updates", "/events", "/audit", "/viewer", "/export.json"):
             assert call(f"{base}{sub}", "GET") == 200
         assert call("/api/normative/{name}", "GET") == 200
-        assert call(f"{base}/estop", "POST") == 200
         assert call(f"{base}/stop", "POST") == 200  # a plain stop of an estopped knee: kept latched
     finally:
         ctx.manager.shutdown()
