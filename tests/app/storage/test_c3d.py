@@ -98,7 +98,9 @@ def test_one_update_per_file_and_a_session_too_long_for_one(
     from app.storage.c3d import MAX_EVENTS, export_c3d_zip
 
     h = harness()
-    s = h.run(max_updates=35, seed=6)
+    # without the session model the fake plant's session runs its 35 updates (with it, it
+    # can reach its target earlier, and this test needs more than 255 events)
+    s = h.run(max_updates=35, seed=6, session_model_every=0)
     cycles = h.store.list_cycles(s["id"])
     assert 2 * len(cycles) > MAX_EVENTS
     with pytest.raises(ConflictError) as e:
