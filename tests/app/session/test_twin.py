@@ -260,7 +260,8 @@ def test_the_proposal_panel_names_the_twin_map() -> None:
     from app.clinic.explain import proposer_text
 
     model = {"samples": 2, "trust_radius_pct": 8.0, "fitted_cost": 4.0, "predicted_cost": 1.0,
-             "fitted_weighted_cost": 1.0, "predicted_weighted_cost": 0.5, "prior": True}  # fmt: skip
+             "fitted_weighted_cost": 1.0, "predicted_weighted_cost": 0.5,
+             "prior": True}  # fmt: skip
     row = {"proposer": "session_model", "model": model}
     assert "population response" in proposer_text(row)
     twin = proposer_text({**row, "model": {**model, "prior_source": "twin"}})
