@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import uvicorn
 from fastapi import FastAPI
+
+from tests.waiting import wait_for
 
 
 def free_port() -> int:
@@ -35,12 +36,17 @@ def serve_in_thread(
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="uvicorn", daemon=True)
     thread.start()
-    end = time.monotonic() + timeout_s
-    while not server.started:
-        if time.monotonic() > end or not thread.is_alive():
-            server.should_exit = True
-            raise RuntimeError(f"uvicorn did not start on port {port}")
-        time.sleep(0.02)
+
+    def started() -> bool:
+        if not thread.is_alive() and not server.started:
+            raise RuntimeError(f"uvicorn ended before it started on port {port}")
+        return bool(server.started)
+
+    try:
+        wait_for(started, timeout_s, interval_s=0.02, what=f"uvicorn started on port {port}")
+    except (AssertionError, RuntimeError):
+        server.should_exit = True
+        raise
     try:
         yield f"http://127.0.0.1:{port}"
     finally:

@@ -25,7 +25,7 @@ CLINICIAN = ("clin", "clinician-password-1")
 
 
 def make_app(
-    tmp_path: Path, plant_factory: Any = None, plant_bounds: Any = None, **server: object
+    tmp_path: Path, plant_factory: Any = None, plant_bounds: Any = None, **server: Any
 ) -> FastAPI:
     settings = Settings(data_dir=tmp_path, db_path=tmp_path / "kneetune.db")
     app = create_app(
@@ -81,4 +81,4 @@ def assert_problem(r: object, status: int) -> dict[str, object]:
     assert set(body) >= {"type", "title", "status", "detail", "code", "field", "fix", "errors"}
     assert body["status"] == status
     assert body["detail"]
-    return body  # type: ignore[no-any-return]
+    return body
