@@ -43,6 +43,30 @@ def is_success(history_in_target: Sequence[bool], need: int = 8, window: int = 1
     return sum(bool(h) for h in list(history_in_target)[-window:]) >= need
 
 
+RESETS_FOR_UNSAFE_START = 3
+"""Safety resets within RESET_WINDOW_UPDATES updates that show the set resets return to is
+itself unsafe for this person (app.session.engine: resets then return to the device's
+declared safe set)."""
+RESET_WINDOW_UPDATES = 10
+
+
+def reset_set_unsafe(
+    reset_updates: Sequence[int],
+    update: int,
+    need: int = RESETS_FOR_UNSAFE_START,
+    window: int = RESET_WINDOW_UPDATES,
+) -> bool:
+    """True when at least `need` of the safety resets at update indices reset_updates fall
+    within the last `window` updates up to `update` (inclusive).
+
+    A reset returns a phase to the session's start set; when resets keep coming, that set
+    does not keep the knee's peaks within the safety bound for this person.
+    """
+    if need < 1 or window < 1:
+        raise ValueError(f"reset_set_unsafe: need={need} and window={window} must be >= 1")
+    return sum(update - window < k <= update for k in reset_updates) >= need
+
+
 def safety_violation(peak_error_deg: float, bound_deg: float = 12.0) -> bool:
     """True when |peak error| exceeds the safety bound in deg (reset to the safe parameters).
 

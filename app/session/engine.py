@@ -53,6 +53,12 @@ from plant.types import (
     PlantFaultError,
 )
 from tuner.normative import load_curve
+from tuner.rules import (
+    RESET_WINDOW_UPDATES,
+    RESETS_FOR_UNSAFE_START,
+    reset_set_unsafe,
+    safety_violation,
+)
 from tuner.session_model import SessionModel
 from tuner.target import Target
 
@@ -126,6 +132,11 @@ class SessionEngine:
             or desc.safe_params
         )
         self.bounds.check(self.safe)
+        # where a safety reset returns a phase: the start set, until resets keep coming
+        # (tuner.rules.reset_set_unsafe), then the device's declared safe set
+        back = None if resume is None else resume.get("reset_set")
+        self.reset_set = self.safe if back is None else ImpedanceParams.from_mapping(back)
+        self._reset_updates: list[int] = []
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.normative = self.targets.time  # the curve's extrema; the target is offset from it
         self.target, self.target_revision = Target(), 0
@@ -183,6 +194,7 @@ class SessionEngine:
             "approve_mode": self.approve_mode,
             "bad_walks": self.bad_walks,
             "safe": self.safe.to_mapping(),  # the initial (known-safe) set of the session
+            "reset_set": self.reset_set.to_mapping(),  # where a safety reset returns a phase
             "phases": {t.name: t.to_state() for t in self.tuners},
             "model": self.model.state_dict(),
             "variant": self.variant.to_json(),
@@ -675,11 +687,12 @@ class SessionEngine:
 
     def _decide(self, obs: Observation) -> records.Step:
         """Decide the update, then apply its outcome to the engine."""
+        note = self._watch_resets(obs)
         step = decide(
             obs,
             self.tuners,
             params=self.params,
-            safe=self.safe,
+            safe=self.reset_set,
             bounds=self.bounds,
             safety_bound_deg=self.spec.safety_bound_deg,
             approve_mode=self.approve_mode,
@@ -690,12 +703,39 @@ class SessionEngine:
             model_gate=self.spec.session_model_gate and self.pretrained,
         )
         assert step.params is not None
+        if note:
+            step.events = [
+                (kind, ph, f"{msg}; {note}" if kind == "safety_reset" else msg)
+                for kind, ph, msg in step.events
+            ]
         if step.model is not None and self.prior_source == "twin":
             step.model["prior_source"] = "twin"
         self.params = step.params
         if step.proposed is not None:
             self.proposed = step.proposed
         return step
+
+    def _watch_resets(self, obs: Observation) -> str:
+        """Count this update's safety reset; when resets keep coming from the start set
+        (tuner.rules.reset_set_unsafe), later resets return to the device's declared safe
+        set instead. The note for the reset message ("" when nothing changed)."""
+        off = [p.peak_offset_deg for p in self.target.phases]
+        bound = self.spec.safety_bound_deg
+        if not any(
+            safety_violation(float(e) + o, bound)
+            for e, o in zip(obs.peak_error_deg, off, strict=True)
+        ):
+            return ""
+        self._reset_updates.append(self.k)
+        declared = self.desc.safe_params
+        if self.reset_set == declared or not reset_set_unsafe(self._reset_updates, self.k):
+            return ""
+        self.reset_set, self._reset_updates = declared, []
+        return (
+            f"{RESETS_FOR_UNSAFE_START} safety resets in {RESET_WINDOW_UPDATES} updates: the "
+            "session's start set does not keep this knee within the safety bound, so safety "
+            "resets return to the device's declared safe set from now on"
+        )
 
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""

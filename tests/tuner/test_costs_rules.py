@@ -17,7 +17,14 @@ from tuner.costs import (
     stage_cost,
     tolerance_edge_cost,
 )
-from tuner.rules import TargetSet, early_stop, in_target, is_success, safety_violation
+from tuner.rules import (
+    TargetSet,
+    early_stop,
+    in_target,
+    is_success,
+    reset_set_unsafe,
+    safety_violation,
+)
 
 
 def test_early_stop_threshold_is_cost_at_tolerance_edge() -> None:
@@ -92,3 +99,13 @@ def test_early_stop_slope_matches_scipy(costs: list[float]) -> None:
     lr = stats.linregress(np.arange(len(costs)), costs)
     assert es.slope == pytest.approx(lr.slope, abs=1e-9)
     assert es.mean_cost == pytest.approx(float(np.mean(costs)))
+
+
+def test_reset_set_unsafe_counts_resets_in_the_window() -> None:
+    assert not reset_set_unsafe([3, 5], 5)  # two resets: not yet
+    assert reset_set_unsafe([3, 5, 7], 7)  # three within 10 updates
+    assert not reset_set_unsafe([1, 5, 11], 11)  # update 1 has left the window (2..11)
+    assert reset_set_unsafe([2, 5, 11], 11)
+    assert reset_set_unsafe([4], 4, need=1, window=1)
+    with pytest.raises(ValueError, match="need=0"):
+        reset_set_unsafe([1], 1, need=0)

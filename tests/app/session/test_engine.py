@@ -267,3 +267,26 @@ def test_bad_input_is_typed(harness: H) -> None:
 
     with pytest.raises(NotFoundError):
         h.manager.create({"patient_id": "nobody"}, "t")
+
+
+def test_resets_that_keep_coming_return_to_the_declared_safe_set(harness: H) -> None:
+    """Safety resets return a phase to the session's start set; the third within 10 updates
+    shows that set unsafe for this knee, so that reset and later ones return to the plant's
+    declared safe set, and the reset's message says so."""
+    declared = START
+    start = IDEAL  # the session's start set, not the plant's declared safe set
+    bad = {"peak_offset_deg": {"SWF": 15.0}}
+    h = harness(script={3: bad, 5: bad, 7: bad, 9: bad})
+    s = h.manager.create(h.spec(max_updates=9, initial_params=start.to_mapping()), "tester")
+    h.manager.start(s["id"], "tester")
+    s = h.manager.wait(s["id"], 120)
+    ups = {u["update_index"]: u for u in h.store.list_updates(s["id"])}
+    assert ups[3]["params"]["SWF"] == start.to_mapping()["SWF"]
+    assert ups[5]["params"]["SWF"] == start.to_mapping()["SWF"]
+    assert ups[7]["params"]["SWF"] == declared.to_mapping()["SWF"]
+    assert ups[9]["params"]["SWF"] == declared.to_mapping()["SWF"]
+    ev = {e["update_index"]: e for e in h.store.list_events(s["id"]) if e["kind"] == "safety_reset"}
+    assert sorted(ev) == [3, 5, 7, 9]
+    assert "declared safe set" in ev[7]["message"]
+    assert "declared safe set" not in ev[5]["message"] + ev[9]["message"]
+    assert h.store.engine_state(s["id"])["reset_set"] == declared.to_mapping()
