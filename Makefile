@@ -7,6 +7,9 @@ STAMP := $(VENV)/.installed
 HOST ?= 127.0.0.1
 PORT ?= 8000
 DOCKER_CHECK ?= 1
+# Reachability labels of the 48 benchmark patients (python -m benchmarks.reach_labels): make
+# bench reports reachable and unreachable patients apart; LABELS= runs without them.
+LABELS ?= benchmarks/results/reach_labels_seed0.jsonl
 # The OSL device agent: its own program and venv (opensourceleg pins numpy < 2), its own lock.
 OSL_DIR := agents/osl
 OSL_VENV := $(OSL_DIR)/.venv
@@ -101,7 +104,7 @@ test-fast: $(STAMP) ## the suite without slow and browser tests
 docker-check: ## as root: build the Dockerfile on a local Debian base and run the image
 	$(PYTHON) .ci/docker_check.py --json test-artifacts/docker-check.json
 
-bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json and .md (LABELS=FILE: reachable/unreachable apart)
+bench: $(STAMP) ## run benchmarks; figures go to benchmarks/results/latest.json and .md (reachable and unreachable apart by LABELS, default the seed-0 labels)
 	$(PY) -m benchmarks $(if $(LABELS),--labels $(LABELS))
 
 clean: ## remove the virtual environment and caches

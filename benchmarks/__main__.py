@@ -5,9 +5,11 @@ own, so that each section's peak memory (`_max_rss_mib`, the section process's r
 wall time (`_wall_s`) are its own and not those of a shared process. `python -m benchmarks
 tuner sim` runs only the sections whose names contain one of the words and keeps the other
 sections' figures from the previous run. Paths in the figures are relative to the repository.
-`--labels FILE` (`make bench LABELS=FILE`) hands a reachability labels file (`python -m
-benchmarks.reach_labels`) to the sections, in the environment variable LABELS_ENV: the cohort
-sections then report reachable and unreachable patients apart.
+`--labels FILE` hands a reachability labels file (`python -m benchmarks.reach_labels`) to
+the sections, in the environment variable LABELS_ENV: the cohort sections then report
+reachable and unreachable patients apart. `make bench` hands the 48 patients' labels
+(benchmarks/results/reach_labels_seed0.jsonl); `make bench LABELS=FILE` another file,
+`make bench LABELS=` none. `--help` prints this text.
 """
 
 from __future__ import annotations
@@ -76,6 +78,9 @@ def write_markdown(doc: dict[str, object]) -> None:
 
 
 def main(argv: list[str]) -> int:
+    if {"-h", "--help"} & set(argv):
+        print(__doc__)
+        return 0
     if "--labels" in argv:
         i = argv.index("--labels")
         if i + 1 >= len(argv) or not Path(argv[i + 1]).is_file():
