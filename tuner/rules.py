@@ -67,6 +67,38 @@ def reset_set_unsafe(
     return sum(update - window < k <= update for k in reset_updates) >= need
 
 
+BEST_STALE_UPDATES = 20
+"""Updates since the best walked set (or since the last return to it) before the session may
+go back to it (app.session.engine)."""
+BEST_WORSE_RATIO = 2.0
+"""How much worse than the best walked set's cost the recent median must be to go back."""
+
+
+def back_to_best(
+    recent_costs: Sequence[float],
+    best_cost: float,
+    since_updates: int,
+    stale: int = BEST_STALE_UPDATES,
+    ratio: float = BEST_WORSE_RATIO,
+    window: int = RESET_WINDOW_UPDATES,
+) -> bool:
+    """True when the session has drifted away from its best walked set: that set (cost
+    best_cost) was walked, or last returned to, at least `stale` updates ago (since_updates)
+    and the median cost of the last `window` updates (recent_costs, the latest last; an
+    update that broke the safety bound counts as infinite) exceeds `ratio` x best_cost.
+
+    Costs are the session model's (tuner.session_model SessionModel.cost of every phase's
+    normalised errors), so a best set with cost 0 is never left for good.
+    """
+    if stale < 1 or window < 1 or ratio <= 1.0:
+        raise ValueError(
+            f"back_to_best: stale={stale} and window={window} must be >= 1, ratio={ratio} > 1"
+        )
+    if since_updates < stale or len(recent_costs) < window or not np.isfinite(best_cost):
+        return False
+    return bool(np.median(np.asarray(recent_costs[-window:], dtype=np.float64)) > ratio * best_cost)
+
+
 def safety_violation(peak_error_deg: float, bound_deg: float = 12.0) -> bool:
     """True when |peak error| exceeds the safety bound in deg (reset to the safe parameters).
 

@@ -45,6 +45,19 @@ def proposer_text(row: Mapping[str, Any]) -> str:
     if who == "hold":
         return "held: the phase is in target (or not tuned)"
     m = row.get("model")
+    if who == "best_set" and isinstance(m, Mapping):
+        recent = m.get("recent_cost")
+        since = (
+            "most of the last 10 updates broke the safety bound"
+            if recent is None
+            else f"the median cost of the last 10 updates, {float(recent):.2f}, is more than "
+            "twice it"
+        )
+        return (
+            f"back to the best set this session walked (update {int(m['best_update'])}, "
+            f"cost {float(m['best_cost']):.2f}): {since}, so the phases had drifted away "
+            "from it"
+        )
     if who != "session_model" or not isinstance(m, Mapping):
         return "this phase's learned policy (PICE)"
     head = (
@@ -118,7 +131,7 @@ def explain_phase(
         )
     changed = any(abs(float(p["change"])) > 1e-12 for p in params)
     decrease: float | None = None
-    by_model = row.get("proposer") == "session_model"
+    by_model = row.get("proposer") in ("session_model", "best_set")  # no learned-Q effect
     if (
         h is not None
         and not by_model

@@ -42,6 +42,7 @@ def decide(
     model: SessionModel | None = None,
     model_every: int = 0,
     model_gate: bool = False,
+    back_to: tuple[ImpedanceParams, dict[str, float | None]] | None = None,
 ) -> records.Step:
     """Transitions, learning, success, next action and clamped parameters.
 
@@ -63,6 +64,12 @@ def decide(
     pre-trained policy is a population's: the session's own evidence overrules it): when it
     predicts that step worse than keeping the set in force and its own step better, its own
     step is taken (gated_step).
+
+    back_to: (the session's best walked set, why) when the engine found the session drifted
+    away from it (tuner.rules.back_to_best): unless a safety reset acts, every phase still
+    out of success goes back to its values there, in place of any other step (no learner's
+    action: recorded off-policy). why (best_update, best_cost, recent_cost) is what the
+    proposal panel shows.
     """
     off = [0.0] * len(PHASES) if peak_offset_deg is None else [float(v) for v in peak_offset_deg]
     step = records.Step(obs=obs)
@@ -118,6 +125,11 @@ def decide(
     judge = model_gate and model_every > 0 and not reset and mstep is None
     if model is not None and judge and model.seen > seen:  # this update is in the model
         mstep, gate = gated_step(model, tuners, cur, new, lo, hi)
+    if back_to is not None and not reset:
+        mstep = None
+        keep = np.array([not t.tune or t.success for t in tuners])
+        new = np.where(keep[:, None], cur, back_to[0].to_array())
+        step.returned = dict(back_to[1])
     if mstep is not None:
         new = cur + mstep.dz.reshape(cur.shape) * (hi - lo)
     new = np.clip(new, lo, hi)
@@ -141,7 +153,7 @@ def decide(
     for i, t in enumerate(tuners):
         r = reset_of[t.name]
         on_policy = not r and t.tune and t.learner is not None and not t.success
-        on_policy = on_policy and mstep is None
+        on_policy = on_policy and mstep is None and step.returned is None
         u = np.zeros(3) if r else np.asarray(delta_to_action(new[i] - cur[i], t.scaling))
         g = t.cost(xs[t.name], u)
         t.costs.append(g)

@@ -31,7 +31,7 @@ from app.errors import ImplausibleRunError, StorageError, StorageFullError
 from app.paramtext import changes_map, changes_text, params_text
 from app.session import reach, records
 from app.session.control import Control
-from app.session.decide import decide, model_edge
+from app.session.decide import decide, model_edge, model_errors
 from app.session.learners import make_learners, model_prior, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
@@ -56,6 +56,7 @@ from tuner.normative import load_curve
 from tuner.rules import (
     RESET_WINDOW_UPDATES,
     RESETS_FOR_UNSAFE_START,
+    back_to_best,
     reset_set_unsafe,
     safety_violation,
 )
@@ -137,6 +138,9 @@ class SessionEngine:
         back = None if resume is None else resume.get("reset_set")
         self.reset_set = self.safe if back is None else ImpedanceParams.from_mapping(back)
         self._reset_updates: list[int] = []
+        # the best set walked (tuner.rules.back_to_best): cost, params mapping, update index
+        self.best: dict[str, Any] | None = None if resume is None else resume.get("best")
+        self._costs: list[float] = []  # the session model's cost of each update (inf: reset)
         self.targets = Targets.of(load_curve(spec.target_curve))
         self.normative = self.targets.time  # the curve's extrema; the target is offset from it
         self.target, self.target_revision = Target(), 0
@@ -195,6 +199,7 @@ class SessionEngine:
             "bad_walks": self.bad_walks,
             "safe": self.safe.to_mapping(),  # the initial (known-safe) set of the session
             "reset_set": self.reset_set.to_mapping(),  # where a safety reset returns a phase
+            "best": self.best,  # the best set walked and since when (tuner.rules.back_to_best)
             "phases": {t.name: t.to_state() for t in self.tuners},
             "model": self.model.state_dict(),
             "variant": self.variant.to_json(),
@@ -688,6 +693,8 @@ class SessionEngine:
     def _decide(self, obs: Observation) -> records.Step:
         """Decide the update, then apply its outcome to the engine."""
         note = self._watch_resets(obs)
+        back = self._watch_best(obs, violated=bool(self._reset_updates)
+                                and self._reset_updates[-1] == self.k)  # fmt: skip
         step = decide(
             obs,
             self.tuners,
@@ -701,6 +708,7 @@ class SessionEngine:
             model=self.model,
             model_every=self.spec.session_model_every,
             model_gate=self.spec.session_model_gate and self.pretrained,
+            back_to=back,
         )
         assert step.params is not None
         if note:
@@ -715,27 +723,58 @@ class SessionEngine:
             self.proposed = step.proposed
         return step
 
-    def _watch_resets(self, obs: Observation) -> str:
+    def _watch_resets(self, obs: Observation) -> tuple[bool, str]:
         """Count this update's safety reset; when resets keep coming from the start set
         (tuner.rules.reset_set_unsafe), later resets return to the device's declared safe
-        set instead. The note for the reset message ("" when nothing changed)."""
+        set instead. (whether a peak broke the safety bound, the note for the reset message:
+        "" when nothing changed)."""
         off = [p.peak_offset_deg for p in self.target.phases]
         bound = self.spec.safety_bound_deg
         if not any(
             safety_violation(float(e) + o, bound)
             for e, o in zip(obs.peak_error_deg, off, strict=True)
         ):
-            return ""
+            return False, ""
         self._reset_updates.append(self.k)
         declared = self.desc.safe_params
         if self.reset_set == declared or not reset_set_unsafe(self._reset_updates, self.k):
-            return ""
+            return True, ""
         self.reset_set, self._reset_updates = declared, []
-        return (
+        return True, (
             f"{RESETS_FOR_UNSAFE_START} safety resets in {RESET_WINDOW_UPDATES} updates: the "
             "session's start set does not keep this knee within the safety bound, so safety "
             "resets return to the device's declared safe set from now on"
         )
+
+    def _watch_best(
+        self, obs: Observation, violated: bool
+    ) -> tuple[ImpedanceParams, dict[str, float | None]] | None:
+        """Track the best set walked (the session model's cost of every phase's errors,
+        SessionModel.cost); that set and why, when the session drifted away from it
+        (tuner.rules.back_to_best), else None."""
+        y = model_errors(obs, self.tuners)
+        cost = float(self.model.cost(y)) if np.all(np.isfinite(y)) else float("inf")
+        cost = float("inf") if violated else cost
+        self._costs.append(cost)
+        del self._costs[:-RESET_WINDOW_UPDATES]
+        best = self.best
+        if np.isfinite(cost) and (best is None or cost < float(best["cost"])):
+            self.best = {"cost": cost, "params": self.params.to_mapping(), "update": self.k,
+                         "since": self.k}  # fmt: skip
+            return None
+        if best is None or not self.spec.return_to_best:
+            return None
+        if not back_to_best(self._costs, float(best["cost"]), self.k - int(best["since"])):
+            return None
+        best["since"] = self.k  # the next return waits as long again
+        recent = float(np.median(self._costs))
+        why: dict[str, float | None] = {
+            "best_update": float(best["update"]),
+            "best_cost": float(best["cost"]),
+            # null: most of the recent updates broke the safety bound
+            "recent_cost": recent if np.isfinite(recent) else None,
+        }
+        return ImpedanceParams.from_mapping(best["params"]), why
 
     def _await_approval(self) -> str | None:
         """Approve mode: hold the proposal until approve, reject or stop."""

@@ -47,6 +47,9 @@ class Step:
     target_revision: int = 0  # the session target's revision the update was measured against
     reach: tuple[str, dict[str, Any]] | None = None  # an out_of_reach event: message, details
     model: dict[str, Any] | None = None  # the session model's step, when it proposed this one
+    # back to the best walked set (app.session.decide back_to): best_update, best_cost,
+    # recent_cost
+    returned: dict[str, float | None] | None = None
 
 
 def event(
@@ -129,6 +132,8 @@ def phase_payload(step: Step, i: int) -> dict[str, Any]:
     o = step.obs
     assert step.params is not None
     learner = t.learner
+    who = proposer(step, t)
+    returned = step.returned if who == "best_set" else None
     return {
         "params": dict(
             zip(
@@ -152,8 +157,10 @@ def phase_payload(step: Step, i: int) -> dict[str, Any]:
         "policy_updated": bool(step.policy_updated.get(name, False)),
         "learning_active": None if learner is None else bool(learner.learning_active),
         "features": t.features,
-        "proposer": proposer(step, t),
-        "model": model_payload(step.model, name),
+        "proposer": who,
+        "model": model_payload(step.model, name)
+        if returned is None
+        else {"kind": "best_set", **returned},
     }
 
 
@@ -167,11 +174,14 @@ def model_payload(model: dict[str, Any] | None, phase: str) -> dict[str, Any] | 
 
 
 def proposer(step: Step, t: PhaseTuner) -> str:
-    """What chose this phase's next parameters: "safety_reset", "session_model" (all 12
+    """What chose this phase's next parameters: "safety_reset", "best_set" (back to the
+    session's best walked set, tuner.rules.back_to_best), "session_model" (all 12
     parameters, tuner.session_model), "hold" (successful, or not tuned) or "policy" (its
     PICE learner)."""
     if t.last_reset:
         return "safety_reset"
+    if step.returned is not None and t.tune and not t.success:
+        return "best_set"
     if step.model is not None:
         return "session_model"
     if not t.tune or t.success or t.learner is None:

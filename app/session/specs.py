@@ -279,6 +279,13 @@ class SessionSpec(BaseModel):
         "errors out of target are not traded against those in it (docs/research/tuning.md, "
         "fix 13); false: the squared errors only, as on the harmonic state.",
     )
+    return_to_best: bool = Field(
+        default=True,
+        description="when the median cost of the last 10 updates is more than twice that of "
+        "the best set the session walked 20 or more updates ago, the phases still out of "
+        "target go back to that set (tuner.rules.back_to_best; docs/research/tuning.md, fix "
+        "15); false: never.",
+    )
     twin: TwinOptions | None = Field(
         default=None,
         description="start from a virtual twin: tune a sim twin of the patient record first "

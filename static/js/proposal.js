@@ -34,7 +34,7 @@ export function proposalPanel(sid, catalog) {
   }
   function effectText(e) {
     if (!e.changed) return "no change";
-    if (e.proposer === "session_model") return e.proposer_text;
+    if (e.proposer === "session_model" || e.proposer === "best_set") return e.proposer_text;
     if (e.predicted_cost_decrease === null || e.predicted_cost_decrease === undefined) return "–";
     if (!e.learned) return "not learned yet: an exploring step";
     const d = e.predicted_cost_decrease;

@@ -19,6 +19,7 @@ from tuner.costs import (
 )
 from tuner.rules import (
     TargetSet,
+    back_to_best,
     early_stop,
     in_target,
     is_success,
@@ -109,3 +110,16 @@ def test_reset_set_unsafe_counts_resets_in_the_window() -> None:
     assert reset_set_unsafe([4], 4, need=1, window=1)
     with pytest.raises(ValueError, match="need=0"):
         reset_set_unsafe([1], 1, need=0)
+
+
+def test_back_to_best_after_a_drift() -> None:
+    bad = [1.0] * 10
+    assert back_to_best(bad, 0.4, since_updates=20)  # median 1.0 > 2 x 0.4
+    assert not back_to_best(bad, 0.4, since_updates=19)  # the best set is too recent
+    assert not back_to_best(bad, 0.5, since_updates=30)  # not more than twice as bad
+    assert not back_to_best(bad[:9], 0.1, since_updates=30)  # fewer than 10 updates
+    assert back_to_best([0.1] * 4 + [float("inf")] * 6, 0.1, since_updates=25)  # resets
+    assert not back_to_best(bad, float("inf"), since_updates=30)
+    assert back_to_best(bad, 0.0, since_updates=30)
+    with pytest.raises(ValueError, match=r"ratio=1\.0"):
+        back_to_best(bad, 0.1, since_updates=30, ratio=1.0)

@@ -290,3 +290,38 @@ def test_resets_that_keep_coming_return_to_the_declared_safe_set(harness: H) -> 
     assert "declared safe set" in ev[7]["message"]
     assert "declared safe set" not in ev[5]["message"] + ev[9]["message"]
     assert h.store.engine_state(s["id"])["reset_set"] == declared.to_mapping()
+
+
+def test_a_session_that_drifts_goes_back_to_its_best_set(harness: H) -> None:
+    """From update 21 on the STF peak is 8 deg off, one update high and the next low (inside
+    the 12 deg safety bound, and nothing a learner can correct): the cost rises. Once the
+    best set walked is 20 updates old and the last 10 updates' median cost is more than twice
+    its, the phases still out of target go back to that set, a step the proposal panel
+    explains."""
+    script = {k: {"peak_offset_deg": {"STF": 8.0 if k % 2 else -8.0}} for k in range(21, 61)}
+    h = harness(script=script)
+    s = h.run(max_updates=60, seed=2)
+    ups = {u["update_index"]: u for u in h.store.list_updates(s["id"])}
+    back = [
+        k for k, u in ups.items() if any(v["proposer"] == "best_set" for v in u["phases"].values())
+    ]
+    assert back, "the session never went back to its best set"
+    k = back[0]
+    why = next(v["model"] for v in ups[k]["phases"].values() if v["proposer"] == "best_set")
+    b = int(why["best_update"])
+    assert b <= 20 and k - b >= 20 and why["recent_cost"] > 2 * why["best_cost"]
+    walked = START.to_mapping() if b == 1 else ups[b - 1]["params"]  # the set update b walked
+    for ph, v in ups[k]["phases"].items():
+        if v["proposer"] == "best_set":
+            assert ups[k]["params"][ph] == walked[ph]
+    from app.clinic.explain import proposer_text
+
+    row = next(v for v in ups[k]["phases"].values() if v["proposer"] == "best_set")
+    assert f"update {b}" in proposer_text(row)
+    h2 = harness(script=script)
+    s2 = h2.run(max_updates=60, seed=2, return_to_best=False)
+    assert not any(
+        v["proposer"] == "best_set"
+        for u in h2.store.list_updates(s2["id"])
+        for v in u["phases"].values()
+    )
