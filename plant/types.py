@@ -279,6 +279,12 @@ class GaitCycle:
     - phase: FSM phase label per sample, an index into PHASES (int8).
     duration_s is the cycle duration in s. flags is a subset of CYCLE_FLAGS; a cycle with
     any flag must not be used for tuning. index counts cycles since the plant started.
+
+    Optional sound-side arrays (None when the plant does not sense the sound leg, e.g. a
+    device; otherwise the same length n, on the same ticks as t_s):
+    - sound_knee_angle_deg: the sound (intact) knee's flexion in deg;
+    - sound_load_n: the axial load under the sound foot in N (its heel strikes and toe-offs
+      delimit the sound side's own cycles and stance; tuner.symmetry).
     """
 
     index: int
@@ -291,6 +297,8 @@ class GaitCycle:
     flags: frozenset[str] = frozenset()
     body_weight_n: float = 0.0
     poses: NDArray[np.float64] | None = None  # optional (frames, bodies, 7) pos+quat for 3D
+    sound_knee_angle_deg: NDArray[np.float64] | None = None
+    sound_load_n: NDArray[np.float64] | None = None
 
     @property
     def ok(self) -> bool:

@@ -13,7 +13,7 @@ from app.errors import InvalidInputError
 from app.storage.jsoncol import FREE_JSON_MAX_BYTES, FREE_JSON_MAX_DEPTH, check_free_json
 from app.storage.visitstore import MAX_CLINICIAN_CHARS, MAX_REASON_CHARS
 from plant.types import PARAM_LIMITS, PARAM_NAMES
-from sim.patients import PRESETS
+from sim.patients import OFFERED
 
 NAME_PATTERN = r"\S"
 """A name must hold at least one character that is not white space."""
@@ -124,12 +124,12 @@ class UserPatch(Strict):
         return _check_password(v)
 
 
-PRESET_FIELD: JsonDict = {"enum": [*sorted(PRESETS)]}
+PRESET_FIELD: JsonDict = {"enum": [*sorted(OFFERED)]}
 
 
 def _check_preset(v: str | None) -> str | None:
-    if v is not None and v not in PRESETS:
-        raise ValueError(f"unknown sim preset {v!r}: use one of {', '.join(sorted(PRESETS))}")
+    if v is not None and v not in OFFERED:
+        raise ValueError(f"unknown sim preset {v!r}: use one of {', '.join(sorted(OFFERED))}")
     return v
 
 

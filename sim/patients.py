@@ -33,6 +33,8 @@ MAX_OFFSET_DEG: Final[float] = 0.5
 """Largest per-cycle offset (deg) of an intact joint reference at variability 1."""
 MAX_PERIOD_JITTER: Final[float] = 0.02
 """Largest per-cycle relative change of the gait period at variability 1."""
+SOUND_SIDES: Final[tuple[str, ...]] = ("reference", "transfemoral")
+"""The values of Patient.sound_side."""
 
 
 class UnknownPatientError(KeyError):
@@ -74,6 +76,11 @@ class Patient:
         p_hip_swing_flexion_deg: extra prosthetic hip flexion during its swing (deg, 0-10;
             None = the walker config's value, 5 deg): how much the patient lifts the
             prosthesis with the hip (a hip strategy).
+        sound_side: how the intact (sound) leg walks. "reference" (the default): it tracks
+            the normal-gait references at the clock period, as every preset always did, and
+            the plant reports no sound-side data. "transfemoral": the sound side of a
+            transfemoral user, whose stance is prolonged (docs/dev/sim.md "The sound
+            side"); the plant then reports the sound knee and foot load per cycle.
     """
 
     name: str
@@ -91,6 +98,7 @@ class Patient:
     foot_stiffness_scale: float = 1.0
     socket_flexion_deg: float = 0.0
     p_hip_swing_flexion_deg: float | None = None
+    sound_side: Literal["reference", "transfemoral"] = "reference"
 
     def __post_init__(self) -> None:
         swing = self.p_hip_swing_flexion_deg
@@ -115,6 +123,11 @@ class Patient:
                 raise PatientError(f"Patient.{field}={outside(v, lo, hi)}: choose a value inside")
         if self.side not in ("left", "right"):
             raise PatientError(f"Patient.side={self.side!r}: use 'left' or 'right'")
+        if self.sound_side not in SOUND_SIDES:
+            raise PatientError(
+                f"Patient.sound_side={self.sound_side!r}: use one of "
+                + ", ".join(repr(v) for v in SOUND_SIDES)
+            )
 
     @property
     def period_s(self) -> float:
@@ -161,6 +174,15 @@ HARD_CASES: Final[dict[str, Patient]] = {
 """Named hard corners of the population: heavy and slow with a heavy device, light and
 fast, twice the maximum preset variability, a soft foot with a flexed socket alignment."""
 
+SOUND_SIDE_PRESETS: Final[dict[str, Patient]] = {
+    p.name: p for p in (Patient("transfemoral_sound", sound_side="transfemoral"),)
+}
+"""Named walkers whose sound side walks like a transfemoral user's (Patient.sound_side): the
+default body; their plant reports the sound knee, so a symmetry target can be offered."""
+
+OFFERED: Final[dict[str, Patient]] = {**PRESETS, **SOUND_SIDE_PRESETS}
+"""The named sim patients a clinician may start a session with (the New Session form)."""
+
 _GENERATED = re.compile(r"^gen(\d+)_(\d+)$")
 
 
@@ -171,12 +193,14 @@ def get_patient(name: str) -> Patient:
         return PRESETS[name]
     if name in HARD_CASES:
         return HARD_CASES[name]
+    if name in SOUND_SIDE_PRESETS:
+        return SOUND_SIDE_PRESETS[name]
     m = _GENERATED.match(name)
     if m:
         return generate_patient(int(m.group(1)), int(m.group(2)))
     raise UnknownPatientError(
         f"unknown patient preset {name!r}: use one of "
-        f"{', '.join(sorted(PRESETS) + sorted(HARD_CASES))} or gen<seed>_<index>"
+        f"{', '.join(sorted(OFFERED) + sorted(HARD_CASES))} or gen<seed>_<index>"
     )
 
 

@@ -94,3 +94,48 @@ def build_reference(
         out[name] = np.deg2rad(v * scale + off)
         out[name + "_d"] = np.deg2rad(d * scale)
     return GaitReference(**out)
+
+
+REFERENCE_STANCE_FRAC: Final[float] = 0.60
+"""Toe-off of the reference curves as a fraction of the cycle: normal level walking has its
+stance over about 60 % of the stride (Perry, Gait Analysis, 1992; the Bovi knee curve starts
+its swing flexion there)."""
+
+
+def stance_warp(stance_frac: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Phase map u(s) of a leg whose stance lasts stance_frac of its cycle, and du/ds.
+
+    Piecewise linear and monotone: u(0) = 0, u(stance_frac) = REFERENCE_STANCE_FRAC, u(1) = 1,
+    so the reference's stance (0..60 %) is stretched over 0..stance_frac and its swing
+    compressed over the rest. Sampled at the TABLE_SIZE table phases s = i / TABLE_SIZE.
+    """
+    if not 0.5 <= stance_frac <= 0.75:
+        raise ValueError(f"stance_frac={stance_frac}: a stance fraction lies in [0.5, 0.75]")
+    s = np.arange(TABLE_SIZE, dtype=np.float64) / TABLE_SIZE
+    r = REFERENCE_STANCE_FRAC
+    slope_st, slope_sw = r / stance_frac, (1.0 - r) / (1.0 - stance_frac)
+    st = s < stance_frac
+    u = np.where(st, s * slope_st, r + (s - stance_frac) * slope_sw)
+    return u, np.where(st, slope_st, slope_sw)
+
+
+def warp_reference(ref: GaitReference, stance_frac: float) -> GaitReference:
+    """ref time-warped (stance_warp) so that its stance lasts stance_frac of the cycle.
+
+    Each table is read at u(s) by periodic linear interpolation; each derivative (per cycle)
+    is the table's derivative at u(s) times du/ds, so position and velocity stay consistent.
+    """
+    u, du = stance_warp(stance_frac)
+    grid = np.arange(TABLE_SIZE + 1, dtype=np.float64) / TABLE_SIZE
+
+    def at(table: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.interp(u, grid, np.append(table, table[0]))
+
+    return GaitReference(
+        hip=at(ref.hip),
+        hip_d=at(ref.hip_d) * du,
+        knee=at(ref.knee),
+        knee_d=at(ref.knee_d) * du,
+        ankle=at(ref.ankle),
+        ankle_d=at(ref.ankle_d) * du,
+    )

@@ -25,7 +25,7 @@ from plant.types import GaitCycle
 from sim.fsm import STE, STF, SWE, FSMConfig, PhaseDetector
 from sim.model import TIMESTEP_S, body_dims, build_mjcf
 from sim.patients import MAX_OFFSET_DEG, MAX_PERIOD_JITTER, Patient
-from sim.reference import TABLE_SIZE, build_reference
+from sim.reference import TABLE_SIZE, build_reference, warp_reference
 
 CONTROL_DT_S: Final[float] = 0.005
 POSE_EVERY: Final[int] = 7
@@ -63,6 +63,8 @@ class WalkerConfig:
     min_cycle_periods: float = 0.6
     clock_scale: float = 1.0
     p_hip_swing_flexion_deg: float = 5.0
+    sound_stance_frac: float = 0.65
+    sound_clock_gain: float = 0.5
 
 
 def _swing_bump(amp_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -114,13 +116,23 @@ class Walker:
         if patient.socket_flexion_deg != 0.0:
             p_hip = p_hip + patient.socket_flexion_deg * _D2R
         p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
+        self._sound = patient.sound_side == "transfemoral"
+        self._stance_end = self.cfg.stance_end_s
+        if self._sound:
+            ref = warp_reference(ref, self.cfg.sound_stance_frac)
+            self._stance_end = self.cfg.sound_stance_frac
         self._pos = np.stack([ref.hip, ref.knee, ref.ankle, p_hip], axis=1)
         self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, p_hip_d], axis=1)
+        self.sound_knee_ref = ref.knee * _R2D
+        """The intact knee's reference over its own cycle (deg at s = i / TABLE_SIZE)."""
         self._tab = np.empty((TABLE_SIZE, 8))
         """ctrl rows for this intact cycle: reference + offsets (rad), velocity (rad/s)."""
+        self._stab = np.empty((TABLE_SIZE, 6))
+        """Sound side only: the intact hip, knee, ankle rows on the sound clock."""
         j = self.m.joint
         self._qx, self._qz = j("root_x").qposadr[0], j("root_z").qposadr[0]
         self._qk, self._vk = j("p_knee").qposadr[0], j("p_knee").dofadr[0]
+        self._qik = j("i_knee").qposadr[0]
         self._ik_act = self.m.actuator("i_knee_pos").id
         self._ik_vel = self.m.actuator("i_knee_vel").id
         self._pk_act = self.m.actuator("p_knee").id
@@ -131,6 +143,8 @@ class Walker:
         self.t_s = 0.0
         self._tick = 0
         self._buf: list[tuple[float, float, float, float, int]] | None = None
+        self._sbuf: list[tuple[float, float]] = []
+        self._t_ihs = -1.0
         self._poses: list[NDArray[np.float64]] = []
         self._t_hs = 0.0
         self.cycle_index = 0
@@ -155,6 +169,11 @@ class Walker:
         self.fsm.reset(self.t_s, phase=STE)
         self._s = 0.0
         self._inv_t = 1.0 / self._clock_period_s
+        if self._sound:
+            self._sound_period_s = self._clock_period_s
+            self._inv_t2 = self._inv_t
+            self._s2 = 0.0
+            self._t_ihs = -1.0
         self._offs = np.zeros(4)
         self._refresh_tab()
         self._intact_stance = True
@@ -206,11 +225,27 @@ class Walker:
             jitter = 1.0 + float(np.clip(r[0] * jt, -jt, jt))
             self._inv_t = 1.0 / (self._clock_period_s * jitter)
             self._offs[:] = np.clip(r[1:] * jo, -jo, jo)
+        if self._sound:
+            self._inv_t2 = self._inv_t * self._clock_period_s / self._sound_period_s
         self._refresh_tab()
+
+    def _adapt_sound_clock(self, t_s: float) -> None:
+        """At an intact heel strike (time t_s): move the sound clock's period towards the
+        intact cycle just measured (sound_clock_gain of the difference, within 0.8-1.6
+        nominal periods), so the sound leg's reference spans the cycle the body walks."""
+        if self._t_ihs >= 0.0:
+            nominal = self._clock_period_s
+            period = self._sound_period_s
+            period += self.cfg.sound_clock_gain * ((t_s - self._t_ihs) - period)
+            self._sound_period_s = min(max(period, 0.8 * nominal), 1.6 * nominal)
+        self._t_ihs = t_s
 
     def _refresh_tab(self) -> None:
         self._tab[:, :4] = self._pos + self._offs
         self._tab[:, 4:] = self._vel * self._inv_t
+        if self._sound:
+            self._stab[:, :3] = self._tab[:, :3]
+            self._stab[:, 3:] = self._vel[:, :3] * self._inv_t2
 
     # ------------------------------------------------------------------- loop
     def run(self, n_cycles: int, discard: int = 0) -> list[GaitCycle]:
@@ -236,7 +271,10 @@ class Walker:
         phase = fsm.phase
         t = self.t_s
         hold, hold_on = cfg.hold_at_s, cfg.hold_at_s < 1.0
-        resync, stance_end = cfg.resync_after_s, cfg.stance_end_s
+        resync, stance_end = cfg.resync_after_s, self._stance_end
+        sound, sbuf, qik, stab = self._sound, self._sbuf, self._qik, self._stab
+        s2 = self._s2 if sound else 0.0
+        top = (N - 1) / N
         s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
         record_poses = self.record_poses
         self._running = True
@@ -252,12 +290,19 @@ class Walker:
                 self._set_intact_knee(stance=True)
                 self._new_intact_cycle()
                 inv_t = self._inv_t
-            if s >= stance_end and self._intact_stance:
-                self._set_intact_knee(stance=False)
             idx = int(s * N)
             if idx >= N:
                 idx = N - 1
             ctrl[0:8] = tab[idx]
+            if sound:
+                s2 = min(s2 + dt * self._inv_t2, top)
+                i2 = int(s2 * N)
+                ctrl[0:3] = stab[i2, :3]
+                ctrl[4:7] = stab[i2, 3:]
+                if s2 >= stance_end and self._intact_stance:
+                    self._set_intact_knee(stance=False)
+            elif s >= stance_end and self._intact_stance:
+                self._set_intact_knee(stance=False)
             step(m, d, nsub)
             t += dt
             tick += 1
@@ -266,6 +311,9 @@ class Walker:
             if s > resync and il > thr >= il_prev:
                 s = 0.0
                 self._set_intact_knee(stance=True)
+                if sound:
+                    self._adapt_sound_clock(t)
+                    s2 = 0.0
                 self._new_intact_cycle()
                 inv_t = self._inv_t
             il_prev = il
@@ -280,11 +328,15 @@ class Walker:
                         if skip > 0:
                             skip -= 1
                         else:
-                            out.append(self._cycle(buf, poses, t - t_hs, frozenset()))
+                            out.append(self._cycle(buf, poses, t - t_hs, frozenset(), sbuf))
                     buf, poses, t_hs = [], [], t
+                    if sound:
+                        sbuf = []
                 phase = ph
             if buf is not None:
                 buf.append((t, ang, vel, load, ph))
+                if sound:
+                    sbuf.append((float(qpos[qik]) * _R2D, il))
                 if record_poses and tick % POSE_EVERY == 0:
                     poses.append(np.concatenate([d.xpos[1:], d.xquat[1:]], axis=1))
             fell = qpos[qz] - (qpos[qx] * tan_sl) < fall_h
@@ -295,18 +347,21 @@ class Walker:
                 if buf:
                     if fsm.phase != SWE or len({b[4] for b in buf}) < 4:
                         flags.add("missing_phase")
-                    out.append(self._cycle(buf, poses, t - t_hs, frozenset(flags)))
+                    out.append(self._cycle(buf, poses, t - t_hs, frozenset(flags), sbuf))
                 self.t_s = t
                 self._init_state()
                 s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
                 buf, poses, phase, skip = None, [], fsm.phase, cfg.warmup_cycles
+                sbuf, s2 = [], 0.0
         self._s, self._il_prev = s, il_prev
+        if sound:
+            self._s2 = s2
         self._running = False
         if self._dirty:
             self._dirty = False
             self._apply_knee(fsm.phase)
         self.t_s, self._tick = t, tick
-        self._buf, self._poses, self._t_hs = buf, poses, t_hs
+        self._buf, self._poses, self._t_hs, self._sbuf = buf, poses, t_hs, sbuf
         return out
 
     def _cycle(
@@ -315,8 +370,10 @@ class Walker:
         poses: list[NDArray[np.float64]],
         duration_s: float,
         flags: frozenset[str],
+        sbuf: list[tuple[float, float]],
     ) -> GaitCycle:
         a = np.array(buf, dtype=np.float64)
+        snd = np.array(sbuf, dtype=np.float64) if self._sound and len(sbuf) == len(buf) else None
         ph = a[:, 4].astype(np.int8)
         if len(np.unique(ph)) < 4:
             flags = flags | {"missing_phase"}
@@ -334,4 +391,6 @@ class Walker:
             flags=flags,
             body_weight_n=self.bw_n,
             poses=np.stack(poses) if (self.record_poses and poses) else None,
+            sound_knee_angle_deg=None if snd is None else snd[:, 0].copy(),
+            sound_load_n=None if snd is None else snd[:, 1].copy(),
         )

@@ -93,8 +93,12 @@ def load_curve(name: str = "adult_natural") -> NormativeCurve:
 
 def target_time_features(curve: NormativeCurve) -> TimeFeatures:
     """Per-phase extrema of the curve (sub-sample, same refinement as extract_time_features)."""
-    y = curve.mean_deg
-    z = curve.pct / 100.0
+    return window_features(curve.mean_deg, curve.pct / 100.0)
+
+
+def window_features(y: NDArray[np.float64], z: NDArray[np.float64]) -> TimeFeatures:
+    """Per-phase extrema of a knee curve y (deg) sampled at cycle fractions z (increasing,
+    0..1), in the normative search windows (_WINDOWS_PCT), sub-sample refined."""
     angles = np.empty(4)
     times = np.empty(4)
     prev = 0.0

@@ -130,9 +130,9 @@ def patient_period_s(spec: SessionSpec, patient: dict[str, Any]) -> float | None
     """Stride period (s) the plausibility gate expects: the sim preset's for a simulated
     plant, else 120 / the patient's cadence (steps/min) when it is recorded."""
     if isinstance(spec.plant, SimPlantSpec):
-        from sim.patients import PRESETS
+        from sim.patients import OFFERED
 
-        person = PRESETS.get(spec.plant.preset)
+        person = OFFERED.get(spec.plant.preset)
         if person is not None:
             return float(person.period_s)
     cadence = (patient.get("data") or {}).get("cadence_steps_per_min")
@@ -294,7 +294,7 @@ class SessionManager(ApprovalControls):
                     fix="choose values inside the ranges shown",
                 )
         if isinstance(s.plant, SimPlantSpec):
-            from sim.patients import PRESETS, UnknownPatientError, get_patient
+            from sim.patients import OFFERED, UnknownPatientError, get_patient
 
             try:
                 get_patient(s.plant.preset)  # a preset, a hard case or gen<seed>_<index>
@@ -302,7 +302,7 @@ class SessionManager(ApprovalControls):
                 raise InvalidInputError(
                     f"unknown sim patient preset {s.plant.preset!r}",
                     field="plant.preset",
-                    fix=f"use one of {', '.join(PRESETS)}",
+                    fix=f"use one of {', '.join(OFFERED)}",
                 ) from None
         for name in s.tuned_phases():
             opt = s.phase(name)

@@ -25,7 +25,7 @@ from app.device.address import DEVICE_ADDRESS, address_problem
 from app.errors import ConflictError, InvalidInputError
 from app.integers import Integer
 from plant.types import PARAM_NAMES, PHASES, ImpedanceParams, PlantError, phase_index
-from sim.patients import PRESETS
+from sim.patients import OFFERED
 from tuner.normative import CURVE_NAMES
 from tuner.state_registry import DEFAULT_STATE_KIND, STATE_KINDS, state_kind
 from tuner.statekind import StateKind
@@ -78,7 +78,7 @@ class SimPlantSpec(BaseModel):
     preset: str = Field(
         default="default",
         description="a listed preset",
-        json_schema_extra={"enum": [*sorted(PRESETS)]},
+        json_schema_extra={"enum": [*sorted(OFFERED)]},
     )
     pace: float | None = Field(
         default=1.0,
@@ -98,7 +98,7 @@ class SimPlantSpec(BaseModel):
             # the research harness's own path (parse_spec with generated_patients, from a
             # TuningVariant): resolved and walked when the plant is built
             return v
-        return one_of(v, tuple(PRESETS), "sim patient preset")
+        return one_of(v, tuple(OFFERED), "sim patient preset")
 
 
 class DevicePlantSpec(BaseModel):
@@ -473,7 +473,7 @@ def parse_spec(
             f"invalid session spec: plant.preset: {spec.plant.preset!r} is a generated cohort "
             "patient, which only the research harness runs",
             field="plant.preset",
-            fix=f"use one of {', '.join(PRESETS)} (run generated patients with kneetune cohort)",
+            fix=f"use one of {', '.join(OFFERED)} (run generated patients with kneetune cohort)",
         )
     if not spec.tuned_phases():
         raise InvalidInputError(

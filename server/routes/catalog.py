@@ -16,7 +16,7 @@ from server.deps import CurrentUser
 from server.problems import ApiError
 from server.schemas import PROBLEMS
 from sim.params import DEFAULT_BOUNDS, NEAR_TARGET_PARAMS, START_PARAMS
-from sim.patients import PRESETS
+from sim.patients import OFFERED
 from tuner.harmonic import BAND_EDGE_COST, WINDOW_HARMONICS, band_target
 from tuner.normative import CITATION, CURVE_NAMES, load_curve
 from tuner.rules import TargetSet
@@ -42,7 +42,7 @@ def catalog(user: CurrentUser) -> dict[str, Any]:
                 "cadence_steps_per_min": p.cadence_steps_per_min,
                 "side": p.side,
             }
-            for name, p in sorted(PRESETS.items())
+            for name, p in sorted(OFFERED.items())
         },
         "modes": list(MODES),
         "curves": list(CURVE_NAMES),
