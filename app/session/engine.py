@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -55,6 +56,9 @@ from plant.types import (
 from tuner.normative import load_curve
 from tuner.session_model import SessionModel
 from tuner.target import Target
+
+SOUND_RECENT_CYCLES = 24
+"""Sound-side cycles an engine keeps for a symmetry target (about 20 s of walking)."""
 
 log = logging.getLogger(__name__)
 MAX_BAD_WALKS = 5
@@ -135,6 +139,8 @@ class SessionEngine:
         self._approval_lock = threading.Lock()
         self._walked: list[GaitCycle] = []  # cycles of the update being walked
         self._walked_ends: list[float] = []  # wall time (Unix s) each was reported
+        self._sound: deque[GaitCycle] = deque(maxlen=SOUND_RECENT_CYCLES)
+        self._sound_lock = threading.Lock()
         if resume is None:
             self.k = 0
             self.params = self.safe
@@ -445,6 +451,9 @@ class SessionEngine:
                 t_end = time.time()
                 if self._gate(c, t_end):
                     self._walked.append(c)
+                    if c.ok and c.sound_knee_angle_deg is not None:
+                        with self._sound_lock:
+                            self._sound.append(c)
                     self._walked_ends.append(t_end)
                     records.publish_cycle(self.bus, self.sid, self.k + 1, c, t_end)
             if not got:
@@ -452,6 +461,12 @@ class SessionEngine:
         cycles, ends = self._walked, self._walked_ends
         self._walked, self._walked_ends = [], []
         return cycles, ends
+
+    def recent_sound_cycles(self) -> list[GaitCycle]:
+        """The last SOUND_RECENT_CYCLES unflagged cycles that carry sound-side data, oldest
+        first (any thread; empty when the plant does not sense the sound leg)."""
+        with self._sound_lock:
+            return list(self._sound)
 
     def _gate(self, c: GaitCycle, t_end: float) -> bool:
         """The plausibility gate: True when c may be used. An implausible cycle is stored at

@@ -63,6 +63,7 @@ from plant.protocol import Plant
 from plant.types import (
     PHASES,
     EmergencyStopLatchedError,
+    GaitCycle,
     ImpedanceParams,
     OutOfBoundsError,
     ParamBounds,
@@ -874,6 +875,19 @@ class SessionManager(ApprovalControls):
         except PlantError as e:
             log.warning("plant of session %s unavailable: %s", sid, e)
             return None
+
+    def sound_cycles(self, sid: str) -> builtins.list[GaitCycle]:
+        """The recent cycles with sound-side data of the session walking in this process
+        (app.session.symmetry); ConflictError when it is not walking here."""
+        w = self._worker(sid)
+        if w is None:
+            raise ConflictError(
+                f"session {sid!r} is not walking in this server: a symmetry target is measured "
+                "on the sound side while the patient walks",
+                field="state",
+                fix="start or resume the session, let it walk a few cycles, then ask again",
+            )
+        return w.engine.recent_sound_cycles()
 
     def plant_of(self, sid: str) -> Plant | None:
         """The plant this process holds for the session: its worker's, or the latched one

@@ -27,7 +27,7 @@ from tuner.state_registry import DEFAULT_STATE_KIND, state_kind
 from tuner.target import Target, TargetError
 
 MAX_REASON_CHARS = 500
-SOURCES = ("clinician", "carried", "achievable", "default")
+SOURCES = ("clinician", "carried", "achievable", "default", "symmetry")
 _CHANGEABLE = ("created", "running", "paused", "interrupted")
 
 

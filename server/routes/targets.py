@@ -10,7 +10,7 @@ from typing import Any
 from fastapi import APIRouter
 from pydantic import Field
 
-from app.session import reach
+from app.session import reach, symmetry
 from app.storage import targets
 from server.deps import Ctx, CurrentUser
 from server.schemas import NAME_PATTERN, PROBLEMS, Strict
@@ -134,3 +134,26 @@ def accept_achievable(
     row = reach.accept_achievable(ctx.store, session_id, user.username, body.reason)
     _publish(ctx, session_id, row)
     return _view(ctx, session_id)
+
+
+class SymmetryIn(Strict):
+    note: str = Field(
+        "",
+        max_length=200,
+        description="the clinician's note, appended to the audited reason (optional)",
+    )
+
+
+@router.post("/{session_id}/target/symmetry")
+def match_sound_side(
+    session_id: str, body: SymmetryIn, user: CurrentUser, ctx: Ctx
+) -> dict[str, Any]:
+    """Make the sound knee's measured per-phase extrema the target (a new revision, source
+    "symmetry", audited; offsets clipped to the clinical limits, each clipped field named in
+    the reason and in `symmetry.clipped`). Measured on the session's recent cycles while it
+    walks; 409 when its plant reports no sound side (a device, the reference walker)."""
+    ctx.store.get_session(session_id)
+    cycles = ctx.manager.sound_cycles(session_id)
+    row, result = symmetry.apply(ctx.store, session_id, cycles, user.username, body.note)
+    _publish(ctx, session_id, row)
+    return {**_view(ctx, session_id), "symmetry": symmetry.to_mapping(result)}

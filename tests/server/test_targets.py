@@ -15,6 +15,9 @@ from fastapi.testclient import TestClient
 
 from tests.server.conftest import CLINICIAN, assert_problem, login, make_app
 from tests.server.test_sessions import _factory, _spec
+from tests.waiting import wait_for
+from tuner.normative import load_curve, target_time_features
+from tuner.target import CLINICAL_LIMITS
 
 
 @pytest.fixture
@@ -83,3 +86,74 @@ def test_out_of_limits_and_missing_reasons_are_problems(client: TestClient) -> N
     r = client.post(f"/api/sessions/{sid}/target/accept-achievable", json={"reason": "ok"})
     assert_problem(r, 409)
     assert client.get(f"/api/sessions/{sid}/target").json()["history"] == []
+
+
+@pytest.fixture
+def simapp(tmp_path: Path) -> Iterator[FastAPI]:
+    a = make_app(tmp_path)  # the real sim plant
+    yield a
+    a.state.ctx.manager.shutdown()
+    a.state.ctx.store.close()
+
+
+def _walking(client: TestClient, preset: str) -> str:
+    pid = client.post("/api/patients", json={"name": "Sam Example"}).json()["id"]
+    spec = {
+        "patient_id": pid,
+        "plant": {"kind": "sim", "preset": preset, "pace": 6.0, "use_patient_body": False},
+        "max_updates": 200,
+    }
+    r = client.post("/api/sessions", json=spec)
+    assert r.status_code == 201, r.text
+    sid = str(r.json()["id"])
+    assert client.post(f"/api/sessions/{sid}/start").status_code == 200
+    wait_for(
+        lambda: client.get(f"/api/sessions/{sid}").json()["update_index"] >= 3,
+        60.0,
+        interval_s=0.1,
+        what="three updates walked",
+    )
+    return sid
+
+
+def test_symmetry_with_the_sound_side_is_an_audited_target(simapp: FastAPI) -> None:
+    client = login(TestClient(simapp), CLINICIAN)
+    sid = _walking(client, "transfemoral_sound")
+    r = client.post(f"/api/sessions/{sid}/target/symmetry", json={"note": "patient asked"})
+    assert r.status_code == 200, r.text
+    v = r.json()
+    sym = v["symmetry"]
+    assert v["revision"] == 1 and sym["n_cycles"] >= 4
+    (h,) = v["history"]
+    assert h["source"] == "symmetry" and h["author"] == CLINICIAN[0]
+    assert h["reason"].startswith("symmetry with the sound side: sound knee over")
+    assert h["reason"].endswith("; patient asked")
+    for f in sym["clipped"]:
+        assert f in h["reason"]  # every clipped field is named in the audit trail
+    normative = target_time_features(load_curve("adult_natural"))
+    for i, name in enumerate(("STF", "STE", "SWF", "SWE")):
+        want = sym["sound"][name]["peak_deg"] - normative.peak_angle_deg[i]
+        lim = CLINICAL_LIMITS["peak_offset_deg"]
+        got = v["target"][name]["peak_offset_deg"]
+        assert got == pytest.approx(min(max(want, lim.low), lim.high))
+        assert sym["wanted"][name]["peak_offset_deg"] == pytest.approx(want)
+    assert client.get(f"/api/sessions/{sid}/target").json()["target"] == v["target"]
+    audit = client.get(f"/api/sessions/{sid}/audit").json()
+    assert [a["details"]["source"] for a in audit if a["action"] == "session.target_set"] == [
+        "symmetry"
+    ]
+    assert client.post(f"/api/sessions/{sid}/stop").status_code == 200
+    html = client.get(f"/api/sessions/{sid}/report.html")
+    assert html.status_code == 200 and "symmetry with the sound side" in html.text
+
+
+def test_symmetry_is_refused_without_sound_side_data(simapp: FastAPI) -> None:
+    client = login(TestClient(simapp), CLINICIAN)
+    sid = _walking(client, "default")
+    r = client.post(f"/api/sessions/{sid}/target/symmetry", json={})
+    body = assert_problem(r, 409)
+    assert body["field"] == "sound_side" and "transfemoral_sound" in str(body["fix"]), body
+    assert client.get(f"/api/sessions/{sid}/target").json()["history"] == []
+    assert client.post(f"/api/sessions/{sid}/stop").status_code == 200
+    r = client.post(f"/api/sessions/{sid}/target/symmetry", json={})
+    assert assert_problem(r, 409)["field"] == "state"
