@@ -64,7 +64,8 @@ class WalkerConfig:
     clock_scale: float = 1.0
     p_hip_swing_flexion_deg: float = 5.0
     sound_stance_frac: float = 0.65
-    sound_clock_gain: float = 0.5
+    sound_p_hip_lead: float = 0.07
+    sound_clock_scale: float = 0.9
 
 
 def _swing_bump(amp_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -98,7 +99,10 @@ class Walker:
         self.dims = body_dims(patient)
         self.bw_n = patient.body_weight_n
         self.fsm = PhaseDetector(self.bw_n, fsm_config)
+        self._sound = patient.sound_side == "transfemoral"
         self._clock_period_s = patient.period_s * self.cfg.clock_scale
+        if self._sound:
+            self._clock_period_s *= self.cfg.sound_clock_scale
         self.record_poses = record_poses
         self.body_names = [self.m.body(i).name for i in range(1, self.m.nbody)]
         self._rng = np.random.default_rng([patient.seed, seed])
@@ -110,13 +114,14 @@ class Walker:
             ankle_offset_deg=patient.ankle_offset_deg + RAMP_ANKLE_PER_DEG * ramp,
         )
         half = TABLE_SIZE // 2
+        if self._sound:
+            half += round(self.cfg.sound_p_hip_lead * TABLE_SIZE)
         swing = patient.p_hip_swing_flexion_deg
         bump, bump_d = _swing_bump(self.cfg.p_hip_swing_flexion_deg if swing is None else swing)
         p_hip = np.roll(ref.hip, -half) + np.roll(bump, -half)
         if patient.socket_flexion_deg != 0.0:
             p_hip = p_hip + patient.socket_flexion_deg * _D2R
         p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
-        self._sound = patient.sound_side == "transfemoral"
         self._stance_end = self.cfg.stance_end_s
         if self._sound:
             ref = warp_reference(ref, self.cfg.sound_stance_frac)
@@ -127,8 +132,6 @@ class Walker:
         """The intact knee's reference over its own cycle (deg at s = i / TABLE_SIZE)."""
         self._tab = np.empty((TABLE_SIZE, 8))
         """ctrl rows for this intact cycle: reference + offsets (rad), velocity (rad/s)."""
-        self._stab = np.empty((TABLE_SIZE, 6))
-        """Sound side only: the intact hip, knee, ankle rows on the sound clock."""
         j = self.m.joint
         self._qx, self._qz = j("root_x").qposadr[0], j("root_z").qposadr[0]
         self._qk, self._vk = j("p_knee").qposadr[0], j("p_knee").dofadr[0]
@@ -144,7 +147,6 @@ class Walker:
         self._tick = 0
         self._buf: list[tuple[float, float, float, float, int]] | None = None
         self._sbuf: list[tuple[float, float]] = []
-        self._t_ihs = -1.0
         self._poses: list[NDArray[np.float64]] = []
         self._t_hs = 0.0
         self.cycle_index = 0
@@ -169,11 +171,6 @@ class Walker:
         self.fsm.reset(self.t_s, phase=STE)
         self._s = 0.0
         self._inv_t = 1.0 / self._clock_period_s
-        if self._sound:
-            self._sound_period_s = self._clock_period_s
-            self._inv_t2 = self._inv_t
-            self._s2 = 0.0
-            self._t_ihs = -1.0
         self._offs = np.zeros(4)
         self._refresh_tab()
         self._intact_stance = True
@@ -225,27 +222,11 @@ class Walker:
             jitter = 1.0 + float(np.clip(r[0] * jt, -jt, jt))
             self._inv_t = 1.0 / (self._clock_period_s * jitter)
             self._offs[:] = np.clip(r[1:] * jo, -jo, jo)
-        if self._sound:
-            self._inv_t2 = self._inv_t * self._clock_period_s / self._sound_period_s
         self._refresh_tab()
-
-    def _adapt_sound_clock(self, t_s: float) -> None:
-        """At an intact heel strike (time t_s): move the sound clock's period towards the
-        intact cycle just measured (sound_clock_gain of the difference, within 0.8-1.6
-        nominal periods), so the sound leg's reference spans the cycle the body walks."""
-        if self._t_ihs >= 0.0:
-            nominal = self._clock_period_s
-            period = self._sound_period_s
-            period += self.cfg.sound_clock_gain * ((t_s - self._t_ihs) - period)
-            self._sound_period_s = min(max(period, 0.8 * nominal), 1.6 * nominal)
-        self._t_ihs = t_s
 
     def _refresh_tab(self) -> None:
         self._tab[:, :4] = self._pos + self._offs
         self._tab[:, 4:] = self._vel * self._inv_t
-        if self._sound:
-            self._stab[:, :3] = self._tab[:, :3]
-            self._stab[:, 3:] = self._vel[:, :3] * self._inv_t2
 
     # ------------------------------------------------------------------- loop
     def run(self, n_cycles: int, discard: int = 0) -> list[GaitCycle]:
@@ -272,9 +253,7 @@ class Walker:
         t = self.t_s
         hold, hold_on = cfg.hold_at_s, cfg.hold_at_s < 1.0
         resync, stance_end = cfg.resync_after_s, self._stance_end
-        sound, sbuf, qik, stab = self._sound, self._sbuf, self._qik, self._stab
-        s2 = self._s2 if sound else 0.0
-        top = (N - 1) / N
+        sound, sbuf, qik = self._sound, self._sbuf, self._qik
         s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
         record_poses = self.record_poses
         self._running = True
@@ -294,14 +273,7 @@ class Walker:
             if idx >= N:
                 idx = N - 1
             ctrl[0:8] = tab[idx]
-            if sound:
-                s2 = min(s2 + dt * self._inv_t2, top)
-                i2 = int(s2 * N)
-                ctrl[0:3] = stab[i2, :3]
-                ctrl[4:7] = stab[i2, 3:]
-                if s2 >= stance_end and self._intact_stance:
-                    self._set_intact_knee(stance=False)
-            elif s >= stance_end and self._intact_stance:
+            if s >= stance_end and self._intact_stance:
                 self._set_intact_knee(stance=False)
             step(m, d, nsub)
             t += dt
@@ -311,9 +283,6 @@ class Walker:
             if s > resync and il > thr >= il_prev:
                 s = 0.0
                 self._set_intact_knee(stance=True)
-                if sound:
-                    self._adapt_sound_clock(t)
-                    s2 = 0.0
                 self._new_intact_cycle()
                 inv_t = self._inv_t
             il_prev = il
@@ -352,10 +321,8 @@ class Walker:
                 self._init_state()
                 s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
                 buf, poses, phase, skip = None, [], fsm.phase, cfg.warmup_cycles
-                sbuf, s2 = [], 0.0
+                sbuf = []
         self._s, self._il_prev = s, il_prev
-        if sound:
-            self._s2 = s2
         self._running = False
         if self._dirty:
             self._dirty = False

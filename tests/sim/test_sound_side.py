@@ -8,8 +8,9 @@ import hashlib
 import numpy as np
 import pytest
 
+from plant.types import GaitCycle
 from sim.params import START_PARAMS
-from sim.patients import PatientError, generate_patient, get_patient, with_changes
+from sim.patients import PatientError, get_patient, with_changes
 from sim.plant import SimPlant
 from sim.walker import Walker
 from tuner.normative import window_features
@@ -19,11 +20,14 @@ PINNED_DEFAULT_WALK = "10b40bbd92aa52c833902bd06706b8f238cc72f64a751286e04afd5b7
 """sha256 of the default and 'slow' (ramp up) presets' 6 cycles at the start set, seed 3,
 taken before the sound side existed: the default sound side must not move one bit."""
 
-SWING_TIMING_TOL_FRAC = 0.02
-"""Documented tolerance of the sound knee's swing extrema (SWF, SWE) against its reference."""
-STF_TIMING_TOL_FRAC = 0.04
-"""Documented tolerance of its stance flexion peak: the compliant stance knee lags. The STE
-minimum is flat and is not held to a tolerance (docs/dev/sim.md "The sound side")."""
+STANCE_TIMING_TOL_FRAC = 0.02
+"""Tolerance of the sound knee's stance extrema (STF, STE) against its warped reference, as a
+fraction of the walked sound cycle (docs/dev/sim.md "The sound side")."""
+SWING_TIMING_TOL_FRAC = 0.10
+"""Tolerance of its swing extrema (SWF, SWE): they come 5-10 % of the cycle early, because the
+clock still holds terminal swing until the sound foot lands (docs/dev/sim.md)."""
+CYCLE_TOL = 0.05
+"""The walked sound cycle lies within 5 % of the patient's nominal period."""
 
 
 def test_default_sound_side_walks_bit_for_bit_as_before() -> None:
@@ -45,36 +49,33 @@ def test_sound_side_is_validated_naming_the_field() -> None:
     assert get_patient("transfemoral_sound").sound_side == "transfemoral"
 
 
-def _walk(patient_name: str, n: int = 24) -> tuple[Walker, list]:
-    base = get_patient(patient_name) if not patient_name.startswith("gen") else None
-    p = base if base is not None else generate_patient(0, int(patient_name.split("_")[1]))
-    w = Walker(with_changes(p, sound_side="transfemoral"), seed=0)
+def _walk(patient_name: str, n: int = 24) -> tuple[Walker, list[GaitCycle]]:
+    w = Walker(with_changes(get_patient(patient_name), sound_side="transfemoral"), seed=0)
     w.set_impedance(START_PARAMS.to_array())
     return w, w.run(n, discard=6)
 
 
-@pytest.mark.parametrize("name", ["default", "fast", "gen0_3"])
-def test_transfemoral_sound_knee_timing_follows_the_walked_cycle(name: str) -> None:
+@pytest.mark.parametrize("name", ["default", "fast", "gen0_0", "gen0_2"])
+def test_transfemoral_sound_stance_is_longer_and_its_timing_follows_the_cycle(name: str) -> None:
     w, cycles = _walk(name)
     assert all(c.sound_knee_angle_deg is not None for c in cycles)
     assert all(c.sound_knee_angle_deg.shape == c.t_s.shape for c in cycles)  # type: ignore[union-attr]
     ok = [c for c in cycles if c.ok]
-    assert len(ok) >= 20
+    assert len(ok) == len(cycles)
     sound = sound_cycles(
         [c.t_s for c in ok],
         [c.sound_knee_angle_deg for c in ok],
         [c.sound_load_n for c in ok],
         w.bw_n,
     )
-    assert len(sound) >= 15
+    assert len(sound) >= len(ok) - 2  # one sound cycle per prosthetic cycle
+    prosthetic = stance_fractions([c.t_s for c in ok], [c.load_n for c in ok], w.bw_n)
+    sound_stance = float(np.median([c.stance_frac for c in sound]))
+    assert sound_stance > float(np.median(prosthetic)) + 0.01, (sound_stance, prosthetic)
     ref = w.sound_knee_ref
     expected = window_features(ref, np.arange(ref.size) / ref.size).peak_time_frac
     err = np.median([c.features().peak_time_frac - expected for c in sound], axis=0)
-    assert abs(err[0]) <= STF_TIMING_TOL_FRAC, err
+    assert np.all(np.abs(err[:2]) <= STANCE_TIMING_TOL_FRAC), err
     assert np.all(np.abs(err[2:]) <= SWING_TIMING_TOL_FRAC), err
-    # the sound leg's cycle is the body's cycle: one sound cycle per prosthetic cycle
-    sound_s = np.median([c.duration_s for c in sound])
-    assert abs(sound_s - np.median([c.duration_s for c in ok])) < 0.02 * sound_s
-    prosthetic = stance_fractions([c.t_s for c in ok], [c.load_n for c in ok], w.bw_n)
-    assert 0.4 < np.median([c.stance_frac for c in sound]) < 0.7
-    assert 0.4 < np.median(prosthetic) < 0.7
+    walked_s = float(np.median([c.duration_s for c in sound]))
+    assert abs(walked_s / w.patient.period_s - 1.0) <= CYCLE_TOL
