@@ -10,6 +10,14 @@ Gait clock: runs on time at the patient's period, is resynchronised at the intac
 strike and holds terminal swing until the intact foot touches down. The prosthetic hip
 follows the same hip reference half a cycle later. The intact knee is compliant during its
 stance (weight acceptance) and stiff in swing.
+
+Sound side (Patient.sound_side = "transfemoral"; docs/dev/sim.md "The sound side"): the
+intact hip, knee and ankle tables are time-warped so that their stance lasts
+sound_stance_frac of the cycle (sim.reference.warp_reference), the prosthetic hip runs
+sound_p_hip_lead of a cycle further ahead, and the clock runs at sound_clock_scale x the
+period, so that with the terminal-swing hold the walked cycle matches the cadence. Each
+cycle then also carries the sound knee angle and sound-foot load. The default sound side
+("reference") takes none of these branches: it walks bit for bit as before.
 """
 
 from __future__ import annotations
@@ -48,6 +56,11 @@ class WalkerConfig:
     strike after resync_after_s, and runs at clock_scale x the patient's period. Cycles
     shorter than min_cycle_periods or longer than max_cycle_periods periods are flagged
     incomplete; a pelvis below fall_height_frac of leg length is a fall.
+
+    Transfemoral sound side only (Patient.sound_side): the intact references' stance lasts
+    sound_stance_frac of the cycle (the reference's 60 % warped), the prosthetic hip leads its
+    usual half-cycle offset by sound_p_hip_lead cycles, and the clock period is scaled by
+    sound_clock_scale (with the hold the walked cycle is then within 3 % of the cadence's).
     """
 
     knee_stance_kp: float = 400.0
@@ -88,6 +101,7 @@ class Walker:
         config: WalkerConfig | None = None,
         record_poses: bool = False,
         timestep_s: float = TIMESTEP_S,
+        record_sound: bool = False,
     ) -> None:
         self.patient = patient
         self.cfg = config or WalkerConfig()
@@ -123,6 +137,9 @@ class Walker:
             p_hip = p_hip + patient.socket_flexion_deg * _D2R
         p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
         self._stance_end = self.cfg.stance_end_s
+        self._record_sound = self._sound or record_sound
+        """Fill the cycles' sound-side arrays (always for a transfemoral sound side; on
+        request for the reference one: measuring it does not change how it walks)."""
         if self._sound:
             ref = warp_reference(ref, self.cfg.sound_stance_frac)
             self._stance_end = self.cfg.sound_stance_frac
@@ -253,7 +270,7 @@ class Walker:
         t = self.t_s
         hold, hold_on = cfg.hold_at_s, cfg.hold_at_s < 1.0
         resync, stance_end = cfg.resync_after_s, self._stance_end
-        sound, sbuf, qik = self._sound, self._sbuf, self._qik
+        sound, sbuf, qik = self._record_sound, self._sbuf, self._qik
         s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
         record_poses = self.record_poses
         self._running = True
@@ -340,7 +357,8 @@ class Walker:
         sbuf: list[tuple[float, float]],
     ) -> GaitCycle:
         a = np.array(buf, dtype=np.float64)
-        snd = np.array(sbuf, dtype=np.float64) if self._sound and len(sbuf) == len(buf) else None
+        keep = self._record_sound and len(sbuf) == len(buf)
+        snd = np.array(sbuf, dtype=np.float64) if keep else None
         ph = a[:, 4].astype(np.int8)
         if len(np.unique(ph)) < 4:
             flags = flags | {"missing_phase"}
