@@ -44,6 +44,20 @@ export function targetPanel(sid, fixedPhases = []) {
       await refresh();
     } catch (e) { toast(describe(e)); }
   } }, "Save target");
+  // Symmetry with the sound side: the server measures the sound knee on the session's recent
+  // cycles and stores it as an audited revision (source "symmetry"); the reason field, when
+  // filled, is appended as the clinician's note. A plant without sound-side sensing answers 409.
+  const symmetry = h("button", { id: "btn-target-symmetry", onclick: async () => {
+    try {
+      const v = await api("POST", `/api/sessions/${sid}/target/symmetry`,
+        { note: reason.value.trim().slice(0, 200) });
+      reason.value = "";
+      const clipped = v.symmetry.clipped;
+      toast(`Target set to match the sound side (${v.symmetry.n_cycles} sound cycles)`
+        + (clipped.length ? `; clipped to the clinical limits: ${clipped.join(", ")}` : ""), "ok");
+      await refresh();
+    } catch (e) { toast(describe(e)); }
+  } }, "Match the sound side");
   const el = h("details", { class: "card", id: "target" },
     h("summary", {}, "Target ", h("span", { class: "muted small", id: "target-revision" })),
     reach,
@@ -51,7 +65,7 @@ export function targetPanel(sid, fixedPhases = []) {
       h("th", {}, "Peak (deg)"), h("th", {}, "Timing (% of cycle)"),
       ...FIELDS.map(([, label, , unit]) => h("th", {}, `${label} (${unit})`)))), table),
     h("p", { class: "muted small", id: "target-limits" }),
-    reason, preference, h("div", { class: "form-actions" }, save),
+    reason, preference, h("div", { class: "form-actions" }, save, symmetry),
     h("h3", {}, "Changes"), history);
 
   function row(p) {

@@ -73,3 +73,9 @@ def test_the_target_is_edited_and_drawn_as_the_tuner_uses_it(server: Any, browse
     assert view["history"][-1]["source"] == "achievable"
     swe = next(p for p in view["phases"] if p["phase"] == "SWE")
     assert swe["peak_time_pct"] == pytest.approx(91.0)
+
+    # "Match the sound side" on a session that is not walking: refused, the target unchanged
+    page.click("#btn-target-symmetry")
+    expect(page.locator("#toast")).to_contain_text("is not walking in this server")
+    expect(page.locator("#toast")).to_contain_text("Fix: start or resume the session")
+    expect(page.locator("#target-revision")).to_have_text("(revision 2)")
