@@ -1,13 +1,14 @@
 """The sound side measured (docs/research/tuning.md "The sound side").
 
-`python -m benchmarks.sound_side [--cycles N] [NAME ...]` walks each patient (any
-sim.patients.get_patient name; default: the six presets and gen0_0..gen0_3) at the start set
-in both sound-side modes, "reference" and "transfemoral", and prints per walk: the sound and
-prosthetic stance (heel strike to toe-off by each foot's load, tuner.symmetry thresholds) as
-fractions of their cycles, the walked cycle over the nominal period, and the sound knee's
-per-phase timing error against its own (warped) reference table, in % of the walked sound
-cycle (median over the sound cycles). The reference walker is measured with
-Walker(record_sound=True), which only reads its sound knee and foot.
+`python -m benchmarks.sound_side [--cycles N] [--params start|near] [NAME ...]` walks each
+patient (any sim.patients.get_patient name; default: the six presets and gen0_0..gen0_3) at
+the start set (or the near-target set) in both sound-side modes, "reference" and
+"transfemoral", and prints per walk: the sound and prosthetic stance (heel strike to toe-off
+by each foot's load, tuner.symmetry thresholds) as fractions of their cycles, the walked
+cycle over the nominal period, and the sound knee's per-phase timing error against its own
+(warped) reference table, in % of the walked sound cycle (median over the sound cycles).
+The reference walker is measured with Walker(record_sound=True), which only reads its sound
+knee and foot.
 """
 
 from __future__ import annotations
@@ -19,12 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim.params import START_PARAMS
+from plant.types import ImpedanceParams
+from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PRESETS, get_patient, with_changes
 from sim.walker import Walker
 from tuner.normative import window_features
 from tuner.symmetry import sound_cycles, stance_fractions
 
+PARAMS: dict[str, ImpedanceParams] = {"start": START_PARAMS, "near": NEAR_TARGET_PARAMS}
 DEFAULT_PATIENTS: tuple[str, ...] = (*PRESETS, "gen0_0", "gen0_1", "gen0_2", "gen0_3")
 WARMUP_CYCLES = 6
 SEED = 0
@@ -43,11 +46,13 @@ class SoundWalk:
     timing_error_frac: NDArray[np.float64]
 
 
-def measure(name: str, mode: str, n_cycles: int) -> SoundWalk:
-    """Walk `name` with sound_side `mode` for n_cycles after the warm-up and measure it."""
+def measure(
+    name: str, mode: str, n_cycles: int, params: ImpedanceParams = START_PARAMS
+) -> SoundWalk:
+    """Walk `name` with sound_side `mode` at `params` for n_cycles after the warm-up."""
     p = with_changes(get_patient(name), sound_side=mode)
     w = Walker(p, seed=SEED, record_sound=True)
-    w.set_impedance(START_PARAMS.to_array())
+    w.set_impedance(params.to_array())
     ok = [c for c in w.run(n_cycles, discard=WARMUP_CYCLES) if c.ok]
     t = [c.t_s for c in ok]
     sound = sound_cycles(
@@ -93,9 +98,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.sound_side", description=__doc__)
     ap.add_argument("patients", nargs="*", default=list(DEFAULT_PATIENTS))
     ap.add_argument("--cycles", type=int, default=30, help="cycles measured per walk")
+    ap.add_argument("--params", choices=sorted(PARAMS), default="start")
     args = ap.parse_args(argv)
     walks = [
-        measure(name, mode, args.cycles)
+        measure(name, mode, args.cycles, PARAMS[args.params])
         for name in args.patients
         for mode in ("reference", "transfemoral")
     ]

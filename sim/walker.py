@@ -77,8 +77,8 @@ class WalkerConfig:
     clock_scale: float = 1.0
     p_hip_swing_flexion_deg: float = 5.0
     sound_stance_frac: float = 0.65
-    sound_p_hip_lead: float = 0.07
-    sound_clock_scale: float = 0.9
+    sound_p_hip_lead: float = 0.05
+    sound_clock_scale: float = 0.85
 
 
 def _swing_bump(amp_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
