@@ -15,7 +15,8 @@ Sound side (Patient.sound_side = "transfemoral"; docs/dev/sim.md "The sound side
 intact hip, knee and ankle tables are time-warped so that their stance lasts
 sound_stance_frac of the cycle (sim.reference.warp_reference), the prosthetic hip runs
 sound_p_hip_lead of a cycle further ahead, and the clock runs at sound_clock_scale x the
-period, so that with the terminal-swing hold the walked cycle matches the cadence. Each
+period (with the terminal-swing hold the walked cycle is then 4-8 % shorter than the
+cadence's, where the reference sound side walks 10-17 % longer). Each
 cycle then also carries the sound knee angle and sound-foot load. The default sound side
 ("reference") takes none of these branches: it walks bit for bit as before.
 """
@@ -60,7 +61,7 @@ class WalkerConfig:
     Transfemoral sound side only (Patient.sound_side): the intact references' stance lasts
     sound_stance_frac of the cycle (the reference's 60 % warped), the prosthetic hip leads its
     usual half-cycle offset by sound_p_hip_lead cycles, and the clock period is scaled by
-    sound_clock_scale (with the hold the walked cycle is then within 3 % of the cadence's).
+    sound_clock_scale (with the hold the walked cycle is then 4-8 % shorter than the cadence's).
     """
 
     knee_stance_kp: float = 400.0
