@@ -22,8 +22,9 @@ from numpy.typing import NDArray
 
 from plant.types import ImpedanceParams
 from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
-from sim.patients import PRESETS, get_patient, with_changes
-from sim.walker import Walker
+from sim.patients import PRESETS, Patient, get_patient, with_changes
+from sim.reference import TABLE_SIZE, build_reference, warp_reference
+from sim.walker import Walker, WalkerConfig
 from tuner.normative import window_features
 from tuner.symmetry import sound_cycles, stance_fractions
 
@@ -31,6 +32,17 @@ PARAMS: dict[str, ImpedanceParams] = {"start": START_PARAMS, "near": NEAR_TARGET
 DEFAULT_PATIENTS: tuple[str, ...] = (*PRESETS, "gen0_0", "gen0_1", "gen0_2", "gen0_3")
 WARMUP_CYCLES = 6
 SEED = 0
+
+
+def reference_knee_times_frac(patient: Patient, config: WalkerConfig) -> NDArray[np.float64]:
+    """Per-phase extremum times (cycle fraction) of the sound knee's reference table, as the
+    walker builds it for this patient's sound side (warped for "transfemoral"); the times do
+    not depend on the knee's amplitude scale."""
+    knee = build_reference(knee_scale=patient.knee_scale)
+    if patient.sound_side == "transfemoral":
+        knee = warp_reference(knee, config.sound_stance_frac)
+    z = np.arange(TABLE_SIZE, dtype=np.float64) / TABLE_SIZE
+    return window_features(np.rad2deg(knee.knee), z).peak_time_frac
 
 
 @dataclass(frozen=True)
@@ -61,8 +73,7 @@ def measure(
         [c.sound_load_n for c in ok],  # type: ignore[misc]
         w.bw_n,
     )
-    ref = w.sound_knee_ref
-    expected = window_features(ref, np.arange(ref.size) / ref.size).peak_time_frac
+    expected = reference_knee_times_frac(p, w.cfg)
     nan4 = np.full(4, np.nan)
     err = np.median([c.features().peak_time_frac - expected for c in sound], axis=0)
     prosthetic = stance_fractions(t, [c.load_n for c in ok], w.bw_n)

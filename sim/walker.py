@@ -146,8 +146,6 @@ class Walker:
             self._stance_end = self.cfg.sound_stance_frac
         self._pos = np.stack([ref.hip, ref.knee, ref.ankle, p_hip], axis=1)
         self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, p_hip_d], axis=1)
-        self.sound_knee_ref = ref.knee * _R2D
-        """The intact knee's reference over its own cycle (deg at s = i / TABLE_SIZE)."""
         self._tab = np.empty((TABLE_SIZE, 8))
         """ctrl rows for this intact cycle: reference + offsets (rad), velocity (rad/s)."""
         j = self.m.joint

@@ -130,6 +130,8 @@ def test_symmetry_with_the_sound_side_is_an_audited_target(simapp: FastAPI) -> N
     assert h["reason"].endswith("; patient asked")
     for f in sym["clipped"]:
         assert f in h["reason"]  # every clipped field is named in the audit trail
+    assert 0.3 < sym["sound_stance_frac"] < 0.8 and 0.3 < sym["prosthetic_stance_frac"] < 0.8
+    assert f"stance {100 * sym['sound_stance_frac']:.1f} % sound" in h["reason"]
     normative = target_time_features(load_curve("adult_natural"))
     for i, name in enumerate(("STF", "STE", "SWF", "SWE")):
         want = sym["sound"][name]["peak_deg"] - normative.peak_angle_deg[i]

@@ -8,12 +8,12 @@ import hashlib
 import numpy as np
 import pytest
 
+from benchmarks.sound_side import reference_knee_times_frac
 from plant.types import GaitCycle
 from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PatientError, get_patient, with_changes
 from sim.plant import SimPlant
 from sim.walker import Walker
-from tuner.normative import window_features
 from tuner.symmetry import sound_cycles, stance_fractions
 
 PINNED_DEFAULT_WALK = "10b40bbd92aa52c833902bd06706b8f238cc72f64a751286e04afd5b79297066"
@@ -74,8 +74,7 @@ def test_transfemoral_sound_stance_is_longer_and_its_timing_follows_the_cycle(na
     prosthetic = stance_fractions([c.t_s for c in ok], [c.load_n for c in ok], w.bw_n)
     sound_stance = float(np.median([c.stance_frac for c in sound]))
     assert sound_stance > float(np.median(prosthetic)) + 0.01, (sound_stance, prosthetic)
-    ref = w.sound_knee_ref
-    expected = window_features(ref, np.arange(ref.size) / ref.size).peak_time_frac
+    expected = reference_knee_times_frac(w.patient, w.cfg)
     err = np.median([c.features().peak_time_frac - expected for c in sound], axis=0)
     assert np.all(np.abs(err[:2]) <= STANCE_TIMING_TOL_FRAC), err
     assert np.all(np.abs(err[2:]) <= SWING_TIMING_TOL_FRAC), err
