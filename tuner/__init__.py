@@ -9,7 +9,8 @@ targets), costs (scaling, stage cost), rules (target set, success, safety, early
 stopping), quadratic (svec basis r <-> H), projection (PSD cone, ball, Dykstra), boxqp
 (exact greedy policy over [-1, 1]^m), evaluation / vi / newton / projected (the PICE
 variational inequality and its solvers), pice (PICEConfig, Transitions, offline
-Algorithm 1), online (OnlinePICE, Algorithm 2), baselines (LSPI).
+Algorithm 1), online (OnlinePICE, Algorithm 2), baselines (LSPI), symmetry (the sound
+side's own cycles and the symmetry target).
 
 `__all__` is the API the product (app/, server/, sim/) uses, with the errors it raises. The
 solvers' internals are imported from their modules; the research variants (momentum

@@ -13,6 +13,13 @@ from plant.types import GaitCycle
 from sim.params import NEAR_TARGET_PARAMS, START_PARAMS
 from sim.patients import PatientError, get_patient, with_changes
 from sim.plant import SimPlant
+from sim.reference import (
+    REFERENCE_STANCE_FRAC,
+    TABLE_SIZE,
+    build_reference,
+    stance_warp,
+    warp_reference,
+)
 from sim.walker import Walker
 from tuner.symmetry import sound_cycles, stance_fractions
 
@@ -80,3 +87,20 @@ def test_transfemoral_sound_stance_is_longer_and_its_timing_follows_the_cycle(na
     assert np.all(np.abs(err[2:]) <= SWING_TIMING_TOL_FRAC), err
     walked_s = float(np.median([c.duration_s for c in sound]))
     assert abs(walked_s / w.patient.period_s - 1.0) <= CYCLE_TOL
+
+
+def test_the_stance_warp_moves_the_reference_toe_off_and_keeps_the_curve() -> None:
+    u, du = stance_warp(0.65)
+    s = np.arange(TABLE_SIZE) / TABLE_SIZE
+    assert np.all(np.diff(u) > 0) and u[0] == 0.0 and u[-1] < 1.0
+    assert np.interp(0.65, s, u) == pytest.approx(REFERENCE_STANCE_FRAC, abs=1e-3)
+    assert np.all(du > 0)
+    ref = build_reference()
+    warped = warp_reference(ref, 0.65)
+    assert warped.knee.max() == pytest.approx(ref.knee.max(), abs=1e-3)  # same curve, retimed
+    # the swing flexion peak moves from 72 % to 65 + (72 - 60) * 35 / 40 = 75.5 % of the cycle
+    assert s[np.argmax(ref.knee)] == pytest.approx(0.72, abs=0.01)
+    assert s[np.argmax(warped.knee)] == pytest.approx(0.755, abs=0.01)
+    assert warp_reference(ref, REFERENCE_STANCE_FRAC).knee == pytest.approx(ref.knee)
+    with pytest.raises(ValueError, match=r"stance_frac=0\.9"):
+        stance_warp(0.9)
