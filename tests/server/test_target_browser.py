@@ -1,7 +1,8 @@
 """The Target card in Debian's Chromium (Playwright) against the real dashboard: the
 normative target drawn on the knee plot, a per-phase edit with the reason and the patient's
-words (stored, listed, and redrawn exactly as the tuner uses it), and the out-of-reach banner
-with "accept the achievable value as the target"."""
+words (stored, listed, and redrawn exactly as the tuner uses it), the out-of-reach banner
+with "accept the achievable value as the target", and "Match the sound side" (refused on a
+session that is not walking, an audited symmetry revision on a walking transfemoral_sound)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from tests.server.clinic_browser import (
     new_patient,
     new_session,
     server,
+    wait_api,
 )
 
 pytestmark = pytest.mark.browser
@@ -79,3 +81,26 @@ def test_the_target_is_edited_and_drawn_as_the_tuner_uses_it(server: Any, browse
     expect(page.locator("#toast")).to_contain_text("is not walking in this server")
     expect(page.locator("#toast")).to_contain_text("Fix: start or resume the session")
     expect(page.locator("#target-revision")).to_have_text("(revision 2)")
+
+
+def test_match_the_sound_side_sets_an_audited_symmetry_target(server: Any, browser: Any) -> None:
+    from playwright.sync_api import expect
+
+    base, _ = server
+    page = login_page(browser(), base)
+    plant = {"kind": "sim", "preset": "transfemoral_sound", "pace": 6.0}
+    sid = new_session(page, base, new_patient(page, base, "Sol Sound"), plant=plant,
+                      max_updates=200)  # fmt: skip
+    call(page, "POST", f"{base}/api/sessions/{sid}/start")
+    wait_api(page, f"{base}/api/sessions/{sid}", lambda s: s["update_index"] >= 3)
+    page.goto(f"{base}/#/sessions/{sid}")
+    page.click("#target summary")
+    page.fill("#target-reason", "patient asked for an even gait")
+    page.click("#btn-target-symmetry")
+    expect(page.locator("#toast")).to_contain_text("Target set to match the sound side")
+    expect(page.locator("#target-revision")).to_have_text("(revision 1)")
+    expect(page.locator("#target-history")).to_contain_text("symmetry with the sound side")
+    expect(page.locator("#target-history")).to_contain_text("patient asked for an even gait")
+    view = call(page, "GET", f"{base}/api/sessions/{sid}/target")
+    assert view["history"][-1]["source"] == "symmetry"
+    call(page, "POST", f"{base}/api/sessions/{sid}/stop")
