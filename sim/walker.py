@@ -10,6 +10,15 @@ Gait clock: runs on time at the patient's period, is resynchronised at the intac
 strike and holds terminal swing until the intact foot touches down. The prosthetic hip
 follows the same hip reference half a cycle later. The intact knee is compliant during its
 stance (weight acceptance) and stiff in swing.
+
+Sound side (Patient.sound_side = "transfemoral"; docs/dev/sim.md "The sound side"): the
+intact hip, knee and ankle tables are time-warped so that their stance lasts
+sound_stance_frac of the cycle (sim.reference.warp_reference), the prosthetic hip runs
+sound_p_hip_lead of a cycle further ahead, and the clock runs at sound_clock_scale x the
+period (with the terminal-swing hold the walked cycle is then 4-8 % shorter than the
+cadence's, where the reference sound side walks 10-17 % longer). Each
+cycle then also carries the sound knee angle and sound-foot load. The default sound side
+("reference") takes none of these branches: it walks bit for bit as before.
 """
 
 from __future__ import annotations
@@ -25,7 +34,7 @@ from plant.types import GaitCycle
 from sim.fsm import STE, STF, SWE, FSMConfig, PhaseDetector
 from sim.model import TIMESTEP_S, body_dims, build_mjcf
 from sim.patients import MAX_OFFSET_DEG, MAX_PERIOD_JITTER, Patient
-from sim.reference import TABLE_SIZE, build_reference
+from sim.reference import TABLE_SIZE, build_reference, warp_reference
 
 CONTROL_DT_S: Final[float] = 0.005
 POSE_EVERY: Final[int] = 7
@@ -48,6 +57,11 @@ class WalkerConfig:
     strike after resync_after_s, and runs at clock_scale x the patient's period. Cycles
     shorter than min_cycle_periods or longer than max_cycle_periods periods are flagged
     incomplete; a pelvis below fall_height_frac of leg length is a fall.
+
+    Transfemoral sound side only (Patient.sound_side): the intact references' stance lasts
+    sound_stance_frac of the cycle (the reference's 60 % warped), the prosthetic hip leads its
+    usual half-cycle offset by sound_p_hip_lead cycles, and the clock period is scaled by
+    sound_clock_scale (with the hold the walked cycle is then 4-8 % shorter than the cadence's).
     """
 
     knee_stance_kp: float = 400.0
@@ -63,6 +77,9 @@ class WalkerConfig:
     min_cycle_periods: float = 0.6
     clock_scale: float = 1.0
     p_hip_swing_flexion_deg: float = 5.0
+    sound_stance_frac: float = 0.65
+    sound_p_hip_lead: float = 0.05
+    sound_clock_scale: float = 0.85
 
 
 def _swing_bump(amp_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -85,6 +102,7 @@ class Walker:
         config: WalkerConfig | None = None,
         record_poses: bool = False,
         timestep_s: float = TIMESTEP_S,
+        record_sound: bool = False,
     ) -> None:
         self.patient = patient
         self.cfg = config or WalkerConfig()
@@ -96,7 +114,10 @@ class Walker:
         self.dims = body_dims(patient)
         self.bw_n = patient.body_weight_n
         self.fsm = PhaseDetector(self.bw_n, fsm_config)
+        self._sound = patient.sound_side == "transfemoral"
         self._clock_period_s = patient.period_s * self.cfg.clock_scale
+        if self._sound:
+            self._clock_period_s *= self.cfg.sound_clock_scale
         self.record_poses = record_poses
         self.body_names = [self.m.body(i).name for i in range(1, self.m.nbody)]
         self._rng = np.random.default_rng([patient.seed, seed])
@@ -108,12 +129,21 @@ class Walker:
             ankle_offset_deg=patient.ankle_offset_deg + RAMP_ANKLE_PER_DEG * ramp,
         )
         half = TABLE_SIZE // 2
+        if self._sound:
+            half += round(self.cfg.sound_p_hip_lead * TABLE_SIZE)
         swing = patient.p_hip_swing_flexion_deg
         bump, bump_d = _swing_bump(self.cfg.p_hip_swing_flexion_deg if swing is None else swing)
         p_hip = np.roll(ref.hip, -half) + np.roll(bump, -half)
         if patient.socket_flexion_deg != 0.0:
             p_hip = p_hip + patient.socket_flexion_deg * _D2R
         p_hip_d = np.roll(ref.hip_d, -half) + np.roll(bump_d, -half)
+        self._stance_end = self.cfg.stance_end_s
+        self._record_sound = self._sound or record_sound
+        """Fill the cycles' sound-side arrays (always for a transfemoral sound side; on
+        request for the reference one: measuring it does not change how it walks)."""
+        if self._sound:
+            ref = warp_reference(ref, self.cfg.sound_stance_frac)
+            self._stance_end = self.cfg.sound_stance_frac
         self._pos = np.stack([ref.hip, ref.knee, ref.ankle, p_hip], axis=1)
         self._vel = np.stack([ref.hip_d, ref.knee_d, ref.ankle_d, p_hip_d], axis=1)
         self._tab = np.empty((TABLE_SIZE, 8))
@@ -121,6 +151,7 @@ class Walker:
         j = self.m.joint
         self._qx, self._qz = j("root_x").qposadr[0], j("root_z").qposadr[0]
         self._qk, self._vk = j("p_knee").qposadr[0], j("p_knee").dofadr[0]
+        self._qik = j("i_knee").qposadr[0]
         self._ik_act = self.m.actuator("i_knee_pos").id
         self._ik_vel = self.m.actuator("i_knee_vel").id
         self._pk_act = self.m.actuator("p_knee").id
@@ -131,6 +162,7 @@ class Walker:
         self.t_s = 0.0
         self._tick = 0
         self._buf: list[tuple[float, float, float, float, int]] | None = None
+        self._sbuf: list[tuple[float, float]] = []
         self._poses: list[NDArray[np.float64]] = []
         self._t_hs = 0.0
         self.cycle_index = 0
@@ -236,7 +268,8 @@ class Walker:
         phase = fsm.phase
         t = self.t_s
         hold, hold_on = cfg.hold_at_s, cfg.hold_at_s < 1.0
-        resync, stance_end = cfg.resync_after_s, cfg.stance_end_s
+        resync, stance_end = cfg.resync_after_s, self._stance_end
+        sound, sbuf, qik = self._record_sound, self._sbuf, self._qik
         s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
         record_poses = self.record_poses
         self._running = True
@@ -252,12 +285,12 @@ class Walker:
                 self._set_intact_knee(stance=True)
                 self._new_intact_cycle()
                 inv_t = self._inv_t
-            if s >= stance_end and self._intact_stance:
-                self._set_intact_knee(stance=False)
             idx = int(s * N)
             if idx >= N:
                 idx = N - 1
             ctrl[0:8] = tab[idx]
+            if s >= stance_end and self._intact_stance:
+                self._set_intact_knee(stance=False)
             step(m, d, nsub)
             t += dt
             tick += 1
@@ -280,11 +313,15 @@ class Walker:
                         if skip > 0:
                             skip -= 1
                         else:
-                            out.append(self._cycle(buf, poses, t - t_hs, frozenset()))
+                            out.append(self._cycle(buf, poses, t - t_hs, frozenset(), sbuf))
                     buf, poses, t_hs = [], [], t
+                    if sound:
+                        sbuf = []
                 phase = ph
             if buf is not None:
                 buf.append((t, ang, vel, load, ph))
+                if sound:
+                    sbuf.append((float(qpos[qik]) * _R2D, il))
                 if record_poses and tick % POSE_EVERY == 0:
                     poses.append(np.concatenate([d.xpos[1:], d.xquat[1:]], axis=1))
             fell = qpos[qz] - (qpos[qx] * tan_sl) < fall_h
@@ -295,18 +332,19 @@ class Walker:
                 if buf:
                     if fsm.phase != SWE or len({b[4] for b in buf}) < 4:
                         flags.add("missing_phase")
-                    out.append(self._cycle(buf, poses, t - t_hs, frozenset(flags)))
+                    out.append(self._cycle(buf, poses, t - t_hs, frozenset(flags), sbuf))
                 self.t_s = t
                 self._init_state()
                 s, inv_t, il_prev = self._s, self._inv_t, self._il_prev
                 buf, poses, phase, skip = None, [], fsm.phase, cfg.warmup_cycles
+                sbuf = []
         self._s, self._il_prev = s, il_prev
         self._running = False
         if self._dirty:
             self._dirty = False
             self._apply_knee(fsm.phase)
         self.t_s, self._tick = t, tick
-        self._buf, self._poses, self._t_hs = buf, poses, t_hs
+        self._buf, self._poses, self._t_hs, self._sbuf = buf, poses, t_hs, sbuf
         return out
 
     def _cycle(
@@ -315,8 +353,11 @@ class Walker:
         poses: list[NDArray[np.float64]],
         duration_s: float,
         flags: frozenset[str],
+        sbuf: list[tuple[float, float]],
     ) -> GaitCycle:
         a = np.array(buf, dtype=np.float64)
+        keep = self._record_sound and len(sbuf) == len(buf)
+        snd = np.array(sbuf, dtype=np.float64) if keep else None
         ph = a[:, 4].astype(np.int8)
         if len(np.unique(ph)) < 4:
             flags = flags | {"missing_phase"}
@@ -334,4 +375,6 @@ class Walker:
             flags=flags,
             body_weight_n=self.bw_n,
             poses=np.stack(poses) if (self.record_poses and poses) else None,
+            sound_knee_angle_deg=None if snd is None else snd[:, 0].copy(),
+            sound_load_n=None if snd is None else snd[:, 1].copy(),
         )

@@ -63,6 +63,7 @@ from plant.protocol import Plant
 from plant.types import (
     PHASES,
     EmergencyStopLatchedError,
+    GaitCycle,
     ImpedanceParams,
     OutOfBoundsError,
     ParamBounds,
@@ -130,9 +131,9 @@ def patient_period_s(spec: SessionSpec, patient: dict[str, Any]) -> float | None
     """Stride period (s) the plausibility gate expects: the sim preset's for a simulated
     plant, else 120 / the patient's cadence (steps/min) when it is recorded."""
     if isinstance(spec.plant, SimPlantSpec):
-        from sim.patients import PRESETS
+        from sim.patients import OFFERED
 
-        person = PRESETS.get(spec.plant.preset)
+        person = OFFERED.get(spec.plant.preset)
         if person is not None:
             return float(person.period_s)
     cadence = (patient.get("data") or {}).get("cadence_steps_per_min")
@@ -294,7 +295,7 @@ class SessionManager(ApprovalControls):
                     fix="choose values inside the ranges shown",
                 )
         if isinstance(s.plant, SimPlantSpec):
-            from sim.patients import PRESETS, UnknownPatientError, get_patient
+            from sim.patients import OFFERED, UnknownPatientError, get_patient
 
             try:
                 get_patient(s.plant.preset)  # a preset, a hard case or gen<seed>_<index>
@@ -302,7 +303,7 @@ class SessionManager(ApprovalControls):
                 raise InvalidInputError(
                     f"unknown sim patient preset {s.plant.preset!r}",
                     field="plant.preset",
-                    fix=f"use one of {', '.join(PRESETS)}",
+                    fix=f"use one of {', '.join(OFFERED)}",
                 ) from None
         for name in s.tuned_phases():
             opt = s.phase(name)
@@ -874,6 +875,19 @@ class SessionManager(ApprovalControls):
         except PlantError as e:
             log.warning("plant of session %s unavailable: %s", sid, e)
             return None
+
+    def sound_cycles(self, sid: str) -> builtins.list[GaitCycle]:
+        """The recent cycles with sound-side data of the session walking in this process
+        (app.session.symmetry); ConflictError when it is not walking here."""
+        w = self._worker(sid)
+        if w is None:
+            raise ConflictError(
+                f"session {sid!r} is not walking in this server: a symmetry target is measured "
+                "on the sound side while the patient walks",
+                field="state",
+                fix="start or resume the session, let it walk a few cycles, then ask again",
+            )
+        return w.engine.recent_sound_cycles()
 
     def plant_of(self, sid: str) -> Plant | None:
         """The plant this process holds for the session: its worker's, or the latched one
