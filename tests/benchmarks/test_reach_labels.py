@@ -87,3 +87,27 @@ def test_bench_figures_split_by_the_labels_and_refuse_a_missing_file(tmp_path: P
     assert figs["table2_random_unreachable_n"] == 1 and figs["reach_unlabelled"] == 0
     assert reach_figures({"config": {"labels": None}}, "table2_") == {}
     assert bench_main(["--labels", str(tmp_path / "none.jsonl"), "tuner"]) == 2
+
+
+def test_the_session_rule_relabels_a_set_by_its_updates_in_target(tmp_path: Path) -> None:
+    """benchmarks.reach_rule walks a labelled best set as a session holding it and applies
+    the session's success rule (8 of 10 updates in target); unreachable rows stay so."""
+    from benchmarks.reach_rule import main as rule_main
+    from benchmarks.reach_rule import rule_row, updates_in_target
+    from sim.params import START_PARAMS
+
+    start = START_PARAMS.to_array()
+    hits = updates_in_target("default", start, "time", 10, seed=11)
+    assert hits is not None and len(hits) == 10
+    row = {"patient": "default", "target": "time", "reachable": True,
+           "best_params": start.tolist()}  # fmt: skip
+    out = rule_row(row, updates=10, seeds=1)
+    assert out["global_reachable"] is True and out["rule_in_target"] == [sum(hits)]
+    assert out["reachable"] == (sum(hits) >= 8)
+    assert rule_row({**row, "reachable": False}, updates=10, seeds=1)["reachable"] is False
+    labels, relabelled = tmp_path / "l.jsonl", tmp_path / "r.jsonl"
+    labels.write_text(json.dumps({**row, "reachable": False}) + "\n")
+    assert rule_main(["--labels", str(labels), "--out", str(relabelled), "--updates", "10"]) == 0
+    assert load_labels(relabelled) == {"default": False}
+    with pytest.raises(SystemExit):
+        rule_main(["--labels", str(labels), "--out", str(relabelled), "--updates", "9"])
