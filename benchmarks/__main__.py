@@ -87,7 +87,9 @@ def main(argv: list[str]) -> int:
             print("benchmarks: --labels needs an existing labels file (python -m "
                   "benchmarks.reach_labels writes one)")  # fmt: skip
             return 2
-        os.environ[LABELS_ENV] = str(Path(argv[i + 1]).resolve())
+        # repository-relative when inside it (sections run in ROOT), so that reports name no
+        # absolute path
+        os.environ[LABELS_ENV] = str(_relative(str(Path(argv[i + 1]).resolve())))
         argv = argv[:i] + argv[i + 2 :]
     RESULTS.mkdir(exist_ok=True)
     out_json = RESULTS / "latest.json"

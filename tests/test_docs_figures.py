@@ -34,6 +34,7 @@ def test_every_bench_reference_names_a_recorded_figure() -> None:
 
 
 def test_recorded_figures_name_no_absolute_path() -> None:
-    for name in ("latest.json", "latest.md"):
+    reports = ("cohort.json", "cohort.md", "cohort_harmonic.json", "cohort_harmonic.md")
+    for name in ("latest.json", "latest.md", *reports):
         text = (ROOT / "benchmarks" / "results" / name).read_text()
         assert str(ROOT) not in text and "/work/" not in text and "/home/" not in text, name
