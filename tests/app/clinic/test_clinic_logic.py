@@ -69,6 +69,21 @@ def test_a_session_model_step_names_its_model_and_its_predicted_errors() -> None
     assert own["predicted_cost_decrease"] == pytest.approx(-(0.09 + 0.25 + 0.01))
 
 
+def test_a_return_to_the_best_set_says_which_update_and_why() -> None:
+    """A "best_set" step (tuner.rules.back_to_best) names the update it goes back to and
+    the costs that triggered it, and has no learned-Q effect."""
+    why = {"kind": "best_set", "best_update": 12.0, "best_cost": 0.41, "recent_cost": 1.9}
+    row = {"x": [0.4, -0.2], "u": [0.3, -0.5, 0.1], "status": "learning", "features": "time",
+           "peak_error_deg": 2.3, "time_error_pct": -4.4, "in_target": False,
+           "proposer": "best_set", "model": why}  # fmt: skip
+    cur = _m("STE")
+    e = explain_phase("STE", row, cur, {**cur, "k_nm_per_deg": cur["k_nm_per_deg"] + 1}, np.eye(5))
+    assert e["proposer"] == "best_set" and e["predicted_cost_decrease"] is None
+    assert "update 12, cost 0.41" in e["proposer_text"] and "1.90" in e["proposer_text"]
+    resets = explain_phase("STE", {**row, "model": {**why, "recent_cost": None}}, cur, cur, None)
+    assert "most of the last 10 updates broke the safety bound" in resets["proposer_text"]
+
+
 @pytest.mark.parametrize("name", sorted(ADJUSTMENTS))
 def test_each_adjustment_changes_only_its_documented_values(name: str) -> None:
     adj = ADJUSTMENTS[name]
