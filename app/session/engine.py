@@ -739,12 +739,10 @@ class SessionEngine:
         return step
 
     def _watch_resets(self, obs: Observation) -> tuple[bool, str]:
-        """Count this update's safety reset. When resets keep coming from the set they return
-        to (tuner.rules.reset_set_unsafe), later resets return to the next set of three: the
-        session's start set, then the device's declared safe set, then the best set this
-        session walked within the safety bound (SessionEngine._watch_best), renewed at each
-        further escalation. (whether a peak broke the safety bound, the note for the reset
-        message: "" when nothing changed)."""
+        """Count this update's safety reset; when resets keep coming from the start set
+        (tuner.rules.reset_set_unsafe), later resets return to the device's declared safe
+        set instead. (whether a peak broke the safety bound, the note for the reset message:
+        "" when nothing changed)."""
         off = [p.peak_offset_deg for p in self.target.phases]
         bound = self.spec.safety_bound_deg
         if not any(
@@ -753,24 +751,14 @@ class SessionEngine:
         ):
             return False, ""
         self._reset_updates.append(self.k)
-        if not reset_set_unsafe(self._reset_updates, self.k):
-            return True, ""
         declared = self.desc.safe_params
-        head = (
-            f"{RESETS_FOR_UNSAFE_START} safety resets in {RESET_WINDOW_UPDATES} updates: the "
-            "set they return to does not keep this knee within the safety bound, so safety "
-            "resets return to "
-        )
-        if self.reset_set == self.safe and self.safe != declared:
-            self.reset_set, self._reset_updates = declared, []
-            return True, head + "the device's declared safe set from now on"
-        best = self.best
-        if best is None or ImpedanceParams.from_mapping(best["params"]) == self.reset_set:
+        if self.reset_set == declared or not reset_set_unsafe(self._reset_updates, self.k):
             return True, ""
-        self.reset_set, self._reset_updates = ImpedanceParams.from_mapping(best["params"]), []
+        self.reset_set, self._reset_updates = declared, []
         return True, (
-            head + f"the best set this session walked within it (update {int(best['update'])}) "
-            "from now on"
+            f"{RESETS_FOR_UNSAFE_START} safety resets in {RESET_WINDOW_UPDATES} updates: the "
+            "session's start set does not keep this knee within the safety bound, so safety "
+            "resets return to the device's declared safe set from now on"
         )
 
     def _watch_best(

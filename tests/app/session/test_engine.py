@@ -325,25 +325,3 @@ def test_a_session_that_drifts_goes_back_to_its_best_set(harness: H) -> None:
         for u in h2.store.list_updates(s2["id"])
         for v in u["phases"].values()
     )
-
-
-def test_resets_that_keep_coming_from_the_declared_set_return_to_the_best_walked_set(
-    harness: H,
-) -> None:
-    """Start set, then the declared safe set, then the best set walked within the safety
-    bound: each takes over when three resets within 10 updates show the one before unsafe."""
-    bad = {"peak_offset_deg": {"SWF": 15.0}}
-    h = harness(script={k: bad for k in (3, 5, 7, 9, 11, 13, 15)})
-    s = h.manager.create(h.spec(max_updates=15, initial_params=IDEAL.to_mapping()), "tester")
-    h.manager.start(s["id"], "tester")
-    s = h.manager.wait(s["id"], 120)
-    ups = {u["update_index"]: u for u in h.store.list_updates(s["id"])}
-    ev = {e["update_index"]: e for e in h.store.list_events(s["id"]) if e["kind"] == "safety_reset"}
-    assert sorted(ev) == [3, 5, 7, 9, 11, 13, 15]
-    assert "declared safe set" in ev[7]["message"]
-    assert ups[11]["params"]["SWF"] == START.to_mapping()["SWF"]
-    assert "best set this session walked within it (update " in ev[13]["message"]
-    b = int(ev[13]["message"].split("within it (update ")[1].split(")")[0])
-    walked = ups[b - 1]["params"] if b > 1 else IDEAL.to_mapping()  # the set update b walked
-    assert ups[13]["params"]["SWF"] == walked["SWF"] == ups[15]["params"]["SWF"]
-    assert h.store.engine_state(s["id"])["reset_set"] == walked
