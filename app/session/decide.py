@@ -73,11 +73,7 @@ def decide(
     """
     off = [0.0] * len(PHASES) if peak_offset_deg is None else [float(v) for v in peak_offset_deg]
     step = records.Step(obs=obs)
-    bad = [
-        p
-        for i, p in enumerate(PHASES)
-        if safety_violation(float(obs.peak_error_deg[i]) + off[i], safety_bound_deg)
-    ]
+    bad = violating(obs, safety_bound_deg, off)
     # A phase reset on the previous update that violates again: its own parameters were not
     # the cause (coupling), so every phase is reset.
     escalate = any(t.last_reset and t.name in bad for t in tuners)
@@ -175,6 +171,20 @@ def decide(
         step.params = nxt
     step.tuners = tuners
     return step
+
+
+def violating(
+    obs: Observation, safety_bound_deg: float, peak_offset_deg: Sequence[float]
+) -> list[str]:
+    """The phases whose peak breaks the safety bound, measured from the normative peak (obs's
+    peak errors are from the session target, which is peak_offset_deg (4,) deg away)."""
+    return [
+        p
+        for i, p in enumerate(PHASES)
+        if safety_violation(
+            float(obs.peak_error_deg[i]) + float(peak_offset_deg[i]), safety_bound_deg
+        )
+    ]
 
 
 def policy_set(

@@ -32,7 +32,7 @@ from app.errors import ImplausibleRunError, StorageError, StorageFullError
 from app.paramtext import changes_map, changes_text, params_text
 from app.session import reach, records
 from app.session.control import Control
-from app.session.decide import decide, model_edge, model_errors
+from app.session.decide import decide, model_edge, model_errors, violating
 from app.session.learners import make_learners, model_prior, restore_learners
 from app.session.observe import Observation, Targets, observe
 from app.session.proposal import approval_message
@@ -59,7 +59,6 @@ from tuner.rules import (
     RESETS_FOR_UNSAFE_START,
     back_to_best,
     reset_set_unsafe,
-    safety_violation,
 )
 from tuner.session_model import SessionModel
 from tuner.target import Target
@@ -707,9 +706,8 @@ class SessionEngine:
 
     def _decide(self, obs: Observation) -> records.Step:
         """Decide the update, then apply its outcome to the engine."""
-        note = self._watch_resets(obs)
-        back = self._watch_best(obs, violated=bool(self._reset_updates)
-                                and self._reset_updates[-1] == self.k)  # fmt: skip
+        violated, note = self._watch_resets(obs)
+        back = self._watch_best(obs, violated)
         step = decide(
             obs,
             self.tuners,
@@ -744,11 +742,7 @@ class SessionEngine:
         set instead. (whether a peak broke the safety bound, the note for the reset message:
         "" when nothing changed)."""
         off = [p.peak_offset_deg for p in self.target.phases]
-        bound = self.spec.safety_bound_deg
-        if not any(
-            safety_violation(float(e) + o, bound)
-            for e, o in zip(obs.peak_error_deg, off, strict=True)
-        ):
+        if not violating(obs, self.spec.safety_bound_deg, off):
             return False, ""
         self._reset_updates.append(self.k)
         declared = self.desc.safe_params

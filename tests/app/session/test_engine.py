@@ -288,7 +288,10 @@ def test_resets_that_keep_coming_return_to_the_declared_safe_set(harness: H) -> 
     ev = {e["update_index"]: e for e in h.store.list_events(s["id"]) if e["kind"] == "safety_reset"}
     assert sorted(ev) == [3, 5, 7, 9]
     assert "declared safe set" in ev[7]["message"]
+    assert ev[7]["message"].endswith("from now on")
     assert "declared safe set" not in ev[5]["message"] + ev[9]["message"]
+    # a reset that changes no set says only what it reset (no note, nothing appended)
+    assert ev[5]["message"].endswith("Nm s/deg") and ev[9]["message"].endswith("Nm s/deg")
     assert h.store.engine_state(s["id"])["reset_set"] == declared.to_mapping()
 
 
